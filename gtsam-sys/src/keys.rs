@@ -1,0 +1,63 @@
+use std::fmt;
+
+/// A GTSAM variable key, built like `gtsam::Symbol`: a character in the top byte, an index in
+/// the lower 56 bits. The paper's variables are `x` poses, `v` velocities, `b` IMU biases and
+/// `l` landmarks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Key(pub u64);
+
+const INDEX_BITS: u32 = 56;
+const INDEX_MASK: u64 = (1 << INDEX_BITS) - 1;
+
+impl Key {
+    pub const fn symbol(chr: char, index: u64) -> Key {
+        Key(((chr as u64) << INDEX_BITS) | (index & INDEX_MASK))
+    }
+    /// `X(k)`: the robot pose T_k at keyframe k.
+    pub const fn pose(k: u64) -> Key {
+        Key::symbol('x', k)
+    }
+    /// `V(k)`: the robot velocity v_k (navigation frame) at keyframe k.
+    pub const fn velocity(k: u64) -> Key {
+        Key::symbol('v', k)
+    }
+    /// `B(k)`: the IMU bias at keyframe k.
+    pub const fn bias(k: u64) -> Key {
+        Key::symbol('b', k)
+    }
+    /// `L(j)`: landmark j.
+    pub const fn landmark(j: u64) -> Key {
+        Key::symbol('l', j)
+    }
+    pub const fn chr(self) -> char {
+        (self.0 >> INDEX_BITS) as u8 as char
+    }
+    pub const fn index(self) -> u64 {
+        self.0 & INDEX_MASK
+    }
+}
+
+impl fmt::Display for Key {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}{}", self.chr(), self.index())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_match_gtsam_symbols() {
+        for (key, chr, index) in [
+            (Key::pose(0), b'x', 0),
+            (Key::velocity(7), b'v', 7),
+            (Key::bias(123_456), b'b', 123_456),
+            (Key::landmark((1 << 40) + 5), b'l', (1 << 40) + 5),
+        ] {
+            assert_eq!(key.0, crate::ffi::bridge::symbol(chr, index), "{key}");
+        }
+        assert_eq!(Key::landmark(42).to_string(), "l42");
+        assert_eq!(Key::pose(3).index(), 3);
+    }
+}

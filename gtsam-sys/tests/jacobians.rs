@@ -1,0 +1,133 @@
+//! The analytic Jacobians of vinept's own factors against central finite differences taken on
+//! GTSAM's manifold (`Values::retract`), at random poses and at headings on both sides of ±π.
+
+use std::f64::consts::PI;
+
+use gtsam_sys::{FactorGraph, Key, NoiseModel, Values};
+use nalgebra::{DMatrix, Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+const STEP: f64 = 1e-6;
+const TOLERANCE: f64 = 1e-6;
+
+fn pose(roll: f64, pitch: f64, yaw: f64, t: Vector3<f64>) -> Isometry3<f64> {
+    Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_euler_angles(roll, pitch, yaw))
+}
+
+fn random_pose(rng: &mut StdRng, yaw: f64) -> Isometry3<f64> {
+    let t = Vector3::new(rng.gen_range(-50.0..50.0), rng.gen_range(-50.0..50.0), rng.gen_range(-2.0..2.0));
+    pose(rng.gen_range(-0.4..0.4), rng.gen_range(-0.4..0.4), yaw, t)
+}
+
+/// Central differences of factor 0's unwhitened error with respect to each of its keys.
+fn numerical_jacobians(graph: &FactorGraph, values: &Values, keys: &[(Key, usize)]) -> Vec<DMatrix<f64>> {
+    keys.iter()
+        .map(|&(key, dim)| {
+            let rows = graph.linearize_factor(0, values).unwrap().error.len();
+            let mut j = DMatrix::zeros(rows, dim);
+            for c in 0..dim {
+                let mut delta = vec![0.0; dim];
+                let mut plus = values.clone();
+                delta[c] = STEP;
+                plus.retract(key, &delta).unwrap();
+                let mut minus = values.clone();
+                delta[c] = -STEP;
+                minus.retract(key, &delta).unwrap();
+                let e_plus = graph.linearize_factor(0, &plus).unwrap().error;
+                let e_minus = graph.linearize_factor(0, &minus).unwrap().error;
+                j.set_column(c, &((e_plus - e_minus) / (2.0 * STEP)));
+            }
+            j
+        })
+        .collect()
+}
+
+fn assert_jacobians_match(graph: &FactorGraph, values: &Values, keys: &[(Key, usize)], what: &str) {
+    let analytic = graph.linearize_factor(0, values).unwrap().jacobians;
+    let numeric = numerical_jacobians(graph, values, keys);
+    for (k, (a, n)) in analytic.iter().zip(&numeric).enumerate() {
+        let diff = (a - n).abs().max();
+        assert!(diff < TOLERANCE, "{what}: Jacobian {k} differs by {diff:e}\nanalytic {a}\nnumeric {n}");
+    }
+}
+
+#[test]
+fn heading_factor_jacobian_matches_numerical_at_random_poses() {
+    let mut rng = StdRng::seed_from_u64(7);
+    let noise = NoiseModel::isotropic(2, 0.05).unwrap();
+    for i in 0..200 {
+        let yaw = rng.gen_range(-PI..PI);
+        let measured = yaw + rng.gen_range(-0.5..0.5);
+        let x = Key::pose(i);
+        let mut graph = FactorGraph::new();
+        graph.add_heading(x, measured, &noise).unwrap();
+        let mut values = Values::new();
+        values.insert(x, &random_pose(&mut rng, yaw)).unwrap();
+        assert_jacobians_match(&graph, &values, &[(x, 6)], &format!("heading at yaw {yaw:.3}"));
+    }
+}
+
+#[test]
+fn heading_factor_is_smooth_across_plus_minus_pi() {
+    let mut rng = StdRng::seed_from_u64(11);
+    let noise = NoiseModel::isotropic(2, 0.05).unwrap();
+    let x = Key::pose(0);
+    // Estimate just below +π, measurement just above -π (and the other way round): 2 mrad apart.
+    for (yaw, measured) in [(PI - 1e-3, -PI + 1e-3), (-PI + 1e-3, PI - 1e-3), (PI, -PI), (PI - 0.2, -PI + 0.1)] {
+        let mut graph = FactorGraph::new();
+        graph.add_heading(x, measured, &noise).unwrap();
+        let mut values = Values::new();
+        values.insert(x, &random_pose(&mut rng, yaw)).unwrap();
+        let lin = graph.linearize_factor(0, &values).unwrap();
+        let mut gap = (yaw - measured).abs();
+        gap = gap.min(2.0 * PI - gap);
+        // |e| = 2 sin(gap / 2): the true angular gap, not the 2π - gap an angle difference gives.
+        assert!((lin.error.norm() - 2.0 * (gap / 2.0).sin()).abs() < 1e-9, "yaw {yaw} vs {measured}: |e| = {}", lin.error.norm());
+        assert_jacobians_match(&graph, &values, &[(x, 6)], &format!("heading at {yaw} vs {measured}"));
+    }
+}
+
+#[test]
+fn heading_factor_ignores_pitch_and_roll() {
+    let noise = NoiseModel::isotropic(2, 0.05).unwrap();
+    let x = Key::pose(0);
+    let mut graph = FactorGraph::new();
+    graph.add_heading(x, 0.7, &noise).unwrap();
+    for (roll, pitch) in [(0.0, 0.0), (0.3, 0.0), (0.0, 0.4), (-0.2, -0.35)] {
+        let mut values = Values::new();
+        values.insert(x, &pose(roll, pitch, 0.7, Vector3::zeros())).unwrap();
+        assert!(graph.linearize_factor(0, &values).unwrap().error.norm() < 1e-12, "roll {roll} pitch {pitch}");
+    }
+}
+
+#[test]
+fn non_holonomic_factor_jacobians_match_numerical() {
+    let mut rng = StdRng::seed_from_u64(3);
+    let noise = NoiseModel::isotropic(2, 0.1).unwrap();
+    for i in 0..200 {
+        let (x, v) = (Key::pose(i), Key::velocity(i));
+        let mut graph = FactorGraph::new();
+        graph.add_non_holonomic(x, v, &noise).unwrap();
+        let mut values = Values::new();
+        let yaw = rng.gen_range(-PI..PI);
+        values.insert(x, &random_pose(&mut rng, yaw)).unwrap();
+        let velocity = Vector3::new(rng.gen_range(-1.5..1.5), rng.gen_range(-1.5..1.5), rng.gen_range(-0.3..0.3));
+        values.insert(v, &velocity).unwrap();
+        assert_jacobians_match(&graph, &values, &[(x, 6), (v, 3)], "non-holonomic");
+    }
+}
+
+#[test]
+fn non_holonomic_factor_measures_body_lateral_and_vertical_velocity() {
+    let noise = NoiseModel::isotropic(2, 0.1).unwrap();
+    let (x, v) = (Key::pose(0), Key::velocity(0));
+    let mut graph = FactorGraph::new();
+    graph.add_non_holonomic(x, v, &noise).unwrap();
+    let mut values = Values::new();
+    // Facing north (yaw 90°): moving north is forward (no error), moving west is to the left.
+    values.insert(x, &pose(0.0, 0.0, PI / 2.0, Vector3::zeros())).unwrap();
+    values.insert(v, &Vector3::new(-0.3, 1.0, 0.2)).unwrap();
+    let e = graph.linearize_factor(0, &values).unwrap().error;
+    assert!((e[0] - 0.3).abs() < 1e-12 && (e[1] - 0.2).abs() < 1e-12, "{e}");
+}

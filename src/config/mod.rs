@@ -1,0 +1,240 @@
+//! The validated configuration every stage reads: `cli.toml` and command-line overrides become
+//! one [`Config`] before any work starts.
+//!
+//! The repository's `cli.toml` is compiled in and is the single source of the defaults; a user
+//! file is laid over it key by key, so it only needs the keys it changes.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+const DEFAULTS: &str = include_str!("../../cli.toml");
+
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("cannot read {path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
+    #[error("{origin}: {message}")]
+    Parse { origin: String, message: String },
+    #[error("{origin}: {key} = {value}: {rule}")]
+    Invalid { origin: String, key: &'static str, value: String, rule: &'static str },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ReferencePoint {
+    /// [mean x, mean y, median z] of the lowest quarter of the mask's points (the paper's method).
+    Base,
+    /// Mean of all the mask's points (the ablation without `rd`).
+    Centroid,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MotionCompensation {
+    SparseOpticalFlow,
+    RobotMotion,
+    None,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Perception {
+    pub confidence_threshold: f64,
+    pub iou_threshold: f64,
+    pub allowed_classes: Vec<String>,
+    pub depth_min: f64,
+    pub depth_max: f64,
+    pub min_points: usize,
+    pub base_fraction: f64,
+    pub reference_point: ReferencePoint,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Tracking {
+    pub track_high_thresh: f64,
+    pub track_low_thresh: f64,
+    pub new_track_thresh: f64,
+    pub track_buffer: u32,
+    pub match_thresh: f64,
+    pub fuse_score: bool,
+    pub gmc_method: MotionCompensation,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Localization {
+    pub keyframe_interval: f64,
+    pub keyframe_distance: f64,
+    pub gps_sigma_floor: f64,
+    pub attitude_sigma: f64,
+    pub heading_sigma: f64,
+    pub non_holonomic_sigma: f64,
+    pub non_holonomic_huber: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Association {
+    pub deferred_commitment: bool,
+    pub mad_lambda: f64,
+    pub merge_distance_trunk: f64,
+    pub merge_distance_pole: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Refinement {
+    pub enabled: bool,
+    pub epsilon_factor: f64,
+    pub zero_displacement_sigma: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Isam2 {
+    pub relinearize_threshold: f64,
+    pub relinearize_skip: i32,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    pub perception: Perception,
+    pub tracking: Tracking,
+    pub localization: Localization,
+    pub association: Association,
+    pub refinement: Refinement,
+    pub isam2: Isam2,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config::from_toml(DEFAULTS, "built-in cli.toml").expect("the built-in cli.toml is valid")
+    }
+}
+
+/// Lays `overlay` over `base`, table by table.
+fn merge(base: &mut toml::Table, overlay: toml::Table) {
+    for (key, value) in overlay {
+        match (base.get_mut(&key), value) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (_, value) => {
+                base.insert(key, value);
+            }
+        }
+    }
+}
+
+impl Config {
+    /// The defaults with the keys of `text` laid over them, validated. `origin` names the source
+    /// in error messages.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        let parse = |text: &str, origin: &str| {
+            text.parse::<toml::Table>()
+                .map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })
+        };
+        let mut table = parse(DEFAULTS, "built-in cli.toml")?;
+        merge(&mut table, parse(text, origin)?);
+        let config: Config = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
+        config.validate(origin)?;
+        Ok(config)
+    }
+
+    pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
+        Config::from_toml(&text, &path.display().to_string())
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a Config always serialises")
+    }
+
+    fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let check = |ok: bool, key: &'static str, value: String, rule: &'static str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(ConfigError::Invalid { origin: origin.to_string(), key, value, rule })
+            }
+        };
+        let unit = |x: f64| x > 0.0 && x <= 1.0;
+        let positive = |x: f64| x > 0.0 && x.is_finite();
+        let (p, l, a, r) = (&self.perception, &self.localization, &self.association, &self.refinement);
+        check(unit(p.confidence_threshold), "perception.confidence_threshold", p.confidence_threshold.to_string(), "must be in (0, 1]")?;
+        check(unit(p.iou_threshold), "perception.iou_threshold", p.iou_threshold.to_string(), "must be in (0, 1]")?;
+        check(!p.allowed_classes.is_empty(), "perception.allowed_classes", "[]".into(), "must name at least one class")?;
+        check(p.depth_min >= 0.0 && p.depth_min < p.depth_max && p.depth_max.is_finite(), "perception.depth_min", format!("{} (depth_max {})", p.depth_min, p.depth_max), "must satisfy 0 ≤ depth_min < depth_max < ∞")?;
+        check(p.min_points >= 1, "perception.min_points", p.min_points.to_string(), "must be at least 1")?;
+        check(unit(p.base_fraction), "perception.base_fraction", p.base_fraction.to_string(), "must be in (0, 1]")?;
+        let t = &self.tracking;
+        check(t.track_low_thresh <= t.track_high_thresh, "tracking.track_low_thresh", t.track_low_thresh.to_string(), "must not exceed track_high_thresh")?;
+        check(unit(t.match_thresh), "tracking.match_thresh", t.match_thresh.to_string(), "must be in (0, 1]")?;
+        for (key, value) in [
+            ("localization.keyframe_interval", l.keyframe_interval),
+            ("localization.keyframe_distance", l.keyframe_distance),
+            ("localization.gps_sigma_floor", l.gps_sigma_floor),
+            ("localization.attitude_sigma", l.attitude_sigma),
+            ("localization.heading_sigma", l.heading_sigma),
+            ("localization.non_holonomic_sigma", l.non_holonomic_sigma),
+            ("localization.non_holonomic_huber", l.non_holonomic_huber),
+            ("association.mad_lambda", a.mad_lambda),
+            ("association.merge_distance_trunk", a.merge_distance_trunk),
+            ("association.merge_distance_pole", a.merge_distance_pole),
+            ("refinement.epsilon_factor", r.epsilon_factor),
+            ("refinement.zero_displacement_sigma", r.zero_displacement_sigma),
+            ("isam2.relinearize_threshold", self.isam2.relinearize_threshold),
+        ] {
+            check(positive(value), key, value.to_string(), "must be positive and finite")?;
+        }
+        check(self.isam2.relinearize_skip >= 1, "isam2.relinearize_skip", self.isam2.relinearize_skip.to_string(), "must be at least 1")?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_defaults_are_the_papers() {
+        let c = Config::default();
+        assert_eq!(c.perception.confidence_threshold, 0.8);
+        assert_eq!(c.perception.base_fraction, 0.25);
+        assert_eq!(c.perception.reference_point, ReferencePoint::Base);
+        assert_eq!(c.association.mad_lambda, 1.5);
+        assert_eq!(c.association.merge_distance_trunk, 0.5);
+        assert_eq!(c.association.merge_distance_pole, 1.0);
+        assert_eq!(c.refinement.epsilon_factor, 0.5);
+        assert!(c.association.deferred_commitment && c.refinement.enabled);
+    }
+
+    #[test]
+    fn a_user_file_changes_only_its_keys() {
+        let c = Config::from_toml("[association]\nmad_lambda = 2.0\n", "user.toml").unwrap();
+        assert_eq!(c.association.mad_lambda, 2.0);
+        assert_eq!(c.association.merge_distance_pole, 1.0);
+        assert_eq!(c.perception, Config::default().perception);
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_named() {
+        let e = Config::from_toml("[association]\nmad_lamda = 2.0\n", "user.toml").unwrap_err().to_string();
+        assert!(e.starts_with("user.toml:") && e.contains("mad_lamda"), "{e}");
+        let e = Config::from_toml("[perception]\nconfidence_threshold = 1.5\n", "user.toml").unwrap_err().to_string();
+        assert_eq!(e, "user.toml: perception.confidence_threshold = 1.5: must be in (0, 1]");
+        let e = Config::from_toml("[perception]\ndepth_min = 9.0\n", "u.toml").unwrap_err().to_string();
+        assert!(e.contains("perception.depth_min"), "{e}");
+        let e = Config::from_toml("[perception]\nreference_point = \"top\"\n", "u.toml").unwrap_err().to_string();
+        assert!(e.contains("top"), "{e}");
+    }
+
+    #[test]
+    fn round_trips_through_toml() {
+        let c = Config::default();
+        assert_eq!(Config::from_toml(&c.to_toml(), "round trip").unwrap(), c);
+    }
+}

@@ -1,0 +1,8 @@
+//! vinept: georeferenced maps of vine trunks and support poles from vineyard robot campaigns,
+//! after the VinePT-Map paper. One module per pipeline stage; stages talk through plain data.
+//!
+//! - [`config`]: `cli.toml` and flags, validated into one struct before any work starts;
+//! - [`environment`]: where the native libraries (GTSAM, onnxruntime) are, and a self-check.
+
+pub mod config;
+pub mod environment;
