@@ -1,0 +1,258 @@
+//! MCAP files through foxglove's `mcap` crate, memory-mapped.
+//!
+//! With a summary section the file is read through its chunk indexes: filtered by topic and in
+//! log-time order even where chunks overlap in time. Without one (a recording that was cut
+//! short), or when the summary is damaged, the file is scanned record by record from the start;
+//! every complete message before the damage is kept and the byte offset where the scan stopped
+//! is reported as a warning.
+
+use std::collections::{BTreeSet, HashMap};
+use std::fs::File;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use mcap::records::Record;
+use mcap::sans_io::indexed_reader::{IndexedReadEvent, IndexedReader, IndexedReaderOptions, ReadOrder};
+use memmap2::Mmap;
+
+use super::{Channel, Encoding, IoError, RawMessage, ReadReport};
+
+const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+/// Opcode, then the record's u64 length.
+const RECORD_PREFIX: usize = 9;
+
+pub(crate) fn has_magic(head: &[u8]) -> bool {
+    head.starts_with(MAGIC)
+}
+
+pub(crate) struct McapFile {
+    path: PathBuf,
+    map: Mmap,
+    summary: Option<mcap::Summary>,
+    /// Why the summary could not be used, when it exists but is damaged.
+    summary_problem: Option<String>,
+    channels: HashMap<u16, Channel>,
+}
+
+fn channel_of(c: &mcap::Channel<'_>) -> Channel {
+    Channel {
+        topic: c.topic.clone(),
+        schema: c.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
+        encoding: Encoding::from_name(&c.message_encoding),
+    }
+}
+
+impl McapFile {
+    pub fn open(path: &Path) -> Result<McapFile, IoError> {
+        let file = File::open(path).map_err(|source| IoError::Open { path: path.to_path_buf(), source })?;
+        // SAFETY: the map is read-only; a recording being rewritten under us is outside our model.
+        let map = unsafe { Mmap::map(&file) }.map_err(|source| IoError::Open { path: path.to_path_buf(), source })?;
+        if !has_magic(&map) {
+            return Err(IoError::UnknownFormat { path: path.to_path_buf(), reason: "no MCAP magic".into() });
+        }
+        let (summary, summary_problem) = match mcap::Summary::read(&map) {
+            Ok(summary) => (summary, None),
+            Err(e) => (None, Some(e.to_string())),
+        };
+        let mut me = McapFile { path: path.to_path_buf(), map, summary, summary_problem, channels: HashMap::new() };
+        match &me.summary {
+            Some(s) => me.channels = s.channels.iter().map(|(id, c)| (*id, channel_of(c))).collect(),
+            // Without a summary the channels are only known by scanning the records.
+            None => {
+                me.scan(&mut |_, _| ControlFlow::Continue(()))?;
+            }
+        }
+        Ok(me)
+    }
+
+    /// The channels of the file, with their message counts when the summary states them.
+    pub fn channels(&self) -> Vec<(Channel, Option<u64>)> {
+        let counts = self.summary.as_ref().and_then(|s| s.stats.as_ref()).map(|s| &s.channel_message_counts);
+        let mut out: Vec<(u16, Channel, Option<u64>)> =
+            self.channels.iter().map(|(id, c)| (*id, c.clone(), counts.and_then(|m| m.get(id).copied()))).collect();
+        out.sort_by_key(|(id, _, _)| *id);
+        out.into_iter().map(|(_, c, n)| (c, n)).collect()
+    }
+
+    /// Visits the messages of `topics` (all when `None`) in log-time order.
+    pub fn read(
+        &mut self,
+        topics: Option<&BTreeSet<String>>,
+        visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>,
+    ) -> Result<ReadReport, IoError> {
+        if self.summary.is_none() {
+            let mut report = ReadReport::default();
+            if let Some(problem) = &self.summary_problem {
+                report.warnings.push(format!("{}: summary unreadable ({problem}); scanning the file from the start", self.path.display()));
+            } else {
+                report.warnings.push(format!("{}: no summary section (unfinished recording?); scanning the file from the start", self.path.display()));
+            }
+            let scanned = self.scan(&mut |channel, message| match topics {
+                Some(t) if !t.contains(&channel.topic) => ControlFlow::Continue(()),
+                _ => visit(message),
+            })?;
+            report.messages = scanned.messages;
+            report.warnings.extend(scanned.warnings);
+            return Ok(report);
+        }
+        self.read_indexed(topics, visit)
+    }
+
+    fn corrupt(&self, message: String) -> IoError {
+        IoError::Corrupt { path: self.path.clone(), message }
+    }
+
+    fn read_indexed(
+        &self,
+        topics: Option<&BTreeSet<String>>,
+        visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>,
+    ) -> Result<ReadReport, IoError> {
+        let summary = self.summary.as_ref().expect("read_indexed needs a summary");
+        let mut options = IndexedReaderOptions::new().with_order(ReadOrder::LogTime);
+        if let Some(t) = topics {
+            options = options.include_topics(t.iter().cloned());
+        }
+        let mut reader = IndexedReader::new_with_options(summary, options).map_err(|e| self.corrupt(format!("chunk indexes: {e}")))?;
+        let mut report = ReadReport::default();
+        let mut unknown_channels = BTreeSet::new();
+        while let Some(event) = reader.next_event() {
+            match event.map_err(|e| self.corrupt(format!("after {} messages: {e}", report.messages)))? {
+                IndexedReadEvent::ReadChunkRequest { offset, length } => {
+                    let data = self.chunk_data(offset, length)?;
+                    reader
+                        .insert_chunk_record_data(offset, data)
+                        .map_err(|e| self.corrupt(format!("chunk at byte {offset}: {e}")))?;
+                }
+                IndexedReadEvent::Message { header, data } => {
+                    let Some(channel) = self.channels.get(&header.channel_id) else {
+                        unknown_channels.insert(header.channel_id);
+                        continue;
+                    };
+                    report.messages += 1;
+                    if visit(RawMessage { channel, log_time: header.log_time, data }).is_break() {
+                        break;
+                    }
+                }
+            }
+        }
+        if !unknown_channels.is_empty() {
+            report.warnings.push(format!("{}: messages on undeclared channel ids {unknown_channels:?} skipped", self.path.display()));
+        }
+        Ok(report)
+    }
+
+    /// The compressed bytes of the chunk whose data starts at `offset`, after checking they lie
+    /// in the file and, for an uncompressed chunk, that their CRC matches the chunk's.
+    fn chunk_data(&self, offset: u64, length: usize) -> Result<&[u8], IoError> {
+        let start = offset as usize;
+        let Some(data) = start.checked_add(length).and_then(|end| self.map.get(start..end)) else {
+            return Err(self.corrupt(format!("chunk data at byte {offset} ({length} bytes) runs past the end of the file ({} bytes): truncated", self.map.len())));
+        };
+        let summary = self.summary.as_ref().expect("indexed reading has a summary");
+        if let Some(index) = summary.chunk_indexes.iter().find(|c| c.compressed_data_offset().ok() == Some(offset)) {
+            if index.compression.is_empty() {
+                // Chunk record: prefix, start/end time, uncompressed size (3 × u64), then the CRC.
+                let at = index.chunk_start_offset as usize + RECORD_PREFIX + 24;
+                let stored = self.map.get(at..at + 4).map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")));
+                if let Some(stored) = stored.filter(|&c| c != 0) {
+                    let actual = crc32fast::hash(data);
+                    if actual != stored {
+                        return Err(self.corrupt(format!(
+                            "chunk at byte {}: CRC mismatch (stored {stored:#010x}, computed {actual:#010x})",
+                            index.chunk_start_offset
+                        )));
+                    }
+                }
+            }
+        }
+        Ok(data)
+    }
+
+    /// Walks the records from the start, learning schemas and channels and visiting messages in
+    /// file order, until the data section ends or the file stops making sense.
+    fn scan(&mut self, visit: &mut dyn FnMut(&Channel, RawMessage<'_>) -> ControlFlow<()>) -> Result<ReadReport, IoError> {
+        let mut report = ReadReport::default();
+        let mut schemas: HashMap<u16, String> = HashMap::new();
+        let map = &self.map;
+        let channels = &mut self.channels;
+        let mut pos = MAGIC.len();
+        let damage = |pos: usize, what: String| format!("{}: stopped at byte {pos}: {what}; the messages before it are kept", self.path.display());
+        'records: loop {
+            let Some(prefix) = map.get(pos..pos + RECORD_PREFIX) else {
+                if pos != map.len() {
+                    report.warnings.push(damage(pos, "truncated record header".into()));
+                } else {
+                    report.warnings.push(damage(pos, "file ends without a data-end record".into()));
+                }
+                break;
+            };
+            let opcode = prefix[0];
+            let len = u64::from_le_bytes(prefix[1..].try_into().expect("8 bytes"));
+            let body_start = pos + RECORD_PREFIX;
+            let Some(body) = usize::try_from(len).ok().and_then(|l| body_start.checked_add(l)).and_then(|end| map.get(body_start..end)) else {
+                report.warnings.push(damage(pos, format!("record (opcode {opcode:#04x}) of {len} bytes is truncated")));
+                break;
+            };
+            let record = match mcap::parse_record(opcode, body) {
+                Ok(r) => r,
+                Err(e) => {
+                    report.warnings.push(damage(pos, e.to_string()));
+                    break;
+                }
+            };
+            // Declared before `records`, which borrow from it, so that it outlives them.
+            let chunk_data: std::borrow::Cow<'_, [u8]>;
+            let mut records: Vec<Record<'_>> = Vec::new();
+            let mut damaged = false;
+            match record {
+                Record::Chunk { header, data } => {
+                    chunk_data = data;
+                    let reader = match mcap::read::ChunkReader::new(header, &chunk_data) {
+                        Ok(r) => r,
+                        Err(e) => {
+                            report.warnings.push(damage(pos, format!("chunk: {e}")));
+                            break;
+                        }
+                    };
+                    // A damaged chunk still yields the records before the damage.
+                    for inner in reader {
+                        match inner {
+                            Ok(r) => records.push(r),
+                            Err(e) => {
+                                report.warnings.push(damage(pos, format!("inside chunk: {e}")));
+                                damaged = true;
+                                break;
+                            }
+                        }
+                    }
+                }
+                Record::DataEnd(_) | Record::Footer(_) => break,
+                other => records.push(other),
+            }
+            for record in records {
+                match record {
+                    Record::Schema { header, .. } => {
+                        schemas.insert(header.id, header.name);
+                    }
+                    Record::Channel(c) => {
+                        let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
+                        channels.insert(c.id, Channel { topic: c.topic, schema, encoding: Encoding::from_name(&c.message_encoding) });
+                    }
+                    Record::Message { header, data } => {
+                        let Some(channel) = channels.get(&header.channel_id) else { continue };
+                        report.messages += 1;
+                        if visit(channel, RawMessage { channel, log_time: header.log_time, data: &data }).is_break() {
+                            break 'records;
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            if damaged {
+                break;
+            }
+            pos = body_start + body.len();
+        }
+        Ok(report)
+    }
+}

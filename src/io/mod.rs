@@ -1,0 +1,85 @@
+//! Campaign input: standalone MCAP files, rosbag2 directories (sqlite3 or mcap storage, split
+//! files) and ROS1 bags, all read as one time-ordered stream of raw messages, plus the ROS
+//! message decoders ([`ros`]).
+//!
+//! Reading is a visitor over borrowed messages, so payloads are never copied out of the mapped
+//! file or the decompressed chunk they live in, and memory stays bounded by one chunk.
+
+mod campaign;
+mod mcap_file;
+pub mod ros;
+mod ros1;
+mod rosbag2;
+
+use std::path::PathBuf;
+
+pub use campaign::{Campaign, Format, Topic};
+
+/// How a channel's payloads are serialised.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub enum Encoding {
+    Cdr,
+    Ros1,
+    Other(String),
+}
+
+impl Encoding {
+    pub fn from_name(name: &str) -> Encoding {
+        match name {
+            "cdr" => Encoding::Cdr,
+            "ros1" => Encoding::Ros1,
+            other => Encoding::Other(other.to_string()),
+        }
+    }
+
+    /// The ROS wire dialect, when vinept can decode this encoding.
+    pub fn dialect(&self) -> Option<ros::Dialect> {
+        match self {
+            Encoding::Cdr => Some(ros::Dialect::Cdr),
+            Encoding::Ros1 => Some(ros::Dialect::Ros1),
+            Encoding::Other(_) => None,
+        }
+    }
+}
+
+/// A topic as recorded: its name, message type and serialisation.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct Channel {
+    pub topic: String,
+    /// The schema (message type) name as stored, e.g. `sensor_msgs/msg/Image`.
+    pub schema: String,
+    pub encoding: Encoding,
+}
+
+/// One message as stored, borrowed from the recording.
+#[derive(Clone, Copy, Debug)]
+pub struct RawMessage<'a> {
+    pub channel: &'a Channel,
+    /// Receive time in nanoseconds since the epoch.
+    pub log_time: u64,
+    pub data: &'a [u8],
+}
+
+/// What a read met besides messages: recoverable damage, ordering problems.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ReadReport {
+    pub messages: u64,
+    pub warnings: Vec<String>,
+}
+
+/// Whether the visitor wants more messages.
+pub use std::ops::ControlFlow;
+
+#[derive(Debug, thiserror::Error)]
+pub enum IoError {
+    #[error("{path}: {source}")]
+    Open { path: PathBuf, source: std::io::Error },
+    #[error("{path}: not a campaign vinept reads ({reason})")]
+    UnknownFormat { path: PathBuf, reason: String },
+    #[error("{path}: {message}")]
+    Corrupt { path: PathBuf, message: String },
+    #[error("{path}: metadata.yaml: {message}")]
+    Metadata { path: PathBuf, message: String },
+    #[error("{path}: sqlite: {source}")]
+    Sqlite { path: PathBuf, source: rusqlite::Error },
+}

@@ -1,0 +1,257 @@
+//! The campaign readers against fixtures written by other tools (Python `rosbags`, `mcap` and
+//! `mcap-ros2-support`; see scripts/make_fixtures.py): every decoded field must equal the value
+//! the script wrote, recorded in tests/fixtures/expected.json.
+
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+use vinept::io::ros::MessageKind;
+use vinept::io::{Campaign, Format};
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name)
+}
+
+struct Decoded {
+    topic: String,
+    schema: String,
+    log_time: u64,
+    message: Value,
+}
+
+fn expected() -> Vec<Value> {
+    let text = std::fs::read_to_string(fixture("expected.json")).unwrap();
+    serde_json::from_str::<Vec<Value>>(&text).unwrap()
+}
+
+fn decode_all(path: &Path) -> (Vec<Decoded>, Vec<String>) {
+    let mut campaign = Campaign::open(path).unwrap_or_else(|e| panic!("{e}"));
+    let mut out = Vec::new();
+    let report = campaign
+        .read(None, |m| {
+            let kind = MessageKind::from_schema(&m.channel.schema).unwrap_or_else(|| panic!("unknown schema {}", m.channel.schema));
+            let dialect = m.channel.encoding.dialect().expect("a ROS encoding");
+            let message = kind.decode(m.data, dialect).unwrap_or_else(|e| panic!("{} at {}: {e}", m.channel.topic, m.log_time));
+            out.push(Decoded {
+                topic: m.channel.topic.clone(),
+                schema: m.channel.schema.clone(),
+                log_time: m.log_time,
+                message: serde_json::to_value(&message).unwrap(),
+            });
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    assert_eq!(report.messages as usize, out.len());
+    (out, report.warnings)
+}
+
+/// JSON equality where numbers compare as f64 (Python writes `0` where Rust writes `0.0`).
+fn same(a: &Value, b: &Value) -> bool {
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => x.as_f64() == y.as_f64(),
+        (Value::Array(x), Value::Array(y)) => x.len() == y.len() && x.iter().zip(y).all(|(p, q)| same(p, q)),
+        (Value::Object(x), Value::Object(y)) => x.len() == y.len() && x.iter().all(|(k, v)| y.get(k).is_some_and(|w| same(v, w))),
+        _ => a == b,
+    }
+}
+
+fn assert_matches_expected(decoded: &[Decoded], label: &str) {
+    let expected = expected();
+    assert_eq!(decoded.len(), expected.len(), "{label}: message count");
+    for (d, e) in decoded.iter().zip(&expected) {
+        assert_eq!(d.topic, e["topic"].as_str().unwrap(), "{label}");
+        assert_eq!(d.log_time, e["log_time"].as_u64().unwrap(), "{label}: {}", d.topic);
+        let kind = MessageKind::from_schema(e["type"].as_str().unwrap()).unwrap();
+        assert_eq!(MessageKind::from_schema(&d.schema), Some(kind), "{label}: {} schema {}", d.topic, d.schema);
+        assert!(same(&d.message, &e["message"]), "{label}: {} at {}\n decoded  {}\n expected {}", d.topic, d.log_time, d.message, e["message"]);
+    }
+    assert!(decoded.windows(2).all(|w| w[0].log_time <= w[1].log_time), "{label}: not in log-time order");
+}
+
+#[test]
+fn standalone_mcap_from_mcap_ros2_support() {
+    let (decoded, warnings) = decode_all(&fixture("campaign.mcap"));
+    assert!(warnings.is_empty(), "{warnings:?}");
+    assert_matches_expected(&decoded, "campaign.mcap");
+}
+
+#[test]
+fn rosbag2_sqlite3_from_rosbags() {
+    let path = fixture("rosbag2_sqlite");
+    assert_eq!(Campaign::open(&path).unwrap().format(), &Format::Rosbag2 { storage: "sqlite3".into(), files: 1 });
+    let (decoded, warnings) = decode_all(&path);
+    assert!(warnings.is_empty(), "{warnings:?}");
+    assert_matches_expected(&decoded, "rosbag2 sqlite3");
+}
+
+#[test]
+fn rosbag2_mcap_storage_from_rosbags() {
+    let (decoded, warnings) = decode_all(&fixture("rosbag2_mcap"));
+    assert!(warnings.is_empty(), "{warnings:?}");
+    assert_matches_expected(&decoded, "rosbag2 mcap");
+}
+
+#[test]
+fn split_rosbag2_reads_as_one_stream() {
+    let path = fixture("rosbag2_split");
+    assert_eq!(Campaign::open(&path).unwrap().format(), &Format::Rosbag2 { storage: "sqlite3".into(), files: 2 });
+    let (decoded, warnings) = decode_all(&path);
+    assert!(warnings.is_empty(), "{warnings:?}");
+    assert_matches_expected(&decoded, "split rosbag2");
+}
+
+#[test]
+fn ros1_bag_from_rosbags() {
+    let path = fixture("campaign.bag");
+    assert_eq!(Campaign::open(&path).unwrap().format(), &Format::Ros1);
+    let (decoded, warnings) = decode_all(&path);
+    assert!(warnings.is_empty(), "{warnings:?}");
+    assert_matches_expected(&decoded, "ROS1 bag");
+}
+
+#[test]
+fn big_endian_cdr_decodes_like_little_endian() {
+    let (decoded, _) = decode_all(&fixture("big_endian.mcap"));
+    let imu = expected().into_iter().find(|e| e["type"] == "sensor_msgs/msg/Imu").unwrap();
+    assert_eq!(decoded.len(), 1);
+    assert!(same(&decoded[0].message, &imu["message"]), "{}", decoded[0].message);
+}
+
+#[test]
+fn topics_are_listed_with_types_and_counts() {
+    let expected = expected();
+    for name in ["campaign.mcap", "rosbag2_sqlite", "rosbag2_split", "campaign.bag"] {
+        let campaign = Campaign::open(&fixture(name)).unwrap();
+        let topics = campaign.topics();
+        for t in &topics {
+            let n = expected.iter().filter(|e| e["topic"] == t.channel.topic.as_str()).count() as u64;
+            assert_eq!(t.message_count, Some(n), "{name}: {}", t.channel.topic);
+            assert!(MessageKind::from_schema(&t.channel.schema).is_some(), "{name}: {}", t.channel.schema);
+        }
+        let mut names: Vec<&str> = topics.iter().map(|t| t.channel.topic.as_str()).collect();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), 10, "{name}: {names:?}");
+    }
+}
+
+#[test]
+fn topic_filter_keeps_only_the_asked_topics_in_order() {
+    let wanted: std::collections::BTreeSet<String> = ["/imu/data".to_string(), "/fix".to_string()].into();
+    for name in ["campaign.mcap", "rosbag2_sqlite", "campaign.bag"] {
+        let mut campaign = Campaign::open(&fixture(name)).unwrap();
+        let mut seen = Vec::new();
+        campaign
+            .read(Some(&wanted), |m| {
+                seen.push((m.channel.topic.clone(), m.log_time));
+                ControlFlow::Continue(())
+            })
+            .unwrap();
+        let expected: Vec<(String, u64)> = expected()
+            .iter()
+            .filter(|e| wanted.contains(e["topic"].as_str().unwrap()))
+            .map(|e| (e["topic"].as_str().unwrap().to_string(), e["log_time"].as_u64().unwrap()))
+            .collect();
+        assert_eq!(seen, expected, "{name}");
+    }
+}
+
+/// Cuts a file at `at` bytes into a temporary copy.
+fn truncated(path: &Path, at: usize, dir: &Path) -> PathBuf {
+    let bytes = std::fs::read(path).unwrap();
+    let out = dir.join(format!("cut_{at}_{}", path.file_name().unwrap().to_string_lossy()));
+    std::fs::write(&out, &bytes[..at.min(bytes.len())]).unwrap();
+    out
+}
+
+#[test]
+fn truncated_mcap_keeps_a_prefix_and_warns_with_the_offset() {
+    let dir = tempfile::tempdir().unwrap();
+    let source = fixture("campaign.mcap");
+    let len = std::fs::metadata(&source).unwrap().len() as usize;
+    let expected = expected();
+    let mut kept_some = false;
+    for at in [0, 5, 8, 20, 200, len / 4, len / 2, 3 * len / 4, len - 30, len - 1] {
+        let path = truncated(&source, at, dir.path());
+        let mut campaign = match Campaign::open(&path) {
+            Ok(c) => c,
+            Err(e) => {
+                assert!(e.to_string().contains(path.to_str().unwrap()), "cut at {at}: {e}");
+                continue;
+            }
+        };
+        let mut topics = Vec::new();
+        let report = campaign
+            .read(None, |m| {
+                topics.push((m.channel.topic.clone(), m.log_time));
+                ControlFlow::Continue(())
+            })
+            .unwrap_or_else(|e| panic!("cut at {at}: {e}"));
+        // A cut in the summary section loses no message; one in the data section names where
+        // the scan stopped.
+        assert!(!report.warnings.is_empty(), "cut at {at}: no warning");
+        if topics.len() < expected.len() {
+            assert!(report.warnings.iter().any(|w| w.contains("stopped at byte")), "cut at {at}: {:?}", report.warnings);
+        }
+        kept_some |= !topics.is_empty();
+        // File order is log-time order in this recording: what is kept is a prefix.
+        for (got, e) in topics.iter().zip(&expected) {
+            assert_eq!(got.0, e["topic"].as_str().unwrap(), "cut at {at}");
+        }
+    }
+    assert!(kept_some, "no cut kept any message");
+}
+
+#[test]
+fn truncated_sqlite_and_ros1_bags_fail_or_keep_a_prefix_without_panicking() {
+    let dir = tempfile::tempdir().unwrap();
+    for name in ["rosbag2_sqlite/rosbag2_sqlite.db3", "campaign.bag"] {
+        let source = fixture(name);
+        let len = std::fs::metadata(&source).unwrap().len() as usize;
+        for at in [0, 10, 100, len / 3, len / 2, len - 100, len - 1] {
+            let path = truncated(&source, at, dir.path());
+            match Campaign::open(&path) {
+                Err(e) => assert!(e.to_string().contains(path.to_str().unwrap()), "{name} cut at {at}: {e}"),
+                Ok(mut c) => {
+                    let result = c.read(None, |_| ControlFlow::Continue(()));
+                    if let Err(e) = result {
+                        assert!(e.to_string().contains(path.to_str().unwrap()), "{name} cut at {at}: {e}");
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn bad_paths_are_named_in_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope.mcap");
+    let e = Campaign::open(&missing).err().unwrap().to_string();
+    assert!(e.contains("nope.mcap") && e.contains("No such file"), "{e}");
+
+    let e = Campaign::open(dir.path()).err().unwrap().to_string();
+    assert!(e.contains("without metadata.yaml"), "{e}");
+
+    let text = dir.path().join("notes.txt");
+    std::fs::write(&text, "hello").unwrap();
+    let e = Campaign::open(&text).err().unwrap().to_string();
+    assert!(e.contains("notes.txt") && e.contains("not a campaign"), "{e}");
+}
+
+#[test]
+fn decoding_a_payload_too_short_for_its_type_is_an_error() {
+    let mut campaign = Campaign::open(&fixture("campaign.mcap")).unwrap();
+    let mut checked = 0;
+    campaign
+        .read(None, |m| {
+            let kind = MessageKind::from_schema(&m.channel.schema).unwrap();
+            let err = kind.decode(&m.data[..m.data.len() / 2], m.channel.encoding.dialect().unwrap()).unwrap_err();
+            assert!(err.message.contains("too short") || err.message.contains("exceeds"), "{}: {err}", m.channel.topic);
+            checked += 1;
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    assert_eq!(checked, expected().len());
+}
