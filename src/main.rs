@@ -8,6 +8,8 @@ use anyhow::{bail, Context, Result};
 use clap::{Parser, Subcommand};
 use vinept::config::Config;
 use vinept::environment;
+use vinept::io::inspect::{inspect, InspectOptions};
+use vinept::io::{Campaign, Role};
 
 #[derive(Parser)]
 #[command(name = "vinept", version, about = "Georeferenced maps of vine trunks and support poles from vineyard robot campaigns")]
@@ -21,6 +23,19 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Show what a campaign holds: format, duration, per topic the type, count, rate, largest
+    /// gap and the role vinept gives it, and warnings for the pipeline.
+    Inspect {
+        /// An .mcap file, a ROS1 .bag, or a rosbag2 directory (or one of its .db3 files).
+        campaign: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Choose a topic for a role, e.g. `--topic gnss=/gps/fix` (roles: color, depth,
+        /// camera_info, imu, gnss, magnetometer, static_tf). Overrides [topics] of the config.
+        #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
+        topics: Vec<(Role, String)>,
+    },
     /// Check the installation: the linked GTSAM solves a graph, onnxruntime is found, the
     /// configuration is valid.
     Doctor {
@@ -28,6 +43,33 @@ enum Command {
         #[arg(long)]
         print_config: bool,
     },
+}
+
+fn parse_topic(arg: &str) -> Result<(Role, String), String> {
+    let (role, name) = arg.split_once('=').ok_or("expected ROLE=NAME")?;
+    let role = Role::from_key(role).ok_or_else(|| {
+        let keys: Vec<&str> = Role::ALL.iter().map(|r| r.key()).collect();
+        format!("unknown role {role:?} (roles: {})", keys.join(", "))
+    })?;
+    Ok((role, name.to_string()))
+}
+
+fn inspect_command(config: &Config, path: &PathBuf, json: bool, topics: Vec<(Role, String)>) -> Result<()> {
+    let mut overrides = config.topics.overrides();
+    overrides.extend(topics);
+    let options = InspectOptions {
+        overrides,
+        gnss_fix_within: config.input.gnss_fix_within,
+        min_imu_rate: config.input.min_imu_rate,
+    };
+    let mut campaign = Campaign::open(path)?;
+    let report = inspect(&mut campaign, &options)?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{report}");
+    }
+    Ok(())
 }
 
 fn load_config(path: Option<&PathBuf>) -> Result<Config> {
@@ -58,6 +100,7 @@ fn run(cli: Cli) -> Result<()> {
     let config = load_config(cli.config.as_ref())?;
     match cli.command {
         Command::Doctor { print_config } => doctor(&config, print_config),
+        Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
     }
 }
 

@@ -29,3 +29,49 @@ fn a_bad_config_file_is_named_in_the_error() {
     let out = vinept(&["--config", "/nonexistent/vinept.toml", "doctor"]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read /nonexistent/vinept.toml"));
 }
+
+fn fixture(name: &str) -> String {
+    format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"))
+}
+
+#[test]
+fn inspect_reports_topics_roles_and_rates_as_json() {
+    for name in ["campaign.mcap", "campaign.bag", "rosbag2_sqlite", "rosbag2_split", "rosbag2_mcap"] {
+        let out = vinept(&["inspect", "--json", &fixture(name)]);
+        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+        let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(report["messages"], 21, "{name}");
+        let topic = |t: &str| report["topics"].as_array().unwrap().iter().find(|x| x["topic"] == t).unwrap().clone();
+        assert_eq!(topic("/imu/data")["role"], "imu", "{name}");
+        assert_eq!(topic("/imu/data")["count"], 5);
+        // Five IMU messages 10 ms apart: 100 Hz, largest gap 10 ms.
+        assert!((topic("/imu/data")["rate_hz"].as_f64().unwrap() - 100.0).abs() < 1e-6, "{name}");
+        assert!((topic("/imu/data")["max_gap_s"].as_f64().unwrap() - 0.01).abs() < 1e-9);
+        assert_eq!(topic("/camera/aligned_depth_to_color/image_raw")["role"], "depth");
+        assert_eq!(topic("/camera/color/image_raw")["image_size"], serde_json::json!([4, 3]));
+        assert_eq!(topic("/camera/depth/float")["role"], serde_json::Value::Null);
+        assert!((report["duration_s"].as_f64().unwrap() - 0.6000006).abs() < 1e-9, "{name}");
+        assert_eq!(report["warnings"], serde_json::json!([]), "{name}");
+    }
+}
+
+#[test]
+fn inspect_prints_a_table_and_checks_topic_overrides() {
+    let out = vinept(&["inspect", &fixture("campaign.bag")]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("format:    ROS1 bag") && stdout.contains("duration:  0.600 s"), "{stdout}");
+    assert!(stdout.contains("/imu/data") && stdout.contains("IMU / AHRS"), "{stdout}");
+
+    let out = vinept(&["inspect", "--topic", "imu=/imu/mag", &fixture("campaign.mcap")]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("IMU / AHRS topic \"/imu/mag\" is a sensor_msgs/msg/MagneticField, not a sensor_msgs/Imu"), "{stdout}");
+    assert!(!stdout.contains("no colour image topic found"), "{stdout}");
+
+    let out = vinept(&["inspect", "--topic", "lidar=/x", &fixture("campaign.mcap")]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown role \"lidar\""));
+
+    let out = vinept(&["inspect", "/no/such/campaign.mcap"]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/no/such/campaign.mcap"));
+}

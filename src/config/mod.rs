@@ -4,9 +4,12 @@
 //! The repository's `cli.toml` is compiled in and is the single source of the defaults; a user
 //! file is laid over it key by key, so it only needs the keys it changes.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
+
+use crate::io::Role;
 
 const DEFAULTS: &str = include_str!("../../cli.toml");
 
@@ -98,6 +101,48 @@ pub struct Isam2 {
     pub relinearize_skip: i32,
 }
 
+/// Topic names per role; empty means "pick automatically".
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Topics {
+    pub color: String,
+    pub depth: String,
+    pub camera_info: String,
+    pub imu: String,
+    pub gnss: String,
+    pub magnetometer: String,
+    pub static_tf: String,
+}
+
+impl Topics {
+    /// The roles the configuration fixes, as the reader's overrides.
+    pub fn overrides(&self) -> BTreeMap<Role, String> {
+        [
+            (Role::Color, &self.color),
+            (Role::Depth, &self.depth),
+            (Role::CameraInfo, &self.camera_info),
+            (Role::Imu, &self.imu),
+            (Role::Gnss, &self.gnss),
+            (Role::Magnetometer, &self.magnetometer),
+            (Role::StaticTf, &self.static_tf),
+        ]
+        .into_iter()
+        .filter(|(_, name)| !name.is_empty())
+        .map(|(role, name)| (role, name.clone()))
+        .collect()
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Input {
+    pub pair_tolerance: f64,
+    pub gnss_fix_within: f64,
+    pub min_imu_rate: f64,
+    pub camera_translation: [f64; 3],
+    pub camera_rotation_rpy: [f64; 3],
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
@@ -107,6 +152,8 @@ pub struct Config {
     pub association: Association,
     pub refinement: Refinement,
     pub isam2: Isam2,
+    pub topics: Topics,
+    pub input: Input,
 }
 
 impl Default for Config {
@@ -187,8 +234,14 @@ impl Config {
             ("refinement.epsilon_factor", r.epsilon_factor),
             ("refinement.zero_displacement_sigma", r.zero_displacement_sigma),
             ("isam2.relinearize_threshold", self.isam2.relinearize_threshold),
+            ("input.pair_tolerance", self.input.pair_tolerance),
+            ("input.gnss_fix_within", self.input.gnss_fix_within),
+            ("input.min_imu_rate", self.input.min_imu_rate),
         ] {
             check(positive(value), key, value.to_string(), "must be positive and finite")?;
+        }
+        for (key, v) in [("input.camera_translation", self.input.camera_translation), ("input.camera_rotation_rpy", self.input.camera_rotation_rpy)] {
+            check(v.iter().all(|x| x.is_finite()), key, format!("{v:?}"), "must be finite")?;
         }
         check(self.isam2.relinearize_skip >= 1, "isam2.relinearize_skip", self.isam2.relinearize_skip.to_string(), "must be at least 1")?;
         Ok(())

@@ -6,14 +6,17 @@
 //! file or the decompressed chunk they live in, and memory stays bounded by one chunk.
 
 mod campaign;
+pub mod inspect;
 mod mcap_file;
 pub mod ros;
 mod ros1;
+mod roles;
 mod rosbag2;
 
 use std::path::PathBuf;
 
 pub use campaign::{Campaign, Format, Topic};
+pub use roles::{assign_roles, Role, RoleError, Roles};
 
 /// How a channel's payloads are serialised.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
