@@ -17,7 +17,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
-from mcap.writer import Writer as McapRawWriter
+from mcap.writer import CompressionType, Writer as McapRawWriter
 from mcap_ros2.writer import Writer as McapRos2Writer
 from rosbags.rosbag1 import Writer as Bag1Writer
 from rosbags.rosbag2 import StoragePlugin, Writer as Bag2Writer
@@ -182,10 +182,10 @@ def write_ros1(path, msgs):
             w.write(conns[topic], t, bytes(ROS1.serialize_ros1(build(ROS1, typ, value), typ)))
 
 
-def write_mcap(path, msgs):
-    """A standalone MCAP as Foxglove tools write it, plus one big-endian CDR message."""
+def write_mcap(path, msgs, compression=CompressionType.ZSTD):
+    """A standalone MCAP as Foxglove tools write it (small chunks, so several of them)."""
     with open(path, "wb") as f:
-        w = McapRos2Writer(f, chunk_size=4096)
+        w = McapRos2Writer(f, chunk_size=4096, compression=compression, enable_crcs=True)
         schemas = {}
         for topic, typ, t, value in msgs:
             if typ not in schemas:
@@ -216,6 +216,7 @@ def main():
     write_split_rosbag2(OUT / "rosbag2_split", msgs)
     write_ros1(OUT / "campaign.bag", msgs)
     write_mcap(OUT / "campaign.mcap", msgs)
+    write_mcap(OUT / "uncompressed.mcap", msgs, CompressionType.NONE)
     imu = next(m for m in msgs if m[1] == "sensor_msgs/msg/Imu")
     write_big_endian_mcap(OUT / "big_endian.mcap", *imu)
     expected = [{"topic": topic, "type": typ, "log_time": t, "message": value} for topic, typ, t, value in msgs]

@@ -255,3 +255,20 @@ fn decoding_a_payload_too_short_for_its_type_is_an_error() {
         .unwrap();
     assert_eq!(checked, expected().len());
 }
+
+#[test]
+fn uncompressed_mcap_decodes_and_a_flipped_byte_fails_its_chunk_crc() {
+    let (decoded, _) = decode_all(&fixture("uncompressed.mcap"));
+    assert_matches_expected(&decoded, "uncompressed.mcap");
+
+    let dir = tempfile::tempdir().unwrap();
+    let mut bytes = std::fs::read(fixture("uncompressed.mcap")).unwrap();
+    // The first chunk record starts at byte 70 (after the header record); its data at 119.
+    assert_eq!(bytes[70], 0x06, "chunk opcode");
+    bytes[300] ^= 0x40;
+    let path = dir.path().join("flipped.mcap");
+    std::fs::write(&path, &bytes).unwrap();
+    let mut campaign = Campaign::open(&path).unwrap();
+    let err = campaign.read(None, |_| ControlFlow::Continue(())).unwrap_err().to_string();
+    assert!(err.contains("flipped.mcap") && err.contains("chunk at byte 70: CRC mismatch"), "{err}");
+}
