@@ -12,6 +12,7 @@ pub mod ros;
 mod ros1;
 mod roles;
 mod rosbag2;
+pub mod sensors;
 
 use std::path::PathBuf;
 

@@ -1,0 +1,403 @@
+//! ROS messages turned into the plain sensor data the pipeline works on: colour images as RGB,
+//! depth as metres (invalid = NaN), intrinsics, IMU samples with "not provided" covariances
+//! made explicit, GNSS fixes with their status, magnetic field, static transforms.
+
+use image::RgbImage;
+use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
+
+use super::ros::msgs;
+
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SensorError {
+    #[error("unsupported image encoding {0:?} (colour: rgb8, bgr8, rgba8, bgra8, mono8, mono16; depth: 16UC1, mono16 in mm, 32FC1 in m)")]
+    UnsupportedEncoding(String),
+    #[error("image {width}×{height} with step {step}: {reason}")]
+    BadLayout { width: u32, height: u32, step: u32, reason: String },
+    #[error("compressed image ({format}): {reason}")]
+    Compressed { format: String, reason: String },
+}
+
+/// A colour frame, RGB.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ColorImage {
+    /// Header stamp, ns.
+    pub stamp: u64,
+    pub image: RgbImage,
+}
+
+/// A depth frame in metres, row-major; NaN where the sensor gave no measurement.
+#[derive(Clone, Debug, PartialEq)]
+pub struct DepthImage {
+    pub stamp: u64,
+    pub width: u32,
+    pub height: u32,
+    pub meters: Vec<f32>,
+}
+
+impl DepthImage {
+    pub fn at(&self, u: u32, v: u32) -> f32 {
+        self.meters[(v * self.width + u) as usize]
+    }
+}
+
+/// Pinhole intrinsics of the colour camera (`sensor_msgs/CameraInfo`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct CameraIntrinsics {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f64,
+    pub fy: f64,
+    pub cx: f64,
+    pub cy: f64,
+    pub distortion_model: String,
+    pub distortion: Vec<f64>,
+}
+
+impl From<&msgs::CameraInfo<'_>> for CameraIntrinsics {
+    fn from(m: &msgs::CameraInfo<'_>) -> Self {
+        CameraIntrinsics {
+            width: m.width,
+            height: m.height,
+            fx: m.k[0],
+            fy: m.k[4],
+            cx: m.k[2],
+            cy: m.k[5],
+            distortion_model: m.distortion_model.to_string(),
+            distortion: m.d.clone(),
+        }
+    }
+}
+
+/// A covariance as ROS sends it: element 0 = -1 means "not provided", all zeros "unknown".
+fn covariance(c: &[f64; 9]) -> Option<Matrix3<f64>> {
+    if c[0] == -1.0 || c.iter().all(|&x| x == 0.0) {
+        None
+    } else {
+        Some(Matrix3::from_row_slice(c))
+    }
+}
+
+fn vector(v: &msgs::Vector3) -> Vector3<f64> {
+    Vector3::new(v.x, v.y, v.z)
+}
+
+/// One IMU / AHRS sample in the IMU frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ImuSample {
+    pub stamp: u64,
+    /// AHRS orientation (sensor frame in the world frame), when the driver provides it.
+    pub orientation: Option<UnitQuaternion<f64>>,
+    pub orientation_covariance: Option<Matrix3<f64>>,
+    pub angular_velocity: Vector3<f64>,
+    pub angular_velocity_covariance: Option<Matrix3<f64>>,
+    pub linear_acceleration: Vector3<f64>,
+    pub linear_acceleration_covariance: Option<Matrix3<f64>>,
+}
+
+impl From<&msgs::Imu<'_>> for ImuSample {
+    fn from(m: &msgs::Imu<'_>) -> Self {
+        let q = m.orientation;
+        let provided = m.orientation_covariance[0] != -1.0 && (q.x, q.y, q.z, q.w) != (0.0, 0.0, 0.0, 0.0);
+        ImuSample {
+            stamp: m.header.stamp.nanos(),
+            orientation: provided.then(|| UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z))),
+            orientation_covariance: covariance(&m.orientation_covariance),
+            angular_velocity: vector(&m.angular_velocity),
+            angular_velocity_covariance: covariance(&m.angular_velocity_covariance),
+            linear_acceleration: vector(&m.linear_acceleration),
+            linear_acceleration_covariance: covariance(&m.linear_acceleration_covariance),
+        }
+    }
+}
+
+/// `sensor_msgs/NavSatStatus.status`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FixStatus {
+    NoFix,
+    Fix,
+    /// Satellite-based augmentation.
+    Sbas,
+    /// Ground-based augmentation: RTK.
+    Gbas,
+}
+
+/// `sensor_msgs/NavSatFix.position_covariance_type`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum CovarianceType {
+    Unknown,
+    Approximated,
+    DiagonalKnown,
+    Known,
+}
+
+/// One GNSS fix, WGS84.
+#[derive(Clone, Debug, PartialEq)]
+pub struct GnssFix {
+    pub stamp: u64,
+    pub status: FixStatus,
+    pub latitude: f64,
+    pub longitude: f64,
+    pub altitude: f64,
+    /// ENU covariance in m², when the receiver reports one.
+    pub covariance: Option<Matrix3<f64>>,
+    pub covariance_type: CovarianceType,
+}
+
+impl From<&msgs::NavSatFix<'_>> for GnssFix {
+    fn from(m: &msgs::NavSatFix<'_>) -> Self {
+        let status = match m.status.status {
+            s if s < 0 => FixStatus::NoFix,
+            0 => FixStatus::Fix,
+            1 => FixStatus::Sbas,
+            _ => FixStatus::Gbas,
+        };
+        let covariance_type = match m.position_covariance_type {
+            1 => CovarianceType::Approximated,
+            2 => CovarianceType::DiagonalKnown,
+            3 => CovarianceType::Known,
+            _ => CovarianceType::Unknown,
+        };
+        GnssFix {
+            stamp: m.header.stamp.nanos(),
+            status,
+            latitude: m.latitude,
+            longitude: m.longitude,
+            altitude: m.altitude,
+            covariance: (covariance_type != CovarianceType::Unknown).then(|| Matrix3::from_row_slice(&m.position_covariance)),
+            covariance_type,
+        }
+    }
+}
+
+/// Magnetic field in the sensor frame, tesla.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MagneticSample {
+    pub stamp: u64,
+    pub field: Vector3<f64>,
+    pub covariance: Option<Matrix3<f64>>,
+}
+
+impl From<&msgs::MagneticField<'_>> for MagneticSample {
+    fn from(m: &msgs::MagneticField<'_>) -> Self {
+        MagneticSample { stamp: m.header.stamp.nanos(), field: vector(&m.magnetic_field), covariance: covariance(&m.magnetic_field_covariance) }
+    }
+}
+
+/// A transform `parent → child`: a point in the child frame maps to `rotation · p + translation`
+/// in the parent frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameTransform {
+    pub parent: String,
+    pub child: String,
+    pub translation: Vector3<f64>,
+    pub rotation: UnitQuaternion<f64>,
+}
+
+impl From<&msgs::TransformStamped<'_>> for FrameTransform {
+    fn from(t: &msgs::TransformStamped<'_>) -> Self {
+        let q = t.transform.rotation;
+        FrameTransform {
+            parent: t.header.frame_id.trim_start_matches('/').to_string(),
+            child: t.child_frame_id.trim_start_matches('/').to_string(),
+            translation: vector(&t.transform.translation),
+            rotation: UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z)),
+        }
+    }
+}
+
+/// Row `v` of an uncompressed image after checking `step` and the buffer's length.
+fn rows<'a>(m: &'a msgs::Image<'_>, bytes_per_pixel: u32) -> Result<impl Iterator<Item = &'a [u8]> + 'a, SensorError> {
+    let bad = |reason: String| SensorError::BadLayout { width: m.width, height: m.height, step: m.step, reason };
+    let row_bytes = m.width as usize * bytes_per_pixel as usize;
+    if (m.step as usize) < row_bytes {
+        return Err(bad(format!("step is shorter than width × {bytes_per_pixel} bytes")));
+    }
+    let need = m.step as usize * m.height as usize;
+    if m.data.len() < need {
+        return Err(bad(format!("{} data bytes, step × height needs {need}", m.data.len())));
+    }
+    Ok(m.data.chunks_exact(m.step as usize).take(m.height as usize).map(move |r| &r[..row_bytes]))
+}
+
+fn u16_at(bytes: &[u8], big_endian: bool) -> u16 {
+    let b = [bytes[0], bytes[1]];
+    if big_endian {
+        u16::from_be_bytes(b)
+    } else {
+        u16::from_le_bytes(b)
+    }
+}
+
+/// A colour frame from `sensor_msgs/Image` (with row padding and byte order honoured).
+pub fn color_from_image(m: &msgs::Image<'_>) -> Result<ColorImage, SensorError> {
+    let (bpp, to_rgb): (u32, fn(&[u8], bool) -> [u8; 3]) = match m.encoding {
+        "rgb8" => (3, |p, _| [p[0], p[1], p[2]]),
+        "bgr8" => (3, |p, _| [p[2], p[1], p[0]]),
+        "rgba8" => (4, |p, _| [p[0], p[1], p[2]]),
+        "bgra8" => (4, |p, _| [p[2], p[1], p[0]]),
+        "mono8" => (1, |p, _| [p[0]; 3]),
+        "mono16" => (2, |p, be| [(u16_at(p, be) >> 8) as u8; 3]),
+        other => return Err(SensorError::UnsupportedEncoding(other.to_string())),
+    };
+    let big_endian = m.is_bigendian != 0;
+    let mut pixels = Vec::with_capacity(m.width as usize * m.height as usize * 3);
+    for row in rows(m, bpp)? {
+        for p in row.chunks_exact(bpp as usize) {
+            pixels.extend(to_rgb(p, big_endian));
+        }
+    }
+    let image = RgbImage::from_raw(m.width, m.height, pixels).expect("width × height × 3 bytes");
+    Ok(ColorImage { stamp: m.header.stamp.nanos(), image })
+}
+
+/// A colour frame from `sensor_msgs/CompressedImage` (JPEG or PNG).
+pub fn color_from_compressed(m: &msgs::CompressedImage<'_>) -> Result<ColorImage, SensorError> {
+    let image = image::load_from_memory(m.data)
+        .map_err(|e| SensorError::Compressed { format: m.format.to_string(), reason: e.to_string() })?
+        .to_rgb8();
+    Ok(ColorImage { stamp: m.header.stamp.nanos(), image })
+}
+
+fn valid_or_nan(meters: f32) -> f32 {
+    if meters.is_finite() && meters > 0.0 {
+        meters
+    } else {
+        f32::NAN
+    }
+}
+
+/// A depth frame from `sensor_msgs/Image`: 16UC1 / mono16 in millimetres, 32FC1 in metres.
+pub fn depth_from_image(m: &msgs::Image<'_>) -> Result<DepthImage, SensorError> {
+    let big_endian = m.is_bigendian != 0;
+    let mut meters = Vec::with_capacity(m.width as usize * m.height as usize);
+    match m.encoding {
+        "16UC1" | "mono16" => {
+            for row in rows(m, 2)? {
+                meters.extend(row.chunks_exact(2).map(|p| valid_or_nan(u16_at(p, big_endian) as f32 / 1000.0)));
+            }
+        }
+        "32FC1" => {
+            for row in rows(m, 4)? {
+                meters.extend(row.chunks_exact(4).map(|p| {
+                    let b = [p[0], p[1], p[2], p[3]];
+                    valid_or_nan(if big_endian { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) })
+                }));
+            }
+        }
+        other => return Err(SensorError::UnsupportedEncoding(other.to_string())),
+    }
+    Ok(DepthImage { stamp: m.header.stamp.nanos(), width: m.width, height: m.height, meters })
+}
+
+/// A depth frame from image_transport's `compressedDepth` format: a 12-byte header (format
+/// enum, two quantisation parameters as f32) and a 16-bit PNG holding millimetres (16UC1) or
+/// quantised inverse depth (32FC1: depth = a / (value − b)).
+pub fn depth_from_compressed(m: &msgs::CompressedImage<'_>) -> Result<DepthImage, SensorError> {
+    let err = |reason: String| SensorError::Compressed { format: m.format.to_string(), reason };
+    if !m.format.contains("compressedDepth") {
+        return Err(err("not a compressedDepth image".into()));
+    }
+    if m.format.contains("rvl") {
+        return Err(err("RVL-coded compressedDepth is not supported; republish with png".into()));
+    }
+    let (header, png) = m.data.split_at_checked(12).ok_or_else(|| err("shorter than its 12-byte header".into()))?;
+    let a = f32::from_le_bytes(header[4..8].try_into().expect("4 bytes"));
+    let b = f32::from_le_bytes(header[8..12].try_into().expect("4 bytes"));
+    let decoded = image::load_from_memory_with_format(png, image::ImageFormat::Png).map_err(|e| err(e.to_string()))?;
+    let gray = decoded.to_luma16();
+    let inverse = m.format.trim_start().starts_with("32FC1");
+    let meters = gray
+        .as_raw()
+        .iter()
+        .map(|&v| match (inverse, v) {
+            (_, 0) => f32::NAN,
+            (true, v) => valid_or_nan(a / (v as f32 - b)),
+            (false, v) => v as f32 / 1000.0,
+        })
+        .collect();
+    Ok(DepthImage { stamp: m.header.stamp.nanos(), width: gray.width(), height: gray.height(), meters })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use msgs::{Header, Image, Time};
+
+    fn image<'a>(encoding: &'a str, width: u32, height: u32, step: u32, big: bool, data: &'a [u8]) -> Image<'a> {
+        Image {
+            header: Header { stamp: Time { sec: 3, nanosec: 5 }, frame_id: "cam" },
+            height,
+            width,
+            encoding,
+            is_bigendian: u8::from(big),
+            step,
+            data,
+        }
+    }
+
+    #[test]
+    fn colour_encodings_with_row_padding() {
+        // 2×2, rows padded to 8 bytes; pixel (x, y) = [10x + y, 100, 200].
+        let rgb = [0, 100, 200, 10, 100, 200, 0xEE, 0xEE, 1, 100, 200, 11, 100, 200, 0xEE, 0xEE];
+        let img = color_from_image(&image("rgb8", 2, 2, 8, false, &rgb)).unwrap();
+        assert_eq!(img.image.get_pixel(1, 1).0, [11, 100, 200]);
+        assert_eq!(img.stamp, 3_000_000_005);
+        let bgr: Vec<u8> = rgb.chunks(8).flat_map(|r| [r[2], r[1], r[0], r[5], r[4], r[3], 0, 0]).collect();
+        assert_eq!(color_from_image(&image("bgr8", 2, 2, 8, false, &bgr)).unwrap(), img);
+        let rgba = [0, 100, 200, 255, 10, 100, 200, 255, 1, 100, 200, 255, 11, 100, 200, 255];
+        assert_eq!(color_from_image(&image("rgba8", 2, 2, 8, false, &rgba)).unwrap(), img);
+        let err = color_from_image(&image("yuv422", 2, 2, 8, false, &rgb)).unwrap_err();
+        assert!(err.to_string().contains("\"yuv422\""));
+        let err = color_from_image(&image("rgb8", 2, 3, 8, false, &rgb)).unwrap_err();
+        assert!(err.to_string().contains("16 data bytes, step × height needs 24"), "{err}");
+    }
+
+    #[test]
+    fn depth_in_millimetres_and_metres_either_byte_order() {
+        let le: Vec<u8> = [1500u16, 0, 65535, 7].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let be: Vec<u8> = [1500u16, 0, 65535, 7].iter().flat_map(|v| v.to_be_bytes()).collect();
+        for (data, big) in [(&le, false), (&be, true)] {
+            let d = depth_from_image(&image("16UC1", 2, 2, 4, big, data)).unwrap();
+            assert_eq!(d.at(0, 0), 1.5);
+            assert!(d.at(1, 0).is_nan(), "0 mm means no measurement");
+            assert_eq!(d.at(0, 1), 65.535);
+            assert_eq!(d.at(1, 1), 0.007);
+        }
+        let f: Vec<u8> = [2.5f32, f32::NAN, -1.0, 0.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let d = depth_from_image(&image("32FC1", 2, 2, 8, false, &f)).unwrap();
+        assert_eq!(d.at(0, 0), 2.5);
+        assert!(d.meters[1..].iter().all(|m| m.is_nan()), "{:?}", d.meters);
+    }
+
+    #[test]
+    fn compressed_depth_png_in_both_quantisations() {
+        use image::{ImageBuffer, Luma};
+        let encode = |values: [u16; 4]| {
+            let img: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(2, 2, values.to_vec()).unwrap();
+            let mut png = std::io::Cursor::new(Vec::new());
+            img.write_to(&mut png, image::ImageFormat::Png).unwrap();
+            png.into_inner()
+        };
+        let with_header = |a: f32, b: f32, png: Vec<u8>| {
+            let mut d = 0i32.to_le_bytes().to_vec();
+            d.extend(a.to_le_bytes());
+            d.extend(b.to_le_bytes());
+            d.extend(png);
+            d
+        };
+        let header = Header { stamp: Time { sec: 1, nanosec: 0 }, frame_id: "cam" };
+        let mm = with_header(0.0, 0.0, encode([1200, 0, 3000, 500]));
+        let m = msgs::CompressedImage { header: header.clone(), format: "16UC1; compressedDepth", data: &mm };
+        let d = depth_from_compressed(&m).unwrap();
+        assert_eq!((d.at(0, 0), d.at(0, 1), d.at(1, 1)), (1.2, 3.0, 0.5));
+        assert!(d.at(1, 0).is_nan());
+        // Inverse depth: depth = a / (v - b); a = 100, b = -20: v = 30 → 2 m.
+        let inv = with_header(100.0, -20.0, encode([30, 0, 180, 80]));
+        let m = msgs::CompressedImage { header: header.clone(), format: "32FC1; compressedDepth png", data: &inv };
+        let d = depth_from_compressed(&m).unwrap();
+        assert_eq!((d.at(0, 0), d.at(0, 1), d.at(1, 1)), (2.0, 0.5, 1.0));
+        let m = msgs::CompressedImage { header, format: "16UC1; compressedDepth rvl", data: &mm };
+        assert!(depth_from_compressed(&m).unwrap_err().to_string().contains("RVL"));
+    }
+}
