@@ -272,3 +272,65 @@ fn uncompressed_mcap_decodes_and_a_flipped_byte_fails_its_chunk_crc() {
     let err = campaign.read(None, |_| ControlFlow::Continue(())).unwrap_err().to_string();
     assert!(err.contains("flipped.mcap") && err.contains("chunk at byte 70: CRC mismatch"), "{err}");
 }
+
+fn events(name: &str, tolerance_ns: u64) -> (Vec<vinept::io::stream::SensorEvent>, vinept::io::stream::StreamTally) {
+    let mut campaign = Campaign::open(&fixture(name)).unwrap();
+    let roles = vinept::io::assign_roles(&campaign.topics(), &Default::default()).unwrap();
+    let mut out = Vec::new();
+    let tally = vinept::io::stream::sensor_events(&mut campaign, &roles, tolerance_ns, |e| {
+        out.push(e);
+        ControlFlow::Continue(())
+    })
+    .unwrap();
+    (out, tally)
+}
+
+#[test]
+fn sensor_stream_pairs_rgbd_frames_and_accounts_for_every_frame() {
+    use vinept::io::sensors::FixStatus;
+    use vinept::io::stream::SensorEvent;
+    let expected = expected();
+    for name in ["campaign.mcap", "campaign.bag", "rosbag2_sqlite"] {
+        let (events, tally) = events(name, 20_000_000);
+        let count = |k: &str| tally.events.get(k).copied().unwrap_or(0);
+        assert_eq!((count("frame"), count("imu"), count("gnss"), count("magnetic")), (3, 5, 4, 1), "{name}: {tally:?}");
+        assert_eq!((count("intrinsics"), count("static_transforms")), (1, 1), "{name}");
+        assert_eq!((tally.color_frames, tally.depth_frames, tally.paired_frames), (3, 3, 3));
+        assert!(tally.skipped.is_empty(), "{name}: {:?}", tally.skipped);
+        let frames: Vec<_> = events.iter().filter_map(|e| if let SensorEvent::Frame(f) = e { Some(f) } else { None }).collect();
+        let colour_msgs: Vec<&Value> = expected.iter().filter(|e| e["topic"] == "/camera/color/image_raw").collect();
+        for (f, e) in frames.iter().zip(&colour_msgs) {
+            let data = e["message"]["data"].as_array().unwrap();
+            let step = e["message"]["step"].as_u64().unwrap() as usize;
+            for (x, y) in [(0, 0), (3, 0), (1, 2), (3, 2)] {
+                let px = f.color.image.get_pixel(x, y).0;
+                let at = y as usize * step + 3 * x as usize;
+                let want: Vec<u8> = (0..3).map(|c| data[at + c].as_u64().unwrap() as u8).collect();
+                assert_eq!(px.to_vec(), want, "{name}: pixel {x},{y}");
+            }
+            assert_eq!(f.depth.at(0, 0), 0.5);
+            assert!(f.depth.at(2, 0).is_nan(), "0 mm is no measurement");
+            assert_eq!(f.depth.at(3, 0), 65.535);
+            assert_eq!(f.depth.stamp - f.color.stamp, 3_000_000);
+        }
+        let statuses: Vec<FixStatus> = events.iter().filter_map(|e| if let SensorEvent::Gnss(g) = e { Some(g.status) } else { None }).collect();
+        assert_eq!(statuses, vec![FixStatus::NoFix, FixStatus::Fix, FixStatus::Sbas, FixStatus::Gbas]);
+        let imu = events.iter().find_map(|e| if let SensorEvent::Imu(i) = e { Some(i) } else { None }).unwrap();
+        assert!(imu.orientation.is_none() && imu.orientation_covariance.is_none(), "covariance[0] = -1: orientation not provided");
+        assert_eq!(imu.linear_acceleration.z, 9.8125);
+        let intrinsics = events.iter().find_map(|e| if let SensorEvent::Intrinsics(i) = e { Some(i) } else { None }).unwrap();
+        assert_eq!((intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy), (615.5, 615.75, 320.25, 240.5));
+        let tf = events.iter().find_map(|e| if let SensorEvent::StaticTransforms(t) = e { Some(t) } else { None }).unwrap();
+        assert_eq!((tf[0].parent.as_str(), tf[0].child.as_str(), tf[0].translation.z), ("base_link", "camera_link", 0.5));
+    }
+}
+
+#[test]
+fn frames_beyond_the_pair_tolerance_are_counted_not_dropped() {
+    // Depth is stamped 3 ms after colour: a 1 ms tolerance pairs nothing.
+    let (events, tally) = events("campaign.mcap", 1_000_000);
+    assert_eq!(tally.paired_frames, 0);
+    assert_eq!(tally.skipped.get("color_without_depth"), Some(&3));
+    assert_eq!(tally.skipped.get("depth_without_color"), Some(&3));
+    assert!(!events.iter().any(|e| matches!(e, vinept::io::stream::SensorEvent::Frame(_))));
+}

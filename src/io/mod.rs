@@ -13,10 +13,13 @@ mod ros1;
 mod roles;
 mod rosbag2;
 pub mod sensors;
+pub mod stream;
+mod pairing;
 
 use std::path::PathBuf;
 
 pub use campaign::{Campaign, Format, Topic};
+pub use pairing::Unpaired;
 pub use roles::{assign_roles, Role, RoleError, Roles};
 
 /// How a channel's payloads are serialised.
