@@ -20,8 +20,13 @@ const KINDS: [MessageKind; 9] = [
     MessageKind::PoseStamped,
 ];
 
+/// `PROPTEST_CASES` scales a longer fuzzing run; CI uses the defaults here.
+fn cases(default: u32) -> u32 {
+    std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 3000, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig::with_cases(cases(3000)))]
 
     #[test]
     fn decoders_never_panic(kind in 0usize..KINDS.len(), cdr in any::<bool>(), mut bytes in proptest::collection::vec(any::<u8>(), 0..600)) {
@@ -47,7 +52,7 @@ fn read_everything(path: &Path) {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 400, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig::with_cases(cases(400)))]
 
     #[test]
     fn damaged_recordings_never_panic(

@@ -18,6 +18,22 @@ use memmap2::Mmap;
 use super::{Channel, Encoding, IoError, RawMessage, ReadReport};
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
+/// Largest decompressed chunk believed: a corrupt size field must not become an allocation
+/// that aborts the process (the `mcap` crate reserves what the header says).
+const MAX_CHUNK: u64 = 2 << 30;
+
+/// Why a chunk's stated sizes cannot be right, if they cannot.
+fn implausible_chunk(compression: &str, compressed: u64, uncompressed: u64, file_len: u64) -> Option<String> {
+    if compressed > file_len {
+        Some(format!("chunk of {compressed} compressed bytes in a file of {file_len}"))
+    } else if uncompressed > MAX_CHUNK {
+        Some(format!("chunk claims {uncompressed} decompressed bytes"))
+    } else if compression.is_empty() && compressed != uncompressed {
+        Some(format!("uncompressed chunk of {compressed} bytes claims {uncompressed}"))
+    } else {
+        None
+    }
+}
 /// Opcode, then the record's u64 length.
 const RECORD_PREFIX: usize = 9;
 
@@ -51,7 +67,18 @@ impl McapFile {
             return Err(IoError::UnknownFormat { path: path.to_path_buf(), reason: "no MCAP magic".into() });
         }
         let (summary, summary_problem) = match mcap::Summary::read(&map) {
-            Ok(summary) => (summary, None),
+            Ok(Some(summary)) => {
+                let len = map.len() as u64;
+                let bad = summary
+                    .chunk_indexes
+                    .iter()
+                    .find_map(|c| implausible_chunk(&c.compression, c.compressed_size, c.uncompressed_size, len));
+                match bad {
+                    Some(problem) => (None, Some(format!("chunk index: {problem}"))),
+                    None => (Some(summary), None),
+                }
+            }
+            Ok(None) => (None, None),
             Err(e) => (None, Some(e.to_string())),
         };
         let mut me = McapFile { path: path.to_path_buf(), map, summary, summary_problem, channels: HashMap::new() };
@@ -206,24 +233,21 @@ impl McapFile {
             let mut damaged = false;
             match record {
                 Record::Chunk { header, data } => {
-                    chunk_data = data;
-                    let reader = match mcap::read::ChunkReader::new(header, &chunk_data) {
-                        Ok(r) => r,
+                    if let Some(problem) = implausible_chunk(&header.compression, data.len() as u64, header.uncompressed_size, map.len() as u64) {
+                        report.warnings.push(damage(pos, problem));
+                        break;
+                    }
+                    chunk_data = match decompress(&header.compression, &data, header.uncompressed_size as usize) {
+                        Ok(d) => d,
                         Err(e) => {
                             report.warnings.push(damage(pos, format!("chunk: {e}")));
                             break;
                         }
                     };
                     // A damaged chunk still yields the records before the damage.
-                    for inner in reader {
-                        match inner {
-                            Ok(r) => records.push(r),
-                            Err(e) => {
-                                report.warnings.push(damage(pos, format!("inside chunk: {e}")));
-                                damaged = true;
-                                break;
-                            }
-                        }
+                    if let Err(e) = chunk_records(&chunk_data, &mut records) {
+                        report.warnings.push(damage(pos, format!("inside chunk: {e}")));
+                        damaged = true;
                     }
                 }
                 Record::DataEnd(_) | Record::Footer(_) => break,
@@ -255,4 +279,43 @@ impl McapFile {
         }
         Ok(report)
     }
+}
+
+/// A chunk's records, decompressed, with the bounds of every length checked (the `mcap` crate's
+/// chunk reader reserves whatever a corrupt inner length says).
+fn decompress<'a>(compression: &str, data: &std::borrow::Cow<'a, [u8]>, size: usize) -> Result<std::borrow::Cow<'a, [u8]>, String> {
+    use std::borrow::Cow;
+    use std::io::Read;
+    let out = match compression {
+        "" => return Ok(data.clone()),
+        "zstd" => zstd::bulk::decompress(data, size).map_err(|e| format!("zstd: {e}"))?,
+        "lz4" => {
+            let mut out = Vec::with_capacity(size);
+            let decoder = lz4::Decoder::new(&data[..]).map_err(|e| format!("lz4: {e}"))?;
+            decoder.take(size as u64 + 1).read_to_end(&mut out).map_err(|e| format!("lz4: {e}"))?;
+            out
+        }
+        other => return Err(format!("unsupported compression {other:?}")),
+    };
+    if out.len() != size {
+        return Err(format!("decompressed to {} bytes, the chunk says {size}", out.len()));
+    }
+    Ok(Cow::Owned(out))
+}
+
+fn chunk_records<'a>(chunk: &'a [u8], records: &mut Vec<Record<'a>>) -> Result<(), String> {
+    let mut pos = 0;
+    while pos < chunk.len() {
+        let prefix = chunk.get(pos..pos + RECORD_PREFIX).ok_or_else(|| format!("record header truncated at chunk byte {pos}"))?;
+        let len = u64::from_le_bytes(prefix[1..].try_into().expect("8 bytes"));
+        let start = pos + RECORD_PREFIX;
+        let body = usize::try_from(len)
+            .ok()
+            .and_then(|l| start.checked_add(l))
+            .and_then(|end| chunk.get(start..end))
+            .ok_or_else(|| format!("record of {len} bytes at chunk byte {pos} runs past the chunk"))?;
+        records.push(mcap::parse_record(prefix[0], body).map_err(|e| format!("at chunk byte {pos}: {e}"))?);
+        pos = start + body.len();
+    }
+    Ok(())
 }
