@@ -14,6 +14,7 @@ mod roles;
 mod rosbag2;
 pub mod sensors;
 pub mod stream;
+pub mod transforms;
 mod pairing;
 
 use std::path::PathBuf;
