@@ -95,10 +95,7 @@ impl McapFile {
     /// The channels of the file, with their message counts when the summary states them.
     pub fn channels(&self) -> Vec<(Channel, Option<u64>)> {
         let counts = self.summary.as_ref().and_then(|s| s.stats.as_ref()).map(|s| &s.channel_message_counts);
-        let mut out: Vec<(u16, Channel, Option<u64>)> =
-            self.channels.iter().map(|(id, c)| (*id, c.clone(), counts.and_then(|m| m.get(id).copied()))).collect();
-        out.sort_by_key(|(id, _, _)| *id);
-        out.into_iter().map(|(_, c, n)| (c, n)).collect()
+        super::channels_in_order(&self.channels, |id| counts.and_then(|m| m.get(&id).copied()))
     }
 
     /// Visits the messages of `topics` (all when `None`) in log-time order.

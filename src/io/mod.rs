@@ -59,6 +59,16 @@ pub struct Channel {
     pub encoding: Encoding,
 }
 
+/// A storage's channels in id order, with their message counts.
+fn channels_in_order<K: Ord + std::hash::Hash + Copy>(
+    channels: &std::collections::HashMap<K, Channel>,
+    counts: impl Fn(K) -> Option<u64>,
+) -> Vec<(Channel, Option<u64>)> {
+    let mut ids: Vec<K> = channels.keys().copied().collect();
+    ids.sort();
+    ids.into_iter().map(|id| (channels[&id].clone(), counts(id))).collect()
+}
+
 /// One message as stored, borrowed from the recording.
 #[derive(Clone, Copy, Debug)]
 pub struct RawMessage<'a> {

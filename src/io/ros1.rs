@@ -71,9 +71,7 @@ impl Ros1Bag {
     }
 
     pub fn channels(&self) -> Vec<(Channel, Option<u64>)> {
-        let mut ids: Vec<&u32> = self.channels.keys().collect();
-        ids.sort();
-        ids.into_iter().map(|id| (self.channels[id].clone(), Some(self.counts.get(id).copied().unwrap_or(0)))).collect()
+        super::channels_in_order(&self.channels, |id| Some(self.counts.get(&id).copied().unwrap_or(0)))
     }
 
     /// Visits the messages of `topics` chunk by chunk, each chunk in time order (a recorder

@@ -97,9 +97,7 @@ impl SqliteFile {
     }
 
     pub fn channels(&self) -> Vec<(Channel, Option<u64>)> {
-        let mut ids: Vec<&i64> = self.channels.keys().collect();
-        ids.sort();
-        ids.into_iter().map(|id| (self.channels[id].clone(), Some(self.counts.get(id).copied().unwrap_or(0)))).collect()
+        super::channels_in_order(&self.channels, |id| Some(self.counts.get(&id).copied().unwrap_or(0)))
     }
 
     /// Visits the messages of `topics` (all when `None`) ordered by timestamp. A read error part

@@ -129,19 +129,11 @@ pub fn sensor_events(
             }
         };
         let converted: Result<Option<SensorEvent>, sensors::SensorError> = match (role, &message) {
-            (Role::Color, Message::Image(img)) => sensors::color_from_image(img).map(|c| {
+            (Role::Color, message) => color_frame(message).map(|c| {
                 pairer.push_color(c.stamp, (m.log_time, c), &mut paired);
                 None
             }),
-            (Role::Color, Message::CompressedImage(img)) => sensors::color_from_compressed(img).map(|c| {
-                pairer.push_color(c.stamp, (m.log_time, c), &mut paired);
-                None
-            }),
-            (Role::Depth, Message::Image(img)) => sensors::depth_from_image(img).map(|d| {
-                pairer.push_depth(d.stamp, (m.log_time, d), &mut paired);
-                None
-            }),
-            (Role::Depth, Message::CompressedImage(img)) => sensors::depth_from_compressed(img).map(|d| {
+            (Role::Depth, message) => depth_frame(message).map(|d| {
                 pairer.push_depth(d.stamp, (m.log_time, d), &mut paired);
                 None
             }),
@@ -196,5 +188,22 @@ fn collect_pairs(paired: &mut Vec<Paired<ColorAt, DepthAt>>, pending: &mut Vec<S
             }
             Paired::Unpaired(u) => tally.skip(SkipReason::Unpaired(u), || format!("{u:?} (pair tolerance {} ms)", tolerance_ns as f64 * 1e-6)),
         }
+    }
+}
+
+/// `assign_roles` gives the image roles only Image and CompressedImage topics.
+fn color_frame(message: &Message<'_>) -> Result<ColorImage, sensors::SensorError> {
+    match message {
+        Message::CompressedImage(img) => sensors::color_from_compressed(img),
+        Message::Image(img) => sensors::color_from_image(img),
+        _ => unreachable!("the colour role is only given to image topics"),
+    }
+}
+
+fn depth_frame(message: &Message<'_>) -> Result<DepthImage, sensors::SensorError> {
+    match message {
+        Message::CompressedImage(img) => sensors::depth_from_compressed(img),
+        Message::Image(img) => sensors::depth_from_image(img),
+        _ => unreachable!("the depth role is only given to image topics"),
     }
 }
