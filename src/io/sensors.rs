@@ -371,6 +371,28 @@ mod tests {
     }
 
     #[test]
+    fn compressed_colour_jpeg_and_png() {
+        let mut original = RgbImage::new(16, 8);
+        for (x, y, p) in original.enumerate_pixels_mut() {
+            *p = image::Rgb([(x * 16) as u8, (y * 32) as u8, 128]);
+        }
+        let header = Header { stamp: Time { sec: 2, nanosec: 0 }, frame_id: "cam" };
+        for (format, kind) in [("jpeg", image::ImageFormat::Jpeg), ("rgb8; png compressed bgr8", image::ImageFormat::Png)] {
+            let mut bytes = std::io::Cursor::new(Vec::new());
+            original.write_to(&mut bytes, kind).unwrap();
+            let data = bytes.into_inner();
+            let m = msgs::CompressedImage { header: header.clone(), format, data: &data };
+            let decoded = color_from_compressed(&m).unwrap();
+            assert_eq!(decoded.image.dimensions(), (16, 8));
+            let worst = decoded.image.pixels().zip(original.pixels()).flat_map(|(a, b)| (0..3).map(move |c| a[c].abs_diff(b[c]))).max().unwrap();
+            // PNG is lossless; JPEG at the encoder's default quality stays within a few levels.
+            assert!(worst <= if kind == image::ImageFormat::Png { 0 } else { 24 }, "{format}: worst channel error {worst}");
+        }
+        let m = msgs::CompressedImage { header, format: "jpeg", data: b"not a jpeg" };
+        assert!(color_from_compressed(&m).unwrap_err().to_string().starts_with("compressed image (jpeg)"));
+    }
+
+    #[test]
     fn compressed_depth_png_in_both_quantisations() {
         use image::{ImageBuffer, Luma};
         let encode = |values: [u16; 4]| {
