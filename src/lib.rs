@@ -6,4 +6,5 @@
 
 pub mod config;
 pub mod environment;
+pub mod geo;
 pub mod io;
