@@ -8,3 +8,5 @@ pub mod config;
 pub mod environment;
 pub mod geo;
 pub mod io;
+pub mod landmarks;
+pub mod output;

@@ -2,7 +2,7 @@
 //! Conversions go through ECEF on the WGS84 ellipsoid (`map_3d`), exact to well below a
 //! millimetre over a vineyard.
 
-use map_3d::{deg2rad, enu2geodetic, geodetic2enu, rad2deg, Ellipsoid};
+use map_3d::{enu2geodetic, geodetic2enu, Ellipsoid};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
@@ -22,15 +22,15 @@ impl Datum {
     /// ENU coordinates (m) of a WGS84 position.
     pub fn to_enu(&self, p: &Geodetic) -> Vector3<f64> {
         let o = &self.0;
-        let (e, n, u) = geodetic2enu(deg2rad(p.lat), deg2rad(p.lon), p.alt, deg2rad(o.lat), deg2rad(o.lon), o.alt, Ellipsoid::WGS84);
+        let (e, n, u) = geodetic2enu(p.lat.to_radians(), p.lon.to_radians(), p.alt, o.lat.to_radians(), o.lon.to_radians(), o.alt, Ellipsoid::WGS84);
         Vector3::new(e, n, u)
     }
 
     /// The WGS84 position of ENU coordinates (m).
     pub fn to_geodetic(&self, enu: &Vector3<f64>) -> Geodetic {
         let o = &self.0;
-        let (lat, lon, alt) = enu2geodetic(enu.x, enu.y, enu.z, deg2rad(o.lat), deg2rad(o.lon), o.alt, Ellipsoid::WGS84);
-        Geodetic { lat: rad2deg(lat), lon: rad2deg(lon), alt }
+        let (lat, lon, alt) = enu2geodetic(enu.x, enu.y, enu.z, o.lat.to_radians(), o.lon.to_radians(), o.alt, Ellipsoid::WGS84);
+        Geodetic { lat: lat.to_degrees(), lon: lon.to_degrees(), alt }
     }
 }
 

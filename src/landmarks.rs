@@ -1,0 +1,162 @@
+//! The paper's landmarks as plain data shared by the stages: a class, an id, the row, a WGS84
+//! position — and their GeoJSON form (RFC 7946: one Point per landmark, lon/lat order), read with
+//! configurable property names so a user's survey file can be used as it is.
+
+use std::path::Path;
+
+use geojson::{Feature, FeatureCollection, Geometry, GeometryValue, JsonObject, JsonValue};
+use serde::{Deserialize, Serialize};
+
+use crate::geo::Geodetic;
+
+/// c_i of the paper: trunk = 0, pole = 1 (the model's class ids).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LandmarkClass {
+    Trunk,
+    Pole,
+}
+
+impl LandmarkClass {
+    pub fn id(self) -> u32 {
+        match self {
+            LandmarkClass::Trunk => 0,
+            LandmarkClass::Pole => 1,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            LandmarkClass::Trunk => "trunk",
+            LandmarkClass::Pole => "pole",
+        }
+    }
+}
+
+/// One landmark on the map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MapPoint {
+    pub id: u64,
+    pub class: LandmarkClass,
+    pub row: Option<u32>,
+    pub position: Geodetic,
+}
+
+/// How a GeoJSON file names its properties; the defaults are vinept's own.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PropertyNames {
+    pub id: String,
+    pub class: String,
+    pub row: String,
+    /// Values of the class property meaning pole and trunk (compared case-insensitively).
+    pub pole: String,
+    pub trunk: String,
+}
+
+impl Default for PropertyNames {
+    fn default() -> Self {
+        PropertyNames { id: "id".into(), class: "class".into(), row: "row".into(), pole: "pole".into(), trunk: "trunk".into() }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum GeoJsonError {
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: not GeoJSON: {message}")]
+    Parse { path: String, message: String },
+    #[error("{path}: feature {index}: {message}")]
+    Feature { path: String, index: usize, message: String },
+}
+
+/// The landmarks as a FeatureCollection, 3-D points `[lon, lat, alt]`, ids, classes and rows as
+/// properties (plus any extra per-point properties from `extra`).
+pub fn to_geojson(points: &[MapPoint], extra: impl Fn(&MapPoint) -> JsonObject) -> String {
+    let names = PropertyNames::default();
+    let features = points
+        .iter()
+        .map(|p| {
+            let mut properties = JsonObject::new();
+            properties.insert(names.id.clone(), JsonValue::from(p.id));
+            properties.insert(names.class.clone(), JsonValue::from(p.class.name()));
+            if let Some(row) = p.row {
+                properties.insert(names.row.clone(), JsonValue::from(row));
+            }
+            properties.extend(extra(p));
+            Feature {
+                geometry: Some(Geometry::new_point([p.position.lon, p.position.lat, p.position.alt])),
+                properties: Some(properties),
+                ..Feature::default()
+            }
+        })
+        .collect();
+    let collection = FeatureCollection { bbox: None, features, foreign_members: None };
+    let mut text = serde_json::to_string_pretty(&collection).expect("GeoJSON serialises");
+    text.push('\n');
+    text
+}
+
+/// Reads Point features with a class property (others are errors naming the feature).
+pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>, GeoJsonError> {
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| GeoJsonError::Io { path: shown.clone(), source })?;
+    let collection: FeatureCollection = text.parse::<geojson::GeoJson>().map_err(|e| GeoJsonError::Parse { path: shown.clone(), message: e.to_string() })?.try_into().map_err(|e: geojson::Error| GeoJsonError::Parse { path: shown.clone(), message: e.to_string() })?;
+    let mut points = Vec::with_capacity(collection.features.len());
+    for (index, feature) in collection.features.iter().enumerate() {
+        let fail = |message: String| GeoJsonError::Feature { path: shown.clone(), index, message };
+        let coords = match feature.geometry.as_ref().map(|g| &g.value) {
+            Some(GeometryValue::Point { coordinates: c }) if c.len() >= 2 => c.as_slice(),
+            Some(other) => return Err(fail(format!("a {} where a Point was expected", other.type_name()))),
+            None => return Err(fail("no geometry".into())),
+        };
+        let property = |name: &str| feature.properties.as_ref().and_then(|p| p.get(name));
+        let class_value = property(&names.class).and_then(JsonValue::as_str).ok_or_else(|| fail(format!("no string property {:?}", names.class)))?;
+        let class = if class_value.eq_ignore_ascii_case(&names.pole) {
+            LandmarkClass::Pole
+        } else if class_value.eq_ignore_ascii_case(&names.trunk) {
+            LandmarkClass::Trunk
+        } else {
+            return Err(fail(format!("{} = {class_value:?} is neither {:?} nor {:?}", names.class, names.pole, names.trunk)));
+        };
+        let number = |v: Option<&JsonValue>| v.and_then(|v| v.as_u64().or_else(|| v.as_str().and_then(|s| s.trim().parse().ok())));
+        points.push(MapPoint {
+            id: number(property(&names.id)).unwrap_or(index as u64),
+            class,
+            row: number(property(&names.row)).map(|r| r as u32),
+            position: Geodetic { lat: coords[1], lon: coords[0], alt: coords.get(2).copied().unwrap_or(0.0) },
+        });
+    }
+    Ok(points)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trips_and_reads_foreign_property_names() {
+        let points = vec![
+            MapPoint { id: 7, class: LandmarkClass::Pole, row: Some(2), position: Geodetic { lat: 44.123456789, lon: 11.987654321, alt: 40.5 } },
+            MapPoint { id: 8, class: LandmarkClass::Trunk, row: None, position: Geodetic { lat: 44.1, lon: 11.9, alt: 0.0 } },
+        ];
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("gt.geojson");
+        std::fs::write(&path, to_geojson(&points, |_| JsonObject::new())).unwrap();
+        assert_eq!(read_geojson(&path, &PropertyNames::default()).unwrap(), points);
+
+        // A survey as QGIS exports it: 2-D points, Italian property names, row as a string.
+        let survey = r#"{"type":"FeatureCollection","features":[
+            {"type":"Feature","geometry":{"type":"Point","coordinates":[11.5,44.5]},"properties":{"tipo":"Palo","filare":"3"}},
+            {"type":"Feature","geometry":{"type":"Point","coordinates":[11.6,44.6]},"properties":{"tipo":"vite","filare":3}}]}"#;
+        std::fs::write(&path, survey).unwrap();
+        let names = PropertyNames { id: "fid".into(), class: "tipo".into(), row: "filare".into(), pole: "palo".into(), trunk: "vite".into() };
+        let read = read_geojson(&path, &names).unwrap();
+        assert_eq!((read[0].class, read[0].row, read[0].id), (LandmarkClass::Pole, Some(3), 0));
+        assert_eq!((read[1].class, read[1].position.lon, read[1].position.alt), (LandmarkClass::Trunk, 11.6, 0.0));
+
+        let bad = r#"{"type":"FeatureCollection","features":[{"type":"Feature","geometry":{"type":"LineString","coordinates":[[0,0],[1,1]]},"properties":{}}]}"#;
+        std::fs::write(&path, bad).unwrap();
+        let e = read_geojson(&path, &PropertyNames::default()).unwrap_err().to_string();
+        assert!(e.contains("gt.geojson: feature 0: a LineString where a Point was expected"), "{e}");
+    }
+}
