@@ -10,3 +10,4 @@ pub mod geo;
 pub mod io;
 pub mod landmarks;
 pub mod output;
+pub mod sim;

@@ -1,0 +1,240 @@
+//! The simulated vineyard: rows of vines along straight or gently bowed lines, support poles
+//! every few metres with slanted anchor posts at the row ends, trunks between them, jitter, gaps
+//! and replaced poles — or exactly the points of a surveyed GeoJSON.
+//!
+//! Geometry is in the local ENU frame of the datum; a landmark's `base` is where it meets the
+//! ground, its `axis` the unit direction it grows along (vertical but for anchor posts).
+
+use nalgebra::{Vector2, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use serde::{Deserialize, Serialize};
+
+use crate::geo::{Datum, Geodetic};
+use crate::landmarks::{LandmarkClass, MapPoint};
+
+/// What a pole is made of; it sets its shape and texture in the renderer.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Material {
+    Concrete,
+    Wood,
+    Metal,
+    /// Vine wood (trunks).
+    Vine,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct SimLandmark {
+    pub id: u64,
+    pub class: LandmarkClass,
+    pub row: u32,
+    pub base: Vector3<f64>,
+    pub axis: Vector3<f64>,
+    pub height: f64,
+    /// Radius at the base, m (trunks taper).
+    pub radius: f64,
+    pub material: Material,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Row {
+    pub id: u32,
+    /// The row's centre line, ENU xy, from one end to the other.
+    pub line: Vec<Vector2<f64>>,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Layout {
+    pub datum: Datum,
+    pub rows: Vec<Row>,
+    pub landmarks: Vec<SimLandmark>,
+}
+
+/// The knobs of a generated vineyard (a campaign file's `[vineyard]`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LayoutParams {
+    pub datum: Geodetic,
+    pub rows: u32,
+    /// Row length, m.
+    pub row_length: f64,
+    /// Distance between row centre lines, m (≈2.2–2.8).
+    pub row_spacing: f64,
+    /// Azimuth of the rows, degrees counter-clockwise from east.
+    pub row_heading_deg: f64,
+    /// Largest sideways bow of a row at its middle, m (0 = straight).
+    pub row_bow: f64,
+    /// Intermediate pole spacing, m (≈5–6).
+    pub pole_spacing: f64,
+    /// Trunk spacing, m (≈0.8–1.2).
+    pub trunk_spacing: f64,
+    /// Position jitter σ along and across the row, m.
+    pub jitter: f64,
+    /// Probability that an intermediate pole is missing.
+    pub missing_pole: f64,
+    /// Probability that a pole was replaced by one of another material.
+    pub replaced_pole: f64,
+    /// Probability that a vine is missing (dead, not replanted).
+    pub missing_vine: f64,
+    /// Tilt of the anchor posts at the row ends, degrees from vertical, leaning outwards.
+    pub anchor_tilt_deg: f64,
+}
+
+impl Default for LayoutParams {
+    fn default() -> Self {
+        LayoutParams {
+            datum: Geodetic { lat: 44.5, lon: 11.35, alt: 40.0 },
+            rows: 4,
+            row_length: 100.0,
+            row_spacing: 2.5,
+            row_heading_deg: 20.0,
+            row_bow: 0.4,
+            pole_spacing: 5.5,
+            trunk_spacing: 1.0,
+            jitter: 0.03,
+            missing_pole: 0.03,
+            replaced_pole: 0.08,
+            missing_vine: 0.04,
+            anchor_tilt_deg: 25.0,
+        }
+    }
+}
+
+impl LayoutParams {
+    /// The same layout for the same parameters and seed, on every machine (ChaCha8 is stable).
+    pub fn generate(&self, seed: u64) -> Layout {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let jitter = Normal::new(0.0, self.jitter.max(0.0)).expect("finite σ");
+        let heading = self.row_heading_deg.to_radians();
+        let along = Vector2::new(heading.cos(), heading.sin());
+        let across = Vector2::new(-along.y, along.x);
+        let point_at = |row: u32, s: f64, lateral: f64| {
+            let bow = self.row_bow * (std::f64::consts::PI * s / self.row_length).sin();
+            along * s + across * (row as f64 * self.row_spacing + bow + lateral)
+        };
+        let mut rows = Vec::new();
+        let mut landmarks = Vec::new();
+        let mut next_id = 0u64;
+        for r in 0..self.rows {
+            let steps = (self.row_length / 2.0).ceil() as usize;
+            rows.push(Row { id: r, line: (0..=steps).map(|i| point_at(r, self.row_length * i as f64 / steps as f64, 0.0)).collect() });
+            // The vineyard's usual pole material for this row; a replaced pole differs.
+            let usual = if r % 2 == 0 { Material::Concrete } else { Material::Wood };
+            let n_spans = (self.row_length / self.pole_spacing).round().max(1.0) as usize;
+            let span = self.row_length / n_spans as f64;
+            let mut push = |class, s: f64, axis: Vector3<f64>, height, radius, material, rng: &mut ChaCha8Rng| {
+                let p = point_at(r, s + jitter.sample(rng), jitter.sample(rng));
+                landmarks.push(SimLandmark { id: next_id, class, row: r, base: Vector3::new(p.x, p.y, 0.0), axis, height, radius, material });
+                next_id += 1;
+            };
+            for k in 0..=n_spans {
+                let s = k as f64 * span;
+                let is_end = k == 0 || k == n_spans;
+                if !is_end && rng.gen_bool(self.missing_pole) {
+                    continue;
+                }
+                let material = if rng.gen_bool(self.replaced_pole) {
+                    [Material::Concrete, Material::Wood, Material::Metal].into_iter().filter(|m| *m != usual).nth(rng.gen_range(0..2)).expect("two others")
+                } else {
+                    usual
+                };
+                let radius = match material {
+                    Material::Metal => 0.025,
+                    Material::Wood => 0.05,
+                    _ => 0.045,
+                };
+                let axis = if is_end {
+                    // Anchor posts lean outwards, away from the row, to hold the wires' tension.
+                    let out = if k == 0 { -along } else { along };
+                    let t = self.anchor_tilt_deg.to_radians();
+                    Vector3::new(out.x * t.sin(), out.y * t.sin(), t.cos())
+                } else {
+                    Vector3::z()
+                };
+                push(LandmarkClass::Pole, s, axis, rng.gen_range(1.8..2.1), radius, material, &mut rng);
+                if k == n_spans {
+                    break;
+                }
+                // Vines fill the span, starting half a spacing after the pole.
+                let vines = ((span / self.trunk_spacing).round() as usize).max(1);
+                for v in 0..vines {
+                    if rng.gen_bool(self.missing_vine) {
+                        continue;
+                    }
+                    let sv = s + span * (v as f64 + 0.5) / vines as f64;
+                    let lean = Vector3::new(rng.gen_range(-0.08..0.08), rng.gen_range(-0.08..0.08), 1.0).normalize();
+                    push(LandmarkClass::Trunk, sv, lean, rng.gen_range(0.6..0.9), rng.gen_range(0.03..0.06), Material::Vine, &mut rng);
+                }
+            }
+        }
+        Layout { datum: Datum(self.datum), rows, landmarks }
+    }
+}
+
+impl Layout {
+    /// The ground truth map: every landmark's base in WGS84.
+    pub fn ground_truth(&self) -> Vec<MapPoint> {
+        self.landmarks
+            .iter()
+            .map(|l| MapPoint { id: l.id, class: l.class, row: Some(l.row), position: self.datum.to_geodetic(&l.base) })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spacings(layout: &Layout, class: LandmarkClass, row: u32) -> Vec<f64> {
+        let pts: Vec<Vector3<f64>> = layout.landmarks.iter().filter(|l| l.class == class && l.row == row).map(|l| l.base).collect();
+        pts.windows(2).map(|w| (w[1] - w[0]).norm()).collect()
+    }
+
+    #[test]
+    fn rows_poles_and_trunks_are_where_the_parameters_say() {
+        let params = LayoutParams { missing_pole: 0.0, missing_vine: 0.0, ..LayoutParams::default() };
+        let layout = params.generate(1);
+        assert_eq!(layout.rows.len(), 4);
+        // 100 m / 5.5 m → 18 spans of 5.556 m: 19 poles per row, 6 vines per span (0.926 m).
+        for row in 0..4 {
+            let poles = spacings(&layout, LandmarkClass::Pole, row);
+            assert_eq!(poles.len(), 18, "row {row}");
+            let mean = poles.iter().sum::<f64>() / poles.len() as f64;
+            assert!((mean - 100.0 / 18.0).abs() < 0.02, "row {row}: mean pole spacing {mean}");
+            let trunks = spacings(&layout, LandmarkClass::Trunk, row);
+            assert_eq!(trunks.len() + 1, 18 * 6);
+        }
+        // Rows are 2.5 m apart across the row direction (bow and jitter aside).
+        let heading = 20f64.to_radians();
+        let across = Vector2::new(-heading.sin(), heading.cos());
+        let offset = |l: &SimLandmark| Vector2::new(l.base.x, l.base.y).dot(&across);
+        let first_pole = |row| layout.landmarks.iter().find(|l| l.row == row && l.class == LandmarkClass::Pole).unwrap();
+        assert!((offset(first_pole(1)) - offset(first_pole(0)) - 2.5).abs() < 0.15);
+        // End posts lean outwards by 25°; intermediate poles stand upright.
+        let p = first_pole(0);
+        assert!((p.axis.z.acos().to_degrees() - 25.0).abs() < 1e-9);
+        assert!(Vector2::new(p.axis.x, p.axis.y).dot(&Vector2::new(heading.cos(), heading.sin())) < 0.0);
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_vineyard_and_another_seed_another() {
+        let params = LayoutParams::default();
+        assert_eq!(params.generate(42), params.generate(42));
+        assert_ne!(params.generate(42), params.generate(43));
+        let missing = params.generate(42).landmarks.len();
+        let full = LayoutParams { missing_pole: 0.0, missing_vine: 0.0, ..params }.generate(42).landmarks.len();
+        assert!(missing < full, "gaps remove landmarks: {missing} vs {full}");
+    }
+
+    #[test]
+    fn ground_truth_is_the_landmark_bases_in_wgs84() {
+        let layout = LayoutParams::default().generate(3);
+        let gt = layout.ground_truth();
+        assert_eq!(gt.len(), layout.landmarks.len());
+        for (p, l) in gt.iter().zip(&layout.landmarks) {
+            assert!((layout.datum.to_enu(&p.position) - l.base).norm() < 1e-6);
+        }
+    }
+}
