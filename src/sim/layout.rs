@@ -173,7 +173,67 @@ impl LayoutParams {
     }
 }
 
+#[derive(Debug, thiserror::Error)]
+pub enum SurveyError {
+    #[error("{0}")]
+    GeoJson(#[from] crate::landmarks::GeoJsonError),
+    #[error("{path}: {message}")]
+    Unusable { path: String, message: String },
+}
+
 impl Layout {
+    /// The vineyard of a survey: exactly its points (ground truth = the survey), rows from the
+    /// row property, each row's line fitted through its points (principal axis, ordered along
+    /// it), the datum at the points' mean position on the ground.
+    pub fn from_survey(path: &std::path::Path, names: &crate::landmarks::PropertyNames) -> Result<Layout, SurveyError> {
+        let points = crate::landmarks::read_geojson(path, names)?;
+        let unusable = |message: String| SurveyError::Unusable { path: path.display().to_string(), message };
+        if points.is_empty() {
+            return Err(unusable("no points".into()));
+        }
+        let n = points.len() as f64;
+        let datum = Datum(Geodetic {
+            lat: points.iter().map(|p| p.position.lat).sum::<f64>() / n,
+            lon: points.iter().map(|p| p.position.lon).sum::<f64>() / n,
+            alt: points.iter().map(|p| p.position.alt).sum::<f64>() / n,
+        });
+        let mut by_row: std::collections::BTreeMap<u32, Vec<&MapPoint>> = std::collections::BTreeMap::new();
+        for p in &points {
+            let row = p.row.ok_or_else(|| unusable(format!("point {} has no {:?} property; every point needs its row", p.id, names.row)))?;
+            by_row.entry(row).or_default().push(p);
+        }
+        let mut rows = Vec::new();
+        let mut landmarks = Vec::new();
+        for (row, members) in by_row {
+            let xy: Vec<Vector2<f64>> = members.iter().map(|p| datum.to_enu(&p.position).xy()).collect();
+            let mean = xy.iter().sum::<Vector2<f64>>() / xy.len() as f64;
+            let scatter = xy.iter().fold(nalgebra::Matrix2::zeros(), |m, p| m + (p - mean) * (p - mean).transpose());
+            let eigen = scatter.symmetric_eigen();
+            let axis: Vector2<f64> = eigen.eigenvectors.column(eigen.eigenvalues.imax()).into();
+            let mut order: Vec<usize> = (0..xy.len()).collect();
+            order.sort_by(|&a, &b| (xy[a] - mean).dot(&axis).total_cmp(&(xy[b] - mean).dot(&axis)));
+            rows.push(Row { id: row, line: order.iter().map(|&i| xy[i]).collect() });
+            for &i in &order {
+                let p = members[i];
+                let (height, radius, material) = match p.class {
+                    LandmarkClass::Pole => (1.9, 0.045, Material::Concrete),
+                    LandmarkClass::Trunk => (0.75, 0.045, Material::Vine),
+                };
+                landmarks.push(SimLandmark {
+                    id: p.id,
+                    class: p.class,
+                    row,
+                    base: Vector3::new(xy[i].x, xy[i].y, 0.0),
+                    axis: Vector3::z(),
+                    height,
+                    radius,
+                    material,
+                });
+            }
+        }
+        Ok(Layout { datum, rows, landmarks })
+    }
+
     /// The ground truth map: every landmark's base in WGS84.
     pub fn ground_truth(&self) -> Vec<MapPoint> {
         self.landmarks
@@ -226,6 +286,37 @@ mod tests {
         let missing = params.generate(42).landmarks.len();
         let full = LayoutParams { missing_pole: 0.0, missing_vine: 0.0, ..params }.generate(42).landmarks.len();
         assert!(missing < full, "gaps remove landmarks: {missing} vs {full}");
+    }
+
+    #[test]
+    fn a_surveyed_vineyard_is_simulated_with_exactly_its_points() {
+        // Survey the generated vineyard, then rebuild it from the survey file.
+        let original = LayoutParams::default().generate(9);
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("survey.geojson");
+        std::fs::write(&path, crate::landmarks::to_geojson(&original.ground_truth(), |_| Default::default())).unwrap();
+        let names = crate::landmarks::PropertyNames::default();
+        let surveyed = Layout::from_survey(&path, &names).unwrap();
+        assert_eq!(surveyed.rows.len(), 4);
+        let mut gt = surveyed.ground_truth();
+        let mut want = original.ground_truth();
+        gt.sort_by_key(|p| p.id);
+        want.sort_by_key(|p| p.id);
+        assert_eq!(gt.len(), want.len());
+        for (a, b) in gt.iter().zip(&want) {
+            assert_eq!((a.id, a.class, a.row), (b.id, b.class, b.row));
+            let d = surveyed.datum.to_enu(&a.position) - surveyed.datum.to_enu(&b.position);
+            assert!(d.xy().norm() < 1e-6, "{} moved {d}", a.id);
+        }
+        // Each row's line runs along the rows' 20° heading.
+        let line = &surveyed.rows[0].line;
+        let dir = (line[line.len() - 1] - line[0]).normalize();
+        assert!(dir.dot(&Vector2::new(20f64.to_radians().cos(), 20f64.to_radians().sin())).abs() > 0.999);
+
+        let no_rows = r#"{"type":"FeatureCollection","features":[{"type":"Feature","geometry":{"type":"Point","coordinates":[11.5,44.5]},"properties":{"class":"pole"}}]}"#;
+        std::fs::write(&path, no_rows).unwrap();
+        let e = Layout::from_survey(&path, &names).unwrap_err().to_string();
+        assert!(e.contains("survey.geojson") && e.contains("every point needs its row"), "{e}");
     }
 
     #[test]
