@@ -132,9 +132,8 @@ impl LayoutParams {
             for k in 0..=n_spans {
                 let s = k as f64 * span;
                 let is_end = k == 0 || k == n_spans;
-                if !is_end && rng.gen_bool(self.missing_pole) {
-                    continue;
-                }
+                // A missing pole leaves its span's vines in place.
+                let missing = !is_end && rng.gen_bool(self.missing_pole);
                 let material = if rng.gen_bool(self.replaced_pole) {
                     [Material::Concrete, Material::Wood, Material::Metal].into_iter().filter(|m| *m != usual).nth(rng.gen_range(0..2)).expect("two others")
                 } else {
@@ -153,7 +152,10 @@ impl LayoutParams {
                 } else {
                     Vector3::z()
                 };
-                push(LandmarkClass::Pole, s, axis, rng.gen_range(1.8..2.1), radius, material, &mut rng);
+                let height = rng.gen_range(1.8..2.1);
+                if !missing {
+                    push(LandmarkClass::Pole, s, axis, height, radius, material, &mut rng);
+                }
                 if k == n_spans {
                     break;
                 }
@@ -284,8 +286,15 @@ mod tests {
         assert_eq!(params.generate(42), params.generate(42));
         assert_ne!(params.generate(42), params.generate(43));
         let missing = params.generate(42).landmarks.len();
-        let full = LayoutParams { missing_pole: 0.0, missing_vine: 0.0, ..params }.generate(42).landmarks.len();
+        let full = LayoutParams { missing_pole: 0.0, missing_vine: 0.0, ..params.clone() }.generate(42).landmarks.len();
         assert!(missing < full, "gaps remove landmarks: {missing} vs {full}");
+        // Gaps are single missing vines or poles, never whole spans: no two neighbouring trunks
+        // are more than two spacings and a bit apart.
+        let layout = params.generate(42);
+        for row in 0..params.rows {
+            let worst = spacings(&layout, LandmarkClass::Trunk, row).into_iter().fold(0.0, f64::max);
+            assert!(worst < 3.2 * params.trunk_spacing, "row {row}: a {worst:.2} m gap between trunks");
+        }
     }
 
     #[test]
