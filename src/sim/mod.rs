@@ -2,4 +2,5 @@
 //! ground truth, and the rover's traverse; sensors, renderer and MCAP output follow.
 
 pub mod layout;
+pub mod sensors;
 pub mod trajectory;
