@@ -387,3 +387,202 @@ mod tests {
         assert!(from_payload::<Sample>(&bad, Dialect::Cdr).unwrap_err().message.contains("encapsulation"));
     }
 }
+
+/// CDR (little-endian) serialisation of the same message structs, for writing campaigns: the
+/// inverse of [`from_payload`] with [`Dialect::Cdr`].
+pub fn to_cdr<T: serde::Serialize>(value: &T) -> Result<Vec<u8>, WireError> {
+    let mut out = CdrWriter { out: vec![0x00, 0x01, 0x00, 0x00] };
+    value.serialize(&mut out)?;
+    Ok(out.out)
+}
+
+impl serde::ser::Error for WireError {
+    fn custom<T: std::fmt::Display>(msg: T) -> Self {
+        WireError { message: msg.to_string(), offset: 0, len: 0 }
+    }
+}
+
+struct CdrWriter {
+    out: Vec<u8>,
+}
+
+impl CdrWriter {
+    fn align(&mut self, size: usize) {
+        while (self.out.len() - 4) % size != 0 {
+            self.out.push(0);
+        }
+    }
+    fn put<const N: usize>(&mut self, bytes: [u8; N]) {
+        self.align(N);
+        self.out.extend(bytes);
+    }
+    fn length(&mut self, n: usize) -> Result<(), WireError> {
+        let n = u32::try_from(n).map_err(|_| <WireError as serde::ser::Error>::custom("sequence longer than 2³² elements"))?;
+        self.put(n.to_le_bytes());
+        Ok(())
+    }
+    fn unsupported(what: &str) -> WireError {
+        <WireError as serde::ser::Error>::custom(format!("{what} has no ROS wire representation"))
+    }
+}
+
+macro_rules! put_primitive {
+    ($method:ident, $ty:ty) => {
+        fn $method(self, v: $ty) -> Result<(), WireError> {
+            self.put(v.to_le_bytes());
+            Ok(())
+        }
+    };
+}
+
+impl<'a> serde::Serializer for &'a mut CdrWriter {
+    type Ok = ();
+    type Error = WireError;
+    type SerializeSeq = Self;
+    type SerializeTuple = Self;
+    type SerializeTupleStruct = Self;
+    type SerializeTupleVariant = serde::ser::Impossible<(), WireError>;
+    type SerializeMap = serde::ser::Impossible<(), WireError>;
+    type SerializeStruct = Self;
+    type SerializeStructVariant = serde::ser::Impossible<(), WireError>;
+
+    fn serialize_bool(self, v: bool) -> Result<(), WireError> {
+        self.out.push(u8::from(v));
+        Ok(())
+    }
+    fn serialize_i8(self, v: i8) -> Result<(), WireError> {
+        self.out.push(v as u8);
+        Ok(())
+    }
+    fn serialize_u8(self, v: u8) -> Result<(), WireError> {
+        self.out.push(v);
+        Ok(())
+    }
+    put_primitive!(serialize_i16, i16);
+    put_primitive!(serialize_u16, u16);
+    put_primitive!(serialize_i32, i32);
+    put_primitive!(serialize_u32, u32);
+    put_primitive!(serialize_i64, i64);
+    put_primitive!(serialize_u64, u64);
+    put_primitive!(serialize_f32, f32);
+    put_primitive!(serialize_f64, f64);
+    fn serialize_char(self, v: char) -> Result<(), WireError> {
+        u8::try_from(v).map(|b| self.out.push(b)).map_err(|_| CdrWriter::unsupported("a non-ASCII char"))
+    }
+    fn serialize_str(self, v: &str) -> Result<(), WireError> {
+        self.length(v.len() + 1)?;
+        self.out.extend(v.as_bytes());
+        self.out.push(0);
+        Ok(())
+    }
+    fn serialize_bytes(self, v: &[u8]) -> Result<(), WireError> {
+        self.length(v.len())?;
+        self.out.extend(v);
+        Ok(())
+    }
+    fn serialize_none(self) -> Result<(), WireError> {
+        Err(CdrWriter::unsupported("an optional field"))
+    }
+    fn serialize_some<T: ?Sized + serde::Serialize>(self, _: &T) -> Result<(), WireError> {
+        Err(CdrWriter::unsupported("an optional field"))
+    }
+    fn serialize_unit(self) -> Result<(), WireError> {
+        Ok(())
+    }
+    fn serialize_unit_struct(self, _: &'static str) -> Result<(), WireError> {
+        Ok(())
+    }
+    fn serialize_unit_variant(self, _: &'static str, _: u32, _: &'static str) -> Result<(), WireError> {
+        Err(CdrWriter::unsupported("an enum"))
+    }
+    fn serialize_newtype_struct<T: ?Sized + serde::Serialize>(self, _: &'static str, v: &T) -> Result<(), WireError> {
+        v.serialize(self)
+    }
+    fn serialize_newtype_variant<T: ?Sized + serde::Serialize>(self, _: &'static str, _: u32, _: &'static str, _: &T) -> Result<(), WireError> {
+        Err(CdrWriter::unsupported("an enum"))
+    }
+    fn serialize_seq(self, len: Option<usize>) -> Result<Self, WireError> {
+        self.length(len.ok_or_else(|| CdrWriter::unsupported("a sequence of unknown length"))?)?;
+        Ok(self)
+    }
+    fn serialize_tuple(self, _: usize) -> Result<Self, WireError> {
+        Ok(self)
+    }
+    fn serialize_tuple_struct(self, _: &'static str, _: usize) -> Result<Self, WireError> {
+        Ok(self)
+    }
+    fn serialize_tuple_variant(self, _: &'static str, _: u32, _: &'static str, _: usize) -> Result<Self::SerializeTupleVariant, WireError> {
+        Err(CdrWriter::unsupported("an enum"))
+    }
+    fn serialize_map(self, _: Option<usize>) -> Result<Self::SerializeMap, WireError> {
+        Err(CdrWriter::unsupported("a map"))
+    }
+    fn serialize_struct(self, _: &'static str, _: usize) -> Result<Self, WireError> {
+        Ok(self)
+    }
+    fn serialize_struct_variant(self, _: &'static str, _: u32, _: &'static str, _: usize) -> Result<Self::SerializeStructVariant, WireError> {
+        Err(CdrWriter::unsupported("an enum"))
+    }
+    fn is_human_readable(&self) -> bool {
+        false
+    }
+}
+
+macro_rules! compound {
+    ($trait:ident, $method:ident $(, $key:ident)?) => {
+        impl serde::ser::$trait for &mut CdrWriter {
+            type Ok = ();
+            type Error = WireError;
+            fn $method<T: ?Sized + serde::Serialize>(&mut self, $($key: &'static str,)? value: &T) -> Result<(), WireError> {
+                $(let _ = $key;)?
+                value.serialize(&mut **self)
+            }
+            fn end(self) -> Result<(), WireError> {
+                Ok(())
+            }
+        }
+    };
+}
+
+compound!(SerializeSeq, serialize_element);
+compound!(SerializeTuple, serialize_element);
+compound!(SerializeTupleStruct, serialize_field);
+compound!(SerializeStruct, serialize_field, key);
+
+#[cfg(test)]
+mod writer_tests {
+    use super::*;
+    use crate::io::ros::MessageKind;
+
+    /// Every fixture message, decoded from what rosbags wrote and re-encoded by `to_cdr`, gives
+    /// back rosbags' bytes exactly (modulo trailing padding): the writer is the reader's inverse.
+    #[test]
+    fn to_cdr_reproduces_rosbags_bytes() {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/rosbag2_sqlite");
+        let mut campaign = crate::io::Campaign::open(&path).unwrap();
+        let mut n = 0;
+        campaign
+            .read(None, |m| {
+                let kind = MessageKind::from_schema(&m.channel.schema).unwrap();
+                let message = kind.decode(m.data, Dialect::Cdr).unwrap();
+                let bytes = match &message {
+                    crate::io::ros::Message::Image(x) => to_cdr(x),
+                    crate::io::ros::Message::CompressedImage(x) => to_cdr(x),
+                    crate::io::ros::Message::CameraInfo(x) => to_cdr(x),
+                    crate::io::ros::Message::Imu(x) => to_cdr(x),
+                    crate::io::ros::Message::NavSatFix(x) => to_cdr(x),
+                    crate::io::ros::Message::MagneticField(x) => to_cdr(x),
+                    crate::io::ros::Message::Tf(x) => to_cdr(x),
+                    crate::io::ros::Message::Odometry(x) => to_cdr(x),
+                    crate::io::ros::Message::PoseStamped(x) => to_cdr(x),
+                }
+                .unwrap();
+                let theirs = m.data;
+                assert!(theirs.starts_with(&bytes) && theirs[bytes.len()..].iter().all(|&b| b == 0), "{}: {} vs {} bytes", m.channel.topic, bytes.len(), theirs.len());
+                n += 1;
+                std::ops::ControlFlow::Continue(())
+            })
+            .unwrap();
+        assert_eq!(n, 21);
+    }
+}
