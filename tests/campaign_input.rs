@@ -334,3 +334,42 @@ fn frames_beyond_the_pair_tolerance_are_counted_not_dropped() {
     assert_eq!(tally.skipped.get("depth_without_color"), Some(&3));
     assert!(!events.iter().any(|e| matches!(e, vinept::io::stream::SensorEvent::Frame(_))));
 }
+
+/// Re-writes every fixture message with vinept's CampaignWriter. `VINEPT_KEEP_REWRITTEN=FILE`
+/// keeps the result, for `scripts/check_written_mcap.py` (the `mcap-ros2-support` decoder reading
+/// it through vinept's ros2msg schemas).
+#[test]
+fn campaign_writer_round_trips_every_message_type() {
+    use vinept::io::ros::Message;
+    use vinept::io::writer::CampaignWriter;
+    let dir = tempfile::tempdir().unwrap();
+    let out = std::env::var_os("VINEPT_KEEP_REWRITTEN").map(PathBuf::from).unwrap_or_else(|| dir.path().join("rewritten.mcap"));
+    let mut writer = CampaignWriter::create(&out).unwrap();
+    let mut source = Campaign::open(&fixture("rosbag2_sqlite")).unwrap();
+    source
+        .read(None, |m| {
+            let kind = MessageKind::from_schema(&m.channel.schema).unwrap();
+            let topic = &m.channel.topic;
+            match kind.decode(m.data, vinept::io::ros::Dialect::Cdr).unwrap() {
+                Message::Image(x) => writer.write(topic, kind, m.log_time, &x),
+                Message::CameraInfo(x) => writer.write(topic, kind, m.log_time, &x),
+                Message::Imu(x) => writer.write(topic, kind, m.log_time, &x),
+                Message::NavSatFix(x) => writer.write(topic, kind, m.log_time, &x),
+                Message::MagneticField(x) => writer.write(topic, kind, m.log_time, &x),
+                Message::Tf(x) => writer.write(topic, kind, m.log_time, &x),
+                // vinept reads these but has no reason to write them.
+                Message::Odometry(_) | Message::PoseStamped(_) | Message::CompressedImage(_) => Ok(()),
+            }
+            .unwrap();
+            ControlFlow::Continue(())
+        })
+        .unwrap();
+    writer.finish().unwrap();
+    let (decoded, warnings) = decode_all(&out);
+    assert!(warnings.is_empty());
+    let written: Vec<Value> = expected().into_iter().filter(|e| e["topic"] != "/odom" && e["topic"] != "/pose").collect();
+    assert_eq!(decoded.len(), written.len());
+    for (d, e) in decoded.iter().zip(&written) {
+        assert!(same(&d.message, &e["message"]), "{}", d.topic);
+    }
+}

@@ -15,6 +15,7 @@ mod rosbag2;
 pub mod sensors;
 pub mod stream;
 pub mod transforms;
+pub mod writer;
 mod pairing;
 
 use std::path::PathBuf;

@@ -2,6 +2,7 @@
 //! registry from a schema name to its decoder. An unknown schema is not an error: its topic is
 //! listed and its messages are skipped.
 
+pub mod definitions;
 pub mod msgs;
 pub mod wire;
 
