@@ -36,6 +36,19 @@ enum Command {
         #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
         topics: Vec<(Role, String)>,
     },
+    /// Simulate a campaign from a campaign file (see campaigns/): a ROS 2 MCAP beside its ground
+    /// truth (`<name>_gt.geojson`, `<name>_trajectory.tum`). Images are not rendered yet: the
+    /// recording has the IMU, magnetometer, GNSS, static transforms and camera intrinsics.
+    Simulate {
+        /// The campaign file (TOML).
+        campaign: PathBuf,
+        /// Where to write the MCAP (default: campaigns/generated/<name>.mcap).
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+        /// Override the campaign's seed.
+        #[arg(long)]
+        seed: Option<u64>,
+    },
     /// Check the installation: the linked GTSAM solves a graph, onnxruntime is found, the
     /// configuration is valid.
     Doctor {
@@ -72,6 +85,26 @@ fn inspect_command(config: &Config, path: &PathBuf, json: bool, topics: Vec<(Rol
     Ok(())
 }
 
+fn simulate_command(campaign: &PathBuf, out: Option<PathBuf>, seed: Option<u64>) -> Result<()> {
+    let mut spec = vinept::sim::campaign::CampaignSpec::from_file(campaign)?;
+    if let Some(seed) = seed {
+        spec.seed = seed;
+    }
+    let out = out.unwrap_or_else(|| PathBuf::from("campaigns/generated").join(format!("{}.mcap", spec.name)));
+    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    let started = std::time::Instant::now();
+    let report = vinept::sim::simulate(&spec, &out)?;
+    let size = std::fs::metadata(&report.mcap).map(|m| m.len()).unwrap_or(0);
+    println!("wrote {} ({:.1} MB, {:.1} s of traverse, {} landmarks) in {:.1} s", report.mcap.display(), size as f64 / 1e6, report.duration_s, report.landmarks, started.elapsed().as_secs_f64());
+    println!("ground truth {} and {}", report.ground_truth.display(), report.trajectory.display());
+    for (topic, n) in &report.messages {
+        println!("  {topic:<28} {n}");
+    }
+    Ok(())
+}
+
 fn load_config(path: Option<&PathBuf>) -> Result<Config> {
     Ok(match path {
         Some(p) => Config::from_file(p)?,
@@ -101,6 +134,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Doctor { print_config } => doctor(&config, print_config),
         Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
+        Command::Simulate { campaign, out, seed } => simulate_command(&campaign, out, seed),
     }
 }
 

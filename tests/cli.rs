@@ -75,3 +75,30 @@ fn inspect_prints_a_table_and_checks_topic_overrides() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/no/such/campaign.mcap"));
 }
+
+#[test]
+fn simulate_writes_a_campaign_that_inspect_reads_and_is_byte_identical_twice() {
+    let dir = tempfile::tempdir().unwrap();
+    let campaign = format!("{}/campaigns/august_short.toml", env!("CARGO_MANIFEST_DIR"));
+    let out = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
+    for name in ["a.mcap", "b.mcap"] {
+        let run = vinept(&["simulate", &campaign, "--out", &out(name)]);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    }
+    let read = |name: &str| std::fs::read(dir.path().join(name)).unwrap();
+    assert_eq!(read("a.mcap"), read("b.mcap"), "same campaign and seed, different bytes");
+    assert_eq!(read("a_gt.geojson"), read("b_gt.geojson"));
+    let inspect = vinept(&["inspect", "--json", &out("a.mcap")]);
+    let report: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
+    let rate = |t: &str| report["topics"].as_array().unwrap().iter().find(|x| x["topic"] == t).unwrap()["rate_hz"].as_f64().unwrap();
+    // The campaign's rates: IMU 100 Hz, RTK-GPS 5 Hz, camera 30 Hz.
+    assert!((rate("/imu/data") - 100.0).abs() < 0.1, "{}", rate("/imu/data"));
+    assert!((rate("/fix") - 5.0).abs() < 0.05, "{}", rate("/fix"));
+    assert!((rate("/camera/color/camera_info") - 30.0).abs() < 0.1);
+    assert!((report["duration_s"].as_f64().unwrap() - 20.0).abs() < 0.1);
+    let other = vinept(&["simulate", &campaign, "--out", &out("c.mcap"), "--seed", "99"]);
+    assert!(other.status.success());
+    assert_ne!(read("a.mcap"), read("c.mcap"));
+    let bad = vinept(&["simulate", "/no/such/campaign.toml"]);
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("/no/such/campaign.toml"));
+}

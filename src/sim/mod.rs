@@ -1,6 +1,218 @@
-//! The campaign simulator (`vinept simulate`, issue 4): so far the vineyard layout with its
-//! ground truth, and the rover's traverse; sensors, renderer and MCAP output follow.
+//! The campaign simulator (`vinept simulate`): a vineyard, the rover's traverse through it and
+//! its sensors, written as a ROS 2 MCAP with ground truth beside it.
+//!
+//! So far: layout, traverse, IMU/AHRS/magnetometer, RTK-GPS, static transforms and camera
+//! intrinsics; the RGB-D renderer (and so the image topics) is still to come.
 
+pub mod campaign;
 pub mod layout;
 pub mod sensors;
 pub mod trajectory;
+
+use std::f64::consts::FRAC_PI_2;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+
+use crate::io::ros::msgs;
+use crate::io::ros::MessageKind;
+use crate::io::sensors::{CovarianceType, FixStatus, GnssFix, ImuSample, MagneticSample};
+use crate::io::writer::CampaignWriter;
+use crate::landmarks::{to_geojson, PropertyNames};
+use campaign::{CampaignSpec, Season};
+use layout::Layout;
+use sensors::{Gnss, Imu};
+use trajectory::Traverse;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Io(#[from] crate::io::IoError),
+    #[error(transparent)]
+    Survey(#[from] layout::SurveyError),
+    #[error("{path}: {source}")]
+    Write { path: PathBuf, source: std::io::Error },
+}
+
+/// What a simulation wrote.
+#[derive(Clone, Debug, Serialize)]
+pub struct SimReport {
+    pub mcap: PathBuf,
+    pub ground_truth: PathBuf,
+    pub trajectory: PathBuf,
+    pub duration_s: f64,
+    pub landmarks: usize,
+    pub messages: std::collections::BTreeMap<String, u64>,
+}
+
+/// 10:00 UTC on the paper's campaign dates (2025).
+fn start_time_ns(season: Season) -> u64 {
+    let s: u64 = match season {
+        Season::February => 1_739_354_400,
+        Season::March => 1_742_464_800,
+        Season::August => 1_755_165_600,
+        Season::September => 1_757_584_800,
+    };
+    s * 1_000_000_000
+}
+
+fn stamp(ns: u64) -> msgs::Time {
+    msgs::Time { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
+}
+
+fn vector(v: &Vector3<f64>) -> msgs::Vector3 {
+    msgs::Vector3 { x: v.x, y: v.y, z: v.z }
+}
+
+fn quaternion(q: &UnitQuaternion<f64>) -> msgs::Quaternion {
+    msgs::Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }
+}
+
+fn covariance(c: &Option<nalgebra::Matrix3<f64>>, absent: f64) -> [f64; 9] {
+    match c {
+        Some(m) => std::array::from_fn(|i| m[(i / 3, i % 3)]),
+        None => {
+            let mut out = [0.0; 9];
+            out[0] = absent;
+            out
+        }
+    }
+}
+
+fn imu_msg<'a>(s: &ImuSample, frame: &'a str) -> msgs::Imu<'a> {
+    msgs::Imu {
+        header: msgs::Header { stamp: stamp(s.stamp), frame_id: frame },
+        orientation: quaternion(&s.orientation.unwrap_or_default()),
+        orientation_covariance: covariance(&s.orientation_covariance, -1.0),
+        angular_velocity: vector(&s.angular_velocity),
+        angular_velocity_covariance: covariance(&s.angular_velocity_covariance, 0.0),
+        linear_acceleration: vector(&s.linear_acceleration),
+        linear_acceleration_covariance: covariance(&s.linear_acceleration_covariance, 0.0),
+    }
+}
+
+fn mag_msg<'a>(s: &MagneticSample, frame: &'a str) -> msgs::MagneticField<'a> {
+    msgs::MagneticField { header: msgs::Header { stamp: stamp(s.stamp), frame_id: frame }, magnetic_field: vector(&s.field), magnetic_field_covariance: covariance(&s.covariance, 0.0) }
+}
+
+fn fix_msg<'a>(f: &GnssFix, frame: &'a str) -> msgs::NavSatFix<'a> {
+    let status = match f.status {
+        FixStatus::NoFix => -1,
+        FixStatus::Fix => 0,
+        FixStatus::Sbas => 1,
+        FixStatus::Gbas => 2,
+    };
+    let covariance_type = match f.covariance_type {
+        CovarianceType::Unknown => 0,
+        CovarianceType::Approximated => 1,
+        CovarianceType::DiagonalKnown => 2,
+        CovarianceType::Known => 3,
+    };
+    msgs::NavSatFix {
+        header: msgs::Header { stamp: stamp(f.stamp), frame_id: frame },
+        // GPS + Galileo, as a dual-constellation RTK receiver reports.
+        status: msgs::NavSatStatus { status, service: 1 | 8 },
+        latitude: f.latitude,
+        longitude: f.longitude,
+        altitude: f.altitude,
+        position_covariance: covariance(&f.covariance, 0.0),
+        position_covariance_type: covariance_type,
+    }
+}
+
+fn transform<'a>(t0: u64, parent: &'a str, child: &'a str, translation: [f64; 3], rpy: [f64; 3]) -> msgs::TransformStamped<'a> {
+    msgs::TransformStamped {
+        header: msgs::Header { stamp: stamp(t0), frame_id: parent },
+        child_frame_id: child,
+        transform: msgs::Transform {
+            translation: msgs::Vector3 { x: translation[0], y: translation[1], z: translation[2] },
+            rotation: quaternion(&UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2])),
+        },
+    }
+}
+
+/// Simulates `spec` into `out` (an `.mcap`), with `<stem>_gt.geojson` and `<stem>_trajectory.tum`
+/// beside it. The same spec gives byte-identical files.
+pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> {
+    let layout = match &spec.layout {
+        Some(path) => Layout::from_survey(path, &PropertyNames::default())?,
+        None => spec.vineyard.generate(spec.seed),
+    };
+    let traverse = Traverse::plan(&layout, &spec.traverse, spec.seed);
+    let duration = spec.duration.map_or(traverse.duration(), |d| d.min(traverse.duration()));
+    let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x5e75_0125);
+    let mut imu = Imu::new(&spec.imu, &mut rng);
+    let mut gnss = Gnss::new(&spec.gnss, layout.datum);
+    let t0 = start_time_ns(spec.season);
+    let ns = |t: f64| t0 + (t * 1e9).round() as u64;
+    let mut writer = CampaignWriter::create(out)?;
+    let mut counts = std::collections::BTreeMap::new();
+    let mut count = |topic: &str| *counts.entry(topic.to_string()).or_insert(0u64) += 1;
+
+    let c = &spec.camera;
+    let transforms = msgs::TfMessage {
+        transforms: vec![
+            transform(t0, "base_link", "camera_link", c.translation, c.rpy),
+            transform(t0, "camera_link", "camera_color_optical_frame", [0.0; 3], [-FRAC_PI_2, 0.0, -FRAC_PI_2]),
+            transform(t0, "base_link", "gps_link", spec.gnss.antenna, [0.0; 3]),
+            transform(t0, "base_link", "imu_link", [0.0; 3], [0.0; 3]),
+        ],
+    };
+    writer.write("/tf_static", MessageKind::Tf, t0, &transforms)?;
+    count("/tf_static");
+    let fx = c.width as f64 / 2.0 / (c.hfov_deg.to_radians() / 2.0).tan();
+    let (cx, cy) = (c.width as f64 / 2.0 - 0.5, c.height as f64 / 2.0 - 0.5);
+
+    let imu_dt = 1.0 / spec.imu.rate_hz;
+    let (mut next_gnss, mut next_camera) = (0.0, 0.0);
+    let mut trajectory = String::new();
+    let steps = (duration / imu_dt).floor() as u64;
+    for k in 0..=steps {
+        let t = k as f64 * imu_dt;
+        let state = traverse.state(t);
+        let (imu_sample, mag) = imu.sample(&state, ns(t), &mut rng);
+        // Log time: when the driver's message arrived, a little after its stamp.
+        writer.write("/imu/data", MessageKind::Imu, ns(t) + 1_500_000, &imu_msg(&imu_sample, "imu_link"))?;
+        writer.write("/imu/mag", MessageKind::MagneticField, ns(t) + 1_500_000, &mag_msg(&mag, "imu_link"))?;
+        count("/imu/data");
+        count("/imu/mag");
+        if t + 1e-9 >= next_gnss {
+            let fix = gnss.sample(&state, ns(t), &mut rng);
+            writer.write("/fix", MessageKind::NavSatFix, ns(t) + 40_000_000, &fix_msg(&fix, "gps_link"))?;
+            count("/fix");
+            next_gnss += 1.0 / spec.gnss.rate_hz;
+        }
+        if t + 1e-9 >= next_camera {
+            let info = msgs::CameraInfo {
+                header: msgs::Header { stamp: stamp(ns(t)), frame_id: "camera_color_optical_frame" },
+                height: c.height,
+                width: c.width,
+                distortion_model: "plumb_bob",
+                d: vec![0.0; 5],
+                k: [fx, 0.0, cx, 0.0, fx, cy, 0.0, 0.0, 1.0],
+                r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+                p: [fx, 0.0, cx, 0.0, 0.0, fx, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+                binning_x: 0,
+                binning_y: 0,
+                roi: msgs::RegionOfInterest::default(),
+            };
+            writer.write("/camera/color/camera_info", MessageKind::CameraInfo, ns(t) + 30_000_000, &info)?;
+            count("/camera/color/camera_info");
+            let (p, q) = (state.position, state.orientation);
+            trajectory += &format!("{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}\n", ns(t) as f64 * 1e-9, p.x, p.y, p.z, q.i, q.j, q.k, q.w);
+            next_camera += 1.0 / c.fps;
+        }
+    }
+    let mcap = writer.finish()?;
+    let sidecar = |suffix: &str| {
+        let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "campaign".into());
+        out.with_file_name(format!("{stem}{suffix}"))
+    };
+    let write = |path: PathBuf, text: &str| crate::output::write_atomic(&path, text.as_bytes()).map(|_| path.clone()).map_err(|source| SimError::Write { path, source });
+    let ground_truth = write(sidecar("_gt.geojson"), &to_geojson(&layout.ground_truth(), |_| Default::default()))?;
+    let trajectory = write(sidecar("_trajectory.tum"), &trajectory)?;
+    Ok(SimReport { mcap, ground_truth, trajectory, duration_s: duration, landmarks: layout.landmarks.len(), messages: counts })
+}

@@ -1,0 +1,124 @@
+//! A campaign file (`campaigns/*.toml`): the season, the vineyard, the traverse, the sensors and
+//! the seed — everything `vinept simulate` needs, so the same file gives the same recording.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::layout::LayoutParams;
+use super::sensors::{GnssSpec, ImuSpec};
+use super::trajectory::TraverseParams;
+
+/// The paper's four campaigns (its campaign table).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Season {
+    /// 12/02: cloudy, bare stems, grass ≈ 5 cm.
+    February,
+    /// 20/03: sunny, bare stems, grass ≈ 20 cm.
+    March,
+    /// 14/08: sunny, branches, leaves and fruit, grass ≈ 5 cm.
+    August,
+    /// 11/09: cloudy, branches, leaves and fruit, grass ≈ 20 cm.
+    September,
+}
+
+impl Season {
+    pub fn sunny(self) -> bool {
+        matches!(self, Season::March | Season::August)
+    }
+    pub fn foliage(self) -> bool {
+        matches!(self, Season::August | Season::September)
+    }
+    /// Grass height, m.
+    pub fn grass(self) -> f64 {
+        match self {
+            Season::February | Season::August => 0.05,
+            Season::March | Season::September => 0.20,
+        }
+    }
+}
+
+/// The RGB-D camera (RealSense D435-like, depth aligned to colour) and where it sits.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSpec {
+    pub width: u32,
+    pub height: u32,
+    pub fps: f64,
+    /// Horizontal field of view of the colour stream, degrees (D435 RGB: 69°).
+    pub hfov_deg: f64,
+    /// base_link → camera_link, m and roll/pitch/yaw rad; the optical frame follows the ROS
+    /// convention (z forward, x right, y down).
+    pub translation: [f64; 3],
+    pub rpy: [f64; 3],
+}
+
+impl Default for CameraSpec {
+    fn default() -> Self {
+        // Looking sideways at the row to the rover's right, as the paper's rover sees trunks.
+        CameraSpec { width: 640, height: 480, fps: 30.0, hfov_deg: 69.0, translation: [0.35, -0.2, 0.6], rpy: [0.0, 0.0, -1.2] }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CampaignSpec {
+    pub name: String,
+    pub seed: u64,
+    pub season: Season,
+    /// Seconds of the traverse to record (`None`: all of it). Short CI variants set it.
+    pub duration: Option<f64>,
+    /// A surveyed vineyard (GeoJSON) to simulate instead of generating one.
+    pub layout: Option<PathBuf>,
+    pub vineyard: LayoutParams,
+    pub traverse: TraverseParams,
+    pub camera: CameraSpec,
+    pub imu: ImuSpec,
+    pub gnss: GnssSpec,
+}
+
+impl Default for CampaignSpec {
+    fn default() -> Self {
+        CampaignSpec {
+            name: "campaign".into(),
+            seed: 1,
+            season: Season::August,
+            duration: None,
+            layout: None,
+            vineyard: LayoutParams::default(),
+            traverse: TraverseParams::default(),
+            camera: CameraSpec::default(),
+            imu: ImuSpec::default(),
+            gnss: GnssSpec::default(),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum CampaignError {
+    #[error("{path}: {message}")]
+    Invalid { path: String, message: String },
+}
+
+impl CampaignSpec {
+    /// Reads a campaign file; keys left out keep their defaults, unknown keys are errors. A
+    /// relative `layout` path is taken relative to the campaign file.
+    pub fn from_file(path: &Path) -> Result<CampaignSpec, CampaignError> {
+        let invalid = |message: String| CampaignError::Invalid { path: path.display().to_string(), message };
+        let text = std::fs::read_to_string(path).map_err(|e| invalid(e.to_string()))?;
+        let mut spec: CampaignSpec = toml::from_str(&text).map_err(|e| invalid(e.to_string()))?;
+        if let Some(layout) = &spec.layout {
+            if layout.is_relative() {
+                spec.layout = Some(path.parent().unwrap_or(Path::new(".")).join(layout));
+            }
+        }
+        if spec.duration.is_some_and(|d| !(d > 0.0)) {
+            return Err(invalid("duration must be positive".into()));
+        }
+        if !(spec.camera.fps > 0.0 && spec.imu.rate_hz > 0.0 && spec.gnss.rate_hz > 0.0) {
+            return Err(invalid("sensor rates must be positive".into()));
+        }
+        Ok(spec)
+    }
+}
