@@ -56,8 +56,8 @@ pub struct CameraSpec {
 
 impl Default for CameraSpec {
     fn default() -> Self {
-        // Looking sideways at the row to the rover's right, as the paper's rover sees trunks.
-        CameraSpec { width: 640, height: 480, fps: 30.0, hfov_deg: 69.0, translation: [0.35, -0.2, 0.6], rpy: [0.0, 0.0, -1.2] }
+        // Mounted frontally (as on the paper's Husky), turned towards the row on the right.
+        CameraSpec { width: 640, height: 480, fps: 30.0, hfov_deg: 69.0, translation: [0.45, 0.0, 0.55], rpy: [0.0, 0.12, -0.6] }
     }
 }
 

@@ -6,6 +6,7 @@
 
 pub mod campaign;
 pub mod layout;
+pub mod render;
 pub mod sensors;
 pub mod trajectory;
 
