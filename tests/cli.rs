@@ -79,7 +79,9 @@ fn inspect_prints_a_table_and_checks_topic_overrides() {
 #[test]
 fn simulate_writes_a_campaign_that_inspect_reads_and_is_byte_identical_twice() {
     let dir = tempfile::tempdir().unwrap();
-    let campaign = format!("{}/campaigns/august_short.toml", env!("CARGO_MANIFEST_DIR"));
+    // August's short campaign at a quarter of the resolution, 3 s: small enough for a debug build.
+    let campaign = dir.path().join("tiny.toml").to_string_lossy().into_owned();
+    std::fs::write(&campaign, "name = \"tiny\"\nseed = 42\nseason = \"august\"\nduration = 3.0\n[camera]\nwidth = 160\nheight = 120\nfps = 30.0\nhfov_deg = 69.0\ntranslation = [0.45, 0.0, 0.55]\nrpy = [0.0, 0.12, -0.6]\n").unwrap();
     let out = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
     for name in ["a.mcap", "b.mcap"] {
         let run = vinept(&["simulate", &campaign, "--out", &out(name)]);
@@ -95,7 +97,9 @@ fn simulate_writes_a_campaign_that_inspect_reads_and_is_byte_identical_twice() {
     assert!((rate("/imu/data") - 100.0).abs() < 0.1, "{}", rate("/imu/data"));
     assert!((rate("/fix") - 5.0).abs() < 0.05, "{}", rate("/fix"));
     assert!((rate("/camera/color/camera_info") - 30.0).abs() < 0.1);
-    assert!((report["duration_s"].as_f64().unwrap() - 20.0).abs() < 0.1);
+    assert!((report["duration_s"].as_f64().unwrap() - 3.0).abs() < 0.1);
+    assert!((rate("/camera/color/image_raw") - 30.0).abs() < 0.1 && (rate("/camera/aligned_depth_to_color/image_raw") - 30.0).abs() < 0.1);
+    assert_eq!(report["warnings"], serde_json::json!([]), "every role found, sizes aligned");
     let other = vinept(&["simulate", &campaign, "--out", &out("c.mcap"), "--seed", "99"]);
     assert!(other.status.success());
     assert_ne!(read("a.mcap"), read("c.mcap"));

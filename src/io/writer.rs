@@ -60,11 +60,16 @@ impl CampaignWriter {
 
     /// Appends one message; `log_time` and the publish time are the same, in ns.
     pub fn write<T: Serialize>(&mut self, topic: &str, kind: MessageKind, log_time: u64, message: &T) -> Result<(), IoError> {
-        let channel_id = self.channel(topic, kind)?;
         let data = wire::to_cdr(message).map_err(|e| self.fail(format!("{topic}: {e}")))?;
+        self.write_raw(topic, kind, log_time, &data)
+    }
+
+    /// Appends one message already serialised as CDR.
+    pub fn write_raw(&mut self, topic: &str, kind: MessageKind, log_time: u64, data: &[u8]) -> Result<(), IoError> {
+        let channel_id = self.channel(topic, kind)?;
         let header = mcap::records::MessageHeader { channel_id, sequence: self.sequence, log_time, publish_time: log_time };
         self.sequence = self.sequence.wrapping_add(1);
-        self.writer.write_to_known_channel(&header, &data).map_err(|e| self.fail(e))
+        self.writer.write_to_known_channel(&header, data).map_err(|e| self.fail(e))
     }
 
     /// Writes the summary and puts the file in place.

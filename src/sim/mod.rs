@@ -1,8 +1,10 @@
 //! The campaign simulator (`vinept simulate`): a vineyard, the rover's traverse through it and
 //! its sensors, written as a ROS 2 MCAP with ground truth beside it.
 //!
-//! So far: layout, traverse, IMU/AHRS/magnetometer, RTK-GPS, static transforms and camera
-//! intrinsics; the RGB-D renderer (and so the image topics) is still to come.
+//! Topics: `/camera/color/image_raw` (rgb8), `/camera/aligned_depth_to_color/image_raw` (16UC1,
+//! mm, D435-like noise), `/camera/color/camera_info`, `/imu/data`, `/imu/mag`, `/fix`,
+//! `/tf_static`, and the ground-truth instance masks on `/vinept/gt/instances` (16UC1: landmark
+//! id + 1 per pixel, 0 = background; classes in `<stem>_gt.geojson`).
 
 pub mod campaign;
 pub mod layout;
@@ -25,8 +27,35 @@ use crate::io::writer::CampaignWriter;
 use crate::landmarks::{to_geojson, PropertyNames};
 use campaign::{CampaignSpec, Season};
 use layout::Layout;
+use nalgebra::{Isometry3, Translation3};
+use rand::Rng;
+use rand_distr::StandardNormal;
+use render::{render, Pinhole};
 use sensors::{Gnss, Imu};
 use trajectory::Traverse;
+
+/// D435-like depth: σ grows with the square of range (≈1 % at 2 m, half as much again in sun),
+/// no return beyond the range limit, dropouts at depth discontinuities (occlusion edges, thin
+/// structures) and a few random ones. Millimetres, 0 = no measurement.
+fn depth_measurement(depth: &[f32], width: usize, sunny: bool, rng: &mut ChaCha8Rng) -> Vec<u8> {
+    let k = if sunny { 0.0075 } else { 0.005 };
+    let mut out = Vec::with_capacity(depth.len() * 2);
+    for (i, &z) in depth.iter().enumerate() {
+        let (u, v) = (i % width, i / width);
+        let neighbour = |j: usize| depth.get(j).copied().unwrap_or(z);
+        let edge = [if u > 0 { neighbour(i - 1) } else { z }, neighbour(i + 1), if v > 0 { neighbour(i - width) } else { z }, neighbour(i + width)]
+            .iter()
+            .any(|&n| (n - z).abs() > 0.25);
+        let mm = if !z.is_finite() || z > 10.0 || z < 0.28 || (edge && rng.gen_bool(0.6)) || rng.gen_bool(0.01) {
+            0
+        } else {
+            let noisy = z as f64 + k * (z as f64).powi(2) * rng.sample::<f64, _>(StandardNormal);
+            (noisy * 1000.0).round().clamp(1.0, 65535.0) as u16
+        };
+        out.extend(mm.to_le_bytes());
+    }
+    out
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
@@ -166,6 +195,9 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
     count("/tf_static");
     let fx = c.width as f64 / 2.0 / (c.hfov_deg.to_radians() / 2.0).tan();
     let (cx, cy) = (c.width as f64 / 2.0 - 0.5, c.height as f64 / 2.0 - 0.5);
+    let pinhole = Pinhole { width: c.width, height: c.height, fx, fy: fx, cx, cy };
+    let mount = Isometry3::from_parts(Translation3::from(Vector3::from(c.translation)), UnitQuaternion::from_euler_angles(c.rpy[0], c.rpy[1], c.rpy[2]))
+        * Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(-FRAC_PI_2, 0.0, -FRAC_PI_2));
 
     let imu_dt = 1.0 / spec.imu.rate_hz;
     let (mut next_gnss, mut next_camera) = (0.0, 0.0);
@@ -202,6 +234,23 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
             };
             writer.write("/camera/color/camera_info", MessageKind::CameraInfo, ns(t) + 30_000_000, &info)?;
             count("/camera/color/camera_info");
+            let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * mount;
+            let frame = render(&layout, spec.season, &camera, &pinhole, 12.0);
+            let image = |encoding: &'static str, step: u32, data: &[u8]| -> Vec<u8> {
+                let header = msgs::Header { stamp: stamp(ns(t)), frame_id: "camera_color_optical_frame" };
+                let img = msgs::Image { header, height: c.height, width: c.width, encoding, is_bigendian: 0, step, data };
+                crate::io::ros::wire::to_cdr(&img).expect("an image always serialises")
+            };
+            let depth = depth_measurement(&frame.depth, c.width as usize, spec.season.sunny(), &mut rng);
+            let instances: Vec<u8> = frame.instance.iter().flat_map(|&id| (id.min(65535) as u16).to_le_bytes()).collect();
+            for (topic, payload) in [
+                ("/camera/color/image_raw", image("rgb8", c.width * 3, frame.color.as_raw())),
+                ("/camera/aligned_depth_to_color/image_raw", image("16UC1", c.width * 2, &depth)),
+                ("/vinept/gt/instances", image("16UC1", c.width * 2, &instances)),
+            ] {
+                writer.write_raw(topic, MessageKind::Image, ns(t) + 33_000_000, &payload)?;
+                count(topic);
+            }
             let (p, q) = (state.position, state.orientation);
             trajectory += &format!("{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}\n", ns(t) as f64 * 1e-9, p.x, p.y, p.z, q.i, q.j, q.k, q.w);
             next_camera += 1.0 / c.fps;
