@@ -1,11 +1,9 @@
 //! Renders one frame of a campaign and saves colour, depth and instance mask as PNGs, with the
 //! render time: `cargo run --release --example render_frame -- campaigns/august.toml 30 /tmp/frame`.
 
-use std::f64::consts::FRAC_PI_2;
-
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3};
 use vinept::sim::campaign::CampaignSpec;
-use vinept::sim::render::{render, Pinhole};
+use vinept::sim::render::render;
 use vinept::sim::trajectory::Traverse;
 
 fn main() {
@@ -18,11 +16,8 @@ fn main() {
     let state = traverse.state(t);
     let c = &spec.camera;
     let base = Isometry3::from_parts(Translation3::from(state.position), state.orientation);
-    let mount = Isometry3::from_parts(Translation3::from(Vector3::from(c.translation)), UnitQuaternion::from_euler_angles(c.rpy[0], c.rpy[1], c.rpy[2]));
-    let optical = Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(-FRAC_PI_2, 0.0, -FRAC_PI_2));
-    let camera = base * mount * optical;
-    let fx = c.width as f64 / 2.0 / (c.hfov_deg.to_radians() / 2.0).tan();
-    let k = Pinhole { width: c.width, height: c.height, fx, fy: fx, cx: c.width as f64 / 2.0 - 0.5, cy: c.height as f64 / 2.0 - 0.5 };
+    let camera = base * c.optical_mount();
+    let k = c.intrinsics();
     let start = std::time::Instant::now();
     let n = 20;
     let mut frame = render(&layout, spec.season, &camera, &k, 12.0);

@@ -54,6 +54,31 @@ pub struct CameraSpec {
     pub rpy: [f64; 3],
 }
 
+impl CameraSpec {
+    /// The pinhole intrinsics of this camera (centred principal point, no distortion).
+    pub fn intrinsics(&self) -> crate::io::sensors::CameraIntrinsics {
+        let f = self.width as f64 / 2.0 / (self.hfov_deg.to_radians() / 2.0).tan();
+        crate::io::sensors::CameraIntrinsics {
+            width: self.width,
+            height: self.height,
+            fx: f,
+            fy: f,
+            cx: self.width as f64 / 2.0 - 0.5,
+            cy: self.height as f64 / 2.0 - 0.5,
+            distortion_model: "plumb_bob".into(),
+            distortion: vec![0.0; 5],
+        }
+    }
+
+    /// base_link → the optical frame (z forward, x right, y down).
+    pub fn optical_mount(&self) -> nalgebra::Isometry3<f64> {
+        use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+        let (r, half_pi) = (self.rpy, std::f64::consts::FRAC_PI_2);
+        Isometry3::from_parts(Translation3::from(Vector3::from(self.translation)), UnitQuaternion::from_euler_angles(r[0], r[1], r[2]))
+            * Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(-half_pi, 0.0, -half_pi))
+    }
+}
+
 impl Default for CameraSpec {
     fn default() -> Self {
         // Mounted frontally (as on the paper's Husky), turned towards the row on the right.

@@ -30,7 +30,7 @@ use layout::Layout;
 use nalgebra::{Isometry3, Translation3};
 use rand::Rng;
 use rand_distr::StandardNormal;
-use render::{render, Pinhole};
+use render::render;
 use sensors::{Gnss, Imu};
 use trajectory::Traverse;
 
@@ -193,11 +193,8 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
     };
     writer.write("/tf_static", MessageKind::Tf, t0, &transforms)?;
     count("/tf_static");
-    let fx = c.width as f64 / 2.0 / (c.hfov_deg.to_radians() / 2.0).tan();
-    let (cx, cy) = (c.width as f64 / 2.0 - 0.5, c.height as f64 / 2.0 - 0.5);
-    let pinhole = Pinhole { width: c.width, height: c.height, fx, fy: fx, cx, cy };
-    let mount = Isometry3::from_parts(Translation3::from(Vector3::from(c.translation)), UnitQuaternion::from_euler_angles(c.rpy[0], c.rpy[1], c.rpy[2]))
-        * Isometry3::from_parts(Translation3::identity(), UnitQuaternion::from_euler_angles(-FRAC_PI_2, 0.0, -FRAC_PI_2));
+    let intrinsics = c.intrinsics();
+    let mount = c.optical_mount();
 
     let imu_dt = 1.0 / spec.imu.rate_hz;
     let (mut next_gnss, mut next_camera) = (0.0, 0.0);
@@ -223,11 +220,11 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
                 header: msgs::Header { stamp: stamp(ns(t)), frame_id: "camera_color_optical_frame" },
                 height: c.height,
                 width: c.width,
-                distortion_model: "plumb_bob",
-                d: vec![0.0; 5],
-                k: [fx, 0.0, cx, 0.0, fx, cy, 0.0, 0.0, 1.0],
+                distortion_model: &intrinsics.distortion_model,
+                d: intrinsics.distortion.clone(),
+                k: [intrinsics.fx, 0.0, intrinsics.cx, 0.0, intrinsics.fy, intrinsics.cy, 0.0, 0.0, 1.0],
                 r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                p: [fx, 0.0, cx, 0.0, 0.0, fx, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+                p: [intrinsics.fx, 0.0, intrinsics.cx, 0.0, 0.0, intrinsics.fy, intrinsics.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
                 binning_x: 0,
                 binning_y: 0,
                 roi: msgs::RegionOfInterest::default(),
@@ -235,7 +232,7 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
             writer.write("/camera/color/camera_info", MessageKind::CameraInfo, ns(t) + 30_000_000, &info)?;
             count("/camera/color/camera_info");
             let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * mount;
-            let frame = render(&layout, spec.season, &camera, &pinhole, 12.0);
+            let frame = render(&layout, spec.season, &camera, &intrinsics, 12.0);
             let image = |encoding: &'static str, step: u32, data: &[u8]| -> Vec<u8> {
                 let header = msgs::Header { stamp: stamp(ns(t)), frame_id: "camera_color_optical_frame" };
                 let img = msgs::Image { header, height: c.height, width: c.width, encoding, is_bigendian: 0, step, data };

@@ -12,17 +12,7 @@ use rayon::prelude::*;
 
 use super::campaign::Season;
 use super::layout::{Layout, Material, SimLandmark};
-
-/// Pinhole intrinsics of the rendered image.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Pinhole {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f64,
-    pub fy: f64,
-    pub cx: f64,
-    pub cy: f64,
-}
+use crate::io::sensors::CameraIntrinsics;
 
 /// One rendered frame.
 pub struct Frame {
@@ -84,8 +74,9 @@ fn material_colour(m: Material, along: f64, around: f64) -> [f64; 3] {
     }
 }
 
-/// Renders the view of `camera` (the optical frame's pose in ENU) at `season`'s light.
-pub fn render(layout: &Layout, season: Season, camera: &Isometry3<f64>, k: &Pinhole, max_range: f64) -> Frame {
+/// Renders the view of `camera` (the optical frame's pose in ENU) at `season`'s light, through
+/// the pinhole part of `k` (the simulated camera has no distortion).
+pub fn render(layout: &Layout, season: Season, camera: &Isometry3<f64>, k: &CameraIntrinsics, max_range: f64) -> Frame {
     let origin = Point3::from(camera.translation.vector);
     let to_camera = camera.inverse();
     // Landmarks in range and in front, with their projected pixel boxes.
@@ -195,9 +186,10 @@ mod tests {
 
     /// A camera 1 m above the ground at the origin looking along +x (optical z = world x,
     /// optical x = world −y, optical y = world −z).
-    fn camera() -> (Isometry3<f64>, Pinhole) {
+    fn camera() -> (Isometry3<f64>, CameraIntrinsics) {
         let rotation = UnitQuaternion::from_matrix(&nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0));
-        (Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), rotation), Pinhole { width: 160, height: 120, fx: 100.0, fy: 100.0, cx: 79.5, cy: 59.5 })
+        let k = CameraIntrinsics { width: 160, height: 120, fx: 100.0, fy: 100.0, cx: 79.5, cy: 59.5, distortion_model: "plumb_bob".into(), distortion: vec![0.0; 5] };
+        (Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), rotation), k)
     }
 
     #[test]
