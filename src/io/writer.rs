@@ -77,8 +77,7 @@ impl CampaignWriter {
         self.writer.finish().map_err(|e| self.fail(e))?;
         let path = self.path.clone();
         let tmp = self.writer.into_inner().into_inner().map_err(|e| IoError::Open { path: path.clone(), source: e.into_error() })?;
-        tmp.as_file().sync_all().map_err(|source| IoError::Open { path: path.clone(), source })?;
-        tmp.persist(&path).map_err(|e| IoError::Open { path: path.clone(), source: e.error })?;
+        crate::output::publish(tmp, &path).map_err(|source| IoError::Open { path: path.clone(), source })?;
         Ok(path)
     }
 }
