@@ -146,6 +146,10 @@ impl McapFile {
                     reader
                         .insert_chunk_record_data(offset, data)
                         .map_err(|e| self.corrupt(format!("chunk at byte {offset}: {e}")))?;
+                    // The reader has copied (or decompressed) the chunk: let the kernel drop its
+                    // mapped pages now, so resident memory stays flat over a long recording.
+                    // SAFETY: a read-only file mapping; dropped pages are re-read if touched.
+                    let _ = unsafe { self.map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, offset as usize, length) };
                 }
                 IndexedReadEvent::Message { header, data } => {
                     let Some(channel) = self.channels.get(&header.channel_id) else {
