@@ -43,7 +43,7 @@ fn depth_measurement(depth: &[f32], width: usize, sunny: bool, rng: &mut ChaCha8
     for (i, &z) in depth.iter().enumerate() {
         let (u, v) = (i % width, i / width);
         let neighbour = |j: usize| depth.get(j).copied().unwrap_or(z);
-        let edge = [if u > 0 { neighbour(i - 1) } else { z }, neighbour(i + 1), if v > 0 { neighbour(i - width) } else { z }, neighbour(i + width)]
+        let edge = [if u > 0 { neighbour(i - 1) } else { z }, if u + 1 < width { neighbour(i + 1) } else { z }, if v > 0 { neighbour(i - width) } else { z }, neighbour(i + width)]
             .iter()
             .any(|&n| (n - z).abs() > 0.25);
         let mm = if !z.is_finite() || z > 10.0 || z < 0.28 || (edge && rng.gen_bool(0.6)) || rng.gen_bool(0.01) {
