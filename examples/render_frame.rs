@@ -4,6 +4,7 @@
 use nalgebra::{Isometry3, Translation3};
 use vinept::sim::campaign::CampaignSpec;
 use vinept::sim::render::render;
+use vinept::sim::scene::{Dressing, Scene};
 use vinept::sim::trajectory::Traverse;
 
 fn main() {
@@ -18,11 +19,12 @@ fn main() {
     let base = Isometry3::from_parts(Translation3::from(state.position), state.orientation);
     let camera = base * c.optical_mount();
     let k = c.intrinsics();
+    let scene = Scene::new(&layout, Dressing::of(spec.season), spec.seed);
     let start = std::time::Instant::now();
     let n = 20;
-    let mut frame = render(&layout, spec.season, &camera, &k, 12.0);
+    let mut frame = render(&scene, &camera, &k, 20.0);
     for _ in 1..n {
-        frame = render(&layout, spec.season, &camera, &k, 12.0);
+        frame = render(&scene, &camera, &k, 20.0);
     }
     println!("{:.1} frames/s at {}×{}", n as f64 / start.elapsed().as_secs_f64(), c.width, c.height);
     frame.color.save(format!("{out}_color.png")).unwrap();
@@ -33,7 +35,11 @@ fn main() {
     depth.save(format!("{out}_depth.png")).unwrap();
     let mask = image::RgbImage::from_fn(c.width, c.height, |u, v| {
         let id = frame.instance[(v * c.width + u) as usize];
-        if id == 0 { image::Rgb([0, 0, 0]) } else { image::Rgb([(id * 67 % 255) as u8, (id * 151 % 255) as u8, (id * 29 % 255) as u8]) }
+        if id == 0 {
+            image::Rgb([0, 0, 0])
+        } else {
+            image::Rgb([(id * 67 % 255) as u8, (id * 151 % 255) as u8, (id * 29 % 255) as u8])
+        }
     });
     mask.save(format!("{out}_mask.png")).unwrap();
 }

@@ -9,6 +9,7 @@
 pub mod campaign;
 pub mod layout;
 pub mod render;
+pub mod scene;
 pub mod sensors;
 pub mod trajectory;
 
@@ -31,25 +32,49 @@ use nalgebra::{Isometry3, Translation3};
 use rand::Rng;
 use rand_distr::StandardNormal;
 use render::render;
+use scene::{Dressing, Scene};
 use sensors::{Gnss, Imu};
 use trajectory::Traverse;
 
 /// D435-like depth: σ grows with the square of range (≈1 % at 2 m, half as much again in sun),
-/// no return beyond the range limit, dropouts at depth discontinuities (occlusion edges, thin
-/// structures) and a few random ones. Millimetres, 0 = no measurement.
-fn depth_measurement(depth: &[f32], width: usize, sunny: bool, rng: &mut ChaCha8Rng) -> Vec<u8> {
+/// no return beyond the range limit or under the minimum distance, mostly none on structures
+/// thinner than the stereo matcher resolves (wires, spurs, grass blades), and at depth
+/// discontinuities either no return or a flying pixel between the two surfaces; a few random
+/// dropouts. Millimetres, 0 = no measurement.
+fn depth_measurement(frame: &render::Frame, width: usize, sunny: bool, rng: &mut ChaCha8Rng) -> Vec<u8> {
     let k = if sunny { 0.0075 } else { 0.005 };
+    let depth = &frame.depth;
     let mut out = Vec::with_capacity(depth.len() * 2);
     for (i, &z) in depth.iter().enumerate() {
         let (u, v) = (i % width, i / width);
         let neighbour = |j: usize| depth.get(j).copied().unwrap_or(z);
-        let edge = [if u > 0 { neighbour(i - 1) } else { z }, if u + 1 < width { neighbour(i + 1) } else { z }, if v > 0 { neighbour(i - width) } else { z }, neighbour(i + width)]
-            .iter()
-            .any(|&n| (n - z).abs() > 0.25);
-        let mm = if !z.is_finite() || z > 10.0 || z < 0.28 || (edge && rng.gen_bool(0.6)) || rng.gen_bool(0.01) {
+        let neighbours = [if u > 0 { neighbour(i - 1) } else { z }, if u + 1 < width { neighbour(i + 1) } else { z }, if v > 0 { neighbour(i - width) } else { z }, neighbour(i + width)];
+        // The farthest neighbour across a jump, if any (sky counts as far).
+        let across = neighbours.iter().copied().filter(|&n| (n - z).abs() > 0.25).fold(None, |far: Option<f32>, n| Some(far.map_or(n, |f| f.max(n))));
+        let mut z = z as f64;
+        let dropped = !z.is_finite()
+            || (frame.thin[i] && rng.gen_bool(0.8))
+            || match across {
+                Some(far) => {
+                    let roll: f64 = rng.gen();
+                    if roll < 0.4 {
+                        true
+                    } else {
+                        if roll < 0.65 {
+                            // A flying pixel: stereo matching mixes the two surfaces.
+                            let far = if far.is_finite() { far as f64 } else { z + 3.0 };
+                            z += (far - z) * rng.gen_range(0.15..0.85);
+                        }
+                        false
+                    }
+                }
+                None => false,
+            }
+            || rng.gen_bool(0.01);
+        let mm = if dropped || z > 10.0 || z < 0.28 {
             0
         } else {
-            let noisy = z as f64 + k * (z as f64).powi(2) * rng.sample::<f64, _>(StandardNormal);
+            let noisy = z + k * z * z * rng.sample::<f64, _>(StandardNormal);
             (noisy * 1000.0).round().clamp(1.0, 65535.0) as u16
         };
         out.extend(mm.to_le_bytes());
@@ -172,6 +197,7 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
         None => spec.vineyard.generate(spec.seed),
     };
     let traverse = Traverse::plan(&layout, &spec.traverse, spec.seed);
+    let scene = Scene::new(&layout, Dressing::of(spec.season), spec.seed);
     let duration = spec.duration.map_or(traverse.duration(), |d| d.min(traverse.duration()));
     let mut rng = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x5e75_0125);
     let mut imu = Imu::new(&spec.imu, &mut rng);
@@ -232,13 +258,13 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
             writer.write("/camera/color/camera_info", MessageKind::CameraInfo, ns(t) + 30_000_000, &info)?;
             count("/camera/color/camera_info");
             let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * mount;
-            let frame = render(&layout, spec.season, &camera, &intrinsics, 12.0);
+            let frame = render(&scene, &camera, &intrinsics, 20.0);
             let image = |encoding: &'static str, step: u32, data: &[u8]| -> Vec<u8> {
                 let header = msgs::Header { stamp: stamp(ns(t)), frame_id: "camera_color_optical_frame" };
                 let img = msgs::Image { header, height: c.height, width: c.width, encoding, is_bigendian: 0, step, data };
                 crate::io::ros::wire::to_cdr(&img).expect("an image always serialises")
             };
-            let depth = depth_measurement(&frame.depth, c.width as usize, spec.season.sunny(), &mut rng);
+            let depth = depth_measurement(&frame, c.width as usize, spec.season.sunny(), &mut rng);
             let instances: Vec<u8> = frame.instance.iter().flat_map(|&id| (id.min(65535) as u16).to_le_bytes()).collect();
             for (topic, payload) in [
                 ("/camera/color/image_raw", image("rgb8", c.width * 3, frame.color.as_raw())),

@@ -1,17 +1,17 @@
-//! The RGB-D renderer: ray casts the vineyard from the camera, giving the colour image, the
-//! depth aligned to it and the instance mask (landmark id per pixel) of every visible pole and
-//! trunk. Deterministic (no randomness here; sensor noise is added by the caller) and parallel
-//! over image rows with rayon.
+//! The RGB-D renderer: ray casts the dressed vineyard ([`Scene`]) from the camera, giving the
+//! colour image, the depth aligned to it and the instance mask (landmark id per pixel) of every
+//! visible pole and trunk. Deterministic (no randomness here; sensor noise is added by the
+//! caller) and parallel over image rows with rayon.
 //!
-//! Each landmark is a cylinder along its axis; it is only traced inside its projected bounding
-//! box, so the cost grows with the pixels landmarks cover, not with their number.
+//! Light: in sun a direct term with hard shadows (a shadow ray per pixel towards the sun) over a
+//! dim sky term; under clouds a flat sky light from above and no shadows.
 
 use image::RgbImage;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rayon::prelude::*;
 
-use super::campaign::Season;
-use super::layout::{Layout, Material, SimLandmark};
+use super::layout::Material;
+use super::scene::{hash3, value_noise, Hit, Look, Scene};
 use crate::io::sensors::CameraIntrinsics;
 
 /// One rendered frame.
@@ -21,156 +21,167 @@ pub struct Frame {
     pub depth: Vec<f32>,
     /// Landmark id + 1 per pixel, 0 where no landmark is seen.
     pub instance: Vec<u32>,
-}
-
-/// Things a ray can hit, nearest first.
-#[derive(Clone, Copy, PartialEq)]
-enum Surface {
-    Sky,
-    Ground,
-    Landmark(usize),
-}
-
-/// The ray's parameter where it enters the finite cylinder of `l`, if it does (t along `dir`).
-fn hit_cylinder(origin: &Point3<f64>, dir: &Vector3<f64>, l: &SimLandmark) -> Option<f64> {
-    // Work relative to the base, splitting the ray into along-axis and perpendicular parts.
-    let w = origin - Point3::from(l.base);
-    let (da, wa) = (dir.dot(&l.axis), w.dot(&l.axis));
-    let (dp, wp) = (dir - l.axis * da, w - l.axis * wa);
-    let a = dp.norm_squared();
-    if a < 1e-12 {
-        return None;
-    }
-    let b = 2.0 * dp.dot(&wp);
-    let c = wp.norm_squared() - l.radius * l.radius;
-    let disc = b * b - 4.0 * a * c;
-    if disc < 0.0 {
-        return None;
-    }
-    let t = (-b - disc.sqrt()) / (2.0 * a);
-    let along = wa + t * da;
-    (t > 0.0 && (0.0..=l.height).contains(&along)).then_some(t)
-}
-
-fn hash(x: i64, y: i64) -> f64 {
-    // A small integer hash for deterministic texture noise in [0, 1).
-    let mut h = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F);
-    h ^= h >> 29;
-    h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    h ^= h >> 32;
-    (h >> 11) as f64 / (1u64 << 53) as f64
+    /// Pixels on structures thinner than the depth camera resolves (wires, spurs, grass blades).
+    pub thin: Vec<bool>,
 }
 
 fn material_colour(m: Material, along: f64, around: f64) -> [f64; 3] {
-    let n = hash((along * 40.0) as i64, (around * 12.0) as i64);
+    let n = hash3((along * 40.0) as i64, (around * 12.0) as i64, 0);
     match m {
-        Material::Concrete => [0.62 + 0.08 * n, 0.61 + 0.08 * n, 0.58 + 0.08 * n],
+        Material::Concrete => {
+            // Soil splashed on the lowest 30 cm.
+            let dirt = if along < 0.3 { 0.8 + 0.2 * along / 0.3 } else { 1.0 };
+            [(0.62 + 0.08 * n) * dirt, (0.61 + 0.08 * n) * dirt, (0.58 + 0.08 * n) * dirt * 0.97]
+        }
         Material::Wood => {
-            let grain = 0.5 + 0.5 * (around * 9.0 + 3.0 * hash((along * 3.0) as i64, 7)).sin();
+            let grain = 0.5 + 0.5 * (around * 9.0 + 3.0 * hash3((along * 3.0) as i64, 7, 0)).sin();
             [0.45 + 0.1 * grain, 0.32 + 0.08 * grain, 0.2 + 0.05 * grain]
         }
         Material::Metal => [0.7 + 0.05 * n, 0.72 + 0.05 * n, 0.74 + 0.05 * n],
-        Material::Vine => [0.28 + 0.1 * n, 0.2 + 0.07 * n, 0.14 + 0.05 * n],
+        Material::Vine => bark(along, around),
     }
 }
 
-/// Renders the view of `camera` (the optical frame's pose in ENU) at `season`'s light, through
-/// the pinhole part of `k` (the simulated camera has no distortion).
-pub fn render(layout: &Layout, season: Season, camera: &Isometry3<f64>, k: &CameraIntrinsics, max_range: f64) -> Frame {
-    let origin = Point3::from(camera.translation.vector);
-    let to_camera = camera.inverse();
-    // Landmarks in range and in front, with their projected pixel boxes.
-    let mut visible: Vec<(usize, [i64; 4])> = Vec::new();
-    for (i, l) in layout.landmarks.iter().enumerate() {
-        let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-        let mut in_front = true;
-        for end in [0.0, l.height] {
-            for (dx, dy) in [(-1.0, -1.0), (-1.0, 1.0), (1.0, -1.0), (1.0, 1.0)] {
-                let p = to_camera * Point3::from(l.base + l.axis * end + Vector3::new(dx, dy, 0.0) * l.radius);
-                if p.z < 0.05 {
-                    in_front = false;
-                    break;
+/// Dark, fissured vine bark whose furrows twist around the trunk.
+fn bark(along: f64, around: f64) -> [f64; 3] {
+    let furrow = ((around * 5.0 + along * 4.0 + 2.0 * hash3((along * 8.0) as i64, 3, 1)).sin() * 0.5 + 0.5).powi(3);
+    let n = hash3((along * 60.0) as i64, (around * 10.0) as i64, 2);
+    let v = 0.85 - 0.45 * furrow + 0.15 * n;
+    [0.31 * v, 0.25 * v, 0.2 * v]
+}
+
+struct Light {
+    sunny: bool,
+    sun: Vector3<f64>,
+    grass: [f64; 3],
+    soil: [f64; 3],
+    yellowing: f64,
+    berry: [f64; 3],
+    ripe: f64,
+}
+
+impl Light {
+    fn of(scene: &Scene) -> Light {
+        let d = &scene.dressing;
+        // Dormant winter grass, spring green, summer dry, early autumn green again.
+        let grass = match (d.sunny, d.foliage.is_some(), d.grass_height > 0.1) {
+            (false, false, _) => [0.45, 0.46, 0.28],
+            (true, false, _) => [0.32, 0.52, 0.2],
+            (true, true, _) => [0.5, 0.5, 0.26],
+            (false, true, _) => [0.34, 0.47, 0.22],
+        };
+        let (yellowing, berry, ripe) = d.foliage.as_ref().map_or((0.0, [0.0; 3], 0.0), |f| (f.yellowing, f.berry, f.ripe));
+        Light { sunny: d.sunny, sun: d.sun, grass, soil: [0.42, 0.34, 0.26], yellowing, berry, ripe }
+    }
+
+    fn base_colour(&self, hit: &Hit, p: &Point3<f64>) -> [f64; 3] {
+        match hit.look {
+            Look::Pole(m) => material_colour(m, hit.uv[0], hit.uv[1]),
+            Look::Bark => bark(hit.uv[0], hit.uv[1]),
+            Look::Shoot => [0.36, 0.4, 0.2],
+            Look::Wire => [0.5, 0.52, 0.55],
+            Look::Leaf(tone) => {
+                if tone < self.yellowing {
+                    [0.55 + 0.1 * tone, 0.5, 0.16]
+                } else {
+                    [0.16 + 0.1 * tone, 0.34 + 0.14 * tone, 0.09 + 0.05 * tone]
                 }
-                let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
-                (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+            }
+            Look::Grape(ripeness) => {
+                // Berries: bumps on the cluster; clusters still turning are greener.
+                let n = hash3((hit.normal.x * 6.0) as i64, (hit.normal.y * 6.0) as i64, (hit.normal.z * 6.0) as i64);
+                let k = 0.75 + 0.5 * n;
+                let green = [0.42, 0.48, 0.2];
+                let turned = ((self.ripe - ripeness) * 4.0 + 0.5).clamp(0.0, 1.0);
+                std::array::from_fn(|c| (green[c] * (1.0 - turned) + self.berry[c] * turned) * k)
+            }
+            Look::Grass(tone) => {
+                let k = 0.7 + 0.5 * tone;
+                [self.grass[0] * k, self.grass[1] * k, self.grass[2] * k]
+            }
+            Look::Ground => {
+                // Patches of soil among the grass.
+                let patch = value_noise(p.x * 1.5, p.y * 1.5, 9) * 0.6 + 0.4 * hash3((p.x * 40.0) as i64, (p.y * 40.0) as i64, 4);
+                let mix = |a: f64, b: f64| a * (1.0 - patch) + b * patch;
+                [mix(self.grass[0], self.soil[0]), mix(self.grass[1], self.soil[1]), mix(self.grass[2], self.soil[2])]
             }
         }
-        let near = (to_camera * Point3::from(l.base)).coords.norm();
-        if !in_front || near > max_range || u1 < 0.0 || v1 < 0.0 || u0 >= k.width as f64 || v0 >= k.height as f64 {
-            continue;
-        }
-        visible.push((i, [u0.floor() as i64 - 1, v0.floor() as i64 - 1, u1.ceil() as i64 + 1, v1.ceil() as i64 + 1]));
     }
-    let sun = if season.sunny() { Vector3::new(0.4, -0.5, 0.77).normalize() } else { Vector3::z() };
-    let (ambient, direct) = if season.sunny() { (0.35, 0.75) } else { (0.75, 0.25) };
-    let grass = match season {
-        Season::February => [0.42, 0.44, 0.25],
-        Season::March => [0.3, 0.5, 0.2],
-        Season::August => [0.36, 0.42, 0.2],
-        Season::September => [0.3, 0.45, 0.22],
-    };
+
+    /// The light reaching a surface point and scattered back towards the camera.
+    fn shade(&self, scene: &Scene, hit: &Hit, p: &Point3<f64>, dir: &Vector3<f64>) -> [f64; 3] {
+        let base = self.base_colour(hit, p);
+        let n = hit.normal;
+        let two_sided = matches!(hit.look, Look::Leaf(_) | Look::Grass(_));
+        let intensity = if self.sunny {
+            let cos = n.dot(&self.sun);
+            let facing = if two_sided { cos.abs() * if cos < 0.0 { 0.45 } else { 1.0 } } else { cos.max(0.0) };
+            let ground_level = matches!(hit.look, Look::Ground | Look::Grass(_));
+            let lit = if facing > 0.0 { scene.sunlight(&(p + n * 1e-3), ground_level) } else { 0.0 };
+            let specular = if matches!(hit.look, Look::Pole(Material::Metal)) {
+                let h = (self.sun - dir).normalize();
+                0.6 * n.dot(&h).max(0.0).powi(40)
+            } else {
+                0.0
+            };
+            0.32 + 0.12 * n.z.max(0.0) + lit * (0.85 * facing + specular)
+        } else {
+            0.62 + 0.25 * (0.5 + 0.5 * n.z)
+        };
+        base.map(|c| c * intensity)
+    }
+}
+
+fn sky(sunny: bool, dir: &Vector3<f64>) -> [f64; 3] {
+    let up = dir.z.max(0.0);
+    // A treeline along the horizon, a degree or three high, beyond the depth camera's range.
+    let azimuth = dir.y.atan2(dir.x);
+    let treeline = 0.02 + 0.03 * (0.5 + 0.5 * (azimuth * 7.0).sin() * (azimuth * 3.0).cos()) + 0.01 * hash3((azimuth * 200.0) as i64, 0, 5);
+    if up < treeline {
+        let shade = 0.7 + 0.3 * hash3((azimuth * 400.0) as i64, (up * 800.0) as i64, 6);
+        return [0.16 * shade, 0.24 * shade, 0.13 * shade];
+    }
+    if sunny {
+        [0.55 + 0.2 * (1.0 - up), 0.7 + 0.15 * (1.0 - up), 0.95]
+    } else {
+        let cloud = 0.06 * value_noise(azimuth * 8.0, up * 14.0, 8) + 0.03 * value_noise(azimuth * 30.0, up * 50.0, 12);
+        [0.76 + cloud, 0.78 + cloud, 0.8 + cloud]
+    }
+}
+
+/// Renders the view of `camera` (the optical frame's pose in ENU) through the pinhole part of
+/// `k` (the simulated camera has no distortion); objects farther than `max_range` are not drawn.
+pub fn render(scene: &Scene, camera: &Isometry3<f64>, k: &CameraIntrinsics, max_range: f64) -> Frame {
+    let origin = Point3::from(camera.translation.vector);
+    let view = scene.view(camera, k, max_range);
+    let light = Light::of(scene);
+    let pixel_angle = 1.0 / k.fx;
     let (w, h) = (k.width as usize, k.height as usize);
     let mut color = vec![0u8; w * h * 3];
     let mut depth = vec![f32::INFINITY; w * h];
     let mut instance = vec![0u32; w * h];
-    color
-        .par_chunks_mut(w * 3)
-        .zip(depth.par_chunks_mut(w))
-        .zip(instance.par_chunks_mut(w))
-        .enumerate()
-        .for_each(|(v, ((crow, drow), irow))| {
-            for u in 0..w {
-                // Pixel centres at integer coordinates, as CameraInfo's cx, cy assume.
-                let ray_cam = Vector3::new((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0);
-                let dir = (camera.rotation * ray_cam).normalize();
-                let mut best = (f64::INFINITY, Surface::Sky);
-                if dir.z < -1e-9 {
-                    best = (-origin.z / dir.z, Surface::Ground);
+    let mut thin = vec![false; w * h];
+    color.par_chunks_mut(w * 3).zip(depth.par_chunks_mut(w)).zip(instance.par_chunks_mut(w)).zip(thin.par_chunks_mut(w)).enumerate().for_each(|(v, (((crow, drow), irow), trow))| {
+        for u in 0..w {
+            // Pixel centres at integer coordinates, as CameraInfo's cx, cy assume.
+            let ray_cam = Vector3::new((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0);
+            let dir = (camera.rotation * ray_cam).normalize();
+            let rgb = match view.trace(u, v, &dir, max_range, pixel_angle) {
+                None => sky(light.sunny, &dir),
+                Some(hit) => {
+                    let p = origin + dir * hit.t;
+                    irow[u] = hit.landmark.map_or(0, |id| id as u32 + 1);
+                    trow[u] = hit.thin;
+                    drow[u] = (hit.t * ray_cam.z / ray_cam.norm()) as f32;
+                    light.shade(scene, &hit, &p, &dir)
                 }
-                for &(i, [u0, v0, u1, v1]) in &visible {
-                    if (u as i64) < u0 || (u as i64) > u1 || (v as i64) < v0 || (v as i64) > v1 {
-                        continue;
-                    }
-                    if let Some(t) = hit_cylinder(&origin, &dir, &layout.landmarks[i]) {
-                        if t < best.0 {
-                            best = (t, Surface::Landmark(i));
-                        }
-                    }
-                }
-                let (t, surface) = best;
-                let rgb = match surface {
-                    Surface::Sky => {
-                        let up = dir.z.max(0.0);
-                        if season.sunny() { [0.55 + 0.2 * (1.0 - up), 0.7 + 0.15 * (1.0 - up), 0.95] } else { [0.78, 0.8, 0.82] }
-                    }
-                    Surface::Ground => {
-                        let p = origin + dir * t;
-                        let n = hash((p.x * 20.0) as i64, (p.y * 20.0) as i64);
-                        let light = ambient + direct * sun.z;
-                        [grass[0] * (0.8 + 0.4 * n) * light, grass[1] * (0.8 + 0.4 * n) * light, grass[2] * (0.8 + 0.4 * n) * light]
-                    }
-                    Surface::Landmark(i) => {
-                        let l = &layout.landmarks[i];
-                        let p = origin + dir * t;
-                        let rel = p - Point3::from(l.base);
-                        let along = rel.dot(&l.axis);
-                        let normal = (rel - l.axis * along).normalize();
-                        let around = normal.y.atan2(normal.x);
-                        let base = material_colour(l.material, along, around);
-                        let light = ambient + direct * normal.dot(&sun).max(0.0);
-                        irow[u] = l.id as u32 + 1;
-                        [base[0] * light, base[1] * light, base[2] * light]
-                    }
-                };
-                for c in 0..3 {
-                    crow[3 * u + c] = (rgb[c].clamp(0.0, 1.0) * 255.0).round() as u8;
-                }
-                if surface != Surface::Sky {
-                    drow[u] = (t * ray_cam.z / ray_cam.norm()) as f32;
-                }
+            };
+            for c in 0..3 {
+                crow[3 * u + c] = (rgb[c].clamp(0.0, 1.0) * 255.0).round() as u8;
             }
-        });
-    Frame { color: RgbImage::from_raw(k.width, k.height, color).expect("w × h × 3"), depth, instance }
+        }
+    });
+    Frame { color: RgbImage::from_raw(k.width, k.height, color).expect("w × h × 3"), depth, instance, thin }
 }
 
 #[cfg(test)]
@@ -178,10 +189,12 @@ mod tests {
     use super::*;
     use crate::geo::{Datum, Geodetic};
     use crate::landmarks::LandmarkClass;
+    use crate::sim::layout::{Layout, SimLandmark};
+    use crate::sim::scene::Dressing;
     use nalgebra::{Translation3, UnitQuaternion};
 
     fn pole(id: u64, x: f64, y: f64, radius: f64) -> SimLandmark {
-        SimLandmark { id, class: LandmarkClass::Pole, row: 0, base: Vector3::new(x, y, 0.0), axis: Vector3::z(), height: 2.0, radius, material: Material::Concrete }
+        SimLandmark { id, class: LandmarkClass::Pole, row: 0, base: Vector3::new(x, y, 0.0), axis: Vector3::z(), height: 2.0, radius, material: Material::Wood }
     }
 
     /// A camera 1 m above the ground at the origin looking along +x (optical z = world x,
@@ -196,7 +209,7 @@ mod tests {
     fn a_pole_appears_where_projection_says_at_its_true_depth() {
         let layout = Layout { datum: Datum(Geodetic { lat: 0.0, lon: 0.0, alt: 0.0 }), rows: vec![], landmarks: vec![pole(7, 4.0, 0.5, 0.05)] };
         let (cam, k) = camera();
-        let f = render(&layout, Season::August, &cam, &k, 20.0);
+        let f = render(&Scene::new(&layout, Dressing::bare(true), 0), &cam, &k, 20.0);
         // The axis at x = 4, y = 0.5 projects to u = cx + fx·(−0.5)/4 = 67.0.
         let row = 59; // the horizon row, 1 m up the pole
         let hits: Vec<usize> = (0..160).filter(|&u| f.instance[row * 160 + u] == 8).collect();
@@ -219,7 +232,8 @@ mod tests {
         // Both on the optical axis: the near one 3.3 px wide, the far one 6.7 px.
         let layout = Layout { datum: Datum(Geodetic { lat: 0.0, lon: 0.0, alt: 0.0 }), rows: vec![], landmarks: vec![pole(1, 6.0, 0.0, 0.2), pole(2, 3.0, 0.0, 0.05)] };
         let (cam, k) = camera();
-        let f = render(&layout, Season::February, &cam, &k, 20.0);
+        let scene = Scene::new(&layout, Dressing::bare(false), 0);
+        let f = render(&scene, &cam, &k, 20.0);
         let row = |id: u32| (0..160).filter(|&u| f.instance[59 * 160 + u] == id).collect::<Vec<_>>();
         let (near, far) = (row(3), row(2));
         assert_eq!(f.instance[59 * 160 + 80], 3, "the near pole covers the centre");
@@ -227,6 +241,6 @@ mod tests {
         assert!(far.len() >= 2 && far.iter().any(|&u| u < near[0]) && far.iter().any(|&u| u > near[near.len() - 1]), "far {far:?} should show on both sides of {near:?}");
         assert!(far.len() + near.len() <= 8);
         // Same input, same image.
-        assert!(render(&layout, Season::February, &cam, &k, 20.0).color == f.color);
+        assert!(render(&scene, &cam, &k, 20.0).color == f.color);
     }
 }
