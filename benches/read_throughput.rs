@@ -70,12 +70,7 @@ fn write_mcap(path: &Path) {
 
 fn status_kb(field: &str) -> u64 {
     let status = fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status
-        .lines()
-        .find(|l| l.starts_with(field))
-        .and_then(|l| l.split_whitespace().nth(1))
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0)
+    status.lines().find(|l| l.starts_with(field)).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok()).unwrap_or(0)
 }
 
 fn main() {
@@ -112,13 +107,7 @@ fn main() {
         })
         .unwrap();
     let secs = start.elapsed().as_secs_f64();
-    println!(
-        "raw decode:  {n} messages in {secs:.2} s = {:.0} MB/s, {:.0} messages/s; heap RSS {} → peak {} MB",
-        bytes as f64 / 1e6 / secs,
-        n as f64 / secs,
-        anon_before / 1024,
-        peak_anon / 1024
-    );
+    println!("raw decode:  {n} messages in {secs:.2} s = {:.0} MB/s, {:.0} messages/s; heap RSS {} → peak {} MB", bytes as f64 / 1e6 / secs, n as f64 / secs, anon_before / 1024, peak_anon / 1024);
     println!("             {:.2} GB of image payload borrowed, not copied", payload as f64 / 1e9);
 
     drop(campaign); // unmap, so the second pass maps the file afresh

@@ -27,11 +27,7 @@ fn main() {
     println!("cargo:rerun-if-changed={}", config_dir.display());
     let probe = Probe::run(&config_dir);
     if !(probe.version.starts_with("4.1.") || probe.version.starts_with("4.2.")) {
-        fail(&format!(
-            "GTSAM {} at {} is not supported (4.1 or 4.2 needed); {SETUP_HINT}",
-            probe.version,
-            config_dir.display()
-        ));
+        fail(&format!("GTSAM {} at {} is not supported (4.1 or 4.2 needed); {SETUP_HINT}", probe.version, config_dir.display()));
     }
 
     let mut build = cxx_build::bridge("src/ffi.rs");
@@ -119,16 +115,12 @@ fn find_gtsam() -> Option<PathBuf> {
         distros.sort();
         candidates.extend(distros);
     }
-    candidates.extend(
-        ["/usr/local/lib/cmake/GTSAM", "/usr/lib/cmake/GTSAM", "/usr/lib/x86_64-linux-gnu/cmake/GTSAM"]
-            .map(PathBuf::from),
-    );
+    candidates.extend(["/usr/local/lib/cmake/GTSAM", "/usr/lib/cmake/GTSAM", "/usr/lib/x86_64-linux-gnu/cmake/GTSAM"].map(PathBuf::from));
     candidates.into_iter().find(|d| d.join("GTSAMConfig.cmake").is_file())
 }
 
 fn is_system_dir(dir: &str) -> bool {
-    ["/usr/lib", "/lib", "/usr/lib64", "/lib64", "/usr/lib/x86_64-linux-gnu", "/lib/x86_64-linux-gnu"]
-        .contains(&dir)
+    ["/usr/lib", "/lib", "/usr/lib64", "/lib64", "/usr/lib/x86_64-linux-gnu", "/lib/x86_64-linux-gnu"].contains(&dir)
 }
 
 /// `libboost_serialization.so.1.74.0` -> `boost_serialization`.
@@ -166,15 +158,9 @@ impl Probe {
             .output()
             .unwrap_or_else(|e| fail(&format!("cannot run cmake ({e}); {SETUP_HINT}")));
         if !result.status.success() {
-            fail(&format!(
-                "cmake could not use GTSAM at {}:\n{}\n{SETUP_HINT}",
-                config_dir.display(),
-                String::from_utf8_lossy(&result.stderr)
-            ));
+            fail(&format!("cmake could not use GTSAM at {}:\n{}\n{SETUP_HINT}", config_dir.display(), String::from_utf8_lossy(&result.stderr)));
         }
-        let read = |p: &str| {
-            fs::read_to_string(out.join(p)).unwrap_or_else(|e| fail(&format!("cmake probe wrote no {p}: {e}")))
-        };
+        let read = |p: &str| fs::read_to_string(out.join(p)).unwrap_or_else(|e| fail(&format!("cmake probe wrote no {p}: {e}")));
         let version = read("gtsam_version.txt").trim().to_string();
         let flags_make = read("CMakeFiles/probe.dir/flags.make");
         let mut compile_flags = Vec::new();

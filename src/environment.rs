@@ -27,9 +27,7 @@ pub fn onnxruntime_library() -> Option<PathBuf> {
     if let Some(path) = std::env::var_os("ORT_DYLIB_PATH") {
         return Some(PathBuf::from(path)).filter(|p| p.is_file());
     }
-    cache_dir()
-        .map(|c| c.join(format!("onnxruntime-{ONNXRUNTIME_VERSION}/lib/libonnxruntime.so")))
-        .filter(|p| p.is_file())
+    cache_dir().map(|c| c.join(format!("onnxruntime-{ONNXRUNTIME_VERSION}/lib/libonnxruntime.so"))).filter(|p| p.is_file())
 }
 
 /// Solves a three-pose graph (a pose prior and two GPS fixes along a line) with the linked GTSAM
@@ -58,10 +56,7 @@ pub fn gtsam_self_check() -> Result<f64, gtsam_sys::Error> {
         worst = worst.max((pose.translation.vector - t).norm());
         let sigma_x = marginals.covariance(key)?[(3, 3)].sqrt();
         if (sigma_x - 0.02).abs() > 0.002 {
-            return Err(gtsam_sys::Error {
-                operation: "self-check",
-                message: format!("marginal σ_x of {key} is {sigma_x:.4} m, expected ≈ 0.0200 m"),
-            });
+            return Err(gtsam_sys::Error { operation: "self-check", message: format!("marginal σ_x of {key} is {sigma_x:.4} m, expected ≈ 0.0200 m") });
         }
     }
     Ok(worst)

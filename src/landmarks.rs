@@ -83,11 +83,7 @@ pub fn to_geojson(points: &[MapPoint], extra: impl Fn(&MapPoint) -> JsonObject) 
                 properties.insert(names.row.clone(), JsonValue::from(row));
             }
             properties.extend(extra(p));
-            Feature {
-                geometry: Some(Geometry::new_point([p.position.lon, p.position.lat, p.position.alt])),
-                properties: Some(properties),
-                ..Feature::default()
-            }
+            Feature { geometry: Some(Geometry::new_point([p.position.lon, p.position.lat, p.position.alt])), properties: Some(properties), ..Feature::default() }
         })
         .collect();
     let collection = FeatureCollection { bbox: None, features, foreign_members: None };
@@ -100,7 +96,11 @@ pub fn to_geojson(points: &[MapPoint], extra: impl Fn(&MapPoint) -> JsonObject) 
 pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>, GeoJsonError> {
     let shown = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|source| GeoJsonError::Io { path: shown.clone(), source })?;
-    let collection: FeatureCollection = text.parse::<geojson::GeoJson>().map_err(|e| GeoJsonError::Parse { path: shown.clone(), message: e.to_string() })?.try_into().map_err(|e: geojson::Error| GeoJsonError::Parse { path: shown.clone(), message: e.to_string() })?;
+    let collection: FeatureCollection = text
+        .parse::<geojson::GeoJson>()
+        .map_err(|e| GeoJsonError::Parse { path: shown.clone(), message: e.to_string() })?
+        .try_into()
+        .map_err(|e: geojson::Error| GeoJsonError::Parse { path: shown.clone(), message: e.to_string() })?;
     let mut points = Vec::with_capacity(collection.features.len());
     for (index, feature) in collection.features.iter().enumerate() {
         let fail = |message: String| GeoJsonError::Feature { path: shown.clone(), index, message };

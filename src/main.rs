@@ -70,11 +70,7 @@ fn parse_topic(arg: &str) -> Result<(Role, String), String> {
 fn inspect_command(config: &Config, path: &PathBuf, json: bool, topics: Vec<(Role, String)>) -> Result<()> {
     let mut overrides = config.topics.overrides();
     overrides.extend(topics);
-    let options = InspectOptions {
-        overrides,
-        gnss_fix_within: config.input.gnss_fix_within,
-        min_imu_rate: config.input.min_imu_rate,
-    };
+    let options = InspectOptions { overrides, gnss_fix_within: config.input.gnss_fix_within, min_imu_rate: config.input.min_imu_rate };
     let mut campaign = Campaign::open(path)?;
     let report = inspect(&mut campaign, &options)?;
     if json {
@@ -117,10 +113,7 @@ fn doctor(config: &Config, print_config: bool) -> Result<()> {
     println!("gtsam        {} (self-check solved, largest error {:.1e} m)", gtsam_sys::gtsam_version(), worst);
     match environment::onnxruntime_library() {
         Some(path) => println!("onnxruntime  {}", path.display()),
-        None => bail!(
-            "onnxruntime library not found: run scripts/setup, or set ORT_DYLIB_PATH to a libonnxruntime.so ≥ {}",
-            environment::ONNXRUNTIME_VERSION
-        ),
+        None => bail!("onnxruntime library not found: run scripts/setup, or set ORT_DYLIB_PATH to a libonnxruntime.so ≥ {}", environment::ONNXRUNTIME_VERSION),
     }
     println!("config       valid");
     if print_config {

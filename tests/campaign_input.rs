@@ -33,12 +33,7 @@ fn decode_all(path: &Path) -> (Vec<Decoded>, Vec<String>) {
             let kind = MessageKind::from_schema(&m.channel.schema).unwrap_or_else(|| panic!("unknown schema {}", m.channel.schema));
             let dialect = m.channel.encoding.dialect().expect("a ROS encoding");
             let message = kind.decode(m.data, dialect).unwrap_or_else(|e| panic!("{} at {}: {e}", m.channel.topic, m.log_time));
-            out.push(Decoded {
-                topic: m.channel.topic.clone(),
-                schema: m.channel.schema.clone(),
-                log_time: m.log_time,
-                message: serde_json::to_value(&message).unwrap(),
-            });
+            out.push(Decoded { topic: m.channel.topic.clone(), schema: m.channel.schema.clone(), log_time: m.log_time, message: serde_json::to_value(&message).unwrap() });
             ControlFlow::Continue(())
         })
         .unwrap();
@@ -148,11 +143,8 @@ fn topic_filter_keeps_only_the_asked_topics_in_order() {
                 ControlFlow::Continue(())
             })
             .unwrap();
-        let expected: Vec<(String, u64)> = expected()
-            .iter()
-            .filter(|e| wanted.contains(e["topic"].as_str().unwrap()))
-            .map(|e| (e["topic"].as_str().unwrap().to_string(), e["log_time"].as_u64().unwrap()))
-            .collect();
+        let expected: Vec<(String, u64)> =
+            expected().iter().filter(|e| wanted.contains(e["topic"].as_str().unwrap())).map(|e| (e["topic"].as_str().unwrap().to_string(), e["log_time"].as_u64().unwrap())).collect();
         assert_eq!(seen, expected, "{name}");
     }
 }

@@ -81,7 +81,11 @@ fn simulate_writes_a_campaign_that_inspect_reads_and_is_byte_identical_twice() {
     let dir = tempfile::tempdir().unwrap();
     // August's short campaign at a quarter of the resolution, 3 s: small enough for a debug build.
     let campaign = dir.path().join("tiny.toml").to_string_lossy().into_owned();
-    std::fs::write(&campaign, "name = \"tiny\"\nseed = 42\nseason = \"august\"\nduration = 3.0\n[camera]\nwidth = 160\nheight = 120\nfps = 30.0\nhfov_deg = 69.0\ntranslation = [0.45, 0.0, 0.55]\nrpy = [0.0, 0.12, -0.6]\n").unwrap();
+    std::fs::write(
+        &campaign,
+        "name = \"tiny\"\nseed = 42\nseason = \"august\"\nduration = 3.0\n[camera]\nwidth = 160\nheight = 120\nfps = 30.0\nhfov_deg = 69.0\ntranslation = [0.45, 0.0, 0.55]\nrpy = [0.0, 0.12, -0.6]\n",
+    )
+    .unwrap();
     let out = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
     for name in ["a.mcap", "b.mcap"] {
         let run = vinept(&["simulate", &campaign, "--out", &out(name)]);

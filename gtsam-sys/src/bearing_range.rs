@@ -24,13 +24,8 @@ impl BearingRangeMeasurement {
     /// below `eigenvalue_floor` are raised to it, guaranteeing a positive definite model.
     pub fn from_point(p: &Vector3<f64>, point_covariance: &Matrix3<f64>, eigenvalue_floor: f64) -> Result<Self> {
         let cov: Vec<f64> = point_covariance.transpose().iter().copied().collect();
-        let m = bridge::bearing_range_from_point(&vec3_to_ffi(p), &cov, eigenvalue_floor)
-            .during("bearing_range_from_point")?;
-        Ok(BearingRangeMeasurement {
-            bearing: vec3_from_ffi(&m.bearing),
-            range: m.range,
-            covariance: Matrix3::from_row_slice(&m.covariance),
-        })
+        let m = bridge::bearing_range_from_point(&vec3_to_ffi(p), &cov, eigenvalue_floor).during("bearing_range_from_point")?;
+        Ok(BearingRangeMeasurement { bearing: vec3_from_ffi(&m.bearing), range: m.range, covariance: Matrix3::from_row_slice(&m.covariance) })
     }
 
     /// The Gaussian noise model with this covariance.
@@ -42,7 +37,6 @@ impl BearingRangeMeasurement {
 /// GTSAM's `Unit3::localCoordinates`: the tangent-plane coordinates of direction `other` at
 /// `reference` (both need not be unit length).
 pub fn bearing_local_coordinates(reference: &Vector3<f64>, other: &Vector3<f64>) -> Result<Vector2<f64>> {
-    let v = bridge::bearing_local_coordinates(&vec3_to_ffi(reference), &vec3_to_ffi(other))
-        .during("Unit3::localCoordinates")?;
+    let v = bridge::bearing_local_coordinates(&vec3_to_ffi(reference), &vec3_to_ffi(other)).during("Unit3::localCoordinates")?;
     Ok(Vector2::new(v[0], v[1]))
 }

@@ -93,10 +93,7 @@ impl FactorGraph {
 
     /// `BetweenFactor<Point3>`: `b - a` should equal `displacement`.
     pub fn add_between_points(&mut self, a: Key, b: Key, displacement: &Vector3<f64>, noise: &NoiseModel) -> Result<()> {
-        self.inner
-            .pin_mut()
-            .add_between_point3(a.0, b.0, &vec3_to_ffi(displacement), &noise.inner)
-            .during("BetweenFactor<Point3>")
+        self.inner.pin_mut().add_between_point3(a.0, b.0, &vec3_to_ffi(displacement), &noise.inner).during("BetweenFactor<Point3>")
     }
 
     /// The paper's zero-displacement factor D_n between two landmarks of one DBSCAN cluster.
@@ -114,10 +111,7 @@ impl FactorGraph {
     /// gravity direction `[0, 0, -1]`. Yaw is left free. `noise` is 2-dimensional (radians).
     pub fn add_attitude(&mut self, key: Key, measured: &UnitQuaternion<f64>, noise: &NoiseModel) -> Result<()> {
         let body_down = measured.inverse() * DOWN;
-        self.inner
-            .pin_mut()
-            .add_attitude(key.0, &vec3_to_ffi(&DOWN), &vec3_to_ffi(&body_down), &noise.inner)
-            .during("Pose3AttitudeFactor")
+        self.inner.pin_mut().add_attitude(key.0, &vec3_to_ffi(&DOWN), &vec3_to_ffi(&body_down), &noise.inner).during("Pose3AttitudeFactor")
     }
 
     /// The wrap-free heading factor (see `cpp/HeadingFactor.h`): ENU yaw in radians, 2-D noise.
@@ -132,18 +126,8 @@ impl FactorGraph {
     }
 
     /// `BearingRangeFactor<Pose3, Point3>` with a 3×3 noise model in (bearing tangent, range).
-    pub fn add_bearing_range(
-        &mut self,
-        pose: Key,
-        landmark: Key,
-        bearing: &Vector3<f64>,
-        range: f64,
-        noise: &NoiseModel,
-    ) -> Result<()> {
-        self.inner
-            .pin_mut()
-            .add_bearing_range(pose.0, landmark.0, &vec3_to_ffi(bearing), range, &noise.inner)
-            .during("BearingRangeFactor<Pose3, Point3>")
+    pub fn add_bearing_range(&mut self, pose: Key, landmark: Key, bearing: &Vector3<f64>, range: f64, noise: &NoiseModel) -> Result<()> {
+        self.inner.pin_mut().add_bearing_range(pose.0, landmark.0, &vec3_to_ffi(bearing), range, &noise.inner).during("BearingRangeFactor<Pose3, Point3>")
     }
 
     /// `ImuFactor` between keyframes i and j with bias `bias_i` (needs a non-combined
@@ -153,16 +137,7 @@ impl FactorGraph {
     }
 
     /// `CombinedImuFactor` between keyframes i and j: (pose, velocity) pairs and both biases.
-    pub fn add_combined_imu(
-        &mut self,
-        i: (Key, Key),
-        j: (Key, Key),
-        biases: (Key, Key),
-        pim: &Preintegration,
-    ) -> Result<()> {
-        self.inner
-            .pin_mut()
-            .add_combined_imu(i.0 .0, i.1 .0, j.0 .0, j.1 .0, biases.0 .0, biases.1 .0, &pim.inner)
-            .during("CombinedImuFactor")
+    pub fn add_combined_imu(&mut self, i: (Key, Key), j: (Key, Key), biases: (Key, Key), pim: &Preintegration) -> Result<()> {
+        self.inner.pin_mut().add_combined_imu(i.0 .0, i.1 .0, j.0 .0, j.1 .0, biases.0 .0, biases.1 .0, &pim.inner).during("CombinedImuFactor")
     }
 }

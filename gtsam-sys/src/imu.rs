@@ -52,13 +52,7 @@ pub struct ImuParams {
 
 impl ImuParams {
     /// Parameters from the white-noise densities and bias random walks of a spec sheet.
-    pub fn from_densities(
-        accelerometer_noise: f64,
-        gyroscope_noise: f64,
-        accelerometer_bias_walk: f64,
-        gyroscope_bias_walk: f64,
-        combined: bool,
-    ) -> ImuParams {
+    pub fn from_densities(accelerometer_noise: f64, gyroscope_noise: f64, accelerometer_bias_walk: f64, gyroscope_bias_walk: f64, combined: bool) -> ImuParams {
         ImuParams {
             gravity: 9.81,
             accelerometer_covariance: Matrix3::identity() * accelerometer_noise.powi(2),
@@ -115,10 +109,7 @@ impl Preintegration {
     /// Adds one IMU sample: specific force (m/s²) and angular rate (rad/s), body frame, held for
     /// `dt` seconds.
     pub fn integrate(&mut self, acceleration: &Vector3<f64>, angular_velocity: &Vector3<f64>, dt: f64) -> Result<()> {
-        self.inner
-            .pin_mut()
-            .integrate(&vec3_to_ffi(acceleration), &vec3_to_ffi(angular_velocity), dt)
-            .during("integrateMeasurement")
+        self.inner.pin_mut().integrate(&vec3_to_ffi(acceleration), &vec3_to_ffi(angular_velocity), dt).during("integrateMeasurement")
     }
 
     /// Empties the buffer, to start the next keyframe interval with a new bias estimate.

@@ -31,12 +31,7 @@ pub struct Isam2Params {
 
 impl Default for Isam2Params {
     fn default() -> Self {
-        Isam2Params {
-            relinearize_threshold: 0.1,
-            relinearize_skip: 10,
-            enable_relinearization: true,
-            factorization: Factorization::Cholesky,
-        }
+        Isam2Params { relinearize_threshold: 0.1, relinearize_skip: 10, enable_relinearization: true, factorization: Factorization::Cholesky }
     }
 }
 
@@ -97,11 +92,7 @@ impl Default for LmParams {
 
 /// Batch Levenberg–Marquardt from `initial`.
 pub fn levenberg_marquardt(graph: &FactorGraph, initial: &Values, params: &LmParams) -> Result<Values> {
-    let p = bridge::LmParams {
-        max_iterations: params.max_iterations,
-        relative_error_tol: params.relative_error_tol,
-        absolute_error_tol: params.absolute_error_tol,
-    };
+    let p = bridge::LmParams { max_iterations: params.max_iterations, relative_error_tol: params.relative_error_tol, absolute_error_tol: params.absolute_error_tol };
     let inner = bridge::levenberg_marquardt(&graph.inner, &initial.inner, &p).during("LevenbergMarquardtOptimizer")?;
     Ok(Values { inner })
 }

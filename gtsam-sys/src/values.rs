@@ -33,10 +33,7 @@ pub(crate) fn pose_to_ffi(pose: &Isometry3<f64>) -> bridge::Pose3 {
     let r = pose.rotation.to_rotation_matrix();
     let m = r.matrix();
     let t = pose.translation.vector;
-    bridge::Pose3 {
-        rotation: [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]],
-        translation: [t.x, t.y, t.z],
-    }
+    bridge::Pose3 { rotation: [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]], translation: [t.x, t.y, t.z] }
 }
 
 pub(crate) fn pose_from_ffi(pose: &bridge::Pose3) -> Isometry3<f64> {

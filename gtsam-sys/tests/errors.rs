@@ -50,9 +50,7 @@ fn bad_measurements_and_models_are_rejected() {
     assert!(err.message.contains("dimension 2"), "{err}");
 
     let plain = Preintegration::new(&ImuParams::from_densities(1e-3, 1e-4, 1e-4, 1e-5, false), &ImuBias::default()).unwrap();
-    let err = graph
-        .add_combined_imu((Key::pose(0), Key::velocity(0)), (Key::pose(1), Key::velocity(1)), (Key::bias(0), Key::bias(1)), &plain)
-        .unwrap_err();
+    let err = graph.add_combined_imu((Key::pose(0), Key::velocity(0)), (Key::pose(1), Key::velocity(1)), (Key::bias(0), Key::bias(1)), &plain).unwrap_err();
     assert!(err.message.contains("combined"), "{err}");
     let mut pim = plain;
     assert!(pim.integrate(&Vector3::zeros(), &Vector3::zeros(), 0.0).is_err());

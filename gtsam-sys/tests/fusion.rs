@@ -83,10 +83,7 @@ fn fuse(combined: bool) -> Run {
 
     // Start: a GPS-grade position, a heading off by 0.3 rad, zero bias: all for the graph to fix.
     let start = truth.pose(0.0);
-    let mut state = NavState {
-        pose: Isometry3::from_parts(start.translation, UnitQuaternion::from_euler_angles(0.0, 0.0, truth.yaw(0.0) + 0.3)),
-        velocity: truth.velocity(0.0),
-    };
+    let mut state = NavState { pose: Isometry3::from_parts(start.translation, UnitQuaternion::from_euler_angles(0.0, 0.0, truth.yaw(0.0) + 0.3)), velocity: truth.velocity(0.0) };
     let mut bias = ImuBias::default();
     let mut graph = FactorGraph::new();
     let mut values = Values::new();
@@ -156,12 +153,7 @@ fn fuse(combined: bool) -> Run {
 }
 
 fn check(run: &Run, label: &str) {
-    eprintln!(
-        "{label}: position RMSE {:.4} m, heading RMSE {:.3}° (GPS chords alone {:.3}°)",
-        run.position_rmse,
-        run.heading_rmse.to_degrees(),
-        run.gps_heading_rmse.to_degrees()
-    );
+    eprintln!("{label}: position RMSE {:.4} m, heading RMSE {:.3}° (GPS chords alone {:.3}°)", run.position_rmse, run.heading_rmse.to_degrees(), run.gps_heading_rmse.to_degrees());
     assert!(run.position_rmse < GPS_SIGMA, "{label}: position RMSE {} m is not below the GPS σ", run.position_rmse);
     assert!(run.heading_rmse.to_degrees() < 1.0, "{label}: heading RMSE {}°", run.heading_rmse.to_degrees());
     assert!(run.heading_rmse < run.gps_heading_rmse / 3.0, "{label}: fusion does not beat GPS-alone heading");

@@ -178,15 +178,10 @@ impl Config {
     /// The defaults with the keys of `text` laid over them, validated. `origin` names the source
     /// in error messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<Config, ConfigError> {
-        let parse = |text: &str, origin: &str| {
-            text.parse::<toml::Table>()
-                .map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })
-        };
+        let parse = |text: &str, origin: &str| text.parse::<toml::Table>().map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() });
         let mut table = parse(DEFAULTS, "built-in cli.toml")?;
         merge(&mut table, parse(text, origin)?);
-        let config: Config = toml::Value::Table(table)
-            .try_into()
-            .map_err(|e: toml::de::Error| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
+        let config: Config = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
         config.validate(origin)?;
         Ok(config)
     }
@@ -214,7 +209,12 @@ impl Config {
         check(unit(p.confidence_threshold), "perception.confidence_threshold", p.confidence_threshold.to_string(), "must be in (0, 1]")?;
         check(unit(p.iou_threshold), "perception.iou_threshold", p.iou_threshold.to_string(), "must be in (0, 1]")?;
         check(!p.allowed_classes.is_empty(), "perception.allowed_classes", "[]".into(), "must name at least one class")?;
-        check(p.depth_min >= 0.0 && p.depth_min < p.depth_max && p.depth_max.is_finite(), "perception.depth_min", format!("{} (depth_max {})", p.depth_min, p.depth_max), "must satisfy 0 ≤ depth_min < depth_max < ∞")?;
+        check(
+            p.depth_min >= 0.0 && p.depth_min < p.depth_max && p.depth_max.is_finite(),
+            "perception.depth_min",
+            format!("{} (depth_max {})", p.depth_min, p.depth_max),
+            "must satisfy 0 ≤ depth_min < depth_max < ∞",
+        )?;
         check(p.min_points >= 1, "perception.min_points", p.min_points.to_string(), "must be at least 1")?;
         check(unit(p.base_fraction), "perception.base_fraction", p.base_fraction.to_string(), "must be in (0, 1]")?;
         let t = &self.tracking;

@@ -44,11 +44,7 @@ impl Part {
         }
     }
 
-    fn read(
-        &mut self,
-        topics: Option<&BTreeSet<String>>,
-        visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>,
-    ) -> Result<ReadReport, IoError> {
+    fn read(&mut self, topics: Option<&BTreeSet<String>>, visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>) -> Result<ReadReport, IoError> {
         match self {
             Part::Mcap(p) => p.read(topics, visit),
             Part::Sqlite(p) => p.read(topics, visit),
@@ -94,20 +90,14 @@ impl Campaign {
         } else if head.starts_with(rosbag2::SQLITE_MAGIC) {
             (Format::Rosbag2 { storage: "sqlite3".into(), files: 1 }, Part::Sqlite(SqliteFile::open(path)?))
         } else {
-            return Err(IoError::UnknownFormat {
-                path: path.to_path_buf(),
-                reason: "neither MCAP, a ROS1 bag, a rosbag2 directory nor a rosbag2 .db3 file".into(),
-            });
+            return Err(IoError::UnknownFormat { path: path.to_path_buf(), reason: "neither MCAP, a ROS1 bag, a rosbag2 directory nor a rosbag2 .db3 file".into() });
         };
         Ok(Campaign { path: path.to_path_buf(), format, parts: vec![part] })
     }
 
     fn open_rosbag2(dir: &Path) -> Result<Campaign, IoError> {
         if !dir.join("metadata.yaml").is_file() {
-            return Err(IoError::UnknownFormat {
-                path: dir.to_path_buf(),
-                reason: "a directory without metadata.yaml; a rosbag2 directory needs one (`ros2 bag reindex` rebuilds it)".into(),
-            });
+            return Err(IoError::UnknownFormat { path: dir.to_path_buf(), reason: "a directory without metadata.yaml; a rosbag2 directory needs one (`ros2 bag reindex` rebuilds it)".into() });
         }
         let meta = Metadata::read(dir)?;
         let mut parts = Vec::new();
@@ -116,9 +106,7 @@ impl Campaign {
             parts.push(match meta.storage_identifier.as_str() {
                 "sqlite3" => Part::Sqlite(SqliteFile::open(&file)?),
                 "mcap" => Part::Mcap(McapFile::open(&file)?),
-                other => {
-                    return Err(IoError::Metadata { path: dir.to_path_buf(), message: format!("storage plugin {other:?} is not supported (sqlite3 and mcap are)") })
-                }
+                other => return Err(IoError::Metadata { path: dir.to_path_buf(), message: format!("storage plugin {other:?} is not supported (sqlite3 and mcap are)") }),
             });
         }
         let files = parts.len();
@@ -149,11 +137,7 @@ impl Campaign {
 
     /// Visits every message of `topics` (all when `None`) in log-time order, file after file.
     /// A message stamped before its predecessor is still delivered, and counted in a warning.
-    pub fn read(
-        &mut self,
-        topics: Option<&BTreeSet<String>>,
-        mut visit: impl FnMut(RawMessage<'_>) -> ControlFlow<()>,
-    ) -> Result<ReadReport, IoError> {
+    pub fn read(&mut self, topics: Option<&BTreeSet<String>>, mut visit: impl FnMut(RawMessage<'_>) -> ControlFlow<()>) -> Result<ReadReport, IoError> {
         let mut report = ReadReport::default();
         let mut last = 0u64;
         let mut backwards = 0u64;

@@ -51,11 +51,7 @@ pub(crate) struct McapFile {
 }
 
 fn channel_of(c: &mcap::Channel<'_>) -> Channel {
-    Channel {
-        topic: c.topic.clone(),
-        schema: c.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(),
-        encoding: Encoding::from_name(&c.message_encoding),
-    }
+    Channel { topic: c.topic.clone(), schema: c.schema.as_ref().map(|s| s.name.clone()).unwrap_or_default(), encoding: Encoding::from_name(&c.message_encoding) }
 }
 
 impl McapFile {
@@ -69,10 +65,7 @@ impl McapFile {
         let (summary, summary_problem) = match mcap::Summary::read(&map) {
             Ok(Some(summary)) => {
                 let len = map.len() as u64;
-                let bad = summary
-                    .chunk_indexes
-                    .iter()
-                    .find_map(|c| implausible_chunk(&c.compression, c.compressed_size, c.uncompressed_size, len));
+                let bad = summary.chunk_indexes.iter().find_map(|c| implausible_chunk(&c.compression, c.compressed_size, c.uncompressed_size, len));
                 match bad {
                     Some(problem) => (None, Some(format!("chunk index: {problem}"))),
                     None => (Some(summary), None),
@@ -99,11 +92,7 @@ impl McapFile {
     }
 
     /// Visits the messages of `topics` (all when `None`) in log-time order.
-    pub fn read(
-        &mut self,
-        topics: Option<&BTreeSet<String>>,
-        visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>,
-    ) -> Result<ReadReport, IoError> {
+    pub fn read(&mut self, topics: Option<&BTreeSet<String>>, visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>) -> Result<ReadReport, IoError> {
         if self.summary.is_none() {
             let mut report = ReadReport::default();
             if let Some(problem) = &self.summary_problem {
@@ -126,11 +115,7 @@ impl McapFile {
         IoError::Corrupt { path: self.path.clone(), message }
     }
 
-    fn read_indexed(
-        &self,
-        topics: Option<&BTreeSet<String>>,
-        visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>,
-    ) -> Result<ReadReport, IoError> {
+    fn read_indexed(&self, topics: Option<&BTreeSet<String>>, visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>) -> Result<ReadReport, IoError> {
         let summary = self.summary.as_ref().expect("read_indexed needs a summary");
         let mut options = IndexedReaderOptions::new().with_order(ReadOrder::LogTime);
         if let Some(t) = topics {
@@ -143,9 +128,7 @@ impl McapFile {
             match event.map_err(|e| self.corrupt(format!("after {} messages: {e}", report.messages)))? {
                 IndexedReadEvent::ReadChunkRequest { offset, length } => {
                     let data = self.chunk_data(offset, length)?;
-                    reader
-                        .insert_chunk_record_data(offset, data)
-                        .map_err(|e| self.corrupt(format!("chunk at byte {offset}: {e}")))?;
+                    reader.insert_chunk_record_data(offset, data).map_err(|e| self.corrupt(format!("chunk at byte {offset}: {e}")))?;
                     // The reader has copied (or decompressed) the chunk: let the kernel drop its
                     // mapped pages now, so resident memory stays flat over a long recording.
                     // SAFETY: a read-only file mapping; dropped pages are re-read if touched.
@@ -185,10 +168,7 @@ impl McapFile {
                 if let Some(stored) = stored.filter(|&c| c != 0) {
                     let actual = crc32fast::hash(data);
                     if actual != stored {
-                        return Err(self.corrupt(format!(
-                            "chunk at byte {}: CRC mismatch (stored {stored:#010x}, computed {actual:#010x})",
-                            index.chunk_start_offset
-                        )));
+                        return Err(self.corrupt(format!("chunk at byte {}: CRC mismatch (stored {stored:#010x}, computed {actual:#010x})", index.chunk_start_offset)));
                     }
                 }
             }

@@ -8,15 +8,15 @@
 mod campaign;
 pub mod inspect;
 mod mcap_file;
+mod pairing;
+mod roles;
 pub mod ros;
 mod ros1;
-mod roles;
 mod rosbag2;
 pub mod sensors;
 pub mod stream;
 pub mod transforms;
 pub mod writer;
-mod pairing;
 
 use std::path::PathBuf;
 
@@ -61,10 +61,7 @@ pub struct Channel {
 }
 
 /// A storage's channels in id order, with their message counts.
-fn channels_in_order<K: Ord + std::hash::Hash + Copy>(
-    channels: &std::collections::HashMap<K, Channel>,
-    counts: impl Fn(K) -> Option<u64>,
-) -> Vec<(Channel, Option<u64>)> {
+fn channels_in_order<K: Ord + std::hash::Hash + Copy>(channels: &std::collections::HashMap<K, Channel>, counts: impl Fn(K) -> Option<u64>) -> Vec<(Channel, Option<u64>)> {
     let mut ids: Vec<K> = channels.keys().copied().collect();
     ids.sort();
     ids.into_iter().map(|id| (channels[&id].clone(), counts(id))).collect()

@@ -66,14 +66,7 @@ impl<C, D> Pairer<C, D> {
                 break;
             }
             let (_, color) = self.colors.pop_front().expect("front exists");
-            let nearest = self
-                .depths
-                .iter()
-                .enumerate()
-                .map(|(i, (d, _))| (i, d.abs_diff(stamp)))
-                .filter(|&(_, gap)| gap <= self.tolerance)
-                .min_by_key(|&(_, gap)| gap)
-                .map(|(i, _)| i);
+            let nearest = self.depths.iter().enumerate().map(|(i, (d, _))| (i, d.abs_diff(stamp))).filter(|&(_, gap)| gap <= self.tolerance).min_by_key(|&(_, gap)| gap).map(|(i, _)| i);
             match nearest {
                 Some(i) => {
                     // Older depth frames are farther from every later colour frame: unpaired.

@@ -44,11 +44,7 @@ impl Ros1Bag {
         std::io::Read::read_to_end(&mut std::io::Read::take(file, 4096), &mut head).map_err(open)?;
         match index_pos(&head) {
             Some(pos) if pos > MAGIC.len() as u64 && pos < len => {}
-            Some(pos) => {
-                return Err(corrupt(format!(
-                    "ROS1 bag not indexed (index at byte {pos} of {len}): the recording was cut short; run `rosbag reindex` on it"
-                )))
-            }
+            Some(pos) => return Err(corrupt(format!("ROS1 bag not indexed (index at byte {pos} of {len}): the recording was cut short; run `rosbag reindex` on it"))),
             None => return Err(corrupt("ROS1 bag header unreadable".into())),
         }
         let bag = RosBag::new(path).map_err(open)?;
@@ -76,11 +72,7 @@ impl Ros1Bag {
 
     /// Visits the messages of `topics` chunk by chunk, each chunk in time order (a recorder
     /// writes chunks in arrival order; the campaign reader reports any step back in time).
-    pub fn read(
-        &self,
-        topics: Option<&BTreeSet<String>>,
-        visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>,
-    ) -> Result<ReadReport, IoError> {
+    pub fn read(&self, topics: Option<&BTreeSet<String>>, visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>) -> Result<ReadReport, IoError> {
         let mut report = ReadReport::default();
         let stop = |report: &mut ReadReport, e: rosbag::Error| {
             report.warnings.push(format!("{}: stopped after {} messages: {e}; the messages before it are kept", self.path.display(), report.messages));

@@ -34,16 +34,12 @@ impl Metadata {
     pub fn read(dir: &Path) -> Result<Metadata, IoError> {
         let path = dir.join("metadata.yaml");
         let text = std::fs::read_to_string(&path).map_err(|source| IoError::Open { path: path.clone(), source })?;
-        let file: MetadataFile =
-            serde_yaml::from_str(&text).map_err(|e| IoError::Metadata { path: dir.to_path_buf(), message: e.to_string() })?;
+        let file: MetadataFile = serde_yaml::from_str(&text).map_err(|e| IoError::Metadata { path: dir.to_path_buf(), message: e.to_string() })?;
         let meta = file.rosbag2_bagfile_information;
         if !meta.compression_mode.is_empty() && meta.compression_mode != "none" {
             return Err(IoError::Metadata {
                 path: dir.to_path_buf(),
-                message: format!(
-                    "compressed bag ({} {}): decompress it first with `ros2 bag decompress`",
-                    meta.compression_mode, meta.compression_format
-                ),
+                message: format!("compressed bag ({} {}): decompress it first with `ros2 bag decompress`", meta.compression_mode, meta.compression_format),
             });
         }
         if meta.relative_file_paths.is_empty() {
@@ -72,12 +68,7 @@ impl SqliteFile {
         {
             let mut statement = connection.prepare("SELECT id, name, type, serialization_format FROM topics").map_err(sqlite)?;
             let rows = statement
-                .query_map([], |row| {
-                    Ok((
-                        row.get::<_, i64>(0)?,
-                        Channel { topic: row.get(1)?, schema: row.get(2)?, encoding: Encoding::from_name(&row.get::<_, String>(3)?) },
-                    ))
-                })
+                .query_map([], |row| Ok((row.get::<_, i64>(0)?, Channel { topic: row.get(1)?, schema: row.get(2)?, encoding: Encoding::from_name(&row.get::<_, String>(3)?) })))
                 .map_err(sqlite)?;
             for row in rows {
                 let (id, channel) = row.map_err(sqlite)?;
@@ -102,18 +93,9 @@ impl SqliteFile {
 
     /// Visits the messages of `topics` (all when `None`) ordered by timestamp. A read error part
     /// way (a damaged page) ends the read with a warning; the messages before it are kept.
-    pub fn read(
-        &self,
-        topics: Option<&BTreeSet<String>>,
-        visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>,
-    ) -> Result<ReadReport, IoError> {
+    pub fn read(&self, topics: Option<&BTreeSet<String>>, visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>) -> Result<ReadReport, IoError> {
         let sqlite = |source| IoError::Sqlite { path: self.path.clone(), source };
-        let wanted: Vec<i64> = self
-            .channels
-            .iter()
-            .filter(|(_, c)| topics.is_none_or(|t| t.contains(&c.topic)))
-            .map(|(id, _)| *id)
-            .collect();
+        let wanted: Vec<i64> = self.channels.iter().filter(|(_, c)| topics.is_none_or(|t| t.contains(&c.topic))).map(|(id, _)| *id).collect();
         let list = wanted.iter().map(i64::to_string).collect::<Vec<_>>().join(",");
         let sql = format!("SELECT topic_id, timestamp, data FROM messages WHERE topic_id IN ({list}) ORDER BY timestamp, id");
         let mut statement = self.connection.prepare(&sql).map_err(sqlite)?;

@@ -55,16 +55,7 @@ pub struct CameraIntrinsics {
 
 impl From<&msgs::CameraInfo<'_>> for CameraIntrinsics {
     fn from(m: &msgs::CameraInfo<'_>) -> Self {
-        CameraIntrinsics {
-            width: m.width,
-            height: m.height,
-            fx: m.k[0],
-            fy: m.k[4],
-            cx: m.k[2],
-            cy: m.k[5],
-            distortion_model: m.distortion_model.to_string(),
-            distortion: m.d.clone(),
-        }
+        CameraIntrinsics { width: m.width, height: m.height, fx: m.k[0], fy: m.k[4], cx: m.k[2], cy: m.k[5], distortion_model: m.distortion_model.to_string(), distortion: m.d.clone() }
     }
 }
 
@@ -253,9 +244,7 @@ pub fn color_from_image(m: &msgs::Image<'_>) -> Result<ColorImage, SensorError> 
 
 /// A colour frame from `sensor_msgs/CompressedImage` (JPEG or PNG).
 pub fn color_from_compressed(m: &msgs::CompressedImage<'_>) -> Result<ColorImage, SensorError> {
-    let image = image::load_from_memory(m.data)
-        .map_err(|e| SensorError::Compressed { format: m.format.to_string(), reason: e.to_string() })?
-        .to_rgb8();
+    let image = image::load_from_memory(m.data).map_err(|e| SensorError::Compressed { format: m.format.to_string(), reason: e.to_string() })?.to_rgb8();
     Ok(ColorImage { stamp: m.header.stamp.nanos(), image })
 }
 
@@ -325,15 +314,7 @@ mod tests {
     use msgs::{Header, Image, Time};
 
     fn image<'a>(encoding: &'a str, width: u32, height: u32, step: u32, big: bool, data: &'a [u8]) -> Image<'a> {
-        Image {
-            header: Header { stamp: Time { sec: 3, nanosec: 5 }, frame_id: "cam" },
-            height,
-            width,
-            encoding,
-            is_bigendian: u8::from(big),
-            step,
-            data,
-        }
+        Image { header: Header { stamp: Time { sec: 3, nanosec: 5 }, frame_id: "cam" }, height, width, encoding, is_bigendian: u8::from(big), step, data }
     }
 
     #[test]

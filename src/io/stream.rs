@@ -75,12 +75,7 @@ impl StreamTally {
 }
 
 /// Streams the sensor events of `roles` in log-time order (frames when they are paired).
-pub fn sensor_events(
-    campaign: &mut Campaign,
-    roles: &Roles,
-    pair_tolerance_ns: u64,
-    mut visit: impl FnMut(SensorEvent) -> ControlFlow<()>,
-) -> Result<StreamTally, IoError> {
+pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, pair_tolerance_ns: u64, mut visit: impl FnMut(SensorEvent) -> ControlFlow<()>) -> Result<StreamTally, IoError> {
     let role_of: BTreeMap<&str, Role> = roles.iter().map(|(r, t)| (t.as_str(), *r)).collect();
     let topics: BTreeSet<String> = roles.values().cloned().collect();
     let mut tally = StreamTally::default();

@@ -61,19 +61,10 @@ impl TransformTree {
 
 /// The camera's pose in `base_link`: from the static transforms when they reach the camera's
 /// frame, else the configured one (translation, roll–pitch–yaw as `static_transform_publisher`).
-pub fn camera_extrinsic(
-    tree: &TransformTree,
-    base_frame: &str,
-    camera_frame: &str,
-    translation: [f64; 3],
-    rpy: [f64; 3],
-) -> (Isometry3<f64>, ExtrinsicSource) {
+pub fn camera_extrinsic(tree: &TransformTree, base_frame: &str, camera_frame: &str, translation: [f64; 3], rpy: [f64; 3]) -> (Isometry3<f64>, ExtrinsicSource) {
     match tree.lookup(base_frame, camera_frame) {
         Some(pose) => (pose, ExtrinsicSource::StaticTf),
-        None => (
-            Isometry3::from_parts(Translation3::from(Vector3::from(translation)), UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2])),
-            ExtrinsicSource::Config,
-        ),
+        None => (Isometry3::from_parts(Translation3::from(Vector3::from(translation)), UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2])), ExtrinsicSource::Config),
     }
 }
 
@@ -83,12 +74,7 @@ mod tests {
     use std::f64::consts::FRAC_PI_2;
 
     fn tf(parent: &str, child: &str, t: [f64; 3], rpy: [f64; 3]) -> FrameTransform {
-        FrameTransform {
-            parent: parent.into(),
-            child: child.into(),
-            translation: Vector3::from(t),
-            rotation: UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]),
-        }
+        FrameTransform { parent: parent.into(), child: child.into(), translation: Vector3::from(t), rotation: UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2]) }
     }
 
     #[test]

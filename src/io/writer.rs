@@ -125,7 +125,10 @@ mod tests {
         w.finish().unwrap();
         let mut campaign = crate::io::Campaign::open(&path).unwrap();
         let topics = campaign.topics();
-        assert_eq!(topics.iter().map(|t| (t.channel.topic.as_str(), t.channel.schema.as_str(), t.message_count)).collect::<Vec<_>>(), vec![("/imu/data", "sensor_msgs/msg/Imu", Some(200)), ("/fix", "sensor_msgs/msg/NavSatFix", Some(10))]);
+        assert_eq!(
+            topics.iter().map(|t| (t.channel.topic.as_str(), t.channel.schema.as_str(), t.message_count)).collect::<Vec<_>>(),
+            vec![("/imu/data", "sensor_msgs/msg/Imu", Some(200)), ("/fix", "sensor_msgs/msg/NavSatFix", Some(10))]
+        );
         let mut gyro_z = Vec::new();
         campaign
             .read(None, |m| {

@@ -221,16 +221,7 @@ impl Layout {
                     LandmarkClass::Pole => (1.9, 0.045, Material::Concrete),
                     LandmarkClass::Trunk => (0.75, 0.045, Material::Vine),
                 };
-                landmarks.push(SimLandmark {
-                    id: p.id,
-                    class: p.class,
-                    row,
-                    base: Vector3::new(xy[i].x, xy[i].y, 0.0),
-                    axis: Vector3::z(),
-                    height,
-                    radius,
-                    material,
-                });
+                landmarks.push(SimLandmark { id: p.id, class: p.class, row, base: Vector3::new(xy[i].x, xy[i].y, 0.0), axis: Vector3::z(), height, radius, material });
             }
         }
         Ok(Layout { datum, rows, landmarks })
@@ -238,10 +229,7 @@ impl Layout {
 
     /// The ground truth map: every landmark's base in WGS84.
     pub fn ground_truth(&self) -> Vec<MapPoint> {
-        self.landmarks
-            .iter()
-            .map(|l| MapPoint { id: l.id, class: l.class, row: Some(l.row), position: self.datum.to_geodetic(&l.base) })
-            .collect()
+        self.landmarks.iter().map(|l| MapPoint { id: l.id, class: l.class, row: Some(l.row), position: self.datum.to_geodetic(&l.base) }).collect()
     }
 }
 

@@ -124,7 +124,11 @@ impl Imu {
             spec: spec.clone(),
             accel_bias: normal3(rng) * spec.accel_bias_instability,
             gyro_bias: normal3(rng) * spec.gyro_bias_instability,
-            attitude_error: Vector3::new(rng.sample::<f64, _>(StandardNormal) * spec.roll_pitch_sigma, rng.sample::<f64, _>(StandardNormal) * spec.roll_pitch_sigma, rng.sample::<f64, _>(StandardNormal) * spec.heading_sigma),
+            attitude_error: Vector3::new(
+                rng.sample::<f64, _>(StandardNormal) * spec.roll_pitch_sigma,
+                rng.sample::<f64, _>(StandardNormal) * spec.roll_pitch_sigma,
+                rng.sample::<f64, _>(StandardNormal) * spec.heading_sigma,
+            ),
             field: Vector3::new(23e-6 * declination.sin(), 23e-6 * declination.cos(), -42e-6),
         }
     }
@@ -142,11 +146,8 @@ impl Imu {
         self.accel_bias += normal3(rng) * walk(spec.accel_bias_instability);
         self.gyro_bias += normal3(rng) * walk(spec.gyro_bias_instability);
         let (rp, hd, tau) = (spec.roll_pitch_sigma, spec.heading_sigma, spec.attitude_correlation_time);
-        self.attitude_error = Vector3::new(
-            gauss_markov(self.attitude_error.x, rp, tau, dt, rng),
-            gauss_markov(self.attitude_error.y, rp, tau, dt, rng),
-            gauss_markov(self.attitude_error.z, hd, tau, dt, rng),
-        );
+        self.attitude_error =
+            Vector3::new(gauss_markov(self.attitude_error.x, rp, tau, dt, rng), gauss_markov(self.attitude_error.y, rp, tau, dt, rng), gauss_markov(self.attitude_error.z, hd, tau, dt, rng));
         let r = s.orientation;
         let specific_force = r.inverse() * (s.acceleration + Vector3::new(0.0, 0.0, G));
         let sample_sigma = |density: f64| density * spec.rate_hz.sqrt();
@@ -199,9 +200,7 @@ impl Gnss {
         let t = s.t;
         self.solution = match self.solution {
             Solution::Float { until, .. } | Solution::Outage { until } if t >= until => Solution::Fixed,
-            Solution::Fixed if rng.gen_bool((spec.outages_per_hour * dt / 3600.0).min(1.0)) => {
-                Solution::Outage { until: t + rng.gen_range(spec.outage_duration[0]..spec.outage_duration[1]) }
-            }
+            Solution::Fixed if rng.gen_bool((spec.outages_per_hour * dt / 3600.0).min(1.0)) => Solution::Outage { until: t + rng.gen_range(spec.outage_duration[0]..spec.outage_duration[1]) },
             Solution::Fixed if rng.gen_bool((spec.float_per_hour * dt / 3600.0).min(1.0)) => {
                 let jump = Vector3::new(rng.sample::<f64, _>(StandardNormal), rng.sample::<f64, _>(StandardNormal), 0.0) * spec.float_sigma_h;
                 Solution::Float { until: t + rng.gen_range(spec.float_duration[0]..spec.float_duration[1]), offset: jump }

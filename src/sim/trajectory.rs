@@ -187,9 +187,7 @@ impl Traverse {
         }
         let x = Spline::new(s.clone(), waypoints.iter().map(|w| w.x).collect());
         let y = Spline::new(s.clone(), waypoints.iter().map(|w| w.y).collect());
-        let relief = (0..4)
-            .map(|_| (params.bump_height * rng.gen_range(0.3..1.0), rng.gen_range(0.3..1.5), rng.gen_range(0.3..1.5), rng.gen_range(0.0..std::f64::consts::TAU)))
-            .collect();
+        let relief = (0..4).map(|_| (params.bump_height * rng.gen_range(0.3..1.0), rng.gen_range(0.3..1.5), rng.gen_range(0.3..1.5), rng.gen_range(0.0..std::f64::consts::TAU))).collect();
         let mut traverse = Traverse { x, y, profile_s: Vec::new(), profile_t: Vec::new(), profile_v: Vec::new(), params: params.clone(), relief };
         traverse.time_profile(s[s.len() - 1]);
         traverse

@@ -235,12 +235,7 @@ impl<'de> de::Deserializer<'de> for &mut WireDeserializer<'de> {
         Err(self.unsupported("a map"))
     }
 
-    fn deserialize_struct<V: Visitor<'de>>(
-        self,
-        name: &'static str,
-        fields: &'static [&'static str],
-        visitor: V,
-    ) -> Result<V::Value, WireError> {
+    fn deserialize_struct<V: Visitor<'de>>(self, name: &'static str, fields: &'static [&'static str], visitor: V) -> Result<V::Value, WireError> {
         if name == "Header" && self.dialect == Dialect::Ros1 {
             self.take(4, "ROS1 header seq")?;
         }
@@ -332,13 +327,7 @@ mod tests {
 
     fn expected(payload: &[u8]) -> Sample<'_> {
         let data_start = payload.len() - 3;
-        Sample {
-            header: Header { stamp: (-5, 7), frame_id: "cam" },
-            flag: 1,
-            value: 2.5,
-            fixed: [513, 2],
-            data: &payload[data_start..],
-        }
+        Sample { header: Header { stamp: (-5, 7), frame_id: "cam" }, flag: 1, value: 2.5, fixed: [513, 2], data: &payload[data_start..] }
     }
 
     #[test]
