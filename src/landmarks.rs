@@ -44,6 +44,7 @@ pub struct MapPoint {
 
 /// How a GeoJSON file names its properties; the defaults are vinept's own.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PropertyNames {
     pub id: String,
     pub class: String,

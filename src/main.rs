@@ -10,6 +10,7 @@ use vinept::config::Config;
 use vinept::environment;
 use vinept::io::inspect::{inspect, InspectOptions};
 use vinept::io::{Campaign, Role};
+use vinept::sim::campaign::Season;
 
 #[derive(Parser)]
 #[command(name = "vinept", version, about = "Georeferenced maps of vine trunks and support poles from vineyard robot campaigns")]
@@ -36,18 +37,36 @@ enum Command {
         #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
         topics: Vec<(Role, String)>,
     },
-    /// Simulate a campaign from a campaign file (see campaigns/): a ROS 2 MCAP beside its ground
-    /// truth (`<name>_gt.geojson`, `<name>_trajectory.tum`). Images are not rendered yet: the
-    /// recording has the IMU, magnetometer, GNSS, static transforms and camera intrinsics.
+    /// Simulate campaigns: each a ROS 2 MCAP (RGB-D, IMU/AHRS, magnetometer, RTK-GPS, static
+    /// transforms, ground-truth instance masks) beside its ground truth (`<name>_gt.geojson`,
+    /// `<name>_trajectory.tum`); optionally a YOLO-seg dataset and MOTChallenge ground truth.
     Simulate {
-        /// The campaign file (TOML).
-        campaign: PathBuf,
-        /// Where to write the MCAP (default: campaigns/generated/<name>.mcap).
-        #[arg(long, value_name = "FILE")]
+        /// Campaign files (see campaigns/); none: the built-in default campaign.
+        campaigns: Vec<PathBuf>,
+        /// The MCAP to write for one campaign, or the folder for several (default:
+        /// campaigns/generated/<name>.mcap).
+        #[arg(long, value_name = "PATH")]
         out: Option<PathBuf>,
-        /// Override the campaign's seed.
+        /// Override the campaigns' seed.
         #[arg(long)]
         seed: Option<u64>,
+        /// Simulate a surveyed vineyard instead: a GeoJSON of WGS84 points with a class and a row
+        /// property (names in [ground_truth] of the config); the traverse follows its inter-rows.
+        #[arg(long, value_name = "GEOJSON")]
+        layout: Option<PathBuf>,
+        /// Override the campaigns' season.
+        #[arg(long, value_enum)]
+        season: Option<Season>,
+        /// Write an ultralytics YOLO-seg dataset (images, polygon labels, data.yaml; train/val/test
+        /// split) and MOTChallenge tracking ground truth of all the campaigns into DIR.
+        #[arg(long, value_name = "DIR")]
+        export_yolo: Option<PathBuf>,
+        /// With --export-yolo: one training image every N camera frames.
+        #[arg(long, value_name = "N", default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
+        every: u64,
+        /// With --export-yolo: write only the dataset, no recording.
+        #[arg(long, requires = "export_yolo")]
+        no_recording: bool,
     },
     /// Check the installation: the linked GTSAM solves a graph, onnxruntime is found, the
     /// configuration is valid.
@@ -81,22 +100,90 @@ fn inspect_command(config: &Config, path: &PathBuf, json: bool, topics: Vec<(Rol
     Ok(())
 }
 
-fn simulate_command(campaign: &PathBuf, out: Option<PathBuf>, seed: Option<u64>) -> Result<()> {
-    let mut spec = vinept::sim::campaign::CampaignSpec::from_file(campaign)?;
-    if let Some(seed) = seed {
-        spec.seed = seed;
+struct SimulateArgs {
+    campaigns: Vec<PathBuf>,
+    out: Option<PathBuf>,
+    seed: Option<u64>,
+    layout: Option<PathBuf>,
+    season: Option<Season>,
+    export_yolo: Option<PathBuf>,
+    every: u64,
+    no_recording: bool,
+}
+
+fn simulate_command(config: &Config, args: SimulateArgs) -> Result<()> {
+    use vinept::sim::campaign::CampaignSpec;
+    // Every campaign file is read and checked before anything is simulated.
+    let mut specs = Vec::new();
+    if args.campaigns.is_empty() {
+        let mut spec = CampaignSpec::default();
+        if let Some(layout) = &args.layout {
+            spec.name = layout.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or(spec.name);
+        }
+        specs.push(spec);
     }
-    let out = out.unwrap_or_else(|| PathBuf::from("campaigns/generated").join(format!("{}.mcap", spec.name)));
-    if let Some(dir) = out.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    for path in &args.campaigns {
+        specs.push(CampaignSpec::from_file(path)?);
     }
-    let started = std::time::Instant::now();
-    let report = vinept::sim::simulate(&spec, &out)?;
-    let size = std::fs::metadata(&report.mcap).map(|m| m.len()).unwrap_or(0);
-    println!("wrote {} ({:.1} MB, {:.1} s of traverse, {} landmarks) in {:.1} s", report.mcap.display(), size as f64 / 1e6, report.duration_s, report.landmarks, started.elapsed().as_secs_f64());
-    println!("ground truth {} and {}", report.ground_truth.display(), report.trajectory.display());
-    for (topic, n) in &report.messages {
-        println!("  {topic:<28} {n}");
+    for spec in &mut specs {
+        spec.seed = args.seed.unwrap_or(spec.seed);
+        spec.season = args.season.unwrap_or(spec.season);
+        spec.layout = args.layout.clone().or(spec.layout.take());
+    }
+    let mut names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
+    names.sort();
+    if names.windows(2).any(|w| w[0] == w[1]) {
+        bail!("two campaigns share the name {:?}: their outputs would overwrite each other", names.windows(2).find(|w| w[0] == w[1]).map(|w| w[0]).unwrap_or_default());
+    }
+    let recording_path = |name: &str| -> Option<PathBuf> {
+        if args.no_recording {
+            return None;
+        }
+        Some(match &args.out {
+            Some(out) if specs.len() == 1 && out.extension().is_some_and(|e| e == "mcap") => out.clone(),
+            Some(dir) => dir.join(format!("{name}.mcap")),
+            None => PathBuf::from("campaigns/generated").join(format!("{name}.mcap")),
+        })
+    };
+    let mut dataset = match &args.export_yolo {
+        Some(dir) => Some(vinept::sim::export::Dataset::create(dir, vinept::sim::export::DatasetOptions { every: args.every, ..Default::default() })?),
+        None => None,
+    };
+    for spec in &specs {
+        let recording = recording_path(&spec.name);
+        if let Some(dir) = recording.as_ref().and_then(|p| p.parent()).filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        let bar = indicatif::ProgressBar::new(0).with_style(
+            indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} frames  {per_sec}  ETA {eta}").expect("a valid template").progress_chars("=> "),
+        );
+        bar.set_prefix(spec.name.clone());
+        let progress = |done: u64, total: u64| {
+            bar.set_length(total);
+            bar.set_position(done);
+        };
+        let started = std::time::Instant::now();
+        let options = vinept::sim::SimOptions { recording, dataset: dataset.as_mut(), progress: Some(&progress), survey: config.ground_truth.clone() };
+        let report = vinept::sim::simulate(spec, options)?;
+        bar.finish_and_clear();
+        let elapsed = started.elapsed().as_secs_f64();
+        println!("{}: {:.1} s of traverse, {} camera frames, {} landmarks, simulated in {:.1} s", spec.name, report.duration_s, report.camera_frames, report.landmarks, elapsed);
+        if let Some(mcap) = &report.mcap {
+            let size = std::fs::metadata(mcap).map(|m| m.len()).unwrap_or(0);
+            println!("  wrote {} ({:.1} MB)", mcap.display(), size as f64 / 1e6);
+            for path in report.ground_truth.iter().chain(&report.trajectory) {
+                println!("  wrote {}", path.display());
+            }
+            for (topic, n) in &report.messages {
+                println!("    {topic:<40} {n}");
+            }
+        }
+    }
+    if let Some(dataset) = dataset {
+        let report = dataset.finish()?;
+        let images: Vec<String> = report.images.iter().map(|(split, n)| format!("{n} {}", serde_json::to_value(split).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default())).collect();
+        let labels: Vec<String> = report.labels.iter().map(|(class, n)| format!("{n} {}", class.name())).collect();
+        println!("dataset {}: images {}; labels {}; {} tracking sequences", report.root.display(), images.join(", "), labels.join(", "), report.sequences.len());
     }
     Ok(())
 }
@@ -127,7 +214,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Doctor { print_config } => doctor(&config, print_config),
         Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
-        Command::Simulate { campaign, out, seed } => simulate_command(&campaign, out, seed),
+        Command::Simulate { campaigns, out, seed, layout, season, export_yolo, every, no_recording } => simulate_command(&config, SimulateArgs { campaigns, out, seed, layout, season, export_yolo, every, no_recording }),
     }
 }
 

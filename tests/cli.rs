@@ -110,3 +110,111 @@ fn simulate_writes_a_campaign_that_inspect_reads_and_is_byte_identical_twice() {
     let bad = vinept(&["simulate", "/no/such/campaign.toml"]);
     assert!(String::from_utf8_lossy(&bad.stderr).contains("/no/such/campaign.toml"));
 }
+
+/// A campaign of `seconds` at 160 × 120 for debug-build tests.
+fn tiny_campaign(dir: &std::path::Path, name: &str, season: &str, seconds: f64) -> String {
+    let path = dir.join(format!("{name}.toml"));
+    std::fs::write(
+        &path,
+        format!("name = \"{name}\"\nseed = 7\nseason = \"{season}\"\nduration = {seconds}\n[camera]\nwidth = 160\nheight = 120\nfps = 30.0\nhfov_deg = 69.0\ntranslation = [0.45, 0.0, 0.55]\nrpy = [0.0, 0.12, -0.6]\n"),
+    )
+    .unwrap();
+    path.to_string_lossy().into_owned()
+}
+
+#[test]
+fn export_yolo_writes_a_dataset_and_tracking_ground_truth_that_agree_with_the_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let (feb, aug) = (tiny_campaign(dir.path(), "feb", "february", 2.0), tiny_campaign(dir.path(), "aug", "august", 2.0));
+    let data = dir.path().join("data");
+    let run = vinept(&["simulate", &feb, &aug, "--export-yolo", &data.to_string_lossy(), "--every", "3", "--no-recording"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(stdout.contains("61 camera frames"), "{stdout}");
+    assert!(!dir.path().join("feb.mcap").exists() && !std::path::Path::new("campaigns/generated/feb.mcap").exists());
+    let yaml = std::fs::read_to_string(data.join("data.yaml")).unwrap();
+    assert!(yaml.contains("train: images/train") && yaml.contains("0: trunk") && yaml.contains("1: pole"), "{yaml}");
+    // 61 frames, one in three: frames 0, 3, …, 60 → 21 images per campaign over the three splits.
+    let images: usize = ["train", "val", "test"].iter().map(|s| std::fs::read_dir(data.join("images").join(s)).unwrap().count()).sum();
+    let labels: usize = ["train", "val", "test"].iter().map(|s| std::fs::read_dir(data.join("labels").join(s)).unwrap().count()).sum();
+    assert_eq!((images, labels), (42, 42));
+    // 2 s are under two one-second blocks: at most two splits per campaign, but the names shift it.
+    let label_path = ["train", "val", "test"].iter().map(|s| data.join("labels").join(s).join("aug_000030.txt")).find(|p| p.exists()).expect("frame 30 labelled");
+    let label = std::fs::read_to_string(label_path).unwrap();
+    // The GT map says which ids are trunks and poles; MOT says which ids frame 31 (1-based) shows.
+    let gt: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(data.join("ground_truth/aug_gt.geojson")).unwrap()).unwrap();
+    let class_of: std::collections::HashMap<u64, String> =
+        gt["features"].as_array().unwrap().iter().map(|f| (f["properties"]["id"].as_u64().unwrap(), f["properties"]["class"].as_str().unwrap().to_string())).collect();
+    let mut boxes = Vec::new();
+    for class in ["trunk", "pole"] {
+        let mot = std::fs::read_to_string(data.join(format!("mot/aug_{class}/gt/gt.txt"))).unwrap();
+        for line in mot.lines() {
+            let f: Vec<f64> = line.split(',').map(|x| x.parse().unwrap()).collect();
+            assert_eq!(f.len(), 9, "{line}");
+            assert_eq!(class_of[&(f[1] as u64 - 1)], class, "MOT id {} is a {class} in the map", f[1]);
+            assert!((0.0..=1.0).contains(&f[8]), "visibility {line}");
+            if f[0] == 31.0 && f[6] == 1.0 {
+                boxes.push((if class == "trunk" { 0 } else { 1 }, f[2] - 1.0, f[3] - 1.0, f[4], f[5]));
+            }
+        }
+        let info = std::fs::read_to_string(data.join(format!("mot/aug_{class}/seqinfo.ini"))).unwrap();
+        assert!(info.contains("seqLength=61") && info.contains("imWidth=160"), "{info}");
+    }
+    // Each label polygon spans its MOT box (pixel centres: half a pixel inside each edge).
+    let mut polygons: Vec<(u32, f64, f64, f64, f64)> = label
+        .lines()
+        .map(|l| {
+            let v: Vec<f64> = l.split(' ').map(|x| x.parse().unwrap()).collect();
+            let (xs, ys): (Vec<f64>, Vec<f64>) = (v[1..].iter().step_by(2).map(|x| x * 160.0).collect(), v[2..].iter().step_by(2).map(|y| y * 120.0).collect());
+            assert!(xs.len() >= 3 && v[1..].iter().all(|c| (0.0..=1.0).contains(c)), "{l}");
+            let (x0, x1) = (xs.iter().cloned().fold(f64::MAX, f64::min), xs.iter().cloned().fold(f64::MIN, f64::max));
+            let (y0, y1) = (ys.iter().cloned().fold(f64::MAX, f64::min), ys.iter().cloned().fold(f64::MIN, f64::max));
+            (v[0] as u32, x0 - 0.5, y0 - 0.5, x1 - x0 + 1.0, y1 - y0 + 1.0)
+        })
+        .collect();
+    assert!(!polygons.is_empty() && polygons.len() == boxes.len(), "{} labels, {} MOT boxes", polygons.len(), boxes.len());
+    let key = |b: &(u32, f64, f64, f64, f64)| (b.0, (b.1 * 1e3) as i64, (b.2 * 1e3) as i64);
+    polygons.sort_by_key(key);
+    boxes.sort_by_key(key);
+    for (p, b) in polygons.iter().zip(&boxes) {
+        assert_eq!(p.0, b.0);
+        for (x, y) in [(p.1, b.1), (p.2, b.2), (p.3, b.3), (p.4, b.4)] {
+            assert!((x - y).abs() < 1e-3, "label {p:?} vs MOT {b:?}");
+        }
+    }
+    let seqmap = std::fs::read_to_string(data.join("mot/seqmap.txt")).unwrap();
+    assert_eq!(seqmap, "name\naug_pole\naug_trunk\nfeb_pole\nfeb_trunk\n");
+}
+
+#[test]
+fn simulate_takes_a_surveyed_layout_on_the_command_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let campaign = tiny_campaign(dir.path(), "survey", "march", 0.5);
+    let out = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
+    assert!(vinept(&["simulate", &campaign, "--out", &out("generated.mcap")]).status.success());
+    // The generated vineyard's ground truth, as a surveyor's file with other property names.
+    let gt = std::fs::read_to_string(dir.path().join("generated_gt.geojson")).unwrap().replace("\"class\"", "\"kind\"").replace("\"row\"", "\"filare\"");
+    std::fs::write(dir.path().join("survey.geojson"), gt).unwrap();
+    std::fs::write(dir.path().join("names.toml"), "[ground_truth]\nclass = \"kind\"\nrow = \"filare\"\n").unwrap();
+    let run = vinept(&["--config", &out("names.toml"), "simulate", &campaign, "--layout", &out("survey.geojson"), "--season", "september", "--out", &out("surveyed.mcap")]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let points = |name: &str| -> Vec<(u64, String, f64, f64)> {
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join(name)).unwrap()).unwrap();
+        let mut p: Vec<_> = v["features"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| (f["properties"]["id"].as_u64().unwrap(), f["properties"]["class"].as_str().unwrap().to_string(), f["geometry"]["coordinates"][0].as_f64().unwrap(), f["geometry"]["coordinates"][1].as_f64().unwrap()))
+            .collect();
+        p.sort_by_key(|x| x.0);
+        p
+    };
+    // The ground truth of the surveyed run is exactly the survey (to 1e-9° ≈ 0.1 mm).
+    let (a, b) = (points("generated_gt.geojson"), points("surveyed_gt.geojson"));
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a.iter().zip(&b) {
+        assert!(x.0 == y.0 && x.1 == y.1 && (x.2 - y.2).abs() < 1e-9 && (x.3 - y.3).abs() < 1e-9, "{x:?} vs {y:?}");
+    }
+    let bad = vinept(&["simulate", &campaign, "--layout", &out("survey.geojson"), "--out", &out("x.mcap")]);
+    assert!(!bad.status.success() && String::from_utf8_lossy(&bad.stderr).contains("survey.geojson"), "{}", String::from_utf8_lossy(&bad.stderr));
+}

@@ -154,6 +154,7 @@ pub struct Config {
     pub isam2: Isam2,
     pub topics: Topics,
     pub input: Input,
+    pub ground_truth: crate::landmarks::PropertyNames,
 }
 
 impl Default for Config {

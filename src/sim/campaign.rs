@@ -10,7 +10,7 @@ use super::sensors::{GnssSpec, ImuSpec};
 use super::trajectory::TraverseParams;
 
 /// The paper's four campaigns (its campaign table).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Season {
     /// 12/02: cloudy, bare stems, grass ≈ 5 cm.

@@ -7,6 +7,7 @@
 //! id + 1 per pixel, 0 = background; classes in `<stem>_gt.geojson`).
 
 pub mod campaign;
+pub mod export;
 pub mod layout;
 pub mod render;
 pub mod scene;
@@ -14,7 +15,7 @@ pub mod sensors;
 pub mod trajectory;
 
 use std::f64::consts::FRAC_PI_2;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
@@ -92,13 +93,27 @@ pub enum SimError {
     Write { path: PathBuf, source: std::io::Error },
 }
 
+/// What a simulation writes — the recording (an `.mcap`, with `<stem>_gt.geojson` and
+/// `<stem>_trajectory.tum` beside it) and/or training and tracking data — and how it reads a
+/// surveyed layout.
+#[derive(Default)]
+pub struct SimOptions<'a> {
+    pub recording: Option<PathBuf>,
+    pub dataset: Option<&'a mut export::Dataset>,
+    /// Called after each camera frame with (frames done, frames in all).
+    pub progress: Option<&'a dyn Fn(u64, u64)>,
+    /// Property names of the survey GeoJSON (`layout`).
+    pub survey: PropertyNames,
+}
+
 /// What a simulation wrote.
 #[derive(Clone, Debug, Serialize)]
 pub struct SimReport {
-    pub mcap: PathBuf,
-    pub ground_truth: PathBuf,
-    pub trajectory: PathBuf,
+    pub mcap: Option<PathBuf>,
+    pub ground_truth: Option<PathBuf>,
+    pub trajectory: Option<PathBuf>,
     pub duration_s: f64,
+    pub camera_frames: u64,
     pub landmarks: usize,
     pub messages: std::collections::BTreeMap<String, u64>,
 }
@@ -189,11 +204,34 @@ fn transform<'a>(t0: u64, parent: &'a str, child: &'a str, translation: [f64; 3]
     }
 }
 
-/// Simulates `spec` into `out` (an `.mcap`), with `<stem>_gt.geojson` and `<stem>_trajectory.tum`
-/// beside it. The same spec gives byte-identical files.
-pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> {
+/// The recorder: the MCAP writer when a recording is wanted, and the count per topic.
+struct Recorder {
+    writer: Option<CampaignWriter>,
+    counts: std::collections::BTreeMap<String, u64>,
+}
+
+impl Recorder {
+    fn write<T: Serialize>(&mut self, topic: &str, kind: MessageKind, log_time: u64, message: &T) -> Result<(), SimError> {
+        if let Some(w) = &mut self.writer {
+            w.write(topic, kind, log_time, message)?;
+            *self.counts.entry(topic.to_string()).or_default() += 1;
+        }
+        Ok(())
+    }
+
+    fn write_raw(&mut self, topic: &str, kind: MessageKind, log_time: u64, payload: &[u8]) -> Result<(), SimError> {
+        if let Some(w) = &mut self.writer {
+            w.write_raw(topic, kind, log_time, payload)?;
+            *self.counts.entry(topic.to_string()).or_default() += 1;
+        }
+        Ok(())
+    }
+}
+
+/// Simulates `spec` into `outputs`. The same spec gives byte-identical files.
+pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimReport, SimError> {
     let layout = match &spec.layout {
-        Some(path) => Layout::from_survey(path, &PropertyNames::default())?,
+        Some(path) => Layout::from_survey(path, &outputs.survey)?,
         None => spec.vineyard.generate(spec.seed),
     };
     let traverse = Traverse::plan(&layout, &spec.traverse, spec.seed);
@@ -204,9 +242,11 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
     let mut gnss = Gnss::new(&spec.gnss, layout.datum);
     let t0 = start_time_ns(spec.season);
     let ns = |t: f64| t0 + (t * 1e9).round() as u64;
-    let mut writer = CampaignWriter::create(out)?;
-    let mut counts = std::collections::BTreeMap::new();
-    let mut count = |topic: &str| *counts.entry(topic.to_string()).or_insert(0u64) += 1;
+    let mut rec = Recorder { writer: outputs.recording.as_deref().map(CampaignWriter::create).transpose()?, counts: Default::default() };
+    let class_of: std::collections::HashMap<u64, crate::landmarks::LandmarkClass> = layout.landmarks.iter().map(|l| (l.id, l.class)).collect();
+    let mut sequence = outputs.dataset.as_ref().map(|d| d.sequence(&spec.name, spec.camera.width, spec.camera.height, spec.camera.fps));
+    let total_frames = (duration * spec.camera.fps).floor() as u64 + 1;
+    let mut frames = 0u64;
 
     let c = &spec.camera;
     let transforms = msgs::TfMessage {
@@ -217,8 +257,7 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
             transform(t0, "base_link", "imu_link", [0.0; 3], [0.0; 3]),
         ],
     };
-    writer.write("/tf_static", MessageKind::Tf, t0, &transforms)?;
-    count("/tf_static");
+    rec.write("/tf_static", MessageKind::Tf, t0, &transforms)?;
     let intrinsics = c.intrinsics();
     let mount = c.optical_mount();
 
@@ -231,14 +270,11 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
         let state = traverse.state(t);
         let (imu_sample, mag) = imu.sample(&state, ns(t), &mut rng);
         // Log time: when the driver's message arrived, a little after its stamp.
-        writer.write("/imu/data", MessageKind::Imu, ns(t) + 1_500_000, &imu_msg(&imu_sample, "imu_link"))?;
-        writer.write("/imu/mag", MessageKind::MagneticField, ns(t) + 1_500_000, &mag_msg(&mag, "imu_link"))?;
-        count("/imu/data");
-        count("/imu/mag");
+        rec.write("/imu/data", MessageKind::Imu, ns(t) + 1_500_000, &imu_msg(&imu_sample, "imu_link"))?;
+        rec.write("/imu/mag", MessageKind::MagneticField, ns(t) + 1_500_000, &mag_msg(&mag, "imu_link"))?;
         if t + 1e-9 >= next_gnss {
             let fix = gnss.sample(&state, ns(t), &mut rng);
-            writer.write("/fix", MessageKind::NavSatFix, ns(t) + 40_000_000, &fix_msg(&fix, "gps_link"))?;
-            count("/fix");
+            rec.write("/fix", MessageKind::NavSatFix, ns(t) + 40_000_000, &fix_msg(&fix, "gps_link"))?;
             next_gnss += 1.0 / spec.gnss.rate_hz;
         }
         if t + 1e-9 >= next_camera {
@@ -255,8 +291,7 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
                 binning_y: 0,
                 roi: msgs::RegionOfInterest::default(),
             };
-            writer.write("/camera/color/camera_info", MessageKind::CameraInfo, ns(t) + 30_000_000, &info)?;
-            count("/camera/color/camera_info");
+            rec.write("/camera/color/camera_info", MessageKind::CameraInfo, ns(t) + 30_000_000, &info)?;
             let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * mount;
             let frame = render(&scene, &camera, &intrinsics, 20.0);
             let image = |encoding: &'static str, step: u32, data: &[u8]| -> Vec<u8> {
@@ -264,28 +299,44 @@ pub fn simulate(spec: &CampaignSpec, out: &Path) -> Result<SimReport, SimError> 
                 let img = msgs::Image { header, height: c.height, width: c.width, encoding, is_bigendian: 0, step, data };
                 crate::io::ros::wire::to_cdr(&img).expect("an image always serialises")
             };
-            let depth = depth_measurement(&frame, c.width as usize, spec.season.sunny(), &mut rng);
-            let instances: Vec<u8> = frame.instance.iter().flat_map(|&id| (id.min(65535) as u16).to_le_bytes()).collect();
-            for (topic, payload) in [
-                ("/camera/color/image_raw", image("rgb8", c.width * 3, frame.color.as_raw())),
-                ("/camera/aligned_depth_to_color/image_raw", image("16UC1", c.width * 2, &depth)),
-                ("/vinept/gt/instances", image("16UC1", c.width * 2, &instances)),
-            ] {
-                writer.write_raw(topic, MessageKind::Image, ns(t) + 33_000_000, &payload)?;
-                count(topic);
+            if rec.writer.is_some() {
+                let depth = depth_measurement(&frame, c.width as usize, spec.season.sunny(), &mut rng);
+                let instances: Vec<u8> = frame.instance.iter().flat_map(|&id| (id.min(65535) as u16).to_le_bytes()).collect();
+                for (topic, payload) in [
+                    ("/camera/color/image_raw", image("rgb8", c.width * 3, frame.color.as_raw())),
+                    ("/camera/aligned_depth_to_color/image_raw", image("16UC1", c.width * 2, &depth)),
+                    ("/vinept/gt/instances", image("16UC1", c.width * 2, &instances)),
+                ] {
+                    rec.write_raw(topic, MessageKind::Image, ns(t) + 33_000_000, &payload)?;
+                }
+            }
+            if let (Some(dataset), Some(seq)) = (outputs.dataset.as_deref_mut(), sequence.as_mut()) {
+                let seen = export::instances(&frame, c.width, &|id| class_of.get(&id).copied());
+                dataset.add(seq, frames, &frame, &seen, |id| scene.silhouette_area(id, &camera, &intrinsics))?;
+            }
+            frames += 1;
+            if let Some(progress) = outputs.progress {
+                progress(frames, total_frames);
             }
             let (p, q) = (state.position, state.orientation);
             trajectory += &format!("{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}\n", ns(t) as f64 * 1e-9, p.x, p.y, p.z, q.i, q.j, q.k, q.w);
             next_camera += 1.0 / c.fps;
         }
     }
-    let mcap = writer.finish()?;
-    let sidecar = |suffix: &str| {
-        let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "campaign".into());
-        out.with_file_name(format!("{stem}{suffix}"))
-    };
+    let gt = to_geojson(&layout.ground_truth(), |_| Default::default());
     let write = |path: PathBuf, text: &str| crate::output::write_atomic(&path, text.as_bytes()).map(|_| path.clone()).map_err(|source| SimError::Write { path, source });
-    let ground_truth = write(sidecar("_gt.geojson"), &to_geojson(&layout.ground_truth(), |_| Default::default()))?;
-    let trajectory = write(sidecar("_trajectory.tum"), &trajectory)?;
-    Ok(SimReport { mcap, ground_truth, trajectory, duration_s: duration, landmarks: layout.landmarks.len(), messages: counts })
+    let (mut mcap, mut ground_truth, mut trajectory_file) = (None, None, None);
+    if let (Some(writer), Some(out)) = (rec.writer.take(), &outputs.recording) {
+        mcap = Some(writer.finish()?);
+        let sidecar = |suffix: &str| {
+            let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "campaign".into());
+            out.with_file_name(format!("{stem}{suffix}"))
+        };
+        ground_truth = Some(write(sidecar("_gt.geojson"), &gt)?);
+        trajectory_file = Some(write(sidecar("_trajectory.tum"), &trajectory)?);
+    }
+    if let (Some(dataset), Some(seq)) = (outputs.dataset.as_deref_mut(), sequence) {
+        dataset.finish_sequence(seq, &gt)?;
+    }
+    Ok(SimReport { mcap, ground_truth, trajectory: trajectory_file, duration_s: duration, camera_frames: frames, landmarks: layout.landmarks.len(), messages: rec.counts })
 }

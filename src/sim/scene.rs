@@ -483,6 +483,8 @@ pub struct Scene {
     grid_size: [usize; 2],
     cells: Vec<Vec<u32>>,
     shadows: ShadowMap,
+    /// The cluster holding each landmark's own primitives.
+    landmark_cluster: std::collections::HashMap<u64, u32>,
 }
 
 /// Sunlight on the ground, a texel per 2 cm, computed a 1 m tile at a time when first looked
@@ -586,6 +588,32 @@ impl Scene {
         }
     }
 
+    /// How many pixels landmark `id` would cover with nothing in front of it: its own primitives
+    /// traced alone over the pixels its box projects to.
+    pub fn silhouette_area(&self, id: u64, camera: &Isometry3<f64>, k: &CameraIntrinsics) -> u32 {
+        let Some(&c) = self.landmark_cluster.get(&id) else { return 0 };
+        let cluster = &self.clusters[c as usize];
+        let Some([u0, v0, u1, v1]) = project_box(cluster, &camera.inverse(), k) else { return 0 };
+        if u1 < 0.0 || v1 < 0.0 || u0 > k.width as f64 - 1.0 || v0 > k.height as f64 - 1.0 {
+            return 0;
+        }
+        let (u0, v0) = (u0.max(0.0).floor() as u32, v0.max(0.0).floor() as u32);
+        let (u1, v1) = ((u1.ceil() as u32).min(k.width - 1), (v1.ceil() as u32).min(k.height - 1));
+        let origin = Point3::from(camera.translation.vector);
+        let own: Vec<&Primitive> = self.prims[cluster.prims.clone()].iter().filter(|p| p.landmark == Some(id)).collect();
+        let mut area = 0;
+        for v in v0..=v1 {
+            for u in u0..=u1 {
+                let d = (camera.rotation * Vector3::new((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0)).normalize();
+                let t = own.iter().filter_map(|p| p.hit(&origin, &d, 0.0)).map(|h| h.t).fold(f64::INFINITY, f64::min);
+                // Below the ground it would not be seen either.
+                let ground = if d.z < 0.0 { -origin.z / d.z } else { f64::INFINITY };
+                area += u32::from(t < ground);
+            }
+        }
+        area
+    }
+
     /// The clusters a camera sees, binned by the 16 × 16 pixel tiles their boxes project to and
     /// sorted by distance, for tracing every pixel of one frame.
     pub fn view(&self, camera: &Isometry3<f64>, k: &CameraIntrinsics, max_range: f64) -> View<'_> {
@@ -598,31 +626,7 @@ impl Scene {
             if near > max_range {
                 continue;
             }
-            let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
-            let mut behind = 0;
-            for corner in 0..8 {
-                let pick = |bit: usize, axis: usize| {
-                    if corner >> bit & 1 == 1 {
-                        c.max[axis]
-                    } else {
-                        c.min[axis]
-                    }
-                };
-                let p = to_camera * Point3::new(pick(0, 0), pick(1, 1), pick(2, 2));
-                if p.z < 0.02 {
-                    behind += 1;
-                    continue;
-                }
-                let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
-                (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
-            }
-            if behind == 8 {
-                continue;
-            }
-            if behind > 0 {
-                // Partly behind the camera: it may cover any pixel.
-                (u0, v0, u1, v1) = (0.0, 0.0, k.width as f64, k.height as f64);
-            }
+            let Some([u0, v0, u1, v1]) = project_box(c, &to_camera, k) else { continue };
             let clamp_x = |u: f64| (u.max(0.0) as usize / TILE).min(tiles_x - 1);
             let clamp_y = |v: f64| (v.max(0.0) as usize / TILE).min(tiles_y - 1);
             if u1 < -2.0 || v1 < -2.0 || u0 > k.width as f64 + 2.0 || v0 > k.height as f64 + 2.0 {
@@ -829,6 +833,28 @@ impl Scene {
 
 const TILE: usize = 16;
 
+/// The pixel rectangle [u0, v0, u1, v1] a cluster's box projects to; the whole image when the
+/// box straddles the camera plane, `None` when it is wholly behind.
+fn project_box(c: &Cluster, to_camera: &Isometry3<f64>, k: &CameraIntrinsics) -> Option<[f64; 4]> {
+    let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    let mut behind = 0;
+    for corner in 0..8 {
+        let pick = |bit: usize, axis: usize| if corner >> bit & 1 == 1 { c.max[axis] } else { c.min[axis] };
+        let p = to_camera * Point3::new(pick(0, 0), pick(1, 1), pick(2, 2));
+        if p.z < 0.02 {
+            behind += 1;
+            continue;
+        }
+        let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
+        (u0, v0, u1, v1) = (u0.min(u), v0.min(v), u1.max(u), v1.max(v));
+    }
+    match behind {
+        8 => None,
+        0 => Some([u0, v0, u1, v1]),
+        _ => Some([0.0, 0.0, k.width as f64, k.height as f64]),
+    }
+}
+
 /// One camera's view of the scene (see [`Scene::view`]).
 pub struct View<'a> {
     scene: &'a Scene,
@@ -1009,7 +1035,13 @@ impl Builder {
         let tiles = [(span.x / (SHADOW_TEXEL * SHADOW_TILE as f64)).ceil() as usize, (span.y / (SHADOW_TEXEL * SHADOW_TILE as f64)).ceil() as usize];
         let lit = (0..tiles[0] * tiles[1]).map(|_| std::sync::OnceLock::new()).collect();
         let shadows = ShadowMap { origin: shadow_origin, tiles, lit };
-        Scene { dressing, prims: self.prims, clusters: self.clusters, grid_origin: origin, grid_size: size, cells, shadows }
+        let mut landmark_cluster = std::collections::HashMap::new();
+        for (i, c) in self.clusters.iter().enumerate() {
+            if let Some(id) = self.prims[c.prims.clone()].iter().find_map(|p| p.landmark) {
+                landmark_cluster.insert(id, i as u32);
+            }
+        }
+        Scene { dressing, prims: self.prims, clusters: self.clusters, grid_origin: origin, grid_size: size, cells, shadows, landmark_cluster }
     }
 }
 
