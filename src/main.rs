@@ -68,6 +68,18 @@ enum Command {
         #[arg(long, requires = "export_yolo")]
         no_recording: bool,
     },
+    /// Render what the camera of each campaign sees at one moment of its traverse — colour,
+    /// measured depth and ground-truth masks, a row per campaign — into one PNG contact sheet.
+    Preview {
+        /// Campaign files; none: the built-in default campaign.
+        campaigns: Vec<PathBuf>,
+        /// Seconds into the traverse.
+        #[arg(long, default_value_t = 30.0)]
+        at: f64,
+        /// The PNG to write.
+        #[arg(long, value_name = "FILE", default_value = "preview.png")]
+        out: PathBuf,
+    },
     /// Check the installation: the linked GTSAM solves a graph, onnxruntime is found, the
     /// configuration is valid.
     Doctor {
@@ -188,6 +200,20 @@ fn simulate_command(config: &Config, args: SimulateArgs) -> Result<()> {
     Ok(())
 }
 
+fn preview_command(config: &Config, campaigns: &[PathBuf], at: f64, out: &PathBuf) -> Result<()> {
+    let specs = if campaigns.is_empty() { vec![vinept::sim::campaign::CampaignSpec::default()] } else { campaigns.iter().map(|p| vinept::sim::campaign::CampaignSpec::from_file(p)).collect::<Result<_, _>>()? };
+    if specs.iter().any(|s| (s.camera.width, s.camera.height) != (specs[0].camera.width, specs[0].camera.height)) {
+        bail!("the campaigns' cameras differ in size; preview them one at a time");
+    }
+    let sheet = vinept::sim::preview::contact_sheet(&specs, at, &config.ground_truth)?;
+    let mut png = Vec::new();
+    sheet.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).context("encoding the PNG")?;
+    vinept::output::write_atomic(out, &png).with_context(|| format!("writing {}", out.display()))?;
+    let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
+    println!("wrote {} (rows: {}; columns: colour, measured depth, ground-truth masks)", out.display(), names.join(", "));
+    Ok(())
+}
+
 fn load_config(path: Option<&PathBuf>) -> Result<Config> {
     Ok(match path {
         Some(p) => Config::from_file(p)?,
@@ -214,6 +240,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Doctor { print_config } => doctor(&config, print_config),
         Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
+        Command::Preview { campaigns, at, out } => preview_command(&config, &campaigns, at, &out),
         Command::Simulate { campaigns, out, seed, layout, season, export_yolo, every, no_recording } => simulate_command(&config, SimulateArgs { campaigns, out, seed, layout, season, export_yolo, every, no_recording }),
     }
 }

@@ -174,6 +174,10 @@ fn walk(chain: &[Vec<[f64; 2]>], k: usize, entry: usize, out: &mut Vec<[f64; 2]>
             out.push(piece[exit]);
         }
     }
+    if k > 0 {
+        // Close this piece where it was entered, so the way back is the bridge itself.
+        out.push(piece[entry]);
+    }
 }
 
 /// A dataset being written; several campaigns may add to it.

@@ -9,6 +9,7 @@
 pub mod campaign;
 pub mod export;
 pub mod layout;
+pub mod preview;
 pub mod render;
 pub mod scene;
 pub mod sensors;
@@ -39,10 +40,10 @@ use trajectory::Traverse;
 
 /// D435-like depth: σ grows with the square of range (≈1 % at 2 m, half as much again in sun),
 /// no return beyond the range limit or under the minimum distance, mostly none on structures
-/// thinner than the stereo matcher resolves (wires, spurs, grass blades), and at depth
+/// thinner than the stereo matcher resolves (wires, spurs, shoots; grass, a textured mass, is measured), and at depth
 /// discontinuities either no return or a flying pixel between the two surfaces; a few random
 /// dropouts. Millimetres, 0 = no measurement.
-fn depth_measurement(frame: &render::Frame, width: usize, sunny: bool, rng: &mut ChaCha8Rng) -> Vec<u8> {
+pub fn depth_measurement(frame: &render::Frame, width: usize, sunny: bool, rng: &mut ChaCha8Rng) -> Vec<u8> {
     let k = if sunny { 0.0075 } else { 0.005 };
     let depth = &frame.depth;
     let mut out = Vec::with_capacity(depth.len() * 2);

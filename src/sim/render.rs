@@ -21,7 +21,7 @@ pub struct Frame {
     pub depth: Vec<f32>,
     /// Landmark id + 1 per pixel, 0 where no landmark is seen.
     pub instance: Vec<u32>,
-    /// Pixels on structures thinner than the depth camera resolves (wires, spurs, grass blades).
+    /// Pixels on structures thinner than the depth camera resolves (wires, spurs, shoots).
     pub thin: Vec<bool>,
 }
 
@@ -116,8 +116,7 @@ impl Light {
         let intensity = if self.sunny {
             let cos = n.dot(&self.sun);
             let facing = if two_sided { cos.abs() * if cos < 0.0 { 0.45 } else { 1.0 } } else { cos.max(0.0) };
-            let ground_level = matches!(hit.look, Look::Ground | Look::Grass(_));
-            let lit = if facing > 0.0 { scene.sunlight(&(p + n * 1e-3), ground_level) } else { 0.0 };
+            let lit = if facing > 0.0 { scene.sunlight(&(p + n * 1e-3), hit) } else { 0.0 };
             let specular = if matches!(hit.look, Look::Pole(Material::Metal)) {
                 let h = (self.sun - dir).normalize();
                 0.6 * n.dot(&h).max(0.0).powi(40)

@@ -105,6 +105,8 @@ pub struct Hit {
     pub uv: [f64; 2],
     /// Thinner than a depth camera resolves (wires, spurs, canes): its depth is seldom measured.
     pub thin: bool,
+    /// For leaves and grapes: the canopy block (primitive index) and cell they hang in.
+    canopy_cell: Option<(u32, usize)>,
 }
 
 /// A small integer hash for deterministic texture and placement noise.
@@ -278,6 +280,8 @@ struct Canopy {
     cordon: f64,
     seed: i64,
     foliage: Foliage,
+    /// Sunlight per cell, traced when first needed ([`Scene::canopy_light`]).
+    light: std::sync::OnceLock<Box<[u8]>>,
 }
 
 const CELL: f64 = 0.1;
@@ -307,7 +311,19 @@ impl Canopy {
         (self.foliage.density * vertical * lateral * gaps).min(0.95)
     }
 
-    fn hit(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, Vector3<f64>, Look)> {
+    /// The cells across the block, along it and up.
+    fn cells(&self) -> [i64; 3] {
+        self.size.map(|s| (s / CELL).ceil() as i64)
+    }
+
+    /// Index of a cell of the block, clamped into it.
+    fn cell_index(&self, cell: [i64; 3]) -> usize {
+        let n = self.cells();
+        let c: [i64; 3] = std::array::from_fn(|k| cell[k].clamp(0, n[k] - 1));
+        ((c[2] * n[1] + c[1]) * n[0] + c[0]) as usize
+    }
+
+    fn hit(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, Vector3<f64>, Look, usize)> {
         let (lo, ld) = (self.local(&(o.coords - self.origin)), self.local(d));
         let (mut t0, mut t1) = (0.0f64, f64::MAX);
         for k in 0..3 {
@@ -339,8 +355,8 @@ impl Canopy {
         }
         let mut t_cell = t0;
         while t_cell < t1 {
-            if let Some(hit) = self.cell_hit(&lo, &ld, cell) {
-                return Some(hit);
+            if let Some((t, n, look)) = self.cell_hit(&lo, &ld, cell) {
+                return Some((t, n, look, self.cell_index(cell)));
             }
             let k = if next[0] < next[1] {
                 if next[0] < next[2] {
@@ -442,14 +458,20 @@ struct Primitive {
 }
 
 impl Primitive {
-    fn hit(&self, o: &Point3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> Option<Hit> {
+    /// The ray's hit on this primitive, which is `self.prims[index]` of the scene.
+    fn hit(&self, index: usize, o: &Point3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> Option<Hit> {
+        let mut canopy_cell = None;
         let (t, normal, uv, look) = match &self.shape {
             Shape::Cylinder(c) => c.hit(o, d).map(|(t, n, uv)| (t, n, uv, self.look))?,
             Shape::Prism(p) => p.hit(o, d).map(|(t, n, uv)| (t, n, uv, self.look))?,
             Shape::Wire(w) => w.hit(o, d, pixel_angle).map(|(t, n, uv)| (t, n, uv, self.look))?,
-            Shape::Canopy(c) => c.hit(o, d).map(|(t, n, look)| (t, n, [0.0, 0.0], look))?,
+            Shape::Canopy(c) => {
+                let (t, n, look, cell) = c.hit(o, d)?;
+                canopy_cell = Some((index as u32, cell));
+                (t, n, [0.0, 0.0], look)
+            }
         };
-        Some(Hit { t, normal: facing(normal, d), look, landmark: self.landmark, uv, thin: self.thin })
+        Some(Hit { t, normal: facing(normal, d), look, landmark: self.landmark, uv, thin: self.thin, canopy_cell })
     }
 }
 
@@ -504,7 +526,7 @@ const GRID: f64 = 0.5;
 const SCENE_TOP: f64 = 2.6;
 const GRASS_CELL: f64 = 0.03;
 /// Beyond this range (m) grass is drawn as a surface, not blade by blade.
-const GRASS_DETAIL: f64 = 7.0;
+const GRASS_DETAIL: f64 = 4.0;
 
 impl Scene {
     pub fn new(layout: &Layout, dressing: Dressing, seed: u64) -> Scene {
@@ -558,7 +580,7 @@ impl Scene {
             let t = -o.z / d.z;
             if t > 0.0 {
                 let p = o + d * t;
-                best = Some(Hit { t, normal: Vector3::z(), look: Look::Ground, landmark: None, uv: [p.x, p.y], thin: false });
+                best = Some(Hit { t, normal: Vector3::z(), look: Look::Ground, landmark: None, uv: [p.x, p.y], thin: false, canopy_cell: None });
                 limit = limit.min(t);
             }
         }
@@ -578,8 +600,8 @@ impl Scene {
         if !cluster.reached(o, inv, *limit) {
             return;
         }
-        for prim in &self.prims[cluster.prims.clone()] {
-            if let Some(h) = prim.hit(o, d, pixel_angle) {
+        for index in cluster.prims.clone() {
+            if let Some(h) = self.prims[index].hit(index, o, d, pixel_angle) {
                 if h.t < *limit {
                     *limit = h.t;
                     *best = Some(h);
@@ -600,12 +622,12 @@ impl Scene {
         let (u0, v0) = (u0.max(0.0).floor() as u32, v0.max(0.0).floor() as u32);
         let (u1, v1) = ((u1.ceil() as u32).min(k.width - 1), (v1.ceil() as u32).min(k.height - 1));
         let origin = Point3::from(camera.translation.vector);
-        let own: Vec<&Primitive> = self.prims[cluster.prims.clone()].iter().filter(|p| p.landmark == Some(id)).collect();
+        let own: Vec<usize> = cluster.prims.clone().filter(|&i| self.prims[i].landmark == Some(id)).collect();
         let mut area = 0;
         for v in v0..=v1 {
             for u in u0..=u1 {
                 let d = (camera.rotation * Vector3::new((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0)).normalize();
-                let t = own.iter().filter_map(|p| p.hit(&origin, &d, 0.0)).map(|h| h.t).fold(f64::INFINITY, f64::min);
+                let t = own.iter().filter_map(|&i| self.prims[i].hit(i, &origin, &d, 0.0)).map(|h| h.t).fold(f64::INFINITY, f64::min);
                 // Below the ground it would not be seen either.
                 let ground = if d.z < 0.0 { -origin.z / d.z } else { f64::INFINITY };
                 area += u32::from(t < ground);
@@ -644,11 +666,15 @@ impl Scene {
         View { scene: self, origin, tiles_x, tiles }
     }
 
-    /// How much direct sunlight reaches `p` (0–1); `ground_level` says `p` is on the ground or in
-    /// the grass, whose light comes from the shadow map.
-    pub fn sunlight(&self, p: &Point3<f64>, ground_level: bool) -> f64 {
+    /// How much direct sunlight reaches the surface `hit` at `p` (0–1). The ground and grass
+    /// take it from the shadow map, leaves and grapes from their canopy cell's, the rest trace
+    /// a shadow ray.
+    pub fn sunlight(&self, p: &Point3<f64>, hit: &Hit) -> f64 {
         let sun = self.dressing.sun;
-        if !ground_level {
+        if let Some((prim, cell)) = hit.canopy_cell {
+            return self.canopy_light(prim, cell);
+        }
+        if !matches!(hit.look, Look::Ground | Look::Grass(_)) {
             let start = p + sun * 2e-3;
             let blocked = self.trace_objects(&start, &sun, (SCENE_TOP - p.z).max(0.0) / sun.z.max(0.05), 0.0).is_some() || self.trace_grass(&start, &sun, 1.0).is_some();
             return if blocked { 0.0 } else { 1.0 };
@@ -663,6 +689,31 @@ impl Scene {
         let texel = |dx: i64, dy: i64| self.lit_texel(x0 as i64 + dx, y0 as i64 + dy);
         let lit = (texel(0, 0) * (1.0 - fx) + texel(1, 0) * fx) * (1.0 - fy) + (texel(0, 1) * (1.0 - fx) + texel(1, 1) * fx) * fy;
         lit * in_grass
+    }
+
+    /// Sunlight in one canopy cell, traced from the cell's centre once per block, when first
+    /// needed: leaves are cell-sized, so a leaf is lit or shaded as its cell is.
+    fn canopy_light(&self, prim: u32, cell: usize) -> f64 {
+        let Shape::Canopy(block) = &self.prims[prim as usize].shape else { return 1.0 };
+        let light = block.light.get_or_init(|| {
+            let n = block.cells();
+            let sun = self.dressing.sun;
+            let mut light = Vec::with_capacity((n[0] * n[1] * n[2]) as usize);
+            for z in 0..n[2] {
+                for y in 0..n[1] {
+                    for x in 0..n[0] {
+                        let local = Vector3::new((x as f64 + 0.5) * CELL, (y as f64 + 0.5) * CELL, (z as f64 + 0.5) * CELL);
+                        let centre = Point3::from(block.origin + block.along * local.x + block.across * local.y + Vector3::z() * local.z);
+                        // Leave the cell's own leaves behind before looking for shade.
+                        let start = centre + sun * CELL * 0.9;
+                        let blocked = self.trace_objects(&start, &sun, (SCENE_TOP - start.z).max(0.0) / sun.z.max(0.05), 0.0).is_some();
+                        light.push(if blocked { 0 } else { 255 });
+                    }
+                }
+            }
+            light.into_boxed_slice()
+        });
+        f64::from(light[cell]) / 255.0
     }
 
     fn lit_texel(&self, x: i64, y: i64) -> f64 {
@@ -784,7 +835,7 @@ impl Scene {
             // Far away blades are under a pixel: the layer reads as a surface at 60 % height.
             let t = if d.z.abs() > 1e-14 { ((0.6 * top - o.z) / d.z).clamp(t0, t1) } else { t0 };
             let tone = hash3((o.x + d.x * t).mul_add(50.0, 0.0) as i64, (o.y + d.y * t).mul_add(50.0, 0.0) as i64, 11);
-            return Some(Hit { t, normal: Vector3::z(), look: Look::Grass(tone), landmark: None, uv: [0.0, 0.0], thin: false });
+            return Some(Hit { t, normal: Vector3::z(), look: Look::Grass(tone), landmark: None, uv: [0.0, 0.0], thin: false, canopy_cell: None });
         }
         let t1 = t1.min(GRASS_DETAIL);
         let p0 = Vector2::new(o.x, o.y) + flat * t0;
@@ -820,7 +871,7 @@ impl Scene {
             }
             if let Some((t, n, tone)) = best {
                 let normal = facing(Vector3::new(n.x, n.y, 0.0), d);
-                return Some(Hit { t, normal, look: Look::Grass(tone), landmark: None, uv: [0.0, 0.0], thin: true });
+                return Some(Hit { t, normal, look: Look::Grass(tone), landmark: None, uv: [0.0, 0.0], thin: false, canopy_cell: None });
             }
             let k = if next[0] < next[1] { 0 } else { 1 };
             t_cell = next[k];
@@ -1003,7 +1054,7 @@ impl Builder {
         let across = Vector3::z().cross(&along);
         let (half, floor, top) = (0.32, (cordon - 0.4).max(0.1), cordon + 1.05);
         let origin = Vector3::new(from.x, from.y, floor) - across * half;
-        let block = Canopy { origin, along, across, size: [length, 2.0 * half, top - floor], cordon: cordon - floor, seed, foliage: foliage.clone() };
+        let block = Canopy { origin, along, across, size: [length, 2.0 * half, top - floor], cordon: cordon - floor, seed, foliage: foliage.clone(), light: std::sync::OnceLock::new() };
         self.cluster(|prims| prims.push(Primitive { shape: Shape::Canopy(Box::new(block)), look: Look::Leaf(0.0), landmark: None, thin: false }));
     }
 
@@ -1137,13 +1188,14 @@ mod tests {
         let scene = Scene::new(&pole, Dressing { grass_height: 0.0, ..Dressing::of(Season::August) }, 1);
         let sun = scene.dressing.sun;
         let away = -Vector2::new(sun.x, sun.y).normalize();
+        let ground = scene.trace(&Point3::new(0.0, 0.0, 1.0), &-Vector3::z(), 5.0, 0.0).expect("the ground below");
         // A 2 m pole at 55.4° elevation: a shadow 2 / tan(55.4°) = 1.38 m long.
         for (distance, lit) in [(0.5, 0.0), (1.2, 0.0), (1.6, 1.0)] {
             let p = away * distance;
-            assert_eq!(scene.sunlight(&Point3::new(p.x, p.y, 0.0), true), lit, "{distance} m along the shadow");
+            assert_eq!(scene.sunlight(&Point3::new(p.x, p.y, 0.0), &ground), lit, "{distance} m along the shadow");
         }
         let side = Vector2::new(-away.y, away.x) * 0.3 + away * 0.5;
-        assert_eq!(scene.sunlight(&Point3::new(side.x, side.y, 0.0), true), 1.0);
+        assert_eq!(scene.sunlight(&Point3::new(side.x, side.y, 0.0), &ground), 1.0);
     }
 
     #[test]

@@ -1,0 +1,40 @@
+//! Render speed of the simulator's RGB-D renderer, per season, at 640 × 480 on all cores:
+//!
+//!     cargo bench --bench render
+//!
+//! Twelve camera poses spread over each seasonal campaign's traverse, each rendered three times
+//! (the first time also traces the ground shadows it needs); frames per second over all renders.
+
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Translation3};
+use vinept::sim::campaign::CampaignSpec;
+use vinept::sim::render::render;
+use vinept::sim::scene::{Dressing, Scene};
+use vinept::sim::trajectory::Traverse;
+
+fn main() {
+    println!("{:<10} {:>9} {:>12} {:>12}", "season", "frames", "frames/s", "slowest ms");
+    for name in ["february", "march", "august", "september"] {
+        let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("campaigns").join(format!("{name}.toml"));
+        let spec = CampaignSpec::from_file(&path).expect("campaign file");
+        let layout = spec.vineyard.generate(spec.seed);
+        let traverse = Traverse::plan(&layout, &spec.traverse, spec.seed);
+        let scene = Scene::new(&layout, Dressing::of(spec.season), spec.seed);
+        let k = spec.camera.intrinsics();
+        let (mut frames, mut slowest) = (0, 0.0f64);
+        let start = Instant::now();
+        for pose in 0..12 {
+            let state = traverse.state(traverse.duration() * (pose as f64 + 0.5) / 12.0);
+            let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * spec.camera.optical_mount();
+            for _ in 0..3 {
+                let t = Instant::now();
+                std::hint::black_box(render(&scene, &camera, &k, 20.0));
+                slowest = slowest.max(t.elapsed().as_secs_f64());
+                frames += 1;
+            }
+        }
+        let fps = frames as f64 / start.elapsed().as_secs_f64();
+        println!("{name:<10} {frames:>9} {fps:>12.1} {:>12.1}", slowest * 1e3);
+    }
+}
