@@ -6,7 +6,8 @@
 //! * MOTChallenge ground truth per campaign and class — `mot/<campaign>_<class>/gt/gt.txt` and
 //!   `seqinfo.ini`, every camera frame (frame n = the n-th image of the recording), boxes of the
 //!   visible part, visibility = visible / unoccluded pixels, class 1 so that TrackEval's
-//!   MOTChallenge reader takes it as is; `mot/seqmap.txt` lists the sequences.
+//!   MOTChallenge reader takes it as is; `mot/seqmap.txt` lists the sequences. Without a
+//!   recording only the kept frames are rendered, and the tracking ground truth has those.
 //!
 //! The split is by blocks of consecutive frames (1 s by default), eight train, one val, one test
 //! in every ten, so neighbouring, nearly identical frames rarely straddle two splits.
@@ -213,6 +214,11 @@ impl Dataset {
         Ok(Dataset { root: root.to_path_buf(), options, images: BTreeMap::new(), labels: BTreeMap::new(), sequences: Vec::new() })
     }
 
+    /// Whether camera frame `index` becomes a training image.
+    pub fn keeps(&self, index: u64) -> bool {
+        index % self.options.every == 0
+    }
+
     /// Starts the tracking ground truth of one campaign.
     pub fn sequence(&self, campaign: &str, width: u32, height: u32, fps: f64) -> Sequence {
         Sequence { campaign: campaign.to_string(), width, height, fps, frames: 0, gt: BTreeMap::new() }
@@ -223,7 +229,7 @@ impl Dataset {
     /// unoccluded area in this frame.
     pub fn add(&mut self, sequence: &mut Sequence, index: u64, frame: &Frame, instances: &[Instance], unoccluded: impl Fn(u64) -> u32) -> Result<(), SimError> {
         sequence.add(index, instances, unoccluded);
-        if index % self.options.every != 0 {
+        if !self.keeps(index) {
             return Ok(());
         }
         let split = Split::of_block(&sequence.campaign, index / self.options.block);

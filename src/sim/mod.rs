@@ -294,13 +294,15 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             };
             rec.write("/camera/color/camera_info", MessageKind::CameraInfo, ns(t) + 30_000_000, &info)?;
             let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * mount;
-            let frame = render(&scene, &camera, &intrinsics, 20.0);
+            // Without a recording only the frames the dataset keeps are worth rendering.
+            let wanted = rec.writer.is_some() || outputs.dataset.as_ref().is_some_and(|d| d.keeps(frames));
+            let frame = if wanted { Some(render(&scene, &camera, &intrinsics, 20.0)) } else { None };
             let image = |encoding: &'static str, step: u32, data: &[u8]| -> Vec<u8> {
                 let header = msgs::Header { stamp: stamp(ns(t)), frame_id: "camera_color_optical_frame" };
                 let img = msgs::Image { header, height: c.height, width: c.width, encoding, is_bigendian: 0, step, data };
                 crate::io::ros::wire::to_cdr(&img).expect("an image always serialises")
             };
-            if rec.writer.is_some() {
+            if let (Some(frame), true) = (&frame, rec.writer.is_some()) {
                 let depth = depth_measurement(&frame, c.width as usize, spec.season.sunny(), &mut rng);
                 let instances: Vec<u8> = frame.instance.iter().flat_map(|&id| (id.min(65535) as u16).to_le_bytes()).collect();
                 for (topic, payload) in [
@@ -311,9 +313,9 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
                     rec.write_raw(topic, MessageKind::Image, ns(t) + 33_000_000, &payload)?;
                 }
             }
-            if let (Some(dataset), Some(seq)) = (outputs.dataset.as_deref_mut(), sequence.as_mut()) {
-                let seen = export::instances(&frame, c.width, &|id| class_of.get(&id).copied());
-                dataset.add(seq, frames, &frame, &seen, |id| scene.silhouette_area(id, &camera, &intrinsics))?;
+            if let (Some(dataset), Some(seq), Some(frame)) = (outputs.dataset.as_deref_mut(), sequence.as_mut(), &frame) {
+                let seen = export::instances(frame, c.width, &|id| class_of.get(&id).copied());
+                dataset.add(seq, frames, frame, &seen, |id| scene.silhouette_area(id, &camera, &intrinsics))?;
             }
             frames += 1;
             if let Some(progress) = outputs.progress {
