@@ -10,4 +10,5 @@ pub mod geo;
 pub mod io;
 pub mod landmarks;
 pub mod output;
+pub mod perception;
 pub mod sim;
