@@ -166,9 +166,8 @@ fn simulate_command(config: &Config, args: SimulateArgs) -> Result<()> {
         if let Some(dir) = recording.as_ref().and_then(|p| p.parent()).filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         }
-        let bar = indicatif::ProgressBar::new(0).with_style(
-            indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} frames  {per_sec}  ETA {eta}").expect("a valid template").progress_chars("=> "),
-        );
+        let bar = indicatif::ProgressBar::new(0)
+            .with_style(indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} frames  {per_sec}  ETA {eta}").expect("a valid template").progress_chars("=> "));
         bar.set_prefix(spec.name.clone());
         let progress = |done: u64, total: u64| {
             bar.set_length(total);
@@ -201,7 +200,11 @@ fn simulate_command(config: &Config, args: SimulateArgs) -> Result<()> {
 }
 
 fn preview_command(config: &Config, campaigns: &[PathBuf], at: f64, out: &PathBuf) -> Result<()> {
-    let specs = if campaigns.is_empty() { vec![vinept::sim::campaign::CampaignSpec::default()] } else { campaigns.iter().map(|p| vinept::sim::campaign::CampaignSpec::from_file(p)).collect::<Result<_, _>>()? };
+    let specs = if campaigns.is_empty() {
+        vec![vinept::sim::campaign::CampaignSpec::default()]
+    } else {
+        campaigns.iter().map(|p| vinept::sim::campaign::CampaignSpec::from_file(p)).collect::<Result<_, _>>()?
+    };
     if specs.iter().any(|s| (s.camera.width, s.camera.height) != (specs[0].camera.width, specs[0].camera.height)) {
         bail!("the campaigns' cameras differ in size; preview them one at a time");
     }
@@ -241,7 +244,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Doctor { print_config } => doctor(&config, print_config),
         Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
         Command::Preview { campaigns, at, out } => preview_command(&config, &campaigns, at, &out),
-        Command::Simulate { campaigns, out, seed, layout, season, export_yolo, every, no_recording } => simulate_command(&config, SimulateArgs { campaigns, out, seed, layout, season, export_yolo, every, no_recording }),
+        Command::Simulate { campaigns, out, seed, layout, season, export_yolo, every, no_recording } => {
+            simulate_command(&config, SimulateArgs { campaigns, out, seed, layout, season, export_yolo, every, no_recording })
+        }
     }
 }
 

@@ -204,7 +204,14 @@ fn simulate_takes_a_surveyed_layout_on_the_command_line() {
             .as_array()
             .unwrap()
             .iter()
-            .map(|f| (f["properties"]["id"].as_u64().unwrap(), f["properties"]["class"].as_str().unwrap().to_string(), f["geometry"]["coordinates"][0].as_f64().unwrap(), f["geometry"]["coordinates"][1].as_f64().unwrap()))
+            .map(|f| {
+                (
+                    f["properties"]["id"].as_u64().unwrap(),
+                    f["properties"]["class"].as_str().unwrap().to_string(),
+                    f["geometry"]["coordinates"][0].as_f64().unwrap(),
+                    f["geometry"]["coordinates"][1].as_f64().unwrap(),
+                )
+            })
             .collect();
         p.sort_by_key(|x| x.0);
         p

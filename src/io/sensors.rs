@@ -308,6 +308,86 @@ pub fn depth_from_compressed(m: &msgs::CompressedImage<'_>) -> Result<DepthImage
     Ok(DepthImage { stamp: m.header.stamp.nanos(), width: gray.width(), height: gray.height(), meters })
 }
 
+// The other way: sensor data as the ROS messages a driver publishes (the simulator writes them).
+
+/// A header stamp from nanoseconds.
+pub fn stamp(ns: u64) -> msgs::Time {
+    msgs::Time { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
+}
+
+fn to_vector(v: &Vector3<f64>) -> msgs::Vector3 {
+    msgs::Vector3 { x: v.x, y: v.y, z: v.z }
+}
+
+pub fn quaternion(q: &UnitQuaternion<f64>) -> msgs::Quaternion {
+    msgs::Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }
+}
+
+/// A row-major covariance; `absent` in its first element when there is none (ROS: −1 = no
+/// orientation estimate, 0 = unknown).
+fn to_covariance(c: &Option<Matrix3<f64>>, absent: f64) -> [f64; 9] {
+    match c {
+        Some(m) => std::array::from_fn(|i| m[(i / 3, i % 3)]),
+        None => {
+            let mut out = [0.0; 9];
+            out[0] = absent;
+            out
+        }
+    }
+}
+
+impl ImuSample {
+    /// The message a driver publishes for this sample, the inverse of `From<&msgs::Imu>`.
+    pub fn to_msg<'a>(&self, frame: &'a str) -> msgs::Imu<'a> {
+        let s = self;
+        msgs::Imu {
+            header: msgs::Header { stamp: stamp(s.stamp), frame_id: frame },
+            orientation: quaternion(&s.orientation.unwrap_or_default()),
+            orientation_covariance: to_covariance(&s.orientation_covariance, -1.0),
+            angular_velocity: to_vector(&s.angular_velocity),
+            angular_velocity_covariance: to_covariance(&s.angular_velocity_covariance, 0.0),
+            linear_acceleration: to_vector(&s.linear_acceleration),
+            linear_acceleration_covariance: to_covariance(&s.linear_acceleration_covariance, 0.0),
+        }
+    }
+}
+
+impl MagneticSample {
+    pub fn to_msg<'a>(&self, frame: &'a str) -> msgs::MagneticField<'a> {
+        let s = self;
+        msgs::MagneticField { header: msgs::Header { stamp: stamp(s.stamp), frame_id: frame }, magnetic_field: to_vector(&s.field), magnetic_field_covariance: to_covariance(&s.covariance, 0.0) }
+    }
+}
+
+impl GnssFix {
+    /// The message as nmea_navsat_driver publishes it, the inverse of `From<&msgs::NavSatFix>`.
+    pub fn to_msg<'a>(&self, frame: &'a str) -> msgs::NavSatFix<'a> {
+        let f = self;
+        let status = match f.status {
+            FixStatus::NoFix => -1,
+            FixStatus::Fix => 0,
+            FixStatus::Sbas => 1,
+            FixStatus::Gbas => 2,
+        };
+        let covariance_type = match f.covariance_type {
+            CovarianceType::Unknown => 0,
+            CovarianceType::Approximated => 1,
+            CovarianceType::DiagonalKnown => 2,
+            CovarianceType::Known => 3,
+        };
+        msgs::NavSatFix {
+            header: msgs::Header { stamp: stamp(f.stamp), frame_id: frame },
+            // GPS + Galileo, as a dual-constellation RTK receiver reports.
+            status: msgs::NavSatStatus { status, service: 1 | 8 },
+            latitude: f.latitude,
+            longitude: f.longitude,
+            altitude: f.altitude,
+            position_covariance: to_covariance(&f.covariance, 0.0),
+            position_covariance_type: covariance_type,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -315,6 +395,32 @@ mod tests {
 
     fn image<'a>(encoding: &'a str, width: u32, height: u32, step: u32, big: bool, data: &'a [u8]) -> Image<'a> {
         Image { header: Header { stamp: Time { sec: 3, nanosec: 5 }, frame_id: "cam" }, height, width, encoding, is_bigendian: u8::from(big), step, data }
+    }
+
+    #[test]
+    fn sensor_samples_survive_the_round_trip_through_their_messages() {
+        let cov = Some(Matrix3::from_diagonal(&Vector3::new(1e-4, 2e-4, 3e-4)));
+        let imu = ImuSample {
+            stamp: 1_700_000_000_123_456_789,
+            orientation: Some(UnitQuaternion::from_euler_angles(0.1, -0.2, 1.3)),
+            orientation_covariance: cov,
+            angular_velocity: Vector3::new(0.01, -0.02, 0.3),
+            angular_velocity_covariance: cov,
+            linear_acceleration: Vector3::new(0.1, 0.2, 9.81),
+            linear_acceleration_covariance: cov,
+        };
+        let back = ImuSample::from(&imu.to_msg("imu_link"));
+        assert_eq!(back.stamp, imu.stamp);
+        assert!(back.orientation.unwrap().angle_to(&imu.orientation.unwrap()) < 1e-12);
+        assert_eq!((back.angular_velocity, back.linear_acceleration, back.orientation_covariance), (imu.angular_velocity, imu.linear_acceleration, cov));
+        // No AHRS estimate: ROS says so with −1 in the first covariance element.
+        let bare = ImuSample { orientation: None, orientation_covariance: None, ..imu.clone() };
+        assert_eq!(bare.to_msg("imu_link").orientation_covariance[0], -1.0);
+        assert_eq!(ImuSample::from(&bare.to_msg("imu_link")).orientation, None);
+        let fix = GnssFix { stamp: 5, status: FixStatus::Gbas, latitude: 44.5, longitude: 11.35, altitude: 40.0, covariance: cov, covariance_type: CovarianceType::DiagonalKnown };
+        assert_eq!(GnssFix::from(&fix.to_msg("gps_link")), fix);
+        let mag = MagneticSample { stamp: 7, field: Vector3::new(2.3e-5, 0.0, -4.2e-5), covariance: cov };
+        assert_eq!(MagneticSample::from(&mag.to_msg("imu_link")), mag);
     }
 
     #[test]

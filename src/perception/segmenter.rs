@@ -386,7 +386,8 @@ mod tests {
         let c = Candidate { bbox: [4.0, 6.0, 8.0, 10.0], score: 0.9, class: 0, coefficients: vec![1.0] };
         let mask = instance_mask(&c, &[1.0; 16], (4, 4), (16, 16), &lb, (32, 16));
         // Input columns 4..8 and rows 6..10 are image columns 8..16 and rows 4..12.
-        let set: Vec<(u32, u32)> = (0..mask.height).flat_map(|y| (0..mask.width).map(move |x| (x, y))).filter(|&(x, y)| mask.data[(y * mask.width + x) as usize]).map(|(x, y)| (x + mask.x0, y + mask.y0)).collect();
+        let set: Vec<(u32, u32)> =
+            (0..mask.height).flat_map(|y| (0..mask.width).map(move |x| (x, y))).filter(|&(x, y)| mask.data[(y * mask.width + x) as usize]).map(|(x, y)| (x + mask.x0, y + mask.y0)).collect();
         let (us, vs): (Vec<u32>, Vec<u32>) = set.iter().cloned().unzip();
         assert_eq!((*us.iter().min().unwrap(), *us.iter().max().unwrap()), (8, 15), "{set:?}");
         assert_eq!((*vs.iter().min().unwrap(), *vs.iter().max().unwrap()), (4, 11));

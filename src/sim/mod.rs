@@ -18,14 +18,14 @@ pub mod trajectory;
 use std::f64::consts::FRAC_PI_2;
 use std::path::PathBuf;
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::UnitQuaternion;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 
 use crate::io::ros::msgs;
 use crate::io::ros::MessageKind;
-use crate::io::sensors::{CovarianceType, FixStatus, GnssFix, ImuSample, MagneticSample};
+use crate::io::sensors::{quaternion, stamp};
 use crate::io::writer::CampaignWriter;
 use crate::landmarks::{to_geojson, PropertyNames};
 use campaign::{CampaignSpec, Season};
@@ -130,70 +130,6 @@ fn start_time_ns(season: Season) -> u64 {
     s * 1_000_000_000
 }
 
-fn stamp(ns: u64) -> msgs::Time {
-    msgs::Time { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
-}
-
-fn vector(v: &Vector3<f64>) -> msgs::Vector3 {
-    msgs::Vector3 { x: v.x, y: v.y, z: v.z }
-}
-
-fn quaternion(q: &UnitQuaternion<f64>) -> msgs::Quaternion {
-    msgs::Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }
-}
-
-fn covariance(c: &Option<nalgebra::Matrix3<f64>>, absent: f64) -> [f64; 9] {
-    match c {
-        Some(m) => std::array::from_fn(|i| m[(i / 3, i % 3)]),
-        None => {
-            let mut out = [0.0; 9];
-            out[0] = absent;
-            out
-        }
-    }
-}
-
-fn imu_msg<'a>(s: &ImuSample, frame: &'a str) -> msgs::Imu<'a> {
-    msgs::Imu {
-        header: msgs::Header { stamp: stamp(s.stamp), frame_id: frame },
-        orientation: quaternion(&s.orientation.unwrap_or_default()),
-        orientation_covariance: covariance(&s.orientation_covariance, -1.0),
-        angular_velocity: vector(&s.angular_velocity),
-        angular_velocity_covariance: covariance(&s.angular_velocity_covariance, 0.0),
-        linear_acceleration: vector(&s.linear_acceleration),
-        linear_acceleration_covariance: covariance(&s.linear_acceleration_covariance, 0.0),
-    }
-}
-
-fn mag_msg<'a>(s: &MagneticSample, frame: &'a str) -> msgs::MagneticField<'a> {
-    msgs::MagneticField { header: msgs::Header { stamp: stamp(s.stamp), frame_id: frame }, magnetic_field: vector(&s.field), magnetic_field_covariance: covariance(&s.covariance, 0.0) }
-}
-
-fn fix_msg<'a>(f: &GnssFix, frame: &'a str) -> msgs::NavSatFix<'a> {
-    let status = match f.status {
-        FixStatus::NoFix => -1,
-        FixStatus::Fix => 0,
-        FixStatus::Sbas => 1,
-        FixStatus::Gbas => 2,
-    };
-    let covariance_type = match f.covariance_type {
-        CovarianceType::Unknown => 0,
-        CovarianceType::Approximated => 1,
-        CovarianceType::DiagonalKnown => 2,
-        CovarianceType::Known => 3,
-    };
-    msgs::NavSatFix {
-        header: msgs::Header { stamp: stamp(f.stamp), frame_id: frame },
-        // GPS + Galileo, as a dual-constellation RTK receiver reports.
-        status: msgs::NavSatStatus { status, service: 1 | 8 },
-        latitude: f.latitude,
-        longitude: f.longitude,
-        altitude: f.altitude,
-        position_covariance: covariance(&f.covariance, 0.0),
-        position_covariance_type: covariance_type,
-    }
-}
-
 fn transform<'a>(t0: u64, parent: &'a str, child: &'a str, translation: [f64; 3], rpy: [f64; 3]) -> msgs::TransformStamped<'a> {
     msgs::TransformStamped {
         header: msgs::Header { stamp: stamp(t0), frame_id: parent },
@@ -271,11 +207,11 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
         let state = traverse.state(t);
         let (imu_sample, mag) = imu.sample(&state, ns(t), &mut rng);
         // Log time: when the driver's message arrived, a little after its stamp.
-        rec.write("/imu/data", MessageKind::Imu, ns(t) + 1_500_000, &imu_msg(&imu_sample, "imu_link"))?;
-        rec.write("/imu/mag", MessageKind::MagneticField, ns(t) + 1_500_000, &mag_msg(&mag, "imu_link"))?;
+        rec.write("/imu/data", MessageKind::Imu, ns(t) + 1_500_000, &imu_sample.to_msg("imu_link"))?;
+        rec.write("/imu/mag", MessageKind::MagneticField, ns(t) + 1_500_000, &mag.to_msg("imu_link"))?;
         if t + 1e-9 >= next_gnss {
             let fix = gnss.sample(&state, ns(t), &mut rng);
-            rec.write("/fix", MessageKind::NavSatFix, ns(t) + 40_000_000, &fix_msg(&fix, "gps_link"))?;
+            rec.write("/fix", MessageKind::NavSatFix, ns(t) + 40_000_000, &fix.to_msg("gps_link"))?;
             next_gnss += 1.0 / spec.gnss.rate_hz;
         }
         if t + 1e-9 >= next_camera {
