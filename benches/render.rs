@@ -1,6 +1,7 @@
 //! Render speed of the simulator's RGB-D renderer, per season, at 640 × 480 on all cores:
 //!
 //!     cargo bench --bench render
+//!     VINEPT_BENCH_SEASON=august cargo bench --bench render     # one season
 //!
 //! Twelve camera poses spread over each seasonal campaign's traverse, each rendered three times
 //! (the first time also traces the ground shadows it needs); frames per second over all renders.
@@ -15,7 +16,8 @@ use vinept::sim::trajectory::Traverse;
 
 fn main() {
     println!("{:<10} {:>9} {:>12} {:>12}", "season", "frames", "frames/s", "slowest ms");
-    for name in ["february", "march", "august", "september"] {
+    let only = std::env::var("VINEPT_BENCH_SEASON").ok();
+    for name in ["february", "march", "august", "september"].into_iter().filter(|n| only.as_deref().is_none_or(|o| o == *n)) {
         let path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("campaigns").join(format!("{name}.toml"));
         let spec = CampaignSpec::from_file(&path).expect("campaign file");
         let layout = spec.vineyard.generate(spec.seed);
