@@ -4,6 +4,7 @@
 
 pub mod reference_point;
 pub mod segmenter;
+pub mod tracker;
 
 use std::path::PathBuf;
 
