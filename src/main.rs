@@ -80,6 +80,22 @@ enum Command {
         #[arg(long, value_name = "FILE", default_value = "preview.png")]
         out: PathBuf,
     },
+    /// Run the perception stage over a campaign: per RGB-D frame the trunks and poles the model
+    /// segments, tracked with BoT-SORT, each with a 3-D reference point in the camera frame.
+    /// Writes DIR/observations.csv and DIR/perception_report.json.
+    Perceive {
+        /// An .mcap file, a ROS1 .bag, or a rosbag2 directory.
+        campaign: PathBuf,
+        /// The YOLO-seg ONNX export.
+        #[arg(long, value_name = "FILE", default_value = "models/vinept-yolov8n-seg.onnx")]
+        model: PathBuf,
+        /// Output folder (default: out/<campaign name>/).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Choose a topic for a role, e.g. `--topic color=/camera/color/image_raw`.
+        #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
+        topics: Vec<(Role, String)>,
+    },
     /// Check the installation: the linked GTSAM solves a graph, onnxruntime is found, the
     /// configuration is valid.
     Doctor {
@@ -217,6 +233,117 @@ fn preview_command(config: &Config, campaigns: &[PathBuf], at: f64, out: &PathBu
     Ok(())
 }
 
+fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::Path, out: Option<PathBuf>, topics: Vec<(Role, String)>) -> Result<()> {
+    use std::fmt::Write as _;
+    use std::ops::ControlFlow;
+    use vinept::io::stream::{sensor_events, SensorEvent};
+    use vinept::perception::stage::PerceptionStage;
+
+    if !model.is_file() {
+        bail!("no model at {}; pass --model or run scripts/train_detector", model.display());
+    }
+    let library = environment::onnxruntime_library()
+        .with_context(|| format!("onnxruntime library not found: run scripts/setup, or set ORT_DYLIB_PATH to a libonnxruntime.so ≥ {}", environment::ONNXRUNTIME_VERSION))?;
+    let mut campaign = Campaign::open(path)?;
+    let all = campaign.topics();
+    let mut overrides = config.topics.overrides();
+    overrides.extend(topics);
+    let roles = vinept::io::assign_roles(&all, &overrides).with_context(|| path.display().to_string())?;
+    for role in [Role::Color, Role::Depth, Role::CameraInfo] {
+        if !roles.contains_key(&role) {
+            let names: Vec<&str> = all.iter().map(|t| t.channel.topic.as_str()).collect();
+            bail!("{}: no {role} topic (topics: {}); choose one with `--topic {}=NAME`", path.display(), names.join(", "), role.key());
+        }
+    }
+    let perceived: vinept::io::Roles = roles.iter().filter(|(r, _)| matches!(r, Role::Color | Role::Depth | Role::CameraInfo)).map(|(r, t)| (*r, t.clone())).collect();
+    let (color, camera_info) = (roles[&Role::Color].clone(), roles[&Role::CameraInfo].clone());
+    let out = out.unwrap_or_else(|| PathBuf::from("out").join(path.file_stem().unwrap_or(path.as_os_str())));
+    let mut stage = PerceptionStage::new(config, model, &library)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+
+    let total = all.iter().find(|t| t.channel.topic == color).and_then(|t| t.message_count).unwrap_or(0);
+    let bar = indicatif::ProgressBar::new(total)
+        .with_style(indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} frames  {per_sec}  ETA {eta}").expect("a valid template").progress_chars("=> "));
+    bar.set_prefix("perceive");
+    let mut csv = String::from("frame,stamp_ns,track_id,class,confidence,x0,y0,x1,y1,x,y,z,points\n");
+    let mut intrinsics = None;
+    let mut failure: Option<anyhow::Error> = None;
+    let mut index = 0u64;
+    let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
+    let stream = sensor_events(&mut campaign, &perceived, tolerance_ns, |event| {
+        match event {
+            SensorEvent::Intrinsics(k) => intrinsics = Some(k),
+            SensorEvent::Frame(frame) => {
+                let Some(k) = &intrinsics else {
+                    failure = Some(anyhow::anyhow!("{}: no intrinsics on {camera_info} before the first RGB-D frame (log time {})", path.display(), frame.log_time));
+                    return ControlFlow::Break(());
+                };
+                match stage.process(index, &frame, k) {
+                    Ok(result) => {
+                        for o in &result.observations {
+                            let (b, p) = (o.bbox, o.reference_point);
+                            let _ = writeln!(
+                                csv,
+                                "{},{},{},{},{:.4},{:.2},{:.2},{:.2},{:.2},{:.4},{:.4},{:.4},{}",
+                                o.frame,
+                                o.stamp,
+                                o.track_id,
+                                o.class.name(),
+                                o.confidence,
+                                b[0],
+                                b[1],
+                                b[2],
+                                b[3],
+                                p.x,
+                                p.y,
+                                p.z,
+                                o.points
+                            );
+                        }
+                    }
+                    Err(e) => {
+                        failure = Some(e.into());
+                        return ControlFlow::Break(());
+                    }
+                }
+                index += 1;
+                bar.inc(1);
+            }
+            _ => {}
+        }
+        ControlFlow::Continue(())
+    })?;
+    bar.finish_and_clear();
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    let mut tally = stage.into_tally();
+    tally.absorb_stream(&stream);
+    let report = serde_json::json!({
+        "campaign": path.display().to_string(),
+        "model": model.display().to_string(),
+        "topics": perceived.iter().map(|(r, t)| (r.key().to_string(), serde_json::Value::from(t.clone()))).collect::<serde_json::Map<_, _>>(),
+        "tally": tally,
+    });
+    let (csv_path, report_path) = (out.join("observations.csv"), out.join("perception_report.json"));
+    vinept::output::write_atomic(&csv_path, csv.as_bytes()).with_context(|| format!("writing {}", csv_path.display()))?;
+    vinept::output::write_atomic(&report_path, serde_json::to_string_pretty(&report)?.as_bytes()).with_context(|| format!("writing {}", report_path.display()))?;
+    let skipped: u64 = tally.frames_skipped.values().sum();
+    println!(
+        "{}: {} frames ({} skipped), {} detections, {} tracked, {} observations, {} dropped (too few depth points)",
+        path.display(),
+        tally.frames_processed,
+        skipped,
+        tally.detections,
+        tally.tracked,
+        tally.observations,
+        tally.dropped_too_few_points
+    );
+    println!("  wrote {}", csv_path.display());
+    println!("  wrote {}", report_path.display());
+    Ok(())
+}
+
 fn load_config(path: Option<&PathBuf>) -> Result<Config> {
     Ok(match path {
         Some(p) => Config::from_file(p)?,
@@ -243,6 +370,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Doctor { print_config } => doctor(&config, print_config),
         Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
+        Command::Perceive { campaign, model, out, topics } => perceive_command(&config, &campaign, &model, out, topics),
         Command::Preview { campaigns, at, out } => preview_command(&config, &campaigns, at, &out),
         Command::Simulate { campaigns, out, seed, layout, season, export_yolo, every, no_recording } => {
             simulate_command(&config, SimulateArgs { campaigns, out, seed, layout, season, export_yolo, every, no_recording })

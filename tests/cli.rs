@@ -1,10 +1,8 @@
 //! End-to-end checks of the `vinept` binary as a user runs it.
 
-use std::process::Command;
+mod common;
 
-fn vinept(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_vinept")).args(args).output().expect("vinept runs")
-}
+use common::{fixture, tiny_campaign, vinept};
 
 #[test]
 fn doctor_solves_with_the_linked_gtsam() {
@@ -28,10 +26,6 @@ fn a_bad_config_file_is_named_in_the_error() {
 
     let out = vinept(&["--config", "/nonexistent/vinept.toml", "doctor"]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read /nonexistent/vinept.toml"));
-}
-
-fn fixture(name: &str) -> String {
-    format!("{}/tests/fixtures/{name}", env!("CARGO_MANIFEST_DIR"))
 }
 
 #[test]
@@ -109,17 +103,6 @@ fn simulate_writes_a_campaign_that_inspect_reads_and_is_byte_identical_twice() {
     assert_ne!(read("a.mcap"), read("c.mcap"));
     let bad = vinept(&["simulate", "/no/such/campaign.toml"]);
     assert!(String::from_utf8_lossy(&bad.stderr).contains("/no/such/campaign.toml"));
-}
-
-/// A campaign of `seconds` at 160 × 120 for debug-build tests.
-fn tiny_campaign(dir: &std::path::Path, name: &str, season: &str, seconds: f64) -> String {
-    let path = dir.join(format!("{name}.toml"));
-    std::fs::write(
-        &path,
-        format!("name = \"{name}\"\nseed = 7\nseason = \"{season}\"\nduration = {seconds}\n[camera]\nwidth = 160\nheight = 120\nfps = 30.0\nhfov_deg = 69.0\ntranslation = [0.45, 0.0, 0.55]\nrpy = [0.0, 0.12, -0.6]\n"),
-    )
-    .unwrap();
-    path.to_string_lossy().into_owned()
 }
 
 #[test]

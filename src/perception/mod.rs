@@ -5,6 +5,7 @@
 pub mod motion;
 pub mod reference_point;
 pub mod segmenter;
+pub mod stage;
 pub mod tracker;
 
 use std::path::PathBuf;
@@ -17,6 +18,9 @@ pub enum PerceptionError {
     Runtime { library: PathBuf, message: String },
     #[error("{model}: {message}")]
     Model { model: PathBuf, message: String },
+    /// A configuration the stage cannot run with.
+    #[error("{0}")]
+    Unsupported(String),
 }
 
 /// A binary mask over a rectangle of the image.
