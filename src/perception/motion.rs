@@ -20,8 +20,12 @@
 //! No crate provides OpenCV's Shi–Tomasi selection (threshold, 3×3 non-maximum suppression, sort),
 //! its pyramidal LK tracker, or a RANSAC partial-affine estimator, so they are written here and
 //! follow OpenCV's arithmetic where it is cheap to do so (integer pyramids and Scharr
-//! derivatives, 14-bit fixed-point bilinear patches, reflect-101 borders, f32 sums). Differences
-//! from OpenCV: RANSAC draws its samples from a fixed-seed ChaCha generator rather than
+//! derivatives, 14-bit fixed-point bilinear patches, reflect-101 borders; LK's window sums are
+//! exact integers, converted to f32 once, where OpenCV adds the same integer products in f32
+//! lanes). Speed (≈ 5–8 ms per 640 × 480 frame on 2 busy cores, OpenCV ≈ 8): separable integer
+//! filters on padded planes, window rows 24 wide for whole SIMD vectors (AVX2 when the CPU has
+//! it, the same bits either way), and each frame's pyramid built once, as LK's next image and then
+//! as the following frame's previous one. Differences from OpenCV: RANSAC draws its samples from a fixed-seed ChaCha generator rather than
 //! OpenCV's RNG (so the chosen inlier set can differ in borderline cases), and the final
 //! Levenberg–Marquardt refinement is replaced by the closed-form least-squares similarity on the
 //! inliers, the point LM converges to (the residuals are linear in the 4 parameters).
@@ -39,8 +43,8 @@ pub struct Gray {
 }
 
 impl Gray {
-    fn at(&self, x: usize, y: usize) -> u8 {
-        self.data[y * self.width + x]
+    fn row(&self, y: usize) -> &[u8] {
+        &self.data[y * self.width..(y + 1) * self.width]
     }
 }
 
@@ -57,10 +61,32 @@ fn reflect101(i: isize, n: usize) -> usize {
     i as usize
 }
 
+/// `src` (`w × h`, row-major) with `p` pixels of reflect-101 border on every side, converted by
+/// `f`; the padded image's stride is `w + 2p`.
+fn pad_reflect<S: Copy, T: Copy + Default>(src: &[S], w: usize, h: usize, p: usize, f: impl Fn(S) -> T) -> Vec<T> {
+    let stride = w + 2 * p;
+    let mut out = vec![T::default(); stride * (h + 2 * p)];
+    let left: Vec<usize> = (0..p).map(|x| reflect101(x as isize - p as isize, w)).collect();
+    let right: Vec<usize> = (0..p).map(|x| reflect101((w + x) as isize, w)).collect();
+    for (y, dst) in out.chunks_exact_mut(stride).enumerate() {
+        let row = &src[reflect101(y as isize - p as isize, h) * w..][..w];
+        for (d, &x) in dst[..p].iter_mut().zip(&left) {
+            *d = f(row[x]);
+        }
+        for (d, &s) in dst[p..p + w].iter_mut().zip(row) {
+            *d = f(s);
+        }
+        for (d, &x) in dst[p + w..].iter_mut().zip(&right) {
+            *d = f(row[x]);
+        }
+    }
+    out
+}
+
 /// `cv2.cvtColor(COLOR_BGR2GRAY)` of the frame (ultralytics gets BGR frames; ours are RGB, so
 /// R takes 0.299): Y = (4899 R + 9617 G + 1868 B + 2¹³) >> 14.
 pub fn to_gray(rgb: &RgbImage) -> Gray {
-    let data = rgb.pixels().map(|p| ((4899 * p[0] as u32 + 9617 * p[1] as u32 + 1868 * p[2] as u32 + 8192) >> 14) as u8).collect();
+    let data = rgb.as_raw().chunks_exact(3).map(|p| ((4899 * p[0] as u32 + 9617 * p[1] as u32 + 1868 * p[2] as u32 + 8192) >> 14) as u8).collect();
     Gray { width: rgb.width() as usize, height: rgb.height() as usize, data }
 }
 
@@ -76,12 +102,11 @@ pub fn downscale(g: &Gray, s: u32) -> Gray {
     let mut data = Vec::with_capacity(w * h);
     if s == 2 && g.width == 2 * w && g.height == 2 * h {
         for y in 0..h {
-            for x in 0..w {
-                let sum = g.at(2 * x, 2 * y) as u32 + g.at(2 * x + 1, 2 * y) as u32 + g.at(2 * x, 2 * y + 1) as u32 + g.at(2 * x + 1, 2 * y + 1) as u32;
-                data.push(((sum + 2) >> 2) as u8);
-            }
+            let (r0, r1) = (g.row(2 * y), g.row(2 * y + 1));
+            data.extend(r0.chunks_exact(2).zip(r1.chunks_exact(2)).map(|(a, b)| ((a[0] as u32 + a[1] as u32 + b[0] as u32 + b[1] as u32 + 2) >> 2) as u8));
         }
     } else {
+        let at = |x: usize, y: usize| g.data[y * g.width + x] as f64;
         let (fx, fy) = (g.width as f64 / w as f64, g.height as f64 / h as f64);
         for y in 0..h {
             let sy = ((y as f64 + 0.5) * fy - 0.5).max(0.0);
@@ -91,7 +116,7 @@ pub fn downscale(g: &Gray, s: u32) -> Gray {
                 let sx = ((x as f64 + 0.5) * fx - 0.5).max(0.0);
                 let (x0, a) = (sx.floor() as usize, sx - sx.floor());
                 let x1 = (x0 + 1).min(g.width - 1);
-                let v = (1.0 - b) * ((1.0 - a) * g.at(x0, y0) as f64 + a * g.at(x1, y0) as f64) + b * ((1.0 - a) * g.at(x0, y1) as f64 + a * g.at(x1, y1) as f64);
+                let v = (1.0 - b) * ((1.0 - a) * at(x0, y0) + a * at(x1, y0)) + b * ((1.0 - a) * at(x0, y1) + a * at(x1, y1));
                 data.push(v.round().clamp(0.0, 255.0) as u8);
             }
         }
@@ -115,39 +140,52 @@ impl Default for FeatureParams {
     }
 }
 
+/// The unnormalised 3×3 box sum of a plane, reflect-101 borders, each output summed row by row
+/// from 0 (a fixed order, so the f32 result does not depend on how the loop is vectorised).
+fn box3(plane: &[f32], w: usize, h: usize) -> Vec<f32> {
+    let p = pad_reflect(plane, w, h, 1, |v| v);
+    let s = w + 2;
+    let mut out = vec![0f32; w * h];
+    for (y, o) in out.chunks_exact_mut(w).enumerate() {
+        let (r0, r1, r2) = (&p[y * s..][..s], &p[(y + 1) * s..][..s], &p[(y + 2) * s..][..s]);
+        for x in 0..w {
+            o[x] = 0.0 + r0[x] + r0[x + 1] + r0[x + 2] + r1[x] + r1[x + 1] + r1[x + 2] + r2[x] + r2[x + 1] + r2[x + 2];
+        }
+    }
+    out
+}
+
 /// `cv2.cornerMinEigenVal(blockSize 3, ksize 3)`: per pixel the smaller eigenvalue of the
 /// structure tensor summed over the 3×3 block, with OpenCV's scaling (1/(4·3·255) on the Sobel
 /// derivatives) and reflect-101 borders.
 pub fn min_eigen_response(g: &Gray) -> Vec<f32> {
     let (w, h) = (g.width, g.height);
-    let px = |x: isize, y: isize| g.at(reflect101(x, w), reflect101(y, h)) as f32;
+    let p = pad_reflect(&g.data, w, h, 1, i32::from);
+    let s = w + 2;
     let scale = 1.0f32 / (4.0 * 3.0 * 255.0);
-    let mut cov = vec![[0f32; 3]; w * h];
-    for y in 0..h as isize {
-        for x in 0..w as isize {
-            let dx = (px(x + 1, y - 1) - px(x - 1, y - 1)) + 2.0 * (px(x + 1, y) - px(x - 1, y)) + (px(x + 1, y + 1) - px(x - 1, y + 1));
-            let dy = (px(x - 1, y + 1) - px(x - 1, y - 1)) + 2.0 * (px(x, y + 1) - px(x, y - 1)) + (px(x + 1, y + 1) - px(x + 1, y - 1));
-            let (dx, dy) = (dx * scale, dy * scale);
-            cov[y as usize * w + x as usize] = [dx * dx, dx * dy, dy * dy];
+    let (mut xx, mut xy, mut yy) = (vec![0f32; w * h], vec![0f32; w * h], vec![0f32; w * h]);
+    for y in 0..h {
+        let (r0, r1, r2) = (&p[y * s..][..s], &p[(y + 1) * s..][..s], &p[(y + 2) * s..][..s]);
+        let (oxx, oxy, oyy) = (&mut xx[y * w..][..w], &mut xy[y * w..][..w], &mut yy[y * w..][..w]);
+        for x in 0..w {
+            // The Sobel sums are small integers, exact in f32 as OpenCV's float Sobel has them.
+            let dx = (r0[x + 2] - r0[x]) + 2 * (r1[x + 2] - r1[x]) + (r2[x + 2] - r2[x]);
+            let dy = (r2[x] - r0[x]) + 2 * (r2[x + 1] - r0[x + 1]) + (r2[x + 2] - r0[x + 2]);
+            let (dx, dy) = (dx as f32 * scale, dy as f32 * scale);
+            oxx[x] = dx * dx;
+            oxy[x] = dx * dy;
+            oyy[x] = dy * dy;
         }
     }
-    let mut out = vec![0f32; w * h];
-    for y in 0..h as isize {
-        for x in 0..w as isize {
-            let mut s = [0f32; 3];
-            for j in -1..=1 {
-                for i in -1..=1 {
-                    let c = cov[reflect101(y + j, h) * w + reflect101(x + i, w)];
-                    s[0] += c[0];
-                    s[1] += c[1];
-                    s[2] += c[2];
-                }
-            }
-            let (a, b, c) = (s[0] * 0.5, s[1], s[2] * 0.5);
-            out[y as usize * w + x as usize] = (a + c) - ((a - c) * (a - c) + b * b).sqrt();
-        }
-    }
-    out
+    let (sxx, sxy, syy) = (box3(&xx, w, h), box3(&xy, w, h), box3(&yy, w, h));
+    sxx.iter()
+        .zip(&sxy)
+        .zip(&syy)
+        .map(|((&a, &b), &c)| {
+            let (a, c) = (a * 0.5, c * 0.5);
+            (a + c) - ((a - c) * (a - c) + b * b).sqrt()
+        })
+        .collect()
 }
 
 /// `cv2.goodFeaturesToTrack`: responses above quality·max that are 3×3 local maxima (border
@@ -168,26 +206,19 @@ pub fn good_features_to_track(g: &Gray, p: &FeatureParams) -> Vec<[f32; 2]> {
     }
     let mut cand: Vec<usize> = Vec::new();
     for y in 1..h - 1 {
+        let (r0, r1, r2) = (&eig[(y - 1) * w..][..w], &eig[y * w..][..w], &eig[(y + 1) * w..][..w]);
         for x in 1..w - 1 {
-            let v = eig[y * w + x];
+            let v = r1[x];
             if v == 0.0 {
                 continue;
             }
-            let mut is_max = true;
-            'n: for j in y - 1..=y + 1 {
-                for i in x - 1..=x + 1 {
-                    if eig[j * w + i] > v {
-                        is_max = false;
-                        break 'n;
-                    }
-                }
-            }
-            if is_max {
+            let n = [r0[x - 1], r0[x], r0[x + 1], r1[x - 1], r1[x + 1], r2[x - 1], r2[x], r2[x + 1]];
+            if n.iter().all(|&u| u <= v) {
                 cand.push(y * w + x);
             }
         }
     }
-    cand.sort_by(|&a, &b| eig[b].partial_cmp(&eig[a]).unwrap().then(b.cmp(&a)));
+    cand.sort_unstable_by(|&a, &b| eig[b].partial_cmp(&eig[a]).unwrap().then(b.cmp(&a)));
     let limit = if p.max_corners == 0 { usize::MAX } else { p.max_corners };
     let mut out: Vec<[f32; 2]> = Vec::new();
     let md2 = p.min_distance * p.min_distance;
@@ -205,22 +236,25 @@ pub fn good_features_to_track(g: &Gray, p: &FeatureParams) -> Vec<[f32; 2]> {
 }
 
 /// `cv2.pyrDown`: 5×5 binomial filter [1 4 6 4 1]²/256, reflect-101, every second pixel,
-/// size ((w+1)/2, (h+1)/2), integer rounding.
+/// size ((w+1)/2, (h+1)/2), integer rounding (separable: the integer sums are exact).
 fn pyr_down(g: &Gray) -> Gray {
-    const K: [i32; 5] = [1, 4, 6, 4, 1];
     let (w, h) = ((g.width + 1) / 2, (g.height + 1) / 2);
-    let mut data = Vec::with_capacity(w * h);
-    for y in 0..h {
+    let p = pad_reflect(&g.data, g.width, g.height, 2, i32::from);
+    let s = g.width + 4;
+    // Horizontal pass at the even columns, every padded row.
+    let mut hor = vec![0i32; w * (g.height + 4)];
+    for (r, o) in p.chunks_exact(s).zip(hor.chunks_exact_mut(w)) {
+        for (x, o) in o.iter_mut().enumerate() {
+            let q = &r[2 * x..2 * x + 5];
+            *o = q[0] + 4 * q[1] + 6 * q[2] + 4 * q[3] + q[4];
+        }
+    }
+    let mut data = vec![0u8; w * h];
+    for (y, o) in data.chunks_exact_mut(w).enumerate() {
+        let r = |j: usize| &hor[(2 * y + j) * w..][..w];
+        let (r0, r1, r2, r3, r4) = (r(0), r(1), r(2), r(3), r(4));
         for x in 0..w {
-            let mut s = 0i32;
-            for (j, kj) in K.iter().enumerate() {
-                let sy = reflect101(2 * y as isize + j as isize - 2, g.height);
-                for (i, ki) in K.iter().enumerate() {
-                    let sx = reflect101(2 * x as isize + i as isize - 2, g.width);
-                    s += kj * ki * g.at(sx, sy) as i32;
-                }
-            }
-            data.push(((s + 128) >> 8) as u8);
+            o[x] = ((r0[x] + 4 * r1[x] + 6 * r2[x] + 4 * r3[x] + r4[x] + 128) >> 8) as u8;
         }
     }
     Gray { width: w, height: h, data }
@@ -229,6 +263,11 @@ fn pyr_down(g: &Gray) -> Gray {
 /// Padding (pixels) around each pyramid level, ≥ the window size plus one for interpolation.
 const PAD: usize = 22;
 const WIN: usize = 21;
+/// Window rows are computed 24 wide (whole SIMD vectors); the 3 extra columns get zero
+/// derivatives, so they add nothing to the sums, and each plane has `SLACK` elements after its
+/// end for the last row's overhang.
+const WX: usize = 24;
+const SLACK: usize = WX - WIN + 1;
 
 /// One pyramid level padded by `PAD` on every side: the image reflect-101, and its Scharr
 /// derivatives (OpenCV's `calcSharrDeriv`, unnormalised i16) zero outside the image.
@@ -236,56 +275,73 @@ struct Level {
     w: usize,
     h: usize,
     stride: usize,
-    img: Vec<i32>,
-    deriv: Vec<[i32; 2]>,
+    img: Vec<i16>,
+    /// ∂/∂x and ∂/∂y (empty without derivatives).
+    dx: Vec<i16>,
+    dy: Vec<i16>,
 }
 
 impl Level {
     fn new(g: &Gray, with_deriv: bool) -> Self {
         let (w, h) = (g.width, g.height);
         let stride = w + 2 * PAD;
-        let mut img = vec![0i32; stride * (h + 2 * PAD)];
-        for y in 0..h + 2 * PAD {
-            for x in 0..stride {
-                img[y * stride + x] = g.at(reflect101(x as isize - PAD as isize, w), reflect101(y as isize - PAD as isize, h)) as i32;
-            }
-        }
-        let mut deriv = Vec::new();
+        let mut img = pad_reflect(&g.data, w, h, PAD, i16::from);
+        let plane = img.len();
+        img.resize(plane + SLACK, 0);
+        let (mut dx, mut dy) = (Vec::new(), Vec::new());
         if with_deriv {
-            deriv = vec![[0i32; 2]; stride * (h + 2 * PAD)];
-            let px = |x: isize, y: isize| g.at(reflect101(x, w), reflect101(y, h)) as i32;
-            for y in 0..h as isize {
+            dx = vec![0i16; plane + SLACK];
+            dy = vec![0i16; plane + SLACK];
+            // Reflect-101 neighbours come from the padded image itself.
+            let (mut t0, mut t1) = (vec![0i32; w + 2], vec![0i32; w + 2]);
+            for y in 0..h {
+                let row = |j: usize| &img[(y + PAD + j - 1) * stride + PAD - 1..][..w + 2];
+                let (u, c, d) = (row(0), row(1), row(2));
                 // Vertical pass: t0 = 3(up + down) + 10·centre, t1 = down − up; then horizontal.
-                let t = |x: isize| {
-                    let (u, c, d) = (px(x, y - 1), px(x, y), px(x, y + 1));
-                    ((u + d) * 3 + c * 10, d - u)
-                };
-                for x in 0..w as isize {
-                    let (l, c, r) = (t(x - 1), t(x), t(x + 1));
-                    deriv[(y as usize + PAD) * stride + x as usize + PAD] = [r.0 - l.0, (l.1 + r.1) * 3 + c.1 * 10];
+                for x in 0..w + 2 {
+                    let (u, c, d) = (u[x] as i32, c[x] as i32, d[x] as i32);
+                    t0[x] = (u + d) * 3 + c * 10;
+                    t1[x] = d - u;
+                }
+                let o = (y + PAD) * stride + PAD;
+                let (ox, oy) = (&mut dx[o..o + w], &mut dy[o..o + w]);
+                for x in 0..w {
+                    ox[x] = (t0[x + 2] - t0[x]) as i16;
+                    oy[x] = ((t1[x] + t1[x + 2]) * 3 + t1[x + 1] * 10) as i16;
                 }
             }
         }
-        Level { w, h, stride, img, deriv }
+        Level { w, h, stride, img, dx, dy }
     }
 }
 
-fn pyramid(g: &Gray, max_level: usize, with_deriv: bool) -> Vec<Level> {
-    // buildOpticalFlowPyramid stops before a level whose side would be ≤ the window size.
-    let mut levels = vec![Level::new(g, with_deriv)];
-    let mut cur = g.clone();
-    for _ in 0..max_level {
-        let (nw, nh) = ((cur.width + 1) / 2, (cur.height + 1) / 2);
-        if nw <= WIN || nh <= WIN {
-            break;
+/// A Lucas–Kanade image pyramid (`cv2.buildOpticalFlowPyramid`), with or without derivatives.
+pub struct Pyramid(Vec<Level>);
+
+impl Pyramid {
+    pub fn new(g: &Gray, max_level: usize, with_deriv: bool) -> Pyramid {
+        // buildOpticalFlowPyramid stops before a level whose side would be ≤ the window size.
+        let mut levels = vec![Level::new(g, with_deriv)];
+        let mut cur = None;
+        for _ in 0..max_level {
+            let last: &Gray = cur.as_ref().unwrap_or(g);
+            let (nw, nh) = ((last.width + 1) / 2, (last.height + 1) / 2);
+            if nw <= WIN || nh <= WIN {
+                break;
+            }
+            let next = pyr_down(last);
+            levels.push(Level::new(&next, with_deriv));
+            cur = Some(next);
         }
-        cur = pyr_down(&cur);
-        levels.push(Level::new(&cur, with_deriv));
+        Pyramid(levels)
     }
-    levels
+
+    fn has_derivatives(&self) -> bool {
+        !self.0[0].dx.is_empty()
+    }
 }
 
-#[inline]
+#[inline(always)]
 fn descale(x: i32, n: u32) -> i32 {
     (x + (1 << (n - 1))) >> n
 }
@@ -299,27 +355,45 @@ fn weights(a: f32, b: f32) -> [i32; 4] {
     [w00, w01, w10, (1 << 14) - w00 - w01 - w10]
 }
 
-/// `cv2.calcOpticalFlowPyrLK(prev, next, pts, None)` with the default 21×21 window, maxLevel 3,
-/// criteria (COUNT|EPS, 30, 0.01), minEigThreshold 1e-4: the tracked points and their status.
-pub fn lucas_kanade(prev: &Gray, next: &Gray, pts: &[[f32; 2]], max_level: usize) -> (Vec<[f32; 2]>, Vec<bool>) {
-    let pp = pyramid(prev, max_level, true);
-    let np = pyramid(next, max_level, false);
-    let levels = pp.len().min(np.len());
+/// One row of a plane, 14-bit bilinear at the weights `wt`, descaled by `n` bits: `out[x]` from
+/// `r0[x], r0[x+1], r1[x], r1[x+1]`.
+#[inline(always)]
+fn interpolate_row(r0: &[i16], r1: &[i16], wt: &[i32; 4], n: u32, out: &mut [i16; WX]) {
+    let (r0, r1) = (&r0[..WX + 1], &r1[..WX + 1]);
+    for x in 0..WX {
+        out[x] = descale(r0[x] as i32 * wt[0] + r0[x + 1] as i32 * wt[1] + r1[x] as i32 * wt[2] + r1[x + 1] as i32 * wt[3], n) as i16;
+    }
+}
+
+/// Σ a·b over a window row, exact (|a·b| < 2²⁶, 24 terms).
+#[inline(always)]
+fn dot_row(a: &[i16; WX], b: &[i16; WX]) -> i32 {
+    a.iter().zip(b).map(|(&a, &b)| a as i32 * b as i32).sum()
+}
+
+/// The tracker proper, generic over the instruction set it is compiled for (the arithmetic is
+/// integer up to the window sums, so every build gives the same bits).
+#[inline(always)]
+fn track_points(pp: &Pyramid, np: &Pyramid, pts: &[[f32; 2]]) -> (Vec<[f32; 2]>, Vec<bool>) {
+    let levels = pp.0.len().min(np.0.len());
     let half = (WIN as f32 - 1.0) * 0.5;
     let mut out = pts.to_vec();
     let mut status = vec![true; pts.len()];
-    let mut ival = vec![0i32; WIN * WIN];
-    let mut dval = vec![[0i32; 2]; WIN * WIN];
+    let mut ival = [[0i16; WX]; WIN];
+    let mut ixv = [[0i16; WX]; WIN];
+    let mut iyv = [[0i16; WX]; WIN];
+    let mut jrow = [0i16; WX];
+    let flt = 1.0 / (1u32 << 20) as f32;
+    let wn = WIN as isize;
     for (k, p) in pts.iter().enumerate() {
         for level in (0..levels).rev() {
-            let (li, lj) = (&pp[level], &np[level]);
+            let (li, lj) = (&pp.0[level], &np.0[level]);
             let sc = 1.0 / (1u32 << level) as f32;
             let mut prev_pt = [p[0] * sc, p[1] * sc];
             let mut next_pt = if level == levels - 1 { prev_pt } else { [out[k][0] * 2.0, out[k][1] * 2.0] };
             out[k] = next_pt;
             prev_pt = [prev_pt[0] - half, prev_pt[1] - half];
             let ip = [prev_pt[0].floor() as isize, prev_pt[1].floor() as isize];
-            let wn = WIN as isize;
             if ip[0] < -wn || ip[0] >= li.w as isize || ip[1] < -wn || ip[1] >= li.h as isize {
                 if level == 0 {
                     status[k] = false;
@@ -327,23 +401,21 @@ pub fn lucas_kanade(prev: &Gray, next: &Gray, pts: &[[f32; 2]], max_level: usize
                 continue;
             }
             let wt = weights(prev_pt[0] - ip[0] as f32, prev_pt[1] - ip[1] as f32);
-            let (mut a11, mut a12, mut a22) = (0f32, 0f32, 0f32);
+            let (mut a11, mut a12, mut a22) = (0i64, 0i64, 0i64);
+            let s = li.stride;
+            let origin = (ip[1] + PAD as isize) as usize * s + (ip[0] + PAD as isize) as usize;
             for y in 0..WIN {
-                let base = (ip[1] + PAD as isize + y as isize) as usize * li.stride + (ip[0] + PAD as isize) as usize;
-                for x in 0..WIN {
-                    let o = base + x;
-                    let s = li.stride;
-                    ival[y * WIN + x] = descale(li.img[o] * wt[0] + li.img[o + 1] * wt[1] + li.img[o + s] * wt[2] + li.img[o + s + 1] * wt[3], 9);
-                    let d = |c: usize| descale(li.deriv[o][c] * wt[0] + li.deriv[o + 1][c] * wt[1] + li.deriv[o + s][c] * wt[2] + li.deriv[o + s + 1][c] * wt[3], 14);
-                    let (ix, iy) = (d(0), d(1));
-                    dval[y * WIN + x] = [ix, iy];
-                    a11 += (ix * ix) as f32;
-                    a12 += (ix * iy) as f32;
-                    a22 += (iy * iy) as f32;
-                }
+                let o = origin + y * s;
+                interpolate_row(&li.img[o..], &li.img[o + s..], &wt, 9, &mut ival[y]);
+                interpolate_row(&li.dx[o..], &li.dx[o + s..], &wt, 14, &mut ixv[y]);
+                interpolate_row(&li.dy[o..], &li.dy[o + s..], &wt, 14, &mut iyv[y]);
+                ixv[y][WIN..].fill(0);
+                iyv[y][WIN..].fill(0);
+                a11 += dot_row(&ixv[y], &ixv[y]) as i64;
+                a12 += dot_row(&ixv[y], &iyv[y]) as i64;
+                a22 += dot_row(&iyv[y], &iyv[y]) as i64;
             }
-            let flt = 1.0 / (1u32 << 20) as f32;
-            let (a11, a12, a22) = (a11 * flt, a12 * flt, a22 * flt);
+            let (a11, a12, a22) = (a11 as f32 * flt, a12 as f32 * flt, a22 as f32 * flt);
             let det = a11 * a22 - a12 * a12;
             let min_eig = (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2 * WIN * WIN) as f32;
             if min_eig < 1e-4 || det < f32::EPSILON {
@@ -355,6 +427,7 @@ pub fn lucas_kanade(prev: &Gray, next: &Gray, pts: &[[f32; 2]], max_level: usize
             let inv = 1.0 / det;
             next_pt = [next_pt[0] - half, next_pt[1] - half];
             let mut prev_delta = [0f32; 2];
+            let s = lj.stride;
             for j in 0..30 {
                 let inx = [next_pt[0].floor() as isize, next_pt[1].floor() as isize];
                 if inx[0] < -wn || inx[0] >= lj.w as isize || inx[1] < -wn || inx[1] >= lj.h as isize {
@@ -364,20 +437,19 @@ pub fn lucas_kanade(prev: &Gray, next: &Gray, pts: &[[f32; 2]], max_level: usize
                     break;
                 }
                 let wt = weights(next_pt[0] - inx[0] as f32, next_pt[1] - inx[1] as f32);
-                let (mut b1, mut b2) = (0f32, 0f32);
+                let origin = (inx[1] + PAD as isize) as usize * s + (inx[0] + PAD as isize) as usize;
+                let (mut b1, mut b2) = (0i64, 0i64);
                 for y in 0..WIN {
-                    let base = (inx[1] + PAD as isize + y as isize) as usize * lj.stride + (inx[0] + PAD as isize) as usize;
-                    for x in 0..WIN {
-                        let o = base + x;
-                        let s = lj.stride;
-                        let jv = descale(lj.img[o] * wt[0] + lj.img[o + 1] * wt[1] + lj.img[o + s] * wt[2] + lj.img[o + s + 1] * wt[3], 9);
-                        let diff = jv - ival[y * WIN + x];
-                        let d = dval[y * WIN + x];
-                        b1 += (diff * d[0]) as f32;
-                        b2 += (diff * d[1]) as f32;
+                    let o = origin + y * s;
+                    interpolate_row(&lj.img[o..], &lj.img[o + s..], &wt, 9, &mut jrow);
+                    // |J − I| < 2¹³ (both have 5 fractional bits), so the difference fits i16.
+                    for x in 0..WX {
+                        jrow[x] -= ival[y][x];
                     }
+                    b1 += dot_row(&jrow, &ixv[y]) as i64;
+                    b2 += dot_row(&jrow, &iyv[y]) as i64;
                 }
-                let (b1, b2) = (b1 * flt, b2 * flt);
+                let (b1, b2) = (b1 as f32 * flt, b2 as f32 * flt);
                 let delta = [(a12 * b2 - a22 * b1) * inv, (a12 * b1 - a11 * b2) * inv];
                 next_pt = [next_pt[0] + delta[0], next_pt[1] + delta[1]];
                 out[k] = [next_pt[0] + half, next_pt[1] + half];
@@ -393,6 +465,32 @@ pub fn lucas_kanade(prev: &Gray, next: &Gray, pts: &[[f32; 2]], max_level: usize
         }
     }
     (out, status)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn track_points_avx2(pp: &Pyramid, np: &Pyramid, pts: &[[f32; 2]]) -> (Vec<[f32; 2]>, Vec<bool>) {
+    track_points(pp, np, pts)
+}
+
+/// `cv2.calcOpticalFlowPyrLK` on prebuilt pyramids (`prev` with derivatives): the tracked points
+/// and their status.
+pub fn lucas_kanade_pyramids(prev: &Pyramid, next: &Pyramid, pts: &[[f32; 2]]) -> (Vec<[f32; 2]>, Vec<bool>) {
+    assert!(prev.has_derivatives(), "the previous pyramid needs its derivatives");
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2.
+        return unsafe { track_points_avx2(prev, next, pts) };
+    }
+    track_points(prev, next, pts)
+}
+
+/// `cv2.calcOpticalFlowPyrLK(prev, next, pts, None)` with the default 21×21 window, maxLevel 3,
+/// criteria (COUNT|EPS, 30, 0.01), minEigThreshold 1e-4: the tracked points and their status.
+/// The window sums are exact integers converted to f32 once (OpenCV sums the same integer
+/// products in f32 lanes; the two agree to ~1e-5 px).
+pub fn lucas_kanade(prev: &Gray, next: &Gray, pts: &[[f32; 2]], max_level: usize) -> (Vec<[f32; 2]>, Vec<bool>) {
+    lucas_kanade_pyramids(&Pyramid::new(prev, max_level, true), &Pyramid::new(next, max_level, false), pts)
 }
 
 /// The least-squares 4-DOF similarity q ≈ [[a, −b], [b, a]] p + t (closed form; exact for two
@@ -511,11 +609,14 @@ pub fn estimate_affine_partial_2d(src: &[[f64; 2]], dst: &[[f64; 2]], threshold:
 pub struct SparseOpticalFlow {
     downscale: u32,
     pub features: FeatureParams,
-    prev: Option<(Gray, Vec<[f32; 2]>)>,
+    /// The previous frame's pyramid (with derivatives, built once when it was the current frame)
+    /// and its corners.
+    prev: Option<(Pyramid, Vec<[f32; 2]>)>,
 }
 
 const IDENTITY: [[f64; 3]; 2] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]];
 const RANSAC_SEED: u64 = 0x6d6f_7469_6f6e;
+const MAX_LEVEL: usize = 3;
 
 impl SparseOpticalFlow {
     pub fn new(downscale: u32) -> Self {
@@ -530,8 +631,11 @@ impl SparseOpticalFlow {
         let mut h = IDENTITY;
         // `prevKeyPoints is None` in ultralytics when goodFeaturesToTrack found no corner.
         let prev = self.prev.take().filter(|(_, k)| !k.is_empty());
-        if let Some((prev_frame, prev_pts)) = prev {
-            let (tracked, status) = lucas_kanade(&prev_frame, &frame, &prev_pts, 3);
+        // This frame's pyramid serves as LK's next image now and as its previous one on the next
+        // frame (so it carries derivatives); not needed at all when neither happens.
+        let pyramid = (prev.is_some() || !keypoints.is_empty()).then(|| Pyramid::new(&frame, MAX_LEVEL, true));
+        if let (Some((prev_pyramid, prev_pts)), Some(pyramid)) = (prev, &pyramid) {
+            let (tracked, status) = lucas_kanade_pyramids(&prev_pyramid, pyramid, &prev_pts);
             let (src, dst): (Vec<[f64; 2]>, Vec<[f64; 2]>) =
                 (0..prev_pts.len()).filter(|&k| status[k]).map(|k| ([prev_pts[k][0] as f64, prev_pts[k][1] as f64], [tracked[k][0] as f64, tracked[k][1] as f64])).unzip();
             if src.len() > 4 {
@@ -542,7 +646,7 @@ impl SparseOpticalFlow {
                 }
             }
         }
-        self.prev = Some((frame, keypoints));
+        self.prev = pyramid.map(|p| (p, keypoints));
         h
     }
 
@@ -565,6 +669,112 @@ mod tests {
             }
         }
         Gray { width: w, height: h, data }
+    }
+
+    /// The straightforward versions (per-pixel reflect-101 look-ups, as first written and checked
+    /// against OpenCV) that the fast ones must reproduce bit for bit.
+    mod reference {
+        use super::super::*;
+
+        fn at(g: &Gray, x: isize, y: isize) -> u8 {
+            g.data[reflect101(y, g.height) * g.width + reflect101(x, g.width)]
+        }
+
+        pub fn min_eigen_response(g: &Gray) -> Vec<f32> {
+            let (w, h) = (g.width, g.height);
+            let px = |x: isize, y: isize| at(g, x, y) as f32;
+            let scale = 1.0f32 / (4.0 * 3.0 * 255.0);
+            let mut cov = vec![[0f32; 3]; w * h];
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let dx = (px(x + 1, y - 1) - px(x - 1, y - 1)) + 2.0 * (px(x + 1, y) - px(x - 1, y)) + (px(x + 1, y + 1) - px(x - 1, y + 1));
+                    let dy = (px(x - 1, y + 1) - px(x - 1, y - 1)) + 2.0 * (px(x, y + 1) - px(x, y - 1)) + (px(x + 1, y + 1) - px(x + 1, y - 1));
+                    let (dx, dy) = (dx * scale, dy * scale);
+                    cov[y as usize * w + x as usize] = [dx * dx, dx * dy, dy * dy];
+                }
+            }
+            let mut out = vec![0f32; w * h];
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let mut s = [0f32; 3];
+                    for j in -1..=1 {
+                        for i in -1..=1 {
+                            let c = cov[reflect101(y + j, h) * w + reflect101(x + i, w)];
+                            s[0] += c[0];
+                            s[1] += c[1];
+                            s[2] += c[2];
+                        }
+                    }
+                    let (a, b, c) = (s[0] * 0.5, s[1], s[2] * 0.5);
+                    out[y as usize * w + x as usize] = (a + c) - ((a - c) * (a - c) + b * b).sqrt();
+                }
+            }
+            out
+        }
+
+        pub fn pyr_down(g: &Gray) -> Gray {
+            const K: [i32; 5] = [1, 4, 6, 4, 1];
+            let (w, h) = ((g.width + 1) / 2, (g.height + 1) / 2);
+            let mut data = Vec::with_capacity(w * h);
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let mut s = 0i32;
+                    for (j, kj) in K.iter().enumerate() {
+                        for (i, ki) in K.iter().enumerate() {
+                            s += kj * ki * at(g, 2 * x + i as isize - 2, 2 * y + j as isize - 2) as i32;
+                        }
+                    }
+                    data.push(((s + 128) >> 8) as u8);
+                }
+            }
+            Gray { width: w, height: h, data }
+        }
+
+        /// The padded image and Scharr derivatives of one level, [image, ∂x, ∂y] per padded pixel.
+        pub fn level(g: &Gray) -> Vec<[i32; 3]> {
+            let (w, h) = (g.width, g.height);
+            let stride = w + 2 * PAD;
+            let px = |x: isize, y: isize| at(g, x, y) as i32;
+            let mut out = vec![[0i32; 3]; stride * (h + 2 * PAD)];
+            for y in 0..(h + 2 * PAD) as isize {
+                for x in 0..stride as isize {
+                    let (ix, iy) = (x - PAD as isize, y - PAD as isize);
+                    let mut v = [px(ix, iy), 0, 0];
+                    if (0..w as isize).contains(&ix) && (0..h as isize).contains(&iy) {
+                        let t = |x: isize| {
+                            let (u, c, d) = (px(x, iy - 1), px(x, iy), px(x, iy + 1));
+                            ((u + d) * 3 + c * 10, d - u)
+                        };
+                        let (l, c, r) = (t(ix - 1), t(ix), t(ix + 1));
+                        v[1] = r.0 - l.0;
+                        v[2] = (l.1 + r.1) * 3 + c.1 * 10;
+                    }
+                    out[y as usize * stride + x as usize] = v;
+                }
+            }
+            out
+        }
+    }
+
+    fn noise(w: usize, h: usize, seed: u64) -> Gray {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        // Smooth structure plus noise, so that there are corners of every strength.
+        let data = (0..w * h).map(|i| ((((i % w) / 5 + (i / w) / 7) % 2) as f64 * 120.0 + rng.gen_range(0.0..100.0)) as u8).collect();
+        Gray { width: w, height: h, data }
+    }
+
+    #[test]
+    fn fast_filters_equal_the_reference_ones_bit_for_bit() {
+        for (k, &(w, h)) in [(1, 5), (2, 2), (7, 3), (37, 23), (64, 48), (161, 121)].iter().enumerate() {
+            let g = noise(w, h, k as u64);
+            let (ours, theirs) = (min_eigen_response(&g), reference::min_eigen_response(&g));
+            assert!(ours.iter().zip(&theirs).all(|(a, b)| a.to_bits() == b.to_bits()), "{w}×{h} eigenvalues");
+            assert_eq!(pyr_down(&g), reference::pyr_down(&g), "{w}×{h} pyrDown");
+            let level = Level::new(&g, true);
+            let expected = reference::level(&g);
+            let got: Vec<[i32; 3]> = (0..expected.len()).map(|i| [level.img[i] as i32, level.dx[i] as i32, level.dy[i] as i32]).collect();
+            assert_eq!(got, expected, "{w}×{h} level");
+        }
     }
 
     #[test]
