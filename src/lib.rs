@@ -6,6 +6,7 @@
 
 pub mod config;
 pub mod environment;
+pub mod eval;
 pub mod geo;
 pub mod io;
 pub mod landmarks;
