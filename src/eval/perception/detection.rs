@@ -238,3 +238,62 @@ pub fn mask_iou(a: &Mask, b: &Mask) -> f64 {
     let area = |m: &Mask| m.data.iter().filter(|&&p| p).count();
     intersection as f64 / (area(a) + area(b) - intersection) as f64
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A box and its mask, the rectangle filled.
+    fn region(class: LandmarkClass, [x0, y0, x1, y1]: [u32; 4]) -> Region {
+        let (width, height) = (x1 - x0, y1 - y0);
+        let mask = Mask { x0, y0, width, height, data: vec![true; (width * height) as usize] };
+        Region { class, bbox: [x0, y0, x1, y1].map(f64::from), mask }
+    }
+
+    #[test]
+    fn three_ground_truths_four_detections_by_the_101_point_rule() {
+        let trunk = |b| region(LandmarkClass::Trunk, b);
+        let truth = [trunk([0, 0, 10, 10]), trunk([20, 0, 30, 10]), trunk([40, 0, 50, 10])];
+        // By score: the first region exactly (TP), nothing (FP), the second shifted by 2 px
+        // (IoU 80/120 = 0.67, TP at 0.5), the first again, already taken (FP).
+        let scored = |score, b| ScoredRegion { region: trunk(b), score };
+        let found = [scored(0.6, [0, 0, 10, 10]), scored(0.8, [60, 0, 70, 10]), scored(0.9, [0, 0, 10, 10]), scored(0.7, [22, 0, 32, 10])];
+        // Recall 1/3, 1/3, 2/3, 2/3; precision 1, 1/2, 2/3, 1/2, its envelope 1, 2/3, 2/3, 1/2.
+        // Recall thresholds 0.00–0.33 (34) sample 1, 0.34–0.66 (33) 2/3, 0.67–1 (34) nothing:
+        // AP50 = (34 + 33 · 2/3) / 101 = 56/101.
+        for iou_type in [IouType::Bbox, IouType::Segm] {
+            let mut evaluator = DetectionEvaluator::new(iou_type);
+            evaluator.add_image(&truth, &found);
+            let summary = evaluator.summary();
+            let ap = summary.per_class[&LandmarkClass::Trunk];
+            assert!((ap.ap50.unwrap() - 56.0 / 101.0).abs() < 1e-12, "{iou_type:?}: {ap:?}");
+            // No pole in the ground truth: COCO's −1, and the mean is the trunks' alone.
+            assert_eq!(summary.per_class[&LandmarkClass::Pole], AveragePrecision { ap50: None, ap: None });
+            assert_eq!(summary.all, ap);
+        }
+    }
+
+    #[test]
+    fn split_into_images_the_same_as_one() {
+        // The same detections over two images: a TP with score 0.5 in the second image and an FP
+        // with the same score in the first; the first image's comes first (recall 0 then 1,
+        // precision 0 then 1/2, envelope 1/2, 1/2): AP50 = 1/2.
+        let pole = |b| region(LandmarkClass::Pole, b);
+        let mut evaluator = DetectionEvaluator::new(IouType::Bbox);
+        evaluator.add_image(&[], &[ScoredRegion { region: pole([0, 0, 5, 5]), score: 0.5 }]);
+        evaluator.add_image(&[pole([0, 0, 5, 5])], &[ScoredRegion { region: pole([0, 0, 5, 5]), score: 0.5 }]);
+        assert_eq!(evaluator.summary().per_class[&LandmarkClass::Pole].ap50, Some(0.5));
+    }
+
+    #[test]
+    fn ious_as_pycocotools() {
+        assert_eq!(box_iou([0.0, 0.0, 10.0, 10.0], [5.0, 0.0, 15.0, 10.0]), 50.0 / 150.0);
+        assert_eq!(box_iou([0.0, 0.0, 10.0, 10.0], [10.0, 0.0, 15.0, 10.0]), 0.0);
+        let a = region(LandmarkClass::Trunk, [0, 0, 4, 4]);
+        let mut b = region(LandmarkClass::Trunk, [2, 2, 6, 6]);
+        assert_eq!(mask_iou(&a.mask, &b.mask), 4.0 / 28.0);
+        b.mask.data[0] = false; // pixel (2, 2), in both rectangles
+        assert_eq!(mask_iou(&a.mask, &b.mask), 3.0 / 28.0);
+        assert_eq!(mask_iou(&a.mask, &region(LandmarkClass::Trunk, [9, 9, 10, 10]).mask), 0.0);
+    }
+}

@@ -105,8 +105,8 @@ pub fn mot_hota(ground_truth: &[MotRow], tracker: &[MotRow]) -> Result<Hota, Eva
     let truth = by_frame(ground_truth, |r| r.confidence.trunc() != 0.0);
     let tracks = by_frame(tracker, |_| true);
     let mut evaluator = HotaEvaluator::new();
-    for (frame, (g, t)) in truth.iter().zip(&tracks).enumerate() {
-        evaluator.add_frame(g, t).map_err(|e| EvalError::Input(format!("frame {}: {e}", frame + 1)))?;
+    for (g, t) in truth.iter().zip(&tracks) {
+        evaluator.add_frame(g, t)?;
     }
     Ok(evaluator.finish())
 }
@@ -506,4 +506,47 @@ fn polygon_mask(polygons: &[Vec<f64>], width: u32, height: u32) -> Mask {
     }
     let h = h as usize;
     mask_from_pixels(inside.iter().enumerate().filter(|(_, &p)| p).map(|(i, _)| ((i / h) as u32, (i % h) as u32)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rle_round_trip_and_compressed_runs() {
+        let mask = Mask { x0: 1, y0: 2, width: 2, height: 2, data: vec![true, false, true, true] };
+        let Segmentation::Rle { counts: RleCounts::Runs(runs), .. } = encode(&mask, 4, 5).unwrap() else { panic!() };
+        // Column-major over 4 × 5: column 0 empty, column 1 rows 2–3, column 2 row 3.
+        assert_eq!(runs, [7, 2, 4, 1, 6]);
+        assert_eq!(mask_from_runs(&runs, 4, 5).unwrap(), mask);
+        // pycocotools writes a run after the third as its difference to the run two before: 7 2 4 (1 − 2).
+        assert_eq!(decompress("724O"), Ok(vec![7, 2, 4, 1]));
+        assert!(mask_from_runs(&[7, 2], 4, 5).is_err());
+        assert!(encode(&mask, 2, 2).is_err());
+    }
+
+    #[test]
+    fn bad_files_are_errors_with_their_place() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("gt.txt");
+        std::fs::write(&path, "1,1,0,0,10,10,1,1,1\n2,x,0,0,10,10\n").unwrap();
+        assert_eq!(read_mot(&path).unwrap_err().to_string(), format!("{}:2: id: not a finite number: \"x\"", path.display()));
+        std::fs::write(&path, "0,1,0,0,10,10\n").unwrap();
+        assert!(read_mot(&path).unwrap_err().to_string().contains(":1: frame"));
+        let json = dir.path().join("gt.json");
+        std::fs::write(&json, "{\"images\": [], \"categories\": [{\"id\": 1, \"name\": \"vine\"}], \"annotations\": []}").unwrap();
+        assert!(read_coco_ground_truth(&json).unwrap_err().to_string().contains("categories[0].name"));
+        std::fs::write(&json, "{\"images\": [\n}").unwrap();
+        assert!(read_coco_ground_truth(&json).unwrap_err().to_string().contains("gt.json:2:"));
+    }
+
+    #[test]
+    fn mot_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("tracker.txt");
+        let rows = [MotRow { frame: 3, id: 7, bbox: [1.25, 2.0, 11.25, 32.5], confidence: 0.875, class: -1, visibility: 1.0 }];
+        write_mot(&path, &rows).unwrap();
+        assert_eq!(std::fs::read_to_string(&path).unwrap(), "3,7,1.25,2,10,30.5,0.875,-1,1\n");
+        assert_eq!(read_mot(&path).unwrap(), rows);
+    }
 }

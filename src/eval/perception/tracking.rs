@@ -259,3 +259,44 @@ pub fn combine_sequences(sequences: &[Hota]) -> Hota {
     }
     combined
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: f64, b: f64) -> bool {
+        (a - b).abs() < 1e-12
+    }
+
+    #[test]
+    fn two_frames_by_hand() {
+        // One ground-truth object, tracked as 10 in frame 1 (IoU 1) and as 20 in frame 2 (IoU
+        // 0.55). Each frame's pair is alone, so both potential matches are 1 and both alignments
+        // 1/(2 + 1 − 1) = 1/2. For the 11 α ≤ 0.55 both frames match: DetA 1, AssA (1·½ + 1·½)/2
+        // = ½, AssRe ½, AssPr 1, LocA (1 + 0.55)/2. For the 8 α above, frame 1 only: TP 1, FN 1,
+        // FP 1, DetA ⅓, AssA ½, LocA 1.
+        let truth = [TrackedBox { id: 1, bbox: [0.0, 0.0, 10.0, 10.0] }];
+        let mut evaluator = HotaEvaluator::new();
+        evaluator.add_frame(&truth, &[TrackedBox { id: 10, bbox: [0.0, 0.0, 10.0, 10.0] }]).unwrap();
+        evaluator.add_frame(&truth, &[TrackedBox { id: 20, bbox: [0.0, 0.0, 10.0, 5.5] }]).unwrap();
+        let s = evaluator.finish().scores();
+        assert!(close(s.hota, (11.0 * 0.5f64.sqrt() + 8.0 * (1.0f64 / 6.0).sqrt()) / 19.0), "{s:?}");
+        assert!(close(s.det_a, (11.0 + 8.0 / 3.0) / 19.0));
+        assert!(close(s.ass_a, 0.5) && close(s.ass_re, 0.5) && close(s.ass_pr, 1.0));
+        assert!(close(s.det_re, (11.0 + 4.0) / 19.0) && close(s.det_pr, (11.0 + 4.0) / 19.0));
+        assert!(close(s.loc_a, (11.0 * 0.775 + 8.0) / 19.0));
+        // Two copies of a sequence combine to the sequence itself.
+        let one = evaluator.finish();
+        assert!(close(combine_sequences(&[one.clone(), one]).scores().hota, s.hota));
+    }
+
+    #[test]
+    fn no_tracks_and_repeated_ids() {
+        let truth = [TrackedBox { id: 1, bbox: [0.0, 0.0, 10.0, 10.0] }];
+        let mut evaluator = HotaEvaluator::new();
+        evaluator.add_frame(&truth, &[]).unwrap();
+        let h = evaluator.finish();
+        assert_eq!((h.false_negatives[0], h.scores().hota, h.scores().loc_a), (1, 0.0, 1.0));
+        assert!(evaluator.add_frame(&[truth[0], truth[0]], &[]).is_err());
+    }
+}
