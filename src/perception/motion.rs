@@ -238,7 +238,7 @@ pub fn good_features_to_track(g: &Gray, p: &FeatureParams) -> Vec<[f32; 2]> {
 /// `cv2.pyrDown`: 5×5 binomial filter [1 4 6 4 1]²/256, reflect-101, every second pixel,
 /// size ((w+1)/2, (h+1)/2), integer rounding (separable: the integer sums are exact).
 fn pyr_down(g: &Gray) -> Gray {
-    let (w, h) = ((g.width + 1) / 2, (g.height + 1) / 2);
+    let (w, h) = (g.width.div_ceil(2), g.height.div_ceil(2));
     let p = pad_reflect(&g.data, g.width, g.height, 2, i32::from);
     let s = g.width + 4;
     // Horizontal pass at the even columns, every padded row.
@@ -325,7 +325,7 @@ impl Pyramid {
         let mut cur = None;
         for _ in 0..max_level {
             let last: &Gray = cur.as_ref().unwrap_or(g);
-            let (nw, nh) = ((last.width + 1) / 2, (last.height + 1) / 2);
+            let (nw, nh) = (last.width.div_ceil(2), last.height.div_ceil(2));
             if nw <= WIN || nh <= WIN {
                 break;
             }
@@ -714,7 +714,7 @@ mod tests {
 
         pub fn pyr_down(g: &Gray) -> Gray {
             const K: [i32; 5] = [1, 4, 6, 4, 1];
-            let (w, h) = ((g.width + 1) / 2, (g.height + 1) / 2);
+            let (w, h) = (g.width.div_ceil(2), g.height.div_ceil(2));
             let mut data = Vec::with_capacity(w * h);
             for y in 0..h as isize {
                 for x in 0..w as isize {
