@@ -126,7 +126,7 @@ impl PerceptionTally {
 }
 
 /// How a [`PerceptionStage`] is built beyond the configuration.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct StageOptions {
     /// For evaluation: segment at this confidence when it is below θ_conf, so that
     /// [`FrameResult::segmented`] holds the low-score detections mAP needs; only those scoring
@@ -139,6 +139,16 @@ pub struct StageOptions {
     pub camera_rate: Option<f64>,
     /// ONNX Runtime intra-op threads (0: its own choice, one per core).
     pub threads: usize,
+}
+
+impl Default for StageOptions {
+    /// One inference thread: on the 2-core development machine (`cargo bench --bench
+    /// perception`, beside a training job) one thread gave 2× the pipelined frame rate of two at
+    /// half the CPU time per frame, and it leaves the other core to decoding and motion
+    /// compensation, which run beside the inference.
+    fn default() -> Self {
+        StageOptions { evaluation_confidence: None, camera_rate: None, threads: 1 }
+    }
 }
 
 /// How [`PerceptionStage::run`] schedules the steps.
