@@ -72,23 +72,48 @@ fn bilinear_taps(dst: usize, src: usize) -> Vec<(usize, usize, f32)> {
         .collect()
 }
 
-/// The model input: the letterboxed image as planar RGB in [0, 1], `input_h × input_w`.
+/// cv2.resize's INTER_LINEAR taps for 8-bit images: per destination index the two source
+/// indices and their 11-bit fixed-point weights, computed in f32 and rounded as OpenCV does.
+fn cv2_resize_taps(dst: usize, src: usize) -> Vec<(usize, usize, i32, i32)> {
+    let scale = 1.0 / (dst as f64 / src as f64);
+    (0..dst)
+        .map(|d| {
+            let x = ((d as f64 + 0.5) * scale - 0.5) as f32;
+            let i = x.floor();
+            let (i, f) = if i < 0.0 { (0, 0.0) } else if i as usize >= src - 1 { (src - 1, 0.0) } else { (i as usize, x - i) };
+            let w0 = ((1.0 - f) * 2048.0).round_ties_even() as i32;
+            (i, (i + 1).min(src - 1), w0, 2048 - w0)
+        })
+        .collect()
+}
+
+/// The model input: the letterboxed image as planar RGB in [0, 1], `input_h × input_w`. The
+/// resize is cv2's 8-bit INTER_LINEAR bit for bit (horizontal sums of 11-bit weights, then the
+/// vertical pass rounded as its SSE2/NEON kernel rounds), so that the model sees the very pixels
+/// it sees under ultralytics: exact when shrinking, as camera images into the model's input are;
+/// when enlarging, OpenCV 5.1 differs from it by one grey level on ≈ 0.1 % of the pixels.
 pub fn letterbox(image: &RgbImage, input_w: u32, input_h: u32) -> (Vec<f32>, Letterbox) {
     let (w, h) = image.dimensions();
     let lb = Letterbox::fit(w, h, input_w, input_h);
     let plane = (input_w * input_h) as usize;
     let mut data = vec![114.0 / 255.0; 3 * plane];
-    let (xs, ys) = (bilinear_taps(lb.size.0 as usize, w as usize), bilinear_taps(lb.size.1 as usize, h as usize));
+    let (xs, ys) = (cv2_resize_taps(lb.size.0 as usize, w as usize), cv2_resize_taps(lb.size.1 as usize, h as usize));
     let raw = image.as_raw();
-    let px = |x: usize, y: usize, c: usize| raw[(y * w as usize + x) * 3 + c] as f32;
-    for (dy, &(y0, y1, fy)) in ys.iter().enumerate() {
-        for (dx, &(x0, x1, fx)) in xs.iter().enumerate() {
+    // The horizontal pass of every source row, as i32 sums scaled by 2048.
+    let rows: Vec<Vec<i32>> = (0..h as usize)
+        .map(|y| {
+            let row = &raw[y * w as usize * 3..(y + 1) * w as usize * 3];
+            xs.iter().flat_map(|&(x0, x1, a0, a1)| (0..3).map(move |c| i32::from(row[x0 * 3 + c]) * a0 + i32::from(row[x1 * 3 + c]) * a1)).collect()
+        })
+        .collect();
+    for (dy, &(y0, y1, b0, b1)) in ys.iter().enumerate() {
+        let (top, bottom) = (&rows[y0], &rows[y1]);
+        for dx in 0..xs.len() {
             let at = (dy + lb.pad.1 as usize) * input_w as usize + dx + lb.pad.0 as usize;
             for c in 0..3 {
-                let top = px(x0, y0, c) * (1.0 - fx) + px(x1, y0, c) * fx;
-                let bottom = px(x0, y1, c) * (1.0 - fx) + px(x1, y1, c) * fx;
-                // cv2 rounds the resized 8-bit image.
-                data[c * plane + at] = (top * (1.0 - fy) + bottom * fy).round() / 255.0;
+                let (s0, s1) = (top[dx * 3 + c], bottom[dx * 3 + c]);
+                let v = (((b0 * (s0 >> 4)) >> 16) + ((b1 * (s1 >> 4)) >> 16) + 2) >> 2;
+                data[c * plane + at] = v.clamp(0, 255) as f32 / 255.0;
             }
         }
     }
@@ -154,7 +179,9 @@ pub fn non_maximum_suppression(mut candidates: Vec<Candidate>, threshold: f32, m
 /// The mask of one kept box in image pixels: logits from the prototypes (`[nm, mh, mw]`),
 /// upsampled bilinearly to the input, > 0 inside the box (input pixels), then mapped back through
 /// the letterbox (bilinear, > 0.5) — only over the box, since nothing outside it can be set.
-pub fn instance_mask(c: &Candidate, protos: &[f32], proto_hw: (usize, usize), input_hw: (u32, u32), lb: &Letterbox, image_wh: (u32, u32)) -> Mask {
+/// `None` when the mask is empty at the input's resolution, where ultralytics drops the box; a
+/// mask can still come out empty in the image, for a box under a pixel wide there.
+pub fn instance_mask(c: &Candidate, protos: &[f32], proto_hw: (usize, usize), input_hw: (u32, u32), lb: &Letterbox, image_wh: (u32, u32)) -> Option<Mask> {
     let (mh, mw) = proto_hw;
     let (ih, iw) = (input_hw.0 as usize, input_hw.1 as usize);
     // The box in input pixels, as crop_mask tests columns r ≥ x1 and r < x2.
@@ -162,15 +189,20 @@ pub fn instance_mask(c: &Candidate, protos: &[f32], proto_hw: (usize, usize), in
     let rows = (c.bbox[1].max(0.0).ceil() as usize).min(ih)..(c.bbox[3].max(0.0).ceil() as usize).min(ih);
     let logits: Vec<f32> = (0..mh * mw).map(|i| c.coefficients.iter().enumerate().map(|(k, w)| w * protos[k * mh * mw + i]).sum()).collect();
     let (xs, ys) = (bilinear_taps(iw, mw), bilinear_taps(ih, mh));
-    let inside = |x: usize, y: usize| -> f32 {
-        if !cols.contains(&x) || !rows.contains(&y) {
-            return 0.0;
-        }
-        let ((x0, x1, fx), (y0, y1, fy)) = (xs[x], ys[y]);
-        let l = |xx: usize, yy: usize| logits[yy * mw + xx];
-        let v = (l(x0, y0) * (1.0 - fx) + l(x1, y0) * fx) * (1.0 - fy) + (l(x0, y1) * (1.0 - fx) + l(x1, y1) * fx) * fy;
-        f32::from(u8::from(v > 0.0))
-    };
+    let l = |xx: usize, yy: usize| logits[yy * mw + xx];
+    let crop: Vec<f32> = rows
+        .clone()
+        .flat_map(|y| cols.clone().map(move |x| (x, y)))
+        .map(|(x, y)| {
+            let ((x0, x1, fx), (y0, y1, fy)) = (xs[x], ys[y]);
+            let v = (l(x0, y0) * (1.0 - fx) + l(x1, y0) * fx) * (1.0 - fy) + (l(x0, y1) * (1.0 - fx) + l(x1, y1) * fx) * fy;
+            f32::from(u8::from(v > 0.0))
+        })
+        .collect();
+    if !crop.iter().any(|&v| v > 0.0) {
+        return None;
+    }
+    let inside = |x: usize, y: usize| if cols.contains(&x) && rows.contains(&y) { crop[(y - rows.start) * cols.len() + x - cols.start] } else { 0.0 };
     // Back to the image: the unpadded region of the input, resized to the image's size.
     let (w, h) = image_wh;
     let (tx, ty) = (bilinear_taps(w as usize, lb.size.0 as usize), bilinear_taps(h as usize, lb.size.1 as usize));
@@ -190,7 +222,7 @@ pub fn instance_mask(c: &Candidate, protos: &[f32], proto_hw: (usize, usize), in
             data[((v - v0) * mw_out + (u - u0)) as usize] = value > 0.5;
         }
     }
-    Mask { x0: u0, y0: v0, width: mw_out, height: mh_out, data }
+    Some(Mask { x0: u0, y0: v0, width: mw_out, height: mh_out, data })
 }
 
 /// ultralytics writes `names` as a Python dict literal, e.g. `{0: 'trunk', 1: 'pole'}`.
@@ -310,11 +342,8 @@ impl Segmenter {
         let (w, h) = image.dimensions();
         let mut detections = Vec::with_capacity(kept.len());
         for c in &kept {
-            let mask = instance_mask(c, protos, proto_hw, self.input_hw, &lb, (w, h));
-            // As ultralytics, a box without any mask pixel is no detection.
-            if !mask.data.iter().any(|&b| b) {
-                continue;
-            }
+            // As ultralytics, a box without any mask pixel in the input is no detection.
+            let Some(mask) = instance_mask(c, protos, proto_hw, self.input_hw, &lb, (w, h)) else { continue };
             let to_image = |v: f32, pad: u32, max: u32| ((v - pad as f32) / lb.gain as f32).clamp(0.0, max as f32);
             let bbox = [to_image(c.bbox[0], lb.pad.0, w), to_image(c.bbox[1], lb.pad.1, h), to_image(c.bbox[2], lb.pad.0, w), to_image(c.bbox[3], lb.pad.1, h)];
             detections.push(Detection { class: self.classes[c.class].expect("kept classes are landmarks"), class_index: c.class, confidence: c.score, bbox, mask });
@@ -341,14 +370,20 @@ mod tests {
     fn resizing_takes_half_pixel_centres_like_cv2() {
         // Halving a 4-pixel row: destination 0 samples source 0.5, i.e. the mean of pixels 0 and 1.
         assert_eq!(bilinear_taps(2, 4), vec![(0, 1, 0.5), (2, 3, 0.5)]);
-        // Doubling: destination 0 sits at −0.25, clamped to source 0.
+        assert_eq!(cv2_resize_taps(2, 4), vec![(0, 1, 1024, 1024), (2, 3, 1024, 1024)]);
+        // Doubling: destination 0 sits at −0.25, clamped to source 0; destination 1 at 0.25.
         assert_eq!(bilinear_taps(4, 2)[0], (0, 1, 0.0));
         assert_eq!(bilinear_taps(4, 2)[1], (0, 1, 0.25));
+        assert_eq!(cv2_resize_taps(4, 2), vec![(0, 1, 2048, 0), (0, 1, 1536, 512), (0, 1, 512, 1536), (1, 1, 2048, 0)]);
+        // 640 → 480: source 1/6 past pixel 0, weight round(5/6 · 2048) = 1707.
+        assert_eq!(cv2_resize_taps(480, 640)[0], (0, 1, 1707, 341));
         let img = RgbImage::from_fn(4, 2, |x, _| image::Rgb([x as u8 * 10, 0, 255]));
         let (data, lb) = letterbox(&img, 2, 2);
         assert_eq!(lb, Letterbox { gain: 0.5, pad: (0, 0), size: (2, 1) });
         // The 2 × 1 image sits at pad top = round(0.5 − 0.1) = 0: row 0 is the image, row 1 grey.
-        assert_eq!(data[0], 5.0f32.round() / 255.0);
+        // Pixel 0: row sums 0·1024 + 10·1024 = 10240; ((1024 · (10240 >> 4)) >> 16) = 10 for
+        // each of the two rows, (10 + 10 + 2) >> 2 = 5.
+        assert_eq!(data[0], 5.0 / 255.0);
         assert_eq!(data[1], 25.0 / 255.0);
         assert_eq!(data[2], 114.0 / 255.0);
     }
@@ -384,7 +419,7 @@ mod tests {
         let lb = Letterbox::fit(32, 16, 16, 16);
         assert_eq!(lb, Letterbox { gain: 0.5, pad: (0, 4), size: (16, 8) });
         let c = Candidate { bbox: [4.0, 6.0, 8.0, 10.0], score: 0.9, class: 0, coefficients: vec![1.0] };
-        let mask = instance_mask(&c, &[1.0; 16], (4, 4), (16, 16), &lb, (32, 16));
+        let mask = instance_mask(&c, &[1.0; 16], (4, 4), (16, 16), &lb, (32, 16)).expect("a mask");
         // Input columns 4..8 and rows 6..10 are image columns 8..16 and rows 4..12.
         let set: Vec<(u32, u32)> =
             (0..mask.height).flat_map(|y| (0..mask.width).map(move |x| (x, y))).filter(|&(x, y)| mask.data[(y * mask.width + x) as usize]).map(|(x, y)| (x + mask.x0, y + mask.y0)).collect();
@@ -392,6 +427,16 @@ mod tests {
         assert_eq!((*us.iter().min().unwrap(), *us.iter().max().unwrap()), (8, 15), "{set:?}");
         assert_eq!((*vs.iter().min().unwrap(), *vs.iter().max().unwrap()), (4, 11));
         assert_eq!(set.len(), 64);
+        // Negative logits everywhere: no mask, no detection.
+        assert_eq!(instance_mask(&c, &[-1.0; 16], (4, 4), (16, 16), &lb, (32, 16)), None);
+        // An 8 × 4 image enlarged twice into the input, and a box whose mask is the one input
+        // column 5: image column u samples input 2u + 0.5, so columns 4 and 5 at 0.5 each
+        // (u = 2), never over 0.5. Kept, with an empty mask in the image, as ultralytics keeps it.
+        let lb = Letterbox::fit(8, 4, 16, 16);
+        assert_eq!((lb.gain, lb.pad), (2.0, (0, 4)));
+        let thin = Candidate { bbox: [4.5, 6.0, 5.4, 10.0], ..c };
+        let mask = instance_mask(&thin, &[1.0; 16], (4, 4), (16, 16), &lb, (8, 4)).expect("kept");
+        assert_eq!(mask.pixels().count(), 0);
     }
 
     #[test]
