@@ -2,7 +2,8 @@
 
 Train YOLOv8n-seg from its architecture file on the simulator's dataset (resuming an interrupted
 run from last.pt), export the best weights to ONNX, then measure box and mask mAP50 per class on
-each season's test split and write the model card.
+each season's test split and write the model card. With --interim, the last checkpoint as it
+stands, without training (the card says how far the training had got).
 """
 import argparse
 import csv
@@ -64,8 +65,14 @@ def main():
         p.add_argument(f"--{k}", required=True)
     for k, v in [("epochs", 40), ("imgsz", 480), ("batch", 16)]:
         p.add_argument(f"--{k}", type=int, default=v)
+    p.add_argument("--interim", action="store_true")
     args = p.parse_args()
-    best = train(args)
+    if args.interim:
+        # A copy: the running training rewrites last.pt at each epoch's end.
+        best = Path(args.runs) / "vinept" / "weights" / "interim.pt"
+        shutil.copyfile(Path(args.runs) / "vinept" / "weights" / "last.pt", best)
+    else:
+        best = train(args)
     # Export at the camera's aspect: 640 × 480 letterboxed to the training scale.
     h = (args.imgsz * 3 // 4 + 31) // 32 * 32
     exported = YOLO(str(best)).export(format="onnx", imgsz=[h, args.imgsz], simplify=True, opset=17, device="cpu")
@@ -74,6 +81,7 @@ def main():
     rows = measure(best, args.data, args.imgsz)
     with open(Path(args.runs) / "vinept" / "results.csv") as f:
         epochs = sum(1 for _ in csv.DictReader(f))
+    stage = f"an interim checkpoint: the last of {epochs} of {args.epochs} epochs, training continuing" if args.interim else f"{epochs} epochs"
     counts = {s: len(list((Path(args.data) / "images" / s).glob("*.jpg"))) for s in ["train", "val", "test"]}
     table = "\n".join(f"| {s} | {n} | {c} | {b:.3f} | {m:.3f} |" for s, n, c, b, m in rows)
     Path(args.card).write_text(f"""# vinept-yolov8n-seg
@@ -84,7 +92,7 @@ pretrained weights) segmenting vine trunks (class 0) and support poles (class 1)
 - Data: the simulator's four seasonal campaigns (`campaigns/{{february,march,august,september}}.toml`),
   one camera frame in {Path(args.data).name.removeprefix('seasons-every')} exported with `vinept simulate --export-yolo`:
   {counts['train']} train / {counts['val']} val / {counts['test']} test images (640 × 480), split by one-second blocks.
-- Training: {epochs} epochs at imgsz {args.imgsz}, batch {args.batch}, CPU, ultralytics defaults otherwise
+- Training: {stage}, at imgsz {args.imgsz}, batch {args.batch}, CPU, ultralytics defaults otherwise
   (mosaic, HSV and flip augmentation), seed 0; `scripts/train_detector` reproduces it.
 - Export: ONNX opset 17, input {h} × {args.imgsz} (the camera image letterboxed), outputs
   `output0` [1, 38, N] (box, 2 class scores, 32 mask coefficients) and `output1` [1, 32, {h // 4}, {args.imgsz // 4}] protos.
