@@ -96,12 +96,62 @@ enum Command {
         #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
         topics: Vec<(Role, String)>,
     },
+    /// Score a stage against ground truth.
+    Eval {
+        #[command(subcommand)]
+        what: EvalCommand,
+    },
     /// Check the installation: the linked GTSAM solves a graph, onnxruntime is found, the
     /// configuration is valid.
     Doctor {
         /// Also print the effective configuration as TOML.
         #[arg(long)]
         print_config: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum EvalCommand {
+    /// The perception front-end against per-pixel ground truth (the paper's Table II): per class
+    /// and campaign Box and Mask mAP50 (as pycocotools) and HOTA, AssA, DetA (as TrackEval).
+    /// Campaigns are simulated ones, or any with an instance-image topic (16UC1, landmark id + 1
+    /// per pixel) and a GeoJSON giving each id's class. Writes DIR/table.md, DIR/table.json and
+    /// DIR/metrics.json.
+    Perception {
+        /// Campaigns (.mcap, .bag, rosbag2 directories), e.g. one per season.
+        #[arg(required = true)]
+        campaigns: Vec<PathBuf>,
+        /// The YOLO-seg ONNX export.
+        #[arg(long, value_name = "FILE", default_value = "models/vinept-yolov8n-seg.onnx")]
+        model: PathBuf,
+        /// Output folder.
+        #[arg(long, value_name = "DIR", default_value = "out/eval_perception")]
+        out: PathBuf,
+        /// The ground-truth instance-image topic.
+        #[arg(long, value_name = "TOPIC", default_value = "/vinept/gt/instances")]
+        gt_topic: String,
+        /// Ground-truth classes by landmark id (default: <campaign>_gt.geojson beside each campaign).
+        #[arg(long, value_name = "GEOJSON")]
+        gt: Vec<PathBuf>,
+        /// Lowest confidence kept for mAP (the tracker still gets θ_conf and above), as
+        /// ultralytics' val.
+        #[arg(long, default_value_t = 0.001)]
+        confidence: f32,
+        /// Ground truth smaller than this many visible pixels is left out (the dataset export's
+        /// labelling threshold).
+        #[arg(long, value_name = "PX", default_value_t = vinept::sim::export::MIN_AREA as usize)]
+        min_area: usize,
+        /// mAP over every N-th frame (neighbouring frames of a 30 Hz camera are near duplicates);
+        /// HOTA always over every frame.
+        #[arg(long, value_name = "N", default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
+        every: u64,
+        /// Also write the inputs of the metrics as COCO and MOTChallenge files under DIR/export,
+        /// for scripts/check_perception_metrics.py --check.
+        #[arg(long)]
+        export: bool,
+        /// Choose a topic for a role, e.g. `--topic color=/camera/color/image_raw`.
+        #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
+        topics: Vec<(Role, String)>,
     },
 }
 
@@ -233,18 +283,17 @@ fn preview_command(config: &Config, campaigns: &[PathBuf], at: f64, out: &PathBu
     Ok(())
 }
 
-fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::Path, out: Option<PathBuf>, topics: Vec<(Role, String)>) -> Result<()> {
-    use std::fmt::Write as _;
-    use std::ops::ControlFlow;
-    use vinept::io::stream::{sensor_events, SensorEvent};
-    use vinept::perception::stage::PerceptionStage;
+/// A campaign opened for the perception stage, with the topics of its colour, depth and camera
+/// info roles.
+struct PerceptionInput {
+    campaign: Campaign,
+    roles: vinept::io::Roles,
+    /// Colour messages, when the storage says.
+    frames: u64,
+}
 
-    if !model.is_file() {
-        bail!("no model at {}; pass --model or run scripts/train_detector", model.display());
-    }
-    let library = environment::onnxruntime_library()
-        .with_context(|| format!("onnxruntime library not found: run scripts/setup, or set ORT_DYLIB_PATH to a libonnxruntime.so ≥ {}", environment::ONNXRUNTIME_VERSION))?;
-    let mut campaign = Campaign::open(path)?;
+fn open_for_perception(config: &Config, path: &std::path::Path, topics: Vec<(Role, String)>) -> Result<PerceptionInput> {
+    let campaign = Campaign::open(path)?;
     let all = campaign.topics();
     let mut overrides = config.topics.overrides();
     overrides.extend(topics);
@@ -256,67 +305,56 @@ fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::
         }
     }
     let perceived: vinept::io::Roles = roles.iter().filter(|(r, _)| matches!(r, Role::Color | Role::Depth | Role::CameraInfo)).map(|(r, t)| (*r, t.clone())).collect();
-    let (color, camera_info) = (roles[&Role::Color].clone(), roles[&Role::CameraInfo].clone());
+    let frames = all.iter().find(|t| t.channel.topic == roles[&Role::Color]).and_then(|t| t.message_count).unwrap_or(0);
+    Ok(PerceptionInput { campaign, roles: perceived, frames })
+}
+
+/// The onnxruntime library, once the model is known to exist.
+fn perception_library(model: &std::path::Path) -> Result<PathBuf> {
+    if !model.is_file() {
+        bail!("no model at {}; pass --model or run scripts/train_detector", model.display());
+    }
+    environment::onnxruntime_library().with_context(|| format!("onnxruntime library not found: run scripts/setup, or set ORT_DYLIB_PATH to a libonnxruntime.so ≥ {}", environment::ONNXRUNTIME_VERSION))
+}
+
+fn frame_bar(prefix: &'static str, total: u64) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(total)
+        .with_style(indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} frames  {per_sec}  ETA {eta}").expect("a valid template").progress_chars("=> "));
+    bar.set_prefix(prefix);
+    bar
+}
+
+fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::Path, out: Option<PathBuf>, topics: Vec<(Role, String)>) -> Result<()> {
+    use std::fmt::Write as _;
+    use std::ops::ControlFlow;
+    use vinept::io::stream::sensor_events;
+    use vinept::perception::stage::{PerceptionStage, Schedule};
+
+    let library = perception_library(model)?;
+    let PerceptionInput { mut campaign, roles: perceived, frames: total } = open_for_perception(config, path, topics)?;
     let out = out.unwrap_or_else(|| PathBuf::from("out").join(path.file_stem().unwrap_or(path.as_os_str())));
     let mut stage = PerceptionStage::new(config, model, &library)?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
 
-    let total = all.iter().find(|t| t.channel.topic == color).and_then(|t| t.message_count).unwrap_or(0);
-    let bar = indicatif::ProgressBar::new(total)
-        .with_style(indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} frames  {per_sec}  ETA {eta}").expect("a valid template").progress_chars("=> "));
-    bar.set_prefix("perceive");
+    let bar = frame_bar("perceive", total);
     let mut csv = String::from("frame,stamp_ns,track_id,class,confidence,x0,y0,x1,y1,x,y,z,points\n");
-    let mut intrinsics = None;
-    let mut failure: Option<anyhow::Error> = None;
-    let mut index = 0u64;
     let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
-    let stream = sensor_events(&mut campaign, &perceived, tolerance_ns, |event| {
-        match event {
-            SensorEvent::Intrinsics(k) => intrinsics = Some(k),
-            SensorEvent::Frame(frame) => {
-                let Some(k) = &intrinsics else {
-                    failure = Some(anyhow::anyhow!("{}: no intrinsics on {camera_info} before the first RGB-D frame (log time {})", path.display(), frame.log_time));
-                    return ControlFlow::Break(());
-                };
-                match stage.process(index, &frame, k) {
-                    Ok(result) => {
-                        for o in &result.observations {
-                            let (b, p) = (o.bbox, o.reference_point);
-                            let _ = writeln!(
-                                csv,
-                                "{},{},{},{},{:.4},{:.2},{:.2},{:.2},{:.2},{:.4},{:.4},{:.4},{}",
-                                o.frame,
-                                o.stamp,
-                                o.track_id,
-                                o.class.name(),
-                                o.confidence,
-                                b[0],
-                                b[1],
-                                b[2],
-                                b[3],
-                                p.x,
-                                p.y,
-                                p.z,
-                                o.points
-                            );
-                        }
-                    }
-                    Err(e) => {
-                        failure = Some(e.into());
-                        return ControlFlow::Break(());
-                    }
+    let stream = stage
+        .run(
+            Schedule::Pipelined,
+            |emit| sensor_events(&mut campaign, &perceived, tolerance_ns, emit),
+            |result| {
+                for o in &result.observations {
+                    let (b, p) = (o.bbox, o.reference_point);
+                    let (frame, stamp, track, class, score, points) = (o.frame, o.stamp, o.track_id, o.class.name(), o.confidence, o.points);
+                    let _ = writeln!(csv, "{frame},{stamp},{track},{class},{score:.4},{:.2},{:.2},{:.2},{:.2},{:.4},{:.4},{:.4},{points}", b[0], b[1], b[2], b[3], p.x, p.y, p.z);
                 }
-                index += 1;
                 bar.inc(1);
-            }
-            _ => {}
-        }
-        ControlFlow::Continue(())
-    })?;
+                ControlFlow::Continue(())
+            },
+        )
+        .with_context(|| path.display().to_string())??;
     bar.finish_and_clear();
-    if let Some(e) = failure {
-        return Err(e);
-    }
     let mut tally = stage.into_tally();
     tally.absorb_stream(&stream);
     let report = serde_json::json!({
@@ -341,6 +379,136 @@ fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::
     );
     println!("  wrote {}", csv_path.display());
     println!("  wrote {}", report_path.display());
+    Ok(())
+}
+
+struct EvalPerceptionArgs {
+    campaigns: Vec<PathBuf>,
+    model: PathBuf,
+    out: PathBuf,
+    gt_topic: String,
+    gt: Vec<PathBuf>,
+    confidence: f32,
+    min_area: usize,
+    every: u64,
+    export: bool,
+    topics: Vec<(Role, String)>,
+}
+
+fn eval_perception_command(config: &Config, args: EvalPerceptionArgs) -> Result<()> {
+    use std::collections::{BTreeMap, BTreeSet};
+    use std::ops::ControlFlow;
+    use vinept::eval::perception::detection::ScoredRegion;
+    use vinept::eval::perception::table::{truth_regions, FrameOutput, PerceptionEvaluation, TruthRegion};
+    use vinept::io::ros::{Message, MessageKind};
+    use vinept::io::stream::sensor_events;
+    use vinept::perception::stage::{PerceptionStage, Schedule, StageOptions};
+
+    if !args.gt.is_empty() && args.gt.len() != args.campaigns.len() {
+        bail!("--gt given {} times for {} campaigns: give it once per campaign, in their order, or not at all", args.gt.len(), args.campaigns.len());
+    }
+    let library = perception_library(&args.model)?;
+    let mut evaluation = PerceptionEvaluation::new(args.every, args.export);
+    let mut reports = Vec::new();
+    for (k, path) in args.campaigns.iter().enumerate() {
+        let name = path.file_stem().unwrap_or(path.as_os_str()).to_string_lossy().into_owned();
+        let gt_map = args.gt.get(k).cloned().unwrap_or_else(|| path.with_file_name(format!("{name}_gt.geojson")));
+        let classes: BTreeMap<u64, vinept::landmarks::LandmarkClass> = vinept::landmarks::read_geojson(&gt_map, &config.ground_truth)
+            .with_context(|| format!("the ground truth of {} (pass --gt)", path.display()))?
+            .into_iter()
+            .map(|p| (p.id, p.class))
+            .collect();
+        let PerceptionInput { mut campaign, roles, frames } = open_for_perception(config, path, args.topics.clone())?;
+        let Some(topic) = campaign.topics().into_iter().find(|t| t.channel.topic == args.gt_topic) else {
+            bail!("{}: no ground-truth topic {} (choose it with --gt-topic)", path.display(), args.gt_topic);
+        };
+        let dialect = topic.channel.encoding.dialect().with_context(|| format!("{}: {} is not CDR or ROS1-encoded", path.display(), args.gt_topic))?;
+
+        // Pass 1: the ground truth, kept as regions (a few kB a frame) by stamp.
+        let mut truth: BTreeMap<u64, Vec<TruthRegion>> = BTreeMap::new();
+        let (mut size, mut problem) = (None, None);
+        campaign.read(Some(&BTreeSet::from([args.gt_topic.clone()])), |m| {
+            let decoded = MessageKind::Image.decode(m.data, dialect).map_err(|e| e.to_string()).and_then(|msg| match msg {
+                Message::Image(image) => vinept::io::sensors::instances_from_image(&image).map_err(|e| e.to_string()),
+                _ => Err("not an image".into()),
+            });
+            match decoded {
+                Ok(image) => {
+                    size = Some((image.width, image.height));
+                    truth.insert(image.stamp, truth_regions(&image.ids, image.width, |id| classes.get(&id).copied(), args.min_area));
+                    ControlFlow::Continue(())
+                }
+                Err(e) => {
+                    problem = Some(format!("{}: {} at log time {}: {e}", path.display(), args.gt_topic, m.log_time));
+                    ControlFlow::Break(())
+                }
+            }
+        })?;
+        if let Some(problem) = problem {
+            bail!(problem);
+        }
+        let Some((width, height)) = size else { bail!("{}: {} has no messages", path.display(), args.gt_topic) };
+
+        // Pass 2: the front-end, frame by frame against the ground truth of the same stamp.
+        let options = StageOptions { evaluation_confidence: Some(args.confidence), ..Default::default() };
+        let mut stage = PerceptionStage::with_options(config, &args.model, &library, options)?;
+        evaluation.begin_sequence(&name, width, height);
+        let bar = frame_bar("evaluate", frames);
+        let (mut evaluated, mut without_truth, mut failure) = (0u64, 0u64, None);
+        let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
+        let stream = stage
+            .run(
+                Schedule::Pipelined,
+                |emit| sensor_events(&mut campaign, &roles, tolerance_ns, emit),
+                |result| {
+                    bar.inc(1);
+                    let Some(gt) = truth.get(&result.stamp) else {
+                        without_truth += 1;
+                        return ControlFlow::Continue(());
+                    };
+                    let detections = result.segmented.iter().map(ScoredRegion::from).collect();
+                    let tracked = result.observations.iter().map(|o| (o.track_id, o.detection)).chain(result.dropped.iter().map(|d| (d.track_id, d.detection)));
+                    let tracks = tracked.map(|(id, d)| (id, result.segmented[d].class, result.segmented[d].bbox.map(f64::from))).collect();
+                    match evaluation.add_frame(gt, &FrameOutput { detections, tracks }) {
+                        Ok(()) => evaluated += 1,
+                        Err(e) => {
+                            failure = Some(e);
+                            return ControlFlow::Break(());
+                        }
+                    }
+                    ControlFlow::Continue(())
+                },
+            )
+            .with_context(|| path.display().to_string())??;
+        bar.finish_and_clear();
+        if let Some(e) = failure {
+            return Err(e).with_context(|| path.display().to_string());
+        }
+        let mut tally = stage.into_tally();
+        tally.absorb_stream(&stream);
+        eprintln!("{}: {evaluated} frames evaluated, {without_truth} without ground truth, {} ground-truth images", path.display(), truth.len());
+        reports.push(serde_json::json!({"campaign": path.display().to_string(), "ground_truth": gt_map.display().to_string(), "frames_evaluated": evaluated, "frames_without_ground_truth": without_truth, "tally": tally}));
+    }
+
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let table = evaluation.markdown();
+    let summary = serde_json::json!({
+        "model": args.model.display().to_string(),
+        "evaluation_confidence": args.confidence,
+        "min_area": args.min_area,
+        "detection_every": args.every,
+        "rows": evaluation.table(),
+        "campaigns": reports,
+    });
+    for (file, bytes) in [("table.md", table.clone().into_bytes()), ("table.json", serde_json::to_vec_pretty(&summary)?), ("metrics.json", serde_json::to_vec_pretty(&evaluation.metrics_json())?)] {
+        let path = args.out.join(file);
+        vinept::output::write_atomic(&path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+    }
+    if args.export {
+        evaluation.export(&args.out.join("export"))?;
+    }
+    print!("{table}");
+    println!("  wrote {}/table.md, table.json, metrics.json{}", args.out.display(), if args.export { " and export/" } else { "" });
     Ok(())
 }
 
@@ -371,6 +539,9 @@ fn run(cli: Cli) -> Result<()> {
         Command::Doctor { print_config } => doctor(&config, print_config),
         Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
         Command::Perceive { campaign, model, out, topics } => perceive_command(&config, &campaign, &model, out, topics),
+        Command::Eval { what: EvalCommand::Perception { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics } } => {
+            eval_perception_command(&config, EvalPerceptionArgs { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics })
+        }
         Command::Preview { campaigns, at, out } => preview_command(&config, &campaigns, at, &out),
         Command::Simulate { campaigns, out, seed, layout, season, export_yolo, every, no_recording } => {
             simulate_command(&config, SimulateArgs { campaigns, out, seed, layout, season, export_yolo, every, no_recording })

@@ -279,6 +279,26 @@ pub fn depth_from_image(m: &msgs::Image<'_>) -> Result<DepthImage, SensorError> 
     Ok(DepthImage { stamp: m.header.stamp.nanos(), width: m.width, height: m.height, meters })
 }
 
+/// A per-pixel instance image (16UC1 / mono16): the simulator's ground truth on
+/// `/vinept/gt/instances`, landmark id + 1 per pixel, 0 for none.
+#[derive(Clone, Debug, PartialEq)]
+pub struct InstanceImage {
+    pub stamp: u64,
+    pub width: u32,
+    pub height: u32,
+    /// Row-major, `width × height`.
+    pub ids: Vec<u16>,
+}
+
+pub fn instances_from_image(m: &msgs::Image<'_>) -> Result<InstanceImage, SensorError> {
+    let big_endian = m.is_bigendian != 0;
+    let ids = match m.encoding {
+        "16UC1" | "mono16" => rows(m, 2)?.flat_map(|row| row.chunks_exact(2).map(|p| u16_at(p, big_endian))).collect(),
+        other => return Err(SensorError::UnsupportedEncoding(other.to_string())),
+    };
+    Ok(InstanceImage { stamp: m.header.stamp.nanos(), width: m.width, height: m.height, ids })
+}
+
 /// A depth frame from image_transport's `compressedDepth` format: a 12-byte header (format
 /// enum, two quantisation parameters as f32) and a 16-bit PNG holding millimetres (16UC1) or
 /// quantised inverse depth (32FC1: depth = a / (value − b)).
@@ -438,6 +458,17 @@ mod tests {
         assert!(err.to_string().contains("\"yuv422\""));
         let err = color_from_image(&image("rgb8", 2, 3, 8, false, &rgb)).unwrap_err();
         assert!(err.to_string().contains("16 data bytes, step × height needs 24"), "{err}");
+    }
+
+    #[test]
+    fn instance_ids_either_byte_order_and_padded_rows() {
+        // 2 × 2 with a step of 6 bytes: 2 bytes of padding per row are skipped.
+        let rows = |to: fn(u16) -> [u8; 2]| -> Vec<u8> { [[0u16, 301], [65535, 2]].iter().flat_map(|r| r.iter().flat_map(move |&v| to(v)).chain([9, 9])).collect() };
+        for (data, big) in [(rows(u16::to_le_bytes), false), (rows(u16::to_be_bytes), true)] {
+            let i = instances_from_image(&image("16UC1", 2, 2, 6, big, &data)).unwrap();
+            assert_eq!((i.width, i.height, i.ids), (2, 2, vec![0, 301, 65535, 2]));
+        }
+        assert!(matches!(instances_from_image(&image("rgb8", 2, 2, 6, false, &[0; 12])), Err(SensorError::UnsupportedEncoding(_))));
     }
 
     #[test]

@@ -63,6 +63,8 @@ pub struct Dropped {
     pub track_id: u64,
     pub class: LandmarkClass,
     pub reason: DropReason,
+    /// Index of the matched detection in [`FrameResult::segmented`].
+    pub detection: usize,
 }
 
 /// What one frame gave.
@@ -304,7 +306,7 @@ impl Back {
                     points: points.len(),
                     detection: index,
                 }),
-                Err(NoReference::TooFewPoints(n)) => result.dropped.push(Dropped { track_id: object.track_id, class: detection.class, reason: DropReason::TooFewPoints(n) }),
+                Err(NoReference::TooFewPoints(n)) => result.dropped.push(Dropped { track_id: object.track_id, class: detection.class, reason: DropReason::TooFewPoints(n), detection: index }),
             }
         }
         let projected = Instant::now();
