@@ -80,7 +80,13 @@ fn cv2_resize_taps(dst: usize, src: usize) -> Vec<(usize, usize, i32, i32)> {
         .map(|d| {
             let x = ((d as f64 + 0.5) * scale - 0.5) as f32;
             let i = x.floor();
-            let (i, f) = if i < 0.0 { (0, 0.0) } else if i as usize >= src - 1 { (src - 1, 0.0) } else { (i as usize, x - i) };
+            let (i, f) = if i < 0.0 {
+                (0, 0.0)
+            } else if i as usize >= src - 1 {
+                (src - 1, 0.0)
+            } else {
+                (i as usize, x - i)
+            };
             let w0 = ((1.0 - f) * 2048.0).round_ties_even() as i32;
             (i, (i + 1).min(src - 1), w0, 2048 - w0)
         })
