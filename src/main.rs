@@ -92,6 +92,13 @@ enum Command {
         /// Output folder (default: out/<campaign name>/).
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
+        /// Also write annotated frames (masks in their track's colour, boxes, class, track id,
+        /// confidence) as DIR/frame_NNNNNN.png.
+        #[arg(long, value_name = "DIR")]
+        annotate: Option<PathBuf>,
+        /// With --annotate: every N-th frame.
+        #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..), requires = "annotate")]
+        annotate_every: u64,
         /// Choose a topic for a role, e.g. `--topic color=/camera/color/image_raw`.
         #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
         topics: Vec<(Role, String)>,
@@ -324,7 +331,23 @@ fn frame_bar(prefix: &'static str, total: u64) -> indicatif::ProgressBar {
     bar
 }
 
-fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::Path, out: Option<PathBuf>, topics: Vec<(Role, String)>) -> Result<()> {
+/// Draws one frame's detections and tracks and writes it as DIR/frame_NNNNNN.png.
+fn annotated_frame(dir: &std::path::Path, result: &vinept::perception::stage::FrameResult) -> Result<()> {
+    use vinept::output::annotate::{annotate, Annotation};
+    let mut tracks = vec![None; result.segmented.len()];
+    for (detection, id) in result.observations.iter().map(|o| (o.detection, o.track_id)).chain(result.dropped.iter().map(|d| (d.detection, d.track_id))) {
+        tracks[detection] = Some(id);
+    }
+    let items: Vec<Annotation> = result.segmented.iter().zip(tracks).map(|(d, track_id)| Annotation { mask: &d.mask, bbox: d.bbox, class: d.class, confidence: d.confidence, track_id }).collect();
+    let image = annotate(&result.input.color.image, &items);
+    let path = dir.join(format!("frame_{:06}.png", result.frame));
+    let mut png = Vec::new();
+    image::ImageEncoder::write_image(image::codecs::png::PngEncoder::new(&mut png), image.as_raw(), image.width(), image.height(), image::ExtendedColorType::Rgb8)
+        .with_context(|| format!("encoding {}", path.display()))?;
+    vinept::output::write_atomic(&path, &png).with_context(|| format!("writing {}", path.display()))
+}
+
+fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::Path, out: Option<PathBuf>, annotate: Option<(PathBuf, u64)>, topics: Vec<(Role, String)>) -> Result<()> {
     use std::fmt::Write as _;
     use std::ops::ControlFlow;
     use vinept::io::stream::sensor_events;
@@ -335,8 +358,12 @@ fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::
     let out = out.unwrap_or_else(|| PathBuf::from("out").join(path.file_stem().unwrap_or(path.as_os_str())));
     let mut stage = PerceptionStage::new(config, model, &library)?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    if let Some((dir, _)) = &annotate {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
 
     let bar = frame_bar("perceive", total);
+    let mut failure = None;
     let mut csv = String::from("frame,stamp_ns,track_id,class,confidence,x0,y0,x1,y1,x,y,z,points\n");
     let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
     let stream = stage
@@ -350,11 +377,23 @@ fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::
                     let _ = writeln!(csv, "{frame},{stamp},{track},{class},{score:.4},{:.2},{:.2},{:.2},{:.2},{:.4},{:.4},{:.4},{points}", b[0], b[1], b[2], b[3], p.x, p.y, p.z);
                 }
                 bar.inc(1);
-                ControlFlow::Continue(())
+                match &annotate {
+                    Some((dir, every)) if result.frame % every == 0 => match annotated_frame(dir, &result) {
+                        Ok(()) => ControlFlow::Continue(()),
+                        Err(e) => {
+                            failure = Some(e);
+                            ControlFlow::Break(())
+                        }
+                    },
+                    _ => ControlFlow::Continue(()),
+                }
             },
         )
         .with_context(|| path.display().to_string())??;
     bar.finish_and_clear();
+    if let Some(e) = failure {
+        return Err(e);
+    }
     let mut tally = stage.into_tally();
     tally.absorb_stream(&stream);
     let report = serde_json::json!({
@@ -538,7 +577,7 @@ fn run(cli: Cli) -> Result<()> {
     match cli.command {
         Command::Doctor { print_config } => doctor(&config, print_config),
         Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
-        Command::Perceive { campaign, model, out, topics } => perceive_command(&config, &campaign, &model, out, topics),
+        Command::Perceive { campaign, model, out, annotate, annotate_every, topics } => perceive_command(&config, &campaign, &model, out, annotate.map(|dir| (dir, annotate_every)), topics),
         Command::Eval { what: EvalCommand::Perception { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics } } => {
             eval_perception_command(&config, EvalPerceptionArgs { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics })
         }

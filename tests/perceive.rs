@@ -25,7 +25,8 @@ fn perceive_writes_tracked_observations_and_a_report_that_adds_up() {
     let frames: u64 = stdout.split(" camera frames").next().and_then(|s| s.rsplit(' ').next()).and_then(|n| n.parse().ok()).unwrap_or_else(|| panic!("{stdout}"));
 
     let out = dir.path().join("perceived");
-    let run = vinept(&["perceive", &mcap, "--model", &fixture("tiny_seg.onnx"), "--out", &out.to_string_lossy()]);
+    let frames_dir = dir.path().join("frames");
+    let run = vinept(&["perceive", &mcap, "--model", &fixture("tiny_seg.onnx"), "--out", &out.to_string_lossy(), "--annotate", &frames_dir.to_string_lossy(), "--annotate-every", "10"]);
     assert!(run.status.success(), "{}", text(&run));
 
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("perception_report.json")).unwrap()).unwrap();
@@ -85,6 +86,18 @@ fn perceive_writes_tracked_observations_and_a_report_that_adds_up() {
             _ => "2",
         };
         assert_eq!(r[2], expected, "{r:?}");
+    }
+
+    // Annotated frames 0, 10, 20, 30: the trunk's box, drawn last, outlined in its track's
+    // colour (ultralytics' palette: track 2 (255, 112, 31) in frame 0, track 1 (255, 157, 151)
+    // after).
+    let mut written: Vec<String> = std::fs::read_dir(&frames_dir).unwrap().map(|e| e.unwrap().file_name().into_string().unwrap()).collect();
+    written.sort();
+    assert_eq!(written, ["frame_000000.png", "frame_000010.png", "frame_000020.png", "frame_000030.png"]);
+    for (name, colour) in [("frame_000000.png", [255, 112, 31]), ("frame_000010.png", [255, 157, 151])] {
+        let image = image::open(frames_dir.join(name)).unwrap().to_rgb8();
+        assert_eq!(image.dimensions(), (160, 120));
+        assert_eq!(image.get_pixel(40, 60).0, colour, "{name}");
     }
 }
 

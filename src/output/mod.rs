@@ -1,5 +1,7 @@
 //! Writing results: every file appears whole or not at all.
 
+pub mod annotate;
+
 use std::io::Write;
 use std::path::Path;
 

@@ -79,6 +79,8 @@ pub struct FrameResult {
     /// The segmenter's detections of the frame with their masks, best first: those handed to
     /// the tracker, and with an evaluation confidence also the ones between it and θ_conf.
     pub segmented: Vec<Detection>,
+    /// The RGB-D frame it was made from (shared, not copied), for drawing it.
+    pub input: Arc<RgbdFrame>,
 }
 
 /// Seconds spent per step.
@@ -288,7 +290,8 @@ impl Back {
         let tracked = self.tracker.update(&inputs, s.warp);
         let tracked_at = Instant::now();
 
-        let mut result = FrameResult { frame: job.index, stamp: frame.color.stamp, detections: handed.len(), observations: Vec::new(), dropped: Vec::new(), segmented: Vec::new() };
+        let mut result =
+            FrameResult { frame: job.index, stamp: frame.color.stamp, detections: handed.len(), observations: Vec::new(), dropped: Vec::new(), segmented: Vec::new(), input: job.frame.clone() };
         for object in &tracked {
             // The tracker reports the index of the detection it matched this frame.
             let index = handed[object.detection];
