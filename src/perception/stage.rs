@@ -79,8 +79,39 @@ pub struct FrameResult {
     /// The segmenter's detections of the frame with their masks, best first: those handed to
     /// the tracker, and with an evaluation confidence also the ones between it and θ_conf.
     pub segmented: Vec<Detection>,
-    /// The RGB-D frame it was made from (shared, not copied), for drawing it.
-    pub input: Arc<RgbdFrame>,
+    /// The RGB-D frame it was made from, for drawing it.
+    pub input: FrameInput,
+}
+
+/// The RGB-D frame a result was made from, shared between the pipeline's threads, not copied.
+/// Compared and printed by its stamps (its depth holds NaN, never equal to itself).
+#[derive(Clone)]
+pub struct FrameInput(pub Arc<RgbdFrame>);
+
+impl FrameInput {
+    fn stamps(&self) -> (u64, u64, u64) {
+        (self.0.log_time, self.0.color.stamp, self.0.depth.stamp)
+    }
+}
+
+impl PartialEq for FrameInput {
+    fn eq(&self, other: &Self) -> bool {
+        self.stamps() == other.stamps()
+    }
+}
+
+impl std::fmt::Debug for FrameInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let (log_time, color, depth) = self.stamps();
+        write!(f, "RgbdFrame {{ log_time: {log_time}, color stamp: {color}, depth stamp: {depth} }}")
+    }
+}
+
+impl std::ops::Deref for FrameInput {
+    type Target = RgbdFrame;
+    fn deref(&self) -> &RgbdFrame {
+        &self.0
+    }
 }
 
 /// Seconds spent per step.
@@ -168,20 +199,25 @@ pub enum Schedule {
 }
 
 /// Frames whose colour stamps estimate the camera rate when it is not given.
-const RATE_FRAMES: usize = 10;
+const RATE_FRAMES: usize = 30;
 /// Frames in flight between two pipeline steps.
 const QUEUE: usize = 2;
 
-/// The camera rate (Hz) from colour stamps (ns) in frame order: one over the median interval,
-/// rounded to 0.01 Hz (so that stamps of a 30 Hz camera, 33 333 333 or 33 333 334 ns apart, give
-/// 30 and the tracker's int(30 / 30 · buffer) frames, not one fewer).
+/// The camera rate (Hz) from colour stamps (ns) in frame order: one over the mean interval,
+/// leaving out gaps over 1.5 × the median (dropped frames), rounded to 0.01 Hz. The mean, not
+/// the median, because stamps are often quantised to a driver's or bag's clock: a 30 Hz camera
+/// stamped on a 100 Hz tick is 30, 30, 40 ms apart — median 33.33 Hz, mean 30 Hz. Rounding lets
+/// 33 333 333 / 33 333 334 ns intervals give 30 and the tracker's int(30 / 30 · buffer) frames.
 pub fn camera_rate_from_stamps(stamps: &[u64]) -> Option<f64> {
     let mut dt: Vec<u64> = stamps.windows(2).filter(|w| w[1] > w[0]).map(|w| w[1] - w[0]).collect();
     if dt.is_empty() {
         return None;
     }
     dt.sort_unstable();
-    Some((1e11 / dt[dt.len() / 2] as f64).round() / 100.0)
+    let limit = dt[dt.len() / 2] as f64 * 1.5;
+    let kept: Vec<f64> = dt.iter().map(|&d| d as f64).filter(|&d| d <= limit).collect();
+    let mean = kept.iter().sum::<f64>() / kept.len() as f64;
+    Some((1e11 / mean).round() / 100.0)
 }
 
 type Warp = [[f64; 3]; 2];
@@ -290,8 +326,15 @@ impl Back {
         let tracked = self.tracker.update(&inputs, s.warp);
         let tracked_at = Instant::now();
 
-        let mut result =
-            FrameResult { frame: job.index, stamp: frame.color.stamp, detections: handed.len(), observations: Vec::new(), dropped: Vec::new(), segmented: Vec::new(), input: job.frame.clone() };
+        let mut result = FrameResult {
+            frame: job.index,
+            stamp: frame.color.stamp,
+            detections: handed.len(),
+            observations: Vec::new(),
+            dropped: Vec::new(),
+            segmented: Vec::new(),
+            input: FrameInput(job.frame.clone()),
+        };
         for object in &tracked {
             // The tracker reports the index of the detection it matched this frame.
             let index = handed[object.detection];
@@ -641,9 +684,13 @@ mod tests {
     }
 
     #[test]
-    fn the_camera_rate_is_the_median_interval_rounded() {
+    fn the_camera_rate_is_the_mean_interval_without_gaps_rounded() {
         assert_eq!(camera_rate_from_stamps(&[0, 33_333_334, 66_666_667, 100_000_000]), Some(30.0));
+        // A dropped frame (133 ms) is left out.
         assert_eq!(camera_rate_from_stamps(&[0, 33_366_700, 66_733_400, 200_000_000]), Some(29.97));
+        // Stamped on a 100 Hz clock, as the simulator's are: 40, 30, 30, 40, 30, 30 ms.
+        let ms = [0u64, 40, 70, 100, 140, 170, 200];
+        assert_eq!(camera_rate_from_stamps(&ms.map(|t| t * 1_000_000)), Some(30.0));
         assert_eq!(camera_rate_from_stamps(&[5, 5]), None);
     }
 
