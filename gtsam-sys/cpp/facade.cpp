@@ -13,6 +13,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "gtsam-sys/cpp/GpsLeverArmFactor.h"
 #include "gtsam-sys/cpp/HeadingFactor.h"
 #include "gtsam-sys/cpp/NonHolonomicFactor.h"
 #include "gtsam-sys/src/ffi.rs.h"
@@ -316,6 +317,14 @@ void Graph::add_gps(std::uint64_t key, const Vec3 &position, const Noise &noise)
   inner.emplace_shared<gtsam::GPSFactor>(key, to_eigen(position), noise.model);
 }
 
+void Graph::add_gps_lever_arm(std::uint64_t key, const Vec3 &position, const Vec3 &lever_arm,
+                              const Noise &noise) {
+  require_dim(noise, 3, "lever-arm GPS factor");
+  require_finite(to_eigen(position), "GPS position");
+  require_finite(to_eigen(lever_arm), "GPS lever arm");
+  inner.emplace_shared<GpsLeverArmFactor>(key, to_eigen(position), to_eigen(lever_arm), noise.model);
+}
+
 void Graph::add_attitude(std::uint64_t key, const Vec3 &nav_direction, const Vec3 &body_direction,
                          const Noise &noise) {
   require_dim(noise, 2, "attitude factor");
@@ -373,6 +382,17 @@ void Isam::update(const Graph &factors, const Values &values) { inner.update(fac
 void Isam::update_again() { inner.update(); }
 std::unique_ptr<Values> Isam::estimate() const {
   return std::make_unique<Values>(inner.calculateEstimate());
+}
+// calculateEstimate<T> throws std::out_of_range for a key the smoother lacks, and
+// ValuesIncorrectType for a variable of another type.
+Pose3 Isam::estimate_pose(std::uint64_t key) const {
+  return from_gtsam(inner.calculateEstimate<gtsam::Pose3>(key));
+}
+Vec3 Isam::estimate_vector3(std::uint64_t key) const {
+  return to_vec3(inner.calculateEstimate<Vector3>(key));
+}
+Bias Isam::estimate_bias(std::uint64_t key) const {
+  return from_gtsam(inner.calculateEstimate<gtsam::imuBias::ConstantBias>(key));
 }
 rust::Vec<double> Isam::marginal_covariance(std::uint64_t key) const {
   return to_row_major(inner.marginalCovariance(key));

@@ -125,6 +125,8 @@ class Graph {
   void add_between_point3(std::uint64_t key1, std::uint64_t key2, const Vec3 &displacement,
                           const Noise &noise);
   void add_gps(std::uint64_t key, const Vec3 &position, const Noise &noise);
+  void add_gps_lever_arm(std::uint64_t key, const Vec3 &position, const Vec3 &lever_arm,
+                         const Noise &noise);
   void add_attitude(std::uint64_t key, const Vec3 &nav_direction, const Vec3 &body_direction,
                     const Noise &noise);
   void add_heading(std::uint64_t key, double yaw, const Noise &noise);
@@ -148,6 +150,10 @@ class Isam {
   void update(const Graph &factors, const Values &values);
   void update_again();
   std::unique_ptr<Values> estimate() const;
+  // One variable's estimate, ISAM2::calculateEstimate<T>(key), without copying all the others.
+  Pose3 estimate_pose(std::uint64_t key) const;
+  Vec3 estimate_vector3(std::uint64_t key) const;
+  Bias estimate_bias(std::uint64_t key) const;
   rust::Vec<double> marginal_covariance(std::uint64_t key) const;
   std::unique_ptr<Graph> factors() const;
 

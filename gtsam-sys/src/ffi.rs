@@ -116,6 +116,7 @@ pub(crate) mod bridge {
         fn add_between_bias(self: Pin<&mut Graph>, key1: u64, key2: u64, noise: &Noise) -> Result<()>;
         fn add_between_point3(self: Pin<&mut Graph>, key1: u64, key2: u64, displacement: &Vec3, noise: &Noise) -> Result<()>;
         fn add_gps(self: Pin<&mut Graph>, key: u64, position: &Vec3, noise: &Noise) -> Result<()>;
+        fn add_gps_lever_arm(self: Pin<&mut Graph>, key: u64, position: &Vec3, lever_arm: &Vec3, noise: &Noise) -> Result<()>;
         fn add_attitude(self: Pin<&mut Graph>, key: u64, nav_direction: &Vec3, body_direction: &Vec3, noise: &Noise) -> Result<()>;
         fn add_heading(self: Pin<&mut Graph>, key: u64, yaw: f64, noise: &Noise) -> Result<()>;
         fn add_non_holonomic(self: Pin<&mut Graph>, pose_key: u64, velocity_key: u64, noise: &Noise) -> Result<()>;
@@ -129,6 +130,9 @@ pub(crate) mod bridge {
         fn update(self: Pin<&mut Isam>, factors: &Graph, values: &Values) -> Result<()>;
         fn update_again(self: Pin<&mut Isam>) -> Result<()>;
         fn estimate(self: &Isam) -> Result<UniquePtr<Values>>;
+        fn estimate_pose(self: &Isam, key: u64) -> Result<Pose3>;
+        fn estimate_vector3(self: &Isam, key: u64) -> Result<Vec3>;
+        fn estimate_bias(self: &Isam, key: u64) -> Result<Bias>;
         fn marginal_covariance(self: &Isam, key: u64) -> Result<Vec<f64>>;
         fn factors(self: &Isam) -> UniquePtr<Graph>;
 

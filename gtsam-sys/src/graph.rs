@@ -106,6 +106,14 @@ impl FactorGraph {
         self.inner.pin_mut().add_gps(key.0, &vec3_to_ffi(enu), &noise.inner).during("GPSFactor")
     }
 
+    /// A GPS fix of an antenna mounted at `lever_arm` (metres, body frame `base_link`) rather
+    /// than at the pose's origin: the factor (see `cpp/GpsLeverArmFactor.h`) puts `pose * lever_arm`
+    /// on the ENU position `enu`, so the fix also involves the rotation. A zero lever arm is
+    /// [`FactorGraph::add_gps`]. `noise` is 3-dimensional (metres).
+    pub fn add_gps_with_lever_arm(&mut self, key: Key, enu: &Vector3<f64>, lever_arm: &Vector3<f64>, noise: &NoiseModel) -> Result<()> {
+        self.inner.pin_mut().add_gps_lever_arm(key.0, &vec3_to_ffi(enu), &vec3_to_ffi(lever_arm), &noise.inner).during("GpsLeverArmFactor")
+    }
+
     /// `Pose3AttitudeFactor` on roll and pitch: the estimated orientation must map the
     /// body-frame gravity direction measured by the AHRS, `R_ahrsᵀ · [0, 0, -1]`, onto the ENU
     /// gravity direction `[0, 0, -1]`. Yaw is left free. `noise` is 2-dimensional (radians).

@@ -5,7 +5,7 @@ use crate::error::{Context, Result};
 use crate::ffi::bridge;
 use crate::graph::FactorGraph;
 use crate::keys::Key;
-use crate::values::Values;
+use crate::values::{Value, Values};
 
 pub(crate) fn square_row_major(data: Vec<f64>) -> DMatrix<f64> {
     let n = (data.len() as f64).sqrt().round() as usize;
@@ -63,6 +63,13 @@ impl Isam2 {
 
     pub fn estimate(&self) -> Result<Values> {
         Ok(Values { inner: self.inner.estimate().during("ISAM2::calculateEstimate")? })
+    }
+
+    /// One variable's current estimate (`ISAM2::calculateEstimate<T>(key)`): the same value as
+    /// `estimate()?.get(key)`, without copying every variable of the smoother. Fails if the key
+    /// is not in the smoother or holds another type.
+    pub fn estimate_of<T: Value>(&self, key: Key) -> Result<T> {
+        T::estimate(&self.inner, key.0).during("ISAM2::calculateEstimate")
     }
 
     /// Marginal covariance of one variable in its tangent space.

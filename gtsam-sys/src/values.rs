@@ -20,6 +20,8 @@ pub trait Value: Sized + private::Sealed {
     fn put(&self, values: Pin<&mut bridge::Values>, key: u64, replace: bool) -> std::result::Result<(), cxx::Exception>;
     #[doc(hidden)]
     fn read(values: &bridge::Values, key: u64) -> std::result::Result<Self, cxx::Exception>;
+    #[doc(hidden)]
+    fn estimate(isam: &bridge::Isam, key: u64) -> std::result::Result<Self, cxx::Exception>;
 }
 
 mod private {
@@ -58,6 +60,9 @@ impl Value for Isometry3<f64> {
     fn read(values: &bridge::Values, key: u64) -> std::result::Result<Self, cxx::Exception> {
         values.pose(key).map(|p| pose_from_ffi(&p))
     }
+    fn estimate(isam: &bridge::Isam, key: u64) -> std::result::Result<Self, cxx::Exception> {
+        isam.estimate_pose(key).map(|p| pose_from_ffi(&p))
+    }
 }
 
 impl Value for Vector3<f64> {
@@ -67,6 +72,9 @@ impl Value for Vector3<f64> {
     fn read(values: &bridge::Values, key: u64) -> std::result::Result<Self, cxx::Exception> {
         values.vector3(key).map(|v| vec3_from_ffi(&v))
     }
+    fn estimate(isam: &bridge::Isam, key: u64) -> std::result::Result<Self, cxx::Exception> {
+        isam.estimate_vector3(key).map(|v| vec3_from_ffi(&v))
+    }
 }
 
 impl Value for ImuBias {
@@ -75,6 +83,9 @@ impl Value for ImuBias {
     }
     fn read(values: &bridge::Values, key: u64) -> std::result::Result<Self, cxx::Exception> {
         values.bias(key).map(|b| ImuBias::from_ffi(&b))
+    }
+    fn estimate(isam: &bridge::Isam, key: u64) -> std::result::Result<Self, cxx::Exception> {
+        isam.estimate_bias(key).map(|b| ImuBias::from_ffi(&b))
     }
 }
 

@@ -131,3 +131,24 @@ fn non_holonomic_factor_measures_body_lateral_and_vertical_velocity() {
     let e = graph.linearize_factor(0, &values).unwrap().error;
     assert!((e[0] - 0.3).abs() < 1e-12 && (e[1] - 0.2).abs() < 1e-12, "{e}");
 }
+
+#[test]
+fn gps_lever_arm_factor_jacobian_matches_numerical() {
+    let mut rng = StdRng::seed_from_u64(5);
+    let noise = NoiseModel::isotropic(3, 0.02).unwrap();
+    for i in 0..200 {
+        let x = Key::pose(i);
+        let yaw = rng.gen_range(-PI..PI);
+        let pose = random_pose(&mut rng, yaw);
+        // An antenna on a mast, off the axle and off centre: every component non-zero.
+        let arm = Vector3::new(rng.gen_range(-1.2..1.2), rng.gen_range(-0.6..0.6), rng.gen_range(0.4..1.5));
+        let measured = pose * nalgebra::Point3::from(arm) + Vector3::new(rng.gen_range(-0.5..0.5), rng.gen_range(-0.5..0.5), rng.gen_range(-0.2..0.2));
+        let mut graph = FactorGraph::new();
+        graph.add_gps_with_lever_arm(x, &measured.coords, &arm, &noise).unwrap();
+        let mut values = Values::new();
+        values.insert(x, &pose).unwrap();
+        let lin = graph.linearize_factor(0, &values).unwrap();
+        assert!(lin.jacobians[0].columns(0, 3).abs().max() > 0.1, "the rotation block must not vanish with an arm");
+        assert_jacobians_match(&graph, &values, &[(x, 6)], &format!("GPS lever arm {arm:?}"));
+    }
+}
