@@ -6,7 +6,7 @@
 //! velocity, acceleration and angular rate the IMU and camera need come out analytically and
 //! consistently; the speed profile respects the speed, yaw-rate and acceleration limits.
 
-use nalgebra::{UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix2, UnitQuaternion, Vector2, Vector3};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -252,38 +252,75 @@ impl Traverse {
         (s, v.max(0.0), a)
     }
 
-    fn ground(&self, x: f64, y: f64) -> (f64, Vector2<f64>) {
-        self.relief.iter().fold((0.0, Vector2::zeros()), |(z, g), &(amp, kx, ky, phase)| {
+    /// Ground height, gradient and Hessian at (x, y).
+    fn ground(&self, x: f64, y: f64) -> (f64, Vector2<f64>, Matrix2<f64>) {
+        self.relief.iter().fold((0.0, Vector2::zeros(), Matrix2::zeros()), |(z, g, h), &(amp, kx, ky, phase)| {
             let arg = kx * x + ky * y + phase;
-            (z + amp * arg.sin(), g + Vector2::new(kx, ky) * amp * arg.cos())
+            let k = Vector2::new(kx, ky);
+            (z + amp * arg.sin(), g + k * amp * arg.cos(), h - k * k.transpose() * amp * arg.sin())
         })
     }
 
-    /// The rover at time `t`: on the path, on the ground, facing along the path with the wobble.
-    pub fn state(&self, t: f64) -> RoverState {
+    /// Position on the path and ground, heading (with the wobble) and the ground's orientation
+    /// of the rover at time `t`, with what the derivatives need.
+    fn pose(&self, t: f64) -> Pose {
         let (s, v, a_t) = self.arc(t);
         let ((x, dx, _), (y, dy, _)) = (self.x.eval(s), self.y.eval(s));
-        let tangent_norm = (dx * dx + dy * dy).sqrt();
-        let tangent = Vector2::new(dx, dy) / tangent_norm;
-        let kappa = self.curvature(s);
+        let tangent = Vector2::new(dx, dy) / (dx * dx + dy * dy).sqrt();
         let p = &self.params;
         let w = std::f64::consts::TAU * p.wobble_frequency;
         let yaw = tangent.y.atan2(tangent.x) + p.wobble_amplitude * (w * t).sin();
-        let yaw_rate = kappa * v + p.wobble_amplitude * w * (w * t).cos();
-        let (z, grad) = self.ground(x, y);
+        let (z, grad, hessian) = self.ground(x, y);
         // Pitch and roll from the ground's slope along and across the heading.
         let (c, sn) = (yaw.cos(), yaw.sin());
         let slope_along = grad.x * c + grad.y * sn;
         let slope_across = -grad.x * sn + grad.y * c;
         let orientation = UnitQuaternion::from_euler_angles(slope_across.atan(), -slope_along.atan(), yaw);
+        Pose { s, v, a_t, position: Vector3::new(x, y, z), tangent, grad, hessian, orientation }
+    }
+
+    /// The rover at time `t`: on the path, on the ground, facing along the path with the wobble.
+    /// Its body angular velocity is the derivative of that orientation (terrain pitch and roll
+    /// included, which a gyroscope sees), and its vertical acceleration follows the ground's
+    /// curvature under the wheels.
+    pub fn state(&self, t: f64) -> RoverState {
+        let pose = self.pose(t);
+        let kappa = self.curvature(pose.s);
+        let (v, tangent) = (pose.v, pose.tangent);
         let normal_dir = Vector2::new(-tangent.y, tangent.x);
         let planar_velocity = tangent * v;
-        let planar_acceleration = tangent * a_t + normal_dir * kappa * v * v;
-        let vz = grad.dot(&planar_velocity);
-        let velocity = Vector3::new(planar_velocity.x, planar_velocity.y, vz);
-        let acceleration = Vector3::new(planar_acceleration.x, planar_acceleration.y, grad.dot(&planar_acceleration));
-        RoverState { t, position: Vector3::new(x, y, z), orientation, velocity, acceleration, angular_velocity: Vector3::new(0.0, 0.0, yaw_rate) }
+        let planar_acceleration = tangent * pose.a_t + normal_dir * kappa * v * v;
+        let vz = pose.grad.dot(&planar_velocity);
+        let az = planar_velocity.dot(&(pose.hessian * planar_velocity)) + pose.grad.dot(&planar_acceleration);
+        // Body rates from the orientation ±h: R(t-h)ᵀ R(t+h) = Exp(2h ω_body) to O(h²).
+        let h = ORIENTATION_STEP;
+        let (before, after) = (self.pose((t - h).max(0.0)).orientation, self.pose((t + h).min(self.duration())).orientation);
+        let span = (t + h).min(self.duration()) - (t - h).max(0.0);
+        let angular_velocity = if span > 0.0 { (before.inverse() * after).scaled_axis() / span } else { Vector3::zeros() };
+        RoverState {
+            t,
+            position: pose.position,
+            orientation: pose.orientation,
+            velocity: Vector3::new(planar_velocity.x, planar_velocity.y, vz),
+            acceleration: Vector3::new(planar_acceleration.x, planar_acceleration.y, az),
+            angular_velocity,
+        }
     }
+}
+
+/// Half the interval of the central difference giving the body angular velocity, s.
+const ORIENTATION_STEP: f64 = 1e-4;
+
+/// What `Traverse::pose` gives `Traverse::state`.
+struct Pose {
+    s: f64,
+    v: f64,
+    a_t: f64,
+    position: Vector3<f64>,
+    tangent: Vector2<f64>,
+    grad: Vector2<f64>,
+    hessian: Matrix2<f64>,
+    orientation: UnitQuaternion<f64>,
 }
 
 #[cfg(test)]
@@ -322,8 +359,12 @@ mod tests {
             let (a, b, c) = (tr.state(t - dt), tr.state(t), tr.state(t + dt));
             let v_fd = (c.position - a.position) / (2.0 * dt);
             assert!((v_fd.xy() - b.velocity.xy()).norm() < 2e-3, "t {t}: {v_fd} vs {}", b.velocity);
+            assert!((v_fd.z - b.velocity.z).abs() < 2e-4, "t {t}: vertical {} vs {}", v_fd.z, b.velocity.z);
             let a_fd = (c.velocity - a.velocity) / (2.0 * dt);
-            assert!((a_fd.xy() - b.acceleration.xy()).norm() < 2e-2, "t {t}: {a_fd} vs {}", b.acceleration);
+            assert!((a_fd - b.acceleration).norm() < 2e-2, "t {t}: {a_fd} vs {}", b.acceleration);
+            // What a gyroscope measures: the body-frame rate of the orientation, tilt included.
+            let w_fd = (a.orientation.inverse() * c.orientation).scaled_axis() / (2.0 * dt);
+            assert!((w_fd - b.angular_velocity).norm() < 1e-4, "t {t}: body rate {w_fd} vs {}", b.angular_velocity);
         }
     }
 
