@@ -1,6 +1,8 @@
 //! Writing results: every file appears whole or not at all.
 
 pub mod annotate;
+pub mod map_files;
+pub mod plot;
 
 use std::io::Write;
 use std::path::Path;

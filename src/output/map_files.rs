@@ -1,0 +1,254 @@
+//! The map and trajectory of a [`MapResult`] as files for GIS tools, spreadsheets and `evo`:
+//! `map.geojson`, `map.csv`, `trajectory.csv`, `trajectory.tum` and `trajectory.geojson`.
+//!
+//! Every file is written whole or not at all (`write_atomic`), and identical input gives
+//! identical bytes: rows follow the input order, JSON keys are sorted and nothing of the run
+//! (time, host) goes in.
+
+use std::path::{Path, PathBuf};
+
+use geojson::{Feature, FeatureCollection, Geometry, JsonObject, JsonValue};
+use nalgebra::Vector3;
+
+use super::write_atomic;
+use crate::geo::Geodetic;
+use crate::landmarks::{to_geojson, MapPoint};
+use crate::mapping::{LandmarkEstimate, MapResult, TrajectoryPose};
+
+/// A result file that could not be made; every variant names the file.
+#[derive(Debug, thiserror::Error)]
+pub enum OutputError {
+    #[error("{}: {source}", path.display())]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{}: {message}", path.display())]
+    Encode { path: PathBuf, message: String },
+    #[error("{}: cannot read the plot font {}: {source}; install the Debian package {package} (scripts/setup does)", path.display(), font.display())]
+    FontMissing { path: PathBuf, font: PathBuf, package: &'static str, source: std::io::Error },
+    #[error("{}: the plot font {} is not a TrueType/OpenType font", path.display(), font.display())]
+    FontInvalid { path: PathBuf, font: PathBuf },
+}
+
+impl OutputError {
+    pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
+        move |source| OutputError::Io { path: path.to_path_buf(), source }
+    }
+
+    pub(crate) fn encode(path: &Path, message: impl ToString) -> OutputError {
+        OutputError::Encode { path: path.to_path_buf(), message: message.to_string() }
+    }
+}
+
+pub const MAP_GEOJSON: &str = "map.geojson";
+pub const MAP_CSV: &str = "map.csv";
+pub const TRAJECTORY_CSV: &str = "trajectory.csv";
+pub const TRAJECTORY_TUM: &str = "trajectory.tum";
+pub const TRAJECTORY_GEOJSON: &str = "trajectory.geojson";
+
+/// Makes one file's bytes (the path is for error messages).
+type Render = fn(&MapResult, &Path) -> Result<Vec<u8>, OutputError>;
+
+/// Writes the five map and trajectory files into `dir` (which must exist) and returns their
+/// paths in the order above. A failure leaves the files written before it in place, each whole.
+pub fn write_map_outputs(dir: &Path, result: &MapResult) -> Result<Vec<PathBuf>, OutputError> {
+    let files: [(&str, Render); 5] = [
+        (MAP_GEOJSON, |r, _| Ok(map_geojson(r).into_bytes())),
+        (MAP_CSV, map_csv),
+        (TRAJECTORY_CSV, trajectory_csv),
+        (TRAJECTORY_TUM, |r, _| Ok(trajectory_tum(r).into_bytes())),
+        (TRAJECTORY_GEOJSON, |r, _| Ok(trajectory_geojson(r).into_bytes())),
+    ];
+    let mut written = Vec::with_capacity(files.len());
+    for (name, render) in files {
+        let path = dir.join(name);
+        let bytes = render(result, &path)?;
+        write_atomic(&path, &bytes).map_err(OutputError::io(&path))?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+fn map_point(datum: &crate::geo::Datum, l: &LandmarkEstimate) -> MapPoint {
+    MapPoint { id: l.id, class: l.class, row: l.row, position: datum.to_geodetic(&l.enu) }
+}
+
+/// `map.geojson`: the landmarks through `landmarks::to_geojson`, with the estimate's quality as
+/// extra properties.
+pub fn map_geojson(result: &MapResult) -> String {
+    let points: Vec<MapPoint> = result.landmarks.iter().map(|l| map_point(&result.datum, l)).collect();
+    to_geojson(&points, |p| {
+        // The closure gets a point of `points`; its index finds the estimate even if ids repeat.
+        let Some(l) = points.iter().position(|q| std::ptr::eq(q, p)).map(|i| &result.landmarks[i]) else {
+            return JsonObject::new();
+        };
+        let (sigma_e, sigma_n) = l.sigma_en();
+        let mut extra = JsonObject::new();
+        extra.insert("n_obs".into(), JsonValue::from(l.observations));
+        extra.insert("tracks".into(), JsonValue::from(l.tracks));
+        extra.insert("sigma_h".into(), JsonValue::from(tenth_mm(l.sigma_horizontal())));
+        extra.insert("sigma_e".into(), JsonValue::from(tenth_mm(sigma_e)));
+        extra.insert("sigma_n".into(), JsonValue::from(tenth_mm(sigma_n)));
+        if l.members.len() > 1 {
+            extra.insert("members".into(), JsonValue::from(l.members.clone()));
+        }
+        extra
+    })
+}
+
+/// σ to 0.1 mm, as in `map.csv`: all the digits of an f64 are noise in a GIS attribute table.
+fn tenth_mm(v: f64) -> f64 {
+    (v * 1e4).round() / 1e4
+}
+
+fn csv_bytes(path: &Path, header: &[&str], rows: impl Iterator<Item = Vec<String>>) -> Result<Vec<u8>, OutputError> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    w.write_record(header).map_err(|e| OutputError::encode(path, e))?;
+    for row in rows {
+        w.write_record(&row).map_err(|e| OutputError::encode(path, e))?;
+    }
+    w.into_inner().map_err(|e| OutputError::encode(path, e.error()))
+}
+
+pub const MAP_CSV_HEADER: [&str; 14] = ["id", "class", "east", "north", "up", "lat", "lon", "alt", "sigma_e", "sigma_n", "sigma_h", "n_obs", "tracks", "row"];
+
+/// `map.csv`: ENU to 0.1 mm, lat/lon to 1e-9° (0.1 mm), heights and σ to 0.1 mm.
+fn map_csv(result: &MapResult, path: &Path) -> Result<Vec<u8>, OutputError> {
+    let rows = result.landmarks.iter().map(|l| {
+        let g = result.datum.to_geodetic(&l.enu);
+        let (sigma_e, sigma_n) = l.sigma_en();
+        let mut row = vec![l.id.to_string(), l.class.name().to_string()];
+        row.extend(enu_fields(&l.enu));
+        row.extend(geodetic_fields(&g));
+        row.extend([sigma_e, sigma_n, l.sigma_horizontal()].map(|s| format!("{s:.4}")));
+        row.extend([l.observations.to_string(), l.tracks.to_string(), l.row.map(|r| r.to_string()).unwrap_or_default()]);
+        row
+    });
+    csv_bytes(path, &MAP_CSV_HEADER, rows)
+}
+
+fn enu_fields(enu: &Vector3<f64>) -> [String; 3] {
+    [enu.x, enu.y, enu.z].map(|v| format!("{v:.4}"))
+}
+
+fn geodetic_fields(g: &Geodetic) -> [String; 3] {
+    [format!("{:.9}", g.lat), format!("{:.9}", g.lon), format!("{:.4}", g.alt)]
+}
+
+pub const TRAJECTORY_CSV_HEADER: [&str; 18] = ["stamp_ns", "east", "north", "up", "qx", "qy", "qz", "qw", "ve", "vn", "vu", "lat", "lon", "alt", "sigma_e", "sigma_n", "sigma_u", "gnss"];
+
+/// `trajectory.csv`: one row per keyframe; σ empty where the marginal was not computed.
+fn trajectory_csv(result: &MapResult, path: &Path) -> Result<Vec<u8>, OutputError> {
+    let rows = result.trajectory.iter().map(|k| {
+        let t = k.pose.translation.vector;
+        let mut row = vec![k.stamp.to_string()];
+        row.extend(enu_fields(&t));
+        row.extend(quaternion_fields(k));
+        row.extend([k.velocity.x, k.velocity.y, k.velocity.z].map(|v| format!("{v:.4}")));
+        row.extend(geodetic_fields(&result.datum.to_geodetic(&t)));
+        match k.position_sigma {
+            Some(s) => row.extend([s.x, s.y, s.z].map(|v| format!("{v:.4}"))),
+            None => row.extend([String::new(), String::new(), String::new()]),
+        }
+        row.push(k.gnss.to_string());
+        row
+    });
+    csv_bytes(path, &TRAJECTORY_CSV_HEADER, rows)
+}
+
+fn quaternion_fields(k: &TrajectoryPose) -> [String; 4] {
+    let q = k.pose.rotation.coords; // [i, j, k, w]
+    [q.x, q.y, q.z, q.w].map(|v| format!("{v:.9}"))
+}
+
+/// Nanoseconds as decimal seconds, exactly (a u64 of ns does not fit an f64's 53 bits).
+fn seconds(stamp_ns: u64) -> String {
+    format!("{}.{:09}", stamp_ns / 1_000_000_000, stamp_ns % 1_000_000_000)
+}
+
+/// `trajectory.tum`: `timestamp tx ty tz qx qy qz qw` in ENU for `evo`, after a `#` line giving
+/// the datum (evo skips comment lines).
+pub fn trajectory_tum(result: &MapResult) -> String {
+    let d = &result.datum.0;
+    let mut text = format!("# vinept ENU datum lat lon alt: {:.9} {:.9} {:.4}\n", d.lat, d.lon, d.alt);
+    for k in &result.trajectory {
+        let t = k.pose.translation.vector;
+        let [qx, qy, qz, qw] = quaternion_fields(k);
+        text.push_str(&format!("{} {:.6} {:.6} {:.6} {qx} {qy} {qz} {qw}\n", seconds(k.stamp), t.x, t.y, t.z));
+    }
+    text
+}
+
+/// `trajectory.geojson`: one LineString feature `[lon, lat, alt]` of the keyframes. RFC 7946
+/// wants two positions or more in a LineString, so a shorter trajectory gets a null geometry.
+pub fn trajectory_geojson(result: &MapResult) -> String {
+    let coords: Vec<Vec<f64>> = result
+        .trajectory
+        .iter()
+        .map(|k| {
+            let g = result.datum.to_geodetic(&k.pose.translation.vector);
+            vec![g.lon, g.lat, g.alt]
+        })
+        .collect();
+    let mut properties = JsonObject::new();
+    properties.insert("keyframes".into(), JsonValue::from(result.trajectory.len()));
+    if let (Some(first), Some(last)) = (result.trajectory.first(), result.trajectory.last()) {
+        properties.insert("start_stamp_ns".into(), JsonValue::from(first.stamp));
+        properties.insert("end_stamp_ns".into(), JsonValue::from(last.stamp));
+    }
+    let geometry = (coords.len() >= 2).then(|| Geometry::new_line_string(coords));
+    let feature = Feature { geometry, properties: Some(properties), ..Feature::default() };
+    let collection = FeatureCollection { bbox: None, features: vec![feature], foreign_members: None };
+    let mut text = serde_json::to_string_pretty(&collection).expect("GeoJSON serialises");
+    text.push('\n');
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geo::Datum;
+    use crate::landmarks::LandmarkClass;
+    use crate::mapping::MappingReport;
+    use nalgebra::{Isometry3, Matrix3};
+
+    fn result(keyframes: usize) -> MapResult {
+        let trajectory = (0..keyframes)
+            .map(|i| TrajectoryPose {
+                stamp: 1_700_000_000_123_456_789 + i as u64 * 500_000_000,
+                pose: Isometry3::translation(i as f64, 0.0, 0.0),
+                velocity: Vector3::new(2.0, 0.0, 0.0),
+                position_sigma: None,
+                gnss: i % 2 == 0,
+            })
+            .collect();
+        let landmark = LandmarkEstimate {
+            id: 4,
+            class: LandmarkClass::Pole,
+            enu: Vector3::new(1.0, 2.0, 0.5),
+            covariance: Matrix3::from_diagonal(&Vector3::new(0.0009, 0.0016, 0.01)),
+            observations: 12,
+            tracks: 2,
+            members: vec![4, 9],
+            row: None,
+        };
+        MapResult { datum: Datum(Geodetic { lat: 44.5, lon: 11.3, alt: 40.0 }), landmarks: vec![landmark], trajectory, report: MappingReport::default() }
+    }
+
+    #[test]
+    fn output_formats() {
+        assert_eq!(seconds(1_700_000_000_000_000_001), "1700000000.000000001");
+        assert_eq!(seconds(5), "0.000000005");
+        let r = result(3);
+        let tum = trajectory_tum(&r);
+        assert_eq!(tum.lines().nth(1).unwrap(), "1700000000.123456789 0.000000 0.000000 0.000000 0.000000000 0.000000000 0.000000000 1.000000000");
+        let csv = String::from_utf8(map_csv(&r, Path::new("map.csv")).unwrap()).unwrap();
+        assert!(csv.lines().nth(1).unwrap().ends_with(",0.0300,0.0400,0.0500,12,2,"), "{csv}");
+        let json: serde_json::Value = serde_json::from_str(&map_geojson(&r)).unwrap();
+        let props = &json["features"][0]["properties"];
+        assert_eq!((props["members"].clone(), props["sigma_h"].as_f64()), (serde_json::json!([4, 9]), Some(0.05)));
+        assert!(props.get("row").is_none());
+        // One keyframe is no LineString (RFC 7946 §3.1.4) but still a feature with its count.
+        let json: serde_json::Value = serde_json::from_str(&trajectory_geojson(&result(1))).unwrap();
+        assert!(json["features"][0]["geometry"].is_null());
+        assert_eq!(json["features"][0]["properties"]["keyframes"], 1);
+    }
+}
