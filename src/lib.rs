@@ -10,6 +10,8 @@ pub mod eval;
 pub mod geo;
 pub mod io;
 pub mod landmarks;
+pub mod mapping;
 pub mod output;
 pub mod perception;
+pub mod pipeline;
 pub mod sim;

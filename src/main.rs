@@ -103,6 +103,47 @@ enum Command {
         #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
         topics: Vec<(Role, String)>,
     },
+    /// Map a campaign: perception, factor-graph localisation and landmark mapping, refinement.
+    /// Writes into DIR: map.geojson, map.csv, trajectory.csv / .tum / .geojson, map.png,
+    /// observations.csv and run_report.json.
+    Map {
+        /// An .mcap file, a ROS1 .bag, or a rosbag2 directory.
+        campaign: PathBuf,
+        /// The YOLO-seg ONNX export.
+        #[arg(long, value_name = "FILE", default_value = "models/vinept-yolov8n-seg.onnx")]
+        model: PathBuf,
+        /// Output folder (default: out/<campaign name>/).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Re-run the back-end on the observations of an earlier run (its observations.csv)
+        /// instead of running the perception stage.
+        #[arg(long, value_name = "CSV", conflicts_with = "trajectory_only")]
+        observations: Option<PathBuf>,
+        /// Only the trajectory (for a campaign without a camera).
+        #[arg(long)]
+        trajectory_only: bool,
+        /// Ground-truth landmarks (GeoJSON) to draw on the map picture (default:
+        /// <campaign>_gt.geojson beside the campaign, when there).
+        #[arg(long, value_name = "GEOJSON")]
+        gt: Option<PathBuf>,
+        /// Ablation: reference point = centroid of the whole mask instead of the lowest quarter
+        /// (the paper's ¬rd).
+        #[arg(long)]
+        no_rd: bool,
+        /// Ablation: commit every observation at once, without deferred commitment and MAD
+        /// rejection (the paper's ¬rc).
+        #[arg(long)]
+        no_rc: bool,
+        /// Ablation: no DBSCAN refinement after the traverse.
+        #[arg(long)]
+        no_refinement: bool,
+        /// Ablation: leave one factor type out of the graph (repeatable).
+        #[arg(long = "no-factor", value_enum, value_name = "FACTOR")]
+        no_factor: Vec<FactorKind>,
+        /// Choose a topic for a role, e.g. `--topic gnss=/gps/fix`.
+        #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
+        topics: Vec<(Role, String)>,
+    },
     /// Score a stage against ground truth.
     Eval {
         #[command(subcommand)]
@@ -115,6 +156,14 @@ enum Command {
         #[arg(long)]
         print_config: bool,
     },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum FactorKind {
+    Gnss,
+    Attitude,
+    Heading,
+    NonHolonomic,
 }
 
 #[derive(Subcommand)]
@@ -348,7 +397,6 @@ fn annotated_frame(dir: &std::path::Path, result: &vinept::perception::stage::Fr
 }
 
 fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::Path, out: Option<PathBuf>, annotate: Option<(PathBuf, u64)>, topics: Vec<(Role, String)>) -> Result<()> {
-    use std::fmt::Write as _;
     use std::ops::ControlFlow;
     use vinept::io::stream::sensor_events;
     use vinept::perception::stage::{PerceptionStage, Schedule};
@@ -364,18 +412,14 @@ fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::
 
     let bar = frame_bar("perceive", total);
     let mut failure = None;
-    let mut csv = String::from("frame,stamp_ns,track_id,class,confidence,x0,y0,x1,y1,x,y,z,points\n");
+    let mut observations = Vec::new();
     let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
     let stream = stage
         .run(
             Schedule::Pipelined,
             |emit| sensor_events(&mut campaign, &perceived, tolerance_ns, emit),
             |result| {
-                for o in &result.observations {
-                    let (b, p) = (o.bbox, o.reference_point);
-                    let (frame, stamp, track, class, score, points) = (o.frame, o.stamp, o.track_id, o.class.name(), o.confidence, o.points);
-                    let _ = writeln!(csv, "{frame},{stamp},{track},{class},{score:.4},{:.2},{:.2},{:.2},{:.2},{:.4},{:.4},{:.4},{points}", b[0], b[1], b[2], b[3], p.x, p.y, p.z);
-                }
+                observations.extend(result.observations.iter().cloned());
                 bar.inc(1);
                 match &annotate {
                     Some((dir, every)) if result.frame % every == 0 => match annotated_frame(dir, &result) {
@@ -403,6 +447,7 @@ fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::
         "tally": tally,
     });
     let (csv_path, report_path) = (out.join("observations.csv"), out.join("perception_report.json"));
+    let csv = vinept::perception::observations::to_csv(&observations);
     vinept::output::write_atomic(&csv_path, csv.as_bytes()).with_context(|| format!("writing {}", csv_path.display()))?;
     vinept::output::write_atomic(&report_path, serde_json::to_string_pretty(&report)?.as_bytes()).with_context(|| format!("writing {}", report_path.display()))?;
     let skipped: u64 = tally.frames_skipped.values().sum();
@@ -418,6 +463,112 @@ fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::
     );
     println!("  wrote {}", csv_path.display());
     println!("  wrote {}", report_path.display());
+    Ok(())
+}
+
+struct MapArgs {
+    campaign: PathBuf,
+    model: PathBuf,
+    out: Option<PathBuf>,
+    observations: Option<PathBuf>,
+    trajectory_only: bool,
+    gt: Option<PathBuf>,
+    topics: Vec<(Role, String)>,
+}
+
+/// The ablation flags laid over the configuration, before any work starts.
+fn ablate(mut config: Config, no_rd: bool, no_rc: bool, no_refinement: bool, no_factor: &[FactorKind]) -> Config {
+    if no_rd {
+        config.perception.reference_point = vinept::config::ReferencePoint::Centroid;
+    }
+    if no_rc {
+        config.association.deferred_commitment = false;
+    }
+    if no_refinement {
+        config.refinement.enabled = false;
+    }
+    for f in no_factor {
+        let switch = match f {
+            FactorKind::Gnss => &mut config.factors.gnss,
+            FactorKind::Attitude => &mut config.factors.attitude,
+            FactorKind::Heading => &mut config.factors.heading,
+            FactorKind::NonHolonomic => &mut config.factors.non_holonomic,
+        };
+        *switch = false;
+    }
+    config
+}
+
+fn map_command(config: &Config, args: MapArgs) -> Result<()> {
+    use vinept::pipeline::{map_campaign, Front};
+    let path = &args.campaign;
+    let front = match (&args.observations, args.trajectory_only) {
+        (Some(csv), _) => Front::Observations(csv.clone()),
+        (None, true) => Front::TrajectoryOnly,
+        (None, false) => Front::Model { library: perception_library(&args.model)?, model: args.model.clone() },
+    };
+    let name = path.file_stem().unwrap_or(path.as_os_str()).to_string_lossy().into_owned();
+    let out = args.out.unwrap_or_else(|| PathBuf::from("out").join(&name));
+    let gt_path = args.gt.clone().or_else(|| Some(path.with_file_name(format!("{name}_gt.geojson"))).filter(|p| p.is_file()));
+    let ground_truth = match &gt_path {
+        Some(p) => Some(vinept::landmarks::read_geojson(p, &config.ground_truth).with_context(|| format!("the ground truth for the map picture (--gt {})", p.display()))?),
+        None => None,
+    };
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let mut overrides = config.topics.overrides();
+    overrides.extend(args.topics);
+
+    let bar = indicatif::ProgressBar::new(0)
+        .with_style(indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len}  {per_sec}  ETA {eta}").expect("a valid template").progress_chars("=> "));
+    let progress = |phase: &'static str, done: u64, total: u64| {
+        if bar.prefix() != phase {
+            bar.set_prefix(phase);
+            bar.reset();
+        }
+        bar.set_length(total);
+        bar.set_position(done);
+    };
+    let run = map_campaign(config, path, &overrides, &front, &progress)?;
+    bar.finish_and_clear();
+
+    let mut files = vinept::output::map_files::write_map_outputs(&out, &run.result)?;
+    let picture = out.join("map.png");
+    vinept::output::plot::plot_map(&picture, &vinept::output::plot::map_view(&run.result, ground_truth.as_deref(), &name))?;
+    files.push(picture);
+    if let Front::Model { .. } = front {
+        // The observations, for a later `--observations` run of the back-end alone.
+        let csv_path = out.join("observations.csv");
+        let observations = vinept::perception::observations::to_csv(&run.observations);
+        vinept::output::write_atomic(&csv_path, observations.as_bytes()).with_context(|| format!("writing {}", csv_path.display()))?;
+        files.push(csv_path);
+    }
+    let report_path = out.join("run_report.json");
+    let report = serde_json::json!({"run": run.report, "mapping": run.result.report, "datum": run.result.datum, "config": config});
+    vinept::output::write_atomic(&report_path, serde_json::to_string_pretty(&report)?.as_bytes()).with_context(|| format!("writing {}", report_path.display()))?;
+    files.push(report_path);
+
+    let r = &run.result.report;
+    let by_class: Vec<String> = r.map_points_by_class.iter().map(|(c, n)| format!("{n} {c}s")).collect();
+    println!(
+        "{}: {:.1} s of traverse in {:.1} s ({:.2}× real time); {} keyframes ({} without GNSS); {} map points ({})",
+        path.display(),
+        run.report.traverse_s,
+        run.report.timings_s.get("total").copied().unwrap_or(0.0),
+        run.report.real_time_factor,
+        r.localization.keyframes,
+        r.localization.keyframes_without_gnss,
+        r.map_points,
+        by_class.join(", ")
+    );
+    let a = &r.association;
+    println!(
+        "  observations: {} ({} before the graph started), {} committed, {} rejected by MAD, {} in tracks too short; {} landmarks created, {} commits merged",
+        a.observations, a.observations_before_start, a.observations_committed, a.observations_rejected_mad, a.observations_in_short_tracks, a.landmarks_created, a.commits_merged
+    );
+    println!("  iSAM2 update median {:.1} ms, p99 {:.1} ms; refinement {:.2} s", r.timings.isam2_update_median * 1e3, r.timings.isam2_update_p99 * 1e3, r.timings.refinement);
+    for f in &files {
+        println!("  wrote {}", f.display());
+    }
     Ok(())
 }
 
@@ -582,6 +733,10 @@ fn run(cli: Cli) -> Result<()> {
             eval_perception_command(&config, EvalPerceptionArgs { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics })
         }
         Command::Preview { campaigns, at, out } => preview_command(&config, &campaigns, at, &out),
+        Command::Map { campaign, model, out, observations, trajectory_only, gt, no_rd, no_rc, no_refinement, no_factor, topics } => {
+            let config = ablate(config, no_rd, no_rc, no_refinement, &no_factor);
+            map_command(&config, MapArgs { campaign, model, out, observations, trajectory_only, gt, topics })
+        }
         Command::Simulate { campaigns, out, seed, layout, season, export_yolo, every, no_recording } => {
             simulate_command(&config, SimulateArgs { campaigns, out, seed, layout, season, export_yolo, every, no_recording })
         }

@@ -65,7 +65,7 @@ fn perceive_writes_tracked_observations_and_a_report_that_adds_up() {
         ids.entry(r[3]).or_default().insert(f(2) as u64);
         *per_frame.entry(f(0) as u64).or_default() += 1;
         assert_eq!((f(5), f(6), f(7), f(8)), (40.0, 40.0, 60.0, 80.0), "{r:?}");
-        assert_eq!(r[4], if r[3] == "pole" { "0.9500" } else { "0.9000" }, "{r:?}");
+        assert!((f(4) - if r[3] == "pole" { 0.95 } else { 0.90 }).abs() < 1e-6, "{r:?}");
         let (x, y, z) = (f(9), f(10), f(11));
         assert!(z > 0.0 && (depth_min..=depth_max).contains(&z), "{r:?}");
         let (u, v) = (k.fx * x / z + k.cx, k.fy * y / z + k.cy);

@@ -71,10 +71,46 @@ pub struct Localization {
     pub keyframe_interval: f64,
     pub keyframe_distance: f64,
     pub gps_sigma_floor: f64,
+    pub gps_sigma_by_status: [f64; 3],
     pub attitude_sigma: f64,
+    pub heading_source: HeadingSource,
     pub heading_sigma: f64,
+    pub magnetic_declination: f64,
+    pub hard_iron: [f64; 3],
     pub non_holonomic_sigma: f64,
     pub non_holonomic_huber: f64,
+    pub max_imu_gap: f64,
+    pub initial_velocity_sigma: f64,
+    pub gnss_antenna: [f64; 3],
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeadingSource {
+    Ahrs,
+    Magnetometer,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Imu {
+    pub accelerometer_noise_density: f64,
+    pub gyroscope_noise_density: f64,
+    pub accelerometer_bias_walk: f64,
+    pub gyroscope_bias_walk: f64,
+    pub accelerometer_bias_sigma: f64,
+    pub gyroscope_bias_sigma: f64,
+}
+
+/// Which factor types go into the graph (the ablation switches beyond the paper's).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Factors {
+    pub gnss: bool,
+    pub attitude: bool,
+    pub heading: bool,
+    pub non_holonomic: bool,
+    pub landmarks: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -84,6 +120,11 @@ pub struct Association {
     pub mad_lambda: f64,
     pub merge_distance_trunk: f64,
     pub merge_distance_pole: f64,
+    pub commit_after_lost: f64,
+    pub min_observations: usize,
+    pub point_sigma: f64,
+    pub depth_sigma_coefficient: f64,
+    pub bearing_range_huber: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -92,6 +133,8 @@ pub struct Refinement {
     pub enabled: bool,
     pub epsilon_factor: f64,
     pub zero_displacement_sigma: f64,
+    pub min_samples: usize,
+    pub fuse_clusters: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -141,6 +184,7 @@ pub struct Input {
     pub min_imu_rate: f64,
     pub camera_translation: [f64; 3],
     pub camera_rotation_rpy: [f64; 3],
+    pub base_frame: String,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -149,6 +193,8 @@ pub struct Config {
     pub perception: Perception,
     pub tracking: Tracking,
     pub localization: Localization,
+    pub imu: Imu,
+    pub factors: Factors,
     pub association: Association,
     pub refinement: Refinement,
     pub isam2: Isam2,
@@ -229,6 +275,16 @@ impl Config {
             ("localization.heading_sigma", l.heading_sigma),
             ("localization.non_holonomic_sigma", l.non_holonomic_sigma),
             ("localization.non_holonomic_huber", l.non_holonomic_huber),
+            ("localization.max_imu_gap", l.max_imu_gap),
+            ("localization.initial_velocity_sigma", l.initial_velocity_sigma),
+            ("imu.accelerometer_noise_density", self.imu.accelerometer_noise_density),
+            ("imu.gyroscope_noise_density", self.imu.gyroscope_noise_density),
+            ("imu.accelerometer_bias_walk", self.imu.accelerometer_bias_walk),
+            ("imu.gyroscope_bias_walk", self.imu.gyroscope_bias_walk),
+            ("imu.accelerometer_bias_sigma", self.imu.accelerometer_bias_sigma),
+            ("imu.gyroscope_bias_sigma", self.imu.gyroscope_bias_sigma),
+            ("association.commit_after_lost", a.commit_after_lost),
+            ("association.point_sigma", a.point_sigma),
             ("association.mad_lambda", a.mad_lambda),
             ("association.merge_distance_trunk", a.merge_distance_trunk),
             ("association.merge_distance_pole", a.merge_distance_pole),
@@ -241,7 +297,28 @@ impl Config {
         ] {
             check(positive(value), key, value.to_string(), "must be positive and finite")?;
         }
-        for (key, v) in [("input.camera_translation", self.input.camera_translation), ("input.camera_rotation_rpy", self.input.camera_rotation_rpy)] {
+        check(
+            a.depth_sigma_coefficient >= 0.0 && a.depth_sigma_coefficient.is_finite(),
+            "association.depth_sigma_coefficient",
+            a.depth_sigma_coefficient.to_string(),
+            "must be finite and not negative",
+        )?;
+        check(
+            a.bearing_range_huber >= 0.0 && a.bearing_range_huber.is_finite(),
+            "association.bearing_range_huber",
+            a.bearing_range_huber.to_string(),
+            "must be finite and not negative (0: no robust kernel)",
+        )?;
+        check(a.min_observations >= 1, "association.min_observations", a.min_observations.to_string(), "must be at least 1")?;
+        check(r.min_samples >= 1, "refinement.min_samples", r.min_samples.to_string(), "must be at least 1")?;
+        check(l.gps_sigma_by_status.iter().all(|&x| positive(x)), "localization.gps_sigma_by_status", format!("{:?}", l.gps_sigma_by_status), "must all be positive and finite")?;
+        check(l.magnetic_declination.abs() <= 180.0, "localization.magnetic_declination", l.magnetic_declination.to_string(), "must be in [-180, 180] degrees")?;
+        for (key, v) in [
+            ("input.camera_translation", self.input.camera_translation),
+            ("input.camera_rotation_rpy", self.input.camera_rotation_rpy),
+            ("localization.hard_iron", l.hard_iron),
+            ("localization.gnss_antenna", l.gnss_antenna),
+        ] {
             check(v.iter().all(|x| x.is_finite()), key, format!("{v:?}"), "must be finite")?;
         }
         check(self.isam2.relinearize_skip >= 1, "isam2.relinearize_skip", self.isam2.relinearize_skip.to_string(), "must be at least 1")?;

@@ -51,11 +51,23 @@ pub struct CameraIntrinsics {
     pub cy: f64,
     pub distortion_model: String,
     pub distortion: Vec<f64>,
+    /// The optical frame the intrinsics belong to (`header.frame_id`), to find its extrinsic.
+    pub frame_id: String,
 }
 
 impl From<&msgs::CameraInfo<'_>> for CameraIntrinsics {
     fn from(m: &msgs::CameraInfo<'_>) -> Self {
-        CameraIntrinsics { width: m.width, height: m.height, fx: m.k[0], fy: m.k[4], cx: m.k[2], cy: m.k[5], distortion_model: m.distortion_model.to_string(), distortion: m.d.clone() }
+        CameraIntrinsics {
+            width: m.width,
+            height: m.height,
+            fx: m.k[0],
+            fy: m.k[4],
+            cx: m.k[2],
+            cy: m.k[5],
+            distortion_model: m.distortion_model.to_string(),
+            distortion: m.d.clone(),
+            frame_id: m.header.frame_id.trim_start_matches('/').to_string(),
+        }
     }
 }
 
@@ -83,6 +95,8 @@ pub struct ImuSample {
     pub angular_velocity_covariance: Option<Matrix3<f64>>,
     pub linear_acceleration: Vector3<f64>,
     pub linear_acceleration_covariance: Option<Matrix3<f64>>,
+    /// The IMU's frame (`header.frame_id`).
+    pub frame_id: String,
 }
 
 impl From<&msgs::Imu<'_>> for ImuSample {
@@ -97,6 +111,7 @@ impl From<&msgs::Imu<'_>> for ImuSample {
             angular_velocity_covariance: covariance(&m.angular_velocity_covariance),
             linear_acceleration: vector(&m.linear_acceleration),
             linear_acceleration_covariance: covariance(&m.linear_acceleration_covariance),
+            frame_id: m.header.frame_id.trim_start_matches('/').to_string(),
         }
     }
 }
@@ -133,6 +148,8 @@ pub struct GnssFix {
     /// ENU covariance in m², when the receiver reports one.
     pub covariance: Option<Matrix3<f64>>,
     pub covariance_type: CovarianceType,
+    /// The antenna's frame (`header.frame_id`).
+    pub frame_id: String,
 }
 
 impl From<&msgs::NavSatFix<'_>> for GnssFix {
@@ -157,6 +174,7 @@ impl From<&msgs::NavSatFix<'_>> for GnssFix {
             altitude: m.altitude,
             covariance: (covariance_type != CovarianceType::Unknown).then(|| Matrix3::from_row_slice(&m.position_covariance)),
             covariance_type,
+            frame_id: m.header.frame_id.trim_start_matches('/').to_string(),
         }
     }
 }
@@ -428,6 +446,7 @@ mod tests {
             angular_velocity_covariance: cov,
             linear_acceleration: Vector3::new(0.1, 0.2, 9.81),
             linear_acceleration_covariance: cov,
+            frame_id: "imu_link".into(),
         };
         let back = ImuSample::from(&imu.to_msg("imu_link"));
         assert_eq!(back.stamp, imu.stamp);
@@ -437,7 +456,16 @@ mod tests {
         let bare = ImuSample { orientation: None, orientation_covariance: None, ..imu.clone() };
         assert_eq!(bare.to_msg("imu_link").orientation_covariance[0], -1.0);
         assert_eq!(ImuSample::from(&bare.to_msg("imu_link")).orientation, None);
-        let fix = GnssFix { stamp: 5, status: FixStatus::Gbas, latitude: 44.5, longitude: 11.35, altitude: 40.0, covariance: cov, covariance_type: CovarianceType::DiagonalKnown };
+        let fix = GnssFix {
+            stamp: 5,
+            status: FixStatus::Gbas,
+            latitude: 44.5,
+            longitude: 11.35,
+            altitude: 40.0,
+            covariance: cov,
+            covariance_type: CovarianceType::DiagonalKnown,
+            frame_id: "gps_link".into(),
+        };
         assert_eq!(GnssFix::from(&fix.to_msg("gps_link")), fix);
         let mag = MagneticSample { stamp: 7, field: Vector3::new(2.3e-5, 0.0, -4.2e-5), covariance: cov };
         assert_eq!(MagneticSample::from(&mag.to_msg("imu_link")), mag);

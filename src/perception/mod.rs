@@ -3,6 +3,7 @@
 //! observations O_t = {(p_i^c, s_i, c_i, τ_i)} the mapping stage consumes.
 
 pub mod motion;
+pub mod observations;
 pub mod reference_point;
 pub mod segmenter;
 pub mod stage;

@@ -99,7 +99,7 @@ mod tests {
 
     #[test]
     fn masked_pixels_back_project_through_the_pinhole_and_bad_depth_is_dropped() {
-        let k = CameraIntrinsics { width: 4, height: 2, fx: 100.0, fy: 200.0, cx: 1.5, cy: 0.5, distortion_model: "plumb_bob".into(), distortion: vec![0.0; 5] };
+        let k = CameraIntrinsics { width: 4, height: 2, fx: 100.0, fy: 200.0, cx: 1.5, cy: 0.5, distortion_model: "plumb_bob".into(), distortion: vec![0.0; 5], frame_id: String::new() };
         // Depth row 0: 2 m, NaN, 9 m (beyond z_max), 0.1 m (too near); row 1: 1 m everywhere.
         let depth = DepthImage { stamp: 0, width: 4, height: 2, meters: vec![2.0, f32::NAN, 9.0, 0.1, 1.0, 1.0, 1.0, 1.0] };
         let mask = Mask { x0: 0, y0: 0, width: 4, height: 2, data: vec![true, true, true, true, false, false, false, true] };

@@ -615,7 +615,7 @@ mod tests {
     }
 
     fn intrinsics() -> CameraIntrinsics {
-        CameraIntrinsics { width: 128, height: 64, fx: 100.0, fy: 100.0, cx: 64.0, cy: 32.0, distortion_model: String::new(), distortion: Vec::new() }
+        CameraIntrinsics { width: 128, height: 64, fx: 100.0, fy: 100.0, cx: 64.0, cy: 32.0, distortion_model: String::new(), distortion: Vec::new(), frame_id: String::new() }
     }
 
     /// A 128 × 64 frame: the tiny model finds a pole and a trunk at image x 32–48, y 16–48.

@@ -39,6 +39,9 @@ impl Season {
     }
 }
 
+/// The colour camera's optical frame, as the RealSense driver names it.
+pub const OPTICAL_FRAME: &str = "camera_color_optical_frame";
+
 /// The RGB-D camera (RealSense D435-like, depth aligned to colour) and where it sits.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -67,6 +70,7 @@ impl CameraSpec {
             cy: self.height as f64 / 2.0 - 0.5,
             distortion_model: "plumb_bob".into(),
             distortion: vec![0.0; 5],
+            frame_id: OPTICAL_FRAME.into(),
         }
     }
 

@@ -13,6 +13,7 @@ pub mod preview;
 pub mod render;
 pub mod scene;
 pub mod sensors;
+pub mod synthetic;
 pub mod trajectory;
 
 use std::f64::consts::FRAC_PI_2;
@@ -189,9 +190,9 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
     let transforms = msgs::TfMessage {
         transforms: vec![
             transform(t0, "base_link", "camera_link", c.translation, c.rpy),
-            transform(t0, "camera_link", "camera_color_optical_frame", [0.0; 3], [-FRAC_PI_2, 0.0, -FRAC_PI_2]),
-            transform(t0, "base_link", "gps_link", spec.gnss.antenna, [0.0; 3]),
-            transform(t0, "base_link", "imu_link", [0.0; 3], [0.0; 3]),
+            transform(t0, "camera_link", campaign::OPTICAL_FRAME, [0.0; 3], [-FRAC_PI_2, 0.0, -FRAC_PI_2]),
+            transform(t0, "base_link", sensors::GNSS_FRAME, spec.gnss.antenna, [0.0; 3]),
+            transform(t0, "base_link", sensors::IMU_FRAME, [0.0; 3], [0.0; 3]),
         ],
     };
     rec.write("/tf_static", MessageKind::Tf, t0, &transforms)?;
@@ -207,16 +208,16 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
         let state = traverse.state(t);
         let (imu_sample, mag) = imu.sample(&state, ns(t), &mut rng);
         // Log time: when the driver's message arrived, a little after its stamp.
-        rec.write("/imu/data", MessageKind::Imu, ns(t) + 1_500_000, &imu_sample.to_msg("imu_link"))?;
-        rec.write("/imu/mag", MessageKind::MagneticField, ns(t) + 1_500_000, &mag.to_msg("imu_link"))?;
+        rec.write("/imu/data", MessageKind::Imu, ns(t) + 1_500_000, &imu_sample.to_msg(sensors::IMU_FRAME))?;
+        rec.write("/imu/mag", MessageKind::MagneticField, ns(t) + 1_500_000, &mag.to_msg(sensors::IMU_FRAME))?;
         if t + 1e-9 >= next_gnss {
             let fix = gnss.sample(&state, ns(t), &mut rng);
-            rec.write("/fix", MessageKind::NavSatFix, ns(t) + 40_000_000, &fix.to_msg("gps_link"))?;
+            rec.write("/fix", MessageKind::NavSatFix, ns(t) + 40_000_000, &fix.to_msg(sensors::GNSS_FRAME))?;
             next_gnss += 1.0 / spec.gnss.rate_hz;
         }
         if t + 1e-9 >= next_camera {
             let info = msgs::CameraInfo {
-                header: msgs::Header { stamp: stamp(ns(t)), frame_id: "camera_color_optical_frame" },
+                header: msgs::Header { stamp: stamp(ns(t)), frame_id: campaign::OPTICAL_FRAME },
                 height: c.height,
                 width: c.width,
                 distortion_model: &intrinsics.distortion_model,
@@ -234,7 +235,7 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             let wanted = rec.writer.is_some() || outputs.dataset.as_ref().is_some_and(|d| d.keeps(frames));
             let frame = if wanted { Some(render(&scene, &camera, &intrinsics, 20.0)) } else { None };
             let image = |encoding: &'static str, step: u32, data: &[u8]| -> Vec<u8> {
-                let header = msgs::Header { stamp: stamp(ns(t)), frame_id: "camera_color_optical_frame" };
+                let header = msgs::Header { stamp: stamp(ns(t)), frame_id: campaign::OPTICAL_FRAME };
                 let img = msgs::Image { header, height: c.height, width: c.width, encoding, is_bigendian: 0, step, data };
                 crate::io::ros::wire::to_cdr(&img).expect("an image always serialises")
             };

@@ -200,7 +200,7 @@ mod tests {
     /// optical x = world −y, optical y = world −z).
     fn camera() -> (Isometry3<f64>, CameraIntrinsics) {
         let rotation = UnitQuaternion::from_matrix(&nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0));
-        let k = CameraIntrinsics { width: 160, height: 120, fx: 100.0, fy: 100.0, cx: 79.5, cy: 59.5, distortion_model: "plumb_bob".into(), distortion: vec![0.0; 5] };
+        let k = CameraIntrinsics { width: 160, height: 120, fx: 100.0, fy: 100.0, cx: 79.5, cy: 59.5, distortion_model: "plumb_bob".into(), distortion: vec![0.0; 5], frame_id: String::new() };
         (Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), rotation), k)
     }
 

@@ -23,6 +23,9 @@ use crate::geo::Datum;
 use crate::io::sensors::{CovarianceType, FixStatus, GnssFix, ImuSample, MagneticSample};
 
 const G: f64 = 9.80665;
+/// The frames the sensors publish in (`/tf_static` places them on base_link).
+pub const IMU_FRAME: &str = "imu_link";
+pub const GNSS_FRAME: &str = "gps_link";
 const MICRO_G: f64 = 1e-6 * G;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -166,6 +169,7 @@ impl Imu {
             angular_velocity_covariance: diag(sample_sigma(spec.gyro_noise_density).powi(2), sample_sigma(spec.gyro_noise_density).powi(2), sample_sigma(spec.gyro_noise_density).powi(2)),
             linear_acceleration: accel,
             linear_acceleration_covariance: diag(sample_sigma(spec.accel_noise_density).powi(2), sample_sigma(spec.accel_noise_density).powi(2), sample_sigma(spec.accel_noise_density).powi(2)),
+            frame_id: IMU_FRAME.into(),
         };
         let mag_sigma = sample_sigma(spec.mag_noise_density);
         let field = r.inverse() * self.field + Vector3::from(spec.mag_bias) + normal3(rng) * mag_sigma;
@@ -213,7 +217,16 @@ impl Gnss {
             Solution::Float { offset, .. } => (FixStatus::Gbas, spec.float_sigma_h, 1.5 * spec.float_sigma_h, offset),
             Solution::Outage { .. } => {
                 let p = self.datum.to_geodetic(&antenna);
-                return GnssFix { stamp, status: FixStatus::NoFix, latitude: p.lat, longitude: p.lon, altitude: p.alt, covariance: None, covariance_type: CovarianceType::Unknown };
+                return GnssFix {
+                    stamp,
+                    status: FixStatus::NoFix,
+                    latitude: p.lat,
+                    longitude: p.lon,
+                    altitude: p.alt,
+                    covariance: None,
+                    covariance_type: CovarianceType::Unknown,
+                    frame_id: GNSS_FRAME.into(),
+                };
             }
         };
         let noise = Vector3::new(rng.sample::<f64, _>(StandardNormal) * sigma_h, rng.sample::<f64, _>(StandardNormal) * sigma_h, rng.sample::<f64, _>(StandardNormal) * sigma_v);
@@ -226,6 +239,7 @@ impl Gnss {
             altitude: p.alt,
             covariance: Some(Matrix3::from_diagonal(&Vector3::new(sigma_h * sigma_h, sigma_h * sigma_h, sigma_v * sigma_v))),
             covariance_type: CovarianceType::DiagonalKnown,
+            frame_id: GNSS_FRAME.into(),
         }
     }
 }

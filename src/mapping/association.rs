@@ -1,0 +1,399 @@
+//! Landmark data association (paper §III-D2): observations buffered per tracker identity,
+//! committed when the landmark leaves the camera's field of view (deferred commitment), filtered
+//! with the MAD rule, then merged into an existing landmark of the same class within d_merge or
+//! made a new landmark; each committed observation becomes a bearing–range factor with its
+//! covariance propagated from the camera frame.
+
+use std::collections::BTreeMap;
+
+use gtsam_sys::{BearingRangeMeasurement, Key, RobustKernel};
+use nalgebra::{Isometry3, Matrix3, Vector3};
+use serde::Serialize;
+
+use super::localization::Localizer;
+use super::MappingError;
+use crate::config::Config;
+use crate::io::sensors::CameraIntrinsics;
+use crate::landmarks::LandmarkClass;
+use crate::perception::stage::Observation;
+
+/// Landmarks farther than this from the robot keep their last estimate until they come closer;
+/// only nearby ones can take part in a merge.
+const REFRESH_RADIUS: f64 = 20.0;
+/// Smallest eigenvalue of a bearing–range covariance (keeps the model positive definite).
+const EIGENVALUE_FLOOR: f64 = 1e-10;
+/// 1.4826 MAD estimates σ for Gaussian data.
+const MAD_SCALE: f64 = 1.4826;
+
+#[derive(Clone, Debug)]
+pub struct AssociationParams {
+    pub deferred_commitment: bool,
+    pub mad_lambda: f64,
+    pub merge_distance_trunk: f64,
+    pub merge_distance_pole: f64,
+    pub commit_after_lost_ns: u64,
+    pub min_observations: usize,
+    pub point_sigma: f64,
+    pub depth_sigma_coefficient: f64,
+    pub huber: f64,
+    pub depth_range: (f64, f64),
+}
+
+impl AssociationParams {
+    pub fn from_config(config: &Config) -> AssociationParams {
+        let a = &config.association;
+        AssociationParams {
+            deferred_commitment: a.deferred_commitment,
+            mad_lambda: a.mad_lambda,
+            merge_distance_trunk: a.merge_distance_trunk,
+            merge_distance_pole: a.merge_distance_pole,
+            commit_after_lost_ns: (a.commit_after_lost * 1e9).round() as u64,
+            min_observations: a.min_observations,
+            point_sigma: a.point_sigma,
+            depth_sigma_coefficient: a.depth_sigma_coefficient,
+            huber: a.bearing_range_huber,
+            depth_range: (config.perception.depth_min, config.perception.depth_max),
+        }
+    }
+
+    fn merge_distance(&self, class: LandmarkClass) -> f64 {
+        match class {
+            LandmarkClass::Trunk => self.merge_distance_trunk,
+            LandmarkClass::Pole => self.merge_distance_pole,
+        }
+    }
+}
+
+/// The camera as the association sees it: where it sits and what it sees.
+#[derive(Clone, Debug)]
+pub struct CameraModel {
+    /// base_link → camera optical frame.
+    pub mount: Isometry3<f64>,
+    pub intrinsics: CameraIntrinsics,
+}
+
+impl CameraModel {
+    /// Whether the world point `p` is inside the field of view (image and depth range) of the
+    /// camera on base_link at `base`.
+    pub fn sees(&self, base: &Isometry3<f64>, p: &Vector3<f64>, depth_range: (f64, f64)) -> bool {
+        let c = (base * self.mount).inverse_transform_point(&(*p).into());
+        let k = &self.intrinsics;
+        if !(c.z >= depth_range.0 && c.z <= depth_range.1) {
+            return false;
+        }
+        let (u, v) = (k.fx * c.x / c.z + k.cx, k.fy * c.y / c.z + k.cy);
+        u >= -0.5 && u <= k.width as f64 - 0.5 && v >= -0.5 && v <= k.height as f64 - 0.5
+    }
+}
+
+/// One buffered observation.
+#[derive(Clone, Debug)]
+struct Record {
+    keyframe: u64,
+    /// The reference point in the keyframe's base_link, m.
+    point: Vector3<f64>,
+    /// Its covariance in the same frame, m².
+    covariance: Matrix3<f64>,
+    /// ℓ̃ = T_t ∘ p^b, the approximate world position.
+    world: Vector3<f64>,
+    confidence: f32,
+    class: LandmarkClass,
+}
+
+#[derive(Clone, Debug, Default)]
+struct TrackBuffer {
+    records: Vec<Record>,
+    last_seen: u64,
+}
+
+/// A landmark variable L(j) of the graph.
+#[derive(Clone, Debug)]
+pub struct LandmarkVariable {
+    pub key: Key,
+    /// Σ confidence of its observations by class (trunk, pole).
+    pub votes: [f64; 2],
+    /// The latest estimate known to the association, ENU.
+    pub position: Vector3<f64>,
+    pub observations: usize,
+    pub tracks: usize,
+}
+
+impl LandmarkVariable {
+    pub fn class(&self) -> LandmarkClass {
+        if self.votes[1] > self.votes[0] {
+            LandmarkClass::Pole
+        } else {
+            LandmarkClass::Trunk
+        }
+    }
+}
+
+fn vote(votes: &mut [f64; 2], class: LandmarkClass, confidence: f32) {
+    votes[class.id() as usize] += f64::from(confidence);
+}
+
+/// What became of the observations.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct AssociationTally {
+    pub observations: u64,
+    pub frames_with_observations: u64,
+    /// Before the graph started (no pose to attach them to).
+    pub observations_before_start: u64,
+    pub observations_committed: u64,
+    pub observations_rejected_mad: u64,
+    /// In tracks with fewer inliers than `min_observations`.
+    pub observations_in_short_tracks: u64,
+    pub tracks_committed: u64,
+    pub tracks_rejected_short: u64,
+    /// Commits triggered by the landmark leaving the field of view, by the track being lost for
+    /// `commit_after_lost`, at the end of the traverse.
+    pub commits_left_view: u64,
+    pub commits_lost: u64,
+    pub commits_at_end: u64,
+    /// With deferred commitment off: every observation, committed as it comes.
+    pub commits_immediate: u64,
+    pub landmarks_created: u64,
+    /// Commits redirected to an existing landmark of the same class within d_merge.
+    pub commits_merged: u64,
+}
+
+/// The association stage: track buffers and the landmark variables made so far.
+pub struct Associator {
+    params: AssociationParams,
+    camera: CameraModel,
+    buffers: BTreeMap<u64, TrackBuffer>,
+    pub landmarks: Vec<LandmarkVariable>,
+    pub tally: AssociationTally,
+}
+
+/// Why a buffer is committed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Trigger {
+    LeftView,
+    Lost,
+    End,
+    /// ¬rc: each observation on its own, as it comes.
+    Immediate,
+}
+
+fn median(values: &mut [f64]) -> f64 {
+    values.sort_by(f64::total_cmp);
+    let n = values.len();
+    if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    }
+}
+
+/// Component-wise median of points.
+fn component_median(points: &[Vector3<f64>]) -> Vector3<f64> {
+    let axis = |i: usize| median(&mut points.iter().map(|p| p[i]).collect::<Vec<_>>());
+    Vector3::new(axis(0), axis(1), axis(2))
+}
+
+/// The paper's MAD filter: indices of the points whose distance to the component-wise median,
+/// over 1.4826 × the median of those distances, is at most λ. All are kept when the distances'
+/// median is zero (fewer than three distinct points).
+pub fn mad_filter(points: &[Vector3<f64>], lambda: f64) -> Vec<usize> {
+    if points.is_empty() {
+        return Vec::new();
+    }
+    let centre = component_median(points);
+    let distances: Vec<f64> = points.iter().map(|p| (p - centre).norm()).collect();
+    let mad = median(&mut distances.clone());
+    if mad <= f64::EPSILON {
+        return (0..points.len()).collect();
+    }
+    (0..points.len()).filter(|&i| distances[i] / (MAD_SCALE * mad) <= lambda).collect()
+}
+
+impl Associator {
+    pub fn new(params: AssociationParams, camera: CameraModel) -> Associator {
+        Associator { params, camera, buffers: BTreeMap::new(), landmarks: Vec::new(), tally: AssociationTally::default() }
+    }
+
+    /// Σxyz of a reference point in the camera frame: `point_sigma` across the optical axis,
+    /// `point_sigma + c z²` along it.
+    fn camera_covariance(&self, p: &Vector3<f64>) -> Matrix3<f64> {
+        let lateral = self.params.point_sigma;
+        let along = lateral + self.params.depth_sigma_coefficient * p.z * p.z;
+        Matrix3::from_diagonal(&Vector3::new(lateral * lateral, lateral * lateral, along * along))
+    }
+
+    /// The observations of one frame at sensor time `stamp`.
+    pub fn observe(&mut self, localizer: &mut Localizer, stamp: u64, observations: &[Observation]) -> Result<(), MappingError> {
+        self.tally.observations += observations.len() as u64;
+        if observations.is_empty() {
+            return Ok(());
+        }
+        self.tally.frames_with_observations += 1;
+        let Some(at) = localizer.pose_at(stamp)? else {
+            self.tally.observations_before_start += observations.len() as u64;
+            return Ok(());
+        };
+        let to_keyframe = at.from_keyframe * self.camera.mount;
+        for o in observations {
+            let c = o.reference_point;
+            let point = to_keyframe * nalgebra::Point3::from(c);
+            let r = to_keyframe.rotation.to_rotation_matrix();
+            let covariance = r.matrix() * self.camera_covariance(&c) * r.matrix().transpose();
+            let world = (at.world * self.camera.mount) * nalgebra::Point3::from(c);
+            let record = Record { keyframe: at.keyframe, point: point.coords, covariance, world: world.coords, confidence: o.confidence, class: o.class };
+            if self.params.deferred_commitment {
+                let buffer = self.buffers.entry(o.track_id).or_default();
+                buffer.records.push(record);
+                buffer.last_seen = stamp;
+            } else {
+                // ¬rc: every observation is committed at once, on its own.
+                self.commit(localizer, vec![record], Trigger::Immediate)?;
+            }
+        }
+        Ok(())
+    }
+
+    /// After each keyframe: refresh the nearby landmarks' estimates, then commit the buffers
+    /// whose landmark left the field of view or whose track was lost.
+    pub fn after_keyframe(&mut self, localizer: &mut Localizer, stamp: u64) -> Result<(), MappingError> {
+        let Some((_, base)) = localizer.latest_pose() else { return Ok(()) };
+        let here = base.translation.vector;
+        for landmark in &mut self.landmarks {
+            if (landmark.position - here).norm() < REFRESH_RADIUS {
+                landmark.position = localizer.isam.estimate_of(landmark.key)?;
+            }
+        }
+        let mut due = Vec::new();
+        for (&track, buffer) in &self.buffers {
+            let worlds: Vec<Vector3<f64>> = buffer.records.iter().map(|r| r.world).collect();
+            let centre = component_median(&worlds);
+            if stamp.saturating_sub(buffer.last_seen) >= self.params.commit_after_lost_ns {
+                due.push((track, Trigger::Lost));
+            } else if !self.camera.sees(&base, &centre, self.params.depth_range) {
+                due.push((track, Trigger::LeftView));
+            }
+        }
+        for (track, trigger) in due {
+            let buffer = self.buffers.remove(&track).expect("a due buffer exists");
+            self.commit(localizer, buffer.records, trigger)?;
+        }
+        Ok(())
+    }
+
+    /// Commits every buffer (the traverse is over).
+    pub fn finish(&mut self, localizer: &mut Localizer) -> Result<(), MappingError> {
+        for (_, buffer) in std::mem::take(&mut self.buffers) {
+            self.commit(localizer, buffer.records, Trigger::End)?;
+        }
+        Ok(())
+    }
+
+    /// The nearest landmark of `class` whose xy lies within d_merge of `p`.
+    fn merge_target(&self, class: LandmarkClass, p: &Vector3<f64>) -> Option<usize> {
+        let limit = self.params.merge_distance(class);
+        self.landmarks
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| l.class() == class)
+            .map(|(i, l)| (i, (l.position.xy() - p.xy()).norm()))
+            .filter(|&(_, d)| d < limit)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(i, _)| i)
+    }
+
+    fn commit(&mut self, localizer: &mut Localizer, records: Vec<Record>, trigger: Trigger) -> Result<(), MappingError> {
+        match trigger {
+            Trigger::LeftView => self.tally.commits_left_view += 1,
+            Trigger::Lost => self.tally.commits_lost += 1,
+            Trigger::End => self.tally.commits_at_end += 1,
+            Trigger::Immediate => self.tally.commits_immediate += 1,
+        }
+        let mut votes = [0.0; 2];
+        for r in &records {
+            vote(&mut votes, r.class, r.confidence);
+        }
+        let class = if votes[1] > votes[0] { LandmarkClass::Pole } else { LandmarkClass::Trunk };
+        let worlds: Vec<Vector3<f64>> = records.iter().map(|r| r.world).collect();
+        let inliers = if self.params.deferred_commitment { mad_filter(&worlds, self.params.mad_lambda) } else { (0..records.len()).collect() };
+        self.tally.observations_rejected_mad += (records.len() - inliers.len()) as u64;
+        let min = if self.params.deferred_commitment { self.params.min_observations } else { 1 };
+        if inliers.len() < min {
+            self.tally.tracks_rejected_short += 1;
+            self.tally.observations_in_short_tracks += inliers.len() as u64;
+            return Ok(());
+        }
+        let kept: Vec<Vector3<f64>> = inliers.iter().map(|&i| worlds[i]).collect();
+        let initial = component_median(&kept);
+        let index = match self.merge_target(class, &initial) {
+            Some(j) => {
+                self.tally.commits_merged += 1;
+                j
+            }
+            None => {
+                let key = Key::landmark(self.landmarks.len() as u64);
+                localizer.pending().1.insert(key, &initial)?;
+                self.landmarks.push(LandmarkVariable { key, votes: [0.0; 2], position: initial, observations: 0, tracks: 0 });
+                self.tally.landmarks_created += 1;
+                self.landmarks.len() - 1
+            }
+        };
+        let key = self.landmarks[index].key;
+        let huber = self.params.huber;
+        let (graph, _) = localizer.pending();
+        for &i in &inliers {
+            let r = &records[i];
+            let measurement = BearingRangeMeasurement::from_point(&r.point, &r.covariance, EIGENVALUE_FLOOR)?;
+            let noise = measurement.noise()?;
+            let noise = if huber > 0.0 { noise.robust(RobustKernel::Huber(huber))? } else { noise };
+            graph.add_bearing_range(Key::pose(r.keyframe), key, &measurement.bearing, measurement.range, &noise)?;
+        }
+        let landmark = &mut self.landmarks[index];
+        for &i in &inliers {
+            vote(&mut landmark.votes, records[i].class, records[i].confidence);
+        }
+        landmark.observations += inliers.len();
+        landmark.tracks += 1;
+        self.tally.tracks_committed += 1;
+        self.tally.observations_committed += inliers.len() as u64;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mad_filter_rejects_what_the_papers_rule_rejects() {
+        // Five points on a line, worked by hand: median (0, 0, 0); distances 0.1, 0.1, 0, 0.2,
+        // 3.0; their median 0.1; z = d / 0.14826 = 0.67, 0.67, 0, 1.35, 20.2 → the 3 m outlier
+        // goes, 0.2 m stays (z 1.35 ≤ 1.5).
+        let points = [-0.1, 0.1, 0.0, 0.2, 3.0].map(|x| Vector3::new(x, 0.0, 0.0));
+        assert_eq!(mad_filter(&points, 1.5), vec![0, 1, 2, 3]);
+        // With λ = 1.3 the 0.2 m point goes too.
+        assert_eq!(mad_filter(&points, 1.3), vec![0, 1, 2]);
+        // Two points: the median of the distances is their half-gap; z = 0.5/0.741 = 0.67.
+        assert_eq!(mad_filter(&[Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)], 1.5), vec![0, 1]);
+        assert_eq!(mad_filter(&[Vector3::new(1.0, 2.0, 3.0)], 1.5), vec![0]);
+    }
+
+    #[test]
+    fn component_median_is_taken_per_axis() {
+        let points = [Vector3::new(1.0, 10.0, -1.0), Vector3::new(2.0, 30.0, -3.0), Vector3::new(3.0, 20.0, -2.0), Vector3::new(4.0, 40.0, -4.0)];
+        assert_eq!(component_median(&points), Vector3::new(2.5, 25.0, -2.5));
+    }
+
+    #[test]
+    fn the_field_of_view_is_the_image_and_the_depth_range() {
+        let camera = CameraModel {
+            mount: crate::sim::campaign::CameraSpec { width: 640, height: 480, fps: 30.0, hfov_deg: 90.0, translation: [0.0; 3], rpy: [0.0; 3] }.optical_mount(),
+            intrinsics: crate::sim::campaign::CameraSpec { width: 640, height: 480, fps: 30.0, hfov_deg: 90.0, translation: [0.0; 3], rpy: [0.0; 3] }.intrinsics(),
+        };
+        let base = Isometry3::identity();
+        // Optical axis = base x; a 90° horizontal field of view reaches 45° either side.
+        assert!(camera.sees(&base, &Vector3::new(4.0, 0.0, 0.0), (0.3, 8.0)));
+        assert!(camera.sees(&base, &Vector3::new(4.0, 3.9, 0.0), (0.3, 8.0)));
+        assert!(!camera.sees(&base, &Vector3::new(4.0, 4.2, 0.0), (0.3, 8.0)));
+        assert!(!camera.sees(&base, &Vector3::new(-4.0, 0.0, 0.0), (0.3, 8.0)));
+        assert!(!camera.sees(&base, &Vector3::new(9.0, 0.0, 0.0), (0.3, 8.0)));
+    }
+}

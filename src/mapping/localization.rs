@@ -1,0 +1,489 @@
+//! Robot localisation (paper §III-D1): keyframes on an iSAM2 factor graph with IMU
+//! preintegration between them, and per keyframe the RTK-GPS position (with the antenna's lever
+//! arm), the AHRS attitude, the heading and the non-holonomic factor.
+//!
+//! Sensor samples must arrive in stamp order. The graph starts at the first valid GNSS fix that
+//! comes while an AHRS orientation is known; until then samples are counted, not used.
+
+use gtsam_sys::{FactorGraph, ImuBias, ImuParams, Isam2, Isam2Params, Key, NavState, NoiseModel, Preintegration, RobustKernel, Values};
+use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
+use serde::Serialize;
+
+use super::MappingError;
+use crate::config::{Config, HeadingSource};
+use crate::geo::{Datum, Geodetic};
+use crate::io::sensors::{FixStatus, GnssFix, ImuSample, MagneticSample};
+
+/// Where the sensors sit on the robot (`base_link`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SensorMounts {
+    /// base_link → IMU frame; only its rotation is applied to the samples (an IMU off the centre
+    /// of rotation would see centripetal terms, which the rovers' slow turns keep small).
+    pub imu: Isometry3<f64>,
+    /// The GNSS antenna's position in base_link, m.
+    pub gnss_antenna: Vector3<f64>,
+}
+
+/// A sample, rotated into base_link.
+#[derive(Clone, Copy, Debug)]
+struct Motion {
+    acceleration: Vector3<f64>,
+    angular_velocity: Vector3<f64>,
+}
+
+/// One keyframe of the graph.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Keyframe {
+    pub index: u64,
+    pub stamp: u64,
+    pub gnss: bool,
+}
+
+/// What became of the localisation inputs.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct LocalizationTally {
+    pub imu_samples: u64,
+    pub imu_before_start: u64,
+    /// Samples whose stamp did not advance (repeated or earlier than the previous one).
+    pub imu_out_of_order: u64,
+    /// IMU intervals longer than `max_imu_gap`, bridged by holding the last sample.
+    pub imu_gaps: u64,
+    pub longest_imu_gap_s: f64,
+    pub imu_without_orientation: u64,
+    pub gnss_fixes: u64,
+    pub gnss_used: u64,
+    pub gnss_no_fix: u64,
+    pub gnss_before_start: u64,
+    /// Valid fixes that fell between keyframes (keyframes are taken at most every
+    /// `keyframe_distance` / `keyframe_interval`).
+    pub gnss_between_keyframes: u64,
+    pub gnss_invalid: u64,
+    /// The longest time between two keyframes with a GNSS factor, bridged by the IMU, s.
+    pub longest_gnss_gap_s: f64,
+    pub magnetometer_samples: u64,
+    pub keyframes: u64,
+    pub keyframes_without_gnss: u64,
+    /// Wall time of each iSAM2 update, s.
+    #[serde(skip)]
+    pub update_times: Vec<f64>,
+}
+
+/// Everything the localiser needs from the configuration.
+#[derive(Clone, Debug)]
+pub struct LocalizationParams {
+    keyframe_interval_ns: u64,
+    keyframe_distance: f64,
+    gps_sigma_floor: f64,
+    gps_sigma_by_status: [f64; 3],
+    attitude_sigma: f64,
+    heading_source: HeadingSource,
+    heading_sigma: f64,
+    declination: f64,
+    hard_iron: Vector3<f64>,
+    non_holonomic_sigma: f64,
+    non_holonomic_huber: f64,
+    max_imu_gap_ns: u64,
+    initial_velocity_sigma: f64,
+    imu: ImuParams,
+    bias_sigmas: [f64; 6],
+    isam: Isam2Params,
+    factors: crate::config::Factors,
+}
+
+impl LocalizationParams {
+    pub fn from_config(config: &Config) -> LocalizationParams {
+        let (l, i) = (&config.localization, &config.imu);
+        let (a, g) = (i.accelerometer_bias_sigma, i.gyroscope_bias_sigma);
+        let mut imu = ImuParams::from_densities(i.accelerometer_noise_density, i.gyroscope_noise_density, i.accelerometer_bias_walk, i.gyroscope_bias_walk, true);
+        imu.bias_initial_covariance = nalgebra::Matrix6::from_diagonal(&nalgebra::Vector6::new(a * a, a * a, a * a, g * g, g * g, g * g));
+        LocalizationParams {
+            keyframe_interval_ns: (l.keyframe_interval * 1e9).round() as u64,
+            keyframe_distance: l.keyframe_distance,
+            gps_sigma_floor: l.gps_sigma_floor,
+            gps_sigma_by_status: l.gps_sigma_by_status,
+            attitude_sigma: l.attitude_sigma,
+            heading_source: l.heading_source,
+            heading_sigma: l.heading_sigma,
+            declination: l.magnetic_declination.to_radians(),
+            hard_iron: Vector3::from(l.hard_iron),
+            non_holonomic_sigma: l.non_holonomic_sigma,
+            non_holonomic_huber: l.non_holonomic_huber,
+            max_imu_gap_ns: (l.max_imu_gap * 1e9).round() as u64,
+            initial_velocity_sigma: l.initial_velocity_sigma,
+            imu,
+            bias_sigmas: [a, a, a, g, g, g],
+            isam: Isam2Params { relinearize_threshold: config.isam2.relinearize_threshold, relinearize_skip: config.isam2.relinearize_skip, ..Isam2Params::default() },
+            factors: config.factors.clone(),
+        }
+    }
+}
+
+/// The incremental smoother of the robot's trajectory; landmarks share its graph.
+pub struct Localizer {
+    params: LocalizationParams,
+    mounts: SensorMounts,
+    pub(crate) isam: Isam2,
+    datum: Option<Datum>,
+    keyframes: Vec<Keyframe>,
+    /// Estimate at the latest keyframe.
+    state: NavState,
+    bias: ImuBias,
+    pim: Option<Preintegration>,
+    /// Sensor time the preintegration has reached.
+    integrated_until: u64,
+    last_motion: Option<Motion>,
+    last_imu_stamp: Option<u64>,
+    /// The latest AHRS orientation of base_link in ENU, with its stamp.
+    orientation: Option<(u64, UnitQuaternion<f64>)>,
+    /// The latest magnetometer reading, in base_link, T.
+    field: Option<(u64, Vector3<f64>)>,
+    last_gnss_keyframe: Option<u64>,
+    /// Factors and values of the next update, with the landmark factors added by association.
+    pending: FactorGraph,
+    pending_values: Values,
+    pub tally: LocalizationTally,
+}
+
+/// The pose of base_link at an instant between keyframes, relative to the latest keyframe.
+#[derive(Clone, Copy, Debug)]
+pub struct PoseAt {
+    pub keyframe: u64,
+    /// T_k⁻¹ T_t: base_link at t in the keyframe's base_link.
+    pub from_keyframe: Isometry3<f64>,
+    /// T_t: base_link at t in ENU (current estimate).
+    pub world: Isometry3<f64>,
+}
+
+fn sigma_noise(sigmas: &[f64]) -> Result<NoiseModel, MappingError> {
+    Ok(NoiseModel::diagonal(sigmas)?)
+}
+
+impl Localizer {
+    /// `datum`: the ENU origin, or None to take the first valid fix.
+    pub fn new(params: LocalizationParams, mounts: SensorMounts, datum: Option<Datum>) -> Localizer {
+        let isam = Isam2::new(&params.isam);
+        Localizer {
+            params,
+            mounts,
+            isam,
+            datum,
+            keyframes: Vec::new(),
+            state: NavState { pose: Isometry3::identity(), velocity: Vector3::zeros() },
+            bias: ImuBias::default(),
+            pim: None,
+            integrated_until: 0,
+            last_motion: None,
+            last_imu_stamp: None,
+            orientation: None,
+            field: None,
+            last_gnss_keyframe: None,
+            pending: FactorGraph::new(),
+            pending_values: Values::new(),
+            tally: LocalizationTally::default(),
+        }
+    }
+
+    pub fn started(&self) -> bool {
+        self.pim.is_some()
+    }
+
+    pub fn datum(&self) -> Option<Datum> {
+        self.datum
+    }
+
+    pub fn keyframes(&self) -> &[Keyframe] {
+        &self.keyframes
+    }
+
+    /// The latest keyframe's estimated pose (base_link in ENU).
+    pub fn latest_pose(&self) -> Option<(Keyframe, Isometry3<f64>)> {
+        self.keyframes.last().map(|k| (*k, self.state.pose))
+    }
+
+    /// The factor graph of the next update, for the landmark factors of the association.
+    pub fn pending(&mut self) -> (&mut FactorGraph, &mut Values) {
+        (&mut self.pending, &mut self.pending_values)
+    }
+
+    fn to_base(&self, sample: &ImuSample) -> Motion {
+        let r = self.mounts.imu.rotation;
+        Motion { acceleration: r * sample.linear_acceleration, angular_velocity: r * sample.angular_velocity }
+    }
+
+    /// Preintegrates the held motion up to `stamp` (no-op before the start or backwards).
+    fn integrate_to(&mut self, stamp: u64) -> Result<(), MappingError> {
+        let (Some(pim), Some(m)) = (self.pim.as_mut(), self.last_motion) else { return Ok(()) };
+        if stamp > self.integrated_until {
+            pim.integrate(&m.acceleration, &m.angular_velocity, (stamp - self.integrated_until) as f64 * 1e-9)?;
+            self.integrated_until = stamp;
+        }
+        Ok(())
+    }
+
+    /// One IMU/AHRS sample. Its motion is held from the previous sample's stamp to its own
+    /// (the measurement over the interval that ends at it).
+    pub fn imu(&mut self, sample: &ImuSample) -> Result<(), MappingError> {
+        self.tally.imu_samples += 1;
+        if let Some(last) = self.last_imu_stamp {
+            if sample.stamp <= last {
+                self.tally.imu_out_of_order += 1;
+                return Ok(());
+            }
+            let gap = sample.stamp - last;
+            if gap > self.params.max_imu_gap_ns {
+                self.tally.imu_gaps += 1;
+                self.tally.longest_imu_gap_s = self.tally.longest_imu_gap_s.max(gap as f64 * 1e-9);
+            }
+        }
+        self.last_imu_stamp = Some(sample.stamp);
+        match sample.orientation {
+            // The AHRS gives the IMU frame in ENU; base_link in ENU is that times IMU-in-base⁻¹.
+            Some(q) => self.orientation = Some((sample.stamp, q * self.mounts.imu.rotation.inverse())),
+            None => self.tally.imu_without_orientation += 1,
+        }
+        let motion = self.to_base(sample);
+        if !self.started() {
+            self.tally.imu_before_start += 1;
+            self.last_motion = Some(motion);
+            return Ok(());
+        }
+        self.last_motion = Some(motion);
+        self.integrate_to(sample.stamp)?;
+        // Without GNSS the IMU must bridge: a keyframe when one is overdue.
+        let since = sample.stamp.saturating_sub(self.keyframes.last().map_or(0, |k| k.stamp));
+        if since >= self.params.keyframe_interval_ns.saturating_mul(3) / 2 {
+            self.keyframe(sample.stamp, None)?;
+        }
+        Ok(())
+    }
+
+    pub fn magnetic(&mut self, sample: &MagneticSample) {
+        self.tally.magnetometer_samples += 1;
+        let field = self.mounts.imu.rotation * (sample.field - self.params.hard_iron);
+        self.field = Some((sample.stamp, field));
+    }
+
+    /// The fix's ENU position and covariance, or None when it is no fix.
+    fn fix_enu(&self, fix: &GnssFix, datum: &Datum) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+        let geodetic = Geodetic { lat: fix.latitude, lon: fix.longitude, alt: fix.altitude };
+        let finite = [fix.latitude, fix.longitude, fix.altitude].iter().all(|x| x.is_finite());
+        if fix.status == FixStatus::NoFix || !finite {
+            return None;
+        }
+        let floor = self.params.gps_sigma_floor.powi(2);
+        let mut covariance = match fix.covariance {
+            Some(c) if c.iter().all(|x| x.is_finite()) && c[(0, 0)] > 0.0 => c,
+            _ => {
+                let sigma = match fix.status {
+                    FixStatus::Gbas => self.params.gps_sigma_by_status[2],
+                    FixStatus::Sbas => self.params.gps_sigma_by_status[1],
+                    _ => self.params.gps_sigma_by_status[0],
+                };
+                Matrix3::identity() * sigma * sigma
+            }
+        };
+        for i in 0..3 {
+            covariance[(i, i)] = covariance[(i, i)].max(floor);
+        }
+        Some((datum.to_enu(&geodetic), covariance))
+    }
+
+    /// One GNSS fix: starts the graph, or makes a keyframe when one is due.
+    pub fn gnss(&mut self, fix: &GnssFix) -> Result<(), MappingError> {
+        self.tally.gnss_fixes += 1;
+        if fix.status == FixStatus::NoFix {
+            self.tally.gnss_no_fix += 1;
+            return Ok(());
+        }
+        let datum = *self.datum.get_or_insert(Datum(Geodetic { lat: fix.latitude, lon: fix.longitude, alt: fix.altitude }));
+        let Some(measured) = self.fix_enu(fix, &datum) else {
+            self.tally.gnss_invalid += 1;
+            return Ok(());
+        };
+        if !self.started() {
+            return self.start(fix.stamp, measured);
+        }
+        self.integrate_to(fix.stamp)?;
+        let last = *self.keyframes.last().expect("a started graph has a keyframe");
+        let moved = self.predict()?.pose.translation.vector - self.state.pose.translation.vector;
+        let due = fix.stamp.saturating_sub(last.stamp) >= self.params.keyframe_interval_ns || moved.norm() >= self.params.keyframe_distance;
+        if due && fix.stamp > last.stamp {
+            self.keyframe(fix.stamp, Some(measured))
+        } else {
+            self.tally.gnss_between_keyframes += 1;
+            Ok(())
+        }
+    }
+
+    fn predict(&self) -> Result<NavState, MappingError> {
+        let pim = self.pim.as_ref().expect("predict after start");
+        Ok(pim.predict(&self.state, &self.bias)?)
+    }
+
+    /// The first keyframe: position from the fix, orientation from the AHRS, zero velocity and
+    /// bias with wide priors. Waits (counting the fix) while no orientation is known.
+    fn start(&mut self, stamp: u64, (position, covariance): (Vector3<f64>, Matrix3<f64>)) -> Result<(), MappingError> {
+        let Some((_, rotation)) = self.orientation else {
+            self.tally.gnss_before_start += 1;
+            return Ok(());
+        };
+        let p = &self.params;
+        let pose = Isometry3::from_parts(Translation3::from(position - rotation * self.mounts.gnss_antenna), rotation);
+        let x0 = Key::pose(0);
+        let graph = &mut self.pending;
+        let sigma_xy = covariance[(0, 0)].max(covariance[(1, 1)]).sqrt();
+        graph.add_prior_pose(x0, &pose, &sigma_noise(&[p.attitude_sigma * 3.0, p.attitude_sigma * 3.0, p.heading_sigma * 3.0, sigma_xy, sigma_xy, covariance[(2, 2)].sqrt()])?)?;
+        graph.add_prior_vector3(Key::velocity(0), &Vector3::zeros(), &NoiseModel::isotropic(3, p.initial_velocity_sigma)?)?;
+        graph.add_prior_bias(Key::bias(0), &ImuBias::default(), &sigma_noise(&p.bias_sigmas)?)?;
+        self.state = NavState { pose, velocity: Vector3::zeros() };
+        self.bias = ImuBias::default();
+        self.pim = Some(Preintegration::new(&p.imu, &self.bias)?);
+        self.integrated_until = stamp;
+        self.add_keyframe_factors(0, Some((position, covariance)))?;
+        self.pending_values.insert(x0, &self.state.pose)?;
+        self.pending_values.insert(Key::velocity(0), &self.state.velocity)?;
+        self.pending_values.insert(Key::bias(0), &self.bias)?;
+        self.keyframes.push(Keyframe { index: 0, stamp, gnss: true });
+        self.tally.gnss_used += 1;
+        self.last_gnss_keyframe = Some(stamp);
+        self.commit_update(0)
+    }
+
+    /// The per-keyframe factors: GPS, attitude, heading, non-holonomic.
+    fn add_keyframe_factors(&mut self, k: u64, gnss: Option<(Vector3<f64>, Matrix3<f64>)>) -> Result<(), MappingError> {
+        let (x, v) = (Key::pose(k), Key::velocity(k));
+        let p = &self.params;
+        let graph = &mut self.pending;
+        if let (Some((position, covariance)), true) = (gnss, p.factors.gnss) {
+            let noise = NoiseModel::covariance(&nalgebra::DMatrix::from_column_slice(3, 3, covariance.as_slice()))?;
+            graph.add_gps_with_lever_arm(x, &position, &self.mounts.gnss_antenna, &noise)?;
+        }
+        let orientation = self.orientation.map(|(_, q)| q);
+        if let (Some(q), true) = (orientation, p.factors.attitude) {
+            graph.add_attitude(x, &q, &NoiseModel::isotropic(2, p.attitude_sigma)?)?;
+        }
+        if p.factors.heading {
+            let yaw = match p.heading_source {
+                HeadingSource::Ahrs => orientation.map(|q| yaw_of(&q)),
+                HeadingSource::Magnetometer => match (self.field, orientation) {
+                    (Some((_, field)), Some(q)) => magnetic_heading(&field, &q, p.declination),
+                    _ => None,
+                },
+            };
+            if let Some(yaw) = yaw {
+                graph.add_heading(x, yaw, &NoiseModel::isotropic(2, p.heading_sigma)?)?;
+            }
+        }
+        if p.factors.non_holonomic {
+            let noise = NoiseModel::isotropic(2, p.non_holonomic_sigma)?.robust(RobustKernel::Huber(p.non_holonomic_huber))?;
+            graph.add_non_holonomic(x, v, &noise)?;
+        }
+        Ok(())
+    }
+
+    /// A keyframe at `stamp`, with the IMU factor from the previous one.
+    fn keyframe(&mut self, stamp: u64, gnss: Option<(Vector3<f64>, Matrix3<f64>)>) -> Result<(), MappingError> {
+        self.integrate_to(stamp)?;
+        let k = self.keyframes.len() as u64;
+        let predicted = self.predict()?;
+        let pim = self.pim.as_ref().expect("keyframe after start");
+        self.pending.add_combined_imu((Key::pose(k - 1), Key::velocity(k - 1)), (Key::pose(k), Key::velocity(k)), (Key::bias(k - 1), Key::bias(k)), pim)?;
+        self.add_keyframe_factors(k, gnss)?;
+        self.pending_values.insert(Key::pose(k), &predicted.pose)?;
+        self.pending_values.insert(Key::velocity(k), &predicted.velocity)?;
+        self.pending_values.insert(Key::bias(k), &self.bias)?;
+        let with_gnss = gnss.is_some() && self.params.factors.gnss;
+        self.keyframes.push(Keyframe { index: k, stamp, gnss: with_gnss });
+        if with_gnss {
+            self.tally.gnss_used += 1;
+            if let Some(last) = self.last_gnss_keyframe {
+                self.tally.longest_gnss_gap_s = self.tally.longest_gnss_gap_s.max((stamp - last) as f64 * 1e-9);
+            }
+            self.last_gnss_keyframe = Some(stamp);
+        } else {
+            self.tally.keyframes_without_gnss += 1;
+        }
+        self.commit_update(k)
+    }
+
+    /// Hands the pending factors to iSAM2 and reads back the newest state.
+    fn commit_update(&mut self, k: u64) -> Result<(), MappingError> {
+        let started = std::time::Instant::now();
+        self.isam.update(&self.pending, &self.pending_values)?;
+        self.tally.update_times.push(started.elapsed().as_secs_f64());
+        self.pending = FactorGraph::new();
+        self.pending_values = Values::new();
+        self.tally.keyframes += 1;
+        self.state = NavState { pose: self.isam.estimate_of(Key::pose(k))?, velocity: self.isam.estimate_of(Key::velocity(k))? };
+        self.bias = self.isam.estimate_of(Key::bias(k))?;
+        self.pim.as_mut().expect("started").reset(&self.bias);
+        Ok(())
+    }
+
+    /// Where base_link is at `stamp` (not before the latest keyframe): the latest keyframe's
+    /// estimate moved by the IMU preintegrated since.
+    pub fn pose_at(&mut self, stamp: u64) -> Result<Option<PoseAt>, MappingError> {
+        let Some(last) = self.keyframes.last().copied() else { return Ok(None) };
+        if stamp < last.stamp {
+            return Ok(None);
+        }
+        self.integrate_to(stamp)?;
+        let world = self.predict()?.pose;
+        Ok(Some(PoseAt { keyframe: last.index, from_keyframe: self.state.pose.inverse() * world, world }))
+    }
+
+    /// Runs one more update with whatever factors are pending (landmark factors after the last
+    /// keyframe).
+    pub fn flush(&mut self) -> Result<(), MappingError> {
+        if !self.pending.is_empty() || !self.pending_values.is_empty() {
+            let started = std::time::Instant::now();
+            self.isam.update(&self.pending, &self.pending_values)?;
+            self.tally.update_times.push(started.elapsed().as_secs_f64());
+            self.pending = FactorGraph::new();
+            self.pending_values = Values::new();
+        }
+        Ok(())
+    }
+}
+
+/// ENU yaw of base_link's forward axis (0 east, counter-clockwise).
+pub fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
+    let forward = q * Vector3::x();
+    forward.y.atan2(forward.x)
+}
+
+/// The heading from the magnetometer: the field in base_link, levelled with the AHRS's roll and
+/// pitch; magnetic north lies at ENU angle 90° − declination, so yaw = (90° − D) − (angle of
+/// magnetic north from the forward axis). None when the horizontal field vanishes.
+pub fn magnetic_heading(field: &Vector3<f64>, orientation: &UnitQuaternion<f64>, declination: f64) -> Option<f64> {
+    let yaw = yaw_of(orientation);
+    // Levelled body frame: the orientation with its yaw taken out.
+    let tilt = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -yaw) * orientation;
+    let level = tilt * field;
+    let horizontal = level.xy().norm();
+    (horizontal > 1e-9 && horizontal.is_finite()).then(|| {
+        let north_from_forward = level.y.atan2(level.x);
+        let heading = std::f64::consts::FRAC_PI_2 - declination - north_from_forward;
+        (heading + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn magnetic_heading_undoes_tilt_and_declination() {
+        // Earth's field at the simulator's datum: 23 µT horizontal toward magnetic north, which
+        // lies 3° east of true north (ENU angle 87°), 42 µT down.
+        let d = 3f64.to_radians();
+        let world = Vector3::new(23e-6 * d.sin(), 23e-6 * d.cos(), -42e-6);
+        for (roll, pitch, yaw) in [(0.0, 0.0, 0.3), (0.1, -0.05, 2.9), (-0.08, 0.12, -1.7)] {
+            let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+            let body = q.inverse() * world;
+            let heading = magnetic_heading(&body, &q, d).unwrap();
+            assert!((heading - yaw).abs() < 1e-9, "yaw {yaw}: {heading}");
+        }
+        assert_eq!(magnetic_heading(&Vector3::new(0.0, 0.0, -4e-5), &UnitQuaternion::identity(), d), None);
+    }
+}

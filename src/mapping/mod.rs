@@ -1,0 +1,388 @@
+//! The mapping back-end (paper §III-D): robot localisation on a factor graph solved with iSAM2
+//! (IMU preintegration, RTK-GPS, attitude, heading, non-holonomic factors), landmark data
+//! association (deferred per-track commitment, MAD rejection, class-aware merging), bearing–range
+//! landmark factors, and the map refinement after the traverse (DBSCAN, zero-displacement
+//! factors, full re-optimisation).
+//!
+//! Its output, a [`MapResult`], is plain data in the local ENU frame of its [`Datum`]; the
+//! writers in `crate::output` turn it into files.
+
+pub mod association;
+pub mod localization;
+pub mod refinement;
+
+use std::time::Instant;
+
+use gtsam_sys::{Key, LmParams, Marginals, NoiseModel, Values};
+use nalgebra::{Isometry3, Matrix3, Vector2, Vector3};
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::geo::Datum;
+use crate::io::sensors::{GnssFix, ImuSample, MagneticSample};
+use crate::landmarks::LandmarkClass;
+use crate::perception::stage::Observation;
+use association::{AssociationParams, AssociationTally, Associator, CameraModel};
+use localization::{LocalizationParams, LocalizationTally, Localizer, SensorMounts};
+
+#[derive(Debug, thiserror::Error)]
+pub enum MappingError {
+    #[error("GTSAM: {0}")]
+    Gtsam(#[from] gtsam_sys::Error),
+    /// The traverse ended before the graph could start.
+    #[error("no keyframe could be made: {0}")]
+    NotStarted(String),
+}
+
+/// One landmark of the final map.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LandmarkEstimate {
+    /// The map's own id, from 0 in the order landmarks were created.
+    pub id: u64,
+    /// c_j: the class most of its observations voted for (weighted by confidence).
+    pub class: LandmarkClass,
+    /// ℓ_j* in ENU, m.
+    pub enu: Vector3<f64>,
+    /// Marginal covariance of `enu` (ENU axes), m².
+    pub covariance: Matrix3<f64>,
+    /// Bearing–range observations (factors) attached to it.
+    pub observations: usize,
+    /// Tracker identities whose observations were committed to it.
+    pub tracks: usize,
+    /// Landmark variables fused into this map point by the refinement (its own id first); one
+    /// entry when refinement found no partner.
+    pub members: Vec<u64>,
+    /// The vineyard row it stands in, when known.
+    pub row: Option<u32>,
+}
+
+impl LandmarkEstimate {
+    /// Standard deviations east and north, m.
+    pub fn sigma_en(&self) -> (f64, f64) {
+        (self.covariance[(0, 0)].max(0.0).sqrt(), self.covariance[(1, 1)].max(0.0).sqrt())
+    }
+
+    /// Horizontal σ, m: √(σ_e² + σ_n²), the horizontal distance RMS (DRMS).
+    pub fn sigma_horizontal(&self) -> f64 {
+        (self.covariance[(0, 0)] + self.covariance[(1, 1)]).max(0.0).sqrt()
+    }
+}
+
+/// The optimised robot state at one keyframe.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrajectoryPose {
+    /// Sensor time of the keyframe, ns.
+    pub stamp: u64,
+    /// T_k: `base_link` in ENU.
+    pub pose: Isometry3<f64>,
+    /// v_k in ENU, m/s.
+    pub velocity: Vector3<f64>,
+    /// Marginal σ of the position (ENU axes), m, when computed.
+    pub position_sigma: Option<Vector3<f64>>,
+    /// Whether an RTK-GPS factor constrains this keyframe.
+    pub gnss: bool,
+}
+
+/// What the back-end made: the map, the trajectory and the account of the run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MapResult {
+    /// Origin of the ENU frame of `landmarks` and `trajectory`.
+    pub datum: Datum,
+    pub landmarks: Vec<LandmarkEstimate>,
+    pub trajectory: Vec<TrajectoryPose>,
+    pub report: MappingReport,
+}
+
+/// Counts and timings of a back-end run, for the run report.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct MappingReport {
+    pub localization: LocalizationTally,
+    pub association: AssociationTally,
+    pub refinement: RefinementReport,
+    /// Map points written (clusters fused when `fuse_clusters`).
+    pub map_points: usize,
+    pub map_points_by_class: std::collections::BTreeMap<String, usize>,
+    pub timings: BackendTimings,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RefinementReport {
+    pub enabled: bool,
+    /// Landmark variables before refinement, per class.
+    pub landmarks_by_class: std::collections::BTreeMap<String, usize>,
+    /// ε_cluster per class, m.
+    pub epsilon: std::collections::BTreeMap<String, f64>,
+    pub clusters: usize,
+    /// Landmark variables inside clusters.
+    pub clustered_landmarks: usize,
+    pub zero_displacement_factors: usize,
+    /// Cost ½Σ‖e‖² of the graph before and after the re-optimisation.
+    pub error_before: f64,
+    pub error_after: f64,
+}
+
+/// Wall times of the back-end, s.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct BackendTimings {
+    pub isam2_updates: usize,
+    pub isam2_update_median: f64,
+    pub isam2_update_p99: f64,
+    pub isam2_update_max: f64,
+    pub isam2_total: f64,
+    pub refinement: f64,
+    pub marginals: f64,
+}
+
+impl BackendTimings {
+    fn from_updates(times: &[f64]) -> BackendTimings {
+        let mut sorted = times.to_vec();
+        sorted.sort_by(f64::total_cmp);
+        let at = |q: f64| if sorted.is_empty() { 0.0 } else { sorted[((sorted.len() - 1) as f64 * q).round() as usize] };
+        BackendTimings { isam2_updates: sorted.len(), isam2_update_median: at(0.5), isam2_update_p99: at(0.99), isam2_update_max: at(1.0), isam2_total: sorted.iter().sum(), ..Default::default() }
+    }
+}
+
+/// A traverse's inputs to the back-end, each in any order.
+#[derive(Clone, Copy, Debug)]
+pub struct TraverseInputs<'a> {
+    pub imu: &'a [ImuSample],
+    pub gnss: &'a [GnssFix],
+    pub magnetic: &'a [MagneticSample],
+    /// The perception stage's observations (a frame's share the stamp of its colour image).
+    pub observations: &'a [Observation],
+}
+
+/// Maps a whole traverse: the inputs merged by sensor stamp (at equal stamps the IMU first, so
+/// a frame sees the motion up to it, then magnetometer, GNSS and frames) and fed to a
+/// [`Backend`]. `progress(done, total)` is called every thousand inputs.
+pub fn map_traverse(config: &Config, mounts: SensorMounts, camera: CameraModel, inputs: TraverseInputs, mut progress: impl FnMut(u64, u64)) -> Result<MapResult, MappingError> {
+    enum Input<'a> {
+        Imu(&'a ImuSample),
+        Magnetic(&'a MagneticSample),
+        Gnss(&'a GnssFix),
+        Frame(&'a [Observation]),
+    }
+    let mut observations: Vec<&Observation> = inputs.observations.iter().collect();
+    observations.sort_by_key(|o| (o.stamp, o.track_id));
+    let owned: Vec<Observation> = observations.into_iter().cloned().collect();
+    let frames: Vec<&[Observation]> = owned.chunk_by(|a, b| a.stamp == b.stamp).collect();
+    let mut events: Vec<(u64, u8, Input)> = Vec::with_capacity(inputs.imu.len() + inputs.gnss.len() + inputs.magnetic.len() + frames.len());
+    events.extend(inputs.imu.iter().map(|s| (s.stamp, 0, Input::Imu(s))));
+    events.extend(inputs.magnetic.iter().map(|s| (s.stamp, 1, Input::Magnetic(s))));
+    events.extend(inputs.gnss.iter().map(|f| (f.stamp, 2, Input::Gnss(f))));
+    events.extend(frames.iter().map(|f| (f[0].stamp, 3, Input::Frame(f))));
+    events.sort_by_key(|(stamp, order, _)| (*stamp, *order));
+    let mut backend = Backend::new(config, mounts, camera, None);
+    let total = events.len() as u64;
+    for (i, (stamp, _, input)) in events.iter().enumerate() {
+        match input {
+            Input::Imu(s) => backend.imu(s)?,
+            Input::Magnetic(m) => backend.magnetic(m),
+            Input::Gnss(f) => backend.gnss(f)?,
+            Input::Frame(o) => backend.frame(*stamp, o)?,
+        }
+        if i % 1000 == 0 {
+            progress(i as u64, total);
+        }
+    }
+    backend.finish()
+}
+
+/// The refinement's settings.
+#[derive(Clone, Debug)]
+struct RefinementParams {
+    enabled: bool,
+    epsilon_factor: f64,
+    zero_displacement_sigma: f64,
+    min_samples: usize,
+    fuse_clusters: bool,
+}
+
+/// The back-end over one traverse: feed it the sensor samples and the perception's observations
+/// in stamp order, then [`Backend::finish`].
+pub struct Backend {
+    localizer: Localizer,
+    associator: Associator,
+    refinement: RefinementParams,
+    landmarks_on: bool,
+}
+
+impl Backend {
+    /// `datum`: the ENU origin, or None to take the first valid fix.
+    pub fn new(config: &Config, mounts: SensorMounts, camera: CameraModel, datum: Option<Datum>) -> Backend {
+        let r = &config.refinement;
+        Backend {
+            localizer: Localizer::new(LocalizationParams::from_config(config), mounts, datum),
+            associator: Associator::new(AssociationParams::from_config(config), camera),
+            refinement: RefinementParams {
+                enabled: r.enabled,
+                epsilon_factor: r.epsilon_factor,
+                zero_displacement_sigma: r.zero_displacement_sigma,
+                min_samples: r.min_samples,
+                fuse_clusters: r.fuse_clusters,
+            },
+            landmarks_on: config.factors.landmarks,
+        }
+    }
+
+    /// Runs `step`, then lets the association react to a keyframe it made.
+    fn step(&mut self, stamp: u64, step: impl FnOnce(&mut Localizer) -> Result<(), MappingError>) -> Result<(), MappingError> {
+        let before = self.localizer.keyframes().len();
+        step(&mut self.localizer)?;
+        if self.localizer.keyframes().len() > before {
+            self.associator.after_keyframe(&mut self.localizer, stamp)?;
+        }
+        Ok(())
+    }
+
+    pub fn imu(&mut self, sample: &ImuSample) -> Result<(), MappingError> {
+        self.step(sample.stamp, |l| l.imu(sample))
+    }
+
+    pub fn gnss(&mut self, fix: &GnssFix) -> Result<(), MappingError> {
+        self.step(fix.stamp, |l| l.gnss(fix))
+    }
+
+    pub fn magnetic(&mut self, sample: &MagneticSample) {
+        self.localizer.magnetic(sample);
+    }
+
+    /// The observations of one camera frame stamped `stamp`.
+    pub fn frame(&mut self, stamp: u64, observations: &[Observation]) -> Result<(), MappingError> {
+        if self.landmarks_on {
+            self.associator.observe(&mut self.localizer, stamp, observations)
+        } else {
+            Ok(())
+        }
+    }
+
+    /// Commits what is still buffered, refines the map and re-optimises.
+    pub fn finish(mut self) -> Result<MapResult, MappingError> {
+        let Some(datum) = self.localizer.datum() else { return Err(MappingError::NotStarted("no valid GNSS fix in the campaign".into())) };
+        if !self.localizer.started() {
+            return Err(MappingError::NotStarted("a GNSS fix came but never with an AHRS orientation (an IMU orientation) known".into()));
+        }
+        self.associator.finish(&mut self.localizer)?;
+        self.localizer.flush()?;
+        let mut report = MappingReport { localization: std::mem::take(&mut self.localizer.tally), association: self.associator.tally.clone(), ..Default::default() };
+        report.timings = BackendTimings::from_updates(&report.localization.update_times);
+
+        let started = Instant::now();
+        let estimate = self.localizer.isam.estimate()?;
+        let landmarks = &self.associator.landmarks;
+        let positions: Vec<Vector3<f64>> = landmarks.iter().map(|l| estimate.get(l.key)).collect::<Result<_, _>>()?;
+        let mut refinement = RefinementReport { enabled: self.refinement.enabled, ..Default::default() };
+        for l in landmarks {
+            *refinement.landmarks_by_class.entry(l.class().name().into()).or_default() += 1;
+        }
+        // Clusters as lists of landmark indices, whatever their class.
+        let mut clusters: Vec<Vec<usize>> = Vec::new();
+        let (graph, solution) = if self.refinement.enabled {
+            let mut graph = self.localizer.isam.factors();
+            let noise = NoiseModel::isotropic(3, self.refinement.zero_displacement_sigma)?;
+            for class in [LandmarkClass::Trunk, LandmarkClass::Pole] {
+                let members: Vec<usize> = (0..landmarks.len()).filter(|&i| landmarks[i].class() == class).collect();
+                let xy: Vec<Vector2<f64>> = members.iter().map(|&i| positions[i].xy()).collect();
+                let found = refinement::cluster(&xy, self.refinement.epsilon_factor, self.refinement.min_samples);
+                if let Some(e) = found.epsilon {
+                    refinement.epsilon.insert(class.name().into(), e);
+                }
+                for c in found.clusters {
+                    let c: Vec<usize> = c.into_iter().map(|k| members[k]).collect();
+                    for (a, b) in refinement::pairs(&c) {
+                        graph.add_zero_displacement(landmarks[a].key, landmarks[b].key, &noise)?;
+                        refinement.zero_displacement_factors += 1;
+                    }
+                    refinement.clustered_landmarks += c.len();
+                    clusters.push(c);
+                }
+            }
+            refinement.clusters = clusters.len();
+            refinement.error_before = graph.error(&estimate)?;
+            let solution = gtsam_sys::levenberg_marquardt(&graph, &estimate, &LmParams::default())?;
+            refinement.error_after = graph.error(&solution)?;
+            (graph, solution)
+        } else {
+            (self.localizer.isam.factors(), estimate)
+        };
+        report.timings.refinement = started.elapsed().as_secs_f64();
+
+        let started = Instant::now();
+        let marginals = Marginals::new(&graph, &solution)?;
+        let result_landmarks = self.map_points(&solution, &marginals, &clusters)?;
+        let trajectory = self.trajectory(&solution, &marginals)?;
+        report.timings.marginals = started.elapsed().as_secs_f64();
+        report.refinement = refinement;
+        report.map_points = result_landmarks.len();
+        for l in &result_landmarks {
+            *report.map_points_by_class.entry(l.class.name().into()).or_default() += 1;
+        }
+        Ok(MapResult { datum, landmarks: result_landmarks, trajectory, report })
+    }
+
+    /// The map points: every landmark variable, or with `fuse_clusters` one per cluster at the
+    /// members' mean, with the covariance of its best-observed member.
+    fn map_points(&self, solution: &Values, marginals: &Marginals, clusters: &[Vec<usize>]) -> Result<Vec<LandmarkEstimate>, MappingError> {
+        let landmarks = &self.associator.landmarks;
+        let mut groups: Vec<Vec<usize>> = Vec::new();
+        let mut in_cluster = vec![false; landmarks.len()];
+        if self.refinement.fuse_clusters {
+            for c in clusters {
+                c.iter().for_each(|&i| in_cluster[i] = true);
+                groups.push(c.clone());
+            }
+        }
+        groups.extend((0..landmarks.len()).filter(|&i| !in_cluster[i]).map(|i| vec![i]));
+        groups.sort_by_key(|g| g[0]);
+        let mut points = Vec::with_capacity(groups.len());
+        for group in groups {
+            let mut enu = Vector3::zeros();
+            let mut votes = [0.0; 2];
+            let (mut observations, mut tracks) = (0, 0);
+            for &i in &group {
+                enu += solution.get::<Vector3<f64>>(landmarks[i].key)?;
+                votes[0] += landmarks[i].votes[0];
+                votes[1] += landmarks[i].votes[1];
+                observations += landmarks[i].observations;
+                tracks += landmarks[i].tracks;
+            }
+            enu /= group.len() as f64;
+            let best = *group.iter().max_by_key(|&&i| (landmarks[i].observations, std::cmp::Reverse(i))).expect("groups are not empty");
+            let covariance = marginals.covariance(landmarks[best].key)?;
+            points.push(LandmarkEstimate {
+                id: points.len() as u64,
+                class: if votes[1] > votes[0] { LandmarkClass::Pole } else { LandmarkClass::Trunk },
+                enu,
+                covariance: Matrix3::from_fn(|r, c| covariance[(r, c)]),
+                observations,
+                tracks,
+                members: group.iter().map(|&i| landmarks[i].key.index()).collect(),
+                row: None,
+            });
+        }
+        Ok(points)
+    }
+
+    fn trajectory(&self, solution: &Values, marginals: &Marginals) -> Result<Vec<TrajectoryPose>, MappingError> {
+        self.localizer
+            .keyframes()
+            .iter()
+            .map(|k| {
+                let pose: Isometry3<f64> = solution.get(Key::pose(k.index))?;
+                // Pose3 tangent order is [rotation; translation] in the body frame: rotate the
+                // translation block to ENU.
+                let c = marginals.covariance(Key::pose(k.index))?;
+                let body = Matrix3::from_fn(|r, col| c[(3 + r, 3 + col)]);
+                let r = pose.rotation.to_rotation_matrix();
+                let enu = r.matrix() * body * r.matrix().transpose();
+                Ok(TrajectoryPose {
+                    stamp: k.stamp,
+                    pose,
+                    velocity: solution.get(Key::velocity(k.index))?,
+                    position_sigma: Some(Vector3::new(enu[(0, 0)].max(0.0).sqrt(), enu[(1, 1)].max(0.0).sqrt(), enu[(2, 2)].max(0.0).sqrt())),
+                    gnss: k.gnss,
+                })
+            })
+            .collect()
+    }
+}

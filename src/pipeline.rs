@@ -1,0 +1,236 @@
+//! `vinept map` as a library call: read a campaign, run the perception front-end (or read its
+//! observations), feed the back-end every sample in stamp order, and write the map. The stages
+//! meet only here, through their plain data types.
+
+use std::collections::BTreeMap;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::io::sensors::{CameraIntrinsics, GnssFix, ImuSample, MagneticSample};
+use crate::io::stream::{sensor_events, SensorEvent, StreamTally};
+use crate::io::transforms::{camera_extrinsic, ExtrinsicSource, TransformTree};
+use crate::io::{assign_roles, Campaign, IoError, Role, RoleError, Roles};
+use crate::mapping::association::CameraModel;
+use crate::mapping::localization::SensorMounts;
+use crate::mapping::{map_traverse, MapResult, MappingError, TraverseInputs};
+use crate::perception::observations::{self, ObservationsError};
+use crate::perception::stage::{Observation, PerceptionStage, PerceptionTally, Schedule};
+use crate::perception::PerceptionError;
+
+#[derive(Debug, thiserror::Error)]
+pub enum PipelineError {
+    #[error(transparent)]
+    Io(#[from] IoError),
+    #[error("{path}: {source}")]
+    Roles { path: PathBuf, source: RoleError },
+    #[error("{path}: {message}")]
+    Input { path: PathBuf, message: String },
+    #[error("{path}: perception: {source}")]
+    Perception { path: PathBuf, source: PerceptionError },
+    #[error(transparent)]
+    Observations(#[from] ObservationsError),
+    #[error("{path}: mapping: {source}")]
+    Mapping { path: PathBuf, source: MappingError },
+}
+
+/// Where the observations come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Front {
+    /// Run the perception stage with this YOLO-seg ONNX model through this onnxruntime library.
+    Model { model: PathBuf, library: PathBuf },
+    /// Read a previous run's `observations.csv`.
+    Observations(PathBuf),
+    /// No landmarks: the trajectory alone.
+    TrajectoryOnly,
+}
+
+/// Progress of the long phases: (phase, done, total); total 0 when unknown.
+pub type Progress<'a> = &'a (dyn Fn(&'static str, u64, u64) + Sync);
+
+/// The sensor samples the back-end needs, in the order read.
+#[derive(Default)]
+struct Sensors {
+    imu: Vec<ImuSample>,
+    gnss: Vec<GnssFix>,
+    magnetic: Vec<MagneticSample>,
+    intrinsics: Option<CameraIntrinsics>,
+    transforms: TransformTree,
+}
+
+/// Everything `vinept map` reports besides the map.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunReport {
+    pub campaign: String,
+    pub topics: BTreeMap<String, String>,
+    pub front_end: String,
+    pub extrinsics: BTreeMap<String, ExtrinsicSource>,
+    /// The sensor pass over the campaign (IMU, GNSS, magnetometer, intrinsics, static tf).
+    pub sensor_stream: StreamTally,
+    pub perception: Option<PerceptionTally>,
+    /// Sensor time covered by the campaign's IMU, s.
+    pub traverse_s: f64,
+    pub timings_s: BTreeMap<String, f64>,
+    /// Traverse time over wall time of the whole run.
+    pub real_time_factor: f64,
+}
+
+/// What a map run made.
+pub struct MapRun {
+    pub result: MapResult,
+    pub report: RunReport,
+    /// The front-end's observations in stamp order.
+    pub observations: Vec<Observation>,
+}
+
+fn input_error(path: &Path, message: impl Into<String>) -> PipelineError {
+    PipelineError::Input { path: path.to_path_buf(), message: message.into() }
+}
+
+/// Reads the IMU, GNSS, magnetometer, intrinsics and static transforms (no images decoded).
+fn read_sensors(campaign: &mut Campaign, roles: &Roles, tolerance_ns: u64) -> Result<(Sensors, StreamTally), IoError> {
+    let wanted: Roles = roles.iter().filter(|(r, _)| !matches!(r, Role::Color | Role::Depth)).map(|(r, t)| (*r, t.clone())).collect();
+    let mut sensors = Sensors::default();
+    let tally = sensor_events(campaign, &wanted, tolerance_ns, |event| {
+        match event {
+            SensorEvent::Imu(s) => sensors.imu.push(s),
+            SensorEvent::Gnss(f) => sensors.gnss.push(f),
+            SensorEvent::Magnetic(m) => sensors.magnetic.push(m),
+            SensorEvent::Intrinsics(k) => {
+                sensors.intrinsics.get_or_insert(k);
+            }
+            SensorEvent::StaticTransforms(t) => sensors.transforms.extend(t),
+            SensorEvent::Frame(_) => {}
+        }
+        ControlFlow::Continue(())
+    })?;
+    Ok((sensors, tally))
+}
+
+/// Runs the perception stage over the campaign's colour and depth frames.
+fn perceive(config: &Config, path: &Path, roles: &Roles, model: &Path, library: &Path, frames: u64, progress: Progress) -> Result<(Vec<Observation>, PerceptionTally, u64), PipelineError> {
+    let perception_error = |source| PipelineError::Perception { path: path.to_path_buf(), source };
+    let mut campaign = Campaign::open(path)?;
+    let perceived: Roles = roles.iter().filter(|(r, _)| matches!(r, Role::Color | Role::Depth | Role::CameraInfo)).map(|(r, t)| (*r, t.clone())).collect();
+    let mut stage = PerceptionStage::new(config, model, library).map_err(perception_error)?;
+    let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
+    let mut observations = Vec::new();
+    let mut with_observations = 0;
+    let stream = stage
+        .run(
+            Schedule::Pipelined,
+            |emit| sensor_events(&mut campaign, &perceived, tolerance_ns, emit),
+            |result| {
+                progress("perception", result.frame + 1, frames);
+                with_observations += u64::from(!result.observations.is_empty());
+                observations.extend(result.observations);
+                ControlFlow::Continue(())
+            },
+        )
+        .map_err(perception_error)??;
+    let mut tally = stage.into_tally();
+    tally.absorb_stream(&stream);
+    Ok((observations, tally, with_observations))
+}
+
+/// base_link → `frame` from the static transforms, else `fallback`.
+fn mount(tree: &TransformTree, base: &str, frame: &str, fallback: Isometry3<f64>) -> (Isometry3<f64>, ExtrinsicSource) {
+    match (!frame.is_empty()).then(|| tree.lookup(base, frame)).flatten() {
+        Some(pose) => (pose, ExtrinsicSource::StaticTf),
+        None => (fallback, ExtrinsicSource::Config),
+    }
+}
+
+/// Maps one campaign. `overrides` choose topics for roles.
+pub fn map_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, String>, front: &Front, progress: Progress) -> Result<MapRun, PipelineError> {
+    let started = Instant::now();
+    let mut timings = BTreeMap::new();
+    let mut campaign = Campaign::open(path)?;
+    let topics = campaign.topics();
+    let roles = assign_roles(&topics, overrides).map_err(|source| PipelineError::Roles { path: path.to_path_buf(), source })?;
+    let names = || topics.iter().map(|t| t.channel.topic.as_str()).collect::<Vec<_>>().join(", ");
+    for role in [Role::Imu, Role::Gnss] {
+        if !roles.contains_key(&role) {
+            return Err(input_error(path, format!("no {role} topic (topics: {}); choose one with `--topic {}=NAME`", names(), role.key())));
+        }
+    }
+    let needs_camera = !matches!(front, Front::TrajectoryOnly);
+    if needs_camera {
+        let wanted: &[Role] = if matches!(front, Front::Model { .. }) { &[Role::Color, Role::Depth, Role::CameraInfo] } else { &[Role::CameraInfo] };
+        for role in wanted {
+            if !roles.contains_key(role) {
+                return Err(input_error(path, format!("no {role} topic (topics: {}); choose one with `--topic {}=NAME`, or map with --trajectory-only", names(), role.key())));
+            }
+        }
+    }
+    let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
+
+    progress("sensors", 0, 0);
+    let t = Instant::now();
+    let (sensors, sensor_stream) = read_sensors(&mut campaign, &roles, tolerance_ns)?;
+    timings.insert("read_sensors".to_string(), t.elapsed().as_secs_f64());
+    if sensors.imu.is_empty() {
+        return Err(input_error(path, format!("{} has no decodable IMU message", roles[&Role::Imu])));
+    }
+
+    let t = Instant::now();
+    let frames = topics.iter().find(|t| Some(&t.channel.topic) == roles.get(&Role::Color)).and_then(|t| t.message_count).unwrap_or(0);
+    let (observations, perception, front_end) = match front {
+        Front::Model { model, library } => {
+            let (o, tally, _) = perceive(config, path, &roles, model, library, frames, progress)?;
+            (o, Some(tally), format!("model {}", model.display()))
+        }
+        Front::Observations(file) => (observations::read_csv(file)?, None, format!("observations {}", file.display())),
+        Front::TrajectoryOnly => (Vec::new(), None, "none (trajectory only)".to_string()),
+    };
+    timings.insert("perception".to_string(), t.elapsed().as_secs_f64());
+
+    // The sensors' mounts on base_link.
+    let base = config.input.base_frame.as_str();
+    let tree = &sensors.transforms;
+    let mut extrinsics = BTreeMap::new();
+    let imu_frame = sensors.imu[0].frame_id.as_str();
+    let (imu, source) = mount(tree, base, imu_frame, Isometry3::identity());
+    extrinsics.insert("imu".to_string(), source);
+    let gnss_frame = sensors.gnss.first().map_or("", |f| f.frame_id.as_str());
+    let antenna = Isometry3::from_parts(Translation3::from(Vector3::from(config.localization.gnss_antenna)), UnitQuaternion::identity());
+    let (antenna, source) = mount(tree, base, gnss_frame, antenna);
+    extrinsics.insert("gnss_antenna".to_string(), source);
+    let intrinsics = match (&sensors.intrinsics, needs_camera) {
+        (Some(k), _) => k.clone(),
+        (None, false) => CameraIntrinsics { width: 1, height: 1, fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0, distortion_model: String::new(), distortion: Vec::new(), frame_id: String::new() },
+        (None, true) => return Err(input_error(path, format!("{} has no decodable camera info", roles[&Role::CameraInfo]))),
+    };
+    let (camera, source) = camera_extrinsic(tree, base, &intrinsics.frame_id, config.input.camera_translation, config.input.camera_rotation_rpy);
+    extrinsics.insert("camera".to_string(), source);
+    let mounts = SensorMounts { imu, gnss_antenna: antenna.translation.vector };
+
+    let t = Instant::now();
+    let inputs = TraverseInputs { imu: &sensors.imu, gnss: &sensors.gnss, magnetic: &sensors.magnetic, observations: &observations };
+    let result = map_traverse(config, mounts, CameraModel { mount: camera, intrinsics }, inputs, |done, total| progress("mapping", done, total))
+        .map_err(|source| PipelineError::Mapping { path: path.to_path_buf(), source })?;
+    timings.insert("backend".to_string(), t.elapsed().as_secs_f64());
+    let wall = started.elapsed().as_secs_f64();
+    timings.insert("total".to_string(), wall);
+
+    let traverse_s = match (sensors.imu.first(), sensors.imu.last()) {
+        (Some(a), Some(b)) => b.stamp.saturating_sub(a.stamp) as f64 * 1e-9,
+        _ => 0.0,
+    };
+    let report = RunReport {
+        campaign: path.display().to_string(),
+        topics: roles.iter().map(|(r, t)| (r.key().to_string(), t.clone())).collect(),
+        front_end,
+        extrinsics,
+        sensor_stream,
+        perception,
+        traverse_s,
+        timings_s: timings,
+        real_time_factor: if wall > 0.0 { traverse_s / wall } else { 0.0 },
+    };
+    Ok(MapRun { result, report, observations })
+}

@@ -1,0 +1,129 @@
+//! A campaign's back-end inputs without rendering: the simulator's own IMU/AHRS/magnetometer and
+//! RTK models along the traverse, and as observations the true landmark reference points seen
+//! through the camera model, with depth-like noise, broken tracks and outliers (a mask bleeding
+//! onto the background puts the point behind the landmark). A test bed for the mapping stage in
+//! seconds, with exact truth.
+
+use std::collections::BTreeMap;
+
+use nalgebra::{Isometry3, Point3, Translation3, Vector3};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+
+use super::campaign::CampaignSpec;
+use super::layout::Layout;
+use super::sensors::{Gnss, Imu};
+use super::trajectory::Traverse;
+use crate::io::sensors::{GnssFix, ImuSample, MagneticSample};
+use crate::perception::stage::Observation;
+
+/// How the observations are made.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SyntheticOptions {
+    /// Seconds of the traverse from its start.
+    pub duration: f64,
+    pub camera_rate: f64,
+    /// Depth range in which a landmark is observed, m.
+    pub depth_range: (f64, f64),
+    /// Reference point noise: σ across the optical axis, m, and along it σ_lateral + c z².
+    pub lateral_sigma: f64,
+    pub depth_coefficient: f64,
+    /// Share of observations pushed 0.5–1.5 m back along the line of sight.
+    pub outliers: f64,
+    /// A track breaks (and its landmark comes back under a new id) this often, s.
+    pub track_length: f64,
+    /// Height of the reference point above the landmark's base (the lowest quarter's centre), m.
+    pub reference_height: f64,
+    pub seed: u64,
+}
+
+impl Default for SyntheticOptions {
+    fn default() -> Self {
+        SyntheticOptions {
+            duration: 60.0,
+            camera_rate: 10.0,
+            depth_range: (0.5, 7.0),
+            lateral_sigma: 0.02,
+            depth_coefficient: 0.005,
+            outliers: 0.1,
+            track_length: 2.5,
+            reference_height: 0.15,
+            seed: 11,
+        }
+    }
+}
+
+/// The inputs and their truth.
+pub struct SyntheticTraverse {
+    pub layout: Layout,
+    pub traverse: Traverse,
+    /// Sensor time of the traverse's t = 0, ns.
+    pub t0: u64,
+    pub imu: Vec<ImuSample>,
+    pub gnss: Vec<GnssFix>,
+    pub magnetic: Vec<MagneticSample>,
+    pub observations: Vec<Observation>,
+    /// Frames in which each landmark id was observed.
+    pub frames_seen: BTreeMap<u64, u32>,
+}
+
+/// The camera of `spec` is the observer; its mount and intrinsics are `spec.camera`'s.
+pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> SyntheticTraverse {
+    let layout = spec.vineyard.generate(spec.seed);
+    let traverse = Traverse::plan(&layout, &spec.traverse, spec.seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+    let mut imu = Imu::new(&spec.imu, &mut rng);
+    let mut gnss = Gnss::new(&spec.gnss, layout.datum);
+    let mount = spec.camera.optical_mount();
+    let k = spec.camera.intrinsics();
+    let t0 = 1_739_354_400_000_000_000u64;
+    let ns = |t: f64| t0 + (t * 1e9).round() as u64;
+    let mut out = SyntheticTraverse { layout, traverse, t0, imu: Vec::new(), gnss: Vec::new(), magnetic: Vec::new(), observations: Vec::new(), frames_seen: BTreeMap::new() };
+    let (mut next_fix, mut next_frame, mut frame) = (0.0, 0.0, 0u64);
+    let dt = 1.0 / spec.imu.rate_hz;
+    let duration = options.duration.min(out.traverse.duration());
+    for step in 0..=(duration / dt) as u64 {
+        let t = step as f64 * dt;
+        let state = out.traverse.state(t);
+        let (sample, mag) = imu.sample(&state, ns(t), &mut rng);
+        out.imu.push(sample);
+        out.magnetic.push(mag);
+        if t + 1e-9 >= next_fix {
+            out.gnss.push(gnss.sample(&state, ns(t), &mut rng));
+            next_fix += 1.0 / spec.gnss.rate_hz;
+        }
+        if t + 1e-9 < next_frame {
+            continue;
+        }
+        next_frame += 1.0 / options.camera_rate;
+        let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * mount;
+        for l in &out.layout.landmarks {
+            let mut p = camera.inverse_transform_point(&Point3::from(l.base + Vector3::new(0.0, 0.0, options.reference_height))).coords;
+            let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
+            let inside = u >= 0.0 && u < k.width as f64 && v >= 0.0 && v < k.height as f64;
+            if !(p.z >= options.depth_range.0 && p.z <= options.depth_range.1 && inside) {
+                continue;
+            }
+            let sigma = options.lateral_sigma + options.depth_coefficient * p.z * p.z;
+            p += Vector3::new(rng.sample::<f64, _>(StandardNormal) * options.lateral_sigma, rng.sample::<f64, _>(StandardNormal) * options.lateral_sigma, rng.sample::<f64, _>(StandardNormal) * sigma);
+            if rng.gen_bool(options.outliers) {
+                p *= 1.0 + rng.gen_range(0.5..1.5) / p.norm();
+            }
+            *out.frames_seen.entry(l.id).or_default() += 1;
+            out.observations.push(Observation {
+                frame,
+                stamp: ns(t),
+                track_id: l.id * 1000 + (t / options.track_length) as u64,
+                class: l.class,
+                confidence: 0.9,
+                bbox: [u as f32, v as f32, u as f32, v as f32],
+                reference_point: p,
+                points: 500,
+                detection: 0,
+            });
+        }
+        frame += 1;
+    }
+    out
+}

@@ -1,0 +1,106 @@
+//! `vinept map` end to end on a simulated campaign with the tiny constant-output model
+//! (tests/fixtures/tiny_seg.onnx): every output written, the run report adds up, the same input
+//! gives the same bytes, the back-end re-runs alone from the observations, and missing inputs
+//! are clear errors.
+
+use std::path::Path;
+use std::process::Output;
+
+mod common;
+
+use common::{fixture, tiny_campaign, vinept};
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+const OUTPUTS: [&str; 8] = ["map.geojson", "map.csv", "trajectory.csv", "trajectory.tum", "trajectory.geojson", "map.png", "observations.csv", "run_report.json"];
+
+fn simulated(dir: &Path) -> String {
+    let campaign = tiny_campaign(dir, "tiny", "february", 4.0);
+    let mcap = dir.join("tiny.mcap").to_string_lossy().into_owned();
+    let sim = vinept(&["simulate", &campaign, "--out", &mcap]);
+    assert!(sim.status.success(), "{}", text(&sim));
+    mcap
+}
+
+#[test]
+fn map_writes_every_output_and_the_back_end_reruns_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = simulated(dir.path());
+    let out = dir.path().join("map");
+    let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--out", &out.to_string_lossy()]);
+    assert!(run.status.success(), "{}", text(&run));
+    let mut names: Vec<String> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    names.sort();
+    let mut expected: Vec<String> = OUTPUTS.iter().map(|s| s.to_string()).collect();
+    expected.sort();
+    assert_eq!(names, expected, "no temporary file is left behind");
+
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("run_report.json")).unwrap()).unwrap();
+    let (loc, assoc, perception) = (&report["mapping"]["localization"], &report["mapping"]["association"], &report["run"]["perception"]);
+    let n = |v: &serde_json::Value, key: &str| v[key].as_u64().unwrap_or_else(|| panic!("{key} in {v}"));
+    // 4 s at 30 Hz (121 frames), all paired and perceived; every observation accounted for.
+    assert_eq!(n(perception, "color_frames"), 121, "{perception}");
+    assert_eq!(n(perception, "frames_processed"), 121);
+    assert_eq!(n(assoc, "observations"), n(perception, "observations"));
+    assert_eq!(
+        n(assoc, "observations"),
+        n(assoc, "observations_committed") + n(assoc, "observations_rejected_mad") + n(assoc, "observations_in_short_tracks") + n(assoc, "observations_before_start"),
+        "{assoc}"
+    );
+    assert!(n(assoc, "observations_committed") > 0, "{assoc}");
+    // 401 IMU samples, 21 fixes at 5 Hz: keyframes at fixes, none without GNSS.
+    assert_eq!(n(loc, "imu_samples"), 401, "{loc}");
+    assert_eq!(n(loc, "gnss_fixes"), 21, "{loc}");
+    assert_eq!(n(loc, "gnss_fixes"), n(loc, "gnss_used") + n(loc, "gnss_no_fix") + n(loc, "gnss_between_keyframes") + n(loc, "gnss_before_start") + n(loc, "gnss_invalid"), "{loc}");
+    assert_eq!(n(loc, "keyframes_without_gnss"), 0);
+    let keyframes = n(loc, "keyframes");
+    let tum = std::fs::read_to_string(out.join("trajectory.tum")).unwrap();
+    assert_eq!(tum.lines().filter(|l| !l.starts_with('#')).count() as u64, keyframes);
+
+    // The same campaign again: the same bytes.
+    let again = dir.path().join("again");
+    let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--out", &again.to_string_lossy()]);
+    assert!(run.status.success(), "{}", text(&run));
+    for name in OUTPUTS.iter().filter(|n| **n != "run_report.json") {
+        assert!(std::fs::read(out.join(name)).unwrap() == std::fs::read(again.join(name)).unwrap(), "{name} differs between two runs");
+    }
+
+    // The back-end alone from the observations gives the same map.
+    let rerun = dir.path().join("rerun");
+    let observations = out.join("observations.csv").to_string_lossy().into_owned();
+    let run = vinept(&["map", &mcap, "--observations", &observations, "--out", &rerun.to_string_lossy()]);
+    assert!(run.status.success(), "{}", text(&run));
+    for name in ["map.csv", "trajectory.tum"] {
+        assert!(std::fs::read(out.join(name)).unwrap() == std::fs::read(rerun.join(name)).unwrap(), "{name} differs when re-run from observations.csv");
+    }
+
+    // Trajectory only: no landmarks, the same keyframes.
+    let trajectory = dir.path().join("trajectory");
+    let run = vinept(&["map", &mcap, "--trajectory-only", "--out", &trajectory.to_string_lossy()]);
+    assert!(run.status.success(), "{}", text(&run));
+    let csv = std::fs::read_to_string(trajectory.join("map.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1, "only the header: {csv}");
+    assert_eq!(std::fs::read_to_string(trajectory.join("trajectory.tum")).unwrap().lines().count(), tum.lines().count());
+}
+
+#[test]
+fn missing_inputs_are_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = simulated(dir.path());
+    let out = dir.path().join("map").to_string_lossy().into_owned();
+    let run = vinept(&["map", &mcap, "--trajectory-only", "--topic", "gnss=/no/such/fix", "--out", &out]);
+    assert!(!run.status.success());
+    let message = text(&run);
+    assert!(message.contains("tiny.mcap") && message.contains("/no/such/fix"), "{message}");
+    let run = vinept(&["map", &mcap, "--model", "/no/such/model.onnx", "--out", &out]);
+    assert!(!run.status.success());
+    assert!(text(&run).contains("/no/such/model.onnx"), "{}", text(&run));
+    let bad = dir.path().join("observations.csv");
+    std::fs::write(&bad, "frame,stamp_ns\n1,2\n").unwrap();
+    let run = vinept(&["map", &mcap, "--observations", &bad.to_string_lossy(), "--out", &out]);
+    assert!(!run.status.success());
+    assert!(text(&run).contains("observations.csv: the header is not vinept's observations header"), "{}", text(&run));
+    assert!(!Path::new(&out).join("map.geojson").exists(), "no output after a failed run");
+}

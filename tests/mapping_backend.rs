@@ -1,0 +1,139 @@
+//! The mapping back-end against the simulator's truth, without rendering: the simulator's own
+//! IMU/AHRS/magnetometer and RTK models drive the localisation over the first minute of the
+//! February traverse, and the camera's observations are the true landmark reference points seen
+//! through the camera model with depth-like noise, broken tracks and outliers (mask bleeding onto
+//! the background). The map must put each landmark where the layout has it.
+
+use nalgebra::{Isometry3, UnitQuaternion, Vector3};
+use vinept::config::Config;
+use vinept::landmarks::LandmarkClass;
+use vinept::mapping::association::CameraModel;
+use vinept::mapping::localization::SensorMounts;
+use vinept::mapping::{map_traverse, Backend, MapResult, MappingError, TraverseInputs};
+use vinept::sim::campaign::CampaignSpec;
+use vinept::sim::synthetic::{synthetic_traverse, SyntheticOptions, SyntheticTraverse};
+
+fn february() -> CampaignSpec {
+    CampaignSpec::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/campaigns/february.toml"))).unwrap()
+}
+
+/// The back-end over the first minute of the February traverse; `outliers`: the share of
+/// observations pushed 0.5–1.5 m back along the line of sight.
+fn run(config: &Config, outliers: f64) -> (Result<MapResult, MappingError>, SyntheticTraverse) {
+    let spec = february();
+    let truth = synthetic_traverse(&spec, &SyntheticOptions { outliers, ..SyntheticOptions::default() });
+    let mounts = SensorMounts { imu: Isometry3::identity(), gnss_antenna: Vector3::from(spec.gnss.antenna) };
+    let camera = CameraModel { mount: spec.camera.optical_mount(), intrinsics: spec.camera.intrinsics() };
+    let inputs = TraverseInputs { imu: &truth.imu, gnss: &truth.gnss, magnetic: &truth.magnetic, observations: &truth.observations };
+    (map_traverse(config, mounts, camera, inputs, |_, _| {}), truth)
+}
+
+/// Landmark ids observed in at least 5 frames.
+fn seen(truth: &SyntheticTraverse) -> Vec<u64> {
+    truth.frames_seen.iter().filter(|&(_, &n)| n >= 5).map(|(&id, _)| id).collect()
+}
+
+/// Per seen landmark the horizontal distance to the nearest map point of its class, and the
+/// number of map points within 0.5 m of it.
+fn landmark_errors(map: &MapResult, truth: &SyntheticTraverse) -> Vec<(u64, LandmarkClass, f64, usize)> {
+    let datum_shift = truth.layout.datum.to_enu(&map.datum.0);
+    seen(truth)
+        .iter()
+        .map(|id| {
+            let l = truth.layout.landmarks.iter().find(|l| l.id == *id).unwrap();
+            let distances: Vec<f64> = map.landmarks.iter().filter(|m| m.class == l.class).map(|m| ((m.enu + datum_shift).xy() - l.base.xy()).norm()).collect();
+            let nearest = distances.iter().copied().fold(f64::INFINITY, f64::min);
+            (*id, l.class, nearest, distances.iter().filter(|&&d| d < 0.5).count())
+        })
+        .collect()
+}
+
+/// Map points farther than 0.5 m from every landmark of their class: false positives.
+fn spurious(map: &MapResult, truth: &SyntheticTraverse) -> usize {
+    let datum_shift = truth.layout.datum.to_enu(&map.datum.0);
+    map.landmarks.iter().filter(|m| !truth.layout.landmarks.iter().any(|l| l.class == m.class && ((m.enu + datum_shift).xy() - l.base.xy()).norm() < 0.5)).count()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+#[test]
+fn the_map_and_trajectory_match_the_simulators_truth() {
+    let (map, truth) = run(&Config::default(), 0.1);
+    let map = map.unwrap();
+    // The trajectory: keyframe positions and headings against the traverse.
+    let datum_shift = truth.layout.datum.to_enu(&map.datum.0);
+    let (mut position2, mut heading2) = (0.0, 0.0);
+    for k in &map.trajectory {
+        let state = truth.traverse.state((k.stamp - truth.t0) as f64 * 1e-9);
+        let e = (k.pose.translation.vector + datum_shift).xy() - state.position.xy();
+        position2 += e.norm_squared();
+        let yaw = |q: &UnitQuaternion<f64>| vinept::mapping::localization::yaw_of(q);
+        let d = yaw(&k.pose.rotation) - yaw(&state.orientation);
+        heading2 += ((d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI).powi(2);
+    }
+    let n = map.trajectory.len() as f64;
+    let (position_rms, heading_rms) = ((position2 / n).sqrt(), (heading2 / n).sqrt().to_degrees());
+    let errors = landmark_errors(&map, &truth);
+    let med = median(errors.iter().map(|e| e.2).collect());
+    let worst = errors.iter().map(|e| e.2).fold(0.0, f64::max);
+    let duplicated = errors.iter().filter(|e| e.3 > 1).count();
+    let missed = errors.iter().filter(|e| e.2 > 0.5).count();
+    let r = &map.report;
+    eprintln!(
+        "{} keyframes: position RMS {position_rms:.4} m, heading RMS {heading_rms:.3}°; {} seen landmarks, {} map points: median error {med:.3} m, worst {worst:.3} m, {duplicated} duplicated, {missed} missed; {} rejected by MAD of {}, {} merges, {} clusters",
+        map.trajectory.len(),
+        errors.len(),
+        map.landmarks.len(),
+        r.association.observations_rejected_mad,
+        r.association.observations,
+        r.association.commits_merged,
+        r.refinement.clusters
+    );
+    // RTK fixed is 1 cm per fix; the AHRS heading 0.8° RMS.
+    assert!(position_rms < 0.015, "trajectory RMS {position_rms} m");
+    assert!(heading_rms < 0.2, "heading RMS {heading_rms}°");
+    assert!(errors.len() > 20, "only {} landmarks seen", errors.len());
+    assert!(med < 0.03, "median landmark error {med} m");
+    assert!(worst < 0.2, "worst landmark error {worst} m");
+    assert_eq!(missed, 0);
+    assert_eq!(duplicated, 0, "{errors:?}");
+    assert_eq!(spurious(&map, &truth), 0);
+    // Broken tracks came back: the merge joined them.
+    assert!(r.association.commits_merged > 0);
+    assert!(r.association.observations_rejected_mad > 0);
+}
+
+#[test]
+fn without_deferred_commitment_outliers_move_the_landmarks() {
+    let mut config = Config::default();
+    let (full, truth) = run(&config, 0.2);
+    config.association.deferred_commitment = false;
+    let (immediate, _) = run(&config, 0.2);
+    let (full, immediate) = (full.unwrap(), immediate.unwrap());
+    let full_median = median(landmark_errors(&full, &truth).iter().map(|e| e.2).collect());
+    let immediate_median = median(landmark_errors(&immediate, &truth).iter().map(|e| e.2).collect());
+    let (full_spurious, immediate_spurious) = (spurious(&full, &truth), spurious(&immediate, &truth));
+    eprintln!(
+        "with 20 % outliers: deferred + MAD median error {full_median:.3} m, {full_spurious} spurious of {} map points; every observation at once {immediate_median:.3} m, {immediate_spurious} spurious of {}",
+        full.landmarks.len(),
+        immediate.landmarks.len()
+    );
+    assert!(immediate_median > full_median, "MAD rejection did not help: {immediate_median} vs {full_median}");
+    assert!(immediate_spurious > full_spurious + 5, "outliers made no false landmarks without MAD: {immediate_spurious}");
+}
+
+#[test]
+fn a_campaign_without_a_gnss_fix_is_a_clear_error() {
+    let spec = february();
+    let truth = synthetic_traverse(&spec, &SyntheticOptions { duration: 2.0, ..SyntheticOptions::default() });
+    let mounts = SensorMounts { imu: Isometry3::identity(), gnss_antenna: Vector3::zeros() };
+    let mut backend = Backend::new(&Config::default(), mounts, CameraModel { mount: spec.camera.optical_mount(), intrinsics: spec.camera.intrinsics() }, None);
+    for sample in &truth.imu {
+        backend.imu(sample).unwrap();
+    }
+    let e = backend.finish().unwrap_err().to_string();
+    assert!(e.contains("no valid GNSS fix"), "{e}");
+}
