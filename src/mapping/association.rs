@@ -364,13 +364,13 @@ mod tests {
 
     #[test]
     fn mad_filter_rejects_what_the_papers_rule_rejects() {
-        // Five points on a line, worked by hand: median (0, 0, 0); distances 0.1, 0.1, 0, 0.2,
-        // 3.0; their median 0.1; z = d / 0.14826 = 0.67, 0.67, 0, 1.35, 20.2 → the 3 m outlier
-        // goes, 0.2 m stays (z 1.35 ≤ 1.5).
+        // Five points on a line, worked by hand: component-wise median x = 0.1; distances 0.2,
+        // 0, 0.1, 0.1, 2.9; their median 0.1; z = d / 0.14826 = 1.35, 0, 0.67, 0.67, 19.6 → the
+        // 3 m outlier goes, the point 0.2 m away stays (z 1.35 ≤ 1.5).
         let points = [-0.1, 0.1, 0.0, 0.2, 3.0].map(|x| Vector3::new(x, 0.0, 0.0));
         assert_eq!(mad_filter(&points, 1.5), vec![0, 1, 2, 3]);
-        // With λ = 1.3 the 0.2 m point goes too.
-        assert_eq!(mad_filter(&points, 1.3), vec![0, 1, 2]);
+        // With λ = 1.3 it goes too.
+        assert_eq!(mad_filter(&points, 1.3), vec![1, 2, 3]);
         // Two points: the median of the distances is their half-gap; z = 0.5/0.741 = 0.67.
         assert_eq!(mad_filter(&[Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)], 1.5), vec![0, 1]);
         assert_eq!(mad_filter(&[Vector3::new(1.0, 2.0, 3.0)], 1.5), vec![0]);
