@@ -135,6 +135,7 @@ pub struct Refinement {
     pub zero_displacement_sigma: f64,
     pub min_samples: usize,
     pub fuse_clusters: bool,
+    pub trajectory_covariance: bool,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

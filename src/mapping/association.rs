@@ -153,6 +153,8 @@ pub struct AssociationTally {
     /// With deferred commitment off: every observation, committed as it comes.
     pub commits_immediate: u64,
     pub landmarks_created: u64,
+    /// Bearing–range factors added: one per landmark and keyframe of its committed observations.
+    pub bearing_range_factors: u64,
     /// Commits redirected to an existing landmark of the same class within d_merge.
     pub commits_merged: u64,
 }
@@ -339,12 +341,25 @@ impl Associator {
         let key = self.landmarks[index].key;
         let huber = self.params.huber;
         let (graph, _) = localizer.pending();
+        // Observations attached to one keyframe measure one point in one frame: their
+        // information-weighted mean is one factor carrying the same information, and keeps the
+        // graph (a 30 Hz camera gives a dozen frames per keyframe) small.
+        let mut by_keyframe: BTreeMap<u64, (Matrix3<f64>, Vector3<f64>)> = BTreeMap::new();
         for &i in &inliers {
             let r = &records[i];
-            let measurement = BearingRangeMeasurement::from_point(&r.point, &r.covariance, EIGENVALUE_FLOOR)?;
+            let information = r.covariance.try_inverse().ok_or_else(|| MappingError::Singular(format!("observation covariance {:?}", r.covariance)))?;
+            let entry = by_keyframe.entry(r.keyframe).or_insert((Matrix3::zeros(), Vector3::zeros()));
+            entry.0 += information;
+            entry.1 += information * r.point;
+        }
+        for (keyframe, (information, weighted)) in by_keyframe {
+            let covariance = information.try_inverse().ok_or_else(|| MappingError::Singular(format!("fused information {information:?}")))?;
+            let point = covariance * weighted;
+            let measurement = BearingRangeMeasurement::from_point(&point, &covariance, EIGENVALUE_FLOOR)?;
             let noise = measurement.noise()?;
             let noise = if huber > 0.0 { noise.robust(RobustKernel::Huber(huber))? } else { noise };
-            graph.add_bearing_range(Key::pose(r.keyframe), key, &measurement.bearing, measurement.range, &noise)?;
+            graph.add_bearing_range(Key::pose(keyframe), key, &measurement.bearing, measurement.range, &noise)?;
+            self.tally.bearing_range_factors += 1;
         }
         let landmark = &mut self.landmarks[index];
         for &i in &inliers {

@@ -32,6 +32,8 @@ pub enum MappingError {
     /// The traverse ended before the graph could start.
     #[error("no keyframe could be made: {0}")]
     NotStarted(String),
+    #[error("a covariance is not invertible: {0}")]
+    Singular(String),
 }
 
 /// One landmark of the final map.
@@ -205,6 +207,7 @@ pub struct Backend {
     associator: Associator,
     refinement: RefinementParams,
     landmarks_on: bool,
+    trajectory_covariance: bool,
 }
 
 impl Backend {
@@ -222,6 +225,7 @@ impl Backend {
                 fuse_clusters: r.fuse_clusters,
             },
             landmarks_on: config.factors.landmarks,
+            trajectory_covariance: config.refinement.trajectory_covariance,
         }
     }
 
@@ -371,17 +375,16 @@ impl Backend {
                 let pose: Isometry3<f64> = solution.get(Key::pose(k.index))?;
                 // Pose3 tangent order is [rotation; translation] in the body frame: rotate the
                 // translation block to ENU.
-                let c = marginals.covariance(Key::pose(k.index))?;
-                let body = Matrix3::from_fn(|r, col| c[(3 + r, 3 + col)]);
-                let r = pose.rotation.to_rotation_matrix();
-                let enu = r.matrix() * body * r.matrix().transpose();
-                Ok(TrajectoryPose {
-                    stamp: k.stamp,
-                    pose,
-                    velocity: solution.get(Key::velocity(k.index))?,
-                    position_sigma: Some(Vector3::new(enu[(0, 0)].max(0.0).sqrt(), enu[(1, 1)].max(0.0).sqrt(), enu[(2, 2)].max(0.0).sqrt())),
-                    gnss: k.gnss,
-                })
+                let position_sigma = if self.trajectory_covariance {
+                    let c = marginals.covariance(Key::pose(k.index))?;
+                    let body = Matrix3::from_fn(|r, col| c[(3 + r, 3 + col)]);
+                    let r = pose.rotation.to_rotation_matrix();
+                    let enu = r.matrix() * body * r.matrix().transpose();
+                    Some(Vector3::new(enu[(0, 0)].max(0.0).sqrt(), enu[(1, 1)].max(0.0).sqrt(), enu[(2, 2)].max(0.0).sqrt()))
+                } else {
+                    None
+                };
+                Ok(TrajectoryPose { stamp: k.stamp, pose, velocity: solution.get(Key::velocity(k.index))?, position_sigma, gnss: k.gnss })
             })
             .collect()
     }
