@@ -168,6 +168,19 @@ enum FactorKind {
 
 #[derive(Subcommand)]
 enum EvalCommand {
+    /// A trajectory against a reference (e.g. the simulator's <campaign>_trajectory.tum): the
+    /// horizontal RMSE, mean, median, p90 and max, vertical RMSE and heading RMSE, without
+    /// alignment (datums from vinept's TUM comment line are reconciled through WGS84).
+    Trajectory {
+        /// The estimated trajectory (a vinept trajectory.tum, or any TUM file).
+        trajectory: PathBuf,
+        /// The reference trajectory (TUM).
+        #[arg(long, value_name = "TUM")]
+        gt: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// The perception front-end against per-pixel ground truth (the paper's Table II): per class
     /// and campaign Box and Mask mAP50 (as pycocotools) and HOTA, AssA, DetA (as TrackEval).
     /// Campaigns are simulated ones, or any with an instance-image topic (16UC1, landmark id + 1
@@ -702,6 +715,23 @@ fn eval_perception_command(config: &Config, args: EvalPerceptionArgs) -> Result<
     Ok(())
 }
 
+fn eval_trajectory_command(trajectory: &std::path::Path, gt: &std::path::Path, json: bool) -> Result<()> {
+    let (estimate_datum, estimate) = vinept::io::tum::read_tum(trajectory)?;
+    let (reference_datum, reference) = vinept::io::tum::read_tum(gt)?;
+    if estimate_datum.is_some() != reference_datum.is_some() {
+        eprintln!("vinept: warning: only one of the trajectories names its datum; both are taken to be in the same ENU frame");
+    }
+    let e = vinept::eval::trajectory::trajectory_error(&estimate, estimate_datum, &reference, reference_datum).with_context(|| format!("{} against {}", trajectory.display(), gt.display()))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&e)?);
+    } else {
+        println!("{} against {}: {} poses ({} outside the reference's time span)", trajectory.display(), gt.display(), e.poses, e.outside_reference);
+        println!("  horizontal RMSE {:.4} m, mean {:.4}, median {:.4}, p90 {:.4}, max {:.4}", e.horizontal_rmse, e.horizontal_mean, e.horizontal_median, e.horizontal_p90, e.horizontal_max);
+        println!("  vertical RMSE {:.4} m, heading RMSE {:.3}°", e.vertical_rmse, e.heading_rmse_deg);
+    }
+    Ok(())
+}
+
 fn load_config(path: Option<&PathBuf>) -> Result<Config> {
     Ok(match path {
         Some(p) => Config::from_file(p)?,
@@ -729,6 +759,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Doctor { print_config } => doctor(&config, print_config),
         Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
         Command::Perceive { campaign, model, out, annotate, annotate_every, topics } => perceive_command(&config, &campaign, &model, out, annotate.map(|dir| (dir, annotate_every)), topics),
+        Command::Eval { what: EvalCommand::Trajectory { trajectory, gt, json } } => eval_trajectory_command(&trajectory, &gt, json),
         Command::Eval { what: EvalCommand::Perception { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics } } => {
             eval_perception_command(&config, EvalPerceptionArgs { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics })
         }

@@ -3,6 +3,7 @@
 //! to, the interchange formats those tools read, so a user's numbers can be reproduced with them.
 
 pub mod perception;
+pub mod trajectory;
 
 use std::path::PathBuf;
 

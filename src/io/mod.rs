@@ -16,6 +16,7 @@ mod rosbag2;
 pub mod sensors;
 pub mod stream;
 pub mod transforms;
+pub mod tum;
 pub mod writer;
 
 use std::path::PathBuf;

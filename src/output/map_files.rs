@@ -167,8 +167,7 @@ fn seconds(stamp_ns: u64) -> String {
 /// `trajectory.tum`: `timestamp tx ty tz qx qy qz qw` in ENU for `evo`, after a `#` line giving
 /// the datum (evo skips comment lines).
 pub fn trajectory_tum(result: &MapResult) -> String {
-    let d = &result.datum.0;
-    let mut text = format!("# vinept ENU datum lat lon alt: {:.9} {:.9} {:.4}\n", d.lat, d.lon, d.alt);
+    let mut text = crate::io::tum::datum_line(&result.datum);
     for k in &result.trajectory {
         let t = k.pose.translation.vector;
         let [qx, qy, qz, qw] = quaternion_fields(k);

@@ -201,7 +201,7 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
 
     let imu_dt = 1.0 / spec.imu.rate_hz;
     let (mut next_gnss, mut next_camera) = (0.0, 0.0);
-    let mut trajectory = String::new();
+    let mut trajectory = crate::io::tum::datum_line(&layout.datum);
     let steps = (duration / imu_dt).floor() as u64;
     for k in 0..=steps {
         let t = k as f64 * imu_dt;

@@ -1,0 +1,80 @@
+//! TUM trajectory files (`timestamp tx ty tz qx qy qz qw`, as `evo` reads them), with vinept's
+//! comment line naming the ENU datum the positions are in, so trajectories in different local
+//! frames can be compared.
+
+use std::path::Path;
+
+use nalgebra::{Quaternion, UnitQuaternion, Vector3};
+
+use crate::geo::{Datum, Geodetic};
+
+const DATUM_PREFIX: &str = "# vinept ENU datum lat lon alt:";
+
+/// The comment line (with its newline) that records `datum`.
+pub fn datum_line(datum: &Datum) -> String {
+    let d = &datum.0;
+    format!("{DATUM_PREFIX} {:.9} {:.9} {:.4}\n", d.lat, d.lon, d.alt)
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct TumPose {
+    /// Seconds.
+    pub time: f64,
+    pub position: Vector3<f64>,
+    pub rotation: UnitQuaternion<f64>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TumError {
+    #[error("{path}: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}:{line}: {message}")]
+    Line { path: String, line: usize, message: String },
+}
+
+/// A TUM file: its datum (when it has vinept's comment) and its poses, in file order.
+pub fn read_tum(path: &Path) -> Result<(Option<Datum>, Vec<TumPose>), TumError> {
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| TumError::Io { path: shown.clone(), source })?;
+    let mut datum = None;
+    let mut poses = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        let fail = |message: String| TumError::Line { path: shown.clone(), line: i + 1, message };
+        let numbers = |s: &str| s.split_whitespace().map(|w| w.parse::<f64>().ok().filter(|x| x.is_finite())).collect::<Option<Vec<f64>>>();
+        if let Some(rest) = line.strip_prefix(DATUM_PREFIX) {
+            match numbers(rest).as_deref() {
+                Some(&[lat, lon, alt]) => datum = Some(Datum(Geodetic { lat, lon, alt })),
+                _ => return Err(fail(format!("the datum line needs three numbers: {line:?}"))),
+            }
+            continue;
+        }
+        if line.trim().is_empty() || line.starts_with('#') {
+            continue;
+        }
+        match numbers(line).as_deref() {
+            Some(&[time, x, y, z, qx, qy, qz, qw]) => poses.push(TumPose { time, position: Vector3::new(x, y, z), rotation: UnitQuaternion::from_quaternion(Quaternion::new(qw, qx, qy, qz)) }),
+            _ => return Err(fail(format!("expected 8 finite numbers (timestamp tx ty tz qx qy qz qw): {line:?}"))),
+        }
+    }
+    Ok((datum, poses))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reads_the_datum_and_the_poses_and_names_a_bad_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.tum");
+        let datum = Datum(Geodetic { lat: 44.5, lon: 11.35, alt: 40.0 });
+        std::fs::write(&path, format!("{}# other comment\n1.5 1 2 3 0 0 0.7071067811865476 0.7071067811865476\n", datum_line(&datum))).unwrap();
+        let (d, poses) = read_tum(&path).unwrap();
+        assert_eq!(d, Some(datum));
+        assert_eq!(poses.len(), 1);
+        assert_eq!((poses[0].time, poses[0].position), (1.5, Vector3::new(1.0, 2.0, 3.0)));
+        assert!((poses[0].rotation.angle() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
+        std::fs::write(&path, "1 2 3\n").unwrap();
+        assert!(read_tum(&path).unwrap_err().to_string().contains("t.tum:1: expected 8 finite numbers"));
+    }
+}
