@@ -144,10 +144,24 @@ enum Command {
         #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
         topics: Vec<(Role, String)>,
     },
-    /// Score a stage against ground truth.
+    /// Score a map against surveyed ground truth: `vinept eval --gt poles.geojson MAP` (MAP a
+    /// vinept map.geojson, or any GeoJSON of points with a class): per class a one-to-one
+    /// assignment within the gating radius ([eval] of the config), MAE, RMSE, median and p90
+    /// error, TP%, false positives (duplicates counted) and negatives. Or score a stage:
+    /// `vinept eval perception …`, `vinept eval trajectory …`.
+    #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
     Eval {
         #[command(subcommand)]
-        what: EvalCommand,
+        what: Option<EvalCommand>,
+        /// The map to score.
+        #[arg(required = true)]
+        map: Option<PathBuf>,
+        /// Ground-truth landmarks: GeoJSON points with a class property (names in [ground_truth]).
+        #[arg(long, value_name = "GEOJSON", required = true)]
+        gt: Option<PathBuf>,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
     },
     /// Check the installation: the linked GTSAM solves a graph, onnxruntime is found, the
     /// configuration is valid.
@@ -715,6 +729,47 @@ fn eval_perception_command(config: &Config, args: EvalPerceptionArgs) -> Result<
     Ok(())
 }
 
+fn eval_map_command(config: &Config, map: &std::path::Path, gt: &std::path::Path, json: bool) -> Result<()> {
+    use vinept::landmarks::{read_geojson, LandmarkClass, PropertyNames};
+    let truth = read_geojson(gt, &config.ground_truth)?;
+    // A vinept map names its properties vinept's way; another file as the ground truth does.
+    let estimated = read_geojson(map, &PropertyNames::default()).or_else(|_| read_geojson(map, &config.ground_truth))?;
+    let Some(first) = truth.first() else { bail!("{}: no landmarks", gt.display()) };
+    let datum = vinept::geo::Datum(first.position);
+    let xy =
+        |points: &[vinept::landmarks::MapPoint], class: LandmarkClass| -> Vec<nalgebra::Vector2<f64>> { points.iter().filter(|p| p.class == class).map(|p| datum.to_enu(&p.position).xy()).collect() };
+    let mut rows = Vec::new();
+    for (class, gate) in [(LandmarkClass::Pole, config.eval.gate_pole), (LandmarkClass::Trunk, config.eval.gate_trunk)] {
+        rows.push(vinept::eval::map::score_class(class, &xy(&estimated, class), &xy(&truth, class), gate)?);
+    }
+    if json {
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"map": map.display().to_string(), "ground_truth": gt.display().to_string(), "classes": rows}))?);
+        return Ok(());
+    }
+    println!("{} against {}", map.display(), gt.display());
+    println!("| class | gate m | truth | mapped | matched | MAE m | RMSE m | median m | p90 m | TP % | FP (dup.) | FN |");
+    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
+    for r in &rows {
+        println!(
+            "| {} | {:.2} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} | {} ({}) | {} |",
+            r.class.name(),
+            r.gate,
+            r.ground_truth,
+            r.estimated,
+            r.matched,
+            r.mae,
+            r.rmse,
+            r.median,
+            r.p90,
+            r.tp_percent,
+            r.false_positives,
+            r.duplicates,
+            r.false_negatives
+        );
+    }
+    Ok(())
+}
+
 fn eval_trajectory_command(trajectory: &std::path::Path, gt: &std::path::Path, json: bool) -> Result<()> {
     let (estimate_datum, estimate) = vinept::io::tum::read_tum(trajectory)?;
     let (reference_datum, reference) = vinept::io::tum::read_tum(gt)?;
@@ -759,8 +814,12 @@ fn run(cli: Cli) -> Result<()> {
         Command::Doctor { print_config } => doctor(&config, print_config),
         Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
         Command::Perceive { campaign, model, out, annotate, annotate_every, topics } => perceive_command(&config, &campaign, &model, out, annotate.map(|dir| (dir, annotate_every)), topics),
-        Command::Eval { what: EvalCommand::Trajectory { trajectory, gt, json } } => eval_trajectory_command(&trajectory, &gt, json),
-        Command::Eval { what: EvalCommand::Perception { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics } } => {
+        Command::Eval { what: None, map, gt, json } => match (map, gt) {
+            (Some(map), Some(gt)) => eval_map_command(&config, &map, &gt, json),
+            _ => bail!("vinept eval needs a MAP and --gt GEOJSON (or a subcommand: perception, trajectory)"),
+        },
+        Command::Eval { what: Some(EvalCommand::Trajectory { trajectory, gt, json }), .. } => eval_trajectory_command(&trajectory, &gt, json),
+        Command::Eval { what: Some(EvalCommand::Perception { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics }), .. } => {
             eval_perception_command(&config, EvalPerceptionArgs { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics })
         }
         Command::Preview { campaigns, at, out } => preview_command(&config, &campaigns, at, &out),

@@ -140,6 +140,13 @@ pub struct Refinement {
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
+pub struct Eval {
+    pub gate_pole: f64,
+    pub gate_trunk: f64,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Isam2 {
     pub relinearize_threshold: f64,
     pub relinearize_skip: i32,
@@ -198,6 +205,7 @@ pub struct Config {
     pub factors: Factors,
     pub association: Association,
     pub refinement: Refinement,
+    pub eval: Eval,
     pub isam2: Isam2,
     pub topics: Topics,
     pub input: Input,
@@ -292,6 +300,8 @@ impl Config {
             ("refinement.epsilon_factor", r.epsilon_factor),
             ("refinement.zero_displacement_sigma", r.zero_displacement_sigma),
             ("isam2.relinearize_threshold", self.isam2.relinearize_threshold),
+            ("eval.gate_pole", self.eval.gate_pole),
+            ("eval.gate_trunk", self.eval.gate_trunk),
             ("input.pair_tolerance", self.input.pair_tolerance),
             ("input.gnss_fix_within", self.input.gnss_fix_within),
             ("input.min_imu_rate", self.input.min_imu_rate),
