@@ -6,6 +6,7 @@
 
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use vinept::config::Config;
+use vinept::io::sensors::ImuSample;
 use vinept::landmarks::LandmarkClass;
 use vinept::mapping::association::CameraModel;
 use vinept::mapping::localization::SensorMounts;
@@ -136,4 +137,57 @@ fn a_campaign_without_a_gnss_fix_is_a_clear_error() {
     }
     let e = backend.finish().unwrap_err().to_string();
     assert!(e.contains("no valid GNSS fix"), "{e}");
+}
+
+#[test]
+fn gnss_outages_imu_gaps_and_time_jumps_are_bridged_and_reported() {
+    let spec = february();
+    let mut truth = synthetic_traverse(&spec, &SyntheticOptions { duration: 40.0, ..SyntheticOptions::default() });
+    let at = |s: f64| truth.t0 + (s * 1e9) as u64;
+    // No fix from 15 s to 25 s; no IMU sample from 30.0 s to 30.3 s; one sample repeated and one
+    // from the past (a clock step) at 32 s.
+    let (outage, gap) = ((at(15.0), at(25.0)), (at(30.0), at(30.3)));
+    truth.gnss.retain(|f| f.stamp < outage.0 || f.stamp >= outage.1);
+    truth.imu.retain(|s| s.stamp < gap.0 || s.stamp >= gap.1);
+    let i = truth.imu.iter().position(|s| s.stamp >= at(32.0)).unwrap();
+    let (repeat, past) = (truth.imu[i].clone(), ImuSample { stamp: at(31.0), ..truth.imu[i + 1].clone() });
+    truth.imu.insert(i + 1, repeat);
+    truth.imu.insert(i + 3, past);
+    let mounts = SensorMounts { imu: Isometry3::identity(), gnss_antenna: Vector3::from(spec.gnss.antenna) };
+    let camera = CameraModel { mount: spec.camera.optical_mount(), intrinsics: spec.camera.intrinsics() };
+    // The inputs are merged by stamp, so the sample from the past is fed where its stamp puts it:
+    // feed the IMU by hand, in file order, to see the jump.
+    let config = Config::default();
+    let mut backend = Backend::new(&config, mounts, camera, None);
+    let (mut f, mut o) = (0, 0);
+    for s in &truth.imu {
+        while f < truth.gnss.len() && truth.gnss[f].stamp <= s.stamp {
+            backend.gnss(&truth.gnss[f]).unwrap();
+            f += 1;
+        }
+        while o < truth.observations.len() && truth.observations[o].stamp <= s.stamp {
+            let stamp = truth.observations[o].stamp;
+            let n = truth.observations[o..].iter().take_while(|x| x.stamp == stamp).count();
+            backend.frame(stamp, &truth.observations[o..o + n]).unwrap();
+            o += n;
+        }
+        backend.imu(s).unwrap();
+    }
+    let map = backend.finish().unwrap();
+    let l = &map.report.localization;
+    eprintln!(
+        "IMU: {} out of order, {} gaps (longest {:.2} s); {} keyframes, {} without GNSS, longest GNSS gap {:.1} s",
+        l.imu_out_of_order, l.imu_gaps, l.longest_imu_gap_s, l.keyframes, l.keyframes_without_gnss, l.longest_gnss_gap_s
+    );
+    assert_eq!(l.imu_out_of_order, 2, "the repeated and the earlier sample");
+    assert_eq!(l.imu_gaps, 1);
+    assert!((l.longest_imu_gap_s - 0.31).abs() < 0.011, "{}", l.longest_imu_gap_s);
+    assert!(l.keyframes_without_gnss >= 10, "the 10 s outage is bridged by IMU keyframes: {}", l.keyframes_without_gnss);
+    assert!((l.longest_gnss_gap_s - 10.0).abs() < 0.5, "{}", l.longest_gnss_gap_s);
+    // Through the outage the IMU (with the heading and non-holonomic factors) keeps the error
+    // to decimetres.
+    let datum_shift = truth.layout.datum.to_enu(&map.datum.0);
+    let worst = map.trajectory.iter().map(|k| ((k.pose.translation.vector + datum_shift).xy() - truth.traverse.state((k.stamp - truth.t0) as f64 * 1e-9).position.xy()).norm()).fold(0.0, f64::max);
+    eprintln!("worst keyframe error {worst:.3} m");
+    assert!(worst < 0.2, "worst keyframe error {worst} m");
 }
