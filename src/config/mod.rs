@@ -82,6 +82,17 @@ pub struct Localization {
     pub max_imu_gap: f64,
     pub initial_velocity_sigma: f64,
     pub gnss_antenna: [f64; 3],
+    pub datum: Vec<f64>,
+}
+
+impl Localization {
+    /// The configured ENU origin, None for the first valid fix.
+    pub fn datum(&self) -> Option<crate::geo::Datum> {
+        match self.datum[..] {
+            [lat, lon, alt] => Some(crate::geo::Datum(crate::geo::Geodetic { lat, lon, alt })),
+            _ => None,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -323,6 +334,12 @@ impl Config {
         check(a.min_observations >= 1, "association.min_observations", a.min_observations.to_string(), "must be at least 1")?;
         check(r.min_samples >= 1, "refinement.min_samples", r.min_samples.to_string(), "must be at least 1")?;
         check(l.gps_sigma_by_status.iter().all(|&x| positive(x)), "localization.gps_sigma_by_status", format!("{:?}", l.gps_sigma_by_status), "must all be positive and finite")?;
+        let datum_ok = match l.datum[..] {
+            [] => true,
+            [lat, lon, alt] => lat.abs() <= 90.0 && lon.abs() <= 180.0 && alt.is_finite(),
+            _ => false,
+        };
+        check(datum_ok, "localization.datum", format!("{:?}", l.datum), "must be [] or [lat, lon, alt] with |lat| ≤ 90°, |lon| ≤ 180°")?;
         check(l.magnetic_declination.abs() <= 180.0, "localization.magnetic_declination", l.magnetic_declination.to_string(), "must be in [-180, 180] degrees")?;
         for (key, v) in [
             ("input.camera_translation", self.input.camera_translation),
@@ -370,6 +387,11 @@ mod tests {
         assert_eq!(e, "user.toml: perception.confidence_threshold = 1.5: must be in (0, 1]");
         let e = Config::from_toml("[perception]\ndepth_min = 9.0\n", "u.toml").unwrap_err().to_string();
         assert!(e.contains("perception.depth_min"), "{e}");
+        let e = Config::from_toml("[localization]\ndatum = [44.5, 11.35]\n", "u.toml").unwrap_err().to_string();
+        assert!(e.contains("localization.datum"), "{e}");
+        let c = Config::from_toml("[localization]\ndatum = [44.5, 11.35, 40.0]\n", "u.toml").unwrap();
+        assert_eq!(c.localization.datum().map(|d| (d.0.lat, d.0.lon, d.0.alt)), Some((44.5, 11.35, 40.0)));
+        assert_eq!(Config::default().localization.datum(), None);
         let e = Config::from_toml("[perception]\nreference_point = \"top\"\n", "u.toml").unwrap_err().to_string();
         assert!(e.contains("top"), "{e}");
     }

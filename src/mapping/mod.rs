@@ -174,7 +174,7 @@ pub fn map_traverse(config: &Config, mounts: SensorMounts, camera: CameraModel, 
     events.extend(inputs.gnss.iter().map(|f| (f.stamp, 2, Input::Gnss(f))));
     events.extend(frames.iter().map(|f| (f[0].stamp, 3, Input::Frame(f))));
     events.sort_by_key(|(stamp, order, _)| (*stamp, *order));
-    let mut backend = Backend::new(config, mounts, camera, None);
+    let mut backend = Backend::new(config, mounts, camera, config.localization.datum());
     let total = events.len() as u64;
     for (i, (stamp, _, input)) in events.iter().enumerate() {
         match input {
