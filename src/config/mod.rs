@@ -136,6 +136,8 @@ pub struct Association {
     pub point_sigma: f64,
     pub depth_sigma_coefficient: f64,
     pub bearing_range_huber: f64,
+    pub axis_offset_trunk: f64,
+    pub axis_offset_pole: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -331,6 +333,9 @@ impl Config {
             a.bearing_range_huber.to_string(),
             "must be finite and not negative (0: no robust kernel)",
         )?;
+        for (key, v) in [("association.axis_offset_trunk", a.axis_offset_trunk), ("association.axis_offset_pole", a.axis_offset_pole)] {
+            check((0.0..=0.5).contains(&v), key, v.to_string(), "must be in [0, 0.5] m")?;
+        }
         check(a.min_observations >= 1, "association.min_observations", a.min_observations.to_string(), "must be at least 1")?;
         check(r.min_samples >= 1, "refinement.min_samples", r.min_samples.to_string(), "must be at least 1")?;
         check(l.gps_sigma_by_status.iter().all(|&x| positive(x)), "localization.gps_sigma_by_status", format!("{:?}", l.gps_sigma_by_status), "must all be positive and finite")?;

@@ -37,6 +37,8 @@ pub struct AssociationParams {
     pub depth_sigma_coefficient: f64,
     pub huber: f64,
     pub depth_range: (f64, f64),
+    pub axis_offset_trunk: f64,
+    pub axis_offset_pole: f64,
 }
 
 impl AssociationParams {
@@ -53,6 +55,15 @@ impl AssociationParams {
             depth_sigma_coefficient: a.depth_sigma_coefficient,
             huber: a.bearing_range_huber,
             depth_range: (config.perception.depth_min, config.perception.depth_max),
+            axis_offset_trunk: a.axis_offset_trunk,
+            axis_offset_pole: a.axis_offset_pole,
+        }
+    }
+
+    fn axis_offset(&self, class: LandmarkClass) -> f64 {
+        match class {
+            LandmarkClass::Trunk => self.axis_offset_trunk,
+            LandmarkClass::Pole => self.axis_offset_pole,
         }
     }
 
@@ -237,10 +248,17 @@ impl Associator {
         let to_keyframe = at.from_keyframe * self.camera.mount;
         for o in observations {
             let c = o.reference_point;
-            let point = to_keyframe * nalgebra::Point3::from(c);
+            // The camera sees the near surface; the landmark is its axis, behind it along the
+            // horizontal line of sight.
+            let mut body = self.camera.mount * nalgebra::Point3::from(c);
+            let sight = Vector3::new(body.x - self.camera.mount.translation.x, body.y - self.camera.mount.translation.y, 0.0);
+            if sight.norm() > 1e-6 {
+                body += sight.normalize() * self.params.axis_offset(o.class);
+            }
+            let point = at.from_keyframe * body;
             let r = to_keyframe.rotation.to_rotation_matrix();
             let covariance = r.matrix() * self.camera_covariance(&c) * r.matrix().transpose();
-            let world = (at.world * self.camera.mount) * nalgebra::Point3::from(c);
+            let world = at.world * body;
             let record = Record { keyframe: at.keyframe, point: point.coords, covariance, world: world.coords, confidence: o.confidence, class: o.class };
             if self.params.deferred_commitment {
                 let buffer = self.buffers.entry(o.track_id).or_default();

@@ -1,6 +1,7 @@
 //! A campaign's back-end inputs without rendering: the simulator's own IMU/AHRS/magnetometer and
 //! RTK models along the traverse, and as observations the true landmark reference points seen
-//! through the camera model, with depth-like noise, broken tracks and outliers (a mask bleeding
+//! through the camera model — on the landmark's near surface, as a depth camera sees it — with
+//! depth-like noise, broken tracks and outliers (a mask bleeding
 //! onto the background puts the point behind the landmark). A test bed for the mapping stage in
 //! seconds, with exact truth.
 
@@ -99,7 +100,12 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
         next_frame += 1.0 / options.camera_rate;
         let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * mount;
         for l in &out.layout.landmarks {
-            let mut p = camera.inverse_transform_point(&Point3::from(l.base + Vector3::new(0.0, 0.0, options.reference_height))).coords;
+            // The lowest quarter's median depth lies on the near surface: 0.87 r in front of the
+            // axis for a cylinder (the median of r cos θ over its visible half, uniform in sin θ).
+            let axis = l.base + Vector3::new(0.0, 0.0, options.reference_height);
+            let towards = Vector3::new(camera.translation.x - axis.x, camera.translation.y - axis.y, 0.0).normalize();
+            let surface = axis + towards * (0.75f64.sqrt() * l.radius);
+            let mut p = camera.inverse_transform_point(&Point3::from(surface)).coords;
             let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
             let inside = u >= 0.0 && u < k.width as f64 && v >= 0.0 && v < k.height as f64;
             if !(p.z >= options.depth_range.0 && p.z <= options.depth_range.1 && inside) {
