@@ -593,6 +593,16 @@ fn map_command(config: &Config, args: MapArgs) -> Result<()> {
         a.observations, a.observations_before_start, a.observations_committed, a.observations_rejected_mad, a.observations_in_short_tracks, a.landmarks_created, a.commits_merged
     );
     println!("  iSAM2 update median {:.1} ms, p99 {:.1} ms; refinement {:.2} s", r.timings.isam2_update_median * 1e3, r.timings.isam2_update_p99 * 1e3, r.timings.refinement);
+    let l = &r.localization;
+    if l.imu_gaps > 0 || l.imu_out_of_order > 0 {
+        eprintln!("vinept: warning: IMU: {} gaps over the limit (longest {:.2} s, bridged), {} samples out of order (skipped)", l.imu_gaps, l.longest_imu_gap_s, l.imu_out_of_order);
+    }
+    if l.keyframes_without_gnss > 0 {
+        eprintln!("vinept: warning: {} keyframes without a GNSS fix, bridged by the IMU (longest gap between fixes {:.1} s)", l.keyframes_without_gnss, l.longest_gnss_gap_s);
+    }
+    for w in &run.report.sensor_stream.warnings {
+        eprintln!("vinept: warning: {w}");
+    }
     for f in &files {
         println!("  wrote {}", f.display());
     }
