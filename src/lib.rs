@@ -15,3 +15,4 @@ pub mod output;
 pub mod perception;
 pub mod pipeline;
 pub mod sim;
+pub mod stats;

@@ -4,6 +4,7 @@
 //! RMSE, median and p90 error, TP% (matched / ground truth), false positives (unmatched
 //! estimates, duplicates of one landmark included) and false negatives.
 
+use crate::stats::quantile;
 use nalgebra::Vector2;
 use serde::Serialize;
 
@@ -68,13 +69,6 @@ pub fn assign(estimated: &[Vector2<f64>], truth: &[Vector2<f64>], gate: f64) -> 
             (j < m && distance(i, j) <= gate).then(|| (i, j, distance(i, j)))
         })
         .collect())
-}
-
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 /// Scores one class.

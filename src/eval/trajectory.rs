@@ -4,6 +4,7 @@
 //! alignment is applied: a georeferenced map must be right in the world frame, not up to a
 //! rigid motion.
 
+use crate::stats::quantile;
 use serde::Serialize;
 
 use super::EvalError;
@@ -24,10 +25,6 @@ pub struct TrajectoryError {
     pub vertical_rmse: f64,
     /// Heading RMS error, degrees.
     pub heading_rmse_deg: f64,
-}
-
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 /// Compares `estimate` (in `estimate_datum`'s ENU) with `reference` (in `reference_datum`'s).

@@ -4,6 +4,7 @@
 //! made a new landmark; each committed observation becomes a bearing–range factor with its
 //! covariance propagated from the camera frame.
 
+use crate::stats::median;
 use std::collections::BTreeMap;
 
 use gtsam_sys::{BearingRangeMeasurement, Key, RobustKernel};
@@ -187,16 +188,6 @@ enum Trigger {
     End,
     /// ¬rc: each observation on its own, as it comes.
     Immediate,
-}
-
-fn median(values: &mut [f64]) -> f64 {
-    values.sort_by(f64::total_cmp);
-    let n = values.len();
-    if n % 2 == 1 {
-        values[n / 2]
-    } else {
-        0.5 * (values[n / 2 - 1] + values[n / 2])
-    }
 }
 
 /// Component-wise median of points.

@@ -139,7 +139,7 @@ impl BackendTimings {
     fn from_updates(times: &[f64]) -> BackendTimings {
         let mut sorted = times.to_vec();
         sorted.sort_by(f64::total_cmp);
-        let at = |q: f64| if sorted.is_empty() { 0.0 } else { sorted[((sorted.len() - 1) as f64 * q).round() as usize] };
+        let at = |q: f64| if sorted.is_empty() { 0.0 } else { crate::stats::quantile(&sorted, q) };
         BackendTimings { isam2_updates: sorted.len(), isam2_update_median: at(0.5), isam2_update_p99: at(0.99), isam2_update_max: at(1.0), isam2_total: sorted.iter().sum(), ..Default::default() }
     }
 }

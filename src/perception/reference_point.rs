@@ -3,6 +3,7 @@
 //! canopy that hides its upper part: the lowest quarter of the points along the camera's
 //! downward y axis, [mean x, mean y, median z]. The plain centroid is the ablation (`rd` off).
 
+use crate::stats::median;
 use nalgebra::Vector3;
 
 use super::Mask;
@@ -38,16 +39,6 @@ pub fn back_project(mask: &Mask, depth: &DepthImage, k: &CameraIntrinsics, range
             (z.is_finite() && z >= range.0 && z <= range.1).then(|| Vector3::new((u as f64 - k.cx) * z / k.fx, (v as f64 - k.cy) * z / k.fy, z))
         })
         .collect()
-}
-
-fn median(values: &mut [f64]) -> f64 {
-    values.sort_by(f64::total_cmp);
-    let n = values.len();
-    if n % 2 == 1 {
-        values[n / 2]
-    } else {
-        (values[n / 2 - 1] + values[n / 2]) / 2.0
-    }
 }
 
 /// p_i^c of the paper for one mask.
