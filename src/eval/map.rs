@@ -4,12 +4,12 @@
 //! RMSE, median and p90 error, TP% (matched / ground truth), false positives (unmatched
 //! estimates, duplicates of one landmark included) and false negatives.
 
-use crate::stats::quantile;
 use nalgebra::Vector2;
 use serde::Serialize;
 
 use super::EvalError;
 use crate::landmarks::LandmarkClass;
+use crate::stats::quantile;
 
 /// Cost of a pair beyond the gate (and of padding): larger than any sum of gated distances.
 const INFEASIBLE: f64 = 1e9;

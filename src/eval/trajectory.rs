@@ -4,12 +4,12 @@
 //! alignment is applied: a georeferenced map must be right in the world frame, not up to a
 //! rigid motion.
 
-use crate::stats::quantile;
 use serde::Serialize;
 
 use super::EvalError;
 use crate::geo::Datum;
 use crate::io::tum::TumPose;
+use crate::stats::quantile;
 
 /// Absolute position errors, m, over the estimate's poses inside the reference's time span.
 #[derive(Clone, Debug, PartialEq, Serialize)]

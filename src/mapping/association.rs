@@ -4,7 +4,6 @@
 //! made a new landmark; each committed observation becomes a bearing–range factor with its
 //! covariance propagated from the camera frame.
 
-use crate::stats::median;
 use std::collections::BTreeMap;
 
 use gtsam_sys::{BearingRangeMeasurement, Key, RobustKernel};
@@ -17,6 +16,7 @@ use crate::config::Config;
 use crate::io::sensors::CameraIntrinsics;
 use crate::landmarks::LandmarkClass;
 use crate::perception::stage::Observation;
+use crate::stats::median;
 
 /// Landmarks farther than this from the robot keep their last estimate until they come closer;
 /// only nearby ones can take part in a merge.

@@ -3,12 +3,12 @@
 //! canopy that hides its upper part: the lowest quarter of the points along the camera's
 //! downward y axis, [mean x, mean y, median z]. The plain centroid is the ablation (`rd` off).
 
-use crate::stats::median;
 use nalgebra::Vector3;
 
 use super::Mask;
 use crate::config::ReferencePoint;
 use crate::io::sensors::{CameraIntrinsics, DepthImage};
+use crate::stats::median;
 
 /// How points are chosen and summarised.
 #[derive(Clone, Debug, PartialEq)]
