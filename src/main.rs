@@ -589,8 +589,8 @@ fn map_command(config: &Config, args: MapArgs) -> Result<()> {
     );
     let a = &r.association;
     println!(
-        "  observations: {} ({} before the graph started), {} committed, {} rejected by MAD, {} in tracks too short; {} landmarks created, {} commits merged",
-        a.observations, a.observations_before_start, a.observations_committed, a.observations_rejected_mad, a.observations_in_short_tracks, a.landmarks_created, a.commits_merged
+        "  observations: {} ({} without a pose: before the graph started or past the IMU), {} committed, {} rejected by MAD, {} in tracks too short; {} landmarks created, {} commits merged",
+        a.observations, a.observations_without_pose, a.observations_committed, a.observations_rejected_mad, a.observations_in_short_tracks, a.landmarks_created, a.commits_merged
     );
     println!("  iSAM2 update median {:.1} ms, p99 {:.1} ms; refinement {:.2} s", r.timings.isam2_update_median * 1e3, r.timings.isam2_update_p99 * 1e3, r.timings.refinement);
     let l = &r.localization;

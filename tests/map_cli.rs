@@ -46,7 +46,7 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
     assert_eq!(n(assoc, "observations"), n(perception, "observations"));
     assert_eq!(
         n(assoc, "observations"),
-        n(assoc, "observations_committed") + n(assoc, "observations_rejected_mad") + n(assoc, "observations_in_short_tracks") + n(assoc, "observations_before_start"),
+        n(assoc, "observations_committed") + n(assoc, "observations_rejected_mad") + n(assoc, "observations_in_short_tracks") + n(assoc, "observations_without_pose"),
         "{assoc}"
     );
     assert!(n(assoc, "observations_committed") > 0, "{assoc}");

@@ -149,8 +149,8 @@ fn vote(votes: &mut [f64; 2], class: LandmarkClass, confidence: f32) {
 pub struct AssociationTally {
     pub observations: u64,
     pub frames_with_observations: u64,
-    /// Before the graph started (no pose to attach them to).
-    pub observations_before_start: u64,
+    /// With no pose to attach them to: before the graph started, or past the IMU's samples.
+    pub observations_without_pose: u64,
     pub observations_committed: u64,
     pub observations_rejected_mad: u64,
     /// In tracks with fewer inliers than `min_observations`.
@@ -233,7 +233,7 @@ impl Associator {
         }
         self.tally.frames_with_observations += 1;
         let Some(at) = localizer.pose_at(stamp)? else {
-            self.tally.observations_before_start += observations.len() as u64;
+            self.tally.observations_without_pose += observations.len() as u64;
             return Ok(());
         };
         let to_keyframe = at.from_keyframe * self.camera.mount;

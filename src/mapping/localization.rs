@@ -420,11 +420,14 @@ impl Localizer {
         Ok(())
     }
 
-    /// Where base_link is at `stamp` (not before the latest keyframe): the latest keyframe's
-    /// estimate moved by the IMU preintegrated since.
+    /// Where base_link is at `stamp` (not before the latest keyframe, nor past the IMU): the
+    /// latest keyframe's estimate moved by the IMU preintegrated since.
     pub fn pose_at(&mut self, stamp: u64) -> Result<Option<PoseAt>, MappingError> {
         let Some(last) = self.keyframes.last().copied() else { return Ok(None) };
-        if stamp < last.stamp {
+        // Not before the keyframe, and not so far past the last IMU sample that the held motion
+        // would be extrapolated (observations of another campaign, a camera beyond the IMU).
+        let beyond_imu = self.last_imu_stamp.is_none_or(|imu| stamp.saturating_sub(imu) > self.params.max_imu_gap_ns);
+        if stamp < last.stamp || beyond_imu {
             return Ok(None);
         }
         self.integrate_to(stamp)?;
