@@ -7,13 +7,12 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use crate::config::Config;
 use crate::io::sensors::{CameraIntrinsics, GnssFix, ImuSample, MagneticSample};
 use crate::io::stream::{sensor_events, SensorEvent, StreamTally};
-use crate::io::transforms::{camera_extrinsic, ExtrinsicSource, TransformTree};
+use crate::io::transforms::{extrinsic, ExtrinsicSource, TransformTree};
 use crate::io::{assign_roles, Campaign, IoError, Role, RoleError, Roles};
 use crate::mapping::association::CameraModel;
 use crate::mapping::localization::SensorMounts;
@@ -112,21 +111,19 @@ fn read_sensors(campaign: &mut Campaign, roles: &Roles, tolerance_ns: u64) -> Re
 }
 
 /// Runs the perception stage over the campaign's colour and depth frames.
-fn perceive(config: &Config, path: &Path, roles: &Roles, model: &Path, library: &Path, frames: u64, progress: Progress) -> Result<(Vec<Observation>, PerceptionTally, u64), PipelineError> {
+fn perceive(config: &Config, path: &Path, roles: &Roles, model: &Path, library: &Path, frames: u64, progress: Progress) -> Result<(Vec<Observation>, PerceptionTally), PipelineError> {
     let perception_error = |source| PipelineError::Perception { path: path.to_path_buf(), source };
     let mut campaign = Campaign::open(path)?;
     let perceived: Roles = roles.iter().filter(|(r, _)| matches!(r, Role::Color | Role::Depth | Role::CameraInfo)).map(|(r, t)| (*r, t.clone())).collect();
     let mut stage = PerceptionStage::new(config, model, library).map_err(perception_error)?;
     let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
     let mut observations = Vec::new();
-    let mut with_observations = 0;
     let stream = stage
         .run(
             Schedule::Pipelined,
             |emit| sensor_events(&mut campaign, &perceived, tolerance_ns, emit),
             |result| {
                 progress("perception", result.frame + 1, frames);
-                with_observations += u64::from(!result.observations.is_empty());
                 observations.extend(result.observations);
                 ControlFlow::Continue(())
             },
@@ -134,15 +131,7 @@ fn perceive(config: &Config, path: &Path, roles: &Roles, model: &Path, library: 
         .map_err(perception_error)??;
     let mut tally = stage.into_tally();
     tally.absorb_stream(&stream);
-    Ok((observations, tally, with_observations))
-}
-
-/// base_link → `frame` from the static transforms, else `fallback`.
-fn mount(tree: &TransformTree, base: &str, frame: &str, fallback: Isometry3<f64>) -> (Isometry3<f64>, ExtrinsicSource) {
-    match (!frame.is_empty()).then(|| tree.lookup(base, frame)).flatten() {
-        Some(pose) => (pose, ExtrinsicSource::StaticTf),
-        None => (fallback, ExtrinsicSource::Config),
-    }
+    Ok((observations, tally))
 }
 
 /// Maps one campaign. `overrides` choose topics for roles.
@@ -181,7 +170,7 @@ pub fn map_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, Str
     let frames = topics.iter().find(|t| Some(&t.channel.topic) == roles.get(&Role::Color)).and_then(|t| t.message_count).unwrap_or(0);
     let (observations, perception, front_end) = match front {
         Front::Model { model, library } => {
-            let (o, tally, _) = perceive(config, path, &roles, model, library, frames, progress)?;
+            let (o, tally) = perceive(config, path, &roles, model, library, frames, progress)?;
             (o, Some(tally), format!("model {}", model.display()))
         }
         Front::Observations(file) => (observations::read_csv(file)?, None, format!("observations {}", file.display())),
@@ -194,18 +183,17 @@ pub fn map_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, Str
     let tree = &sensors.transforms;
     let mut extrinsics = BTreeMap::new();
     let imu_frame = sensors.imu[0].frame_id.as_str();
-    let (imu, source) = mount(tree, base, imu_frame, Isometry3::identity());
+    let (imu, source) = extrinsic(tree, base, imu_frame, [0.0; 3], [0.0; 3]);
     extrinsics.insert("imu".to_string(), source);
     let gnss_frame = sensors.gnss.first().map_or("", |f| f.frame_id.as_str());
-    let antenna = Isometry3::from_parts(Translation3::from(Vector3::from(config.localization.gnss_antenna)), UnitQuaternion::identity());
-    let (antenna, source) = mount(tree, base, gnss_frame, antenna);
+    let (antenna, source) = extrinsic(tree, base, gnss_frame, config.localization.gnss_antenna, [0.0; 3]);
     extrinsics.insert("gnss_antenna".to_string(), source);
     let intrinsics = match (&sensors.intrinsics, needs_camera) {
         (Some(k), _) => k.clone(),
         (None, false) => CameraIntrinsics { width: 1, height: 1, fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0, distortion_model: String::new(), distortion: Vec::new(), frame_id: String::new() },
         (None, true) => return Err(input_error(path, format!("{} has no decodable camera info", roles[&Role::CameraInfo]))),
     };
-    let (camera, source) = camera_extrinsic(tree, base, &intrinsics.frame_id, config.input.camera_translation, config.input.camera_rotation_rpy);
+    let (camera, source) = extrinsic(tree, base, &intrinsics.frame_id, config.input.camera_translation, config.input.camera_rotation_rpy);
     extrinsics.insert("camera".to_string(), source);
     let mounts = SensorMounts { imu, gnss_antenna: antenna.translation.vector };
 

@@ -59,10 +59,10 @@ impl TransformTree {
     }
 }
 
-/// The camera's pose in `base_link`: from the static transforms when they reach the camera's
+/// A sensor's pose in `base_link`: from the static transforms when they reach the sensor's
 /// frame, else the configured one (translation, roll–pitch–yaw as `static_transform_publisher`).
-pub fn camera_extrinsic(tree: &TransformTree, base_frame: &str, camera_frame: &str, translation: [f64; 3], rpy: [f64; 3]) -> (Isometry3<f64>, ExtrinsicSource) {
-    match tree.lookup(base_frame, camera_frame) {
+pub fn extrinsic(tree: &TransformTree, base_frame: &str, sensor_frame: &str, translation: [f64; 3], rpy: [f64; 3]) -> (Isometry3<f64>, ExtrinsicSource) {
+    match (!sensor_frame.is_empty()).then(|| tree.lookup(base_frame, sensor_frame)).flatten() {
         Some(pose) => (pose, ExtrinsicSource::StaticTf),
         None => (Isometry3::from_parts(Translation3::from(Vector3::from(translation)), UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2])), ExtrinsicSource::Config),
     }
@@ -86,7 +86,7 @@ mod tests {
             tf("camera_color_frame", "camera_color_optical_frame", [0.0, 0.0, 0.0], [-FRAC_PI_2, 0.0, -FRAC_PI_2]),
             tf("base_link", "gps_link", [-0.25, 0.0, 0.75], [0.0, 0.0, 0.0]),
         ]);
-        let (pose, source) = camera_extrinsic(&tree, "base_link", "camera_color_optical_frame", [0.0; 3], [0.0; 3]);
+        let (pose, source) = extrinsic(&tree, "base_link", "camera_color_optical_frame", [0.0; 3], [0.0; 3]);
         assert_eq!(source, ExtrinsicSource::StaticTf);
         // Optical z (forward) is base x, optical x (right) is base -y, optical y (down) is base -z.
         let forward = pose.rotation * Vector3::z();
@@ -101,7 +101,7 @@ mod tests {
 
     #[test]
     fn without_the_camera_frame_the_configured_extrinsic_is_used() {
-        let (pose, source) = camera_extrinsic(&TransformTree::default(), "base_link", "cam", [0.3, 0.0, 0.4], [0.0, 0.0, FRAC_PI_2]);
+        let (pose, source) = extrinsic(&TransformTree::default(), "base_link", "cam", [0.3, 0.0, 0.4], [0.0, 0.0, FRAC_PI_2]);
         assert_eq!(source, ExtrinsicSource::Config);
         assert!((pose * nalgebra::Point3::new(1.0, 0.0, 0.0) - nalgebra::Point3::new(0.3, 1.0, 0.4)).norm() < 1e-12);
     }
