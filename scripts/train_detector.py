@@ -11,7 +11,13 @@ import datetime
 import shutil
 from pathlib import Path
 
+import os
+
+import ultralytics.utils.torch_utils as torch_utils
 from ultralytics import YOLO
+
+# ultralytics trains on cpu_count() - 1 threads, one thread on a 2-core machine: use them all.
+torch_utils.NUM_THREADS = os.cpu_count()
 
 SEASONS = ["february", "march", "august", "september"]
 
