@@ -9,6 +9,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::geo::Geodetic;
 
+mod files;
+pub use files::{read_csv, read_landmarks, LandmarkFileError};
+
 /// c_i of the paper: trunk = 0, pole = 1 (the model's class ids).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -33,6 +36,10 @@ impl LandmarkClass {
     }
 }
 
+/// A ground-truth property the simulator writes: in how many camera frames the landmark showed
+/// enough pixels to be detected — what a short campaign can fairly be scored on.
+pub const FRAMES_VISIBLE: &str = "frames_visible";
+
 /// One landmark on the map.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MapPoint {
@@ -52,6 +59,19 @@ pub struct PropertyNames {
     /// Values of the class property meaning pole and trunk (compared case-insensitively).
     pub pole: String,
     pub trunk: String,
+}
+
+impl PropertyNames {
+    /// The class a value of the class property names (compared case-insensitively).
+    pub fn parse_class(&self, value: &str) -> Result<LandmarkClass, String> {
+        if value.eq_ignore_ascii_case(&self.pole) {
+            Ok(LandmarkClass::Pole)
+        } else if value.eq_ignore_ascii_case(&self.trunk) {
+            Ok(LandmarkClass::Trunk)
+        } else {
+            Err(format!("{} = {value:?} is neither {:?} nor {:?}", self.class, self.pole, self.trunk))
+        }
+    }
 }
 
 impl Default for PropertyNames {
@@ -112,13 +132,7 @@ pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>,
         };
         let property = |name: &str| feature.properties.as_ref().and_then(|p| p.get(name));
         let class_value = property(&names.class).and_then(JsonValue::as_str).ok_or_else(|| fail(format!("no string property {:?}", names.class)))?;
-        let class = if class_value.eq_ignore_ascii_case(&names.pole) {
-            LandmarkClass::Pole
-        } else if class_value.eq_ignore_ascii_case(&names.trunk) {
-            LandmarkClass::Trunk
-        } else {
-            return Err(fail(format!("{} = {class_value:?} is neither {:?} nor {:?}", names.class, names.pole, names.trunk)));
-        };
+        let class = names.parse_class(class_value).map_err(fail)?;
         let number = |v: Option<&JsonValue>| v.and_then(|v| v.as_u64().or_else(|| v.as_str().and_then(|s| s.trim().parse().ok())));
         points.push(MapPoint {
             id: number(property(&names.id)).unwrap_or(index as u64),

@@ -14,5 +14,6 @@ pub mod mapping;
 pub mod output;
 pub mod perception;
 pub mod pipeline;
+pub mod regression;
 pub mod sim;
 pub mod stats;

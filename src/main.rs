@@ -144,24 +144,68 @@ enum Command {
         #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
         topics: Vec<(Role, String)>,
     },
-    /// Score a map against surveyed ground truth: `vinept eval --gt poles.geojson MAP` (MAP a
-    /// vinept map.geojson, or any GeoJSON of points with a class): per class a one-to-one
-    /// assignment within the gating radius ([eval] of the config), MAE, RMSE, median and p90
-    /// error, TP%, false positives (duplicates counted) and negatives. Or score a stage:
+    /// Score a map against surveyed ground truth: `vinept eval --gt GT MAP`: per class a
+    /// one-to-one assignment within the gating radius ([eval] of the config), MAE, RMSE, median,
+    /// p90 and max error, TP%, false positives (duplicates counted) and negatives; with
+    /// `--by-rows` those of the first N rows traversed (the paper's Table III). Or score a stage:
     /// `vinept eval perception …`, `vinept eval trajectory …`.
     #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
     Eval {
         #[command(subcommand)]
         what: Option<EvalCommand>,
-        /// The map to score.
+        /// The map to score: a vinept map.geojson or map.csv, or any GeoJSON of points with a
+        /// class property.
         #[arg(required = true)]
         map: Option<PathBuf>,
-        /// Ground-truth landmarks: GeoJSON points with a class property (names in [ground_truth]).
-        #[arg(long, value_name = "GEOJSON", required = true)]
+        /// Ground-truth landmarks: WGS84 GeoJSON points with class and row properties (names in
+        /// [ground_truth]), or a CSV with columns id,class,row,east,north[,up] in the ENU frame of
+        /// its first line `# vinept ENU datum lat lon alt: LAT LON ALT` (or of --gt-datum), or
+        /// with lat,lon[,alt] columns.
+        #[arg(long, value_name = "FILE", required = true)]
         gt: Option<PathBuf>,
-        /// Print JSON instead of a table.
+        /// The datum of an ENU CSV ground truth without the datum line.
+        #[arg(long, value_name = "LAT,LON,ALT", value_parser = parse_datum)]
+        gt_datum: Option<vinept::geo::Datum>,
+        /// Score the first N rows traversed, N = 1, 2, …: the ground truth of those rows against
+        /// the estimates whose nearest ground-truth landmark (any class) stands in them.
         #[arg(long)]
+        by_rows: bool,
+        /// With --by-rows: the largest N.
+        #[arg(long, value_name = "N", default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..), requires = "by_rows")]
+        rows: u32,
+        /// With --by-rows: the robot's trajectory (a vinept trajectory.tum or the simulator's
+        /// <campaign>_trajectory.tum, with vinept's datum line), to take the rows in the order it
+        /// reaches them (5 m of path within 3 m of a row's landmarks); without it, in ascending
+        /// row number.
+        #[arg(long, value_name = "TUM", requires = "by_rows")]
+        trajectory: Option<PathBuf>,
+        /// Print JSON instead of a table.
+        #[arg(long, conflicts_with = "markdown")]
         json: bool,
+        /// Print a Markdown table.
+        #[arg(long)]
+        markdown: bool,
+    },
+    /// The regression over a set of campaigns (campaigns/regression.toml: the four seasons):
+    /// each is simulated (or reused from --cache) or read as recorded, mapped with the model,
+    /// scored against its ground truth and held against the file's limits; fails with a table
+    /// naming every figure beyond its limit.
+    Regression {
+        /// The regression file.
+        #[arg(default_value = "campaigns/regression.toml")]
+        spec: PathBuf,
+        /// Run the file's full-size campaigns (`[[full]]`) instead of the short ones.
+        #[arg(long)]
+        full: bool,
+        /// The YOLO-seg ONNX model.
+        #[arg(long, value_name = "FILE", default_value = "models/vinept-yolov8n-seg.onnx")]
+        model: PathBuf,
+        /// Where simulated recordings are kept and reused.
+        #[arg(long, value_name = "DIR", default_value = "campaigns/generated")]
+        cache: PathBuf,
+        /// Each campaign's map outputs go to OUT/<name>/, the summary to OUT/regression.json.
+        #[arg(long, value_name = "DIR", default_value = "out/regression")]
+        out: PathBuf,
     },
     /// Check the installation: the linked GTSAM solves a graph, onnxruntime is found, the
     /// configuration is valid.
@@ -235,6 +279,27 @@ enum EvalCommand {
         /// Choose a topic for a role, e.g. `--topic color=/camera/color/image_raw`.
         #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
         topics: Vec<(Role, String)>,
+    },
+    /// The paper's ablation (Fig. 5): per campaign one perception pass, then the back-end
+    /// without and with the base reference point (rd) and the deferred commitment with MAD
+    /// rejection (rc), each map scored against the ground truth. Writes DIR/<campaign>/
+    /// observations.csv (reused instead of perception when there) and <configuration>/ (the map
+    /// files, map.png), DIR/table.md, DIR/table.json and DIR/ablation.png (box plots of the
+    /// per-pole errors).
+    Ablation {
+        /// Campaigns (.mcap, .bag, rosbag2 directories), e.g. February and August.
+        #[arg(required = true)]
+        campaigns: Vec<PathBuf>,
+        /// Ground-truth landmarks, once per campaign in their order (default: <campaign>_gt.geojson
+        /// beside each campaign).
+        #[arg(long, value_name = "GEOJSON")]
+        gt: Vec<PathBuf>,
+        /// Output folder.
+        #[arg(long, value_name = "DIR", default_value = "out/eval_ablation")]
+        out: PathBuf,
+        /// The YOLO-seg ONNX export (not needed for campaigns whose observations are reused).
+        #[arg(long, value_name = "FILE", default_value = "models/vinept-yolov8n-seg.onnx")]
+        model: PathBuf,
     },
 }
 
@@ -560,7 +625,7 @@ fn map_command(config: &Config, args: MapArgs) -> Result<()> {
 
     let mut files = vinept::output::map_files::write_map_outputs(&out, &run.result)?;
     let picture = out.join("map.png");
-    vinept::output::plot::plot_map(&picture, &vinept::output::plot::map_view(&run.result, ground_truth.as_deref(), &name))?;
+    vinept::output::plot::plot_map(&picture, &vinept::output::plot::map_view(&run.result, ground_truth.as_deref(), &name).with_inset(config.plot.inset()))?;
     files.push(picture);
     if let Front::Model { .. } = front {
         // The observations, for a later `--observations` run of the back-end alone.
@@ -739,43 +804,98 @@ fn eval_perception_command(config: &Config, args: EvalPerceptionArgs) -> Result<
     Ok(())
 }
 
-fn eval_map_command(config: &Config, map: &std::path::Path, gt: &std::path::Path, json: bool) -> Result<()> {
-    use vinept::landmarks::{read_geojson, LandmarkClass, PropertyNames};
-    let truth = read_geojson(gt, &config.ground_truth)?;
+struct EvalMapArgs {
+    map: PathBuf,
+    gt: PathBuf,
+    gt_datum: Option<vinept::geo::Datum>,
+    by_rows: bool,
+    rows: u32,
+    trajectory: Option<PathBuf>,
+    json: bool,
+    markdown: bool,
+}
+
+fn eval_ablation_command(config: &Config, campaigns: &[PathBuf], gt: &[PathBuf], out: &std::path::Path, model: &std::path::Path) -> Result<()> {
+    use vinept::eval::ablation::{ablate_campaign, table, write_summary};
+    use vinept::pipeline::Front;
+    if !gt.is_empty() && gt.len() != campaigns.len() {
+        bail!("--gt given {} times for {} campaigns: give it once per campaign, in their order, or not at all", gt.len(), campaigns.len());
+    }
+    let names: Vec<String> = campaigns.iter().map(|p| p.file_stem().unwrap_or(p.as_os_str()).to_string_lossy().into_owned()).collect();
+    if let Some(twice) = names.iter().enumerate().find_map(|(i, n)| names[..i].contains(n).then_some(n)) {
+        bail!("two campaigns share the name {twice:?}: their outputs would overwrite each other in {}", out.display());
+    }
+    let bar = frame_bar("perception", 0);
+    let progress = |phase: &'static str, done: u64, total: u64| {
+        if phase == "perception" {
+            bar.set_length(total);
+            bar.set_position(done);
+        }
+    };
+    let mut results = Vec::new();
+    for (k, (path, name)) in campaigns.iter().zip(&names).enumerate() {
+        let dir = out.join(name);
+        let earlier = dir.join(vinept::perception::observations::FILE);
+        let front = if earlier.is_file() {
+            bar.suspend(|| println!("{name}: reusing {} of an earlier run instead of running perception", earlier.display()));
+            Front::Observations(earlier)
+        } else {
+            Front::Model { library: perception_library(model)?, model: model.to_path_buf() }
+        };
+        let gt_path = gt.get(k).cloned().unwrap_or_else(|| path.with_file_name(format!("{name}_gt.geojson")));
+        let result = ablate_campaign(config, path, &gt_path, &front, &dir, &progress).with_context(|| format!("the ablation of {}", path.display()))?;
+        bar.suspend(|| println!("{name}: four maps from {} in {}/", result.front_end, dir.display()));
+        results.push(result);
+    }
+    bar.finish_and_clear();
+    let files = write_summary(out, config, &results)?;
+    print!("{}", table(&results));
+    for f in &files {
+        println!("  wrote {}", f.display());
+    }
+    Ok(())
+}
+
+fn parse_datum(arg: &str) -> Result<vinept::geo::Datum, String> {
+    let values: Vec<f64> = arg.split(',').map(|v| v.trim().parse::<f64>().ok().filter(|v| v.is_finite())).collect::<Option<_>>().ok_or("expected three numbers LAT,LON,ALT")?;
+    match values[..] {
+        [lat, lon, alt] if lat.abs() <= 90.0 && lon.abs() <= 180.0 => Ok(vinept::geo::Datum(vinept::geo::Geodetic { lat, lon, alt })),
+        _ => Err("expected LAT,LON,ALT: latitude and longitude in degrees, ellipsoidal height in metres".into()),
+    }
+}
+
+fn eval_map_command(config: &Config, args: EvalMapArgs) -> Result<()> {
+    use vinept::eval::map::{evaluate_by_rows, evaluate_map, rows_by_number, rows_by_trajectory, Gates};
+    use vinept::landmarks::{read_landmarks, PropertyNames};
+    let truth = read_landmarks(&args.gt, &config.ground_truth, args.gt_datum)?;
     // A vinept map names its properties vinept's way; another file as the ground truth does.
-    let estimated = read_geojson(map, &PropertyNames::default()).or_else(|_| read_geojson(map, &config.ground_truth))?;
-    let Some(first) = truth.first() else { bail!("{}: no landmarks", gt.display()) };
-    let datum = vinept::geo::Datum(first.position);
-    let xy =
-        |points: &[vinept::landmarks::MapPoint], class: LandmarkClass| -> Vec<nalgebra::Vector2<f64>> { points.iter().filter(|p| p.class == class).map(|p| datum.to_enu(&p.position).xy()).collect() };
-    let mut rows = Vec::new();
-    for (class, gate) in [(LandmarkClass::Pole, config.eval.gate_pole), (LandmarkClass::Trunk, config.eval.gate_trunk)] {
-        rows.push(vinept::eval::map::score_class(class, &xy(&estimated, class), &xy(&truth, class), gate)?);
-    }
-    if json {
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"map": map.display().to_string(), "ground_truth": gt.display().to_string(), "classes": rows}))?);
-        return Ok(());
-    }
-    println!("{} against {}", map.display(), gt.display());
-    println!("| class | gate m | truth | mapped | matched | MAE m | RMSE m | median m | p90 m | TP % | FP (dup.) | FN |");
-    println!("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|");
-    for r in &rows {
-        println!(
-            "| {} | {:.2} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.3} | {:.1} | {} ({}) | {} |",
-            r.class.name(),
-            r.gate,
-            r.ground_truth,
-            r.estimated,
-            r.matched,
-            r.mae,
-            r.rmse,
-            r.median,
-            r.p90,
-            r.tp_percent,
-            r.false_positives,
-            r.duplicates,
-            r.false_negatives
-        );
+    let estimated = read_landmarks(&args.map, &PropertyNames::default(), None).or_else(|_| read_landmarks(&args.map, &config.ground_truth, None))?;
+    let gates = Gates { pole: config.eval.gate_pole, trunk: config.eval.gate_trunk };
+    let against = format!("{} against {}", args.map.display(), args.gt.display());
+    let (mut value, table) = if args.by_rows {
+        let rows_of = || format!("{} (its row property: {:?})", args.gt.display(), config.ground_truth.row);
+        let order = match &args.trajectory {
+            Some(path) => {
+                let (datum, poses) = vinept::io::tum::read_tum(path)?;
+                let datum = datum.with_context(|| format!("{}: no datum line (# vinept ENU datum lat lon alt: …), so it cannot be placed on the ground truth", path.display()))?;
+                rows_by_trajectory(&truth, &poses, datum).with_context(rows_of)?
+            }
+            None => rows_by_number(&truth).with_context(rows_of)?,
+        };
+        let scores = evaluate_by_rows(&estimated, &truth, gates, order, args.rows as usize).with_context(|| against.clone())?;
+        (serde_json::to_value(&scores)?, scores.table(args.markdown))
+    } else {
+        let scores = evaluate_map(&estimated, &truth, gates).with_context(|| against.clone())?;
+        (serde_json::to_value(&scores)?, scores.table(args.markdown))
+    };
+    if args.json {
+        value["map"] = args.map.display().to_string().into();
+        value["ground_truth"] = args.gt.display().to_string().into();
+        value["trajectory"] = args.trajectory.map(|t| t.display().to_string()).into();
+        println!("{}", serde_json::to_string_pretty(&value)?);
+    } else {
+        println!("{against}{}", if args.markdown { "\n" } else { "" });
+        print!("{table}");
     }
     Ok(())
 }
@@ -793,6 +913,44 @@ fn eval_trajectory_command(trajectory: &std::path::Path, gt: &std::path::Path, j
         println!("{} against {}: {} poses ({} outside the reference's time span)", trajectory.display(), gt.display(), e.poses, e.outside_reference);
         println!("  horizontal RMSE {:.4} m, mean {:.4}, median {:.4}, p90 {:.4}, max {:.4}", e.horizontal_rmse, e.horizontal_mean, e.horizontal_median, e.horizontal_p90, e.horizontal_max);
         println!("  vertical RMSE {:.4} m, heading RMSE {:.3}°", e.vertical_rmse, e.heading_rmse_deg);
+    }
+    Ok(())
+}
+
+fn regression_command(config: &Config, spec_path: &std::path::Path, full: bool, options: vinept::regression::RegressionOptions) -> Result<()> {
+    use vinept::regression::{run_campaign, table, RegressionSpec};
+    let spec = RegressionSpec::from_file(spec_path)?;
+    let campaigns = if full { &spec.full } else { &spec.campaigns };
+    if campaigns.is_empty() {
+        bail!("{}: no {} campaigns", spec_path.display(), if full { "[[full]]" } else { "[[campaign]]" });
+    }
+    let bar = indicatif::ProgressBar::new(0)
+        .with_style(indicatif::ProgressStyle::with_template("{prefix:>28} [{bar:30}] {pos}/{len}  {per_sec}  ETA {eta}").expect("a valid template").progress_chars("=> "));
+    let progress = |name: &str, phase: &'static str, done: u64, total: u64| {
+        let prefix = format!("{name} {phase}");
+        if bar.prefix() != prefix {
+            bar.set_prefix(prefix);
+            bar.reset();
+        }
+        bar.set_length(total);
+        bar.set_position(done);
+    };
+    let mut outcomes = Vec::new();
+    for campaign in campaigns {
+        let outcome = run_campaign(config, campaign, &options, &progress).with_context(|| format!("regression campaign {:?}", campaign.name))?;
+        bar.suspend(|| println!("{}: {} {}, mapped and scored in {:.0} s", outcome.name, outcome.source, outcome.recording.display(), outcome.wall_s));
+        outcomes.push(outcome);
+    }
+    bar.finish_and_clear();
+    let checks: Vec<_> = outcomes.iter().flat_map(|o| o.checks.clone()).collect();
+    let summary = options.out.join("regression.json");
+    vinept::output::write_atomic(&summary, serde_json::to_string_pretty(&serde_json::json!({"spec": spec_path, "full": full, "campaigns": outcomes}))?.as_bytes())
+        .with_context(|| format!("writing {}", summary.display()))?;
+    print!("{}", table(&checks));
+    println!("  wrote {}", summary.display());
+    let failed = checks.iter().filter(|c| !c.passed).count();
+    if failed > 0 {
+        bail!("{failed} of {} figures beyond their limits in {}", checks.len(), spec_path.display());
     }
     Ok(())
 }
@@ -822,16 +980,21 @@ fn run(cli: Cli) -> Result<()> {
     let config = load_config(cli.config.as_ref())?;
     match cli.command {
         Command::Doctor { print_config } => doctor(&config, print_config),
+        Command::Regression { spec, full, model, cache, out } => {
+            let library = perception_library(&model)?;
+            regression_command(&config, &spec, full, vinept::regression::RegressionOptions { model, library, cache, out })
+        }
         Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
         Command::Perceive { campaign, model, out, annotate, annotate_every, topics } => perceive_command(&config, &campaign, &model, out, annotate.map(|dir| (dir, annotate_every)), topics),
-        Command::Eval { what: None, map, gt, json } => match (map, gt) {
-            (Some(map), Some(gt)) => eval_map_command(&config, &map, &gt, json),
-            _ => bail!("vinept eval needs a MAP and --gt GEOJSON (or a subcommand: perception, trajectory)"),
+        Command::Eval { what: None, map, gt, gt_datum, by_rows, rows, trajectory, json, markdown } => match (map, gt) {
+            (Some(map), Some(gt)) => eval_map_command(&config, EvalMapArgs { map, gt, gt_datum, by_rows, rows, trajectory, json, markdown }),
+            _ => bail!("vinept eval needs a MAP and --gt FILE (or a subcommand: perception, trajectory)"),
         },
         Command::Eval { what: Some(EvalCommand::Trajectory { trajectory, gt, json }), .. } => eval_trajectory_command(&trajectory, &gt, json),
         Command::Eval { what: Some(EvalCommand::Perception { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics }), .. } => {
             eval_perception_command(&config, EvalPerceptionArgs { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics })
         }
+        Command::Eval { what: Some(EvalCommand::Ablation { campaigns, gt, out, model }), .. } => eval_ablation_command(&config, &campaigns, &gt, &out, &model),
         Command::Preview { campaigns, at, out } => preview_command(&config, &campaigns, at, &out),
         Command::Map { campaign, model, out, observations, trajectory_only, gt, no_rd, no_rc, no_refinement, no_factor, topics } => {
             let config = ablate(config, no_rd, no_rc, no_refinement, &no_factor);

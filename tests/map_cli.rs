@@ -76,6 +76,18 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
         assert!(std::fs::read(out.join(name)).unwrap() == std::fs::read(rerun.join(name)).unwrap(), "{name} differs when re-run from observations.csv");
     }
 
+    // ¬rd is the back-end's choice of the observations' centroid: from the campaign and from the
+    // observations (which carry both points) it gives the same map, another than the base's.
+    let (centroid, centroid_rerun) = (dir.path().join("centroid"), dir.path().join("centroid_rerun"));
+    let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--no-rd", "--out", &centroid.to_string_lossy()]);
+    assert!(run.status.success(), "{}", text(&run));
+    let run = vinept(&["map", &mcap, "--observations", &observations, "--no-rd", "--out", &centroid_rerun.to_string_lossy()]);
+    assert!(run.status.success(), "{}", text(&run));
+    assert!(std::fs::read(centroid.join("observations.csv")).unwrap() == std::fs::read(out.join("observations.csv")).unwrap(), "perception does not depend on rd");
+    let map = |dir: &Path| std::fs::read_to_string(dir.join("map.csv")).unwrap();
+    assert_eq!(map(&centroid), map(&centroid_rerun));
+    assert_ne!(map(&centroid), map(&out), "the centroid moves the map points");
+
     // Trajectory only: no landmarks, the same keyframes.
     let trajectory = dir.path().join("trajectory");
     let run = vinept(&["map", &mcap, "--trajectory-only", "--out", &trajectory.to_string_lossy()]);

@@ -191,3 +191,48 @@ fn gnss_outages_imu_gaps_and_time_jumps_are_bridged_and_reported() {
     eprintln!("worst keyframe error {worst:.3} m");
     assert!(worst < 0.2, "worst keyframe error {worst} m");
 }
+
+/// The worst horizontal keyframe error between `from` and `to` s of the traverse.
+fn worst_error_between(map: &MapResult, truth: &SyntheticTraverse, from: f64, to: f64) -> f64 {
+    let datum_shift = truth.layout.datum.to_enu(&map.datum.0);
+    map.trajectory
+        .iter()
+        .filter(|k| (from..to).contains(&((k.stamp - truth.t0) as f64 * 1e-9)))
+        .map(|k| ((k.pose.translation.vector + datum_shift).xy() - truth.traverse.state((k.stamp - truth.t0) as f64 * 1e-9).position.xy()).norm())
+        .fold(0.0, f64::max)
+}
+
+#[test]
+fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
+    let spec = february();
+    let mut truth = synthetic_traverse(&spec, &SyntheticOptions { duration: 40.0, ..SyntheticOptions::default() });
+    // From 15 s to 30 s the receiver is in RTK float: every fix is off by the same 0.54 m
+    // (0.45 east, −0.30 north) and says σ 0.25 m, as the simulator's and real receivers' floats do.
+    let (from, to) = (truth.t0 + 15_000_000_000, truth.t0 + 30_000_000_000);
+    let datum = truth.layout.datum;
+    for f in truth.gnss.iter_mut().filter(|f| (from..to).contains(&f.stamp)) {
+        let enu = datum.to_enu(&vinept::geo::Geodetic { lat: f.latitude, lon: f.longitude, alt: f.altitude }) + Vector3::new(0.45, -0.30, 0.0);
+        let g = datum.to_geodetic(&enu);
+        (f.latitude, f.longitude) = (g.lat, g.lon);
+        f.covariance = Some(nalgebra::Matrix3::from_diagonal(&Vector3::new(0.0625, 0.0625, 0.14)));
+    }
+    let mounts = SensorMounts { imu: Isometry3::identity(), gnss_antenna: Vector3::from(spec.gnss.antenna) };
+    let camera = CameraModel { mount: spec.camera.optical_mount(), intrinsics: spec.camera.intrinsics() };
+    let map_with = |config: &Config| {
+        let inputs = TraverseInputs { imu: &truth.imu, gnss: &truth.gnss, magnetic: &truth.magnetic, observations: &truth.observations };
+        map_traverse(config, mounts.clone(), camera.clone(), inputs, |_, _| {}).unwrap()
+    };
+    let down_weighted = map_with(&Config::default());
+    // A correlation time of one keyframe interval: each float fix counts as independent.
+    let mut config = Config::default();
+    config.localization.gps_correlation_time = config.localization.keyframe_interval;
+    let independent = map_with(&config);
+    let (a, b) = (worst_error_between(&down_weighted, &truth, 15.0, 30.0), worst_error_between(&independent, &truth, 15.0, 30.0));
+    eprintln!("worst keyframe error in the float episode: {a:.3} m down-weighted, {b:.3} m counted as independent fixes; {} fixes down-weighted", down_weighted.report.localization.gnss_correlated);
+    // Counted as independent, 75 fixes outweigh the landmarks and the IMU and pull the path
+    // toward the offset (7.7 cm measured); down-weighted, the path stays at RTK-fixed quality
+    // (2.2 cm measured).
+    assert!(b > 0.06, "independent float fixes pull the trajectory toward the 0.54 m offset: {b}");
+    assert!(a < 0.035 && a < b / 2.0, "down-weighted, the IMU and landmarks hold it: {a} (independent: {b})");
+    assert_eq!(down_weighted.report.localization.gnss_correlated, 75, "15 s of 5 Hz fixes");
+}

@@ -47,7 +47,7 @@ fn perceive_writes_tracked_observations_and_a_report_that_adds_up() {
 
     let csv = std::fs::read_to_string(out.join("observations.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("frame,stamp_ns,track_id,class,confidence,x0,y0,x1,y1,x,y,z,points"));
+    assert_eq!(lines.next(), Some("frame,stamp_ns,track_id,class,confidence,x0,y0,x1,y1,x,y,z,centroid_x,centroid_y,centroid_z,points"));
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len() as u64, n("observations"));
     assert!(!rows.is_empty(), "the simulated scene has depth behind the model's box: {t}");
@@ -60,17 +60,21 @@ fn perceive_writes_tracked_observations_and_a_report_that_adds_up() {
     let mut ids: BTreeMap<&str, BTreeSet<u64>> = BTreeMap::new();
     let mut per_frame: BTreeMap<u64, usize> = BTreeMap::new();
     for r in &rows {
-        assert_eq!(r.len(), 13, "{r:?}");
+        assert_eq!(r.len(), 16, "{r:?}");
         let f = |i: usize| r[i].parse::<f64>().unwrap_or_else(|_| panic!("{r:?}"));
         ids.entry(r[3]).or_default().insert(f(2) as u64);
         *per_frame.entry(f(0) as u64).or_default() += 1;
         assert_eq!((f(5), f(6), f(7), f(8)), (40.0, 40.0, 60.0, 80.0), "{r:?}");
         assert!((f(4) - if r[3] == "pole" { 0.95 } else { 0.90 }).abs() < 1e-6, "{r:?}");
-        let (x, y, z) = (f(9), f(10), f(11));
-        assert!(z > 0.0 && (depth_min..=depth_max).contains(&z), "{r:?}");
-        let (u, v) = (k.fx * x / z + k.cx, k.fy * y / z + k.cy);
-        assert!((40.0..=60.0).contains(&u) && (40.0..=80.0).contains(&v), "reprojection ({u}, {v}) of {r:?}");
-        assert!(f(12) as usize >= config.perception.min_points && f(12) <= 800.0, "{r:?}");
+        // The base (x, y, z) and the centroid both reproject into the box; the base is the mean of
+        // the lowest quarter (largest camera y), so it is no higher than the centroid.
+        for (x, y, z) in [(f(9), f(10), f(11)), (f(12), f(13), f(14))] {
+            assert!(z > 0.0 && (depth_min..=depth_max).contains(&z), "{r:?}");
+            let (u, v) = (k.fx * x / z + k.cx, k.fy * y / z + k.cy);
+            assert!((40.0..=60.0).contains(&u) && (40.0..=80.0).contains(&v), "reprojection ({u}, {v}) of {r:?}");
+        }
+        assert!(f(10) >= f(13) - 1e-9, "{r:?}");
+        assert!(f(15) as usize >= config.perception.min_points && f(15) <= 800.0, "{r:?}");
     }
     // Two tracks, both output in every frame from the first on.
     assert_eq!(per_frame.len() as u64, frames, "{per_frame:?}");

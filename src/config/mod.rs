@@ -27,6 +27,7 @@ pub enum ConfigError {
 #[serde(rename_all = "snake_case")]
 pub enum ReferencePoint {
     /// [mean x, mean y, median z] of the lowest quarter of the mask's points (the paper's method).
+    /// Observations carry both points; the back-end uses the one chosen.
     Base,
     /// Mean of all the mask's points (the ablation without `rd`).
     Centroid,
@@ -72,6 +73,8 @@ pub struct Localization {
     pub keyframe_distance: f64,
     pub gps_sigma_floor: f64,
     pub gps_sigma_by_status: [f64; 3],
+    pub gps_correlated_sigma: f64,
+    pub gps_correlation_time: f64,
     pub attitude_sigma: f64,
     pub heading_source: HeadingSource,
     pub heading_sigma: f64,
@@ -158,6 +161,24 @@ pub struct Eval {
     pub gate_trunk: f64,
 }
 
+/// The map picture (`map.png`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plot {
+    /// [east0, north0, east1, north1] of the magnified area, ENU m; empty: chosen automatically
+    /// when there is ground truth (`output::plot::auto_inset`), else none.
+    pub inset: Vec<f64>,
+}
+
+impl Plot {
+    pub fn inset(&self) -> Option<crate::output::plot::EnuRect> {
+        match self.inset[..] {
+            [e0, n0, e1, n1] => Some(crate::output::plot::EnuRect { x: e0.min(e1)..e0.max(e1), y: n0.min(n1)..n0.max(n1) }),
+            _ => None,
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Isam2 {
@@ -219,6 +240,7 @@ pub struct Config {
     pub association: Association,
     pub refinement: Refinement,
     pub eval: Eval,
+    pub plot: Plot,
     pub isam2: Isam2,
     pub topics: Topics,
     pub input: Input,
@@ -293,6 +315,8 @@ impl Config {
             ("localization.keyframe_interval", l.keyframe_interval),
             ("localization.keyframe_distance", l.keyframe_distance),
             ("localization.gps_sigma_floor", l.gps_sigma_floor),
+            ("localization.gps_correlated_sigma", l.gps_correlated_sigma),
+            ("localization.gps_correlation_time", l.gps_correlation_time),
             ("localization.attitude_sigma", l.attitude_sigma),
             ("localization.heading_sigma", l.heading_sigma),
             ("localization.non_holonomic_sigma", l.non_holonomic_sigma),
@@ -344,6 +368,12 @@ impl Config {
             [lat, lon, alt] => lat.abs() <= 90.0 && lon.abs() <= 180.0 && alt.is_finite(),
             _ => false,
         };
+        let inset_ok = match self.plot.inset[..] {
+            [] => true,
+            [e0, n0, e1, n1] => [e0, n0, e1, n1].iter().all(|v| v.is_finite()) && (e1 - e0).abs() >= 1e-3 && (n1 - n0).abs() >= 1e-3,
+            _ => false,
+        };
+        check(inset_ok, "plot.inset", format!("{:?}", self.plot.inset), "must be [] or [east0, north0, east1, north1], finite, sides of 1 mm or more")?;
         check(datum_ok, "localization.datum", format!("{:?}", l.datum), "must be [] or [lat, lon, alt] with |lat| ≤ 90°, |lon| ≤ 180°")?;
         check(l.magnetic_declination.abs() <= 180.0, "localization.magnetic_declination", l.magnetic_declination.to_string(), "must be in [-180, 180] degrees")?;
         for (key, v) in [
@@ -399,6 +429,13 @@ mod tests {
         assert_eq!(Config::default().localization.datum(), None);
         let e = Config::from_toml("[perception]\nreference_point = \"top\"\n", "u.toml").unwrap_err().to_string();
         assert!(e.contains("top"), "{e}");
+        assert_eq!(Config::default().plot.inset(), None);
+        let c = Config::from_toml("[plot]\ninset = [12.0, 4.0, 4.0, 0.0]\n", "u.toml").unwrap();
+        assert_eq!(c.plot.inset(), Some(crate::output::plot::EnuRect { x: 4.0..12.0, y: 0.0..4.0 }));
+        for bad in ["[1.0, 2.0, 3.0]", "[0.0, 0.0, 0.0, 4.0]", "[0.0, 0.0, 8.0, nan]"] {
+            let e = Config::from_toml(&format!("[plot]\ninset = {bad}\n"), "u.toml").unwrap_err().to_string();
+            assert!(e.contains("plot.inset"), "{e}");
+        }
     }
 
     #[test]

@@ -2,17 +2,55 @@
 //! between estimated and true landmarks that minimises the total horizontal distance among pairs
 //! closer than a gating radius (Hungarian method, the `lapjv` crate); then MAE (horizontal),
 //! RMSE, median and p90 error, TP% (matched / ground truth), false positives (unmatched
-//! estimates, duplicates of one landmark included) and false negatives.
+//! estimates, duplicates of one landmark included) and false negatives. Distances are taken in
+//! the local ENU frame whose datum is the first ground-truth landmark.
+//!
+//! By rows (the paper's Table III): the scores of the first N rows traversed, N = 1, 2, 3…, each
+//! over the ground truth of those rows and the estimates in their area — an estimate belongs to
+//! the row of its nearest ground-truth landmark, of any class, however far. The rows are taken
+//! in ascending row number, or in the order the robot's trajectory reaches them: a trajectory
+//! step counts towards the row of the ground-truth landmark nearest to where it ends when that
+//! landmark is within [`ROW_REACH`], and a row is reached once [`ROW_DWELL`] of path has counted
+//! towards it. Only the nearest row gains, so driving an inter-row reaches its two neighbouring
+//! rows only (in the order of whichever the robot keeps closer to), and a headland crossing the
+//! row ends gives each row about a row spacing of path, short of the dwell. Rows the trajectory
+//! never reaches are left out.
+
+use std::collections::{BTreeMap, BTreeSet};
 
 use nalgebra::Vector2;
 use serde::Serialize;
 
 use super::EvalError;
-use crate::landmarks::LandmarkClass;
+use crate::geo::{Datum, Geodetic};
+use crate::io::tum::TumPose;
+use crate::landmarks::{LandmarkClass, MapPoint};
 use crate::stats::quantile;
 
-/// Cost of a pair beyond the gate (and of padding): larger than any sum of gated distances.
-const INFEASIBLE: f64 = 1e9;
+/// How close to a row's nearest landmark the trajectory must pass to count as alongside it, m:
+/// an inter-row's half width (≈1.25 m) and a pole spacing's half (≈3 m along) with margin.
+pub const ROW_REACH: f64 = 3.0;
+/// How much path alongside a row reaches it, m: more than a row spacing (2–3 m).
+pub const ROW_DWELL: f64 = 5.0;
+
+/// The classes in the order the results list them.
+const CLASSES: [LandmarkClass; 2] = [LandmarkClass::Pole, LandmarkClass::Trunk];
+
+/// Gating radii, m.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Gates {
+    pub pole: f64,
+    pub trunk: f64,
+}
+
+impl Gates {
+    fn of(&self, class: LandmarkClass) -> f64 {
+        match class {
+            LandmarkClass::Pole => self.pole,
+            LandmarkClass::Trunk => self.trunk,
+        }
+    }
+}
 
 /// The scores of one class.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -42,13 +80,17 @@ pub struct ClassScores {
 }
 
 /// The optimal one-to-one assignment between `estimated` and `truth` (horizontal positions)
-/// among pairs within `gate`: (estimate index, truth index, distance), in estimate order.
+/// among pairs within `gate`: (estimate index, truth index, distance), in estimate order. As many
+/// pairs as possible, and among those the least total distance.
 pub fn assign(estimated: &[Vector2<f64>], truth: &[Vector2<f64>], gate: f64) -> Result<Vec<(usize, usize, f64)>, EvalError> {
     let (n, m) = (estimated.len(), truth.len());
     if n == 0 || m == 0 {
         return Ok(Vec::new());
     }
     let k = n.max(m);
+    // The cost of a pair beyond the gate (and of padding) exceeds any sum of gated distances, so
+    // one more pair always wins; no larger, so the sums keep the distances' precision.
+    let infeasible = 1.0 + gate * k as f64;
     let distance = |i: usize, j: usize| (estimated[i] - truth[j]).norm();
     let cost = lapjv::Matrix::from_shape_fn((k, k), |(i, j)| {
         if i < n && j < m {
@@ -56,10 +98,10 @@ pub fn assign(estimated: &[Vector2<f64>], truth: &[Vector2<f64>], gate: f64) -> 
             if d <= gate {
                 d
             } else {
-                INFEASIBLE
+                infeasible
             }
         } else {
-            INFEASIBLE
+            infeasible
         }
     });
     let (row_to_col, _) = lapjv::lapjv(&cost).map_err(|e| EvalError::Input(format!("assignment failed: {e:?}")))?;
@@ -103,6 +145,274 @@ pub fn score_class(class: LandmarkClass, estimated: &[Vector2<f64>], truth: &[Ve
     })
 }
 
+/// One matched pair, by the landmarks' ids.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MatchedPair {
+    pub estimate: u64,
+    pub truth: u64,
+    /// Horizontal distance, m.
+    pub error: f64,
+}
+
+/// A class's scores with its matches by id.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ClassResult {
+    #[serde(flatten)]
+    pub scores: ClassScores,
+    /// The assignment's cost, the sum of the matched errors, m: the same for every optimal
+    /// assignment, though on tied distances another one may pair the landmarks differently.
+    pub total_error: f64,
+    pub matches: Vec<MatchedPair>,
+}
+
+/// A map scored against ground truth.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MapScores {
+    /// The datum of the ENU frame the distances are taken in: the first ground-truth landmark.
+    pub datum: Geodetic,
+    pub gates: Gates,
+    pub classes: Vec<ClassResult>,
+}
+
+/// Scores `estimated` against `truth`, per class, within the gating radii `gates`.
+pub fn evaluate_map(estimated: &[MapPoint], truth: &[MapPoint], gates: Gates) -> Result<MapScores, EvalError> {
+    let frame = Frame::new(estimated, truth)?;
+    Ok(MapScores { datum: frame.datum.0, gates, classes: frame.score(gates, |_| true, |_| true)? })
+}
+
+/// What decided the order of the rows.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RowOrderBasis {
+    /// When the trajectory reaches each row.
+    Trajectory,
+    /// Ascending row number, for want of a trajectory.
+    RowNumber,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TraversedRow {
+    pub row: u32,
+    /// When the trajectory reached the row, s after its first pose (None when ordered by number).
+    pub reached_s: Option<f64>,
+}
+
+/// The rows of the ground truth in traversal order.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RowOrder {
+    pub basis: RowOrderBasis,
+    pub rows: Vec<TraversedRow>,
+    /// Rows of the ground truth the trajectory never reached, ascending.
+    pub not_reached: Vec<u32>,
+}
+
+/// The ground truth's rows in ascending number.
+pub fn rows_by_number(truth: &[MapPoint]) -> Result<RowOrder, EvalError> {
+    let rows: BTreeSet<u32> = truth_rows(truth)?.into_iter().collect();
+    Ok(RowOrder { basis: RowOrderBasis::RowNumber, rows: rows.into_iter().map(|row| TraversedRow { row, reached_s: None }).collect(), not_reached: Vec::new() })
+}
+
+/// The ground truth's rows in the order `trajectory` (in the ENU frame of `trajectory_datum`)
+/// reaches them, as the module's documentation describes.
+pub fn rows_by_trajectory(truth: &[MapPoint], trajectory: &[TumPose], trajectory_datum: Datum) -> Result<RowOrder, EvalError> {
+    let rows = truth_rows(truth)?;
+    let frame = Frame::new(&[], truth)?;
+    let Some(start) = trajectory.first() else { return Err(EvalError::Input("the trajectory has no poses".into())) };
+    let xy: Vec<Vector2<f64>> = trajectory.iter().map(|p| frame.datum.to_enu(&trajectory_datum.to_geodetic(&p.position)).xy()).collect();
+    let (mut alongside, mut reached) = (BTreeMap::<u32, f64>::new(), BTreeMap::<u32, f64>::new());
+    for i in 1..trajectory.len() {
+        let (j, distance) = frame.nearest_truth(&xy[i]);
+        if distance > ROW_REACH || reached.contains_key(&rows[j]) {
+            continue;
+        }
+        let path = alongside.entry(rows[j]).or_default();
+        *path += (xy[i] - xy[i - 1]).norm();
+        if *path >= ROW_DWELL {
+            reached.insert(rows[j], trajectory[i].time - start.time);
+        }
+    }
+    let mut by_time: Vec<(f64, u32)> = reached.iter().map(|(&row, &t)| (t, row)).collect();
+    by_time.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    let not_reached = rows.iter().copied().collect::<BTreeSet<u32>>().into_iter().filter(|r| !reached.contains_key(r)).collect();
+    Ok(RowOrder { basis: RowOrderBasis::Trajectory, rows: by_time.into_iter().map(|(t, row)| TraversedRow { row, reached_s: Some(t) }).collect(), not_reached })
+}
+
+/// The scores of the first N rows traversed.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RowsStep {
+    /// Those rows in traversal order (N = their count).
+    pub rows: Vec<u32>,
+    pub classes: Vec<ClassResult>,
+}
+
+/// A map scored row by row (the paper's Table III).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RowsScores {
+    pub datum: Geodetic,
+    pub gates: Gates,
+    pub order: RowOrder,
+    pub steps: Vec<RowsStep>,
+}
+
+/// Scores the first N rows of `order` for N = 1 up to `max_rows` or the number of rows: the
+/// ground truth of those rows against the estimates whose nearest ground-truth landmark is in them.
+pub fn evaluate_by_rows(estimated: &[MapPoint], truth: &[MapPoint], gates: Gates, order: RowOrder, max_rows: usize) -> Result<RowsScores, EvalError> {
+    let rows = truth_rows(truth)?;
+    let frame = Frame::new(estimated, truth)?;
+    if order.rows.is_empty() {
+        return Err(EvalError::Input(format!("no row to score: the trajectory never runs {ROW_DWELL} m within {ROW_REACH} m of a row's landmarks")));
+    }
+    let estimate_rows: Vec<u32> = frame.estimated_xy.iter().map(|p| rows[frame.nearest_truth(p).0]).collect();
+    let steps = (1..=max_rows.min(order.rows.len()))
+        .map(|n| {
+            let first: Vec<u32> = order.rows[..n].iter().map(|r| r.row).collect();
+            let classes = frame.score(gates, |i| first.contains(&estimate_rows[i]), |j| first.contains(&rows[j]))?;
+            Ok(RowsStep { rows: first, classes })
+        })
+        .collect::<Result<_, EvalError>>()?;
+    Ok(RowsScores { datum: frame.datum.0, gates, order, steps })
+}
+
+/// The row of every ground-truth landmark, or an error naming one without.
+fn truth_rows(truth: &[MapPoint]) -> Result<Vec<u32>, EvalError> {
+    truth
+        .iter()
+        .map(|p| p.row.ok_or_else(|| EvalError::Input(format!("ground-truth landmark {} ({}) has no row: scoring by rows needs every ground-truth landmark's row", p.id, p.class.name()))))
+        .collect()
+}
+
+/// Landmarks in the ENU frame of the first ground-truth landmark.
+struct Frame<'a> {
+    datum: Datum,
+    estimated: &'a [MapPoint],
+    truth: &'a [MapPoint],
+    estimated_xy: Vec<Vector2<f64>>,
+    truth_xy: Vec<Vector2<f64>>,
+}
+
+impl<'a> Frame<'a> {
+    fn new(estimated: &'a [MapPoint], truth: &'a [MapPoint]) -> Result<Self, EvalError> {
+        let datum = Datum(truth.first().ok_or_else(|| EvalError::Input("no ground-truth landmarks".into()))?.position);
+        let xy = |points: &[MapPoint]| points.iter().map(|p| datum.to_enu(&p.position).xy()).collect();
+        Ok(Frame { datum, estimated, truth, estimated_xy: xy(estimated), truth_xy: xy(truth) })
+    }
+
+    /// Each class scored over the estimates and ground-truth landmarks the filters keep (by index).
+    fn score(&self, gates: Gates, keep_estimate: impl Fn(usize) -> bool, keep_truth: impl Fn(usize) -> bool) -> Result<Vec<ClassResult>, EvalError> {
+        CLASSES
+            .iter()
+            .map(|&class| {
+                let select = |points: &[MapPoint], keep: &dyn Fn(usize) -> bool| -> Vec<usize> { (0..points.len()).filter(|&i| points[i].class == class && keep(i)).collect() };
+                let (e, t) = (select(self.estimated, &keep_estimate), select(self.truth, &keep_truth));
+                let xy = |indices: &[usize], all: &[Vector2<f64>]| -> Vec<Vector2<f64>> { indices.iter().map(|&i| all[i]).collect() };
+                let scores = score_class(class, &xy(&e, &self.estimated_xy), &xy(&t, &self.truth_xy), gates.of(class))?;
+                let matches = scores.matches.iter().map(|&(i, j, error)| MatchedPair { estimate: self.estimated[e[i]].id, truth: self.truth[t[j]].id, error }).collect();
+                Ok(ClassResult { total_error: scores.matches.iter().map(|m| m.2).sum(), matches, scores })
+            })
+            .collect()
+    }
+
+    /// The ground-truth landmark nearest to `p` (any class), and how far it is.
+    fn nearest_truth(&self, p: &Vector2<f64>) -> (usize, f64) {
+        self.truth_xy.iter().map(|t| (t - p).norm()).enumerate().min_by(|a, b| a.1.total_cmp(&b.1)).expect("a frame has ground truth")
+    }
+}
+
+impl MapScores {
+    /// The scores as a table: Markdown, or aligned for a terminal.
+    pub fn table(&self, markdown: bool) -> String {
+        let header = ["class", "gate m", "truth", "mapped", "matched", "MAE m", "RMSE m", "median m", "p90 m", "max m", "TP %", "FP (dup.)", "FN"].map(String::from);
+        let rows: Vec<Vec<String>> = self
+            .classes
+            .iter()
+            .map(|c| {
+                let s = &c.scores;
+                let mut row = vec![s.class.name().to_string(), format!("{:.2}", s.gate), s.ground_truth.to_string(), s.estimated.to_string(), s.matched.to_string()];
+                row.extend([s.mae, s.rmse, s.median, s.p90, s.max].map(|v| fixed(v, 3)));
+                row.extend([fixed(s.tp_percent, 1), format!("{} ({})", s.false_positives, s.duplicates), s.false_negatives.to_string()]);
+                row
+            })
+            .collect();
+        render(&header, &rows, markdown)
+    }
+}
+
+impl RowsScores {
+    /// The scores of each N as a table (Markdown: the paper's Table III, MAE and TP% per class),
+    /// after lines saying how the rows were ordered and the gates.
+    pub fn table(&self, markdown: bool) -> String {
+        let listed = |rows: &[u32]| rows.iter().map(u32::to_string).collect::<Vec<_>>().join(", ");
+        let order = &self.order;
+        let mut out = match order.basis {
+            RowOrderBasis::Trajectory => {
+                let reached: Vec<String> = order.rows.iter().map(|r| format!("{} ({:.1} s)", r.row, r.reached_s.unwrap_or(f64::NAN))).collect();
+                let mut line = format!("Rows in the order the trajectory reaches them: {}", reached.join(", "));
+                if !order.not_reached.is_empty() {
+                    line += &format!("; never reached: {}", listed(&order.not_reached));
+                }
+                line
+            }
+            RowOrderBasis::RowNumber => format!("Rows in ascending row number (no trajectory given): {}", listed(&order.rows.iter().map(|r| r.row).collect::<Vec<_>>())),
+        };
+        out += &format!(".\nGating radius: pole {:.2} m, trunk {:.2} m; an estimate belongs to the row of its nearest ground-truth landmark.\n\n", self.gates.pole, self.gates.trunk);
+        let mut header = vec!["N".to_string(), "rows".to_string()];
+        for class in CLASSES {
+            let c = class.name();
+            if markdown {
+                header.extend([format!("{c} MAE [m]"), format!("{c} TP (%)")]);
+            } else {
+                header.extend(["matched/truth", "MAE m", "TP %", "FP (dup.)", "FN"].map(|h| format!("{c} {h}")));
+            }
+        }
+        let rows: Vec<Vec<String>> = self
+            .steps
+            .iter()
+            .map(|step| {
+                let mut row = vec![step.rows.len().to_string(), listed(&step.rows)];
+                for s in step.classes.iter().map(|c| &c.scores) {
+                    if markdown {
+                        row.extend([fixed(s.mae, 3), fixed(s.tp_percent, 1)]);
+                    } else {
+                        row.extend([format!("{}/{}", s.matched, s.ground_truth), fixed(s.mae, 3), fixed(s.tp_percent, 1)]);
+                        row.extend([format!("{} ({})", s.false_positives, s.duplicates), s.false_negatives.to_string()]);
+                    }
+                }
+                row
+            })
+            .collect();
+        out + &render(&header, &rows, markdown)
+    }
+}
+
+/// `v` with `digits` decimals; a dash for NaN (no matches, or no ground truth).
+fn fixed(v: f64, digits: usize) -> String {
+    if v.is_nan() {
+        "–".into()
+    } else {
+        format!("{v:.digits$}")
+    }
+}
+
+/// A table as Markdown, or aligned for a terminal (the first column to the left, the others to
+/// the right).
+fn render(header: &[String], rows: &[Vec<String>], markdown: bool) -> String {
+    let lines: Vec<&[String]> = std::iter::once(header).chain(rows.iter().map(Vec::as_slice)).collect();
+    if markdown {
+        let rule: String = (0..header.len()).map(|c| if c == 0 { "---|" } else { "---:|" }).collect();
+        let mut out: Vec<String> = lines.iter().map(|cells| format!("| {} |", cells.join(" | "))).collect();
+        out.insert(1, format!("|{rule}"));
+        return out.join("\n") + "\n";
+    }
+    let widths: Vec<usize> = (0..header.len()).map(|c| lines.iter().map(|cells| cells[c].chars().count()).max().unwrap_or(0)).collect();
+    lines
+        .iter()
+        .map(|cells| {
+            let padded: Vec<String> = cells.iter().zip(&widths).enumerate().map(|(c, (s, &w))| if c == 0 { format!("{s:<w$}") } else { format!("{s:>w$}") }).collect();
+            padded.join("  ").trim_end().to_string() + "\n"
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -124,5 +434,32 @@ mod tests {
         assert_eq!(s.matches.iter().map(|m| (m.0, m.1)).collect::<Vec<_>>(), vec![(0, 0), (1, 1)]);
         assert!((s.mae - 0.475).abs() < 1e-12 && (s.rmse - ((0.16f64 + 0.3025) / 2.0).sqrt()).abs() < 1e-12);
         assert_eq!((s.false_positives, s.duplicates, s.false_negatives, s.tp_percent), (0, 0, 0, 100.0));
+    }
+
+    #[test]
+    fn a_row_is_reached_by_driving_alongside_it_not_by_crossing_its_end() {
+        // Rows 0–3 along east at north 0, 2.5, 5, 7.5, a trunk every 2 m from east 0 to 10.
+        let datum = Datum(Geodetic { lat: 44.5, lon: 11.35, alt: 40.0 });
+        let truth: Vec<MapPoint> = (0..4u32)
+            .flat_map(|row| (0..6).map(move |k| (row, 2.0 * k as f64)))
+            .map(|(row, east)| MapPoint { id: 0, class: LandmarkClass::Trunk, row: Some(row), position: datum.to_geodetic(&nalgebra::Vector3::new(east, 2.5 * row as f64, 0.0)) })
+            .collect();
+        // A pose a second: north across the row ends 2 m past them (east 12, north −2 to 14, 1 m
+        // steps), west far beyond row 3, south far from the west ends, then east along north 6
+        // (1 m from row 2) in 1.2 m steps from east −3.4.
+        let mut path: Vec<(f64, f64)> = (-2..=14).map(|n| (12.0, n as f64)).collect();
+        path.extend((-4..=11).rev().map(|e| (e as f64, 14.0)));
+        path.extend((6..=13).rev().map(|n| (-4.0, n as f64)));
+        path.extend((0..14).map(|j| (-3.4 + 1.2 * j as f64, 6.0)));
+        let trajectory: Vec<TumPose> =
+            path.iter().enumerate().map(|(t, &(e, n))| TumPose { time: 100.0 + t as f64, position: nalgebra::Vector3::new(e, n, 0.0), rotation: Default::default() }).collect();
+        let order = rows_by_trajectory(&truth, &trajectory, datum).unwrap();
+        // The crossing gives each row the steps ending nearest to its end: row 0 north −1, 0, 1
+        // (3 m), row 1 north 2, 3, row 2 north 4, 5, 6, row 3 north 7, 8, 9: none reaches 5 m.
+        // Along north 6 row 2 is nearest, within 3 m from east −2.2 (pose 42): its 3 m from the
+        // crossing and two steps of 1.2 m make 5.4 m at pose 43.
+        assert_eq!(order.rows, vec![TraversedRow { row: 2, reached_s: Some(43.0) }]);
+        assert_eq!(order.not_reached, vec![0, 1, 3]);
+        assert_eq!(rows_by_number(&truth).unwrap().rows.iter().map(|r| r.row).collect::<Vec<_>>(), vec![0, 1, 2, 3]);
     }
 }

@@ -2,6 +2,7 @@
 //! precision as pycocotools' COCOeval, tracking HOTA as TrackEval) on data read from, or written
 //! to, the interchange formats those tools read, so a user's numbers can be reproduced with them.
 
+pub mod ablation;
 pub mod map;
 pub mod perception;
 pub mod trajectory;

@@ -16,6 +16,22 @@ pub fn datum_line(datum: &Datum) -> String {
     format!("{DATUM_PREFIX} {:.9} {:.9} {:.4}\n", d.lat, d.lon, d.alt)
 }
 
+/// The datum a line records when it is vinept's datum comment: None for any other line, an
+/// error message when it is one but malformed. Other files in an ENU frame (an ENU CSV of ground
+/// truth) carry the same line.
+pub fn parse_datum_line(line: &str) -> Option<Result<Datum, String>> {
+    let rest = line.strip_prefix(DATUM_PREFIX)?;
+    Some(match finite_numbers(rest).as_deref() {
+        Some(&[lat, lon, alt]) => Ok(Datum(Geodetic { lat, lon, alt })),
+        _ => Err(format!("the datum line needs three numbers: {line:?}")),
+    })
+}
+
+/// The whitespace-separated numbers of `s`, None when one is not a finite number.
+fn finite_numbers(s: &str) -> Option<Vec<f64>> {
+    s.split_whitespace().map(|w| w.parse::<f64>().ok().filter(|x| x.is_finite())).collect()
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct TumPose {
     /// Seconds.
@@ -40,18 +56,14 @@ pub fn read_tum(path: &Path) -> Result<(Option<Datum>, Vec<TumPose>), TumError> 
     let mut poses = Vec::new();
     for (i, line) in text.lines().enumerate() {
         let fail = |message: String| TumError::Line { path: shown.clone(), line: i + 1, message };
-        let numbers = |s: &str| s.split_whitespace().map(|w| w.parse::<f64>().ok().filter(|x| x.is_finite())).collect::<Option<Vec<f64>>>();
-        if let Some(rest) = line.strip_prefix(DATUM_PREFIX) {
-            match numbers(rest).as_deref() {
-                Some(&[lat, lon, alt]) => datum = Some(Datum(Geodetic { lat, lon, alt })),
-                _ => return Err(fail(format!("the datum line needs three numbers: {line:?}"))),
-            }
+        if let Some(parsed) = parse_datum_line(line) {
+            datum = Some(parsed.map_err(fail)?);
             continue;
         }
         if line.trim().is_empty() || line.starts_with('#') {
             continue;
         }
-        match numbers(line).as_deref() {
+        match finite_numbers(line).as_deref() {
             Some(&[time, x, y, z, qx, qy, qz, qw]) => poses.push(TumPose { time, position: Vector3::new(x, y, z), rotation: UnitQuaternion::from_quaternion(Quaternion::new(qw, qx, qy, qz)) }),
             _ => return Err(fail(format!("expected 8 finite numbers (timestamp tx ty tz qx qy qz qw): {line:?}"))),
         }

@@ -12,7 +12,7 @@ use serde::Serialize;
 
 use super::localization::Localizer;
 use super::MappingError;
-use crate::config::Config;
+use crate::config::{Config, ReferencePoint};
 use crate::io::sensors::CameraIntrinsics;
 use crate::landmarks::LandmarkClass;
 use crate::perception::stage::Observation;
@@ -40,6 +40,8 @@ pub struct AssociationParams {
     pub depth_range: (f64, f64),
     pub axis_offset_trunk: f64,
     pub axis_offset_pole: f64,
+    /// Which of an observation's reference points to use (the `rd` switch).
+    pub reference_point: ReferencePoint,
 }
 
 impl AssociationParams {
@@ -58,6 +60,7 @@ impl AssociationParams {
             depth_range: (config.perception.depth_min, config.perception.depth_max),
             axis_offset_trunk: a.axis_offset_trunk,
             axis_offset_pole: a.axis_offset_pole,
+            reference_point: config.perception.reference_point,
         }
     }
 
@@ -238,7 +241,7 @@ impl Associator {
         };
         let to_keyframe = at.from_keyframe * self.camera.mount;
         for o in observations {
-            let c = o.reference_point;
+            let c = o.reference.get(self.params.reference_point);
             // The camera sees the near surface; the landmark is its axis, behind it along the
             // horizontal line of sight.
             let mut body = self.camera.mount * nalgebra::Point3::from(c);

@@ -58,6 +58,8 @@ pub struct LocalizationTally {
     /// `keyframe_distance` / `keyframe_interval`).
     pub gnss_between_keyframes: u64,
     pub gnss_invalid: u64,
+    /// Fixes whose σ said their error is correlated over seconds (RTK float), down-weighted.
+    pub gnss_correlated: u64,
     /// The longest time between two keyframes with a GNSS factor, bridged by the IMU, s.
     pub longest_gnss_gap_s: f64,
     pub magnetometer_samples: u64,
@@ -75,6 +77,9 @@ pub struct LocalizationParams {
     keyframe_distance: f64,
     gps_sigma_floor: f64,
     gps_sigma_by_status: [f64; 3],
+    gps_correlated_sigma: f64,
+    /// Variance factor of a fix with a correlated error: correlation time / keyframe interval.
+    gps_correlated_inflation: f64,
     attitude_sigma: f64,
     heading_source: HeadingSource,
     heading_sigma: f64,
@@ -101,6 +106,8 @@ impl LocalizationParams {
             keyframe_distance: l.keyframe_distance,
             gps_sigma_floor: l.gps_sigma_floor,
             gps_sigma_by_status: l.gps_sigma_by_status,
+            gps_correlated_sigma: l.gps_correlated_sigma,
+            gps_correlated_inflation: (l.gps_correlation_time / l.keyframe_interval).max(1.0),
             attitude_sigma: l.attitude_sigma,
             heading_source: l.heading_source,
             heading_sigma: l.heading_sigma,
@@ -264,7 +271,7 @@ impl Localizer {
     }
 
     /// The fix's ENU position and covariance, or None when it is no fix.
-    fn fix_enu(&self, fix: &GnssFix, datum: &Datum) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+    fn fix_enu(&mut self, fix: &GnssFix, datum: &Datum) -> Option<(Vector3<f64>, Matrix3<f64>)> {
         let geodetic = Geodetic { lat: fix.latitude, lon: fix.longitude, alt: fix.altitude };
         let finite = [fix.latitude, fix.longitude, fix.altitude].iter().all(|x| x.is_finite());
         if fix.status == FixStatus::NoFix || !finite {
@@ -282,6 +289,12 @@ impl Localizer {
                 Matrix3::identity() * sigma * sigma
             }
         };
+        // One keyframe per interval takes a fix: a float solution's offset would be counted once
+        // per keyframe as if independent, and pull the trajectory by the whole offset.
+        if covariance[(0, 0)].max(covariance[(1, 1)]) > self.params.gps_correlated_sigma.powi(2) {
+            covariance *= self.params.gps_correlated_inflation;
+            self.tally.gnss_correlated += 1;
+        }
         for i in 0..3 {
             covariance[(i, i)] = covariance[(i, i)].max(floor);
         }

@@ -67,7 +67,8 @@ pub fn write_map_outputs(dir: &Path, result: &MapResult) -> Result<Vec<PathBuf>,
     Ok(written)
 }
 
-fn map_point(datum: &crate::geo::Datum, l: &LandmarkEstimate) -> MapPoint {
+/// A landmark as the map files write it: WGS84, with its id, class and row.
+pub fn map_point(datum: &crate::geo::Datum, l: &LandmarkEstimate) -> MapPoint {
     MapPoint { id: l.id, class: l.class, row: l.row, position: datum.to_geodetic(&l.enu) }
 }
 

@@ -1,6 +1,7 @@
 //! Writing results: every file appears whole or not at all.
 
 pub mod annotate;
+pub mod boxplot;
 pub mod map_files;
 pub mod plot;
 

@@ -76,7 +76,8 @@ pub struct MapView {
 }
 
 /// The view of a back-end result: trajectory, landmarks with σ_h, and the ground truth (WGS84)
-/// brought into the result's ENU frame. No inset; set `inset` for one.
+/// brought into the result's ENU frame. No inset; set `inset` for one, or see
+/// [`MapView::with_inset`].
 pub fn map_view(result: &MapResult, ground_truth: Option<&[MapPoint]>, title: &str) -> MapView {
     MapView {
         title: title.to_string(),
@@ -94,6 +95,52 @@ pub fn map_view(result: &MapResult, ground_truth: Option<&[MapPoint]>, title: &s
         }),
         inset: None,
     }
+}
+
+/// East × north of an automatic inset, m, for rows running east–west (swapped for north–south):
+/// a few vines and a pole or two at a scale where a decimetre shows.
+pub const INSET_SIZE: (f64, f64) = (8.0, 4.0);
+
+impl MapView {
+    /// The view with `configured` as its inset, else [`auto_inset`]'s choice.
+    pub fn with_inset(mut self, configured: Option<EnuRect>) -> MapView {
+        self.inset = configured.or_else(|| auto_inset(&self));
+        self
+    }
+}
+
+/// The area an inset shows by default (the paper's Fig. 6 zooms into one): an [`INSET_SIZE`]
+/// window, its long side along the ground truth's longer extent (the rows' direction), centred
+/// midway between a mapped true pole (one with an estimated pole within half the window's short
+/// side) and its nearest estimated pole, for the pole whose distance to that estimate is the
+/// median one — the lower median, ties by east then north — of the mapped poles whose window
+/// also holds an estimated trunk, or of all mapped poles when none does. A typical pole, not the
+/// best or the worst, beside its estimate. None without ground truth or without a mapped pole.
+pub fn auto_inset(view: &MapView) -> Option<EnuRect> {
+    let truth = view.ground_truth.as_deref()?;
+    let estimates: Vec<[f64; 2]> = view.landmarks.iter().filter(|l| l.class == LandmarkClass::Pole).map(|l| l.xy).collect();
+    let extent = bounds(truth.iter().map(|t| &t.xy))?;
+    let (w, h) = if extent.x.end - extent.x.start >= extent.y.end - extent.y.start { INSET_SIZE } else { (INSET_SIZE.1, INSET_SIZE.0) };
+    let distance = |a: &[f64; 2], b: &[f64; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+    // (error, truth, window) per mapped true pole.
+    let mut poles: Vec<(f64, [f64; 2], EnuRect)> = truth
+        .iter()
+        .filter(|t| t.class == LandmarkClass::Pole)
+        .filter_map(|t| {
+            let nearest = estimates.iter().min_by(|a, b| distance(a, &t.xy).total_cmp(&distance(b, &t.xy)))?;
+            let centre = [(t.xy[0] + nearest[0]) / 2.0, (t.xy[1] + nearest[1]) / 2.0];
+            let error = distance(nearest, &t.xy);
+            (error <= w.min(h) / 2.0).then(|| (error, t.xy, EnuRect { x: centre[0] - w / 2.0..centre[0] + w / 2.0, y: centre[1] - h / 2.0..centre[1] + h / 2.0 }))
+        })
+        .collect();
+    let trunks: Vec<[f64; 2]> = view.landmarks.iter().filter(|l| l.class == LandmarkClass::Trunk).map(|l| l.xy).collect();
+    let holds_trunk = |r: &EnuRect| trunks.iter().any(|p| r.x.contains(&p[0]) && r.y.contains(&p[1]));
+    if poles.iter().any(|p| holds_trunk(&p.2)) {
+        poles.retain(|p| holds_trunk(&p.2));
+    }
+    poles.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1[0].total_cmp(&b.1[0])).then(a.1[1].total_cmp(&b.1[1])));
+    let median = poles.len().checked_sub(1)? / 2;
+    Some(poles.swap_remove(median).2)
 }
 
 // Layout, pixels. Each panel: margins, then plotters' label areas left and below the plot.
@@ -254,11 +301,17 @@ pub fn plot_size(view: &MapView) -> Option<(u32, u32)> {
 pub fn plot_map(path: &Path, view: &MapView) -> Result<(), OutputError> {
     register_font(path)?;
     let layout = layout(view).map_err(|e| OutputError::encode(path, e))?;
-    let (w, h) = (layout.width, layout.height);
+    render_png(path, (layout.width, layout.height), |root| draw(root, view, &layout))
+}
+
+/// A `size` figure: `draw` with plotters, then the marks it returns painted over; written as a
+/// PNG to `path`, whole or not at all. The font must be registered.
+pub(super) fn render_png(path: &Path, size: (u32, u32), draw: impl FnOnce(&DrawingArea<BitMapBackend<'_>, Shift>) -> DrawResult<BitMapBackend<'static>, Vec<Mark>>) -> Result<(), OutputError> {
+    let (w, h) = size;
     let mut pixels = vec![0u8; w as usize * h as usize * 3];
     let marks = {
         let root = BitMapBackend::with_buffer(&mut pixels, (w, h)).into_drawing_area();
-        let marks = draw(&root, view, &layout).map_err(|e| OutputError::encode(path, format!("drawing: {e}")))?;
+        let marks = draw(&root).map_err(|e| OutputError::encode(path, format!("drawing: {e}")))?;
         root.present().map_err(|e| OutputError::encode(path, format!("drawing: {e}")))?;
         marks
     };
@@ -270,7 +323,7 @@ pub fn plot_map(path: &Path, view: &MapView) -> Result<(), OutputError> {
     write_atomic(path, &png).map_err(OutputError::io(path))
 }
 
-fn font(size: f64) -> TextStyle<'static> {
+pub(super) fn font(size: f64) -> TextStyle<'static> {
     TextStyle::from((FONT_FAMILY, size).into_font()).color(&BLACK)
 }
 
@@ -284,16 +337,16 @@ fn class_colour(class: LandmarkClass) -> [u8; 3] {
 /// A disc or ring drawn after plotters, anti-aliased: plotters' circles are aliased and its
 /// thick rings ragged at marker sizes. Pixel coordinates, pixel centres at integers.
 #[derive(Clone, Debug, PartialEq)]
-struct Mark {
-    x: f64,
-    y: f64,
-    outer: f64,
+pub(super) struct Mark {
+    pub x: f64,
+    pub y: f64,
+    pub outer: f64,
     /// 0 for a disc.
-    inner: f64,
-    colour: [u8; 3],
-    opacity: f64,
+    pub inner: f64,
+    pub colour: [u8; 3],
+    pub opacity: f64,
     /// Drawn only inside x0..x1, y0..y1 (a panel's plot).
-    clip: [i32; 4],
+    pub clip: [i32; 4],
 }
 
 impl Mark {
@@ -341,7 +394,7 @@ fn sigma_mark(x: f64, y: f64, radius: f64, colour: [u8; 3], clip: [i32; 4]) -> M
     Mark { x, y, outer: radius + 0.5, inner: radius - 0.5, colour, opacity: SIGMA_OPACITY, clip }
 }
 
-type DrawResult<DB, T> = Result<T, DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+pub(super) type DrawResult<DB, T> = Result<T, DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
 /// Draws what plotters draws well (text, axes, lines) and returns the markers to paint over it.
 fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, view: &MapView, layout: &Layout) -> DrawResult<DB, Vec<Mark>> {
@@ -536,7 +589,7 @@ fn read_font(font: &Path, output: &Path) -> Result<Vec<u8>, OutputError> {
 /// Registers DejaVu Sans with plotters once per process. plotters keeps a font for the process's
 /// life (`&'static`), so its bytes are leaked once; an invalid file is remembered, not re-read
 /// and leaked again. A missing file is retried: it may be installed meanwhile.
-fn register_font(output: &Path) -> Result<(), OutputError> {
+pub(super) fn register_font(output: &Path) -> Result<(), OutputError> {
     let mut state = FONT.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let invalid = || OutputError::FontInvalid { path: output.to_path_buf(), font: PathBuf::from(FONT_PATH) };
     match *state {
@@ -587,6 +640,52 @@ mod tests {
         huge.trajectory.push([f64::MAX, 0.0]);
         huge.trajectory.push([-f64::MAX, 0.0]);
         assert!(layout(&huge).is_err());
+    }
+
+    /// A row along east: true poles every 6 m, estimates 0.1, 0.4, 0.2, 0.3 m off (none near
+    /// the last, whose nearest estimate is 6 m away: not mapped), trunks at `trunks` east.
+    fn row(trunks: &[f64]) -> MapView {
+        let pole = |x: f64, y: f64| ViewLandmark { class: LandmarkClass::Pole, xy: [x, y], sigma_h: None };
+        let mut landmarks = vec![pole(0.1, 0.0), pole(6.0, 0.4), pole(12.2, 0.0), pole(18.0, -0.3)];
+        landmarks.extend(trunks.iter().map(|&x| ViewLandmark { class: LandmarkClass::Trunk, xy: [x, 0.05], sigma_h: None }));
+        let mut truth: Vec<ViewTruth> = [0.0, 6.0, 12.0, 18.0, 24.0].iter().map(|&x| ViewTruth { class: LandmarkClass::Pole, xy: [x, 0.0] }).collect();
+        truth.extend(trunks.iter().map(|&x| ViewTruth { class: LandmarkClass::Trunk, xy: [x, 0.0] }));
+        MapView { title: String::new(), width: 1000, trajectory: vec![[-2.0, 1.5], [26.0, 1.5]], landmarks, ground_truth: Some(truth), inset: None }
+    }
+
+    fn close(a: &EnuRect, b: &EnuRect) -> bool {
+        [a.x.start - b.x.start, a.x.end - b.x.end, a.y.start - b.y.start, a.y.end - b.y.end].iter().all(|d| d.abs() < 1e-9)
+    }
+
+    #[test]
+    fn output_the_automatic_inset_is_on_the_mapped_pole_of_median_error_with_a_trunk() {
+        // Mapped poles' errors 0.1 (x 0), 0.2 (12), 0.3 (18), 0.4 (6); every window holds a trunk:
+        // the lower median is the pole at 12, its estimate at (12.2, 0), centred midway, 8 m × 4 m.
+        let at_12 = EnuRect { x: 8.1..16.1, y: -2.0..2.0 };
+        let r = auto_inset(&row(&[1.0, 3.0, 9.0, 15.0, 21.0])).unwrap();
+        assert!(close(&r, &at_12), "{r:?}");
+        // No trunk anywhere: all mapped poles count, the same one.
+        assert!(close(&auto_inset(&row(&[])).unwrap(), &at_12));
+        // A trunk only at 21: only the window of the pole at 18 (estimate (18, −0.3)) holds it.
+        let at_18 = EnuRect { x: 14.0..22.0, y: -2.15..1.85 };
+        let r = auto_inset(&row(&[21.0])).unwrap();
+        assert!(close(&r, &at_18), "{r:?}");
+        // A row running north: the window turns, 4 m east × 8 m north.
+        let mut turned = row(&[21.0]);
+        turned.landmarks.iter_mut().for_each(|l| l.xy = [l.xy[1], l.xy[0]]);
+        turned.ground_truth.iter_mut().flatten().for_each(|t| t.xy = [t.xy[1], t.xy[0]]);
+        assert!(close(&auto_inset(&turned).unwrap(), &EnuRect { x: -2.15..1.85, y: 14.0..22.0 }));
+        // None without ground truth, or with no estimated pole within 2 m of a true one.
+        let mut bare = row(&[3.0]);
+        bare.ground_truth = None;
+        assert_eq!(auto_inset(&bare), None);
+        let mut astray = row(&[3.0]);
+        astray.landmarks.iter_mut().for_each(|l| l.xy[1] += 2.5);
+        assert_eq!(auto_inset(&astray), None);
+        // A configured inset wins.
+        let given = EnuRect { x: 0.0..1.0, y: 0.0..1.0 };
+        assert_eq!(row(&[3.0]).with_inset(Some(given.clone())).inset, Some(given));
+        assert!(row(&[3.0]).with_inset(None).inset.is_some());
     }
 
     #[test]

@@ -1,14 +1,19 @@
 //! The perception stage's observations as a CSV file (`observations.csv`), one row per
-//! observation, so the back-end can be re-run without the front-end.
+//! observation, so the back-end can be re-run without the front-end: `x, y, z` is the base
+//! reference point, `centroid_x, _y, _z` the centroid (the `rd` ablation), camera frame, m.
 
 use std::path::Path;
 
 use nalgebra::Vector3;
 
+use super::reference_point::ReferencePoints;
 use super::stage::Observation;
 use crate::landmarks::LandmarkClass;
 
-pub const HEADER: [&str; 13] = ["frame", "stamp_ns", "track_id", "class", "confidence", "x0", "y0", "x1", "y1", "x", "y", "z", "points"];
+/// The file's name in an output folder.
+pub const FILE: &str = "observations.csv";
+
+pub const HEADER: [&str; 16] = ["frame", "stamp_ns", "track_id", "class", "confidence", "x0", "y0", "x1", "y1", "x", "y", "z", "centroid_x", "centroid_y", "centroid_z", "points"];
 
 #[derive(Debug, thiserror::Error)]
 pub enum ObservationsError {
@@ -27,8 +32,27 @@ pub fn to_csv<'a>(observations: impl IntoIterator<Item = &'a Observation>) -> St
     let mut csv = HEADER.join(",");
     csv.push('\n');
     for o in observations {
-        let (b, p) = (o.bbox, o.reference_point);
-        let _ = writeln!(csv, "{},{},{},{},{},{},{},{},{},{},{},{},{}", o.frame, o.stamp, o.track_id, o.class.name(), o.confidence, b[0], b[1], b[2], b[3], p.x, p.y, p.z, o.points);
+        let (b, p, c) = (o.bbox, o.reference.base, o.reference.centroid);
+        let _ = writeln!(
+            csv,
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            o.frame,
+            o.stamp,
+            o.track_id,
+            o.class.name(),
+            o.confidence,
+            b[0],
+            b[1],
+            b[2],
+            b[3],
+            p.x,
+            p.y,
+            p.z,
+            c.x,
+            c.y,
+            c.z,
+            o.points
+        );
     }
     csv
 }
@@ -61,8 +85,8 @@ pub fn read_csv(path: &Path) -> Result<Vec<Observation>, ObservationsError> {
             class,
             confidence: number(4)? as f32,
             bbox: [number(5)? as f32, number(6)? as f32, number(7)? as f32, number(8)? as f32],
-            reference_point: Vector3::new(number(9)?, number(10)?, number(11)?),
-            points: integer(12)? as usize,
+            reference: ReferencePoints { base: Vector3::new(number(9)?, number(10)?, number(11)?), centroid: Vector3::new(number(12)?, number(13)?, number(14)?) },
+            points: integer(15)? as usize,
             detection: 0,
         });
     }
@@ -82,7 +106,7 @@ mod tests {
             class: LandmarkClass::Pole,
             confidence: 0.9125,
             bbox: [10.0, 20.5, 30.25, 400.0],
-            reference_point: Vector3::new(-0.5, 0.25, 4.125),
+            reference: ReferencePoints { base: Vector3::new(-0.5, 0.25, 4.125), centroid: Vector3::new(-0.5000000000000001, -0.3, 1e-300) },
             points: 321,
             detection: 0,
         };
@@ -90,12 +114,18 @@ mod tests {
         let path = dir.path().join("observations.csv");
         std::fs::write(&path, to_csv([&o])).unwrap();
         assert_eq!(read_csv(&path).unwrap(), vec![o]);
-        std::fs::write(&path, format!("{}\n1,2,3,tree,0.9,0,0,1,1,0,0,1,40\n", HEADER.join(","))).unwrap();
+        std::fs::write(&path, format!("{}\n1,2,3,tree,0.9,0,0,1,1,0,0,1,0,0,1,40\n", HEADER.join(","))).unwrap();
         let e = read_csv(&path).unwrap_err().to_string();
         assert!(e.contains("observations.csv: line 2: class = \"tree\""), "{e}");
-        std::fs::write(&path, format!("{}\n1,2,3,pole,0.9,0,0,1,1,0,NaN,1,40\n", HEADER.join(","))).unwrap();
+        std::fs::write(&path, format!("{}\n1,2,3,pole,0.9,0,0,1,1,0,NaN,1,0,0,1,40\n", HEADER.join(","))).unwrap();
         assert!(read_csv(&path).unwrap_err().to_string().contains("y = \"NaN\""));
+        std::fs::write(&path, format!("{}\n1,2,3,pole,0.9,0,0,1,1,0,0,1,0,inf,1,40\n", HEADER.join(","))).unwrap();
+        assert!(read_csv(&path).unwrap_err().to_string().contains("centroid_y = \"inf\""));
         std::fs::write(&path, "a,b\n1,2\n").unwrap();
+        assert!(matches!(read_csv(&path), Err(ObservationsError::Header { .. })));
+        // A file of the earlier 13-column format (no centroid) is refused by its header, not misread.
+        let old = "frame,stamp_ns,track_id,class,confidence,x0,y0,x1,y1,x,y,z,points\n1,2,3,pole,0.9,0,0,1,1,0,0,1,40\n";
+        std::fs::write(&path, old).unwrap();
         assert!(matches!(read_csv(&path), Err(ObservationsError::Header { .. })));
     }
 }

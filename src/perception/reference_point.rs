@@ -1,7 +1,8 @@
 //! Landmark projection (paper §III-C): a mask's depth pixels back-projected through the pinhole
 //! model, and one reference point per instance — the base of the trunk or pole, robust to the
 //! canopy that hides its upper part: the lowest quarter of the points along the camera's
-//! downward y axis, [mean x, mean y, median z]. The plain centroid is the ablation (`rd` off).
+//! downward y axis, [mean x, mean y, median z]. The plain centroid is the ablation (`rd` off);
+//! both are computed for every mask, so that the back-end can choose without a second pass.
 
 use nalgebra::Vector3;
 
@@ -19,7 +20,25 @@ pub struct ProjectionOptions {
     pub min_points: usize,
     /// Share of the points, lowest first, that make the base.
     pub base_fraction: f64,
-    pub method: ReferencePoint,
+}
+
+/// p_i^c both ways, in the camera optical frame, m.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReferencePoints {
+    /// [mean x, mean y, median z] of the lowest `base_fraction` of the points (the paper's).
+    pub base: Vector3<f64>,
+    /// The mean of all the points.
+    pub centroid: Vector3<f64>,
+}
+
+impl ReferencePoints {
+    /// The one `method` names (`[perception] reference_point`).
+    pub fn get(&self, method: ReferencePoint) -> Vector3<f64> {
+        match method {
+            ReferencePoint::Base => self.base,
+            ReferencePoint::Centroid => self.centroid,
+        }
+    }
 }
 
 /// Why a mask gave no reference point.
@@ -41,51 +60,44 @@ pub fn back_project(mask: &Mask, depth: &DepthImage, k: &CameraIntrinsics, range
         .collect()
 }
 
-/// p_i^c of the paper for one mask.
-pub fn reference_point(points: &[Vector3<f64>], options: &ProjectionOptions) -> Result<Vector3<f64>, NoReference> {
+/// p_i^c of the paper for one mask, as the base and as the centroid.
+pub fn reference_points(points: &[Vector3<f64>], options: &ProjectionOptions) -> Result<ReferencePoints, NoReference> {
     if points.len() < options.min_points {
         return Err(NoReference::TooFewPoints(points.len()));
     }
     let n = points.len() as f64;
-    Ok(match options.method {
-        ReferencePoint::Centroid => points.iter().sum::<Vector3<f64>>() / n,
-        ReferencePoint::Base => {
-            // Largest y first: the camera's y axis points down, so these are the lowest points.
-            let mut lowest: Vec<&Vector3<f64>> = points.iter().collect();
-            lowest.sort_by(|a, b| b.y.total_cmp(&a.y));
-            let keep = ((n * options.base_fraction).ceil() as usize).clamp(1, points.len());
-            let base = &lowest[..keep];
-            let m = keep as f64;
-            let mut z: Vec<f64> = base.iter().map(|p| p.z).collect();
-            Vector3::new(base.iter().map(|p| p.x).sum::<f64>() / m, base.iter().map(|p| p.y).sum::<f64>() / m, median(&mut z))
-        }
-    })
+    // Largest y first: the camera's y axis points down, so these are the lowest points.
+    let mut lowest: Vec<&Vector3<f64>> = points.iter().collect();
+    lowest.sort_by(|a, b| b.y.total_cmp(&a.y));
+    let keep = ((n * options.base_fraction).ceil() as usize).clamp(1, points.len());
+    let base = &lowest[..keep];
+    let m = keep as f64;
+    let mut z: Vec<f64> = base.iter().map(|p| p.z).collect();
+    Ok(ReferencePoints { base: Vector3::new(base.iter().map(|p| p.x).sum::<f64>() / m, base.iter().map(|p| p.y).sum::<f64>() / m, median(&mut z)), centroid: points.iter().sum::<Vector3<f64>>() / n })
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    fn options(method: ReferencePoint) -> ProjectionOptions {
-        ProjectionOptions { depth_range: (0.3, 8.0), min_points: 3, base_fraction: 0.25, method }
-    }
+    const OPTIONS: ProjectionOptions = ProjectionOptions { depth_range: (0.3, 8.0), min_points: 3, base_fraction: 0.25 };
 
     #[test]
     fn the_base_is_the_lowest_quarter_mean_xy_median_z() {
         // Eight points up a pole: y from 0.7 (lowest) to 0.0, z 2.0 … 2.7, x alternating.
         let points: Vec<Vector3<f64>> = (0..8).map(|k| Vector3::new(if k % 2 == 0 { 0.1 } else { 0.2 }, 0.7 - 0.1 * k as f64, 2.0 + 0.1 * k as f64)).collect();
         // The lowest quarter: k = 0, 1 (y 0.7, 0.6): x̄ = 0.15, ȳ = 0.65, median z of {2.0, 2.1} = 2.05.
-        let p = reference_point(&points, &options(ReferencePoint::Base)).unwrap();
-        assert!((p - Vector3::new(0.15, 0.65, 2.05)).norm() < 1e-12, "{p}");
+        let r = reference_points(&points, &OPTIONS).unwrap();
+        assert!((r.base - Vector3::new(0.15, 0.65, 2.05)).norm() < 1e-12, "{r:?}");
         // The centroid: x̄ 0.15, ȳ 0.35, z̄ 2.35.
-        let c = reference_point(&points, &options(ReferencePoint::Centroid)).unwrap();
-        assert!((c - Vector3::new(0.15, 0.35, 2.35)).norm() < 1e-12, "{c}");
+        assert!((r.centroid - Vector3::new(0.15, 0.35, 2.35)).norm() < 1e-12, "{r:?}");
+        assert_eq!((r.get(ReferencePoint::Base), r.get(ReferencePoint::Centroid)), (r.base, r.centroid));
         // A ninth point makes the quarter ⌈9/4⌉ = 3 points: k = 0, 1 and the new lowest.
         let mut nine = points.clone();
         nine.push(Vector3::new(0.0, 0.8, 1.9));
-        let p = reference_point(&nine, &options(ReferencePoint::Base)).unwrap();
+        let p = reference_points(&nine, &OPTIONS).unwrap().base;
         assert!((p - Vector3::new(0.1, 0.7, 2.0)).norm() < 1e-12, "{p}");
-        assert_eq!(reference_point(&points[..2], &options(ReferencePoint::Base)), Err(NoReference::TooFewPoints(2)));
+        assert_eq!(reference_points(&points[..2], &OPTIONS), Err(NoReference::TooFewPoints(2)));
     }
 
     #[test]

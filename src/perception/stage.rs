@@ -1,8 +1,8 @@
 //! The perception stage as one runner (paper §III-C): per RGB-D frame, segment the colour image,
 //! track the detections with BoT-SORT (optionally with sparse-optical-flow motion compensation),
-//! and back-project each tracked mask through the depth to one reference point, giving
-//! O_t = {(p_i^c, s_i, c_i, τ_i)}. Every frame, detection and track is accounted for in a
-//! [`PerceptionTally`].
+//! and back-project each tracked mask through the depth to its reference point (the base, and
+//! the centroid for the `rd` ablation), giving O_t = {(p_i^c, s_i, c_i, τ_i)}. Every frame,
+//! detection and track is accounted for in a [`PerceptionTally`].
 
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
@@ -11,11 +11,10 @@ use std::sync::mpsc::sync_channel;
 use std::sync::Arc;
 use std::time::Instant;
 
-use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::motion::SparseOpticalFlow;
-use super::reference_point::{back_project, reference_point, NoReference, ProjectionOptions};
+use super::reference_point::{back_project, reference_points, NoReference, ProjectionOptions, ReferencePoints};
 use super::segmenter::{Segmenter, SegmenterOptions};
 use super::tracker::{BotSort, TrackerDetection, TrackerOptions};
 use super::{Detection, PerceptionError};
@@ -42,8 +41,9 @@ pub struct Observation {
     pub confidence: f32,
     /// The matched detection's box, x0, y0, x1, y1 in image pixels.
     pub bbox: [f32; 4],
-    /// p_i^c in the camera optical frame (x right, y down, z forward), m.
-    pub reference_point: Vector3<f64>,
+    /// p_i^c in the camera optical frame (x right, y down, z forward), m, both ways: the
+    /// back-end takes the one `[perception] reference_point` names.
+    pub reference: ReferencePoints,
     /// Valid depth points of the mask.
     pub points: usize,
     /// Index of the matched detection in the frame's [`FrameResult::segmented`].
@@ -340,15 +340,15 @@ impl Back {
             let index = handed[object.detection];
             let detection = &s.detections[index];
             let points = back_project(&detection.mask, &frame.depth, k, self.projection.depth_range);
-            match reference_point(&points, &self.projection) {
-                Ok(p) => result.observations.push(Observation {
+            match reference_points(&points, &self.projection) {
+                Ok(reference) => result.observations.push(Observation {
                     frame: job.index,
                     stamp: frame.color.stamp,
                     track_id: object.track_id,
                     class: detection.class,
                     confidence: detection.confidence,
                     bbox: detection.bbox,
-                    reference_point: p,
+                    reference,
                     points: points.len(),
                     detection: index,
                 }),
@@ -424,7 +424,7 @@ impl PerceptionStage {
             fuse_score: t.fuse_score,
             frame_rate: options.camera_rate.map_or(TrackerOptions::default().frame_rate, |hz| hz as f32),
         };
-        let projection = ProjectionOptions { depth_range: (p.depth_min, p.depth_max), min_points: p.min_points, base_fraction: p.base_fraction, method: p.reference_point };
+        let projection = ProjectionOptions { depth_range: (p.depth_min, p.depth_max), min_points: p.min_points, base_fraction: p.base_fraction };
         let tally = PerceptionTally { tracker_frame_rate: tracker_options.frame_rate, ..Default::default() };
         let back = Back { tracker: BotSort::new(tracker_options), tracker_options, track_confidence, projection, tally };
         Ok(PerceptionStage { segmenter, motion, back, camera_rate_known: options.camera_rate.is_some() })
@@ -602,6 +602,7 @@ mod tests {
     use std::path::PathBuf;
 
     use image::RgbImage;
+    use nalgebra::Vector3;
 
     use super::*;
     use crate::io::sensors::{ColorImage, DepthImage};
@@ -769,9 +770,11 @@ mod tests {
         let r = stage.process(0, &frame(10, |_, _| 2.0), &intrinsics()).unwrap();
         assert_eq!(r.detections, 2);
         assert_eq!(r.observations.iter().map(|o| (o.track_id, o.class, o.points)).collect::<Vec<_>>(), vec![(1, LandmarkClass::Pole, 512), (2, LandmarkClass::Trunk, 512)]);
-        let p = r.observations[0].reference_point;
+        let p = r.observations[0].reference;
         // u 32–47: mean 39.5 → x = (39.5 − 64) · 2 / 100; v 40–47: mean 43.5 → y = 11.5 · 2 / 100.
-        assert!((p - Vector3::new(-0.49, 0.23, 2.0)).norm() < 1e-9, "{p:?}");
+        assert!((p.base - Vector3::new(-0.49, 0.23, 2.0)).norm() < 1e-9, "{p:?}");
+        // The centroid of the whole mask, v 16–47: mean 31.5 → y = −0.5 · 2 / 100.
+        assert!((p.centroid - Vector3::new(-0.49, -0.01, 2.0)).norm() < 1e-9, "{p:?}");
         // No valid depth: both tracks continue but give no point.
         let r = stage.process(1, &frame(20, |_, _| f32::NAN), &intrinsics()).unwrap();
         assert!(r.observations.is_empty());

@@ -28,7 +28,7 @@ use crate::io::ros::msgs;
 use crate::io::ros::MessageKind;
 use crate::io::sensors::{quaternion, stamp};
 use crate::io::writer::CampaignWriter;
-use crate::landmarks::{to_geojson, PropertyNames};
+use crate::landmarks::{to_geojson, PropertyNames, FRAMES_VISIBLE};
 use campaign::{CampaignSpec, Season};
 use layout::Layout;
 use nalgebra::{Isometry3, Translation3};
@@ -185,6 +185,8 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
     let mut sequence = outputs.dataset.as_ref().map(|d| d.sequence(&spec.name, spec.camera.width, spec.camera.height, spec.camera.fps));
     let total_frames = (duration * spec.camera.fps).floor() as u64 + 1;
     let mut frames = 0u64;
+    // Frames in which each landmark shows ≥ MIN_AREA pixels: what a short campaign can be scored on.
+    let mut frames_visible: std::collections::BTreeMap<u64, u64> = Default::default();
 
     let c = &spec.camera;
     let transforms = msgs::TfMessage {
@@ -250,9 +252,14 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
                     rec.write_raw(topic, MessageKind::Image, ns(t) + 33_000_000, &payload)?;
                 }
             }
-            if let (Some(dataset), Some(seq), Some(frame)) = (outputs.dataset.as_deref_mut(), sequence.as_mut(), &frame) {
+            if let Some(frame) = &frame {
                 let seen = export::instances(frame, c.width, &|id| class_of.get(&id).copied());
-                dataset.add(seq, frames, frame, &seen, |id| scene.silhouette_area(id, &camera, &intrinsics))?;
+                for inst in seen.iter().filter(|i| i.area >= export::MIN_AREA) {
+                    *frames_visible.entry(inst.id).or_default() += 1;
+                }
+                if let (Some(dataset), Some(seq)) = (outputs.dataset.as_deref_mut(), sequence.as_mut()) {
+                    dataset.add(seq, frames, frame, &seen, |id| scene.silhouette_area(id, &camera, &intrinsics))?;
+                }
             }
             frames += 1;
             if let Some(progress) = outputs.progress {
@@ -263,7 +270,14 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             next_camera += 1.0 / c.fps;
         }
     }
-    let gt = to_geojson(&layout.ground_truth(), |_| Default::default());
+    let gt = to_geojson(&layout.ground_truth(), |p| {
+        // Counted only when every frame was rendered (a recording), never from a dataset's subset.
+        let mut extra = geojson::JsonObject::new();
+        if rec.writer.is_some() {
+            extra.insert(FRAMES_VISIBLE.into(), frames_visible.get(&p.id).copied().unwrap_or(0).into());
+        }
+        extra
+    });
     let write = |path: PathBuf, text: &str| crate::output::write_atomic(&path, text.as_bytes()).map(|_| path.clone()).map_err(|source| SimError::Write { path, source });
     let (mut mcap, mut ground_truth, mut trajectory_file) = (None, None, None);
     if let (Some(writer), Some(out)) = (rec.writer.take(), &outputs.recording) {

@@ -2,8 +2,9 @@
 //! RTK models along the traverse, and as observations the true landmark reference points seen
 //! through the camera model — on the landmark's near surface, as a depth camera sees it — with
 //! depth-like noise, broken tracks and outliers (a mask bleeding
-//! onto the background puts the point behind the landmark). A test bed for the mapping stage in
-//! seconds, with exact truth.
+//! onto the background puts the point behind the landmark); the centroid (the `rd` ablation)
+//! higher up and more often pulled back (canopy and wires touch a mask's upper part). A test bed
+//! for the mapping stage in seconds, with exact truth.
 
 use std::collections::BTreeMap;
 
@@ -17,6 +18,7 @@ use super::layout::Layout;
 use super::sensors::{Gnss, Imu};
 use super::trajectory::Traverse;
 use crate::io::sensors::{GnssFix, ImuSample, MagneticSample};
+use crate::perception::reference_point::ReferencePoints;
 use crate::perception::stage::Observation;
 
 /// How the observations are made.
@@ -36,6 +38,10 @@ pub struct SyntheticOptions {
     pub track_length: f64,
     /// Height of the reference point above the landmark's base (the lowest quarter's centre), m.
     pub reference_height: f64,
+    /// Height of the centroid above the base (the middle of the visible part), m.
+    pub centroid_height: f64,
+    /// Share of the centroids pulled back like an outlier besides those of the outliers.
+    pub centroid_outliers: f64,
     pub seed: u64,
 }
 
@@ -50,6 +56,8 @@ impl Default for SyntheticOptions {
             outliers: 0.1,
             track_length: 2.5,
             reference_height: 0.15,
+            centroid_height: 0.6,
+            centroid_outliers: 0.3,
             seed: 11,
         }
     }
@@ -74,6 +82,8 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
     let layout = spec.vineyard.generate(spec.seed);
     let traverse = Traverse::plan(&layout, &spec.traverse, spec.seed);
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
+    // The centroids draw from a generator of their own: the base observations stay as they were.
+    let mut centroid_rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0xce47_901d);
     let mut imu = Imu::new(&spec.imu, &mut rng);
     let mut gnss = Gnss::new(&spec.gnss, layout.datum);
     let mount = spec.camera.optical_mount();
@@ -100,21 +110,29 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
         next_frame += 1.0 / options.camera_rate;
         let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * mount;
         for l in &out.layout.landmarks {
-            // The lowest quarter's median depth lies on the near surface: 0.87 r in front of the
-            // axis for a cylinder (the median of r cos θ over its visible half, uniform in sin θ).
             let axis = l.base + Vector3::new(0.0, 0.0, options.reference_height);
             let towards = Vector3::new(camera.translation.x - axis.x, camera.translation.y - axis.y, 0.0).normalize();
+            // The lowest quarter's median depth lies on the near surface: 0.87 r in front of the
+            // axis for a cylinder (the median of r cos θ over its visible half, uniform in sin θ);
+            // the centroid's mean depth π/4 r (the mean of r cos θ).
             let surface = axis + towards * (0.75f64.sqrt() * l.radius);
+            let centroid = axis + Vector3::new(0.0, 0.0, options.centroid_height - options.reference_height) + towards * (std::f64::consts::FRAC_PI_4 * l.radius);
             let mut p = camera.inverse_transform_point(&Point3::from(surface)).coords;
             let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
             let inside = u >= 0.0 && u < k.width as f64 && v >= 0.0 && v < k.height as f64;
             if !(p.z >= options.depth_range.0 && p.z <= options.depth_range.1 && inside) {
                 continue;
             }
+            let mut c = camera.inverse_transform_point(&Point3::from(centroid)).coords;
             let sigma = options.lateral_sigma + options.depth_coefficient * p.z * p.z;
-            p += Vector3::new(rng.sample::<f64, _>(StandardNormal) * options.lateral_sigma, rng.sample::<f64, _>(StandardNormal) * options.lateral_sigma, rng.sample::<f64, _>(StandardNormal) * sigma);
-            if rng.gen_bool(options.outliers) {
+            p += noise(&mut rng, options.lateral_sigma, sigma);
+            c += noise(&mut centroid_rng, options.lateral_sigma, sigma);
+            let bleeds = rng.gen_bool(options.outliers);
+            if bleeds {
                 p *= 1.0 + rng.gen_range(0.5..1.5) / p.norm();
+            }
+            if bleeds || centroid_rng.gen_bool(options.centroid_outliers) {
+                c *= 1.0 + centroid_rng.gen_range(0.5..1.5) / c.norm();
             }
             *out.frames_seen.entry(l.id).or_default() += 1;
             out.observations.push(Observation {
@@ -124,7 +142,7 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
                 class: l.class,
                 confidence: 0.9,
                 bbox: [u as f32, v as f32, u as f32, v as f32],
-                reference_point: p,
+                reference: ReferencePoints { base: p, centroid: c },
                 points: 500,
                 detection: 0,
             });
@@ -132,4 +150,9 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
         frame += 1;
     }
     out
+}
+
+/// Camera-frame noise: σ_lateral across the optical axis, σ_depth along it.
+fn noise(rng: &mut ChaCha8Rng, lateral: f64, depth: f64) -> Vector3<f64> {
+    Vector3::new(rng.sample::<f64, _>(StandardNormal) * lateral, rng.sample::<f64, _>(StandardNormal) * lateral, rng.sample::<f64, _>(StandardNormal) * depth)
 }
