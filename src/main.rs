@@ -282,10 +282,10 @@ enum EvalCommand {
     },
     /// The paper's ablation (Fig. 5): per campaign one perception pass, then the back-end
     /// without and with the base reference point (rd) and the deferred commitment with MAD
-    /// rejection (rc), each map scored against the ground truth. Writes DIR/<campaign>/
-    /// observations.csv (reused instead of perception when there) and <configuration>/ (the map
-    /// files, map.png), DIR/table.md, DIR/table.json and DIR/ablation.png (box plots of the
-    /// per-pole errors).
+    /// rejection (rc), each map scored against the ground truth. Writes per campaign
+    /// DIR/<campaign>/observations.csv (reused instead of perception when there) and per
+    /// configuration DIR/<campaign>/<configuration>/ (the map files, map.png), then
+    /// DIR/table.md, DIR/table.json and DIR/ablation.png (box plots of the per-pole errors).
     Ablation {
         /// Campaigns (.mcap, .bag, rosbag2 directories), e.g. February and August.
         #[arg(required = true)]
