@@ -465,6 +465,22 @@ fn perception_library(model: &std::path::Path) -> Result<PathBuf> {
     environment::onnxruntime_library().with_context(|| format!("onnxruntime library not found: run scripts/setup, or set ORT_DYLIB_PATH to a libonnxruntime.so ≥ {}", environment::ONNXRUNTIME_VERSION))
 }
 
+/// A bar for a run of phases, its prefix `width` wide: [`show_phase`] moves it.
+fn phase_bar(width: usize) -> indicatif::ProgressBar {
+    let template = format!("{{prefix:>{width}}} [{{bar:30}}] {{pos}}/{{len}}  {{per_sec}}  ETA {{eta}}");
+    indicatif::ProgressBar::new(0).with_style(indicatif::ProgressStyle::with_template(&template).expect("a valid template").progress_chars("=> "))
+}
+
+/// Progress of `phase`; a new phase restarts the bar (and its rate and ETA).
+fn show_phase(bar: &indicatif::ProgressBar, phase: &str, done: u64, total: u64) {
+    if bar.prefix() != phase {
+        bar.set_prefix(phase.to_string());
+        bar.reset();
+    }
+    bar.set_length(total);
+    bar.set_position(done);
+}
+
 fn frame_bar(prefix: &'static str, total: u64) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(total)
         .with_style(indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} frames  {per_sec}  ETA {eta}").expect("a valid template").progress_chars("=> "));
@@ -610,16 +626,8 @@ fn map_command(config: &Config, args: MapArgs) -> Result<()> {
     let mut overrides = config.topics.overrides();
     overrides.extend(args.topics);
 
-    let bar = indicatif::ProgressBar::new(0)
-        .with_style(indicatif::ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len}  {per_sec}  ETA {eta}").expect("a valid template").progress_chars("=> "));
-    let progress = |phase: &'static str, done: u64, total: u64| {
-        if bar.prefix() != phase {
-            bar.set_prefix(phase);
-            bar.reset();
-        }
-        bar.set_length(total);
-        bar.set_position(done);
-    };
+    let bar = phase_bar(12);
+    let progress = |phase: &'static str, done: u64, total: u64| show_phase(&bar, phase, done, total);
     let run = map_campaign(config, path, &overrides, &front, &progress)?;
     bar.finish_and_clear();
 
@@ -924,17 +932,8 @@ fn regression_command(config: &Config, spec_path: &std::path::Path, full: bool, 
     if campaigns.is_empty() {
         bail!("{}: no {} campaigns", spec_path.display(), if full { "[[full]]" } else { "[[campaign]]" });
     }
-    let bar = indicatif::ProgressBar::new(0)
-        .with_style(indicatif::ProgressStyle::with_template("{prefix:>28} [{bar:30}] {pos}/{len}  {per_sec}  ETA {eta}").expect("a valid template").progress_chars("=> "));
-    let progress = |name: &str, phase: &'static str, done: u64, total: u64| {
-        let prefix = format!("{name} {phase}");
-        if bar.prefix() != prefix {
-            bar.set_prefix(prefix);
-            bar.reset();
-        }
-        bar.set_length(total);
-        bar.set_position(done);
-    };
+    let bar = phase_bar(28);
+    let progress = |name: &str, phase: &'static str, done: u64, total: u64| show_phase(&bar, &format!("{name} {phase}"), done, total);
     let mut outcomes = Vec::new();
     for campaign in campaigns {
         let outcome = run_campaign(config, campaign, &options, &progress).with_context(|| format!("regression campaign {:?}", campaign.name))?;
