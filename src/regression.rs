@@ -12,7 +12,7 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
-use crate::eval::map::{score_class, ClassScores};
+use crate::eval::map::score_class_counted;
 use crate::eval::trajectory::trajectory_error;
 use crate::eval::EvalError;
 use crate::io::tum::read_tum;
@@ -226,7 +226,7 @@ pub fn run_campaign(config: &Config, campaign: &RegressionCampaign, options: &Re
     for (class, gate) in [(LandmarkClass::Pole, config.eval.gate_pole), (LandmarkClass::Trunk, config.eval.gate_trunk)] {
         let est: Vec<Vector2<f64>> = estimated.iter().filter(|p| p.class == class).map(|p| datum.to_enu(&p.position).xy()).collect();
         let (tru, counted): (Vec<Vector2<f64>>, Vec<bool>) = truth.iter().zip(&scored).filter(|(p, _)| p.class == class).map(|(p, s)| (datum.to_enu(&p.position).xy(), *s)).unzip();
-        let s = score_counted(class, &est, &tru, &counted, gate)?;
+        let s = score_class_counted(class, &est, &tru, &counted, gate)?;
         if class == LandmarkClass::Pole {
             (measured.pole_mae, measured.pole_tp, measured.pole_false_positives) = (s.mae, s.tp_percent, s.false_positives as f64);
         } else {
@@ -267,7 +267,7 @@ fn recording_of(config: &Config, campaign: &RegressionCampaign, options: &Regres
 
 /// The simulator's `frames_visible` of each feature of a ground-truth GeoJSON, in file order.
 fn frames_visible(path: &Path) -> Result<Vec<Option<u64>>, RunError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RunError::Write { path: path.into(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| RunError::Read { path: path.into(), source })?;
     let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| RunError::Input(format!("{}: {e}", path.display())))?;
     let features = json["features"].as_array().ok_or_else(|| RunError::Input(format!("{}: no features", path.display())))?;
     let values: Vec<Option<u64>> = features.iter().map(|f| f["properties"][FRAMES_VISIBLE].as_u64()).collect();
@@ -275,18 +275,6 @@ fn frames_visible(path: &Path) -> Result<Vec<Option<u64>>, RunError> {
         return Err(RunError::Input(format!("{}: min_frames_visible needs the `{FRAMES_VISIBLE}` property (written by `vinept simulate`)", path.display())));
     }
     Ok(values)
-}
-
-/// Scores a class where only the truth flagged `counted` counts: estimates matched to the
-/// others are neither true nor false positives (COCO's "ignore" regions, for landmarks the
-/// camera barely saw).
-fn score_counted(class: LandmarkClass, estimated: &[Vector2<f64>], truth: &[Vector2<f64>], counted: &[bool], gate: f64) -> Result<ClassScores, EvalError> {
-    let all = score_class(class, estimated, truth, gate)?;
-    let ignored: Vec<usize> = all.matches.iter().filter(|m| !counted[m.1]).map(|m| m.0).collect();
-    let est: Vec<Vector2<f64>> = (0..estimated.len()).filter(|i| !ignored.contains(i)).map(|i| estimated[i]).collect();
-    let tru: Vec<Vector2<f64>> = truth.iter().zip(counted).filter(|(_, c)| **c).map(|(t, _)| *t).collect();
-    // As many matches as the joint assignment kept: an augmenting path here would be one there.
-    score_class(class, &est, &tru, gate)
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -305,6 +293,8 @@ pub enum RunError {
     Eval(#[from] EvalError),
     #[error(transparent)]
     Tum(#[from] crate::io::tum::TumError),
+    #[error("{path}: {source}")]
+    Read { path: PathBuf, source: std::io::Error },
     #[error("{path}: {source}")]
     Write { path: PathBuf, source: std::io::Error },
     #[error("{0}")]

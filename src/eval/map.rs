@@ -145,6 +145,18 @@ pub fn score_class(class: LandmarkClass, estimated: &[Vector2<f64>], truth: &[Ve
     })
 }
 
+/// Scores a class where only the truth flagged `counted` counts: estimates matched to the
+/// others are neither true nor false positives (COCO's "ignore" regions, for landmarks the
+/// camera barely saw).
+pub fn score_class_counted(class: LandmarkClass, estimated: &[Vector2<f64>], truth: &[Vector2<f64>], counted: &[bool], gate: f64) -> Result<ClassScores, EvalError> {
+    let all = score_class(class, estimated, truth, gate)?;
+    let ignored: Vec<usize> = all.matches.iter().filter(|m| !counted[m.1]).map(|m| m.0).collect();
+    let est: Vec<Vector2<f64>> = (0..estimated.len()).filter(|i| !ignored.contains(i)).map(|i| estimated[i]).collect();
+    let tru: Vec<Vector2<f64>> = truth.iter().zip(counted).filter(|(_, c)| **c).map(|(t, _)| *t).collect();
+    // As many matches as the joint assignment kept: an augmenting path here would be one there.
+    score_class(class, &est, &tru, gate)
+}
+
 /// One matched pair, by the landmarks' ids.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct MatchedPair {
@@ -416,6 +428,17 @@ fn render(header: &[String], rows: &[Vec<String>], markdown: bool) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn estimates_of_uncounted_truth_are_neither_true_nor_false_positives() {
+        // Truth at x = 0 (counted) and 1 (not counted); estimates at 0.1, 1.05 and 3: one match
+        // (0.1 m), 1.05 ignored with its landmark, 3 a false positive.
+        let truth = [Vector2::new(0.0, 0.0), Vector2::new(1.0, 0.0)];
+        let estimated = [Vector2::new(0.1, 0.0), Vector2::new(1.05, 0.0), Vector2::new(3.0, 0.0)];
+        let s = score_class_counted(LandmarkClass::Trunk, &estimated, &truth, &[true, false], 0.5).unwrap();
+        assert_eq!((s.ground_truth, s.estimated, s.matched, s.false_positives, s.false_negatives), (1, 2, 1, 1, 0));
+        assert!((s.mae - 0.1).abs() < 1e-12 && s.tp_percent == 100.0);
+    }
 
     #[test]
     fn the_assignment_is_one_to_one_and_optimal_within_the_gate() {
