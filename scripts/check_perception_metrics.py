@@ -21,6 +21,8 @@ LocA, DetRe, DetPr, AssRe, AssPr (means over α), an AP without ground truth nul
     check_perception_metrics.py DIR [--seed N]   generate a seeded case into DIR, with reference.json
     check_perception_metrics.py --check DIR      evaluate DIR's inputs, print the largest difference
                                                  to DIR/metrics.json (exit 1 above 1e-6)
+    check_perception_metrics.py --hota DIR       print TrackEval's HOTA of DIR/mot/* as JSON (used by
+                                                 scripts/compare_trackers.py)
 
 Environment: python3 -m venv ~/.cache/vinept/eval-venv &&
 ~/.cache/vinept/eval-venv/bin/pip install --require-hashes -r scripts/eval-requirements.txt
@@ -267,8 +269,12 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("folder")
     parser.add_argument("--check", action="store_true", help="compare FOLDER/metrics.json with the reference tools")
+    parser.add_argument("--hota", action="store_true", help="print TrackEval's HOTA of FOLDER/mot as JSON")
     parser.add_argument("--seed", type=int, default=7)
     args = parser.parse_args()
+    if args.hota:
+        print(json.dumps(hota_metrics(args.folder)))
+        return
     if args.check:
         with open(os.path.join(args.folder, "metrics.json")) as f:
             ours = json.load(f)

@@ -699,7 +699,7 @@ fn eval_perception_command(config: &Config, args: EvalPerceptionArgs) -> Result<
     use std::collections::{BTreeMap, BTreeSet};
     use std::ops::ControlFlow;
     use vinept::eval::perception::detection::ScoredRegion;
-    use vinept::eval::perception::table::{truth_regions, FrameOutput, PerceptionEvaluation, TruthRegion};
+    use vinept::eval::perception::table::{truth_regions, FrameOutput, PerceptionEvaluation, TrackerInput, TrackerInputDetection, TruthRegion};
     use vinept::io::ros::{Message, MessageKind};
     use vinept::io::stream::sensor_events;
     use vinept::perception::stage::{PerceptionStage, Schedule, StageOptions};
@@ -767,9 +767,16 @@ fn eval_perception_command(config: &Config, args: EvalPerceptionArgs) -> Result<
                         return ControlFlow::Continue(());
                     };
                     let detections = result.segmented.iter().map(ScoredRegion::from).collect();
-                    let tracked = result.observations.iter().map(|o| (o.track_id, o.detection)).chain(result.dropped.iter().map(|d| (d.track_id, d.detection)));
-                    let tracks = tracked.map(|(id, d)| (id, result.segmented[d].class, result.segmented[d].bbox.map(f64::from))).collect();
-                    match evaluation.add_frame(gt, &FrameOutput { detections, tracks }) {
+                    let tracked: BTreeMap<usize, u64> = result.observations.iter().map(|o| (o.detection, o.track_id)).chain(result.dropped.iter().map(|d| (d.detection, d.track_id))).collect();
+                    let tracks = tracked.iter().map(|(&d, &id)| (id, result.segmented[d].class, result.segmented[d].bbox.map(f64::from))).collect();
+                    let handed = result.segmented[..result.detections].iter().enumerate();
+                    let tracker_input = TrackerInput {
+                        detections: handed
+                            .map(|(i, d)| TrackerInputDetection { bbox: d.bbox, score: d.confidence, class_index: d.class_index, class: d.class, track_id: tracked.get(&i).copied() })
+                            .collect(),
+                        warp: result.warp,
+                    };
+                    match evaluation.add_frame(gt, &FrameOutput { detections, tracks, tracker_input }) {
                         Ok(()) => evaluated += 1,
                         Err(e) => {
                             failure = Some(e);
@@ -786,6 +793,7 @@ fn eval_perception_command(config: &Config, args: EvalPerceptionArgs) -> Result<
         }
         let mut tally = stage.into_tally();
         tally.absorb_stream(&stream);
+        evaluation.set_tracker_settings(serde_json::json!({"options": config.tracking, "frame_rate": tally.tracker_frame_rate, "frames_without_ground_truth": without_truth}));
         eprintln!("{}: {evaluated} frames evaluated, {without_truth} without ground truth, {} ground-truth images", path.display(), truth.len());
         reports.push(serde_json::json!({"campaign": path.display().to_string(), "ground_truth": gt_map.display().to_string(), "frames_evaluated": evaluated, "frames_without_ground_truth": without_truth, "tally": tally}));
     }

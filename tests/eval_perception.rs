@@ -71,6 +71,28 @@ fn the_table_is_what_the_exported_coco_and_mot_files_give() {
         }
     }
 
+    // The tracker's input, for scripts/compare_trackers.py: every frame, in the order the MOT
+    // files number them, and the detections it tracked are the MOT rows of their class.
+    for seq in ["feb", "aug"] {
+        let input: serde_json::Value = serde_json::from_slice(&std::fs::read(export.join(format!("tracker_input/{seq}.json"))).unwrap()).unwrap();
+        assert_eq!(input["tracker"]["options"]["track_buffer"], 30, "{}", input["tracker"]);
+        let frames = input["frames"].as_array().unwrap();
+        assert_eq!(frames.len(), 31);
+        for name in ["trunk", "pole"] {
+            let mot = read_mot(&export.join("mot").join(format!("{seq}_{name}")).join("tracker.txt")).unwrap();
+            let mut tracked = Vec::new();
+            for (k, f) in frames.iter().enumerate() {
+                for d in f["detections"].as_array().unwrap().iter().filter(|d| d["class"] == name && !d["track_id"].is_null()) {
+                    let b: Vec<f64> = d["bbox"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap() as f32 as f64).collect();
+                    tracked.push((k as u32 + 1, d["track_id"].as_u64().unwrap(), [b[0], b[1], b[2], b[3]]));
+                }
+            }
+            let rows: Vec<(u32, u64, [f64; 4])> = mot.iter().map(|r| (r.frame, r.id, r.bbox.map(|v| v as f32 as f64))).collect();
+            assert_eq!(rows, tracked, "{seq} {name}");
+        }
+    }
+    assert!(frames_tracked(&export.join("tracker_input/feb.json")) > 0, "the tiny model's detections are tracked");
+
     // A missing ground-truth topic, and a campaign without its ground-truth map, are named.
     let run = vinept(&["eval", "perception", "--model", &model, "--out", &out_arg, "--gt-topic", "/nope", &mcaps[0]]);
     let e = text(&run);
@@ -79,4 +101,10 @@ fn the_table_is_what_the_exported_coco_and_mot_files_give() {
     let run = vinept(&["eval", "perception", "--model", &model, "--out", &out_arg, &mcaps[1]]);
     let e = text(&run);
     assert!(!run.status.success() && e.contains("aug_gt.geojson") && e.contains("pass --gt"), "{e}");
+}
+
+/// Frames in which the tracker took at least one detection.
+fn frames_tracked(path: &std::path::Path) -> usize {
+    let input: serde_json::Value = serde_json::from_slice(&std::fs::read(path).unwrap()).unwrap();
+    input["frames"].as_array().unwrap().iter().filter(|f| f["detections"].as_array().unwrap().iter().any(|d| !d["track_id"].is_null())).count()
 }

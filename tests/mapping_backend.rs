@@ -108,6 +108,25 @@ fn the_map_and_trajectory_match_the_simulators_truth() {
 }
 
 #[test]
+fn isam2s_running_estimate_is_at_the_optimum_levenberg_marquardt_finds() {
+    // The trajectory alone, so that the graph the refinement re-optimises is iSAM2's own.
+    let error_ratio = |config: &Config| {
+        let (map, _) = run(config, 0.0);
+        let r = map.unwrap().report.refinement;
+        (r.error_before, r.error_after)
+    };
+    let mut config = Config::default();
+    config.factors.landmarks = false;
+    let (isam2, lm) = error_ratio(&config);
+    // A bias never relinearised (0.1 m/s² is five times its prior σ) leaves iSAM2 far off.
+    config.isam2.bias_threshold = [0.1; 6];
+    let (stale, stale_lm) = error_ratio(&config);
+    eprintln!("graph error at iSAM2's estimate {isam2:.1}, after LM {lm:.1}; bias threshold 0.1: {stale:.1} and {stale_lm:.1}");
+    assert!(isam2 < 1.05 * lm, "iSAM2 {isam2} against LM {lm}");
+    assert!(stale > 10.0 * stale_lm, "the old thresholds were not far off: {stale} against {stale_lm}");
+}
+
+#[test]
 fn without_deferred_commitment_outliers_move_the_landmarks() {
     let mut config = Config::default();
     let (full, truth) = run(&config, 0.2);

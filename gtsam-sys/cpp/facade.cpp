@@ -2,6 +2,7 @@
 
 #include <gtsam/geometry/BearingRange.h>
 #include <gtsam/geometry/Unit3.h>
+#include <gtsam/inference/Symbol.h>
 #include <gtsam/navigation/AttitudeFactor.h>
 #include <gtsam/navigation/GPSFactor.h>
 #include <gtsam/nonlinear/LevenbergMarquardtOptimizer.h>
@@ -371,14 +372,40 @@ void Graph::add_combined_imu(std::uint64_t pose_i, std::uint64_t velocity_i, std
 
 std::unique_ptr<Isam> new_isam(const IsamParams &params) {
   gtsam::ISAM2Params p;
-  p.relinearizeThreshold = params.relinearize_threshold;
+  if (params.type_thresholds.empty()) {
+    p.relinearizeThreshold = params.relinearize_threshold;
+  } else {
+    // GTSAM never relinearises a variable whose character has no entry: the caller lists all.
+    gtsam::FastMap<char, gtsam::Vector> thresholds;
+    for (const auto &t : params.type_thresholds) {
+      gtsam::Vector v(t.threshold.size());
+      for (std::size_t i = 0; i < t.threshold.size(); ++i) v(i) = t.threshold[i];
+      thresholds[static_cast<char>(t.symbol)] = v;
+    }
+    p.relinearizeThreshold = thresholds;
+  }
   p.relinearizeSkip = params.relinearize_skip;
   p.enableRelinearization = params.enable_relinearization;
   p.factorization = params.use_qr ? gtsam::ISAM2Params::QR : gtsam::ISAM2Params::CHOLESKY;
   return std::make_unique<Isam>(p);
 }
 
-void Isam::update(const Graph &factors, const Values &values) { inner.update(factors.inner, values.inner); }
+void Isam::update(const Graph &factors, const Values &values) {
+  // GTSAM 4.1.1 looks a variable's type up in a per-type threshold map without checking that it
+  // is there (undefined behaviour): refuse a new variable whose type has no entry of its size.
+  using Thresholds = gtsam::FastMap<char, gtsam::Vector>;
+  if (const auto *thresholds = boost::get<Thresholds>(&inner.params().relinearizeThreshold)) {
+    for (const auto &kv : values.inner) {
+      const char chr = gtsam::Symbol(kv.key).chr();
+      const auto it = thresholds->find(chr);
+      if (it == thresholds->end() || static_cast<std::size_t>(it->second.size()) != kv.value.dim())
+        throw std::invalid_argument(std::string("no relinearisation threshold of dimension ") +
+                                    std::to_string(kv.value.dim()) + " for variables '" + chr +
+                                    "' (" + gtsam::DefaultKeyFormatter(kv.key) + ")");
+    }
+  }
+  inner.update(factors.inner, values.inner);
+}
 void Isam::update_again() { inner.update(); }
 std::unique_ptr<Values> Isam::estimate() const {
   return std::make_unique<Values>(inner.calculateEstimate());

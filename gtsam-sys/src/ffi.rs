@@ -42,9 +42,18 @@ pub(crate) mod bridge {
 
     struct IsamParams {
         relinearize_threshold: f64,
+        /// Per variable type (empty: `relinearize_threshold` for all).
+        type_thresholds: Vec<TypeThreshold>,
         relinearize_skip: i32,
         enable_relinearization: bool,
         use_qr: bool,
+    }
+
+    /// The relinearisation threshold of the variables whose key character is `symbol`, one
+    /// value per tangent-space component.
+    struct TypeThreshold {
+        symbol: u8,
+        threshold: Vec<f64>,
     }
 
     struct LmParams {

@@ -19,10 +19,15 @@ pub enum Factorization {
 }
 
 /// `gtsam::ISAM2Params`, defaults as GTSAM's.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Isam2Params {
-    /// Relinearise a variable when its delta exceeds this (tangent-space norm).
+    /// Relinearise a variable when a component of its delta exceeds this (tangent space).
     pub relinearize_threshold: f64,
+    /// Per variable type instead: (key character, one threshold per tangent component, e.g.
+    /// `('x', [rx, ry, rz, tx, ty, tz])` for `Pose3`). When not empty it replaces
+    /// `relinearize_threshold` and must cover every type: [`Isam2::update`] refuses a new
+    /// variable whose type has no entry of its dimension.
+    pub type_thresholds: Vec<(char, Vec<f64>)>,
     /// Check for relinearisation every this many updates.
     pub relinearize_skip: i32,
     pub enable_relinearization: bool,
@@ -31,7 +36,7 @@ pub struct Isam2Params {
 
 impl Default for Isam2Params {
     fn default() -> Self {
-        Isam2Params { relinearize_threshold: 0.1, relinearize_skip: 10, enable_relinearization: true, factorization: Factorization::Cholesky }
+        Isam2Params { relinearize_threshold: 0.1, type_thresholds: Vec::new(), relinearize_skip: 10, enable_relinearization: true, factorization: Factorization::Cholesky }
     }
 }
 
@@ -44,6 +49,7 @@ impl Isam2 {
     pub fn new(params: &Isam2Params) -> Isam2 {
         let p = bridge::IsamParams {
             relinearize_threshold: params.relinearize_threshold,
+            type_thresholds: params.type_thresholds.iter().map(|(c, t)| bridge::TypeThreshold { symbol: *c as u8, threshold: t.clone() }).collect(),
             relinearize_skip: params.relinearize_skip,
             enable_relinearization: params.enable_relinearization,
             use_qr: params.factorization == Factorization::Qr,

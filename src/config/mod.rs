@@ -156,6 +156,14 @@ pub struct Refinement {
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
+pub struct Rows {
+    pub enabled: bool,
+    pub gap: f64,
+    pub min_landmarks: usize,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Eval {
     pub gate_pole: f64,
     pub gate_trunk: f64,
@@ -182,7 +190,11 @@ impl Plot {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Isam2 {
-    pub relinearize_threshold: f64,
+    /// Per variable type, GTSAM's per-symbol thresholds, one per tangent component.
+    pub pose_threshold: [f64; 6],
+    pub velocity_threshold: [f64; 3],
+    pub bias_threshold: [f64; 6],
+    pub landmark_threshold: [f64; 3],
     pub relinearize_skip: i32,
 }
 
@@ -239,6 +251,7 @@ pub struct Config {
     pub factors: Factors,
     pub association: Association,
     pub refinement: Refinement,
+    pub rows: Rows,
     pub eval: Eval,
     pub plot: Plot,
     pub isam2: Isam2,
@@ -336,7 +349,7 @@ impl Config {
             ("association.merge_distance_pole", a.merge_distance_pole),
             ("refinement.epsilon_factor", r.epsilon_factor),
             ("refinement.zero_displacement_sigma", r.zero_displacement_sigma),
-            ("isam2.relinearize_threshold", self.isam2.relinearize_threshold),
+            ("rows.gap", self.rows.gap),
             ("eval.gate_pole", self.eval.gate_pole),
             ("eval.gate_trunk", self.eval.gate_trunk),
             ("input.pair_tolerance", self.input.pair_tolerance),
@@ -383,6 +396,15 @@ impl Config {
             ("localization.gnss_antenna", l.gnss_antenna),
         ] {
             check(v.iter().all(|x| x.is_finite()), key, format!("{v:?}"), "must be finite")?;
+        }
+        let i = &self.isam2;
+        for (key, values) in [
+            ("isam2.pose_threshold", &i.pose_threshold[..]),
+            ("isam2.velocity_threshold", &i.velocity_threshold[..]),
+            ("isam2.bias_threshold", &i.bias_threshold[..]),
+            ("isam2.landmark_threshold", &i.landmark_threshold[..]),
+        ] {
+            check(values.iter().all(|&v| v > 0.0 && v.is_finite()), key, format!("{values:?}"), "must all be positive and finite")?;
         }
         check(self.isam2.relinearize_skip >= 1, "isam2.relinearize_skip", self.isam2.relinearize_skip.to_string(), "must be at least 1")?;
         Ok(())

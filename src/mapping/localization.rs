@@ -119,7 +119,16 @@ impl LocalizationParams {
             initial_velocity_sigma: l.initial_velocity_sigma,
             imu,
             bias_sigmas: [a, a, a, g, g, g],
-            isam: Isam2Params { relinearize_threshold: config.isam2.relinearize_threshold, relinearize_skip: config.isam2.relinearize_skip, ..Isam2Params::default() },
+            isam: Isam2Params {
+                type_thresholds: vec![
+                    (Key::pose(0).chr(), config.isam2.pose_threshold.to_vec()),
+                    (Key::velocity(0).chr(), config.isam2.velocity_threshold.to_vec()),
+                    (Key::bias(0).chr(), config.isam2.bias_threshold.to_vec()),
+                    (Key::landmark(0).chr(), config.isam2.landmark_threshold.to_vec()),
+                ],
+                relinearize_skip: config.isam2.relinearize_skip,
+                ..Isam2Params::default()
+            },
             factors: config.factors.clone(),
         }
     }

@@ -10,6 +10,7 @@
 pub mod association;
 pub mod localization;
 pub mod refinement;
+pub mod rows;
 
 use std::time::Instant;
 
@@ -104,7 +105,19 @@ pub struct MappingReport {
     /// Map points written (clusters fused when `fuse_clusters`).
     pub map_points: usize,
     pub map_points_by_class: std::collections::BTreeMap<String, usize>,
+    pub rows: RowsReport,
     pub timings: BackendTimings,
+}
+
+/// What the row assignment found (see [`rows`]).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RowsReport {
+    pub enabled: bool,
+    pub rows: u32,
+    /// Azimuth of the rows, degrees counter-clockwise from east.
+    pub azimuth_deg: f64,
+    /// Map points in no row.
+    pub without_row: usize,
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
@@ -208,6 +221,7 @@ pub struct Backend {
     refinement: RefinementParams,
     landmarks_on: bool,
     trajectory_covariance: bool,
+    rows: Option<rows::RowParams>,
 }
 
 impl Backend {
@@ -226,6 +240,7 @@ impl Backend {
             },
             landmarks_on: config.factors.landmarks,
             trajectory_covariance: config.refinement.trajectory_covariance,
+            rows: config.rows.enabled.then_some(rows::RowParams { gap: config.rows.gap, min_landmarks: config.rows.min_landmarks }),
         }
     }
 
@@ -313,7 +328,15 @@ impl Backend {
 
         let started = Instant::now();
         let marginals = Marginals::new(&graph, &solution)?;
-        let result_landmarks = self.map_points(&solution, &marginals, &clusters)?;
+        let mut result_landmarks = self.map_points(&solution, &marginals, &clusters)?;
+        if let Some(params) = &self.rows {
+            let xy: Vec<Vector2<f64>> = result_landmarks.iter().map(|l| l.enu.xy()).collect();
+            let found = rows::assign_rows(&xy, params);
+            for (l, row) in result_landmarks.iter_mut().zip(&found.rows) {
+                l.row = *row;
+            }
+            report.rows = RowsReport { enabled: true, rows: found.row_count, azimuth_deg: found.azimuth.to_degrees(), without_row: found.rows.iter().filter(|r| r.is_none()).count() };
+        }
         let trajectory = self.trajectory(&solution, &marginals)?;
         report.timings.marginals = started.elapsed().as_secs_f64();
         report.refinement = refinement;

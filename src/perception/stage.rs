@@ -72,8 +72,10 @@ pub struct Dropped {
 pub struct FrameResult {
     pub frame: u64,
     pub stamp: u64,
-    /// Detections handed to the tracker (those above θ_conf).
+    /// Detections handed to the tracker (those above θ_conf): the first this many of `segmented`.
     pub detections: usize,
+    /// The global motion compensation the tracker was given (previous image → this one).
+    pub warp: Option<Warp>,
     pub observations: Vec<Observation>,
     pub dropped: Vec<Dropped>,
     /// The segmenter's detections of the frame with their masks, best first: those handed to
@@ -169,7 +171,7 @@ pub struct StageOptions {
     /// at θ_conf.
     pub evaluation_confidence: Option<f32>,
     /// The camera's frame rate (Hz); it scales the tracker's buffer as ultralytics' BYTETracker
-    /// (`int(frame_rate / 30 · track_buffer)` frames). None: [`PerceptionStage::run`] estimates it
+    /// (`round(frame_rate / 30 · track_buffer)` frames). None: [`PerceptionStage::run`] estimates it
     /// from the first colour stamps; [`PerceptionStage::process`] alone assumes 30.
     pub camera_rate: Option<f64>,
     /// ONNX Runtime intra-op threads (0: its own choice, one per core).
@@ -220,7 +222,8 @@ pub fn camera_rate_from_stamps(stamps: &[u64]) -> Option<f64> {
     Some((1e11 / mean).round() / 100.0)
 }
 
-type Warp = [[f64; 3]; 2];
+/// An affine image warp, 2 × 3, as ultralytics' GMC returns it.
+pub type Warp = [[f64; 3]; 2];
 
 /// One RGB-D frame to perceive, shared between the pipeline's threads.
 #[derive(Clone)]
@@ -330,6 +333,7 @@ impl Back {
             frame: job.index,
             stamp: frame.color.stamp,
             detections: handed.len(),
+            warp: s.warp,
             observations: Vec::new(),
             dropped: Vec::new(),
             segmented: Vec::new(),

@@ -286,9 +286,11 @@ impl Default for BotSort {
 
 impl BotSort {
     pub fn new(options: TrackerOptions) -> Self {
-        // ByteTrack's int(frame_rate / 30 · track_buffer). Ultralytics 8.4 takes track_buffer as is
-        // (it no longer knows the frame rate): the same at the default 30 fps.
-        let max_frames_lost = (f64::from(options.frame_rate) / 30.0 * f64::from(options.track_buffer)) as u32;
+        // ByteTrack's frame_rate / 30 · track_buffer, rounded rather than truncated: a 30 Hz
+        // camera's rate estimated from jittered stamps (29.9 Hz) must keep 30 frames, not 29.
+        // Ultralytics 8.4 takes track_buffer as is (it no longer knows the frame rate): the same
+        // at about 30 fps.
+        let max_frames_lost = (f64::from(options.frame_rate) / 30.0 * f64::from(options.track_buffer)).round() as u32;
         BotSort { options, frame_id: 0, max_frames_lost, last_id: 0, tracked: Vec::new(), lost: Vec::new(), removed: VecDeque::new() }
     }
 
@@ -734,5 +736,7 @@ mod tests {
         assert_eq!(decimal_f64(0.25), 0.25);
         assert_eq!(BotSort::new(TrackerOptions { frame_rate: 15.0, ..Default::default() }).max_frames_lost, 15);
         assert_eq!(BotSort::default().max_frames_lost, 30);
+        // A 30 Hz camera whose rate was estimated a little low still keeps 30 frames.
+        assert_eq!(BotSort::new(TrackerOptions { frame_rate: 29.9, ..Default::default() }).max_frames_lost, 30);
     }
 }

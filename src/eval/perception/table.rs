@@ -36,6 +36,29 @@ pub struct FrameOutput {
     pub detections: Vec<ScoredRegion>,
     /// The tracked objects: track id, class and box.
     pub tracks: Vec<(u64, LandmarkClass, [f64; 4])>,
+    /// What the tracker was given, kept for the export so another tracker can be run on it.
+    pub tracker_input: TrackerInput,
+}
+
+/// One frame's tracker input: the detections above θ_conf in the order the tracker got them and
+/// the global motion compensation (previous image → this one), as `scripts/compare_trackers.py`
+/// hands them to ultralytics' BoT-SORT.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct TrackerInput {
+    pub detections: Vec<TrackerInputDetection>,
+    pub warp: Option<[[f64; 3]; 2]>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrackerInputDetection {
+    /// x0, y0, x1, y1, px.
+    pub bbox: [f32; 4],
+    pub score: f32,
+    /// The model's class index (what ultralytics' trackers get as `cls`).
+    pub class_index: usize,
+    pub class: LandmarkClass,
+    /// The id of the track that took this detection, if one did.
+    pub track_id: Option<u64>,
 }
 
 /// The regions of a ground-truth instance image (`ids[v · width + u]` = landmark id + 1, 0 for
@@ -72,6 +95,9 @@ struct Sequence {
     frames: u64,
     /// Kept for the export: per frame (from 1) ground truth and tracks, as MOT rows per class.
     mot: BTreeMap<LandmarkClass, (Vec<MotRow>, Vec<MotRow>)>,
+    /// Kept for the export: the tracker's input per frame and its settings.
+    tracker_input: Vec<TrackerInput>,
+    tracker: Value,
 }
 
 /// Table II over several sequences.
@@ -122,7 +148,17 @@ impl PerceptionEvaluation {
             tracking: CLASSES.iter().map(|&c| (c, HotaEvaluator::new())).collect(),
             frames: 0,
             mot: BTreeMap::new(),
+            tracker_input: Vec::new(),
+            tracker: Value::Null,
         });
+    }
+
+    /// The settings the current sequence's tracker ran with (thresholds, frame rate), written
+    /// beside its input by [`Self::export`].
+    pub fn set_tracker_settings(&mut self, settings: Value) {
+        if let Some(seq) = self.sequences.last_mut() {
+            seq.tracker = settings;
+        }
     }
 
     /// The next frame of the current sequence.
@@ -152,6 +188,9 @@ impl PerceptionEvaluation {
                 g.extend(gt.iter().map(row));
                 t.extend(tracks.iter().map(row));
             }
+        }
+        if self.keep {
+            seq.tracker_input.push(output.tracker_input.clone());
         }
         Ok(())
     }
@@ -221,8 +260,8 @@ impl PerceptionEvaluation {
         })
     }
 
-    /// Writes `coco/ground_truth.json`, `coco/results.json`, `mot/<sequence>_<class>/{gt,tracker}.txt`
-    /// and `metrics.json` under `dir` (needs `keep`).
+    /// Writes `coco/ground_truth.json`, `coco/results.json`, `mot/<sequence>_<class>/{gt,tracker}.txt`,
+    /// `tracker_input/<sequence>.json` and `metrics.json` under `dir` (needs `keep`).
     pub fn export(&self, dir: &Path) -> Result<(), EvalError> {
         if !self.keep {
             return Err(EvalError::Input("the evaluation was made without keeping its inputs".into()));
@@ -240,6 +279,11 @@ impl PerceptionEvaluation {
                 write_mot(&folder.join("gt.txt"), gt)?;
                 write_mot(&folder.join("tracker.txt"), tracks)?;
             }
+            let folder = dir.join("tracker_input");
+            std::fs::create_dir_all(&folder).map_err(io(&folder))?;
+            let path = folder.join(format!("{}.json", seq.name));
+            let input = json!({"sequence": seq.name, "tracker": seq.tracker, "frames": seq.tracker_input});
+            crate::output::write_atomic(&path, &serde_json::to_vec(&input).expect("tracker input serialises")).map_err(io(&path))?;
         }
         let metrics = serde_json::to_vec_pretty(&self.metrics_json()).expect("metrics serialise");
         let path = dir.join("metrics.json");
@@ -283,14 +327,14 @@ mod tests {
             let truth = vec![TruthRegion { id: 3, region: region(LandmarkClass::Trunk, 0) }, TruthRegion { id: 4, region: region(LandmarkClass::Pole, 10) }];
             let detections = truth.iter().map(|t| ScoredRegion { region: t.region.clone(), score: 0.9 }).collect();
             let tracks = truth.iter().map(|t| (t.id + 100, t.region.class, t.region.bbox)).collect();
-            e.add_frame(&truth, &FrameOutput { detections, tracks }).unwrap();
+            e.add_frame(&truth, &FrameOutput { detections, tracks, tracker_input: TrackerInput::default() }).unwrap();
         }
         // Second sequence: the pole's track id changes half-way, detection still perfect.
         e.begin_sequence("b", 20, 8);
         for k in 0..4 {
             let truth = vec![TruthRegion { id: 4, region: region(LandmarkClass::Pole, 10) }];
             let detections = vec![ScoredRegion { region: truth[0].region.clone(), score: 0.9 }];
-            e.add_frame(&truth, &FrameOutput { detections, tracks: vec![(if k < 2 { 1 } else { 2 }, LandmarkClass::Pole, truth[0].region.bbox)] }).unwrap();
+            e.add_frame(&truth, &FrameOutput { detections, tracks: vec![(if k < 2 { 1 } else { 2 }, LandmarkClass::Pole, truth[0].region.bbox)], tracker_input: TrackerInput::default() }).unwrap();
         }
         let table = e.table();
         let row = |class, seq: &str| table.iter().find(|r| r.class == class && r.sequence == seq).unwrap().clone();
