@@ -375,7 +375,7 @@ std::unique_ptr<Isam> new_isam(const IsamParams &params) {
   if (params.type_thresholds.empty()) {
     p.relinearizeThreshold = params.relinearize_threshold;
   } else {
-    // GTSAM never relinearises a variable whose character has no entry: the caller lists all.
+    // Every variable type needs an entry: Isam::update refuses a new variable without one.
     gtsam::FastMap<char, gtsam::Vector> thresholds;
     for (const auto &t : params.type_thresholds) {
       gtsam::Vector v(t.threshold.size());
