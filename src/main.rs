@@ -179,6 +179,10 @@ enum Command {
         /// row number.
         #[arg(long, value_name = "TUM", requires = "by_rows")]
         trajectory: Option<PathBuf>,
+        /// With --trajectory: the camera looks to this side of the robot, so only the rows on
+        /// that side count as traversed (a serpentine then faces every other row).
+        #[arg(long, value_enum, requires = "trajectory")]
+        camera_side: Option<CameraSide>,
         /// Print JSON instead of a table.
         #[arg(long, conflicts_with = "markdown")]
         json: bool,
@@ -222,6 +226,12 @@ enum FactorKind {
     Attitude,
     Heading,
     NonHolonomic,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum CameraSide {
+    Left,
+    Right,
 }
 
 #[derive(Subcommand)]
@@ -827,6 +837,7 @@ struct EvalMapArgs {
     by_rows: bool,
     rows: u32,
     trajectory: Option<PathBuf>,
+    camera_side: Option<CameraSide>,
     json: bool,
     markdown: bool,
 }
@@ -881,7 +892,7 @@ fn parse_datum(arg: &str) -> Result<vinept::geo::Datum, String> {
 }
 
 fn eval_map_command(config: &Config, args: EvalMapArgs) -> Result<()> {
-    use vinept::eval::map::{evaluate_by_rows, evaluate_map, rows_by_number, rows_by_trajectory, Gates};
+    use vinept::eval::map::{evaluate_by_rows, evaluate_map, rows_by_number, rows_by_trajectory, Gates, Side};
     use vinept::landmarks::{read_landmarks, PropertyNames};
     let truth = read_landmarks(&args.gt, &config.ground_truth, args.gt_datum)?;
     // A vinept map names its properties vinept's way; another file as the ground truth does.
@@ -894,7 +905,11 @@ fn eval_map_command(config: &Config, args: EvalMapArgs) -> Result<()> {
             Some(path) => {
                 let (datum, poses) = vinept::io::tum::read_tum(path)?;
                 let datum = datum.with_context(|| format!("{}: no datum line (# vinept ENU datum lat lon alt: …), so it cannot be placed on the ground truth", path.display()))?;
-                rows_by_trajectory(&truth, &poses, datum).with_context(rows_of)?
+                let side = args.camera_side.map(|side| match side {
+                    CameraSide::Left => Side::Left,
+                    CameraSide::Right => Side::Right,
+                });
+                rows_by_trajectory(&truth, &poses, datum, side).with_context(rows_of)?
             }
             None => rows_by_number(&truth).with_context(rows_of)?,
         };
@@ -993,8 +1008,8 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Inspect { campaign, json, topics } => inspect_command(&config, &campaign, json, topics),
         Command::Perceive { campaign, model, out, annotate, annotate_every, topics } => perceive_command(&config, &campaign, &model, out, annotate.map(|dir| (dir, annotate_every)), topics),
-        Command::Eval { what: None, map, gt, gt_datum, by_rows, rows, trajectory, json, markdown } => match (map, gt) {
-            (Some(map), Some(gt)) => eval_map_command(&config, EvalMapArgs { map, gt, gt_datum, by_rows, rows, trajectory, json, markdown }),
+        Command::Eval { what: None, map, gt, gt_datum, by_rows, rows, trajectory, camera_side, json, markdown } => match (map, gt) {
+            (Some(map), Some(gt)) => eval_map_command(&config, EvalMapArgs { map, gt, gt_datum, by_rows, rows, trajectory, camera_side, json, markdown }),
             _ => bail!("vinept eval needs a MAP and --gt FILE (or a subcommand: perception, trajectory)"),
         },
         Command::Eval { what: Some(EvalCommand::Trajectory { trajectory, gt, json }), .. } => eval_trajectory_command(&trajectory, &gt, json),

@@ -14,7 +14,10 @@
 //! towards it. Only the nearest row gains, so driving an inter-row reaches its two neighbouring
 //! rows only (in the order of whichever the robot keeps closer to), and a headland crossing the
 //! row ends gives each row about a row spacing of path, short of the dwell. Rows the trajectory
-//! never reaches are left out.
+//! never reaches are left out. With a camera looking to one [`Side`], only the landmarks on that
+//! side of the robot's heading count: a serpentine through consecutive inter-rows then faces
+//! every other row, and the rows seen only across an inter-row (through the next row, if at all)
+//! are not counted as traversed.
 
 use std::collections::{BTreeMap, BTreeSet};
 
@@ -192,11 +195,37 @@ pub fn evaluate_map(estimated: &[MapPoint], truth: &[MapPoint], gates: Gates) ->
     Ok(MapScores { datum: frame.datum.0, gates, classes: frame.score(gates, |_| true, |_| true)? })
 }
 
+/// The side of the robot's heading a one-sided camera looks to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Side {
+    Left,
+    Right,
+}
+
+impl Side {
+    /// Whether `offset` (from the robot, ENU) lies on this side of `forward`.
+    fn holds(self, forward: &Vector2<f64>, offset: &Vector2<f64>) -> bool {
+        let left = forward.perp(offset);
+        match self {
+            Side::Left => left > 0.0,
+            Side::Right => left < 0.0,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Side::Left => "left",
+            Side::Right => "right",
+        }
+    }
+}
+
 /// What decided the order of the rows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RowOrderBasis {
-    /// When the trajectory reaches each row.
+    /// When the trajectory reaches each row (on the camera's side when one is given).
     Trajectory,
     /// Ascending row number, for want of a trajectory.
     RowNumber,
@@ -213,6 +242,8 @@ pub struct TraversedRow {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct RowOrder {
     pub basis: RowOrderBasis,
+    /// The only side of the trajectory whose rows count, when the camera looks to one.
+    pub camera_side: Option<Side>,
     pub rows: Vec<TraversedRow>,
     /// Rows of the ground truth the trajectory never reached, ascending.
     pub not_reached: Vec<u32>,
@@ -221,19 +252,23 @@ pub struct RowOrder {
 /// The ground truth's rows in ascending number.
 pub fn rows_by_number(truth: &[MapPoint]) -> Result<RowOrder, EvalError> {
     let rows: BTreeSet<u32> = truth_rows(truth)?.into_iter().collect();
-    Ok(RowOrder { basis: RowOrderBasis::RowNumber, rows: rows.into_iter().map(|row| TraversedRow { row, reached_s: None }).collect(), not_reached: Vec::new() })
+    Ok(RowOrder { basis: RowOrderBasis::RowNumber, camera_side: None, rows: rows.into_iter().map(|row| TraversedRow { row, reached_s: None }).collect(), not_reached: Vec::new() })
 }
 
 /// The ground truth's rows in the order `trajectory` (in the ENU frame of `trajectory_datum`)
-/// reaches them, as the module's documentation describes.
-pub fn rows_by_trajectory(truth: &[MapPoint], trajectory: &[TumPose], trajectory_datum: Datum) -> Result<RowOrder, EvalError> {
+/// reaches them, as the module's documentation describes; with `camera_side`, only the rows on
+/// that side of the robot's heading count.
+pub fn rows_by_trajectory(truth: &[MapPoint], trajectory: &[TumPose], trajectory_datum: Datum, camera_side: Option<Side>) -> Result<RowOrder, EvalError> {
     let rows = truth_rows(truth)?;
     let frame = Frame::new(&[], truth)?;
     let Some(start) = trajectory.first() else { return Err(EvalError::Input("the trajectory has no poses".into())) };
     let xy: Vec<Vector2<f64>> = trajectory.iter().map(|p| frame.datum.to_enu(&trajectory_datum.to_geodetic(&p.position)).xy()).collect();
     let (mut alongside, mut reached) = (BTreeMap::<u32, f64>::new(), BTreeMap::<u32, f64>::new());
     for i in 1..trajectory.len() {
-        let (j, distance) = frame.nearest_truth(&xy[i]);
+        // The heading in the trajectory's ENU frame serves in the ground truth's: the two frames
+        // turn apart by about 1e-4 rad a kilometre between their datums.
+        let forward = (trajectory[i].rotation * nalgebra::Vector3::x()).xy();
+        let Some((j, distance)) = frame.nearest_truth_where(&xy[i], |t| camera_side.is_none_or(|side| side.holds(&forward, &(t - xy[i])))) else { continue };
         if distance > ROW_REACH || reached.contains_key(&rows[j]) {
             continue;
         }
@@ -246,7 +281,7 @@ pub fn rows_by_trajectory(truth: &[MapPoint], trajectory: &[TumPose], trajectory
     let mut by_time: Vec<(f64, u32)> = reached.iter().map(|(&row, &t)| (t, row)).collect();
     by_time.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let not_reached = rows.iter().copied().collect::<BTreeSet<u32>>().into_iter().filter(|r| !reached.contains_key(r)).collect();
-    Ok(RowOrder { basis: RowOrderBasis::Trajectory, rows: by_time.into_iter().map(|(t, row)| TraversedRow { row, reached_s: Some(t) }).collect(), not_reached })
+    Ok(RowOrder { basis: RowOrderBasis::Trajectory, camera_side, rows: by_time.into_iter().map(|(t, row)| TraversedRow { row, reached_s: Some(t) }).collect(), not_reached })
 }
 
 /// The scores of the first N rows traversed.
@@ -326,7 +361,12 @@ impl<'a> Frame<'a> {
 
     /// The ground-truth landmark nearest to `p` (any class), and how far it is.
     fn nearest_truth(&self, p: &Vector2<f64>) -> (usize, f64) {
-        self.truth_xy.iter().map(|t| (t - p).norm()).enumerate().min_by(|a, b| a.1.total_cmp(&b.1)).expect("a frame has ground truth")
+        self.nearest_truth_where(p, |_| true).expect("a frame has ground truth")
+    }
+
+    /// The nearest of the ground-truth landmarks whose position `keep` accepts, if any.
+    fn nearest_truth_where(&self, p: &Vector2<f64>, keep: impl Fn(&Vector2<f64>) -> bool) -> Option<(usize, f64)> {
+        self.truth_xy.iter().enumerate().filter(|(_, t)| keep(t)).map(|(j, t)| (j, (t - p).norm())).min_by(|a, b| a.1.total_cmp(&b.1))
     }
 }
 
@@ -358,9 +398,10 @@ impl RowsScores {
         let mut out = match order.basis {
             RowOrderBasis::Trajectory => {
                 let reached: Vec<String> = order.rows.iter().map(|r| format!("{} ({:.1} s)", r.row, r.reached_s.unwrap_or(f64::NAN))).collect();
-                let mut line = format!("Rows in the order the trajectory reaches them: {}", reached.join(", "));
+                let side = order.camera_side.map_or(String::new(), |side| format!(" on its {} (the camera's side)", side.name()));
+                let mut line = format!("Rows in the order the trajectory reaches them{side}: {}", reached.join(", "));
                 if !order.not_reached.is_empty() {
-                    line += &format!("; never reached: {}", listed(&order.not_reached));
+                    line += &format!("; never reached{}: {}", if side.is_empty() { "" } else { " on that side" }, listed(&order.not_reached));
                 }
                 line
             }
@@ -476,7 +517,7 @@ mod tests {
         path.extend((0..14).map(|j| (-3.4 + 1.2 * j as f64, 6.0)));
         let trajectory: Vec<TumPose> =
             path.iter().enumerate().map(|(t, &(e, n))| TumPose { time: 100.0 + t as f64, position: nalgebra::Vector3::new(e, n, 0.0), rotation: Default::default() }).collect();
-        let order = rows_by_trajectory(&truth, &trajectory, datum).unwrap();
+        let order = rows_by_trajectory(&truth, &trajectory, datum, None).unwrap();
         // The crossing gives each row the steps ending nearest to its end: row 0 north −1, 0, 1
         // (3 m), row 1 north 2, 3, row 2 north 4, 5, 6, row 3 north 7, 8, 9: none reaches 5 m.
         // Along north 6 row 2 is nearest, within 3 m from east −2.2 (pose 42): its 3 m from the
@@ -484,5 +525,41 @@ mod tests {
         assert_eq!(order.rows, vec![TraversedRow { row: 2, reached_s: Some(43.0) }]);
         assert_eq!(order.not_reached, vec![0, 1, 3]);
         assert_eq!(rows_by_number(&truth).unwrap().rows.iter().map(|r| r.row).collect::<Vec<_>>(), vec![0, 1, 2, 3]);
+    }
+
+    #[test]
+    fn a_one_sided_camera_counts_only_the_rows_on_its_side() {
+        // Rows 0–3 along east at north 0, 2.5, 5, 7.5, a trunk every metre from east 0 to 20.
+        let datum = Datum(Geodetic { lat: 44.5, lon: 11.35, alt: 40.0 });
+        let truth: Vec<MapPoint> = (0..4u32)
+            .flat_map(|row| (0..=20).map(move |k| (row, k as f64)))
+            .map(|(row, east)| MapPoint { id: 0, class: LandmarkClass::Trunk, row: Some(row), position: datum.to_geodetic(&nalgebra::Vector3::new(east, 2.5 * row as f64, 0.0)) })
+            .collect();
+        // A pose a second: east along north 1 (t 0–20), north on the headland at east 22
+        // (t 21–23), then west along north 3.5 (t 24–44), heading along the path.
+        let yaw = |degrees: f64| nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, degrees.to_radians());
+        let mut path: Vec<(f64, f64, f64)> = (0..=20).map(|e| (e as f64, 1.0, 0.0)).collect();
+        path.extend([(22.0, 1.0, 90.0), (22.0, 2.25, 90.0), (22.0, 3.5, 90.0)]);
+        path.extend((0..=20).map(|k| (20.0 - k as f64, 3.5, 180.0)));
+        let trajectory: Vec<TumPose> =
+            path.iter().enumerate().map(|(t, &(e, n, heading))| TumPose { time: t as f64, position: nalgebra::Vector3::new(e, n, 0.0), rotation: yaw(heading) }).collect();
+        let reached = |side| rows_by_trajectory(&truth, &trajectory, datum, side).unwrap();
+        // Both sides: row 0 (1 m away) gains a metre a step and is reached at t 5; the headland
+        // gives row 1 (nearest at north 2.25 and 3.5, 2.0 and 2.2 m from its end) 2.5 m, the
+        // 2 m step onto north 3.5 (row 1 1 m away, row 2 1.5 m) 4.5 m, and t 25 the fifth.
+        let both = reached(None);
+        assert_eq!(both.rows, vec![TraversedRow { row: 0, reached_s: Some(5.0) }, TraversedRow { row: 1, reached_s: Some(25.0) }]);
+        // Right: south of the eastward pass row 0; nothing east of the headland; north of the
+        // westward pass row 2, 1.5 m away, from the 2 m step at t 24: 5 m at t 27. Row 3 is 4 m
+        // away, row 1 on the left.
+        let right = reached(Some(Side::Right));
+        assert_eq!(right.rows, vec![TraversedRow { row: 0, reached_s: Some(5.0) }, TraversedRow { row: 2, reached_s: Some(27.0) }]);
+        assert_eq!((right.camera_side, right.not_reached), (Some(Side::Right), vec![1, 3]));
+        // Left: north of the eastward pass row 1 (1.5 m), reached at t 5; west of the headland,
+        // row 0's end (2.2 m) gains only the 2 m step onto it, then row 1's; south of the westward
+        // pass row 1 again (1 m).
+        let left = reached(Some(Side::Left));
+        assert_eq!(left.rows, vec![TraversedRow { row: 1, reached_s: Some(5.0) }]);
+        assert_eq!(left.not_reached, vec![0, 2, 3]);
     }
 }
