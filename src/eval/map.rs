@@ -541,8 +541,7 @@ mod tests {
         let mut path: Vec<(f64, f64, f64)> = (0..=20).map(|e| (e as f64, 1.0, 0.0)).collect();
         path.extend([(22.0, 1.0, 90.0), (22.0, 2.25, 90.0), (22.0, 3.5, 90.0)]);
         path.extend((0..=20).map(|k| (20.0 - k as f64, 3.5, 180.0)));
-        let trajectory: Vec<TumPose> =
-            path.iter().enumerate().map(|(t, &(e, n, heading))| TumPose { time: t as f64, position: nalgebra::Vector3::new(e, n, 0.0), rotation: yaw(heading) }).collect();
+        let trajectory: Vec<TumPose> = path.iter().enumerate().map(|(t, &(e, n, heading))| TumPose { time: t as f64, position: nalgebra::Vector3::new(e, n, 0.0), rotation: yaw(heading) }).collect();
         let reached = |side| rows_by_trajectory(&truth, &trajectory, datum, side).unwrap();
         // Both sides: row 0 (1 m away) gains a metre a step and is reached at t 5; the headland
         // gives row 1 (nearest at north 2.25 and 3.5, 2.0 and 2.2 m from its end) 2.5 m, the
