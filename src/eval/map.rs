@@ -535,28 +535,30 @@ mod tests {
             .flat_map(|row| (0..=20).map(move |k| (row, k as f64)))
             .map(|(row, east)| MapPoint { id: 0, class: LandmarkClass::Trunk, row: Some(row), position: datum.to_geodetic(&nalgebra::Vector3::new(east, 2.5 * row as f64, 0.0)) })
             .collect();
-        // A pose a second: east along north 1 (t 0–20), north on the headland at east 22
-        // (t 21–23), then west along north 3.5 (t 24–44), heading along the path.
+        // A pose a second, heading along the path: east along north 1 in 1.2 m steps (t 0–17, to
+        // east 20.4), north on the headland at east 22 (t 18–20: north 1, 2.25, 3.5), then west
+        // along north 3.5 in 1.2 m steps from east 20.4 (t 21–38). The 1.2 m steps keep every sum
+        // of path clear of the 5 m dwell, whatever the round-off through WGS84.
         let yaw = |degrees: f64| nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, degrees.to_radians());
-        let mut path: Vec<(f64, f64, f64)> = (0..=20).map(|e| (e as f64, 1.0, 0.0)).collect();
+        let mut path: Vec<(f64, f64, f64)> = (0..18).map(|k| (1.2 * k as f64, 1.0, 0.0)).collect();
         path.extend([(22.0, 1.0, 90.0), (22.0, 2.25, 90.0), (22.0, 3.5, 90.0)]);
-        path.extend((0..=20).map(|k| (20.0 - k as f64, 3.5, 180.0)));
+        path.extend((0..18).map(|k| (20.4 - 1.2 * k as f64, 3.5, 180.0)));
         let trajectory: Vec<TumPose> = path.iter().enumerate().map(|(t, &(e, n, heading))| TumPose { time: t as f64, position: nalgebra::Vector3::new(e, n, 0.0), rotation: yaw(heading) }).collect();
         let reached = |side| rows_by_trajectory(&truth, &trajectory, datum, side).unwrap();
-        // Both sides: row 0 (1 m away) gains a metre a step and is reached at t 5; the headland
-        // gives row 1 (nearest at north 2.25 and 3.5, 2.0 and 2.2 m from its end) 2.5 m, the
-        // 2 m step onto north 3.5 (row 1 1 m away, row 2 1.5 m) 4.5 m, and t 25 the fifth.
+        // Both sides: row 0 (1.0–1.1 m away; row 1 1.5 m) gains 1.2 m a step: 6.0 m at t 5. The
+        // headland gives row 1 (nearest at north 2.25 and 3.5, 2.0 and 2.2 m from its end) 2.5 m,
+        // the 1.6 m step onto north 3.5 (row 1 1.1 m away, row 2 1.6 m) 4.1 m, t 22 5.3 m.
         let both = reached(None);
-        assert_eq!(both.rows, vec![TraversedRow { row: 0, reached_s: Some(5.0) }, TraversedRow { row: 1, reached_s: Some(25.0) }]);
-        // Right: south of the eastward pass row 0; nothing east of the headland; north of the
-        // westward pass row 2, 1.5 m away, from the 2 m step at t 24: 5 m at t 27. Row 3 is 4 m
-        // away, row 1 on the left.
+        assert_eq!(both.rows, vec![TraversedRow { row: 0, reached_s: Some(5.0) }, TraversedRow { row: 1, reached_s: Some(22.0) }]);
+        // Right: south of the eastward pass row 0, as above; nothing east of the headland; north
+        // of the westward pass row 2 (1.6 m away) from the 1.6 m step at t 21: 5.2 m at t 24.
+        // Row 3 is 4 m away, row 1 on the left.
         let right = reached(Some(Side::Right));
-        assert_eq!(right.rows, vec![TraversedRow { row: 0, reached_s: Some(5.0) }, TraversedRow { row: 2, reached_s: Some(27.0) }]);
+        assert_eq!(right.rows, vec![TraversedRow { row: 0, reached_s: Some(5.0) }, TraversedRow { row: 2, reached_s: Some(24.0) }]);
         assert_eq!((right.camera_side, right.not_reached), (Some(Side::Right), vec![1, 3]));
         // Left: north of the eastward pass row 1 (1.5 m), reached at t 5; west of the headland,
-        // row 0's end (2.2 m) gains only the 2 m step onto it, then row 1's; south of the westward
-        // pass row 1 again (1 m).
+        // row 0's end (2.2 m) gains only the 1.6 m step onto it, then row 1 is nearest; south of
+        // the westward pass row 1 again (1.1 m).
         let left = reached(Some(Side::Left));
         assert_eq!(left.rows, vec![TraversedRow { row: 1, reached_s: Some(5.0) }]);
         assert_eq!(left.not_reached, vec![0, 2, 3]);
