@@ -33,9 +33,10 @@ def train(args):
         print(f"resuming {last} after {done} of {args.epochs} epochs", flush=True)
         YOLO(str(last)).train(resume=True)
     elif not last.exists():
-        YOLO("yolov8n-seg.yaml").train(
+        # From the architecture file (no pretrained weights exist here), or fine-tuning --init.
+        YOLO(args.init or "yolov8n-seg.yaml").train(
             data=str(Path(args.data) / "data.yaml"), epochs=args.epochs, imgsz=args.imgsz, batch=args.batch,
-            workers=2, device="cpu", pretrained=False, plots=False, seed=0, deterministic=True,
+            workers=2, device="cpu", pretrained=bool(args.init), plots=False, seed=0, deterministic=True,
             project=args.runs, name="vinept", exist_ok=True, patience=0,
         )
     return run / "weights" / "best.pt"
@@ -71,6 +72,7 @@ def main():
         p.add_argument(f"--{k}", required=True)
     for k, v in [("epochs", 40), ("imgsz", 480), ("batch", 16)]:
         p.add_argument(f"--{k}", type=int, default=v)
+    p.add_argument("--init", help="weights to fine-tune instead of training from the architecture file")
     p.add_argument("--interim", action="store_true")
     args = p.parse_args()
     if args.interim:
@@ -88,6 +90,8 @@ def main():
     with open(Path(args.runs) / "vinept" / "results.csv") as f:
         epochs = sum(1 for _ in csv.DictReader(f))
     stage = f"an interim checkpoint: the last of {epochs} of {args.epochs} epochs, training continuing" if args.interim else f"{epochs} epochs"
+    if args.init:
+        stage += f" fine-tuning `{Path(args.init).parent.parent.parent.name}/{Path(args.init).name}`, an earlier training of this script"
     counts = {s: len(list((Path(args.data) / "images" / s).glob("*.jpg"))) for s in ["train", "val", "test"]}
     table = "\n".join(f"| {s} | {n} | {c} | {b:.3f} | {m:.3f} |" for s, n, c, b, m in rows)
     Path(args.card).write_text(f"""# vinept-yolov8n-seg
@@ -96,7 +100,8 @@ vinept's default detector: YOLOv8n-seg (ultralytics `yolov8n-seg.yaml`, trained 
 pretrained weights) segmenting vine trunks (class 0) and support poles (class 1).
 
 - Data: the simulator's four seasonal campaigns (`campaigns/{{february,march,august,september}}.toml`),
-  one camera frame in {Path(args.data).name.removeprefix('seasons-every')} exported with `vinept simulate --export-yolo`:
+  one camera frame in {Path(args.data).name.removeprefix('seasons-every').split('-')[0]} exported with `vinept simulate --export-yolo`
+  (dataset `{Path(args.data).name}`; labelled: ≥ 100 visible pixels and ≥ 30 % of the silhouette, its default rule):
   {counts['train']} train / {counts['val']} val / {counts['test']} test images (640 × 480), split by one-second blocks.
 - Training: {stage}, at imgsz {args.imgsz}, batch {args.batch}, CPU, ultralytics defaults otherwise
   (mosaic, HSV and flip augmentation), seed 0; `scripts/train_detector` reproduces it.

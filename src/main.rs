@@ -64,6 +64,14 @@ enum Command {
         /// With --export-yolo: one training image every N camera frames.
         #[arg(long, value_name = "N", default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..))]
         every: u64,
+        /// With --export-yolo: label a landmark only when it shows at least this many pixels
+        /// (smaller ones are "ignore" in the tracking ground truth).
+        #[arg(long, value_name = "PX", default_value_t = vinept::sim::export::LabelRule::default().min_area, requires = "export_yolo")]
+        label_min_area: u32,
+        /// With --export-yolo: label a landmark only when at least this share of its unoccluded
+        /// silhouette is visible.
+        #[arg(long, value_name = "SHARE", default_value_t = vinept::sim::export::LabelRule::default().min_visibility, value_parser = parse_share, requires = "export_yolo")]
+        label_min_visibility: f64,
         /// With --export-yolo: write only the dataset, no recording.
         #[arg(long, requires = "export_yolo")]
         no_recording: bool,
@@ -275,8 +283,9 @@ enum EvalCommand {
         #[arg(long, default_value_t = 0.001)]
         confidence: f32,
         /// Ground truth smaller than this many visible pixels is left out (the dataset export's
-        /// labelling threshold).
-        #[arg(long, value_name = "PX", default_value_t = vinept::sim::export::MIN_AREA as usize)]
+        /// labelling threshold; a recording has no silhouettes, so its visibility rule is not
+        /// applied here).
+        #[arg(long, value_name = "PX", default_value_t = vinept::sim::export::LabelRule::default().min_area as usize)]
         min_area: usize,
         /// mAP over every N-th frame (neighbouring frames of a 30 Hz camera are near duplicates);
         /// HOTA always over every frame.
@@ -313,6 +322,13 @@ enum EvalCommand {
     },
 }
 
+fn parse_share(arg: &str) -> Result<f64, String> {
+    match arg.parse::<f64>() {
+        Ok(share) if (0.0..=1.0).contains(&share) => Ok(share),
+        _ => Err(format!("expected a number from 0 to 1, got {arg:?}")),
+    }
+}
+
 fn parse_topic(arg: &str) -> Result<(Role, String), String> {
     let (role, name) = arg.split_once('=').ok_or("expected ROLE=NAME")?;
     let role = Role::from_key(role).ok_or_else(|| {
@@ -344,6 +360,7 @@ struct SimulateArgs {
     season: Option<Season>,
     export_yolo: Option<PathBuf>,
     every: u64,
+    label: vinept::sim::export::LabelRule,
     no_recording: bool,
 }
 
@@ -382,7 +399,7 @@ fn simulate_command(config: &Config, args: SimulateArgs) -> Result<()> {
         })
     };
     let mut dataset = match &args.export_yolo {
-        Some(dir) => Some(vinept::sim::export::Dataset::create(dir, vinept::sim::export::DatasetOptions { every: args.every, ..Default::default() })?),
+        Some(dir) => Some(vinept::sim::export::Dataset::create(dir, vinept::sim::export::DatasetOptions { every: args.every, label: args.label, ..Default::default() })?),
         None => None,
     };
     for spec in &specs {
@@ -1022,8 +1039,9 @@ fn run(cli: Cli) -> Result<()> {
             let config = ablate(config, no_rd, no_rc, no_refinement, &no_factor);
             map_command(&config, MapArgs { campaign, model, out, observations, trajectory_only, gt, topics })
         }
-        Command::Simulate { campaigns, out, seed, layout, season, export_yolo, every, no_recording } => {
-            simulate_command(&config, SimulateArgs { campaigns, out, seed, layout, season, export_yolo, every, no_recording })
+        Command::Simulate { campaigns, out, seed, layout, season, export_yolo, every, label_min_area, label_min_visibility, no_recording } => {
+            let label = vinept::sim::export::LabelRule { min_area: label_min_area, min_visibility: label_min_visibility };
+            simulate_command(&config, SimulateArgs { campaigns, out, seed, layout, season, export_yolo, every, label, no_recording })
         }
     }
 }

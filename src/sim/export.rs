@@ -1,7 +1,7 @@
 //! Training and tracking data from simulated frames (`vinept simulate --export-yolo DIR`):
 //!
 //! * an ultralytics YOLO-seg dataset — `images/{train,val,test}/<campaign>_<frame>.jpg`,
-//!   `labels/{…}/<same>.txt` with one `class x1 y1 x2 y2 …` line per visible landmark (polygon
+//!   `labels/{…}/<same>.txt` with one `class x1 y1 x2 y2 …` line per labelled landmark (polygon
 //!   normalised to the image, classes trunk = 0, pole = 1) and `data.yaml`;
 //! * MOTChallenge ground truth per campaign and class — `mot/<campaign>_<class>/gt/gt.txt` and
 //!   `seqinfo.ini`, every camera frame (frame n = the n-th image of the recording), boxes of the
@@ -27,9 +27,35 @@ use super::SimError;
 use crate::landmarks::LandmarkClass;
 use crate::output::write_atomic;
 
-/// Smallest visible area (pixels) that is labelled; smaller slivers are left out of the
-/// dataset and marked "ignore" (conf 0) in the tracking ground truth.
+/// Smallest visible area (pixels) for a landmark to count as seen in a frame.
 pub const MIN_AREA: u32 = 25;
+
+/// Which landmarks a frame labels, in the manner of KITTI's difficulty levels: the rest are left
+/// out of the dataset and marked "ignore" (conf 0) in the tracking ground truth, so a detector
+/// is neither trained nor scored on slivers whose masks no depth back-projection could use.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LabelRule {
+    /// Smallest visible area, pixels. The default, 100, is less than a trunk at z_max (8 m:
+    /// ≈ 8 px wide); smaller masks are slivers of mostly hidden or distant landmarks, a few
+    /// cells of the segmenter's quarter-resolution prototypes, too coarse to score at IoU 0.5.
+    pub min_area: u32,
+    /// Smallest visible share of the landmark's unoccluded silhouette. The default, 0.3, drops
+    /// poles and trunks seen only as scattered fragments through the canopy, whose outline is
+    /// not one object's.
+    pub min_visibility: f64,
+}
+
+impl Default for LabelRule {
+    fn default() -> Self {
+        LabelRule { min_area: 100, min_visibility: 0.3 }
+    }
+}
+
+impl LabelRule {
+    pub fn labels(&self, area: u32, visibility: f64) -> bool {
+        area >= self.min_area && visibility >= self.min_visibility
+    }
+}
 
 #[derive(Clone, Debug)]
 pub struct DatasetOptions {
@@ -38,11 +64,12 @@ pub struct DatasetOptions {
     /// Frames per split block.
     pub block: u64,
     pub jpeg_quality: u8,
+    pub label: LabelRule,
 }
 
 impl Default for DatasetOptions {
     fn default() -> Self {
-        DatasetOptions { every: 10, block: 30, jpeg_quality: 92 }
+        DatasetOptions { every: 10, block: 30, jpeg_quality: 92, label: LabelRule::default() }
     }
 }
 
@@ -225,10 +252,12 @@ impl Dataset {
     }
 
     /// Adds camera frame `index` (from 0) of `sequence`: always to the tracking ground truth, and
-    /// as a training image when it falls on the stride. `visibility` gives a landmark's
+    /// as a training image when it falls on the stride. `unoccluded` gives a landmark's
     /// unoccluded area in this frame.
     pub fn add(&mut self, sequence: &mut Sequence, index: u64, frame: &Frame, instances: &[Instance], unoccluded: impl Fn(u64) -> u32) -> Result<(), SimError> {
-        sequence.add(index, instances, unoccluded);
+        let visibility: Vec<f64> = instances.iter().map(|i| (i.area as f64 / unoccluded(i.id).max(i.area) as f64).min(1.0)).collect();
+        let labelled: Vec<bool> = instances.iter().zip(&visibility).map(|(i, &v)| self.options.label.labels(i.area, v)).collect();
+        sequence.add(index, instances, &visibility, &labelled);
         if !self.keeps(index) {
             return Ok(());
         }
@@ -241,7 +270,7 @@ impl Dataset {
         write(self.root.join("images").join(split.name()).join(format!("{stem}.jpg")), &jpeg)?;
         let (w, h) = (sequence.width as f64, sequence.height as f64);
         let mut label = String::new();
-        for inst in instances.iter().filter(|i| i.area >= MIN_AREA) {
+        for inst in instances.iter().zip(&labelled).filter(|(_, &l)| l).map(|(i, _)| i) {
             let outline = polygon(frame, sequence.width, inst);
             if outline.len() < 3 {
                 continue;
@@ -313,12 +342,11 @@ pub struct Sequence {
 }
 
 impl Sequence {
-    fn add(&mut self, index: u64, instances: &[Instance], unoccluded: impl Fn(u64) -> u32) {
+    fn add(&mut self, index: u64, instances: &[Instance], visibility: &[f64], labelled: &[bool]) {
         self.frames = self.frames.max(index + 1);
-        for inst in instances {
+        for ((inst, visibility), &labelled) in instances.iter().zip(visibility).zip(labelled) {
             let [u0, v0, u1, v1] = inst.bbox;
-            let visibility = (inst.area as f64 / unoccluded(inst.id).max(inst.area) as f64).min(1.0);
-            let consider = u8::from(inst.area >= MIN_AREA);
+            let consider = u8::from(labelled);
             // frame, id, left, top, width, height, conf (1 = evaluate), class, visibility; MOT
             // boxes are 1-based.
             let row = format!("{},{},{},{},{},{},{},1,{:.3}\n", index + 1, inst.id + 1, u0 + 1, v0 + 1, u1 - u0 + 1, v1 - v0 + 1, consider, visibility);
@@ -369,6 +397,27 @@ mod tests {
         for corner in [[8.5, 5.5], [11.5, 14.5], [8.5, 20.5], [11.5, 29.5]] {
             assert!(ring.contains(&corner), "{corner:?} missing from {ring:?}");
         }
+    }
+
+    #[test]
+    fn only_landmarks_large_and_unhidden_enough_are_labelled_the_rest_are_ignored_in_tracking() {
+        // Landmark 0: 10 × 20 = 200 px of 200 (labelled); landmark 1: 5 × 10 = 50 px, too small;
+        // landmark 2: 10 × 20 = 200 px of a 1000 px silhouette (visibility 0.2), too hidden.
+        let f = frame_with(64, 48, &[(1, [0, 0, 9, 19]), (2, [20, 0, 24, 9]), (3, [40, 0, 49, 19])]);
+        let insts = instances(&f, 64, &|_| Some(LandmarkClass::Trunk));
+        let root = std::env::temp_dir().join(format!("vinept-label-rule-{}", std::process::id()));
+        let mut dataset = Dataset::create(&root, DatasetOptions { every: 1, ..Default::default() }).unwrap();
+        let mut sequence = dataset.sequence("august", 64, 48, 30.0);
+        dataset.add(&mut sequence, 0, &f, &insts, |id| [200, 50, 1000][id as usize]).unwrap();
+        dataset.finish_sequence(sequence, "{}").unwrap();
+        let split = Split::of_block("august", 0).name();
+        let label = std::fs::read_to_string(root.join("labels").join(split).join("august_000000.txt")).unwrap();
+        assert_eq!(label.lines().count(), 1, "{label}");
+        assert!(label.starts_with("0 0.007812 0.010417 "), "{label}");
+        let gt = std::fs::read_to_string(root.join("mot/august_trunk/gt/gt.txt")).unwrap();
+        let consider: Vec<(&str, &str)> = gt.lines().map(|l| l.split(',').collect::<Vec<_>>()).map(|r| (r[6], r[8])).collect();
+        assert_eq!(consider, vec![("1", "1.000"), ("0", "1.000"), ("0", "0.200")]);
+        std::fs::remove_dir_all(&root).unwrap();
     }
 
     #[test]
