@@ -49,7 +49,9 @@ def main():
     cache = Path(os.environ.get("VINEPT_CACHE", Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "vinept"))
     ap = argparse.ArgumentParser()
     ap.add_argument("--model", default=str(root / "models/vinept-yolov8n-seg.onnx"))
-    ap.add_argument("--images", default=str(cache / "datasets/seasons-every40/images/test"))
+    # The newest dataset scripts/train_detector exported (its images do not depend on the labelling).
+    datasets = sorted((cache / "datasets").glob("seasons-every40*/images/test"), key=lambda p: p.stat().st_mtime)
+    ap.add_argument("--images", default=str(datasets[-1]) if datasets else None, required=not datasets)
     ap.add_argument("--scale", type=float, default=0.5)
     ap.add_argument("--per-season", type=int, default=1, help="images per season (0: all)")
     ap.add_argument("--out", default=str(root / "tests/fixtures/segmenter"))

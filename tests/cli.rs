@@ -110,7 +110,9 @@ fn export_yolo_writes_a_dataset_and_tracking_ground_truth_that_agree_with_the_ma
     let dir = tempfile::tempdir().unwrap();
     let (feb, aug) = (tiny_campaign(dir.path(), "feb", "february", 2.0), tiny_campaign(dir.path(), "aug", "august", 2.0));
     let data = dir.path().join("data");
-    let run = vinept(&["simulate", &feb, &aug, "--export-yolo", &data.to_string_lossy(), "--every", "3", "--no-recording"]);
+    // At 160 × 120 a landmark covers a sixteenth of its area at 640 × 480: a lower threshold than
+    // the default 100 px keeps frame 30 labelled.
+    let run = vinept(&["simulate", &feb, &aug, "--export-yolo", &data.to_string_lossy(), "--every", "3", "--no-recording", "--label-min-area", "25"]);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(stdout.contains("61 camera frames"), "{stdout}");
