@@ -257,6 +257,30 @@ enum EvalCommand {
         #[arg(long)]
         json: bool,
     },
+    /// A segmenter's COCO results against COCO ground truth (categories trunk and pole), as
+    /// pycocotools' COCOeval computes it: per class box and mask AP50 and AP50:95.
+    Coco {
+        /// The results list (`image_id`, `category_id`, `bbox`, `score`, `segmentation`).
+        results: PathBuf,
+        /// The ground truth (`images`, `categories`, `annotations` with polygons or RLE).
+        #[arg(long, value_name = "JSON")]
+        gt: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// A tracker's MOTChallenge output against MOTChallenge ground truth (one sequence, one
+    /// class), as TrackEval computes it: HOTA, DetA, AssA, LocA.
+    Mot {
+        /// The tracker's file (`frame,id,x,y,w,h,conf,…`).
+        tracker: PathBuf,
+        /// The ground truth (`frame,id,x,y,w,h,conf,class,visibility`; conf 0 = not evaluated).
+        #[arg(long, value_name = "TXT")]
+        gt: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// The perception front-end against per-pixel ground truth (the paper's Table II): per class
     /// and campaign Box and Mask mAP50 (as pycocotools) and HOTA, AssA, DetA (as TrackEval).
     /// Campaigns are simulated ones, or any with an instance-image topic (16UC1, landmark id + 1
@@ -965,6 +989,38 @@ fn eval_trajectory_command(trajectory: &std::path::Path, gt: &std::path::Path, j
     Ok(())
 }
 
+fn eval_coco_command(results: &std::path::Path, gt: &std::path::Path, json: bool) -> Result<()> {
+    use vinept::eval::perception::detection::IouType;
+    use vinept::eval::perception::formats::{coco_summary, read_coco_ground_truth, read_coco_results};
+    let images = read_coco_ground_truth(gt)?;
+    let found = read_coco_results(results, &images)?;
+    let [boxes, masks] = [IouType::Bbox, IouType::Segm].map(|t| coco_summary(&images, &found, t));
+    if json {
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"images": images.len(), "bbox": boxes, "segm": masks}))?);
+        return Ok(());
+    }
+    let cell = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.3}"));
+    println!("{} against {}: {} images", results.display(), gt.display(), images.len());
+    println!("| class | box AP50 | box AP | mask AP50 | mask AP |\n|---|---:|---:|---:|---:|");
+    let rows = boxes.per_class.iter().map(|(c, b)| (c.name(), *b, masks.per_class[c])).chain([("all", boxes.all, masks.all)]);
+    for (name, b, m) in rows {
+        println!("| {name} | {} | {} | {} | {} |", cell(b.ap50), cell(b.ap), cell(m.ap50), cell(m.ap));
+    }
+    Ok(())
+}
+
+fn eval_mot_command(tracker: &std::path::Path, gt: &std::path::Path, json: bool) -> Result<()> {
+    use vinept::eval::perception::formats::{mot_hota, read_mot};
+    let scores = mot_hota(&read_mot(gt)?, &read_mot(tracker)?)?.scores();
+    if json {
+        println!("{}", serde_json::to_string_pretty(&scores)?);
+    } else {
+        println!("{} against {}", tracker.display(), gt.display());
+        println!("  HOTA {:.3}, DetA {:.3}, AssA {:.3}, LocA {:.3}", 100.0 * scores.hota, 100.0 * scores.det_a, 100.0 * scores.ass_a, 100.0 * scores.loc_a);
+    }
+    Ok(())
+}
+
 fn regression_command(config: &Config, spec_path: &std::path::Path, full: bool, options: vinept::regression::RegressionOptions) -> Result<()> {
     use vinept::regression::{run_campaign, table, RegressionSpec};
     let spec = RegressionSpec::from_file(spec_path)?;
@@ -1030,6 +1086,8 @@ fn run(cli: Cli) -> Result<()> {
             _ => bail!("vinept eval needs a MAP and --gt FILE (or a subcommand: perception, trajectory)"),
         },
         Command::Eval { what: Some(EvalCommand::Trajectory { trajectory, gt, json }), .. } => eval_trajectory_command(&trajectory, &gt, json),
+        Command::Eval { what: Some(EvalCommand::Coco { results, gt, json }), .. } => eval_coco_command(&results, &gt, json),
+        Command::Eval { what: Some(EvalCommand::Mot { tracker, gt, json }), .. } => eval_mot_command(&tracker, &gt, json),
         Command::Eval { what: Some(EvalCommand::Perception { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics }), .. } => {
             eval_perception_command(&config, EvalPerceptionArgs { campaigns, model, out, gt_topic, gt, confidence, min_area, every, export, topics })
         }

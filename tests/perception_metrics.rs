@@ -6,6 +6,8 @@
 
 use std::path::Path;
 
+mod common;
+
 use serde_json::{json, Value};
 use vinept::eval::perception::detection::{AveragePrecision, DetectionSummary, IouType};
 use vinept::eval::perception::formats::{coco_summary, mot_hota, read_coco_ground_truth, read_coco_results, read_mot, write_coco_ground_truth, write_coco_results, write_mot};
@@ -80,4 +82,35 @@ fn agrees_with_pycocotools_and_trackeval() {
     let rewritten = metrics(&out);
     assert_eq!(largest_difference(&ours, &rewritten, "").0, 0.0);
     std::fs::write(out.join("metrics.json"), serde_json::to_vec_pretty(&rewritten).unwrap()).unwrap();
+}
+
+#[test]
+fn the_eval_coco_and_eval_mot_commands_print_the_reference_tools_numbers() {
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/metrics");
+    let reference: Value = serde_json::from_slice(&std::fs::read(fixture.join("reference.json")).unwrap()).unwrap();
+    let path = |p: &str| fixture.join(p).to_string_lossy().into_owned();
+    let run = common::vinept(&["eval", "coco", &path("coco/results.json"), "--gt", &path("coco/ground_truth.json"), "--json"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let printed: Value = serde_json::from_slice(&run.stdout).unwrap();
+    for iou_type in ["bbox", "segm"] {
+        for class in ["trunk", "pole"] {
+            for key in ["ap50", "ap"] {
+                let (ours, theirs) = (&printed[iou_type]["per_class"][class][key], &reference["detection"][iou_type][class][key]);
+                assert!((ours.as_f64().unwrap() - theirs.as_f64().unwrap()).abs() <= 1e-6, "{iou_type} {class} {key}: {ours} vs pycocotools {theirs}");
+            }
+        }
+    }
+    let table = common::vinept(&["eval", "coco", &path("coco/results.json"), "--gt", &path("coco/ground_truth.json")]);
+    let text = String::from_utf8_lossy(&table.stdout);
+    assert!(text.contains("| trunk | 0.502 | 0.208 | 0.385 | 0.105 |"), "{text}");
+
+    let run = common::vinept(&["eval", "mot", &path("mot/north_trunk/tracker.txt"), "--gt", &path("mot/north_trunk/gt.txt"), "--json"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let printed: Value = serde_json::from_slice(&run.stdout).unwrap();
+    for key in ["HOTA", "DetA", "AssA", "LocA"] {
+        let (ours, theirs) = (&printed[key], &reference["tracking"]["sequences"]["north_trunk"][key]);
+        assert!((ours.as_f64().unwrap() - theirs.as_f64().unwrap()).abs() <= 1e-6, "{key}: {ours} vs TrackEval {theirs}");
+    }
+    let missing = common::vinept(&["eval", "coco", "/no/such/results.json", "--gt", &path("coco/ground_truth.json")]);
+    assert!(!missing.status.success() && String::from_utf8_lossy(&missing.stderr).contains("/no/such/results.json"));
 }

@@ -39,15 +39,16 @@ pub struct LabelRule {
     /// ≈ 8 px wide); smaller masks are slivers of mostly hidden or distant landmarks, a few
     /// cells of the segmenter's quarter-resolution prototypes, too coarse to score at IoU 0.5.
     pub min_area: u32,
-    /// Smallest visible share of the landmark's unoccluded silhouette. The default, 0.3, drops
-    /// poles and trunks seen only as scattered fragments through the canopy, whose outline is
-    /// not one object's.
+    /// Smallest visible share of the landmark's unoccluded silhouette. The default, 0.5, is where
+    /// a mask of the whole silhouette still overlaps the visible part at IoU 0.5 (their IoU is
+    /// the visibility): below it the target is the canopy's pattern of gaps, fragments seen
+    /// through the leaves, rather than the object.
     pub min_visibility: f64,
 }
 
 impl Default for LabelRule {
     fn default() -> Self {
-        LabelRule { min_area: 100, min_visibility: 0.3 }
+        LabelRule { min_area: 100, min_visibility: 0.5 }
     }
 }
 
@@ -402,13 +403,13 @@ mod tests {
     #[test]
     fn only_landmarks_large_and_unhidden_enough_are_labelled_the_rest_are_ignored_in_tracking() {
         // Landmark 0: 10 × 20 = 200 px of 200 (labelled); landmark 1: 5 × 10 = 50 px, too small;
-        // landmark 2: 10 × 20 = 200 px of a 1000 px silhouette (visibility 0.2), too hidden.
+        // landmark 2: 10 × 20 = 200 px of a 500 px silhouette (visibility 0.4), too hidden.
         let f = frame_with(64, 48, &[(1, [0, 0, 9, 19]), (2, [20, 0, 24, 9]), (3, [40, 0, 49, 19])]);
         let insts = instances(&f, 64, &|_| Some(LandmarkClass::Trunk));
         let root = std::env::temp_dir().join(format!("vinept-label-rule-{}", std::process::id()));
         let mut dataset = Dataset::create(&root, DatasetOptions { every: 1, ..Default::default() }).unwrap();
         let mut sequence = dataset.sequence("august", 64, 48, 30.0);
-        dataset.add(&mut sequence, 0, &f, &insts, |id| [200, 50, 1000][id as usize]).unwrap();
+        dataset.add(&mut sequence, 0, &f, &insts, |id| [200, 50, 500][id as usize]).unwrap();
         dataset.finish_sequence(sequence, "{}").unwrap();
         let split = Split::of_block("august", 0).name();
         let label = std::fs::read_to_string(root.join("labels").join(split).join("august_000000.txt")).unwrap();
@@ -416,7 +417,7 @@ mod tests {
         assert!(label.starts_with("0 0.007812 0.010417 "), "{label}");
         let gt = std::fs::read_to_string(root.join("mot/august_trunk/gt/gt.txt")).unwrap();
         let consider: Vec<(&str, &str)> = gt.lines().map(|l| l.split(',').collect::<Vec<_>>()).map(|r| (r[6], r[8])).collect();
-        assert_eq!(consider, vec![("1", "1.000"), ("0", "1.000"), ("0", "0.200")]);
+        assert_eq!(consider, vec![("1", "1.000"), ("0", "1.000"), ("0", "0.400")]);
         std::fs::remove_dir_all(&root).unwrap();
     }
 
