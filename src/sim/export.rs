@@ -35,9 +35,10 @@ pub const MIN_AREA: u32 = 25;
 /// is neither trained nor scored on slivers whose masks no depth back-projection could use.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LabelRule {
-    /// Smallest visible area, pixels. The default, 100, is less than a trunk at z_max (8 m:
-    /// ≈ 8 px wide); smaller masks are slivers of mostly hidden or distant landmarks, a few
-    /// cells of the segmenter's quarter-resolution prototypes, too coarse to score at IoU 0.5.
+    /// Smallest visible area, pixels. The default, 100, is less than a whole trunk at z_max
+    /// (8 m: 4–7 px wide, 35–50 px tall with the default camera); smaller masks are slivers of
+    /// mostly hidden or distant landmarks, a few cells of the segmenter's quarter-resolution
+    /// prototypes, too coarse to score at IoU 0.5.
     pub min_area: u32,
     /// Smallest visible share of the landmark's unoccluded silhouette. The default, 0.5, is where
     /// a mask of the whole silhouette still overlaps the visible part at IoU 0.5 (their IoU is
