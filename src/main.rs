@@ -1083,7 +1083,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Perceive { campaign, model, out, annotate, annotate_every, topics } => perceive_command(&config, &campaign, &model, out, annotate.map(|dir| (dir, annotate_every)), topics),
         Command::Eval { what: None, map, gt, gt_datum, by_rows, rows, trajectory, camera_side, json, markdown } => match (map, gt) {
             (Some(map), Some(gt)) => eval_map_command(&config, EvalMapArgs { map, gt, gt_datum, by_rows, rows, trajectory, camera_side, json, markdown }),
-            _ => bail!("vinept eval needs a MAP and --gt FILE (or a subcommand: perception, trajectory)"),
+            _ => bail!("vinept eval needs a MAP and --gt FILE (or a subcommand: perception, trajectory, coco, mot)"),
         },
         Command::Eval { what: Some(EvalCommand::Trajectory { trajectory, gt, json }), .. } => eval_trajectory_command(&trajectory, &gt, json),
         Command::Eval { what: Some(EvalCommand::Coco { results, gt, json }), .. } => eval_coco_command(&results, &gt, json),
