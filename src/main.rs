@@ -156,7 +156,8 @@ enum Command {
     /// one-to-one assignment within the gating radius ([eval] of the config), MAE, RMSE, median,
     /// p90 and max error, TP%, false positives (duplicates counted) and negatives; with
     /// `--by-rows` those of the first N rows traversed (the paper's Table III). Or score a stage:
-    /// `vinept eval perception …`, `vinept eval trajectory …`.
+    /// `vinept eval perception …`, `vinept eval trajectory …`; or your own COCO or MOTChallenge
+    /// files: `vinept eval coco …`, `vinept eval mot …`.
     #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
     Eval {
         #[command(subcommand)]
