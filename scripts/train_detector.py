@@ -8,6 +8,7 @@ stands, without training (the card says how far the training had got).
 import argparse
 import csv
 import datetime
+import hashlib
 import json
 import os
 import shutil
@@ -17,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+import ultralytics
 import ultralytics.utils.torch_utils as torch_utils
 from ultralytics import YOLO
 
@@ -38,12 +40,89 @@ def train(args):
         YOLO(str(last)).train(resume=True)
     elif not last.exists():
         # From the architecture file (no pretrained weights exist here), or fine-tuning --init.
-        YOLO(args.init or "yolov8n-seg.yaml").train(
+        init = args.init
+        if init and init.endswith(".onnx"):
+            Path(args.runs).mkdir(parents=True, exist_ok=True)
+            init = str(checkpoint_from_onnx(init, args.data, args.imgsz, Path(args.runs) / "init-from-onnx.pt"))
+        YOLO(init or "yolov8n-seg.yaml").train(
             data=str(Path(args.data) / "data.yaml"), epochs=args.epochs, imgsz=args.imgsz, batch=args.batch,
             workers=2, device="cpu", pretrained=bool(args.init), plots=False, seed=0, deterministic=True,
             project=args.runs, name="vinept", exist_ok=True, patience=0,
         )
     return run / "weights" / "best.pt"
+
+
+def checkpoint_from_onnx(onnx_path, data, imgsz, out):
+    """An ultralytics checkpoint with the weights of a YOLOv8n-seg ONNX export, so that a shipped
+    model can be fine-tuned when its .pt is gone. The export folded each batch norm into its
+    convolution (weights W, bias b); the norm is rebuilt as γ = √(σ² + ε), β = μ + b, with μ and σ²
+    the statistics of W·x over training images: the model then equals the export exactly in eval
+    mode, and training's batch statistics start where the export's running ones were."""
+    import ast
+    import onnx
+    import onnxruntime
+    import torch
+    from onnx import numpy_helper
+    from ultralytics.data.augment import LetterBox
+    from ultralytics.nn.modules import Conv
+    from ultralytics.nn.tasks import SegmentationModel
+
+    graph = onnx.load(onnx_path)
+    names = ast.literal_eval({p.key: p.value for p in graph.metadata_props}["names"])
+    weights = {i.name: torch.from_numpy(numpy_helper.to_array(i).copy()) for i in graph.graph.initializer}
+    model = SegmentationModel("yolov8n-seg.yaml", nc=len(names), verbose=False).eval()
+    model.names = names
+    normed = {name: m for name, m in model.named_modules() if isinstance(m, Conv) and hasattr(m, "bn")}
+
+    def take(key, like):
+        if key not in weights or weights[key].shape != like.shape:
+            raise SystemExit(f"train_detector: {onnx_path} is not a yolov8n-seg export with {len(names)} classes: no {key} of shape {tuple(like.shape)}")
+        return weights[key]
+
+    with torch.no_grad():
+        for name, m in normed.items():
+            m.conv.weight.copy_(take(f"{name}.conv.weight", m.conv.weight))
+            # Identity norm plus the folded bias: exactly the export while the statistics are taken.
+            bias = take(f"{name}.conv.bias", m.bn.bias)
+            m.bn.running_mean.zero_(), m.bn.running_var.fill_(1.0), m.bn.weight.fill_(np.sqrt(1.0 + m.bn.eps)), m.bn.bias.copy_(bias)
+        for key, p in model.state_dict().items():
+            if key.rsplit(".", 2)[0] not in normed and p.dtype.is_floating_point:
+                p.copy_(take(key, p))
+
+        stats = {name: [0.0, 0.0, 0] for name in normed}
+
+        def record(s):
+            def hook(_module, _input, z):
+                s[0], s[1], s[2] = s[0] + z.sum((0, 2, 3)), s[1] + (z * z).sum((0, 2, 3)), s[2] + z[:, 0].numel()
+            return hook
+
+        hooks = [m.conv.register_forward_hook(record(stats[name])) for name, m in normed.items()]
+        letterbox = LetterBox((imgsz, imgsz), auto=False)
+        images = sorted((Path(data) / "images" / "train").glob("*.jpg"))[::16]
+        for k in range(0, len(images), 8):
+            batch = np.stack([letterbox(image=cv2.imread(str(f)))[..., ::-1].transpose(2, 0, 1) for f in images[k:k + 8]])
+            model(torch.from_numpy(batch.copy()).float() / 255)
+        for h in hooks:
+            h.remove()
+        for name, m in normed.items():
+            s, ss, n = stats[name]
+            mean, var = s / n, (ss / n - (s / n) ** 2).clamp(min=0)
+            m.bn.running_mean.copy_(mean), m.bn.running_var.copy_(var), m.bn.bias.add_(mean), m.bn.weight.copy_((var + m.bn.eps).sqrt())
+
+        # The rebuilt model must give the export's outputs on a test image, at the export's input.
+        h, w = (int(v) for v in ast.literal_eval({p.key: p.value for p in graph.metadata_props}["imgsz"]))
+        image = LetterBox((h, w), auto=False)(image=cv2.imread(str(sorted((Path(data) / "images" / "test").glob("*.jpg"))[0])))
+        x = np.ascontiguousarray(image[..., ::-1].transpose(2, 0, 1)[None], dtype=np.float32) / 255
+        want = onnxruntime.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"]).run(None, {"images": x})
+        preds = model(torch.from_numpy(x))
+        got = [t.numpy() for t in preds[0]]  # eval mode: ((boxes·scores·coefficients, prototypes), raw)
+        err = max(float(np.abs(g - e).max() / (np.abs(e).max() + 1e-9)) for g, e in zip(got, want))
+        print(f"{onnx_path}: weights rebuilt, outputs equal the export's to {err:.1e} (relative)", flush=True)
+        if err > 1e-4:
+            raise SystemExit(f"train_detector: the model rebuilt from {onnx_path} differs from the export by {err:.1e}")
+    torch.save({"model": model.half(), "ema": None, "updates": None, "optimizer": None, "epoch": -1, "train_args": {"task": "segment"},
+                "date": datetime.datetime.now().isoformat(), "version": ultralytics.__version__}, out)
+    return out
 
 
 def season_lists(data):
@@ -115,9 +194,11 @@ def main():
         p.add_argument(f"--{k}", required=True)
     for k, v in [("epochs", 40), ("imgsz", 480), ("batch", 16)]:
         p.add_argument(f"--{k}", type=int, default=v)
-    p.add_argument("--init", help="weights to fine-tune instead of training from the architecture file")
+    p.add_argument("--init", help="weights to fine-tune (an ultralytics .pt, or a YOLOv8n-seg ONNX export) instead of training from the architecture file")
     p.add_argument("--interim", action="store_true")
     args = p.parse_args()
+    # Before the export may overwrite it: --init can be the very model this run replaces.
+    init_sha = hashlib.sha256(Path(args.init).read_bytes()).hexdigest() if args.init else None
     if args.interim:
         # A copy: the running training rewrites last.pt at each epoch's end.
         best = Path(args.runs) / "vinept" / "weights" / "interim.pt"
@@ -133,7 +214,9 @@ def main():
     with open(Path(args.runs) / "vinept" / "results.csv") as f:
         epochs = sum(1 for _ in csv.DictReader(f))
     stage = f"an interim checkpoint: the last of {epochs} of {args.epochs} epochs, training continuing" if args.interim else f"{epochs} epochs"
-    if args.init:
+    if args.init and args.init.endswith(".onnx"):
+        stage += f" fine-tuning the ONNX model `{Path(args.init).name}` of sha256 {init_sha[:8]}… (its weights taken back from the export, batch norms rebuilt)"
+    elif args.init:
         stage += f" fine-tuning `{Path(args.init).parent.parent.parent.name}/{Path(args.init).name}`, an earlier training of this script"
     counts = {s: len(list((Path(args.data) / "images" / s).glob("*.jpg"))) for s in ["train", "val", "test"]}
     table = "\n".join(f"| {s} | {n} | {c} | {b:.3f} | {m:.3f} | {cb:.3f} | {cm:.3f} |" for s, n, c, b, m, cb, cm in rows)
