@@ -1105,11 +1105,24 @@ fn run(cli: Cli) -> Result<()> {
     }
 }
 
+/// The error and its causes on one line, each cause once: the library's errors already name
+/// their source in their own message (for callers that print only that), so a cause whose text
+/// the line holds already is not repeated.
+fn error_line(e: &anyhow::Error) -> String {
+    e.chain().skip(1).fold(e.to_string(), |mut line, cause| {
+        let cause = cause.to_string();
+        if !line.contains(&cause) {
+            line = format!("{line}: {cause}");
+        }
+        line
+    })
+}
+
 fn main() -> ExitCode {
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("vinept: error: {e:#}");
+            eprintln!("vinept: error: {}", error_line(&e));
             ExitCode::FAILURE
         }
     }

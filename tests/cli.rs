@@ -25,7 +25,9 @@ fn a_bad_config_file_is_named_in_the_error() {
     assert!(stderr.contains("mine.toml") && stderr.contains("association.mad_lambda"), "{stderr}");
 
     let out = vinept(&["--config", "/nonexistent/vinept.toml", "doctor"]);
-    assert!(String::from_utf8_lossy(&out.stderr).contains("cannot read /nonexistent/vinept.toml"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    // The cause is the operating system's own message, said once.
+    assert!(stderr.contains("cannot read /nonexistent/vinept.toml") && stderr.matches("No such file or directory").count() == 1, "{stderr}");
 }
 
 #[test]
