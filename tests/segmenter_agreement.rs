@@ -108,7 +108,7 @@ fn decoding_agrees_with_ultralytics_on_the_same_model() {
         }
     }
     println!(
-        "{} images, {compared} detections identical in order and class; largest confidence difference {max_conf:.2e}, box {max_box:.2e} px ({ties} ties kept the neighbouring anchor's box); mask IoU min {min_iou:.4} mean {:.5}, {differing_pixels} of {mask_pixels} mask pixels differ",
+        "{} images, {compared} detections identical in order and class; largest confidence difference {max_conf:.2e}, box {max_box:.2e} px (ties of two anchors, the other box kept: {ties}); mask IoU min {min_iou:.4} mean {:.5}, {differing_pixels} of {mask_pixels} mask pixels differ",
         golden.images.len(),
         iou_sum / compared.max(1) as f64
     );
