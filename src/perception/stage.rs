@@ -179,12 +179,12 @@ pub struct StageOptions {
 }
 
 impl Default for StageOptions {
-    /// One inference thread: on the 2-core development machine (`cargo bench --bench
-    /// perception`, beside a training job) one thread gave 2× the pipelined frame rate of two at
-    /// half the CPU time per frame, and it leaves the other core to decoding and motion
-    /// compensation, which run beside the inference.
+    /// ONNX Runtime's own thread count, one per core: on the otherwise idle 2-core development
+    /// machine (`cargo bench --bench perception`) two threads gave 1.4× the pipelined frame rate
+    /// of one, although decoding and motion compensation share the cores with them. (Beside a
+    /// training job one thread had been faster: the cores were not free.)
     fn default() -> Self {
-        StageOptions { evaluation_confidence: None, camera_rate: None, threads: 1 }
+        StageOptions { evaluation_confidence: None, camera_rate: None, threads: 0 }
     }
 }
 
