@@ -68,7 +68,8 @@ def checkpoint_from_onnx(onnx_path, data, imgsz, out):
     from ultralytics.nn.tasks import SegmentationModel
 
     graph = onnx.load(onnx_path)
-    names = ast.literal_eval({p.key: p.value for p in graph.metadata_props}["names"])
+    meta = {p.key: p.value for p in graph.metadata_props}
+    names = ast.literal_eval(meta["names"])
     weights = {i.name: torch.from_numpy(numpy_helper.to_array(i).copy()) for i in graph.graph.initializer}
     model = SegmentationModel("yolov8n-seg.yaml", nc=len(names), verbose=False).eval()
     model.names = names
@@ -83,8 +84,10 @@ def checkpoint_from_onnx(onnx_path, data, imgsz, out):
         for name, m in normed.items():
             m.conv.weight.copy_(take(f"{name}.conv.weight", m.conv.weight))
             # Identity norm plus the folded bias: exactly the export while the statistics are taken.
-            bias = take(f"{name}.conv.bias", m.bn.bias)
-            m.bn.running_mean.zero_(), m.bn.running_var.fill_(1.0), m.bn.weight.fill_(np.sqrt(1.0 + m.bn.eps)), m.bn.bias.copy_(bias)
+            m.bn.running_mean.zero_()
+            m.bn.running_var.fill_(1.0)
+            m.bn.weight.fill_(np.sqrt(1.0 + m.bn.eps))
+            m.bn.bias.copy_(take(f"{name}.conv.bias", m.bn.bias))
         for key, p in model.state_dict().items():
             if key.rsplit(".", 2)[0] not in normed and p.dtype.is_floating_point:
                 p.copy_(take(key, p))
@@ -107,10 +110,13 @@ def checkpoint_from_onnx(onnx_path, data, imgsz, out):
         for name, m in normed.items():
             s, ss, n = stats[name]
             mean, var = s / n, (ss / n - (s / n) ** 2).clamp(min=0)
-            m.bn.running_mean.copy_(mean), m.bn.running_var.copy_(var), m.bn.bias.add_(mean), m.bn.weight.copy_((var + m.bn.eps).sqrt())
+            m.bn.running_mean.copy_(mean)
+            m.bn.running_var.copy_(var)
+            m.bn.weight.copy_((var + m.bn.eps).sqrt())
+            m.bn.bias.add_(mean)
 
         # The rebuilt model must give the export's outputs on a test image, at the export's input.
-        h, w = (int(v) for v in ast.literal_eval({p.key: p.value for p in graph.metadata_props}["imgsz"]))
+        h, w = (int(v) for v in ast.literal_eval(meta["imgsz"]))
         image = LetterBox((h, w), auto=False)(image=cv2.imread(str(sorted((Path(data) / "images" / "test").glob("*.jpg"))[0])))
         x = np.ascontiguousarray(image[..., ::-1].transpose(2, 0, 1)[None], dtype=np.float32) / 255
         want = onnxruntime.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"]).run(None, {"images": x})
