@@ -52,6 +52,11 @@ def train(args):
     return run / "weights" / "best.pt"
 
 
+def rgb_chw(bgr):
+    """A cv2 image as the model's input: RGB, channels first, float32 in [0, 1]."""
+    return np.ascontiguousarray(bgr[..., ::-1].transpose(2, 0, 1), dtype=np.float32) / 255
+
+
 def checkpoint_from_onnx(onnx_path, data, imgsz, out):
     """An ultralytics checkpoint with the weights of a YOLOv8n-seg ONNX export, so that a shipped
     model can be fine-tuned when its .pt is gone. The export folded each batch norm into its
@@ -103,8 +108,7 @@ def checkpoint_from_onnx(onnx_path, data, imgsz, out):
         letterbox = LetterBox((imgsz, imgsz), auto=False)
         images = sorted((Path(data) / "images" / "train").glob("*.jpg"))[::16]
         for k in range(0, len(images), 8):
-            batch = np.stack([letterbox(image=cv2.imread(str(f)))[..., ::-1].transpose(2, 0, 1) for f in images[k:k + 8]])
-            model(torch.from_numpy(batch.copy()).float() / 255)
+            model(torch.from_numpy(np.stack([rgb_chw(letterbox(image=cv2.imread(str(f)))) for f in images[k:k + 8]])))
         for h in hooks:
             h.remove()
         for name, m in normed.items():
@@ -118,7 +122,7 @@ def checkpoint_from_onnx(onnx_path, data, imgsz, out):
         # The rebuilt model must give the export's outputs on a test image, at the export's input.
         h, w = (int(v) for v in ast.literal_eval(meta["imgsz"]))
         image = LetterBox((h, w), auto=False)(image=cv2.imread(str(sorted((Path(data) / "images" / "test").glob("*.jpg"))[0])))
-        x = np.ascontiguousarray(image[..., ::-1].transpose(2, 0, 1)[None], dtype=np.float32) / 255
+        x = rgb_chw(image)[None]
         want = onnxruntime.InferenceSession(str(onnx_path), providers=["CPUExecutionProvider"]).run(None, {"images": x})
         preds = model(torch.from_numpy(x))
         got = [t.numpy() for t in preds[0]]  # eval mode: ((boxes·scores·coefficients, prototypes), raw)
@@ -229,7 +233,7 @@ def main():
     Path(args.card).write_text(f"""# vinept-yolov8n-seg
 
 vinept's default detector: YOLOv8n-seg (ultralytics `yolov8n-seg.yaml`, trained from scratch: no
-pretrained weights) segmenting vine trunks (class 0) and support poles (class 1).
+pretrained weights{", then fine-tuned as below" if args.init else ""}) segmenting vine trunks (class 0) and support poles (class 1).
 
 - Data: the simulator's four seasonal campaigns (`campaigns/{{february,march,august,september}}.toml`),
   one camera frame in {Path(args.data).name.removeprefix('seasons-every').split('-')[0]} exported with `vinept simulate --export-yolo`
