@@ -74,6 +74,8 @@ def checkpoint_from_onnx(onnx_path, data, imgsz, out):
 
     graph = onnx.load(onnx_path)
     meta = {p.key: p.value for p in graph.metadata_props}
+    if not {"names", "imgsz"} <= meta.keys():
+        raise SystemExit(f"train_detector: {onnx_path} has no ultralytics metadata (names, imgsz): not an ultralytics export")
     names = ast.literal_eval(meta["names"])
     weights = {i.name: torch.from_numpy(numpy_helper.to_array(i).copy()) for i in graph.graph.initializer}
     model = SegmentationModel("yolov8n-seg.yaml", nc=len(names), verbose=False).eval()
