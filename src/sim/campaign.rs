@@ -45,7 +45,7 @@ pub const OPTICAL_FRAME: &str = "camera_color_optical_frame";
 
 /// The RGB-D camera (RealSense D435-like, depth aligned to colour) and where it sits.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct CameraSpec {
     pub width: u32,
     pub height: u32,
@@ -173,12 +173,61 @@ impl CampaignSpec {
                 spec.layout = Some(path.parent().unwrap_or(Path::new(".")).join(layout));
             }
         }
-        if spec.duration.is_some_and(|d| !(d > 0.0)) {
-            return Err(invalid("duration must be positive".into()));
-        }
-        if !(spec.camera.fps > 0.0 && spec.imu.rate_hz > 0.0 && spec.gnss.rate_hz > 0.0) {
-            return Err(invalid("sensor rates must be positive".into()));
-        }
+        spec.validate().map_err(invalid)?;
         Ok(spec)
+    }
+
+    /// Every number finite, and every size, rate and duration in a range a campaign can have:
+    /// checked before anything is simulated, so a typo is an error, not a hang or a panic.
+    pub fn validate(&self) -> Result<(), String> {
+        let value = toml::Value::try_from(self).map_err(|e| e.to_string())?;
+        not_finite("", &value)?;
+        let in_range = |key: &str, v: f64, lo: f64, hi: f64, unit: &str| -> Result<(), String> {
+            if v > lo && v <= hi {
+                Ok(())
+            } else {
+                Err(format!("{key} = {v} must be above {lo} and at most {hi}{unit}"))
+            }
+        };
+        let (c, l, t) = (&self.camera, &self.vineyard, &self.traverse);
+        if let Some(d) = self.duration {
+            in_range("duration", d, 0.0, 86_400.0, " s")?;
+        }
+        in_range("camera.width", c.width.into(), 15.0, 8192.0, " px")?;
+        in_range("camera.height", c.height.into(), 15.0, 8192.0, " px")?;
+        in_range("camera.fps", c.fps, 0.0, 240.0, " Hz")?;
+        in_range("camera.hfov_deg", c.hfov_deg, 0.0, 170.0, "°")?;
+        in_range("imu.rate_hz", self.imu.rate_hz, 0.0, 4000.0, " Hz")?;
+        in_range("gnss.rate_hz", self.gnss.rate_hz, 0.0, 100.0, " Hz")?;
+        in_range("vineyard.rows", l.rows.into(), 0.0, 1000.0, "")?;
+        in_range("vineyard.row_length", l.row_length, 0.0, 5000.0, " m")?;
+        in_range("vineyard.row_spacing", l.row_spacing, 0.0, 50.0, " m")?;
+        in_range("vineyard.pole_spacing", l.pole_spacing, 0.0, 100.0, " m")?;
+        in_range("vineyard.trunk_spacing", l.trunk_spacing, 0.05, 100.0, " m")?;
+        in_range("traverse.speed", t.speed, 0.0, 10.0, " m/s")?;
+        in_range("traverse.max_yaw_rate", t.max_yaw_rate, 0.0, 10.0, " rad/s")?;
+        in_range("traverse.max_acceleration", t.max_acceleration, 0.0, 20.0, " m/s²")?;
+        in_range("traverse.max_lateral_acceleration", t.max_lateral_acceleration, 0.0, 20.0, " m/s²")?;
+        // A surveyed layout brings its own rows.
+        if t.inter_rows == 0 || (self.layout.is_none() && t.inter_rows >= l.rows as usize) {
+            return Err(format!("traverse.inter_rows = {} must be at least 1 and fewer than vineyard.rows ({})", t.inter_rows, l.rows));
+        }
+        for (key, p) in [("vineyard.missing_pole", l.missing_pole), ("vineyard.replaced_pole", l.replaced_pole), ("vineyard.missing_vine", l.missing_vine)] {
+            if !(0.0..=1.0).contains(&p) {
+                return Err(format!("{key} = {p} is a probability: it must be in [0, 1]"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The first number in `value` that is not finite, by its dotted key.
+fn not_finite(key: &str, value: &toml::Value) -> Result<(), String> {
+    let child = |k: &str| if key.is_empty() { k.to_string() } else { format!("{key}.{k}") };
+    match value {
+        toml::Value::Float(f) if !f.is_finite() => Err(format!("{key} = {f} must be finite")),
+        toml::Value::Table(t) => t.iter().try_for_each(|(k, v)| not_finite(&child(k), v)),
+        toml::Value::Array(a) => a.iter().enumerate().try_for_each(|(i, v)| not_finite(&format!("{key}[{i}]"), v)),
+        _ => Ok(()),
     }
 }

@@ -54,7 +54,7 @@ pub struct Layout {
 
 /// The knobs of a generated vineyard (a campaign file's `[vineyard]`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct LayoutParams {
     pub datum: Geodetic,
     pub rows: u32,

@@ -32,7 +32,7 @@ pub const GNSS_FRAME: &str = "gps_link";
 const MICRO_G: f64 = 1e-6 * G;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct ImuSpec {
     pub rate_hz: f64,
     /// m/s²/√Hz and rad/s/√Hz.
@@ -71,7 +71,7 @@ impl Default for ImuSpec {
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct GnssSpec {
     pub rate_hz: f64,
     /// RTK fixed σ, horizontal and vertical, m.

@@ -16,7 +16,7 @@ use super::layout::Layout;
 use super::terrain::{Slip, Terrain};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(deny_unknown_fields, default)]
 pub struct TraverseParams {
     /// How many consecutive inter-rows to drive (the paper: three).
     pub inter_rows: usize,
