@@ -62,8 +62,7 @@ fn roles(campaign: &Campaign) -> Roles {
 fn feed(path: &Path, roles: &Roles, limit: usize, emit: &mut dyn FnMut(SensorEvent) -> ControlFlow<()>) -> usize {
     let mut campaign = Campaign::open(path).unwrap();
     let mut frames = 0;
-    let tolerance = (Config::default().input.pair_tolerance * 1e9).round() as u64;
-    sensor_events(&mut campaign, roles, tolerance, |event| {
+    sensor_events(&mut campaign, roles, &Config::default().input.stream(), |event| {
         if matches!(event, SensorEvent::Frame(_)) {
             if frames == limit {
                 return ControlFlow::Break(());

@@ -118,7 +118,7 @@ fn main() {
     let mut peak_anon = status_kb("RssAnon:");
     let start = Instant::now();
     let mut frames = 0u64;
-    let tally = stream::sensor_events(&mut campaign, &roles, 20_000_000, |_| {
+    let tally = stream::sensor_events(&mut campaign, &roles, &vinept::config::Config::default().input.stream(), |_| {
         frames += 1;
         if frames % 16 == 0 {
             peak_anon = peak_anon.max(status_kb("RssAnon:"));

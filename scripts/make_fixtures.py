@@ -67,7 +67,7 @@ def messages():
                 {"header": header(T0, "camera_depth_optical_frame"), "height": 3, "width": 4, "encoding": "32FC1",
                  "is_bigendian": 0, "step": 16, "data": list(depth_m)}))
     out.append(("/camera/color/camera_info", "sensor_msgs/msg/CameraInfo", T0 + 6_000,
-                {"header": header(T0, "camera_color_optical_frame"), "height": 480, "width": 640,
+                {"header": header(T0, "camera_color_optical_frame"), "height": 3, "width": 4,
                  "distortion_model": "plumb_bob", "d": [0.125, -0.25, 0.001953125, 0.0, 0.0],
                  "k": [615.5, 0.0, 320.25, 0.0, 615.75, 240.5, 0.0, 0.0, 1.0],
                  "r": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],

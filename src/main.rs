@@ -151,7 +151,10 @@ enum Command {
         /// The YOLO-seg ONNX export.
         #[arg(long, value_name = "FILE", default_value = "models/vinept-yolov8n-seg.onnx")]
         model: PathBuf,
-        /// Output folder (default: out/<campaign name>/).
+        /// Output folder (default: out/<campaign name>/), written as a set: the files go into
+        /// `.<name>.partial` beside it, which replaces it at the end, so it holds the old set or
+        /// the new one, never a mix. An existing folder must be empty or an earlier output. When
+        /// the back-end fails after perception, its observations are kept in `.<name>.incomplete`.
         #[arg(long, value_name = "DIR")]
         out: Option<PathBuf>,
         /// Re-run the back-end on the observations of an earlier run (its observations.csv)
@@ -612,11 +615,11 @@ fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::
     let bar = frame_bar("perceive", total);
     let mut failure = None;
     let mut observations = Vec::new();
-    let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
+    let stream_options = config.input.stream();
     let stream = stage
         .run(
             Schedule::Pipelined,
-            |emit| sensor_events(&mut campaign, &perceived, tolerance_ns, emit),
+            |emit| sensor_events(&mut campaign, &perceived, &stream_options, emit),
             |result| {
                 observations.extend(result.observations.iter().cloned());
                 bar.inc(1);
@@ -699,7 +702,7 @@ fn ablate(mut config: Config, no_rd: bool, no_rc: bool, no_refinement: bool, no_
 }
 
 fn map_command(config: &Config, args: MapArgs) -> Result<()> {
-    use vinept::pipeline::{map_campaign, Front};
+    use vinept::pipeline::Front;
     let path = &args.campaign;
     let front = match (&args.observations, args.trajectory_only) {
         (Some(csv), _) => Front::Observations(csv.clone()),
@@ -713,30 +716,47 @@ fn map_command(config: &Config, args: MapArgs) -> Result<()> {
         Some(p) => Some(vinept::landmarks::read_geojson(p, &config.ground_truth).with_context(|| format!("the ground truth for the map picture (--gt {})", p.display()))?),
         None => None,
     };
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    // Checked before the work: a folder that cannot take the set fails now, not after it.
+    let set = vinept::output::set::OutputSet::begin(&out)?;
     let mut overrides = config.topics.overrides();
     overrides.extend(args.topics);
 
     let bar = phase_bar(12);
     let progress = |phase: &'static str, done: u64, total: u64| show_phase(&bar, phase, done, total);
-    let run = map_campaign(config, path, &overrides, &front, &progress)?;
-    bar.finish_and_clear();
-
-    let mut files = vinept::output::map_files::write_map_outputs(&out, &run.result)?;
-    let picture = out.join("map.png");
-    vinept::output::plot::plot_map(&picture, &vinept::output::plot::map_view(&run.result, ground_truth.as_deref(), &name).with_inset(config.plot.inset()))?;
-    files.push(picture);
+    let perceived = vinept::pipeline::perceive_campaign(config, path, &overrides, &front, &progress)?;
+    let mut files = Vec::new();
     if let Front::Model { .. } = front {
-        // The observations, for a later `--observations` run of the back-end alone.
-        let csv_path = out.join("observations.csv");
-        let observations = vinept::perception::observations::to_csv(&run.observations);
+        // The observations, for a later `--observations` run of the back-end alone; written
+        // first, so that a back-end or a write that fails later does not lose them.
+        let csv_path = set.dir().join("observations.csv");
+        let observations = vinept::perception::observations::to_csv(&perceived.observations);
         vinept::output::write_atomic(&csv_path, observations.as_bytes()).with_context(|| format!("writing {}", csv_path.display()))?;
         files.push(csv_path);
     }
-    let report_path = out.join("run_report.json");
-    let report = serde_json::json!({"run": run.report, "mapping": run.result.report, "datum": run.result.datum, "config": config});
-    vinept::output::write_atomic(&report_path, serde_json::to_string_pretty(&report)?.as_bytes()).with_context(|| format!("writing {}", report_path.display()))?;
-    files.push(report_path);
+    let written = vinept::pipeline::map_perceived(config, perceived, &progress).map_err(anyhow::Error::from).and_then(|run| {
+        bar.finish_and_clear();
+        files.extend(vinept::output::map_files::write_map_outputs(set.dir(), &run.result)?);
+        let picture = set.dir().join("map.png");
+        vinept::output::plot::plot_map(&picture, &vinept::output::plot::map_view(&run.result, ground_truth.as_deref(), &name).with_inset(config.plot.inset()))?;
+        files.push(picture);
+        let report_path = set.dir().join("run_report.json");
+        let report = serde_json::json!({"run": run.report, "mapping": run.result.report, "datum": run.result.datum, "config": config});
+        vinept::output::write_atomic(&report_path, serde_json::to_string_pretty(&report)?.as_bytes()).with_context(|| format!("writing {}", report_path.display()))?;
+        files.push(report_path);
+        Ok(run)
+    });
+    bar.finish_and_clear();
+    let run = match written {
+        Ok(run) => run,
+        Err(e) if matches!(front, Front::Model { .. }) => {
+            let kept = set.keep_incomplete()?;
+            let csv = kept.join("observations.csv");
+            return Err(e.context(format!("{} is unchanged; the observations are kept in {}: map them again with --observations {}", out.display(), csv.display(), csv.display())));
+        }
+        Err(e) => return Err(e),
+    };
+    let files: Vec<PathBuf> = files.iter().map(|f| set.final_path(f)).collect();
+    set.commit()?;
 
     let r = &run.result.report;
     let by_class: Vec<String> = r.map_points_by_class.iter().map(|(c, n)| format!("{n} {c}s")).collect();
@@ -789,7 +809,7 @@ fn map_command(config: &Config, args: MapArgs) -> Result<()> {
             (c.gps_correlation_time / c.keyframe_interval).max(1.0)
         );
     }
-    for w in &run.report.sensor_stream.warnings {
+    for w in &run.report.warnings {
         eprintln!("vinept: warning: {w}");
     }
     for f in &files {
@@ -845,7 +865,7 @@ fn eval_perception_command(config: &Config, args: EvalPerceptionArgs) -> Result<
         let (mut size, mut problem) = (None, None);
         campaign.read(Some(&BTreeSet::from([args.gt_topic.clone()])), |m| {
             let decoded = MessageKind::Image.decode(m.data, dialect).map_err(|e| e.to_string()).and_then(|msg| match msg {
-                Message::Image(image) => vinept::io::sensors::instances_from_image(&image).map_err(|e| e.to_string()),
+                Message::Image(image) => vinept::io::sensors::instances_from_image(&image, &config.input.stream().limits).map_err(|e| e.to_string()),
                 _ => Err("not an image".into()),
             });
             match decoded {
@@ -871,11 +891,11 @@ fn eval_perception_command(config: &Config, args: EvalPerceptionArgs) -> Result<
         evaluation.begin_sequence(&name, width, height);
         let bar = frame_bar("evaluate", frames);
         let (mut evaluated, mut without_truth, mut failure) = (0u64, 0u64, None);
-        let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
+        let stream_options = config.input.stream();
         let stream = stage
             .run(
                 Schedule::Pipelined,
-                |emit| sensor_events(&mut campaign, &roles, tolerance_ns, emit),
+                |emit| sensor_events(&mut campaign, &roles, &stream_options, emit),
                 |result| {
                     bar.inc(1);
                     let Some(gt) = truth.get(&result.stamp) else {
@@ -1209,6 +1229,15 @@ fn error_line(e: &anyhow::Error) -> String {
 }
 
 fn main() -> ExitCode {
+    // A reader that closes the pipe (`vinept inspect X | head -1`) ends the command quietly, as
+    // it ends `cat`, instead of a panic in the next print.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of one signal before any thread is started.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+    // Before any thread starts, so that every thread inherits the blocked signals.
+    vinept::output::set::clean_up_on_termination();
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

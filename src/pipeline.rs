@@ -11,7 +11,7 @@ use serde::Serialize;
 
 use crate::config::Config;
 use crate::io::sensors::{CameraIntrinsics, GnssFix, ImuSample, MagneticSample};
-use crate::io::stream::{sensor_events, SensorEvent, StreamTally};
+use crate::io::stream::{sensor_events, SensorEvent, StreamOptions, StreamTally};
 use crate::io::transforms::{extrinsic, ExtrinsicSource, TransformTree};
 use crate::io::{assign_roles, Campaign, IoError, Role, RoleError, Roles};
 use crate::mapping::association::CameraModel;
@@ -76,6 +76,8 @@ pub struct RunReport {
     pub timings_s: BTreeMap<String, f64>,
     /// Traverse time over wall time of the whole run.
     pub real_time_factor: f64,
+    /// What was skipped, repaired or assumed, one line each with a count and the first example.
+    pub warnings: Vec<String>,
 }
 
 /// What a map run made.
@@ -91,10 +93,10 @@ fn input_error(path: &Path, message: impl Into<String>) -> PipelineError {
 }
 
 /// Reads the IMU, GNSS, magnetometer, intrinsics and static transforms (no images decoded).
-fn read_sensors(campaign: &mut Campaign, roles: &Roles, tolerance_ns: u64) -> Result<(Sensors, StreamTally), IoError> {
+fn read_sensors(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions) -> Result<(Sensors, StreamTally), IoError> {
     let wanted: Roles = roles.iter().filter(|(r, _)| !matches!(r, Role::Color | Role::Depth)).map(|(r, t)| (*r, t.clone())).collect();
     let mut sensors = Sensors::default();
-    let tally = sensor_events(campaign, &wanted, tolerance_ns, |event| {
+    let tally = sensor_events(campaign, &wanted, options, |event| {
         match event {
             SensorEvent::Imu(s) => sensors.imu.push(s),
             SensorEvent::Gnss(f) => sensors.gnss.push(f),
@@ -116,12 +118,12 @@ fn perceive(config: &Config, path: &Path, roles: &Roles, model: &Path, library: 
     let mut campaign = Campaign::open(path)?;
     let perceived: Roles = roles.iter().filter(|(r, _)| matches!(r, Role::Color | Role::Depth | Role::CameraInfo)).map(|(r, t)| (*r, t.clone())).collect();
     let mut stage = PerceptionStage::new(config, model, library).map_err(perception_error)?;
-    let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
+    let stream_options = config.input.stream();
     let mut observations = Vec::new();
     let stream = stage
         .run(
             Schedule::Pipelined,
-            |emit| sensor_events(&mut campaign, &perceived, tolerance_ns, emit),
+            |emit| sensor_events(&mut campaign, &perceived, &stream_options, emit),
             |result| {
                 progress("perception", result.frame + 1, frames);
                 observations.extend(result.observations);
@@ -136,6 +138,28 @@ fn perceive(config: &Config, path: &Path, roles: &Roles, model: &Path, library: 
 
 /// Maps one campaign. `overrides` choose topics for roles.
 pub fn map_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, String>, front: &Front, progress: Progress) -> Result<MapRun, PipelineError> {
+    let perceived = perceive_campaign(config, path, overrides, front, progress)?;
+    map_perceived(config, perceived, progress)
+}
+
+/// A campaign read and perceived: what the back-end takes.
+pub struct Perceived {
+    path: PathBuf,
+    started: Instant,
+    timings: BTreeMap<String, f64>,
+    roles: Roles,
+    needs_camera: bool,
+    sensors: Sensors,
+    sensor_stream: StreamTally,
+    perception: Option<PerceptionTally>,
+    front_end: String,
+    /// The front-end's observations in stamp order.
+    pub observations: Vec<Observation>,
+}
+
+/// The front half of [`map_campaign`]: the sensors read and checked, the observations made
+/// (or read). A caller can keep the costly observations before the back-end runs.
+pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, String>, front: &Front, progress: Progress) -> Result<Perceived, PipelineError> {
     let started = Instant::now();
     let mut timings = BTreeMap::new();
     let mut campaign = Campaign::open(path)?;
@@ -156,14 +180,27 @@ pub fn map_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, Str
             }
         }
     }
-    let tolerance_ns = (config.input.pair_tolerance * 1e9).round() as u64;
+    let stream_options = config.input.stream();
 
     progress("sensors", 0, 0);
     let t = Instant::now();
-    let (sensors, sensor_stream) = read_sensors(&mut campaign, &roles, tolerance_ns)?;
+    let (sensors, sensor_stream) = read_sensors(&mut campaign, &roles, &stream_options)?;
     timings.insert("read_sensors".to_string(), t.elapsed().as_secs_f64());
+    // Without any of these there is nothing to estimate: fail with what was wrong.
+    let none_usable = |role: Role, stream: &StreamTally| {
+        let topic = &roles[&role];
+        let problems = crate::io::stream::problems(&stream.skipped, &stream.repaired, &stream.first_problems, |key| key.ends_with(role.key()));
+        input_error(path, format!("{topic}: no usable {role} message{}", if problems.is_empty() { String::new() } else { format!(" ({})", problems.join("; ")) }))
+    };
     if sensors.imu.is_empty() {
-        return Err(input_error(path, format!("{} has no decodable IMU message", roles[&Role::Imu])));
+        return Err(none_usable(Role::Imu, &sensor_stream));
+    }
+    if sensors.gnss.is_empty() {
+        return Err(none_usable(Role::Gnss, &sensor_stream));
+    }
+
+    if needs_camera && sensors.intrinsics.is_none() {
+        return Err(none_usable(Role::CameraInfo, &sensor_stream));
     }
 
     let t = Instant::now();
@@ -171,12 +208,33 @@ pub fn map_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, Str
     let (observations, perception, front_end) = match front {
         Front::Model { model, library } => {
             let (o, tally) = perceive(config, path, &roles, model, library, frames, progress)?;
+            if tally.frames_processed == 0 {
+                let problems = tally.problems();
+                return Err(input_error(
+                    path,
+                    format!(
+                        "no usable RGB-D frame on {} and {} ({} colour, {} depth frames read: {})",
+                        roles[&Role::Color],
+                        roles[&Role::Depth],
+                        tally.color_frames,
+                        tally.depth_frames,
+                        if problems.is_empty() { "none".to_string() } else { problems.join("; ") }
+                    ),
+                ));
+            }
             (o, Some(tally), format!("model {}", model.display()))
         }
         Front::Observations(file) => (observations::read_csv(file)?, None, format!("observations {}", file.display())),
         Front::TrajectoryOnly => (Vec::new(), None, "none (trajectory only)".to_string()),
     };
     timings.insert("perception".to_string(), t.elapsed().as_secs_f64());
+    Ok(Perceived { path: path.to_path_buf(), started, timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, observations })
+}
+
+/// The back half of [`map_campaign`]: localization and mapping from what was perceived.
+pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) -> Result<MapRun, PipelineError> {
+    let Perceived { path, started, mut timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, observations } = perceived;
+    let path = path.as_path();
 
     // The sensors' mounts on base_link.
     let base = config.input.base_frame.as_str();
@@ -188,14 +246,34 @@ pub fn map_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, Str
     let gnss_frame = sensors.gnss.first().map_or("", |f| f.frame_id.as_str());
     let (antenna, source) = extrinsic(tree, base, gnss_frame, config.localization.gnss_antenna, [0.0; 3]);
     extrinsics.insert("gnss_antenna".to_string(), source);
-    let intrinsics = match (&sensors.intrinsics, needs_camera) {
-        (Some(k), _) => k.clone(),
-        (None, false) => CameraIntrinsics { width: 1, height: 1, fx: 1.0, fy: 1.0, cx: 0.0, cy: 0.0, distortion_model: String::new(), distortion: Vec::new(), frame_id: String::new() },
-        (None, true) => return Err(input_error(path, format!("{} has no decodable camera info", roles[&Role::CameraInfo]))),
-    };
+    // perceive_campaign made sure a camera that is needed has its intrinsics.
+    let intrinsics = sensors.intrinsics.clone().unwrap_or(CameraIntrinsics {
+        width: 1,
+        height: 1,
+        fx: 1.0,
+        fy: 1.0,
+        cx: 0.0,
+        cy: 0.0,
+        distortion_model: String::new(),
+        distortion: Vec::new(),
+        frame_id: String::new(),
+    });
     let (camera, source) = extrinsic(tree, base, &intrinsics.frame_id, config.input.camera_translation, config.input.camera_rotation_rpy);
     extrinsics.insert("camera".to_string(), source);
     let mounts = SensorMounts { imu, gnss_antenna: antenna.translation.vector };
+    let mut warnings: Vec<String> = sensor_stream.problems().into_iter().chain(perception.iter().flat_map(|p| p.problems())).collect();
+    warnings.extend(sensor_stream.warnings.iter().chain(perception.iter().flat_map(|p| &p.warnings)).cloned());
+    let assumed = [
+        ("imu", imu_frame, "taken as the identity"),
+        ("gnss_antenna", gnss_frame, "taken from localization.gnss_antenna"),
+        ("camera", intrinsics.frame_id.as_str(), "taken from input.camera_translation and input.camera_rotation_rpy"),
+    ];
+    for (mount, frame, instead) in assumed {
+        if extrinsics.get(mount) == Some(&ExtrinsicSource::Config) && frame != base && (mount != "camera" || needs_camera) {
+            let source = roles.get(&Role::StaticTf).map_or("the recording (no /tf_static topic)", String::as_str);
+            warnings.push(format!("no static transform {base} → {frame:?} in {source}: the {mount} mount is {instead}"));
+        }
+    }
 
     let t = Instant::now();
     let inputs = TraverseInputs { imu: &sensors.imu, gnss: &sensors.gnss, magnetic: &sensors.magnetic, observations: &observations };
@@ -219,6 +297,7 @@ pub fn map_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, Str
         traverse_s,
         timings_s: timings,
         real_time_factor: if wall > 0.0 { traverse_s / wall } else { 0.0 },
+        warnings,
     };
     Ok(MapRun { result, report, observations })
 }

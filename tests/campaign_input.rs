@@ -249,6 +249,44 @@ fn decoding_a_payload_too_short_for_its_type_is_an_error() {
 }
 
 #[test]
+fn a_flipped_byte_in_a_compressed_chunk_is_an_error_never_other_messages() {
+    // The fixture's chunks are zstd with CRCs of their decompressed records (mcap-ros2-support).
+    let original = std::fs::read(fixture("campaign.mcap")).unwrap();
+    let raw = |bytes: &[u8]| -> Result<Vec<(String, u64, Vec<u8>)>, String> {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("flipped.mcap");
+        std::fs::write(&path, bytes).unwrap();
+        let mut campaign = Campaign::open(&path).map_err(|e| e.to_string())?;
+        let mut out = Vec::new();
+        campaign
+            .read(None, |m| {
+                out.push((m.channel.topic.clone(), m.log_time, m.data.to_vec()));
+                ControlFlow::Continue(())
+            })
+            .map_err(|e| e.to_string())?;
+        Ok(out)
+    };
+    let clean = raw(&original).unwrap();
+    let (mut errors, mut crc) = (0, 0);
+    // Every byte of the first chunks (the header record ends at byte 70).
+    for at in 70..3000 {
+        let mut bytes = original.clone();
+        bytes[at] ^= 0x10;
+        match raw(&bytes) {
+            Err(e) => {
+                errors += 1;
+                crc += usize::from(e.contains("CRC mismatch"));
+            }
+            // A byte the messages do not depend on (padding, an index's time bound) may flip
+            // without an error; the messages must then be those of the intact file.
+            Ok(messages) => assert!(messages == clean, "byte {at} flipped: other messages, no error"),
+        }
+    }
+    println!("{errors} of 2930 flipped bytes are errors, {crc} of them by the chunk CRC");
+    assert!(crc > 0, "no flip was caught by the CRC");
+}
+
+#[test]
 fn uncompressed_mcap_decodes_and_a_flipped_byte_fails_its_chunk_crc() {
     let (decoded, _) = decode_all(&fixture("uncompressed.mcap"));
     assert_matches_expected(&decoded, "uncompressed.mcap");
@@ -269,11 +307,12 @@ fn events(name: &str, tolerance_ns: u64) -> (Vec<vinept::io::stream::SensorEvent
     let mut campaign = Campaign::open(&fixture(name)).unwrap();
     let roles = vinept::io::assign_roles(&campaign.topics(), &Default::default()).unwrap();
     let mut out = Vec::new();
-    let tally = vinept::io::stream::sensor_events(&mut campaign, &roles, tolerance_ns, |e| {
-        out.push(e);
-        ControlFlow::Continue(())
-    })
-    .unwrap();
+    let tally =
+        vinept::io::stream::sensor_events(&mut campaign, &roles, &vinept::io::stream::StreamOptions { pair_tolerance_ns: tolerance_ns, ..vinept::config::Config::default().input.stream() }, |e| {
+            out.push(e);
+            ControlFlow::Continue(())
+        })
+        .unwrap();
     (out, tally)
 }
 

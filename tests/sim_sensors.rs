@@ -9,7 +9,7 @@ use std::ops::ControlFlow;
 
 use nalgebra::{Isometry3, Translation3, Vector3};
 use vinept::geo::Datum;
-use vinept::io::stream::{sensor_events, SensorEvent};
+use vinept::io::stream::{sensor_events, SensorEvent, StreamOptions};
 use vinept::io::{assign_roles, Campaign};
 use vinept::sim::campaign::{CampaignSpec, Season};
 use vinept::sim::errors::{ErrorSpec, Preset};
@@ -30,7 +30,8 @@ fn record_paired(spec: &CampaignSpec, tolerance: u64) -> (tempfile::TempDir, Vec
     let mut campaign = Campaign::open(&path).unwrap();
     let roles = assign_roles(&campaign.topics(), &Default::default()).unwrap();
     let mut events = Vec::new();
-    sensor_events(&mut campaign, &roles, tolerance, |e| {
+    let options = StreamOptions { pair_tolerance_ns: tolerance, ..vinept::config::Config::default().input.stream() };
+    sensor_events(&mut campaign, &roles, &options, |e| {
         events.push(e);
         ControlFlow::Continue(())
     })
@@ -231,7 +232,7 @@ fn record_errors(spec: &CampaignSpec) -> Recorded {
     campaign
         .read(Some(&topic), |m| {
             let vinept::io::ros::Message::Image(image) = vinept::io::ros::MessageKind::Image.decode(m.data, vinept::io::ros::Dialect::Cdr).unwrap() else { panic!("an image") };
-            instances.push(vinept::io::sensors::instances_from_image(&image).unwrap());
+            instances.push(vinept::io::sensors::instances_from_image(&image, &vinept::config::Config::default().input.stream().limits).unwrap());
             ControlFlow::Continue(())
         })
         .unwrap();

@@ -237,11 +237,24 @@ impl Topics {
 #[serde(deny_unknown_fields)]
 pub struct Input {
     pub pair_tolerance: f64,
+    pub max_stamp_offset: f64,
+    pub max_image_pixels: u64,
     pub gnss_fix_within: f64,
     pub min_imu_rate: f64,
     pub camera_translation: [f64; 3],
     pub camera_rotation_rpy: [f64; 3],
     pub base_frame: String,
+}
+
+impl Input {
+    /// How the campaign's stream is read.
+    pub fn stream(&self) -> crate::io::stream::StreamOptions {
+        crate::io::stream::StreamOptions {
+            pair_tolerance_ns: (self.pair_tolerance * 1e9).round() as u64,
+            max_stamp_offset_ns: (self.max_stamp_offset * 1e9).round() as u64,
+            limits: crate::io::sensors::ImageLimits { max_pixels: self.max_image_pixels },
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -359,6 +372,7 @@ impl Config {
             ("eval.gate_pole", self.eval.gate_pole),
             ("eval.gate_trunk", self.eval.gate_trunk),
             ("input.pair_tolerance", self.input.pair_tolerance),
+            ("input.max_stamp_offset", self.input.max_stamp_offset),
             ("input.gnss_fix_within", self.input.gnss_fix_within),
             ("input.min_imu_rate", self.input.min_imu_rate),
         ] {
@@ -412,6 +426,7 @@ impl Config {
         ] {
             check(values.iter().all(|&v| v > 0.0 && v.is_finite()), key, format!("{values:?}"), "must all be positive and finite")?;
         }
+        check(self.input.max_image_pixels >= 1, "input.max_image_pixels", self.input.max_image_pixels.to_string(), "must be at least 1")?;
         check(self.isam2.relinearize_skip >= 1, "isam2.relinearize_skip", self.isam2.relinearize_skip.to_string(), "must be at least 1")?;
         Ok(())
     }

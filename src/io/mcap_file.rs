@@ -5,6 +5,10 @@
 //! short), or when the summary is damaged, the file is scanned record by record from the start;
 //! every complete message before the damage is kept and the byte offset where the scan stopped
 //! is reported as a warning.
+//!
+//! Chunks are decompressed here, not by the `mcap` crate, so that every chunk's CRC is checked
+//! when the writer stored one (the crate's indexed reader does not check them), and the
+//! reader is handed them as uncompressed chunks.
 
 use std::collections::{BTreeSet, HashMap};
 use std::fs::File;
@@ -45,6 +49,10 @@ pub(crate) struct McapFile {
     path: PathBuf,
     map: Mmap,
     summary: Option<mcap::Summary>,
+    /// The summary as the indexed reader sees it: every chunk uncompressed; and the file's own
+    /// chunk index by the data offset the reader asks for.
+    reader_summary: Option<mcap::Summary>,
+    chunk_by_offset: HashMap<u64, mcap::records::ChunkIndex>,
     /// Why the summary could not be used, when it exists but is damaged.
     summary_problem: Option<String>,
     channels: HashMap<u16, Channel>,
@@ -74,9 +82,20 @@ impl McapFile {
             Ok(None) => (None, None),
             Err(e) => (None, Some(e.to_string())),
         };
-        let mut me = McapFile { path: path.to_path_buf(), map, summary, summary_problem, channels: HashMap::new() };
+        let mut me = McapFile { path: path.to_path_buf(), map, summary, reader_summary: None, chunk_by_offset: HashMap::new(), summary_problem, channels: HashMap::new() };
         match &me.summary {
-            Some(s) => me.channels = s.channels.iter().map(|(id, c)| (*id, channel_of(c))).collect(),
+            Some(s) => {
+                me.channels = s.channels.iter().map(|(id, c)| (*id, channel_of(c))).collect();
+                let mut uncompressed = s.clone();
+                for c in &mut uncompressed.chunk_indexes {
+                    let original = c.clone();
+                    c.compression = String::new();
+                    c.compressed_size = c.uncompressed_size;
+                    let offset = c.compressed_data_offset().map_err(|e| me.corrupt(format!("chunk index: {e}")))?;
+                    me.chunk_by_offset.insert(offset, original);
+                }
+                me.reader_summary = Some(uncompressed);
+            }
             // Without a summary the channels are only known by scanning the records.
             None => {
                 me.scan(&mut |_, _| ControlFlow::Continue(()))?;
@@ -116,7 +135,7 @@ impl McapFile {
     }
 
     fn read_indexed(&self, topics: Option<&BTreeSet<String>>, visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>) -> Result<ReadReport, IoError> {
-        let summary = self.summary.as_ref().expect("read_indexed needs a summary");
+        let summary = self.reader_summary.as_ref().expect("read_indexed needs a summary");
         let mut options = IndexedReaderOptions::new().with_order(ReadOrder::LogTime);
         if let Some(t) = topics {
             options = options.include_topics(t.iter().cloned());
@@ -126,13 +145,14 @@ impl McapFile {
         let mut unknown_channels = BTreeSet::new();
         while let Some(event) = reader.next_event() {
             match event.map_err(|e| self.corrupt(format!("after {} messages: {e}", report.messages)))? {
-                IndexedReadEvent::ReadChunkRequest { offset, length } => {
-                    let data = self.chunk_data(offset, length)?;
-                    reader.insert_chunk_record_data(offset, data).map_err(|e| self.corrupt(format!("chunk at byte {offset}: {e}")))?;
-                    // The reader has copied (or decompressed) the chunk: let the kernel drop its
-                    // mapped pages now, so resident memory stays flat over a long recording.
+                IndexedReadEvent::ReadChunkRequest { offset, .. } => {
+                    let index = self.chunk_by_offset.get(&offset).ok_or_else(|| self.corrupt(format!("no chunk index for data at byte {offset}")))?;
+                    let data = self.chunk_data(index)?;
+                    reader.insert_chunk_record_data(offset, &data).map_err(|e| self.corrupt(format!("chunk at byte {}: {e}", index.chunk_start_offset)))?;
+                    // The chunk is decompressed (or copied): let the kernel drop its mapped
+                    // pages now, so resident memory stays flat over a long recording.
                     // SAFETY: a read-only file mapping; dropped pages are re-read if touched.
-                    let _ = unsafe { self.map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, offset as usize, length) };
+                    let _ = unsafe { self.map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, index.chunk_start_offset as usize, index.chunk_length as usize) };
                 }
                 IndexedReadEvent::Message { header, data } => {
                     let Some(channel) = self.channels.get(&header.channel_id) else {
@@ -152,28 +172,21 @@ impl McapFile {
         Ok(report)
     }
 
-    /// The compressed bytes of the chunk whose data starts at `offset`, after checking they lie
-    /// in the file and, for an uncompressed chunk, that their CRC matches the chunk's.
-    fn chunk_data(&self, offset: u64, length: usize) -> Result<&[u8], IoError> {
-        let start = offset as usize;
-        let Some(data) = start.checked_add(length).and_then(|end| self.map.get(start..end)) else {
-            return Err(self.corrupt(format!("chunk data at byte {offset} ({length} bytes) runs past the end of the file ({} bytes): truncated", self.map.len())));
+    /// A chunk's records, decompressed, after checking that its bytes lie in the file and that
+    /// they match the chunk's CRC when it has one.
+    fn chunk_data(&self, index: &mcap::records::ChunkIndex) -> Result<std::borrow::Cow<'_, [u8]>, IoError> {
+        let at = index.chunk_start_offset;
+        let offset = index.compressed_data_offset().map_err(|e| self.corrupt(format!("chunk at byte {at}: {e}")))?;
+        let data = usize::try_from(offset).ok().zip(usize::try_from(index.compressed_size).ok()).and_then(|(start, len)| self.map.get(start..start.checked_add(len)?));
+        let Some(data) = data else {
+            return Err(self.corrupt(format!("chunk data at byte {offset} ({} bytes) runs past the end of the file ({} bytes): truncated", index.compressed_size, self.map.len())));
         };
-        let summary = self.summary.as_ref().expect("indexed reading has a summary");
-        if let Some(index) = summary.chunk_indexes.iter().find(|c| c.compressed_data_offset().ok() == Some(offset)) {
-            if index.compression.is_empty() {
-                // Chunk record: prefix, start/end time, uncompressed size (3 × u64), then the CRC.
-                let at = index.chunk_start_offset as usize + RECORD_PREFIX + 24;
-                let stored = self.map.get(at..at + 4).map(|b| u32::from_le_bytes(b.try_into().expect("4 bytes")));
-                if let Some(stored) = stored.filter(|&c| c != 0) {
-                    let actual = crc32fast::hash(data);
-                    if actual != stored {
-                        return Err(self.corrupt(format!("chunk at byte {}: CRC mismatch (stored {stored:#010x}, computed {actual:#010x})", index.chunk_start_offset)));
-                    }
-                }
-            }
-        }
-        Ok(data)
+        let chunk = decompress(&index.compression, &std::borrow::Cow::Borrowed(data), index.uncompressed_size as usize).map_err(|e| self.corrupt(format!("chunk at byte {at}: {e}")))?;
+        // Chunk record: prefix, start/end time, uncompressed size (3 × u64), then the CRC.
+        let crc_at = at as usize + RECORD_PREFIX + 24;
+        let stored = self.map.get(crc_at..crc_at + 4).and_then(|b| b.try_into().ok()).map(u32::from_le_bytes);
+        check_crc(&chunk, stored.unwrap_or(0)).map_err(|e| self.corrupt(format!("chunk at byte {at}: {e}")))?;
+        Ok(chunk)
     }
 
     /// Walks the records from the start, learning schemas and channels and visiting messages in
@@ -225,6 +238,10 @@ impl McapFile {
                             break;
                         }
                     };
+                    if let Err(e) = check_crc(&chunk_data, header.uncompressed_crc) {
+                        report.warnings.push(damage(pos, format!("chunk: {e}")));
+                        break;
+                    }
                     // A damaged chunk still yields the records before the damage.
                     if let Err(e) = chunk_records(&chunk_data, &mut records) {
                         report.warnings.push(damage(pos, format!("inside chunk: {e}")));
@@ -256,6 +273,9 @@ impl McapFile {
             if damaged {
                 break;
             }
+            // As on the indexed path: resident memory stays one record, not the whole file.
+            // SAFETY: a read-only file mapping; dropped pages are re-read if touched.
+            let _ = unsafe { map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, pos, RECORD_PREFIX + body.len()) };
             pos = body_start + body.len();
         }
         Ok(report)
@@ -282,6 +302,15 @@ fn decompress<'a>(compression: &str, data: &std::borrow::Cow<'a, [u8]>, size: us
         return Err(format!("decompressed to {} bytes, the chunk says {size}", out.len()));
     }
     Ok(Cow::Owned(out))
+}
+
+/// A CRC of 0 means the writer stored none.
+fn check_crc(chunk: &[u8], stored: u32) -> Result<(), String> {
+    let actual = crc32fast::hash(chunk);
+    if stored != 0 && actual != stored {
+        return Err(format!("CRC mismatch (stored {stored:#010x}, computed {actual:#010x})"));
+    }
+    Ok(())
 }
 
 fn chunk_records<'a>(chunk: &'a [u8], records: &mut Vec<Record<'a>>) -> Result<(), String> {

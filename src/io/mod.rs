@@ -17,6 +17,7 @@ pub mod sensors;
 pub mod stream;
 pub mod transforms;
 pub mod tum;
+pub mod validate;
 pub mod writer;
 
 use std::path::PathBuf;

@@ -15,6 +15,47 @@ pub enum SensorError {
     BadLayout { width: u32, height: u32, step: u32, reason: String },
     #[error("compressed image ({format}): {reason}")]
     Compressed { format: String, reason: String },
+    #[error("image {width}×{height} is larger than input.max_image_pixels ({limit} pixels)")]
+    TooLarge { width: u64, height: u64, limit: u64 },
+}
+
+/// The largest image a decoder accepts, so that a header's claimed size never reserves memory
+/// the payload does not back (a corrupt 100000 × 100000 header, a PNG bomb).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ImageLimits {
+    pub max_pixels: u64,
+}
+
+impl ImageLimits {
+    fn check(&self, width: u64, height: u64) -> Result<(), SensorError> {
+        if width == 0 || height == 0 {
+            return Err(SensorError::BadLayout { width: width as u32, height: height as u32, step: 0, reason: "an image has no pixels".into() });
+        }
+        match width.checked_mul(height) {
+            Some(n) if n <= self.max_pixels => Ok(()),
+            _ => Err(SensorError::TooLarge { width, height, limit: self.max_pixels }),
+        }
+    }
+
+    /// Decodes a JPEG or PNG after reading only its header for the size, with the decoder's
+    /// own allocation capped at what that size needs.
+    fn decode(&self, data: &[u8], format: Option<image::ImageFormat>) -> Result<image::DynamicImage, String> {
+        let reader = || -> Result<image::ImageReader<std::io::Cursor<&[u8]>>, String> {
+            let cursor = std::io::Cursor::new(data);
+            match format {
+                Some(f) => Ok(image::ImageReader::with_format(cursor, f)),
+                None => image::ImageReader::new(cursor).with_guessed_format().map_err(|e| e.to_string()),
+            }
+        };
+        let (width, height) = reader()?.into_dimensions().map_err(|e| e.to_string())?;
+        self.check(width.into(), height.into()).map_err(|e| e.to_string())?;
+        let mut limits = image::Limits::default();
+        // Up to 16-bit RGBA per pixel, and the decoder's row buffers.
+        limits.max_alloc = Some(u64::from(width) * u64::from(height) * 8 + (1 << 20));
+        let mut reader = reader()?;
+        reader.limits(limits);
+        reader.decode().map_err(|e| e.to_string())
+    }
 }
 
 /// A colour frame, RGB.
@@ -216,19 +257,25 @@ impl From<&msgs::TransformStamped<'_>> for FrameTransform {
 }
 
 /// Row `v` of an uncompressed image after checking `step` and the buffer's length.
-fn rows<'a>(m: &'a msgs::Image<'_>, bytes_per_pixel: u32) -> Result<impl Iterator<Item = &'a [u8]> + 'a, SensorError> {
+/// Checked before anything is allocated: the size against the limits, the step against the
+/// width, the payload against step × height.
+fn rows<'a>(m: &'a msgs::Image<'_>, bytes_per_pixel: u32, limits: &ImageLimits) -> Result<impl Iterator<Item = &'a [u8]> + 'a, SensorError> {
     let bad = |reason: String| SensorError::BadLayout { width: m.width, height: m.height, step: m.step, reason };
-    let row_bytes = m.width as usize * bytes_per_pixel as usize;
-    if (m.step as usize) < row_bytes {
+    limits.check(m.width.into(), m.height.into())?;
+    let row_bytes = u64::from(m.width) * u64::from(bytes_per_pixel);
+    if u64::from(m.step) < row_bytes {
         return Err(bad(format!("step is shorter than width × {bytes_per_pixel} bytes")));
     }
-    let need = m.step as usize * m.height as usize;
-    if m.data.len() < need {
+    let need = u64::from(m.step) * u64::from(m.height);
+    if (m.data.len() as u64) < need {
         return Err(bad(format!("{} data bytes, step × height needs {need}", m.data.len())));
     }
-    Ok(m.data.chunks_exact(m.step as usize).take(m.height as usize).map(move |r| &r[..row_bytes]))
+    // Both fit in usize now: they are at most the payload's length.
+    let (step, row_bytes) = (m.step as usize, row_bytes as usize);
+    Ok(m.data.chunks_exact(step).take(m.height as usize).map(move |r| r.get(..row_bytes).unwrap_or(r)))
 }
 
+/// `bytes` holds at least two bytes: it is a `chunks_exact(2)` or wider.
 fn u16_at(bytes: &[u8], big_endian: bool) -> u16 {
     let b = [bytes[0], bytes[1]];
     if big_endian {
@@ -239,7 +286,7 @@ fn u16_at(bytes: &[u8], big_endian: bool) -> u16 {
 }
 
 /// A colour frame from `sensor_msgs/Image` (with row padding and byte order honoured).
-pub fn color_from_image(m: &msgs::Image<'_>) -> Result<ColorImage, SensorError> {
+pub fn color_from_image(m: &msgs::Image<'_>, limits: &ImageLimits) -> Result<ColorImage, SensorError> {
     let (bpp, to_rgb): (u32, fn(&[u8], bool) -> [u8; 3]) = match m.encoding {
         "rgb8" => (3, |p, _| [p[0], p[1], p[2]]),
         "bgr8" => (3, |p, _| [p[2], p[1], p[0]]),
@@ -250,19 +297,20 @@ pub fn color_from_image(m: &msgs::Image<'_>) -> Result<ColorImage, SensorError> 
         other => return Err(SensorError::UnsupportedEncoding(other.to_string())),
     };
     let big_endian = m.is_bigendian != 0;
+    let rows = rows(m, bpp, limits)?;
     let mut pixels = Vec::with_capacity(m.width as usize * m.height as usize * 3);
-    for row in rows(m, bpp)? {
+    for row in rows {
         for p in row.chunks_exact(bpp as usize) {
             pixels.extend(to_rgb(p, big_endian));
         }
     }
-    let image = RgbImage::from_raw(m.width, m.height, pixels).expect("width × height × 3 bytes");
+    let image = RgbImage::from_raw(m.width, m.height, pixels).ok_or_else(|| SensorError::BadLayout { width: m.width, height: m.height, step: m.step, reason: "rows do not fill the image".into() })?;
     Ok(ColorImage { stamp: m.header.stamp.nanos(), image })
 }
 
 /// A colour frame from `sensor_msgs/CompressedImage` (JPEG or PNG).
-pub fn color_from_compressed(m: &msgs::CompressedImage<'_>) -> Result<ColorImage, SensorError> {
-    let image = image::load_from_memory(m.data).map_err(|e| SensorError::Compressed { format: m.format.to_string(), reason: e.to_string() })?.to_rgb8();
+pub fn color_from_compressed(m: &msgs::CompressedImage<'_>, limits: &ImageLimits) -> Result<ColorImage, SensorError> {
+    let image = limits.decode(m.data, None).map_err(|reason| SensorError::Compressed { format: m.format.to_string(), reason })?.to_rgb8();
     Ok(ColorImage { stamp: m.header.stamp.nanos(), image })
 }
 
@@ -275,24 +323,29 @@ fn valid_or_nan(meters: f32) -> f32 {
 }
 
 /// A depth frame from `sensor_msgs/Image`: 16UC1 / mono16 in millimetres, 32FC1 in metres.
-pub fn depth_from_image(m: &msgs::Image<'_>) -> Result<DepthImage, SensorError> {
+pub fn depth_from_image(m: &msgs::Image<'_>, limits: &ImageLimits) -> Result<DepthImage, SensorError> {
     let big_endian = m.is_bigendian != 0;
+    let bytes_per_pixel = match m.encoding {
+        "16UC1" | "mono16" => 2,
+        "32FC1" => 4,
+        other => return Err(SensorError::UnsupportedEncoding(other.to_string())),
+    };
+    let rows = rows(m, bytes_per_pixel, limits)?;
     let mut meters = Vec::with_capacity(m.width as usize * m.height as usize);
-    match m.encoding {
-        "16UC1" | "mono16" => {
-            for row in rows(m, 2)? {
+    match bytes_per_pixel {
+        2 => {
+            for row in rows {
                 meters.extend(row.chunks_exact(2).map(|p| valid_or_nan(u16_at(p, big_endian) as f32 / 1000.0)));
             }
         }
-        "32FC1" => {
-            for row in rows(m, 4)? {
+        _ => {
+            for row in rows {
                 meters.extend(row.chunks_exact(4).map(|p| {
                     let b = [p[0], p[1], p[2], p[3]];
                     valid_or_nan(if big_endian { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) })
                 }));
             }
         }
-        other => return Err(SensorError::UnsupportedEncoding(other.to_string())),
     }
     Ok(DepthImage { stamp: m.header.stamp.nanos(), width: m.width, height: m.height, meters })
 }
@@ -308,10 +361,10 @@ pub struct InstanceImage {
     pub ids: Vec<u16>,
 }
 
-pub fn instances_from_image(m: &msgs::Image<'_>) -> Result<InstanceImage, SensorError> {
+pub fn instances_from_image(m: &msgs::Image<'_>, limits: &ImageLimits) -> Result<InstanceImage, SensorError> {
     let big_endian = m.is_bigendian != 0;
     let ids = match m.encoding {
-        "16UC1" | "mono16" => rows(m, 2)?.flat_map(|row| row.chunks_exact(2).map(|p| u16_at(p, big_endian))).collect(),
+        "16UC1" | "mono16" => rows(m, 2, limits)?.flat_map(|row| row.chunks_exact(2).map(|p| u16_at(p, big_endian))).collect(),
         other => return Err(SensorError::UnsupportedEncoding(other.to_string())),
     };
     Ok(InstanceImage { stamp: m.header.stamp.nanos(), width: m.width, height: m.height, ids })
@@ -320,7 +373,7 @@ pub fn instances_from_image(m: &msgs::Image<'_>) -> Result<InstanceImage, Sensor
 /// A depth frame from image_transport's `compressedDepth` format: a 12-byte header (format
 /// enum, two quantisation parameters as f32) and a 16-bit PNG holding millimetres (16UC1) or
 /// quantised inverse depth (32FC1: depth = a / (value − b)).
-pub fn depth_from_compressed(m: &msgs::CompressedImage<'_>) -> Result<DepthImage, SensorError> {
+pub fn depth_from_compressed(m: &msgs::CompressedImage<'_>, limits: &ImageLimits) -> Result<DepthImage, SensorError> {
     let err = |reason: String| SensorError::Compressed { format: m.format.to_string(), reason };
     if !m.format.contains("compressedDepth") {
         return Err(err("not a compressedDepth image".into()));
@@ -328,10 +381,10 @@ pub fn depth_from_compressed(m: &msgs::CompressedImage<'_>) -> Result<DepthImage
     if m.format.contains("rvl") {
         return Err(err("RVL-coded compressedDepth is not supported; republish with png".into()));
     }
-    let (header, png) = m.data.split_at_checked(12).ok_or_else(|| err("shorter than its 12-byte header".into()))?;
-    let a = f32::from_le_bytes(header[4..8].try_into().expect("4 bytes"));
-    let b = f32::from_le_bytes(header[8..12].try_into().expect("4 bytes"));
-    let decoded = image::load_from_memory_with_format(png, image::ImageFormat::Png).map_err(|e| err(e.to_string()))?;
+    let (header, png) = m.data.split_first_chunk::<12>().ok_or_else(|| err("shorter than its 12-byte header".into()))?;
+    let [_, _, _, _, a0, a1, a2, a3, b0, b1, b2, b3] = *header;
+    let (a, b) = (f32::from_le_bytes([a0, a1, a2, a3]), f32::from_le_bytes([b0, b1, b2, b3]));
+    let decoded = limits.decode(png, Some(image::ImageFormat::Png)).map_err(err)?;
     let gray = decoded.to_luma16();
     let inverse = m.format.trim_start().starts_with("32FC1");
     let meters = gray
@@ -431,6 +484,8 @@ mod tests {
     use super::*;
     use msgs::{Header, Image, Time};
 
+    const LIMITS: ImageLimits = ImageLimits { max_pixels: 1_000_000 };
+
     fn image<'a>(encoding: &'a str, width: u32, height: u32, step: u32, big: bool, data: &'a [u8]) -> Image<'a> {
         Image { header: Header { stamp: Time { sec: 3, nanosec: 5 }, frame_id: "cam" }, height, width, encoding, is_bigendian: u8::from(big), step, data }
     }
@@ -475,16 +530,16 @@ mod tests {
     fn colour_encodings_with_row_padding() {
         // 2×2, rows padded to 8 bytes; pixel (x, y) = [10x + y, 100, 200].
         let rgb = [0, 100, 200, 10, 100, 200, 0xEE, 0xEE, 1, 100, 200, 11, 100, 200, 0xEE, 0xEE];
-        let img = color_from_image(&image("rgb8", 2, 2, 8, false, &rgb)).unwrap();
+        let img = color_from_image(&image("rgb8", 2, 2, 8, false, &rgb), &LIMITS).unwrap();
         assert_eq!(img.image.get_pixel(1, 1).0, [11, 100, 200]);
         assert_eq!(img.stamp, 3_000_000_005);
         let bgr: Vec<u8> = rgb.chunks(8).flat_map(|r| [r[2], r[1], r[0], r[5], r[4], r[3], 0, 0]).collect();
-        assert_eq!(color_from_image(&image("bgr8", 2, 2, 8, false, &bgr)).unwrap(), img);
+        assert_eq!(color_from_image(&image("bgr8", 2, 2, 8, false, &bgr), &LIMITS).unwrap(), img);
         let rgba = [0, 100, 200, 255, 10, 100, 200, 255, 1, 100, 200, 255, 11, 100, 200, 255];
-        assert_eq!(color_from_image(&image("rgba8", 2, 2, 8, false, &rgba)).unwrap(), img);
-        let err = color_from_image(&image("yuv422", 2, 2, 8, false, &rgb)).unwrap_err();
+        assert_eq!(color_from_image(&image("rgba8", 2, 2, 8, false, &rgba), &LIMITS).unwrap(), img);
+        let err = color_from_image(&image("yuv422", 2, 2, 8, false, &rgb), &LIMITS).unwrap_err();
         assert!(err.to_string().contains("\"yuv422\""));
-        let err = color_from_image(&image("rgb8", 2, 3, 8, false, &rgb)).unwrap_err();
+        let err = color_from_image(&image("rgb8", 2, 3, 8, false, &rgb), &LIMITS).unwrap_err();
         assert!(err.to_string().contains("16 data bytes, step × height needs 24"), "{err}");
     }
 
@@ -493,10 +548,10 @@ mod tests {
         // 2 × 2 with a step of 6 bytes: 2 bytes of padding per row are skipped.
         let rows = |to: fn(u16) -> [u8; 2]| -> Vec<u8> { [[0u16, 301], [65535, 2]].iter().flat_map(|r| r.iter().flat_map(move |&v| to(v)).chain([9, 9])).collect() };
         for (data, big) in [(rows(u16::to_le_bytes), false), (rows(u16::to_be_bytes), true)] {
-            let i = instances_from_image(&image("16UC1", 2, 2, 6, big, &data)).unwrap();
+            let i = instances_from_image(&image("16UC1", 2, 2, 6, big, &data), &LIMITS).unwrap();
             assert_eq!((i.width, i.height, i.ids), (2, 2, vec![0, 301, 65535, 2]));
         }
-        assert!(matches!(instances_from_image(&image("rgb8", 2, 2, 6, false, &[0; 12])), Err(SensorError::UnsupportedEncoding(_))));
+        assert!(matches!(instances_from_image(&image("rgb8", 2, 2, 6, false, &[0; 12]), &LIMITS), Err(SensorError::UnsupportedEncoding(_))));
     }
 
     #[test]
@@ -504,14 +559,14 @@ mod tests {
         let le: Vec<u8> = [1500u16, 0, 65535, 7].iter().flat_map(|v| v.to_le_bytes()).collect();
         let be: Vec<u8> = [1500u16, 0, 65535, 7].iter().flat_map(|v| v.to_be_bytes()).collect();
         for (data, big) in [(&le, false), (&be, true)] {
-            let d = depth_from_image(&image("16UC1", 2, 2, 4, big, data)).unwrap();
+            let d = depth_from_image(&image("16UC1", 2, 2, 4, big, data), &LIMITS).unwrap();
             assert_eq!(d.at(0, 0), 1.5);
             assert!(d.at(1, 0).is_nan(), "0 mm means no measurement");
             assert_eq!(d.at(0, 1), 65.535);
             assert_eq!(d.at(1, 1), 0.007);
         }
         let f: Vec<u8> = [2.5f32, f32::NAN, -1.0, 0.0].iter().flat_map(|v| v.to_le_bytes()).collect();
-        let d = depth_from_image(&image("32FC1", 2, 2, 8, false, &f)).unwrap();
+        let d = depth_from_image(&image("32FC1", 2, 2, 8, false, &f), &LIMITS).unwrap();
         assert_eq!(d.at(0, 0), 2.5);
         assert!(d.meters[1..].iter().all(|m| m.is_nan()), "{:?}", d.meters);
     }
@@ -528,14 +583,14 @@ mod tests {
             original.write_to(&mut bytes, kind).unwrap();
             let data = bytes.into_inner();
             let m = msgs::CompressedImage { header: header.clone(), format, data: &data };
-            let decoded = color_from_compressed(&m).unwrap();
+            let decoded = color_from_compressed(&m, &LIMITS).unwrap();
             assert_eq!(decoded.image.dimensions(), (16, 8));
             let worst = decoded.image.pixels().zip(original.pixels()).flat_map(|(a, b)| (0..3).map(move |c| a[c].abs_diff(b[c]))).max().unwrap();
             // PNG is lossless; JPEG at the encoder's default quality stays within a few levels.
             assert!(worst <= if kind == image::ImageFormat::Png { 0 } else { 24 }, "{format}: worst channel error {worst}");
         }
         let m = msgs::CompressedImage { header, format: "jpeg", data: b"not a jpeg" };
-        assert!(color_from_compressed(&m).unwrap_err().to_string().starts_with("compressed image (jpeg)"));
+        assert!(color_from_compressed(&m, &LIMITS).unwrap_err().to_string().starts_with("compressed image (jpeg)"));
     }
 
     #[test]
@@ -557,15 +612,71 @@ mod tests {
         let header = Header { stamp: Time { sec: 1, nanosec: 0 }, frame_id: "cam" };
         let mm = with_header(0.0, 0.0, encode([1200, 0, 3000, 500]));
         let m = msgs::CompressedImage { header: header.clone(), format: "16UC1; compressedDepth", data: &mm };
-        let d = depth_from_compressed(&m).unwrap();
+        let d = depth_from_compressed(&m, &LIMITS).unwrap();
         assert_eq!((d.at(0, 0), d.at(0, 1), d.at(1, 1)), (1.2, 3.0, 0.5));
         assert!(d.at(1, 0).is_nan());
         // Inverse depth: depth = a / (v - b); a = 100, b = -20: v = 30 → 2 m.
         let inv = with_header(100.0, -20.0, encode([30, 0, 180, 80]));
         let m = msgs::CompressedImage { header: header.clone(), format: "32FC1; compressedDepth png", data: &inv };
-        let d = depth_from_compressed(&m).unwrap();
+        let d = depth_from_compressed(&m, &LIMITS).unwrap();
         assert_eq!((d.at(0, 0), d.at(0, 1), d.at(1, 1)), (2.0, 0.5, 1.0));
         let m = msgs::CompressedImage { header, format: "16UC1; compressedDepth rvl", data: &mm };
-        assert!(depth_from_compressed(&m).unwrap_err().to_string().contains("RVL"));
+        assert!(depth_from_compressed(&m, &LIMITS).unwrap_err().to_string().contains("RVL"));
+    }
+
+    #[test]
+    fn a_claimed_size_the_payload_does_not_back_is_refused_before_anything_is_allocated() {
+        // 100000² rgb8 would reserve 30 GB; the limit refuses it from the header alone.
+        let err = color_from_image(&image("rgb8", 100_000, 100_000, 300_000, false, &[0; 12]), &LIMITS).unwrap_err();
+        assert_eq!(err, SensorError::TooLarge { width: 100_000, height: 100_000, limit: 1_000_000 });
+        let err = depth_from_image(&image("16UC1", u32::MAX, u32::MAX, u32::MAX, false, &[0; 12]), &LIMITS).unwrap_err();
+        assert!(matches!(err, SensorError::TooLarge { .. }), "{err}");
+        // Within the limit, the payload is checked against step × height before the pixels are.
+        let err = color_from_image(&image("rgb8", 1000, 1000, 3000, false, &[0; 12]), &LIMITS).unwrap_err();
+        assert!(err.to_string().contains("12 data bytes, step × height needs 3000000"), "{err}");
+        let err = color_from_image(&image("rgb8", 0, 0, 0, false, &[]), &LIMITS).unwrap_err();
+        assert!(err.to_string().contains("no pixels"), "{err}");
+    }
+
+    #[test]
+    fn a_png_bomb_is_refused_from_its_header() {
+        // 4000 × 4000 black pixels compress to a few hundred kB and would decode to 48 MB.
+        let mut png = std::io::Cursor::new(Vec::new());
+        RgbImage::new(4000, 4000).write_to(&mut png, image::ImageFormat::Png).unwrap();
+        let data = png.into_inner();
+        assert!(data.len() < 1_000_000, "{} bytes", data.len());
+        let header = Header { stamp: Time { sec: 1, nanosec: 0 }, frame_id: "cam" };
+        let m = msgs::CompressedImage { header: header.clone(), format: "png", data: &data };
+        let err = color_from_compressed(&m, &LIMITS).unwrap_err();
+        assert!(err.to_string().contains("4000×4000 is larger than input.max_image_pixels (1000000 pixels)"), "{err}");
+        let mut depth = vec![0u8; 12];
+        depth.extend(&data);
+        let m = msgs::CompressedImage { header, format: "16UC1; compressedDepth", data: &depth };
+        assert!(depth_from_compressed(&m, &LIMITS).unwrap_err().to_string().contains("larger than input.max_image_pixels"));
+    }
+
+    proptest::proptest! {
+        /// Whatever a header claims and whatever the payload holds, a decoder answers with an
+        /// image or an error, never a panic or an allocation the payload does not back.
+        #[test]
+        fn decoders_never_panic(width in proptest::prop_oneof![0u32..8, proptest::num::u32::ANY], height in proptest::prop_oneof![0u32..8, proptest::num::u32::ANY],
+                                step in proptest::prop_oneof![0u32..40, proptest::num::u32::ANY], encoding in 0usize..9, big in proptest::bool::ANY,
+                                data in proptest::collection::vec(proptest::num::u8::ANY, 0..256)) {
+            let encoding = ["rgb8", "bgr8", "rgba8", "bgra8", "mono8", "mono16", "16UC1", "32FC1", "yuv422"][encoding];
+            let m = image(encoding, width, height, step, big, &data);
+            if let Ok(c) = color_from_image(&m, &LIMITS) {
+                proptest::prop_assert_eq!(c.image.dimensions(), (width, height));
+            }
+            if let Ok(d) = depth_from_image(&m, &LIMITS) {
+                proptest::prop_assert_eq!(d.meters.len() as u64, u64::from(width) * u64::from(height));
+            }
+            let _ = instances_from_image(&m, &LIMITS);
+            let header = Header { stamp: Time { sec: 1, nanosec: 0 }, frame_id: "cam" };
+            for format in ["jpeg", "png", "16UC1; compressedDepth", "32FC1; compressedDepth png"] {
+                let c = msgs::CompressedImage { header: header.clone(), format, data: &data };
+                let _ = color_from_compressed(&c, &LIMITS);
+                let _ = depth_from_compressed(&c, &LIMITS);
+            }
+        }
     }
 }

@@ -9,8 +9,19 @@ use serde::Serialize;
 
 use super::pairing::{Paired, Pairer, Unpaired};
 use super::ros::{Message, MessageKind};
-use super::sensors::{self, CameraIntrinsics, ColorImage, DepthImage, FrameTransform, GnssFix, ImuSample, MagneticSample};
+use super::sensors::{self, CameraIntrinsics, ColorImage, DepthImage, FrameTransform, GnssFix, ImageLimits, ImuSample, MagneticSample};
+use super::validate::{self, Repair};
 use super::{Campaign, IoError, Role, Roles};
+
+/// How the stream reads: pairing, and what it refuses.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StreamOptions {
+    /// A colour frame pairs with the depth frame nearest in stamp within this.
+    pub pair_tolerance_ns: u64,
+    /// A header stamp farther than this from its message's log time is refused.
+    pub max_stamp_offset_ns: u64,
+    pub limits: ImageLimits,
+}
 
 /// A colour frame with the depth frame paired to it.
 #[derive(Clone, Debug, PartialEq)]
@@ -40,6 +51,13 @@ pub enum SkipReason {
     Unpaired(Unpaired),
     /// The payload did not decode as its type, or its image encoding is not supported.
     Undecodable(Role),
+    /// It decoded, but holds what no working sensor sends ([`validate`]).
+    Invalid(Role),
+    /// A depth frame of another size than the colour frame it pairs with: not registered to
+    /// the colour camera, so its pixels are not the colour pixels.
+    DepthSizeDiffersFromColor,
+    /// A colour frame of another size than the camera info's: the intrinsics are not its own.
+    ColorSizeDiffersFromCameraInfo,
 }
 
 /// What became of every message read.
@@ -50,8 +68,10 @@ pub struct StreamTally {
     pub paired_frames: u64,
     pub events: BTreeMap<String, u64>,
     pub skipped: BTreeMap<String, u64>,
-    /// The first problem of each kind, with topic and log time, for the run report.
-    pub first_problems: Vec<String>,
+    /// Samples used after a repair ([`Repair`]), by kind.
+    pub repaired: BTreeMap<String, u64>,
+    /// The first problem of each kind of `skipped` and `repaired`, with topic and log time.
+    pub first_problems: BTreeMap<String, String>,
     pub warnings: Vec<String>,
 }
 
@@ -60,22 +80,46 @@ fn skip_key(reason: &SkipReason) -> String {
         SkipReason::Unpaired(Unpaired::ColorWithoutDepth) => "color_without_depth".into(),
         SkipReason::Unpaired(Unpaired::DepthWithoutColor) => "depth_without_color".into(),
         SkipReason::Undecodable(role) => format!("undecodable_{}", role.key()),
+        SkipReason::Invalid(role) => format!("invalid_{}", role.key()),
+        SkipReason::DepthSizeDiffersFromColor => "depth_size_differs_from_color".into(),
+        SkipReason::ColorSizeDiffersFromCameraInfo => "color_size_differs_from_camera_info".into(),
     }
 }
 
 impl StreamTally {
     fn skip(&mut self, reason: SkipReason, detail: impl FnOnce() -> String) {
         let key = skip_key(&reason);
-        let n = self.skipped.entry(key).or_default();
+        Self::count(&mut self.skipped, &mut self.first_problems, key, detail);
+    }
+
+    fn repair(&mut self, repair: Repair, role: Role, detail: impl FnOnce() -> String) {
+        Self::count(&mut self.repaired, &mut self.first_problems, repair.key(role.key()), detail);
+    }
+
+    fn count(counts: &mut BTreeMap<String, u64>, first: &mut BTreeMap<String, String>, key: String, detail: impl FnOnce() -> String) {
+        let n = counts.entry(key.clone()).or_default();
         *n += 1;
         if *n == 1 {
-            self.first_problems.push(detail());
+            first.insert(key, detail());
         }
+    }
+
+    /// One line per kind of problem: what was skipped or repaired, how often, the first example.
+    pub fn problems(&self) -> Vec<String> {
+        problems(&self.skipped, &self.repaired, &self.first_problems, |_| true)
     }
 }
 
+/// One line per kind of problem whose key `wanted`: the count, what became of them, the first.
+pub fn problems(skipped: &BTreeMap<String, u64>, repaired: &BTreeMap<String, u64>, first: &BTreeMap<String, String>, wanted: impl Fn(&str) -> bool) -> Vec<String> {
+    let skipped = skipped.iter().map(|(k, n)| (k, n, "skipped"));
+    let repaired = repaired.iter().map(|(k, n)| (k, n, "repaired"));
+    skipped.chain(repaired).filter(|(k, _, _)| wanted(k)).map(|(k, n, what)| format!("{n} {what} ({k}), the first: {}", first.get(k.as_str()).map_or("", String::as_str))).collect()
+}
+
 /// Streams the sensor events of `roles` in log-time order (frames when they are paired).
-pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, pair_tolerance_ns: u64, mut visit: impl FnMut(SensorEvent) -> ControlFlow<()>) -> Result<StreamTally, IoError> {
+pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions, mut visit: impl FnMut(SensorEvent) -> ControlFlow<()>) -> Result<StreamTally, IoError> {
+    let pair_tolerance_ns = options.pair_tolerance_ns;
     let role_of: BTreeMap<&str, Role> = roles.iter().map(|(r, t)| (t.as_str(), *r)).collect();
     let topics: BTreeSet<String> = roles.values().cloned().collect();
     let mut tally = StreamTally::default();
@@ -123,37 +167,83 @@ pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, pair_tolerance_ns: 
                 return ControlFlow::Continue(());
             }
         };
-        let converted: Result<Option<SensorEvent>, sensors::SensorError> = match (role, &message) {
-            (Role::Color, message) => color_frame(message).map(|c| {
-                pairer.push_color(c.stamp, (m.log_time, c), &mut paired);
-                None
-            }),
-            (Role::Depth, message) => depth_frame(message).map(|d| {
-                pairer.push_depth(d.stamp, (m.log_time, d), &mut paired);
-                None
-            }),
-            (Role::CameraInfo, Message::CameraInfo(info)) => {
-                let intrinsics = CameraIntrinsics::from(info);
-                if last_intrinsics.as_ref() == Some(&intrinsics) {
+        let stamp_ok = |stamp: u64| validate::stamp(stamp, m.log_time, options.max_stamp_offset_ns).map_err(Refused::Invalid);
+        let mut convert = || -> Result<Option<SensorEvent>, Refused> {
+            match (role, &message) {
+                (Role::Color, message) => color_frame(message, &options.limits).map_err(Refused::Undecodable).and_then(|c| {
+                    stamp_ok(c.stamp)?;
+                    pairer.push_color(c.stamp, (m.log_time, c), &mut paired);
                     Ok(None)
-                } else {
-                    last_intrinsics = Some(intrinsics.clone());
-                    Ok(Some(SensorEvent::Intrinsics(intrinsics)))
+                }),
+                (Role::Depth, message) => depth_frame(message, &options.limits).map_err(Refused::Undecodable).and_then(|d| {
+                    stamp_ok(d.stamp)?;
+                    pairer.push_depth(d.stamp, (m.log_time, d), &mut paired);
+                    Ok(None)
+                }),
+                (Role::CameraInfo, Message::CameraInfo(info)) => {
+                    let intrinsics = CameraIntrinsics::from(info);
+                    if last_intrinsics.as_ref() == Some(&intrinsics) {
+                        Ok(None)
+                    } else {
+                        validate::intrinsics(&intrinsics).map_err(Refused::Invalid)?;
+                        last_intrinsics = Some(intrinsics.clone());
+                        Ok(Some(SensorEvent::Intrinsics(intrinsics)))
+                    }
                 }
+                (Role::Imu, Message::Imu(imu)) => {
+                    let mut sample = ImuSample::from(imu);
+                    stamp_ok(sample.stamp)?;
+                    if let Some(r) = validate::imu(&mut sample, &validate::raw_quaternion(&imu.orientation)).map_err(Refused::Invalid)? {
+                        tally.repair(r, role, || format!("{}: quaternion {:?}", where_(), imu.orientation));
+                    }
+                    Ok(Some(SensorEvent::Imu(sample)))
+                }
+                (Role::Gnss, Message::NavSatFix(fix)) => {
+                    let fix = GnssFix::from(fix);
+                    stamp_ok(fix.stamp)?;
+                    validate::gnss(&fix).map_err(Refused::Invalid)?;
+                    Ok(Some(SensorEvent::Gnss(fix)))
+                }
+                (Role::Magnetometer, Message::MagneticField(mag)) => {
+                    let sample = MagneticSample::from(mag);
+                    stamp_ok(sample.stamp)?;
+                    validate::magnetic(&sample).map_err(Refused::Invalid)?;
+                    Ok(Some(SensorEvent::Magnetic(sample)))
+                }
+                // Static transforms are latched: their stamps say when they were published, not
+                // when they hold, so only their values are checked, each transform on its own.
+                (Role::StaticTf, Message::Tf(tf)) => {
+                    let mut transforms = Vec::new();
+                    for raw in &tf.transforms {
+                        let t = FrameTransform::from(raw);
+                        match validate::transform(&t, &validate::raw_quaternion(&raw.transform.rotation)) {
+                            Ok(repair) => {
+                                if let Some(r) = repair {
+                                    tally.repair(r, role, || format!("{}: {} → {}", where_(), t.parent, t.child));
+                                }
+                                transforms.push(t);
+                            }
+                            Err(e) => tally.skip(SkipReason::Invalid(role), || format!("{}: {e}", where_())),
+                        }
+                    }
+                    Ok(Some(SensorEvent::StaticTransforms(transforms)))
+                }
+                // assign_roles only gives a role to a topic of a fitting type.
+                _ => Ok(None),
             }
-            (Role::Imu, Message::Imu(imu)) => Ok(Some(SensorEvent::Imu(imu.into()))),
-            (Role::Gnss, Message::NavSatFix(fix)) => Ok(Some(SensorEvent::Gnss(fix.into()))),
-            (Role::Magnetometer, Message::MagneticField(mag)) => Ok(Some(SensorEvent::Magnetic(mag.into()))),
-            (Role::StaticTf, Message::Tf(tf)) => Ok(Some(SensorEvent::StaticTransforms(tf.transforms.iter().map(FrameTransform::from).collect()))),
-            // assign_roles only gives a role to a topic of a fitting type.
-            _ => Ok(None),
         };
-        match converted {
+        match convert() {
             Ok(Some(event)) => pending.push(event),
             Ok(None) => {}
-            Err(e) => tally.skip(SkipReason::Undecodable(role), || format!("{}: {e}", where_())),
+            Err(refused) => {
+                let (reason, e) = match refused {
+                    Refused::Undecodable(e) => (SkipReason::Undecodable(role), e.to_string()),
+                    Refused::Invalid(e) => (SkipReason::Invalid(role), e),
+                };
+                tally.skip(reason, || format!("{}: {e}", where_()));
+            }
         }
-        collect_pairs(&mut paired, &mut pending, &mut tally, pair_tolerance_ns);
+        collect_pairs(&mut paired, &mut pending, &mut tally, pair_tolerance_ns, last_intrinsics.as_ref());
         stopped = emit_all(&mut pending, &mut tally);
         if stopped {
             ControlFlow::Break(())
@@ -163,21 +253,39 @@ pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, pair_tolerance_ns: 
     })?;
     if !stopped {
         pairer.finish(&mut paired);
-        collect_pairs(&mut paired, &mut pending, &mut tally, pair_tolerance_ns);
+        collect_pairs(&mut paired, &mut pending, &mut tally, pair_tolerance_ns, last_intrinsics.as_ref());
         emit_all(&mut pending, &mut tally);
     }
     tally.warnings = report.warnings;
     Ok(tally)
 }
 
+/// Why a message became no event.
+enum Refused {
+    Undecodable(sensors::SensorError),
+    Invalid(String),
+}
+
 type ColorAt = (u64, ColorImage);
 type DepthAt = (u64, DepthImage);
 
-/// Turns the pairer's output into frame events, counting what stayed unpaired.
-fn collect_pairs(paired: &mut Vec<Paired<ColorAt, DepthAt>>, pending: &mut Vec<SensorEvent>, tally: &mut StreamTally, tolerance_ns: u64) {
+/// Turns the pairer's output into frame events, counting what stayed unpaired and what does not
+/// fit the camera's intrinsics (the latest before the frame is used).
+fn collect_pairs(paired: &mut Vec<Paired<ColorAt, DepthAt>>, pending: &mut Vec<SensorEvent>, tally: &mut StreamTally, tolerance_ns: u64, intrinsics: Option<&CameraIntrinsics>) {
     for p in paired.drain(..) {
         match p {
             Paired::Pair { color: (tc, color), depth: (td, depth) } => {
+                if let Some(size) = intrinsics.map(|k| (k.width, k.height)).filter(|&s| s != color.image.dimensions()) {
+                    tally.skip(SkipReason::ColorSizeDiffersFromCameraInfo, || format!("colour frame {:?} at log time {tc} against the camera info's {size:?}", color.image.dimensions()));
+                    continue;
+                }
+                if color.image.dimensions() != (depth.width, depth.height) {
+                    let sizes = (color.image.dimensions(), (depth.width, depth.height));
+                    tally.skip(SkipReason::DepthSizeDiffersFromColor, || {
+                        format!("colour {:?}, depth {:?} at log time {tc}: record the depth registered to colour (RealSense: align_depth, /camera/aligned_depth_to_color/image_raw)", sizes.0, sizes.1)
+                    });
+                    continue;
+                }
                 tally.paired_frames += 1;
                 pending.push(SensorEvent::Frame(RgbdFrame { log_time: tc.max(td), color, depth }));
             }
@@ -187,18 +295,18 @@ fn collect_pairs(paired: &mut Vec<Paired<ColorAt, DepthAt>>, pending: &mut Vec<S
 }
 
 /// `assign_roles` gives the image roles only Image and CompressedImage topics.
-fn color_frame(message: &Message<'_>) -> Result<ColorImage, sensors::SensorError> {
+fn color_frame(message: &Message<'_>, limits: &ImageLimits) -> Result<ColorImage, sensors::SensorError> {
     match message {
-        Message::CompressedImage(img) => sensors::color_from_compressed(img),
-        Message::Image(img) => sensors::color_from_image(img),
+        Message::CompressedImage(img) => sensors::color_from_compressed(img, limits),
+        Message::Image(img) => sensors::color_from_image(img, limits),
         _ => unreachable!("the colour role is only given to image topics"),
     }
 }
 
-fn depth_frame(message: &Message<'_>) -> Result<DepthImage, sensors::SensorError> {
+fn depth_frame(message: &Message<'_>, limits: &ImageLimits) -> Result<DepthImage, sensors::SensorError> {
     match message {
-        Message::CompressedImage(img) => sensors::depth_from_compressed(img),
-        Message::Image(img) => sensors::depth_from_image(img),
+        Message::CompressedImage(img) => sensors::depth_from_compressed(img, limits),
+        Message::Image(img) => sensors::depth_from_image(img, limits),
         _ => unreachable!("the depth role is only given to image topics"),
     }
 }

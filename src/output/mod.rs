@@ -4,6 +4,7 @@ pub mod annotate;
 pub mod boxplot;
 pub mod map_files;
 pub mod plot;
+pub mod set;
 
 use std::io::Write;
 use std::path::Path;

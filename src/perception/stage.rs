@@ -146,17 +146,24 @@ pub struct PerceptionTally {
     pub time_s: StageTimes,
     /// The tracker's frame rate (Hz): the camera's, given or estimated from the colour stamps.
     pub tracker_frame_rate: f32,
-    /// The reader's first problem of each kind and its warnings.
-    pub first_problems: Vec<String>,
+    /// The reader's repairs, the first problem of each kind and its warnings.
+    pub repaired: BTreeMap<String, u64>,
+    pub first_problems: BTreeMap<String, String>,
     pub warnings: Vec<String>,
 }
 
 impl PerceptionTally {
+    /// The reader's problems, one line each (see [`StreamTally::problems`]).
+    pub fn problems(&self) -> Vec<String> {
+        crate::io::stream::problems(&self.frames_skipped, &self.repaired, &self.first_problems, |_| true)
+    }
+
     /// Takes the reader's frame counts and skip reasons.
     pub fn absorb_stream(&mut self, stream: &StreamTally) {
         self.color_frames = stream.color_frames;
         self.depth_frames = stream.depth_frames;
         self.frames_skipped = stream.skipped.clone();
+        self.repaired = stream.repaired.clone();
         self.first_problems = stream.first_problems.clone();
         self.warnings = stream.warnings.clone();
     }
