@@ -3,6 +3,7 @@
 RGB-D at 5 Hz, IMU/AHRS at 100 Hz, RTK fixes at 5 Hz, a magnetometer and /tf_static), each with
 one thing a careless recorder or a broken driver gets wrong (issue 21), written with the Python
 `mcap` and `mcap-ros2-support` packages, not with vinept. `base.mcap` has nothing wrong.
+Beside them `bomb_12000.png`, a PNG bomb for `vinept detect`.
 
 Run with the pinned tools (scripts/fixtures-requirements.txt):
     python3 -m venv /tmp/fx && /tmp/fx/bin/pip install -r scripts/fixtures-requirements.txt
@@ -153,7 +154,9 @@ def main():
     }
     for name, msgs in cases.items():
         write_mcap(OUT / f"{name}.mcap", msgs)
-    print(f"wrote {len(cases)} campaigns into {OUT}")
+    # An image file for `vinept detect`: 12000 × 12000 (432 MB as RGB) in 140 kB.
+    (OUT / "bomb_12000.png").write_bytes(png(12000, 12000))
+    print(f"wrote {len(cases)} campaigns and a PNG bomb into {OUT}")
 
 
 if __name__ == "__main__":

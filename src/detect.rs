@@ -26,13 +26,15 @@ pub enum DetectError {
     Eval(#[from] EvalError),
 }
 
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub struct DetectOptions {
     pub out: PathBuf,
     /// Also write OUT/annotated/<image stem>.png.
     pub annotate: bool,
     /// A COCO file whose image ids the results take (matched by file name).
     pub images: Option<PathBuf>,
+    /// Larger images are refused from their header, before they are decoded.
+    pub limits: crate::io::sensors::ImageLimits,
 }
 
 /// What a run found.
@@ -117,7 +119,9 @@ pub fn detect(segmenter: &mut Segmenter, inputs: &[PathBuf], options: &DetectOpt
     let mut sizes = Vec::with_capacity(files.len());
     for f in &files {
         let reader = image::ImageReader::open(f).and_then(|r| r.with_guessed_format()).map_err(|e| DetectError::Input { path: f.clone(), message: e.to_string() })?;
-        sizes.push(reader.into_dimensions().map_err(|e| DetectError::Input { path: f.clone(), message: format!("not an image vinept can read: {e}") })?);
+        let (width, height) = reader.into_dimensions().map_err(|e| DetectError::Input { path: f.clone(), message: format!("not an image vinept can read: {e}") })?;
+        options.limits.check(width.into(), height.into()).map_err(|e| DetectError::Input { path: f.clone(), message: e.to_string() })?;
+        sizes.push((width, height));
     }
     let images = coco_images(&files, &sizes, options.images.as_deref().zip(labelled.as_deref()))?;
     std::fs::create_dir_all(&options.out).map_err(|source| DetectError::Write { path: options.out.clone(), source })?;
@@ -128,11 +132,13 @@ pub fn detect(segmenter: &mut Segmenter, inputs: &[PathBuf], options: &DetectOpt
     let mut report = DetectReport { images: files.len(), ..Default::default() };
     let mut results = CocoResults::new();
     for (i, (f, image)) in files.iter().zip(&images).enumerate() {
-        // image's default limits bound what one decode may allocate.
         let rgb = image::ImageReader::open(f)
             .and_then(|r| r.with_guessed_format())
             .map_err(|e| e.to_string())
-            .and_then(|r| r.decode().map_err(|e| e.to_string()))
+            .and_then(|mut r| {
+                r.limits(crate::io::sensors::ImageLimits::decoder_limits(image.width, image.height));
+                r.decode().map_err(|e| e.to_string())
+            })
             .map_err(|message| DetectError::Input { path: f.clone(), message })?
             .to_rgb8();
         let detections = segmenter.segment(&rgb)?;

@@ -134,12 +134,9 @@ pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>,
         let class_value = property(&names.class).and_then(JsonValue::as_str).ok_or_else(|| fail(format!("no string property {:?}", names.class)))?;
         let class = names.parse_class(class_value).map_err(fail)?;
         let number = |v: Option<&JsonValue>| v.and_then(|v| v.as_u64().or_else(|| v.as_str().and_then(|s| s.trim().parse().ok())));
-        points.push(MapPoint {
-            id: number(property(&names.id)).unwrap_or(index as u64),
-            class,
-            row: number(property(&names.row)).map(|r| r as u32),
-            position: Geodetic { lat: coords[1], lon: coords[0], alt: coords.get(2).copied().unwrap_or(0.0) },
-        });
+        let position = Geodetic { lat: coords[1], lon: coords[0], alt: coords.get(2).copied().unwrap_or(0.0) };
+        position.on_earth().map_err(|e| fail(format!("{e} (GeoJSON coordinates are [longitude, latitude, height])")))?;
+        points.push(MapPoint { id: number(property(&names.id)).unwrap_or(index as u64), class, row: number(property(&names.row)).map(|r| r as u32), position });
     }
     Ok(points)
 }

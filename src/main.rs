@@ -1025,6 +1025,9 @@ fn eval_map_command(config: &Config, args: EvalMapArgs) -> Result<()> {
     let estimated = read_landmarks(&args.map, &PropertyNames::default(), None).or_else(|_| read_landmarks(&args.map, &config.ground_truth, None))?;
     let gates = Gates { pole: config.eval.gate_pole, trunk: config.eval.gate_trunk };
     let against = format!("{} against {}", args.map.display(), args.gt.display());
+    if let Some(why) = vinept::eval::map::far_from_truth(&estimated, &truth) {
+        eprintln!("vinept: warning: {}: {why}", args.gt.display());
+    }
     let (mut value, table) = if args.by_rows {
         let rows_of = || format!("{} (its row property: {:?})", args.gt.display(), config.ground_truth.row);
         let order = match &args.trajectory {
@@ -1203,7 +1206,9 @@ fn run(cli: Cli) -> Result<()> {
         }
         Command::Eval { what: Some(EvalCommand::Ablation { campaigns, gt, out, model }), .. } => eval_ablation_command(&config, &campaigns, &gt, &out, &model),
         Command::Preview { campaigns, at, out } => preview_command(&config, &campaigns, at, &out),
-        Command::Detect { inputs, model, out, annotate, confidence, images } => detect_command(&config, &inputs, &model, confidence, vinept::detect::DetectOptions { out, annotate, images }),
+        Command::Detect { inputs, model, out, annotate, confidence, images } => {
+            detect_command(&config, &inputs, &model, confidence, vinept::detect::DetectOptions { out, annotate, images, limits: config.input.stream().limits })
+        }
         Command::Map { campaign, model, out, observations, trajectory_only, gt, no_rd, no_rc, no_refinement, no_factor, topics } => {
             let config = ablate(config, no_rd, no_rc, no_refinement, &no_factor);
             map_command(&config, MapArgs { campaign, model, out, observations, trajectory_only, gt, topics })
@@ -1237,7 +1242,7 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     // Before any thread starts, so that every thread inherits the blocked signals.
-    vinept::output::set::clean_up_on_termination();
+    vinept::output::temporary::clean_up_on_termination();
     match run(Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

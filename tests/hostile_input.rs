@@ -215,3 +215,95 @@ fn an_out_folder_that_cannot_take_the_set_fails_before_the_work() {
     assert_eq!(run.status.code(), Some(1));
     assert!(stderr(&run).contains("notes.txt"), "{}", stderr(&run));
 }
+
+#[test]
+fn a_png_bomb_given_to_detect_is_refused_from_its_header() {
+    // 12000 × 12000 in 140 kB: 432 MB once decoded to RGB.
+    let dir = tempfile::tempdir().unwrap();
+    let run = vinept(&["detect", &fixture("hostile/bomb_12000.png"), "--model", &fixture("tiny_seg.onnx"), "--out", &dir.path().join("d").to_string_lossy()]);
+    assert_eq!(run.status.code(), Some(1));
+    assert!(stderr(&run).contains("bomb_12000.png: image 12000×12000 is larger than input.max_image_pixels (50000000 pixels)"), "{}", stderr(&run));
+}
+
+#[test]
+fn a_ground_truth_off_the_globe_is_an_error_and_one_with_lat_lon_swapped_is_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("base");
+    assert!(map("base", &out).status.success());
+    let map_file = out.join("map.geojson");
+    let text = std::fs::read_to_string(&map_file).unwrap();
+    let geojson: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let write = |name: &str, change: &dyn Fn(&mut serde_json::Value)| {
+        let mut g = geojson.clone();
+        for f in g["features"].as_array_mut().unwrap() {
+            change(&mut f["geometry"]["coordinates"]);
+        }
+        let path = dir.path().join(name);
+        std::fs::write(&path, g.to_string()).unwrap();
+        path.to_string_lossy().into_owned()
+    };
+    let huge = write("huge.geojson", &|c| c[0] = 1e308.into());
+    let run = vinept(&["eval", "--gt", &huge, &map_file.to_string_lossy()]);
+    assert_eq!(run.status.code(), Some(1));
+    assert!(
+        stderr(&run).contains("huge.geojson: feature 0: latitude 44.5") && stderr(&run).contains("is not a place on Earth (GeoJSON coordinates are [longitude, latitude, height])"),
+        "{}",
+        stderr(&run)
+    );
+    let swapped = write("swapped.geojson", &|c| {
+        let (lon, lat) = (c[0].clone(), c[1].clone());
+        (c[0], c[1]) = (lat, lon);
+    });
+    let run = vinept(&["eval", "--gt", &swapped, &map_file.to_string_lossy()]);
+    assert!(run.status.success(), "{}", stderr(&run));
+    assert!(stderr(&run).contains("swapped.geojson: no estimate lies within 1000 m of the ground truth") && stderr(&run).contains("its latitude and longitude look swapped"), "{}", stderr(&run));
+    let run = vinept(&["eval", "--gt", &map_file.to_string_lossy(), &map_file.to_string_lossy()]);
+    assert!(stderr(&run).is_empty(), "{}", stderr(&run));
+}
+
+#[test]
+fn simulate_refuses_a_campaign_file_it_cannot_simulate_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases = [
+        ("[camera]\nwidth = 0\nheight = 0\n", "camera.width = 0 must be above 15 and at most 8192 px"),
+        ("[camera]\nwidth = 100000\nheight = 100000\n", "camera.width = 100000 must be above 15 and at most 8192 px"),
+        ("[camera]\nhfov_deg = nan\n", "camera.hfov_deg = NaN must be finite"),
+        ("[camera]\nhfov_deg = 0.0\n", "camera.hfov_deg = 0 must be above 0"),
+        ("duration = inf\n", "duration = inf must be finite"),
+        ("[vineyard]\nmissing_pole = 1.5\n", "vineyard.missing_pole = 1.5 is a probability"),
+        ("[traverse]\ninter_rows = 9\n[vineyard]\nrows = 4\n", "traverse.inter_rows = 9 must be at least 1 and fewer than vineyard.rows (4)"),
+    ];
+    for (k, (body, says)) in cases.iter().enumerate() {
+        let path = dir.path().join(format!("c{k}.toml"));
+        std::fs::write(&path, format!("name = \"c{k}\"\n{body}")).unwrap();
+        let out = dir.path().join(format!("c{k}.mcap"));
+        let run = vinept(&["simulate", &path.to_string_lossy(), "--out", &out.to_string_lossy()]);
+        assert_eq!(run.status.code(), Some(1), "{body}: {}", stderr(&run));
+        assert!(stderr(&run).contains(&format!("c{k}.toml: {says}")), "{body}: {}", stderr(&run));
+        assert!(!out.exists() && std::fs::read_dir(dir.path()).unwrap().all(|e| e.unwrap().path().extension().is_some_and(|x| x == "toml")), "{body}: files written");
+    }
+    // A partial table keeps the defaults of the keys it leaves out.
+    let partial = dir.path().join("partial.toml");
+    std::fs::write(&partial, "name = \"partial\"\nduration = 0.5\n[camera]\nwidth = 160\nheight = 120\n").unwrap();
+    let run = vinept(&["simulate", &partial.to_string_lossy(), "--out", &dir.path().join("partial.mcap").to_string_lossy()]);
+    assert!(run.status.success(), "{}", stderr(&run));
+}
+
+#[test]
+fn simulate_stopped_by_sigterm_leaves_no_temporary_recording() {
+    let dir = tempfile::tempdir().unwrap();
+    let campaign = common::tiny_campaign(dir.path(), "long", "august", 600.0);
+    let out = dir.path().join("long.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_vinept")).args(["simulate", &campaign, "--out", &out.to_string_lossy()]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    // Until the recording has begun: a temporary file beside it.
+    let temporary = || std::fs::read_dir(dir.path()).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).find(|n| n.starts_with(".tmp"));
+    while temporary().is_none() {
+        assert!(child.try_wait().unwrap().is_none(), "simulate ended early");
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(128 + 15));
+    assert_eq!(siblings(dir.path()), vec!["long.toml".to_string()]);
+}

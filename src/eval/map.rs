@@ -328,6 +328,28 @@ fn truth_rows(truth: &[MapPoint]) -> Result<Vec<u32>, EvalError> {
         .collect()
 }
 
+/// Farther than this from every ground-truth landmark, a map is not of the surveyed vineyard.
+const FAR: f64 = 1000.0;
+
+/// When no estimate lies within a kilometre of the ground truth, why the scores will be zero:
+/// the distance, and whether the ground truth's latitude and longitude look swapped.
+pub fn far_from_truth(estimated: &[MapPoint], truth: &[MapPoint]) -> Option<String> {
+    let nearest = |truth: &[MapPoint]| -> Option<f64> {
+        let frame = Frame::new(estimated, truth).ok()?;
+        frame.estimated_xy.iter().flat_map(|e| frame.truth_xy.iter().map(move |t| (e - t).norm())).min_by(f64::total_cmp)
+    };
+    let distance = nearest(truth)?;
+    if distance <= FAR {
+        return None;
+    }
+    let swapped: Vec<MapPoint> = truth.iter().map(|p| MapPoint { position: Geodetic { lat: p.position.lon, lon: p.position.lat, ..p.position }, ..p.clone() }).collect();
+    let hint = match nearest(&swapped) {
+        Some(d) if d <= FAR => ": its latitude and longitude look swapped (GeoJSON coordinates are [longitude, latitude])",
+        _ => "",
+    };
+    Some(format!("no estimate lies within {:.0} m of the ground truth (the nearest is {:.1} km away){hint}", FAR, distance / 1000.0))
+}
+
 /// Landmarks in the ENU frame of the first ground-truth landmark.
 struct Frame<'a> {
     datum: Datum,

@@ -14,6 +14,19 @@ pub struct Geodetic {
     pub alt: f64,
 }
 
+impl Geodetic {
+    /// Whether this is a place on Earth a survey can hold: latitude and longitude in range, a
+    /// height between the Dead Sea and far above any vineyard. The reason when it is not.
+    pub fn on_earth(&self) -> Result<(), String> {
+        let Geodetic { lat, lon, alt } = *self;
+        if lat.abs() <= 90.0 && lon.abs() <= 180.0 && (-1000.0..=10_000.0).contains(&alt) {
+            Ok(())
+        } else {
+            Err(format!("latitude {lat}, longitude {lon}, height {alt} m is not a place on Earth"))
+        }
+    }
+}
+
 /// The origin of the local ENU frame.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Datum(pub Geodetic);

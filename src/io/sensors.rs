@@ -27,7 +27,8 @@ pub struct ImageLimits {
 }
 
 impl ImageLimits {
-    fn check(&self, width: u64, height: u64) -> Result<(), SensorError> {
+    /// Whether an image of this size may be decoded at all.
+    pub fn check(&self, width: u64, height: u64) -> Result<(), SensorError> {
         if width == 0 || height == 0 {
             return Err(SensorError::BadLayout { width: width as u32, height: height as u32, step: 0, reason: "an image has no pixels".into() });
         }
@@ -49,12 +50,17 @@ impl ImageLimits {
         };
         let (width, height) = reader()?.into_dimensions().map_err(|e| e.to_string())?;
         self.check(width.into(), height.into()).map_err(|e| e.to_string())?;
-        let mut limits = image::Limits::default();
-        // Up to 16-bit RGBA per pixel, and the decoder's row buffers.
-        limits.max_alloc = Some(u64::from(width) * u64::from(height) * 8 + (1 << 20));
         let mut reader = reader()?;
-        reader.limits(limits);
+        reader.limits(Self::decoder_limits(width, height));
         reader.decode().map_err(|e| e.to_string())
+    }
+
+    /// What a decoder may allocate for an image of this (checked) size: up to 16-bit RGBA per
+    /// pixel, and its row buffers.
+    pub fn decoder_limits(width: u32, height: u32) -> image::Limits {
+        let mut limits = image::Limits::default();
+        limits.max_alloc = Some(u64::from(width) * u64::from(height) * 8 + (1 << 20));
+        limits
     }
 }
 

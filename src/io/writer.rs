@@ -1,6 +1,7 @@
 //! Writing campaigns: a standalone MCAP with ROS 2 CDR messages and `ros2msg` schemas, as
 //! `ros2 bag record -s mcap` and Foxglove tools lay them out. The file appears whole at the end
-//! (written to a temporary file beside it, renamed on `finish`).
+//! (written to a temporary file beside it, renamed on `finish`; removed when SIGINT or SIGTERM
+//! ends the process, left by SIGKILL).
 
 use std::collections::{BTreeMap, HashMap};
 use std::io::BufWriter;
@@ -18,6 +19,7 @@ pub struct CampaignWriter {
     schemas: HashMap<MessageKind, u16>,
     channels: HashMap<String, (u16, MessageKind)>,
     sequence: u32,
+    _temporary: crate::output::temporary::Temporary,
 }
 
 impl CampaignWriter {
@@ -25,6 +27,7 @@ impl CampaignWriter {
         let io = |source| IoError::Open { path: path.to_path_buf(), source };
         let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let tmp = NamedTempFile::new_in(dir).map_err(io)?;
+        let temporary = crate::output::temporary::Temporary::new(tmp.path());
         let writer = mcap::WriteOptions::new()
             .profile("ros2")
             .library(concat!("vinept ", env!("CARGO_PKG_VERSION")))
@@ -32,7 +35,7 @@ impl CampaignWriter {
             .chunk_size(Some(4 << 20))
             .create(BufWriter::new(tmp))
             .map_err(|e| IoError::Corrupt { path: path.to_path_buf(), message: e.to_string() })?;
-        Ok(CampaignWriter { path: path.to_path_buf(), writer, schemas: HashMap::new(), channels: HashMap::new(), sequence: 0 })
+        Ok(CampaignWriter { path: path.to_path_buf(), writer, schemas: HashMap::new(), channels: HashMap::new(), sequence: 0, _temporary: temporary })
     }
 
     fn fail(&self, e: impl std::fmt::Display) -> IoError {

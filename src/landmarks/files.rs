@@ -89,6 +89,7 @@ pub fn read_csv(path: &Path, names: &PropertyNames, datum: Option<Datum>) -> Res
             Position::Geodetic { lat, lon, alt } => Geodetic { lat: number(*lat, "lat")?, lon: number(*lon, "lon")?, alt: optional(*alt, "alt")? },
             Position::Enu { datum, east, north, up } => datum.to_geodetic(&nalgebra::Vector3::new(number(*east, "east")?, number(*north, "north")?, optional(*up, "up")?)),
         };
+        position.on_earth().map_err(&fail)?;
         points.push(MapPoint { id, class, row, position });
     }
     Ok(points)

@@ -5,6 +5,7 @@ pub mod boxplot;
 pub mod map_files;
 pub mod plot;
 pub mod set;
+pub mod temporary;
 
 use std::io::Write;
 use std::path::Path;

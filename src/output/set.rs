@@ -1,11 +1,12 @@
 //! An output folder written as a set: every file goes into a staging folder beside it
 //! (`.<name>.partial`), which replaces the folder in one step at the end. A reader sees the old
 //! set or the new one, never a mix; a run that fails leaves the old set as it was. A run killed
-//! by SIGINT or SIGTERM removes its staging folder; one killed by SIGKILL leaves it, and the
-//! next run into the same folder removes it.
+//! by SIGINT or SIGTERM removes its staging folder ([`super::temporary`]); one killed by
+//! SIGKILL leaves it, and the next run into the same folder removes it.
 
 use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+
+use super::temporary::Temporary;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SetError {
@@ -19,26 +20,19 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SetError + '_ {
     move |source| SetError::Io { path: path.to_path_buf(), source }
 }
 
-/// The staging folders of this process, for the signal thread to remove.
-static STAGING: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
-
 /// What marks a folder as a set this module wrote (and may replace).
 const MARKER: &str = "run_report.json";
 
 pub struct OutputSet {
     out: PathBuf,
     staging: PathBuf,
-    done: bool,
+    /// Removes the staging folder on SIGINT or SIGTERM until the set is committed or kept.
+    temporary: Option<Temporary>,
 }
 
 fn beside(out: &Path, suffix: &str) -> PathBuf {
     let name = out.file_name().map_or_else(|| "out".into(), |n| n.to_string_lossy().into_owned());
     out.with_file_name(format!(".{name}.{suffix}"))
-}
-
-fn staging_list() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
-    // A poisoned lock still holds the list; the paths are all that matter.
-    STAGING.lock().unwrap_or_else(|e| e.into_inner())
 }
 
 impl OutputSet {
@@ -63,8 +57,8 @@ impl OutputSet {
             std::fs::remove_dir_all(&staging).map_err(io(&staging))?;
         }
         std::fs::create_dir(&staging).map_err(io(&staging))?;
-        staging_list().push(staging.clone());
-        Ok(OutputSet { out: out.to_path_buf(), staging, done: false })
+        let temporary = Some(Temporary::new(&staging));
+        Ok(OutputSet { out: out.to_path_buf(), staging, temporary })
     }
 
     /// Where the set's files are written until [`OutputSet::commit`].
@@ -79,7 +73,9 @@ impl OutputSet {
 
     /// Puts the staged set in place of `out` in one step, then removes the old set.
     pub fn commit(mut self) -> Result<(), SetError> {
-        let mut list = staging_list();
+        // Held through the swap: a signal waits for it, and then finds the set whole.
+        let temporary = self.temporary.take().expect("a set is committed once");
+        let _held = temporary.hold();
         sync_dir(&self.staging).map_err(io(&self.staging))?;
         if !self.out.exists() {
             std::fs::rename(&self.staging, &self.out).map_err(io(&self.out))?;
@@ -97,8 +93,6 @@ impl OutputSet {
             // The staging name now holds the old set.
             std::fs::remove_dir_all(&self.staging).map_err(io(&self.staging))?;
         }
-        list.retain(|p| p != &self.staging);
-        self.done = true;
         Ok(())
     }
 
@@ -106,23 +100,20 @@ impl OutputSet {
     /// beside `out` (the old set stays as it was), and that folder is returned.
     pub fn keep_incomplete(mut self) -> Result<PathBuf, SetError> {
         let kept = beside(&self.out, "incomplete");
-        let mut list = staging_list();
+        let temporary = self.temporary.take().expect("a set is kept once");
+        let _held = temporary.hold();
         if kept.exists() {
             std::fs::remove_dir_all(&kept).map_err(io(&kept))?;
         }
         std::fs::rename(&self.staging, &kept).map_err(io(&kept))?;
-        list.retain(|p| p != &self.staging);
-        self.done = true;
         Ok(kept)
     }
 }
 
 impl Drop for OutputSet {
     fn drop(&mut self) {
-        if !self.done {
-            let mut list = staging_list();
+        if self.temporary.is_some() {
             let _ = std::fs::remove_dir_all(&self.staging);
-            list.retain(|p| p != &self.staging);
         }
     }
 }
@@ -142,38 +133,6 @@ fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
         Ok(())
     } else {
         Err(std::io::Error::last_os_error())
-    }
-}
-
-/// From now on SIGINT and SIGTERM remove this process's staging folders before it ends (with
-/// the shell's 128 + signal status). Call before any other thread starts, so that all of them
-/// inherit the blocked signals and only the waiting thread receives them.
-pub fn clean_up_on_termination() {
-    // SAFETY: plain libc calls on a local, zero-initialised signal set.
-    unsafe {
-        let mut set: libc::sigset_t = std::mem::zeroed();
-        libc::sigemptyset(&mut set);
-        libc::sigaddset(&mut set, libc::SIGINT);
-        libc::sigaddset(&mut set, libc::SIGTERM);
-        if libc::pthread_sigmask(libc::SIG_BLOCK, &set, std::ptr::null_mut()) != 0 {
-            return;
-        }
-        std::thread::spawn(move || {
-            let mut signal = 0;
-            if libc::sigwait(&set, &mut signal) == 0 {
-                // Waits for a commit in progress: the set is then whole, old or new.
-                let list = staging_list();
-                for dir in list.iter() {
-                    // Renamed first: the other threads, still writing, can no longer add files
-                    // to it (their paths name the staging folder), so the removal completes.
-                    let doomed = dir.with_extension("removing");
-                    if std::fs::rename(dir, &doomed).is_ok() {
-                        let _ = std::fs::remove_dir_all(&doomed);
-                    }
-                }
-                libc::_exit(128 + signal);
-            }
-        });
     }
 }
 
