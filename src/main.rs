@@ -400,7 +400,7 @@ fn parse_topic(arg: &str) -> Result<(Role, String), String> {
 fn inspect_command(config: &Config, path: &PathBuf, json: bool, topics: Vec<(Role, String)>) -> Result<()> {
     let mut overrides = config.topics.overrides();
     overrides.extend(topics);
-    let options = InspectOptions { overrides, gnss_fix_within: config.input.gnss_fix_within, min_imu_rate: config.input.min_imu_rate };
+    let options = InspectOptions { overrides, gnss_fix_within: config.input.gnss_fix_within, min_imu_rate: config.input.min_imu_rate, stream: config.input.stream() };
     let mut campaign = Campaign::open(path)?;
     let report = inspect(&mut campaign, &options)?;
     if json {

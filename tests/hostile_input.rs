@@ -307,3 +307,20 @@ fn simulate_stopped_by_sigterm_leaves_no_temporary_recording() {
     assert_eq!(status.code(), Some(128 + 15));
     assert_eq!(siblings(dir.path()), vec!["long.toml".to_string()]);
 }
+
+#[test]
+fn inspect_reports_what_map_would_skip() {
+    for (name, says) in [
+        ("color_yuv422", "15 skipped (undecodable_color), the first: /camera/color/image_raw at log time 1700000000035000000: unsupported image encoding \"yuv422\""),
+        ("magnetometer_nan", "30 skipped (invalid_magnetometer), the first: /imu/mag at log time 1700000000002000000"),
+        ("image_bomb_header", "image 100000×100000 is larger than input.max_image_pixels"),
+    ] {
+        let run = vinept(&["inspect", "--json", &hostile(name)]);
+        assert!(run.status.success(), "{name}: {}", stderr(&run));
+        let report: serde_json::Value = serde_json::from_slice(&run.stdout).unwrap();
+        let warnings = report["warnings"].as_array().unwrap();
+        assert!(warnings.iter().any(|w| w.as_str().unwrap().contains(says)), "{name}: {warnings:?}");
+    }
+    let base: serde_json::Value = serde_json::from_slice(&vinept(&["inspect", "--json", &hostile("base")]).stdout).unwrap();
+    assert_eq!(base["warnings"], serde_json::json!([]));
+}

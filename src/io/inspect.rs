@@ -19,6 +19,8 @@ pub struct InspectOptions {
     pub gnss_fix_within: f64,
     /// IMU rate below which preintegration is too coarse, Hz.
     pub min_imu_rate: f64,
+    /// How the pipeline reads the roles' topics: what it would skip is reported too.
+    pub stream: super::stream::StreamOptions,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -177,6 +179,12 @@ pub fn inspect(campaign: &mut Campaign, options: &InspectOptions) -> Result<Insp
         if roles_error.is_none() && !roles.contains_key(&role) {
             warnings.push(format!("no {role} topic found"));
         }
+    }
+    // The roles' topics as the pipeline reads them: every frame, sample and transform it would
+    // skip or repair, with a count and the first example.
+    if !roles.is_empty() {
+        let stream = super::stream::sensor_events(campaign, &roles, &options.stream, |_| ControlFlow::Continue(()))?;
+        warnings.extend(stream.problems());
     }
     Ok(Inspection {
         path: campaign.path().display().to_string(),
