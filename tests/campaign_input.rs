@@ -404,3 +404,24 @@ fn campaign_writer_round_trips_every_message_type() {
         assert!(same(&d.message, &e["message"]), "{}", d.topic);
     }
 }
+
+#[test]
+fn rosbag2_rows_on_an_undeclared_topic_id_are_counted_not_dropped_silently() {
+    let dir = tempfile::tempdir().unwrap();
+    let bag = dir.path().join("bag");
+    std::fs::create_dir(&bag).unwrap();
+    for f in std::fs::read_dir(fixture("rosbag2_sqlite")).unwrap() {
+        let f = f.unwrap().path();
+        std::fs::copy(&f, bag.join(f.file_name().unwrap())).unwrap();
+    }
+    let db = bag.join("rosbag2_sqlite.db3");
+    let connection = rusqlite::Connection::open(&db).unwrap();
+    for k in 0..3 {
+        connection.execute("INSERT INTO messages (topic_id, timestamp, data) VALUES (?1, ?2, ?3)", rusqlite::params![999, 1_700_000_000_000_000_000i64 + k, vec![0u8; 8]]).unwrap();
+    }
+    drop(connection);
+    let mut campaign = Campaign::open(&bag).unwrap();
+    let report = campaign.read(None, |_| ControlFlow::Continue(())).unwrap();
+    assert_eq!(report.messages as usize, expected().len());
+    assert!(report.warnings.iter().any(|w| w.contains("3 messages on topic ids [999] that the topics table does not declare, skipped")), "{:?}", report.warnings);
+}

@@ -101,6 +101,12 @@ impl SqliteFile {
         let mut statement = self.connection.prepare(&sql).map_err(sqlite)?;
         let mut rows = statement.query([]).map_err(sqlite)?;
         let mut report = ReadReport::default();
+        let orphans: std::collections::BTreeMap<i64, u64> = self.counts.iter().filter(|(id, _)| !self.channels.contains_key(id)).map(|(id, n)| (*id, *n)).collect();
+        if !orphans.is_empty() {
+            let n: u64 = orphans.values().sum();
+            let ids: Vec<i64> = orphans.keys().copied().collect();
+            report.warnings.push(format!("{}: {n} messages on topic ids {ids:?} that the topics table does not declare, skipped", self.path.display()));
+        }
         loop {
             let row = match rows.next() {
                 Ok(Some(row)) => row,
