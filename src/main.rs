@@ -642,6 +642,12 @@ fn perceive_command(config: &Config, path: &std::path::Path, model: &std::path::
     }
     let mut tally = stage.into_tally();
     tally.absorb_stream(&stream);
+    if let Some(why) = tally.no_frames() {
+        bail!("{}: {why}", path.display());
+    }
+    for w in tally.problems().iter().chain(&tally.warnings) {
+        eprintln!("vinept: warning: {w}");
+    }
     let report = serde_json::json!({
         "campaign": path.display().to_string(),
         "model": model.display().to_string(),

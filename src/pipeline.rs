@@ -208,19 +208,8 @@ pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role
     let (observations, perception, front_end) = match front {
         Front::Model { model, library } => {
             let (o, tally) = perceive(config, path, &roles, model, library, frames, progress)?;
-            if tally.frames_processed == 0 {
-                let problems = tally.problems();
-                return Err(input_error(
-                    path,
-                    format!(
-                        "no usable RGB-D frame on {} and {} ({} colour, {} depth frames read: {})",
-                        roles[&Role::Color],
-                        roles[&Role::Depth],
-                        tally.color_frames,
-                        tally.depth_frames,
-                        if problems.is_empty() { "none".to_string() } else { problems.join("; ") }
-                    ),
-                ));
+            if let Some(why) = tally.no_frames() {
+                return Err(input_error(path, format!("{} and {}: {why}", roles[&Role::Color], roles[&Role::Depth])));
             }
             (o, Some(tally), format!("model {}", model.display()))
         }

@@ -1,6 +1,8 @@
 //! ROS messages turned into the plain sensor data the pipeline works on: colour images as RGB,
 //! depth as metres (invalid = NaN), intrinsics, IMU samples with "not provided" covariances
 //! made explicit, GNSS fixes with their status, magnetic field, static transforms.
+// Decoders of recorded bytes: a bad recording is an error, never a panic.
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing))]
 
 use image::RgbImage;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
@@ -82,8 +84,12 @@ pub struct DepthImage {
 }
 
 impl DepthImage {
+    /// NaN outside the image, as where the sensor gave no measurement.
     pub fn at(&self, u: u32, v: u32) -> f32 {
-        self.meters[(v * self.width + u) as usize]
+        if u >= self.width {
+            return f32::NAN;
+        }
+        self.meters.get(v as usize * self.width as usize + u as usize).copied().unwrap_or(f32::NAN)
     }
 }
 
@@ -281,9 +287,13 @@ fn rows<'a>(m: &'a msgs::Image<'_>, bytes_per_pixel: u32, limits: &ImageLimits) 
     Ok(m.data.chunks_exact(step).take(m.height as usize).map(move |r| r.get(..row_bytes).unwrap_or(r)))
 }
 
-/// `bytes` holds at least two bytes: it is a `chunks_exact(2)` or wider.
+/// The first `N` bytes of a pixel (`chunks_exact` hands over at least that many).
+fn pixel<const N: usize>(p: &[u8]) -> [u8; N] {
+    p.first_chunk::<N>().copied().unwrap_or([0; N])
+}
+
 fn u16_at(bytes: &[u8], big_endian: bool) -> u16 {
-    let b = [bytes[0], bytes[1]];
+    let b = pixel::<2>(bytes);
     if big_endian {
         u16::from_be_bytes(b)
     } else {
@@ -294,11 +304,12 @@ fn u16_at(bytes: &[u8], big_endian: bool) -> u16 {
 /// A colour frame from `sensor_msgs/Image` (with row padding and byte order honoured).
 pub fn color_from_image(m: &msgs::Image<'_>, limits: &ImageLimits) -> Result<ColorImage, SensorError> {
     let (bpp, to_rgb): (u32, fn(&[u8], bool) -> [u8; 3]) = match m.encoding {
-        "rgb8" => (3, |p, _| [p[0], p[1], p[2]]),
-        "bgr8" => (3, |p, _| [p[2], p[1], p[0]]),
-        "rgba8" => (4, |p, _| [p[0], p[1], p[2]]),
-        "bgra8" => (4, |p, _| [p[2], p[1], p[0]]),
-        "mono8" => (1, |p, _| [p[0]; 3]),
+        "rgb8" | "rgba8" => (if m.encoding == "rgb8" { 3 } else { 4 }, |p, _| pixel::<3>(p)),
+        "bgr8" | "bgra8" => (if m.encoding == "bgr8" { 3 } else { 4 }, |p, _| {
+            let [b, g, r] = pixel::<3>(p);
+            [r, g, b]
+        }),
+        "mono8" => (1, |p, _| [pixel::<1>(p)[0]; 3]),
         "mono16" => (2, |p, be| [(u16_at(p, be) >> 8) as u8; 3]),
         other => return Err(SensorError::UnsupportedEncoding(other.to_string())),
     };
@@ -347,7 +358,7 @@ pub fn depth_from_image(m: &msgs::Image<'_>, limits: &ImageLimits) -> Result<Dep
         _ => {
             for row in rows {
                 meters.extend(row.chunks_exact(4).map(|p| {
-                    let b = [p[0], p[1], p[2], p[3]];
+                    let b = pixel::<4>(p);
                     valid_or_nan(if big_endian { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) })
                 }));
             }

@@ -4,6 +4,8 @@
 //! message was recorded. A sample that cannot be used is refused with the reason; one that can
 //! be repaired (a quaternion slightly off unit length) is, and the stream counts both with
 //! their first example.
+// Decoders of recorded bytes: a bad recording is an error, never a panic.
+#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing))]
 
 use nalgebra::{Quaternion, Vector3};
 
@@ -194,5 +196,33 @@ mod tests {
         assert!(gnss(&fix).is_err());
         assert!(gnss(&GnssFix { latitude: 44.0, ..fix.clone() }).is_ok());
         assert!(gnss(&GnssFix { latitude: f64::NAN, ..fix }).is_err());
+    }
+
+    fn any_number() -> impl proptest::strategy::Strategy<Value = f64> {
+        use proptest::prelude::*;
+        prop_oneof![-20.0..20.0f64, Just(f64::NAN), Just(f64::INFINITY), Just(-1e300), Just(1e308), proptest::num::f64::ANY]
+    }
+
+    proptest::proptest! {
+        /// Whatever numbers a driver sends, a sample is refused or comes out finite, in range and
+        /// with a unit orientation (or none); nothing panics.
+        #[test]
+        fn what_passes_is_finite_and_in_range(a in proptest::array::uniform3(any_number()), w in proptest::array::uniform3(any_number()),
+                                              q in proptest::array::uniform4(any_number()), lat in any_number(), lon in any_number()) {
+            let raw = Quaternion::new(q[0], q[1], q[2], q[3]);
+            let mut s = sample(raw);
+            s.linear_acceleration = Vector3::from(a);
+            s.angular_velocity = Vector3::from(w);
+            if imu(&mut s, &raw).is_ok() {
+                proptest::prop_assert!(s.linear_acceleration.norm() <= MAX_ACCELERATION && s.angular_velocity.norm() <= MAX_ANGULAR_RATE);
+                if let Some(o) = s.orientation {
+                    proptest::prop_assert!((o.quaternion().norm() - 1.0).abs() < 1e-9);
+                }
+            }
+            let fix = GnssFix { stamp: 0, status: super::super::sensors::FixStatus::Fix, latitude: lat, longitude: lon, altitude: a[0], covariance: None, covariance_type: super::super::sensors::CovarianceType::Unknown, frame_id: String::new() };
+            if gnss(&fix).is_ok() {
+                proptest::prop_assert!(lat.abs() <= 90.0 && lon.abs() <= 180.0 && a[0].is_finite());
+            }
+        }
     }
 }

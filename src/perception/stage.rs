@@ -153,6 +153,16 @@ pub struct PerceptionTally {
 }
 
 impl PerceptionTally {
+    /// Why nothing could be perceived, when no frame was: the frames read and what became of
+    /// them.
+    pub fn no_frames(&self) -> Option<String> {
+        if self.frames_processed > 0 {
+            return None;
+        }
+        let problems = self.problems();
+        Some(format!("no usable RGB-D frame ({} colour, {} depth frames read: {})", self.color_frames, self.depth_frames, if problems.is_empty() { "none".to_string() } else { problems.join("; ") }))
+    }
+
     /// The reader's problems, one line each (see [`StreamTally::problems`]).
     pub fn problems(&self) -> Vec<String> {
         crate::io::stream::problems(&self.frames_skipped, &self.repaired, &self.first_problems, |_| true)
