@@ -41,13 +41,17 @@ proptest! {
 
 fn read_everything(path: &Path) {
     if let Ok(mut campaign) = Campaign::open(path) {
-        let _ = campaign.topics();
+        let topics = campaign.topics();
         let _ = campaign.read(None, |m| {
             if let (Some(kind), Some(dialect)) = (MessageKind::from_schema(&m.channel.schema), m.channel.encoding.dialect()) {
                 let _ = kind.decode(m.data, dialect);
             }
             ControlFlow::Continue(())
         });
+        // And as the pipeline reads it: images decoded, every sample validated, frames paired.
+        if let Ok(roles) = vinept::io::assign_roles(&topics, &Default::default()) {
+            let _ = vinept::io::stream::sensor_events(&mut campaign, &roles, &vinept::config::Config::default().input.stream(), |_| ControlFlow::Continue(()));
+        }
     }
 }
 
@@ -56,11 +60,11 @@ proptest! {
 
     #[test]
     fn damaged_recordings_never_panic(
-        which in 0usize..4,
+        which in 0usize..6,
         flips in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..6),
         cut in proptest::option::of(any::<prop::sample::Index>()),
     ) {
-        let name = ["campaign.mcap", "uncompressed.mcap", "campaign.bag", "rosbag2_sqlite/rosbag2_sqlite.db3"][which];
+        let name = ["campaign.mcap", "uncompressed.mcap", "campaign.bag", "rosbag2_sqlite/rosbag2_sqlite.db3", "hostile/base.mcap", "hostile/png_bomb.mcap"][which];
         let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name);
         let mut bytes = std::fs::read(source).unwrap();
         for (at, value) in flips {
