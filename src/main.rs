@@ -804,6 +804,15 @@ fn map_command(config: &Config, args: MapArgs) -> Result<()> {
             l.attitude_skipped, l.keyframes, l.heading_skipped
         );
     }
+    if l.gnss_rejected > 0 || l.gnss_gate_resets > 0 {
+        eprintln!(
+            "vinept: warning: {} of {} fixes left out, inconsistent with the IMU's prediction (localization.gnss_gate_*); {} runs of them ended by taking the fix; the first: {}",
+            l.gnss_rejected,
+            l.gnss_fixes,
+            l.gnss_gate_resets,
+            l.first_gnss_rejected.as_deref().unwrap_or("-")
+        );
+    }
     if l.gnss_correlated > 0 {
         let c = &config.localization;
         eprintln!(

@@ -324,3 +324,29 @@ fn inspect_reports_what_map_would_skip() {
     let base: serde_json::Value = serde_json::from_slice(&vinept(&["inspect", "--json", &hostile("base")]).stdout).unwrap();
     assert_eq!(base["warnings"], serde_json::json!([]));
 }
+
+/// A TUM trajectory's (stamp, east, north) rows.
+fn trajectory(dir: &Path) -> Vec<[f64; 3]> {
+    let text = std::fs::read_to_string(dir.join("trajectory.tum")).unwrap();
+    text.lines().filter(|l| !l.starts_with('#')).map(|l| l.split(' ').take(3).map(|v| v.parse().unwrap()).collect::<Vec<f64>>().try_into().unwrap()).collect()
+}
+
+#[test]
+fn fixes_that_claim_rtk_but_jump_or_spike_are_left_out_and_named() {
+    let dir = tempfile::tempdir().unwrap();
+    assert!(map("base", &dir.path().join("base")).status.success());
+    let base = trajectory(&dir.path().join("base"));
+    let points = |d: &Path| std::fs::read_to_string(d.join("map.csv")).unwrap().lines().filter(|l| !l.starts_with('#')).count();
+    for (name, left_out, says) in [("gnss_spike", 1, "lies 1002.08 m from the IMU's prediction"), ("gnss_jumps", 3, "lies 5.00 m from the IMU's prediction")] {
+        let out = dir.path().join(name);
+        let run = map(name, &out);
+        assert!(run.status.success(), "{name}: {}", stderr(&run));
+        assert!(stderr(&run).contains(&format!("vinept: warning: {left_out} of 15 fixes left out, inconsistent with the IMU's prediction")) && stderr(&run).contains(says), "{name}: {}", stderr(&run));
+        let t = trajectory(&out);
+        assert_eq!(t.len(), base.len(), "{name}");
+        let worst = t.iter().zip(&base).map(|(a, b)| (a[1] - b[1]).hypot(a[2] - b[2])).fold(0.0, f64::max);
+        // The wrong fixes moved the trajectory by millimetres (without the test: 276 m and 1.6 m).
+        assert!(worst < 0.02, "{name}: the trajectory moved {worst} m");
+        assert_eq!(points(&out), points(&dir.path().join("base")), "{name}: landmarks made or lost");
+    }
+}

@@ -71,6 +71,13 @@ pub struct LocalizationTally {
     pub gnss_invalid: u64,
     /// Fixes whose σ said their error is correlated over seconds (RTK float), down-weighted.
     pub gnss_correlated: u64,
+    /// Fixes farther from the IMU's prediction than the consistency gate allows (a wrong fix
+    /// claiming RTK accuracy, a jump, a spike): no factor; the first of them for the report.
+    pub gnss_rejected: u64,
+    pub first_gnss_rejected: Option<String>,
+    /// Runs of rejected fixes longer than `gnss_gate_reset`, ended by taking the fix: the
+    /// prediction, not the receiver, had drifted.
+    pub gnss_gate_resets: u64,
     /// The longest time between two keyframes with a GNSS factor, bridged by the IMU, s.
     pub longest_gnss_gap_s: f64,
     pub magnetometer_samples: u64,
@@ -103,6 +110,7 @@ pub struct LocalizationParams {
     gps_correlated_sigma: f64,
     /// Variance factor of a fix with a correlated error: correlation time / keyframe interval.
     gps_correlated_inflation: f64,
+    gnss_gate: GnssGate,
     attitude_sigma: f64,
     heading_source: HeadingSource,
     heading_sigma: f64,
@@ -121,6 +129,15 @@ pub struct LocalizationParams {
     factors: crate::config::Factors,
 }
 
+/// The consistency test a fix passes to enter the graph (see `Localizer::consistent`).
+#[derive(Clone, Copy, Debug)]
+struct GnssGate {
+    sigmas: f64,
+    floor: f64,
+    drift: f64,
+    reset_ns: u64,
+}
+
 impl LocalizationParams {
     pub fn from_config(config: &Config) -> LocalizationParams {
         let (l, i) = (&config.localization, &config.imu);
@@ -134,6 +151,7 @@ impl LocalizationParams {
             gps_sigma_by_status: l.gps_sigma_by_status,
             gps_correlated_sigma: l.gps_correlated_sigma,
             gps_correlated_inflation: (l.gps_correlation_time / l.keyframe_interval).max(1.0),
+            gnss_gate: GnssGate { sigmas: l.gnss_gate_sigmas, floor: l.gnss_gate_floor, drift: l.gnss_gate_drift, reset_ns: (l.gnss_gate_reset * 1e9).round() as u64 },
             attitude_sigma: l.attitude_sigma,
             heading_source: l.heading_source,
             heading_sigma: l.heading_sigma,
@@ -188,6 +206,8 @@ pub struct Localizer {
     /// covariance), oldest first.
     fixes_before_start: std::collections::VecDeque<(u64, Vector3<f64>, Matrix3<f64>)>,
     last_gnss_keyframe: Option<u64>,
+    /// When the current run of rejected fixes began.
+    rejected_since: Option<u64>,
     /// Factors and values of the next update, with the landmark factors added by association.
     pending: FactorGraph,
     pending_values: Values,
@@ -229,6 +249,7 @@ impl Localizer {
             gravity: None,
             fixes_before_start: Default::default(),
             last_gnss_keyframe: None,
+            rejected_since: None,
             pending: FactorGraph::new(),
             pending_values: Values::new(),
             tally: LocalizationTally::default(),
@@ -380,11 +401,51 @@ impl Localizer {
         let moved = self.predict()?.pose.translation.vector - self.state.pose.translation.vector;
         let due = fix.stamp.saturating_sub(last.stamp) >= self.params.keyframe_interval_ns || moved.norm() >= self.params.keyframe_distance;
         if due && fix.stamp > last.stamp {
-            self.keyframe(fix.stamp, Some(measured))
+            let accepted = self.consistent(fix.stamp, &measured)?;
+            self.keyframe(fix.stamp, accepted.then_some(measured))
         } else {
             self.tally.gnss_between_keyframes += 1;
             Ok(())
         }
+    }
+
+    /// The consistency test of a fix against the IMU's prediction of the antenna at its stamp:
+    /// the miss within `sigmas` of the combined σ of the fix and the prediction (at least
+    /// `floor`). The prediction's σ comes from iSAM2's marginals of the last keyframe (its
+    /// position; its heading and velocity carried over the time since) plus `drift` · t² of IMU
+    /// drift. A fix outside is counted and left out; a run of them longer than `reset` ends by
+    /// taking the fix.
+    fn consistent(&mut self, stamp: u64, (position, covariance): &(Vector3<f64>, Matrix3<f64>)) -> Result<bool, MappingError> {
+        let gate = self.params.gnss_gate;
+        let predicted = self.predict()?;
+        let antenna = predicted.pose * nalgebra::Point3::from(self.mounts.gnss_antenna);
+        let miss = (position - antenna.coords).xy().norm();
+        let last = *self.keyframes.last().expect("a started graph has a keyframe");
+        let dt = stamp.saturating_sub(last.stamp) as f64 * 1e-9;
+        // GTSAM's Pose3 tangent: rotation then translation, both in the body frame.
+        let pose = self.isam.marginal_covariance(Key::pose(last.index))?;
+        let velocity = self.isam.marginal_covariance(Key::velocity(last.index))?;
+        let r = self.state.pose.rotation.to_rotation_matrix();
+        let translation = r.matrix() * pose.fixed_view::<3, 3>(3, 3) * r.matrix().transpose();
+        let yaw = (r.matrix() * pose.fixed_view::<3, 3>(0, 0) * r.matrix().transpose())[(2, 2)];
+        let travelled = self.state.velocity.xy().norm() * dt;
+        let drift = gate.drift * dt * dt;
+        let predicted_var = translation[(0, 0)].max(translation[(1, 1)]) + yaw * travelled * travelled + velocity[(0, 0)].max(velocity[(1, 1)]) * dt * dt + drift * drift;
+        let fix_var = covariance[(0, 0)].max(covariance[(1, 1)]);
+        let allowed = (gate.sigmas * (fix_var + predicted_var).sqrt()).max(gate.floor);
+        if miss <= allowed {
+            self.rejected_since = None;
+            return Ok(true);
+        }
+        let since_rejected = *self.rejected_since.get_or_insert(stamp);
+        if stamp.saturating_sub(since_rejected) > gate.reset_ns {
+            self.tally.gnss_gate_resets += 1;
+            self.rejected_since = None;
+            return Ok(true);
+        }
+        self.tally.gnss_rejected += 1;
+        self.tally.first_gnss_rejected.get_or_insert_with(|| format!("the fix at {:.3} s lies {miss:.2} m from the IMU's prediction (allowed {allowed:.2} m)", stamp as f64 * 1e-9));
+        Ok(false)
     }
 
     fn predict(&self) -> Result<NavState, MappingError> {
