@@ -151,6 +151,7 @@ def main():
         "tf_static_nan": mutate(base, TF, tf_nan),
         "gnss_latitude_91": mutate(base, FIX, set_fields(latitude=91.0)),
         "png_bomb": compressed(base, bomb_at=7),
+        "gnss_no_covariance": mutate(base, FIX, set_fields(position_covariance=[0.0] * 9, position_covariance_type=0)),
         # A 1 km spike, and three 5 m jumps, all reported as RTK fixed with 2 cm σ.
         "gnss_spike": mutate(base, FIX, lambda f, k: f.update(longitude=f["longitude"] + 0.0126) if k == 7 else None),
         "gnss_jumps": mutate(base, FIX, lambda f, k: f.update(latitude=f["latitude"] + 4.5e-5) if k in (5, 9, 11) else None),

@@ -783,47 +783,6 @@ fn map_command(config: &Config, args: MapArgs) -> Result<()> {
         a.observations, a.observations_without_pose, a.observations_committed, a.observations_rejected_mad, a.observations_in_short_tracks, a.landmarks_created, a.commits_merged
     );
     println!("  iSAM2 update median {:.1} ms, p99 {:.1} ms; refinement {:.2} s", r.timings.isam2_update_median * 1e3, r.timings.isam2_update_p99 * 1e3, r.timings.refinement);
-    let l = &r.localization;
-    if l.imu_gaps > 0 || l.imu_out_of_order > 0 {
-        eprintln!("vinept: warning: IMU: {} gaps over the limit (longest {:.2} s, bridged), {} samples out of order (skipped)", l.imu_gaps, l.longest_imu_gap_s, l.imu_out_of_order);
-    }
-    if l.keyframes_without_gnss > 0 {
-        eprintln!("vinept: warning: {} keyframes without a GNSS fix, bridged by the IMU (longest gap between fixes {:.1} s)", l.keyframes_without_gnss, l.longest_gnss_gap_s);
-    }
-    use vinept::mapping::localization::StartOrientation;
-    match l.start {
-        Some(StartOrientation::GravityMagnetometer) => eprintln!("vinept: warning: no AHRS orientation at the start: roll and pitch from gravity, heading from the magnetometer"),
-        Some(StartOrientation::GravityCourse) => {
-            eprintln!("vinept: warning: no AHRS orientation at the start: roll and pitch from gravity, heading from the course of the fixes (after {} fixes)", l.gnss_before_start)
-        }
-        _ => {}
-    }
-    if l.attitude_skipped > 0 || l.heading_skipped > 0 {
-        eprintln!(
-            "vinept: warning: {} of {} keyframes without an AHRS orientation of their instant (localization.orientation_tolerance): no attitude factor; {} without a heading factor",
-            l.attitude_skipped, l.keyframes, l.heading_skipped
-        );
-    }
-    if l.gnss_rejected > 0 || l.gnss_gate_resets > 0 {
-        eprintln!(
-            "vinept: warning: {} of {} fixes left out, inconsistent with the IMU's prediction (localization.gnss_gate_*); {} runs of them ended by taking the fix; the first: {}",
-            l.gnss_rejected,
-            l.gnss_fixes,
-            l.gnss_gate_resets,
-            l.first_gnss_rejected.as_deref().unwrap_or("-")
-        );
-    }
-    if l.gnss_correlated > 0 {
-        let c = &config.localization;
-        eprintln!(
-            "vinept: warning: {} of {} fixes reported a horizontal σ above localization.gps_correlated_sigma ({} m: RTK float, DGPS or a plain fix): taken as correlated over {} s and down-weighted ×{:.0}",
-            l.gnss_correlated,
-            l.gnss_fixes,
-            c.gps_correlated_sigma,
-            c.gps_correlation_time,
-            (c.gps_correlation_time / c.keyframe_interval).max(1.0)
-        );
-    }
     for w in &run.report.warnings {
         eprintln!("vinept: warning: {w}");
     }

@@ -269,6 +269,7 @@ pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) 
     let result = map_traverse(config, mounts, CameraModel { mount: camera, intrinsics }, inputs, |done, total| progress("mapping", done, total))
         .map_err(|source| PipelineError::Mapping { path: path.to_path_buf(), source })?;
     timings.insert("backend".to_string(), t.elapsed().as_secs_f64());
+    warnings.extend(result.report.localization.warnings(config));
     let wall = started.elapsed().as_secs_f64();
     timings.insert("total".to_string(), wall);
 

@@ -62,6 +62,7 @@ fn partial_problems_are_warnings_with_a_count_and_the_first_example() {
         ("magnetometer_nan", "30 skipped (invalid_magnetometer), the first: /imu/mag at log time 1700000000002000000"),
         ("tf_static_missing", "no static transform base_link → \"camera_color_optical_frame\" in the recording (no /tf_static topic): the camera mount is taken from input.camera_translation"),
         ("tf_static_nan", "1 skipped (invalid_static_tf), the first: /tf_static at log time 1700000000000000000: base_link → camera_color_optical_frame: translation is not finite"),
+        ("gnss_no_covariance", "15 of 15 fixes without a covariance: σ from localization.gps_sigma_by_status by their status"),
     ];
     for (name, says) in cases {
         let out = dir.path().join(name);

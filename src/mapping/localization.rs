@@ -69,6 +69,8 @@ pub struct LocalizationTally {
     /// `keyframe_distance` / `keyframe_interval`).
     pub gnss_between_keyframes: u64,
     pub gnss_invalid: u64,
+    /// Fixes without a usable covariance: σ by status from the configuration.
+    pub gnss_without_covariance: u64,
     /// Fixes whose σ said their error is correlated over seconds (RTK float), down-weighted.
     pub gnss_correlated: u64,
     /// Fixes farther from the IMU's prediction than the consistency gate allows (a wrong fix
@@ -98,6 +100,57 @@ pub enum StartOrientation {
     GravityMagnetometer,
     /// Roll and pitch from gravity, heading from the course of the fixes.
     GravityCourse,
+}
+
+impl LocalizationTally {
+    /// What the localiser assumed or left out, one line each, for the terminal and the report.
+    pub fn warnings(&self, config: &Config) -> Vec<String> {
+        let l = self;
+        let mut warnings = Vec::new();
+        if l.imu_gaps > 0 || l.imu_out_of_order > 0 {
+            warnings.push(format!("IMU: {} gaps over the limit (longest {:.2} s, bridged), {} samples out of order (skipped)", l.imu_gaps, l.longest_imu_gap_s, l.imu_out_of_order));
+        }
+        if l.keyframes_without_gnss > 0 {
+            warnings.push(format!("{} keyframes without a GNSS fix, bridged by the IMU (longest gap between fixes {:.1} s)", l.keyframes_without_gnss, l.longest_gnss_gap_s));
+        }
+        match l.start {
+            Some(StartOrientation::GravityMagnetometer) => warnings.push("no AHRS orientation at the start: roll and pitch from gravity, heading from the magnetometer".into()),
+            Some(StartOrientation::GravityCourse) => {
+                warnings.push(format!("no AHRS orientation at the start: roll and pitch from gravity, heading from the course of the fixes (after {} fixes)", l.gnss_before_start))
+            }
+            _ => {}
+        }
+        if l.attitude_skipped > 0 || l.heading_skipped > 0 {
+            warnings.push(format!(
+                "{} of {} keyframes without an AHRS orientation of their instant (localization.orientation_tolerance): no attitude factor; {} without a heading factor",
+                l.attitude_skipped, l.keyframes, l.heading_skipped
+            ));
+        }
+        if l.gnss_without_covariance > 0 {
+            warnings.push(format!("{} of {} fixes without a covariance: σ from localization.gps_sigma_by_status by their status", l.gnss_without_covariance, l.gnss_fixes));
+        }
+        if l.gnss_rejected > 0 || l.gnss_gate_resets > 0 {
+            warnings.push(format!(
+                "{} of {} fixes left out, inconsistent with the IMU's prediction (localization.gnss_gate_*); {} runs of them ended by taking the fix; the first: {}",
+                l.gnss_rejected,
+                l.gnss_fixes,
+                l.gnss_gate_resets,
+                l.first_gnss_rejected.as_deref().unwrap_or("-")
+            ));
+        }
+        if l.gnss_correlated > 0 {
+            let c = &config.localization;
+            warnings.push(format!(
+                "{} of {} fixes reported a horizontal σ above localization.gps_correlated_sigma ({} m: RTK float, DGPS or a plain fix): taken as correlated over {} s and down-weighted ×{:.0}",
+                l.gnss_correlated,
+                l.gnss_fixes,
+                c.gps_correlated_sigma,
+                c.gps_correlation_time,
+                (c.gps_correlation_time / c.keyframe_interval).max(1.0)
+            ));
+        }
+        warnings
+    }
 }
 
 /// Everything the localiser needs from the configuration.
@@ -361,6 +414,7 @@ impl Localizer {
         let mut covariance = match fix.covariance {
             Some(c) if c.iter().all(|x| x.is_finite()) && c[(0, 0)] > 0.0 => c,
             _ => {
+                self.tally.gnss_without_covariance += 1;
                 let sigma = match fix.status {
                     FixStatus::Gbas => self.params.gps_sigma_by_status[2],
                     FixStatus::Sbas => self.params.gps_sigma_by_status[1],
