@@ -401,7 +401,7 @@ fn inspect_command(config: &Config, path: &PathBuf, json: bool, topics: Vec<(Rol
     let mut overrides = config.topics.overrides();
     overrides.extend(topics);
     let options = InspectOptions { overrides, gnss_fix_within: config.input.gnss_fix_within, min_imu_rate: config.input.min_imu_rate, stream: config.input.stream() };
-    let mut campaign = Campaign::open(path)?;
+    let mut campaign = Campaign::open_with(path, &config.input.read_limits())?;
     let report = inspect(&mut campaign, &options)?;
     if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
@@ -538,7 +538,7 @@ struct PerceptionInput {
 }
 
 fn open_for_perception(config: &Config, path: &std::path::Path, topics: Vec<(Role, String)>) -> Result<PerceptionInput> {
-    let campaign = Campaign::open(path)?;
+    let campaign = Campaign::open_with(path, &config.input.read_limits())?;
     let all = campaign.topics();
     let mut overrides = config.topics.overrides();
     overrides.extend(topics);

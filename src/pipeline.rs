@@ -115,7 +115,7 @@ fn read_sensors(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions)
 /// Runs the perception stage over the campaign's colour and depth frames.
 fn perceive(config: &Config, path: &Path, roles: &Roles, model: &Path, library: &Path, frames: u64, progress: Progress) -> Result<(Vec<Observation>, PerceptionTally), PipelineError> {
     let perception_error = |source| PipelineError::Perception { path: path.to_path_buf(), source };
-    let mut campaign = Campaign::open(path)?;
+    let mut campaign = Campaign::open_with(path, &config.input.read_limits())?;
     let perceived: Roles = roles.iter().filter(|(r, _)| matches!(r, Role::Color | Role::Depth | Role::CameraInfo)).map(|(r, t)| (*r, t.clone())).collect();
     let mut stage = PerceptionStage::new(config, model, library).map_err(perception_error)?;
     let stream_options = config.input.stream();
@@ -162,7 +162,7 @@ pub struct Perceived {
 pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, String>, front: &Front, progress: Progress) -> Result<Perceived, PipelineError> {
     let started = Instant::now();
     let mut timings = BTreeMap::new();
-    let mut campaign = Campaign::open(path)?;
+    let mut campaign = Campaign::open_with(path, &config.input.read_limits())?;
     let topics = campaign.topics();
     let roles = assign_roles(&topics, overrides).map_err(|source| PipelineError::Roles { path: path.to_path_buf(), source })?;
     let names = || topics.iter().map(|t| t.channel.topic.as_str()).collect::<Vec<_>>().join(", ");

@@ -425,3 +425,14 @@ fn rosbag2_rows_on_an_undeclared_topic_id_are_counted_not_dropped_silently() {
     assert_eq!(report.messages as usize, expected().len());
     assert!(report.warnings.iter().any(|w| w.contains("3 messages on topic ids [999] that the topics table does not declare, skipped")), "{:?}", report.warnings);
 }
+
+#[test]
+fn a_chunk_claiming_more_than_max_chunk_bytes_is_damage_not_an_allocation() {
+    // The fixture's chunks decompress to about 4 kB: a 1 kB limit refuses every one of them.
+    let mut campaign = Campaign::open_with(Path::new(&fixture("campaign.mcap")), &vinept::io::ReadLimits { max_chunk_bytes: 1024 }).unwrap();
+    let report = campaign.read(None, |_| ControlFlow::Continue(())).unwrap();
+    assert_eq!(report.messages, 0);
+    assert!(report.warnings.iter().any(|w| w.contains("more than input.max_chunk_bytes (1024)")), "{:?}", report.warnings);
+    let (decoded, _) = decode_all(Path::new(&fixture("campaign.mcap")));
+    assert_eq!(decoded.len(), expected().len(), "the default limit reads them all");
+}

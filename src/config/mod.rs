@@ -243,6 +243,7 @@ pub struct Input {
     pub pair_tolerance: f64,
     pub max_stamp_offset: f64,
     pub max_image_pixels: u64,
+    pub max_chunk_bytes: u64,
     pub gnss_fix_within: f64,
     pub min_imu_rate: f64,
     pub camera_translation: [f64; 3],
@@ -251,6 +252,11 @@ pub struct Input {
 }
 
 impl Input {
+    /// What the campaign's reader believes of its stated sizes.
+    pub fn read_limits(&self) -> crate::io::ReadLimits {
+        crate::io::ReadLimits { max_chunk_bytes: self.max_chunk_bytes }
+    }
+
     /// How the campaign's stream is read.
     pub fn stream(&self) -> crate::io::stream::StreamOptions {
         crate::io::stream::StreamOptions {
@@ -435,6 +441,7 @@ impl Config {
             check(values.iter().all(|&v| v > 0.0 && v.is_finite()), key, format!("{values:?}"), "must all be positive and finite")?;
         }
         check(self.input.max_image_pixels >= 1, "input.max_image_pixels", self.input.max_image_pixels.to_string(), "must be at least 1")?;
+        check(self.input.max_chunk_bytes >= 1 << 20, "input.max_chunk_bytes", self.input.max_chunk_bytes.to_string(), "must be at least 1 MiB (writers use chunks of a few MB)")?;
         check(self.isam2.relinearize_skip >= 1, "isam2.relinearize_skip", self.isam2.relinearize_skip.to_string(), "must be at least 1")?;
         Ok(())
     }

@@ -78,13 +78,18 @@ impl Campaign {
     /// Opens `path`: an `.mcap` file, a ROS1 `.bag`, a rosbag2 directory or one of its `.db3`
     /// files. The format is told by content, not by name.
     pub fn open(path: &Path) -> Result<Campaign, IoError> {
+        Campaign::open_with(path, &super::ReadLimits::default())
+    }
+
+    /// [`Campaign::open`] with the reader's limits from the configuration.
+    pub fn open_with(path: &Path, limits: &super::ReadLimits) -> Result<Campaign, IoError> {
         let meta = std::fs::metadata(path).map_err(|source| IoError::Open { path: path.to_path_buf(), source })?;
         if meta.is_dir() {
-            return Campaign::open_rosbag2(path);
+            return Campaign::open_rosbag2(path, limits);
         }
         let head = file_head(path)?;
         let (format, part) = if mcap_file::has_magic(&head) {
-            (Format::Mcap, Part::Mcap(McapFile::open(path)?))
+            (Format::Mcap, Part::Mcap(McapFile::open(path, limits.max_chunk_bytes)?))
         } else if head.starts_with(ros1::MAGIC) {
             (Format::Ros1, Part::Ros1(Ros1Bag::open(path)?))
         } else if head.starts_with(rosbag2::SQLITE_MAGIC) {
@@ -95,7 +100,7 @@ impl Campaign {
         Ok(Campaign { path: path.to_path_buf(), format, parts: vec![part] })
     }
 
-    fn open_rosbag2(dir: &Path) -> Result<Campaign, IoError> {
+    fn open_rosbag2(dir: &Path, limits: &super::ReadLimits) -> Result<Campaign, IoError> {
         if !dir.join("metadata.yaml").is_file() {
             return Err(IoError::UnknownFormat { path: dir.to_path_buf(), reason: "a directory without metadata.yaml; a rosbag2 directory needs one (`ros2 bag reindex` rebuilds it)".into() });
         }
@@ -105,7 +110,7 @@ impl Campaign {
             let file = dir.join(name);
             parts.push(match meta.storage_identifier.as_str() {
                 "sqlite3" => Part::Sqlite(SqliteFile::open(&file)?),
-                "mcap" => Part::Mcap(McapFile::open(&file)?),
+                "mcap" => Part::Mcap(McapFile::open(&file, limits.max_chunk_bytes)?),
                 other => return Err(IoError::Metadata { path: dir.to_path_buf(), message: format!("storage plugin {other:?} is not supported (sqlite3 and mcap are)") }),
             });
         }

@@ -22,16 +22,14 @@ use memmap2::Mmap;
 use super::{Channel, Encoding, IoError, RawMessage, ReadReport};
 
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
-/// Largest decompressed chunk believed: a corrupt size field must not become an allocation
-/// that aborts the process (the `mcap` crate reserves what the header says).
-const MAX_CHUNK: u64 = 2 << 30;
-
-/// Why a chunk's stated sizes cannot be right, if they cannot.
-fn implausible_chunk(compression: &str, compressed: u64, uncompressed: u64, file_len: u64) -> Option<String> {
+/// Why a chunk's stated sizes cannot be right, if they cannot: a corrupt size field must not
+/// become an allocation that aborts the process (decompressing reserves what the header says),
+/// so a chunk larger than `max_chunk` decompressed is not believed.
+fn implausible_chunk(compression: &str, compressed: u64, uncompressed: u64, file_len: u64, max_chunk: u64) -> Option<String> {
     if compressed > file_len {
         Some(format!("chunk of {compressed} compressed bytes in a file of {file_len}"))
-    } else if uncompressed > MAX_CHUNK {
-        Some(format!("chunk claims {uncompressed} decompressed bytes"))
+    } else if uncompressed > max_chunk {
+        Some(format!("chunk claims {uncompressed} decompressed bytes, more than input.max_chunk_bytes ({max_chunk})"))
     } else if compression.is_empty() && compressed != uncompressed {
         Some(format!("uncompressed chunk of {compressed} bytes claims {uncompressed}"))
     } else {
@@ -56,6 +54,7 @@ pub(crate) struct McapFile {
     /// Why the summary could not be used, when it exists but is damaged.
     summary_problem: Option<String>,
     channels: HashMap<u16, Channel>,
+    max_chunk: u64,
 }
 
 fn channel_of(c: &mcap::Channel<'_>) -> Channel {
@@ -63,7 +62,7 @@ fn channel_of(c: &mcap::Channel<'_>) -> Channel {
 }
 
 impl McapFile {
-    pub fn open(path: &Path) -> Result<McapFile, IoError> {
+    pub fn open(path: &Path, max_chunk: u64) -> Result<McapFile, IoError> {
         let file = File::open(path).map_err(|source| IoError::Open { path: path.to_path_buf(), source })?;
         // SAFETY: the map is read-only; a recording being rewritten under us is outside our model.
         let map = unsafe { Mmap::map(&file) }.map_err(|source| IoError::Open { path: path.to_path_buf(), source })?;
@@ -73,7 +72,7 @@ impl McapFile {
         let (summary, summary_problem) = match mcap::Summary::read(&map) {
             Ok(Some(summary)) => {
                 let len = map.len() as u64;
-                let bad = summary.chunk_indexes.iter().find_map(|c| implausible_chunk(&c.compression, c.compressed_size, c.uncompressed_size, len));
+                let bad = summary.chunk_indexes.iter().find_map(|c| implausible_chunk(&c.compression, c.compressed_size, c.uncompressed_size, len, max_chunk));
                 match bad {
                     Some(problem) => (None, Some(format!("chunk index: {problem}"))),
                     None => (Some(summary), None),
@@ -82,7 +81,7 @@ impl McapFile {
             Ok(None) => (None, None),
             Err(e) => (None, Some(e.to_string())),
         };
-        let mut me = McapFile { path: path.to_path_buf(), map, summary, reader_summary: None, chunk_by_offset: HashMap::new(), summary_problem, channels: HashMap::new() };
+        let mut me = McapFile { path: path.to_path_buf(), map, summary, reader_summary: None, chunk_by_offset: HashMap::new(), summary_problem, channels: HashMap::new(), max_chunk };
         match &me.summary {
             Some(s) => {
                 me.channels = s.channels.iter().map(|(id, c)| (*id, channel_of(c))).collect();
@@ -227,7 +226,7 @@ impl McapFile {
             let mut damaged = false;
             match record {
                 Record::Chunk { header, data } => {
-                    if let Some(problem) = implausible_chunk(&header.compression, data.len() as u64, header.uncompressed_size, map.len() as u64) {
+                    if let Some(problem) = implausible_chunk(&header.compression, data.len() as u64, header.uncompressed_size, map.len() as u64, self.max_chunk) {
                         report.warnings.push(damage(pos, problem));
                         break;
                     }

@@ -26,6 +26,20 @@ pub use campaign::{Campaign, Format, Topic};
 pub use pairing::Unpaired;
 pub use roles::{assign_roles, Role, RoleError, Roles};
 
+/// What a reader believes of a recording's stated sizes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ReadLimits {
+    /// An MCAP chunk claiming more decompressed bytes is damage, not data.
+    pub max_chunk_bytes: u64,
+}
+
+impl Default for ReadLimits {
+    /// Writers use chunks of a few MB; 2 GiB is far beyond any of them.
+    fn default() -> Self {
+        ReadLimits { max_chunk_bytes: 2 << 30 }
+    }
+}
+
 /// How a channel's payloads are serialised.
 #[derive(Clone, Debug, PartialEq, Eq, Hash)]
 pub enum Encoding {
