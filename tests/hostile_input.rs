@@ -103,6 +103,11 @@ fn start_writing(out: &Path, staging: &Path) -> (std::process::Child, std::time:
     (child, std::time::Instant::now())
 }
 
+fn send(child: &std::process::Child, signal: i32) {
+    // SAFETY: a signal to our own child, which has not been waited for yet.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
+}
+
 /// The files of a set, by name, without the run report (its timings differ run to run).
 fn set(dir: &Path) -> Vec<(String, Vec<u8>)> {
     let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
@@ -156,8 +161,8 @@ fn killed_during_its_write_phase_the_folder_holds_the_old_set_or_the_new_one() {
         // Spread over the write phase and a little past it, by a fixed sequence.
         std::thread::sleep(write_phase.mul_f64(1.3 * ((k * 7919) % 1000) as f64 / 1000.0));
         // Every other kill is SIGTERM (the set cleans up), the others SIGKILL (it cannot).
-        let signal = if k % 2 == 0 { "-TERM" } else { "-KILL" };
-        Command::new("kill").args([signal, &child.id().to_string()]).status().unwrap();
+        let signal = if k % 2 == 0 { libc::SIGTERM } else { libc::SIGKILL };
+        send(&child, signal);
         child.wait().unwrap();
         let now = set(&out);
         assert!(now == old || now == new, "kill {k} ({signal}): a mix of sets: {:?}", now.iter().map(|f| &f.0).collect::<Vec<_>>());
@@ -167,7 +172,7 @@ fn killed_during_its_write_phase_the_folder_holds_the_old_set_or_the_new_one() {
             saw_new += 1;
         }
         let left: Vec<String> = siblings(dir.path()).into_iter().filter(|n| n != "map").collect();
-        if signal == "-TERM" {
+        if signal == libc::SIGTERM {
             assert!(left.is_empty(), "kill {k}: left beside the set: {left:?}");
         } else {
             assert!(left.iter().all(|n| n == ".map.partial"), "kill {k}: {left:?}");
@@ -303,7 +308,7 @@ fn simulate_stopped_by_sigterm_leaves_no_temporary_recording() {
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
     std::thread::sleep(std::time::Duration::from_millis(300));
-    Command::new("kill").args(["-TERM", &child.id().to_string()]).status().unwrap();
+    send(&child, libc::SIGTERM);
     let status = child.wait().unwrap();
     assert_eq!(status.code(), Some(128 + 15));
     assert_eq!(siblings(dir.path()), vec!["long.toml".to_string()]);
