@@ -452,10 +452,11 @@ impl Localizer {
         }
         self.integrate_to(fix.stamp)?;
         let last = *self.keyframes.last().expect("a started graph has a keyframe");
-        let moved = self.predict()?.pose.translation.vector - self.state.pose.translation.vector;
+        let predicted = self.predict()?;
+        let moved = predicted.pose.translation.vector - self.state.pose.translation.vector;
         let due = fix.stamp.saturating_sub(last.stamp) >= self.params.keyframe_interval_ns || moved.norm() >= self.params.keyframe_distance;
         if due && fix.stamp > last.stamp {
-            let accepted = self.consistent(fix.stamp, &measured)?;
+            let accepted = self.consistent(fix.stamp, &measured, &predicted.pose)?;
             self.keyframe(fix.stamp, accepted.then_some(measured))
         } else {
             self.tally.gnss_between_keyframes += 1;
@@ -469,10 +470,9 @@ impl Localizer {
     /// position; its heading and velocity carried over the time since) plus `drift` · t² of IMU
     /// drift. A fix outside is counted and left out; a run of them longer than `reset` ends by
     /// taking the fix.
-    fn consistent(&mut self, stamp: u64, (position, covariance): &(Vector3<f64>, Matrix3<f64>)) -> Result<bool, MappingError> {
+    fn consistent(&mut self, stamp: u64, (position, covariance): &(Vector3<f64>, Matrix3<f64>), predicted: &Isometry3<f64>) -> Result<bool, MappingError> {
         let gate = self.params.gnss_gate;
-        let predicted = self.predict()?;
-        let antenna = predicted.pose * nalgebra::Point3::from(self.mounts.gnss_antenna);
+        let antenna = predicted * nalgebra::Point3::from(self.mounts.gnss_antenna);
         let miss = (position - antenna.coords).xy().norm();
         let last = *self.keyframes.last().expect("a started graph has a keyframe");
         let dt = stamp.saturating_sub(last.stamp) as f64 * 1e-9;
