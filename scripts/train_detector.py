@@ -137,18 +137,22 @@ def checkpoint_from_onnx(onnx_path, data, imgsz, out):
     return out
 
 
-def season_lists(data):
-    """One text file per season listing its test images, for per-season validation."""
-    lists = {}
+def test_sets(data, user):
+    """What the model is measured on: each season's test split, one text file listing its images
+    for ultralytics' val; for a user's data, its val split."""
+    if user:
+        images = sorted(p for p in (Path(data) / "images" / "val").iterdir() if p.suffix.lower() in (".jpg", ".jpeg", ".png"))
+        return {"val": (Path(data) / "data.yaml", images, Path(data) / "labels" / "val")}
+    sets = {}
     for season in SEASONS:
-        images = sorted(str(p) for p in (Path(data) / "images" / "test").glob(f"{season}_*.jpg"))
+        images = sorted((Path(data) / "images" / "test").glob(f"{season}_*.jpg"))
         if images:
             path = Path(data) / f"test_{season}.txt"
-            path.write_text("\n".join(images) + "\n")
+            path.write_text("\n".join(str(p) for p in images) + "\n")
             yaml = Path(data) / f"test_{season}.yaml"
             yaml.write_text(f"path: {Path(data).resolve()}\ntrain: images/train\nval: test_{season}.txt\nnames:\n  0: trunk\n  1: pole\n")
-            lists[season] = (yaml, len(images))
-    return lists
+            sets[season] = (yaml, images, Path(data) / "labels" / "test")
+    return sets
 
 
 def rle(mask):
@@ -182,21 +186,20 @@ def coco_files(model, images, labels, imgsz, out):
     (out / "results.json").write_text(json.dumps(results))
 
 
-def measure(best, data, imgsz, vinept):
-    """Box and mask AP50 per season and class: ultralytics' val (masks compared at a quarter of
+def measure(best, data, imgsz, vinept, user):
+    """Box and mask AP50 per test set and class: ultralytics' val (masks compared at a quarter of
     the input's resolution), and COCO's at image resolution (vinept eval coco, as pycocotools)."""
     rows = []
     model = YOLO(str(best))
-    for season, (yaml, n) in season_lists(data).items():
+    for name_of_set, (yaml, images, labels) in test_sets(data, user).items():
         m = model.val(data=str(yaml), imgsz=imgsz, batch=8, device="cpu", plots=False, verbose=False, split="val")
-        out = Path(data) / f"coco_{season}"
+        out = Path(data) / f"coco_{name_of_set}"
         out.mkdir(exist_ok=True)
-        images = sorted((Path(data) / "images" / "test").glob(f"{season}_*.jpg"))
-        coco_files(model, images, Path(data) / "labels" / "test", imgsz, out)
+        coco_files(model, images, labels, imgsz, out)
         coco = json.loads(subprocess.run([vinept, "eval", "coco", str(out / "results.json"), "--gt", str(out / "ground_truth.json"), "--json"],
                                          check=True, capture_output=True, text=True).stdout)
         for i, name in model.names.items():
-            rows.append((season, n, name, m.box.class_result(i)[2], m.seg.class_result(i)[2], coco["bbox"]["per_class"][name]["ap50"], coco["segm"]["per_class"][name]["ap50"]))
+            rows.append((name_of_set, len(images), name, m.box.class_result(i)[2], m.seg.class_result(i)[2], coco["bbox"]["per_class"][name]["ap50"], coco["segm"]["per_class"][name]["ap50"]))
     return rows
 
 
@@ -208,6 +211,8 @@ def main():
         p.add_argument(f"--{k}", type=int, default=v)
     p.add_argument("--init", help="weights to fine-tune (an ultralytics .pt, or a YOLOv8n-seg ONNX export) instead of training from the architecture file")
     p.add_argument("--interim", action="store_true")
+    p.add_argument("--command", default="scripts/train_detector", help="the command line that made this model, for its card")
+    p.add_argument("--user-data", help="the user's labelled images the dataset was made from (scripts/user_dataset.py)")
     args = p.parse_args()
     # Before the export may overwrite it: --init can be the very model this run replaces.
     init_sha = hashlib.sha256(Path(args.init).read_bytes()).hexdigest() if args.init else None
@@ -222,7 +227,7 @@ def main():
     exported = YOLO(str(best)).export(format="onnx", imgsz=[h, args.imgsz], simplify=True, opset=17, device="cpu")
     Path(args.onnx).parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(exported, args.onnx)
-    rows = measure(best, args.data, args.imgsz, args.vinept)
+    rows = measure(best, args.data, args.imgsz, args.vinept, bool(args.user_data))
     with open(Path(args.runs) / "vinept" / "results.csv") as f:
         epochs = sum(1 for _ in csv.DictReader(f))
     stage = f"an interim checkpoint: the last of {epochs} of {args.epochs} epochs, training continuing" if args.interim else f"{epochs} epochs"
@@ -230,28 +235,35 @@ def main():
         stage += f" fine-tuning the ONNX model `{Path(args.init).name}` of sha256 {init_sha[:8]}… (its weights taken back from the export, batch norms rebuilt)"
     elif args.init:
         stage += f" fine-tuning `{Path(args.init).parent.parent.parent.name}/{Path(args.init).name}`, an earlier training of this script"
-    counts = {s: len(list((Path(args.data) / "images" / s).glob("*.jpg"))) for s in ["train", "val", "test"]}
+    counts = {s: len(list((Path(args.data) / "images" / s).glob("*.*"))) for s in ["train", "val", "test"] if (Path(args.data) / "images" / s).is_dir()}
+    if args.user_data:
+        data = f"""- Data: the user's labelled images `{args.user_data}` (dataset `{Path(args.data).name}`):
+  {counts['train']} train / {counts['val']} val images; measured on the val split."""
+    else:
+        every, share = Path(args.data).name.removeprefix('seasons-every').split('-')[:2]
+        data = f"""- Data: the simulator's four seasonal training campaigns (`campaigns/training/{{february,march,august,september}}_train.toml`,
+  layout seeds 56, 35, 42, 63, ideal sensors; no evaluation campaign uses these seeds),
+  one camera frame in {every} exported with `vinept simulate --export-yolo --randomise {share.removeprefix('r')}`
+  (that share of the images domain-randomised: scenery, colours, light, sky, camera mount and lens, image effects;
+  dataset `{Path(args.data).name}`; labelled: ≥ 100 visible pixels and ≥ 50 % of the silhouette, its default rule):
+  {counts['train']} train / {counts['val']} val / {counts['test']} test images (640 × 480), split by one-second blocks."""
     table = "\n".join(f"| {s} | {n} | {c} | {b:.3f} | {m:.3f} | {cb:.3f} | {cm:.3f} |" for s, n, c, b, m, cb, cm in rows)
     Path(args.card).write_text(f"""# vinept-yolov8n-seg
 
 vinept's default detector: YOLOv8n-seg (ultralytics `yolov8n-seg.yaml`, trained from scratch: no
 pretrained weights{", then fine-tuned as below" if args.init else ""}) segmenting vine trunks (class 0) and support poles (class 1).
 
-- Data: the simulator's four seasonal training campaigns (`campaigns/training/{{february,march,august,september}}_train.toml`,
-  layout seeds 56, 35, 42, 63, ideal sensors; no evaluation campaign uses these seeds),
-  one camera frame in {Path(args.data).name.removeprefix('seasons-every').split('-')[0]} exported with `vinept simulate --export-yolo`
-  (dataset `{Path(args.data).name}`; labelled: ≥ 100 visible pixels and ≥ 50 % of the silhouette, its default rule):
-  {counts['train']} train / {counts['val']} val / {counts['test']} test images (640 × 480), split by one-second blocks.
+{data}
 - Training: {stage}, at imgsz {args.imgsz}, batch {args.batch}, CPU, ultralytics defaults otherwise
-  (mosaic, HSV and flip augmentation), seed 0; `scripts/train_detector` reproduces it.
+  (mosaic, HSV and flip augmentation), seed 0; `{args.command}` reproduces it.
 - Export: ONNX opset 17, input {h} × {args.imgsz} (the camera image letterboxed), outputs
   `output0` [1, 38, N] (box, 2 class scores, 32 mask coefficients) and `output1` [1, 32, {h // 4}, {args.imgsz // 4}] protos.
-- Measured ({datetime.date.today()}), mAP50 on each season's test split, twice: by ultralytics'
+- Measured ({datetime.date.today()}), mAP50 on each test set, twice: by ultralytics'
   val (its masks compared at a quarter of the input's resolution) and by COCO's rules at image
   resolution (`vinept eval coco`, which agrees with pycocotools), on ultralytics' predictions with
   val's settings (conf 0.001, IoU 0.7, 300 detections):
 
-| season | test images | class | box mAP50 (val) | mask mAP50 (val) | box mAP50 (COCO) | mask mAP50 (COCO) |
+| test set | images | class | box mAP50 (val) | mask mAP50 (val) | box mAP50 (COCO) | mask mAP50 (COCO) |
 |---|---|---|---|---|---|---|
 {table}
 

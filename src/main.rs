@@ -72,6 +72,12 @@ enum Command {
         /// silhouette is visible.
         #[arg(long, value_name = "SHARE", default_value_t = vinept::sim::export::LabelRule::default().min_visibility, value_parser = parse_share, requires = "export_yolo")]
         label_min_visibility: f64,
+        /// With --export-yolo: render this share of the training images as domain-randomised
+        /// variants — scenery, colours, light, sky, camera mount and lens, image effects drawn
+        /// afresh per image — for a detector that must work beyond this simulator. Variants
+        /// belong to no tracking sequence.
+        #[arg(long, value_name = "SHARE", default_value_t = 0.0, value_parser = parse_share, requires = "export_yolo")]
+        randomise: f64,
         /// With --export-yolo: write only the dataset, no recording.
         #[arg(long, requires = "export_yolo")]
         no_recording: bool,
@@ -420,6 +426,7 @@ struct SimulateArgs {
     export_yolo: Option<PathBuf>,
     every: u64,
     label: vinept::sim::export::LabelRule,
+    randomise: f64,
     no_recording: bool,
     errors: Option<vinept::sim::errors::ErrorSpec>,
 }
@@ -469,7 +476,7 @@ fn simulate_command(config: &Config, args: SimulateArgs) -> Result<()> {
         })
     };
     let mut dataset = match &args.export_yolo {
-        Some(dir) => Some(vinept::sim::export::Dataset::create(dir, vinept::sim::export::DatasetOptions { every: args.every, label: args.label, ..Default::default() })?),
+        Some(dir) => Some(vinept::sim::export::Dataset::create(dir, vinept::sim::export::DatasetOptions { every: args.every, label: args.label, randomise: args.randomise, ..Default::default() })?),
         None => None,
     };
     for spec in &specs {
@@ -1187,9 +1194,9 @@ fn run(cli: Cli) -> Result<()> {
             let config = ablate(config, no_rd, no_rc, no_refinement, &no_factor);
             map_command(&config, MapArgs { campaign, model, out, observations, trajectory_only, gt, topics })
         }
-        Command::Simulate { campaigns, out, seed, layout, season, export_yolo, every, label_min_area, label_min_visibility, no_recording, errors } => {
+        Command::Simulate { campaigns, out, seed, layout, season, export_yolo, every, label_min_area, label_min_visibility, randomise, no_recording, errors } => {
             let label = vinept::sim::export::LabelRule { min_area: label_min_area, min_visibility: label_min_visibility };
-            simulate_command(&config, SimulateArgs { campaigns, out, seed, layout, season, export_yolo, every, label, no_recording, errors })
+            simulate_command(&config, SimulateArgs { campaigns, out, seed, layout, season, export_yolo, every, label, randomise, no_recording, errors })
         }
     }
 }

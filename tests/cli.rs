@@ -174,6 +174,51 @@ fn export_yolo_writes_a_dataset_and_tracking_ground_truth_that_agree_with_the_ma
     assert_eq!(seqmap, "name\naug_pole\naug_trunk\nfeb_pole\nfeb_trunk\n");
 }
 
+/// Every file under `dir`, by its path relative to `dir`.
+fn files_under(dir: &std::path::Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let mut files = std::collections::BTreeMap::new();
+    let mut pending = vec![dir.to_path_buf()];
+    while let Some(d) = pending.pop() {
+        for entry in std::fs::read_dir(&d).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                pending.push(path);
+            } else {
+                files.insert(path.strip_prefix(dir).unwrap().to_string_lossy().into_owned(), std::fs::read(&path).unwrap());
+            }
+        }
+    }
+    files
+}
+
+#[test]
+fn randomised_exports_change_every_image_repeat_exactly_and_leave_the_plain_look_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let aug = tiny_campaign(dir.path(), "aug", "august", 1.0);
+    let export = |name: &str, extra: &[&str]| {
+        let data = dir.path().join(name).to_string_lossy().into_owned();
+        let mut args = vec!["simulate", aug.as_str(), "--export-yolo", data.as_str(), "--every", "3", "--no-recording", "--label-min-area", "25"];
+        args.extend_from_slice(extra);
+        let run = vinept(&args);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        (files_under(&std::path::Path::new(&data).join("images")), files_under(&std::path::Path::new(&data).join("labels")))
+    };
+    let plain = export("plain", &[]);
+    assert_eq!(plain.0.len(), 11, "frames 0, 3, …, 30");
+    assert!(export("zero", &["--randomise", "0"]) == plain, "--randomise 0 is the campaign's own look");
+    let varied = export("varied", &["--randomise", "1"]);
+    assert!(export("again", &["--randomise", "1"]) == varied, "the same campaign draws the same variants");
+    assert_eq!(varied.0.keys().collect::<Vec<_>>(), plain.0.keys().collect::<Vec<_>>(), "the same frames, named alike");
+    for (name, bytes) in &varied.0 {
+        assert!(bytes != &plain.0[name], "{name} is not a variant");
+    }
+    // The camera moves with each variant, so the labels move too.
+    assert!(varied.1.iter().filter(|(name, text)| *text != &plain.1[*name]).count() >= 8, "labels of the variants");
+    for bad in [vec!["simulate", aug.as_str(), "--export-yolo", "x", "--randomise", "1.5"], vec!["simulate", aug.as_str(), "--randomise", "0.5"]] {
+        assert!(!vinept(&bad).status.success(), "{bad:?} accepted");
+    }
+}
+
 #[test]
 fn simulate_takes_a_surveyed_layout_on_the_command_line() {
     let dir = tempfile::tempdir().unwrap();

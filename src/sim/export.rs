@@ -67,11 +67,14 @@ pub struct DatasetOptions {
     pub block: u64,
     pub jpeg_quality: u8,
     pub label: LabelRule,
+    /// Share of the training images rendered as a domain-randomised variant
+    /// ([`super::randomise`]); 0: every image in the campaign's own look.
+    pub randomise: f64,
 }
 
 impl Default for DatasetOptions {
     fn default() -> Self {
-        DatasetOptions { every: 10, block: 30, jpeg_quality: 92, label: LabelRule::default() }
+        DatasetOptions { every: 10, block: 30, jpeg_quality: 92, label: LabelRule::default(), randomise: 0.0 }
     }
 }
 
@@ -243,6 +246,11 @@ impl Dataset {
         Ok(Dataset { root: root.to_path_buf(), options, images: BTreeMap::new(), labels: BTreeMap::new(), sequences: Vec::new() })
     }
 
+    /// The share of training images rendered as randomised variants.
+    pub fn randomise(&self) -> f64 {
+        self.options.randomise
+    }
+
     /// Whether camera frame `index` becomes a training image.
     pub fn keeps(&self, index: u64) -> bool {
         index % self.options.every == 0
@@ -257,12 +265,29 @@ impl Dataset {
     /// as a training image when it falls on the stride. `unoccluded` gives a landmark's
     /// unoccluded area in this frame.
     pub fn add(&mut self, sequence: &mut Sequence, index: u64, frame: &Frame, instances: &[Instance], unoccluded: impl Fn(u64) -> u32) -> Result<(), SimError> {
-        let visibility: Vec<f64> = instances.iter().map(|i| (i.area as f64 / unoccluded(i.id).max(i.area) as f64).min(1.0)).collect();
-        let labelled: Vec<bool> = instances.iter().zip(&visibility).map(|(i, &v)| self.options.label.labels(i.area, v)).collect();
+        let (visibility, labelled) = self.label(instances, unoccluded);
         sequence.add(index, instances, &visibility, &labelled);
         if !self.keeps(index) {
             return Ok(());
         }
+        self.write_image(sequence, index, frame, instances, &labelled)
+    }
+
+    /// Adds camera frame `index` of `sequence` as a training image only: a randomised variant,
+    /// which belongs to no tracking sequence (its camera jumps from one such frame to the next).
+    pub fn add_variant(&mut self, sequence: &Sequence, index: u64, frame: &Frame, instances: &[Instance], unoccluded: impl Fn(u64) -> u32) -> Result<(), SimError> {
+        let (_, labelled) = self.label(instances, unoccluded);
+        self.write_image(sequence, index, frame, instances, &labelled)
+    }
+
+    /// Each instance's visibility and whether the label rule labels it.
+    fn label(&self, instances: &[Instance], unoccluded: impl Fn(u64) -> u32) -> (Vec<f64>, Vec<bool>) {
+        let visibility: Vec<f64> = instances.iter().map(|i| (i.area as f64 / unoccluded(i.id).max(i.area) as f64).min(1.0)).collect();
+        let labelled = instances.iter().zip(&visibility).map(|(i, &v)| self.options.label.labels(i.area, v)).collect();
+        (visibility, labelled)
+    }
+
+    fn write_image(&mut self, sequence: &Sequence, index: u64, frame: &Frame, instances: &[Instance], labelled: &[bool]) -> Result<(), SimError> {
         let split = Split::of_block(&sequence.campaign, index / self.options.block);
         let stem = format!("{}_{:06}", sequence.campaign, index);
         let mut jpeg = Vec::new();
@@ -272,7 +297,7 @@ impl Dataset {
         write(self.root.join("images").join(split.name()).join(format!("{stem}.jpg")), &jpeg)?;
         let (w, h) = (sequence.width as f64, sequence.height as f64);
         let mut label = String::new();
-        for inst in instances.iter().zip(&labelled).filter(|(_, &l)| l).map(|(i, _)| i) {
+        for inst in instances.iter().zip(labelled).filter(|(_, &l)| l).map(|(i, _)| i) {
             let outline = polygon(frame, sequence.width, inst);
             if outline.len() < 3 {
                 continue;

@@ -18,6 +18,7 @@ pub mod export;
 pub mod layout;
 pub mod lens;
 pub mod preview;
+pub mod randomise;
 pub mod render;
 pub mod scene;
 pub mod sensors;
@@ -245,6 +246,7 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
     let mut rec = Recorder { writer: outputs.recording.as_deref().map(CampaignWriter::create).transpose()?, counts: Default::default(), pending: Default::default(), sequence: 0 };
     let class_of: std::collections::HashMap<u64, crate::landmarks::LandmarkClass> = layout.landmarks.iter().map(|l| (l.id, l.class)).collect();
     let mut sequence = outputs.dataset.as_ref().map(|d| d.sequence(&spec.name, spec.camera.width, spec.camera.height, spec.camera.fps));
+    let mut randomiser = outputs.dataset.as_ref().map(|d| d.randomise()).filter(|&share| share > 0.0).map(|share| randomise::Randomiser::new(spec.seed, share));
     let total_frames = (duration * spec.camera.fps).floor() as u64 + 1;
     let mut frames = 0u64;
     // Frames in which each landmark shows ≥ MIN_AREA pixels: what a short campaign can be scored on.
@@ -299,8 +301,11 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             };
             rec.write("/camera/color/camera_info", MessageKind::CameraInfo, color_stamp + 30_000_000, &info)?;
             let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * drawn.optical_mount;
-            // Without a recording only the frames the dataset keeps are worth rendering.
-            let wanted = rec.writer.is_some() || outputs.dataset.as_ref().is_some_and(|d| d.keeps(frames));
+            let kept = outputs.dataset.as_ref().is_some_and(|d| d.keeps(frames));
+            let variant = if kept { randomiser.as_mut().and_then(|r| r.draw(spec.season, c)) } else { None };
+            // Without a recording only the frames the dataset keeps in the campaign's look are
+            // worth rendering.
+            let wanted = rec.writer.is_some() || (kept && variant.is_none());
             let frame = if wanted { Some(render(scene, &camera, lens, 20.0)) } else { None };
             let image = |at: u64, encoding: &'static str, step: u32, data: &[u8]| -> Vec<u8> {
                 let header = msgs::Header { stamp: stamp(at), frame_id: campaign::OPTICAL_FRAME };
@@ -328,9 +333,18 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
                 for inst in seen.iter().filter(|i| i.area >= export::MIN_AREA) {
                     *frames_visible.entry(inst.id).or_default() += 1;
                 }
-                if let (Some(dataset), Some(seq)) = (outputs.dataset.as_deref_mut(), sequence.as_mut()) {
+                if let (Some(dataset), Some(seq), None) = (outputs.dataset.as_deref_mut(), sequence.as_mut(), &variant) {
                     dataset.add(seq, frames, frame, &seen, |id| scene.silhouette_area(id, &camera, lens))?;
                 }
+            }
+            if let (Some(dataset), Some(seq), Some(variant)) = (outputs.dataset.as_deref_mut(), sequence.as_ref(), variant) {
+                let scene = Scene::new(layout, variant.dressing, world.traverse.terrain().clone(), spec.seed);
+                let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * variant.camera.optical_mount();
+                let lens = lens::Lens::new(&crate::io::sensors::CameraIntrinsics { distortion: variant.distortion.to_vec(), ..variant.camera.intrinsics() });
+                let mut frame = render::render_with(&scene, &camera, &lens, 20.0, &variant.palette);
+                frame.color = variant.effects.apply(&frame.color).map_err(|e| SimError::Write { path: PathBuf::from(&spec.name), source: std::io::Error::other(e) })?;
+                let seen = export::instances(&frame, c.width, &|id| class_of.get(&id).copied());
+                dataset.add_variant(seq, frames, &frame, &seen, |id| scene.silhouette_area(id, &camera, &lens))?;
             }
             frames += 1;
             if let Some(progress) = outputs.progress {

@@ -25,6 +25,86 @@ pub struct Frame {
     pub thin: Vec<bool>,
 }
 
+/// How surfaces, sky and light look beyond the scene's geometry. [`Palette::default`] is the
+/// campaign's own look; domain randomisation ([`super::randomise`]) draws others for detector
+/// training. Colours are multipliers on the default ones unless said otherwise.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Palette {
+    pub bark: [f64; 3],
+    pub metal: [f64; 3],
+    pub wood: [f64; 3],
+    pub concrete: [f64; 3],
+    /// Leaves and green shoots.
+    pub foliage: [f64; 3],
+    pub grass: [f64; 3],
+    /// The colour of bare soil (not a multiplier).
+    pub soil: [f64; 3],
+    /// How much of the ground is bare soil beyond the season's own patches: 0 none, 1 all
+    /// (tilled); grass blades take the soil's colour in proportion.
+    pub bare_ground: f64,
+    /// Multipliers on the direct sunlight and on the sky's diffuse light.
+    pub sunlight: f64,
+    pub skylight: f64,
+    /// The sky and what stands on the horizon; `None`: the season's sky over a treeline.
+    pub backdrop: Option<Backdrop>,
+}
+
+impl Default for Palette {
+    fn default() -> Self {
+        Palette {
+            bark: [1.0; 3],
+            metal: [1.0; 3],
+            wood: [1.0; 3],
+            concrete: [1.0; 3],
+            foliage: [1.0; 3],
+            grass: [1.0; 3],
+            soil: [0.42, 0.34, 0.26],
+            bare_ground: 0.0,
+            sunlight: 1.0,
+            skylight: 1.0,
+            backdrop: None,
+        }
+    }
+}
+
+/// A sky from `zenith` to `horizon` colour with `clouds` of contrast, over a skyline of
+/// blocks — buildings (flat tops), hedges and trees (ragged tops) — up to `height` rad above
+/// the horizon, in colours picked from `colours` by a hash of `seed`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Backdrop {
+    pub zenith: [f64; 3],
+    pub horizon: [f64; 3],
+    pub clouds: f64,
+    pub height: f64,
+    pub colours: [[f64; 3]; 4],
+    pub seed: i64,
+}
+
+impl Backdrop {
+    fn colour(&self, dir: &Vector3<f64>) -> [f64; 3] {
+        let up = dir.z.max(0.0);
+        let azimuth = dir.y.atan2(dir.x);
+        // Blocks of about 5° of azimuth, each its own height, kind and colour.
+        let block = (azimuth * 12.0).floor() as i64;
+        let (h, kind, pick) = (hash3(block, 1, self.seed), hash3(block, 2, self.seed), hash3(block, 3, self.seed));
+        let ragged = kind > 0.4;
+        let top = self.height * h * if ragged { 0.6 + 0.4 * value_noise(azimuth * 150.0, 0.0, self.seed + 4) } else { 1.0 };
+        if up < top {
+            let c = self.colours[((pick * 4.0) as usize).min(3)];
+            let texture =
+                if ragged { 0.75 + 0.35 * hash3((azimuth * 900.0) as i64, (up * 900.0) as i64, self.seed) } else { 0.9 + 0.1 * hash3((azimuth * 60.0) as i64, (up * 60.0) as i64, self.seed) };
+            return c.map(|v| v * texture);
+        }
+        let f = up.sqrt().min(1.0);
+        let cloud = self.clouds * (value_noise(azimuth * 6.0, up * 10.0, self.seed + 8) - 0.5 + 0.5 * value_noise(azimuth * 25.0, up * 40.0, self.seed + 9));
+        std::array::from_fn(|c| self.horizon[c] * (1.0 - f) + self.zenith[c] * f + cloud)
+    }
+}
+
+fn tint(c: [f64; 3], by: [f64; 3]) -> [f64; 3] {
+    [c[0] * by[0], c[1] * by[1], c[2] * by[2]]
+}
+
 fn material_colour(m: Material, along: f64, around: f64) -> [f64; 3] {
     let n = hash3((along * 40.0) as i64, (around * 12.0) as i64, 0);
     match m {
@@ -50,7 +130,8 @@ fn bark(along: f64, around: f64) -> [f64; 3] {
     [0.31 * v, 0.25 * v, 0.2 * v]
 }
 
-struct Light {
+struct Light<'p> {
+    palette: &'p Palette,
     sunny: bool,
     sun: Vector3<f64>,
     grass: [f64; 3],
@@ -60,8 +141,8 @@ struct Light {
     ripe: f64,
 }
 
-impl Light {
-    fn of(scene: &Scene) -> Light {
+impl Light<'_> {
+    fn of<'p>(scene: &Scene, palette: &'p Palette) -> Light<'p> {
         let d = &scene.dressing;
         // Dormant winter grass, spring green, summer dry, early autumn green again.
         let grass = match (d.sunny, d.foliage.is_some(), d.grass_height > 0.1) {
@@ -71,21 +152,28 @@ impl Light {
             (false, true, _) => [0.34, 0.47, 0.22],
         };
         let (yellowing, berry, ripe) = d.foliage.as_ref().map_or((0.0, [0.0; 3], 0.0), |f| (f.yellowing, f.berry, f.ripe));
-        Light { sunny: d.sunny, sun: d.sun, grass, soil: [0.42, 0.34, 0.26], yellowing, berry, ripe }
+        Light { palette, sunny: d.sunny, sun: d.sun, grass: tint(grass, palette.grass), soil: palette.soil, yellowing, berry, ripe }
     }
 
     fn base_colour(&self, hit: &Hit, p: &Point3<f64>) -> [f64; 3] {
+        let palette = self.palette;
         match hit.look {
-            Look::Pole(m) => material_colour(m, hit.uv[0], hit.uv[1]),
-            Look::Bark => bark(hit.uv[0], hit.uv[1]),
-            Look::Shoot => [0.36, 0.4, 0.2],
+            Look::Pole(m) => {
+                let by = match m {
+                    Material::Concrete => palette.concrete,
+                    Material::Wood => palette.wood,
+                    Material::Metal => palette.metal,
+                    Material::Vine => palette.bark,
+                };
+                tint(material_colour(m, hit.uv[0], hit.uv[1]), by)
+            }
+            Look::Bark => tint(bark(hit.uv[0], hit.uv[1]), palette.bark),
+            Look::Shoot => tint([0.36, 0.4, 0.2], palette.foliage),
             Look::Wire => [0.5, 0.52, 0.55],
+            Look::Pipe => [0.05, 0.05, 0.055],
             Look::Leaf(tone) => {
-                if tone < self.yellowing {
-                    [0.55 + 0.1 * tone, 0.5, 0.16]
-                } else {
-                    [0.16 + 0.1 * tone, 0.34 + 0.14 * tone, 0.09 + 0.05 * tone]
-                }
+                let leaf = if tone < self.yellowing { [0.55 + 0.1 * tone, 0.5, 0.16] } else { [0.16 + 0.1 * tone, 0.34 + 0.14 * tone, 0.09 + 0.05 * tone] };
+                tint(leaf, palette.foliage)
             }
             Look::Grape(ripeness) => {
                 // Berries: bumps on the cluster; clusters still turning are greener.
@@ -97,11 +185,13 @@ impl Light {
             }
             Look::Grass(tone) => {
                 let k = 0.7 + 0.5 * tone;
-                [self.grass[0] * k, self.grass[1] * k, self.grass[2] * k]
+                let bare = 0.6 * palette.bare_ground;
+                std::array::from_fn(|c| (self.grass[c] * (1.0 - bare) + self.soil[c] * bare) * k)
             }
             Look::Ground => {
                 // Patches of soil among the grass.
                 let patch = value_noise(p.x * 1.5, p.y * 1.5, 9) * 0.6 + 0.4 * hash3((p.x * 40.0) as i64, (p.y * 40.0) as i64, 4);
+                let patch = patch + palette.bare_ground * (1.0 - patch);
                 let mix = |a: f64, b: f64| a * (1.0 - patch) + b * patch;
                 [mix(self.grass[0], self.soil[0]), mix(self.grass[1], self.soil[1]), mix(self.grass[2], self.soil[2])]
             }
@@ -123,9 +213,9 @@ impl Light {
             } else {
                 0.0
             };
-            0.32 + 0.12 * n.z.max(0.0) + lit * (0.85 * facing + specular)
+            self.palette.skylight * (0.32 + 0.12 * n.z.max(0.0)) + self.palette.sunlight * lit * (0.85 * facing + specular)
         } else {
-            0.62 + 0.25 * (0.5 + 0.5 * n.z)
+            self.palette.skylight * (0.62 + 0.25 * (0.5 + 0.5 * n.z))
         };
         base.map(|c| c * intensity)
     }
@@ -151,10 +241,15 @@ fn sky(sunny: bool, dir: &Vector3<f64>) -> [f64; 3] {
 /// Renders the view of `camera` (the optical frame's pose in ENU) through the lens `k` (its
 /// plumb-bob distortion included); objects farther than `max_range` are not drawn.
 pub fn render(scene: &Scene, camera: &Isometry3<f64>, lens: &lens::Lens, max_range: f64) -> Frame {
+    render_with(scene, camera, lens, max_range, &Palette::default())
+}
+
+/// [`render`] in the colours and light of `palette`.
+pub fn render_with(scene: &Scene, camera: &Isometry3<f64>, lens: &lens::Lens, max_range: f64, palette: &Palette) -> Frame {
     let k = &lens.intrinsics;
     let origin = Point3::from(camera.translation.vector);
     let view = scene.view(camera, lens, max_range);
-    let light = Light::of(scene);
+    let light = Light::of(scene, palette);
     let pixel_angle = 1.0 / k.fx;
     let (w, h) = (k.width as usize, k.height as usize);
     let mut color = vec![0u8; w * h * 3];
@@ -167,7 +262,7 @@ pub fn render(scene: &Scene, camera: &Isometry3<f64>, lens: &lens::Lens, max_ran
             let &(ray_cam, pinhole) = lens.ray(u, v);
             let dir = (camera.rotation * ray_cam).normalize();
             let rgb = match view.trace(pinhole, &dir, max_range, pixel_angle) {
-                None => sky(light.sunny, &dir),
+                None => palette.backdrop.as_ref().map_or_else(|| sky(light.sunny, &dir), |b| b.colour(&dir)),
                 Some(hit) => {
                     let p = origin + dir * hit.t;
                     irow[u] = hit.landmark.map_or(0, |id| id as u32 + 1);

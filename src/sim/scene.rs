@@ -33,6 +33,12 @@ pub struct Dressing {
     /// Cordon arms along the cordon wire, with spurs (winter) or canes (summer).
     pub vine_arms: bool,
     pub foliage: Option<Foliage>,
+    /// Largest sideways bend of a trunk between its base and the cordon, m: how crooked the
+    /// vines grew.
+    pub trunk_wobble: f64,
+    /// A black irrigation pipe along each row at this height (m over the ground), hung beside
+    /// the trunks; `None`: no drip line.
+    pub drip_line: Option<f64>,
 }
 
 /// A vertically shoot-positioned canopy.
@@ -62,18 +68,36 @@ impl Dressing {
             Vector3::new(a.sin() * e.cos(), a.cos() * e.cos(), e.sin())
         };
         match season {
-            Season::February => Dressing { sunny: false, sun: sun(27.8, 155.5), grass_height: 0.05, wires, vine_arms: true, foliage: None },
-            Season::March => Dressing { sunny: true, sun: sun(41.0, 152.1), grass_height: 0.20, wires, vine_arms: true, foliage: None },
+            Season::February => Dressing { sunny: false, sun: sun(27.8, 155.5), grass_height: 0.05, wires, vine_arms: true, foliage: None, trunk_wobble: 0.015, drip_line: None },
+            Season::March => Dressing { sunny: true, sun: sun(41.0, 152.1), grass_height: 0.20, wires, vine_arms: true, foliage: None, trunk_wobble: 0.015, drip_line: None },
             // Mid-August: dense canopy, berries through veraison (green to purple).
-            Season::August => Dressing { sunny: true, sun: sun(55.4, 144.9), grass_height: 0.05, wires, vine_arms: true, foliage: foliage(0.7, 0.35, 0.03, [0.30, 0.2, 0.32], 0.5) },
+            Season::August => Dressing {
+                sunny: true,
+                sun: sun(55.4, 144.9),
+                grass_height: 0.05,
+                wires,
+                vine_arms: true,
+                foliage: foliage(0.7, 0.35, 0.03, [0.30, 0.2, 0.32], 0.5),
+                trunk_wobble: 0.015,
+                drip_line: None,
+            },
             // September, just before harvest: ripe dark berries, thinning, yellowing leaves.
-            Season::September => Dressing { sunny: false, sun: sun(46.6, 154.0), grass_height: 0.20, wires, vine_arms: true, foliage: foliage(0.6, 0.45, 0.2, [0.14, 0.1, 0.22], 0.95) },
+            Season::September => Dressing {
+                sunny: false,
+                sun: sun(46.6, 154.0),
+                grass_height: 0.20,
+                wires,
+                vine_arms: true,
+                foliage: foliage(0.6, 0.45, 0.2, [0.14, 0.1, 0.22], 0.95),
+                trunk_wobble: 0.015,
+                drip_line: None,
+            },
         }
     }
 
     /// Only the poles and trunks on bare ground (for tests that work out images by hand).
     pub fn bare(sunny: bool) -> Dressing {
-        Dressing { sunny, sun: Vector3::new(0.4, -0.5, 0.77).normalize(), grass_height: 0.0, wires: vec![], vine_arms: false, foliage: None }
+        Dressing { sunny, sun: Vector3::new(0.4, -0.5, 0.77).normalize(), grass_height: 0.0, wires: vec![], vine_arms: false, foliage: None, trunk_wobble: 0.015, drip_line: None }
     }
 }
 
@@ -91,6 +115,8 @@ pub enum Look {
     Grape(f64),
     Grass(f64),
     Ground,
+    /// A drip line's black polyethylene pipe.
+    Pipe,
 }
 
 /// The nearest surface along a ray.
@@ -557,6 +583,9 @@ impl Scene {
                     builder.canopy(tops[k], next, l.base.z, cordon, i as i64, foliage);
                 }
             }
+            if let Some(height) = dressing.drip_line {
+                builder.drip_line(trunks.iter().map(|&i| &layout.landmarks[i]), height);
+            }
             let poles: Vec<usize> = members.iter().copied().filter(|&i| layout.landmarks[i].class == LandmarkClass::Pole).collect();
             for &i in &poles {
                 builder.pole(&layout.landmarks[i]);
@@ -999,7 +1028,8 @@ impl Builder {
         let mut points = vec![l.base - l.axis * 0.05];
         for k in 1..=pieces {
             let f = k as f64 / pieces as f64;
-            let wobble = if k < pieces { Vector3::new(rng.gen_range(-0.015..0.015), rng.gen_range(-0.015..0.015), 0.0) } else { Vector3::zeros() };
+            let w = dressing.trunk_wobble;
+            let wobble = if k < pieces { Vector3::new(rng.gen_range(-w..w), rng.gen_range(-w..w), 0.0) } else { Vector3::zeros() };
             points.push(l.base + (top - l.base) * f + wobble);
         }
         self.cluster(|prims| {
@@ -1050,6 +1080,16 @@ impl Builder {
             _ => Shape::Cylinder(Cylinder { a, axis: l.axis, length: l.height + 0.05, radius: l.radius }),
         };
         self.cluster(|prims| prims.push(Primitive { shape, look: Look::Pole(l.material), landmark: Some(l.id), thin: false }));
+    }
+
+    /// A drip line along one row's trunks (in row order), `height` over each trunk's foot,
+    /// hung a few centimetres to one side: not part of any landmark.
+    fn drip_line<'l>(&mut self, trunks: impl Iterator<Item = &'l super::layout::SimLandmark>, height: f64) {
+        let feet: Vec<Vector3<f64>> = trunks.map(|l| l.base + Vector3::z() * height).collect();
+        for pair in feet.windows(2) {
+            let across = Vector3::z().cross(&(pair[1] - pair[0])).try_normalize(1e-9).unwrap_or_else(Vector3::y) * 0.04;
+            self.cluster(|prims| prims.push(cylinder(pair[0] + across, pair[1] + across, 0.008, Look::Pipe, None, true)));
+        }
     }
 
     /// The trellis wires between two neighbouring poles, each at its height on the poles' axes.
