@@ -45,8 +45,9 @@ def campaign():
         out.append((IMU, "sensor_msgs/msg/Imu", t + 2_000_000, {
             "header": header(t, "imu_link"), "orientation": quat(0.0, 0.0, 0.0, 1.0),
             "orientation_covariance": [1e-4, 0, 0, 0, 1e-4, 0, 0, 0, 1e-4],
-            "angular_velocity": vec(0.0, 0.0, 0.0), "angular_velocity_covariance": [0.0] * 9,
-            "linear_acceleration": vec(0.0, 0.0, 9.81), "linear_acceleration_covariance": [0.0] * 9}))
+            # Per-sample variances as a 3DM-GX5-25 driver fills them (density² × 100 Hz).
+            "angular_velocity": vec(0.0, 0.0, 0.0), "angular_velocity_covariance": [7.6e-7, 0, 0, 0, 7.6e-7, 0, 0, 0, 7.6e-7],
+            "linear_acceleration": vec(0.0, 0.0, 9.81), "linear_acceleration_covariance": [9.6e-5, 0, 0, 0, 9.6e-5, 0, 0, 0, 9.6e-5]}))
     for k in range(15):  # RTK fixes 5 Hz, along east at 1 m/s
         t = T0 + k * 200_000_000
         east = 1.0 * k * 0.2
@@ -152,6 +153,7 @@ def main():
         "gnss_latitude_91": mutate(base, FIX, set_fields(latitude=91.0)),
         "png_bomb": compressed(base, bomb_at=7),
         "gnss_no_covariance": mutate(base, FIX, set_fields(position_covariance=[0.0] * 9, position_covariance_type=0)),
+        "imu_no_covariance": mutate(base, IMU, set_fields(angular_velocity_covariance=[0.0] * 9, linear_acceleration_covariance=[0.0] * 9)),
         # A 1 km spike, and three 5 m jumps, all reported as RTK fixed with 2 cm σ.
         "gnss_spike": mutate(base, FIX, lambda f, k: f.update(longitude=f["longitude"] + 0.0126) if k == 7 else None),
         "gnss_jumps": mutate(base, FIX, lambda f, k: f.update(latitude=f["latitude"] + 4.5e-5) if k in (5, 9, 11) else None),

@@ -63,6 +63,7 @@ fn partial_problems_are_warnings_with_a_count_and_the_first_example() {
         ("tf_static_missing", "no static transform base_link → \"camera_color_optical_frame\" in the recording (no /tf_static topic): the camera mount is taken from input.camera_translation"),
         ("tf_static_nan", "1 skipped (invalid_static_tf), the first: /tf_static at log time 1700000000000000000: base_link → camera_color_optical_frame: translation is not finite"),
         ("gnss_no_covariance", "15 of 15 fixes without a covariance: σ from localization.gps_sigma_by_status by their status"),
+        ("imu_no_covariance", "the IMU messages carry no covariances: noise densities from [imu] of the configuration"),
     ];
     for (name, says) in cases {
         let out = dir.path().join(name);

@@ -112,9 +112,19 @@ pub enum HeadingSource {
     Magnetometer,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ImuNoiseSource {
+    Messages,
+    Config,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Imu {
+    /// Where the white-noise densities come from: the IMU messages' covariances when they are
+    /// filled, else the two densities below; or always the densities below.
+    pub noise_source: ImuNoiseSource,
     pub accelerometer_noise_density: f64,
     pub gyroscope_noise_density: f64,
     pub accelerometer_bias_walk: f64,

@@ -15,7 +15,7 @@ use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use super::MappingError;
-use crate::config::{Config, HeadingSource};
+use crate::config::{Config, HeadingSource, ImuNoiseSource};
 use crate::geo::{Datum, Geodetic};
 use crate::io::sensors::{FixStatus, GnssFix, ImuSample, MagneticSample};
 
@@ -44,6 +44,15 @@ pub struct Keyframe {
     pub gnss: bool,
 }
 
+/// The IMU's white-noise densities, from its messages' covariances or from the configuration.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ImuNoise {
+    pub source: ImuNoiseSource,
+    /// m/s²/√Hz and rad/s/√Hz: the square roots of the covariances' mean diagonals.
+    pub accelerometer_noise_density: f64,
+    pub gyroscope_noise_density: f64,
+}
+
 /// What became of the localisation inputs.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct LocalizationTally {
@@ -61,6 +70,8 @@ pub struct LocalizationTally {
     pub heading_skipped: u64,
     /// Where the first keyframe's orientation came from.
     pub start: Option<StartOrientation>,
+    /// The IMU white noise preintegration used, and where it came from.
+    pub imu_noise: Option<ImuNoise>,
     pub gnss_fixes: u64,
     pub gnss_used: u64,
     pub gnss_no_fix: u64,
@@ -71,8 +82,11 @@ pub struct LocalizationTally {
     pub gnss_invalid: u64,
     /// Fixes without a usable covariance: σ by status from the configuration.
     pub gnss_without_covariance: u64,
-    /// Fixes whose σ said their error is correlated over seconds (RTK float), down-weighted.
+    /// RTK float fixes (a differential status with a σ above `gps_correlated_sigma`): their
+    /// error is correlated over seconds, so they were down-weighted.
     pub gnss_correlated: u64,
+    /// The largest variance factor applied to one of them.
+    pub gnss_correlated_inflation: f64,
     /// Fixes farther from the IMU's prediction than the consistency gate allows (a wrong fix
     /// claiming RTK accuracy, a jump, a spike): no factor; the first of them for the report.
     pub gnss_rejected: u64,
@@ -126,6 +140,9 @@ impl LocalizationTally {
                 l.attitude_skipped, l.keyframes, l.heading_skipped
             ));
         }
+        if config.imu.noise_source == ImuNoiseSource::Messages && l.imu_noise.as_ref().is_some_and(|n| n.source == ImuNoiseSource::Config) {
+            warnings.push("the IMU messages carry no covariances: noise densities from [imu] of the configuration".to_string());
+        }
         if l.gnss_without_covariance > 0 {
             warnings.push(format!("{} of {} fixes without a covariance: σ from localization.gps_sigma_by_status by their status", l.gnss_without_covariance, l.gnss_fixes));
         }
@@ -141,12 +158,8 @@ impl LocalizationTally {
         if l.gnss_correlated > 0 {
             let c = &config.localization;
             warnings.push(format!(
-                "{} of {} fixes reported a horizontal σ above localization.gps_correlated_sigma ({} m: RTK float, DGPS or a plain fix): taken as correlated over {} s and down-weighted ×{:.0}",
-                l.gnss_correlated,
-                l.gnss_fixes,
-                c.gps_correlated_sigma,
-                c.gps_correlation_time,
-                (c.gps_correlation_time / c.keyframe_interval).max(1.0)
+                "{} of {} fixes were RTK float (GBAS status, horizontal σ above localization.gps_correlated_sigma = {} m): taken as correlated over {} s and their variance multiplied by up to {:.0}",
+                l.gnss_correlated, l.gnss_fixes, c.gps_correlated_sigma, c.gps_correlation_time, l.gnss_correlated_inflation
             ));
         }
         warnings
@@ -161,8 +174,8 @@ pub struct LocalizationParams {
     gps_sigma_floor: f64,
     gps_sigma_by_status: [f64; 3],
     gps_correlated_sigma: f64,
-    /// Variance factor of a fix with a correlated error: correlation time / keyframe interval.
-    gps_correlated_inflation: f64,
+    /// How long an RTK float solution's error persists, s.
+    gps_correlation_time: f64,
     gnss_gate: GnssGate,
     attitude_sigma: f64,
     heading_source: HeadingSource,
@@ -177,6 +190,7 @@ pub struct LocalizationParams {
     start_course_distance: f64,
     start_heading_sigma: f64,
     imu: ImuParams,
+    imu_noise_source: ImuNoiseSource,
     bias_sigmas: [f64; 6],
     isam: Isam2Params,
     factors: crate::config::Factors,
@@ -203,7 +217,7 @@ impl LocalizationParams {
             gps_sigma_floor: l.gps_sigma_floor,
             gps_sigma_by_status: l.gps_sigma_by_status,
             gps_correlated_sigma: l.gps_correlated_sigma,
-            gps_correlated_inflation: (l.gps_correlation_time / l.keyframe_interval).max(1.0),
+            gps_correlation_time: l.gps_correlation_time,
             gnss_gate: GnssGate { sigmas: l.gnss_gate_sigmas, floor: l.gnss_gate_floor, drift: l.gnss_gate_drift, reset_ns: (l.gnss_gate_reset * 1e9).round() as u64 },
             attitude_sigma: l.attitude_sigma,
             heading_source: l.heading_source,
@@ -218,6 +232,7 @@ impl LocalizationParams {
             start_course_distance: l.start_course_distance,
             start_heading_sigma: l.start_heading_sigma,
             imu,
+            imu_noise_source: i.noise_source,
             bias_sigmas: [a, a, a, g, g, g],
             isam: Isam2Params {
                 type_thresholds: vec![
@@ -249,6 +264,13 @@ pub struct Localizer {
     integrated_until: u64,
     last_motion: Option<Motion>,
     last_imu_stamp: Option<u64>,
+    /// Before the start: the IMU's latest filled (accelerometer, gyroscope) covariances, and
+    /// the sum and count of its sample intervals up to `max_imu_gap` (their mean; gaps left out).
+    imu_covariances: Option<(Matrix3<f64>, Matrix3<f64>)>,
+    imu_intervals: (u64, u64),
+    /// Whether preintegration's noise is final: from the messages, or from the configuration
+    /// by its choice. Until then the configuration's, and the messages are still looked at.
+    imu_noise_settled: bool,
     /// The latest AHRS orientation of base_link in ENU, with its stamp.
     orientation: Option<(u64, UnitQuaternion<f64>)>,
     /// The latest magnetometer reading, in base_link, T.
@@ -259,6 +281,8 @@ pub struct Localizer {
     /// covariance), oldest first.
     fixes_before_start: std::collections::VecDeque<(u64, Vector3<f64>, Matrix3<f64>)>,
     last_gnss_keyframe: Option<u64>,
+    /// The stamp of the last valid fix.
+    last_fix: Option<u64>,
     /// When the current run of rejected fixes began.
     rejected_since: Option<u64>,
     /// Factors and values of the next update, with the landmark factors added by association.
@@ -297,11 +321,15 @@ impl Localizer {
             integrated_until: 0,
             last_motion: None,
             last_imu_stamp: None,
+            imu_covariances: None,
+            imu_intervals: (0, 0),
+            imu_noise_settled: false,
             orientation: None,
             field: None,
             gravity: None,
             fixes_before_start: Default::default(),
             last_gnss_keyframe: None,
+            last_fix: None,
             rejected_since: None,
             pending: FactorGraph::new(),
             pending_values: Values::new(),
@@ -374,6 +402,16 @@ impl Localizer {
             None => self.tally.imu_without_orientation += 1,
         }
         let motion = self.to_base(sample);
+        if !self.imu_noise_settled {
+            if let Some(interval) = previous.map(|p| sample.stamp - p).filter(|&i| i <= self.params.max_imu_gap_ns) {
+                self.imu_intervals = (self.imu_intervals.0 + interval, self.imu_intervals.1 + 1);
+            }
+            if let (Some(a), Some(g)) = (sample.linear_acceleration_covariance, sample.angular_velocity_covariance) {
+                if (0..3).all(|i| a[(i, i)] > 0.0 && g[(i, i)] > 0.0) && a.iter().chain(g.iter()).all(|x| x.is_finite()) {
+                    self.imu_covariances = Some((a, g));
+                }
+            }
+        }
         if !self.started() {
             self.tally.imu_before_start += 1;
             // Gravity's direction: the specific force low-passed over about a second (the motion's
@@ -423,16 +461,46 @@ impl Localizer {
                 Matrix3::identity() * sigma * sigma
             }
         };
-        // One keyframe per interval takes a fix: a float solution's offset would be counted once
-        // per keyframe as if independent, and pull the trajectory by the whole offset.
-        if covariance[(0, 0)].max(covariance[(1, 1)]) > self.params.gps_correlated_sigma.powi(2) {
-            covariance *= self.params.gps_correlated_inflation;
+        // An RTK float solution (a differential status, decimetres of σ) keeps its ambiguity
+        // offset for seconds: taken at face value at every keyframe it would count as that many
+        // independent fixes and pull the trajectory by the whole offset, so a correlation time's
+        // worth of them weighs as one. A plain fix's σ is its own (the driver's) and is used as
+        // it is.
+        let since_last = self.last_fix.map_or(0, |last| fix.stamp.saturating_sub(last));
+        let interval = since_last.max(self.params.keyframe_interval_ns) as f64 * 1e-9;
+        self.last_fix = Some(fix.stamp);
+        if fix.status == FixStatus::Gbas && covariance[(0, 0)].max(covariance[(1, 1)]) > self.params.gps_correlated_sigma.powi(2) {
+            let inflation = (self.params.gps_correlation_time / interval).max(1.0);
+            covariance *= inflation;
             self.tally.gnss_correlated += 1;
+            self.tally.gnss_correlated_inflation = self.tally.gnss_correlated_inflation.max(inflation);
         }
         for i in 0..3 {
             covariance[(i, i)] = covariance[(i, i)].max(floor);
         }
         Some((datum.to_enu(&geodetic), covariance))
+    }
+
+    /// Settles preintegration's white noise (at the start, or at a keyframe while the messages
+    /// have not told it yet): a driver's per-sample variance σ² over the sample interval Δt is
+    /// the density² σ²·Δt. From the messages when they carry covariances (and the configuration
+    /// lets them), else the configuration's densities.
+    fn imu_noise(&mut self) -> ImuNoise {
+        let density = |c: &Matrix3<f64>| (c.trace() / 3.0).sqrt();
+        let (sum, count) = self.imu_intervals;
+        let interval = (count > 0).then(|| sum as f64 * 1e-9 / count as f64);
+        let imu = &mut self.params.imu;
+        match (self.params.imu_noise_source, self.imu_covariances, interval) {
+            (ImuNoiseSource::Messages, Some((a, g)), Some(dt)) if dt > 0.0 => {
+                (imu.accelerometer_covariance, imu.gyroscope_covariance) = (a * dt, g * dt);
+                self.imu_noise_settled = true;
+                ImuNoise { source: ImuNoiseSource::Messages, accelerometer_noise_density: density(&(a * dt)), gyroscope_noise_density: density(&(g * dt)) }
+            }
+            (source, ..) => {
+                self.imu_noise_settled = source == ImuNoiseSource::Config;
+                ImuNoise { source: ImuNoiseSource::Config, accelerometer_noise_density: density(&imu.accelerometer_covariance), gyroscope_noise_density: density(&imu.gyroscope_covariance) }
+            }
+        }
     }
 
     /// One GNSS fix: starts the graph, or makes a keyframe when one is due.
@@ -529,10 +597,11 @@ impl Localizer {
         while history.front().is_some_and(|(t, _, _)| stamp.saturating_sub(*t) > START_HISTORY_NS) {
             history.pop_front();
         }
-        // Velocity: the displacement from the previous fix over its time, when it is recent.
+        // Velocity: the displacement from the previous fix over its time, when it is recent;
+        // its σ grows with that time by what an acceleration could have changed meanwhile.
         let from_fixes = history.back().filter(|(t, _, _)| stamp > *t && stamp - t <= VELOCITY_FROM_FIXES_NS).map(|(t, p0, c0)| {
             let dt = (stamp - t) as f64 * 1e-9;
-            ((position - p0) / dt, ((c0[(0, 0)] + covariance[(0, 0)]).sqrt() / dt).hypot(p.initial_velocity_sigma))
+            ((position - p0) / dt, ((c0[(0, 0)] + covariance[(0, 0)]).sqrt() / dt).hypot(p.initial_velocity_sigma).hypot(START_ACCELERATION * dt / 2.0))
         });
         // Course: towards the newest fix at least start_course_distance behind this one.
         let course = history.iter().rev().map(|(_, p0, _)| (position - p0).xy()).find(|moved| moved.norm() >= p.start_course_distance).map(|moved| moved.y.atan2(moved.x));
@@ -560,7 +629,8 @@ impl Localizer {
         self.tally.start = Some(source);
         self.state = NavState { pose, velocity };
         self.bias = ImuBias::default();
-        self.pim = Some(Preintegration::new(&p.imu, &self.bias)?);
+        self.tally.imu_noise = Some(self.imu_noise());
+        self.pim = Some(Preintegration::new(&self.params.imu, &self.bias)?);
         self.integrated_until = stamp;
         self.add_keyframe_factors(0, stamp, Some((position, covariance)))?;
         self.pending_values.insert(x0, &self.state.pose)?;
@@ -644,7 +714,13 @@ impl Localizer {
         self.tally.keyframes += 1;
         self.state = NavState { pose: self.isam.estimate_of(Key::pose(k))?, velocity: self.isam.estimate_of(Key::velocity(k))? };
         self.bias = self.isam.estimate_of(Key::bias(k))?;
-        self.pim.as_mut().expect("started").reset(&self.bias);
+        if self.imu_noise_settled {
+            self.pim.as_mut().expect("started").reset(&self.bias);
+        } else {
+            // Started before the IMU's sample interval was known: its messages' noise from now on.
+            self.tally.imu_noise = Some(self.imu_noise());
+            self.pim = Some(Preintegration::new(&self.params.imu, &self.bias)?);
+        }
         Ok(())
     }
 
@@ -680,7 +756,10 @@ impl Localizer {
 /// How long fixes before the start are kept for its course, ns.
 const START_HISTORY_NS: u64 = 30_000_000_000;
 /// A fix at most this long before the start gives its velocity, ns.
-const VELOCITY_FROM_FIXES_NS: u64 = 2_000_000_000;
+const VELOCITY_FROM_FIXES_NS: u64 = 5_000_000_000;
+/// The acceleration the start's velocity from two fixes allows for between them, m/s² (a
+/// car pulling away; a field rover's is a fraction).
+const START_ACCELERATION: f64 = 1.0;
 /// Time constant of the low-pass that takes gravity's direction from the accelerometer, s.
 const GRAVITY_TIME_CONSTANT: f64 = 1.0;
 /// σ of the roll and pitch taken from gravity, rad: an accelerating rover's specific force
