@@ -95,7 +95,6 @@ class Preintegrated {
   double delta_t() const;
   NavState predict(const NavState &state, const Bias &bias) const;
   rust::Vec<double> covariance() const;
-  bool combined() const { return combined_ != nullptr; }
 
   // Exactly one is set, as chosen by ImuParams::combined.
   std::unique_ptr<gtsam::PreintegratedImuMeasurements> plain_;

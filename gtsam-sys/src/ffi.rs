@@ -111,7 +111,6 @@ pub(crate) mod bridge {
         fn delta_t(self: &Preintegrated) -> f64;
         fn predict(self: &Preintegrated, state: &NavState, bias: &Bias) -> Result<NavState>;
         fn covariance(self: &Preintegrated) -> Vec<f64>;
-        fn combined(self: &Preintegrated) -> bool;
 
         fn new_graph() -> UniquePtr<Graph>;
         fn size(self: &Graph) -> usize;

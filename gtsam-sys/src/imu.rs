@@ -133,8 +133,4 @@ impl Preintegration {
     pub fn covariance(&self) -> DMatrix<f64> {
         crate::solvers::square_row_major(self.inner.covariance())
     }
-
-    pub fn is_combined(&self) -> bool {
-        self.inner.combined()
-    }
 }

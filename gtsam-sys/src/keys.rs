@@ -10,27 +10,31 @@ const INDEX_BITS: u32 = 56;
 const INDEX_MASK: u64 = (1 << INDEX_BITS) - 1;
 
 impl Key {
-    pub const fn symbol(chr: char, index: u64) -> Key {
-        Key(((chr as u64) << INDEX_BITS) | (index & INDEX_MASK))
+    /// The key of variable `index` of kind `chr`, an ASCII letter as `gtsam::Symbol` takes
+    /// (one byte). An index beyond 56 bits has no key: that many keyframes would take a
+    /// century of 30 Hz frames, so it is a programming error, not an input.
+    pub const fn symbol(chr: u8, index: u64) -> Key {
+        assert!(index <= INDEX_MASK, "a key index beyond 56 bits");
+        Key(((chr as u64) << INDEX_BITS) | index)
     }
     /// `X(k)`: the robot pose T_k at keyframe k.
     pub const fn pose(k: u64) -> Key {
-        Key::symbol('x', k)
+        Key::symbol(b'x', k)
     }
     /// `V(k)`: the robot velocity v_k (navigation frame) at keyframe k.
     pub const fn velocity(k: u64) -> Key {
-        Key::symbol('v', k)
+        Key::symbol(b'v', k)
     }
     /// `B(k)`: the IMU bias at keyframe k.
     pub const fn bias(k: u64) -> Key {
-        Key::symbol('b', k)
+        Key::symbol(b'b', k)
     }
     /// `L(j)`: landmark j.
     pub const fn landmark(j: u64) -> Key {
-        Key::symbol('l', j)
+        Key::symbol(b'l', j)
     }
-    pub const fn chr(self) -> char {
-        (self.0 >> INDEX_BITS) as u8 as char
+    pub const fn chr(self) -> u8 {
+        (self.0 >> INDEX_BITS) as u8
     }
     pub const fn index(self) -> u64 {
         self.0 & INDEX_MASK
@@ -39,7 +43,7 @@ impl Key {
 
 impl fmt::Display for Key {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}{}", self.chr(), self.index())
+        write!(f, "{}{}", char::from(self.chr()), self.index())
     }
 }
 

@@ -27,7 +27,7 @@ pub struct Isam2Params {
     /// `('x', [rx, ry, rz, tx, ty, tz])` for `Pose3`). When not empty it replaces
     /// `relinearize_threshold` and must cover every type: [`Isam2::update`] refuses a new
     /// variable whose type has no entry of its dimension.
-    pub type_thresholds: Vec<(char, Vec<f64>)>,
+    pub type_thresholds: Vec<(u8, Vec<f64>)>,
     /// Check for relinearisation every this many updates.
     pub relinearize_skip: i32,
     pub enable_relinearization: bool,
@@ -49,7 +49,7 @@ impl Isam2 {
     pub fn new(params: &Isam2Params) -> Isam2 {
         let p = bridge::IsamParams {
             relinearize_threshold: params.relinearize_threshold,
-            type_thresholds: params.type_thresholds.iter().map(|(c, t)| bridge::TypeThreshold { symbol: *c as u8, threshold: t.clone() }).collect(),
+            type_thresholds: params.type_thresholds.iter().map(|(c, t)| bridge::TypeThreshold { symbol: *c, threshold: t.clone() }).collect(),
             relinearize_skip: params.relinearize_skip,
             enable_relinearization: params.enable_relinearization,
             use_qr: params.factorization == Factorization::Qr,

@@ -37,7 +37,6 @@ pub enum ReferencePoint {
 #[serde(rename_all = "snake_case")]
 pub enum MotionCompensation {
     SparseOpticalFlow,
-    RobotMotion,
     None,
 }
 
@@ -497,6 +496,9 @@ mod tests {
         assert_eq!(Config::default().localization.datum(), None);
         let e = Config::from_toml("[perception]\nreference_point = \"top\"\n", "u.toml").unwrap_err().to_string();
         assert!(e.contains("top"), "{e}");
+        // Not offered: compensation from the robot's own motion (see cli.toml).
+        let e = Config::from_toml("[tracking]\ngmc_method = \"robot_motion\"\n", "u.toml").unwrap_err().to_string();
+        assert!(e.contains("robot_motion") && e.contains("sparse_optical_flow"), "{e}");
         assert_eq!(Config::default().plot.inset(), None);
         let c = Config::from_toml("[plot]\ninset = [12.0, 4.0, 4.0, 0.0]\n", "u.toml").unwrap();
         assert_eq!(c.plot.inset(), Some(crate::output::plot::EnuRect { x: 4.0..12.0, y: 0.0..4.0 }));

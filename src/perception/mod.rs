@@ -15,7 +15,7 @@ use crate::landmarks::LandmarkClass;
 
 #[derive(Debug, thiserror::Error)]
 pub enum PerceptionError {
-    #[error("ONNX Runtime could not be loaded from {library}: {message} (run scripts/setup, or set ORT_DYLIB_PATH to a libonnxruntime.so ≥ 1.31)")]
+    #[error("ONNX Runtime could not be loaded from {library}: {message} (run scripts/setup, or set ORT_DYLIB_PATH to a libonnxruntime.so of version {version} or later)", version = crate::environment::ONNXRUNTIME_VERSION)]
     Runtime { library: PathBuf, message: String },
     #[error("{model}: {message}")]
     Model { model: PathBuf, message: String },

@@ -425,7 +425,6 @@ impl PerceptionStage {
         let motion = match config.tracking.gmc_method {
             MotionCompensation::SparseOpticalFlow => Some(SparseOpticalFlow::new(GMC_DOWNSCALE)),
             MotionCompensation::None => None,
-            MotionCompensation::RobotMotion => return Err(PerceptionError::Unsupported("gmc_method = robot_motion needs the mapping stage's odometry; not available in `vinept perceive` yet".into())),
         };
         let p = &config.perception;
         let theta = p.confidence_threshold as f32;
@@ -772,14 +771,6 @@ mod tests {
         let options = StageOptions { evaluation_confidence: Some(0.99), ..Default::default() };
         let mut above = PerceptionStage::with_options(&config, &fixture(), &library(), options).unwrap();
         assert_eq!(run(&mut above, Schedule::Serial, &events), b);
-    }
-
-    #[test]
-    fn robot_motion_compensation_is_refused_clearly() {
-        let mut config = Config::default();
-        config.tracking.gmc_method = MotionCompensation::RobotMotion;
-        let e = PerceptionStage::new(&config, &fixture(), Path::new("/unused")).err().expect("an error").to_string();
-        assert!(e.contains("gmc_method = robot_motion") && e.contains("vinept perceive"), "{e}");
     }
 
     #[test]
