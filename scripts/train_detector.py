@@ -26,6 +26,7 @@ from ultralytics import YOLO
 torch_utils.NUM_THREADS = os.cpu_count()
 
 SEASONS = ["february", "march", "august", "september"]
+HAND_WRITTEN = "<!-- Written by hand from here on: kept when scripts/train_detector writes the card again. -->"
 
 
 def train(args):
@@ -248,6 +249,10 @@ def main():
   dataset `{Path(args.data).name}`; labelled: ≥ 100 visible pixels and ≥ 50 % of the silhouette, its default rule):
   {counts['train']} train / {counts['val']} val / {counts['test']} test images (640 × 480), split by one-second blocks."""
     table = "\n".join(f"| {s} | {n} | {c} | {b:.3f} | {m:.3f} | {cb:.3f} | {cm:.3f} |" for s, n, c, b, m, cb, cm in rows)
+    # What was written by hand below the marker (history, where the model fails) stays.
+    kept = ""
+    if Path(args.card).exists() and HAND_WRITTEN in Path(args.card).read_text():
+        kept = Path(args.card).read_text().split(HAND_WRITTEN, 1)[1]
     Path(args.card).write_text(f"""# vinept-yolov8n-seg
 
 vinept's default detector: YOLOv8n-seg (ultralytics `yolov8n-seg.yaml`, trained from scratch: no
@@ -269,7 +274,8 @@ pretrained weights{", then fine-tuned as below" if args.init else ""}) segmentin
 
 Synthetic images only: fine-tune on your own vineyard before trusting it in the field, and pass
 your model with `--model`.
-""")
+
+{HAND_WRITTEN}{kept}""")
     print(Path(args.card).read_text())
 
 
