@@ -35,11 +35,11 @@ fn distance(a: &Isometry3<f64>, b: &Isometry3<f64>) -> f64 {
 
 #[test]
 fn per_type_thresholds_decide_which_variables_are_relinearised() {
-    let relinearised = Isam2Params { type_thresholds: vec![('x', vec![1e-6; 6]), ('l', vec![0.1; 3])], relinearize_skip: 1, ..Isam2Params::default() };
+    let relinearised = Isam2Params { type_thresholds: vec![(b'x', vec![1e-6; 6]), (b'l', vec![0.1; 3])], relinearize_skip: 1, ..Isam2Params::default() };
     let converged = solve(&relinearised, 6);
     assert!(distance(&converged, &truth()) < 1e-6, "relinearised: {converged:?}");
 
-    let never = Isam2Params { type_thresholds: vec![('x', vec![1e9; 6])], relinearize_skip: 1, ..Isam2Params::default() };
+    let never = Isam2Params { type_thresholds: vec![(b'x', vec![1e9; 6])], relinearize_skip: 1, ..Isam2Params::default() };
     let first_step = solve(&never, 0);
     let stuck = solve(&never, 6);
     println!("one Gauss–Newton step from 0.5 rad off: {:.4} from the truth", distance(&first_step, &truth()));
@@ -53,7 +53,7 @@ fn a_variable_type_without_a_threshold_is_refused() {
     values.insert(Key::pose(0), &Isometry3::identity()).unwrap();
     let mut graph = FactorGraph::new();
     graph.add_prior_pose(Key::pose(0), &Isometry3::identity(), &NoiseModel::isotropic(6, 0.1).unwrap()).unwrap();
-    for thresholds in [vec![('l', vec![0.1; 3])], vec![('x', vec![0.1; 3])]] {
+    for thresholds in [vec![(b'l', vec![0.1; 3])], vec![(b'x', vec![0.1; 3])]] {
         let mut isam = Isam2::new(&Isam2Params { type_thresholds: thresholds.clone(), ..Isam2Params::default() });
         let err = isam.update(&graph, &values).unwrap_err();
         assert_eq!(err.operation, "ISAM2::update");
