@@ -2,7 +2,7 @@
 """Decodes an MCAP written by vinept with the mcap-ros2-support decoder (which parses vinept's
 ros2msg schema text) and compares every message with tests/fixtures/expected.json.
 
-    VINEPT_KEEP_REWRITTEN=/tmp/rewritten.mcap cargo test --test campaign_input campaign_writer
+    VINEPT_KEEP_REWRITTEN=/tmp/rewritten.mcap cargo test --test library campaign_writer
     /tmp/fx/bin/python scripts/check_written_mcap.py /tmp/rewritten.mcap
 """
 import json

@@ -171,7 +171,7 @@ fn write_annotated(path: &Path, image: &image::RgbImage, detections: &[crate::pe
     use crate::output::annotate::{annotate, Annotation};
     // Numbered by rank (best first), each in its own colour.
     let items: Vec<Annotation> = detections.iter().enumerate().map(|(i, d)| Annotation { mask: &d.mask, bbox: d.bbox, class: d.class, confidence: d.confidence, track_id: Some(i as u64) }).collect();
-    crate::output::write_png(path, &annotate(image, &items)).map_err(|source| DetectError::Write { path: path.into(), source })
+    crate::files::write_png(path, &annotate(image, &items)).map_err(|source| DetectError::Write { path: path.into(), source })
 }
 
 #[cfg(test)]

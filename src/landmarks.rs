@@ -141,6 +141,16 @@ pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>,
     Ok(points)
 }
 
+/// Each feature's [`FRAMES_VISIBLE`] property, in the order [`read_geojson`] reads them (None
+/// where a feature has none, e.g. in a surveyed file).
+pub fn frames_visible(path: &Path) -> Result<Vec<Option<u64>>, GeoJsonError> {
+    let shown = path.display().to_string();
+    let text = std::fs::read_to_string(path).map_err(|source| GeoJsonError::Io { path: shown.clone(), source })?;
+    let json: JsonValue = serde_json::from_str(&text).map_err(|e| GeoJsonError::Parse { path: shown.clone(), message: e.to_string() })?;
+    let features = json["features"].as_array().ok_or_else(|| GeoJsonError::Parse { path: shown, message: "no features".into() })?;
+    Ok(features.iter().map(|f| f["properties"][FRAMES_VISIBLE].as_u64()).collect())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

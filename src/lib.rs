@@ -8,6 +8,7 @@ pub mod config;
 pub mod detect;
 pub mod environment;
 pub mod eval;
+pub mod files;
 pub mod geo;
 pub mod io;
 pub mod landmarks;

@@ -8,17 +8,24 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde::Serialize;
+use sha2::Digest;
 
 use crate::config::Config;
+use crate::files::write_atomic;
 use crate::io::sensors::{CameraIntrinsics, GnssFix, ImuSample, MagneticSample};
 use crate::io::stream::{sensor_events, SensorEvent, StreamOptions, StreamTally};
 use crate::io::transforms::{extrinsic, ExtrinsicSource, TransformTree};
-use crate::io::{assign_roles, Campaign, IoError, Role, RoleError, Roles};
+use crate::io::{assign_roles, Campaign, IoError, Role, RoleError, Roles, Topic};
+use crate::landmarks::MapPoint;
 use crate::mapping::association::CameraModel;
 use crate::mapping::localization::SensorMounts;
 use crate::mapping::{map_traverse, MapResult, MappingError, TraverseInputs};
+use crate::output::map_files::{write_map_outputs, OutputError};
+use crate::output::plot::{map_view, plot_map};
+use crate::output::set::RUN_REPORT;
+use crate::perception::observations::Observation;
 use crate::perception::observations::{self, ObservationsError};
-use crate::perception::stage::{Observation, PerceptionStage, PerceptionTally, Schedule};
+use crate::perception::stage::{FrameResult, PerceptionStage, PerceptionTally, Schedule};
 use crate::perception::PerceptionError;
 
 #[derive(Debug, thiserror::Error)]
@@ -64,9 +71,13 @@ struct Sensors {
 /// Everything `vinept map` reports besides the map.
 #[derive(Clone, Debug, Serialize)]
 pub struct RunReport {
+    /// The vinept that made the run.
+    pub vinept_version: &'static str,
     pub campaign: String,
     pub topics: BTreeMap<String, String>,
     pub front_end: String,
+    /// SHA-256 of the model file, when the front-end ran one.
+    pub model_sha256: Option<String>,
     pub extrinsics: BTreeMap<String, ExtrinsicSource>,
     /// The sensor pass over the campaign (IMU, GNSS, magnetometer, intrinsics, static tf).
     pub sensor_stream: StreamTally,
@@ -112,28 +123,46 @@ fn read_sensors(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions)
     Ok((sensors, tally))
 }
 
-/// Runs the perception stage over the campaign's colour and depth frames.
-fn perceive(config: &Config, path: &Path, roles: &Roles, model: &Path, library: &Path, frames: u64, progress: Progress) -> Result<(Vec<Observation>, PerceptionTally), PipelineError> {
+/// The roles the perception stage reads.
+const CAMERA_ROLES: [Role; 3] = [Role::Color, Role::Depth, Role::CameraInfo];
+
+/// A campaign's topics for the perception stage (colour, depth, camera info) and its number of
+/// colour frames (0 when the storage does not say).
+pub struct CameraTopics {
+    pub roles: Roles,
+    pub frames: u64,
+}
+
+/// The camera topics of the campaign at `path`; `overrides` choose topics for roles. An error
+/// names a role without a topic.
+pub fn camera_topics(config: &Config, path: &Path, overrides: &BTreeMap<Role, String>) -> Result<CameraTopics, PipelineError> {
+    let campaign = Campaign::open_with(path, &config.input.read_limits())?;
+    let topics = campaign.topics();
+    let roles = assign_roles(&topics, overrides).map_err(|source| PipelineError::Roles { path: path.to_path_buf(), source })?;
+    for role in CAMERA_ROLES {
+        if !roles.contains_key(&role) {
+            let names: Vec<&str> = topics.iter().map(|t| t.channel.topic.as_str()).collect();
+            return Err(input_error(path, format!("no {role} topic (topics: {}); choose one with `--topic {}=NAME`", names.join(", "), role.key())));
+        }
+    }
+    Ok(camera_topics_of(&roles, &topics))
+}
+
+fn camera_topics_of(roles: &Roles, topics: &[Topic]) -> CameraTopics {
+    let frames = topics.iter().find(|t| Some(&t.channel.topic) == roles.get(&Role::Color)).and_then(|t| t.message_count).unwrap_or(0);
+    CameraTopics { roles: roles.iter().filter(|(r, _)| CAMERA_ROLES.contains(r)).map(|(r, t)| (*r, t.clone())).collect(), frames }
+}
+
+/// Runs `stage` over the campaign's RGB-D frames, handing each frame's result to `on_frame` in
+/// frame order (`Break` stops the run); returns the stage's tally with the reader's counts.
+pub fn run_perception(config: &Config, path: &Path, camera: &CameraTopics, mut stage: PerceptionStage, on_frame: impl FnMut(FrameResult) -> ControlFlow<()>) -> Result<PerceptionTally, PipelineError> {
     let perception_error = |source| PipelineError::Perception { path: path.to_path_buf(), source };
     let mut campaign = Campaign::open_with(path, &config.input.read_limits())?;
-    let perceived: Roles = roles.iter().filter(|(r, _)| matches!(r, Role::Color | Role::Depth | Role::CameraInfo)).map(|(r, t)| (*r, t.clone())).collect();
-    let mut stage = PerceptionStage::new(config, model, library).map_err(perception_error)?;
     let stream_options = config.input.stream();
-    let mut observations = Vec::new();
-    let stream = stage
-        .run(
-            Schedule::Pipelined,
-            |emit| sensor_events(&mut campaign, &perceived, &stream_options, emit),
-            |result| {
-                progress("perception", result.frame + 1, frames);
-                observations.extend(result.observations);
-                ControlFlow::Continue(())
-            },
-        )
-        .map_err(perception_error)??;
+    let stream = stage.run(Schedule::Pipelined, |emit| sensor_events(&mut campaign, &camera.roles, &stream_options, emit), on_frame).map_err(perception_error)??;
     let mut tally = stage.into_tally();
     tally.absorb_stream(&stream);
-    Ok((observations, tally))
+    Ok(tally)
 }
 
 /// Maps one campaign. `overrides` choose topics for roles.
@@ -153,6 +182,7 @@ pub struct Perceived {
     sensor_stream: StreamTally,
     perception: Option<PerceptionTally>,
     front_end: String,
+    model_sha256: Option<String>,
     /// The front-end's observations in stamp order.
     pub observations: Vec<Observation>,
 }
@@ -204,25 +234,32 @@ pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role
     }
 
     let t = Instant::now();
-    let frames = topics.iter().find(|t| Some(&t.channel.topic) == roles.get(&Role::Color)).and_then(|t| t.message_count).unwrap_or(0);
-    let (observations, perception, front_end) = match front {
+    let camera = camera_topics_of(&roles, &topics);
+    let (observations, perception, front_end, model_sha256) = match front {
         Front::Model { model, library } => {
-            let (o, tally) = perceive(config, path, &roles, model, library, frames, progress)?;
+            let stage = PerceptionStage::new(config, model, library).map_err(|source| PipelineError::Perception { path: path.to_path_buf(), source })?;
+            let mut o = Vec::new();
+            let tally = run_perception(config, path, &camera, stage, |result| {
+                progress("perception", result.frame + 1, camera.frames);
+                o.extend(result.observations);
+                ControlFlow::Continue(())
+            })?;
             if let Some(why) = tally.no_frames() {
                 return Err(input_error(path, format!("{} and {}: {why}", roles[&Role::Color], roles[&Role::Depth])));
             }
-            (o, Some(tally), format!("model {}", model.display()))
+            let bytes = std::fs::read(model).map_err(|e| input_error(path, format!("reading the model {}: {e}", model.display())))?;
+            (o, Some(tally), format!("model {}", model.display()), Some(format!("{:x}", sha2::Sha256::digest(bytes))))
         }
-        Front::Observations(file) => (observations::read_csv(file)?, None, format!("observations {}", file.display())),
-        Front::TrajectoryOnly => (Vec::new(), None, "none (trajectory only)".to_string()),
+        Front::Observations(file) => (observations::read_csv(file)?, None, format!("observations {}", file.display()), None),
+        Front::TrajectoryOnly => (Vec::new(), None, "none (trajectory only)".to_string(), None),
     };
     timings.insert("perception".to_string(), t.elapsed().as_secs_f64());
-    Ok(Perceived { path: path.to_path_buf(), started, timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, observations })
+    Ok(Perceived { path: path.to_path_buf(), started, timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, model_sha256, observations })
 }
 
 /// The back half of [`map_campaign`]: localization and mapping from what was perceived.
 pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) -> Result<MapRun, PipelineError> {
-    let Perceived { path, started, mut timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, observations } = perceived;
+    let Perceived { path, started, mut timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, model_sha256, observations } = perceived;
     let path = path.as_path();
 
     // The sensors' mounts on base_link.
@@ -278,9 +315,11 @@ pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) 
         _ => 0.0,
     };
     let report = RunReport {
+        vinept_version: env!("CARGO_PKG_VERSION"),
         campaign: path.display().to_string(),
         topics: roles.iter().map(|(r, t)| (r.key().to_string(), t.clone())).collect(),
         front_end,
+        model_sha256,
         extrinsics,
         sensor_stream,
         perception,
@@ -290,4 +329,20 @@ pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) 
         warnings,
     };
     Ok(MapRun { result, report, observations })
+}
+
+/// The file every map run writes into `dir`: the map files, `map.png` (with `ground_truth`
+/// drawn when given, and the configured inset) and `run_report.json` (the run, the mapping
+/// report, the datum and the effective configuration). Returns the paths written.
+pub fn write_run(dir: &Path, run: &MapRun, ground_truth: Option<&[MapPoint]>, title: &str, config: &Config) -> Result<Vec<PathBuf>, OutputError> {
+    let mut files = write_map_outputs(dir, &run.result)?;
+    let picture = dir.join("map.png");
+    plot_map(&picture, &map_view(&run.result, ground_truth, title).with_inset(config.plot.inset()))?;
+    files.push(picture);
+    let report_path = dir.join(RUN_REPORT);
+    let report = serde_json::json!({"run": run.report, "mapping": run.result.report, "datum": run.result.datum, "config": config});
+    let text = serde_json::to_string_pretty(&report).map_err(|e| OutputError::Encode { path: report_path.clone(), message: e.to_string() })?;
+    write_atomic(&report_path, text.as_bytes()).map_err(|source| OutputError::Io { path: report_path.clone(), source })?;
+    files.push(report_path);
+    Ok(files)
 }

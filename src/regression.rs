@@ -17,9 +17,8 @@ use crate::eval::trajectory::trajectory_error;
 use crate::eval::EvalError;
 use crate::io::tum::read_tum;
 use crate::landmarks::{read_geojson, LandmarkClass, PropertyNames, FRAMES_VISIBLE};
-use crate::output::map_files::{write_map_outputs, MAP_GEOJSON, TRAJECTORY_TUM};
-use crate::output::plot::{map_view, plot_map};
-use crate::pipeline::{map_campaign, Front};
+use crate::output::map_files::{MAP_GEOJSON, TRAJECTORY_TUM};
+use crate::pipeline::{map_campaign, write_run, Front};
 use crate::sim::campaign::CampaignSpec;
 use crate::sim::{simulate, SimOptions};
 
@@ -213,9 +212,8 @@ pub fn run_campaign(config: &Config, campaign: &RegressionCampaign, options: &Re
     let run = map_campaign(config, &recording, &config.topics.overrides(), &front, &|phase, done, total| progress(&campaign.name, phase, done, total))?;
     let dir = options.out.join(&campaign.name);
     std::fs::create_dir_all(&dir).map_err(|source| RunError::Write { path: dir.clone(), source })?;
-    write_map_outputs(&dir, &run.result)?;
     let truth = read_geojson(&gt_path, &config.ground_truth)?;
-    plot_map(&dir.join("map.png"), &map_view(&run.result, Some(&truth), &campaign.name))?;
+    write_run(&dir, &run, Some(&truth), &campaign.name, config)?;
 
     // Scored on the files written, as a user would score them.
     let estimated = read_geojson(&dir.join(MAP_GEOJSON), &PropertyNames::default())?;
@@ -272,10 +270,7 @@ fn recording_of(config: &Config, campaign: &RegressionCampaign, options: &Regres
 
 /// The simulator's `frames_visible` of each feature of a ground-truth GeoJSON, in file order.
 fn frames_visible(path: &Path) -> Result<Vec<Option<u64>>, RunError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RunError::Read { path: path.into(), source })?;
-    let json: serde_json::Value = serde_json::from_str(&text).map_err(|e| RunError::Input(format!("{}: {e}", path.display())))?;
-    let features = json["features"].as_array().ok_or_else(|| RunError::Input(format!("{}: no features", path.display())))?;
-    let values: Vec<Option<u64>> = features.iter().map(|f| f["properties"][FRAMES_VISIBLE].as_u64()).collect();
+    let values = crate::landmarks::frames_visible(path)?;
     if values.iter().all(Option::is_none) {
         return Err(RunError::Input(format!("{}: min_frames_visible needs the `{FRAMES_VISIBLE}` property (written by `vinept simulate`)", path.display())));
     }
@@ -298,8 +293,6 @@ pub enum RunError {
     Eval(#[from] EvalError),
     #[error(transparent)]
     Tum(#[from] crate::io::tum::TumError),
-    #[error("{path}: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
     #[error("{path}: {source}")]
     Write { path: PathBuf, source: std::io::Error },
     #[error("{0}")]

@@ -195,9 +195,9 @@ pub struct Plot {
 }
 
 impl Plot {
-    pub fn inset(&self) -> Option<crate::output::plot::EnuRect> {
+    pub fn inset(&self) -> Option<crate::geo::EnuRect> {
         match self.inset[..] {
-            [e0, n0, e1, n1] => Some(crate::output::plot::EnuRect { x: e0.min(e1)..e0.max(e1), y: n0.min(n1)..n0.max(n1) }),
+            [e0, n0, e1, n1] => Some(crate::geo::EnuRect { x: e0.min(e1)..e0.max(e1), y: n0.min(n1)..n0.max(n1) }),
             _ => None,
         }
     }
@@ -334,7 +334,8 @@ impl Config {
         toml::to_string(self).expect("a Config always serialises")
     }
 
-    fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+    /// Checks every key against its rule; `origin` names where the values came from.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
         let check = |ok: bool, key: &'static str, value: String, rule: &'static str| {
             if ok {
                 Ok(())
@@ -501,7 +502,7 @@ mod tests {
         assert!(e.contains("robot_motion") && e.contains("sparse_optical_flow"), "{e}");
         assert_eq!(Config::default().plot.inset(), None);
         let c = Config::from_toml("[plot]\ninset = [12.0, 4.0, 4.0, 0.0]\n", "u.toml").unwrap();
-        assert_eq!(c.plot.inset(), Some(crate::output::plot::EnuRect { x: 4.0..12.0, y: 0.0..4.0 }));
+        assert_eq!(c.plot.inset(), Some(crate::geo::EnuRect { x: 4.0..12.0, y: 0.0..4.0 }));
         for bad in ["[1.0, 2.0, 3.0]", "[0.0, 0.0, 0.0, 4.0]", "[0.0, 0.0, 8.0, nan]"] {
             let e = Config::from_toml(&format!("[plot]\ninset = {bad}\n"), "u.toml").unwrap_err().to_string();
             assert!(e.contains("plot.inset"), "{e}");

@@ -11,13 +11,12 @@ use serde::Serialize;
 use super::map::{evaluate_map, ClassResult, Gates};
 use super::EvalError;
 use crate::config::{Config, ReferencePoint};
+use crate::files::write_atomic;
 use crate::landmarks::{read_geojson, GeoJsonError, LandmarkClass, MapPoint};
 use crate::output::boxplot::{plot_boxes, BoxGroup, BoxPlot, BoxSeries, DEFAULT_SIZE};
-use crate::output::map_files::{map_point, write_map_outputs, OutputError};
-use crate::output::plot::{map_view, plot_map};
-use crate::output::write_atomic;
+use crate::output::map_files::{map_point, OutputError};
 use crate::perception::observations;
-use crate::pipeline::{map_campaign, Front, PipelineError, Progress};
+use crate::pipeline::{map_campaign, write_run, Front, PipelineError, Progress};
 
 #[derive(Debug, thiserror::Error)]
 pub enum AblationError {
@@ -124,12 +123,8 @@ pub fn ablate_campaign(config: &Config, campaign: &Path, ground_truth: &Path, fr
         }
         let dir = out.join(configuration.key);
         std::fs::create_dir_all(&dir).map_err(io_error(&dir))?;
-        write_map_outputs(&dir, &run.result)?;
         let title = format!("{} {}", result.name, configuration.label);
-        plot_map(&dir.join("map.png"), &map_view(&run.result, Some(&truth), &title).with_inset(config.plot.inset()))?;
-        let report_path = dir.join("run_report.json");
-        let report = serde_json::json!({"run": run.report, "mapping": run.result.report, "datum": run.result.datum, "config": config});
-        write_atomic(&report_path, serde_json::to_string_pretty(&report).expect("a report serialises").as_bytes()).map_err(io_error(&report_path))?;
+        write_run(&dir, &run, Some(&truth), &title, &config)?;
         let estimated: Vec<MapPoint> = run.result.landmarks.iter().map(|l| map_point(&run.result.datum, l)).collect();
         let classes = evaluate_map(&estimated, &truth, gates)?.classes;
         result.configurations.push(ConfigurationResult { configuration, classes, dir });

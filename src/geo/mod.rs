@@ -6,6 +6,13 @@ use map_3d::{enu2geodetic, geodetic2enu, Ellipsoid};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 
+/// An ENU rectangle, m; `x` east, `y` north.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnuRect {
+    pub x: std::ops::Range<f64>,
+    pub y: std::ops::Range<f64>,
+}
+
 /// A WGS84 position: latitude and longitude in degrees, ellipsoidal height in metres.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Geodetic {

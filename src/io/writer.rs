@@ -19,7 +19,7 @@ pub struct CampaignWriter {
     schemas: HashMap<MessageKind, u16>,
     channels: HashMap<String, (u16, MessageKind)>,
     sequence: u32,
-    _temporary: crate::output::temporary::Temporary,
+    _temporary: crate::files::temporary::Temporary,
 }
 
 impl CampaignWriter {
@@ -27,7 +27,7 @@ impl CampaignWriter {
         let io = |source| IoError::Open { path: path.to_path_buf(), source };
         let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let tmp = NamedTempFile::new_in(dir).map_err(io)?;
-        let temporary = crate::output::temporary::Temporary::new(tmp.path());
+        let temporary = crate::files::temporary::Temporary::new(tmp.path());
         let writer = mcap::WriteOptions::new()
             .profile("ros2")
             .library(concat!("vinept ", env!("CARGO_PKG_VERSION")))
@@ -80,7 +80,7 @@ impl CampaignWriter {
         self.writer.finish().map_err(|e| self.fail(e))?;
         let path = self.path.clone();
         let tmp = self.writer.into_inner().into_inner().map_err(|e| IoError::Open { path: path.clone(), source: e.into_error() })?;
-        crate::output::publish(tmp, &path).map_err(|source| IoError::Open { path: path.clone(), source })?;
+        crate::files::publish(tmp, &path).map_err(|source| IoError::Open { path: path.clone(), source })?;
         Ok(path)
     }
 }

@@ -15,7 +15,7 @@ use super::MappingError;
 use crate::config::{Config, ReferencePoint};
 use crate::io::sensors::CameraIntrinsics;
 use crate::landmarks::LandmarkClass;
-use crate::perception::stage::Observation;
+use crate::perception::observations::Observation;
 use crate::stats::median;
 
 /// Landmarks farther than this from the robot keep their last estimate until they come closer;

@@ -22,7 +22,7 @@ use crate::config::Config;
 use crate::geo::Datum;
 use crate::io::sensors::{GnssFix, ImuSample, MagneticSample};
 use crate::landmarks::LandmarkClass;
-use crate::perception::stage::Observation;
+use crate::perception::observations::Observation;
 use association::{AssociationParams, AssociationTally, Associator, CameraModel};
 use localization::{LocalizationParams, LocalizationTally, Localizer, SensorMounts};
 

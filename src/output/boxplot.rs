@@ -192,7 +192,7 @@ impl YAxis {
 
 /// Draws `plot` and writes it as a PNG to `path`, whole or not at all.
 pub fn plot_boxes(path: &Path, plot: &BoxPlot) -> Result<(), OutputError> {
-    register_font(path)?;
+    register_font();
     if plot.groups.iter().any(|g| g.values.len() != plot.series.len()) {
         return Err(OutputError::encode(path, format!("every group needs values for each of the {} series", plot.series.len())));
     }

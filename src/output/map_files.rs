@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 use geojson::{Feature, FeatureCollection, Geometry, JsonObject, JsonValue};
 use nalgebra::Vector3;
 
-use super::write_atomic;
+use crate::files::write_atomic;
 use crate::geo::Geodetic;
 use crate::landmarks::{to_geojson, MapPoint};
 use crate::mapping::{LandmarkEstimate, MapResult, TrajectoryPose};
@@ -22,10 +22,6 @@ pub enum OutputError {
     Io { path: PathBuf, source: std::io::Error },
     #[error("{}: {message}", path.display())]
     Encode { path: PathBuf, message: String },
-    #[error("{}: cannot read the plot font {}: {source}; install the Debian package {package} (scripts/setup does)", path.display(), font.display())]
-    FontMissing { path: PathBuf, font: PathBuf, package: &'static str, source: std::io::Error },
-    #[error("{}: the plot font {} is not a TrueType/OpenType font", path.display(), font.display())]
-    FontInvalid { path: PathBuf, font: PathBuf },
 }
 
 impl OutputError {

@@ -4,24 +4,24 @@
 //!
 //! The image is as wide as asked and as tall as the data's aspect needs (within limits), so a
 //! long vineyard row is not a thin line in a square of white. The legend has a strip of its own
-//! below the panels and never covers data. Text uses DejaVu Sans read at run time (plotters'
-//! `ab_glyph` backend loads no system fonts, and no font file is shipped).
+//! below the panels and never covers data. Text uses DejaVu Sans embedded in the binary (the
+//! `dejavu` crate; plotters' `ab_glyph` backend loads no system fonts), so an installed
+//! `vinept` draws the same pixels on any machine.
 
 use std::ops::{Range, RangeInclusive};
-use std::path::{Path, PathBuf};
-use std::sync::Mutex;
+use std::path::Path;
+use std::sync::Once;
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 use super::map_files::OutputError;
-use super::write_atomic;
+use crate::files::write_atomic;
+use crate::geo::EnuRect;
 use crate::landmarks::{LandmarkClass, MapPoint};
 use crate::mapping::MapResult;
 
-pub const FONT_PATH: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
-pub const FONT_PACKAGE: &str = "fonts-dejavu-core";
 /// A name of our own, so that nobody else's `register_font("sans-serif", …)` changes our pixels.
 const FONT_FAMILY: &str = "vinept-dejavu-sans";
 
@@ -51,13 +51,6 @@ pub struct ViewLandmark {
 pub struct ViewTruth {
     pub class: LandmarkClass,
     pub xy: [f64; 2],
-}
-
-/// An ENU rectangle, m; `x` east, `y` north.
-#[derive(Clone, Debug, PartialEq)]
-pub struct EnuRect {
-    pub x: Range<f64>,
-    pub y: Range<f64>,
 }
 
 /// Everything the figure shows, as plain data (build one with [`map_view`] or by hand).
@@ -299,7 +292,7 @@ pub fn plot_size(view: &MapView) -> Option<(u32, u32)> {
 
 /// Draws `view` and writes it as a PNG to `path`, whole or not at all.
 pub fn plot_map(path: &Path, view: &MapView) -> Result<(), OutputError> {
-    register_font(path)?;
+    register_font();
     let layout = layout(view).map_err(|e| OutputError::encode(path, e))?;
     render_png(path, (layout.width, layout.height), |root| draw(root, view, &layout))
 }
@@ -573,37 +566,15 @@ fn clip_segment(a: [f64; 2], b: [f64; 2], panel: &Panel) -> Option<((f64, f64), 
     (t0 <= t1).then(|| (at(t0), at(t1)))
 }
 
-#[derive(Clone, Copy, Debug, PartialEq)]
-enum FontState {
-    Unregistered,
-    Registered,
-    Invalid,
-}
+static FONT: Once = Once::new();
 
-static FONT: Mutex<FontState> = Mutex::new(FontState::Unregistered);
-
-fn read_font(font: &Path, output: &Path) -> Result<Vec<u8>, OutputError> {
-    std::fs::read(font).map_err(|source| OutputError::FontMissing { path: output.to_path_buf(), font: font.to_path_buf(), package: FONT_PACKAGE, source })
-}
-
-/// Registers DejaVu Sans with plotters once per process. plotters keeps a font for the process's
-/// life (`&'static`), so its bytes are leaked once; an invalid file is remembered, not re-read
-/// and leaked again. A missing file is retried: it may be installed meanwhile.
-pub(super) fn register_font(output: &Path) -> Result<(), OutputError> {
-    let mut state = FONT.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-    let invalid = || OutputError::FontInvalid { path: output.to_path_buf(), font: PathBuf::from(FONT_PATH) };
-    match *state {
-        FontState::Registered => return Ok(()),
-        FontState::Invalid => return Err(invalid()),
-        FontState::Unregistered => {}
-    }
-    let bytes: &'static [u8] = Box::leak(read_font(Path::new(FONT_PATH), output)?.into_boxed_slice());
-    if plotters::style::register_font(FONT_FAMILY, FontStyle::Normal, bytes).is_err() {
-        *state = FontState::Invalid;
-        return Err(invalid());
-    }
-    *state = FontState::Registered;
-    Ok(())
+/// Registers DejaVu Sans with plotters once per process.
+pub(super) fn register_font() {
+    FONT.call_once(|| {
+        // Were the embedded bytes ever not a font, drawing the first text would fail, and
+        // the error name the PNG being written.
+        let _ = plotters::style::register_font(FONT_FAMILY, FontStyle::Normal, dejavu::sans::regular());
+    });
 }
 
 #[cfg(test)]
@@ -705,11 +676,5 @@ mod tests {
         assert_eq!(pieces[0], vec![(z.x.start, 5.0), (5.0, 5.0), (z.x.end, 5.0)]);
         assert_eq!(pieces[1], vec![(5.0, 6.0), (6.0, 6.0)]);
         assert!(clipped_polyline(&[[-20.0, -20.0], [-10.0, -30.0]], &z).is_empty());
-    }
-
-    #[test]
-    fn output_missing_font_names_the_file_and_the_package() {
-        let e = read_font(Path::new("/no/such/DejaVuSans.ttf"), Path::new("out/map.png")).unwrap_err().to_string();
-        assert!(e.contains("out/map.png") && e.contains("/no/such/DejaVuSans.ttf") && e.contains("fonts-dejavu-core"), "{e}");
     }
 }

@@ -1,12 +1,12 @@
 //! An output folder written as a set: every file goes into a staging folder beside it
 //! (`.<name>.partial`), which replaces the folder in one step at the end. A reader sees the old
 //! set or the new one, never a mix; a run that fails leaves the old set as it was. A run killed
-//! by SIGINT or SIGTERM removes its staging folder ([`super::temporary`]); one killed by
+//! by SIGINT or SIGTERM removes its staging folder ([`crate::files::temporary`]); one killed by
 //! SIGKILL leaves it, and the next run into the same folder removes it.
 
 use std::path::{Path, PathBuf};
 
-use super::temporary::Temporary;
+use crate::files::temporary::Temporary;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SetError {
@@ -20,8 +20,9 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SetError + '_ {
     move |source| SetError::Io { path: path.to_path_buf(), source }
 }
 
-/// What marks a folder as a set this module wrote (and may replace).
-const MARKER: &str = "run_report.json";
+/// The report every map run writes; it marks a folder as a set this module wrote (and may replace).
+pub const RUN_REPORT: &str = "run_report.json";
+const MARKER: &str = RUN_REPORT;
 
 pub struct OutputSet {
     out: PathBuf,

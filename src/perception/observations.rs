@@ -7,8 +7,31 @@ use std::path::Path;
 use nalgebra::Vector3;
 
 use super::reference_point::ReferencePoints;
-use super::stage::Observation;
 use crate::landmarks::LandmarkClass;
+
+/// One landmark observation of one frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Observation {
+    /// Index of the frame in the campaign's paired RGB-D frames, from 0.
+    pub frame: u64,
+    /// The colour image's header stamp, ns.
+    pub stamp: u64,
+    /// τ_i.
+    pub track_id: u64,
+    /// c_i.
+    pub class: LandmarkClass,
+    /// s_i.
+    pub confidence: f32,
+    /// The matched detection's box, x0, y0, x1, y1 in image pixels.
+    pub bbox: [f32; 4],
+    /// p_i^c in the camera optical frame (x right, y down, z forward), m, both ways: the
+    /// back-end takes the one `[perception] reference_point` names.
+    pub reference: ReferencePoints,
+    /// Valid depth points of the mask.
+    pub points: usize,
+    /// Index of the matched detection in the frame's `FrameResult::segmented` (perception::stage).
+    pub detection: usize,
+}
 
 /// The file's name in an output folder.
 pub const FILE: &str = "observations.csv";

@@ -14,7 +14,8 @@ use std::time::Instant;
 use serde::Serialize;
 
 use super::motion::SparseOpticalFlow;
-use super::reference_point::{back_project, reference_points, NoReference, ProjectionOptions, ReferencePoints};
+use super::observations::Observation;
+use super::reference_point::{back_project, reference_points, NoReference, ProjectionOptions};
 use super::segmenter::{Segmenter, SegmenterOptions};
 use super::tracker::{BotSort, TrackerDetection, TrackerOptions};
 use super::{Detection, PerceptionError};
@@ -25,30 +26,6 @@ use crate::landmarks::LandmarkClass;
 
 /// ultralytics' GMC downscale for sparse optical flow.
 const GMC_DOWNSCALE: u32 = 2;
-
-/// One landmark observation of one frame.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Observation {
-    /// Index of the frame in the campaign's paired RGB-D frames, from 0.
-    pub frame: u64,
-    /// The colour image's header stamp, ns.
-    pub stamp: u64,
-    /// τ_i.
-    pub track_id: u64,
-    /// c_i.
-    pub class: LandmarkClass,
-    /// s_i.
-    pub confidence: f32,
-    /// The matched detection's box, x0, y0, x1, y1 in image pixels.
-    pub bbox: [f32; 4],
-    /// p_i^c in the camera optical frame (x right, y down, z forward), m, both ways: the
-    /// back-end takes the one `[perception] reference_point` names.
-    pub reference: ReferencePoints,
-    /// Valid depth points of the mask.
-    pub points: usize,
-    /// Index of the matched detection in the frame's [`FrameResult::segmented`].
-    pub detection: usize,
-}
 
 /// Why a tracked object gave no observation.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]

@@ -24,8 +24,8 @@ use serde::Serialize;
 
 use super::render::Frame;
 use super::SimError;
+use crate::files::write_atomic;
 use crate::landmarks::LandmarkClass;
-use crate::output::write_atomic;
 
 /// Smallest visible area (pixels) for a landmark to count as seen in a frame.
 pub const MIN_AREA: u32 = 25;

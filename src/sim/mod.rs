@@ -29,7 +29,7 @@ pub mod trajectory;
 use std::f64::consts::FRAC_PI_2;
 use std::path::PathBuf;
 
-use nalgebra::UnitQuaternion;
+use nalgebra::{UnitQuaternion, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -269,18 +269,26 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
 
     let imu_dt = 1.0 / spec.imu.rate_hz;
     let (mut next_gnss, mut next_camera) = (0.0, 0.0);
-    let mut trajectory = crate::io::tum::datum_line(&layout.datum);
+    // The truth trajectory (base_link in the layout's ENU at every IMU step, dense enough for
+    // evo's nearest-stamp association) and the first fix the recording holds: the mapper's
+    // datum unless it is configured otherwise.
+    let mut poses: Vec<(u64, Vector3<f64>, UnitQuaternion<f64>)> = Vec::new();
+    let mut first_fix: Option<crate::geo::Geodetic> = None;
     let steps = (duration / imu_dt).floor() as u64;
     for k in 0..=steps {
         let t = k as f64 * imu_dt;
         let state = world.traverse.state(t);
         let (imu_sample, mag) = imu.sample(&state, ns(t), &mut imu_noise);
+        poses.push((ns(t), state.position, state.orientation));
         // Log time: when the driver's message arrived, a little after its stamp.
         rec.write("/imu/data", MessageKind::Imu, ns(t) + 1_500_000, &imu_sample.to_msg(sensors::IMU_FRAME))?;
         rec.write("/imu/mag", MessageKind::MagneticField, ns(t) + 1_500_000, &mag.to_msg(sensors::IMU_FRAME))?;
         if t + 1e-9 >= next_gnss {
             let stamp = ns(timing.gnss_stamp(t, &mut jitter));
             let fix = gnss.sample(&state, stamp, &mut gnss_noise);
+            if fix.status != crate::io::sensors::FixStatus::NoFix {
+                first_fix.get_or_insert(crate::geo::Geodetic { lat: fix.latitude, lon: fix.longitude, alt: fix.altitude });
+            }
             rec.write("/fix", MessageKind::NavSatFix, stamp + 40_000_000, &fix.to_msg(sensors::GNSS_FRAME))?;
             next_gnss += 1.0 / spec.gnss.rate_hz;
         }
@@ -350,8 +358,6 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             if let Some(progress) = outputs.progress {
                 progress(frames, total_frames);
             }
-            let (p, q) = (state.position, state.orientation);
-            trajectory += &format!("{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}\n", ns(t) as f64 * 1e-9, p.x, p.y, p.z, q.i, q.j, q.k, q.w);
             next_camera += 1.0 / c.fps;
         }
         rec.flush(Some(ns(t)))?;
@@ -367,7 +373,7 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
     };
     let exact = to_geojson(&layout.ground_truth(), visible);
     let surveyed = to_geojson(&layout.surveyed(&spec.errors.survey, &mut errors::stream(spec.seed, "survey")), visible);
-    let write = |path: PathBuf, text: &str| crate::output::write_atomic(&path, text.as_bytes()).map(|_| path.clone()).map_err(|source| SimError::Write { path, source });
+    let write = |path: PathBuf, text: &str| crate::files::write_atomic(&path, text.as_bytes()).map(|_| path.clone()).map_err(|source| SimError::Write { path, source });
     let mut report = SimReport {
         mcap: None,
         ground_truth: None,
@@ -420,11 +426,30 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
         report.ground_truth = Some(write(sidecar("_gt.geojson"), &surveyed)?);
         report.exact_ground_truth = Some(write(sidecar("_gt_exact.geojson"), &exact)?);
         report.truth = Some(write(sidecar("_truth.json"), &json)?);
-        report.trajectory = Some(write(sidecar("_trajectory.tum"), &trajectory)?);
+        report.trajectory = Some(write(sidecar("_trajectory.tum"), &truth_trajectory(&layout.datum, first_fix, &poses))?);
     }
     if let (Some(dataset), Some(seq)) = (outputs.dataset.as_deref_mut(), sequence) {
         dataset.finish_sequence(seq, &exact)?;
     }
     report.messages = rec.counts;
     Ok(report)
+}
+
+/// The truth trajectory as TUM in the ENU frame of the recording's first fix (the layout's own
+/// datum when it has none): the frame `vinept map` puts its trajectory in by default, so that
+/// `evo_ape tum` compares the two files as they are. Positions go through WGS84; orientations
+/// turn by the fixed rotation between the two tangent frames.
+fn truth_trajectory(layout: &crate::geo::Datum, first_fix: Option<crate::geo::Geodetic>, poses: &[(u64, Vector3<f64>, UnitQuaternion<f64>)]) -> String {
+    let datum = first_fix.map_or(*layout, crate::geo::Datum);
+    let to_datum = |p: &Vector3<f64>| datum.to_enu(&layout.to_geodetic(p));
+    // Each axis of the layout's frame, 100 m long, as seen in the datum's frame.
+    let origin = to_datum(&Vector3::zeros());
+    let axes = nalgebra::Matrix3::from_columns(&[0, 1, 2].map(|i| (to_datum(&(100.0 * Vector3::ith(i, 1.0))) - origin) / 100.0));
+    let turn = UnitQuaternion::from_matrix(&axes);
+    let mut text = crate::io::tum::datum_line(&datum);
+    for (stamp, p, q) in poses {
+        let (p, q) = (to_datum(p), turn * q);
+        text += &format!("{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}\n", *stamp as f64 * 1e-9, p.x, p.y, p.z, q.i, q.j, q.k, q.w);
+    }
+    text
 }

@@ -19,8 +19,8 @@ use super::layout::Layout;
 use super::sensors::{Gnss, Imu};
 use super::trajectory::Traverse;
 use crate::io::sensors::{GnssFix, ImuSample, MagneticSample};
+use crate::perception::observations::Observation;
 use crate::perception::reference_point::ReferencePoints;
-use crate::perception::stage::Observation;
 
 /// How the observations are made.
 #[derive(Clone, Debug, PartialEq)]

@@ -18,8 +18,8 @@ use serde::{Deserialize, Serialize};
 use crate::eval::perception::detection::{DetectionEvaluator, DetectionSummary, IouType, Region, ScoredRegion};
 use crate::eval::perception::tracking::{Hota, HotaEvaluator, TrackedBox};
 use crate::eval::EvalError;
+use crate::files::write_atomic;
 use crate::landmarks::LandmarkClass;
-use crate::output::write_atomic;
 use crate::perception::Mask;
 
 /// One line of a MOTChallenge file.

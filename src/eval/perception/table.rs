@@ -283,11 +283,11 @@ impl PerceptionEvaluation {
             std::fs::create_dir_all(&folder).map_err(io(&folder))?;
             let path = folder.join(format!("{}.json", seq.name));
             let input = json!({"sequence": seq.name, "tracker": seq.tracker, "frames": seq.tracker_input});
-            crate::output::write_atomic(&path, &serde_json::to_vec(&input).expect("tracker input serialises")).map_err(io(&path))?;
+            crate::files::write_atomic(&path, &serde_json::to_vec(&input).expect("tracker input serialises")).map_err(io(&path))?;
         }
         let metrics = serde_json::to_vec_pretty(&self.metrics_json()).expect("metrics serialise");
         let path = dir.join("metrics.json");
-        crate::output::write_atomic(&path, &metrics).map_err(io(&path))
+        crate::files::write_atomic(&path, &metrics).map_err(io(&path))
     }
 }
 

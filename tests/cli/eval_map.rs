@@ -5,7 +5,7 @@
 
 use std::process::Output;
 
-mod common;
+use crate::common;
 
 use common::{fixture, vinept};
 use serde_json::Value;

@@ -1,5 +1,4 @@
 //! Helpers shared by the end-to-end tests of the `vinept` binary.
-#![allow(dead_code)] // each test file uses its own subset
 
 use std::path::Path;
 use std::process::{Command, Output};

@@ -1,6 +1,6 @@
 //! End-to-end checks of the `vinept` binary as a user runs it.
 
-mod common;
+use crate::common;
 
 use common::{fixture, tiny_campaign, vinept};
 
@@ -12,6 +12,23 @@ fn doctor_solves_with_the_linked_gtsam() {
     // onnxruntime may legitimately be absent where only `cargo test` ran; GTSAM may not.
     assert!(stdout.starts_with("gtsam        4.1.") || stdout.starts_with("gtsam        4.2."), "{stdout}{stderr}");
     assert!(stdout.contains("self-check solved"), "{stdout}");
+}
+
+#[test]
+fn doctor_print_config_writes_a_config_file_vinept_reads_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = vinept(&["doctor", "--print-config"]);
+    let toml = String::from_utf8(out.stdout).unwrap();
+    // Only the configuration on standard output: the checks go to standard error.
+    assert!(toml.starts_with('['), "{toml}");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("self-check solved"));
+    let path = dir.path().join("mine.toml");
+    std::fs::write(&path, toml.replace("confidence_threshold = 0.8", "confidence_threshold = 0.6")).unwrap();
+    let again = vinept(&["--config", path.to_str().unwrap(), "doctor", "--print-config"]);
+    assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    let read_back = String::from_utf8(again.stdout).unwrap();
+    assert!(read_back.contains("confidence_threshold = 0.6"), "{read_back}");
+    assert_eq!(read_back.replace("confidence_threshold = 0.6", "confidence_threshold = 0.8"), toml);
 }
 
 #[test]

@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-mod common;
+use crate::common;
 
 use serde_json::{json, Value};
 use vinept::eval::perception::detection::{AveragePrecision, DetectionSummary, IouType};

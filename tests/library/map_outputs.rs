@@ -4,11 +4,12 @@
 use std::path::Path;
 
 use nalgebra::{Isometry3, Matrix3, Vector3};
+use vinept::geo::EnuRect;
 use vinept::geo::{Datum, Geodetic};
 use vinept::landmarks::{read_geojson, LandmarkClass, MapPoint, PropertyNames};
 use vinept::mapping::{LandmarkEstimate, MapResult, MappingReport, TrajectoryPose};
 use vinept::output::map_files::write_map_outputs;
-use vinept::output::plot::{map_view, plot_map, plot_size, EnuRect, POLE_COLOUR, TRUNK_COLOUR};
+use vinept::output::plot::{map_view, plot_map, plot_size, POLE_COLOUR, TRUNK_COLOUR};
 
 /// Near Modena, 35 m above the ellipsoid.
 const DATUM: Datum = Datum(Geodetic { lat: 44.65, lon: 10.93, alt: 35.0 });

@@ -209,7 +209,7 @@ struct Recorded {
     /// The ground-truth instance images, in frame order.
     instances: Vec<vinept::io::sensors::InstanceImage>,
     truth: serde_json::Value,
-    /// The truth trajectory: (seconds, base_link in ENU) at every camera frame.
+    /// The truth trajectory: (seconds, base_link in the layout's ENU) at every camera frame.
     trajectory: Vec<(f64, Isometry3<f64>)>,
 }
 
@@ -238,7 +238,16 @@ fn record_errors(spec: &CampaignSpec) -> Recorded {
         .unwrap();
     instances.sort_by_key(|i| i.stamp);
     let truth: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("c_truth.json")).unwrap()).unwrap();
-    let trajectory = vinept::io::tum::read_tum(&dir.path().join("c_trajectory.tum")).unwrap().1.iter().map(|p| (p.time, Isometry3::from_parts(Translation3::from(p.position), p.rotation))).collect();
+    // The truth file has every IMU step, in the ENU frame of the first fix; the landmarks are in
+    // the layout's. The camera frames fall on every (IMU rate / camera rate)-th step.
+    let (datum, poses) = vinept::io::tum::read_tum(&dir.path().join("c_trajectory.tum")).unwrap();
+    let (datum, layout) = (datum.unwrap(), Datum(serde_json::from_value(truth["datum"].clone()).unwrap()));
+    let to_layout = |p: &Vector3<f64>| layout.to_enu(&datum.to_geodetic(p));
+    let origin = to_layout(&Vector3::zeros());
+    let turn = nalgebra::UnitQuaternion::from_matrix(&nalgebra::Matrix3::from_columns(&[0, 1, 2].map(|i| (to_layout(&(100.0 * Vector3::ith(i, 1.0))) - origin) / 100.0)));
+    let per_frame = spec.imu.rate_hz / spec.camera.fps;
+    assert_eq!(per_frame.fract(), 0.0, "camera frames on IMU steps");
+    let trajectory = poses.iter().step_by(per_frame as usize).map(|p| (p.time, Isometry3::from_parts(Translation3::from(to_layout(&p.position)), turn * p.rotation))).collect();
     Recorded { dir, events, instances, truth, trajectory }
 }
 

@@ -8,7 +8,7 @@
 
 use std::path::Path;
 
-mod common;
+use crate::common;
 
 use common::{tiny_campaign, vinept};
 use vinept::perception::observations::{to_csv, FILE};

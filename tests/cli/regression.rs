@@ -1,12 +1,13 @@
 //! The four-season regression (`vinept regression campaigns/regression.toml`): the short
-//! seasonal campaigns, simulated into campaigns/generated/ (or reused from there), mapped with
-//! the default model and held against the limits of campaigns/regression.toml; and the
+//! seasonal campaigns, simulated into the build's temporary folder (or reused from there),
+//! mapped with the built-in model and held against the limits of campaigns/regression.toml —
+//! the slow tier, which `scripts/test` runs after the others; and the
 //! command's own behaviour on a tiny campaign: a figure beyond its limit fails the run with a
 //! table, a cached recording is reused.
 
 use std::process::Output;
 
-mod common;
+use crate::common;
 
 use common::{fixture, tiny_campaign, vinept};
 
@@ -15,12 +16,13 @@ fn text(o: &Output) -> String {
 }
 
 #[test]
+#[ignore = "the slow tier: scripts/test runs it (cargo test --test cli -- --ignored)"]
 fn the_four_seasons_stay_within_their_limits() {
     let out = tempfile::tempdir().unwrap();
     let spec = format!("{}/campaigns/regression.toml", env!("CARGO_MANIFEST_DIR"));
-    let cache = format!("{}/campaigns/generated", env!("CARGO_MANIFEST_DIR"));
-    let model = format!("{}/models/vinept-yolov8n-seg.onnx", env!("CARGO_MANIFEST_DIR"));
-    let run = vinept(&["regression", &spec, "--model", &model, "--cache", &cache, "--out", &out.path().to_string_lossy()]);
+    // Kept between runs, outside the work tree: a simulation is reused while its inputs match.
+    let cache = format!("{}/regression-campaigns", env!("CARGO_TARGET_TMPDIR"));
+    let run = vinept(&["regression", &spec, "--cache", &cache, "--out", &out.path().to_string_lossy()]);
     println!("{}", text(&run));
     assert!(run.status.success(), "the regression failed:\n{}", text(&run));
     let summary: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.path().join("regression.json")).unwrap()).unwrap();

@@ -4,7 +4,7 @@
 //! masks, and the numbers are those the COCO and MOTChallenge files it exports give through the
 //! readers checked against pycocotools and TrackEval (tests/perception_metrics.rs).
 
-mod common;
+use crate::common;
 
 use std::process::Output;
 

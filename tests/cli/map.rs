@@ -6,7 +6,7 @@
 use std::path::Path;
 use std::process::Output;
 
-mod common;
+use crate::common;
 
 use common::{fixture, tiny_campaign, vinept};
 
@@ -58,6 +58,19 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
     let keyframes = n(loc, "keyframes");
     let tum = std::fs::read_to_string(out.join("trajectory.tum")).unwrap();
     assert_eq!(tum.lines().filter(|l| !l.starts_with('#')).count() as u64, keyframes);
+    // The simulator's truth is in the frame of the map's trajectory (the recording's first fix),
+    // so that evo_ape compares the two TUM files without alignment; the lines are worked out
+    // independently, from the recording and from the truth.
+    let truth = std::fs::read_to_string(mcap.replace(".mcap", "_trajectory.tum")).unwrap();
+    assert_eq!(tum.lines().next(), truth.lines().next(), "one ENU frame for the estimate and the truth");
+    let layout_datum = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(mcap.replace(".mcap", "_truth.json")).unwrap()).unwrap()["datum"].clone();
+    assert!(!truth.lines().next().unwrap().contains(&format!("{:.9}", layout_datum["lat"].as_f64().unwrap())), "the first fix is off the layout's origin: {layout_datum}");
+    // The audit: what made the run.
+    assert_eq!(report["run"]["vinept_version"], env!("CARGO_PKG_VERSION"));
+    use sha2::Digest;
+    let model_sha = format!("{:x}", sha2::Sha256::digest(std::fs::read(fixture("tiny_seg.onnx")).unwrap()));
+    assert_eq!(report["run"]["model_sha256"], model_sha.as_str());
+    assert_eq!(report["config"]["perception"]["confidence_threshold"], 0.8);
 
     // The same campaign again: the same bytes.
     let again = dir.path().join("again");

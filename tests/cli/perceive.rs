@@ -6,7 +6,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 use std::process::Output;
 
-mod common;
+use crate::common;
 
 use common::{fixture, tiny_campaign, vinept};
 
@@ -112,7 +112,28 @@ fn perceive_without_a_model_says_how_to_get_one() {
     let run = vinept(&["perceive", &fixture("campaign.mcap"), "--model", &missing.to_string_lossy(), "--out", &dir.path().join("o").to_string_lossy()]);
     assert!(!run.status.success());
     let e = String::from_utf8_lossy(&run.stderr);
-    assert!(e.contains(&format!("no model at {}", missing.display())) && e.contains("--model") && e.contains("scripts/train_detector"), "{e}");
+    assert!(e.contains(&format!("no model at {}", missing.display())) && e.contains("--model") && e.contains("VINEPT_MODEL") && e.contains("scripts/train_detector"), "{e}");
+}
+
+#[test]
+fn without_model_or_variable_the_built_in_model_runs_from_the_cache() {
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("cache");
+    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_vinept"));
+    command.args(["perceive", &fixture("campaign.mcap"), "--out", &dir.path().join("o").to_string_lossy()]).env("VINEPT_CACHE", &cache).env_remove("VINEPT_MODEL").current_dir(dir.path());
+    // The onnxruntime of the cache scripts/setup filled, which the empty cache lacks.
+    let library = vinept::environment::onnxruntime_library();
+    if let Some(library) = &library {
+        command.env("ORT_DYLIB_PATH", library);
+    }
+    let run = command.output().unwrap();
+    let e = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success() || library.is_none(), "{e}");
+    use sha2::Digest;
+    let shipped = std::fs::read(format!("{}/models/vinept-yolov8n-seg.onnx", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let digest = format!("{:x}", sha2::Sha256::digest(&shipped));
+    let written = cache.join("models").join(format!("vinept-yolov8n-seg-{}.onnx", &digest[..12]));
+    assert!(std::fs::read(&written).unwrap() == shipped, "{} holds the shipped model", written.display());
 }
 
 #[test]

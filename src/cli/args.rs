@@ -1,0 +1,106 @@
+//! Argument groups that several commands share, and their parsers.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use vinept::environment;
+use vinept::io::Role;
+
+/// The built-in model, embedded so that an installed `vinept` needs no file beside it.
+const BUILT_IN_MODEL: &[u8] = include_bytes!("../../models/vinept-yolov8n-seg.onnx");
+const BUILT_IN_NAME: &str = "vinept-yolov8n-seg";
+
+/// `--model`: the segmenter every perceiving command runs.
+#[derive(clap::Args, Clone, Debug)]
+pub struct ModelArgs {
+    /// The YOLO-seg ONNX export (default: $VINEPT_MODEL, else the built-in model, which is
+    /// models/vinept-yolov8n-seg.onnx of the source tree the binary was built from).
+    #[arg(long, value_name = "FILE")]
+    pub model: Option<PathBuf>,
+}
+
+/// A model on disk and the onnxruntime library that runs it.
+pub struct Perception {
+    pub model: PathBuf,
+    pub library: PathBuf,
+}
+
+impl ModelArgs {
+    /// The model's file (the built-in one written once into the cache, named by its hash) and
+    /// the onnxruntime library.
+    pub fn resolve(&self) -> Result<Perception> {
+        let model = match self.model.clone().or_else(|| std::env::var_os("VINEPT_MODEL").map(PathBuf::from)) {
+            Some(model) if model.is_file() => model,
+            Some(model) => {
+                anyhow::bail!("no model at {}; pass --model or set VINEPT_MODEL to a YOLO-seg ONNX export (scripts/train_detector trains one), or neither for the built-in model", model.display())
+            }
+            None => built_in_model()?,
+        };
+        let library = environment::onnxruntime_library()
+            .with_context(|| format!("onnxruntime library not found: run scripts/setup, or set ORT_DYLIB_PATH to a libonnxruntime.so ≥ {}", environment::ONNXRUNTIME_VERSION))?;
+        Ok(Perception { model, library })
+    }
+}
+
+/// The embedded model as a file ONNX Runtime can open: `<cache>/models/<name>-<sha256 prefix>.onnx`,
+/// written atomically the first time.
+fn built_in_model() -> Result<PathBuf> {
+    use sha2::Digest;
+    let digest = format!("{:x}", sha2::Sha256::digest(BUILT_IN_MODEL));
+    let cache = environment::cache_dir().context("no cache folder for the built-in model (HOME is not set): pass --model")?;
+    let path = cache.join("models").join(format!("{BUILT_IN_NAME}-{}.onnx", &digest[..12]));
+    if std::fs::metadata(&path).is_ok_and(|m| m.len() == BUILT_IN_MODEL.len() as u64) {
+        return Ok(path);
+    }
+    let dir = path.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {} for the built-in model (or pass --model)", dir.display()))?;
+    vinept::files::write_atomic(&path, BUILT_IN_MODEL).with_context(|| format!("writing the built-in model to {} (or pass --model)", path.display()))?;
+    Ok(path)
+}
+
+/// `--topic ROLE=NAME`, repeatable: topics chosen for roles over the configuration's [topics].
+#[derive(clap::Args, Clone, Debug, Default)]
+pub struct TopicArgs {
+    /// Choose a topic for a role, e.g. `--topic gnss=/gps/fix` (roles: color, depth,
+    /// camera_info, imu, gnss, magnetometer, static_tf). Overrides [topics] of the config.
+    #[arg(long = "topic", value_name = "ROLE=NAME", value_parser = parse_topic)]
+    pub topics: Vec<(Role, String)>,
+}
+
+impl TopicArgs {
+    /// The configuration's topic choices with these laid over them.
+    pub fn overrides(&self, config: &vinept::config::Config) -> vinept::io::Roles {
+        let mut overrides = config.topics.overrides();
+        overrides.extend(self.topics.iter().cloned());
+        overrides
+    }
+}
+
+pub fn parse_share(arg: &str) -> Result<f64, String> {
+    match arg.parse::<f64>() {
+        Ok(share) if (0.0..=1.0).contains(&share) => Ok(share),
+        _ => Err(format!("expected a number from 0 to 1, got {arg:?}")),
+    }
+}
+
+fn parse_topic(arg: &str) -> Result<(Role, String), String> {
+    let (role, name) = arg.split_once('=').ok_or("expected ROLE=NAME")?;
+    let role = Role::from_key(role).ok_or_else(|| {
+        let keys: Vec<&str> = Role::ALL.iter().map(|r| r.key()).collect();
+        format!("unknown role {role:?} (roles: {})", keys.join(", "))
+    })?;
+    Ok((role, name.to_string()))
+}
+
+pub fn parse_datum(arg: &str) -> Result<vinept::geo::Datum, String> {
+    let values: Vec<f64> = arg.split(',').map(|v| v.trim().parse::<f64>().ok().filter(|v| v.is_finite())).collect::<Option<_>>().ok_or("expected three numbers LAT,LON,ALT")?;
+    match values[..] {
+        [lat, lon, alt] if lat.abs() <= 90.0 && lon.abs() <= 180.0 => Ok(vinept::geo::Datum(vinept::geo::Geodetic { lat, lon, alt })),
+        _ => Err("expected LAT,LON,ALT: latitude and longitude in degrees, ellipsoidal height in metres".into()),
+    }
+}
+
+/// A campaign's name: its file name without the extension.
+pub fn campaign_name(path: &Path) -> String {
+    path.file_stem().unwrap_or(path.as_os_str()).to_string_lossy().into_owned()
+}

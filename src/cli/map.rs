@@ -1,0 +1,185 @@
+//! `vinept map`: a campaign mapped.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use vinept::config::{Config, ReferencePoint};
+use vinept::output::set::OutputSet;
+use vinept::pipeline::{map_perceived, perceive_campaign, write_run, Front};
+
+use super::args::{campaign_name, ModelArgs, TopicArgs};
+use super::progress::{phase_bar, show_phase};
+
+/// Map a campaign: perception, factor-graph localisation and landmark mapping, refinement.
+/// Writes into DIR: map.geojson, map.csv, trajectory.csv / .tum / .geojson, map.png,
+/// observations.csv and run_report.json.
+#[derive(clap::Args)]
+pub struct Args {
+    /// An .mcap file, a ROS1 .bag, or a rosbag2 directory.
+    campaign: PathBuf,
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Output folder (default: out/<campaign name>/), written as a set: the files go into
+    /// `.<name>.partial` beside it, which replaces it at the end, so it holds the old set or
+    /// the new one, never a mix. An existing folder must be empty or an earlier output. When
+    /// the back-end fails after perception, its observations are kept in `.<name>.incomplete`.
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Re-run the back-end on the observations of an earlier run (its observations.csv)
+    /// instead of running the perception stage.
+    #[arg(long, value_name = "CSV", conflicts_with = "trajectory_only")]
+    observations: Option<PathBuf>,
+    /// Only the trajectory (for a campaign without a camera).
+    #[arg(long)]
+    trajectory_only: bool,
+    /// Ground-truth landmarks (GeoJSON) to draw on the map picture (default:
+    /// <campaign>_gt.geojson beside the campaign, when there).
+    #[arg(long, value_name = "GEOJSON")]
+    gt: Option<PathBuf>,
+    #[command(flatten)]
+    ablation: AblationArgs,
+    #[command(flatten)]
+    topics: TopicArgs,
+}
+
+/// The paper's ablation switches, laid over the configuration before any work starts.
+#[derive(clap::Args)]
+struct AblationArgs {
+    /// Ablation: reference point = centroid of the whole mask instead of the lowest quarter
+    /// (the paper's ¬rd).
+    #[arg(long)]
+    no_rd: bool,
+    /// Ablation: commit every observation at once, without deferred commitment and MAD
+    /// rejection (the paper's ¬rc).
+    #[arg(long)]
+    no_rc: bool,
+    /// Ablation: no DBSCAN refinement after the traverse.
+    #[arg(long)]
+    no_refinement: bool,
+    /// Ablation: leave one factor type out of the graph (repeatable).
+    #[arg(long = "no-factor", value_enum, value_name = "FACTOR")]
+    no_factor: Vec<FactorKind>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum FactorKind {
+    Gnss,
+    Attitude,
+    Heading,
+    NonHolonomic,
+}
+
+impl AblationArgs {
+    fn apply(&self, mut config: Config) -> Result<Config> {
+        if self.no_rd {
+            config.perception.reference_point = ReferencePoint::Centroid;
+        }
+        if self.no_rc {
+            config.association.deferred_commitment = false;
+        }
+        if self.no_refinement {
+            config.refinement.enabled = false;
+        }
+        for f in &self.no_factor {
+            let switch = match f {
+                FactorKind::Gnss => &mut config.factors.gnss,
+                FactorKind::Attitude => &mut config.factors.attitude,
+                FactorKind::Heading => &mut config.factors.heading,
+                FactorKind::NonHolonomic => &mut config.factors.non_holonomic,
+            };
+            *switch = false;
+        }
+        config.validate("the ablation flags")?;
+        Ok(config)
+    }
+}
+
+/// The ground truth to draw: the landmarks the camera saw when the file says (the simulator's
+/// `frames_visible`), else all of it.
+fn picture_truth(path: &std::path::Path, config: &Config) -> Result<Vec<vinept::landmarks::MapPoint>> {
+    let truth = vinept::landmarks::read_geojson(path, &config.ground_truth)?;
+    let seen = vinept::landmarks::frames_visible(path)?;
+    if seen.len() != truth.len() || seen.iter().any(Option::is_none) {
+        return Ok(truth);
+    }
+    Ok(truth.into_iter().zip(seen).filter(|(_, frames)| frames.is_some_and(|n| n > 0)).map(|(p, _)| p).collect())
+}
+
+pub fn run(config: Config, args: Args) -> Result<()> {
+    let config = &args.ablation.apply(config)?;
+    let path = &args.campaign;
+    let front = match (&args.observations, args.trajectory_only) {
+        (Some(csv), _) => Front::Observations(csv.clone()),
+        (None, true) => Front::TrajectoryOnly,
+        (None, false) => {
+            let perception = args.model.resolve()?;
+            Front::Model { model: perception.model, library: perception.library }
+        }
+    };
+    let name = campaign_name(path);
+    let out = args.out.unwrap_or_else(|| PathBuf::from("out").join(&name));
+    let gt_path = args.gt.clone().or_else(|| Some(path.with_file_name(format!("{name}_gt.geojson"))).filter(|p| p.is_file()));
+    let ground_truth = match &gt_path {
+        Some(p) => Some(picture_truth(p, config).with_context(|| format!("the ground truth for the map picture (--gt {})", p.display()))?),
+        None => None,
+    };
+    // Checked before the work: a folder that cannot take the set fails now, not after it.
+    let set = OutputSet::begin(&out)?;
+
+    let bar = phase_bar(12);
+    let progress = |phase: &'static str, done: u64, total: u64| show_phase(&bar, phase, done, total);
+    let perceived = perceive_campaign(config, path, &args.topics.overrides(config), &front, &progress)?;
+    let mut files = Vec::new();
+    if let Front::Model { .. } = front {
+        // The observations, for a later `--observations` run of the back-end alone; written
+        // first, so that a back-end or a write that fails later does not lose them.
+        let csv_path = set.dir().join(vinept::perception::observations::FILE);
+        let observations = vinept::perception::observations::to_csv(&perceived.observations);
+        vinept::files::write_atomic(&csv_path, observations.as_bytes()).with_context(|| format!("writing {}", csv_path.display()))?;
+        files.push(csv_path);
+    }
+    let written = map_perceived(config, perceived, &progress).map_err(anyhow::Error::from).and_then(|run| {
+        bar.finish_and_clear();
+        files.extend(write_run(set.dir(), &run, ground_truth.as_deref(), &name, config)?);
+        Ok(run)
+    });
+    bar.finish_and_clear();
+    let run = match written {
+        Ok(run) => run,
+        Err(e) if matches!(front, Front::Model { .. }) => {
+            let kept = set.keep_incomplete()?;
+            let csv = kept.join(vinept::perception::observations::FILE);
+            return Err(e.context(format!("{} is unchanged; the observations are kept in {}: map them again with --observations {}", out.display(), csv.display(), csv.display())));
+        }
+        Err(e) => return Err(e),
+    };
+    let files: Vec<PathBuf> = files.iter().map(|f| set.final_path(f)).collect();
+    set.commit()?;
+
+    let r = &run.result.report;
+    let by_class: Vec<String> = r.map_points_by_class.iter().map(|(c, n)| format!("{n} {c}s")).collect();
+    println!(
+        "{}: {:.1} s of traverse in {:.1} s ({:.2}× real time); {} keyframes ({} without GNSS); {} map points ({})",
+        path.display(),
+        run.report.traverse_s,
+        run.report.timings_s.get("total").copied().unwrap_or(0.0),
+        run.report.real_time_factor,
+        r.localization.keyframes,
+        r.localization.keyframes_without_gnss,
+        r.map_points,
+        by_class.join(", ")
+    );
+    let a = &r.association;
+    println!(
+        "  observations: {} ({} without a pose: before the graph started or past the IMU), {} committed, {} rejected by MAD, {} in tracks too short; {} landmarks created, {} commits merged",
+        a.observations, a.observations_without_pose, a.observations_committed, a.observations_rejected_mad, a.observations_in_short_tracks, a.landmarks_created, a.commits_merged
+    );
+    println!("  iSAM2 update median {:.1} ms, p99 {:.1} ms; refinement {:.2} s", r.timings.isam2_update_median * 1e3, r.timings.isam2_update_p99 * 1e3, r.timings.refinement);
+    for w in &run.report.warnings {
+        eprintln!("vinept: warning: {w}");
+    }
+    for f in &files {
+        println!("  wrote {}", f.display());
+    }
+    Ok(())
+}

@@ -1,0 +1,62 @@
+//! The command line: one module per command, each with its arguments and its run; the shared
+//! argument groups in [`args`]. Every command reads the configuration first, so a bad file or
+//! flag fails before any work starts.
+
+mod args;
+mod detect;
+mod doctor;
+mod eval;
+mod inspect;
+mod map;
+mod perceive;
+mod preview;
+mod progress;
+mod regression;
+mod simulate;
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Parser, Subcommand};
+use vinept::config::Config;
+
+#[derive(Parser)]
+#[command(name = "vinept", version, about = "Georeferenced maps of vine trunks and support poles from vineyard robot campaigns")]
+pub struct Cli {
+    /// Configuration file laid over the built-in defaults (see cli.toml in the repository).
+    #[arg(long, global = true, value_name = "FILE")]
+    config: Option<PathBuf>,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    Inspect(inspect::Args),
+    Simulate(simulate::Args),
+    Preview(preview::Args),
+    Perceive(perceive::Args),
+    Detect(detect::Args),
+    Map(map::Args),
+    Eval(eval::Args),
+    Regression(regression::Args),
+    Doctor(doctor::Args),
+}
+
+pub fn run(cli: Cli) -> Result<()> {
+    let config = match &cli.config {
+        Some(path) => Config::from_file(path)?,
+        None => Config::default(),
+    };
+    match cli.command {
+        Command::Inspect(args) => inspect::run(&config, args),
+        Command::Simulate(args) => simulate::run(&config, args),
+        Command::Preview(args) => preview::run(&config, args),
+        Command::Perceive(args) => perceive::run(&config, args),
+        Command::Detect(args) => detect::run(&config, args),
+        Command::Map(args) => map::run(config, args),
+        Command::Eval(args) => eval::run(&config, args),
+        Command::Regression(args) => regression::run(&config, args),
+        Command::Doctor(args) => doctor::run(&config, args),
+    }
+}
