@@ -8,7 +8,7 @@ use vinept::detect::DetectOptions;
 use vinept::perception::segmenter::{Segmenter, SegmenterOptions};
 
 use super::args::ModelArgs;
-use super::progress::{phase_bar, show_phase};
+use super::progress::PhaseBar;
 
 /// Run the segmenter on photographs (JPEG, PNG, any size; folders take the images directly
 /// in them): writes DIR/detections.json (COCO results, for `vinept eval coco` against your
@@ -47,9 +47,9 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     let mut segmenter =
         Segmenter::load(&perception.model, &perception.library, SegmenterOptions { confidence, iou: p.iou_threshold as f32, allowed_classes: p.allowed_classes.clone(), ..Default::default() })?;
     let options = DetectOptions { out: args.out, annotate: args.annotate, images: args.images, limits: config.input.stream().limits };
-    let bar = phase_bar(6);
-    let report = vinept::detect::detect(&mut segmenter, &args.inputs, &options, |done, total| show_phase(&bar, "detect", done as u64, total as u64))?;
-    bar.finish_and_clear();
+    let phases = PhaseBar::new(6);
+    let report = vinept::detect::detect(&mut segmenter, &args.inputs, &options, |done, total| phases.show("detect", done as u64, total as u64))?;
+    phases.bar.finish_and_clear();
     let counts: Vec<String> = report.detections.iter().map(|(class, n)| format!("{n} {class}")).collect();
     println!("{} images: {} at confidence ≥ {confidence}", report.images, counts.join(", "));
     for path in &report.written {

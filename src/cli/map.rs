@@ -8,7 +8,7 @@ use vinept::output::set::OutputSet;
 use vinept::pipeline::{map_perceived, perceive_campaign, write_run, Front};
 
 use super::args::{campaign_name, ModelArgs, TopicArgs};
-use super::progress::{phase_bar, show_phase};
+use super::progress::PhaseBar;
 
 /// Map a campaign: perception, factor-graph localisation and landmark mapping, refinement.
 /// Writes into DIR: map.geojson, map.csv, trajectory.csv / .tum / .geojson, map.png,
@@ -126,8 +126,8 @@ pub fn run(config: Config, args: Args) -> Result<()> {
     // Checked before the work: a folder that cannot take the set fails now, not after it.
     let set = OutputSet::begin(&out)?;
 
-    let bar = phase_bar(12);
-    let progress = |phase: &'static str, done: u64, total: u64| show_phase(&bar, phase, done, total);
+    let phases = PhaseBar::new(12);
+    let progress = |phase: &'static str, done: u64, total: u64| phases.show(phase, done, total);
     let perceived = perceive_campaign(config, path, &args.topics.overrides(config), &front, &progress)?;
     let mut files = Vec::new();
     if let Front::Model { .. } = front {
@@ -139,11 +139,11 @@ pub fn run(config: Config, args: Args) -> Result<()> {
         files.push(csv_path);
     }
     let written = map_perceived(config, perceived, &progress).map_err(anyhow::Error::from).and_then(|run| {
-        bar.finish_and_clear();
+        phases.bar.finish_and_clear();
         files.extend(write_run(set.dir(), &run, ground_truth.as_deref(), &name, config)?);
         Ok(run)
     });
-    bar.finish_and_clear();
+    phases.bar.finish_and_clear();
     let run = match written {
         Ok(run) => run,
         Err(e) if matches!(front, Front::Model { .. }) => {

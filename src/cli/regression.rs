@@ -7,7 +7,7 @@ use vinept::config::Config;
 use vinept::regression::{run_campaign, table, RegressionOptions, RegressionSpec};
 
 use super::args::ModelArgs;
-use super::progress::{phase_bar, show_phase};
+use super::progress::PhaseBar;
 
 /// The regression over a set of campaigns (campaigns/regression.toml: the four seasons):
 /// each is simulated (or reused from --cache) or read as recorded, mapped with the model,
@@ -40,15 +40,15 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     if campaigns.is_empty() {
         bail!("{}: no {} campaigns", spec_path.display(), if full { "[[full]]" } else { "[[campaign]]" });
     }
-    let bar = phase_bar(28);
-    let progress = |name: &str, phase: &'static str, done: u64, total: u64| show_phase(&bar, &format!("{name} {phase}"), done, total);
+    let phases = PhaseBar::new(28);
+    let progress = |name: &str, phase: &'static str, done: u64, total: u64| phases.show(&format!("{name} {phase}"), done, total);
     let mut outcomes = Vec::new();
     for campaign in campaigns {
         let outcome = run_campaign(config, campaign, &options, &progress).with_context(|| format!("regression campaign {:?}", campaign.name))?;
-        bar.suspend(|| println!("{}: {} {}, mapped and scored in {:.0} s", outcome.name, outcome.source, outcome.recording.display(), outcome.wall_s));
+        phases.bar.suspend(|| println!("{}: {} {}, mapped and scored in {:.0} s", outcome.name, outcome.source, outcome.recording.display(), outcome.wall_s));
         outcomes.push(outcome);
     }
-    bar.finish_and_clear();
+    phases.bar.finish_and_clear();
     let checks: Vec<_> = outcomes.iter().flat_map(|o| o.checks.clone()).collect();
     let summary = options.out.join("regression.json");
     vinept::files::write_atomic(&summary, serde_json::to_string_pretty(&serde_json::json!({"spec": spec_path, "full": full, "campaigns": outcomes}))?.as_bytes())
