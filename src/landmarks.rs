@@ -90,9 +90,18 @@ pub enum GeoJsonError {
     Feature { path: String, index: usize, message: String },
 }
 
-/// The landmarks as a FeatureCollection, 3-D points `[lon, lat, alt]`, ids, classes and rows as
-/// properties (plus any extra per-point properties from `extra`).
-pub fn to_geojson(points: &[MapPoint], extra: impl Fn(&MapPoint) -> JsonObject) -> String {
+/// A GeoJSON position `[lon, lat, alt]` at the precision every vinept file states: 1e-9° (0.1 mm
+/// on the ground) and 0.1 mm of height, as in the CSV files, so a map re-read from either scores
+/// the same.
+pub fn geojson_position(g: &Geodetic) -> Vec<f64> {
+    let round = |v: f64, scale: f64| (v * scale).round() / scale;
+    vec![round(g.lon, 1e9), round(g.lat, 1e9), round(g.alt, 1e4)]
+}
+
+/// The landmarks as a FeatureCollection, 3-D points `[lon, lat, alt]` (see [`geojson_position`]),
+/// ids, classes and rows as properties (plus any extra per-point properties from `extra`), and
+/// `members` as the collection's foreign members (RFC 7946 §6.1).
+pub fn to_geojson(points: &[MapPoint], extra: impl Fn(&MapPoint) -> JsonObject, members: JsonObject) -> String {
     let names = PropertyNames::default();
     let features = points
         .iter()
@@ -104,10 +113,10 @@ pub fn to_geojson(points: &[MapPoint], extra: impl Fn(&MapPoint) -> JsonObject) 
                 properties.insert(names.row.clone(), JsonValue::from(row));
             }
             properties.extend(extra(p));
-            Feature { geometry: Some(Geometry::new_point([p.position.lon, p.position.lat, p.position.alt])), properties: Some(properties), ..Feature::default() }
+            Feature { geometry: Some(Geometry::new_point(geojson_position(&p.position))), properties: Some(properties), ..Feature::default() }
         })
         .collect();
-    let collection = FeatureCollection { bbox: None, features, foreign_members: None };
+    let collection = FeatureCollection { bbox: None, features, foreign_members: (!members.is_empty()).then_some(members) };
     let mut text = serde_json::to_string_pretty(&collection).expect("GeoJSON serialises");
     text.push('\n');
     text
@@ -163,7 +172,7 @@ mod tests {
         ];
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("gt.geojson");
-        std::fs::write(&path, to_geojson(&points, |_| JsonObject::new())).unwrap();
+        std::fs::write(&path, to_geojson(&points, |_| JsonObject::new(), JsonObject::new())).unwrap();
         assert_eq!(read_geojson(&path, &PropertyNames::default()).unwrap(), points);
 
         // A survey as QGIS exports it: 2-D points, Italian property names, row as a string.

@@ -12,7 +12,7 @@ use nalgebra::Vector3;
 
 use crate::files::write_atomic;
 use crate::geo::Geodetic;
-use crate::landmarks::{to_geojson, MapPoint};
+use crate::landmarks::{geojson_position, to_geojson, MapPoint};
 use crate::mapping::{LandmarkEstimate, MapResult, TrajectoryPose};
 
 /// A result file that could not be made; every variant names the file.
@@ -39,19 +39,21 @@ pub const MAP_CSV: &str = "map.csv";
 pub const TRAJECTORY_CSV: &str = "trajectory.csv";
 pub const TRAJECTORY_TUM: &str = "trajectory.tum";
 pub const TRAJECTORY_GEOJSON: &str = "trajectory.geojson";
+pub const ROWS_GEOJSON: &str = "rows.geojson";
 
 /// Makes one file's bytes (the path is for error messages).
 type Render = fn(&MapResult, &Path) -> Result<Vec<u8>, OutputError>;
 
-/// Writes the five map and trajectory files into `dir` (which must exist) and returns their
+/// Writes the six map and trajectory files into `dir` (which must exist) and returns their
 /// paths in the order above. A failure leaves the files written before it in place, each whole.
 pub fn write_map_outputs(dir: &Path, result: &MapResult) -> Result<Vec<PathBuf>, OutputError> {
-    let files: [(&str, Render); 5] = [
+    let files: [(&str, Render); 6] = [
         (MAP_GEOJSON, |r, _| Ok(map_geojson(r).into_bytes())),
         (MAP_CSV, map_csv),
         (TRAJECTORY_CSV, trajectory_csv),
         (TRAJECTORY_TUM, |r, _| Ok(trajectory_tum(r).into_bytes())),
         (TRAJECTORY_GEOJSON, |r, _| Ok(trajectory_geojson(r).into_bytes())),
+        (ROWS_GEOJSON, |r, _| Ok(rows_geojson(r).into_bytes())),
     ];
     let mut written = Vec::with_capacity(files.len());
     for (name, render) in files {
@@ -68,27 +70,46 @@ pub fn map_point(datum: &crate::geo::Datum, l: &LandmarkEstimate) -> MapPoint {
     MapPoint { id: l.id, class: l.class, row: l.row, position: datum.to_geodetic(&l.enu) }
 }
 
+/// What a GIS user needs to read a file right, as the collection's `vinept` member: the
+/// coordinates' reference system and precision, the units of the properties, and the datum of
+/// the ENU frame the CSV and TUM files share.
+fn file_notes(result: &MapResult) -> JsonObject {
+    let d = &result.datum.0;
+    let notes = serde_json::json!({
+        "coordinates": "WGS84 (EPSG:4979): longitude and latitude in degrees to 1e-9 (0.1 mm), ellipsoidal height in metres to 1e-4",
+        "units": "sigma_e, sigma_n, sigma_h, length: metres; n_obs, tracks: counts",
+        "enu_datum": {"lat": d.lat, "lon": d.lon, "alt": d.alt},
+        "vinept_version": env!("CARGO_PKG_VERSION"),
+    });
+    JsonObject::from_iter([("vinept".to_string(), notes)])
+}
+
 /// `map.geojson`: the landmarks through `landmarks::to_geojson`, with the estimate's quality as
 /// extra properties.
 pub fn map_geojson(result: &MapResult) -> String {
     let points: Vec<MapPoint> = result.landmarks.iter().map(|l| map_point(&result.datum, l)).collect();
-    to_geojson(&points, |p| {
-        // The closure gets a point of `points`; its index finds the estimate even if ids repeat.
-        let Some(l) = points.iter().position(|q| std::ptr::eq(q, p)).map(|i| &result.landmarks[i]) else {
-            return JsonObject::new();
-        };
-        let (sigma_e, sigma_n) = l.sigma_en();
-        let mut extra = JsonObject::new();
-        extra.insert("n_obs".into(), JsonValue::from(l.observations));
-        extra.insert("tracks".into(), JsonValue::from(l.tracks));
-        extra.insert("sigma_h".into(), JsonValue::from(tenth_mm(l.sigma_horizontal())));
-        extra.insert("sigma_e".into(), JsonValue::from(tenth_mm(sigma_e)));
-        extra.insert("sigma_n".into(), JsonValue::from(tenth_mm(sigma_n)));
-        if l.members.len() > 1 {
-            extra.insert("members".into(), JsonValue::from(l.members.clone()));
-        }
-        extra
-    })
+    let notes = file_notes(result);
+    to_geojson(
+        &points,
+        |p| {
+            // The closure gets a point of `points`; its index finds the estimate even if ids repeat.
+            let Some(l) = points.iter().position(|q| std::ptr::eq(q, p)).map(|i| &result.landmarks[i]) else {
+                return JsonObject::new();
+            };
+            let (sigma_e, sigma_n) = l.sigma_en();
+            let mut extra = JsonObject::new();
+            extra.insert("n_obs".into(), JsonValue::from(l.observations));
+            extra.insert("tracks".into(), JsonValue::from(l.tracks));
+            extra.insert("sigma_h".into(), JsonValue::from(tenth_mm(l.sigma_horizontal())));
+            extra.insert("sigma_e".into(), JsonValue::from(tenth_mm(sigma_e)));
+            extra.insert("sigma_n".into(), JsonValue::from(tenth_mm(sigma_n)));
+            if l.members.len() > 1 {
+                extra.insert("members".into(), JsonValue::from(l.members.clone()));
+            }
+            extra
+        },
+        notes,
+    )
 }
 
 /// σ to 0.1 mm, as in `map.csv`: all the digits of an f64 are noise in a GIS attribute table.
@@ -176,14 +197,7 @@ pub fn trajectory_tum(result: &MapResult) -> String {
 /// `trajectory.geojson`: one LineString feature `[lon, lat, alt]` of the keyframes. RFC 7946
 /// wants two positions or more in a LineString, so a shorter trajectory gets a null geometry.
 pub fn trajectory_geojson(result: &MapResult) -> String {
-    let coords: Vec<Vec<f64>> = result
-        .trajectory
-        .iter()
-        .map(|k| {
-            let g = result.datum.to_geodetic(&k.pose.translation.vector);
-            vec![g.lon, g.lat, g.alt]
-        })
-        .collect();
+    let coords: Vec<Vec<f64>> = result.trajectory.iter().map(|k| geojson_position(&result.datum.to_geodetic(&k.pose.translation.vector))).collect();
     let mut properties = JsonObject::new();
     properties.insert("keyframes".into(), JsonValue::from(result.trajectory.len()));
     if let (Some(first), Some(last)) = (result.trajectory.first(), result.trajectory.last()) {
@@ -192,10 +206,48 @@ pub fn trajectory_geojson(result: &MapResult) -> String {
     }
     let geometry = (coords.len() >= 2).then(|| Geometry::new_line_string(coords));
     let feature = Feature { geometry, properties: Some(properties), ..Feature::default() };
-    let collection = FeatureCollection { bbox: None, features: vec![feature], foreign_members: None };
+    feature_collection(vec![feature], file_notes(result))
+}
+
+fn feature_collection(features: Vec<Feature>, notes: JsonObject) -> String {
+    let collection = FeatureCollection { bbox: None, features, foreign_members: Some(notes) };
     let mut text = serde_json::to_string_pretty(&collection).expect("GeoJSON serialises");
     text.push('\n');
     text
+}
+
+/// `rows.geojson`: per vine row the mapper assigned, a LineString through its landmarks in order
+/// along the row (by their projection on the row's principal direction), with the row number, its
+/// counts of poles and trunks, and its length. A row of one landmark has a null geometry.
+pub fn rows_geojson(result: &MapResult) -> String {
+    let mut rows: std::collections::BTreeMap<u32, Vec<&LandmarkEstimate>> = std::collections::BTreeMap::new();
+    for l in &result.landmarks {
+        if let Some(row) = l.row {
+            rows.entry(row).or_default().push(l);
+        }
+    }
+    let features = rows
+        .into_iter()
+        .map(|(row, mut members)| {
+            let mean = members.iter().map(|l| l.enu.xy()).sum::<nalgebra::Vector2<f64>>() / members.len() as f64;
+            let scatter = members.iter().map(|l| (l.enu.xy() - mean) * (l.enu.xy() - mean).transpose()).sum::<nalgebra::Matrix2<f64>>();
+            let eigen = scatter.symmetric_eigen();
+            let along = eigen.eigenvectors.column(eigen.eigenvalues.imax()).into_owned();
+            // A fixed sign, so that the same row is drawn in the same direction every time.
+            let along = if along.x + 1e-12 * along.y < 0.0 { -along } else { along };
+            members.sort_by(|a, b| (a.enu.xy() - mean).dot(&along).total_cmp(&(b.enu.xy() - mean).dot(&along)).then(a.id.cmp(&b.id)));
+            let coords: Vec<Vec<f64>> = members.iter().map(|l| geojson_position(&result.datum.to_geodetic(&l.enu))).collect();
+            let length: f64 = members.windows(2).map(|w| (w[1].enu.xy() - w[0].enu.xy()).norm()).sum();
+            let count = |class| members.iter().filter(|l| l.class == class).count();
+            let mut properties = JsonObject::new();
+            properties.insert("row".into(), JsonValue::from(row));
+            properties.insert("poles".into(), JsonValue::from(count(crate::landmarks::LandmarkClass::Pole)));
+            properties.insert("trunks".into(), JsonValue::from(count(crate::landmarks::LandmarkClass::Trunk)));
+            properties.insert("length".into(), JsonValue::from(tenth_mm(length)));
+            Feature { geometry: (coords.len() >= 2).then(|| Geometry::new_line_string(coords)), properties: Some(properties), ..Feature::default() }
+        })
+        .collect();
+    feature_collection(features, file_notes(result))
 }
 
 #[cfg(test)]

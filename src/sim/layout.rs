@@ -328,7 +328,7 @@ mod tests {
         let original = LayoutParams::default().generate(9);
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("survey.geojson");
-        std::fs::write(&path, crate::landmarks::to_geojson(&original.ground_truth(), |_| Default::default())).unwrap();
+        std::fs::write(&path, crate::landmarks::to_geojson(&original.ground_truth(), |_| Default::default(), Default::default())).unwrap();
         let names = crate::landmarks::PropertyNames::default();
         let surveyed = Layout::from_survey(&path, &names).unwrap();
         assert_eq!(surveyed.rows.len(), 4);

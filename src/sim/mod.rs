@@ -371,8 +371,8 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
         }
         extra
     };
-    let exact = to_geojson(&layout.ground_truth(), visible);
-    let surveyed = to_geojson(&layout.surveyed(&spec.errors.survey, &mut errors::stream(spec.seed, "survey")), visible);
+    let exact = to_geojson(&layout.ground_truth(), visible, Default::default());
+    let surveyed = to_geojson(&layout.surveyed(&spec.errors.survey, &mut errors::stream(spec.seed, "survey")), visible, Default::default());
     let write = |path: PathBuf, text: &str| crate::files::write_atomic(&path, text.as_bytes()).map(|_| path.clone()).map_err(|source| SimError::Write { path, source });
     let mut report = SimReport {
         mcap: None,

@@ -85,7 +85,7 @@ fn map_files_hold_the_result_in_wgs84_and_enu() {
         write_map_outputs(Path::new(&keep), &r).unwrap();
     }
     let names: Vec<_> = paths.iter().map(|p| p.file_name().unwrap().to_str().unwrap().to_string()).collect();
-    assert_eq!(names, ["map.geojson", "map.csv", "trajectory.csv", "trajectory.tum", "trajectory.geojson"]);
+    assert_eq!(names, ["map.geojson", "map.csv", "trajectory.csv", "trajectory.tum", "trajectory.geojson", "rows.geojson"]);
     assert!(paths.iter().all(|p| p.parent() == Some(dir.path())));
 
     // map.geojson, read as a survey file would be.
@@ -93,10 +93,20 @@ fn map_files_hold_the_result_in_wgs84_and_enu() {
     assert_eq!(points.len(), r.landmarks.len());
     for (p, l) in points.iter().zip(&r.landmarks) {
         assert_eq!((p.id, p.class, p.row), (l.id, l.class, l.row));
+        // At the stated precision: 1e-9° (0.1 mm on the ground) and 0.1 mm of height.
         let g = DATUM.to_geodetic(&l.enu);
-        assert!(close(p.position.lat, g.lat, 1e-9) && close(p.position.lon, g.lon, 1e-9) && close(p.position.alt, g.alt, 1e-6), "{p:?} vs {g:?}");
+        let (deg, mm) = (0.5e-9 + 1e-13, 0.5e-4 + 1e-12);
+        assert!(close(p.position.lat, g.lat, deg) && close(p.position.lon, g.lon, deg) && close(p.position.alt, g.alt, mm), "{p:?} vs {g:?}");
         let back = DATUM.to_enu(&p.position);
-        assert!((back - l.enu).norm() < 1e-6, "{} → {back}", l.enu);
+        assert!((back - l.enu).norm() < 1e-4, "{} → {back}", l.enu);
+    }
+    // The same digits as map.csv, so a map re-read from either scores the same.
+    let geojson_text = std::fs::read_to_string(dir.path().join("map.geojson")).unwrap();
+    let csv_text = std::fs::read_to_string(dir.path().join("map.csv")).unwrap();
+    for line in csv_text.lines().skip(1) {
+        let fields: Vec<&str> = line.split(',').collect();
+        let (lat, lon) = (fields[5].trim_end_matches('0'), fields[6].trim_end_matches('0'));
+        assert!(geojson_text.contains(lat) && geojson_text.contains(lon), "{lat} {lon} of map.csv in map.geojson");
     }
     // The last pole by hand (WGS84: a = 6 378 137 m, f = 1/298.257 223 563): at latitude φ a
     // step north dn is dn/(M + h) rad, a step east de is de/((N + h) cos φ) rad, with the meridian
@@ -194,7 +204,26 @@ fn map_files_hold_the_result_in_wgs84_and_enu() {
     let Some(geojson::GeometryValue::LineString { coordinates }) = feature.geometry.as_ref().map(|g| &g.value) else { panic!("{feature:?}") };
     assert_eq!(coordinates.len(), r.trajectory.len());
     let last = DATUM.to_geodetic(&r.trajectory[10].pose.translation.vector);
-    assert_eq!(coordinates[10], geojson::Position::from(vec![last.lon, last.lat, last.alt]));
+    assert!(close(coordinates[10][0], last.lon, 0.5e-9 + 1e-13) && close(coordinates[10][1], last.lat, 0.5e-9 + 1e-13) && close(coordinates[10][2], last.alt, 0.5e-4 + 1e-12), "{:?}", coordinates[10]);
+    // The datum and units are in the file, for a GIS user.
+    let notes = &collection.foreign_members.as_ref().unwrap()["vinept"];
+    assert_eq!((notes["enu_datum"]["lat"].as_f64(), notes["enu_datum"]["lon"].as_f64()), (Some(44.65), Some(10.93)));
+    assert!(notes["coordinates"].as_str().unwrap().contains("EPSG:4979"), "{notes}");
+
+    // rows.geojson: row 3 as a LineString west to east through its six landmarks (4 has no row).
+    let text = std::fs::read_to_string(dir.path().join("rows.geojson")).unwrap();
+    let rows: geojson::FeatureCollection = text.parse::<geojson::GeoJson>().unwrap().try_into().unwrap();
+    assert_eq!(rows.features.len(), 1);
+    let Some(geojson::GeometryValue::LineString { coordinates }) = rows.features[0].geometry.as_ref().map(|g| &g.value) else { panic!("{:?}", rows.features[0]) };
+    let east: Vec<f64> = coordinates.iter().map(|c| DATUM.to_enu(&Geodetic { lon: c[0], lat: c[1], alt: c[2] }).x).collect();
+    let expected = [0.0, 1.25, 2.5034, 5.0012, 7.5101, 10.0];
+    assert!(east.iter().zip(expected).all(|(e, x)| close(*e, x, 1e-4)), "{east:?}");
+    let props = rows.features[0].properties.as_ref().unwrap();
+    assert_eq!((props["row"].as_u64(), props["poles"].as_u64(), props["trunks"].as_u64()), (Some(3), Some(3), Some(3)));
+    // Its length worked by hand: the six landmarks' steps in the east–north plane.
+    let points: [[f64; 2]; 6] = [[0.0, 1.5], [1.25, 1.4912], [2.5034, 1.5121], [5.0012, 1.4987], [7.5101, 1.4802], [10.0, 1.5]];
+    let length: f64 = points.windows(2).map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt()).sum();
+    assert!(close(props["length"].as_f64().unwrap(), length, 0.5e-4 + 1e-12), "{props:?} vs {length}");
     let props = feature.properties.as_ref().unwrap();
     assert_eq!((props["keyframes"].as_u64(), props["start_stamp_ns"].as_u64(), props["end_stamp_ns"].as_u64()), (Some(11), Some(START_NS), Some(START_NS + 5_000_000_000)));
 
@@ -205,7 +234,7 @@ fn map_files_hold_the_result_in_wgs84_and_enu() {
     assert_eq!(first, read_all(again.path()));
     write_map_outputs(dir.path(), &r).unwrap();
     assert_eq!(first, read_all(dir.path()));
-    assert_eq!(first.len(), 5, "no temporary files left behind");
+    assert_eq!(first.len(), 6, "no temporary files left behind");
 }
 
 #[test]
