@@ -8,11 +8,10 @@
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
-use crate::eval::map::score_class_counted;
+use crate::eval::map::{evaluate_map, Gates};
 use crate::eval::trajectory::trajectory_error;
 use crate::eval::EvalError;
 use crate::io::tum::read_tum;
@@ -221,13 +220,11 @@ pub fn run_campaign(config: &Config, campaign: &RegressionCampaign, options: &Re
         Some(n) => frames_visible(&gt_path)?.iter().map(|v| v.is_some_and(|v| v >= n)).collect(),
         None => vec![true; truth.len()],
     };
-    let datum = crate::geo::Datum(truth.first().ok_or_else(|| RunError::Input(format!("{}: no landmarks", gt_path.display())))?.position);
+    let gates = Gates { pole: config.eval.gate_pole, trunk: config.eval.gate_trunk };
     let mut measured = Measured::default();
-    for (class, gate) in [(LandmarkClass::Pole, config.eval.gate_pole), (LandmarkClass::Trunk, config.eval.gate_trunk)] {
-        let est: Vec<Vector2<f64>> = estimated.iter().filter(|p| p.class == class).map(|p| datum.to_enu(&p.position).xy()).collect();
-        let (tru, counted): (Vec<Vector2<f64>>, Vec<bool>) = truth.iter().zip(&scored).filter(|(p, _)| p.class == class).map(|(p, s)| (datum.to_enu(&p.position).xy(), *s)).unzip();
-        let s = score_class_counted(class, &est, &tru, &counted, gate)?;
-        if class == LandmarkClass::Pole {
+    for result in evaluate_map(&estimated, &truth, gates, Some(&scored))?.classes {
+        let s = result.scores;
+        if s.class == LandmarkClass::Pole {
             (measured.pole_mae, measured.pole_tp, measured.pole_false_positives) = (s.mae, s.tp_percent, s.false_positives as f64);
         } else {
             (measured.trunk_mae, measured.trunk_tp, measured.trunk_false_positives) = (s.mae, s.tp_percent, s.false_positives as f64);

@@ -126,7 +126,7 @@ pub fn ablate_campaign(config: &Config, campaign: &Path, ground_truth: &Path, fr
         let title = format!("{} {}", result.name, configuration.label);
         write_run(&dir, &run, Some(&truth), &title, &config)?;
         let estimated: Vec<MapPoint> = run.result.landmarks.iter().map(|l| map_point(&run.result.datum, l)).collect();
-        let classes = evaluate_map(&estimated, &truth, gates)?.classes;
+        let classes = evaluate_map(&estimated, &truth, gates, None)?.classes;
         result.configurations.push(ConfigurationResult { configuration, classes, dir });
     }
     Ok(result)

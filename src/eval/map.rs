@@ -148,18 +148,6 @@ pub fn score_class(class: LandmarkClass, estimated: &[Vector2<f64>], truth: &[Ve
     })
 }
 
-/// Scores a class where only the truth flagged `counted` counts: estimates matched to the
-/// others are neither true nor false positives (COCO's "ignore" regions, for landmarks the
-/// camera barely saw).
-pub fn score_class_counted(class: LandmarkClass, estimated: &[Vector2<f64>], truth: &[Vector2<f64>], counted: &[bool], gate: f64) -> Result<ClassScores, EvalError> {
-    let all = score_class(class, estimated, truth, gate)?;
-    let ignored: Vec<usize> = all.matches.iter().filter(|m| !counted[m.1]).map(|m| m.0).collect();
-    let est: Vec<Vector2<f64>> = (0..estimated.len()).filter(|i| !ignored.contains(i)).map(|i| estimated[i]).collect();
-    let tru: Vec<Vector2<f64>> = truth.iter().zip(counted).filter(|(_, c)| **c).map(|(t, _)| *t).collect();
-    // As many matches as the joint assignment kept: an augmenting path here would be one there.
-    score_class(class, &est, &tru, gate)
-}
-
 /// One matched pair, by the landmarks' ids.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct MatchedPair {
@@ -190,8 +178,12 @@ pub struct MapScores {
 }
 
 /// Scores `estimated` against `truth`, per class, within the gating radii `gates`.
-pub fn evaluate_map(estimated: &[MapPoint], truth: &[MapPoint], gates: Gates) -> Result<MapScores, EvalError> {
-    let frame = Frame::new(estimated, truth)?;
+///
+/// `counted`, per ground-truth landmark, says which count (None: all): an estimate matched to
+/// one that does not is neither a true nor a false positive (COCO's "ignore" regions, for
+/// landmarks the camera barely saw).
+pub fn evaluate_map(estimated: &[MapPoint], truth: &[MapPoint], gates: Gates, counted: Option<&[bool]>) -> Result<MapScores, EvalError> {
+    let frame = Frame::new(estimated, truth, counted)?;
     Ok(MapScores { datum: frame.datum.0, gates, classes: frame.score(gates, |_| true, |_| true)? })
 }
 
@@ -260,7 +252,7 @@ pub fn rows_by_number(truth: &[MapPoint]) -> Result<RowOrder, EvalError> {
 /// that side of the robot's heading count.
 pub fn rows_by_trajectory(truth: &[MapPoint], trajectory: &[TumPose], trajectory_datum: Datum, camera_side: Option<Side>) -> Result<RowOrder, EvalError> {
     let rows = truth_rows(truth)?;
-    let frame = Frame::new(&[], truth)?;
+    let frame = Frame::new(&[], truth, None)?;
     let Some(start) = trajectory.first() else { return Err(EvalError::Input("the trajectory has no poses".into())) };
     let xy: Vec<Vector2<f64>> = trajectory.iter().map(|p| frame.datum.to_enu(&trajectory_datum.to_geodetic(&p.position)).xy()).collect();
     let (mut alongside, mut reached) = (BTreeMap::<u32, f64>::new(), BTreeMap::<u32, f64>::new());
@@ -303,9 +295,9 @@ pub struct RowsScores {
 
 /// Scores the first N rows of `order` for N = 1 up to `max_rows` or the number of rows: the
 /// ground truth of those rows against the estimates whose nearest ground-truth landmark is in them.
-pub fn evaluate_by_rows(estimated: &[MapPoint], truth: &[MapPoint], gates: Gates, order: RowOrder, max_rows: usize) -> Result<RowsScores, EvalError> {
+pub fn evaluate_by_rows(estimated: &[MapPoint], truth: &[MapPoint], gates: Gates, counted: Option<&[bool]>, order: RowOrder, max_rows: usize) -> Result<RowsScores, EvalError> {
     let rows = truth_rows(truth)?;
-    let frame = Frame::new(estimated, truth)?;
+    let frame = Frame::new(estimated, truth, counted)?;
     if order.rows.is_empty() {
         return Err(EvalError::Input(format!("no row to score: the trajectory never runs {ROW_DWELL} m within {ROW_REACH} m of a row's landmarks")));
     }
@@ -335,7 +327,7 @@ const FAR: f64 = 1000.0;
 /// the distance, and whether the ground truth's latitude and longitude look swapped.
 pub fn far_from_truth(estimated: &[MapPoint], truth: &[MapPoint]) -> Option<String> {
     let nearest = |truth: &[MapPoint]| -> Option<f64> {
-        let frame = Frame::new(estimated, truth).ok()?;
+        let frame = Frame::new(estimated, truth, None).ok()?;
         frame.estimated_xy.iter().flat_map(|e| frame.truth_xy.iter().map(move |t| (e - t).norm())).min_by(f64::total_cmp)
     };
     let distance = nearest(truth)?;
@@ -357,13 +349,20 @@ struct Frame<'a> {
     truth: &'a [MapPoint],
     estimated_xy: Vec<Vector2<f64>>,
     truth_xy: Vec<Vector2<f64>>,
+    /// Per ground-truth landmark: whether it counts.
+    counted: Vec<bool>,
 }
 
 impl<'a> Frame<'a> {
-    fn new(estimated: &'a [MapPoint], truth: &'a [MapPoint]) -> Result<Self, EvalError> {
+    fn new(estimated: &'a [MapPoint], truth: &'a [MapPoint], counted: Option<&[bool]>) -> Result<Self, EvalError> {
         let datum = Datum(truth.first().ok_or_else(|| EvalError::Input("no ground-truth landmarks".into()))?.position);
         let xy = |points: &[MapPoint]| points.iter().map(|p| datum.to_enu(&p.position).xy()).collect();
-        Ok(Frame { datum, estimated, truth, estimated_xy: xy(estimated), truth_xy: xy(truth) })
+        let counted = match counted {
+            Some(c) if c.len() != truth.len() => return Err(EvalError::Input(format!("{} counted flags for {} ground-truth landmarks", c.len(), truth.len()))),
+            Some(c) => c.to_vec(),
+            None => vec![true; truth.len()],
+        };
+        Ok(Frame { datum, estimated, truth, estimated_xy: xy(estimated), truth_xy: xy(truth), counted })
     }
 
     /// Each class scored over the estimates and ground-truth landmarks the filters keep (by index).
@@ -372,8 +371,17 @@ impl<'a> Frame<'a> {
             .iter()
             .map(|&class| {
                 let select = |points: &[MapPoint], keep: &dyn Fn(usize) -> bool| -> Vec<usize> { (0..points.len()).filter(|&i| points[i].class == class && keep(i)).collect() };
-                let (e, t) = (select(self.estimated, &keep_estimate), select(self.truth, &keep_truth));
+                let (mut e, t) = (select(self.estimated, &keep_estimate), select(self.truth, &keep_truth));
                 let xy = |indices: &[usize], all: &[Vector2<f64>]| -> Vec<Vector2<f64>> { indices.iter().map(|&i| all[i]).collect() };
+                let (e_xy, t_xy) = (xy(&e, &self.estimated_xy), xy(&t, &self.truth_xy));
+                if t.iter().any(|&j| !self.counted[j]) {
+                    // The estimates the joint assignment gives to truth that does not count leave.
+                    let all = score_class(class, &e_xy, &t_xy, gates.of(class))?;
+                    let ignored: Vec<usize> = all.matches.iter().filter(|m| !self.counted[t[m.1]]).map(|m| e[m.0]).collect();
+                    e.retain(|i| !ignored.contains(i));
+                }
+                let t: Vec<usize> = t.into_iter().filter(|&j| self.counted[j]).collect();
+                // As many matches as the joint assignment kept: an augmenting path here would be one there.
                 let scores = score_class(class, &xy(&e, &self.estimated_xy), &xy(&t, &self.truth_xy), gates.of(class))?;
                 let matches = scores.matches.iter().map(|&(i, j, error)| MatchedPair { estimate: self.estimated[e[i]].id, truth: self.truth[t[j]].id, error }).collect();
                 Ok(ClassResult { total_error: scores.matches.iter().map(|m| m.2).sum(), matches, scores })
@@ -494,13 +502,24 @@ mod tests {
 
     #[test]
     fn estimates_of_uncounted_truth_are_neither_true_nor_false_positives() {
-        // Truth at x = 0 (counted) and 1 (not counted); estimates at 0.1, 1.05 and 3: one match
-        // (0.1 m), 1.05 ignored with its landmark, 3 a false positive.
-        let truth = [Vector2::new(0.0, 0.0), Vector2::new(1.0, 0.0)];
-        let estimated = [Vector2::new(0.1, 0.0), Vector2::new(1.05, 0.0), Vector2::new(3.0, 0.0)];
-        let s = score_class_counted(LandmarkClass::Trunk, &estimated, &truth, &[true, false], 0.5).unwrap();
+        // Trunks 1 m apart east of the datum, at x = 0 (counted) and 1 (not counted); estimates
+        // at 0.1, 1.05 and 3: one match (0.1 m), 1.05 ignored with its landmark, 3 a false
+        // positive.
+        let datum = Datum(Geodetic { lat: 44.5, lon: 11.3, alt: 40.0 });
+        let point = |id, x: f64| MapPoint { id, class: LandmarkClass::Trunk, row: None, position: datum.to_geodetic(&nalgebra::Vector3::new(x, 0.0, 0.0)) };
+        let truth = [point(0, 0.0), point(1, 1.0)];
+        let estimated = [point(10, 0.1), point(11, 1.05), point(12, 3.0)];
+        let gates = Gates { pole: 0.5, trunk: 0.5 };
+        let scores = evaluate_map(&estimated, &truth, gates, Some(&[true, false])).unwrap();
+        let trunks = scores.classes.iter().find(|c| c.scores.class == LandmarkClass::Trunk).unwrap();
+        let s = &trunks.scores;
         assert_eq!((s.ground_truth, s.estimated, s.matched, s.false_positives, s.false_negatives), (1, 2, 1, 1, 0));
-        assert!((s.mae - 0.1).abs() < 1e-12 && s.tp_percent == 100.0);
+        assert!((s.mae - 0.1).abs() < 1e-9 && s.tp_percent == 100.0);
+        assert_eq!(trunks.matches.iter().map(|m| (m.estimate, m.truth)).collect::<Vec<_>>(), [(10, 0)]);
+        // Counting all, 1.05 matches the second trunk.
+        let all = evaluate_map(&estimated, &truth, gates, None).unwrap();
+        assert_eq!(all.classes.iter().find(|c| c.scores.class == LandmarkClass::Trunk).unwrap().scores.matched, 2);
+        assert!(evaluate_map(&estimated, &truth, gates, Some(&[true])).is_err());
     }
 
     #[test]

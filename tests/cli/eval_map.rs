@@ -207,3 +207,28 @@ fn malformed_inputs_are_clear_errors() {
     let txt = write("gt.txt", "");
     fails_with(&["eval", "--gt", &txt, &map], "gt.txt: expected a .geojson, .json or .csv file");
 }
+
+#[test]
+fn min_frames_visible_scores_only_what_the_camera_saw() {
+    use vinept::geo::{Datum, Geodetic};
+    use vinept::landmarks::{to_geojson, LandmarkClass, MapPoint};
+    // Trunks 1 m apart east of the datum, the second seen in 3 frames only; estimates 0.1 m and
+    // 0.05 m off them and one 3 m away: at N = 15 one match (0.1 m), the second estimate
+    // ignored with its trunk, the far one a false positive; at N = 1 both match.
+    let dir = tempfile::tempdir().unwrap();
+    let datum = Datum(Geodetic { lat: 44.5, lon: 11.35, alt: 40.0 });
+    let point = |id, x: f64| MapPoint { id, class: LandmarkClass::Trunk, row: Some(1), position: datum.to_geodetic(&nalgebra::Vector3::new(x, 0.0, 0.0)) };
+    let frames = |p: &MapPoint| serde_json::Map::from_iter([("frames_visible".to_string(), Value::from(if p.id == 0 { 40 } else { 3 }))]);
+    let (gt, map) = (dir.path().join("gt.geojson"), dir.path().join("map.geojson"));
+    std::fs::write(&gt, to_geojson(&[point(0, 0.0), point(1, 1.0)], frames, Default::default())).unwrap();
+    std::fs::write(&map, to_geojson(&[point(10, 0.1), point(11, 1.05), point(12, 3.0)], |_| Default::default(), Default::default())).unwrap();
+    let (gt, map) = (gt.to_string_lossy().into_owned(), map.to_string_lossy().into_owned());
+    let seen = eval_json(&["--gt", &gt, &map, "--min-frames-visible", "15"]);
+    assert_class(class(&seen["classes"], "trunk"), [1, 2, 1, 1, 0, 0], 0.1, 100.0);
+    assert_eq!(seen["min_frames_visible"], 15);
+    let all = eval_json(&["--gt", &gt, &map, "--min-frames-visible", "1"]);
+    assert_class(class(&all["classes"], "trunk"), [2, 3, 2, 1, 0, 0], 0.075, 100.0);
+    // A survey without the property is refused with the reason.
+    let run = vinept(&["eval", "--gt", &map_eval("gt.geojson"), &map, "--min-frames-visible", "15"]);
+    assert!(!run.status.success() && text(&run).contains("frames_visible"), "{}", text(&run));
+}

@@ -60,6 +60,11 @@ pub struct Args {
     /// Print a Markdown table.
     #[arg(long)]
     markdown: bool,
+    /// Score only the ground truth the camera saw in at least N frames (the simulator's
+    /// `frames_visible` property); estimates matched to the rest count neither way, as the
+    /// regression scores its short campaigns.
+    #[arg(long, value_name = "N")]
+    min_frames_visible: Option<u64>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -96,6 +101,16 @@ fn score_map(config: &Config, args: Args) -> Result<()> {
     // A vinept map names its properties vinept's way; another file as the ground truth does.
     let estimated = read_landmarks(&map, &PropertyNames::default(), None).or_else(|_| read_landmarks(&map, &config.ground_truth, None))?;
     let gates = Gates { pole: config.eval.gate_pole, trunk: config.eval.gate_trunk };
+    let counted = match args.min_frames_visible {
+        Some(n) => {
+            let seen = vinept::landmarks::frames_visible(&gt).with_context(|| format!("--min-frames-visible reads the ground truth's `{}` property", vinept::landmarks::FRAMES_VISIBLE))?;
+            if seen.len() != truth.len() || seen.iter().any(Option::is_none) {
+                anyhow::bail!("{}: --min-frames-visible needs a `{}` property on every landmark (written by `vinept simulate`)", gt.display(), vinept::landmarks::FRAMES_VISIBLE);
+            }
+            Some(seen.iter().map(|v| v.is_some_and(|v| v >= n)).collect::<Vec<bool>>())
+        }
+        None => None,
+    };
     let against = format!("{} against {}", map.display(), gt.display());
     if let Some(why) = vinept::eval::map::far_from_truth(&estimated, &truth) {
         eprintln!("vinept: warning: {}: {why}", gt.display());
@@ -114,16 +129,17 @@ fn score_map(config: &Config, args: Args) -> Result<()> {
             }
             None => rows_by_number(&truth).with_context(rows_of)?,
         };
-        let scores = evaluate_by_rows(&estimated, &truth, gates, order, args.rows as usize).with_context(|| against.clone())?;
+        let scores = evaluate_by_rows(&estimated, &truth, gates, counted.as_deref(), order, args.rows as usize).with_context(|| against.clone())?;
         (serde_json::to_value(&scores)?, scores.table(args.markdown))
     } else {
-        let scores = evaluate_map(&estimated, &truth, gates).with_context(|| against.clone())?;
+        let scores = evaluate_map(&estimated, &truth, gates, counted.as_deref()).with_context(|| against.clone())?;
         (serde_json::to_value(&scores)?, scores.table(args.markdown))
     };
     if args.json {
         value["map"] = map.display().to_string().into();
         value["ground_truth"] = gt.display().to_string().into();
         value["trajectory"] = args.trajectory.as_ref().map(|t| t.display().to_string()).into();
+        value["min_frames_visible"] = args.min_frames_visible.into();
         println!("{}", serde_json::to_string_pretty(&value)?);
     } else {
         println!("{against}{}", if args.markdown { "\n" } else { "" });
