@@ -1,0 +1,12 @@
+//! The bridge against GTSAM itself: every factor's Jacobians checked numerically, estimates
+//! against hand-worked answers and GTSAM's own results, errors as values.
+
+mod covariance;
+mod errors;
+mod fusion;
+mod gps_lever_arm;
+mod isam_estimate;
+mod jacobians;
+mod landmark;
+mod relinearization;
+mod robust;
