@@ -79,6 +79,8 @@ pub struct RunReport {
     /// SHA-256 of the model file, when the front-end ran one.
     pub model_sha256: Option<String>,
     pub extrinsics: BTreeMap<String, ExtrinsicSource>,
+    /// Every message of every topic, by what became of it.
+    pub messages: BTreeMap<String, TopicAccount>,
     /// The sensor pass over the campaign (IMU, GNSS, magnetometer, intrinsics, static tf).
     pub sensor_stream: StreamTally,
     pub perception: Option<PerceptionTally>,
@@ -89,6 +91,79 @@ pub struct RunReport {
     pub real_time_factor: f64,
     /// What was skipped, repaired or assumed, one line each with a count and the first example.
     pub warnings: Vec<String>,
+}
+
+/// What became of one topic's messages.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TopicAccount {
+    pub schema: String,
+    /// The role vinept gave the topic, if any.
+    pub role: Option<String>,
+    /// Messages the storage holds (None where it does not say without reading them).
+    pub messages: Option<u64>,
+    /// Each message once: `used`, `repeated` (the same camera info again), `skipped: <reason>`,
+    /// or `not read: <why>`.
+    pub accounted: BTreeMap<String, u64>,
+    /// Messages the storage holds beyond those accounted for; 0 when every one is.
+    pub unaccounted: u64,
+}
+
+/// Every topic's messages accounted for from the two passes' tallies: the sensor pass for the
+/// sensors, the perception pass (None when the observations came from a file, or there were
+/// none) for colour and depth.
+fn account_messages(topics: &[Topic], roles: &Roles, sensors: &StreamTally, perception: Option<&PerceptionTally>) -> BTreeMap<String, TopicAccount> {
+    let role_of: BTreeMap<&str, Role> = roles.iter().map(|(r, t)| (t.as_str(), *r)).collect();
+    topics
+        .iter()
+        .map(|t| {
+            let role = role_of.get(t.channel.topic.as_str()).copied();
+            let mut accounted = BTreeMap::new();
+            let mut add = |key: String, n: u64| {
+                if n > 0 {
+                    *accounted.entry(key).or_default() += n;
+                }
+            };
+            // Skip reasons that name the role (`undecodable_imu`, `invalid_gnss`, …) count messages.
+            let skipped_of = |skipped: &BTreeMap<String, u64>, role: Role, add: &mut dyn FnMut(String, u64)| {
+                for (reason, n) in skipped.iter().filter(|(k, _)| k.ends_with(&format!("_{}", role.key()))) {
+                    add(format!("skipped: {reason}"), *n);
+                }
+            };
+            match role {
+                None => add("not read: no role".into(), t.message_count.unwrap_or(0)),
+                Some(Role::Color | Role::Depth) => match perception {
+                    Some(p) => {
+                        let r = role.expect("matched");
+                        add("used".into(), p.frames_processed);
+                        let unpaired = if r == Role::Color { "color_without_depth" } else { "depth_without_color" };
+                        // A pair refused for its sizes is one colour and one depth message.
+                        for reason in [unpaired, "depth_size_differs_from_color", "color_size_differs_from_camera_info"] {
+                            add(format!("skipped: {reason}"), p.frames_skipped.get(reason).copied().unwrap_or(0));
+                        }
+                        skipped_of(&p.frames_skipped, r, &mut add);
+                    }
+                    None => add("not read: no perception (observations from a file, or the trajectory only)".into(), t.message_count.unwrap_or(0)),
+                },
+                Some(r) => {
+                    let kind = match r {
+                        Role::Imu => "imu",
+                        Role::Gnss => "gnss",
+                        Role::Magnetometer => "magnetic",
+                        Role::CameraInfo => "intrinsics",
+                        _ => "static_transforms",
+                    };
+                    add("used".into(), sensors.events.get(kind).copied().unwrap_or(0));
+                    add("repeated".into(), sensors.repeated.get(r.key()).copied().unwrap_or(0));
+                    // A static transform refused is one transform of a message that was used.
+                    let skipped: BTreeMap<String, u64> = sensors.skipped.iter().filter(|(k, _)| r != Role::StaticTf || k.starts_with("undecodable")).map(|(k, v)| (k.clone(), *v)).collect();
+                    skipped_of(&skipped, r, &mut add);
+                }
+            }
+            let total: u64 = accounted.values().sum();
+            let unaccounted = t.message_count.map_or(0, |n| n.saturating_sub(total));
+            (t.channel.topic.clone(), TopicAccount { schema: t.channel.schema.clone(), role: role.map(|r| r.key().to_string()), messages: t.message_count, accounted, unaccounted })
+        })
+        .collect()
 }
 
 /// What a map run made.
@@ -183,6 +258,7 @@ pub struct Perceived {
     perception: Option<PerceptionTally>,
     front_end: String,
     model_sha256: Option<String>,
+    topics: Vec<Topic>,
     /// The front-end's observations in stamp order.
     pub observations: Vec<Observation>,
 }
@@ -254,12 +330,12 @@ pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role
         Front::TrajectoryOnly => (Vec::new(), None, "none (trajectory only)".to_string(), None),
     };
     timings.insert("perception".to_string(), t.elapsed().as_secs_f64());
-    Ok(Perceived { path: path.to_path_buf(), started, timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, model_sha256, observations })
+    Ok(Perceived { path: path.to_path_buf(), started, timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, model_sha256, topics, observations })
 }
 
 /// The back half of [`map_campaign`]: localization and mapping from what was perceived.
 pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) -> Result<MapRun, PipelineError> {
-    let Perceived { path, started, mut timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, model_sha256, observations } = perceived;
+    let Perceived { path, started, mut timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, model_sha256, topics, observations } = perceived;
     let path = path.as_path();
 
     // The sensors' mounts on base_link.
@@ -314,12 +390,17 @@ pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) 
         (Some(a), Some(b)) => b.stamp.saturating_sub(a.stamp) as f64 * 1e-9,
         _ => 0.0,
     };
+    let messages = account_messages(&topics, &roles, &sensor_stream, perception.as_ref());
+    for (topic, a) in messages.iter().filter(|(_, a)| a.unaccounted > 0) {
+        warnings.push(format!("{topic}: {} of {} messages not accounted for by the reader's tallies", a.unaccounted, a.messages.unwrap_or(0)));
+    }
     let report = RunReport {
         vinept_version: env!("CARGO_PKG_VERSION"),
         campaign: path.display().to_string(),
         topics: roles.iter().map(|(r, t)| (r.key().to_string(), t.clone())).collect(),
         front_end,
         model_sha256,
+        messages,
         extrinsics,
         sensor_stream,
         perception,

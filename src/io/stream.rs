@@ -68,6 +68,9 @@ pub struct StreamTally {
     pub paired_frames: u64,
     pub events: BTreeMap<String, u64>,
     pub skipped: BTreeMap<String, u64>,
+    /// Messages that said again what the last one of their topic said (a driver republishing
+    /// its camera info with every frame), by role.
+    pub repeated: BTreeMap<String, u64>,
     /// Samples used after a repair ([`Repair`]), by kind.
     pub repaired: BTreeMap<String, u64>,
     /// The first problem of each kind of `skipped` and `repaired`, with topic and log time.
@@ -183,6 +186,7 @@ pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, options: &StreamOpt
                 (Role::CameraInfo, Message::CameraInfo(info)) => {
                     let intrinsics = CameraIntrinsics::from(info);
                     if last_intrinsics.as_ref() == Some(&intrinsics) {
+                        *tally.repeated.entry(role.key().to_string()).or_default() += 1;
                         Ok(None)
                     } else {
                         validate::intrinsics(&intrinsics).map_err(Refused::Invalid)?;

@@ -65,6 +65,16 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
     assert_eq!(tum.lines().next(), truth.lines().next(), "one ENU frame for the estimate and the truth");
     let layout_datum = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(mcap.replace(".mcap", "_truth.json")).unwrap()).unwrap()["datum"].clone();
     assert!(!truth.lines().next().unwrap().contains(&format!("{:.9}", layout_datum["lat"].as_f64().unwrap())), "the first fix is off the layout's origin: {layout_datum}");
+    // Every message of every topic accounted for: 121 frames, the camera info said once and
+    // repeated 120 times, the ground-truth masks read by no role.
+    for (topic, a) in report["run"]["messages"].as_object().unwrap() {
+        let total: u64 = a["accounted"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
+        assert_eq!((total, a["unaccounted"].as_u64()), (a["messages"].as_u64().unwrap(), Some(0)), "{topic}: {a}");
+    }
+    let messages = &report["run"]["messages"];
+    assert_eq!(messages["/camera/color/camera_info"]["accounted"], serde_json::json!({"used": 1, "repeated": 120}));
+    assert_eq!(messages["/camera/color/image_raw"]["accounted"], serde_json::json!({"used": 121}));
+    assert_eq!(messages["/vinept/gt/instances"]["accounted"], serde_json::json!({"not read: no role": 121}));
     // The audit: what made the run.
     assert_eq!(report["run"]["vinept_version"], env!("CARGO_PKG_VERSION"));
     use sha2::Digest;
