@@ -339,8 +339,9 @@ mod tests {
         assert_eq!(gt.len(), want.len());
         for (a, b) in gt.iter().zip(&want) {
             assert_eq!((a.id, a.class, a.row), (b.id, b.class, b.row));
+            // The survey file holds positions to 1e-9° (0.1 mm on the ground).
             let d = surveyed.datum.to_enu(&a.position) - surveyed.datum.to_enu(&b.position);
-            assert!(d.xy().norm() < 1e-6, "{} moved {d}", a.id);
+            assert!(d.xy().norm() < 1.5e-4, "{} moved {d}", a.id);
         }
         // Each row's line runs along the rows' 20° heading.
         let line = &surveyed.rows[0].line;
