@@ -12,7 +12,7 @@ A case folder holds:
     mot/<name>_<class>/tracker.txt  the tracker's output for it
     reference.json                the reference tools' numbers (written by this script), or
     metrics.json                  vinept's (written by `vinept eval perception --export`
-                                  into DIR/export, or by tests/perception_metrics.rs)
+                                  into DIR/export, or by tests/cli/perception_metrics.rs)
 
 both JSONs as {"detection": {"segm"|"bbox": {"trunk"|"pole"|"all": {"ap50", "ap"}}},
 "tracking": {"sequences": {name: scores}, "overall": {class: scores}}}, scores HOTA, DetA, AssA,

@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Writes what ultralytics itself predicts with a YOLOv8-seg ONNX model on a few images, so that
-tests/segmenter_agreement.rs can check vinept's decoding (src/perception/segmenter.rs: letterbox,
+tests/library/segmenter_agreement.rs can check vinept's decoding (src/perception/segmenter.rs: letterbox,
 confidence filter, NMS, masks) against the reference implementation on the very same model file
 and onnxruntime version.
 

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Writes tests/fixtures/botsort_golden.json: a deterministic synthetic detection sequence and the
 tracks ultralytics' own BoT-SORT (botsort.yaml, ReID off) outputs for it, frame by frame, so that
-tests/tracking.rs can check src/perception/tracker.rs against the reference implementation.
+tests/library/tracking.rs can check src/perception/tracker.rs against the reference implementation.
 
 Two sequences are written:
   * "static": a fixed camera, GMC off (gmc_method: none), the configuration of the brief;
