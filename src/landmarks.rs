@@ -150,6 +150,17 @@ pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>,
     Ok(points)
 }
 
+/// The landmarks of a GeoJSON file the camera saw, when the file says (the simulator's
+/// [`FRAMES_VISIBLE`] on every feature), else all of them: the ground truth a map picture draws.
+pub fn read_seen_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>, GeoJsonError> {
+    let points = read_geojson(path, names)?;
+    let seen = frames_visible(path)?;
+    if seen.len() != points.len() || seen.iter().any(Option::is_none) {
+        return Ok(points);
+    }
+    Ok(points.into_iter().zip(seen).filter(|(_, frames)| frames.is_some_and(|n| n > 0)).map(|(p, _)| p).collect())
+}
+
 /// Each feature's [`FRAMES_VISIBLE`] property, in the order [`read_geojson`] reads them (None
 /// where a feature has none, e.g. in a surveyed file).
 pub fn frames_visible(path: &Path) -> Result<Vec<Option<u64>>, GeoJsonError> {
@@ -163,6 +174,21 @@ pub fn frames_visible(path: &Path) -> Result<Vec<Option<u64>>, GeoJsonError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_picture_draws_the_truth_the_camera_saw_when_the_file_says() {
+        let point = |id| MapPoint { id, class: LandmarkClass::Trunk, row: Some(1), position: Geodetic { lat: 44.5, lon: 11.3 + id as f64 * 1e-5, alt: 40.0 } };
+        let points = [point(1), point(2), point(3)];
+        let dir = tempfile::tempdir().unwrap();
+        let (simulated, surveyed) = (dir.path().join("sim.geojson"), dir.path().join("survey.geojson"));
+        let frames = |p: &MapPoint| JsonObject::from_iter([(FRAMES_VISIBLE.to_string(), JsonValue::from([0, 12, 1][p.id as usize - 1]))]);
+        std::fs::write(&simulated, to_geojson(&points, frames, JsonObject::new())).unwrap();
+        std::fs::write(&surveyed, to_geojson(&points, |_| JsonObject::new(), JsonObject::new())).unwrap();
+        let names = PropertyNames::default();
+        let ids = |path: &Path| read_seen_geojson(path, &names).unwrap().iter().map(|p| p.id).collect::<Vec<_>>();
+        assert_eq!(ids(&simulated), [2, 3], "landmark 1 was seen in no frame");
+        assert_eq!(ids(&surveyed), [1, 2, 3], "a survey says nothing of the camera: all of it");
+    }
 
     #[test]
     fn round_trips_and_reads_foreign_property_names() {

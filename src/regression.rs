@@ -15,7 +15,7 @@ use crate::eval::map::{evaluate_map, Gates};
 use crate::eval::trajectory::trajectory_error;
 use crate::eval::EvalError;
 use crate::io::tum::read_tum;
-use crate::landmarks::{read_geojson, LandmarkClass, PropertyNames, FRAMES_VISIBLE};
+use crate::landmarks::{read_geojson, read_seen_geojson, LandmarkClass, PropertyNames, FRAMES_VISIBLE};
 use crate::output::map_files::{MAP_GEOJSON, TRAJECTORY_TUM};
 use crate::pipeline::{map_campaign, write_run, Front};
 use crate::sim::campaign::CampaignSpec;
@@ -212,7 +212,7 @@ pub fn run_campaign(config: &Config, campaign: &RegressionCampaign, options: &Re
     let dir = options.out.join(&campaign.name);
     std::fs::create_dir_all(&dir).map_err(|source| RunError::Write { path: dir.clone(), source })?;
     let truth = read_geojson(&gt_path, &config.ground_truth)?;
-    write_run(&dir, &run, Some(&truth), &campaign.name, config)?;
+    write_run(&dir, &run, Some(&read_seen_geojson(&gt_path, &config.ground_truth)?), &campaign.name, config)?;
 
     // Scored on the files written, as a user would score them.
     let estimated = read_geojson(&dir.join(MAP_GEOJSON), &PropertyNames::default())?;

@@ -94,17 +94,6 @@ impl AblationArgs {
     }
 }
 
-/// The ground truth to draw: the landmarks the camera saw when the file says (the simulator's
-/// `frames_visible`), else all of it.
-fn picture_truth(path: &std::path::Path, config: &Config) -> Result<Vec<vinept::landmarks::MapPoint>> {
-    let truth = vinept::landmarks::read_geojson(path, &config.ground_truth)?;
-    let seen = vinept::landmarks::frames_visible(path)?;
-    if seen.len() != truth.len() || seen.iter().any(Option::is_none) {
-        return Ok(truth);
-    }
-    Ok(truth.into_iter().zip(seen).filter(|(_, frames)| frames.is_some_and(|n| n > 0)).map(|(p, _)| p).collect())
-}
-
 pub fn run(config: Config, args: Args) -> Result<()> {
     let config = &args.ablation.apply(config)?;
     let path = &args.campaign;
@@ -120,7 +109,7 @@ pub fn run(config: Config, args: Args) -> Result<()> {
     let out = args.out.unwrap_or_else(|| PathBuf::from("out").join(&name));
     let gt_path = args.gt.clone().or_else(|| Some(path.with_file_name(format!("{name}_gt.geojson"))).filter(|p| p.is_file()));
     let ground_truth = match &gt_path {
-        Some(p) => Some(picture_truth(p, config).with_context(|| format!("the ground truth for the map picture (--gt {})", p.display()))?),
+        Some(p) => Some(vinept::landmarks::read_seen_geojson(p, &config.ground_truth).with_context(|| format!("the ground truth for the map picture (--gt {})", p.display()))?),
         None => None,
     };
     // Checked before the work: a folder that cannot take the set fails now, not after it.

@@ -12,7 +12,7 @@ use super::map::{evaluate_map, ClassResult, Gates};
 use super::EvalError;
 use crate::config::{Config, ReferencePoint};
 use crate::files::write_atomic;
-use crate::landmarks::{read_geojson, GeoJsonError, LandmarkClass, MapPoint};
+use crate::landmarks::{read_geojson, read_seen_geojson, GeoJsonError, LandmarkClass, MapPoint};
 use crate::output::boxplot::{plot_boxes, BoxGroup, BoxPlot, BoxSeries, DEFAULT_SIZE};
 use crate::output::map_files::{map_point, OutputError};
 use crate::perception::observations;
@@ -105,6 +105,7 @@ pub struct CampaignResult {
 /// observations back from the file (lossless, so they see the same ones).
 pub fn ablate_campaign(config: &Config, campaign: &Path, ground_truth: &Path, front: &Front, out: &Path, progress: Progress) -> Result<CampaignResult, AblationError> {
     let truth = read_geojson(ground_truth, &config.ground_truth)?;
+    let seen = read_seen_geojson(ground_truth, &config.ground_truth)?;
     std::fs::create_dir_all(out).map_err(io_error(out))?;
     let csv = out.join(observations::FILE);
     let gates = Gates { pole: config.eval.gate_pole, trunk: config.eval.gate_trunk };
@@ -124,7 +125,7 @@ pub fn ablate_campaign(config: &Config, campaign: &Path, ground_truth: &Path, fr
         let dir = out.join(configuration.key);
         std::fs::create_dir_all(&dir).map_err(io_error(&dir))?;
         let title = format!("{} {}", result.name, configuration.label);
-        write_run(&dir, &run, Some(&truth), &title, &config)?;
+        write_run(&dir, &run, Some(&seen), &title, &config)?;
         let estimated: Vec<MapPoint> = run.result.landmarks.iter().map(|l| map_point(&run.result.datum, l)).collect();
         let classes = evaluate_map(&estimated, &truth, gates, None)?.classes;
         result.configurations.push(ConfigurationResult { configuration, classes, dir });
