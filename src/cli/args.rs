@@ -19,6 +19,18 @@ pub struct ModelArgs {
     pub model: Option<PathBuf>,
 }
 
+/// The recording a perceiving command reads, the model it runs over it, and where it writes.
+#[derive(clap::Args, Clone, Debug)]
+pub struct RecordingArgs {
+    /// An .mcap file, a ROS1 .bag, or a rosbag2 directory.
+    pub campaign: PathBuf,
+    #[command(flatten)]
+    pub model: ModelArgs,
+    /// Output folder (default: out/<campaign name>/).
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
 /// A model on disk and the onnxruntime library that runs it.
 pub struct Perception {
     pub model: PathBuf,

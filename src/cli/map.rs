@@ -7,24 +7,19 @@ use vinept::config::{Config, ReferencePoint};
 use vinept::output::set::OutputSet;
 use vinept::pipeline::{map_perceived, perceive_campaign, write_run, Front};
 
-use super::args::{campaign_name, ModelArgs, TopicArgs};
+use super::args::{campaign_name, RecordingArgs, TopicArgs};
 use super::progress::PhaseBar;
 
 /// Map a campaign: perception, factor-graph localisation and landmark mapping, refinement.
-/// Writes into DIR: map.geojson, map.csv, trajectory.csv / .tum / .geojson, map.png,
-/// observations.csv and run_report.json.
+/// Writes into DIR: map.geojson, map.csv, trajectory.csv / .tum / .geojson, rows.geojson,
+/// map.png, observations.csv and run_report.json, as a set: the files go into `.<name>.partial`
+/// beside DIR, which replaces it at the end, so it holds the old set or the new one, never a
+/// mix. An existing DIR must be empty or an earlier output. When the back-end fails after
+/// perception, its observations are kept in `.<name>.incomplete`.
 #[derive(clap::Args)]
 pub struct Args {
-    /// An .mcap file, a ROS1 .bag, or a rosbag2 directory.
-    campaign: PathBuf,
     #[command(flatten)]
-    model: ModelArgs,
-    /// Output folder (default: out/<campaign name>/), written as a set: the files go into
-    /// `.<name>.partial` beside it, which replaces it at the end, so it holds the old set or
-    /// the new one, never a mix. An existing folder must be empty or an earlier output. When
-    /// the back-end fails after perception, its observations are kept in `.<name>.incomplete`.
-    #[arg(long, value_name = "DIR")]
-    out: Option<PathBuf>,
+    recording: RecordingArgs,
     /// Re-run the back-end on the observations of an earlier run (its observations.csv)
     /// instead of running the perception stage.
     #[arg(long, value_name = "CSV", conflicts_with = "trajectory_only")]
@@ -96,17 +91,17 @@ impl AblationArgs {
 
 pub fn run(config: Config, args: Args) -> Result<()> {
     let config = &args.ablation.apply(config)?;
-    let path = &args.campaign;
+    let path = &args.recording.campaign;
     let front = match (&args.observations, args.trajectory_only) {
         (Some(csv), _) => Front::Observations(csv.clone()),
         (None, true) => Front::TrajectoryOnly,
         (None, false) => {
-            let perception = args.model.resolve()?;
+            let perception = args.recording.model.resolve()?;
             Front::Model { model: perception.model, library: perception.library }
         }
     };
     let name = campaign_name(path);
-    let out = args.out.unwrap_or_else(|| PathBuf::from("out").join(&name));
+    let out = args.recording.out.unwrap_or_else(|| PathBuf::from("out").join(&name));
     let gt_path = args.gt.clone().or_else(|| Some(path.with_file_name(format!("{name}_gt.geojson"))).filter(|p| p.is_file()));
     let ground_truth = match &gt_path {
         Some(p) => Some(vinept::landmarks::read_seen_geojson(p, &config.ground_truth).with_context(|| format!("the ground truth for the map picture (--gt {})", p.display()))?),

@@ -8,7 +8,7 @@ use vinept::config::Config;
 use vinept::perception::stage::{FrameResult, PerceptionStage};
 use vinept::pipeline::{camera_topics, run_perception};
 
-use super::args::{campaign_name, ModelArgs, TopicArgs};
+use super::args::{campaign_name, RecordingArgs, TopicArgs};
 use super::progress::frame_bar;
 
 /// Run the perception stage over a campaign: per RGB-D frame the trunks and poles the model
@@ -16,13 +16,8 @@ use super::progress::frame_bar;
 /// Writes DIR/observations.csv and DIR/perception_report.json.
 #[derive(clap::Args)]
 pub struct Args {
-    /// An .mcap file, a ROS1 .bag, or a rosbag2 directory.
-    campaign: PathBuf,
     #[command(flatten)]
-    model: ModelArgs,
-    /// Output folder (default: out/<campaign name>/).
-    #[arg(long, value_name = "DIR")]
-    out: Option<PathBuf>,
+    recording: RecordingArgs,
     /// Also write annotated frames (masks in their track's colour, boxes, class, track id,
     /// confidence) as DIR/frame_NNNNNN.png.
     #[arg(long, value_name = "DIR")]
@@ -48,10 +43,10 @@ fn annotated_frame(dir: &Path, result: &FrameResult) -> Result<()> {
 }
 
 pub fn run(config: &Config, args: Args) -> Result<()> {
-    let path = args.campaign.as_path();
-    let perception = args.model.resolve()?;
+    let path = args.recording.campaign.as_path();
+    let perception = args.recording.model.resolve()?;
     let camera = camera_topics(config, path, &args.topics.overrides(config))?;
-    let out = args.out.unwrap_or_else(|| PathBuf::from("out").join(campaign_name(path)));
+    let out = args.recording.out.unwrap_or_else(|| PathBuf::from("out").join(campaign_name(path)));
     let stage = PerceptionStage::new(config, &perception.model, &perception.library)?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     if let Some(dir) = &args.annotate {
