@@ -123,10 +123,12 @@ fn account_messages(topics: &[Topic], roles: &Roles, sensors: &StreamTally, perc
                     *accounted.entry(key).or_default() += n;
                 }
             };
-            // Skip reasons that name the role (`undecodable_imu`, `invalid_gnss`, …) count messages.
+            // A message its role's reader refused: `undecodable_imu`, `invalid_gnss`, … (a refused
+            // static transform is one transform of a message that was used, so it is not one).
             let skipped_of = |skipped: &BTreeMap<String, u64>, role: Role, add: &mut dyn FnMut(String, u64)| {
-                for (reason, n) in skipped.iter().filter(|(k, _)| k.ends_with(&format!("_{}", role.key()))) {
-                    add(format!("skipped: {reason}"), *n);
+                let kinds: &[&str] = if role == Role::StaticTf { &["undecodable"] } else { &["undecodable", "invalid"] };
+                for reason in kinds.iter().map(|kind| format!("{kind}_{}", role.key())) {
+                    add(format!("skipped: {reason}"), skipped.get(&reason).copied().unwrap_or(0));
                 }
             };
             match role {
@@ -154,9 +156,7 @@ fn account_messages(topics: &[Topic], roles: &Roles, sensors: &StreamTally, perc
                     };
                     add("used".into(), sensors.events.get(kind).copied().unwrap_or(0));
                     add("repeated".into(), sensors.repeated.get(r.key()).copied().unwrap_or(0));
-                    // A static transform refused is one transform of a message that was used.
-                    let skipped: BTreeMap<String, u64> = sensors.skipped.iter().filter(|(k, _)| r != Role::StaticTf || k.starts_with("undecodable")).map(|(k, v)| (k.clone(), *v)).collect();
-                    skipped_of(&skipped, r, &mut add);
+                    skipped_of(&sensors.skipped, r, &mut add);
                 }
             }
             let total: u64 = accounted.values().sum();
