@@ -13,7 +13,7 @@ use sha2::Digest;
 use crate::config::Config;
 use crate::files::write_atomic;
 use crate::io::sensors::{CameraIntrinsics, GnssFix, ImuSample, MagneticSample};
-use crate::io::stream::{sensor_events, SensorEvent, StreamOptions, StreamTally};
+use crate::io::stream::{sensor_events_of, Frames, SensorEvent, StreamOptions, StreamTally};
 use crate::io::transforms::{extrinsic, ExtrinsicSource, TransformTree};
 use crate::io::{assign_roles, Campaign, IoError, Role, RoleError, Roles, Topic};
 use crate::landmarks::MapPoint;
@@ -23,9 +23,10 @@ use crate::mapping::{map_traverse, MapResult, MappingError, TraverseInputs};
 use crate::output::map_files::{write_map_outputs, OutputError};
 use crate::output::plot::{map_view, plot_map};
 use crate::output::set::RUN_REPORT;
+use crate::perception::frame_selection::{select_frames, SelectionOptions};
 use crate::perception::observations::Observation;
 use crate::perception::observations::{self, ObservationsError};
-use crate::perception::stage::{FrameResult, PerceptionStage, PerceptionTally, Schedule};
+use crate::perception::stage::{camera_rate_from_stamps, FrameResult, PerceptionStage, PerceptionTally, Schedule, StageOptions};
 use crate::perception::PerceptionError;
 
 #[derive(Debug, thiserror::Error)]
@@ -66,6 +67,8 @@ struct Sensors {
     magnetic: Vec<MagneticSample>,
     intrinsics: Option<CameraIntrinsics>,
     transforms: TransformTree,
+    /// The colour frames' header stamps, when the frames are to be selected by motion.
+    color_stamps: Vec<u64>,
 }
 
 /// Everything `vinept map` reports besides the map.
@@ -137,6 +140,7 @@ fn account_messages(topics: &[Topic], roles: &Roles, sensors: &StreamTally, perc
                     Some(p) => {
                         let r = role.expect("matched");
                         add("used".into(), p.frames_processed);
+                        add("not perceived: the camera moved too little (frames.selection)".into(), p.frames_not_selected);
                         let unpaired = if r == Role::Color { "color_without_depth" } else { "depth_without_color" };
                         // A pair refused for its sizes is one colour and one depth message.
                         for reason in [unpaired, "depth_size_differs_from_color", "color_size_differs_from_camera_info"] {
@@ -178,11 +182,12 @@ fn input_error(path: &Path, message: impl Into<String>) -> PipelineError {
     PipelineError::Input { path: path.to_path_buf(), message: message.into() }
 }
 
-/// Reads the IMU, GNSS, magnetometer, intrinsics and static transforms (no images decoded).
-fn read_sensors(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions) -> Result<(Sensors, StreamTally), IoError> {
-    let wanted: Roles = roles.iter().filter(|(r, _)| !matches!(r, Role::Color | Role::Depth)).map(|(r, t)| (*r, t.clone())).collect();
+/// Reads the IMU, GNSS, magnetometer, intrinsics and static transforms (no images decoded),
+/// and with `color_stamps` the colour frames' header stamps.
+fn read_sensors(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions, color_stamps: bool) -> Result<(Sensors, StreamTally), IoError> {
+    let wanted: Roles = roles.iter().filter(|(r, _)| !matches!(r, Role::Color | Role::Depth) || (color_stamps && **r == Role::Color)).map(|(r, t)| (*r, t.clone())).collect();
     let mut sensors = Sensors::default();
-    let tally = sensor_events(campaign, &wanted, options, |event| {
+    let tally = sensor_events_of(campaign, &wanted, options, Frames::StampsOnly, |event| {
         match event {
             SensorEvent::Imu(s) => sensors.imu.push(s),
             SensorEvent::Gnss(f) => sensors.gnss.push(f),
@@ -191,6 +196,7 @@ fn read_sensors(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions)
                 sensors.intrinsics.get_or_insert(k);
             }
             SensorEvent::StaticTransforms(t) => sensors.transforms.extend(t),
+            SensorEvent::ColorStamp(t) => sensors.color_stamps.push(t),
             SensorEvent::Frame(_) => {}
         }
         ControlFlow::Continue(())
@@ -228,13 +234,21 @@ fn camera_topics_of(roles: &Roles, topics: &[Topic]) -> CameraTopics {
     CameraTopics { roles: roles.iter().filter(|(r, _)| CAMERA_ROLES.contains(r)).map(|(r, t)| (*r, t.clone())).collect(), frames }
 }
 
-/// Runs `stage` over the campaign's RGB-D frames, handing each frame's result to `on_frame` in
-/// frame order (`Break` stops the run); returns the stage's tally with the reader's counts.
-pub fn run_perception(config: &Config, path: &Path, camera: &CameraTopics, mut stage: PerceptionStage, on_frame: impl FnMut(FrameResult) -> ControlFlow<()>) -> Result<PerceptionTally, PipelineError> {
+/// Runs `stage` over the campaign's RGB-D frames that `frames` says, handing each frame's
+/// result to `on_frame` in frame order (`Break` stops the run); returns the stage's tally with
+/// the reader's counts.
+pub fn run_perception(
+    config: &Config,
+    path: &Path,
+    camera: &CameraTopics,
+    frames: Frames<'_>,
+    mut stage: PerceptionStage,
+    on_frame: impl FnMut(FrameResult) -> ControlFlow<()>,
+) -> Result<PerceptionTally, PipelineError> {
     let perception_error = |source| PipelineError::Perception { path: path.to_path_buf(), source };
     let mut campaign = Campaign::open_with(path, &config.input.read_limits())?;
     let stream_options = config.input.stream();
-    let stream = stage.run(Schedule::Pipelined, |emit| sensor_events(&mut campaign, &camera.roles, &stream_options, emit), on_frame).map_err(perception_error)??;
+    let stream = stage.run(Schedule::Pipelined, |emit| sensor_events_of(&mut campaign, &camera.roles, &stream_options, frames, emit), on_frame).map_err(perception_error)??;
     let mut tally = stage.into_tally();
     tally.absorb_stream(&stream);
     Ok(tally)
@@ -290,7 +304,8 @@ pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role
 
     progress("sensors", 0, 0);
     let t = Instant::now();
-    let (sensors, sensor_stream) = read_sensors(&mut campaign, &roles, &stream_options)?;
+    let selection_options = SelectionOptions::of(&config.frames).filter(|_| matches!(front, Front::Model { .. }));
+    let (sensors, sensor_stream) = read_sensors(&mut campaign, &roles, &stream_options, selection_options.is_some())?;
     timings.insert("read_sensors".to_string(), t.elapsed().as_secs_f64());
     // Without any of these there is nothing to estimate: fail with what was wrong.
     let none_usable = |role: Role, stream: &StreamTally| {
@@ -313,13 +328,25 @@ pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role
     let camera = camera_topics_of(&roles, &topics);
     let (observations, perception, front_end, model_sha256) = match front {
         Front::Model { model, library } => {
-            let stage = PerceptionStage::new(config, model, library).map_err(|source| PipelineError::Perception { path: path.to_path_buf(), source })?;
+            // Selecting frames, the tracker's frame rate comes from every colour stamp, not
+            // from the first frames perceived.
+            let selection = selection_options.map(|options| select_frames(&sensors.color_stamps, &sensors.imu, &sensors.gnss, &options));
+            let camera_rate = selection.as_ref().and_then(|_| {
+                let mut stamps = sensors.color_stamps.clone();
+                stamps.sort_unstable();
+                camera_rate_from_stamps(&stamps)
+            });
+            let stage = PerceptionStage::with_options(config, model, library, StageOptions { camera_rate, ..Default::default() })
+                .map_err(|source| PipelineError::Perception { path: path.to_path_buf(), source })?;
+            let frames = selection.as_ref().map_or(Frames::All, |s| Frames::Selected(&s.stamps));
+            let total = selection.as_ref().map_or(camera.frames, |s| s.perceived);
             let mut o = Vec::new();
-            let tally = run_perception(config, path, &camera, stage, |result| {
-                progress("perception", result.frame + 1, camera.frames);
+            let mut tally = run_perception(config, path, &camera, frames, stage, |result| {
+                progress("perception", result.frame + 1, total);
                 o.extend(result.observations);
                 ControlFlow::Continue(())
             })?;
+            tally.frame_selection = selection;
             if let Some(why) = tally.no_frames() {
                 return Err(input_error(path, format!("{} and {}: {why}", roles[&Role::Color], roles[&Role::Depth])));
             }

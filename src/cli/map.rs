@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use vinept::config::{Config, ReferencePoint};
+use vinept::config::{Config, FrameSelection, ReferencePoint};
 use vinept::output::set::OutputSet;
 use vinept::pipeline::{map_perceived, perceive_campaign, write_run, Front};
 
@@ -27,6 +27,10 @@ pub struct Args {
     /// Only the trajectory (for a campaign without a camera).
     #[arg(long)]
     trajectory_only: bool,
+    /// Perceive every RGB-D frame, as the paper does, instead of a frame each time the camera
+    /// has moved or turned enough ([frames] in the configuration).
+    #[arg(long, conflicts_with_all = ["observations", "trajectory_only"])]
+    every_frame: bool,
     /// Ground-truth landmarks (GeoJSON) to draw on the map picture (default:
     /// <campaign>_gt.geojson beside the campaign, when there).
     #[arg(long, value_name = "GEOJSON")]
@@ -89,7 +93,10 @@ impl AblationArgs {
     }
 }
 
-pub fn run(config: Config, args: Args) -> Result<()> {
+pub fn run(mut config: Config, args: Args) -> Result<()> {
+    if args.every_frame {
+        config.frames.selection = FrameSelection::Every;
+    }
     let config = &args.ablation.apply(config)?;
     let path = &args.recording.campaign;
     let front = match (&args.observations, args.trajectory_only) {

@@ -53,6 +53,25 @@ pub struct Perception {
     pub reference_point: ReferencePoint,
 }
 
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FrameSelection {
+    /// A frame when the camera moved or turned enough since the last perceived one.
+    Motion,
+    /// Every frame (the paper).
+    Every,
+}
+
+/// Which RGB-D frames `vinept map` perceives.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Frames {
+    pub selection: FrameSelection,
+    pub min_distance: f64,
+    pub min_angle: f64,
+    pub max_interval: f64,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Tracking {
@@ -280,6 +299,7 @@ impl Input {
 #[serde(deny_unknown_fields)]
 pub struct Config {
     pub perception: Perception,
+    pub frames: Frames,
     pub tracking: Tracking,
     pub localization: Localization,
     pub imu: Imu,
@@ -399,6 +419,9 @@ impl Config {
             ("input.max_stamp_offset", self.input.max_stamp_offset),
             ("input.gnss_fix_within", self.input.gnss_fix_within),
             ("input.min_imu_rate", self.input.min_imu_rate),
+            ("frames.min_distance", self.frames.min_distance),
+            ("frames.min_angle", self.frames.min_angle),
+            ("frames.max_interval", self.frames.max_interval),
         ] {
             check(positive(value), key, value.to_string(), "must be positive and finite")?;
         }

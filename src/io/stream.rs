@@ -8,7 +8,7 @@ use std::ops::ControlFlow;
 use serde::Serialize;
 
 use super::pairing::{Paired, Pairer, Unpaired};
-use super::ros::{Message, MessageKind};
+use super::ros::{Dialect, Message, MessageKind};
 use super::sensors::{self, CameraIntrinsics, ColorImage, DepthImage, FrameTransform, GnssFix, ImageLimits, ImuSample, MagneticSample};
 use super::validate::{self, Repair};
 use super::{Campaign, IoError, Role, Roles};
@@ -42,6 +42,22 @@ pub enum SensorEvent {
     Intrinsics(CameraIntrinsics),
     /// The transforms of one static-transform message.
     StaticTransforms(Vec<FrameTransform>),
+    /// A colour frame's header stamp (ns), when the stream reads [`Frames::StampsOnly`].
+    ColorStamp(u64),
+}
+
+/// Which colour and depth frames the stream decodes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Frames<'a> {
+    /// Every frame, decoded and paired.
+    All,
+    /// Only the colour frames' header stamps, each as a [`SensorEvent::ColorStamp`]; no image
+    /// decoded, nothing paired, no depth read.
+    StampsOnly,
+    /// Only the colour frames whose header stamps are in this ascending list, and the depth
+    /// frames those pair with. The others are paired by their stamps as ever, never decoded,
+    /// and counted in [`StreamTally::not_selected`].
+    Selected(&'a [u64]),
 }
 
 /// Why a message of a role's topic was not turned into an event.
@@ -66,6 +82,8 @@ pub struct StreamTally {
     pub color_frames: u64,
     pub depth_frames: u64,
     pub paired_frames: u64,
+    /// Pairs left undecoded because their colour stamp was not among [`Frames::Selected`].
+    pub not_selected: u64,
     pub events: BTreeMap<String, u64>,
     pub skipped: BTreeMap<String, u64>,
     /// Messages that said again what the last one of their topic said (a driver republishing
@@ -121,7 +139,12 @@ pub fn problems(skipped: &BTreeMap<String, u64>, repaired: &BTreeMap<String, u64
 }
 
 /// Streams the sensor events of `roles` in log-time order (frames when they are paired).
-pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions, mut visit: impl FnMut(SensorEvent) -> ControlFlow<()>) -> Result<StreamTally, IoError> {
+pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions, visit: impl FnMut(SensorEvent) -> ControlFlow<()>) -> Result<StreamTally, IoError> {
+    sensor_events_of(campaign, roles, options, Frames::All, visit)
+}
+
+/// [`sensor_events`] decoding only the image frames `frames` says.
+pub fn sensor_events_of(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions, frames: Frames<'_>, mut visit: impl FnMut(SensorEvent) -> ControlFlow<()>) -> Result<StreamTally, IoError> {
     let pair_tolerance_ns = options.pair_tolerance_ns;
     let role_of: BTreeMap<&str, Role> = roles.iter().map(|(r, t)| (t.as_str(), *r)).collect();
     let topics: BTreeSet<String> = roles.values().cloned().collect();
@@ -141,6 +164,7 @@ pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, options: &StreamOpt
                 SensorEvent::Magnetic(_) => "magnetic",
                 SensorEvent::Intrinsics(_) => "intrinsics",
                 SensorEvent::StaticTransforms(_) => "static_transforms",
+                SensorEvent::ColorStamp(_) => "color_stamp",
             };
             *tally.events.entry(key.into()).or_default() += 1;
             if visit(event).is_break() {
@@ -173,14 +197,31 @@ pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, options: &StreamOpt
         let stamp_ok = |stamp: u64| validate::stamp(stamp, m.log_time, options.max_stamp_offset_ns).map_err(Refused::Invalid);
         let mut convert = || -> Result<Option<SensorEvent>, Refused> {
             match (role, &message) {
-                (Role::Color, message) => color_frame(message, &options.limits).map_err(Refused::Undecodable).and_then(|c| {
-                    stamp_ok(c.stamp)?;
-                    pairer.push_color(c.stamp, (m.log_time, c), &mut paired);
+                (Role::Color, message) => match frames {
+                    Frames::StampsOnly => Ok(Some(SensorEvent::ColorStamp(image_stamp(message)))),
+                    Frames::Selected(selected) if selected.binary_search(&image_stamp(message)).is_err() => {
+                        let stamp = image_stamp(message);
+                        stamp_ok(stamp)?;
+                        pairer.push_color(stamp, (m.log_time, None), &mut paired);
+                        Ok(None)
+                    }
+                    _ => color_frame(message, &options.limits).map_err(Refused::Undecodable).and_then(|c| {
+                        stamp_ok(c.stamp)?;
+                        pairer.push_color(c.stamp, (m.log_time, Some(c)), &mut paired);
+                        Ok(None)
+                    }),
+                },
+                // Selecting, a depth frame is decoded only once it pairs with a selected colour frame.
+                (Role::Depth, message) if matches!(frames, Frames::Selected(_)) => {
+                    let stamp = image_stamp(message);
+                    stamp_ok(stamp)?;
+                    let (kind, dialect) = (MessageKind::from_schema(&m.channel.schema).expect("decoded above"), m.channel.encoding.dialect().expect("decoded above"));
+                    pairer.push_depth(stamp, (m.log_time, Depth::Undecoded { kind, dialect, payload: m.data.to_vec() }), &mut paired);
                     Ok(None)
-                }),
+                }
                 (Role::Depth, message) => depth_frame(message, &options.limits).map_err(Refused::Undecodable).and_then(|d| {
                     stamp_ok(d.stamp)?;
-                    pairer.push_depth(d.stamp, (m.log_time, d), &mut paired);
+                    pairer.push_depth(d.stamp, (m.log_time, Depth::Decoded(d)), &mut paired);
                     Ok(None)
                 }),
                 (Role::CameraInfo, Message::CameraInfo(info)) => {
@@ -247,7 +288,7 @@ pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, options: &StreamOpt
                 tally.skip(reason, || format!("{}: {e}", where_()));
             }
         }
-        collect_pairs(&mut paired, &mut pending, &mut tally, pair_tolerance_ns, last_intrinsics.as_ref());
+        collect_pairs(&mut paired, &mut pending, &mut tally, options, last_intrinsics.as_ref());
         stopped = emit_all(&mut pending, &mut tally);
         if stopped {
             ControlFlow::Break(())
@@ -257,11 +298,20 @@ pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, options: &StreamOpt
     })?;
     if !stopped {
         pairer.finish(&mut paired);
-        collect_pairs(&mut paired, &mut pending, &mut tally, pair_tolerance_ns, last_intrinsics.as_ref());
+        collect_pairs(&mut paired, &mut pending, &mut tally, options, last_intrinsics.as_ref());
         emit_all(&mut pending, &mut tally);
     }
     tally.warnings = report.warnings;
     Ok(tally)
+}
+
+/// An image message's header stamp (ns).
+fn image_stamp(message: &Message<'_>) -> u64 {
+    match message {
+        Message::CompressedImage(img) => img.header.stamp.nanos(),
+        Message::Image(img) => img.header.stamp.nanos(),
+        _ => unreachable!("the image roles are only given to image topics"),
+    }
 }
 
 /// Why a message became no event.
@@ -270,15 +320,36 @@ enum Refused {
     Invalid(String),
 }
 
-type ColorAt = (u64, ColorImage);
-type DepthAt = (u64, DepthImage);
+/// A colour frame by log time; None when it was not selected (and so not decoded).
+type ColorAt = (u64, Option<ColorImage>);
+type DepthAt = (u64, Depth);
 
-/// Turns the pairer's output into frame events, counting what stayed unpaired and what does not
-/// fit the camera's intrinsics (the latest before the frame is used).
-fn collect_pairs(paired: &mut Vec<Paired<ColorAt, DepthAt>>, pending: &mut Vec<SensorEvent>, tally: &mut StreamTally, tolerance_ns: u64, intrinsics: Option<&CameraIntrinsics>) {
+/// A depth frame decoded on arrival, or (while selecting frames) its payload kept until it pairs.
+enum Depth {
+    Decoded(DepthImage),
+    Undecoded { kind: MessageKind, dialect: Dialect, payload: Vec<u8> },
+}
+
+/// Turns the pairer's output into frame events, counting what stayed unpaired, what was not
+/// selected and what does not fit the camera's intrinsics (the latest before the frame is used).
+fn collect_pairs(paired: &mut Vec<Paired<ColorAt, DepthAt>>, pending: &mut Vec<SensorEvent>, tally: &mut StreamTally, options: &StreamOptions, intrinsics: Option<&CameraIntrinsics>) {
     for p in paired.drain(..) {
         match p {
-            Paired::Pair { color: (tc, color), depth: (td, depth) } => {
+            Paired::Pair { color: (_, None), .. } => tally.not_selected += 1,
+            Paired::Pair { color: (tc, Some(color)), depth: (td, depth) } => {
+                let depth = match depth {
+                    Depth::Decoded(d) => d,
+                    Depth::Undecoded { kind, dialect, payload } => {
+                        match kind.decode(&payload, dialect).map_err(|e| e.to_string()).and_then(|m| depth_frame(&m, &options.limits).map_err(|e| e.to_string())) {
+                            Ok(d) => d,
+                            Err(e) => {
+                                tally.skip(SkipReason::Undecodable(Role::Depth), || format!("depth at log time {td}: {e}"));
+                                tally.skip(SkipReason::Unpaired(Unpaired::ColorWithoutDepth), || format!("colour at log time {tc}: its depth frame did not decode"));
+                                continue;
+                            }
+                        }
+                    }
+                };
                 if let Some(size) = intrinsics.map(|k| (k.width, k.height)).filter(|&s| s != color.image.dimensions()) {
                     tally.skip(SkipReason::ColorSizeDiffersFromCameraInfo, || format!("colour frame {:?} at log time {tc} against the camera info's {size:?}", color.image.dimensions()));
                     continue;
@@ -293,7 +364,7 @@ fn collect_pairs(paired: &mut Vec<Paired<ColorAt, DepthAt>>, pending: &mut Vec<S
                 tally.paired_frames += 1;
                 pending.push(SensorEvent::Frame(RgbdFrame { log_time: tc.max(td), color, depth }));
             }
-            Paired::Unpaired(u) => tally.skip(SkipReason::Unpaired(u), || format!("{u:?} (pair tolerance {} ms)", tolerance_ns as f64 * 1e-6)),
+            Paired::Unpaired(u) => tally.skip(SkipReason::Unpaired(u), || format!("{u:?} (pair tolerance {} ms)", options.pair_tolerance_ns as f64 * 1e-6)),
         }
     }
 }

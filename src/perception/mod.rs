@@ -2,6 +2,7 @@
 //! poles ([`segmenter`]), with persistent track ids and a 3-D reference point per mask, the
 //! observations O_t = {(p_i^c, s_i, c_i, τ_i)} the mapping stage consumes.
 
+pub mod frame_selection;
 pub mod motion;
 pub mod observations;
 pub mod reference_point;

@@ -13,6 +13,7 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use super::frame_selection::Selection;
 use super::motion::SparseOpticalFlow;
 use super::observations::Observation;
 use super::reference_point::{back_project, reference_points, NoReference, ProjectionOptions};
@@ -104,12 +105,17 @@ pub struct StageTimes {
 
 /// What became of every frame and detection. `detections = tracked + untracked`,
 /// `tracked = observations + dropped_too_few_points`; the colour frames read are the frames
-/// processed plus the colour ones of `frames_skipped` (the stream reader's skip reasons).
+/// processed, the frames not selected, and the colour ones of `frames_skipped` (the stream
+/// reader's skip reasons).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct PerceptionTally {
     pub color_frames: u64,
     pub depth_frames: u64,
     pub frames_processed: u64,
+    /// The frames by motion ([`crate::perception::frame_selection`]), when frames were selected.
+    pub frame_selection: Option<Selection>,
+    /// Colour–depth pairs left undecoded by the frame selection.
+    pub frames_not_selected: u64,
     pub frames_skipped: BTreeMap<String, u64>,
     pub detections: u64,
     pub tracked: u64,
@@ -149,6 +155,7 @@ impl PerceptionTally {
     pub fn absorb_stream(&mut self, stream: &StreamTally) {
         self.color_frames = stream.color_frames;
         self.depth_frames = stream.depth_frames;
+        self.frames_not_selected = stream.not_selected;
         self.frames_skipped = stream.skipped.clone();
         self.repaired = stream.repaired.clone();
         self.first_problems = stream.first_problems.clone();
@@ -300,6 +307,8 @@ struct Back {
     track_confidence: Option<f32>,
     projection: ProjectionOptions,
     tally: PerceptionTally,
+    /// The colour stamp of the last frame perceived.
+    last_stamp: Option<u64>,
 }
 
 impl Back {
@@ -320,7 +329,11 @@ impl Back {
         // detections above θ_conf of a lower-confidence run gives exactly a run at θ_conf.
         let handed: Vec<usize> = (0..s.detections.len()).filter(|&i| self.track_confidence.is_none_or(|c| s.detections[i].confidence > c)).collect();
         let inputs: Vec<TrackerDetection> = handed.iter().map(|&i| &s.detections[i]).map(|d| TrackerDetection { bbox: d.bbox, score: d.confidence, class: d.class_index }).collect();
-        let tracked = self.tracker.update(&inputs, s.warp);
+        // Camera frames since the last perceived one, at the tracker's frame rate.
+        let stamp = frame.color.stamp;
+        let frames = self.last_stamp.map_or(1, |last| (stamp.saturating_sub(last) as f64 * 1e-9 * f64::from(self.tracker_options.frame_rate)).round().max(1.0) as u32);
+        self.last_stamp = Some(stamp);
+        let tracked = self.tracker.update_after(&inputs, s.warp, frames);
         let tracked_at = Instant::now();
 
         let mut result = FrameResult {
@@ -423,7 +436,7 @@ impl PerceptionStage {
         };
         let projection = ProjectionOptions { depth_range: (p.depth_min, p.depth_max), min_points: p.min_points, base_fraction: p.base_fraction };
         let tally = PerceptionTally { tracker_frame_rate: tracker_options.frame_rate, ..Default::default() };
-        let back = Back { tracker: BotSort::new(tracker_options), tracker_options, track_confidence, projection, tally };
+        let back = Back { tracker: BotSort::new(tracker_options), tracker_options, track_confidence, projection, tally, last_stamp: None };
         Ok(PerceptionStage { segmenter, motion, back, camera_rate_known: options.camera_rate.is_some() })
     }
 

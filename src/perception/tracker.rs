@@ -304,7 +304,16 @@ impl BotSort {
     ///
     /// Returns the confirmed tracks, each matched with one of `detections` this frame.
     pub fn update(&mut self, detections: &[TrackerDetection], motion: Option<[[f64; 3]; 2]>) -> Vec<TrackedObject> {
-        self.frame_id += 1;
+        self.update_after(detections, motion, 1)
+    }
+
+    /// [`BotSort::update`] for a frame `frames` camera frames after the previous one (frames
+    /// between them were not perceived): the Kalman filter predicts that many constant-velocity
+    /// steps and the lost tracks age by as many frames, so that the tracker runs in time, not
+    /// in frames perceived. The first frame is frame 1 whatever `frames` says.
+    pub fn update_after(&mut self, detections: &[TrackerDetection], motion: Option<[[f64; 3]; 2]>, frames: u32) -> Vec<TrackedObject> {
+        let steps = if self.frame_id == 0 { 1 } else { frames.max(1) };
+        self.frame_id += steps;
         let frame_id = self.frame_id;
         let options = self.options;
 
@@ -331,7 +340,9 @@ impl BotSort {
         // The unconfirmed tracks are not predicted, only motion-compensated, as in ultralytics.
         let pool = joint_tracks(&arena, &confirmed, &lost_before);
         for &i in &pool {
-            arena[i].predict();
+            for _ in 0..steps {
+                arena[i].predict();
+            }
         }
         if let Some(warp) = motion {
             for &i in pool.iter().chain(&unconfirmed) {
@@ -728,6 +739,47 @@ mod tests {
         assert!(tracker.lost.is_empty() && tracker.tracked.is_empty());
         assert!(tracker.update(&det, None).is_empty());
         assert_eq!(tracker.update(&det, None).iter().map(|o| o.track_id).collect::<Vec<_>>(), vec![2]);
+    }
+
+    #[test]
+    fn skipped_frames_age_a_lost_track_in_camera_frames() {
+        let det = [TrackerDetection { bbox: [0.0, 10.0, 20.0, 50.0], score: 0.9, class: 0 }];
+        let ids = |out: Vec<TrackedObject>| out.iter().map(|o| o.track_id).collect::<Vec<_>>();
+        // Unseen for four perceived frames: 4 camera frames, kept (4 ≤ 10)...
+        let mut tracker = BotSort::new(TrackerOptions { track_buffer: 10, ..Default::default() });
+        tracker.update(&det, None);
+        for _ in 0..4 {
+            tracker.update_after(&[], None, 1);
+        }
+        assert_eq!(ids(tracker.update_after(&det, None, 1)), vec![1]);
+        // ...but 16 camera frames when each came 4 frames after the last: removed, a new track.
+        let mut tracker = BotSort::new(TrackerOptions { track_buffer: 10, ..Default::default() });
+        tracker.update(&det, None);
+        for _ in 0..4 {
+            tracker.update_after(&[], None, 4);
+        }
+        assert!(tracker.update_after(&det, None, 4).is_empty());
+        assert_eq!(ids(tracker.update_after(&det, None, 4)), vec![2]);
+    }
+
+    #[test]
+    fn a_box_at_constant_speed_keeps_its_id_across_uneven_gaps() {
+        // 20 px wide, 6 px a camera frame; perceived after gaps of 1 to 7 frames.
+        let gaps = [1, 1, 1, 1, 5, 1, 6, 2, 7, 3, 5];
+        let det = |frame: u32| [TrackerDetection { bbox: [6.0 * frame as f32, 10.0, 6.0 * frame as f32 + 20.0, 50.0], score: 0.9, class: 0 }];
+        let run = |in_time: bool| {
+            let mut tracker = BotSort::default();
+            let mut frame = 0;
+            let mut ids = vec![tracker.update(&det(frame), None).iter().map(|o| o.track_id).collect::<Vec<_>>()];
+            for gap in gaps {
+                frame += gap;
+                ids.push(tracker.update_after(&det(frame), None, if in_time { gap } else { 1 }).iter().map(|o| o.track_id).collect());
+            }
+            ids
+        };
+        assert_eq!(run(true), vec![vec![1]; gaps.len() + 1]);
+        // Counting perceived frames instead, the first long gap jumps past the prediction.
+        assert_ne!(run(false), vec![vec![1]; gaps.len() + 1]);
     }
 
     #[test]

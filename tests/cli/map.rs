@@ -40,9 +40,28 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("run_report.json")).unwrap()).unwrap();
     let (loc, assoc, perception) = (&report["mapping"]["localization"], &report["mapping"]["association"], &report["run"]["perception"]);
     let n = |v: &serde_json::Value, key: &str| v[key].as_u64().unwrap_or_else(|| panic!("{key} in {v}"));
-    // 4 s at 30 Hz (121 frames), all paired and perceived; every observation accounted for.
+    // 4 s at 30 Hz (121 frames), all paired; perceived each time the camera moved 0.1 m (or
+    // after 0.2 s), the others left undecoded. The true path (the simulator's trajectory) says
+    // how many 0.1 m steps there were: a frame comes at the first one past each step, so a step
+    // is 0.1 m plus at most a frame's travel, with the fixes' noise on either side.
     assert_eq!(n(perception, "color_frames"), 121, "{perception}");
-    assert_eq!(n(perception, "frames_processed"), 121);
+    let selection = &perception["frame_selection"];
+    assert_eq!(n(selection, "considered"), 121, "{selection}");
+    assert_eq!(n(selection, "perceived"), n(perception, "frames_processed"));
+    assert_eq!(n(perception, "frames_processed") + n(perception, "frames_not_selected"), 121);
+    let truth = std::fs::read_to_string(mcap.replace(".mcap", "_trajectory.tum")).unwrap();
+    let xy: Vec<(f64, f64)> = truth
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let v: Vec<f64> = l.split_whitespace().map(|x| x.parse().unwrap()).collect();
+            (v[1], v[2])
+        })
+        .collect();
+    let path: f64 = xy.windows(2).map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1)).sum();
+    let moved = n(&selection["by_trigger"], "moved") as f64;
+    assert!(moved <= path / 0.1 && moved >= path / 0.15, "{moved} frames by distance on a {path:.2} m path");
+    assert!(n(perception, "frames_processed") < 60, "{perception}");
     assert_eq!(n(assoc, "observations"), n(perception, "observations"));
     assert_eq!(
         n(assoc, "observations"),
@@ -61,7 +80,6 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
     // The simulator's truth is in the frame of the map's trajectory (the recording's first fix),
     // so that evo_ape compares the two TUM files without alignment; the lines are worked out
     // independently, from the recording and from the truth.
-    let truth = std::fs::read_to_string(mcap.replace(".mcap", "_trajectory.tum")).unwrap();
     assert_eq!(tum.lines().next(), truth.lines().next(), "one ENU frame for the estimate and the truth");
     let layout_datum = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(mcap.replace(".mcap", "_truth.json")).unwrap()).unwrap()["datum"].clone();
     assert!(!truth.lines().next().unwrap().contains(&format!("{:.9}", layout_datum["lat"].as_f64().unwrap())), "the first fix is off the layout's origin: {layout_datum}");
@@ -73,7 +91,8 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
     }
     let messages = &report["run"]["messages"];
     assert_eq!(messages["/camera/color/camera_info"]["accounted"], serde_json::json!({"used": 1, "repeated": 120}));
-    assert_eq!(messages["/camera/color/image_raw"]["accounted"], serde_json::json!({"used": 121}));
+    let used = n(perception, "frames_processed");
+    assert_eq!(messages["/camera/color/image_raw"]["accounted"], serde_json::json!({"used": used, "not perceived: the camera moved too little (frames.selection)": 121 - used}));
     assert_eq!(messages["/vinept/gt/instances"]["accounted"], serde_json::json!({"not read: no role": 121}));
     // The audit: what made the run.
     assert_eq!(report["run"]["vinept_version"], env!("CARGO_PKG_VERSION"));
@@ -110,6 +129,15 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
     let map = |dir: &Path| std::fs::read_to_string(dir.join("map.csv")).unwrap();
     assert_eq!(map(&centroid), map(&centroid_rerun));
     assert_ne!(map(&centroid), map(&out), "the centroid moves the map points");
+
+    // Every frame, as the paper: each one perceived.
+    let every = dir.path().join("every");
+    let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--every-frame", "--out", &every.to_string_lossy()]);
+    assert!(run.status.success(), "{}", text(&run));
+    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(every.join("run_report.json")).unwrap()).unwrap();
+    assert_eq!(n(&report["run"]["perception"], "frames_processed"), 121);
+    assert!(report["run"]["perception"]["frame_selection"].is_null());
+    assert_eq!(report["run"]["messages"]["/camera/color/image_raw"]["accounted"], serde_json::json!({"used": 121}));
 
     // Trajectory only: no landmarks, the same keyframes.
     let trajectory = dir.path().join("trajectory");

@@ -304,16 +304,56 @@ fn uncompressed_mcap_decodes_and_a_flipped_byte_fails_its_chunk_crc() {
 }
 
 fn events(name: &str, tolerance_ns: u64) -> (Vec<vinept::io::stream::SensorEvent>, vinept::io::stream::StreamTally) {
+    events_of(name, tolerance_ns, vinept::io::stream::Frames::All)
+}
+
+fn events_of(name: &str, tolerance_ns: u64, frames: vinept::io::stream::Frames<'_>) -> (Vec<vinept::io::stream::SensorEvent>, vinept::io::stream::StreamTally) {
     let mut campaign = Campaign::open(&fixture(name)).unwrap();
     let roles = vinept::io::assign_roles(&campaign.topics(), &Default::default()).unwrap();
     let mut out = Vec::new();
-    let tally =
-        vinept::io::stream::sensor_events(&mut campaign, &roles, &vinept::io::stream::StreamOptions { pair_tolerance_ns: tolerance_ns, ..vinept::config::Config::default().input.stream() }, |e| {
-            out.push(e);
-            ControlFlow::Continue(())
-        })
-        .unwrap();
+    let options = vinept::io::stream::StreamOptions { pair_tolerance_ns: tolerance_ns, ..vinept::config::Config::default().input.stream() };
+    let tally = vinept::io::stream::sensor_events_of(&mut campaign, &roles, &options, frames, |e| {
+        out.push(e);
+        ControlFlow::Continue(())
+    })
+    .unwrap();
     (out, tally)
+}
+
+#[test]
+fn frames_not_selected_are_paired_by_stamp_and_never_decoded() {
+    use vinept::io::stream::{Frames, RgbdFrame, SensorEvent};
+    let frames = |events: Vec<SensorEvent>| events.into_iter().filter_map(|e| if let SensorEvent::Frame(f) = e { Some(f) } else { None }).collect::<Vec<RgbdFrame>>();
+    for name in ["campaign.mcap", "campaign.bag", "rosbag2_sqlite"] {
+        // The colour stamps alone: the header stamps of expected.json's colour messages, no frame.
+        let (read, _) = events_of(name, 20_000_000, Frames::StampsOnly);
+        let stamps: Vec<u64> = read.iter().filter_map(|e| if let SensorEvent::ColorStamp(t) = e { Some(*t) } else { None }).collect();
+        let want: Vec<u64> = expected()
+            .iter()
+            .filter(|e| e["topic"] == "/camera/color/image_raw")
+            .map(|e| {
+                let stamp = &e["message"]["header"]["stamp"];
+                stamp["sec"].as_u64().unwrap() * 1_000_000_000 + stamp["nanosec"].as_u64().unwrap()
+            })
+            .collect();
+        assert_eq!(stamps, want, "{name}");
+        assert!(!read.iter().any(|e| matches!(e, SensorEvent::Frame(_))), "{name}");
+        // The second frame alone: the very frame every-frame reading gives, the others counted.
+        let (selected, tally) = events_of(name, 20_000_000, Frames::Selected(&stamps[1..2]));
+        let (all, _) = events(name, 20_000_000);
+        let (one, every) = (frames(selected), frames(all));
+        assert_eq!(one.len(), 1, "{name}");
+        let bits = |f: &RgbdFrame| f.depth.meters.iter().map(|m| m.to_bits()).collect::<Vec<u32>>();
+        assert_eq!((one[0].color.stamp, one[0].color.image.as_raw(), bits(&one[0])), (every[1].color.stamp, every[1].color.image.as_raw(), bits(&every[1])), "{name}");
+        assert_eq!((tally.color_frames, tally.depth_frames, tally.paired_frames, tally.not_selected), (3, 3, 1, 2), "{name}");
+        assert!(tally.skipped.is_empty(), "{name}: {:?}", tally.skipped);
+    }
+    // Colour frames in an encoding vinept cannot decode: every one refused when read, none
+    // when none is selected (they are never decoded).
+    let (_, tally) = events("hostile/color_yuv422.mcap", 20_000_000);
+    assert_eq!((tally.skipped.get("undecodable_color").copied(), tally.not_selected), (Some(15), 0));
+    let (_, tally) = events_of("hostile/color_yuv422.mcap", 20_000_000, Frames::Selected(&[]));
+    assert_eq!((tally.skipped.len(), tally.paired_frames, tally.not_selected), (0, 0, 15), "{:?}", tally.skipped);
 }
 
 #[test]
