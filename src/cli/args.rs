@@ -3,6 +3,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use vinept::config::ExecutionProvider;
 use vinept::environment;
 use vinept::io::Role;
 
@@ -10,13 +11,17 @@ use vinept::io::Role;
 const BUILT_IN_MODEL: &[u8] = include_bytes!("../../models/vinept-yolov8n-seg.onnx");
 const BUILT_IN_NAME: &str = "vinept-yolov8n-seg";
 
-/// `--model`: the segmenter every perceiving command runs.
+/// `--model`, `--execution-provider`: the segmenter every perceiving command runs, and where.
 #[derive(clap::Args, Clone, Debug)]
 pub struct ModelArgs {
     /// The YOLO-seg ONNX export (default: $VINEPT_MODEL, else the built-in model, which is
     /// models/vinept-yolov8n-seg.onnx of the source tree the binary was built from).
     #[arg(long, value_name = "FILE")]
     pub model: Option<PathBuf>,
+    /// Where ONNX Runtime runs the model (default: [perception] execution_provider of the
+    /// configuration, "cpu"); fails at the start when this onnxruntime lacks it.
+    #[arg(long, value_name = "PROVIDER")]
+    pub execution_provider: Option<ExecutionProvider>,
 }
 
 /// The recording a perceiving command reads, the model it runs over it, and where it writes.

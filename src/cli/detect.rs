@@ -20,7 +20,7 @@ pub struct Args {
     #[arg(required = true, value_name = "IMAGE|DIR")]
     inputs: Vec<PathBuf>,
     #[command(flatten)]
-    model: ModelArgs,
+    pub(crate) model: ModelArgs,
     /// Output folder.
     #[arg(long, value_name = "DIR", default_value = "out/detect")]
     out: PathBuf,
@@ -44,8 +44,11 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         bail!("--confidence {confidence}: must lie in [0, 1]");
     }
     let perception = args.model.resolve()?;
-    let mut segmenter =
-        Segmenter::load(&perception.model, &perception.library, SegmenterOptions { confidence, iou: p.iou_threshold as f32, allowed_classes: p.allowed_classes.clone(), ..Default::default() })?;
+    let mut segmenter = Segmenter::load(
+        &perception.model,
+        &perception.library,
+        SegmenterOptions { confidence, iou: p.iou_threshold as f32, allowed_classes: p.allowed_classes.clone(), execution_provider: p.execution_provider, ..Default::default() },
+    )?;
     let options = DetectOptions { out: args.out, annotate: args.annotate, images: args.images, limits: config.input.stream().limits };
     let phases = PhaseBar::new(6);
     let report = vinept::detect::detect(&mut segmenter, &args.inputs, &options, |done, total| phases.show("detect", done as u64, total as u64))?;

@@ -19,7 +19,7 @@ use super::progress::PhaseBar;
 #[derive(clap::Args)]
 pub struct Args {
     #[command(flatten)]
-    recording: RecordingArgs,
+    pub(crate) recording: RecordingArgs,
     /// Re-run the back-end on the observations of an earlier run (its observations.csv)
     /// instead of running the perception stage.
     #[arg(long, value_name = "CSV", conflicts_with = "trajectory_only")]

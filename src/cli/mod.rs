@@ -43,11 +43,29 @@ enum Command {
     Doctor(doctor::Args),
 }
 
+impl Command {
+    /// The model arguments of a command that runs the segmenter.
+    fn model(&self) -> Option<&args::ModelArgs> {
+        match self {
+            Command::Perceive(a) => Some(&a.recording.model),
+            Command::Map(a) => Some(&a.recording.model),
+            Command::Detect(a) => Some(&a.model),
+            Command::Regression(a) => Some(&a.model),
+            Command::Eval(a) => a.model(),
+            _ => None,
+        }
+    }
+}
+
 pub fn run(cli: Cli) -> Result<()> {
-    let config = match &cli.config {
+    let mut config = match &cli.config {
         Some(path) => Config::from_file(path)?,
         None => Config::default(),
     };
+    // Flags that stand for configuration keys go into the one configuration before any work.
+    if let Some(provider) = cli.command.model().and_then(|m| m.execution_provider) {
+        config.perception.execution_provider = provider;
+    }
     match cli.command {
         Command::Inspect(args) => inspect::run(&config, args),
         Command::Simulate(args) => simulate::run(&config, args),

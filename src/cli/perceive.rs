@@ -18,7 +18,7 @@ use super::progress::frame_bar;
 #[derive(clap::Args)]
 pub struct Args {
     #[command(flatten)]
-    recording: RecordingArgs,
+    pub(crate) recording: RecordingArgs,
     /// Also write annotated frames (masks in their track's colour, boxes, class, track id,
     /// confidence) as DIR/frame_NNNNNN.png.
     #[arg(long, value_name = "DIR")]

@@ -22,7 +22,7 @@ pub struct Args {
     #[arg(long)]
     full: bool,
     #[command(flatten)]
-    model: ModelArgs,
+    pub(crate) model: ModelArgs,
     /// Where simulated recordings are kept and reused.
     #[arg(long, value_name = "DIR", default_value = "campaigns/generated")]
     cache: PathBuf,

@@ -51,6 +51,21 @@ pub struct Perception {
     pub min_points: usize,
     pub base_fraction: f64,
     pub reference_point: ReferencePoint,
+    pub execution_provider: ExecutionProvider,
+}
+
+/// Where ONNX Runtime runs the segmentation model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum ExecutionProvider {
+    /// The CPU (every onnxruntime has it).
+    Cpu,
+    /// An NVIDIA GPU through CUDA (the onnxruntime-gpu build, with CUDA and cuDNN installed).
+    Cuda,
+    /// An NVIDIA GPU through TensorRT (an onnxruntime built with it, with TensorRT installed).
+    #[serde(rename = "tensorrt")]
+    #[value(name = "tensorrt")]
+    TensorRt,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]

@@ -20,6 +20,8 @@ pub enum PerceptionError {
     Runtime { library: PathBuf, message: String },
     #[error("{model}: {message}")]
     Model { model: PathBuf, message: String },
+    #[error("the execution provider {provider} of {library}: {message}")]
+    ExecutionProvider { provider: &'static str, library: PathBuf, message: String },
     /// A configuration the stage cannot run with.
     #[error("{0}")]
     Unsupported(String),

@@ -12,10 +12,13 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use image::RgbImage;
+use ort::ep;
+use ort::session::builder::SessionBuilder;
 use ort::session::Session;
 use ort::value::Tensor;
 
 use super::{Detection, Mask, PerceptionError};
+use crate::config::ExecutionProvider;
 use crate::landmarks::LandmarkClass;
 
 /// What a segmenter keeps.
@@ -30,11 +33,12 @@ pub struct SegmenterOptions {
     pub max_detections: usize,
     /// Inference threads (0: ONNX Runtime's choice).
     pub threads: usize,
+    pub execution_provider: ExecutionProvider,
 }
 
 impl Default for SegmenterOptions {
     fn default() -> Self {
-        SegmenterOptions { confidence: 0.8, iou: 0.7, allowed_classes: vec!["trunk".into(), "pole".into()], max_detections: 300, threads: 0 }
+        SegmenterOptions { confidence: 0.8, iou: 0.7, allowed_classes: vec!["trunk".into(), "pole".into()], max_detections: 300, threads: 0, execution_provider: ExecutionProvider::Cpu }
     }
 }
 
@@ -255,6 +259,23 @@ fn environment(library: &Path) -> Result<&'static ort::environment::Environment,
     .map_err(|message| PerceptionError::Runtime { library: library.to_path_buf(), message: message.clone() })
 }
 
+/// `builder` running on `provider`: an error, not a silent fall-back to the CPU, when the
+/// library at `library` lacks it or it fails to start (no GPU, no CUDA or TensorRT libraries).
+fn with_execution_provider(builder: SessionBuilder, provider: ExecutionProvider, library: &Path) -> Result<SessionBuilder, PerceptionError> {
+    fn register<E: ep::ExecutionProvider>(builder: SessionBuilder, provider: E, dispatch: fn(E) -> ep::ExecutionProviderDispatch, library: &Path) -> Result<SessionBuilder, PerceptionError> {
+        let unavailable = |message: String| PerceptionError::ExecutionProvider { provider: E::NAME, library: library.to_path_buf(), message };
+        if !E::is_available().map_err(|e| unavailable(e.to_string()))? {
+            return Err(unavailable("not in this onnxruntime build (for CUDA, set ORT_DYLIB_PATH to the libonnxruntime.so of the onnxruntime-gpu wheel; or --execution-provider cpu)".into()));
+        }
+        builder.with_execution_providers([dispatch(provider).error_on_failure()]).map_err(|e| unavailable(e.to_string()))
+    }
+    match provider {
+        ExecutionProvider::Cpu => Ok(builder),
+        ExecutionProvider::Cuda => register(builder, ep::CUDA::default(), |e| e.build(), library),
+        ExecutionProvider::TensorRt => register(builder, ep::TensorRT::default(), |e| e.build(), library),
+    }
+}
+
 /// A loaded segmentation model.
 pub struct Segmenter {
     model: PathBuf,
@@ -281,6 +302,7 @@ impl Segmenter {
         if options.threads > 0 {
             builder = builder.with_intra_threads(options.threads).map_err(|e| bad(e.to_string()))?;
         }
+        builder = with_execution_provider(builder, options.execution_provider, library)?;
         let session = builder.commit_from_file(model).map_err(|e| bad(format!("not a model ONNX Runtime can load: {e}")))?;
         let metadata = session.metadata().map_err(|e| bad(e.to_string()))?;
         let task = metadata.custom("task");

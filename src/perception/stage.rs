@@ -422,7 +422,14 @@ impl PerceptionStage {
             Some(c) if c < theta => (c, Some(theta)),
             _ => (theta, None),
         };
-        let segmenter_options = SegmenterOptions { confidence, iou: p.iou_threshold as f32, allowed_classes: p.allowed_classes.clone(), threads: options.threads, ..Default::default() };
+        let segmenter_options = SegmenterOptions {
+            confidence,
+            iou: p.iou_threshold as f32,
+            allowed_classes: p.allowed_classes.clone(),
+            threads: options.threads,
+            execution_provider: p.execution_provider,
+            ..Default::default()
+        };
         let segmenter = Segmenter::load(model, library, segmenter_options)?;
         let t = &config.tracking;
         let tracker_options = TrackerOptions {

@@ -149,6 +149,30 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
 }
 
 #[test]
+fn an_execution_provider_this_onnxruntime_lacks_is_a_clear_error() {
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = simulated(dir.path());
+    let out = dir.path().join("map");
+    // scripts/setup installs the CPU build of onnxruntime (the PyPI `onnxruntime` wheel): no GPU
+    // provider in it. The run stops before any output, naming the provider and the library.
+    for (flag, name) in [("cuda", "CUDAExecutionProvider"), ("tensorrt", "TensorrtExecutionProvider")] {
+        let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--execution-provider", flag, "--out", &out.to_string_lossy()]);
+        assert!(!run.status.success(), "{}", text(&run));
+        let message = text(&run);
+        assert!(message.contains(name) && message.contains("not in this onnxruntime build") && message.contains("libonnxruntime.so"), "{message}");
+        assert!(!out.exists(), "no output after a failed run");
+    }
+    // The same through the configuration; and the CPU, which every build has, maps.
+    let config = dir.path().join("cuda.toml");
+    std::fs::write(&config, "[perception]\nexecution_provider = \"cuda\"\n").unwrap();
+    let run = vinept(&["map", &mcap, "--config", &config.to_string_lossy(), "--model", &fixture("tiny_seg.onnx"), "--out", &out.to_string_lossy()]);
+    assert!(text(&run).contains("CUDAExecutionProvider"), "{}", text(&run));
+    let run = vinept(&["map", &mcap, "--config", &config.to_string_lossy(), "--model", &fixture("tiny_seg.onnx"), "--execution-provider", "cpu", "--out", &out.to_string_lossy()]);
+    assert!(run.status.success(), "{}", text(&run));
+    assert!(out.join("map.geojson").is_file());
+}
+
+#[test]
 fn missing_inputs_are_named() {
     let dir = tempfile::tempdir().unwrap();
     let mcap = simulated(dir.path());

@@ -30,7 +30,7 @@ pub struct Args {
     out: PathBuf,
     /// (Not needed for campaigns whose observations are reused.)
     #[command(flatten)]
-    model: ModelArgs,
+    pub(crate) model: ModelArgs,
 }
 
 pub fn run(config: &Config, args: Args) -> Result<()> {

@@ -11,7 +11,7 @@ use vinept::config::Config;
 use vinept::eval::map::{evaluate_by_rows, evaluate_map, rows_by_number, rows_by_trajectory, Gates, Side};
 use vinept::landmarks::{read_landmarks, PropertyNames};
 
-use super::args::parse_datum;
+use super::args::{parse_datum, ModelArgs};
 
 /// Score a map against surveyed ground truth: `vinept eval --gt GT MAP`: per class a
 /// one-to-one assignment within the gating radius ([eval] of the config), MAE, RMSE, median,
@@ -80,6 +80,17 @@ enum Stage {
     Mot(formats::MotArgs),
     Perception(perception::Args),
     Ablation(ablation::Args),
+}
+
+impl Args {
+    /// The model arguments of the stage that perceives, if it is one.
+    pub(super) fn model(&self) -> Option<&ModelArgs> {
+        match &self.what {
+            Some(Stage::Perception(a)) => Some(&a.model),
+            Some(Stage::Ablation(a)) => Some(&a.model),
+            _ => None,
+        }
+    }
 }
 
 pub fn run(config: &Config, args: Args) -> Result<()> {

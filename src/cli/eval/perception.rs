@@ -28,7 +28,7 @@ pub struct Args {
     #[arg(required = true)]
     campaigns: Vec<PathBuf>,
     #[command(flatten)]
-    model: ModelArgs,
+    pub(crate) model: ModelArgs,
     /// Output folder.
     #[arg(long, value_name = "DIR", default_value = "out/eval_perception")]
     out: PathBuf,
