@@ -28,8 +28,12 @@ fn simulated(dir: &Path) -> String {
 fn map_writes_every_output_and_the_back_end_reruns_alone() {
     let dir = tempfile::tempdir().unwrap();
     let mcap = simulated(dir.path());
+    // Frames by motion (the default perceives every frame).
+    let motion = dir.path().join("motion.toml");
+    std::fs::write(&motion, "[frames]\nselection = \"motion\"\n").unwrap();
+    let motion = motion.to_string_lossy().into_owned();
     let out = dir.path().join("map");
-    let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--out", &out.to_string_lossy()]);
+    let run = vinept(&["map", &mcap, "--config", &motion, "--model", &fixture("tiny_seg.onnx"), "--out", &out.to_string_lossy()]);
     assert!(run.status.success(), "{}", text(&run));
     let mut names: Vec<String> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
     names.sort();
@@ -103,7 +107,7 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
 
     // The same campaign again: the same bytes.
     let again = dir.path().join("again");
-    let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--out", &again.to_string_lossy()]);
+    let run = vinept(&["map", &mcap, "--config", &motion, "--model", &fixture("tiny_seg.onnx"), "--out", &again.to_string_lossy()]);
     assert!(run.status.success(), "{}", text(&run));
     for name in OUTPUTS.iter().filter(|n| **n != "run_report.json") {
         assert!(std::fs::read(out.join(name)).unwrap() == std::fs::read(again.join(name)).unwrap(), "{name} differs between two runs");
@@ -112,7 +116,7 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
     // The back-end alone from the observations gives the same map.
     let rerun = dir.path().join("rerun");
     let observations = out.join("observations.csv").to_string_lossy().into_owned();
-    let run = vinept(&["map", &mcap, "--observations", &observations, "--out", &rerun.to_string_lossy()]);
+    let run = vinept(&["map", &mcap, "--config", &motion, "--observations", &observations, "--out", &rerun.to_string_lossy()]);
     assert!(run.status.success(), "{}", text(&run));
     for name in ["map.csv", "trajectory.tum"] {
         assert!(std::fs::read(out.join(name)).unwrap() == std::fs::read(rerun.join(name)).unwrap(), "{name} differs when re-run from observations.csv");
@@ -121,27 +125,31 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
     // ¬rd is the back-end's choice of the observations' centroid: from the campaign and from the
     // observations (which carry both points) it gives the same map, another than the base's.
     let (centroid, centroid_rerun) = (dir.path().join("centroid"), dir.path().join("centroid_rerun"));
-    let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--no-rd", "--out", &centroid.to_string_lossy()]);
+    let run = vinept(&["map", &mcap, "--config", &motion, "--model", &fixture("tiny_seg.onnx"), "--no-rd", "--out", &centroid.to_string_lossy()]);
     assert!(run.status.success(), "{}", text(&run));
-    let run = vinept(&["map", &mcap, "--observations", &observations, "--no-rd", "--out", &centroid_rerun.to_string_lossy()]);
+    let run = vinept(&["map", &mcap, "--config", &motion, "--observations", &observations, "--no-rd", "--out", &centroid_rerun.to_string_lossy()]);
     assert!(run.status.success(), "{}", text(&run));
     assert!(std::fs::read(centroid.join("observations.csv")).unwrap() == std::fs::read(out.join("observations.csv")).unwrap(), "perception does not depend on rd");
     let map = |dir: &Path| std::fs::read_to_string(dir.join("map.csv")).unwrap();
     assert_eq!(map(&centroid), map(&centroid_rerun));
     assert_ne!(map(&centroid), map(&out), "the centroid moves the map points");
 
-    // Every frame, as the paper: each one perceived.
+    // Every frame, as the paper (and the default): each one perceived, over the configuration's motion.
     let every = dir.path().join("every");
-    let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--every-frame", "--out", &every.to_string_lossy()]);
+    let run = vinept(&["map", &mcap, "--config", &motion, "--model", &fixture("tiny_seg.onnx"), "--every-frame", "--out", &every.to_string_lossy()]);
     assert!(run.status.success(), "{}", text(&run));
     let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(every.join("run_report.json")).unwrap()).unwrap();
     assert_eq!(n(&report["run"]["perception"], "frames_processed"), 121);
     assert!(report["run"]["perception"]["frame_selection"].is_null());
     assert_eq!(report["run"]["messages"]["/camera/color/image_raw"]["accounted"], serde_json::json!({"used": 121}));
+    let default = dir.path().join("default");
+    let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--out", &default.to_string_lossy()]);
+    assert!(run.status.success(), "{}", text(&run));
+    assert!(std::fs::read(default.join("map.csv")).unwrap() == std::fs::read(every.join("map.csv")).unwrap(), "every frame by default");
 
     // Trajectory only: no landmarks, the same keyframes.
     let trajectory = dir.path().join("trajectory");
-    let run = vinept(&["map", &mcap, "--trajectory-only", "--out", &trajectory.to_string_lossy()]);
+    let run = vinept(&["map", &mcap, "--config", &motion, "--trajectory-only", "--out", &trajectory.to_string_lossy()]);
     assert!(run.status.success(), "{}", text(&run));
     let csv = std::fs::read_to_string(trajectory.join("map.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1, "only the header: {csv}");
