@@ -1,8 +1,11 @@
 #!/usr/bin/env python3
 """ONNX Runtime's options for the segmentation model, measured (issue 22): inference time per
 frame at each graph optimisation level and intra-op thread count, and INT8 exports made with
-onnxruntime's own quantisation tools (static QDQ with per-channel weights, calibrated on
-training frames; dynamic, weights only), each timed the same way. Accuracy is not judged here:
+onnxruntime's own quantisation tools, each timed the same way: static QDQ with per-channel
+weights calibrated on training frames, of every operator or of the convolutions only, and
+dynamic (weights only). Quantising every operator also quantises the output that concatenates
+box coordinates (hundreds of pixels) with class scores (0 to 1) under one scale, which rounds
+the scores away; the convolutions alone hold nearly all the arithmetic. Accuracy is not judged here:
 score each exported model with `vinept eval perception --model MODEL.onnx` on a held-out
 campaign, beside the FP32 model.
 
@@ -15,7 +18,8 @@ campaign, beside the FP32 model.
 The calibration images come from a training campaign (never from a scored one). The same
 frames, letterboxed (PIL's bilinear resize, close to vinept's; grey 114 padding), are the
 timing input. Writes
-OUT/model_int8_static.onnx, OUT/model_int8_dynamic.onnx and OUT/timings.md. The wheel's
+OUT/model_int8_static.onnx, OUT/model_int8_conv.onnx, OUT/model_int8_dynamic.onnx and
+OUT/timings.md. The wheel's
 onnxruntime is the build whose libonnxruntime.so scripts/setup installs, so its timings are
 vinept's. Run it on an otherwise idle machine.
 """
@@ -98,6 +102,9 @@ def main():
     static = args.out / "model_int8_static.onnx"
     quantize_static(str(prepared), str(static), Frames(name, inputs), quant_format=QuantFormat.QDQ, per_channel=True,
                     activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8)
+    conv = args.out / "model_int8_conv.onnx"
+    quantize_static(str(prepared), str(conv), Frames(name, inputs), quant_format=QuantFormat.QDQ, per_channel=True,
+                    activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8, op_types_to_quantize=["Conv"])
     dynamic = args.out / "model_int8_dynamic.onnx"
     quantize_dynamic(str(prepared), str(dynamic), weight_type=QuantType.QUInt8)
 
@@ -105,7 +112,7 @@ def main():
               ("extended", ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED), ("all", ort.GraphOptimizationLevel.ORT_ENABLE_ALL)]
     rows = ["| model | graph optimisation | intra-op threads | median ms / frame | p90 ms |", "|---|---|---:|---:|---:|"]
     runs = [(args.model, "FP32", label, level, threads) for label, level in levels for threads in (1, 2)]
-    runs += [(m, tag, "all", ort.GraphOptimizationLevel.ORT_ENABLE_ALL, threads) for m, tag in ((static, "INT8 static QDQ"), (dynamic, "INT8 dynamic")) for threads in (1, 2)]
+    runs += [(m, tag, "all", ort.GraphOptimizationLevel.ORT_ENABLE_ALL, threads) for m, tag in ((static, "INT8 static QDQ, every operator"), (conv, "INT8 static QDQ, convolutions"), (dynamic, "INT8 dynamic")) for threads in (1, 2)]
     for model, tag, label, level, threads in runs:
         median, p90 = time_per_frame(model, inputs, level, threads, args.repeats)
         rows.append(f"| {tag} | {label} | {threads} | {median:.1f} | {p90:.1f} |")
