@@ -259,6 +259,17 @@ fn environment(library: &Path) -> Result<&'static ort::environment::Environment,
     .map_err(|message| PerceptionError::Runtime { library: library.to_path_buf(), message: message.clone() })
 }
 
+/// Whether the onnxruntime at `library` has each execution provider vinept can ask for.
+pub fn execution_providers(library: &Path) -> Result<Vec<(ExecutionProvider, bool)>, PerceptionError> {
+    environment(library)?;
+    let known = |r: ort::Result<bool>| r.map_err(|e| PerceptionError::Runtime { library: library.to_path_buf(), message: e.to_string() });
+    Ok(vec![
+        (ExecutionProvider::Cpu, known(<ep::CPU as ep::ExecutionProvider>::is_available())?),
+        (ExecutionProvider::Cuda, known(<ep::CUDA as ep::ExecutionProvider>::is_available())?),
+        (ExecutionProvider::TensorRt, known(<ep::TensorRT as ep::ExecutionProvider>::is_available())?),
+    ])
+}
+
 /// `builder` running on `provider`: an error, not a silent fall-back to the CPU, when the
 /// library at `library` lacks it or it fails to start (no GPU, no CUDA or TensorRT libraries).
 fn with_execution_provider(builder: SessionBuilder, provider: ExecutionProvider, library: &Path) -> Result<SessionBuilder, PerceptionError> {

@@ -12,6 +12,16 @@ fn doctor_solves_with_the_linked_gtsam() {
     // onnxruntime may legitimately be absent where only `cargo test` ran; GTSAM may not.
     assert!(stdout.starts_with("gtsam        4.1.") || stdout.starts_with("gtsam        4.2."), "{stdout}{stderr}");
     assert!(stdout.contains("self-check solved"), "{stdout}");
+    // scripts/setup installs the CPU build of onnxruntime (the PyPI `onnxruntime` wheel).
+    if stdout.contains("onnxruntime  ") {
+        assert!(stdout.contains("providers    cpu (not in this build: cuda, tensorrt)"), "{stdout}");
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("cuda.toml");
+        std::fs::write(&path, "[perception]\nexecution_provider = \"cuda\"\n").unwrap();
+        let out = vinept(&["--config", path.to_str().unwrap(), "doctor"]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && stderr.contains("execution provider cuda is not in") && stderr.contains("libonnxruntime.so"), "{stderr}");
+    }
 }
 
 #[test]
