@@ -13,7 +13,7 @@ use sha2::Digest;
 use crate::config::Config;
 use crate::files::write_atomic;
 use crate::io::sensors::{CameraIntrinsics, GnssFix, ImuSample, MagneticSample};
-use crate::io::stream::{sensor_events_of, Frames, SensorEvent, StreamOptions, StreamTally};
+use crate::io::stream::{sensor_events_of, FrameFilter, SensorEvent, StreamOptions, StreamTally};
 use crate::io::transforms::{extrinsic, ExtrinsicSource, TransformTree};
 use crate::io::{assign_roles, Campaign, IoError, Role, RoleError, Roles, Topic};
 use crate::landmarks::MapPoint;
@@ -187,7 +187,7 @@ fn input_error(path: &Path, message: impl Into<String>) -> PipelineError {
 fn read_sensors(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions, color_stamps: bool) -> Result<(Sensors, StreamTally), IoError> {
     let wanted: Roles = roles.iter().filter(|(r, _)| !matches!(r, Role::Color | Role::Depth) || (color_stamps && **r == Role::Color)).map(|(r, t)| (*r, t.clone())).collect();
     let mut sensors = Sensors::default();
-    let tally = sensor_events_of(campaign, &wanted, options, Frames::StampsOnly, |event| {
+    let tally = sensor_events_of(campaign, &wanted, options, FrameFilter::StampsOnly, |event| {
         match event {
             SensorEvent::Imu(s) => sensors.imu.push(s),
             SensorEvent::Gnss(f) => sensors.gnss.push(f),
@@ -241,7 +241,7 @@ pub fn run_perception(
     config: &Config,
     path: &Path,
     camera: &CameraTopics,
-    frames: Frames<'_>,
+    frames: FrameFilter<'_>,
     mut stage: PerceptionStage,
     on_frame: impl FnMut(FrameResult) -> ControlFlow<()>,
 ) -> Result<PerceptionTally, PipelineError> {
@@ -338,7 +338,7 @@ pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role
             });
             let stage = PerceptionStage::with_options(config, model, library, StageOptions { camera_rate, ..Default::default() })
                 .map_err(|source| PipelineError::Perception { path: path.to_path_buf(), source })?;
-            let frames = selection.as_ref().map_or(Frames::All, |s| Frames::Selected(&s.stamps));
+            let frames = selection.as_ref().map_or(FrameFilter::All, |s| FrameFilter::Selected(&s.stamps));
             let total = selection.as_ref().map_or(camera.frames, |s| s.perceived);
             let mut o = Vec::new();
             let mut tally = run_perception(config, path, &camera, frames, stage, |result| {

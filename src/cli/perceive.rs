@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use vinept::config::Config;
-use vinept::io::stream::Frames;
+use vinept::io::stream::FrameFilter;
 use vinept::perception::stage::{FrameResult, PerceptionStage};
 use vinept::pipeline::{camera_topics, run_perception};
 
@@ -57,7 +57,7 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     let bar = frame_bar("perceive", camera.frames);
     let mut failure = None;
     let mut observations = Vec::new();
-    let tally = run_perception(config, path, &camera, Frames::All, stage, |result| {
+    let tally = run_perception(config, path, &camera, FrameFilter::All, stage, |result| {
         observations.extend(result.observations.iter().cloned());
         bar.inc(1);
         match &args.annotate {

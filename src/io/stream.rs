@@ -42,13 +42,13 @@ pub enum SensorEvent {
     Intrinsics(CameraIntrinsics),
     /// The transforms of one static-transform message.
     StaticTransforms(Vec<FrameTransform>),
-    /// A colour frame's header stamp (ns), when the stream reads [`Frames::StampsOnly`].
+    /// A colour frame's header stamp (ns), when the stream reads [`FrameFilter::StampsOnly`].
     ColorStamp(u64),
 }
 
 /// Which colour and depth frames the stream decodes.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub enum Frames<'a> {
+pub enum FrameFilter<'a> {
     /// Every frame, decoded and paired.
     All,
     /// Only the colour frames' header stamps, each as a [`SensorEvent::ColorStamp`]; no image
@@ -82,7 +82,7 @@ pub struct StreamTally {
     pub color_frames: u64,
     pub depth_frames: u64,
     pub paired_frames: u64,
-    /// Pairs left undecoded because their colour stamp was not among [`Frames::Selected`].
+    /// Pairs left undecoded because their colour stamp was not among [`FrameFilter::Selected`].
     pub not_selected: u64,
     pub events: BTreeMap<String, u64>,
     pub skipped: BTreeMap<String, u64>,
@@ -140,11 +140,17 @@ pub fn problems(skipped: &BTreeMap<String, u64>, repaired: &BTreeMap<String, u64
 
 /// Streams the sensor events of `roles` in log-time order (frames when they are paired).
 pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions, visit: impl FnMut(SensorEvent) -> ControlFlow<()>) -> Result<StreamTally, IoError> {
-    sensor_events_of(campaign, roles, options, Frames::All, visit)
+    sensor_events_of(campaign, roles, options, FrameFilter::All, visit)
 }
 
 /// [`sensor_events`] decoding only the image frames `frames` says.
-pub fn sensor_events_of(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions, frames: Frames<'_>, mut visit: impl FnMut(SensorEvent) -> ControlFlow<()>) -> Result<StreamTally, IoError> {
+pub fn sensor_events_of(
+    campaign: &mut Campaign,
+    roles: &Roles,
+    options: &StreamOptions,
+    frames: FrameFilter<'_>,
+    mut visit: impl FnMut(SensorEvent) -> ControlFlow<()>,
+) -> Result<StreamTally, IoError> {
     let pair_tolerance_ns = options.pair_tolerance_ns;
     let role_of: BTreeMap<&str, Role> = roles.iter().map(|(r, t)| (t.as_str(), *r)).collect();
     let topics: BTreeSet<String> = roles.values().cloned().collect();
@@ -177,9 +183,10 @@ pub fn sensor_events_of(campaign: &mut Campaign, roles: &Roles, options: &Stream
     let report = campaign.read(Some(&topics), |m| {
         let Some(&role) = role_of.get(m.channel.topic.as_str()) else { return ControlFlow::Continue(()) };
         let where_ = || format!("{} at log time {}", m.channel.topic, m.log_time);
-        let decoded = match (MessageKind::from_schema(&m.channel.schema), m.channel.encoding.dialect()) {
-            (Some(kind), Some(dialect)) => kind.decode(m.data, dialect).map_err(|e| e.to_string()),
-            _ => Err(format!("{} in {:?} encoding is not decodable", m.channel.schema, m.channel.encoding)),
+        let codec = MessageKind::from_schema(&m.channel.schema).zip(m.channel.encoding.dialect());
+        let decoded = match codec {
+            Some((kind, dialect)) => kind.decode(m.data, dialect).map_err(|e| e.to_string()),
+            None => Err(format!("{} in {:?} encoding is not decodable", m.channel.schema, m.channel.encoding)),
         };
         if role == Role::Color {
             tally.color_frames += 1;
@@ -197,10 +204,9 @@ pub fn sensor_events_of(campaign: &mut Campaign, roles: &Roles, options: &Stream
         let stamp_ok = |stamp: u64| validate::stamp(stamp, m.log_time, options.max_stamp_offset_ns).map_err(Refused::Invalid);
         let mut convert = || -> Result<Option<SensorEvent>, Refused> {
             match (role, &message) {
-                (Role::Color, message) => match frames {
-                    Frames::StampsOnly => Ok(Some(SensorEvent::ColorStamp(image_stamp(message)))),
-                    Frames::Selected(selected) if selected.binary_search(&image_stamp(message)).is_err() => {
-                        let stamp = image_stamp(message);
+                (Role::Color, message) => match (frames, image_stamp(message)) {
+                    (FrameFilter::StampsOnly, stamp) => Ok(Some(SensorEvent::ColorStamp(stamp))),
+                    (FrameFilter::Selected(selected), stamp) if selected.binary_search(&stamp).is_err() => {
                         stamp_ok(stamp)?;
                         pairer.push_color(stamp, (m.log_time, None), &mut paired);
                         Ok(None)
@@ -212,11 +218,14 @@ pub fn sensor_events_of(campaign: &mut Campaign, roles: &Roles, options: &Stream
                     }),
                 },
                 // Selecting, a depth frame is decoded only once it pairs with a selected colour frame.
-                (Role::Depth, message) if matches!(frames, Frames::Selected(_)) => {
+                (Role::Depth, message) if matches!(frames, FrameFilter::Selected(_)) => {
                     let stamp = image_stamp(message);
                     stamp_ok(stamp)?;
-                    let (kind, dialect) = (MessageKind::from_schema(&m.channel.schema).expect("decoded above"), m.channel.encoding.dialect().expect("decoded above"));
-                    pairer.push_depth(stamp, (m.log_time, Depth::Undecoded { kind, dialect, payload: m.data.to_vec() }), &mut paired);
+                    let depth = match codec {
+                        Some((kind, dialect)) => Depth::Undecoded { kind, dialect, payload: m.data.to_vec() },
+                        None => Depth::Decoded(depth_frame(message, &options.limits).map_err(Refused::Undecodable)?),
+                    };
+                    pairer.push_depth(stamp, (m.log_time, depth), &mut paired);
                     Ok(None)
                 }
                 (Role::Depth, message) => depth_frame(message, &options.limits).map_err(Refused::Undecodable).and_then(|d| {

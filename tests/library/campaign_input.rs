@@ -304,10 +304,10 @@ fn uncompressed_mcap_decodes_and_a_flipped_byte_fails_its_chunk_crc() {
 }
 
 fn events(name: &str, tolerance_ns: u64) -> (Vec<vinept::io::stream::SensorEvent>, vinept::io::stream::StreamTally) {
-    events_of(name, tolerance_ns, vinept::io::stream::Frames::All)
+    events_of(name, tolerance_ns, vinept::io::stream::FrameFilter::All)
 }
 
-fn events_of(name: &str, tolerance_ns: u64, frames: vinept::io::stream::Frames<'_>) -> (Vec<vinept::io::stream::SensorEvent>, vinept::io::stream::StreamTally) {
+fn events_of(name: &str, tolerance_ns: u64, frames: vinept::io::stream::FrameFilter<'_>) -> (Vec<vinept::io::stream::SensorEvent>, vinept::io::stream::StreamTally) {
     let mut campaign = Campaign::open(&fixture(name)).unwrap();
     let roles = vinept::io::assign_roles(&campaign.topics(), &Default::default()).unwrap();
     let mut out = Vec::new();
@@ -322,11 +322,11 @@ fn events_of(name: &str, tolerance_ns: u64, frames: vinept::io::stream::Frames<'
 
 #[test]
 fn frames_not_selected_are_paired_by_stamp_and_never_decoded() {
-    use vinept::io::stream::{Frames, RgbdFrame, SensorEvent};
+    use vinept::io::stream::{FrameFilter, RgbdFrame, SensorEvent};
     let frames = |events: Vec<SensorEvent>| events.into_iter().filter_map(|e| if let SensorEvent::Frame(f) = e { Some(f) } else { None }).collect::<Vec<RgbdFrame>>();
     for name in ["campaign.mcap", "campaign.bag", "rosbag2_sqlite"] {
         // The colour stamps alone: the header stamps of expected.json's colour messages, no frame.
-        let (read, _) = events_of(name, 20_000_000, Frames::StampsOnly);
+        let (read, _) = events_of(name, 20_000_000, FrameFilter::StampsOnly);
         let stamps: Vec<u64> = read.iter().filter_map(|e| if let SensorEvent::ColorStamp(t) = e { Some(*t) } else { None }).collect();
         let want: Vec<u64> = expected()
             .iter()
@@ -339,7 +339,7 @@ fn frames_not_selected_are_paired_by_stamp_and_never_decoded() {
         assert_eq!(stamps, want, "{name}");
         assert!(!read.iter().any(|e| matches!(e, SensorEvent::Frame(_))), "{name}");
         // The second frame alone: the very frame every-frame reading gives, the others counted.
-        let (selected, tally) = events_of(name, 20_000_000, Frames::Selected(&stamps[1..2]));
+        let (selected, tally) = events_of(name, 20_000_000, FrameFilter::Selected(&stamps[1..2]));
         let (all, _) = events(name, 20_000_000);
         let (one, every) = (frames(selected), frames(all));
         assert_eq!(one.len(), 1, "{name}");
@@ -352,7 +352,7 @@ fn frames_not_selected_are_paired_by_stamp_and_never_decoded() {
     // when none is selected (they are never decoded).
     let (_, tally) = events("hostile/color_yuv422.mcap", 20_000_000);
     assert_eq!((tally.skipped.get("undecodable_color").copied(), tally.not_selected), (Some(15), 0));
-    let (_, tally) = events_of("hostile/color_yuv422.mcap", 20_000_000, Frames::Selected(&[]));
+    let (_, tally) = events_of("hostile/color_yuv422.mcap", 20_000_000, FrameFilter::Selected(&[]));
     assert_eq!((tally.skipped.len(), tally.paired_frames, tally.not_selected), (0, 0, 15), "{:?}", tally.skipped);
 }
 

@@ -9,7 +9,7 @@ use vinept::config::Config;
 use vinept::eval::perception::detection::ScoredRegion;
 use vinept::eval::perception::table::{truth_regions, FrameOutput, PerceptionEvaluation, TrackerInput, TrackerInputDetection, TruthRegion};
 use vinept::io::ros::{Message, MessageKind};
-use vinept::io::stream::Frames;
+use vinept::io::stream::FrameFilter;
 use vinept::io::Campaign;
 use vinept::perception::stage::{PerceptionStage, StageOptions};
 use vinept::pipeline::{camera_topics, run_perception};
@@ -113,7 +113,7 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         evaluation.begin_sequence(&name, width, height);
         let bar = frame_bar("evaluate", camera.frames);
         let (mut evaluated, mut without_truth, mut failure) = (0u64, 0u64, None);
-        let tally = run_perception(config, path, &camera, Frames::All, stage, |result| {
+        let tally = run_perception(config, path, &camera, FrameFilter::All, stage, |result| {
             bar.inc(1);
             let Some(gt) = truth.get(&result.stamp) else {
                 without_truth += 1;
