@@ -27,8 +27,9 @@ pub struct Args {
     /// Only the trajectory (for a campaign without a camera).
     #[arg(long)]
     trajectory_only: bool,
-    /// Perceive every RGB-D frame, as the paper does, instead of a frame each time the camera
-    /// has moved or turned enough ([frames] in the configuration).
+    /// Perceive every RGB-D frame, as the paper does (the default), even where the
+    /// configuration's [frames] selection is "motion" (a frame each time the camera has moved
+    /// or turned enough).
     #[arg(long, conflicts_with_all = ["observations", "trajectory_only"])]
     every_frame: bool,
     /// Ground-truth landmarks (GeoJSON) to draw on the map picture (default:
