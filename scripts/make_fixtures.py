@@ -172,9 +172,14 @@ def write_split_rosbag2(path, msgs):
     shutil.rmtree(tmp)
 
 
-def write_ros1(path, msgs):
+def write_ros1(path, msgs, compression=None):
+    """A ROS1 bag as `rosbag record` writes it; compressed ones in small chunks, so several."""
     path.unlink(missing_ok=True)
-    with Bag1Writer(path) as w:
+    w = Bag1Writer(path)
+    if compression is not None:
+        w.set_compression(compression)
+        w.chunk_threshold = 4096
+    with w:
         conns = {}
         for topic, typ, t, value in msgs:
             if topic not in conns:
@@ -215,6 +220,8 @@ def main():
     write_rosbag2(OUT / "rosbag2_mcap", StoragePlugin.MCAP, msgs)
     write_split_rosbag2(OUT / "rosbag2_split", msgs)
     write_ros1(OUT / "campaign.bag", msgs)
+    write_ros1(OUT / "campaign_bz2.bag", msgs, Bag1Writer.CompressionFormat.BZ2)
+    write_ros1(OUT / "campaign_lz4.bag", msgs, Bag1Writer.CompressionFormat.LZ4)
     write_mcap(OUT / "campaign.mcap", msgs)
     write_mcap(OUT / "uncompressed.mcap", msgs, CompressionType.NONE)
     imu = next(m for m in msgs if m[1] == "sensor_msgs/msg/Imu")

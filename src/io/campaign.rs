@@ -91,7 +91,7 @@ impl Campaign {
         let (format, part) = if mcap_file::has_magic(&head) {
             (Format::Mcap, Part::Mcap(McapFile::open(path, limits.max_chunk_bytes)?))
         } else if head.starts_with(ros1::MAGIC) {
-            (Format::Ros1, Part::Ros1(Ros1Bag::open(path)?))
+            (Format::Ros1, Part::Ros1(Ros1Bag::open(path, limits.max_chunk_bytes)?))
         } else if head.starts_with(rosbag2::SQLITE_MAGIC) {
             (Format::Rosbag2 { storage: "sqlite3".into(), files: 1 }, Part::Sqlite(SqliteFile::open(path)?))
         } else {

@@ -284,23 +284,13 @@ impl McapFile {
 /// A chunk's records, decompressed, with the bounds of every length checked (the `mcap` crate's
 /// chunk reader reserves whatever a corrupt inner length says).
 fn decompress<'a>(compression: &str, data: &std::borrow::Cow<'a, [u8]>, size: usize) -> Result<std::borrow::Cow<'a, [u8]>, String> {
-    use std::borrow::Cow;
-    use std::io::Read;
-    let out = match compression {
+    let codec = match compression {
         "" => return Ok(data.clone()),
-        "zstd" => zstd::bulk::decompress(data, size).map_err(|e| format!("zstd: {e}"))?,
-        "lz4" => {
-            let mut out = Vec::with_capacity(size);
-            let decoder = lz4::Decoder::new(&data[..]).map_err(|e| format!("lz4: {e}"))?;
-            decoder.take(size as u64 + 1).read_to_end(&mut out).map_err(|e| format!("lz4: {e}"))?;
-            out
-        }
+        "zstd" => super::Codec::Zstd,
+        "lz4" => super::Codec::Lz4,
         other => return Err(format!("unsupported compression {other:?}")),
     };
-    if out.len() != size {
-        return Err(format!("decompressed to {} bytes, the chunk says {size}", out.len()));
-    }
-    Ok(Cow::Owned(out))
+    super::decompress(codec, data, size).map(std::borrow::Cow::Owned)
 }
 
 /// A CRC of 0 means the writer stored none.

@@ -26,6 +26,36 @@ pub use campaign::{Campaign, Format, Topic};
 pub use pairing::Unpaired;
 pub use roles::{assign_roles, Role, RoleError, Roles};
 
+/// A chunk compression both a reader and its writer know.
+#[derive(Clone, Copy, Debug)]
+enum Codec {
+    Bzip2,
+    Lz4,
+    Zstd,
+}
+
+/// A chunk decompressed to exactly `size` bytes, no more read than that plus one (a corrupt
+/// chunk must not grow past what its header claims, which the caller has checked).
+fn decompress(codec: Codec, data: &[u8], size: usize) -> Result<Vec<u8>, String> {
+    use std::io::Read;
+    let mut out = Vec::with_capacity(size);
+    let read = match codec {
+        Codec::Zstd => zstd::bulk::decompress(data, size).map(|d| out = d),
+        Codec::Lz4 => lz4::Decoder::new(data).and_then(|d| d.take(size as u64 + 1).read_to_end(&mut out)).map(drop),
+        Codec::Bzip2 => bzip2::read::BzDecoder::new(data).take(size as u64 + 1).read_to_end(&mut out).map(drop),
+    };
+    let name = match codec {
+        Codec::Bzip2 => "bz2",
+        Codec::Lz4 => "lz4",
+        Codec::Zstd => "zstd",
+    };
+    read.map_err(|e| format!("{name}: {e}"))?;
+    if out.len() != size {
+        return Err(format!("decompressed to {} bytes, the chunk says {size}", out.len()));
+    }
+    Ok(out)
+}
+
 /// What a reader believes of a recording's stated sizes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct ReadLimits {

@@ -97,12 +97,43 @@ fn split_rosbag2_reads_as_one_stream() {
 }
 
 #[test]
-fn ros1_bag_from_rosbags() {
-    let path = fixture("campaign.bag");
-    assert_eq!(Campaign::open(&path).unwrap().format(), &Format::Ros1);
-    let (decoded, warnings) = decode_all(&path);
-    assert!(warnings.is_empty(), "{warnings:?}");
-    assert_matches_expected(&decoded, "ROS1 bag");
+fn ros1_bags_from_rosbags_uncompressed_bz2_and_lz4() {
+    for name in ["campaign.bag", "campaign_bz2.bag", "campaign_lz4.bag"] {
+        let path = fixture(name);
+        assert_eq!(Campaign::open(&path).unwrap().format(), &Format::Ros1);
+        let (decoded, warnings) = decode_all(&path);
+        assert!(warnings.is_empty(), "{name}: {warnings:?}");
+        assert_matches_expected(&decoded, name);
+    }
+}
+
+#[test]
+fn a_ros1_bag_cut_short_is_scanned_and_keeps_its_prefix() {
+    let dir = tempfile::tempdir().unwrap();
+    let source = fixture("campaign_lz4.bag");
+    let len = std::fs::metadata(&source).unwrap().len() as usize;
+    let expected = expected();
+    // The fixture's four chunks end before 45 % of the file; its index section (connections
+    // with their definitions, then chunk infos) is the last half: a cut there loses no message.
+    for (at, all_kept) in [(len * 3 / 8, false), (len / 2, false), (len - 100, true)] {
+        let path = truncated(&source, at, dir.path());
+        let mut campaign = Campaign::open(&path).unwrap_or_else(|e| panic!("cut at {at}: {e}"));
+        // Without the index the counts are unknown, not zero.
+        assert!(campaign.topics().iter().all(|t| t.message_count.is_none()), "cut at {at}");
+        let mut kept = Vec::new();
+        let report = campaign
+            .read(None, |m| {
+                kept.push((m.channel.topic.clone(), m.log_time));
+                ControlFlow::Continue(())
+            })
+            .unwrap();
+        assert!(report.warnings[0].contains("scanning the file from the start"), "cut at {at}: {:?}", report.warnings);
+        assert_eq!(report.warnings.iter().any(|w| w.contains("stopped at byte")), !all_kept, "cut at {at}: {:?}", report.warnings);
+        assert!(!kept.is_empty() && (kept.len() == expected.len()) == all_kept, "cut at {at}: kept {} of {}", kept.len(), expected.len());
+        for (got, e) in kept.iter().zip(&expected) {
+            assert_eq!((got.0.as_str(), got.1), (e["topic"].as_str().unwrap(), e["log_time"].as_u64().unwrap()), "cut at {at}");
+        }
+    }
 }
 
 #[test]
@@ -116,7 +147,7 @@ fn big_endian_cdr_decodes_like_little_endian() {
 #[test]
 fn topics_are_listed_with_types_and_counts() {
     let expected = expected();
-    for name in ["campaign.mcap", "rosbag2_sqlite", "rosbag2_split", "campaign.bag"] {
+    for name in ["campaign.mcap", "rosbag2_sqlite", "rosbag2_split", "campaign.bag", "campaign_lz4.bag"] {
         let campaign = Campaign::open(&fixture(name)).unwrap();
         let topics = campaign.topics();
         for t in &topics {

@@ -60,11 +60,11 @@ proptest! {
 
     #[test]
     fn damaged_recordings_never_panic(
-        which in 0usize..6,
+        which in 0usize..8,
         flips in proptest::collection::vec((any::<prop::sample::Index>(), any::<u8>()), 1..6),
         cut in proptest::option::of(any::<prop::sample::Index>()),
     ) {
-        let name = ["campaign.mcap", "uncompressed.mcap", "campaign.bag", "rosbag2_sqlite/rosbag2_sqlite.db3", "hostile/base.mcap", "hostile/png_bomb.mcap"][which];
+        let name = ["campaign.mcap", "uncompressed.mcap", "campaign.bag", "rosbag2_sqlite/rosbag2_sqlite.db3", "hostile/base.mcap", "hostile/png_bomb.mcap", "campaign_bz2.bag", "campaign_lz4.bag"][which];
         let source = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures").join(name);
         let mut bytes = std::fs::read(source).unwrap();
         for (at, value) in flips {
