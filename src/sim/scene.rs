@@ -196,10 +196,15 @@ struct Cylinder {
 }
 
 impl Cylinder {
-    fn hit(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, Vector3<f64>, [f64; 2])> {
+    /// The ray's components along the axis and across it.
+    fn split(&self, o: &Point3<f64>, d: &Vector3<f64>) -> (f64, f64, Vector3<f64>, Vector3<f64>) {
         let w = o.coords - self.a;
         let (da, wa) = (d.dot(&self.axis), w.dot(&self.axis));
-        let (dp, wp) = (d - self.axis * da, w - self.axis * wa);
+        (da, wa, d - self.axis * da, w - self.axis * wa)
+    }
+
+    fn distance(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<f64> {
+        let (da, wa, dp, wp) = self.split(o, d);
         let a = dp.norm_squared();
         if a < 1e-14 {
             return None;
@@ -215,9 +220,15 @@ impl Cylinder {
         if t <= 1e-9 || !(0.0..=self.length).contains(&along) {
             return None;
         }
+        Some(t)
+    }
+
+    /// The outward normal and (along, around) at the hit `t` that [`Self::distance`] found.
+    fn surface(&self, o: &Point3<f64>, d: &Vector3<f64>, t: f64) -> (Vector3<f64>, [f64; 2]) {
+        let (da, wa, dp, wp) = self.split(o, d);
         let radial = (wp + dp * t) / self.radius;
         let (e1, e2) = basis(&self.axis);
-        Some((t, radial, [along, radial.dot(&e2).atan2(radial.dot(&e1))]))
+        (radial, [wa + t * da, radial.dot(&e2).atan2(radial.dot(&e1))])
     }
 }
 
@@ -232,7 +243,8 @@ struct Prism {
 }
 
 impl Prism {
-    fn hit(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, Vector3<f64>, [f64; 2])> {
+    /// The entry distance and the face (frame axis) entered through.
+    fn entry(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, usize)> {
         let w = o.coords - self.a;
         let lo = [0.0, -self.half, -self.half];
         let hi = [self.length, self.half, self.half];
@@ -257,10 +269,14 @@ impl Prism {
         if t0 > t1 || t0 <= 1e-9 {
             return None;
         }
-        let p = w + d * t0;
+        Some((t0, face))
+    }
+
+    fn surface(&self, o: &Point3<f64>, d: &Vector3<f64>, t: f64, face: usize) -> (Vector3<f64>, [f64; 2]) {
+        let p = o.coords - self.a + d * t;
         let normal = facing(self.frame[face], d);
         let around = if face == 1 { p.dot(&self.frame[2]) } else { p.dot(&self.frame[1]) };
-        Some((t0, normal, [p.dot(&self.frame[0]), around * 20.0]))
+        (normal, [p.dot(&self.frame[0]), around * 20.0])
     }
 }
 
@@ -274,8 +290,9 @@ struct Wire {
 }
 
 impl Wire {
-    fn hit(&self, o: &Point3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> Option<(f64, Vector3<f64>, [f64; 2])> {
-        // Closest approach of the ray and the segment.
+    /// The closest approach of the ray and the segment: t along the ray, s along the wire
+    /// (0–1), the gap between them.
+    fn approach(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, f64, Vector3<f64>)> {
         let u = self.b - self.a;
         let w = o.coords - self.a;
         let (uu, ud, dd, uw, dw) = (u.dot(&u), u.dot(d), d.dot(d), u.dot(&w), d.dot(&w));
@@ -288,9 +305,18 @@ impl Wire {
         if t <= 1e-9 {
             return None;
         }
-        let gap = w + d * t - u * s;
+        Some((t, s, w + d * t - u * s))
+    }
+
+    fn distance(&self, o: &Point3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> Option<f64> {
+        let (t, _, gap) = self.approach(o, d)?;
         let reach = self.radius.max(0.35 * pixel_angle * t);
-        (gap.norm() < reach).then(|| (t, facing(gap.try_normalize(1e-12).unwrap_or_else(|| -d.normalize()), d), [s, 0.0]))
+        (gap.norm() < reach).then_some(t)
+    }
+
+    fn surface(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(Vector3<f64>, [f64; 2])> {
+        let (_, s, gap) = self.approach(o, d)?;
+        Some((facing(gap.try_normalize(1e-12).unwrap_or_else(|| -d.normalize()), d), [s, 0.0]))
     }
 }
 
@@ -485,19 +511,54 @@ struct Primitive {
     thin: bool,
 }
 
+/// Where a ray meets a primitive, before its surface is worked out: most meetings are behind a
+/// nearer one, and a shadow ray needs none of them.
+struct Meeting {
+    t: f64,
+    /// What finding `t` already told: a prism's face; a canopy hit's normal, look and cell.
+    found: Found,
+}
+
+enum Found {
+    Distance,
+    Face(usize),
+    Canopy(Vector3<f64>, Look, usize),
+}
+
 impl Primitive {
-    /// The ray's hit on this primitive, which is `self.prims[index]` of the scene.
-    fn hit(&self, index: usize, o: &Point3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> Option<Hit> {
+    fn meet(&self, o: &Point3<f64>, d: &Vector3<f64>, pixel_angle: f64) -> Option<Meeting> {
+        let (t, found) = match &self.shape {
+            Shape::Cylinder(c) => (c.distance(o, d)?, Found::Distance),
+            Shape::Prism(p) => p.entry(o, d).map(|(t, face)| (t, Found::Face(face)))?,
+            Shape::Wire(w) => (w.distance(o, d, pixel_angle)?, Found::Distance),
+            Shape::Canopy(c) => c.hit(o, d).map(|(t, n, look, cell)| (t, Found::Canopy(n, look, cell)))?,
+        };
+        Some(Meeting { t, found })
+    }
+
+    /// The hit of `meeting` on this primitive, which is `self.prims[index]` of the scene.
+    fn hit(&self, index: usize, o: &Point3<f64>, d: &Vector3<f64>, meeting: Meeting) -> Option<Hit> {
+        let t = meeting.t;
         let mut canopy_cell = None;
-        let (t, normal, uv, look) = match &self.shape {
-            Shape::Cylinder(c) => c.hit(o, d).map(|(t, n, uv)| (t, n, uv, self.look))?,
-            Shape::Prism(p) => p.hit(o, d).map(|(t, n, uv)| (t, n, uv, self.look))?,
-            Shape::Wire(w) => w.hit(o, d, pixel_angle).map(|(t, n, uv)| (t, n, uv, self.look))?,
-            Shape::Canopy(c) => {
-                let (t, n, look, cell) = c.hit(o, d)?;
-                canopy_cell = Some((index as u32, cell));
-                (t, n, [0.0, 0.0], look)
+        let (normal, uv, look) = match (&self.shape, meeting.found) {
+            (Shape::Cylinder(c), _) => {
+                let (n, uv) = c.surface(o, d, t);
+                (n, uv, self.look)
             }
+            (Shape::Prism(p), Found::Face(face)) => {
+                let (n, uv) = p.surface(o, d, t, face);
+                (n, uv, self.look)
+            }
+            (Shape::Wire(w), _) => {
+                let (n, uv) = w.surface(o, d)?;
+                (n, uv, self.look)
+            }
+            (Shape::Canopy(_), Found::Canopy(n, look, cell)) => {
+                canopy_cell = Some((index as u32, cell));
+                (n, [0.0, 0.0], look)
+            }
+            // A meeting found on another primitive.
+            (Shape::Prism(_) | Shape::Canopy(_), _) => return None,
         };
         Some(Hit { t, normal: facing(normal, d), look, landmark: self.landmark, uv, thin: self.thin, canopy_cell })
     }
@@ -634,11 +695,11 @@ impl Scene {
             return;
         }
         for index in cluster.prims.clone() {
-            if let Some(h) = self.prims[index].hit(index, o, d, pixel_angle) {
-                if h.t < *limit {
-                    *limit = h.t;
-                    *best = Some(h);
-                }
+            let prim = &self.prims[index];
+            let Some(meeting) = prim.meet(o, d, pixel_angle).filter(|m| m.t < *limit) else { continue };
+            if let Some(h) = prim.hit(index, o, d, meeting) {
+                *limit = h.t;
+                *best = Some(h);
             }
         }
     }
@@ -663,7 +724,7 @@ impl Scene {
         for v in v0..=v1 {
             for u in u0..=u1 {
                 let d = (camera.rotation * lens.ray(u as usize, v as usize).0).normalize();
-                let t = own.iter().filter_map(|&i| self.prims[i].hit(i, &origin, &d, 0.0)).map(|h| h.t).fold(f64::INFINITY, f64::min);
+                let t = own.iter().filter_map(|&i| self.prims[i].meet(&origin, &d, 0.0)).map(|m| m.t).fold(f64::INFINITY, f64::min);
                 // Below the ground it would not be seen either.
                 let ground = self.terrain.intersect(&origin, &d, f64::INFINITY).map_or(f64::INFINITY, |(t, _)| t);
                 area += u32::from(t < ground);
@@ -716,7 +777,7 @@ impl Scene {
         }
         if !matches!(hit.look, Look::Ground | Look::Grass(_)) {
             let start = p + sun * 2e-3;
-            let blocked = self.trace_objects(&start, &sun, (self.top - p.z).max(0.0) / sun.z.max(0.05), 0.0).is_some() || self.trace_grass(&start, &sun, 1.0).is_some();
+            let blocked = self.occluded(&start, &sun, (self.top - p.z).max(0.0) / sun.z.max(0.05)) || self.trace_grass(&start, &sun, 1.0).is_some();
             return if blocked { 0.0 } else { 1.0 };
         }
         // Where the sun's ray through p meets the ground; blades lower in the grass get less.
@@ -747,7 +808,7 @@ impl Scene {
                         let centre = Point3::from(block.origin + block.along * local.x + block.across * local.y + Vector3::z() * local.z);
                         // Leave the cell's own leaves behind before looking for shade.
                         let start = centre + sun * CELL * 0.9;
-                        let blocked = self.trace_objects(&start, &sun, (self.top - start.z).max(0.0) / sun.z.max(0.05), 0.0).is_some();
+                        let blocked = self.occluded(&start, &sun, (self.top - start.z).max(0.0) / sun.z.max(0.05));
                         light.push(if blocked { 0 } else { 255 });
                     }
                 }
@@ -771,7 +832,7 @@ impl Scene {
                 let (ix, iy) = (tx * n + (k % SHADOW_TILE) as i64, ty * n + (k / SHADOW_TILE) as i64);
                 let foot = Vector2::new(map.origin.x + (ix as f64 + 0.5) * SHADOW_TEXEL, map.origin.y + (iy as f64 + 0.5) * SHADOW_TEXEL);
                 let p = Point3::new(foot.x, foot.y, self.terrain.height(foot) + 1e-3);
-                let blocked = self.trace_objects(&p, &sun, (self.top - p.z).max(0.0) / sun.z.max(0.05), 0.0).is_some();
+                let blocked = self.occluded(&p, &sun, (self.top - p.z).max(0.0) / sun.z.max(0.05));
                 *texel = if blocked { 0 } else { 255 };
             }
             texels.into_boxed_slice()
@@ -783,21 +844,30 @@ impl Scene {
         let inv = Vector3::new(1.0 / d.x, 1.0 / d.y, 1.0 / d.z);
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
-        // Clusters met in a cell are often met again in the next: skip the recent ones.
-        let mut recent = [u32::MAX; 16];
-        let mut slot = 0;
+        let mut recent = Recent::default();
         self.walk_grid(o, d, t_max, |cell, t_exit| {
-            for &c in cell {
-                if recent.contains(&c) {
-                    continue;
-                }
-                recent[slot] = c;
-                slot = (slot + 1) % recent.len();
+            for &c in cell.iter().filter(|&&c| recent.first_time(c)) {
                 self.hit_cluster(c, o, d, &inv, pixel_angle, &mut best, &mut limit);
             }
             limit <= t_exit
         });
         best
+    }
+
+    /// Whether any object meets the ray before `t_max`: [`Self::trace_objects`]`.is_some()` for
+    /// a shadow ray, which stops at the first object met instead of looking on for the nearest.
+    fn occluded(&self, o: &Point3<f64>, d: &Vector3<f64>, t_max: f64) -> bool {
+        let inv = Vector3::new(1.0 / d.x, 1.0 / d.y, 1.0 / d.z);
+        let mut recent = Recent::default();
+        let mut blocked = false;
+        self.walk_grid(o, d, t_max, |cell, _| {
+            blocked = cell.iter().filter(|&&c| recent.first_time(c)).any(|&c| {
+                let cluster = &self.clusters[c as usize];
+                cluster.reached(o, &inv, t_max) && cluster.prims.clone().any(|i| self.prims[i].meet(o, d, 0.0).is_some_and(|m| m.t < t_max))
+            });
+            blocked
+        });
+        blocked
     }
 
     /// Walks the grid cells the ray's ground track crosses up to `t_max`, calling `visit` with
@@ -939,6 +1009,30 @@ impl Scene {
 }
 
 const TILE: usize = 16;
+
+/// Clusters met in a grid cell are often met again in the next: the last few, to skip them.
+struct Recent {
+    clusters: [u32; 16],
+    slot: usize,
+}
+
+impl Default for Recent {
+    fn default() -> Self {
+        Recent { clusters: [u32::MAX; 16], slot: 0 }
+    }
+}
+
+impl Recent {
+    /// Whether `c` is not among the recent clusters; it is from now on.
+    fn first_time(&mut self, c: u32) -> bool {
+        if self.clusters.contains(&c) {
+            return false;
+        }
+        self.clusters[self.slot] = c;
+        self.slot = (self.slot + 1) % self.clusters.len();
+        true
+    }
+}
 
 /// The pixel rectangle [u0, v0, u1, v1] a cluster's box projects to; the whole image when the
 /// box straddles the camera plane, `None` when it is wholly behind.
