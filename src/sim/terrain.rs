@@ -9,6 +9,9 @@ use rand_chacha::ChaCha8Rng;
 
 use super::errors::TerrainErrors;
 
+/// The relief's components (plane waves).
+const RELIEF_WAVES: usize = 4;
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Terrain {
     /// (amplitude, kx, ky, phase) of each relief component: z += a·sin(kx·x + ky·y + φ).
@@ -27,7 +30,7 @@ impl Terrain {
     /// Four relief components of amplitude up to `relief_height` and wavelengths of 4–20 m, on a
     /// plane rising by `cross_slope` (rad) along `across` (a unit vector across the rows).
     pub fn new(relief_height: f64, cross_slope: f64, across: Vector2<f64>, rng: &mut ChaCha8Rng) -> Terrain {
-        let relief: Vec<[f64; 4]> = (0..4).map(|_| [relief_height * rng.gen_range(0.3..1.0), rng.gen_range(0.3..1.5), rng.gen_range(0.3..1.5), rng.gen_range(0.0..std::f64::consts::TAU)]).collect();
+        let relief: Vec<[f64; 4]> = (0..RELIEF_WAVES).map(|_| [relief_height * rng.gen_range(0.3..1.0), rng.gen_range(0.3..1.5), rng.gen_range(0.3..1.5), rng.gen_range(0.0..std::f64::consts::TAU)]).collect();
         let reach = relief.iter().map(|c| c[0]).sum();
         Terrain { relief, slope: across * cross_slope.tan(), reach }
     }
@@ -81,8 +84,20 @@ impl Terrain {
         let (flat_o, flat_d) = (Vector2::new(o.x, o.y), Vector2::new(d.x, d.y));
         // Height above the plane: b + a·t.
         let (a, b) = (d.z - self.slope.dot(&flat_d), o.z - self.slope.dot(&flat_o));
+        // Along the ray each wave's phase is α + β·t: sin and cos of α once, of β·t from the
+        // table at every Newton step.
+        let waves: [[f64; 6]; RELIEF_WAVES] = std::array::from_fn(|i| {
+            let Some(&[amplitude, kx, ky, phase]) = self.relief.get(i) else { return [0.0; 6] };
+            let (sin, cos) = (kx * flat_o.x + ky * flat_o.y + phase).sin_cos();
+            [amplitude, kx, ky, kx * flat_d.x + ky * flat_d.y, sin, cos]
+        });
         let above = |t: f64| {
-            let (h, g, _) = self.relief_at(flat_o + flat_d * t);
+            let (mut h, mut g) = (0.0, Vector2::zeros());
+            for &[amplitude, kx, ky, beta, sin_alpha, cos_alpha] in &waves {
+                let (sin_bt, cos_bt) = sin_cos_table(beta * t);
+                h += amplitude * (sin_alpha * cos_bt + cos_alpha * sin_bt);
+                g += Vector2::new(kx, ky) * (amplitude * (cos_alpha * cos_bt - sin_alpha * sin_bt));
+            }
             (b + a * t - h, g)
         };
         if a >= -1e-12 {
@@ -120,6 +135,28 @@ impl Terrain {
         }
         (t <= t_max).then_some((t, g + self.slope))
     }
+}
+
+/// Where [`sin_cos_table`] interpolates: beyond it, `sin_cos` itself.
+const TABLE_RANGE: f64 = 64.0;
+const TABLE_STEP: f64 = 1.0 / 128.0;
+
+/// sin and cos of `x` by cubic Hermite interpolation between samples 1/128 rad apart (each
+/// sample's derivative is the other function), within about 1e-11 of `sin_cos`: finding the
+/// ground costs a few Newton steps per pixel, and each step would otherwise cost a `sin_cos` per
+/// relief wave.
+fn sin_cos_table(x: f64) -> (f64, f64) {
+    static SAMPLES: std::sync::LazyLock<Vec<(f64, f64)>> =
+        std::sync::LazyLock::new(|| (0..=(2.0 * TABLE_RANGE / TABLE_STEP) as usize + 1).map(|i| (i as f64 * TABLE_STEP - TABLE_RANGE).sin_cos()).collect());
+    if x.abs() >= TABLE_RANGE || x.is_nan() {
+        return x.sin_cos();
+    }
+    let u = (x + TABLE_RANGE) / TABLE_STEP;
+    let i = u.floor();
+    let f = u - i;
+    let ((s0, c0), (s1, c1)) = (SAMPLES[i as usize], SAMPLES[i as usize + 1]);
+    let (h00, h10, h01, h11) = ((1.0 + 2.0 * f) * (1.0 - f) * (1.0 - f), f * (1.0 - f) * (1.0 - f) * TABLE_STEP, f * f * (3.0 - 2.0 * f), f * f * (f - 1.0) * TABLE_STEP);
+    (h00 * s0 + h10 * c0 + h01 * s1 + h11 * c1, h00 * c0 - h10 * s0 + h01 * c1 - h11 * s1)
 }
 
 /// How the rover's heading departs from its direction of travel (the side-slip angle β): a slow
@@ -205,6 +242,37 @@ mod tests {
                 (None, None) => {}
                 other => panic!("{o} {d}: {other:?}"),
             }
+        }
+    }
+
+    #[test]
+    fn the_table_gives_sin_and_cos_to_1e_11() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let worst = (0..100_000)
+            .map(|_| rng.gen_range(-70.0..70.0))
+            .map(|x: f64| {
+                let ((s, c), (es, ec)) = (sin_cos_table(x), x.sin_cos());
+                (s - es).abs().max((c - ec).abs())
+            })
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-11, "{worst}");
+    }
+
+    #[test]
+    fn the_ground_found_lies_on_the_height_and_has_its_gradient() {
+        let terrain = hilly();
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        for _ in 0..500 {
+            let foot = Vector2::new(rng.gen_range(-60.0..60.0), rng.gen_range(-60.0..60.0));
+            let o = Point3::new(foot.x, foot.y, terrain.height(foot) + rng.gen_range(0.2..1.5));
+            let (azimuth, down) = (rng.gen_range(0.0..std::f64::consts::TAU), rng.gen_range(2f64..80.0).to_radians());
+            let d = Vector3::new(down.cos() * azimuth.cos(), down.cos() * azimuth.sin(), -down.sin());
+            let Some((t, g)) = terrain.intersect(&o, &d, 40.0) else { continue };
+            let p = o + d * t;
+            let (z, exact, _) = terrain.surface(Vector2::new(p.x, p.y));
+            // Newton stops within 1e-5 m of the ground, measured along the vertical.
+            assert!((p.z - z).abs() < 1e-5, "{o} {d}: {} m off the ground", p.z - z);
+            assert!((g - exact).norm() < 1e-9, "{o} {d}: gradient {g} vs {exact}");
         }
     }
 
