@@ -18,7 +18,7 @@ use crate::perception::PerceptionError;
 pub enum DetectError {
     #[error("{path}: {message}")]
     Input { path: PathBuf, message: String },
-    #[error("writing {path}: {source}")]
+    #[error("writing {path}")]
     Write { path: PathBuf, source: std::io::Error },
     #[error(transparent)]
     Perception(#[from] PerceptionError),

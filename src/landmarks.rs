@@ -82,7 +82,7 @@ impl Default for PropertyNames {
 
 #[derive(Debug, thiserror::Error)]
 pub enum GeoJsonError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io { path: String, source: std::io::Error },
     #[error("{path}: not GeoJSON: {message}")]
     Parse { path: String, message: String },

@@ -6,19 +6,6 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
-/// The error and its causes on one line, each cause once: the library's errors already name
-/// their source in their own message (for callers that print only that), so a cause whose text
-/// the line holds already is not repeated.
-fn error_line(e: &anyhow::Error) -> String {
-    e.chain().skip(1).fold(e.to_string(), |mut line, cause| {
-        let cause = cause.to_string();
-        if !line.contains(&cause) {
-            line = format!("{line}: {cause}");
-        }
-        line
-    })
-}
-
 fn main() -> ExitCode {
     // A reader that closes the pipe (`vinept inspect X | head -1`) ends the command quietly, as
     // it ends `cat`, instead of a panic in the next print.
@@ -32,7 +19,8 @@ fn main() -> ExitCode {
     match cli::run(cli::Cli::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("vinept: error: {}", error_line(&e));
+            // `{:#}` is the error and then each cause: every message states only its own part.
+            eprintln!("vinept: error: {e:#}");
             ExitCode::FAILURE
         }
     }

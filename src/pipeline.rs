@@ -33,15 +33,15 @@ use crate::perception::PerceptionError;
 pub enum PipelineError {
     #[error(transparent)]
     Io(#[from] IoError),
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Roles { path: PathBuf, source: RoleError },
     #[error("{path}: {message}")]
     Input { path: PathBuf, message: String },
-    #[error("{path}: perception: {source}")]
+    #[error("{path}: perception")]
     Perception { path: PathBuf, source: PerceptionError },
     #[error(transparent)]
     Observations(#[from] ObservationsError),
-    #[error("{path}: mapping: {source}")]
+    #[error("{path}: mapping")]
     Mapping { path: PathBuf, source: MappingError },
 }
 

@@ -23,9 +23,9 @@ use crate::sim::{simulate, SimOptions};
 
 #[derive(Debug, thiserror::Error)]
 pub enum RegressionError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io { path: PathBuf, source: std::io::Error },
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Toml { path: PathBuf, source: toml::de::Error },
     #[error("{path}: campaign {name:?}: {message}")]
     Campaign { path: PathBuf, name: String, message: String },
@@ -290,7 +290,7 @@ pub enum RunError {
     Eval(#[from] EvalError),
     #[error(transparent)]
     Tum(#[from] crate::io::tum::TumError),
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Write { path: PathBuf, source: std::io::Error },
     #[error("{0}")]
     Input(String),
@@ -338,6 +338,7 @@ mod tests {
         std::fs::write(&path, "[[campaign]]\nname = \"a\"\nsimulate = \"a.toml\"\n[[full]]\nname = \"a\"\nsimulate = \"a.toml\"\n").unwrap();
         assert!(RegressionSpec::from_file(&path).unwrap_err().to_string().contains("named twice"));
         std::fs::write(&path, "[[campaign]]\nname = \"a\"\nsimulate = \"a.toml\"\n[campaign.limits]\npole_mea = 1\n").unwrap();
-        assert!(RegressionSpec::from_file(&path).unwrap_err().to_string().contains("pole_mea"));
+        let e = RegressionSpec::from_file(&path).unwrap_err();
+        assert!(std::error::Error::source(&e).is_some_and(|toml| toml.to_string().contains("pole_mea")), "{e:?}");
     }
 }

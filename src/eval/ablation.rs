@@ -24,11 +24,11 @@ pub enum AblationError {
     Pipeline(#[from] PipelineError),
     #[error(transparent)]
     Output(#[from] OutputError),
-    #[error("the ground truth: {0}")]
+    #[error("the ground truth")]
     GroundTruth(#[from] GeoJsonError),
-    #[error("scoring: {0}")]
+    #[error("scoring")]
     Eval(#[from] EvalError),
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
 }
 

@@ -11,7 +11,7 @@ use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io { path: PathBuf, source: std::io::Error },
     /// A line of a MOTChallenge text file (1-based).
     #[error("{path}:{line}: {message}")]

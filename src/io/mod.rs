@@ -134,7 +134,7 @@ pub use std::ops::ControlFlow;
 
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Open { path: PathBuf, source: std::io::Error },
     #[error("{path}: not a campaign vinept reads ({reason})")]
     UnknownFormat { path: PathBuf, reason: String },
@@ -142,6 +142,6 @@ pub enum IoError {
     Corrupt { path: PathBuf, message: String },
     #[error("{path}: metadata.yaml: {message}")]
     Metadata { path: PathBuf, message: String },
-    #[error("{path}: sqlite: {source}")]
+    #[error("{path}: sqlite")]
     Sqlite { path: PathBuf, source: rusqlite::Error },
 }

@@ -42,7 +42,7 @@ pub struct TumPose {
 
 #[derive(Debug, thiserror::Error)]
 pub enum TumError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io { path: String, source: std::io::Error },
     #[error("{path}:{line}: {message}")]
     Line { path: String, line: usize, message: String },

@@ -21,7 +21,7 @@ use crate::io::tum::parse_datum_line;
 pub enum LandmarkFileError {
     #[error(transparent)]
     GeoJson(#[from] GeoJsonError),
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io { path: String, source: std::io::Error },
     #[error("{path}:{line}: {message}")]
     Line { path: String, line: usize, message: String },

@@ -28,7 +28,7 @@ use localization::{LocalizationParams, LocalizationTally, Localizer, SensorMount
 
 #[derive(Debug, thiserror::Error)]
 pub enum MappingError {
-    #[error("GTSAM: {0}")]
+    #[error(transparent)]
     Gtsam(#[from] gtsam_sys::Error),
     /// The traverse ended before the graph could start.
     #[error("no keyframe could be made: {0}")]

@@ -10,7 +10,7 @@ use crate::files::temporary::Temporary;
 
 #[derive(Debug, thiserror::Error)]
 pub enum SetError {
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
     #[error("{}: holds files that are not a vinept output set (no {marker}): choose a new or empty folder for --out", dir.display())]
     NotASet { dir: PathBuf, marker: &'static str },

@@ -40,7 +40,7 @@ pub const HEADER: [&str; 16] = ["frame", "stamp_ns", "track_id", "class", "confi
 
 #[derive(Debug, thiserror::Error)]
 pub enum ObservationsError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Csv { path: String, source: csv::Error },
     #[error("{path}: line {line}: {message}")]
     Row { path: String, line: u64, message: String },

@@ -177,7 +177,7 @@ impl LayoutParams {
 
 #[derive(Debug, thiserror::Error)]
 pub enum SurveyError {
-    #[error("{0}")]
+    #[error(transparent)]
     GeoJson(#[from] crate::landmarks::GeoJsonError),
     #[error("{path}: {message}")]
     Unusable { path: String, message: String },

@@ -53,7 +53,7 @@ pub enum SimError {
     Io(#[from] crate::io::IoError),
     #[error(transparent)]
     Survey(#[from] layout::SurveyError),
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Write { path: PathBuf, source: std::io::Error },
     #[error("{topic}: the message does not serialise: {message}")]
     Serialise { topic: &'static str, message: String },

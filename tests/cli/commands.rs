@@ -57,6 +57,18 @@ fn a_bad_config_file_is_named_in_the_error() {
     assert!(stderr.contains("cannot read /nonexistent/vinept.toml") && stderr.matches("No such file or directory").count() == 1, "{stderr}");
 }
 
+/// Each layer of an error says its own part, the CLI joins them: the campaign, then the OS.
+#[test]
+fn an_error_and_its_causes_are_each_said_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let missing = dir.path().join("nope.mcap");
+    let out = vinept(&["map", missing.to_str().unwrap(), "--trajectory-only", "--out", dir.path().join("out").to_str().unwrap()]);
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    let line = stderr.lines().find(|l| l.starts_with("vinept: error: ")).unwrap_or_default();
+    assert_eq!(line, format!("vinept: error: {}: No such file or directory (os error 2)", missing.display()), "{stderr}");
+}
+
 #[test]
 fn inspect_reports_topics_roles_and_rates_as_json() {
     for name in ["campaign.mcap", "campaign.bag", "rosbag2_sqlite", "rosbag2_split", "rosbag2_mcap"] {

@@ -251,8 +251,10 @@ fn truncated_sqlite_and_ros1_bags_fail_or_keep_a_prefix_without_panicking() {
 fn bad_paths_are_named_in_clear_errors() {
     let dir = tempfile::tempdir().unwrap();
     let missing = dir.path().join("nope.mcap");
-    let e = Campaign::open(&missing).err().unwrap().to_string();
-    assert!(e.contains("nope.mcap") && e.contains("No such file"), "{e}");
+    // The path in the message, the OS's reason as its source (stated once along the chain).
+    let e = Campaign::open(&missing).err().unwrap();
+    let cause = std::error::Error::source(&e).map(|s| s.to_string()).unwrap_or_default();
+    assert!(e.to_string().contains("nope.mcap") && cause.contains("No such file"), "{e}: {cause}");
 
     let e = Campaign::open(dir.path()).err().unwrap().to_string();
     assert!(e.contains("without metadata.yaml"), "{e}");
