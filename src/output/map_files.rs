@@ -1,5 +1,6 @@
 //! The map and trajectory of a [`MapResult`] as files for GIS tools, spreadsheets and `evo`:
-//! `map.geojson`, `map.csv`, `trajectory.csv`, `trajectory.tum` and `trajectory.geojson`.
+//! `map.geojson`, `map.csv`, `trajectory.csv`, `trajectory.tum`, `trajectory.geojson`,
+//! `rows.geojson`, and all of them for Foxglove in `map.mcap` ([`super::foxglove`]).
 //!
 //! Every file is written whole or not at all (`write_atomic`), and identical input gives
 //! identical bytes: rows follow the input order, JSON keys are sorted and nothing of the run
@@ -18,7 +19,7 @@ use crate::mapping::{LandmarkEstimate, MapResult, TrajectoryPose};
 /// A result file that could not be made; every variant names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Io { path: PathBuf, source: std::io::Error },
     #[error("{}: {message}", path.display())]
     Encode { path: PathBuf, message: String },
@@ -44,16 +45,17 @@ pub const ROWS_GEOJSON: &str = "rows.geojson";
 /// Makes one file's bytes (the path is for error messages).
 type Render = fn(&MapResult, &Path) -> Result<Vec<u8>, OutputError>;
 
-/// Writes the six map and trajectory files into `dir` (which must exist) and returns their
+/// Writes the seven map and trajectory files into `dir` (which must exist) and returns their
 /// paths in the order above. A failure leaves the files written before it in place, each whole.
 pub fn write_map_outputs(dir: &Path, result: &MapResult) -> Result<Vec<PathBuf>, OutputError> {
-    let files: [(&str, Render); 6] = [
+    let files: [(&str, Render); 7] = [
         (MAP_GEOJSON, |r, _| Ok(map_geojson(r).into_bytes())),
         (MAP_CSV, map_csv),
         (TRAJECTORY_CSV, trajectory_csv),
         (TRAJECTORY_TUM, |r, _| Ok(trajectory_tum(r).into_bytes())),
         (TRAJECTORY_GEOJSON, |r, _| Ok(trajectory_geojson(r).into_bytes())),
         (ROWS_GEOJSON, |r, _| Ok(rows_geojson(r).into_bytes())),
+        (super::foxglove::MAP_MCAP, super::foxglove::map_mcap),
     ];
     let mut written = Vec::with_capacity(files.len());
     for (name, render) in files {

@@ -2,6 +2,7 @@
 
 pub mod annotate;
 pub mod boxplot;
+pub mod foxglove;
 pub mod map_files;
 pub mod plot;
 pub mod set;

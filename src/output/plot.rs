@@ -320,7 +320,7 @@ pub(super) fn font(size: f64) -> TextStyle<'static> {
     TextStyle::from((FONT_FAMILY, size).into_font()).color(&BLACK)
 }
 
-fn class_colour(class: LandmarkClass) -> [u8; 3] {
+pub(crate) fn class_colour(class: LandmarkClass) -> [u8; 3] {
     match class {
         LandmarkClass::Pole => POLE_COLOUR,
         LandmarkClass::Trunk => TRUNK_COLOUR,

@@ -30,7 +30,8 @@ impl Terrain {
     /// Four relief components of amplitude up to `relief_height` and wavelengths of 4–20 m, on a
     /// plane rising by `cross_slope` (rad) along `across` (a unit vector across the rows).
     pub fn new(relief_height: f64, cross_slope: f64, across: Vector2<f64>, rng: &mut ChaCha8Rng) -> Terrain {
-        let relief: Vec<[f64; 4]> = (0..RELIEF_WAVES).map(|_| [relief_height * rng.gen_range(0.3..1.0), rng.gen_range(0.3..1.5), rng.gen_range(0.3..1.5), rng.gen_range(0.0..std::f64::consts::TAU)]).collect();
+        let relief: Vec<[f64; 4]> =
+            (0..RELIEF_WAVES).map(|_| [relief_height * rng.gen_range(0.3..1.0), rng.gen_range(0.3..1.5), rng.gen_range(0.3..1.5), rng.gen_range(0.0..std::f64::consts::TAU)]).collect();
         let reach = relief.iter().map(|c| c[0]).sum();
         Terrain { relief, slope: across * cross_slope.tan(), reach }
     }

@@ -140,7 +140,7 @@ fn killed_during_its_write_phase_the_folder_holds_the_old_set_or_the_new_one() {
     // Two campaigns with different maps: the old set and the new one can be told apart.
     let (old, new) = (reference("imu_quaternion_not_unit"), reference("base"));
     assert_ne!(old, new);
-    assert_eq!(new.len(), 8, "observations, two map files, three trajectory files, the rows, the picture");
+    assert_eq!(new.len(), 9, "observations, two map files, three trajectory files, the rows, map.mcap, the picture");
     let out = dir.path().join("map");
     let staging = dir.path().join(".map.partial");
     // How long the write phase lasts on this machine and build.

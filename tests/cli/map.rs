@@ -14,7 +14,7 @@ fn text(o: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
-const OUTPUTS: [&str; 9] = ["map.geojson", "map.csv", "trajectory.csv", "trajectory.tum", "trajectory.geojson", "rows.geojson", "map.png", "observations.csv", "run_report.json"];
+const OUTPUTS: [&str; 10] = ["map.geojson", "map.csv", "trajectory.csv", "trajectory.tum", "trajectory.geojson", "rows.geojson", "map.mcap", "map.png", "observations.csv", "run_report.json"];
 
 fn simulated(dir: &Path) -> String {
     let campaign = tiny_campaign(dir, "tiny", "february", 4.0);

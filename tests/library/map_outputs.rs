@@ -85,7 +85,7 @@ fn map_files_hold_the_result_in_wgs84_and_enu() {
         write_map_outputs(Path::new(&keep), &r).unwrap();
     }
     let names: Vec<_> = paths.iter().map(|p| p.file_name().unwrap().to_str().unwrap().to_string()).collect();
-    assert_eq!(names, ["map.geojson", "map.csv", "trajectory.csv", "trajectory.tum", "trajectory.geojson", "rows.geojson"]);
+    assert_eq!(names, ["map.geojson", "map.csv", "trajectory.csv", "trajectory.tum", "trajectory.geojson", "rows.geojson", "map.mcap"]);
     assert!(paths.iter().all(|p| p.parent() == Some(dir.path())));
 
     // map.geojson, read as a survey file would be.
@@ -234,7 +234,90 @@ fn map_files_hold_the_result_in_wgs84_and_enu() {
     assert_eq!(first, read_all(again.path()));
     write_map_outputs(dir.path(), &r).unwrap();
     assert_eq!(first, read_all(dir.path()));
-    assert_eq!(first.len(), 6, "no temporary files left behind");
+    assert_eq!(first.len(), 7, "no temporary files left behind");
+}
+
+/// `map.mcap` read back with the `mcap` crate and decoded with Foxglove's schemas, against the
+/// hand-made result (`scripts/check_foxglove_mcap.py` reads a real run with Python's `mcap` and
+/// Foxglove's published protobuf classes).
+#[test]
+fn map_mcap_holds_the_map_and_trajectory_in_foxglove_schemas() {
+    use foxglove::messages::{FrameTransform, GeoJson, LocationFix, SceneUpdate};
+    use foxglove::Decode;
+    let r = result();
+    let dir = tempfile::tempdir().unwrap();
+    write_map_outputs(dir.path(), &r).unwrap();
+    let bytes = std::fs::read(dir.path().join("map.mcap")).unwrap();
+    let mut messages: std::collections::BTreeMap<String, Vec<(String, u64, Vec<u8>)>> = Default::default();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let schema = m.channel.schema.as_ref().unwrap();
+        assert_eq!((schema.encoding.as_str(), m.channel.message_encoding.as_str()), ("protobuf", "protobuf"));
+        messages.entry(m.channel.topic.clone()).or_default().push((schema.name.clone(), m.log_time, m.data.into_owned()));
+    }
+    let schemas: Vec<(&str, &str, usize)> = messages.iter().map(|(t, m)| (t.as_str(), m[0].0.as_str(), m.len())).collect();
+    assert_eq!(
+        schemas,
+        [
+            ("/tf", "foxglove.FrameTransform", 11),
+            ("/vinept/map", "foxglove.GeoJSON", 1),
+            ("/vinept/rows", "foxglove.GeoJSON", 1),
+            ("/vinept/scene", "foxglove.SceneUpdate", 1),
+            ("/vinept/trajectory", "foxglove.LocationFix", 11),
+            ("/vinept/trajectory_line", "foxglove.GeoJSON", 1),
+        ]
+    );
+    // The map, named and styled for the Map panel; shown from the first keyframe on.
+    let (_, t, data) = &messages["/vinept/map"][0];
+    assert_eq!(*t, START_NS);
+    let map: serde_json::Value = serde_json::from_str(&GeoJson::decode(data.as_slice()).unwrap().geojson).unwrap();
+    let last = &map["features"][6]["properties"];
+    assert_eq!((last["class"].as_str(), last["style"]["color"].as_str()), (Some("pole"), Some("#1f77b4")));
+    assert!(last["name"].as_str().unwrap().starts_with("pole 6"), "{last}");
+    let rows: serde_json::Value = serde_json::from_str(&GeoJson::decode(messages["/vinept/rows"][0].2.as_slice()).unwrap().geojson).unwrap();
+    assert_eq!(rows["features"][0]["properties"]["name"], "row 3");
+
+    // The scene: per landmark a cylinder standing on ℓ_j and its 3σ ellipsoid; the trajectory.
+    let scene = SceneUpdate::decode(messages["/vinept/scene"][0].2.as_slice()).unwrap();
+    assert_eq!(scene.entities.len(), 8);
+    let pole = scene.entities.iter().find(|e| e.id == "pole 6").unwrap();
+    assert_eq!(pole.frame_id, "enu");
+    let centre = pole.cylinders[0].pose.unwrap().position.unwrap();
+    assert_eq!((centre.x, centre.y, centre.z), (10.0, 1.5, 1.0));
+    let size = pole.spheres[0].size.unwrap();
+    let mut diameters = [size.x, size.y, size.z];
+    diameters.sort_by(f64::total_cmp);
+    for (got, want) in diameters.iter().zip([6.0 * 0.019, 6.0 * 0.022, 6.0 * 0.05]) {
+        assert!(close(*got, want, 1e-12), "{diameters:?}");
+    }
+    let trajectory = scene.entities.iter().find(|e| e.id == "trajectory").unwrap();
+    // Keyframes 3 and 7 have no marginal, so no ellipsoid.
+    assert_eq!((trajectory.lines[0].points.len(), trajectory.arrows.len(), trajectory.spheres.len()), (11, 11, 9));
+
+    // The keyframes: stamp, position, σ, and heading clockwise from north (the body faces 0.02
+    // rad left of east, so north-east-ward at 90° − 0.02 rad).
+    for (i, ((_, t, fix), (_, t_tf, tf))) in messages["/vinept/trajectory"].iter().zip(&messages["/tf"]).enumerate() {
+        let stamp = START_NS + i as u64 * 500_000_000;
+        assert_eq!((*t, *t_tf), (stamp, stamp));
+        let fix = LocationFix::decode(fix.as_slice()).unwrap();
+        let ts = fix.timestamp.unwrap();
+        assert_eq!(ts.sec() as u64 * 1_000_000_000 + ts.nsec() as u64, stamp);
+        assert!(close(fix.heading.unwrap(), std::f64::consts::FRAC_PI_2 - 0.02, 1e-12), "{:?}", fix.heading);
+        let known = i % 4 != 3;
+        assert_eq!(fix.position_covariance_type, if known { 2 } else { 0 });
+        if known {
+            assert!(close(fix.position_covariance[0], 0.012 * 0.012, 1e-15) && close(fix.position_covariance[8], 0.025 * 0.025, 1e-15));
+        }
+        let tf = FrameTransform::decode(tf.as_slice()).unwrap();
+        assert_eq!((tf.parent_frame_id.as_str(), tf.child_frame_id.as_str(), tf.translation.unwrap().x), ("enu", "base_link", i as f64));
+    }
+    let first = LocationFix::decode(messages["/vinept/trajectory"][0].2.as_slice()).unwrap();
+    assert!(close(first.latitude, DATUM.0.lat, 1e-12) && close(first.longitude, DATUM.0.lon, 1e-12), "{first:?}");
+
+    // Same result, same bytes.
+    let again = tempfile::tempdir().unwrap();
+    write_map_outputs(again.path(), &r).unwrap();
+    assert_eq!(std::fs::read(again.path().join("map.mcap")).unwrap(), bytes);
 }
 
 #[test]
