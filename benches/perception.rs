@@ -26,10 +26,14 @@ use vinept::config::Config;
 use vinept::io::stream::{sensor_events, SensorEvent};
 use vinept::io::{assign_roles, Campaign, Role, Roles};
 use vinept::perception::segmenter::{letterbox, Segmenter, SegmenterOptions};
-use vinept::perception::stage::{FrameResult, PerceptionStage, PerceptionTally, Schedule, StageOptions};
+use vinept::perception::stage::{
+    FrameResult, PerceptionStage, PerceptionTally, Schedule, StageOptions,
+};
 
 fn env_path(name: &str) -> Option<PathBuf> {
-    std::env::var_os(name).filter(|v| !v.is_empty()).map(PathBuf::from)
+    std::env::var_os(name)
+        .filter(|v| !v.is_empty())
+        .map(PathBuf::from)
 }
 
 fn fail(message: String) -> ! {
@@ -45,32 +49,56 @@ fn model() -> PathBuf {
     if default.is_file() {
         return default;
     }
-    if let Some(interim) = vinept::environment::cache_dir().map(|c| c.join("interim/epoch5.onnx")).filter(|p| p.is_file()) {
-        println!("model: {} is not there yet; timing the interim export {}", default.display(), interim.display());
+    if let Some(interim) = vinept::environment::cache_dir()
+        .map(|c| c.join("interim/epoch5.onnx"))
+        .filter(|p| p.is_file())
+    {
+        println!(
+            "model: {} is not there yet; timing the interim export {}",
+            default.display(),
+            interim.display()
+        );
         return interim;
     }
-    fail(format!("no model: {} does not exist; set VINEPT_BENCH_MODEL to a YOLOv8-seg ONNX export", default.display()))
+    fail(format!(
+        "no model: {} does not exist; set VINEPT_BENCH_MODEL to a YOLOv8-seg ONNX export",
+        default.display()
+    ))
 }
 
 /// Colour, depth and camera info roles, as `vinept perceive` picks them.
 fn roles(campaign: &Campaign) -> Roles {
-    let roles = assign_roles(&campaign.topics(), &Config::default().topics.overrides()).unwrap_or_else(|e| fail(format!("roles: {e}")));
-    roles.into_iter().filter(|(r, _)| matches!(r, Role::Color | Role::Depth | Role::CameraInfo)).collect()
+    let roles = assign_roles(&campaign.topics(), &Config::default().topics.overrides())
+        .unwrap_or_else(|e| fail(format!("roles: {e}")));
+    roles
+        .into_iter()
+        .filter(|(r, _)| matches!(r, Role::Color | Role::Depth | Role::CameraInfo))
+        .collect()
 }
 
 /// Feeds the campaign's events to `emit`, stopping after `limit` frames.
-fn feed(path: &Path, roles: &Roles, limit: usize, emit: &mut dyn FnMut(SensorEvent) -> ControlFlow<()>) -> usize {
+fn feed(
+    path: &Path,
+    roles: &Roles,
+    limit: usize,
+    emit: &mut dyn FnMut(SensorEvent) -> ControlFlow<()>,
+) -> usize {
     let mut campaign = Campaign::open(path).unwrap();
     let mut frames = 0;
-    sensor_events(&mut campaign, roles, &Config::default().input.stream(), |event| {
-        if matches!(event, SensorEvent::Frame(_)) {
-            if frames == limit {
-                return ControlFlow::Break(());
+    sensor_events(
+        &mut campaign,
+        roles,
+        &Config::default().input.stream(),
+        |event| {
+            if matches!(event, SensorEvent::Frame(_)) {
+                if frames == limit {
+                    return ControlFlow::Break(());
+                }
+                frames += 1;
             }
-            frames += 1;
-        }
-        emit(event)
-    })
+            emit(event)
+        },
+    )
     .unwrap();
     frames
 }
@@ -79,8 +107,17 @@ fn feed(path: &Path, roles: &Roles, limit: usize, emit: &mut dyn FnMut(SensorEve
 fn cpu_s() -> f64 {
     let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
     // The fields after the parenthesised command: state is the 3rd field, utime the 14th.
-    let fields: Vec<&str> = stat.rsplit_once(')').map_or("", |(_, rest)| rest).split_whitespace().collect();
-    let tick = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(0.0);
+    let fields: Vec<&str> = stat
+        .rsplit_once(')')
+        .map_or("", |(_, rest)| rest)
+        .split_whitespace()
+        .collect();
+    let tick = |i: usize| {
+        fields
+            .get(i)
+            .and_then(|f| f.parse::<f64>().ok())
+            .unwrap_or(0.0)
+    };
     (tick(11) + tick(12)) / 100.0
 }
 
@@ -93,13 +130,28 @@ struct Run {
     results: Vec<FrameResult>,
 }
 
-fn run_stage(path: &Path, roles: &Roles, limit: usize, model: &Path, library: &Path, schedule: Schedule, threads: usize) -> Run {
-    let options = StageOptions { threads, ..Default::default() };
+fn run_stage(
+    path: &Path,
+    roles: &Roles,
+    limit: usize,
+    model: &Path,
+    library: &Path,
+    schedule: Schedule,
+    threads: usize,
+) -> Run {
+    let options = StageOptions {
+        threads,
+        ..Default::default()
+    };
     let mut config = Config::default();
-    if let Some(c) = std::env::var("VINEPT_BENCH_CONFIDENCE").ok().and_then(|c| c.parse().ok()) {
+    if let Some(c) = std::env::var("VINEPT_BENCH_CONFIDENCE")
+        .ok()
+        .and_then(|c| c.parse().ok())
+    {
         config.perception.confidence_threshold = c;
     }
-    let mut stage = PerceptionStage::with_options(&config, model, library, options).unwrap_or_else(|e| fail(e.to_string()));
+    let mut stage = PerceptionStage::with_options(&config, model, library, options)
+        .unwrap_or_else(|e| fail(e.to_string()));
     let mut results = Vec::new();
     let (start, cpu) = (Instant::now(), cpu_s());
     let frames = stage
@@ -113,8 +165,22 @@ fn run_stage(path: &Path, roles: &Roles, limit: usize, model: &Path, library: &P
         )
         .unwrap();
     let (wall_s, cpu_s) = (start.elapsed().as_secs_f64(), cpu_s() - cpu);
-    let label = format!("{} ort×{threads}", if schedule == Schedule::Serial { "serial" } else { "pipelined" });
-    Run { label, frames, wall_s, cpu_s, tally: stage.into_tally(), results }
+    let label = format!(
+        "{} ort×{threads}",
+        if schedule == Schedule::Serial {
+            "serial"
+        } else {
+            "pipelined"
+        }
+    );
+    Run {
+        label,
+        frames,
+        wall_s,
+        cpu_s,
+        tally: stage.into_tally(),
+        results,
+    }
 }
 
 /// Mean ms of `f` over `n` calls after two unmeasured ones.
@@ -132,18 +198,54 @@ fn mean_ms(n: usize, mut f: impl FnMut(usize)) -> f64 {
 /// beforehand. ONNX Runtime allows one environment per process, so this runs in a child process
 /// (this bench again, with VINEPT_BENCH_ORT_ALONE set to the thread count), printing the mean ms.
 fn onnxruntime_ms(threads: usize) -> f64 {
-    let out = std::process::Command::new(std::env::current_exe().unwrap()).env("VINEPT_BENCH_ORT_ALONE", threads.to_string()).output().unwrap();
-    String::from_utf8_lossy(&out.stdout).lines().last().unwrap_or("").trim().parse().unwrap_or_else(|_| fail(format!("onnxruntime alone: {}", String::from_utf8_lossy(&out.stderr))))
+    let out = std::process::Command::new(std::env::current_exe().unwrap())
+        .env("VINEPT_BENCH_ORT_ALONE", threads.to_string())
+        .output()
+        .unwrap();
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .last()
+        .unwrap_or("")
+        .trim()
+        .parse()
+        .unwrap_or_else(|_| {
+            fail(format!(
+                "onnxruntime alone: {}",
+                String::from_utf8_lossy(&out.stderr)
+            ))
+        })
 }
 
 fn onnxruntime_alone(model: &Path, library: &Path, threads: usize, images: &[RgbImage]) -> f64 {
-    let env = ort::init_from(library).unwrap().with_name("bench").build().unwrap();
-    let mut session = ort::session::Session::builder(&env).unwrap().with_intra_threads(threads).unwrap().commit_from_file(model).unwrap();
+    let env = ort::init_from(library)
+        .unwrap()
+        .with_name("bench")
+        .build()
+        .unwrap();
+    let mut session = ort::session::Session::builder(&env)
+        .unwrap()
+        .with_intra_threads(threads)
+        .unwrap()
+        .commit_from_file(model)
+        .unwrap();
     let name = session.inputs()[0].name().to_string();
-    let shape: Vec<usize> = session.inputs()[0].dtype().tensor_shape().unwrap().iter().map(|&d| d as usize).collect();
-    let inputs: Vec<Vec<f32>> = images.iter().map(|im| letterbox(im, shape[3] as u32, shape[2] as u32).0).collect();
+    let shape: Vec<usize> = session.inputs()[0]
+        .dtype()
+        .tensor_shape()
+        .unwrap()
+        .iter()
+        .map(|&d| d as usize)
+        .collect();
+    let inputs: Vec<Vec<f32>> = images
+        .iter()
+        .map(|im| letterbox(im, shape[3] as u32, shape[2] as u32).0)
+        .collect();
     mean_ms(inputs.len(), |i| {
-        let tensor = ort::value::Tensor::from_array(([1usize, 3, shape[2], shape[3]], inputs[i % inputs.len()].clone())).unwrap();
+        let tensor = ort::value::Tensor::from_array((
+            [1usize, 3, shape[2], shape[3]],
+            inputs[i % inputs.len()].clone(),
+        ))
+        .unwrap();
         std::hint::black_box(session.run(ort::inputs![name.as_str() => tensor]).unwrap());
     })
 }
@@ -167,46 +269,110 @@ fn main() {
         fail(format!("VINEPT_BENCH_CAMPAIGN={}: no such file; simulate one with `cargo run --release -- simulate campaigns/august_short.toml --out /tmp/bench`", path.display()));
     }
     let model = model();
-    let library = vinept::environment::onnxruntime_library().unwrap_or_else(|| fail("libonnxruntime.so not found: run scripts/setup or set ORT_DYLIB_PATH".into()));
-    let limit: usize = std::env::var("VINEPT_BENCH_FRAMES").ok().and_then(|v| v.parse().ok()).unwrap_or(usize::MAX);
-    let threads: Vec<usize> = std::env::var("VINEPT_BENCH_THREADS").unwrap_or("1,2".into()).split(',').filter_map(|t| t.trim().parse().ok()).collect();
+    let library = vinept::environment::onnxruntime_library().unwrap_or_else(|| {
+        fail("libonnxruntime.so not found: run scripts/setup or set ORT_DYLIB_PATH".into())
+    });
+    let limit: usize = std::env::var("VINEPT_BENCH_FRAMES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(usize::MAX);
+    let threads: Vec<usize> = std::env::var("VINEPT_BENCH_THREADS")
+        .unwrap_or("1,2".into())
+        .split(',')
+        .filter_map(|t| t.trim().parse().ok())
+        .collect();
     let roles = roles(&Campaign::open(&path).unwrap());
     // Segmentation and ONNX Runtime alone, on the first frames held in memory.
     let images = first_images(&path, &roles, 20);
-    if let Some(n) = std::env::var("VINEPT_BENCH_ORT_ALONE").ok().and_then(|n| n.parse().ok()) {
+    if let Some(n) = std::env::var("VINEPT_BENCH_ORT_ALONE")
+        .ok()
+        .and_then(|n| n.parse().ok())
+    {
         println!("{}", onnxruntime_alone(&model, &library, n, &images));
         return;
     }
-    println!("campaign {} ({} cores), model {}", path.display(), std::thread::available_parallelism().map_or(0, |n| n.get()), model.display());
+    println!(
+        "campaign {} ({} cores), model {}",
+        path.display(),
+        std::thread::available_parallelism().map_or(0, |n| n.get()),
+        model.display()
+    );
     // Reading and decoding alone.
     let t = Instant::now();
     let frames = feed(&path, &roles, limit, &mut |_| ControlFlow::Continue(()));
     let decode_ms = t.elapsed().as_secs_f64() * 1e3 / frames as f64;
-    let probe = Segmenter::load(&model, &library, SegmenterOptions::default()).unwrap_or_else(|e| fail(e.to_string()));
+    let probe = Segmenter::load(&model, &library, SegmenterOptions::default())
+        .unwrap_or_else(|e| fail(e.to_string()));
     let (ih, iw) = probe.input_size();
     drop(probe);
-    let letterbox_ms = mean_ms(images.len(), |i| drop(std::hint::black_box(letterbox(&images[i % images.len()], iw, ih))));
-    println!("{} × {} frames into a {iw} × {ih} input; {frames} frames per run\n", images[0].width(), images[0].height());
+    let letterbox_ms = mean_ms(images.len(), |i| {
+        drop(std::hint::black_box(letterbox(
+            &images[i % images.len()],
+            iw,
+            ih,
+        )))
+    });
+    println!(
+        "{} × {} frames into a {iw} × {ih} input; {frames} frames per run\n",
+        images[0].width(),
+        images[0].height()
+    );
     println!("{:<28} {:>9}", "alone (mean of 20 frames)", "ms/frame");
     println!("{:<28} {decode_ms:>9.1}", "read + decode");
     println!("{:<28} {letterbox_ms:>9.1}", "letterbox");
     for &n in &threads {
-        println!("{:<28} {:>9.1}", format!("onnxruntime ×{n}"), onnxruntime_ms(n));
-        let mut segmenter = Segmenter::load(&model, &library, SegmenterOptions { threads: n, ..Default::default() }).unwrap();
-        println!("{:<28} {:>9.1}", format!("segment() ×{n}"), mean_ms(images.len(), |i| drop(segmenter.segment(&images[i % images.len()]).unwrap())));
+        println!(
+            "{:<28} {:>9.1}",
+            format!("onnxruntime ×{n}"),
+            onnxruntime_ms(n)
+        );
+        let mut segmenter = Segmenter::load(
+            &model,
+            &library,
+            SegmenterOptions {
+                threads: n,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        println!(
+            "{:<28} {:>9.1}",
+            format!("segment() ×{n}"),
+            mean_ms(images.len(), |i| drop(
+                segmenter.segment(&images[i % images.len()]).unwrap()
+            ))
+        );
     }
 
     let schedules = std::env::var("VINEPT_BENCH_SCHEDULES").unwrap_or("serial,pipelined".into());
     let mut runs = Vec::new();
     for &n in &threads {
-        for (name, schedule) in [("serial", Schedule::Serial), ("pipelined", Schedule::Pipelined)] {
+        for (name, schedule) in [
+            ("serial", Schedule::Serial),
+            ("pipelined", Schedule::Pipelined),
+        ] {
             if schedules.split(',').any(|s| s.trim() == name) {
-                runs.push(run_stage(&path, &roles, limit, &model, &library, schedule, n));
+                runs.push(run_stage(
+                    &path, &roles, limit, &model, &library, schedule, n,
+                ));
             }
         }
     }
     println!("\nwhole stage: wall-clock frames/s, and per part the mean busy ms/frame (pipelined: on their own threads, overlapping)");
-    println!("{:<18} {:>7} {:>7} {:>8} {:>7} {:>6} {:>8} {:>7} {:>7} {:>8} {:>10}", "run", "frames", "fps", "wall ms", "cpu ms", "cores", "segment", "motion", "track", "project", "identical");
+    println!(
+        "{:<18} {:>7} {:>7} {:>8} {:>7} {:>6} {:>8} {:>7} {:>7} {:>8} {:>10}",
+        "run",
+        "frames",
+        "fps",
+        "wall ms",
+        "cpu ms",
+        "cores",
+        "segment",
+        "motion",
+        "track",
+        "project",
+        "identical"
+    );
     let reference = &runs[0].results;
     for r in &runs {
         let t = &r.tally.time_s;

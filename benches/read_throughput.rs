@@ -52,17 +52,44 @@ fn image_cdr(stamp_ns: u64, encoding: &str, step: u32, data: &[u8]) -> Vec<u8> {
 
 fn write_mcap(path: &Path) {
     let file = BufWriter::new(fs::File::create(path).unwrap());
-    let mut writer = mcap::WriteOptions::new().compression(None).chunk_size(Some(8 << 20)).create(file).unwrap();
-    let schema = writer.add_schema("sensor_msgs/msg/Image", "ros2msg", b"").unwrap();
-    let color_ch = writer.add_channel(schema, "/camera/color/image_raw", "cdr", &BTreeMap::new()).unwrap();
-    let depth_ch = writer.add_channel(schema, "/camera/aligned_depth_to_color/image_raw", "cdr", &BTreeMap::new()).unwrap();
+    let mut writer = mcap::WriteOptions::new()
+        .compression(None)
+        .chunk_size(Some(8 << 20))
+        .create(file)
+        .unwrap();
+    let schema = writer
+        .add_schema("sensor_msgs/msg/Image", "ros2msg", b"")
+        .unwrap();
+    let color_ch = writer
+        .add_channel(schema, "/camera/color/image_raw", "cdr", &BTreeMap::new())
+        .unwrap();
+    let depth_ch = writer
+        .add_channel(
+            schema,
+            "/camera/aligned_depth_to_color/image_raw",
+            "cdr",
+            &BTreeMap::new(),
+        )
+        .unwrap();
     let color: Vec<u8> = (0..WIDTH * HEIGHT * 3).map(|i| (i % 251) as u8).collect();
-    let depth: Vec<u8> = (0..WIDTH * HEIGHT).flat_map(|i| ((1000 + i % 3000) as u16).to_le_bytes()).collect();
+    let depth: Vec<u8> = (0..WIDTH * HEIGHT)
+        .flat_map(|i| ((1000 + i % 3000) as u16).to_le_bytes())
+        .collect();
     for k in 0..PAIRS {
         let t = 1_700_000_000_000_000_000 + k * 33_333_333;
-        for (channel, data, enc, step, dt) in [(color_ch, &color, "rgb8", WIDTH * 3, 0), (depth_ch, &depth, "16UC1", WIDTH * 2, 2_000_000)] {
-            let header = mcap::records::MessageHeader { channel_id: channel, sequence: k as u32, log_time: t + dt + 5_000_000, publish_time: t + dt };
-            writer.write_to_known_channel(&header, &image_cdr(t + dt, enc, step, data)).unwrap();
+        for (channel, data, enc, step, dt) in [
+            (color_ch, &color, "rgb8", WIDTH * 3, 0),
+            (depth_ch, &depth, "16UC1", WIDTH * 2, 2_000_000),
+        ] {
+            let header = mcap::records::MessageHeader {
+                channel_id: channel,
+                sequence: k as u32,
+                log_time: t + dt + 5_000_000,
+                publish_time: t + dt,
+            };
+            writer
+                .write_to_known_channel(&header, &image_cdr(t + dt, enc, step, data))
+                .unwrap();
         }
     }
     writer.finish().unwrap();
@@ -70,18 +97,25 @@ fn write_mcap(path: &Path) {
 
 fn status_kb(field: &str) -> u64 {
     let status = fs::read_to_string("/proc/self/status").unwrap_or_default();
-    status.lines().find(|l| l.starts_with(field)).and_then(|l| l.split_whitespace().nth(1)).and_then(|v| v.parse().ok()).unwrap_or(0)
+    status
+        .lines()
+        .find(|l| l.starts_with(field))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0)
 }
 
 fn main() {
-    let path = std::env::var_os("VINEPT_BENCH_MCAP").map(PathBuf::from).unwrap_or_else(|| {
-        let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench-rgbd-1GB.mcap");
-        if !p.exists() {
-            eprintln!("writing {} …", p.display());
-            write_mcap(&p);
-        }
-        p
-    });
+    let path = std::env::var_os("VINEPT_BENCH_MCAP")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("target/bench-rgbd-1GB.mcap");
+            if !p.exists() {
+                eprintln!("writing {} …", p.display());
+                write_mcap(&p);
+            }
+            p
+        });
     let bytes = fs::metadata(&path).unwrap().len();
     println!("file: {} ({:.2} GB)", path.display(), bytes as f64 / 1e9);
 
@@ -95,7 +129,9 @@ fn main() {
     campaign
         .read(None, |m| {
             let kind = MessageKind::from_schema(&m.channel.schema).unwrap();
-            let msg = kind.decode(m.data, m.channel.encoding.dialect().unwrap()).unwrap();
+            let msg = kind
+                .decode(m.data, m.channel.encoding.dialect().unwrap())
+                .unwrap();
             if let vinept::io::ros::Message::Image(img) = msg {
                 payload += img.data.len() as u64;
             }
@@ -108,7 +144,10 @@ fn main() {
         .unwrap();
     let secs = start.elapsed().as_secs_f64();
     println!("raw decode:  {n} messages in {secs:.2} s = {:.0} MB/s, {:.0} messages/s; heap RSS {} → peak {} MB", bytes as f64 / 1e6 / secs, n as f64 / secs, anon_before / 1024, peak_anon / 1024);
-    println!("             {:.2} GB of image payload borrowed, not copied", payload as f64 / 1e9);
+    println!(
+        "             {:.2} GB of image payload borrowed, not copied",
+        payload as f64 / 1e9
+    );
 
     drop(campaign); // unmap, so the second pass maps the file afresh
 
@@ -118,13 +157,18 @@ fn main() {
     let mut peak_anon = status_kb("RssAnon:");
     let start = Instant::now();
     let mut frames = 0u64;
-    let tally = stream::sensor_events(&mut campaign, &roles, &vinept::config::Config::default().input.stream(), |_| {
-        frames += 1;
-        if frames % 16 == 0 {
-            peak_anon = peak_anon.max(status_kb("RssAnon:"));
-        }
-        ControlFlow::Continue(())
-    })
+    let tally = stream::sensor_events(
+        &mut campaign,
+        &roles,
+        &vinept::config::Config::default().input.stream(),
+        |_| {
+            frames += 1;
+            if frames % 16 == 0 {
+                peak_anon = peak_anon.max(status_kb("RssAnon:"));
+            }
+            ControlFlow::Continue(())
+        },
+    )
     .unwrap();
     let secs = start.elapsed().as_secs_f64();
     println!(

@@ -23,11 +23,16 @@ fn main() {
         println!("cargo:rerun-if-changed={path}");
     }
 
-    let config_dir = find_gtsam().unwrap_or_else(|| fail(&format!("GTSAM not found; {SETUP_HINT}")));
+    let config_dir =
+        find_gtsam().unwrap_or_else(|| fail(&format!("GTSAM not found; {SETUP_HINT}")));
     println!("cargo:rerun-if-changed={}", config_dir.display());
     let probe = Probe::run(&config_dir);
     if !(probe.version.starts_with("4.1.") || probe.version.starts_with("4.2.")) {
-        fail(&format!("GTSAM {} at {} is not supported (4.1 or 4.2 needed); {SETUP_HINT}", probe.version, config_dir.display()));
+        fail(&format!(
+            "GTSAM {} at {} is not supported (4.1 or 4.2 needed); {SETUP_HINT}",
+            probe.version,
+            config_dir.display()
+        ));
     }
 
     let mut build = cxx_build::bridge("src/ffi.rs");
@@ -61,7 +66,11 @@ fn main() {
                 let dir = path.parent().unwrap_or(Path::new("/"));
                 let name = library_name(path);
                 println!("cargo:rustc-link-search=native={}", dir.display());
-                let kind = if path.extension().is_some_and(|e| e == "a") { "static" } else { "dylib" };
+                let kind = if path.extension().is_some_and(|e| e == "a") {
+                    "static"
+                } else {
+                    "dylib"
+                };
                 println!("cargo:rustc-link-lib={kind}={name}");
                 let dir = dir.display().to_string();
                 if kind == "dylib" && !is_system_dir(&dir) && !rpaths.contains(&dir) {
@@ -111,23 +120,49 @@ fn find_gtsam() -> Option<PathBuf> {
         candidates.push(cache.join("gtsam-4.1.1/lib/cmake/GTSAM"));
     }
     if let Ok(ros) = fs::read_dir("/opt/ros") {
-        let mut distros: Vec<PathBuf> = ros.flatten().map(|e| e.path().join("lib/cmake/GTSAM")).collect();
+        let mut distros: Vec<PathBuf> = ros
+            .flatten()
+            .map(|e| e.path().join("lib/cmake/GTSAM"))
+            .collect();
         distros.sort();
         candidates.extend(distros);
     }
-    candidates.extend(["/usr/local/lib/cmake/GTSAM", "/usr/lib/cmake/GTSAM", "/usr/lib/x86_64-linux-gnu/cmake/GTSAM"].map(PathBuf::from));
-    candidates.into_iter().find(|d| d.join("GTSAMConfig.cmake").is_file())
+    candidates.extend(
+        [
+            "/usr/local/lib/cmake/GTSAM",
+            "/usr/lib/cmake/GTSAM",
+            "/usr/lib/x86_64-linux-gnu/cmake/GTSAM",
+        ]
+        .map(PathBuf::from),
+    );
+    candidates
+        .into_iter()
+        .find(|d| d.join("GTSAMConfig.cmake").is_file())
 }
 
 fn is_system_dir(dir: &str) -> bool {
-    ["/usr/lib", "/lib", "/usr/lib64", "/lib64", "/usr/lib/x86_64-linux-gnu", "/lib/x86_64-linux-gnu"].contains(&dir)
+    [
+        "/usr/lib",
+        "/lib",
+        "/usr/lib64",
+        "/lib64",
+        "/usr/lib/x86_64-linux-gnu",
+        "/lib/x86_64-linux-gnu",
+    ]
+    .contains(&dir)
 }
 
 /// `libboost_serialization.so.1.74.0` -> `boost_serialization`.
 fn library_name(path: &Path) -> String {
-    let file = path.file_name().and_then(|f| f.to_str()).unwrap_or_default();
+    let file = path
+        .file_name()
+        .and_then(|f| f.to_str())
+        .unwrap_or_default();
     let stem = file.strip_prefix("lib").unwrap_or(file);
-    let end = stem.find(".so").or_else(|| stem.rfind(".a")).unwrap_or(stem.len());
+    let end = stem
+        .find(".so")
+        .or_else(|| stem.rfind(".a"))
+        .unwrap_or(stem.len());
     stem[..end].to_string()
 }
 
@@ -145,8 +180,10 @@ struct Probe {
 
 impl Probe {
     fn run(config_dir: &Path) -> Probe {
-        let out = PathBuf::from(env::var("OUT_DIR").expect("cargo sets OUT_DIR")).join("gtsam-probe");
-        let source = PathBuf::from(env::var("CARGO_MANIFEST_DIR").expect("cargo sets it")).join("cmake/probe");
+        let out =
+            PathBuf::from(env::var("OUT_DIR").expect("cargo sets OUT_DIR")).join("gtsam-probe");
+        let source = PathBuf::from(env::var("CARGO_MANIFEST_DIR").expect("cargo sets it"))
+            .join("cmake/probe");
         let _ = fs::remove_dir_all(&out);
         let result = Command::new("cmake")
             .arg("-S")
@@ -158,9 +195,16 @@ impl Probe {
             .output()
             .unwrap_or_else(|e| fail(&format!("cannot run cmake ({e}); {SETUP_HINT}")));
         if !result.status.success() {
-            fail(&format!("cmake could not use GTSAM at {}:\n{}\n{SETUP_HINT}", config_dir.display(), String::from_utf8_lossy(&result.stderr)));
+            fail(&format!(
+                "cmake could not use GTSAM at {}:\n{}\n{SETUP_HINT}",
+                config_dir.display(),
+                String::from_utf8_lossy(&result.stderr)
+            ));
         }
-        let read = |p: &str| fs::read_to_string(out.join(p)).unwrap_or_else(|e| fail(&format!("cmake probe wrote no {p}: {e}")));
+        let read = |p: &str| {
+            fs::read_to_string(out.join(p))
+                .unwrap_or_else(|e| fail(&format!("cmake probe wrote no {p}: {e}")))
+        };
         let version = read("gtsam_version.txt").trim().to_string();
         let flags_make = read("CMakeFiles/probe.dir/flags.make");
         let mut compile_flags = Vec::new();
@@ -173,7 +217,11 @@ impl Probe {
         }
         let link_txt = read("CMakeFiles/probe.dir/link.txt");
         let link_items = parse_link_line(&link_txt);
-        Probe { version, compile_flags, link_items }
+        Probe {
+            version,
+            compile_flags,
+            link_items,
+        }
     }
 }
 

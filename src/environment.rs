@@ -27,14 +27,22 @@ pub fn onnxruntime_library() -> Option<PathBuf> {
     if let Some(path) = std::env::var_os("ORT_DYLIB_PATH") {
         return Some(PathBuf::from(path)).filter(|p| p.is_file());
     }
-    cache_dir().map(|c| c.join(format!("onnxruntime-{ONNXRUNTIME_VERSION}/lib/libonnxruntime.so"))).filter(|p| p.is_file())
+    cache_dir()
+        .map(|c| {
+            c.join(format!(
+                "onnxruntime-{ONNXRUNTIME_VERSION}/lib/libonnxruntime.so"
+            ))
+        })
+        .filter(|p| p.is_file())
 }
 
 /// Solves a three-pose graph (a pose prior and two GPS fixes along a line) with the linked GTSAM
 /// and checks the answer against the hand-worked one: poses at the fixes, σ shrinking to the
 /// fixes' σ. Returns the largest position error in metres.
 pub fn gtsam_self_check() -> Result<f64, gtsam_sys::Error> {
-    let truth: Vec<Vector3<f64>> = (0..3).map(|k| Vector3::new(k as f64, 0.5 * k as f64, 0.0)).collect();
+    let truth: Vec<Vector3<f64>> = (0..3)
+        .map(|k| Vector3::new(k as f64, 0.5 * k as f64, 0.0))
+        .collect();
     let mut graph = FactorGraph::new();
     let mut initial = Values::new();
     let prior = NoiseModel::diagonal(&[0.1, 0.1, 0.1, 1.0, 1.0, 1.0])?;
@@ -44,7 +52,10 @@ pub fn gtsam_self_check() -> Result<f64, gtsam_sys::Error> {
         let pose = Isometry3::from_parts(Translation3::from(*t), UnitQuaternion::identity());
         graph.add_prior_pose(key, &pose, &prior)?;
         graph.add_gps(key, t, &gps)?;
-        let guess = Isometry3::from_parts(Translation3::from(t + Vector3::new(0.3, -0.2, 0.1)), UnitQuaternion::identity());
+        let guess = Isometry3::from_parts(
+            Translation3::from(t + Vector3::new(0.3, -0.2, 0.1)),
+            UnitQuaternion::identity(),
+        );
         initial.insert(key, &guess)?;
     }
     let solution = gtsam_sys::levenberg_marquardt(&graph, &initial, &LmParams::default())?;
@@ -56,7 +67,10 @@ pub fn gtsam_self_check() -> Result<f64, gtsam_sys::Error> {
         worst = worst.max((pose.translation.vector - t).norm());
         let sigma_x = marginals.covariance(key)?[(3, 3)].sqrt();
         if (sigma_x - 0.02).abs() > 0.002 {
-            return Err(gtsam_sys::Error { operation: "self-check", message: format!("marginal σ_x of {key} is {sigma_x:.4} m, expected ≈ 0.0200 m") });
+            return Err(gtsam_sys::Error {
+                operation: "self-check",
+                message: format!("marginal σ_x of {key} is {sigma_x:.4} m, expected ≈ 0.0200 m"),
+            });
         }
     }
     Ok(worst)

@@ -69,25 +69,41 @@ impl PropertyNames {
         } else if value.eq_ignore_ascii_case(&self.trunk) {
             Ok(LandmarkClass::Trunk)
         } else {
-            Err(format!("{} = {value:?} is neither {:?} nor {:?}", self.class, self.pole, self.trunk))
+            Err(format!(
+                "{} = {value:?} is neither {:?} nor {:?}",
+                self.class, self.pole, self.trunk
+            ))
         }
     }
 }
 
 impl Default for PropertyNames {
     fn default() -> Self {
-        PropertyNames { id: "id".into(), class: "class".into(), row: "row".into(), pole: "pole".into(), trunk: "trunk".into() }
+        PropertyNames {
+            id: "id".into(),
+            class: "class".into(),
+            row: "row".into(),
+            pole: "pole".into(),
+            trunk: "trunk".into(),
+        }
     }
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum GeoJsonError {
     #[error("{path}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: not GeoJSON: {message}")]
     Parse { path: String, message: String },
     #[error("{path}: feature {index}: {message}")]
-    Feature { path: String, index: usize, message: String },
+    Feature {
+        path: String,
+        index: usize,
+        message: String,
+    },
 }
 
 /// A GeoJSON position `[lon, lat, alt]` at the precision every vinept file states: 1e-9° (0.1 mm
@@ -101,7 +117,11 @@ pub fn geojson_position(g: &Geodetic) -> Vec<f64> {
 /// The landmarks as a FeatureCollection, 3-D points `[lon, lat, alt]` (see [`geojson_position`]),
 /// ids, classes and rows as properties (plus any extra per-point properties from `extra`), and
 /// `members` as the collection's foreign members (RFC 7946 §6.1).
-pub fn to_geojson(points: &[MapPoint], extra: impl Fn(&MapPoint) -> JsonObject, members: JsonObject) -> String {
+pub fn to_geojson(
+    points: &[MapPoint],
+    extra: impl Fn(&MapPoint) -> JsonObject,
+    members: JsonObject,
+) -> String {
     let names = PropertyNames::default();
     let features = points
         .iter()
@@ -113,10 +133,18 @@ pub fn to_geojson(points: &[MapPoint], extra: impl Fn(&MapPoint) -> JsonObject, 
                 properties.insert(names.row.clone(), JsonValue::from(row));
             }
             properties.extend(extra(p));
-            Feature { geometry: Some(Geometry::new_point(geojson_position(&p.position))), properties: Some(properties), ..Feature::default() }
+            Feature {
+                geometry: Some(Geometry::new_point(geojson_position(&p.position))),
+                properties: Some(properties),
+                ..Feature::default()
+            }
         })
         .collect();
-    let collection = FeatureCollection { bbox: None, features, foreign_members: (!members.is_empty()).then_some(members) };
+    let collection = FeatureCollection {
+        bbox: None,
+        features,
+        foreign_members: (!members.is_empty()).then_some(members),
+    };
     let mut text = serde_json::to_string_pretty(&collection).expect("GeoJSON serialises");
     text.push('\n');
     text
@@ -125,50 +153,110 @@ pub fn to_geojson(points: &[MapPoint], extra: impl Fn(&MapPoint) -> JsonObject, 
 /// Reads Point features with a class property (others are errors naming the feature).
 pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>, GeoJsonError> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| GeoJsonError::Io { path: shown.clone(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| GeoJsonError::Io {
+        path: shown.clone(),
+        source,
+    })?;
     let collection: FeatureCollection = text
         .parse::<geojson::GeoJson>()
-        .map_err(|e| GeoJsonError::Parse { path: shown.clone(), message: e.to_string() })?
+        .map_err(|e| GeoJsonError::Parse {
+            path: shown.clone(),
+            message: e.to_string(),
+        })?
         .try_into()
-        .map_err(|e: geojson::Error| GeoJsonError::Parse { path: shown.clone(), message: e.to_string() })?;
+        .map_err(|e: geojson::Error| GeoJsonError::Parse {
+            path: shown.clone(),
+            message: e.to_string(),
+        })?;
     let mut points = Vec::with_capacity(collection.features.len());
     for (index, feature) in collection.features.iter().enumerate() {
-        let fail = |message: String| GeoJsonError::Feature { path: shown.clone(), index, message };
+        let fail = |message: String| GeoJsonError::Feature {
+            path: shown.clone(),
+            index,
+            message,
+        };
         let coords = match feature.geometry.as_ref().map(|g| &g.value) {
             Some(GeometryValue::Point { coordinates: c }) if c.len() >= 2 => c.as_slice(),
-            Some(other) => return Err(fail(format!("a {} where a Point was expected", other.type_name()))),
+            Some(other) => {
+                return Err(fail(format!(
+                    "a {} where a Point was expected",
+                    other.type_name()
+                )))
+            }
             None => return Err(fail("no geometry".into())),
         };
         let property = |name: &str| feature.properties.as_ref().and_then(|p| p.get(name));
-        let class_value = property(&names.class).and_then(JsonValue::as_str).ok_or_else(|| fail(format!("no string property {:?}", names.class)))?;
+        let class_value = property(&names.class)
+            .and_then(JsonValue::as_str)
+            .ok_or_else(|| fail(format!("no string property {:?}", names.class)))?;
         let class = names.parse_class(class_value).map_err(fail)?;
-        let number = |v: Option<&JsonValue>| v.and_then(|v| v.as_u64().or_else(|| v.as_str().and_then(|s| s.trim().parse().ok())));
-        let position = Geodetic { lat: coords[1], lon: coords[0], alt: coords.get(2).copied().unwrap_or(0.0) };
-        position.on_earth().map_err(|e| fail(format!("{e} (GeoJSON coordinates are [longitude, latitude, height])")))?;
-        points.push(MapPoint { id: number(property(&names.id)).unwrap_or(index as u64), class, row: number(property(&names.row)).map(|r| r as u32), position });
+        let number = |v: Option<&JsonValue>| {
+            v.and_then(|v| {
+                v.as_u64()
+                    .or_else(|| v.as_str().and_then(|s| s.trim().parse().ok()))
+            })
+        };
+        let position = Geodetic {
+            lat: coords[1],
+            lon: coords[0],
+            alt: coords.get(2).copied().unwrap_or(0.0),
+        };
+        position.on_earth().map_err(|e| {
+            fail(format!(
+                "{e} (GeoJSON coordinates are [longitude, latitude, height])"
+            ))
+        })?;
+        points.push(MapPoint {
+            id: number(property(&names.id)).unwrap_or(index as u64),
+            class,
+            row: number(property(&names.row)).map(|r| r as u32),
+            position,
+        });
     }
     Ok(points)
 }
 
 /// The landmarks of a GeoJSON file the camera saw, when the file says (the simulator's
 /// [`FRAMES_VISIBLE`] on every feature), else all of them: the ground truth a map picture draws.
-pub fn read_seen_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>, GeoJsonError> {
+pub fn read_seen_geojson(
+    path: &Path,
+    names: &PropertyNames,
+) -> Result<Vec<MapPoint>, GeoJsonError> {
     let points = read_geojson(path, names)?;
     let seen = frames_visible(path)?;
     if seen.len() != points.len() || seen.iter().any(Option::is_none) {
         return Ok(points);
     }
-    Ok(points.into_iter().zip(seen).filter(|(_, frames)| frames.is_some_and(|n| n > 0)).map(|(p, _)| p).collect())
+    Ok(points
+        .into_iter()
+        .zip(seen)
+        .filter(|(_, frames)| frames.is_some_and(|n| n > 0))
+        .map(|(p, _)| p)
+        .collect())
 }
 
 /// Each feature's [`FRAMES_VISIBLE`] property, in the order [`read_geojson`] reads them (None
 /// where a feature has none, e.g. in a surveyed file).
 pub fn frames_visible(path: &Path) -> Result<Vec<Option<u64>>, GeoJsonError> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| GeoJsonError::Io { path: shown.clone(), source })?;
-    let json: JsonValue = serde_json::from_str(&text).map_err(|e| GeoJsonError::Parse { path: shown.clone(), message: e.to_string() })?;
-    let features = json["features"].as_array().ok_or_else(|| GeoJsonError::Parse { path: shown, message: "no features".into() })?;
-    Ok(features.iter().map(|f| f["properties"][FRAMES_VISIBLE].as_u64()).collect())
+    let text = std::fs::read_to_string(path).map_err(|source| GeoJsonError::Io {
+        path: shown.clone(),
+        source,
+    })?;
+    let json: JsonValue = serde_json::from_str(&text).map_err(|e| GeoJsonError::Parse {
+        path: shown.clone(),
+        message: e.to_string(),
+    })?;
+    let features = json["features"]
+        .as_array()
+        .ok_or_else(|| GeoJsonError::Parse {
+            path: shown,
+            message: "no features".into(),
+        })?;
+    Ok(features
+        .iter()
+        .map(|f| f["properties"][FRAMES_VISIBLE].as_u64())
+        .collect())
 }
 
 #[cfg(test)]
@@ -177,43 +265,116 @@ mod tests {
 
     #[test]
     fn a_picture_draws_the_truth_the_camera_saw_when_the_file_says() {
-        let point = |id| MapPoint { id, class: LandmarkClass::Trunk, row: Some(1), position: Geodetic { lat: 44.5, lon: 11.3 + id as f64 * 1e-5, alt: 40.0 } };
+        let point = |id| MapPoint {
+            id,
+            class: LandmarkClass::Trunk,
+            row: Some(1),
+            position: Geodetic {
+                lat: 44.5,
+                lon: 11.3 + id as f64 * 1e-5,
+                alt: 40.0,
+            },
+        };
         let points = [point(1), point(2), point(3)];
         let dir = tempfile::tempdir().unwrap();
-        let (simulated, surveyed) = (dir.path().join("sim.geojson"), dir.path().join("survey.geojson"));
-        let frames = |p: &MapPoint| JsonObject::from_iter([(FRAMES_VISIBLE.to_string(), JsonValue::from([0, 12, 1][p.id as usize - 1]))]);
+        let (simulated, surveyed) = (
+            dir.path().join("sim.geojson"),
+            dir.path().join("survey.geojson"),
+        );
+        let frames = |p: &MapPoint| {
+            JsonObject::from_iter([(
+                FRAMES_VISIBLE.to_string(),
+                JsonValue::from([0, 12, 1][p.id as usize - 1]),
+            )])
+        };
         std::fs::write(&simulated, to_geojson(&points, frames, JsonObject::new())).unwrap();
-        std::fs::write(&surveyed, to_geojson(&points, |_| JsonObject::new(), JsonObject::new())).unwrap();
+        std::fs::write(
+            &surveyed,
+            to_geojson(&points, |_| JsonObject::new(), JsonObject::new()),
+        )
+        .unwrap();
         let names = PropertyNames::default();
-        let ids = |path: &Path| read_seen_geojson(path, &names).unwrap().iter().map(|p| p.id).collect::<Vec<_>>();
+        let ids = |path: &Path| {
+            read_seen_geojson(path, &names)
+                .unwrap()
+                .iter()
+                .map(|p| p.id)
+                .collect::<Vec<_>>()
+        };
         assert_eq!(ids(&simulated), [2, 3], "landmark 1 was seen in no frame");
-        assert_eq!(ids(&surveyed), [1, 2, 3], "a survey says nothing of the camera: all of it");
+        assert_eq!(
+            ids(&surveyed),
+            [1, 2, 3],
+            "a survey says nothing of the camera: all of it"
+        );
     }
 
     #[test]
     fn round_trips_and_reads_foreign_property_names() {
         let points = vec![
-            MapPoint { id: 7, class: LandmarkClass::Pole, row: Some(2), position: Geodetic { lat: 44.123456789, lon: 11.987654321, alt: 40.5 } },
-            MapPoint { id: 8, class: LandmarkClass::Trunk, row: None, position: Geodetic { lat: 44.1, lon: 11.9, alt: 0.0 } },
+            MapPoint {
+                id: 7,
+                class: LandmarkClass::Pole,
+                row: Some(2),
+                position: Geodetic {
+                    lat: 44.123456789,
+                    lon: 11.987654321,
+                    alt: 40.5,
+                },
+            },
+            MapPoint {
+                id: 8,
+                class: LandmarkClass::Trunk,
+                row: None,
+                position: Geodetic {
+                    lat: 44.1,
+                    lon: 11.9,
+                    alt: 0.0,
+                },
+            },
         ];
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("gt.geojson");
-        std::fs::write(&path, to_geojson(&points, |_| JsonObject::new(), JsonObject::new())).unwrap();
-        assert_eq!(read_geojson(&path, &PropertyNames::default()).unwrap(), points);
+        std::fs::write(
+            &path,
+            to_geojson(&points, |_| JsonObject::new(), JsonObject::new()),
+        )
+        .unwrap();
+        assert_eq!(
+            read_geojson(&path, &PropertyNames::default()).unwrap(),
+            points
+        );
 
         // A survey as QGIS exports it: 2-D points, Italian property names, row as a string.
         let survey = r#"{"type":"FeatureCollection","features":[
             {"type":"Feature","geometry":{"type":"Point","coordinates":[11.5,44.5]},"properties":{"tipo":"Palo","filare":"3"}},
             {"type":"Feature","geometry":{"type":"Point","coordinates":[11.6,44.6]},"properties":{"tipo":"vite","filare":3}}]}"#;
         std::fs::write(&path, survey).unwrap();
-        let names = PropertyNames { id: "fid".into(), class: "tipo".into(), row: "filare".into(), pole: "palo".into(), trunk: "vite".into() };
+        let names = PropertyNames {
+            id: "fid".into(),
+            class: "tipo".into(),
+            row: "filare".into(),
+            pole: "palo".into(),
+            trunk: "vite".into(),
+        };
         let read = read_geojson(&path, &names).unwrap();
-        assert_eq!((read[0].class, read[0].row, read[0].id), (LandmarkClass::Pole, Some(3), 0));
-        assert_eq!((read[1].class, read[1].position.lon, read[1].position.alt), (LandmarkClass::Trunk, 11.6, 0.0));
+        assert_eq!(
+            (read[0].class, read[0].row, read[0].id),
+            (LandmarkClass::Pole, Some(3), 0)
+        );
+        assert_eq!(
+            (read[1].class, read[1].position.lon, read[1].position.alt),
+            (LandmarkClass::Trunk, 11.6, 0.0)
+        );
 
         let bad = r#"{"type":"FeatureCollection","features":[{"type":"Feature","geometry":{"type":"LineString","coordinates":[[0,0],[1,1]]},"properties":{}}]}"#;
         std::fs::write(&path, bad).unwrap();
-        let e = read_geojson(&path, &PropertyNames::default()).unwrap_err().to_string();
-        assert!(e.contains("gt.geojson: feature 0: a LineString where a Point was expected"), "{e}");
+        let e = read_geojson(&path, &PropertyNames::default())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("gt.geojson: feature 0: a LineString where a Point was expected"),
+            "{e}"
+        );
     }
 }

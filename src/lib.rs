@@ -38,7 +38,10 @@ mod error_messages {
         while let Some(l) = link {
             let own = l.to_string();
             if let Some(cause) = l.source() {
-                assert!(!own.contains(&cause.to_string()), "{own:?} repeats its cause {cause:?}");
+                assert!(
+                    !own.contains(&cause.to_string()),
+                    "{own:?} repeats its cause {cause:?}"
+                );
             }
             line.push(own);
             link = l.source();
@@ -51,24 +54,123 @@ mod error_messages {
     fn each_cause_is_stated_once_along_the_chain() {
         let p = || PathBuf::from("f");
         let s = || "f".to_string();
-        let gtsam = || gtsam_sys::Error { operation: "ISAM2::update", message: "indeterminant system".into() };
+        let gtsam = || gtsam_sys::Error {
+            operation: "ISAM2::update",
+            message: "indeterminant system".into(),
+        };
         let sqlite = rusqlite::Error::InvalidQuery.to_string();
         let chains: Vec<(Box<dyn Error + 'static>, &str)> = vec![
-            (Box::new(crate::config::ConfigError::Read { path: p(), source: disk() }), "disk on fire"),
-            (Box::new(crate::pipeline::PipelineError::Io(crate::io::IoError::Open { path: p(), source: disk() })), "disk on fire"),
-            (Box::new(crate::pipeline::PipelineError::Mapping { path: p(), source: crate::mapping::MappingError::Gtsam(gtsam()) }), "indeterminant system"),
-            (Box::new(crate::io::IoError::Sqlite { path: p(), source: rusqlite::Error::InvalidQuery }), &sqlite),
-            (Box::new(crate::sim::SimError::Write { path: p(), source: disk() }), "disk on fire"),
-            (Box::new(crate::sim::layout::SurveyError::GeoJson(crate::landmarks::GeoJsonError::Io { path: s(), source: disk() })), "disk on fire"),
-            (Box::new(crate::output::set::SetError::Io { path: p(), source: disk() }), "disk on fire"),
-            (Box::new(crate::output::map_files::OutputError::Io { path: p(), source: disk() }), "disk on fire"),
-            (Box::new(crate::perception::observations::ObservationsError::Csv { path: s(), source: csv::Error::from(disk()) }), "disk on fire"),
-            (Box::new(crate::eval::ablation::AblationError::Eval(crate::eval::EvalError::Io { path: p(), source: disk() })), "disk on fire"),
-            (Box::new(crate::landmarks::LandmarkFileError::Io { path: s(), source: disk() }), "disk on fire"),
-            (Box::new(crate::regression::RegressionError::Io { path: p(), source: disk() }), "disk on fire"),
-            (Box::new(crate::regression::RunError::Write { path: p(), source: disk() }), "disk on fire"),
-            (Box::new(crate::io::tum::TumError::Io { path: s(), source: disk() }), "disk on fire"),
-            (Box::new(crate::detect::DetectError::Write { path: p(), source: disk() }), "disk on fire"),
+            (
+                Box::new(crate::config::ConfigError::Read {
+                    path: p(),
+                    source: disk(),
+                }),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::pipeline::PipelineError::Io(
+                    crate::io::IoError::Open {
+                        path: p(),
+                        source: disk(),
+                    },
+                )),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::pipeline::PipelineError::Mapping {
+                    path: p(),
+                    source: crate::mapping::MappingError::Gtsam(gtsam()),
+                }),
+                "indeterminant system",
+            ),
+            (
+                Box::new(crate::io::IoError::Sqlite {
+                    path: p(),
+                    source: rusqlite::Error::InvalidQuery,
+                }),
+                &sqlite,
+            ),
+            (
+                Box::new(crate::sim::SimError::Write {
+                    path: p(),
+                    source: disk(),
+                }),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::sim::layout::SurveyError::GeoJson(
+                    crate::landmarks::GeoJsonError::Io {
+                        path: s(),
+                        source: disk(),
+                    },
+                )),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::output::set::SetError::Io {
+                    path: p(),
+                    source: disk(),
+                }),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::output::map_files::OutputError::Io {
+                    path: p(),
+                    source: disk(),
+                }),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::perception::observations::ObservationsError::Csv {
+                    path: s(),
+                    source: csv::Error::from(disk()),
+                }),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::eval::ablation::AblationError::Eval(
+                    crate::eval::EvalError::Io {
+                        path: p(),
+                        source: disk(),
+                    },
+                )),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::landmarks::LandmarkFileError::Io {
+                    path: s(),
+                    source: disk(),
+                }),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::regression::RegressionError::Io {
+                    path: p(),
+                    source: disk(),
+                }),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::regression::RunError::Write {
+                    path: p(),
+                    source: disk(),
+                }),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::io::tum::TumError::Io {
+                    path: s(),
+                    source: disk(),
+                }),
+                "disk on fire",
+            ),
+            (
+                Box::new(crate::detect::DetectError::Write {
+                    path: p(),
+                    source: disk(),
+                }),
+                "disk on fire",
+            ),
         ];
         for (e, leaf) in &chains {
             states_each_cause_once(e.as_ref(), leaf);

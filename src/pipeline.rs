@@ -26,7 +26,9 @@ use crate::output::set::RUN_REPORT;
 use crate::perception::frame_selection::{select_frames, SelectionOptions};
 use crate::perception::observations::Observation;
 use crate::perception::observations::{self, ObservationsError};
-use crate::perception::stage::{camera_rate_from_stamps, FrameResult, PerceptionStage, PerceptionTally, Schedule, StageOptions};
+use crate::perception::stage::{
+    camera_rate_from_stamps, FrameResult, PerceptionStage, PerceptionTally, Schedule, StageOptions,
+};
 use crate::perception::PerceptionError;
 
 #[derive(Debug, thiserror::Error)]
@@ -38,7 +40,10 @@ pub enum PipelineError {
     #[error("{path}: {message}")]
     Input { path: PathBuf, message: String },
     #[error("{path}: perception")]
-    Perception { path: PathBuf, source: PerceptionError },
+    Perception {
+        path: PathBuf,
+        source: PerceptionError,
+    },
     #[error(transparent)]
     Observations(#[from] ObservationsError),
     #[error("{path}: mapping")]
@@ -114,7 +119,12 @@ pub struct TopicAccount {
 /// Every topic's messages accounted for from the two passes' tallies: the sensor pass for the
 /// sensors, the perception pass (None when the observations came from a file, or there were
 /// none) for colour and depth.
-fn account_messages(topics: &[Topic], roles: &Roles, sensors: &StreamTally, perception: Option<&PerceptionTally>) -> BTreeMap<String, TopicAccount> {
+fn account_messages(
+    topics: &[Topic],
+    roles: &Roles,
+    sensors: &StreamTally,
+    perception: Option<&PerceptionTally>,
+) -> BTreeMap<String, TopicAccount> {
     let role_of: BTreeMap<&str, Role> = roles.iter().map(|(r, t)| (t.as_str(), *r)).collect();
     topics
         .iter()
@@ -179,28 +189,48 @@ pub struct MapRun {
 }
 
 fn input_error(path: &Path, message: impl Into<String>) -> PipelineError {
-    PipelineError::Input { path: path.to_path_buf(), message: message.into() }
+    PipelineError::Input {
+        path: path.to_path_buf(),
+        message: message.into(),
+    }
 }
 
 /// Reads the IMU, GNSS, magnetometer, intrinsics and static transforms (no images decoded),
 /// and with `color_stamps` the colour frames' header stamps.
-fn read_sensors(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions, color_stamps: bool) -> Result<(Sensors, StreamTally), IoError> {
-    let wanted: Roles = roles.iter().filter(|(r, _)| !matches!(r, Role::Color | Role::Depth) || (color_stamps && **r == Role::Color)).map(|(r, t)| (*r, t.clone())).collect();
+fn read_sensors(
+    campaign: &mut Campaign,
+    roles: &Roles,
+    options: &StreamOptions,
+    color_stamps: bool,
+) -> Result<(Sensors, StreamTally), IoError> {
+    let wanted: Roles = roles
+        .iter()
+        .filter(|(r, _)| {
+            !matches!(r, Role::Color | Role::Depth) || (color_stamps && **r == Role::Color)
+        })
+        .map(|(r, t)| (*r, t.clone()))
+        .collect();
     let mut sensors = Sensors::default();
-    let tally = sensor_events_of(campaign, &wanted, options, FrameFilter::StampsOnly, |event| {
-        match event {
-            SensorEvent::Imu(s) => sensors.imu.push(s),
-            SensorEvent::Gnss(f) => sensors.gnss.push(f),
-            SensorEvent::Magnetic(m) => sensors.magnetic.push(m),
-            SensorEvent::Intrinsics(k) => {
-                sensors.intrinsics.get_or_insert(k);
+    let tally = sensor_events_of(
+        campaign,
+        &wanted,
+        options,
+        FrameFilter::StampsOnly,
+        |event| {
+            match event {
+                SensorEvent::Imu(s) => sensors.imu.push(s),
+                SensorEvent::Gnss(f) => sensors.gnss.push(f),
+                SensorEvent::Magnetic(m) => sensors.magnetic.push(m),
+                SensorEvent::Intrinsics(k) => {
+                    sensors.intrinsics.get_or_insert(k);
+                }
+                SensorEvent::StaticTransforms(t) => sensors.transforms.extend(t),
+                SensorEvent::ColorStamp(t) => sensors.color_stamps.push(t),
+                SensorEvent::Frame(_) => {}
             }
-            SensorEvent::StaticTransforms(t) => sensors.transforms.extend(t),
-            SensorEvent::ColorStamp(t) => sensors.color_stamps.push(t),
-            SensorEvent::Frame(_) => {}
-        }
-        ControlFlow::Continue(())
-    })?;
+            ControlFlow::Continue(())
+        },
+    )?;
     Ok((sensors, tally))
 }
 
@@ -216,22 +246,47 @@ pub struct CameraTopics {
 
 /// The camera topics of the campaign at `path`; `overrides` choose topics for roles. An error
 /// names a role without a topic.
-pub fn camera_topics(config: &Config, path: &Path, overrides: &BTreeMap<Role, String>) -> Result<CameraTopics, PipelineError> {
+pub fn camera_topics(
+    config: &Config,
+    path: &Path,
+    overrides: &BTreeMap<Role, String>,
+) -> Result<CameraTopics, PipelineError> {
     let campaign = Campaign::open_with(path, &config.input.read_limits())?;
     let topics = campaign.topics();
-    let roles = assign_roles(&topics, overrides).map_err(|source| PipelineError::Roles { path: path.to_path_buf(), source })?;
+    let roles = assign_roles(&topics, overrides).map_err(|source| PipelineError::Roles {
+        path: path.to_path_buf(),
+        source,
+    })?;
     for role in CAMERA_ROLES {
         if !roles.contains_key(&role) {
             let names: Vec<&str> = topics.iter().map(|t| t.channel.topic.as_str()).collect();
-            return Err(input_error(path, format!("no {role} topic (topics: {}); choose one with `--topic {}=NAME`", names.join(", "), role.key())));
+            return Err(input_error(
+                path,
+                format!(
+                    "no {role} topic (topics: {}); choose one with `--topic {}=NAME`",
+                    names.join(", "),
+                    role.key()
+                ),
+            ));
         }
     }
     Ok(camera_topics_of(&roles, &topics))
 }
 
 fn camera_topics_of(roles: &Roles, topics: &[Topic]) -> CameraTopics {
-    let frames = topics.iter().find(|t| Some(&t.channel.topic) == roles.get(&Role::Color)).and_then(|t| t.message_count).unwrap_or(0);
-    CameraTopics { roles: roles.iter().filter(|(r, _)| CAMERA_ROLES.contains(r)).map(|(r, t)| (*r, t.clone())).collect(), frames }
+    let frames = topics
+        .iter()
+        .find(|t| Some(&t.channel.topic) == roles.get(&Role::Color))
+        .and_then(|t| t.message_count)
+        .unwrap_or(0);
+    CameraTopics {
+        roles: roles
+            .iter()
+            .filter(|(r, _)| CAMERA_ROLES.contains(r))
+            .map(|(r, t)| (*r, t.clone()))
+            .collect(),
+        frames,
+    }
 }
 
 /// Runs `stage` over the campaign's RGB-D frames that `frames` says, handing each frame's
@@ -245,17 +300,32 @@ pub fn run_perception(
     mut stage: PerceptionStage,
     on_frame: impl FnMut(FrameResult) -> ControlFlow<()>,
 ) -> Result<PerceptionTally, PipelineError> {
-    let perception_error = |source| PipelineError::Perception { path: path.to_path_buf(), source };
+    let perception_error = |source| PipelineError::Perception {
+        path: path.to_path_buf(),
+        source,
+    };
     let mut campaign = Campaign::open_with(path, &config.input.read_limits())?;
     let stream_options = config.input.stream();
-    let stream = stage.run(Schedule::Pipelined, |emit| sensor_events_of(&mut campaign, &camera.roles, &stream_options, frames, emit), on_frame).map_err(perception_error)??;
+    let stream = stage
+        .run(
+            Schedule::Pipelined,
+            |emit| sensor_events_of(&mut campaign, &camera.roles, &stream_options, frames, emit),
+            on_frame,
+        )
+        .map_err(perception_error)??;
     let mut tally = stage.into_tally();
     tally.absorb_stream(&stream);
     Ok(tally)
 }
 
 /// Maps one campaign. `overrides` choose topics for roles.
-pub fn map_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, String>, front: &Front, progress: Progress) -> Result<MapRun, PipelineError> {
+pub fn map_campaign(
+    config: &Config,
+    path: &Path,
+    overrides: &BTreeMap<Role, String>,
+    front: &Front,
+    progress: Progress,
+) -> Result<MapRun, PipelineError> {
     let perceived = perceive_campaign(config, path, overrides, front, progress)?;
     map_perceived(config, perceived, progress)
 }
@@ -279,21 +349,47 @@ pub struct Perceived {
 
 /// The front half of [`map_campaign`]: the sensors read and checked, the observations made
 /// (or read). A caller can keep the costly observations before the back-end runs.
-pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role, String>, front: &Front, progress: Progress) -> Result<Perceived, PipelineError> {
+pub fn perceive_campaign(
+    config: &Config,
+    path: &Path,
+    overrides: &BTreeMap<Role, String>,
+    front: &Front,
+    progress: Progress,
+) -> Result<Perceived, PipelineError> {
     let started = Instant::now();
     let mut timings = BTreeMap::new();
     let mut campaign = Campaign::open_with(path, &config.input.read_limits())?;
     let topics = campaign.topics();
-    let roles = assign_roles(&topics, overrides).map_err(|source| PipelineError::Roles { path: path.to_path_buf(), source })?;
-    let names = || topics.iter().map(|t| t.channel.topic.as_str()).collect::<Vec<_>>().join(", ");
+    let roles = assign_roles(&topics, overrides).map_err(|source| PipelineError::Roles {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let names = || {
+        topics
+            .iter()
+            .map(|t| t.channel.topic.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     for role in [Role::Imu, Role::Gnss] {
         if !roles.contains_key(&role) {
-            return Err(input_error(path, format!("no {role} topic (topics: {}); choose one with `--topic {}=NAME`", names(), role.key())));
+            return Err(input_error(
+                path,
+                format!(
+                    "no {role} topic (topics: {}); choose one with `--topic {}=NAME`",
+                    names(),
+                    role.key()
+                ),
+            ));
         }
     }
     let needs_camera = !matches!(front, Front::TrajectoryOnly);
     if needs_camera {
-        let wanted: &[Role] = if matches!(front, Front::Model { .. }) { &[Role::Color, Role::Depth, Role::CameraInfo] } else { &[Role::CameraInfo] };
+        let wanted: &[Role] = if matches!(front, Front::Model { .. }) {
+            &[Role::Color, Role::Depth, Role::CameraInfo]
+        } else {
+            &[Role::CameraInfo]
+        };
         for role in wanted {
             if !roles.contains_key(role) {
                 return Err(input_error(path, format!("no {role} topic (topics: {}); choose one with `--topic {}=NAME`, or map with --trajectory-only", names(), role.key())));
@@ -304,14 +400,35 @@ pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role
 
     progress("sensors", 0, 0);
     let t = Instant::now();
-    let selection_options = SelectionOptions::of(&config.frames).filter(|_| matches!(front, Front::Model { .. }));
-    let (sensors, sensor_stream) = read_sensors(&mut campaign, &roles, &stream_options, selection_options.is_some())?;
+    let selection_options =
+        SelectionOptions::of(&config.frames).filter(|_| matches!(front, Front::Model { .. }));
+    let (sensors, sensor_stream) = read_sensors(
+        &mut campaign,
+        &roles,
+        &stream_options,
+        selection_options.is_some(),
+    )?;
     timings.insert("read_sensors".to_string(), t.elapsed().as_secs_f64());
     // Without any of these there is nothing to estimate: fail with what was wrong.
     let none_usable = |role: Role, stream: &StreamTally| {
         let topic = &roles[&role];
-        let problems = crate::io::stream::problems(&stream.skipped, &stream.repaired, &stream.first_problems, |key| key.ends_with(role.key()));
-        input_error(path, format!("{topic}: no usable {role} message{}", if problems.is_empty() { String::new() } else { format!(" ({})", problems.join("; ")) }))
+        let problems = crate::io::stream::problems(
+            &stream.skipped,
+            &stream.repaired,
+            &stream.first_problems,
+            |key| key.ends_with(role.key()),
+        );
+        input_error(
+            path,
+            format!(
+                "{topic}: no usable {role} message{}",
+                if problems.is_empty() {
+                    String::new()
+                } else {
+                    format!(" ({})", problems.join("; "))
+                }
+            ),
+        )
     };
     if sensors.imu.is_empty() {
         return Err(none_usable(Role::Imu, &sensor_stream));
@@ -330,15 +447,30 @@ pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role
         Front::Model { model, library } => {
             // Selecting frames, the tracker's frame rate comes from every colour stamp, not
             // from the first frames perceived.
-            let selection = selection_options.map(|options| select_frames(&sensors.color_stamps, &sensors.imu, &sensors.gnss, &options));
+            let selection = selection_options.map(|options| {
+                select_frames(&sensors.color_stamps, &sensors.imu, &sensors.gnss, &options)
+            });
             let camera_rate = selection.as_ref().and_then(|_| {
                 let mut stamps = sensors.color_stamps.clone();
                 stamps.sort_unstable();
                 camera_rate_from_stamps(&stamps)
             });
-            let stage = PerceptionStage::with_options(config, model, library, StageOptions { camera_rate, ..Default::default() })
-                .map_err(|source| PipelineError::Perception { path: path.to_path_buf(), source })?;
-            let frames = selection.as_ref().map_or(FrameFilter::All, |s| FrameFilter::Selected(&s.stamps));
+            let stage = PerceptionStage::with_options(
+                config,
+                model,
+                library,
+                StageOptions {
+                    camera_rate,
+                    ..Default::default()
+                },
+            )
+            .map_err(|source| PipelineError::Perception {
+                path: path.to_path_buf(),
+                source,
+            })?;
+            let frames = selection
+                .as_ref()
+                .map_or(FrameFilter::All, |s| FrameFilter::Selected(&s.stamps));
             let total = selection.as_ref().map_or(camera.frames, |s| s.perceived);
             let mut o = Vec::new();
             let mut tally = run_perception(config, path, &camera, frames, stage, |result| {
@@ -348,21 +480,66 @@ pub fn perceive_campaign(config: &Config, path: &Path, overrides: &BTreeMap<Role
             })?;
             tally.frame_selection = selection;
             if let Some(why) = tally.no_frames() {
-                return Err(input_error(path, format!("{} and {}: {why}", roles[&Role::Color], roles[&Role::Depth])));
+                return Err(input_error(
+                    path,
+                    format!("{} and {}: {why}", roles[&Role::Color], roles[&Role::Depth]),
+                ));
             }
-            let bytes = std::fs::read(model).map_err(|e| input_error(path, format!("reading the model {}: {e}", model.display())))?;
-            (o, Some(tally), format!("model {}", model.display()), Some(format!("{:x}", sha2::Sha256::digest(bytes))))
+            let bytes = std::fs::read(model).map_err(|e| {
+                input_error(path, format!("reading the model {}: {e}", model.display()))
+            })?;
+            (
+                o,
+                Some(tally),
+                format!("model {}", model.display()),
+                Some(format!("{:x}", sha2::Sha256::digest(bytes))),
+            )
         }
-        Front::Observations(file) => (observations::read_csv(file)?, None, format!("observations {}", file.display()), None),
+        Front::Observations(file) => (
+            observations::read_csv(file)?,
+            None,
+            format!("observations {}", file.display()),
+            None,
+        ),
         Front::TrajectoryOnly => (Vec::new(), None, "none (trajectory only)".to_string(), None),
     };
     timings.insert("perception".to_string(), t.elapsed().as_secs_f64());
-    Ok(Perceived { path: path.to_path_buf(), started, timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, model_sha256, topics, observations })
+    Ok(Perceived {
+        path: path.to_path_buf(),
+        started,
+        timings,
+        roles,
+        needs_camera,
+        sensors,
+        sensor_stream,
+        perception,
+        front_end,
+        model_sha256,
+        topics,
+        observations,
+    })
 }
 
 /// The back half of [`map_campaign`]: localization and mapping from what was perceived.
-pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) -> Result<MapRun, PipelineError> {
-    let Perceived { path, started, mut timings, roles, needs_camera, sensors, sensor_stream, perception, front_end, model_sha256, topics, observations } = perceived;
+pub fn map_perceived(
+    config: &Config,
+    perceived: Perceived,
+    progress: Progress,
+) -> Result<MapRun, PipelineError> {
+    let Perceived {
+        path,
+        started,
+        mut timings,
+        roles,
+        needs_camera,
+        sensors,
+        sensor_stream,
+        perception,
+        front_end,
+        model_sha256,
+        topics,
+        observations,
+    } = perceived;
     let path = path.as_path();
 
     // The sensors' mounts on base_link.
@@ -373,7 +550,13 @@ pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) 
     let (imu, source) = extrinsic(tree, base, imu_frame, [0.0; 3], [0.0; 3]);
     extrinsics.insert("imu".to_string(), source);
     let gnss_frame = sensors.gnss.first().map_or("", |f| f.frame_id.as_str());
-    let (antenna, source) = extrinsic(tree, base, gnss_frame, config.localization.gnss_antenna, [0.0; 3]);
+    let (antenna, source) = extrinsic(
+        tree,
+        base,
+        gnss_frame,
+        config.localization.gnss_antenna,
+        [0.0; 3],
+    );
     extrinsics.insert("gnss_antenna".to_string(), source);
     // perceive_campaign made sure a camera that is needed has its intrinsics.
     let intrinsics = sensors.intrinsics.clone().unwrap_or(CameraIntrinsics {
@@ -387,27 +570,76 @@ pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) 
         distortion: Vec::new(),
         frame_id: String::new(),
     });
-    let (camera, source) = extrinsic(tree, base, &intrinsics.frame_id, config.input.camera_translation, config.input.camera_rotation_rpy);
+    let (camera, source) = extrinsic(
+        tree,
+        base,
+        &intrinsics.frame_id,
+        config.input.camera_translation,
+        config.input.camera_rotation_rpy,
+    );
     extrinsics.insert("camera".to_string(), source);
-    let mounts = SensorMounts { imu, gnss_antenna: antenna.translation.vector };
-    let mut warnings: Vec<String> = sensor_stream.problems().into_iter().chain(perception.iter().flat_map(|p| p.problems())).collect();
-    warnings.extend(sensor_stream.warnings.iter().chain(perception.iter().flat_map(|p| &p.warnings)).cloned());
+    let mounts = SensorMounts {
+        imu,
+        gnss_antenna: antenna.translation.vector,
+    };
+    let mut warnings: Vec<String> = sensor_stream
+        .problems()
+        .into_iter()
+        .chain(perception.iter().flat_map(|p| p.problems()))
+        .collect();
+    warnings.extend(
+        sensor_stream
+            .warnings
+            .iter()
+            .chain(perception.iter().flat_map(|p| &p.warnings))
+            .cloned(),
+    );
     let assumed = [
         ("imu", imu_frame, "taken as the identity"),
-        ("gnss_antenna", gnss_frame, "taken from localization.gnss_antenna"),
-        ("camera", intrinsics.frame_id.as_str(), "taken from input.camera_translation and input.camera_rotation_rpy"),
+        (
+            "gnss_antenna",
+            gnss_frame,
+            "taken from localization.gnss_antenna",
+        ),
+        (
+            "camera",
+            intrinsics.frame_id.as_str(),
+            "taken from input.camera_translation and input.camera_rotation_rpy",
+        ),
     ];
     for (mount, frame, instead) in assumed {
-        if extrinsics.get(mount) == Some(&ExtrinsicSource::Config) && frame != base && (mount != "camera" || needs_camera) {
-            let source = roles.get(&Role::StaticTf).map_or("the recording (no /tf_static topic)", String::as_str);
+        if extrinsics.get(mount) == Some(&ExtrinsicSource::Config)
+            && frame != base
+            && (mount != "camera" || needs_camera)
+        {
+            let source = roles
+                .get(&Role::StaticTf)
+                .map_or("the recording (no /tf_static topic)", String::as_str);
             warnings.push(format!("no static transform {base} → {frame:?} in {source}: the {mount} mount is {instead}"));
         }
     }
 
     let t = Instant::now();
-    let inputs = TraverseInputs { imu: &sensors.imu, gnss: &sensors.gnss, magnetic: &sensors.magnetic, observations: &observations };
-    let result = map_traverse(config, mounts, CameraModel { mount: camera, intrinsics }, inputs, |done, total| progress("mapping", done, total))
-        .map_err(|source| PipelineError::Mapping { path: path.to_path_buf(), source })?;
+    let inputs = TraverseInputs {
+        imu: &sensors.imu,
+        gnss: &sensors.gnss,
+        magnetic: &sensors.magnetic,
+        observations: &observations,
+    };
+    let result = map_traverse(
+        config,
+        mounts,
+        CameraModel {
+            mount: camera,
+            intrinsics,
+        },
+        inputs,
+        |done, total| progress("mapping", done, total),
+    )
+    .map_err(|source| PipelineError::Mapping {
+        path: path.to_path_buf(),
+        source,
+    })?;
     timings.insert("backend".to_string(), t.elapsed().as_secs_f64());
     warnings.extend(result.report.localization.warnings(config));
     let wall = started.elapsed().as_secs_f64();
@@ -419,12 +651,19 @@ pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) 
     };
     let messages = account_messages(&topics, &roles, &sensor_stream, perception.as_ref());
     for (topic, a) in messages.iter().filter(|(_, a)| a.unaccounted > 0) {
-        warnings.push(format!("{topic}: {} of {} messages not accounted for by the reader's tallies", a.unaccounted, a.messages.unwrap_or(0)));
+        warnings.push(format!(
+            "{topic}: {} of {} messages not accounted for by the reader's tallies",
+            a.unaccounted,
+            a.messages.unwrap_or(0)
+        ));
     }
     let report = RunReport {
         vinept_version: env!("CARGO_PKG_VERSION"),
         campaign: path.display().to_string(),
-        topics: roles.iter().map(|(r, t)| (r.key().to_string(), t.clone())).collect(),
+        topics: roles
+            .iter()
+            .map(|(r, t)| (r.key().to_string(), t.clone()))
+            .collect(),
         front_end,
         model_sha256,
         messages,
@@ -436,21 +675,40 @@ pub fn map_perceived(config: &Config, perceived: Perceived, progress: Progress) 
         real_time_factor: if wall > 0.0 { traverse_s / wall } else { 0.0 },
         warnings,
     };
-    Ok(MapRun { result, report, observations })
+    Ok(MapRun {
+        result,
+        report,
+        observations,
+    })
 }
 
 /// The file every map run writes into `dir`: the map files, `map.png` (with `ground_truth`
 /// drawn when given, and the configured inset) and `run_report.json` (the run, the mapping
 /// report, the datum and the effective configuration). Returns the paths written.
-pub fn write_run(dir: &Path, run: &MapRun, ground_truth: Option<&[MapPoint]>, title: &str, config: &Config) -> Result<Vec<PathBuf>, OutputError> {
+pub fn write_run(
+    dir: &Path,
+    run: &MapRun,
+    ground_truth: Option<&[MapPoint]>,
+    title: &str,
+    config: &Config,
+) -> Result<Vec<PathBuf>, OutputError> {
     let mut files = write_map_outputs(dir, &run.result)?;
     let picture = dir.join("map.png");
-    plot_map(&picture, &map_view(&run.result, ground_truth, title).with_inset(config.plot.inset()))?;
+    plot_map(
+        &picture,
+        &map_view(&run.result, ground_truth, title).with_inset(config.plot.inset()),
+    )?;
     files.push(picture);
     let report_path = dir.join(RUN_REPORT);
     let report = serde_json::json!({"run": run.report, "mapping": run.result.report, "datum": run.result.datum, "config": config});
-    let text = serde_json::to_string_pretty(&report).map_err(|e| OutputError::Encode { path: report_path.clone(), message: e.to_string() })?;
-    write_atomic(&report_path, text.as_bytes()).map_err(|source| OutputError::Io { path: report_path.clone(), source })?;
+    let text = serde_json::to_string_pretty(&report).map_err(|e| OutputError::Encode {
+        path: report_path.clone(),
+        message: e.to_string(),
+    })?;
+    write_atomic(&report_path, text.as_bytes()).map_err(|source| OutputError::Io {
+        path: report_path.clone(),
+        source,
+    })?;
     files.push(report_path);
     Ok(files)
 }

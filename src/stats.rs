@@ -31,6 +31,13 @@ mod tests {
         assert_eq!(super::median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
         assert!(super::median(&mut []).is_nan());
         let sorted = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0];
-        assert_eq!((super::quantile(&sorted, 0.5), super::quantile(&sorted, 0.9), super::quantile(&sorted, 1.0)), (5.0, 9.0, 10.0));
+        assert_eq!(
+            (
+                super::quantile(&sorted, 0.5),
+                super::quantile(&sorted, 0.9),
+                super::quantile(&sorted, 1.0)
+            ),
+            (5.0, 9.0, 10.0)
+        );
     }
 }

@@ -15,6 +15,9 @@ pub(crate) trait Context<T> {
 
 impl<T> Context<T> for std::result::Result<T, cxx::Exception> {
     fn during(self, operation: &'static str) -> Result<T> {
-        self.map_err(|e| Error { operation, message: e.what().to_string() })
+        self.map_err(|e| Error {
+            operation,
+            message: e.what().to_string(),
+        })
     }
 }

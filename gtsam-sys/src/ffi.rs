@@ -106,7 +106,12 @@ pub(crate) mod bridge {
         fn retract(self: Pin<&mut Values>, key: u64, delta: &[f64]) -> Result<()>;
 
         fn new_preintegrated(params: &ImuParams, bias: &Bias) -> Result<UniquePtr<Preintegrated>>;
-        fn integrate(self: Pin<&mut Preintegrated>, acceleration: &Vec3, angular_velocity: &Vec3, dt: f64) -> Result<()>;
+        fn integrate(
+            self: Pin<&mut Preintegrated>,
+            acceleration: &Vec3,
+            angular_velocity: &Vec3,
+            dt: f64,
+        ) -> Result<()>;
         fn reset(self: Pin<&mut Preintegrated>, bias: &Bias);
         fn delta_t(self: &Preintegrated) -> f64;
         fn predict(self: &Preintegrated, state: &NavState, bias: &Bias) -> Result<NavState>;
@@ -118,21 +123,88 @@ pub(crate) mod bridge {
         fn add_graph(self: Pin<&mut Graph>, other: &Graph);
         fn error(self: &Graph, values: &Values) -> Result<f64>;
         fn linearize_factor(self: &Graph, index: usize, values: &Values) -> Result<Linearized>;
-        fn add_prior_pose(self: Pin<&mut Graph>, key: u64, pose: &Pose3, noise: &Noise) -> Result<()>;
-        fn add_prior_vector3(self: Pin<&mut Graph>, key: u64, v: &Vec3, noise: &Noise) -> Result<()>;
-        fn add_prior_bias(self: Pin<&mut Graph>, key: u64, bias: &Bias, noise: &Noise) -> Result<()>;
-        fn add_between_bias(self: Pin<&mut Graph>, key1: u64, key2: u64, noise: &Noise) -> Result<()>;
-        fn add_between_point3(self: Pin<&mut Graph>, key1: u64, key2: u64, displacement: &Vec3, noise: &Noise) -> Result<()>;
+        fn add_prior_pose(
+            self: Pin<&mut Graph>,
+            key: u64,
+            pose: &Pose3,
+            noise: &Noise,
+        ) -> Result<()>;
+        fn add_prior_vector3(
+            self: Pin<&mut Graph>,
+            key: u64,
+            v: &Vec3,
+            noise: &Noise,
+        ) -> Result<()>;
+        fn add_prior_bias(
+            self: Pin<&mut Graph>,
+            key: u64,
+            bias: &Bias,
+            noise: &Noise,
+        ) -> Result<()>;
+        fn add_between_bias(
+            self: Pin<&mut Graph>,
+            key1: u64,
+            key2: u64,
+            noise: &Noise,
+        ) -> Result<()>;
+        fn add_between_point3(
+            self: Pin<&mut Graph>,
+            key1: u64,
+            key2: u64,
+            displacement: &Vec3,
+            noise: &Noise,
+        ) -> Result<()>;
         fn add_gps(self: Pin<&mut Graph>, key: u64, position: &Vec3, noise: &Noise) -> Result<()>;
-        fn add_gps_lever_arm(self: Pin<&mut Graph>, key: u64, position: &Vec3, lever_arm: &Vec3, noise: &Noise) -> Result<()>;
-        fn add_attitude(self: Pin<&mut Graph>, key: u64, nav_direction: &Vec3, body_direction: &Vec3, noise: &Noise) -> Result<()>;
+        fn add_gps_lever_arm(
+            self: Pin<&mut Graph>,
+            key: u64,
+            position: &Vec3,
+            lever_arm: &Vec3,
+            noise: &Noise,
+        ) -> Result<()>;
+        fn add_attitude(
+            self: Pin<&mut Graph>,
+            key: u64,
+            nav_direction: &Vec3,
+            body_direction: &Vec3,
+            noise: &Noise,
+        ) -> Result<()>;
         fn add_heading(self: Pin<&mut Graph>, key: u64, yaw: f64, noise: &Noise) -> Result<()>;
-        fn add_non_holonomic(self: Pin<&mut Graph>, pose_key: u64, velocity_key: u64, noise: &Noise) -> Result<()>;
-        fn add_bearing_range(self: Pin<&mut Graph>, pose_key: u64, landmark_key: u64, bearing: &Vec3, range: f64, noise: &Noise) -> Result<()>;
+        fn add_non_holonomic(
+            self: Pin<&mut Graph>,
+            pose_key: u64,
+            velocity_key: u64,
+            noise: &Noise,
+        ) -> Result<()>;
+        fn add_bearing_range(
+            self: Pin<&mut Graph>,
+            pose_key: u64,
+            landmark_key: u64,
+            bearing: &Vec3,
+            range: f64,
+            noise: &Noise,
+        ) -> Result<()>;
         #[allow(clippy::too_many_arguments)]
-        fn add_imu(self: Pin<&mut Graph>, pose_i: u64, velocity_i: u64, pose_j: u64, velocity_j: u64, bias_i: u64, pim: &Preintegrated) -> Result<()>;
+        fn add_imu(
+            self: Pin<&mut Graph>,
+            pose_i: u64,
+            velocity_i: u64,
+            pose_j: u64,
+            velocity_j: u64,
+            bias_i: u64,
+            pim: &Preintegrated,
+        ) -> Result<()>;
         #[allow(clippy::too_many_arguments)]
-        fn add_combined_imu(self: Pin<&mut Graph>, pose_i: u64, velocity_i: u64, pose_j: u64, velocity_j: u64, bias_i: u64, bias_j: u64, pim: &Preintegrated) -> Result<()>;
+        fn add_combined_imu(
+            self: Pin<&mut Graph>,
+            pose_i: u64,
+            velocity_i: u64,
+            pose_j: u64,
+            velocity_j: u64,
+            bias_i: u64,
+            bias_j: u64,
+            pim: &Preintegrated,
+        ) -> Result<()>;
 
         fn new_isam(params: &IsamParams) -> UniquePtr<Isam>;
         fn update(self: Pin<&mut Isam>, factors: &Graph, values: &Values) -> Result<()>;
@@ -146,9 +218,17 @@ pub(crate) mod bridge {
 
         fn new_marginals(graph: &Graph, values: &Values) -> Result<UniquePtr<Marginals>>;
         fn covariance(self: &Marginals, key: u64) -> Result<Vec<f64>>;
-        fn levenberg_marquardt(graph: &Graph, initial: &Values, params: &LmParams) -> Result<UniquePtr<Values>>;
+        fn levenberg_marquardt(
+            graph: &Graph,
+            initial: &Values,
+            params: &LmParams,
+        ) -> Result<UniquePtr<Values>>;
 
-        fn bearing_range_from_point(point: &Vec3, covariance: &[f64], eigenvalue_floor: f64) -> Result<BearingRange>;
+        fn bearing_range_from_point(
+            point: &Vec3,
+            covariance: &[f64],
+            eigenvalue_floor: f64,
+        ) -> Result<BearingRange>;
         fn bearing_local_coordinates(reference: &Vec3, other: &Vec3) -> Result<Vec<f64>>;
         // Only the key-layout test calls it: `Key` builds symbols in Rust, checked against it.
         #[allow(dead_code)]

@@ -25,7 +25,9 @@ const DOWN: Vector3<f64> = Vector3::new(0.0, 0.0, -1.0);
 
 impl Default for FactorGraph {
     fn default() -> Self {
-        FactorGraph { inner: bridge::new_graph() }
+        FactorGraph {
+            inner: bridge::new_graph(),
+        }
     }
 }
 
@@ -53,47 +55,90 @@ impl FactorGraph {
 
     /// The total cost ½ Σ ‖whitened error‖² (robust kernels applied).
     pub fn error(&self, values: &Values) -> Result<f64> {
-        self.inner.error(&values.inner).during("NonlinearFactorGraph::error")
+        self.inner
+            .error(&values.inner)
+            .during("NonlinearFactorGraph::error")
     }
 
     /// Factor `index`'s unwhitened error and analytic Jacobians at `values`.
     pub fn linearize_factor(&self, index: usize, values: &Values) -> Result<Linearization> {
-        let lin = self.inner.linearize_factor(index, &values.inner).during("NoiseModelFactor::unwhitenedError")?;
+        let lin = self
+            .inner
+            .linearize_factor(index, &values.inner)
+            .during("NoiseModelFactor::unwhitenedError")?;
         let rows = lin.error.len();
         let mut offset = 0;
         let jacobians = lin
             .columns
             .iter()
             .map(|&cols| {
-                let block = DMatrix::from_row_slice(rows, cols, &lin.jacobians[offset..offset + rows * cols]);
+                let block = DMatrix::from_row_slice(
+                    rows,
+                    cols,
+                    &lin.jacobians[offset..offset + rows * cols],
+                );
                 offset += rows * cols;
                 block
             })
             .collect();
-        Ok(Linearization { error: DVector::from_vec(lin.error), jacobians })
+        Ok(Linearization {
+            error: DVector::from_vec(lin.error),
+            jacobians,
+        })
     }
 
-    pub fn add_prior_pose(&mut self, key: Key, pose: &Isometry3<f64>, noise: &NoiseModel) -> Result<()> {
-        self.inner.pin_mut().add_prior_pose(key.0, &pose_to_ffi(pose), &noise.inner).during("PriorFactor<Pose3>")
+    pub fn add_prior_pose(
+        &mut self,
+        key: Key,
+        pose: &Isometry3<f64>,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_prior_pose(key.0, &pose_to_ffi(pose), &noise.inner)
+            .during("PriorFactor<Pose3>")
     }
 
     /// A prior on a velocity or a point.
-    pub fn add_prior_vector3(&mut self, key: Key, value: &Vector3<f64>, noise: &NoiseModel) -> Result<()> {
-        self.inner.pin_mut().add_prior_vector3(key.0, &vec3_to_ffi(value), &noise.inner).during("PriorFactor<Vector3>")
+    pub fn add_prior_vector3(
+        &mut self,
+        key: Key,
+        value: &Vector3<f64>,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_prior_vector3(key.0, &vec3_to_ffi(value), &noise.inner)
+            .during("PriorFactor<Vector3>")
     }
 
     pub fn add_prior_bias(&mut self, key: Key, bias: &ImuBias, noise: &NoiseModel) -> Result<()> {
-        self.inner.pin_mut().add_prior_bias(key.0, &bias.to_ffi(), &noise.inner).during("PriorFactor<ConstantBias>")
+        self.inner
+            .pin_mut()
+            .add_prior_bias(key.0, &bias.to_ffi(), &noise.inner)
+            .during("PriorFactor<ConstantBias>")
     }
 
     /// Bias random walk between consecutive keyframes (with `ImuFactor`): zero expected change.
     pub fn add_bias_random_walk(&mut self, from: Key, to: Key, noise: &NoiseModel) -> Result<()> {
-        self.inner.pin_mut().add_between_bias(from.0, to.0, &noise.inner).during("BetweenFactor<ConstantBias>")
+        self.inner
+            .pin_mut()
+            .add_between_bias(from.0, to.0, &noise.inner)
+            .during("BetweenFactor<ConstantBias>")
     }
 
     /// `BetweenFactor<Point3>`: `b - a` should equal `displacement`.
-    pub fn add_between_points(&mut self, a: Key, b: Key, displacement: &Vector3<f64>, noise: &NoiseModel) -> Result<()> {
-        self.inner.pin_mut().add_between_point3(a.0, b.0, &vec3_to_ffi(displacement), &noise.inner).during("BetweenFactor<Point3>")
+    pub fn add_between_points(
+        &mut self,
+        a: Key,
+        b: Key,
+        displacement: &Vector3<f64>,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_between_point3(a.0, b.0, &vec3_to_ffi(displacement), &noise.inner)
+            .during("BetweenFactor<Point3>")
     }
 
     /// The paper's zero-displacement factor D_n between two landmarks of one DBSCAN cluster.
@@ -103,49 +148,132 @@ impl FactorGraph {
 
     /// `GPSFactor`: the pose's origin at an ENU position (metres) with a 3×3 noise model.
     pub fn add_gps(&mut self, key: Key, enu: &Vector3<f64>, noise: &NoiseModel) -> Result<()> {
-        self.inner.pin_mut().add_gps(key.0, &vec3_to_ffi(enu), &noise.inner).during("GPSFactor")
+        self.inner
+            .pin_mut()
+            .add_gps(key.0, &vec3_to_ffi(enu), &noise.inner)
+            .during("GPSFactor")
     }
 
     /// A GPS fix of an antenna mounted at `lever_arm` (metres, body frame `base_link`) rather
     /// than at the pose's origin: the factor (see `cpp/GpsLeverArmFactor.h`) puts `pose * lever_arm`
     /// on the ENU position `enu`, so the fix also involves the rotation. A zero lever arm is
     /// [`FactorGraph::add_gps`]. `noise` is 3-dimensional (metres).
-    pub fn add_gps_with_lever_arm(&mut self, key: Key, enu: &Vector3<f64>, lever_arm: &Vector3<f64>, noise: &NoiseModel) -> Result<()> {
-        self.inner.pin_mut().add_gps_lever_arm(key.0, &vec3_to_ffi(enu), &vec3_to_ffi(lever_arm), &noise.inner).during("GpsLeverArmFactor")
+    pub fn add_gps_with_lever_arm(
+        &mut self,
+        key: Key,
+        enu: &Vector3<f64>,
+        lever_arm: &Vector3<f64>,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_gps_lever_arm(
+                key.0,
+                &vec3_to_ffi(enu),
+                &vec3_to_ffi(lever_arm),
+                &noise.inner,
+            )
+            .during("GpsLeverArmFactor")
     }
 
     /// `Pose3AttitudeFactor` on roll and pitch: the estimated orientation must map the
     /// body-frame gravity direction measured by the AHRS, `R_ahrsᵀ · [0, 0, -1]`, onto the ENU
     /// gravity direction `[0, 0, -1]`. Yaw is left free. `noise` is 2-dimensional (radians).
-    pub fn add_attitude(&mut self, key: Key, measured: &UnitQuaternion<f64>, noise: &NoiseModel) -> Result<()> {
+    pub fn add_attitude(
+        &mut self,
+        key: Key,
+        measured: &UnitQuaternion<f64>,
+        noise: &NoiseModel,
+    ) -> Result<()> {
         let body_down = measured.inverse() * DOWN;
-        self.inner.pin_mut().add_attitude(key.0, &vec3_to_ffi(&DOWN), &vec3_to_ffi(&body_down), &noise.inner).during("Pose3AttitudeFactor")
+        self.inner
+            .pin_mut()
+            .add_attitude(
+                key.0,
+                &vec3_to_ffi(&DOWN),
+                &vec3_to_ffi(&body_down),
+                &noise.inner,
+            )
+            .during("Pose3AttitudeFactor")
     }
 
     /// The wrap-free heading factor (see `cpp/HeadingFactor.h`): ENU yaw in radians, 2-D noise.
     pub fn add_heading(&mut self, key: Key, yaw: f64, noise: &NoiseModel) -> Result<()> {
-        self.inner.pin_mut().add_heading(key.0, yaw, &noise.inner).during("HeadingFactor")
+        self.inner
+            .pin_mut()
+            .add_heading(key.0, yaw, &noise.inner)
+            .during("HeadingFactor")
     }
 
     /// The non-holonomic factor on body lateral and vertical velocity (2-D noise; wrap it in
     /// [`crate::RobustKernel::Huber`] as the paper does).
-    pub fn add_non_holonomic(&mut self, pose: Key, velocity: Key, noise: &NoiseModel) -> Result<()> {
-        self.inner.pin_mut().add_non_holonomic(pose.0, velocity.0, &noise.inner).during("NonHolonomicFactor")
+    pub fn add_non_holonomic(
+        &mut self,
+        pose: Key,
+        velocity: Key,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_non_holonomic(pose.0, velocity.0, &noise.inner)
+            .during("NonHolonomicFactor")
     }
 
     /// `BearingRangeFactor<Pose3, Point3>` with a 3×3 noise model in (bearing tangent, range).
-    pub fn add_bearing_range(&mut self, pose: Key, landmark: Key, bearing: &Vector3<f64>, range: f64, noise: &NoiseModel) -> Result<()> {
-        self.inner.pin_mut().add_bearing_range(pose.0, landmark.0, &vec3_to_ffi(bearing), range, &noise.inner).during("BearingRangeFactor<Pose3, Point3>")
+    pub fn add_bearing_range(
+        &mut self,
+        pose: Key,
+        landmark: Key,
+        bearing: &Vector3<f64>,
+        range: f64,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_bearing_range(
+                pose.0,
+                landmark.0,
+                &vec3_to_ffi(bearing),
+                range,
+                &noise.inner,
+            )
+            .during("BearingRangeFactor<Pose3, Point3>")
     }
 
     /// `ImuFactor` between keyframes i and j with bias `bias_i` (needs a non-combined
     /// preintegration; add [`FactorGraph::add_bias_random_walk`] too).
-    pub fn add_imu(&mut self, i: (Key, Key), j: (Key, Key), bias_i: Key, pim: &Preintegration) -> Result<()> {
-        self.inner.pin_mut().add_imu(i.0 .0, i.1 .0, j.0 .0, j.1 .0, bias_i.0, &pim.inner).during("ImuFactor")
+    pub fn add_imu(
+        &mut self,
+        i: (Key, Key),
+        j: (Key, Key),
+        bias_i: Key,
+        pim: &Preintegration,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_imu(i.0 .0, i.1 .0, j.0 .0, j.1 .0, bias_i.0, &pim.inner)
+            .during("ImuFactor")
     }
 
     /// `CombinedImuFactor` between keyframes i and j: (pose, velocity) pairs and both biases.
-    pub fn add_combined_imu(&mut self, i: (Key, Key), j: (Key, Key), biases: (Key, Key), pim: &Preintegration) -> Result<()> {
-        self.inner.pin_mut().add_combined_imu(i.0 .0, i.1 .0, j.0 .0, j.1 .0, biases.0 .0, biases.1 .0, &pim.inner).during("CombinedImuFactor")
+    pub fn add_combined_imu(
+        &mut self,
+        i: (Key, Key),
+        j: (Key, Key),
+        biases: (Key, Key),
+        pim: &Preintegration,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_combined_imu(
+                i.0 .0,
+                i.1 .0,
+                j.0 .0,
+                j.1 .0,
+                biases.0 .0,
+                biases.1 .0,
+                &pim.inner,
+            )
+            .during("CombinedImuFactor")
     }
 }

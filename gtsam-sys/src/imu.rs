@@ -14,10 +14,16 @@ pub struct ImuBias {
 
 impl ImuBias {
     pub(crate) fn to_ffi(self) -> bridge::Bias {
-        bridge::Bias { accelerometer: self.accelerometer.into(), gyroscope: self.gyroscope.into() }
+        bridge::Bias {
+            accelerometer: self.accelerometer.into(),
+            gyroscope: self.gyroscope.into(),
+        }
     }
     pub(crate) fn from_ffi(b: &bridge::Bias) -> ImuBias {
-        ImuBias { accelerometer: b.accelerometer.into(), gyroscope: b.gyroscope.into() }
+        ImuBias {
+            accelerometer: b.accelerometer.into(),
+            gyroscope: b.gyroscope.into(),
+        }
     }
 }
 
@@ -52,7 +58,13 @@ pub struct ImuParams {
 
 impl ImuParams {
     /// Parameters from the white-noise densities and bias random walks of a spec sheet.
-    pub fn from_densities(accelerometer_noise: f64, gyroscope_noise: f64, accelerometer_bias_walk: f64, gyroscope_bias_walk: f64, combined: bool) -> ImuParams {
+    pub fn from_densities(
+        accelerometer_noise: f64,
+        gyroscope_noise: f64,
+        accelerometer_bias_walk: f64,
+        gyroscope_bias_walk: f64,
+        combined: bool,
+    ) -> ImuParams {
         ImuParams {
             gravity: 9.81,
             accelerometer_covariance: Matrix3::identity() * accelerometer_noise.powi(2),
@@ -102,14 +114,27 @@ pub struct Preintegration {
 impl Preintegration {
     /// Starts preintegrating with the bias estimate `bias`.
     pub fn new(params: &ImuParams, bias: &ImuBias) -> Result<Preintegration> {
-        let inner = bridge::new_preintegrated(&params.to_ffi(), &bias.to_ffi()).during("PreintegrationParams")?;
+        let inner = bridge::new_preintegrated(&params.to_ffi(), &bias.to_ffi())
+            .during("PreintegrationParams")?;
         Ok(Preintegration { inner })
     }
 
     /// Adds one IMU sample: specific force (m/s²) and angular rate (rad/s), body frame, held for
     /// `dt` seconds.
-    pub fn integrate(&mut self, acceleration: &Vector3<f64>, angular_velocity: &Vector3<f64>, dt: f64) -> Result<()> {
-        self.inner.pin_mut().integrate(&vec3_to_ffi(acceleration), &vec3_to_ffi(angular_velocity), dt).during("integrateMeasurement")
+    pub fn integrate(
+        &mut self,
+        acceleration: &Vector3<f64>,
+        angular_velocity: &Vector3<f64>,
+        dt: f64,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .integrate(
+                &vec3_to_ffi(acceleration),
+                &vec3_to_ffi(angular_velocity),
+                dt,
+            )
+            .during("integrateMeasurement")
     }
 
     /// Empties the buffer, to start the next keyframe interval with a new bias estimate.
@@ -124,9 +149,18 @@ impl Preintegration {
 
     /// The state reached from `state` under the integrated measurements: an initial guess.
     pub fn predict(&self, state: &NavState, bias: &ImuBias) -> Result<NavState> {
-        let s = bridge::NavState { pose: pose_to_ffi(&state.pose), velocity: vec3_to_ffi(&state.velocity) };
-        let out = self.inner.predict(&s, &bias.to_ffi()).during("PreintegrationBase::predict")?;
-        Ok(NavState { pose: pose_from_ffi(&out.pose), velocity: vec3_from_ffi(&out.velocity) })
+        let s = bridge::NavState {
+            pose: pose_to_ffi(&state.pose),
+            velocity: vec3_to_ffi(&state.velocity),
+        };
+        let out = self
+            .inner
+            .predict(&s, &bias.to_ffi())
+            .during("PreintegrationBase::predict")?;
+        Ok(NavState {
+            pose: pose_from_ffi(&out.pose),
+            velocity: vec3_from_ffi(&out.velocity),
+        })
     }
 
     /// Covariance of the preintegrated measurement (9×9, or 15×15 for the combined factor).

@@ -53,7 +53,12 @@ mod tests {
 
     #[test]
     fn keys_match_gtsam_symbols() {
-        for (key, chr, index) in [(Key::pose(0), b'x', 0), (Key::velocity(7), b'v', 7), (Key::bias(123_456), b'b', 123_456), (Key::landmark((1 << 40) + 5), b'l', (1 << 40) + 5)] {
+        for (key, chr, index) in [
+            (Key::pose(0), b'x', 0),
+            (Key::velocity(7), b'v', 7),
+            (Key::bias(123_456), b'b', 123_456),
+            (Key::landmark((1 << 40) + 5), b'l', (1 << 40) + 5),
+        ] {
             assert_eq!(key.0, crate::ffi::bridge::symbol(chr, index), "{key}");
         }
         assert_eq!(Key::landmark(42).to_string(), "l42");

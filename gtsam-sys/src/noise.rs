@@ -31,7 +31,8 @@ impl NoiseModel {
     /// A full covariance; fails unless it is symmetric positive definite.
     pub fn covariance(covariance: &DMatrix<f64>) -> Result<NoiseModel> {
         let row_major: Vec<f64> = covariance.transpose().iter().copied().collect();
-        let inner = bridge::new_noise_covariance(&row_major).during("noiseModel::Gaussian::Covariance")?;
+        let inner =
+            bridge::new_noise_covariance(&row_major).during("noiseModel::Gaussian::Covariance")?;
         Ok(NoiseModel { inner })
     }
 
@@ -41,7 +42,8 @@ impl NoiseModel {
             RobustKernel::Huber(k) => (0, k),
             RobustKernel::Cauchy(k) => (1, k),
         };
-        let inner = bridge::new_noise_robust(&self.inner, code, k).during("noiseModel::Robust::Create")?;
+        let inner =
+            bridge::new_noise_robust(&self.inner, code, k).during("noiseModel::Robust::Create")?;
         Ok(NoiseModel { inner })
     }
 

@@ -36,7 +36,13 @@ pub struct Isam2Params {
 
 impl Default for Isam2Params {
     fn default() -> Self {
-        Isam2Params { relinearize_threshold: 0.1, type_thresholds: Vec::new(), relinearize_skip: 10, enable_relinearization: true, factorization: Factorization::Cholesky }
+        Isam2Params {
+            relinearize_threshold: 0.1,
+            type_thresholds: Vec::new(),
+            relinearize_skip: 10,
+            enable_relinearization: true,
+            factorization: Factorization::Cholesky,
+        }
     }
 }
 
@@ -49,17 +55,29 @@ impl Isam2 {
     pub fn new(params: &Isam2Params) -> Isam2 {
         let p = bridge::IsamParams {
             relinearize_threshold: params.relinearize_threshold,
-            type_thresholds: params.type_thresholds.iter().map(|(c, t)| bridge::TypeThreshold { symbol: *c, threshold: t.clone() }).collect(),
+            type_thresholds: params
+                .type_thresholds
+                .iter()
+                .map(|(c, t)| bridge::TypeThreshold {
+                    symbol: *c,
+                    threshold: t.clone(),
+                })
+                .collect(),
             relinearize_skip: params.relinearize_skip,
             enable_relinearization: params.enable_relinearization,
             use_qr: params.factorization == Factorization::Qr,
         };
-        Isam2 { inner: bridge::new_isam(&p) }
+        Isam2 {
+            inner: bridge::new_isam(&p),
+        }
     }
 
     /// Adds new factors and the initial guesses of the new variables they involve.
     pub fn update(&mut self, factors: &FactorGraph, new_values: &Values) -> Result<()> {
-        self.inner.pin_mut().update(&factors.inner, &new_values.inner).during("ISAM2::update")
+        self.inner
+            .pin_mut()
+            .update(&factors.inner, &new_values.inner)
+            .during("ISAM2::update")
     }
 
     /// One more relinearisation/elimination pass without new factors.
@@ -68,7 +86,9 @@ impl Isam2 {
     }
 
     pub fn estimate(&self) -> Result<Values> {
-        Ok(Values { inner: self.inner.estimate().during("ISAM2::calculateEstimate")? })
+        Ok(Values {
+            inner: self.inner.estimate().during("ISAM2::calculateEstimate")?,
+        })
     }
 
     /// One variable's current estimate (`ISAM2::calculateEstimate<T>(key)`): the same value as
@@ -80,12 +100,17 @@ impl Isam2 {
 
     /// Marginal covariance of one variable in its tangent space.
     pub fn marginal_covariance(&self, key: Key) -> Result<DMatrix<f64>> {
-        self.inner.marginal_covariance(key.0).map(square_row_major).during("ISAM2::marginalCovariance")
+        self.inner
+            .marginal_covariance(key.0)
+            .map(square_row_major)
+            .during("ISAM2::marginalCovariance")
     }
 
     /// Every factor the smoother holds, for a batch re-optimisation.
     pub fn factors(&self) -> FactorGraph {
-        FactorGraph { inner: self.inner.factors() }
+        FactorGraph {
+            inner: self.inner.factors(),
+        }
     }
 }
 
@@ -99,14 +124,27 @@ pub struct LmParams {
 
 impl Default for LmParams {
     fn default() -> Self {
-        LmParams { max_iterations: 100, relative_error_tol: 1e-5, absolute_error_tol: 1e-5 }
+        LmParams {
+            max_iterations: 100,
+            relative_error_tol: 1e-5,
+            absolute_error_tol: 1e-5,
+        }
     }
 }
 
 /// Batch Levenberg–Marquardt from `initial`.
-pub fn levenberg_marquardt(graph: &FactorGraph, initial: &Values, params: &LmParams) -> Result<Values> {
-    let p = bridge::LmParams { max_iterations: params.max_iterations, relative_error_tol: params.relative_error_tol, absolute_error_tol: params.absolute_error_tol };
-    let inner = bridge::levenberg_marquardt(&graph.inner, &initial.inner, &p).during("LevenbergMarquardtOptimizer")?;
+pub fn levenberg_marquardt(
+    graph: &FactorGraph,
+    initial: &Values,
+    params: &LmParams,
+) -> Result<Values> {
+    let p = bridge::LmParams {
+        max_iterations: params.max_iterations,
+        relative_error_tol: params.relative_error_tol,
+        absolute_error_tol: params.absolute_error_tol,
+    };
+    let inner = bridge::levenberg_marquardt(&graph.inner, &initial.inner, &p)
+        .during("LevenbergMarquardtOptimizer")?;
     Ok(Values { inner })
 }
 
@@ -117,10 +155,15 @@ pub struct Marginals {
 
 impl Marginals {
     pub fn new(graph: &FactorGraph, solution: &Values) -> Result<Marginals> {
-        Ok(Marginals { inner: bridge::new_marginals(&graph.inner, &solution.inner).during("Marginals")? })
+        Ok(Marginals {
+            inner: bridge::new_marginals(&graph.inner, &solution.inner).during("Marginals")?,
+        })
     }
 
     pub fn covariance(&self, key: Key) -> Result<DMatrix<f64>> {
-        self.inner.covariance(key.0).map(square_row_major).during("Marginals::marginalCovariance")
+        self.inner
+            .covariance(key.0)
+            .map(square_row_major)
+            .during("Marginals::marginalCovariance")
     }
 }

@@ -17,7 +17,12 @@ pub struct Values {
 /// IMU biases.
 pub trait Value: Sized + private::Sealed {
     #[doc(hidden)]
-    fn put(&self, values: Pin<&mut bridge::Values>, key: u64, replace: bool) -> std::result::Result<(), cxx::Exception>;
+    fn put(
+        &self,
+        values: Pin<&mut bridge::Values>,
+        key: u64,
+        replace: bool,
+    ) -> std::result::Result<(), cxx::Exception>;
     #[doc(hidden)]
     fn read(values: &bridge::Values, key: u64) -> std::result::Result<Self, cxx::Exception>;
     #[doc(hidden)]
@@ -35,7 +40,20 @@ pub(crate) fn pose_to_ffi(pose: &Isometry3<f64>) -> bridge::Pose3 {
     let r = pose.rotation.to_rotation_matrix();
     let m = r.matrix();
     let t = pose.translation.vector;
-    bridge::Pose3 { rotation: [m[(0, 0)], m[(0, 1)], m[(0, 2)], m[(1, 0)], m[(1, 1)], m[(1, 2)], m[(2, 0)], m[(2, 1)], m[(2, 2)]], translation: [t.x, t.y, t.z] }
+    bridge::Pose3 {
+        rotation: [
+            m[(0, 0)],
+            m[(0, 1)],
+            m[(0, 2)],
+            m[(1, 0)],
+            m[(1, 1)],
+            m[(1, 2)],
+            m[(2, 0)],
+            m[(2, 1)],
+            m[(2, 2)],
+        ],
+        translation: [t.x, t.y, t.z],
+    }
 }
 
 pub(crate) fn pose_from_ffi(pose: &bridge::Pose3) -> Isometry3<f64> {
@@ -46,7 +64,11 @@ pub(crate) fn pose_from_ffi(pose: &bridge::Pose3) -> Isometry3<f64> {
 }
 
 pub(crate) fn vec3_to_ffi(v: &Vector3<f64>) -> bridge::Vec3 {
-    bridge::Vec3 { x: v.x, y: v.y, z: v.z }
+    bridge::Vec3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
 }
 
 pub(crate) fn vec3_from_ffi(v: &bridge::Vec3) -> Vector3<f64> {
@@ -54,7 +76,12 @@ pub(crate) fn vec3_from_ffi(v: &bridge::Vec3) -> Vector3<f64> {
 }
 
 impl Value for Isometry3<f64> {
-    fn put(&self, values: Pin<&mut bridge::Values>, key: u64, replace: bool) -> std::result::Result<(), cxx::Exception> {
+    fn put(
+        &self,
+        values: Pin<&mut bridge::Values>,
+        key: u64,
+        replace: bool,
+    ) -> std::result::Result<(), cxx::Exception> {
         values.put_pose(key, &pose_to_ffi(self), replace)
     }
     fn read(values: &bridge::Values, key: u64) -> std::result::Result<Self, cxx::Exception> {
@@ -66,7 +93,12 @@ impl Value for Isometry3<f64> {
 }
 
 impl Value for Vector3<f64> {
-    fn put(&self, values: Pin<&mut bridge::Values>, key: u64, replace: bool) -> std::result::Result<(), cxx::Exception> {
+    fn put(
+        &self,
+        values: Pin<&mut bridge::Values>,
+        key: u64,
+        replace: bool,
+    ) -> std::result::Result<(), cxx::Exception> {
         values.put_vector3(key, &vec3_to_ffi(self), replace)
     }
     fn read(values: &bridge::Values, key: u64) -> std::result::Result<Self, cxx::Exception> {
@@ -78,7 +110,12 @@ impl Value for Vector3<f64> {
 }
 
 impl Value for ImuBias {
-    fn put(&self, values: Pin<&mut bridge::Values>, key: u64, replace: bool) -> std::result::Result<(), cxx::Exception> {
+    fn put(
+        &self,
+        values: Pin<&mut bridge::Values>,
+        key: u64,
+        replace: bool,
+    ) -> std::result::Result<(), cxx::Exception> {
         values.put_bias(key, &self.to_ffi(), replace)
     }
     fn read(values: &bridge::Values, key: u64) -> std::result::Result<Self, cxx::Exception> {
@@ -91,13 +128,17 @@ impl Value for ImuBias {
 
 impl Default for Values {
     fn default() -> Self {
-        Values { inner: bridge::new_values() }
+        Values {
+            inner: bridge::new_values(),
+        }
     }
 }
 
 impl Clone for Values {
     fn clone(&self) -> Self {
-        Values { inner: bridge::clone_values(&self.inner) }
+        Values {
+            inner: bridge::clone_values(&self.inner),
+        }
     }
 }
 
@@ -108,12 +149,16 @@ impl Values {
 
     /// Adds a variable; fails if the key is already there.
     pub fn insert<T: Value>(&mut self, key: Key, value: &T) -> Result<()> {
-        value.put(self.inner.pin_mut(), key.0, false).during("Values::insert")
+        value
+            .put(self.inner.pin_mut(), key.0, false)
+            .during("Values::insert")
     }
 
     /// Replaces a variable's value; fails if the key is not there.
     pub fn update<T: Value>(&mut self, key: Key, value: &T) -> Result<()> {
-        value.put(self.inner.pin_mut(), key.0, true).during("Values::update")
+        value
+            .put(self.inner.pin_mut(), key.0, true)
+            .during("Values::update")
     }
 
     /// Reads a variable; fails if it is missing or of another type.
@@ -123,7 +168,10 @@ impl Values {
 
     /// Adds every variable of `other`; fails on a key present in both.
     pub fn extend(&mut self, other: &Values) -> Result<()> {
-        self.inner.pin_mut().insert_all(&other.inner).during("Values::insert")
+        self.inner
+            .pin_mut()
+            .insert_all(&other.inner)
+            .during("Values::insert")
     }
 
     pub fn remove(&mut self, key: Key) -> Result<()> {
@@ -149,6 +197,9 @@ impl Values {
 
     /// Moves one variable along its manifold by `delta` in GTSAM's tangent coordinates.
     pub fn retract(&mut self, key: Key, delta: &[f64]) -> Result<()> {
-        self.inner.pin_mut().retract(key.0, delta).during("Values::retract")
+        self.inner
+            .pin_mut()
+            .retract(key.0, delta)
+            .during("Values::retract")
     }
 }

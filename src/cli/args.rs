@@ -46,7 +46,11 @@ impl ModelArgs {
     /// The model's file (the built-in one written once into the cache, named by its hash) and
     /// the onnxruntime library.
     pub fn resolve(&self) -> Result<Perception> {
-        let model = match self.model.clone().or_else(|| std::env::var_os("VINEPT_MODEL").map(PathBuf::from)) {
+        let model = match self
+            .model
+            .clone()
+            .or_else(|| std::env::var_os("VINEPT_MODEL").map(PathBuf::from))
+        {
             Some(model) if model.is_file() => model,
             Some(model) => {
                 anyhow::bail!("no model at {}; pass --model or set VINEPT_MODEL to a YOLO-seg ONNX export (scripts/train_detector trains one), or neither for the built-in model", model.display())
@@ -64,14 +68,27 @@ impl ModelArgs {
 fn built_in_model() -> Result<PathBuf> {
     use sha2::Digest;
     let digest = format!("{:x}", sha2::Sha256::digest(BUILT_IN_MODEL));
-    let cache = environment::cache_dir().context("no cache folder for the built-in model (HOME is not set): pass --model")?;
-    let path = cache.join("models").join(format!("{BUILT_IN_NAME}-{}.onnx", &digest[..12]));
+    let cache = environment::cache_dir()
+        .context("no cache folder for the built-in model (HOME is not set): pass --model")?;
+    let path = cache
+        .join("models")
+        .join(format!("{BUILT_IN_NAME}-{}.onnx", &digest[..12]));
     if std::fs::metadata(&path).is_ok_and(|m| m.len() == BUILT_IN_MODEL.len() as u64) {
         return Ok(path);
     }
     let dir = path.parent().unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).with_context(|| format!("creating {} for the built-in model (or pass --model)", dir.display()))?;
-    vinept::files::write_atomic(&path, BUILT_IN_MODEL).with_context(|| format!("writing the built-in model to {} (or pass --model)", path.display()))?;
+    std::fs::create_dir_all(dir).with_context(|| {
+        format!(
+            "creating {} for the built-in model (or pass --model)",
+            dir.display()
+        )
+    })?;
+    vinept::files::write_atomic(&path, BUILT_IN_MODEL).with_context(|| {
+        format!(
+            "writing the built-in model to {} (or pass --model)",
+            path.display()
+        )
+    })?;
     Ok(path)
 }
 
@@ -110,14 +127,26 @@ fn parse_topic(arg: &str) -> Result<(Role, String), String> {
 }
 
 pub fn parse_datum(arg: &str) -> Result<vinept::geo::Datum, String> {
-    let values: Vec<f64> = arg.split(',').map(|v| v.trim().parse::<f64>().ok().filter(|v| v.is_finite())).collect::<Option<_>>().ok_or("expected three numbers LAT,LON,ALT")?;
+    let values: Vec<f64> = arg
+        .split(',')
+        .map(|v| v.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect::<Option<_>>()
+        .ok_or("expected three numbers LAT,LON,ALT")?;
     match values[..] {
-        [lat, lon, alt] if lat.abs() <= 90.0 && lon.abs() <= 180.0 => Ok(vinept::geo::Datum(vinept::geo::Geodetic { lat, lon, alt })),
-        _ => Err("expected LAT,LON,ALT: latitude and longitude in degrees, ellipsoidal height in metres".into()),
+        [lat, lon, alt] if lat.abs() <= 90.0 && lon.abs() <= 180.0 => {
+            Ok(vinept::geo::Datum(vinept::geo::Geodetic { lat, lon, alt }))
+        }
+        _ => Err(
+            "expected LAT,LON,ALT: latitude and longitude in degrees, ellipsoidal height in metres"
+                .into(),
+        ),
     }
 }
 
 /// A campaign's name: its file name without the extension.
 pub fn campaign_name(path: &Path) -> String {
-    path.file_stem().unwrap_or(path.as_os_str()).to_string_lossy().into_owned()
+    path.file_stem()
+        .unwrap_or(path.as_os_str())
+        .to_string_lossy()
+        .into_owned()
 }

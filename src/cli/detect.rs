@@ -47,21 +47,46 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     let mut segmenter = Segmenter::load(
         &perception.model,
         &perception.library,
-        SegmenterOptions { confidence, iou: p.iou_threshold as f32, allowed_classes: p.allowed_classes.clone(), execution_provider: p.execution_provider, ..Default::default() },
+        SegmenterOptions {
+            confidence,
+            iou: p.iou_threshold as f32,
+            allowed_classes: p.allowed_classes.clone(),
+            execution_provider: p.execution_provider,
+            ..Default::default()
+        },
     )?;
-    let options = DetectOptions { out: args.out, annotate: args.annotate, images: args.images, limits: config.input.stream().limits };
+    let options = DetectOptions {
+        out: args.out,
+        annotate: args.annotate,
+        images: args.images,
+        limits: config.input.stream().limits,
+    };
     let phases = PhaseBar::new(6);
-    let report = vinept::detect::detect(&mut segmenter, &args.inputs, &options, |done, total| phases.show("detect", done as u64, total as u64))?;
+    let report = vinept::detect::detect(&mut segmenter, &args.inputs, &options, |done, total| {
+        phases.show("detect", done as u64, total as u64)
+    })?;
     phases.bar.finish_and_clear();
-    let counts: Vec<String> = report.detections.iter().map(|(class, n)| format!("{n} {class}")).collect();
-    println!("{} images: {} at confidence ≥ {confidence}", report.images, counts.join(", "));
+    let counts: Vec<String> = report
+        .detections
+        .iter()
+        .map(|(class, n)| format!("{n} {class}"))
+        .collect();
+    println!(
+        "{} images: {} at confidence ≥ {confidence}",
+        report.images,
+        counts.join(", ")
+    );
     for path in &report.written {
         if path.extension().is_some_and(|e| e == "json") {
             println!("  wrote {}", path.display());
         }
     }
     if options.annotate {
-        println!("  wrote {} annotated images into {}", report.images, options.out.join("annotated").display());
+        println!(
+            "  wrote {} annotated images into {}",
+            report.images,
+            options.out.join("annotated").display()
+        );
     }
     Ok(())
 }

@@ -23,7 +23,12 @@ pub struct Args {
 }
 
 pub fn run(config: &Config, args: Args) -> Result<()> {
-    let options = InspectOptions { overrides: args.topics.overrides(config), gnss_fix_within: config.input.gnss_fix_within, min_imu_rate: config.input.min_imu_rate, stream: config.input.stream() };
+    let options = InspectOptions {
+        overrides: args.topics.overrides(config),
+        gnss_fix_within: config.input.gnss_fix_within,
+        min_imu_rate: config.input.min_imu_rate,
+        stream: config.input.stream(),
+    };
     let mut campaign = Campaign::open_with(&args.campaign, &config.input.read_limits())?;
     let report = inspect(&mut campaign, &options)?;
     if args.json {

@@ -105,14 +105,29 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
         (None, true) => Front::TrajectoryOnly,
         (None, false) => {
             let perception = args.recording.model.resolve()?;
-            Front::Model { model: perception.model, library: perception.library }
+            Front::Model {
+                model: perception.model,
+                library: perception.library,
+            }
         }
     };
     let name = campaign_name(path);
-    let out = args.recording.out.unwrap_or_else(|| PathBuf::from("out").join(&name));
-    let gt_path = args.gt.clone().or_else(|| Some(path.with_file_name(format!("{name}_gt.geojson"))).filter(|p| p.is_file()));
+    let out = args
+        .recording
+        .out
+        .unwrap_or_else(|| PathBuf::from("out").join(&name));
+    let gt_path = args.gt.clone().or_else(|| {
+        Some(path.with_file_name(format!("{name}_gt.geojson"))).filter(|p| p.is_file())
+    });
     let ground_truth = match &gt_path {
-        Some(p) => Some(vinept::landmarks::read_seen_geojson(p, &config.ground_truth).with_context(|| format!("the ground truth for the map picture (--gt {})", p.display()))?),
+        Some(p) => Some(
+            vinept::landmarks::read_seen_geojson(p, &config.ground_truth).with_context(|| {
+                format!(
+                    "the ground truth for the map picture (--gt {})",
+                    p.display()
+                )
+            })?,
+        ),
         None => None,
     };
     // Checked before the work: a folder that cannot take the set fails now, not after it.
@@ -120,21 +135,36 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
 
     let phases = PhaseBar::new(12);
     let progress = |phase: &'static str, done: u64, total: u64| phases.show(phase, done, total);
-    let perceived = perceive_campaign(config, path, &args.topics.overrides(config), &front, &progress)?;
+    let perceived = perceive_campaign(
+        config,
+        path,
+        &args.topics.overrides(config),
+        &front,
+        &progress,
+    )?;
     let mut files = Vec::new();
     if let Front::Model { .. } = front {
         // The observations, for a later `--observations` run of the back-end alone; written
         // first, so that a back-end or a write that fails later does not lose them.
         let csv_path = set.dir().join(vinept::perception::observations::FILE);
         let observations = vinept::perception::observations::to_csv(&perceived.observations);
-        vinept::files::write_atomic(&csv_path, observations.as_bytes()).with_context(|| format!("writing {}", csv_path.display()))?;
+        vinept::files::write_atomic(&csv_path, observations.as_bytes())
+            .with_context(|| format!("writing {}", csv_path.display()))?;
         files.push(csv_path);
     }
-    let written = map_perceived(config, perceived, &progress).map_err(anyhow::Error::from).and_then(|run| {
-        phases.bar.finish_and_clear();
-        files.extend(write_run(set.dir(), &run, ground_truth.as_deref(), &name, config)?);
-        Ok(run)
-    });
+    let written = map_perceived(config, perceived, &progress)
+        .map_err(anyhow::Error::from)
+        .and_then(|run| {
+            phases.bar.finish_and_clear();
+            files.extend(write_run(
+                set.dir(),
+                &run,
+                ground_truth.as_deref(),
+                &name,
+                config,
+            )?);
+            Ok(run)
+        });
     phases.bar.finish_and_clear();
     let run = match written {
         Ok(run) => run,
@@ -149,7 +179,11 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
     set.commit()?;
 
     let r = &run.result.report;
-    let by_class: Vec<String> = r.map_points_by_class.iter().map(|(c, n)| format!("{n} {c}s")).collect();
+    let by_class: Vec<String> = r
+        .map_points_by_class
+        .iter()
+        .map(|(c, n)| format!("{n} {c}s"))
+        .collect();
     println!(
         "{}: {:.1} s of traverse in {:.1} s ({:.2}× real time); {} keyframes ({} without GNSS); {} map points ({})",
         path.display(),
@@ -166,7 +200,12 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
         "  observations: {} ({} without a pose: before the graph started or past the IMU), {} committed, {} rejected by MAD, {} in tracks too short; {} landmarks created, {} commits merged",
         a.observations, a.observations_without_pose, a.observations_committed, a.observations_rejected_mad, a.observations_in_short_tracks, a.landmarks_created, a.commits_merged
     );
-    println!("  iSAM2 update median {:.1} ms, p99 {:.1} ms; refinement {:.2} s", r.timings.isam2_update_median * 1e3, r.timings.isam2_update_p99 * 1e3, r.timings.refinement);
+    println!(
+        "  iSAM2 update median {:.1} ms, p99 {:.1} ms; refinement {:.2} s",
+        r.timings.isam2_update_median * 1e3,
+        r.timings.isam2_update_p99 * 1e3,
+        r.timings.refinement
+    );
     for w in &run.report.warnings {
         eprintln!("vinept: warning: {w}");
     }

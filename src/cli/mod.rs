@@ -21,7 +21,11 @@ use clap::{Parser, Subcommand};
 use vinept::config::Config;
 
 #[derive(Parser)]
-#[command(name = "vinept", version, about = "Georeferenced maps of vine trunks and support poles from vineyard robot campaigns")]
+#[command(
+    name = "vinept",
+    version,
+    about = "Georeferenced maps of vine trunks and support poles from vineyard robot campaigns"
+)]
 pub struct Cli {
     /// Configuration file laid over the built-in defaults (see cli.toml in the repository).
     #[arg(long, global = true, value_name = "FILE")]

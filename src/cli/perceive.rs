@@ -34,10 +34,26 @@ pub struct Args {
 fn annotated_frame(dir: &Path, result: &FrameResult) -> Result<()> {
     use vinept::output::annotate::{annotate, Annotation};
     let mut tracks = vec![None; result.segmented.len()];
-    for (detection, id) in result.observations.iter().map(|o| (o.detection, o.track_id)).chain(result.dropped.iter().map(|d| (d.detection, d.track_id))) {
+    for (detection, id) in result
+        .observations
+        .iter()
+        .map(|o| (o.detection, o.track_id))
+        .chain(result.dropped.iter().map(|d| (d.detection, d.track_id)))
+    {
         tracks[detection] = Some(id);
     }
-    let items: Vec<Annotation> = result.segmented.iter().zip(tracks).map(|(d, track_id)| Annotation { mask: &d.mask, bbox: d.bbox, class: d.class, confidence: d.confidence, track_id }).collect();
+    let items: Vec<Annotation> = result
+        .segmented
+        .iter()
+        .zip(tracks)
+        .map(|(d, track_id)| Annotation {
+            mask: &d.mask,
+            bbox: d.bbox,
+            class: d.class,
+            confidence: d.confidence,
+            track_id,
+        })
+        .collect();
     let image = annotate(&result.input.color.image, &items);
     let path = dir.join(format!("frame_{:06}.png", result.frame));
     vinept::files::write_png(&path, &image).with_context(|| format!("writing {}", path.display()))
@@ -47,7 +63,10 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     let path = args.recording.campaign.as_path();
     let perception = args.recording.model.resolve()?;
     let camera = camera_topics(config, path, &args.topics.overrides(config))?;
-    let out = args.recording.out.unwrap_or_else(|| PathBuf::from("out").join(campaign_name(path)));
+    let out = args
+        .recording
+        .out
+        .unwrap_or_else(|| PathBuf::from("out").join(campaign_name(path)));
     let stage = PerceptionStage::new(config, &perception.model, &perception.library)?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     if let Some(dir) = &args.annotate {
@@ -61,13 +80,15 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         observations.extend(result.observations.iter().cloned());
         bar.inc(1);
         match &args.annotate {
-            Some(dir) if result.frame % args.annotate_every == 0 => match annotated_frame(dir, &result) {
-                Ok(()) => ControlFlow::Continue(()),
-                Err(e) => {
-                    failure = Some(e);
-                    ControlFlow::Break(())
+            Some(dir) if result.frame % args.annotate_every == 0 => {
+                match annotated_frame(dir, &result) {
+                    Ok(()) => ControlFlow::Continue(()),
+                    Err(e) => {
+                        failure = Some(e);
+                        ControlFlow::Break(())
+                    }
                 }
-            },
+            }
             _ => ControlFlow::Continue(()),
         }
     })?;
@@ -88,10 +109,18 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         "topics": camera.roles.iter().map(|(r, t)| (r.key().to_string(), serde_json::Value::from(t.clone()))).collect::<serde_json::Map<_, _>>(),
         "tally": tally,
     });
-    let (csv_path, report_path) = (out.join("observations.csv"), out.join("perception_report.json"));
+    let (csv_path, report_path) = (
+        out.join("observations.csv"),
+        out.join("perception_report.json"),
+    );
     let csv = vinept::perception::observations::to_csv(&observations);
-    vinept::files::write_atomic(&csv_path, csv.as_bytes()).with_context(|| format!("writing {}", csv_path.display()))?;
-    vinept::files::write_atomic(&report_path, serde_json::to_string_pretty(&report)?.as_bytes()).with_context(|| format!("writing {}", report_path.display()))?;
+    vinept::files::write_atomic(&csv_path, csv.as_bytes())
+        .with_context(|| format!("writing {}", csv_path.display()))?;
+    vinept::files::write_atomic(
+        &report_path,
+        serde_json::to_string_pretty(&report)?.as_bytes(),
+    )
+    .with_context(|| format!("writing {}", report_path.display()))?;
     let skipped: u64 = tally.frames_skipped.values().sum();
     println!(
         "{}: {} frames ({} skipped), {} detections, {} tracked, {} observations, {} dropped (too few depth points)",

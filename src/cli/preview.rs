@@ -22,15 +22,31 @@ pub struct Args {
 
 pub fn run(config: &Config, args: Args) -> Result<()> {
     let Args { campaigns, at, out } = args;
-    let specs = if campaigns.is_empty() { vec![CampaignSpec::default()] } else { campaigns.iter().map(|p| CampaignSpec::from_file(p)).collect::<Result<_, _>>()? };
-    if specs.iter().any(|s| (s.camera.width, s.camera.height) != (specs[0].camera.width, specs[0].camera.height)) {
+    let specs = if campaigns.is_empty() {
+        vec![CampaignSpec::default()]
+    } else {
+        campaigns
+            .iter()
+            .map(|p| CampaignSpec::from_file(p))
+            .collect::<Result<_, _>>()?
+    };
+    if specs.iter().any(|s| {
+        (s.camera.width, s.camera.height) != (specs[0].camera.width, specs[0].camera.height)
+    }) {
         bail!("the campaigns' cameras differ in size; preview them one at a time");
     }
     let sheet = vinept::sim::preview::contact_sheet(&specs, at, &config.ground_truth)?;
     let mut png = Vec::new();
-    sheet.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).context("encoding the PNG")?;
-    vinept::files::write_atomic(&out, &png).with_context(|| format!("writing {}", out.display()))?;
+    sheet
+        .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+        .context("encoding the PNG")?;
+    vinept::files::write_atomic(&out, &png)
+        .with_context(|| format!("writing {}", out.display()))?;
     let names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
-    println!("wrote {} (rows: {}; columns: colour, measured depth, ground-truth masks)", out.display(), names.join(", "));
+    println!(
+        "wrote {} (rows: {}; columns: colour, measured depth, ground-truth masks)",
+        out.display(),
+        names.join(", ")
+    );
     Ok(())
 }

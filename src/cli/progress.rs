@@ -21,7 +21,10 @@ fn unit(phase: &str) -> &'static str {
 
 impl PhaseBar {
     pub fn new(width: usize) -> PhaseBar {
-        let phases = PhaseBar { bar: ProgressBar::new(0), width };
+        let phases = PhaseBar {
+            bar: ProgressBar::new(0),
+            width,
+        };
         phases.bar.set_style(phases.style(None));
         phases
     }
@@ -31,9 +34,13 @@ impl PhaseBar {
         let width = self.width;
         let template = match unit {
             None => format!("{{prefix:>{width}}} {{spinner}} {{elapsed}}"),
-            Some(unit) => format!("{{prefix:>{width}}} [{{bar:30}}] {{pos}}/{{len}} {unit}  ETA {{eta}}"),
+            Some(unit) => {
+                format!("{{prefix:>{width}}} [{{bar:30}}] {{pos}}/{{len}} {unit}  ETA {{eta}}")
+            }
         };
-        ProgressStyle::with_template(&template).expect("a valid template").progress_chars("=> ")
+        ProgressStyle::with_template(&template)
+            .expect("a valid template")
+            .progress_chars("=> ")
     }
 
     /// Progress of `phase`; a new phase restarts the bar (and its ETA). A phase of unknown length
@@ -51,7 +58,8 @@ impl PhaseBar {
             self.bar.set_prefix(phase.to_string());
         }
         if restyle {
-            self.bar.set_style(self.style((total > 0).then(|| unit(phase))));
+            self.bar
+                .set_style(self.style((total > 0).then(|| unit(phase))));
         }
         if total == 0 {
             self.bar.tick();
@@ -61,7 +69,11 @@ impl PhaseBar {
 
 /// A bar counting camera frames.
 pub fn frame_bar(prefix: &str, total: u64) -> ProgressBar {
-    let bar = ProgressBar::new(total).with_style(ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} frames  ETA {eta}").expect("a valid template").progress_chars("=> "));
+    let bar = ProgressBar::new(total).with_style(
+        ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} frames  ETA {eta}")
+            .expect("a valid template")
+            .progress_chars("=> "),
+    );
     bar.set_prefix(prefix.to_string());
     bar
 }

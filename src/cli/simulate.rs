@@ -73,7 +73,10 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     if args.campaigns.is_empty() {
         let mut spec = CampaignSpec::default();
         if let Some(layout) = &args.layout {
-            spec.name = layout.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or(spec.name);
+            spec.name = layout
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or(spec.name);
         }
         specs.push(spec);
     }
@@ -94,14 +97,23 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     let mut names: Vec<&str> = specs.iter().map(|s| s.name.as_str()).collect();
     names.sort();
     if names.windows(2).any(|w| w[0] == w[1]) {
-        bail!("two campaigns share the name {:?}: their outputs would overwrite each other", names.windows(2).find(|w| w[0] == w[1]).map(|w| w[0]).unwrap_or_default());
+        bail!(
+            "two campaigns share the name {:?}: their outputs would overwrite each other",
+            names
+                .windows(2)
+                .find(|w| w[0] == w[1])
+                .map(|w| w[0])
+                .unwrap_or_default()
+        );
     }
     let recording_path = |name: &str| -> Option<PathBuf> {
         if args.no_recording {
             return None;
         }
         Some(match &args.out {
-            Some(out) if specs.len() == 1 && out.extension().is_some_and(|e| e == "mcap") => out.clone(),
+            Some(out) if specs.len() == 1 && out.extension().is_some_and(|e| e == "mcap") => {
+                out.clone()
+            }
             Some(dir) => dir.join(format!("{name}.mcap")),
             None => PathBuf::from("campaigns/generated").join(format!("{name}.mcap")),
         })
@@ -109,13 +121,25 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     let mut dataset = match &args.export_yolo {
         Some(dir) => Some(Dataset::create(
             dir,
-            DatasetOptions { every: args.every, label: LabelRule { min_area: args.label_min_area, min_visibility: args.label_min_visibility }, randomise: args.randomise, ..Default::default() },
+            DatasetOptions {
+                every: args.every,
+                label: LabelRule {
+                    min_area: args.label_min_area,
+                    min_visibility: args.label_min_visibility,
+                },
+                randomise: args.randomise,
+                ..Default::default()
+            },
         )?),
         None => None,
     };
     for spec in &specs {
         let recording = recording_path(&spec.name);
-        if let Some(dir) = recording.as_ref().and_then(|p| p.parent()).filter(|d| !d.as_os_str().is_empty()) {
+        if let Some(dir) = recording
+            .as_ref()
+            .and_then(|p| p.parent())
+            .filter(|d| !d.as_os_str().is_empty())
+        {
             std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         }
         let bar = frame_bar(&spec.name, 0);
@@ -124,15 +148,29 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
             bar.set_position(done);
         };
         let started = std::time::Instant::now();
-        let options = vinept::sim::SimOptions { recording, dataset: dataset.as_mut(), progress: Some(&progress), survey: config.ground_truth.clone() };
+        let options = vinept::sim::SimOptions {
+            recording,
+            dataset: dataset.as_mut(),
+            progress: Some(&progress),
+            survey: config.ground_truth.clone(),
+        };
         let report = vinept::sim::simulate(spec, options)?;
         bar.finish_and_clear();
         let elapsed = started.elapsed().as_secs_f64();
-        println!("{}: {:.1} s of traverse, {} camera frames, {} landmarks, simulated in {:.1} s", spec.name, report.duration_s, report.camera_frames, report.landmarks, elapsed);
+        println!(
+            "{}: {:.1} s of traverse, {} camera frames, {} landmarks, simulated in {:.1} s",
+            spec.name, report.duration_s, report.camera_frames, report.landmarks, elapsed
+        );
         if let Some(mcap) = &report.mcap {
             let size = std::fs::metadata(mcap).map(|m| m.len()).unwrap_or(0);
             println!("  wrote {} ({:.1} MB)", mcap.display(), size as f64 / 1e6);
-            for path in report.ground_truth.iter().chain(&report.exact_ground_truth).chain(&report.truth).chain(&report.trajectory) {
+            for path in report
+                .ground_truth
+                .iter()
+                .chain(&report.exact_ground_truth)
+                .chain(&report.truth)
+                .chain(&report.trajectory)
+            {
                 println!("  wrote {}", path.display());
             }
             for (topic, n) in &report.messages {
@@ -142,9 +180,31 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     }
     if let Some(dataset) = dataset {
         let report = dataset.finish()?;
-        let images: Vec<String> = report.images.iter().map(|(split, n)| format!("{n} {}", serde_json::to_value(split).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default())).collect();
-        let labels: Vec<String> = report.labels.iter().map(|(class, n)| format!("{n} {}", class.name())).collect();
-        println!("dataset {}: images {}; labels {}; {} tracking sequences", report.root.display(), images.join(", "), labels.join(", "), report.sequences.len());
+        let images: Vec<String> = report
+            .images
+            .iter()
+            .map(|(split, n)| {
+                format!(
+                    "{n} {}",
+                    serde_json::to_value(split)
+                        .ok()
+                        .and_then(|v| v.as_str().map(String::from))
+                        .unwrap_or_default()
+                )
+            })
+            .collect();
+        let labels: Vec<String> = report
+            .labels
+            .iter()
+            .map(|(class, n)| format!("{n} {}", class.name()))
+            .collect();
+        println!(
+            "dataset {}: images {}; labels {}; {} tracking sequences",
+            report.root.display(),
+            images.join(", "),
+            labels.join(", "),
+            report.sequences.len()
+        );
     }
     Ok(())
 }

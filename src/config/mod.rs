@@ -16,11 +16,19 @@ const DEFAULTS: &str = include_str!("../../cli.toml");
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot read {path}")]
-    Read { path: PathBuf, source: std::io::Error },
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{origin}: {message}")]
     Parse { origin: String, message: String },
     #[error("{origin}: {key} = {value}: {rule}")]
-    Invalid { origin: String, key: &'static str, value: String, rule: &'static str },
+    Invalid {
+        origin: String,
+        key: &'static str,
+        value: String,
+        rule: &'static str,
+    },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -231,7 +239,10 @@ pub struct Plot {
 impl Plot {
     pub fn inset(&self) -> Option<crate::geo::EnuRect> {
         match self.inset[..] {
-            [e0, n0, e1, n1] => Some(crate::geo::EnuRect { x: e0.min(e1)..e0.max(e1), y: n0.min(n1)..n0.max(n1) }),
+            [e0, n0, e1, n1] => Some(crate::geo::EnuRect {
+                x: e0.min(e1)..e0.max(e1),
+                y: n0.min(n1)..n0.max(n1),
+            }),
             _ => None,
         }
     }
@@ -297,7 +308,9 @@ pub struct Input {
 impl Input {
     /// What the campaign's reader believes of its stated sizes.
     pub fn read_limits(&self) -> crate::io::ReadLimits {
-        crate::io::ReadLimits { max_chunk_bytes: self.max_chunk_bytes }
+        crate::io::ReadLimits {
+            max_chunk_bytes: self.max_chunk_bytes,
+        }
     }
 
     /// How the campaign's stream is read.
@@ -305,7 +318,9 @@ impl Input {
         crate::io::stream::StreamOptions {
             pair_tolerance_ns: (self.pair_tolerance * 1e9).round() as u64,
             max_stamp_offset_ns: (self.max_stamp_offset * 1e9).round() as u64,
-            limits: crate::io::sensors::ImageLimits { max_pixels: self.max_image_pixels },
+            limits: crate::io::sensors::ImageLimits {
+                max_pixels: self.max_image_pixels,
+            },
         }
     }
 }
@@ -352,16 +367,30 @@ impl Config {
     /// The defaults with the keys of `text` laid over them, validated. `origin` names the source
     /// in error messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<Config, ConfigError> {
-        let parse = |text: &str, origin: &str| text.parse::<toml::Table>().map_err(|e| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() });
+        let parse = |text: &str, origin: &str| {
+            text.parse::<toml::Table>().map_err(|e| ConfigError::Parse {
+                origin: origin.to_string(),
+                message: e.to_string(),
+            })
+        };
         let mut table = parse(DEFAULTS, "built-in cli.toml")?;
         merge(&mut table, parse(text, origin)?);
-        let config: Config = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| ConfigError::Parse { origin: origin.to_string(), message: e.to_string() })?;
+        let config: Config =
+            toml::Value::Table(table)
+                .try_into()
+                .map_err(|e: toml::de::Error| ConfigError::Parse {
+                    origin: origin.to_string(),
+                    message: e.to_string(),
+                })?;
         config.validate(origin)?;
         Ok(config)
     }
 
     pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Config::from_toml(&text, &path.display().to_string())
     }
 
@@ -375,26 +404,71 @@ impl Config {
             if ok {
                 Ok(())
             } else {
-                Err(ConfigError::Invalid { origin: origin.to_string(), key, value, rule })
+                Err(ConfigError::Invalid {
+                    origin: origin.to_string(),
+                    key,
+                    value,
+                    rule,
+                })
             }
         };
         let unit = |x: f64| x > 0.0 && x <= 1.0;
         let positive = |x: f64| x > 0.0 && x.is_finite();
-        let (p, l, a, r) = (&self.perception, &self.localization, &self.association, &self.refinement);
-        check(unit(p.confidence_threshold), "perception.confidence_threshold", p.confidence_threshold.to_string(), "must be in (0, 1]")?;
-        check(unit(p.iou_threshold), "perception.iou_threshold", p.iou_threshold.to_string(), "must be in (0, 1]")?;
-        check(!p.allowed_classes.is_empty(), "perception.allowed_classes", "[]".into(), "must name at least one class")?;
+        let (p, l, a, r) = (
+            &self.perception,
+            &self.localization,
+            &self.association,
+            &self.refinement,
+        );
+        check(
+            unit(p.confidence_threshold),
+            "perception.confidence_threshold",
+            p.confidence_threshold.to_string(),
+            "must be in (0, 1]",
+        )?;
+        check(
+            unit(p.iou_threshold),
+            "perception.iou_threshold",
+            p.iou_threshold.to_string(),
+            "must be in (0, 1]",
+        )?;
+        check(
+            !p.allowed_classes.is_empty(),
+            "perception.allowed_classes",
+            "[]".into(),
+            "must name at least one class",
+        )?;
         check(
             p.depth_min >= 0.0 && p.depth_min < p.depth_max && p.depth_max.is_finite(),
             "perception.depth_min",
             format!("{} (depth_max {})", p.depth_min, p.depth_max),
             "must satisfy 0 ≤ depth_min < depth_max < ∞",
         )?;
-        check(p.min_points >= 1, "perception.min_points", p.min_points.to_string(), "must be at least 1")?;
-        check(unit(p.base_fraction), "perception.base_fraction", p.base_fraction.to_string(), "must be in (0, 1]")?;
+        check(
+            p.min_points >= 1,
+            "perception.min_points",
+            p.min_points.to_string(),
+            "must be at least 1",
+        )?;
+        check(
+            unit(p.base_fraction),
+            "perception.base_fraction",
+            p.base_fraction.to_string(),
+            "must be in (0, 1]",
+        )?;
         let t = &self.tracking;
-        check(t.track_low_thresh <= t.track_high_thresh, "tracking.track_low_thresh", t.track_low_thresh.to_string(), "must not exceed track_high_thresh")?;
-        check(unit(t.match_thresh), "tracking.match_thresh", t.match_thresh.to_string(), "must be in (0, 1]")?;
+        check(
+            t.track_low_thresh <= t.track_high_thresh,
+            "tracking.track_low_thresh",
+            t.track_low_thresh.to_string(),
+            "must not exceed track_high_thresh",
+        )?;
+        check(
+            unit(t.match_thresh),
+            "tracking.match_thresh",
+            t.match_thresh.to_string(),
+            "must be in (0, 1]",
+        )?;
         for (key, value) in [
             ("localization.keyframe_interval", l.keyframe_interval),
             ("localization.keyframe_distance", l.keyframe_distance),
@@ -410,15 +484,36 @@ impl Config {
             ("localization.non_holonomic_sigma", l.non_holonomic_sigma),
             ("localization.non_holonomic_huber", l.non_holonomic_huber),
             ("localization.max_imu_gap", l.max_imu_gap),
-            ("localization.initial_velocity_sigma", l.initial_velocity_sigma),
-            ("localization.orientation_tolerance", l.orientation_tolerance),
-            ("localization.start_course_distance", l.start_course_distance),
+            (
+                "localization.initial_velocity_sigma",
+                l.initial_velocity_sigma,
+            ),
+            (
+                "localization.orientation_tolerance",
+                l.orientation_tolerance,
+            ),
+            (
+                "localization.start_course_distance",
+                l.start_course_distance,
+            ),
             ("localization.start_heading_sigma", l.start_heading_sigma),
-            ("imu.accelerometer_noise_density", self.imu.accelerometer_noise_density),
-            ("imu.gyroscope_noise_density", self.imu.gyroscope_noise_density),
-            ("imu.accelerometer_bias_walk", self.imu.accelerometer_bias_walk),
+            (
+                "imu.accelerometer_noise_density",
+                self.imu.accelerometer_noise_density,
+            ),
+            (
+                "imu.gyroscope_noise_density",
+                self.imu.gyroscope_noise_density,
+            ),
+            (
+                "imu.accelerometer_bias_walk",
+                self.imu.accelerometer_bias_walk,
+            ),
             ("imu.gyroscope_bias_walk", self.imu.gyroscope_bias_walk),
-            ("imu.accelerometer_bias_sigma", self.imu.accelerometer_bias_sigma),
+            (
+                "imu.accelerometer_bias_sigma",
+                self.imu.accelerometer_bias_sigma,
+            ),
             ("imu.gyroscope_bias_sigma", self.imu.gyroscope_bias_sigma),
             ("association.commit_after_lost", a.commit_after_lost),
             ("association.point_sigma", a.point_sigma),
@@ -426,7 +521,10 @@ impl Config {
             ("association.merge_distance_trunk", a.merge_distance_trunk),
             ("association.merge_distance_pole", a.merge_distance_pole),
             ("refinement.epsilon_factor", r.epsilon_factor),
-            ("refinement.zero_displacement_sigma", r.zero_displacement_sigma),
+            (
+                "refinement.zero_displacement_sigma",
+                r.zero_displacement_sigma,
+            ),
             ("rows.gap", self.rows.gap),
             ("eval.gate_pole", self.eval.gate_pole),
             ("eval.gate_trunk", self.eval.gate_trunk),
@@ -438,7 +536,12 @@ impl Config {
             ("frames.min_angle", self.frames.min_angle),
             ("frames.max_interval", self.frames.max_interval),
         ] {
-            check(positive(value), key, value.to_string(), "must be positive and finite")?;
+            check(
+                positive(value),
+                key,
+                value.to_string(),
+                "must be positive and finite",
+            )?;
         }
         check(
             a.depth_sigma_coefficient >= 0.0 && a.depth_sigma_coefficient.is_finite(),
@@ -452,12 +555,35 @@ impl Config {
             a.bearing_range_huber.to_string(),
             "must be finite and not negative (0: no robust kernel)",
         )?;
-        for (key, v) in [("association.axis_offset_trunk", a.axis_offset_trunk), ("association.axis_offset_pole", a.axis_offset_pole)] {
-            check((0.0..=0.5).contains(&v), key, v.to_string(), "must be in [0, 0.5] m")?;
+        for (key, v) in [
+            ("association.axis_offset_trunk", a.axis_offset_trunk),
+            ("association.axis_offset_pole", a.axis_offset_pole),
+        ] {
+            check(
+                (0.0..=0.5).contains(&v),
+                key,
+                v.to_string(),
+                "must be in [0, 0.5] m",
+            )?;
         }
-        check(a.min_observations >= 1, "association.min_observations", a.min_observations.to_string(), "must be at least 1")?;
-        check(r.min_samples >= 1, "refinement.min_samples", r.min_samples.to_string(), "must be at least 1")?;
-        check(l.gps_sigma_by_status.iter().all(|&x| positive(x)), "localization.gps_sigma_by_status", format!("{:?}", l.gps_sigma_by_status), "must all be positive and finite")?;
+        check(
+            a.min_observations >= 1,
+            "association.min_observations",
+            a.min_observations.to_string(),
+            "must be at least 1",
+        )?;
+        check(
+            r.min_samples >= 1,
+            "refinement.min_samples",
+            r.min_samples.to_string(),
+            "must be at least 1",
+        )?;
+        check(
+            l.gps_sigma_by_status.iter().all(|&x| positive(x)),
+            "localization.gps_sigma_by_status",
+            format!("{:?}", l.gps_sigma_by_status),
+            "must all be positive and finite",
+        )?;
         let datum_ok = match l.datum[..] {
             [] => true,
             [lat, lon, alt] => lat.abs() <= 90.0 && lon.abs() <= 180.0 && alt.is_finite(),
@@ -465,19 +591,43 @@ impl Config {
         };
         let inset_ok = match self.plot.inset[..] {
             [] => true,
-            [e0, n0, e1, n1] => [e0, n0, e1, n1].iter().all(|v| v.is_finite()) && (e1 - e0).abs() >= 1e-3 && (n1 - n0).abs() >= 1e-3,
+            [e0, n0, e1, n1] => {
+                [e0, n0, e1, n1].iter().all(|v| v.is_finite())
+                    && (e1 - e0).abs() >= 1e-3
+                    && (n1 - n0).abs() >= 1e-3
+            }
             _ => false,
         };
-        check(inset_ok, "plot.inset", format!("{:?}", self.plot.inset), "must be [] or [east0, north0, east1, north1], finite, sides of 1 mm or more")?;
-        check(datum_ok, "localization.datum", format!("{:?}", l.datum), "must be [] or [lat, lon, alt] with |lat| ≤ 90°, |lon| ≤ 180°")?;
-        check(l.magnetic_declination.abs() <= 180.0, "localization.magnetic_declination", l.magnetic_declination.to_string(), "must be in [-180, 180] degrees")?;
+        check(
+            inset_ok,
+            "plot.inset",
+            format!("{:?}", self.plot.inset),
+            "must be [] or [east0, north0, east1, north1], finite, sides of 1 mm or more",
+        )?;
+        check(
+            datum_ok,
+            "localization.datum",
+            format!("{:?}", l.datum),
+            "must be [] or [lat, lon, alt] with |lat| ≤ 90°, |lon| ≤ 180°",
+        )?;
+        check(
+            l.magnetic_declination.abs() <= 180.0,
+            "localization.magnetic_declination",
+            l.magnetic_declination.to_string(),
+            "must be in [-180, 180] degrees",
+        )?;
         for (key, v) in [
             ("input.camera_translation", self.input.camera_translation),
             ("input.camera_rotation_rpy", self.input.camera_rotation_rpy),
             ("localization.hard_iron", l.hard_iron),
             ("localization.gnss_antenna", l.gnss_antenna),
         ] {
-            check(v.iter().all(|x| x.is_finite()), key, format!("{v:?}"), "must be finite")?;
+            check(
+                v.iter().all(|x| x.is_finite()),
+                key,
+                format!("{v:?}"),
+                "must be finite",
+            )?;
         }
         let i = &self.isam2;
         for (key, values) in [
@@ -486,11 +636,31 @@ impl Config {
             ("isam2.bias_threshold", &i.bias_threshold[..]),
             ("isam2.landmark_threshold", &i.landmark_threshold[..]),
         ] {
-            check(values.iter().all(|&v| v > 0.0 && v.is_finite()), key, format!("{values:?}"), "must all be positive and finite")?;
+            check(
+                values.iter().all(|&v| v > 0.0 && v.is_finite()),
+                key,
+                format!("{values:?}"),
+                "must all be positive and finite",
+            )?;
         }
-        check(self.input.max_image_pixels >= 1, "input.max_image_pixels", self.input.max_image_pixels.to_string(), "must be at least 1")?;
-        check(self.input.max_chunk_bytes >= 1 << 20, "input.max_chunk_bytes", self.input.max_chunk_bytes.to_string(), "must be at least 1 MiB (writers use chunks of a few MB)")?;
-        check(self.isam2.relinearize_skip >= 1, "isam2.relinearize_skip", self.isam2.relinearize_skip.to_string(), "must be at least 1")?;
+        check(
+            self.input.max_image_pixels >= 1,
+            "input.max_image_pixels",
+            self.input.max_image_pixels.to_string(),
+            "must be at least 1",
+        )?;
+        check(
+            self.input.max_chunk_bytes >= 1 << 20,
+            "input.max_chunk_bytes",
+            self.input.max_chunk_bytes.to_string(),
+            "must be at least 1 MiB (writers use chunks of a few MB)",
+        )?;
+        check(
+            self.isam2.relinearize_skip >= 1,
+            "isam2.relinearize_skip",
+            self.isam2.relinearize_skip.to_string(),
+            "must be at least 1",
+        )?;
         Ok(())
     }
 }
@@ -522,27 +692,64 @@ mod tests {
 
     #[test]
     fn unknown_keys_and_bad_values_are_named() {
-        let e = Config::from_toml("[association]\nmad_lamda = 2.0\n", "user.toml").unwrap_err().to_string();
-        assert!(e.starts_with("user.toml:") && e.contains("mad_lamda"), "{e}");
-        let e = Config::from_toml("[perception]\nconfidence_threshold = 1.5\n", "user.toml").unwrap_err().to_string();
-        assert_eq!(e, "user.toml: perception.confidence_threshold = 1.5: must be in (0, 1]");
-        let e = Config::from_toml("[perception]\ndepth_min = 9.0\n", "u.toml").unwrap_err().to_string();
+        let e = Config::from_toml("[association]\nmad_lamda = 2.0\n", "user.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.starts_with("user.toml:") && e.contains("mad_lamda"),
+            "{e}"
+        );
+        let e = Config::from_toml("[perception]\nconfidence_threshold = 1.5\n", "user.toml")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "user.toml: perception.confidence_threshold = 1.5: must be in (0, 1]"
+        );
+        let e = Config::from_toml("[perception]\ndepth_min = 9.0\n", "u.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("perception.depth_min"), "{e}");
-        let e = Config::from_toml("[localization]\ndatum = [44.5, 11.35]\n", "u.toml").unwrap_err().to_string();
+        let e = Config::from_toml("[localization]\ndatum = [44.5, 11.35]\n", "u.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("localization.datum"), "{e}");
-        let c = Config::from_toml("[localization]\ndatum = [44.5, 11.35, 40.0]\n", "u.toml").unwrap();
-        assert_eq!(c.localization.datum().map(|d| (d.0.lat, d.0.lon, d.0.alt)), Some((44.5, 11.35, 40.0)));
+        let c =
+            Config::from_toml("[localization]\ndatum = [44.5, 11.35, 40.0]\n", "u.toml").unwrap();
+        assert_eq!(
+            c.localization.datum().map(|d| (d.0.lat, d.0.lon, d.0.alt)),
+            Some((44.5, 11.35, 40.0))
+        );
         assert_eq!(Config::default().localization.datum(), None);
-        let e = Config::from_toml("[perception]\nreference_point = \"top\"\n", "u.toml").unwrap_err().to_string();
+        let e = Config::from_toml("[perception]\nreference_point = \"top\"\n", "u.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("top"), "{e}");
         // Not offered: compensation from the robot's own motion (see cli.toml).
-        let e = Config::from_toml("[tracking]\ngmc_method = \"robot_motion\"\n", "u.toml").unwrap_err().to_string();
-        assert!(e.contains("robot_motion") && e.contains("sparse_optical_flow"), "{e}");
+        let e = Config::from_toml("[tracking]\ngmc_method = \"robot_motion\"\n", "u.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("robot_motion") && e.contains("sparse_optical_flow"),
+            "{e}"
+        );
         assert_eq!(Config::default().plot.inset(), None);
         let c = Config::from_toml("[plot]\ninset = [12.0, 4.0, 4.0, 0.0]\n", "u.toml").unwrap();
-        assert_eq!(c.plot.inset(), Some(crate::geo::EnuRect { x: 4.0..12.0, y: 0.0..4.0 }));
-        for bad in ["[1.0, 2.0, 3.0]", "[0.0, 0.0, 0.0, 4.0]", "[0.0, 0.0, 8.0, nan]"] {
-            let e = Config::from_toml(&format!("[plot]\ninset = {bad}\n"), "u.toml").unwrap_err().to_string();
+        assert_eq!(
+            c.plot.inset(),
+            Some(crate::geo::EnuRect {
+                x: 4.0..12.0,
+                y: 0.0..4.0
+            })
+        );
+        for bad in [
+            "[1.0, 2.0, 3.0]",
+            "[0.0, 0.0, 0.0, 4.0]",
+            "[0.0, 0.0, 8.0, nan]",
+        ] {
+            let e = Config::from_toml(&format!("[plot]\ninset = {bad}\n"), "u.toml")
+                .unwrap_err()
+                .to_string();
             assert!(e.contains("plot.inset"), "{e}");
         }
     }

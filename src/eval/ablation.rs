@@ -29,11 +29,17 @@ pub enum AblationError {
     #[error("scoring")]
     Eval(#[from] EvalError),
     #[error("{}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
 }
 
 fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> AblationError + '_ {
-    move |source| AblationError::Io { path: path.to_path_buf(), source }
+    move |source| AblationError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// One configuration of the ablation.
@@ -51,10 +57,34 @@ pub struct Configuration {
 
 /// The paper's order, (¬rc, ¬rd) to the full pipeline; matplotlib's tab:red, orange, purple, green.
 pub const CONFIGURATIONS: [Configuration; 4] = [
-    Configuration { key: "no_rc_no_rd", label: "(¬rc, ¬rd)", rc: false, rd: false, colour: [214, 39, 40] },
-    Configuration { key: "no_rc", label: "(¬rc)", rc: false, rd: true, colour: [255, 127, 14] },
-    Configuration { key: "no_rd", label: "(¬rd)", rc: true, rd: false, colour: [148, 103, 189] },
-    Configuration { key: "full", label: "VinePT-Map", rc: true, rd: true, colour: [44, 160, 44] },
+    Configuration {
+        key: "no_rc_no_rd",
+        label: "(¬rc, ¬rd)",
+        rc: false,
+        rd: false,
+        colour: [214, 39, 40],
+    },
+    Configuration {
+        key: "no_rc",
+        label: "(¬rc)",
+        rc: false,
+        rd: true,
+        colour: [255, 127, 14],
+    },
+    Configuration {
+        key: "no_rd",
+        label: "(¬rd)",
+        rc: true,
+        rd: false,
+        colour: [148, 103, 189],
+    },
+    Configuration {
+        key: "full",
+        label: "VinePT-Map",
+        rc: true,
+        rd: true,
+        colour: [44, 160, 44],
+    },
 ];
 
 impl Configuration {
@@ -62,7 +92,11 @@ impl Configuration {
     pub fn apply(&self, config: &Config) -> Config {
         let mut config = config.clone();
         config.association.deferred_commitment = self.rc;
-        config.perception.reference_point = if self.rd { ReferencePoint::Base } else { ReferencePoint::Centroid };
+        config.perception.reference_point = if self.rd {
+            ReferencePoint::Base
+        } else {
+            ReferencePoint::Centroid
+        };
         config
     }
 }
@@ -84,7 +118,9 @@ impl ConfigurationResult {
 
     /// The horizontal errors of the matched poles, m.
     pub fn pole_errors(&self) -> Vec<f64> {
-        self.class(LandmarkClass::Pole).map(|c| c.matches.iter().map(|m| m.error).collect()).unwrap_or_default()
+        self.class(LandmarkClass::Pole)
+            .map(|c| c.matches.iter().map(|m| m.error).collect())
+            .unwrap_or_default()
     }
 }
 
@@ -103,32 +139,68 @@ pub struct CampaignResult {
 /// `out/<key>/`: the map files, `map.png`, `run_report.json`). Perception runs once, with the
 /// first configuration, when `front` is the model; the other configurations read its
 /// observations back from the file (lossless, so they see the same ones).
-pub fn ablate_campaign(config: &Config, campaign: &Path, ground_truth: &Path, front: &Front, out: &Path, progress: Progress) -> Result<CampaignResult, AblationError> {
+pub fn ablate_campaign(
+    config: &Config,
+    campaign: &Path,
+    ground_truth: &Path,
+    front: &Front,
+    out: &Path,
+    progress: Progress,
+) -> Result<CampaignResult, AblationError> {
     let truth = read_geojson(ground_truth, &config.ground_truth)?;
     let seen = read_seen_geojson(ground_truth, &config.ground_truth)?;
     std::fs::create_dir_all(out).map_err(io_error(out))?;
     let csv = out.join(observations::FILE);
-    let gates = Gates { pole: config.eval.gate_pole, trunk: config.eval.gate_trunk };
-    let name = campaign.file_stem().unwrap_or(campaign.as_os_str()).to_string_lossy().into_owned();
+    let gates = Gates {
+        pole: config.eval.gate_pole,
+        trunk: config.eval.gate_trunk,
+    };
+    let name = campaign
+        .file_stem()
+        .unwrap_or(campaign.as_os_str())
+        .to_string_lossy()
+        .into_owned();
     let mut front = front.clone();
-    let mut result = CampaignResult { name, campaign: campaign.to_path_buf(), ground_truth: ground_truth.to_path_buf(), front_end: String::new(), configurations: Vec::new() };
+    let mut result = CampaignResult {
+        name,
+        campaign: campaign.to_path_buf(),
+        ground_truth: ground_truth.to_path_buf(),
+        front_end: String::new(),
+        configurations: Vec::new(),
+    };
     for configuration in CONFIGURATIONS {
         let config = configuration.apply(config);
-        let run = map_campaign(&config, campaign, &config.topics.overrides(), &front, progress)?;
+        let run = map_campaign(
+            &config,
+            campaign,
+            &config.topics.overrides(),
+            &front,
+            progress,
+        )?;
         if result.front_end.is_empty() {
             result.front_end = run.report.front_end.clone();
         }
         if let Front::Model { .. } = front {
-            write_atomic(&csv, observations::to_csv(&run.observations).as_bytes()).map_err(io_error(&csv))?;
+            write_atomic(&csv, observations::to_csv(&run.observations).as_bytes())
+                .map_err(io_error(&csv))?;
             front = Front::Observations(csv.clone());
         }
         let dir = out.join(configuration.key);
         std::fs::create_dir_all(&dir).map_err(io_error(&dir))?;
         let title = format!("{} {}", result.name, configuration.label);
         write_run(&dir, &run, Some(&seen), &title, &config)?;
-        let estimated: Vec<MapPoint> = run.result.landmarks.iter().map(|l| map_point(&run.result.datum, l)).collect();
+        let estimated: Vec<MapPoint> = run
+            .result
+            .landmarks
+            .iter()
+            .map(|l| map_point(&run.result.datum, l))
+            .collect();
         let classes = evaluate_map(&estimated, &truth, gates, None)?.classes;
-        result.configurations.push(ConfigurationResult { configuration, classes, dir });
+        result.configurations.push(ConfigurationResult {
+            configuration,
+            classes,
+            dir,
+        });
     }
     Ok(result)
 }
@@ -137,7 +209,13 @@ pub fn ablate_campaign(config: &Config, campaign: &Path, ground_truth: &Path, fr
 /// false positives.
 pub fn table(results: &[CampaignResult]) -> String {
     let mut out = String::from("| campaign | configuration | class | truth | mapped | matched | median m | MAE m | p90 m | TP % | FP |\n|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n");
-    let fixed = |v: f64, digits: usize| if v.is_nan() { "–".to_string() } else { format!("{v:.digits$}") };
+    let fixed = |v: f64, digits: usize| {
+        if v.is_nan() {
+            "–".to_string()
+        } else {
+            format!("{v:.digits$}")
+        }
+    };
     for campaign in results {
         for c in &campaign.configurations {
             for s in c.classes.iter().map(|r| &r.scores) {
@@ -168,18 +246,48 @@ pub fn box_plot(results: &[CampaignResult]) -> BoxPlot {
         y_label: "horizontal error of matched poles [m]".into(),
         width: DEFAULT_SIZE.0,
         height: DEFAULT_SIZE.1,
-        series: CONFIGURATIONS.iter().map(|c| BoxSeries { label: c.label.into(), colour: c.colour }).collect(),
-        groups: results.iter().map(|r| BoxGroup { name: r.name.clone(), values: r.configurations.iter().map(ConfigurationResult::pole_errors).collect() }).collect(),
+        series: CONFIGURATIONS
+            .iter()
+            .map(|c| BoxSeries {
+                label: c.label.into(),
+                colour: c.colour,
+            })
+            .collect(),
+        groups: results
+            .iter()
+            .map(|r| BoxGroup {
+                name: r.name.clone(),
+                values: r
+                    .configurations
+                    .iter()
+                    .map(ConfigurationResult::pole_errors)
+                    .collect(),
+            })
+            .collect(),
     }
 }
 
 /// Writes `out/table.md`, `out/table.json` and `out/ablation.png`; returns their paths.
-pub fn write_summary(out: &Path, config: &Config, results: &[CampaignResult]) -> Result<Vec<PathBuf>, AblationError> {
+pub fn write_summary(
+    out: &Path,
+    config: &Config,
+    results: &[CampaignResult],
+) -> Result<Vec<PathBuf>, AblationError> {
     std::fs::create_dir_all(out).map_err(io_error(out))?;
-    let (md, json, png) = (out.join("table.md"), out.join("table.json"), out.join("ablation.png"));
+    let (md, json, png) = (
+        out.join("table.md"),
+        out.join("table.json"),
+        out.join("ablation.png"),
+    );
     write_atomic(&md, table(results).as_bytes()).map_err(io_error(&md))?;
     let summary = serde_json::json!({"gates": {"pole": config.eval.gate_pole, "trunk": config.eval.gate_trunk}, "campaigns": results});
-    write_atomic(&json, serde_json::to_string_pretty(&summary).expect("the results serialise").as_bytes()).map_err(io_error(&json))?;
+    write_atomic(
+        &json,
+        serde_json::to_string_pretty(&summary)
+            .expect("the results serialise")
+            .as_bytes(),
+    )
+    .map_err(io_error(&json))?;
     plot_boxes(&png, &box_plot(results))?;
     Ok(vec![md, json, png])
 }

@@ -29,9 +29,16 @@ pub struct TrajectoryError {
 
 /// Compares `estimate` (in `estimate_datum`'s ENU) with `reference` (in `reference_datum`'s).
 /// Either datum may be None when both are in the same frame.
-pub fn trajectory_error(estimate: &[TumPose], estimate_datum: Option<Datum>, reference: &[TumPose], reference_datum: Option<Datum>) -> Result<TrajectoryError, EvalError> {
+pub fn trajectory_error(
+    estimate: &[TumPose],
+    estimate_datum: Option<Datum>,
+    reference: &[TumPose],
+    reference_datum: Option<Datum>,
+) -> Result<TrajectoryError, EvalError> {
     if reference.len() < 2 || reference.windows(2).any(|w| w[1].time <= w[0].time) {
-        return Err(EvalError::Input("the reference trajectory needs two or more poses in increasing time".into()));
+        return Err(EvalError::Input(
+            "the reference trajectory needs two or more poses in increasing time".into(),
+        ));
     }
     let to_reference = |p: &nalgebra::Vector3<f64>| match (estimate_datum, reference_datum) {
         (Some(e), Some(r)) if e != r => r.to_enu(&e.to_geodetic(p)),
@@ -48,7 +55,11 @@ pub fn trajectory_error(estimate: &[TumPose], estimate_datum: Option<Datum>, ref
             outside += 1;
             continue;
         }
-        let (a, b) = if i == reference.len() { (&reference[i - 2], &reference[i - 1]) } else { (&reference[i - 1], &reference[i]) };
+        let (a, b) = if i == reference.len() {
+            (&reference[i - 2], &reference[i - 1])
+        } else {
+            (&reference[i - 1], &reference[i])
+        };
         let s = (pose.time - a.time) / (b.time - a.time);
         let truth = a.position.lerp(&b.position, s);
         let rotation = a.rotation.slerp(&b.rotation, s);
@@ -56,10 +67,14 @@ pub fn trajectory_error(estimate: &[TumPose], estimate_datum: Option<Datum>, ref
         horizontal.push(e.xy().norm());
         vertical2 += e.z * e.z;
         let d = yaw(&pose.rotation) - yaw(&rotation);
-        heading2 += ((d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI).powi(2);
+        heading2 += ((d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI)
+            .powi(2);
     }
     if horizontal.is_empty() {
-        return Err(EvalError::Input("no estimated pose falls inside the reference's time span".into()));
+        return Err(EvalError::Input(
+            "no estimated pose falls inside the reference's time span".into(),
+        ));
     }
     let n = horizontal.len() as f64;
     let rmse = (horizontal.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
@@ -85,25 +100,60 @@ mod tests {
     use nalgebra::{UnitQuaternion, Vector3};
 
     fn pose(time: f64, x: f64, y: f64, yaw: f64) -> TumPose {
-        TumPose { time, position: Vector3::new(x, y, 0.0), rotation: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw) }
+        TumPose {
+            time,
+            position: Vector3::new(x, y, 0.0),
+            rotation: UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+        }
     }
 
     #[test]
     fn errors_by_hand_with_interpolation_and_a_datum_shift() {
         // Reference along east at 1 m/s; estimate 3 cm north of it at t = 0.5 and 4 cm at 1.5,
         // and one pose after the reference ends.
-        let reference = [pose(0.0, 0.0, 0.0, 0.0), pose(1.0, 1.0, 0.0, 0.0), pose(2.0, 2.0, 0.0, 0.0)];
-        let estimate = [pose(0.5, 0.5, 0.03, 0.01), pose(1.5, 1.5, 0.04, -0.01), pose(2.5, 2.5, 0.0, 0.0)];
+        let reference = [
+            pose(0.0, 0.0, 0.0, 0.0),
+            pose(1.0, 1.0, 0.0, 0.0),
+            pose(2.0, 2.0, 0.0, 0.0),
+        ];
+        let estimate = [
+            pose(0.5, 0.5, 0.03, 0.01),
+            pose(1.5, 1.5, 0.04, -0.01),
+            pose(2.5, 2.5, 0.0, 0.0),
+        ];
         let e = trajectory_error(&estimate, None, &reference, None).unwrap();
         assert_eq!((e.poses, e.outside_reference), (2, 1));
         assert!((e.horizontal_rmse - (0.5f64 * (0.03 * 0.03 + 0.04 * 0.04)).sqrt()).abs() < 1e-12);
-        assert!((e.horizontal_mean - 0.035).abs() < 1e-12 && (e.horizontal_max - 0.04).abs() < 1e-12);
+        assert!(
+            (e.horizontal_mean - 0.035).abs() < 1e-12 && (e.horizontal_max - 0.04).abs() < 1e-12
+        );
         assert!((e.heading_rmse_deg - 0.01f64.to_degrees()).abs() < 1e-9);
         // The same estimate in a frame whose datum lies 10 m east, 5 m north of the reference's.
-        let reference_datum = Datum(Geodetic { lat: 44.5, lon: 11.35, alt: 40.0 });
+        let reference_datum = Datum(Geodetic {
+            lat: 44.5,
+            lon: 11.35,
+            alt: 40.0,
+        });
         let estimate_datum = Datum(reference_datum.to_geodetic(&Vector3::new(10.0, 5.0, 0.0)));
-        let shifted: Vec<TumPose> = estimate.iter().map(|p| TumPose { position: estimate_datum.to_enu(&reference_datum.to_geodetic(&p.position)), ..p.clone() }).collect();
-        let e2 = trajectory_error(&shifted, Some(estimate_datum), &reference, Some(reference_datum)).unwrap();
-        assert!((e2.horizontal_rmse - e.horizontal_rmse).abs() < 1e-6, "{} vs {}", e2.horizontal_rmse, e.horizontal_rmse);
+        let shifted: Vec<TumPose> = estimate
+            .iter()
+            .map(|p| TumPose {
+                position: estimate_datum.to_enu(&reference_datum.to_geodetic(&p.position)),
+                ..p.clone()
+            })
+            .collect();
+        let e2 = trajectory_error(
+            &shifted,
+            Some(estimate_datum),
+            &reference,
+            Some(reference_datum),
+        )
+        .unwrap();
+        assert!(
+            (e2.horizontal_rmse - e.horizontal_rmse).abs() < 1e-6,
+            "{} vs {}",
+            e2.horizontal_rmse,
+            e.horizontal_rmse
+        );
     }
 }

@@ -10,7 +10,10 @@ use std::path::Path;
 /// Writes `bytes` to a temporary file beside `path`, syncs it, then renames it over `path`, so a
 /// reader (or a crash) never sees half a file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     let mut tmp = tempfile::NamedTempFile::new_in(dir)?;
     tmp.write_all(bytes)?;
     publish(tmp, path)
@@ -19,7 +22,14 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 /// An RGB image (8 bits a channel, row-major) as a PNG, written as [`write_atomic`] does.
 pub fn write_png(path: &Path, image: &image::RgbImage) -> std::io::Result<()> {
     let mut png = Vec::new();
-    image::ImageEncoder::write_image(image::codecs::png::PngEncoder::new(&mut png), image.as_raw(), image.width(), image.height(), image::ExtendedColorType::Rgb8).map_err(std::io::Error::other)?;
+    image::ImageEncoder::write_image(
+        image::codecs::png::PngEncoder::new(&mut png),
+        image.as_raw(),
+        image.width(),
+        image.height(),
+        image::ExtendedColorType::Rgb8,
+    )
+    .map_err(std::io::Error::other)?;
     write_atomic(path, &png)
 }
 
@@ -28,7 +38,8 @@ pub fn write_png(path: &Path, image: &image::RgbImage) -> std::io::Result<()> {
 pub fn publish(tmp: tempfile::NamedTempFile, path: &Path) -> std::io::Result<()> {
     use std::os::unix::fs::PermissionsExt;
     tmp.as_file().sync_all()?;
-    tmp.as_file().set_permissions(std::fs::Permissions::from_mode(0o644))?;
+    tmp.as_file()
+        .set_permissions(std::fs::Permissions::from_mode(0o644))?;
     tmp.persist(path).map_err(|e| e.error)?;
     Ok(())
 }
@@ -44,7 +55,10 @@ mod tests {
         assert_eq!(std::fs::read(&path).unwrap(), b"second");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
         use std::os::unix::fs::PermissionsExt;
-        assert_eq!(std::fs::metadata(&path).unwrap().permissions().mode() & 0o777, 0o644);
+        assert_eq!(
+            std::fs::metadata(&path).unwrap().permissions().mode() & 0o777,
+            0o644
+        );
         let missing = dir.path().join("no/such/dir/x");
         assert!(super::write_atomic(&missing, b"x").is_err());
     }

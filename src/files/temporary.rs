@@ -49,7 +49,11 @@ fn remove(path: &Path) {
     // paths name the old one), so the removal completes.
     let doomed = path.with_extension("removing");
     if std::fs::rename(path, &doomed).is_ok() {
-        let _ = if doomed.is_dir() { std::fs::remove_dir_all(&doomed) } else { std::fs::remove_file(&doomed) };
+        let _ = if doomed.is_dir() {
+            std::fs::remove_dir_all(&doomed)
+        } else {
+            std::fs::remove_file(&doomed)
+        };
     }
 }
 

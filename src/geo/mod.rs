@@ -29,7 +29,9 @@ impl Geodetic {
         if lat.abs() <= 90.0 && lon.abs() <= 180.0 && (-1000.0..=10_000.0).contains(&alt) {
             Ok(())
         } else {
-            Err(format!("latitude {lat}, longitude {lon}, height {alt} m is not a place on Earth"))
+            Err(format!(
+                "latitude {lat}, longitude {lon}, height {alt} m is not a place on Earth"
+            ))
         }
     }
 }
@@ -42,15 +44,35 @@ impl Datum {
     /// ENU coordinates (m) of a WGS84 position.
     pub fn to_enu(&self, p: &Geodetic) -> Vector3<f64> {
         let o = &self.0;
-        let (e, n, u) = geodetic2enu(p.lat.to_radians(), p.lon.to_radians(), p.alt, o.lat.to_radians(), o.lon.to_radians(), o.alt, Ellipsoid::WGS84);
+        let (e, n, u) = geodetic2enu(
+            p.lat.to_radians(),
+            p.lon.to_radians(),
+            p.alt,
+            o.lat.to_radians(),
+            o.lon.to_radians(),
+            o.alt,
+            Ellipsoid::WGS84,
+        );
         Vector3::new(e, n, u)
     }
 
     /// The WGS84 position of ENU coordinates (m).
     pub fn to_geodetic(&self, enu: &Vector3<f64>) -> Geodetic {
         let o = &self.0;
-        let (lat, lon, alt) = enu2geodetic(enu.x, enu.y, enu.z, o.lat.to_radians(), o.lon.to_radians(), o.alt, Ellipsoid::WGS84);
-        Geodetic { lat: lat.to_degrees(), lon: lon.to_degrees(), alt }
+        let (lat, lon, alt) = enu2geodetic(
+            enu.x,
+            enu.y,
+            enu.z,
+            o.lat.to_radians(),
+            o.lon.to_radians(),
+            o.alt,
+            Ellipsoid::WGS84,
+        );
+        Geodetic {
+            lat: lat.to_degrees(),
+            lon: lon.to_degrees(),
+            alt,
+        }
     }
 }
 
@@ -58,7 +80,11 @@ impl Datum {
 mod tests {
     use super::*;
 
-    const DATUM: Datum = Datum(Geodetic { lat: 45.0, lon: 11.0, alt: 100.0 });
+    const DATUM: Datum = Datum(Geodetic {
+        lat: 45.0,
+        lon: 11.0,
+        alt: 100.0,
+    });
 
     #[test]
     fn small_steps_follow_the_radii_of_curvature() {
@@ -70,16 +96,31 @@ mod tests {
         let w = (1.0 - e2 * 0.5f64).sqrt(); // sin² 45° = ½
         let (m, n) = (a * (1.0 - e2) / w.powi(3), a / w);
         let step = 1e-5f64.to_radians();
-        let p = DATUM.to_enu(&Geodetic { lat: 45.00001, lon: 11.0, alt: 100.0 });
+        let p = DATUM.to_enu(&Geodetic {
+            lat: 45.00001,
+            lon: 11.0,
+            alt: 100.0,
+        });
         assert!((p.y - (m + 100.0) * step).abs() < 1e-7, "{p}");
         assert!(p.x.abs() < 1e-9, "{p}");
-        let p = DATUM.to_enu(&Geodetic { lat: 45.0, lon: 11.00001, alt: 100.0 });
-        assert!((p.x - (n + 100.0) * 45f64.to_radians().cos() * step).abs() < 1e-7, "{p}");
+        let p = DATUM.to_enu(&Geodetic {
+            lat: 45.0,
+            lon: 11.00001,
+            alt: 100.0,
+        });
+        assert!(
+            (p.x - (n + 100.0) * 45f64.to_radians().cos() * step).abs() < 1e-7,
+            "{p}"
+        );
     }
 
     #[test]
     fn round_trip_over_a_vineyard_is_sub_millimetre() {
-        for enu in [Vector3::new(0.0, 0.0, 0.0), Vector3::new(312.5, -87.25, 3.5), Vector3::new(-1500.0, 1200.0, -20.0)] {
+        for enu in [
+            Vector3::new(0.0, 0.0, 0.0),
+            Vector3::new(312.5, -87.25, 3.5),
+            Vector3::new(-1500.0, 1200.0, -20.0),
+        ] {
             let back = DATUM.to_enu(&DATUM.to_geodetic(&enu));
             assert!((back - enu).norm() < 1e-6, "{enu} → {back}");
         }

@@ -23,7 +23,11 @@ impl fmt::Display for Format {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Format::Mcap => write!(f, "MCAP"),
-            Format::Rosbag2 { storage, files } => write!(f, "rosbag2 ({storage}, {files} file{})", if *files == 1 { "" } else { "s" }),
+            Format::Rosbag2 { storage, files } => write!(
+                f,
+                "rosbag2 ({storage}, {files} file{})",
+                if *files == 1 { "" } else { "s" }
+            ),
             Format::Ros1 => write!(f, "ROS1 bag"),
         }
     }
@@ -44,7 +48,11 @@ impl Part {
         }
     }
 
-    fn read(&mut self, topics: Option<&BTreeSet<String>>, visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>) -> Result<ReadReport, IoError> {
+    fn read(
+        &mut self,
+        topics: Option<&BTreeSet<String>>,
+        visit: &mut dyn FnMut(RawMessage<'_>) -> ControlFlow<()>,
+    ) -> Result<ReadReport, IoError> {
         match self {
             Part::Mcap(p) => p.read(topics, visit),
             Part::Sqlite(p) => p.read(topics, visit),
@@ -68,9 +76,16 @@ pub struct Campaign {
 }
 
 fn file_head(path: &Path) -> Result<Vec<u8>, IoError> {
-    let open = |source| IoError::Open { path: path.to_path_buf(), source };
+    let open = |source| IoError::Open {
+        path: path.to_path_buf(),
+        source,
+    };
     let mut head = Vec::new();
-    std::fs::File::open(path).map_err(open)?.take(16).read_to_end(&mut head).map_err(open)?;
+    std::fs::File::open(path)
+        .map_err(open)?
+        .take(16)
+        .read_to_end(&mut head)
+        .map_err(open)?;
     Ok(head)
 }
 
@@ -83,21 +98,44 @@ impl Campaign {
 
     /// [`Campaign::open`] with the reader's limits from the configuration.
     pub fn open_with(path: &Path, limits: &super::ReadLimits) -> Result<Campaign, IoError> {
-        let meta = std::fs::metadata(path).map_err(|source| IoError::Open { path: path.to_path_buf(), source })?;
+        let meta = std::fs::metadata(path).map_err(|source| IoError::Open {
+            path: path.to_path_buf(),
+            source,
+        })?;
         if meta.is_dir() {
             return Campaign::open_rosbag2(path, limits);
         }
         let head = file_head(path)?;
         let (format, part) = if mcap_file::has_magic(&head) {
-            (Format::Mcap, Part::Mcap(McapFile::open(path, limits.max_chunk_bytes)?))
+            (
+                Format::Mcap,
+                Part::Mcap(McapFile::open(path, limits.max_chunk_bytes)?),
+            )
         } else if head.starts_with(ros1::MAGIC) {
-            (Format::Ros1, Part::Ros1(Ros1Bag::open(path, limits.max_chunk_bytes)?))
+            (
+                Format::Ros1,
+                Part::Ros1(Ros1Bag::open(path, limits.max_chunk_bytes)?),
+            )
         } else if head.starts_with(rosbag2::SQLITE_MAGIC) {
-            (Format::Rosbag2 { storage: "sqlite3".into(), files: 1 }, Part::Sqlite(SqliteFile::open(path)?))
+            (
+                Format::Rosbag2 {
+                    storage: "sqlite3".into(),
+                    files: 1,
+                },
+                Part::Sqlite(SqliteFile::open(path)?),
+            )
         } else {
-            return Err(IoError::UnknownFormat { path: path.to_path_buf(), reason: "neither MCAP, a ROS1 bag, a rosbag2 directory nor a rosbag2 .db3 file".into() });
+            return Err(IoError::UnknownFormat {
+                path: path.to_path_buf(),
+                reason: "neither MCAP, a ROS1 bag, a rosbag2 directory nor a rosbag2 .db3 file"
+                    .into(),
+            });
         };
-        Ok(Campaign { path: path.to_path_buf(), format, parts: vec![part] })
+        Ok(Campaign {
+            path: path.to_path_buf(),
+            format,
+            parts: vec![part],
+        })
     }
 
     fn open_rosbag2(dir: &Path, limits: &super::ReadLimits) -> Result<Campaign, IoError> {
@@ -111,11 +149,25 @@ impl Campaign {
             parts.push(match meta.storage_identifier.as_str() {
                 "sqlite3" => Part::Sqlite(SqliteFile::open(&file)?),
                 "mcap" => Part::Mcap(McapFile::open(&file, limits.max_chunk_bytes)?),
-                other => return Err(IoError::Metadata { path: dir.to_path_buf(), message: format!("storage plugin {other:?} is not supported (sqlite3 and mcap are)") }),
+                other => {
+                    return Err(IoError::Metadata {
+                        path: dir.to_path_buf(),
+                        message: format!(
+                            "storage plugin {other:?} is not supported (sqlite3 and mcap are)"
+                        ),
+                    })
+                }
             });
         }
         let files = parts.len();
-        Ok(Campaign { path: dir.to_path_buf(), format: Format::Rosbag2 { storage: meta.storage_identifier, files }, parts })
+        Ok(Campaign {
+            path: dir.to_path_buf(),
+            format: Format::Rosbag2 {
+                storage: meta.storage_identifier,
+                files,
+            },
+            parts,
+        })
     }
 
     pub fn path(&self) -> &Path {
@@ -133,7 +185,10 @@ impl Campaign {
             for (channel, count) in part.channels() {
                 match topics.iter_mut().find(|t| t.channel == channel) {
                     Some(t) => t.message_count = t.message_count.zip(count).map(|(a, b)| a + b),
-                    None => topics.push(Topic { channel, message_count: count }),
+                    None => topics.push(Topic {
+                        channel,
+                        message_count: count,
+                    }),
                 }
             }
         }
@@ -142,7 +197,11 @@ impl Campaign {
 
     /// Visits every message of `topics` (all when `None`) in log-time order, file after file.
     /// A message stamped before its predecessor is still delivered, and counted in a warning.
-    pub fn read(&mut self, topics: Option<&BTreeSet<String>>, mut visit: impl FnMut(RawMessage<'_>) -> ControlFlow<()>) -> Result<ReadReport, IoError> {
+    pub fn read(
+        &mut self,
+        topics: Option<&BTreeSet<String>>,
+        mut visit: impl FnMut(RawMessage<'_>) -> ControlFlow<()>,
+    ) -> Result<ReadReport, IoError> {
         let mut report = ReadReport::default();
         let mut last = 0u64;
         let mut backwards = 0u64;
@@ -164,7 +223,10 @@ impl Campaign {
             }
         }
         if backwards > 0 {
-            report.warnings.push(format!("{}: log time went backwards {backwards} times", self.path.display()));
+            report.warnings.push(format!(
+                "{}: log time went backwards {backwards} times",
+                self.path.display()
+            ));
         }
         Ok(report)
     }

@@ -92,7 +92,10 @@ pub fn inspect(campaign: &mut Campaign, options: &InspectOptions) -> Result<Insp
         }
         t.first.get_or_insert(m.log_time);
         t.last = Some(m.log_time);
-        let (Some(kind), Some(dialect)) = (MessageKind::from_schema(&m.channel.schema), m.channel.encoding.dialect()) else {
+        let (Some(kind), Some(dialect)) = (
+            MessageKind::from_schema(&m.channel.schema),
+            m.channel.encoding.dialect(),
+        ) else {
             return ControlFlow::Continue(());
         };
         match kind.decode(m.data, dialect) {
@@ -116,7 +119,9 @@ pub fn inspect(campaign: &mut Campaign, options: &InspectOptions) -> Result<Insp
             }
             Err(e) => {
                 t.decode_errors += 1;
-                first_decode_error.entry(m.channel.topic.clone()).or_insert_with(|| format!("log time {}: {e}", m.log_time));
+                first_decode_error
+                    .entry(m.channel.topic.clone())
+                    .or_insert_with(|| format!("log time {}: {e}", m.log_time));
             }
         }
         ControlFlow::Continue(())
@@ -131,26 +136,41 @@ pub fn inspect(campaign: &mut Campaign, options: &InspectOptions) -> Result<Insp
         let name = &topic.channel.topic;
         let t = tallies.remove(name).unwrap_or_default();
         let span = t.first.zip(t.last).map(|(a, b)| b - a).filter(|&s| s > 0);
-        let decoded = MessageKind::from_schema(&topic.channel.schema).is_some() && topic.channel.encoding.dialect().is_some();
+        let decoded = MessageKind::from_schema(&topic.channel.schema).is_some()
+            && topic.channel.encoding.dialect().is_some();
         if let Some(e) = first_decode_error.get(name) {
-            warnings.push(format!("{name}: {} message(s) could not be decoded, first at {e}", t.decode_errors));
+            warnings.push(format!(
+                "{name}: {} message(s) could not be decoded, first at {e}",
+                t.decode_errors
+            ));
         }
         if t.stamps_backwards > 0 {
-            warnings.push(format!("{name}: header stamp went backwards {} time(s)", t.stamps_backwards));
+            warnings.push(format!(
+                "{name}: header stamp went backwards {} time(s)",
+                t.stamps_backwards
+            ));
         }
         let role = role_of.get(name.as_str()).copied();
         let rate = span.map(|s| (t.count - 1) as f64 / seconds(s));
         if role == Some(Role::Imu) {
             if let Some(rate) = rate.filter(|&r| r < options.min_imu_rate) {
-                warnings.push(format!("{name}: IMU at {rate:.1} Hz, below the {:.0} Hz preintegration needs", options.min_imu_rate));
+                warnings.push(format!(
+                    "{name}: IMU at {rate:.1} Hz, below the {:.0} Hz preintegration needs",
+                    options.min_imu_rate
+                ));
             }
         }
         if role == Some(Role::Gnss) {
             match (t.first_fix, start) {
-                (Some(fix), Some(s)) if seconds(fix - s) > options.gnss_fix_within => {
-                    warnings.push(format!("{name}: first GNSS fix {:.1} s after the start (more than {:.0} s)", seconds(fix - s), options.gnss_fix_within))
-                }
-                (None, _) => warnings.push(format!("{name}: no GNSS fix in the whole campaign (status is NO_FIX throughout)")),
+                (Some(fix), Some(s)) if seconds(fix - s) > options.gnss_fix_within => warnings
+                    .push(format!(
+                        "{name}: first GNSS fix {:.1} s after the start (more than {:.0} s)",
+                        seconds(fix - s),
+                        options.gnss_fix_within
+                    )),
+                (None, _) => warnings.push(format!(
+                    "{name}: no GNSS fix in the whole campaign (status is NO_FIX throughout)"
+                )),
                 _ => {}
             }
         }
@@ -169,13 +189,27 @@ pub fn inspect(campaign: &mut Campaign, options: &InspectOptions) -> Result<Insp
             image_size: t.image_size,
         });
     }
-    let size_of = |role| roles.get(&role).and_then(|name| reports.iter().find(|r| &r.topic == name)).and_then(|r| r.image_size);
+    let size_of = |role| {
+        roles
+            .get(&role)
+            .and_then(|name| reports.iter().find(|r| &r.topic == name))
+            .and_then(|r| r.image_size)
+    };
     if let (Some(c), Some(d)) = (size_of(Role::Color), size_of(Role::Depth)) {
         if c != d {
-            warnings.push(format!("depth is {}×{} but colour is {}×{}: depth must be aligned to colour", d.0, d.1, c.0, c.1));
+            warnings.push(format!(
+                "depth is {}×{} but colour is {}×{}: depth must be aligned to colour",
+                d.0, d.1, c.0, c.1
+            ));
         }
     }
-    for role in [Role::Color, Role::Depth, Role::CameraInfo, Role::Imu, Role::Gnss] {
+    for role in [
+        Role::Color,
+        Role::Depth,
+        Role::CameraInfo,
+        Role::Imu,
+        Role::Gnss,
+    ] {
         if roles_error.is_none() && !roles.contains_key(&role) {
             warnings.push(format!("no {role} topic found"));
         }
@@ -183,7 +217,9 @@ pub fn inspect(campaign: &mut Campaign, options: &InspectOptions) -> Result<Insp
     // The roles' topics as the pipeline reads them: every frame, sample and transform it would
     // skip or repair, with a count and the first example.
     if !roles.is_empty() {
-        let stream = super::stream::sensor_events(campaign, &roles, &options.stream, |_| ControlFlow::Continue(()))?;
+        let stream = super::stream::sensor_events(campaign, &roles, &options.stream, |_| {
+            ControlFlow::Continue(())
+        })?;
         warnings.extend(stream.problems());
     }
     Ok(Inspection {
@@ -200,7 +236,12 @@ pub fn inspect(campaign: &mut Campaign, options: &InspectOptions) -> Result<Insp
 
 fn timestamp(ns: Option<u64>) -> String {
     match ns {
-        Some(ns) => format!("{} ({}.{:09})", humantime::format_rfc3339_nanos(UNIX_EPOCH + Duration::from_nanos(ns)), ns / 1_000_000_000, ns % 1_000_000_000),
+        Some(ns) => format!(
+            "{} ({}.{:09})",
+            humantime::format_rfc3339_nanos(UNIX_EPOCH + Duration::from_nanos(ns)),
+            ns / 1_000_000_000,
+            ns % 1_000_000_000
+        ),
         None => "-".into(),
     }
 }
@@ -214,9 +255,25 @@ impl fmt::Display for Inspection {
         writeln!(f, "end:       {}", timestamp(self.end_ns))?;
         writeln!(f, "messages:  {}", self.messages)?;
         writeln!(f)?;
-        let width = self.topics.iter().map(|t| t.topic.len()).max().unwrap_or(5).max(5);
-        let type_width = self.topics.iter().map(|t| t.schema.len()).max().unwrap_or(4).max(4);
-        writeln!(f, "{:<width$}  {:<type_width$}  {:>7}  {:>9}  {:>9}  role", "topic", "type", "count", "rate Hz", "max gap s")?;
+        let width = self
+            .topics
+            .iter()
+            .map(|t| t.topic.len())
+            .max()
+            .unwrap_or(5)
+            .max(5);
+        let type_width = self
+            .topics
+            .iter()
+            .map(|t| t.schema.len())
+            .max()
+            .unwrap_or(4)
+            .max(4);
+        writeln!(
+            f,
+            "{:<width$}  {:<type_width$}  {:>7}  {:>9}  {:>9}  role",
+            "topic", "type", "count", "rate Hz", "max gap s"
+        )?;
         for t in &self.topics {
             let rate = t.rate_hz.map_or("-".into(), |r| format!("{r:.2}"));
             let gap = t.max_gap_s.map_or("-".into(), |g| format!("{g:.3}"));
@@ -225,7 +282,11 @@ impl fmt::Display for Inspection {
                 (None, true) => "-".into(),
                 (None, false) => "(type not read)".into(),
             };
-            writeln!(f, "{:<width$}  {:<type_width$}  {:>7}  {:>9}  {:>9}  {role}", t.topic, t.schema, t.count, rate, gap)?;
+            writeln!(
+                f,
+                "{:<width$}  {:<type_width$}  {:>7}  {:>9}  {:>9}  {role}",
+                t.topic, t.schema, t.count, rate, gap
+            )?;
         }
         if !self.warnings.is_empty() {
             writeln!(f, "\nwarnings:")?;

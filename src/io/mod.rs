@@ -41,8 +41,13 @@ fn decompress(codec: Codec, data: &[u8], size: usize) -> Result<Vec<u8>, String>
     let mut out = Vec::with_capacity(size);
     let read = match codec {
         Codec::Zstd => zstd::bulk::decompress(data, size).map(|d| out = d),
-        Codec::Lz4 => lz4::Decoder::new(data).and_then(|d| d.take(size as u64 + 1).read_to_end(&mut out)).map(drop),
-        Codec::Bzip2 => bzip2::read::BzDecoder::new(data).take(size as u64 + 1).read_to_end(&mut out).map(drop),
+        Codec::Lz4 => lz4::Decoder::new(data)
+            .and_then(|d| d.take(size as u64 + 1).read_to_end(&mut out))
+            .map(drop),
+        Codec::Bzip2 => bzip2::read::BzDecoder::new(data)
+            .take(size as u64 + 1)
+            .read_to_end(&mut out)
+            .map(drop),
     };
     let name = match codec {
         Codec::Bzip2 => "bz2",
@@ -51,7 +56,10 @@ fn decompress(codec: Codec, data: &[u8], size: usize) -> Result<Vec<u8>, String>
     };
     read.map_err(|e| format!("{name}: {e}"))?;
     if out.len() != size {
-        return Err(format!("decompressed to {} bytes, the chunk says {size}", out.len()));
+        return Err(format!(
+            "decompressed to {} bytes, the chunk says {size}",
+            out.len()
+        ));
     }
     Ok(out)
 }
@@ -66,7 +74,9 @@ pub struct ReadLimits {
 impl Default for ReadLimits {
     /// Writers use chunks of a few MB; 2 GiB is far beyond any of them.
     fn default() -> Self {
-        ReadLimits { max_chunk_bytes: 2 << 30 }
+        ReadLimits {
+            max_chunk_bytes: 2 << 30,
+        }
     }
 }
 
@@ -107,10 +117,15 @@ pub struct Channel {
 }
 
 /// A storage's channels in id order, with their message counts.
-fn channels_in_order<K: Ord + std::hash::Hash + Copy>(channels: &std::collections::HashMap<K, Channel>, counts: impl Fn(K) -> Option<u64>) -> Vec<(Channel, Option<u64>)> {
+fn channels_in_order<K: Ord + std::hash::Hash + Copy>(
+    channels: &std::collections::HashMap<K, Channel>,
+    counts: impl Fn(K) -> Option<u64>,
+) -> Vec<(Channel, Option<u64>)> {
     let mut ids: Vec<K> = channels.keys().copied().collect();
     ids.sort();
-    ids.into_iter().map(|id| (channels[&id].clone(), counts(id))).collect()
+    ids.into_iter()
+        .map(|id| (channels[&id].clone(), counts(id)))
+        .collect()
 }
 
 /// One message as stored, borrowed from the recording.
@@ -135,7 +150,10 @@ pub use std::ops::ControlFlow;
 #[derive(Debug, thiserror::Error)]
 pub enum IoError {
     #[error("{path}")]
-    Open { path: PathBuf, source: std::io::Error },
+    Open {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: not a campaign vinept reads ({reason})")]
     UnknownFormat { path: PathBuf, reason: String },
     #[error("{path}: {message}")]
@@ -143,5 +161,8 @@ pub enum IoError {
     #[error("{path}: metadata.yaml: {message}")]
     Metadata { path: PathBuf, message: String },
     #[error("{path}: sqlite")]
-    Sqlite { path: PathBuf, source: rusqlite::Error },
+    Sqlite {
+        path: PathBuf,
+        source: rusqlite::Error,
+    },
 }

@@ -33,7 +33,14 @@ pub struct Pairer<C, D> {
 impl<C, D> Pairer<C, D> {
     /// `tolerance` and `max_wait` in the stamps' unit (ns).
     pub fn new(tolerance: u64, max_wait: u64) -> Self {
-        Pairer { tolerance, max_wait, colors: VecDeque::new(), depths: VecDeque::new(), latest_depth: None, latest_color: None }
+        Pairer {
+            tolerance,
+            max_wait,
+            colors: VecDeque::new(),
+            depths: VecDeque::new(),
+            latest_depth: None,
+            latest_color: None,
+        }
     }
 
     pub fn push_color(&mut self, stamp: u64, color: C, out: &mut Vec<Paired<C, D>>) {
@@ -60,13 +67,22 @@ impl<C, D> Pairer<C, D> {
 
     fn drain(&mut self, finished: bool, out: &mut Vec<Paired<C, D>>) {
         while let Some(&(stamp, _)) = self.colors.front() {
-            let window_closed = self.latest_depth.is_some_and(|d| d > stamp + self.tolerance);
+            let window_closed = self
+                .latest_depth
+                .is_some_and(|d| d > stamp + self.tolerance);
             let waited_too_long = self.latest_color.is_some_and(|c| c > stamp + self.max_wait);
             if !(finished || window_closed || waited_too_long) {
                 break;
             }
             let (_, color) = self.colors.pop_front().expect("front exists");
-            let nearest = self.depths.iter().enumerate().map(|(i, (d, _))| (i, d.abs_diff(stamp))).filter(|&(_, gap)| gap <= self.tolerance).min_by_key(|&(_, gap)| gap).map(|(i, _)| i);
+            let nearest = self
+                .depths
+                .iter()
+                .enumerate()
+                .map(|(i, (d, _))| (i, d.abs_diff(stamp)))
+                .filter(|&(_, gap)| gap <= self.tolerance)
+                .min_by_key(|&(_, gap)| gap)
+                .map(|(i, _)| i);
             match nearest {
                 Some(i) => {
                     // Older depth frames are farther from every later colour frame: unpaired.
@@ -142,7 +158,12 @@ mod tests {
     #[test]
     fn the_nearest_depth_wins_and_the_rest_are_counted() {
         // Colour at 100 ms; depth at 92, 99 and 140 ms; tolerance 10 ms.
-        let events = [(false, 92 * MS), (true, 100 * MS), (false, 99 * MS), (false, 140 * MS)];
+        let events = [
+            (false, 92 * MS),
+            (true, 100 * MS),
+            (false, 99 * MS),
+            (false, 140 * MS),
+        ];
         let (pairs, lc, ld) = run(&events, 10 * MS);
         assert_eq!(pairs, vec![(100 * MS, 99 * MS)]);
         assert_eq!((lc, ld), (0, 2));
@@ -150,7 +171,13 @@ mod tests {
 
     #[test]
     fn a_dropped_depth_frame_leaves_its_colour_frame_unpaired() {
-        let events = [(true, 0), (false, MS), (true, 33 * MS), (true, 66 * MS), (false, 67 * MS)];
+        let events = [
+            (true, 0),
+            (false, MS),
+            (true, 33 * MS),
+            (true, 66 * MS),
+            (false, 67 * MS),
+        ];
         let (pairs, lc, ld) = run(&events, 10 * MS);
         assert_eq!(pairs, vec![(0, MS), (66 * MS, 67 * MS)]);
         assert_eq!((lc, ld), (1, 0));
@@ -163,7 +190,13 @@ mod tests {
         for k in 0..100u64 {
             p.push_color(k * 33 * MS, k, &mut out);
         }
-        assert!(p.colors.len() <= 17, "{} colour frames waiting", p.colors.len());
-        assert!(out.iter().all(|o| matches!(o, Paired::Unpaired(Unpaired::ColorWithoutDepth))));
+        assert!(
+            p.colors.len() <= 17,
+            "{} colour frames waiting",
+            p.colors.len()
+        );
+        assert!(out
+            .iter()
+            .all(|o| matches!(o, Paired::Unpaired(Unpaired::ColorWithoutDepth))));
     }
 }

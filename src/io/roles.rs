@@ -23,7 +23,15 @@ pub enum Role {
 }
 
 impl Role {
-    pub const ALL: [Role; 7] = [Role::Color, Role::Depth, Role::CameraInfo, Role::Imu, Role::Gnss, Role::Magnetometer, Role::StaticTf];
+    pub const ALL: [Role; 7] = [
+        Role::Color,
+        Role::Depth,
+        Role::CameraInfo,
+        Role::Imu,
+        Role::Gnss,
+        Role::Magnetometer,
+        Role::StaticTf,
+    ];
 
     /// The key of the role in `cli.toml`'s `[topics]` and in `--topic ROLE=NAME`.
     pub fn key(self) -> &'static str {
@@ -98,9 +106,18 @@ pub enum RoleError {
     #[error("{role} topic is ambiguous: {candidates:?} fit equally; choose one with `--topic {key}=NAME` or [topics] {key} in the config", key = role.key())]
     Ambiguous { role: Role, candidates: Vec<String> },
     #[error("{role} topic {topic:?} was asked for but the campaign has no such topic (it has {available:?})")]
-    Missing { role: Role, topic: String, available: Vec<String> },
+    Missing {
+        role: Role,
+        topic: String,
+        available: Vec<String>,
+    },
     #[error("{role} topic {topic:?} is a {found}, not a {expected}")]
-    WrongType { role: Role, topic: String, found: String, expected: String },
+    WrongType {
+        role: Role,
+        topic: String,
+        found: String,
+        expected: String,
+    },
 }
 
 /// The topic chosen for each role the campaign can fill.
@@ -108,22 +125,33 @@ pub type Roles = BTreeMap<Role, String>;
 
 /// Assigns topics to roles: `overrides` first (checked), then the best-named candidate of the
 /// right type. A role without a candidate is left out; the stage that needs it says so.
-pub fn assign_roles(topics: &[Topic], overrides: &BTreeMap<Role, String>) -> Result<Roles, RoleError> {
+pub fn assign_roles(
+    topics: &[Topic],
+    overrides: &BTreeMap<Role, String>,
+) -> Result<Roles, RoleError> {
     let mut roles = Roles::new();
     for role in Role::ALL {
         if let Some(name) = overrides.get(&role) {
-            let topic = topics.iter().find(|t| &t.channel.topic == name).ok_or_else(|| RoleError::Missing {
-                role,
-                topic: name.clone(),
-                available: topics.iter().map(|t| t.channel.topic.clone()).collect(),
-            })?;
+            let topic = topics
+                .iter()
+                .find(|t| &t.channel.topic == name)
+                .ok_or_else(|| RoleError::Missing {
+                    role,
+                    topic: name.clone(),
+                    available: topics.iter().map(|t| t.channel.topic.clone()).collect(),
+                })?;
             let kind = MessageKind::from_schema(&topic.channel.schema);
             if !kind.is_some_and(|k| role.kinds().contains(&k)) {
                 return Err(RoleError::WrongType {
                     role,
                     topic: name.clone(),
                     found: topic.channel.schema.clone(),
-                    expected: role.kinds().iter().map(|k| k.type_name()).collect::<Vec<_>>().join(" or "),
+                    expected: role
+                        .kinds()
+                        .iter()
+                        .map(|k| k.type_name())
+                        .collect::<Vec<_>>()
+                        .join(" or "),
                 });
             }
             roles.insert(role, name.clone());
@@ -132,7 +160,10 @@ pub fn assign_roles(topics: &[Topic], overrides: &BTreeMap<Role, String>) -> Res
         let taken: Vec<&String> = roles.values().collect();
         let mut candidates: Vec<(u8, &str)> = topics
             .iter()
-            .filter(|t| MessageKind::from_schema(&t.channel.schema).is_some_and(|k| role.kinds().contains(&k)))
+            .filter(|t| {
+                MessageKind::from_schema(&t.channel.schema)
+                    .is_some_and(|k| role.kinds().contains(&k))
+            })
             .map(|t| t.channel.topic.as_str())
             .filter(|name| role.admits(name) && !taken.iter().any(|t| t.as_str() == *name))
             .map(|name| (role.preference(name), name))
@@ -140,7 +171,10 @@ pub fn assign_roles(topics: &[Topic], overrides: &BTreeMap<Role, String>) -> Res
         // Camera info belongs to the colour camera: same namespace wins.
         if role == Role::CameraInfo {
             if let Some(color) = roles.get(&Role::Color) {
-                let namespace = color.rsplit_once('/').map_or("", |(ns, _)| ns).trim_end_matches("/image_raw");
+                let namespace = color
+                    .rsplit_once('/')
+                    .map_or("", |(ns, _)| ns)
+                    .trim_end_matches("/image_raw");
                 for c in &mut candidates {
                     if !namespace.is_empty() && c.1.starts_with(namespace) {
                         c.0 += 10;
@@ -148,10 +182,19 @@ pub fn assign_roles(topics: &[Topic], overrides: &BTreeMap<Role, String>) -> Res
                 }
             }
         }
-        let Some(best) = candidates.iter().map(|c| c.0).max() else { continue };
-        let top: Vec<&str> = candidates.iter().filter(|c| c.0 == best).map(|c| c.1).collect();
+        let Some(best) = candidates.iter().map(|c| c.0).max() else {
+            continue;
+        };
+        let top: Vec<&str> = candidates
+            .iter()
+            .filter(|c| c.0 == best)
+            .map(|c| c.1)
+            .collect();
         if top.len() > 1 {
-            return Err(RoleError::Ambiguous { role, candidates: top.iter().map(|s| s.to_string()).collect() });
+            return Err(RoleError::Ambiguous {
+                role,
+                candidates: top.iter().map(|s| s.to_string()).collect(),
+            });
         }
         roles.insert(role, top[0].to_string());
     }
@@ -164,7 +207,14 @@ mod tests {
     use crate::io::{Channel, Encoding};
 
     fn topic(name: &str, schema: &str) -> Topic {
-        Topic { channel: Channel { topic: name.into(), schema: schema.into(), encoding: Encoding::Cdr }, message_count: Some(1) }
+        Topic {
+            channel: Channel {
+                topic: name.into(),
+                schema: schema.into(),
+                encoding: Encoding::Cdr,
+            },
+            message_count: Some(1),
+        }
     }
 
     fn realsense() -> Vec<Topic> {
@@ -173,8 +223,14 @@ mod tests {
             topic("/camera/color/camera_info", "sensor_msgs/msg/CameraInfo"),
             topic("/camera/depth/image_rect_raw", "sensor_msgs/msg/Image"),
             topic("/camera/depth/camera_info", "sensor_msgs/msg/CameraInfo"),
-            topic("/camera/aligned_depth_to_color/image_raw", "sensor_msgs/msg/Image"),
-            topic("/camera/aligned_depth_to_color/camera_info", "sensor_msgs/msg/CameraInfo"),
+            topic(
+                "/camera/aligned_depth_to_color/image_raw",
+                "sensor_msgs/msg/Image",
+            ),
+            topic(
+                "/camera/aligned_depth_to_color/camera_info",
+                "sensor_msgs/msg/CameraInfo",
+            ),
             topic("/imu/data", "sensor_msgs/msg/Imu"),
             topic("/imu/data_raw", "sensor_msgs/msg/Imu"),
             topic("/fix", "sensor_msgs/msg/NavSatFix"),
@@ -190,7 +246,10 @@ mod tests {
         let roles = assign_roles(&realsense(), &BTreeMap::new()).unwrap();
         let get = |r| roles.get(&r).map(String::as_str);
         assert_eq!(get(Role::Color), Some("/camera/color/image_raw"));
-        assert_eq!(get(Role::Depth), Some("/camera/aligned_depth_to_color/image_raw"));
+        assert_eq!(
+            get(Role::Depth),
+            Some("/camera/aligned_depth_to_color/image_raw")
+        );
         assert_eq!(get(Role::CameraInfo), Some("/camera/color/camera_info"));
         assert_eq!(get(Role::Imu), Some("/imu/data"));
         assert_eq!(get(Role::Gnss), Some("/fix"));
@@ -200,18 +259,33 @@ mod tests {
 
     #[test]
     fn two_equal_candidates_are_an_error_listing_both() {
-        let topics = vec![topic("/gps1/fix", "sensor_msgs/msg/NavSatFix"), topic("/gps2/fix", "sensor_msgs/msg/NavSatFix")];
+        let topics = vec![
+            topic("/gps1/fix", "sensor_msgs/msg/NavSatFix"),
+            topic("/gps2/fix", "sensor_msgs/msg/NavSatFix"),
+        ];
         let err = assign_roles(&topics, &BTreeMap::new()).unwrap_err();
-        assert_eq!(err, RoleError::Ambiguous { role: Role::Gnss, candidates: vec!["/gps1/fix".into(), "/gps2/fix".into()] });
+        assert_eq!(
+            err,
+            RoleError::Ambiguous {
+                role: Role::Gnss,
+                candidates: vec!["/gps1/fix".into(), "/gps2/fix".into()]
+            }
+        );
         assert!(err.to_string().contains("--topic gnss=NAME"));
         let overrides = BTreeMap::from([(Role::Gnss, "/gps2/fix".to_string())]);
-        assert_eq!(assign_roles(&topics, &overrides).unwrap()[&Role::Gnss], "/gps2/fix");
+        assert_eq!(
+            assign_roles(&topics, &overrides).unwrap()[&Role::Gnss],
+            "/gps2/fix"
+        );
     }
 
     #[test]
     fn overrides_are_checked() {
         let overrides = BTreeMap::from([(Role::Imu, "/imu/typo".to_string())]);
-        assert!(matches!(assign_roles(&realsense(), &overrides), Err(RoleError::Missing { .. })));
+        assert!(matches!(
+            assign_roles(&realsense(), &overrides),
+            Err(RoleError::Missing { .. })
+        ));
         let overrides = BTreeMap::from([(Role::Imu, "/fix".to_string())]);
         let err = assign_roles(&realsense(), &overrides).unwrap_err();
         assert!(err.to_string().contains("not a sensor_msgs/Imu"), "{err}");

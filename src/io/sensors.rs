@@ -2,7 +2,10 @@
 //! depth as metres (invalid = NaN), intrinsics, IMU samples with "not provided" covariances
 //! made explicit, GNSS fixes with their status, magnetic field, static transforms.
 // Decoders of recorded bytes: a bad recording is an error, never a panic.
-#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing))]
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)
+)]
 
 use image::RgbImage;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
@@ -14,7 +17,12 @@ pub enum SensorError {
     #[error("unsupported image encoding {0:?} (colour: rgb8, bgr8, rgba8, bgra8, mono8, mono16; depth: 16UC1, mono16 in mm, 32FC1 in m)")]
     UnsupportedEncoding(String),
     #[error("image {width}×{height} with step {step}: {reason}")]
-    BadLayout { width: u32, height: u32, step: u32, reason: String },
+    BadLayout {
+        width: u32,
+        height: u32,
+        step: u32,
+        reason: String,
+    },
     #[error("compressed image ({format}): {reason}")]
     Compressed { format: String, reason: String },
     #[error("image {width}×{height} is larger than input.max_image_pixels ({limit} pixels)")]
@@ -32,26 +40,42 @@ impl ImageLimits {
     /// Whether an image of this size may be decoded at all.
     pub fn check(&self, width: u64, height: u64) -> Result<(), SensorError> {
         if width == 0 || height == 0 {
-            return Err(SensorError::BadLayout { width: width as u32, height: height as u32, step: 0, reason: "an image has no pixels".into() });
+            return Err(SensorError::BadLayout {
+                width: width as u32,
+                height: height as u32,
+                step: 0,
+                reason: "an image has no pixels".into(),
+            });
         }
         match width.checked_mul(height) {
             Some(n) if n <= self.max_pixels => Ok(()),
-            _ => Err(SensorError::TooLarge { width, height, limit: self.max_pixels }),
+            _ => Err(SensorError::TooLarge {
+                width,
+                height,
+                limit: self.max_pixels,
+            }),
         }
     }
 
     /// Decodes a JPEG or PNG after reading only its header for the size, with the decoder's
     /// own allocation capped at what that size needs.
-    fn decode(&self, data: &[u8], format: Option<image::ImageFormat>) -> Result<image::DynamicImage, String> {
+    fn decode(
+        &self,
+        data: &[u8],
+        format: Option<image::ImageFormat>,
+    ) -> Result<image::DynamicImage, String> {
         let reader = || -> Result<image::ImageReader<std::io::Cursor<&[u8]>>, String> {
             let cursor = std::io::Cursor::new(data);
             match format {
                 Some(f) => Ok(image::ImageReader::with_format(cursor, f)),
-                None => image::ImageReader::new(cursor).with_guessed_format().map_err(|e| e.to_string()),
+                None => image::ImageReader::new(cursor)
+                    .with_guessed_format()
+                    .map_err(|e| e.to_string()),
             }
         };
         let (width, height) = reader()?.into_dimensions().map_err(|e| e.to_string())?;
-        self.check(width.into(), height.into()).map_err(|e| e.to_string())?;
+        self.check(width.into(), height.into())
+            .map_err(|e| e.to_string())?;
         let mut reader = reader()?;
         reader.limits(Self::decoder_limits(width, height));
         reader.decode().map_err(|e| e.to_string())
@@ -89,7 +113,10 @@ impl DepthImage {
         if u >= self.width {
             return f32::NAN;
         }
-        self.meters.get(v as usize * self.width as usize + u as usize).copied().unwrap_or(f32::NAN)
+        self.meters
+            .get(v as usize * self.width as usize + u as usize)
+            .copied()
+            .unwrap_or(f32::NAN)
     }
 }
 
@@ -155,10 +182,12 @@ pub struct ImuSample {
 impl From<&msgs::Imu<'_>> for ImuSample {
     fn from(m: &msgs::Imu<'_>) -> Self {
         let q = m.orientation;
-        let provided = m.orientation_covariance[0] != -1.0 && (q.x, q.y, q.z, q.w) != (0.0, 0.0, 0.0, 0.0);
+        let provided =
+            m.orientation_covariance[0] != -1.0 && (q.x, q.y, q.z, q.w) != (0.0, 0.0, 0.0, 0.0);
         ImuSample {
             stamp: m.header.stamp.nanos(),
-            orientation: provided.then(|| UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z))),
+            orientation: provided
+                .then(|| UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z))),
             orientation_covariance: covariance(&m.orientation_covariance),
             angular_velocity: vector(&m.angular_velocity),
             angular_velocity_covariance: covariance(&m.angular_velocity_covariance),
@@ -225,7 +254,8 @@ impl From<&msgs::NavSatFix<'_>> for GnssFix {
             latitude: m.latitude,
             longitude: m.longitude,
             altitude: m.altitude,
-            covariance: (covariance_type != CovarianceType::Unknown).then(|| Matrix3::from_row_slice(&m.position_covariance)),
+            covariance: (covariance_type != CovarianceType::Unknown)
+                .then(|| Matrix3::from_row_slice(&m.position_covariance)),
             covariance_type,
             frame_id: m.header.frame_id.trim_start_matches('/').to_string(),
         }
@@ -242,7 +272,11 @@ pub struct MagneticSample {
 
 impl From<&msgs::MagneticField<'_>> for MagneticSample {
     fn from(m: &msgs::MagneticField<'_>) -> Self {
-        MagneticSample { stamp: m.header.stamp.nanos(), field: vector(&m.magnetic_field), covariance: covariance(&m.magnetic_field_covariance) }
+        MagneticSample {
+            stamp: m.header.stamp.nanos(),
+            field: vector(&m.magnetic_field),
+            covariance: covariance(&m.magnetic_field_covariance),
+        }
     }
 }
 
@@ -271,20 +305,37 @@ impl From<&msgs::TransformStamped<'_>> for FrameTransform {
 /// Row `v` of an uncompressed image after checking `step` and the buffer's length.
 /// Checked before anything is allocated: the size against the limits, the step against the
 /// width, the payload against step × height.
-fn rows<'a>(m: &'a msgs::Image<'_>, bytes_per_pixel: u32, limits: &ImageLimits) -> Result<impl Iterator<Item = &'a [u8]> + 'a, SensorError> {
-    let bad = |reason: String| SensorError::BadLayout { width: m.width, height: m.height, step: m.step, reason };
+fn rows<'a>(
+    m: &'a msgs::Image<'_>,
+    bytes_per_pixel: u32,
+    limits: &ImageLimits,
+) -> Result<impl Iterator<Item = &'a [u8]> + 'a, SensorError> {
+    let bad = |reason: String| SensorError::BadLayout {
+        width: m.width,
+        height: m.height,
+        step: m.step,
+        reason,
+    };
     limits.check(m.width.into(), m.height.into())?;
     let row_bytes = u64::from(m.width) * u64::from(bytes_per_pixel);
     if u64::from(m.step) < row_bytes {
-        return Err(bad(format!("step is shorter than width × {bytes_per_pixel} bytes")));
+        return Err(bad(format!(
+            "step is shorter than width × {bytes_per_pixel} bytes"
+        )));
     }
     let need = u64::from(m.step) * u64::from(m.height);
     if (m.data.len() as u64) < need {
-        return Err(bad(format!("{} data bytes, step × height needs {need}", m.data.len())));
+        return Err(bad(format!(
+            "{} data bytes, step × height needs {need}",
+            m.data.len()
+        )));
     }
     // Both fit in usize now: they are at most the payload's length.
     let (step, row_bytes) = (m.step as usize, row_bytes as usize);
-    Ok(m.data.chunks_exact(step).take(m.height as usize).map(move |r| r.get(..row_bytes).unwrap_or(r)))
+    Ok(m.data
+        .chunks_exact(step)
+        .take(m.height as usize)
+        .map(move |r| r.get(..row_bytes).unwrap_or(r)))
 }
 
 /// The first `N` bytes of a pixel (`chunks_exact` hands over at least that many).
@@ -302,9 +353,14 @@ fn u16_at(bytes: &[u8], big_endian: bool) -> u16 {
 }
 
 /// A colour frame from `sensor_msgs/Image` (with row padding and byte order honoured).
-pub fn color_from_image(m: &msgs::Image<'_>, limits: &ImageLimits) -> Result<ColorImage, SensorError> {
+pub fn color_from_image(
+    m: &msgs::Image<'_>,
+    limits: &ImageLimits,
+) -> Result<ColorImage, SensorError> {
     let (bpp, to_rgb): (u32, fn(&[u8], bool) -> [u8; 3]) = match m.encoding {
-        "rgb8" | "rgba8" => (if m.encoding == "rgb8" { 3 } else { 4 }, |p, _| pixel::<3>(p)),
+        "rgb8" | "rgba8" => (if m.encoding == "rgb8" { 3 } else { 4 }, |p, _| {
+            pixel::<3>(p)
+        }),
         "bgr8" | "bgra8" => (if m.encoding == "bgr8" { 3 } else { 4 }, |p, _| {
             let [b, g, r] = pixel::<3>(p);
             [r, g, b]
@@ -321,14 +377,35 @@ pub fn color_from_image(m: &msgs::Image<'_>, limits: &ImageLimits) -> Result<Col
             pixels.extend(to_rgb(p, big_endian));
         }
     }
-    let image = RgbImage::from_raw(m.width, m.height, pixels).ok_or_else(|| SensorError::BadLayout { width: m.width, height: m.height, step: m.step, reason: "rows do not fill the image".into() })?;
-    Ok(ColorImage { stamp: m.header.stamp.nanos(), image })
+    let image =
+        RgbImage::from_raw(m.width, m.height, pixels).ok_or_else(|| SensorError::BadLayout {
+            width: m.width,
+            height: m.height,
+            step: m.step,
+            reason: "rows do not fill the image".into(),
+        })?;
+    Ok(ColorImage {
+        stamp: m.header.stamp.nanos(),
+        image,
+    })
 }
 
 /// A colour frame from `sensor_msgs/CompressedImage` (JPEG or PNG).
-pub fn color_from_compressed(m: &msgs::CompressedImage<'_>, limits: &ImageLimits) -> Result<ColorImage, SensorError> {
-    let image = limits.decode(m.data, None).map_err(|reason| SensorError::Compressed { format: m.format.to_string(), reason })?.to_rgb8();
-    Ok(ColorImage { stamp: m.header.stamp.nanos(), image })
+pub fn color_from_compressed(
+    m: &msgs::CompressedImage<'_>,
+    limits: &ImageLimits,
+) -> Result<ColorImage, SensorError> {
+    let image = limits
+        .decode(m.data, None)
+        .map_err(|reason| SensorError::Compressed {
+            format: m.format.to_string(),
+            reason,
+        })?
+        .to_rgb8();
+    Ok(ColorImage {
+        stamp: m.header.stamp.nanos(),
+        image,
+    })
 }
 
 fn valid_or_nan(meters: f32) -> f32 {
@@ -340,7 +417,10 @@ fn valid_or_nan(meters: f32) -> f32 {
 }
 
 /// A depth frame from `sensor_msgs/Image`: 16UC1 / mono16 in millimetres, 32FC1 in metres.
-pub fn depth_from_image(m: &msgs::Image<'_>, limits: &ImageLimits) -> Result<DepthImage, SensorError> {
+pub fn depth_from_image(
+    m: &msgs::Image<'_>,
+    limits: &ImageLimits,
+) -> Result<DepthImage, SensorError> {
     let big_endian = m.is_bigendian != 0;
     let bytes_per_pixel = match m.encoding {
         "16UC1" | "mono16" => 2,
@@ -352,19 +432,31 @@ pub fn depth_from_image(m: &msgs::Image<'_>, limits: &ImageLimits) -> Result<Dep
     match bytes_per_pixel {
         2 => {
             for row in rows {
-                meters.extend(row.chunks_exact(2).map(|p| valid_or_nan(u16_at(p, big_endian) as f32 / 1000.0)));
+                meters.extend(
+                    row.chunks_exact(2)
+                        .map(|p| valid_or_nan(u16_at(p, big_endian) as f32 / 1000.0)),
+                );
             }
         }
         _ => {
             for row in rows {
                 meters.extend(row.chunks_exact(4).map(|p| {
                     let b = pixel::<4>(p);
-                    valid_or_nan(if big_endian { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) })
+                    valid_or_nan(if big_endian {
+                        f32::from_be_bytes(b)
+                    } else {
+                        f32::from_le_bytes(b)
+                    })
                 }));
             }
         }
     }
-    Ok(DepthImage { stamp: m.header.stamp.nanos(), width: m.width, height: m.height, meters })
+    Ok(DepthImage {
+        stamp: m.header.stamp.nanos(),
+        width: m.width,
+        height: m.height,
+        meters,
+    })
 }
 
 /// A per-pixel instance image (16UC1 / mono16): the simulator's ground truth on
@@ -378,30 +470,56 @@ pub struct InstanceImage {
     pub ids: Vec<u16>,
 }
 
-pub fn instances_from_image(m: &msgs::Image<'_>, limits: &ImageLimits) -> Result<InstanceImage, SensorError> {
+pub fn instances_from_image(
+    m: &msgs::Image<'_>,
+    limits: &ImageLimits,
+) -> Result<InstanceImage, SensorError> {
     let big_endian = m.is_bigendian != 0;
     let ids = match m.encoding {
-        "16UC1" | "mono16" => rows(m, 2, limits)?.flat_map(|row| row.chunks_exact(2).map(|p| u16_at(p, big_endian))).collect(),
+        "16UC1" | "mono16" => rows(m, 2, limits)?
+            .flat_map(|row| row.chunks_exact(2).map(|p| u16_at(p, big_endian)))
+            .collect(),
         other => return Err(SensorError::UnsupportedEncoding(other.to_string())),
     };
-    Ok(InstanceImage { stamp: m.header.stamp.nanos(), width: m.width, height: m.height, ids })
+    Ok(InstanceImage {
+        stamp: m.header.stamp.nanos(),
+        width: m.width,
+        height: m.height,
+        ids,
+    })
 }
 
 /// A depth frame from image_transport's `compressedDepth` format: a 12-byte header (format
 /// enum, two quantisation parameters as f32) and a 16-bit PNG holding millimetres (16UC1) or
 /// quantised inverse depth (32FC1: depth = a / (value − b)).
-pub fn depth_from_compressed(m: &msgs::CompressedImage<'_>, limits: &ImageLimits) -> Result<DepthImage, SensorError> {
-    let err = |reason: String| SensorError::Compressed { format: m.format.to_string(), reason };
+pub fn depth_from_compressed(
+    m: &msgs::CompressedImage<'_>,
+    limits: &ImageLimits,
+) -> Result<DepthImage, SensorError> {
+    let err = |reason: String| SensorError::Compressed {
+        format: m.format.to_string(),
+        reason,
+    };
     if !m.format.contains("compressedDepth") {
         return Err(err("not a compressedDepth image".into()));
     }
     if m.format.contains("rvl") {
-        return Err(err("RVL-coded compressedDepth is not supported; republish with png".into()));
+        return Err(err(
+            "RVL-coded compressedDepth is not supported; republish with png".into(),
+        ));
     }
-    let (header, png) = m.data.split_first_chunk::<12>().ok_or_else(|| err("shorter than its 12-byte header".into()))?;
+    let (header, png) = m
+        .data
+        .split_first_chunk::<12>()
+        .ok_or_else(|| err("shorter than its 12-byte header".into()))?;
     let [_, _, _, _, a0, a1, a2, a3, b0, b1, b2, b3] = *header;
-    let (a, b) = (f32::from_le_bytes([a0, a1, a2, a3]), f32::from_le_bytes([b0, b1, b2, b3]));
-    let decoded = limits.decode(png, Some(image::ImageFormat::Png)).map_err(err)?;
+    let (a, b) = (
+        f32::from_le_bytes([a0, a1, a2, a3]),
+        f32::from_le_bytes([b0, b1, b2, b3]),
+    );
+    let decoded = limits
+        .decode(png, Some(image::ImageFormat::Png))
+        .map_err(err)?;
     let gray = decoded.to_luma16();
     let inverse = m.format.trim_start().starts_with("32FC1");
     let meters = gray
@@ -413,22 +531,39 @@ pub fn depth_from_compressed(m: &msgs::CompressedImage<'_>, limits: &ImageLimits
             (false, v) => v as f32 / 1000.0,
         })
         .collect();
-    Ok(DepthImage { stamp: m.header.stamp.nanos(), width: gray.width(), height: gray.height(), meters })
+    Ok(DepthImage {
+        stamp: m.header.stamp.nanos(),
+        width: gray.width(),
+        height: gray.height(),
+        meters,
+    })
 }
 
 // The other way: sensor data as the ROS messages a driver publishes (the simulator writes them).
 
 /// A header stamp from nanoseconds.
 pub fn stamp(ns: u64) -> msgs::Time {
-    msgs::Time { sec: (ns / 1_000_000_000) as i32, nanosec: (ns % 1_000_000_000) as u32 }
+    msgs::Time {
+        sec: (ns / 1_000_000_000) as i32,
+        nanosec: (ns % 1_000_000_000) as u32,
+    }
 }
 
 fn to_vector(v: &Vector3<f64>) -> msgs::Vector3 {
-    msgs::Vector3 { x: v.x, y: v.y, z: v.z }
+    msgs::Vector3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
 }
 
 pub fn quaternion(q: &UnitQuaternion<f64>) -> msgs::Quaternion {
-    msgs::Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }
+    msgs::Quaternion {
+        x: q.i,
+        y: q.j,
+        z: q.k,
+        w: q.w,
+    }
 }
 
 /// A row-major covariance; `absent` in its first element when there is none (ROS: −1 = no
@@ -449,7 +584,10 @@ impl ImuSample {
     pub fn to_msg<'a>(&self, frame: &'a str) -> msgs::Imu<'a> {
         let s = self;
         msgs::Imu {
-            header: msgs::Header { stamp: stamp(s.stamp), frame_id: frame },
+            header: msgs::Header {
+                stamp: stamp(s.stamp),
+                frame_id: frame,
+            },
             orientation: quaternion(&s.orientation.unwrap_or_default()),
             orientation_covariance: to_covariance(&s.orientation_covariance, -1.0),
             angular_velocity: to_vector(&s.angular_velocity),
@@ -463,7 +601,14 @@ impl ImuSample {
 impl MagneticSample {
     pub fn to_msg<'a>(&self, frame: &'a str) -> msgs::MagneticField<'a> {
         let s = self;
-        msgs::MagneticField { header: msgs::Header { stamp: stamp(s.stamp), frame_id: frame }, magnetic_field: to_vector(&s.field), magnetic_field_covariance: to_covariance(&s.covariance, 0.0) }
+        msgs::MagneticField {
+            header: msgs::Header {
+                stamp: stamp(s.stamp),
+                frame_id: frame,
+            },
+            magnetic_field: to_vector(&s.field),
+            magnetic_field_covariance: to_covariance(&s.covariance, 0.0),
+        }
     }
 }
 
@@ -484,9 +629,15 @@ impl GnssFix {
             CovarianceType::Known => 3,
         };
         msgs::NavSatFix {
-            header: msgs::Header { stamp: stamp(f.stamp), frame_id: frame },
+            header: msgs::Header {
+                stamp: stamp(f.stamp),
+                frame_id: frame,
+            },
             // GPS + Galileo, as a dual-constellation RTK receiver reports.
-            status: msgs::NavSatStatus { status, service: 1 | 8 },
+            status: msgs::NavSatStatus {
+                status,
+                service: 1 | 8,
+            },
             latitude: f.latitude,
             longitude: f.longitude,
             altitude: f.altitude,
@@ -501,10 +652,30 @@ mod tests {
     use super::*;
     use msgs::{Header, Image, Time};
 
-    const LIMITS: ImageLimits = ImageLimits { max_pixels: 1_000_000 };
+    const LIMITS: ImageLimits = ImageLimits {
+        max_pixels: 1_000_000,
+    };
 
-    fn image<'a>(encoding: &'a str, width: u32, height: u32, step: u32, big: bool, data: &'a [u8]) -> Image<'a> {
-        Image { header: Header { stamp: Time { sec: 3, nanosec: 5 }, frame_id: "cam" }, height, width, encoding, is_bigendian: u8::from(big), step, data }
+    fn image<'a>(
+        encoding: &'a str,
+        width: u32,
+        height: u32,
+        step: u32,
+        big: bool,
+        data: &'a [u8],
+    ) -> Image<'a> {
+        Image {
+            header: Header {
+                stamp: Time { sec: 3, nanosec: 5 },
+                frame_id: "cam",
+            },
+            height,
+            width,
+            encoding,
+            is_bigendian: u8::from(big),
+            step,
+            data,
+        }
     }
 
     #[test]
@@ -522,10 +693,26 @@ mod tests {
         };
         let back = ImuSample::from(&imu.to_msg("imu_link"));
         assert_eq!(back.stamp, imu.stamp);
-        assert!(back.orientation.unwrap().angle_to(&imu.orientation.unwrap()) < 1e-12);
-        assert_eq!((back.angular_velocity, back.linear_acceleration, back.orientation_covariance), (imu.angular_velocity, imu.linear_acceleration, cov));
+        assert!(
+            back.orientation
+                .unwrap()
+                .angle_to(&imu.orientation.unwrap())
+                < 1e-12
+        );
+        assert_eq!(
+            (
+                back.angular_velocity,
+                back.linear_acceleration,
+                back.orientation_covariance
+            ),
+            (imu.angular_velocity, imu.linear_acceleration, cov)
+        );
         // No AHRS estimate: ROS says so with −1 in the first covariance element.
-        let bare = ImuSample { orientation: None, orientation_covariance: None, ..imu.clone() };
+        let bare = ImuSample {
+            orientation: None,
+            orientation_covariance: None,
+            ..imu.clone()
+        };
         assert_eq!(bare.to_msg("imu_link").orientation_covariance[0], -1.0);
         assert_eq!(ImuSample::from(&bare.to_msg("imu_link")).orientation, None);
         let fix = GnssFix {
@@ -539,42 +726,80 @@ mod tests {
             frame_id: "gps_link".into(),
         };
         assert_eq!(GnssFix::from(&fix.to_msg("gps_link")), fix);
-        let mag = MagneticSample { stamp: 7, field: Vector3::new(2.3e-5, 0.0, -4.2e-5), covariance: cov };
+        let mag = MagneticSample {
+            stamp: 7,
+            field: Vector3::new(2.3e-5, 0.0, -4.2e-5),
+            covariance: cov,
+        };
         assert_eq!(MagneticSample::from(&mag.to_msg("imu_link")), mag);
     }
 
     #[test]
     fn colour_encodings_with_row_padding() {
         // 2×2, rows padded to 8 bytes; pixel (x, y) = [10x + y, 100, 200].
-        let rgb = [0, 100, 200, 10, 100, 200, 0xEE, 0xEE, 1, 100, 200, 11, 100, 200, 0xEE, 0xEE];
+        let rgb = [
+            0, 100, 200, 10, 100, 200, 0xEE, 0xEE, 1, 100, 200, 11, 100, 200, 0xEE, 0xEE,
+        ];
         let img = color_from_image(&image("rgb8", 2, 2, 8, false, &rgb), &LIMITS).unwrap();
         assert_eq!(img.image.get_pixel(1, 1).0, [11, 100, 200]);
         assert_eq!(img.stamp, 3_000_000_005);
-        let bgr: Vec<u8> = rgb.chunks(8).flat_map(|r| [r[2], r[1], r[0], r[5], r[4], r[3], 0, 0]).collect();
-        assert_eq!(color_from_image(&image("bgr8", 2, 2, 8, false, &bgr), &LIMITS).unwrap(), img);
-        let rgba = [0, 100, 200, 255, 10, 100, 200, 255, 1, 100, 200, 255, 11, 100, 200, 255];
-        assert_eq!(color_from_image(&image("rgba8", 2, 2, 8, false, &rgba), &LIMITS).unwrap(), img);
+        let bgr: Vec<u8> = rgb
+            .chunks(8)
+            .flat_map(|r| [r[2], r[1], r[0], r[5], r[4], r[3], 0, 0])
+            .collect();
+        assert_eq!(
+            color_from_image(&image("bgr8", 2, 2, 8, false, &bgr), &LIMITS).unwrap(),
+            img
+        );
+        let rgba = [
+            0, 100, 200, 255, 10, 100, 200, 255, 1, 100, 200, 255, 11, 100, 200, 255,
+        ];
+        assert_eq!(
+            color_from_image(&image("rgba8", 2, 2, 8, false, &rgba), &LIMITS).unwrap(),
+            img
+        );
         let err = color_from_image(&image("yuv422", 2, 2, 8, false, &rgb), &LIMITS).unwrap_err();
         assert!(err.to_string().contains("\"yuv422\""));
         let err = color_from_image(&image("rgb8", 2, 3, 8, false, &rgb), &LIMITS).unwrap_err();
-        assert!(err.to_string().contains("16 data bytes, step × height needs 24"), "{err}");
+        assert!(
+            err.to_string()
+                .contains("16 data bytes, step × height needs 24"),
+            "{err}"
+        );
     }
 
     #[test]
     fn instance_ids_either_byte_order_and_padded_rows() {
         // 2 × 2 with a step of 6 bytes: 2 bytes of padding per row are skipped.
-        let rows = |to: fn(u16) -> [u8; 2]| -> Vec<u8> { [[0u16, 301], [65535, 2]].iter().flat_map(|r| r.iter().flat_map(move |&v| to(v)).chain([9, 9])).collect() };
-        for (data, big) in [(rows(u16::to_le_bytes), false), (rows(u16::to_be_bytes), true)] {
+        let rows = |to: fn(u16) -> [u8; 2]| -> Vec<u8> {
+            [[0u16, 301], [65535, 2]]
+                .iter()
+                .flat_map(|r| r.iter().flat_map(move |&v| to(v)).chain([9, 9]))
+                .collect()
+        };
+        for (data, big) in [
+            (rows(u16::to_le_bytes), false),
+            (rows(u16::to_be_bytes), true),
+        ] {
             let i = instances_from_image(&image("16UC1", 2, 2, 6, big, &data), &LIMITS).unwrap();
             assert_eq!((i.width, i.height, i.ids), (2, 2, vec![0, 301, 65535, 2]));
         }
-        assert!(matches!(instances_from_image(&image("rgb8", 2, 2, 6, false, &[0; 12]), &LIMITS), Err(SensorError::UnsupportedEncoding(_))));
+        assert!(matches!(
+            instances_from_image(&image("rgb8", 2, 2, 6, false, &[0; 12]), &LIMITS),
+            Err(SensorError::UnsupportedEncoding(_))
+        ));
     }
 
     #[test]
     fn depth_in_millimetres_and_metres_either_byte_order() {
-        let le: Vec<u8> = [1500u16, 0, 65535, 7].iter().flat_map(|v| v.to_le_bytes()).collect();
-        let be: Vec<u8> = [1500u16, 0, 65535, 7].iter().flat_map(|v| v.to_be_bytes()).collect();
+        let le: Vec<u8> = [1500u16, 0, 65535, 7]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
+        let be: Vec<u8> = [1500u16, 0, 65535, 7]
+            .iter()
+            .flat_map(|v| v.to_be_bytes())
+            .collect();
         for (data, big) in [(&le, false), (&be, true)] {
             let d = depth_from_image(&image("16UC1", 2, 2, 4, big, data), &LIMITS).unwrap();
             assert_eq!(d.at(0, 0), 1.5);
@@ -582,7 +807,10 @@ mod tests {
             assert_eq!(d.at(0, 1), 65.535);
             assert_eq!(d.at(1, 1), 0.007);
         }
-        let f: Vec<u8> = [2.5f32, f32::NAN, -1.0, 0.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let f: Vec<u8> = [2.5f32, f32::NAN, -1.0, 0.0]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
         let d = depth_from_image(&image("32FC1", 2, 2, 8, false, &f), &LIMITS).unwrap();
         assert_eq!(d.at(0, 0), 2.5);
         assert!(d.meters[1..].iter().all(|m| m.is_nan()), "{:?}", d.meters);
@@ -594,27 +822,59 @@ mod tests {
         for (x, y, p) in original.enumerate_pixels_mut() {
             *p = image::Rgb([(x * 16) as u8, (y * 32) as u8, 128]);
         }
-        let header = Header { stamp: Time { sec: 2, nanosec: 0 }, frame_id: "cam" };
-        for (format, kind) in [("jpeg", image::ImageFormat::Jpeg), ("rgb8; png compressed bgr8", image::ImageFormat::Png)] {
+        let header = Header {
+            stamp: Time { sec: 2, nanosec: 0 },
+            frame_id: "cam",
+        };
+        for (format, kind) in [
+            ("jpeg", image::ImageFormat::Jpeg),
+            ("rgb8; png compressed bgr8", image::ImageFormat::Png),
+        ] {
             let mut bytes = std::io::Cursor::new(Vec::new());
             original.write_to(&mut bytes, kind).unwrap();
             let data = bytes.into_inner();
-            let m = msgs::CompressedImage { header: header.clone(), format, data: &data };
+            let m = msgs::CompressedImage {
+                header: header.clone(),
+                format,
+                data: &data,
+            };
             let decoded = color_from_compressed(&m, &LIMITS).unwrap();
             assert_eq!(decoded.image.dimensions(), (16, 8));
-            let worst = decoded.image.pixels().zip(original.pixels()).flat_map(|(a, b)| (0..3).map(move |c| a[c].abs_diff(b[c]))).max().unwrap();
+            let worst = decoded
+                .image
+                .pixels()
+                .zip(original.pixels())
+                .flat_map(|(a, b)| (0..3).map(move |c| a[c].abs_diff(b[c])))
+                .max()
+                .unwrap();
             // PNG is lossless; JPEG at the encoder's default quality stays within a few levels.
-            assert!(worst <= if kind == image::ImageFormat::Png { 0 } else { 24 }, "{format}: worst channel error {worst}");
+            assert!(
+                worst
+                    <= if kind == image::ImageFormat::Png {
+                        0
+                    } else {
+                        24
+                    },
+                "{format}: worst channel error {worst}"
+            );
         }
-        let m = msgs::CompressedImage { header, format: "jpeg", data: b"not a jpeg" };
-        assert!(color_from_compressed(&m, &LIMITS).unwrap_err().to_string().starts_with("compressed image (jpeg)"));
+        let m = msgs::CompressedImage {
+            header,
+            format: "jpeg",
+            data: b"not a jpeg",
+        };
+        assert!(color_from_compressed(&m, &LIMITS)
+            .unwrap_err()
+            .to_string()
+            .starts_with("compressed image (jpeg)"));
     }
 
     #[test]
     fn compressed_depth_png_in_both_quantisations() {
         use image::{ImageBuffer, Luma};
         let encode = |values: [u16; 4]| {
-            let img: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(2, 2, values.to_vec()).unwrap();
+            let img: ImageBuffer<Luma<u16>, Vec<u16>> =
+                ImageBuffer::from_raw(2, 2, values.to_vec()).unwrap();
             let mut png = std::io::Cursor::new(Vec::new());
             img.write_to(&mut png, image::ImageFormat::Png).unwrap();
             png.into_inner()
@@ -626,31 +886,69 @@ mod tests {
             d.extend(png);
             d
         };
-        let header = Header { stamp: Time { sec: 1, nanosec: 0 }, frame_id: "cam" };
+        let header = Header {
+            stamp: Time { sec: 1, nanosec: 0 },
+            frame_id: "cam",
+        };
         let mm = with_header(0.0, 0.0, encode([1200, 0, 3000, 500]));
-        let m = msgs::CompressedImage { header: header.clone(), format: "16UC1; compressedDepth", data: &mm };
+        let m = msgs::CompressedImage {
+            header: header.clone(),
+            format: "16UC1; compressedDepth",
+            data: &mm,
+        };
         let d = depth_from_compressed(&m, &LIMITS).unwrap();
         assert_eq!((d.at(0, 0), d.at(0, 1), d.at(1, 1)), (1.2, 3.0, 0.5));
         assert!(d.at(1, 0).is_nan());
         // Inverse depth: depth = a / (v - b); a = 100, b = -20: v = 30 → 2 m.
         let inv = with_header(100.0, -20.0, encode([30, 0, 180, 80]));
-        let m = msgs::CompressedImage { header: header.clone(), format: "32FC1; compressedDepth png", data: &inv };
+        let m = msgs::CompressedImage {
+            header: header.clone(),
+            format: "32FC1; compressedDepth png",
+            data: &inv,
+        };
         let d = depth_from_compressed(&m, &LIMITS).unwrap();
         assert_eq!((d.at(0, 0), d.at(0, 1), d.at(1, 1)), (2.0, 0.5, 1.0));
-        let m = msgs::CompressedImage { header, format: "16UC1; compressedDepth rvl", data: &mm };
-        assert!(depth_from_compressed(&m, &LIMITS).unwrap_err().to_string().contains("RVL"));
+        let m = msgs::CompressedImage {
+            header,
+            format: "16UC1; compressedDepth rvl",
+            data: &mm,
+        };
+        assert!(depth_from_compressed(&m, &LIMITS)
+            .unwrap_err()
+            .to_string()
+            .contains("RVL"));
     }
 
     #[test]
     fn a_claimed_size_the_payload_does_not_back_is_refused_before_anything_is_allocated() {
         // 100000² rgb8 would reserve 30 GB; the limit refuses it from the header alone.
-        let err = color_from_image(&image("rgb8", 100_000, 100_000, 300_000, false, &[0; 12]), &LIMITS).unwrap_err();
-        assert_eq!(err, SensorError::TooLarge { width: 100_000, height: 100_000, limit: 1_000_000 });
-        let err = depth_from_image(&image("16UC1", u32::MAX, u32::MAX, u32::MAX, false, &[0; 12]), &LIMITS).unwrap_err();
+        let err = color_from_image(
+            &image("rgb8", 100_000, 100_000, 300_000, false, &[0; 12]),
+            &LIMITS,
+        )
+        .unwrap_err();
+        assert_eq!(
+            err,
+            SensorError::TooLarge {
+                width: 100_000,
+                height: 100_000,
+                limit: 1_000_000
+            }
+        );
+        let err = depth_from_image(
+            &image("16UC1", u32::MAX, u32::MAX, u32::MAX, false, &[0; 12]),
+            &LIMITS,
+        )
+        .unwrap_err();
         assert!(matches!(err, SensorError::TooLarge { .. }), "{err}");
         // Within the limit, the payload is checked against step × height before the pixels are.
-        let err = color_from_image(&image("rgb8", 1000, 1000, 3000, false, &[0; 12]), &LIMITS).unwrap_err();
-        assert!(err.to_string().contains("12 data bytes, step × height needs 3000000"), "{err}");
+        let err = color_from_image(&image("rgb8", 1000, 1000, 3000, false, &[0; 12]), &LIMITS)
+            .unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("12 data bytes, step × height needs 3000000"),
+            "{err}"
+        );
         let err = color_from_image(&image("rgb8", 0, 0, 0, false, &[]), &LIMITS).unwrap_err();
         assert!(err.to_string().contains("no pixels"), "{err}");
     }
@@ -659,17 +957,37 @@ mod tests {
     fn a_png_bomb_is_refused_from_its_header() {
         // 4000 × 4000 black pixels compress to a few hundred kB and would decode to 48 MB.
         let mut png = std::io::Cursor::new(Vec::new());
-        RgbImage::new(4000, 4000).write_to(&mut png, image::ImageFormat::Png).unwrap();
+        RgbImage::new(4000, 4000)
+            .write_to(&mut png, image::ImageFormat::Png)
+            .unwrap();
         let data = png.into_inner();
         assert!(data.len() < 1_000_000, "{} bytes", data.len());
-        let header = Header { stamp: Time { sec: 1, nanosec: 0 }, frame_id: "cam" };
-        let m = msgs::CompressedImage { header: header.clone(), format: "png", data: &data };
+        let header = Header {
+            stamp: Time { sec: 1, nanosec: 0 },
+            frame_id: "cam",
+        };
+        let m = msgs::CompressedImage {
+            header: header.clone(),
+            format: "png",
+            data: &data,
+        };
         let err = color_from_compressed(&m, &LIMITS).unwrap_err();
-        assert!(err.to_string().contains("4000×4000 is larger than input.max_image_pixels (1000000 pixels)"), "{err}");
+        assert!(
+            err.to_string()
+                .contains("4000×4000 is larger than input.max_image_pixels (1000000 pixels)"),
+            "{err}"
+        );
         let mut depth = vec![0u8; 12];
         depth.extend(&data);
-        let m = msgs::CompressedImage { header, format: "16UC1; compressedDepth", data: &depth };
-        assert!(depth_from_compressed(&m, &LIMITS).unwrap_err().to_string().contains("larger than input.max_image_pixels"));
+        let m = msgs::CompressedImage {
+            header,
+            format: "16UC1; compressedDepth",
+            data: &depth,
+        };
+        assert!(depth_from_compressed(&m, &LIMITS)
+            .unwrap_err()
+            .to_string()
+            .contains("larger than input.max_image_pixels"));
     }
 
     proptest::proptest! {

@@ -9,7 +9,10 @@ use serde::Serialize;
 
 use super::pairing::{Paired, Pairer, Unpaired};
 use super::ros::{Dialect, Message, MessageKind};
-use super::sensors::{self, CameraIntrinsics, ColorImage, DepthImage, FrameTransform, GnssFix, ImageLimits, ImuSample, MagneticSample};
+use super::sensors::{
+    self, CameraIntrinsics, ColorImage, DepthImage, FrameTransform, GnssFix, ImageLimits,
+    ImuSample, MagneticSample,
+};
 use super::validate::{self, Repair};
 use super::{Campaign, IoError, Role, Roles};
 
@@ -114,10 +117,20 @@ impl StreamTally {
     }
 
     fn repair(&mut self, repair: Repair, role: Role, detail: impl FnOnce() -> String) {
-        Self::count(&mut self.repaired, &mut self.first_problems, repair.key(role.key()), detail);
+        Self::count(
+            &mut self.repaired,
+            &mut self.first_problems,
+            repair.key(role.key()),
+            detail,
+        );
     }
 
-    fn count(counts: &mut BTreeMap<String, u64>, first: &mut BTreeMap<String, String>, key: String, detail: impl FnOnce() -> String) {
+    fn count(
+        counts: &mut BTreeMap<String, u64>,
+        first: &mut BTreeMap<String, String>,
+        key: String,
+        detail: impl FnOnce() -> String,
+    ) {
         let n = counts.entry(key.clone()).or_default();
         *n += 1;
         if *n == 1 {
@@ -127,19 +140,40 @@ impl StreamTally {
 
     /// One line per kind of problem: what was skipped or repaired, how often, the first example.
     pub fn problems(&self) -> Vec<String> {
-        problems(&self.skipped, &self.repaired, &self.first_problems, |_| true)
+        problems(&self.skipped, &self.repaired, &self.first_problems, |_| {
+            true
+        })
     }
 }
 
 /// One line per kind of problem whose key `wanted`: the count, what became of them, the first.
-pub fn problems(skipped: &BTreeMap<String, u64>, repaired: &BTreeMap<String, u64>, first: &BTreeMap<String, String>, wanted: impl Fn(&str) -> bool) -> Vec<String> {
+pub fn problems(
+    skipped: &BTreeMap<String, u64>,
+    repaired: &BTreeMap<String, u64>,
+    first: &BTreeMap<String, String>,
+    wanted: impl Fn(&str) -> bool,
+) -> Vec<String> {
     let skipped = skipped.iter().map(|(k, n)| (k, n, "skipped"));
     let repaired = repaired.iter().map(|(k, n)| (k, n, "repaired"));
-    skipped.chain(repaired).filter(|(k, _, _)| wanted(k)).map(|(k, n, what)| format!("{n} {what} ({k}), the first: {}", first.get(k.as_str()).map_or("", String::as_str))).collect()
+    skipped
+        .chain(repaired)
+        .filter(|(k, _, _)| wanted(k))
+        .map(|(k, n, what)| {
+            format!(
+                "{n} {what} ({k}), the first: {}",
+                first.get(k.as_str()).map_or("", String::as_str)
+            )
+        })
+        .collect()
 }
 
 /// Streams the sensor events of `roles` in log-time order (frames when they are paired).
-pub fn sensor_events(campaign: &mut Campaign, roles: &Roles, options: &StreamOptions, visit: impl FnMut(SensorEvent) -> ControlFlow<()>) -> Result<StreamTally, IoError> {
+pub fn sensor_events(
+    campaign: &mut Campaign,
+    roles: &Roles,
+    options: &StreamOptions,
+    visit: impl FnMut(SensorEvent) -> ControlFlow<()>,
+) -> Result<StreamTally, IoError> {
     sensor_events_of(campaign, roles, options, FrameFilter::All, visit)
 }
 
@@ -181,12 +215,17 @@ pub fn sensor_events_of(
     };
 
     let report = campaign.read(Some(&topics), |m| {
-        let Some(&role) = role_of.get(m.channel.topic.as_str()) else { return ControlFlow::Continue(()) };
+        let Some(&role) = role_of.get(m.channel.topic.as_str()) else {
+            return ControlFlow::Continue(());
+        };
         let where_ = || format!("{} at log time {}", m.channel.topic, m.log_time);
         let codec = MessageKind::from_schema(&m.channel.schema).zip(m.channel.encoding.dialect());
         let decoded = match codec {
             Some((kind, dialect)) => kind.decode(m.data, dialect).map_err(|e| e.to_string()),
-            None => Err(format!("{} in {:?} encoding is not decodable", m.channel.schema, m.channel.encoding)),
+            None => Err(format!(
+                "{} in {:?} encoding is not decodable",
+                m.channel.schema, m.channel.encoding
+            )),
         };
         if role == Role::Color {
             tally.color_frames += 1;
@@ -197,42 +236,59 @@ pub fn sensor_events_of(
         let message = match decoded {
             Ok(message) => message,
             Err(e) => {
-                tally.skip(SkipReason::Undecodable(role), || format!("{}: {e}", where_()));
+                tally.skip(SkipReason::Undecodable(role), || {
+                    format!("{}: {e}", where_())
+                });
                 return ControlFlow::Continue(());
             }
         };
-        let stamp_ok = |stamp: u64| validate::stamp(stamp, m.log_time, options.max_stamp_offset_ns).map_err(Refused::Invalid);
+        let stamp_ok = |stamp: u64| {
+            validate::stamp(stamp, m.log_time, options.max_stamp_offset_ns)
+                .map_err(Refused::Invalid)
+        };
         let mut convert = || -> Result<Option<SensorEvent>, Refused> {
             match (role, &message) {
                 (Role::Color, message) => match (frames, image_stamp(message)) {
                     (FrameFilter::StampsOnly, stamp) => Ok(Some(SensorEvent::ColorStamp(stamp))),
-                    (FrameFilter::Selected(selected), stamp) if selected.binary_search(&stamp).is_err() => {
+                    (FrameFilter::Selected(selected), stamp)
+                        if selected.binary_search(&stamp).is_err() =>
+                    {
                         stamp_ok(stamp)?;
                         pairer.push_color(stamp, (m.log_time, None), &mut paired);
                         Ok(None)
                     }
-                    _ => color_frame(message, &options.limits).map_err(Refused::Undecodable).and_then(|c| {
-                        stamp_ok(c.stamp)?;
-                        pairer.push_color(c.stamp, (m.log_time, Some(c)), &mut paired);
-                        Ok(None)
-                    }),
+                    _ => color_frame(message, &options.limits)
+                        .map_err(Refused::Undecodable)
+                        .and_then(|c| {
+                            stamp_ok(c.stamp)?;
+                            pairer.push_color(c.stamp, (m.log_time, Some(c)), &mut paired);
+                            Ok(None)
+                        }),
                 },
                 // Selecting, a depth frame is decoded only once it pairs with a selected colour frame.
                 (Role::Depth, message) if matches!(frames, FrameFilter::Selected(_)) => {
                     let stamp = image_stamp(message);
                     stamp_ok(stamp)?;
                     let depth = match codec {
-                        Some((kind, dialect)) => Depth::Undecoded { kind, dialect, payload: m.data.to_vec() },
-                        None => Depth::Decoded(depth_frame(message, &options.limits).map_err(Refused::Undecodable)?),
+                        Some((kind, dialect)) => Depth::Undecoded {
+                            kind,
+                            dialect,
+                            payload: m.data.to_vec(),
+                        },
+                        None => Depth::Decoded(
+                            depth_frame(message, &options.limits).map_err(Refused::Undecodable)?,
+                        ),
                     };
                     pairer.push_depth(stamp, (m.log_time, depth), &mut paired);
                     Ok(None)
                 }
-                (Role::Depth, message) => depth_frame(message, &options.limits).map_err(Refused::Undecodable).and_then(|d| {
-                    stamp_ok(d.stamp)?;
-                    pairer.push_depth(d.stamp, (m.log_time, Depth::Decoded(d)), &mut paired);
-                    Ok(None)
-                }),
+                (Role::Depth, message) => depth_frame(message, &options.limits)
+                    .map_err(Refused::Undecodable)
+                    .and_then(|d| {
+                        stamp_ok(d.stamp)?;
+                        pairer.push_depth(d.stamp, (m.log_time, Depth::Decoded(d)), &mut paired);
+                        Ok(None)
+                    }),
                 (Role::CameraInfo, Message::CameraInfo(info)) => {
                     let intrinsics = CameraIntrinsics::from(info);
                     if last_intrinsics.as_ref() == Some(&intrinsics) {
@@ -247,8 +303,13 @@ pub fn sensor_events_of(
                 (Role::Imu, Message::Imu(imu)) => {
                     let mut sample = ImuSample::from(imu);
                     stamp_ok(sample.stamp)?;
-                    if let Some(r) = validate::imu(&mut sample, &validate::raw_quaternion(&imu.orientation)).map_err(Refused::Invalid)? {
-                        tally.repair(r, role, || format!("{}: quaternion {:?}", where_(), imu.orientation));
+                    if let Some(r) =
+                        validate::imu(&mut sample, &validate::raw_quaternion(&imu.orientation))
+                            .map_err(Refused::Invalid)?
+                    {
+                        tally.repair(r, role, || {
+                            format!("{}: quaternion {:?}", where_(), imu.orientation)
+                        });
                     }
                     Ok(Some(SensorEvent::Imu(sample)))
                 }
@@ -270,14 +331,20 @@ pub fn sensor_events_of(
                     let mut transforms = Vec::new();
                     for raw in &tf.transforms {
                         let t = FrameTransform::from(raw);
-                        match validate::transform(&t, &validate::raw_quaternion(&raw.transform.rotation)) {
+                        match validate::transform(
+                            &t,
+                            &validate::raw_quaternion(&raw.transform.rotation),
+                        ) {
                             Ok(repair) => {
                                 if let Some(r) = repair {
-                                    tally.repair(r, role, || format!("{}: {} → {}", where_(), t.parent, t.child));
+                                    tally.repair(r, role, || {
+                                        format!("{}: {} → {}", where_(), t.parent, t.child)
+                                    });
                                 }
                                 transforms.push(t);
                             }
-                            Err(e) => tally.skip(SkipReason::Invalid(role), || format!("{}: {e}", where_())),
+                            Err(e) => tally
+                                .skip(SkipReason::Invalid(role), || format!("{}: {e}", where_())),
                         }
                     }
                     Ok(Some(SensorEvent::StaticTransforms(transforms)))
@@ -297,7 +364,13 @@ pub fn sensor_events_of(
                 tally.skip(reason, || format!("{}: {e}", where_()));
             }
         }
-        collect_pairs(&mut paired, &mut pending, &mut tally, options, last_intrinsics.as_ref());
+        collect_pairs(
+            &mut paired,
+            &mut pending,
+            &mut tally,
+            options,
+            last_intrinsics.as_ref(),
+        );
         stopped = emit_all(&mut pending, &mut tally);
         if stopped {
             ControlFlow::Break(())
@@ -307,7 +380,13 @@ pub fn sensor_events_of(
     })?;
     if !stopped {
         pairer.finish(&mut paired);
-        collect_pairs(&mut paired, &mut pending, &mut tally, options, last_intrinsics.as_ref());
+        collect_pairs(
+            &mut paired,
+            &mut pending,
+            &mut tally,
+            options,
+            last_intrinsics.as_ref(),
+        );
         emit_all(&mut pending, &mut tally);
     }
     tally.warnings = report.warnings;
@@ -336,31 +415,65 @@ type DepthAt = (u64, Depth);
 /// A depth frame decoded on arrival, or (while selecting frames) its payload kept until it pairs.
 enum Depth {
     Decoded(DepthImage),
-    Undecoded { kind: MessageKind, dialect: Dialect, payload: Vec<u8> },
+    Undecoded {
+        kind: MessageKind,
+        dialect: Dialect,
+        payload: Vec<u8>,
+    },
 }
 
 /// Turns the pairer's output into frame events, counting what stayed unpaired, what was not
 /// selected and what does not fit the camera's intrinsics (the latest before the frame is used).
-fn collect_pairs(paired: &mut Vec<Paired<ColorAt, DepthAt>>, pending: &mut Vec<SensorEvent>, tally: &mut StreamTally, options: &StreamOptions, intrinsics: Option<&CameraIntrinsics>) {
+fn collect_pairs(
+    paired: &mut Vec<Paired<ColorAt, DepthAt>>,
+    pending: &mut Vec<SensorEvent>,
+    tally: &mut StreamTally,
+    options: &StreamOptions,
+    intrinsics: Option<&CameraIntrinsics>,
+) {
     for p in paired.drain(..) {
         match p {
-            Paired::Pair { color: (_, None), .. } => tally.not_selected += 1,
-            Paired::Pair { color: (tc, Some(color)), depth: (td, depth) } => {
+            Paired::Pair {
+                color: (_, None), ..
+            } => tally.not_selected += 1,
+            Paired::Pair {
+                color: (tc, Some(color)),
+                depth: (td, depth),
+            } => {
                 let depth = match depth {
                     Depth::Decoded(d) => d,
-                    Depth::Undecoded { kind, dialect, payload } => {
-                        match kind.decode(&payload, dialect).map_err(|e| e.to_string()).and_then(|m| depth_frame(&m, &options.limits).map_err(|e| e.to_string())) {
+                    Depth::Undecoded {
+                        kind,
+                        dialect,
+                        payload,
+                    } => {
+                        match kind
+                            .decode(&payload, dialect)
+                            .map_err(|e| e.to_string())
+                            .and_then(|m| {
+                                depth_frame(&m, &options.limits).map_err(|e| e.to_string())
+                            }) {
                             Ok(d) => d,
                             Err(e) => {
-                                tally.skip(SkipReason::Undecodable(Role::Depth), || format!("depth at log time {td}: {e}"));
+                                tally.skip(SkipReason::Undecodable(Role::Depth), || {
+                                    format!("depth at log time {td}: {e}")
+                                });
                                 tally.skip(SkipReason::Unpaired(Unpaired::ColorWithoutDepth), || format!("colour at log time {tc}: its depth frame did not decode"));
                                 continue;
                             }
                         }
                     }
                 };
-                if let Some(size) = intrinsics.map(|k| (k.width, k.height)).filter(|&s| s != color.image.dimensions()) {
-                    tally.skip(SkipReason::ColorSizeDiffersFromCameraInfo, || format!("colour frame {:?} at log time {tc} against the camera info's {size:?}", color.image.dimensions()));
+                if let Some(size) = intrinsics
+                    .map(|k| (k.width, k.height))
+                    .filter(|&s| s != color.image.dimensions())
+                {
+                    tally.skip(SkipReason::ColorSizeDiffersFromCameraInfo, || {
+                        format!(
+                            "colour frame {:?} at log time {tc} against the camera info's {size:?}",
+                            color.image.dimensions()
+                        )
+                    });
                     continue;
                 }
                 if color.image.dimensions() != (depth.width, depth.height) {
@@ -371,15 +484,27 @@ fn collect_pairs(paired: &mut Vec<Paired<ColorAt, DepthAt>>, pending: &mut Vec<S
                     continue;
                 }
                 tally.paired_frames += 1;
-                pending.push(SensorEvent::Frame(RgbdFrame { log_time: tc.max(td), color, depth }));
+                pending.push(SensorEvent::Frame(RgbdFrame {
+                    log_time: tc.max(td),
+                    color,
+                    depth,
+                }));
             }
-            Paired::Unpaired(u) => tally.skip(SkipReason::Unpaired(u), || format!("{u:?} (pair tolerance {} ms)", options.pair_tolerance_ns as f64 * 1e-6)),
+            Paired::Unpaired(u) => tally.skip(SkipReason::Unpaired(u), || {
+                format!(
+                    "{u:?} (pair tolerance {} ms)",
+                    options.pair_tolerance_ns as f64 * 1e-6
+                )
+            }),
         }
     }
 }
 
 /// `assign_roles` gives the image roles only Image and CompressedImage topics.
-fn color_frame(message: &Message<'_>, limits: &ImageLimits) -> Result<ColorImage, sensors::SensorError> {
+fn color_frame(
+    message: &Message<'_>,
+    limits: &ImageLimits,
+) -> Result<ColorImage, sensors::SensorError> {
     match message {
         Message::CompressedImage(img) => sensors::color_from_compressed(img, limits),
         Message::Image(img) => sensors::color_from_image(img, limits),
@@ -387,7 +512,10 @@ fn color_frame(message: &Message<'_>, limits: &ImageLimits) -> Result<ColorImage
     }
 }
 
-fn depth_frame(message: &Message<'_>, limits: &ImageLimits) -> Result<DepthImage, sensors::SensorError> {
+fn depth_frame(
+    message: &Message<'_>,
+    limits: &ImageLimits,
+) -> Result<DepthImage, sensors::SensorError> {
     match message {
         Message::CompressedImage(img) => sensors::depth_from_compressed(img, limits),
         Message::Image(img) => sensors::depth_from_image(img, limits),

@@ -29,7 +29,9 @@ pub fn parse_datum_line(line: &str) -> Option<Result<Datum, String>> {
 
 /// The whitespace-separated numbers of `s`, None when one is not a finite number.
 fn finite_numbers(s: &str) -> Option<Vec<f64>> {
-    s.split_whitespace().map(|w| w.parse::<f64>().ok().filter(|x| x.is_finite())).collect()
+    s.split_whitespace()
+        .map(|w| w.parse::<f64>().ok().filter(|x| x.is_finite()))
+        .collect()
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -43,19 +45,33 @@ pub struct TumPose {
 #[derive(Debug, thiserror::Error)]
 pub enum TumError {
     #[error("{path}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}:{line}: {message}")]
-    Line { path: String, line: usize, message: String },
+    Line {
+        path: String,
+        line: usize,
+        message: String,
+    },
 }
 
 /// A TUM file: its datum (when it has vinept's comment) and its poses, in file order.
 pub fn read_tum(path: &Path) -> Result<(Option<Datum>, Vec<TumPose>), TumError> {
     let shown = path.display().to_string();
-    let text = std::fs::read_to_string(path).map_err(|source| TumError::Io { path: shown.clone(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| TumError::Io {
+        path: shown.clone(),
+        source,
+    })?;
     let mut datum = None;
     let mut poses = Vec::new();
     for (i, line) in text.lines().enumerate() {
-        let fail = |message: String| TumError::Line { path: shown.clone(), line: i + 1, message };
+        let fail = |message: String| TumError::Line {
+            path: shown.clone(),
+            line: i + 1,
+            message,
+        };
         if let Some(parsed) = parse_datum_line(line) {
             datum = Some(parsed.map_err(fail)?);
             continue;
@@ -64,8 +80,16 @@ pub fn read_tum(path: &Path) -> Result<(Option<Datum>, Vec<TumPose>), TumError> 
             continue;
         }
         match finite_numbers(line).as_deref() {
-            Some(&[time, x, y, z, qx, qy, qz, qw]) => poses.push(TumPose { time, position: Vector3::new(x, y, z), rotation: UnitQuaternion::from_quaternion(Quaternion::new(qw, qx, qy, qz)) }),
-            _ => return Err(fail(format!("expected 8 finite numbers (timestamp tx ty tz qx qy qz qw): {line:?}"))),
+            Some(&[time, x, y, z, qx, qy, qz, qw]) => poses.push(TumPose {
+                time,
+                position: Vector3::new(x, y, z),
+                rotation: UnitQuaternion::from_quaternion(Quaternion::new(qw, qx, qy, qz)),
+            }),
+            _ => {
+                return Err(fail(format!(
+                    "expected 8 finite numbers (timestamp tx ty tz qx qy qz qw): {line:?}"
+                )))
+            }
         }
     }
     Ok((datum, poses))
@@ -79,14 +103,31 @@ mod tests {
     fn reads_the_datum_and_the_poses_and_names_a_bad_line() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("t.tum");
-        let datum = Datum(Geodetic { lat: 44.5, lon: 11.35, alt: 40.0 });
-        std::fs::write(&path, format!("{}# other comment\n1.5 1 2 3 0 0 0.7071067811865476 0.7071067811865476\n", datum_line(&datum))).unwrap();
+        let datum = Datum(Geodetic {
+            lat: 44.5,
+            lon: 11.35,
+            alt: 40.0,
+        });
+        std::fs::write(
+            &path,
+            format!(
+                "{}# other comment\n1.5 1 2 3 0 0 0.7071067811865476 0.7071067811865476\n",
+                datum_line(&datum)
+            ),
+        )
+        .unwrap();
         let (d, poses) = read_tum(&path).unwrap();
         assert_eq!(d, Some(datum));
         assert_eq!(poses.len(), 1);
-        assert_eq!((poses[0].time, poses[0].position), (1.5, Vector3::new(1.0, 2.0, 3.0)));
+        assert_eq!(
+            (poses[0].time, poses[0].position),
+            (1.5, Vector3::new(1.0, 2.0, 3.0))
+        );
         assert!((poses[0].rotation.angle() - std::f64::consts::FRAC_PI_2).abs() < 1e-12);
         std::fs::write(&path, "1 2 3\n").unwrap();
-        assert!(read_tum(&path).unwrap_err().to_string().contains("t.tum:1: expected 8 finite numbers"));
+        assert!(read_tum(&path)
+            .unwrap_err()
+            .to_string()
+            .contains("t.tum:1: expected 8 finite numbers"));
     }
 }

@@ -5,7 +5,10 @@
 //! be repaired (a quaternion slightly off unit length) is, and the stream counts both with
 //! their first example.
 // Decoders of recorded bytes: a bad recording is an error, never a panic.
-#![cfg_attr(not(test), deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing))]
+#![cfg_attr(
+    not(test),
+    deny(clippy::unwrap_used, clippy::expect_used, clippy::indexing_slicing)
+)]
 
 use nalgebra::{Quaternion, Vector3};
 
@@ -75,9 +78,14 @@ pub fn imu(sample: &mut ImuSample, raw: &Quaternion<f64>) -> Result<Option<Repai
     if !finite(&sample.angular_velocity) || !finite(&sample.linear_acceleration) {
         return Err("angular velocity or linear acceleration is not finite".into());
     }
-    let (a, w) = (sample.linear_acceleration.norm(), sample.angular_velocity.norm());
+    let (a, w) = (
+        sample.linear_acceleration.norm(),
+        sample.angular_velocity.norm(),
+    );
     if a > MAX_ACCELERATION || w > MAX_ANGULAR_RATE {
-        return Err(format!("|a| = {a:.3e} m/s², |ω| = {w:.3e} rad/s: past any IMU's range"));
+        return Err(format!(
+            "|a| = {a:.3e} m/s², |ω| = {w:.3e} rad/s: past any IMU's range"
+        ));
     }
     if sample.orientation.is_none() {
         return Ok(None);
@@ -96,11 +104,16 @@ pub fn gnss(fix: &GnssFix) -> Result<(), String> {
     let (lat, lon, alt) = (fix.latitude, fix.longitude, fix.altitude);
     // Below the Dead Sea shore or above any vineyard's aircraft: a receiver's garbage.
     if !(lat.abs() <= 90.0 && lon.abs() <= 180.0 && (-1000.0..=10_000.0).contains(&alt)) {
-        return Err(format!("latitude {lat}, longitude {lon}, altitude {alt} m is not a place on Earth"));
+        return Err(format!(
+            "latitude {lat}, longitude {lon}, altitude {alt} m is not a place on Earth"
+        ));
     }
     if let Some(c) = &fix.covariance {
         if !c.iter().all(|x| x.is_finite()) || (0..3).any(|i| c[(i, i)] < 0.0) {
-            return Err(format!("position covariance {:?} is not a covariance", c.as_slice()));
+            return Err(format!(
+                "position covariance {:?} is not a covariance",
+                c.as_slice()
+            ));
         }
     }
     Ok(())
@@ -109,14 +122,23 @@ pub fn gnss(fix: &GnssFix) -> Result<(), String> {
 pub fn magnetic(sample: &MagneticSample) -> Result<(), String> {
     let b = sample.field.norm();
     if !finite(&sample.field) || b > MAX_MAGNETIC_FIELD {
-        return Err(format!("field of {b:.3e} T: not finite, or past any magnetometer's range"));
+        return Err(format!(
+            "field of {b:.3e} T: not finite, or past any magnetometer's range"
+        ));
     }
     Ok(())
 }
 
 pub fn intrinsics(k: &CameraIntrinsics) -> Result<(), String> {
     let positive = |v: f64| v.is_finite() && v > 0.0;
-    if k.width == 0 || k.height == 0 || !positive(k.fx) || !positive(k.fy) || !k.cx.is_finite() || !k.cy.is_finite() || !k.distortion.iter().all(|d| d.is_finite()) {
+    if k.width == 0
+        || k.height == 0
+        || !positive(k.fx)
+        || !positive(k.fy)
+        || !k.cx.is_finite()
+        || !k.cy.is_finite()
+        || !k.distortion.iter().all(|d| d.is_finite())
+    {
         return Err(format!(
             "{}×{} with fx {}, fy {}, cx {}, cy {}, distortion {:?}: not a camera (sizes and focal lengths must be positive, all finite)",
             k.width, k.height, k.fx, k.fy, k.cx, k.cy, k.distortion
@@ -161,14 +183,22 @@ mod tests {
     fn quaternions_off_unit_length_are_repaired_or_dropped() {
         let q = Quaternion::new(0.9, 0.1, 0.0, 0.0).normalize();
         assert_eq!(imu(&mut sample(q), &q), Ok(None));
-        assert_eq!(imu(&mut sample(q * 1.05), &(q * 1.05)), Ok(Some(Repair::Normalised)));
+        assert_eq!(
+            imu(&mut sample(q * 1.05), &(q * 1.05)),
+            Ok(Some(Repair::Normalised))
+        );
         // The non-unit quaternion (length 2): the orientation goes, the sample stays.
         let mut s = sample(q * 2.0);
-        assert_eq!(imu(&mut s, &(q * 2.0)), Ok(Some(Repair::OrientationDropped)));
+        assert_eq!(
+            imu(&mut s, &(q * 2.0)),
+            Ok(Some(Repair::OrientationDropped))
+        );
         assert_eq!(s.orientation, None);
         let mut s = sample(q);
         s.linear_acceleration.x = 1e300;
-        assert!(imu(&mut s, &q).unwrap_err().contains("past any IMU's range"));
+        assert!(imu(&mut s, &q)
+            .unwrap_err()
+            .contains("past any IMU's range"));
         s.linear_acceleration.x = f64::NAN;
         assert!(imu(&mut s, &q).unwrap_err().contains("not finite"));
     }
@@ -178,7 +208,10 @@ mod tests {
         let s = 1_700_000_000_000_000_000u64;
         assert_eq!(stamp(s - 80_000_000, s, 5_000_000_000), Ok(()));
         let err = stamp(0, s, 5_000_000_000).unwrap_err();
-        assert!(err.contains("is -1700000000.0 s from the log time"), "{err}");
+        assert!(
+            err.contains("is -1700000000.0 s from the log time"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -194,13 +227,28 @@ mod tests {
             frame_id: String::new(),
         };
         assert!(gnss(&fix).is_err());
-        assert!(gnss(&GnssFix { latitude: 44.0, ..fix.clone() }).is_ok());
-        assert!(gnss(&GnssFix { latitude: f64::NAN, ..fix }).is_err());
+        assert!(gnss(&GnssFix {
+            latitude: 44.0,
+            ..fix.clone()
+        })
+        .is_ok());
+        assert!(gnss(&GnssFix {
+            latitude: f64::NAN,
+            ..fix
+        })
+        .is_err());
     }
 
     fn any_number() -> impl proptest::strategy::Strategy<Value = f64> {
         use proptest::prelude::*;
-        prop_oneof![-20.0..20.0f64, Just(f64::NAN), Just(f64::INFINITY), Just(-1e300), Just(1e308), proptest::num::f64::ANY]
+        prop_oneof![
+            -20.0..20.0f64,
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(-1e300),
+            Just(1e308),
+            proptest::num::f64::ANY
+        ]
     }
 
     proptest::proptest! {

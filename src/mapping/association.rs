@@ -212,12 +212,20 @@ pub fn mad_filter(points: &[Vector3<f64>], lambda: f64) -> Vec<usize> {
     if mad <= f64::EPSILON {
         return (0..points.len()).collect();
     }
-    (0..points.len()).filter(|&i| distances[i] / (MAD_SCALE * mad) <= lambda).collect()
+    (0..points.len())
+        .filter(|&i| distances[i] / (MAD_SCALE * mad) <= lambda)
+        .collect()
 }
 
 impl Associator {
     pub fn new(params: AssociationParams, camera: CameraModel) -> Associator {
-        Associator { params, camera, buffers: BTreeMap::new(), landmarks: Vec::new(), tally: AssociationTally::default() }
+        Associator {
+            params,
+            camera,
+            buffers: BTreeMap::new(),
+            landmarks: Vec::new(),
+            tally: AssociationTally::default(),
+        }
     }
 
     /// Σxyz of a reference point in the camera frame: `point_sigma` across the optical axis,
@@ -225,11 +233,20 @@ impl Associator {
     fn camera_covariance(&self, p: &Vector3<f64>) -> Matrix3<f64> {
         let lateral = self.params.point_sigma;
         let along = lateral + self.params.depth_sigma_coefficient * p.z * p.z;
-        Matrix3::from_diagonal(&Vector3::new(lateral * lateral, lateral * lateral, along * along))
+        Matrix3::from_diagonal(&Vector3::new(
+            lateral * lateral,
+            lateral * lateral,
+            along * along,
+        ))
     }
 
     /// The observations of one frame at sensor time `stamp`.
-    pub fn observe(&mut self, localizer: &mut Localizer, stamp: u64, observations: &[Observation]) -> Result<(), MappingError> {
+    pub fn observe(
+        &mut self,
+        localizer: &mut Localizer,
+        stamp: u64,
+        observations: &[Observation],
+    ) -> Result<(), MappingError> {
         self.tally.observations += observations.len() as u64;
         if observations.is_empty() {
             return Ok(());
@@ -245,7 +262,11 @@ impl Associator {
             // The camera sees the near surface; the landmark is its axis, behind it along the
             // horizontal line of sight.
             let mut body = self.camera.mount * nalgebra::Point3::from(c);
-            let sight = Vector3::new(body.x - self.camera.mount.translation.x, body.y - self.camera.mount.translation.y, 0.0);
+            let sight = Vector3::new(
+                body.x - self.camera.mount.translation.x,
+                body.y - self.camera.mount.translation.y,
+                0.0,
+            );
             if sight.norm() > 1e-6 {
                 body += sight.normalize() * self.params.axis_offset(o.class);
             }
@@ -253,7 +274,14 @@ impl Associator {
             let r = to_keyframe.rotation.to_rotation_matrix();
             let covariance = r.matrix() * self.camera_covariance(&c) * r.matrix().transpose();
             let world = at.world * body;
-            let record = Record { keyframe: at.keyframe, point: point.coords, covariance, world: world.coords, confidence: o.confidence, class: o.class };
+            let record = Record {
+                keyframe: at.keyframe,
+                point: point.coords,
+                covariance,
+                world: world.coords,
+                confidence: o.confidence,
+                class: o.class,
+            };
             if self.params.deferred_commitment {
                 let buffer = self.buffers.entry(o.track_id).or_default();
                 buffer.records.push(record);
@@ -268,8 +296,14 @@ impl Associator {
 
     /// After each keyframe: refresh the nearby landmarks' estimates, then commit the buffers
     /// whose landmark left the field of view or whose track was lost.
-    pub fn after_keyframe(&mut self, localizer: &mut Localizer, stamp: u64) -> Result<(), MappingError> {
-        let Some((_, base)) = localizer.latest_pose() else { return Ok(()) };
+    pub fn after_keyframe(
+        &mut self,
+        localizer: &mut Localizer,
+        stamp: u64,
+    ) -> Result<(), MappingError> {
+        let Some((_, base)) = localizer.latest_pose() else {
+            return Ok(());
+        };
         let here = base.translation.vector;
         for landmark in &mut self.landmarks {
             if (landmark.position - here).norm() < REFRESH_RADIUS {
@@ -314,7 +348,12 @@ impl Associator {
             .map(|(i, _)| i)
     }
 
-    fn commit(&mut self, localizer: &mut Localizer, records: Vec<Record>, trigger: Trigger) -> Result<(), MappingError> {
+    fn commit(
+        &mut self,
+        localizer: &mut Localizer,
+        records: Vec<Record>,
+        trigger: Trigger,
+    ) -> Result<(), MappingError> {
         match trigger {
             Trigger::LeftView => self.tally.commits_left_view += 1,
             Trigger::Lost => self.tally.commits_lost += 1,
@@ -325,11 +364,23 @@ impl Associator {
         for r in &records {
             vote(&mut votes, r.class, r.confidence);
         }
-        let class = if votes[1] > votes[0] { LandmarkClass::Pole } else { LandmarkClass::Trunk };
+        let class = if votes[1] > votes[0] {
+            LandmarkClass::Pole
+        } else {
+            LandmarkClass::Trunk
+        };
         let worlds: Vec<Vector3<f64>> = records.iter().map(|r| r.world).collect();
-        let inliers = if self.params.deferred_commitment { mad_filter(&worlds, self.params.mad_lambda) } else { (0..records.len()).collect() };
+        let inliers = if self.params.deferred_commitment {
+            mad_filter(&worlds, self.params.mad_lambda)
+        } else {
+            (0..records.len()).collect()
+        };
         self.tally.observations_rejected_mad += (records.len() - inliers.len()) as u64;
-        let min = if self.params.deferred_commitment { self.params.min_observations } else { 1 };
+        let min = if self.params.deferred_commitment {
+            self.params.min_observations
+        } else {
+            1
+        };
         if inliers.len() < min {
             self.tally.tracks_rejected_short += 1;
             self.tally.observations_in_short_tracks += inliers.len() as u64;
@@ -345,7 +396,13 @@ impl Associator {
             None => {
                 let key = Key::landmark(self.landmarks.len() as u64);
                 localizer.pending().1.insert(key, &initial)?;
-                self.landmarks.push(LandmarkVariable { key, votes: [0.0; 2], position: initial, observations: 0, tracks: 0 });
+                self.landmarks.push(LandmarkVariable {
+                    key,
+                    votes: [0.0; 2],
+                    position: initial,
+                    observations: 0,
+                    tracks: 0,
+                });
                 self.tally.landmarks_created += 1;
                 self.landmarks.len() - 1
             }
@@ -359,18 +416,35 @@ impl Associator {
         let mut by_keyframe: BTreeMap<u64, (Matrix3<f64>, Vector3<f64>)> = BTreeMap::new();
         for &i in &inliers {
             let r = &records[i];
-            let information = r.covariance.try_inverse().ok_or_else(|| MappingError::Singular(format!("observation covariance {:?}", r.covariance)))?;
-            let entry = by_keyframe.entry(r.keyframe).or_insert((Matrix3::zeros(), Vector3::zeros()));
+            let information = r.covariance.try_inverse().ok_or_else(|| {
+                MappingError::Singular(format!("observation covariance {:?}", r.covariance))
+            })?;
+            let entry = by_keyframe
+                .entry(r.keyframe)
+                .or_insert((Matrix3::zeros(), Vector3::zeros()));
             entry.0 += information;
             entry.1 += information * r.point;
         }
         for (keyframe, (information, weighted)) in by_keyframe {
-            let covariance = information.try_inverse().ok_or_else(|| MappingError::Singular(format!("fused information {information:?}")))?;
+            let covariance = information.try_inverse().ok_or_else(|| {
+                MappingError::Singular(format!("fused information {information:?}"))
+            })?;
             let point = covariance * weighted;
-            let measurement = BearingRangeMeasurement::from_point(&point, &covariance, EIGENVALUE_FLOOR)?;
+            let measurement =
+                BearingRangeMeasurement::from_point(&point, &covariance, EIGENVALUE_FLOOR)?;
             let noise = measurement.noise()?;
-            let noise = if huber > 0.0 { noise.robust(RobustKernel::Huber(huber))? } else { noise };
-            graph.add_bearing_range(Key::pose(keyframe), key, &measurement.bearing, measurement.range, &noise)?;
+            let noise = if huber > 0.0 {
+                noise.robust(RobustKernel::Huber(huber))?
+            } else {
+                noise
+            };
+            graph.add_bearing_range(
+                Key::pose(keyframe),
+                key,
+                &measurement.bearing,
+                measurement.range,
+                &noise,
+            )?;
             self.tally.bearing_range_factors += 1;
         }
         let landmark = &mut self.landmarks[index];
@@ -399,21 +473,45 @@ mod tests {
         // With λ = 1.3 it goes too.
         assert_eq!(mad_filter(&points, 1.3), vec![1, 2, 3]);
         // Two points: the median of the distances is their half-gap; z = 0.5/0.741 = 0.67.
-        assert_eq!(mad_filter(&[Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)], 1.5), vec![0, 1]);
+        assert_eq!(
+            mad_filter(&[Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0)], 1.5),
+            vec![0, 1]
+        );
         assert_eq!(mad_filter(&[Vector3::new(1.0, 2.0, 3.0)], 1.5), vec![0]);
     }
 
     #[test]
     fn component_median_is_taken_per_axis() {
-        let points = [Vector3::new(1.0, 10.0, -1.0), Vector3::new(2.0, 30.0, -3.0), Vector3::new(3.0, 20.0, -2.0), Vector3::new(4.0, 40.0, -4.0)];
+        let points = [
+            Vector3::new(1.0, 10.0, -1.0),
+            Vector3::new(2.0, 30.0, -3.0),
+            Vector3::new(3.0, 20.0, -2.0),
+            Vector3::new(4.0, 40.0, -4.0),
+        ];
         assert_eq!(component_median(&points), Vector3::new(2.5, 25.0, -2.5));
     }
 
     #[test]
     fn the_field_of_view_is_the_image_and_the_depth_range() {
         let camera = CameraModel {
-            mount: crate::sim::campaign::CameraSpec { width: 640, height: 480, fps: 30.0, hfov_deg: 90.0, translation: [0.0; 3], rpy: [0.0; 3] }.optical_mount(),
-            intrinsics: crate::sim::campaign::CameraSpec { width: 640, height: 480, fps: 30.0, hfov_deg: 90.0, translation: [0.0; 3], rpy: [0.0; 3] }.intrinsics(),
+            mount: crate::sim::campaign::CameraSpec {
+                width: 640,
+                height: 480,
+                fps: 30.0,
+                hfov_deg: 90.0,
+                translation: [0.0; 3],
+                rpy: [0.0; 3],
+            }
+            .optical_mount(),
+            intrinsics: crate::sim::campaign::CameraSpec {
+                width: 640,
+                height: 480,
+                fps: 30.0,
+                hfov_deg: 90.0,
+                translation: [0.0; 3],
+                rpy: [0.0; 3],
+            }
+            .intrinsics(),
         };
         let base = Isometry3::identity();
         // Optical axis = base x; a 90° horizontal field of view reaches 45° either side.

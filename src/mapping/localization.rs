@@ -10,7 +10,10 @@
 //! counted, not used. An AHRS orientation serves a keyframe only within `orientation_tolerance`
 //! of it; without one that keyframe has no attitude or heading factor, and the skip is counted.
 
-use gtsam_sys::{FactorGraph, ImuBias, ImuParams, Isam2, Isam2Params, Key, NavState, NoiseModel, Preintegration, RobustKernel, Values};
+use gtsam_sys::{
+    FactorGraph, ImuBias, ImuParams, Isam2, Isam2Params, Key, NavState, NoiseModel, Preintegration,
+    RobustKernel, Values,
+};
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
@@ -140,7 +143,11 @@ impl LocalizationTally {
                 l.attitude_skipped, l.keyframes, l.heading_skipped
             ));
         }
-        if config.imu.noise_source == ImuNoiseSource::Messages && l.imu_noise.as_ref().is_some_and(|n| n.source == ImuNoiseSource::Config) {
+        if config.imu.noise_source == ImuNoiseSource::Messages
+            && l.imu_noise
+                .as_ref()
+                .is_some_and(|n| n.source == ImuNoiseSource::Config)
+        {
             warnings.push("the IMU messages carry no covariances: noise densities from [imu] of the configuration".to_string());
         }
         if l.gnss_without_covariance > 0 {
@@ -209,8 +216,21 @@ impl LocalizationParams {
     pub fn from_config(config: &Config) -> LocalizationParams {
         let (l, i) = (&config.localization, &config.imu);
         let (a, g) = (i.accelerometer_bias_sigma, i.gyroscope_bias_sigma);
-        let mut imu = ImuParams::from_densities(i.accelerometer_noise_density, i.gyroscope_noise_density, i.accelerometer_bias_walk, i.gyroscope_bias_walk, true);
-        imu.bias_initial_covariance = nalgebra::Matrix6::from_diagonal(&nalgebra::Vector6::new(a * a, a * a, a * a, g * g, g * g, g * g));
+        let mut imu = ImuParams::from_densities(
+            i.accelerometer_noise_density,
+            i.gyroscope_noise_density,
+            i.accelerometer_bias_walk,
+            i.gyroscope_bias_walk,
+            true,
+        );
+        imu.bias_initial_covariance = nalgebra::Matrix6::from_diagonal(&nalgebra::Vector6::new(
+            a * a,
+            a * a,
+            a * a,
+            g * g,
+            g * g,
+            g * g,
+        ));
         LocalizationParams {
             keyframe_interval_ns: (l.keyframe_interval * 1e9).round() as u64,
             keyframe_distance: l.keyframe_distance,
@@ -218,7 +238,12 @@ impl LocalizationParams {
             gps_sigma_by_status: l.gps_sigma_by_status,
             gps_correlated_sigma: l.gps_correlated_sigma,
             gps_correlation_time: l.gps_correlation_time,
-            gnss_gate: GnssGate { sigmas: l.gnss_gate_sigmas, floor: l.gnss_gate_floor, drift: l.gnss_gate_drift, reset_ns: (l.gnss_gate_reset * 1e9).round() as u64 },
+            gnss_gate: GnssGate {
+                sigmas: l.gnss_gate_sigmas,
+                floor: l.gnss_gate_floor,
+                drift: l.gnss_gate_drift,
+                reset_ns: (l.gnss_gate_reset * 1e9).round() as u64,
+            },
             attitude_sigma: l.attitude_sigma,
             heading_source: l.heading_source,
             heading_sigma: l.heading_sigma,
@@ -237,9 +262,15 @@ impl LocalizationParams {
             isam: Isam2Params {
                 type_thresholds: vec![
                     (Key::pose(0).chr(), config.isam2.pose_threshold.to_vec()),
-                    (Key::velocity(0).chr(), config.isam2.velocity_threshold.to_vec()),
+                    (
+                        Key::velocity(0).chr(),
+                        config.isam2.velocity_threshold.to_vec(),
+                    ),
                     (Key::bias(0).chr(), config.isam2.bias_threshold.to_vec()),
-                    (Key::landmark(0).chr(), config.isam2.landmark_threshold.to_vec()),
+                    (
+                        Key::landmark(0).chr(),
+                        config.isam2.landmark_threshold.to_vec(),
+                    ),
                 ],
                 relinearize_skip: config.isam2.relinearize_skip,
                 ..Isam2Params::default()
@@ -307,7 +338,11 @@ fn sigma_noise(sigmas: &[f64]) -> Result<NoiseModel, MappingError> {
 
 impl Localizer {
     /// `datum`: the ENU origin, or None to take the first valid fix.
-    pub fn new(params: LocalizationParams, mounts: SensorMounts, datum: Option<Datum>) -> Localizer {
+    pub fn new(
+        params: LocalizationParams,
+        mounts: SensorMounts,
+        datum: Option<Datum>,
+    ) -> Localizer {
         let isam = Isam2::new(&params.isam);
         Localizer {
             params,
@@ -315,7 +350,10 @@ impl Localizer {
             isam,
             datum,
             keyframes: Vec::new(),
-            state: NavState { pose: Isometry3::identity(), velocity: Vector3::zeros() },
+            state: NavState {
+                pose: Isometry3::identity(),
+                velocity: Vector3::zeros(),
+            },
             bias: ImuBias::default(),
             pim: None,
             integrated_until: 0,
@@ -366,14 +404,23 @@ impl Localizer {
 
     fn to_base(&self, sample: &ImuSample) -> Motion {
         let r = self.mounts.imu.rotation;
-        Motion { acceleration: r * sample.linear_acceleration, angular_velocity: r * sample.angular_velocity }
+        Motion {
+            acceleration: r * sample.linear_acceleration,
+            angular_velocity: r * sample.angular_velocity,
+        }
     }
 
     /// Preintegrates the held motion up to `stamp` (no-op before the start or backwards).
     fn integrate_to(&mut self, stamp: u64) -> Result<(), MappingError> {
-        let (Some(pim), Some(m)) = (self.pim.as_mut(), self.last_motion) else { return Ok(()) };
+        let (Some(pim), Some(m)) = (self.pim.as_mut(), self.last_motion) else {
+            return Ok(());
+        };
         if stamp > self.integrated_until {
-            pim.integrate(&m.acceleration, &m.angular_velocity, (stamp - self.integrated_until) as f64 * 1e-9)?;
+            pim.integrate(
+                &m.acceleration,
+                &m.angular_velocity,
+                (stamp - self.integrated_until) as f64 * 1e-9,
+            )?;
             self.integrated_until = stamp;
         }
         Ok(())
@@ -398,16 +445,26 @@ impl Localizer {
         self.last_imu_stamp = Some(sample.stamp);
         match sample.orientation {
             // The AHRS gives the IMU frame in ENU; base_link in ENU is that times IMU-in-base⁻¹.
-            Some(q) => self.orientation = Some((sample.stamp, q * self.mounts.imu.rotation.inverse())),
+            Some(q) => {
+                self.orientation = Some((sample.stamp, q * self.mounts.imu.rotation.inverse()))
+            }
             None => self.tally.imu_without_orientation += 1,
         }
         let motion = self.to_base(sample);
         if !self.imu_noise_settled {
-            if let Some(interval) = previous.map(|p| sample.stamp - p).filter(|&i| i <= self.params.max_imu_gap_ns) {
+            if let Some(interval) = previous
+                .map(|p| sample.stamp - p)
+                .filter(|&i| i <= self.params.max_imu_gap_ns)
+            {
                 self.imu_intervals = (self.imu_intervals.0 + interval, self.imu_intervals.1 + 1);
             }
-            if let (Some(a), Some(g)) = (sample.linear_acceleration_covariance, sample.angular_velocity_covariance) {
-                if (0..3).all(|i| a[(i, i)] > 0.0 && g[(i, i)] > 0.0) && a.iter().chain(g.iter()).all(|x| x.is_finite()) {
+            if let (Some(a), Some(g)) = (
+                sample.linear_acceleration_covariance,
+                sample.angular_velocity_covariance,
+            ) {
+                if (0..3).all(|i| a[(i, i)] > 0.0 && g[(i, i)] > 0.0)
+                    && a.iter().chain(g.iter()).all(|x| x.is_finite())
+                {
                     self.imu_covariances = Some((a, g));
                 }
             }
@@ -428,7 +485,9 @@ impl Localizer {
         self.last_motion = Some(motion);
         self.integrate_to(sample.stamp)?;
         // Without GNSS the IMU must bridge: a keyframe when one is overdue.
-        let since = sample.stamp.saturating_sub(self.keyframes.last().map_or(0, |k| k.stamp));
+        let since = sample
+            .stamp
+            .saturating_sub(self.keyframes.last().map_or(0, |k| k.stamp));
         if since >= self.params.keyframe_interval_ns.saturating_mul(3) / 2 {
             self.keyframe(sample.stamp, None)?;
         }
@@ -443,8 +502,14 @@ impl Localizer {
 
     /// The fix's ENU position and covariance, or None when it is no fix.
     fn fix_enu(&mut self, fix: &GnssFix, datum: &Datum) -> Option<(Vector3<f64>, Matrix3<f64>)> {
-        let geodetic = Geodetic { lat: fix.latitude, lon: fix.longitude, alt: fix.altitude };
-        let finite = [fix.latitude, fix.longitude, fix.altitude].iter().all(|x| x.is_finite());
+        let geodetic = Geodetic {
+            lat: fix.latitude,
+            lon: fix.longitude,
+            alt: fix.altitude,
+        };
+        let finite = [fix.latitude, fix.longitude, fix.altitude]
+            .iter()
+            .all(|x| x.is_finite());
         if fix.status == FixStatus::NoFix || !finite {
             return None;
         }
@@ -466,14 +531,19 @@ impl Localizer {
         // independent fixes and pull the trajectory by the whole offset, so a correlation time's
         // worth of them weighs as one. A plain fix's σ is its own (the driver's) and is used as
         // it is.
-        let since_last = self.last_fix.map_or(0, |last| fix.stamp.saturating_sub(last));
+        let since_last = self
+            .last_fix
+            .map_or(0, |last| fix.stamp.saturating_sub(last));
         let interval = since_last.max(self.params.keyframe_interval_ns) as f64 * 1e-9;
         self.last_fix = Some(fix.stamp);
-        if fix.status == FixStatus::Gbas && covariance[(0, 0)].max(covariance[(1, 1)]) > self.params.gps_correlated_sigma.powi(2) {
+        if fix.status == FixStatus::Gbas
+            && covariance[(0, 0)].max(covariance[(1, 1)]) > self.params.gps_correlated_sigma.powi(2)
+        {
             let inflation = (self.params.gps_correlation_time / interval).max(1.0);
             covariance *= inflation;
             self.tally.gnss_correlated += 1;
-            self.tally.gnss_correlated_inflation = self.tally.gnss_correlated_inflation.max(inflation);
+            self.tally.gnss_correlated_inflation =
+                self.tally.gnss_correlated_inflation.max(inflation);
         }
         for i in 0..3 {
             covariance[(i, i)] = covariance[(i, i)].max(floor);
@@ -494,11 +564,19 @@ impl Localizer {
             (ImuNoiseSource::Messages, Some((a, g)), Some(dt)) if dt > 0.0 => {
                 (imu.accelerometer_covariance, imu.gyroscope_covariance) = (a * dt, g * dt);
                 self.imu_noise_settled = true;
-                ImuNoise { source: ImuNoiseSource::Messages, accelerometer_noise_density: density(&(a * dt)), gyroscope_noise_density: density(&(g * dt)) }
+                ImuNoise {
+                    source: ImuNoiseSource::Messages,
+                    accelerometer_noise_density: density(&(a * dt)),
+                    gyroscope_noise_density: density(&(g * dt)),
+                }
             }
             (source, ..) => {
                 self.imu_noise_settled = source == ImuNoiseSource::Config;
-                ImuNoise { source: ImuNoiseSource::Config, accelerometer_noise_density: density(&imu.accelerometer_covariance), gyroscope_noise_density: density(&imu.gyroscope_covariance) }
+                ImuNoise {
+                    source: ImuNoiseSource::Config,
+                    accelerometer_noise_density: density(&imu.accelerometer_covariance),
+                    gyroscope_noise_density: density(&imu.gyroscope_covariance),
+                }
             }
         }
     }
@@ -510,7 +588,11 @@ impl Localizer {
             self.tally.gnss_no_fix += 1;
             return Ok(());
         }
-        let datum = *self.datum.get_or_insert(Datum(Geodetic { lat: fix.latitude, lon: fix.longitude, alt: fix.altitude }));
+        let datum = *self.datum.get_or_insert(Datum(Geodetic {
+            lat: fix.latitude,
+            lon: fix.longitude,
+            alt: fix.altitude,
+        }));
         let Some(measured) = self.fix_enu(fix, &datum) else {
             self.tally.gnss_invalid += 1;
             return Ok(());
@@ -519,10 +601,14 @@ impl Localizer {
             return self.start(fix.stamp, measured);
         }
         self.integrate_to(fix.stamp)?;
-        let last = *self.keyframes.last().expect("a started graph has a keyframe");
+        let last = *self
+            .keyframes
+            .last()
+            .expect("a started graph has a keyframe");
         let predicted = self.predict()?;
         let moved = predicted.pose.translation.vector - self.state.pose.translation.vector;
-        let due = fix.stamp.saturating_sub(last.stamp) >= self.params.keyframe_interval_ns || moved.norm() >= self.params.keyframe_distance;
+        let due = fix.stamp.saturating_sub(last.stamp) >= self.params.keyframe_interval_ns
+            || moved.norm() >= self.params.keyframe_distance;
         if due && fix.stamp > last.stamp {
             let accepted = self.consistent(fix.stamp, &measured, &predicted.pose)?;
             self.keyframe(fix.stamp, accepted.then_some(measured))
@@ -538,11 +624,19 @@ impl Localizer {
     /// position; its heading and velocity carried over the time since) plus `drift` · t² of IMU
     /// drift. A fix outside is counted and left out; a run of them longer than `reset` ends by
     /// taking the fix.
-    fn consistent(&mut self, stamp: u64, (position, covariance): &(Vector3<f64>, Matrix3<f64>), predicted: &Isometry3<f64>) -> Result<bool, MappingError> {
+    fn consistent(
+        &mut self,
+        stamp: u64,
+        (position, covariance): &(Vector3<f64>, Matrix3<f64>),
+        predicted: &Isometry3<f64>,
+    ) -> Result<bool, MappingError> {
         let gate = self.params.gnss_gate;
         let antenna = predicted * nalgebra::Point3::from(self.mounts.gnss_antenna);
         let miss = (position - antenna.coords).xy().norm();
-        let last = *self.keyframes.last().expect("a started graph has a keyframe");
+        let last = *self
+            .keyframes
+            .last()
+            .expect("a started graph has a keyframe");
         let dt = stamp.saturating_sub(last.stamp) as f64 * 1e-9;
         // GTSAM's Pose3 tangent: rotation then translation, both in the body frame.
         let pose = self.isam.marginal_covariance(Key::pose(last.index))?;
@@ -552,7 +646,10 @@ impl Localizer {
         let yaw = (r.matrix() * pose.fixed_view::<3, 3>(0, 0) * r.matrix().transpose())[(2, 2)];
         let travelled = self.state.velocity.xy().norm() * dt;
         let drift = gate.drift * dt * dt;
-        let predicted_var = translation[(0, 0)].max(translation[(1, 1)]) + yaw * travelled * travelled + velocity[(0, 0)].max(velocity[(1, 1)]) * dt * dt + drift * drift;
+        let predicted_var = translation[(0, 0)].max(translation[(1, 1)])
+            + yaw * travelled * travelled
+            + velocity[(0, 0)].max(velocity[(1, 1)]) * dt * dt
+            + drift * drift;
         let fix_var = covariance[(0, 0)].max(covariance[(1, 1)]);
         let allowed = (gate.sigmas * (fix_var + predicted_var).sqrt()).max(gate.floor);
         if miss <= allowed {
@@ -577,55 +674,127 @@ impl Localizer {
 
     /// The AHRS orientation of base_link at `stamp`, if one was given within the tolerance.
     fn orientation_at(&self, stamp: u64) -> Option<UnitQuaternion<f64>> {
-        self.orientation.filter(|(t, _)| t.abs_diff(stamp) <= self.params.orientation_tolerance_ns).map(|(_, q)| q)
+        self.orientation
+            .filter(|(t, _)| t.abs_diff(stamp) <= self.params.orientation_tolerance_ns)
+            .map(|(_, q)| q)
     }
 
     /// base_link's roll and pitch from gravity (yaw zero), once the accelerometer has spoken.
     fn tilt_from_gravity(&self) -> Option<UnitQuaternion<f64>> {
         let f = self.gravity?;
         // At rest the accelerometer reads the reaction to gravity: +g along the body's up.
-        (f.norm() > 1.0 && f.iter().all(|x| x.is_finite())).then(|| UnitQuaternion::from_euler_angles(f.y.atan2(f.z), (-f.x).atan2((f.y * f.y + f.z * f.z).sqrt()), 0.0))
+        (f.norm() > 1.0 && f.iter().all(|x| x.is_finite())).then(|| {
+            UnitQuaternion::from_euler_angles(
+                f.y.atan2(f.z),
+                (-f.x).atan2((f.y * f.y + f.z * f.z).sqrt()),
+                0.0,
+            )
+        })
     }
 
     /// The first keyframe at a fix: its orientation from the AHRS, or from gravity with the
     /// magnetometer's or the course's heading (see the module's documentation); its velocity
     /// from the previous fix when one is recent, else zero, with a wide prior; zero bias.
     /// Waits (counting the fix) while no orientation can be had.
-    fn start(&mut self, stamp: u64, (position, covariance): (Vector3<f64>, Matrix3<f64>)) -> Result<(), MappingError> {
+    fn start(
+        &mut self,
+        stamp: u64,
+        (position, covariance): (Vector3<f64>, Matrix3<f64>),
+    ) -> Result<(), MappingError> {
         let p = &self.params;
         let history = &mut self.fixes_before_start;
-        while history.front().is_some_and(|(t, _, _)| stamp.saturating_sub(*t) > START_HISTORY_NS) {
+        while history
+            .front()
+            .is_some_and(|(t, _, _)| stamp.saturating_sub(*t) > START_HISTORY_NS)
+        {
             history.pop_front();
         }
         // Velocity: the displacement from the previous fix over its time, when it is recent;
         // its σ grows with that time by what an acceleration could have changed meanwhile.
-        let from_fixes = history.back().filter(|(t, _, _)| stamp > *t && stamp - t <= VELOCITY_FROM_FIXES_NS).map(|(t, p0, c0)| {
-            let dt = (stamp - t) as f64 * 1e-9;
-            ((position - p0) / dt, ((c0[(0, 0)] + covariance[(0, 0)]).sqrt() / dt).hypot(p.initial_velocity_sigma).hypot(START_ACCELERATION * dt / 2.0))
-        });
+        let from_fixes = history
+            .back()
+            .filter(|(t, _, _)| stamp > *t && stamp - t <= VELOCITY_FROM_FIXES_NS)
+            .map(|(t, p0, c0)| {
+                let dt = (stamp - t) as f64 * 1e-9;
+                (
+                    (position - p0) / dt,
+                    ((c0[(0, 0)] + covariance[(0, 0)]).sqrt() / dt)
+                        .hypot(p.initial_velocity_sigma)
+                        .hypot(START_ACCELERATION * dt / 2.0),
+                )
+            });
         // Course: towards the newest fix at least start_course_distance behind this one.
-        let course = history.iter().rev().map(|(_, p0, _)| (position - p0).xy()).find(|moved| moved.norm() >= p.start_course_distance).map(|moved| moved.y.atan2(moved.x));
+        let course = history
+            .iter()
+            .rev()
+            .map(|(_, p0, _)| (position - p0).xy())
+            .find(|moved| moved.norm() >= p.start_course_distance)
+            .map(|moved| moved.y.atan2(moved.x));
         let tilt = self.tilt_from_gravity();
-        let magnetic = tilt.zip(self.field).and_then(|(t, (_, field))| magnetic_heading(&field, &t, p.declination));
-        let level = |yaw: f64, tilt: UnitQuaternion<f64>| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * tilt;
-        let (rotation, source, tilt_sigma, heading_sigma) = match (self.orientation_at(stamp), tilt, magnetic, course) {
-            (Some(q), ..) => (q, StartOrientation::Ahrs, p.attitude_sigma * 3.0, p.heading_sigma * 3.0),
-            (None, Some(tilt), Some(yaw), _) => (level(yaw, tilt), StartOrientation::GravityMagnetometer, GRAVITY_TILT_SIGMA, p.heading_sigma * 3.0),
-            (None, Some(tilt), None, Some(yaw)) => (level(yaw, tilt), StartOrientation::GravityCourse, GRAVITY_TILT_SIGMA, p.start_heading_sigma),
-            _ => {
-                self.tally.gnss_before_start += 1;
-                self.fixes_before_start.push_back((stamp, position, covariance));
-                return Ok(());
-            }
+        let magnetic = tilt
+            .zip(self.field)
+            .and_then(|(t, (_, field))| magnetic_heading(&field, &t, p.declination));
+        let level = |yaw: f64, tilt: UnitQuaternion<f64>| {
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * tilt
         };
-        let (velocity, velocity_sigma) = from_fixes.unwrap_or((Vector3::zeros(), p.initial_velocity_sigma));
-        let pose = Isometry3::from_parts(Translation3::from(position - rotation * self.mounts.gnss_antenna), rotation);
+        let (rotation, source, tilt_sigma, heading_sigma) =
+            match (self.orientation_at(stamp), tilt, magnetic, course) {
+                (Some(q), ..) => (
+                    q,
+                    StartOrientation::Ahrs,
+                    p.attitude_sigma * 3.0,
+                    p.heading_sigma * 3.0,
+                ),
+                (None, Some(tilt), Some(yaw), _) => (
+                    level(yaw, tilt),
+                    StartOrientation::GravityMagnetometer,
+                    GRAVITY_TILT_SIGMA,
+                    p.heading_sigma * 3.0,
+                ),
+                (None, Some(tilt), None, Some(yaw)) => (
+                    level(yaw, tilt),
+                    StartOrientation::GravityCourse,
+                    GRAVITY_TILT_SIGMA,
+                    p.start_heading_sigma,
+                ),
+                _ => {
+                    self.tally.gnss_before_start += 1;
+                    self.fixes_before_start
+                        .push_back((stamp, position, covariance));
+                    return Ok(());
+                }
+            };
+        let (velocity, velocity_sigma) =
+            from_fixes.unwrap_or((Vector3::zeros(), p.initial_velocity_sigma));
+        let pose = Isometry3::from_parts(
+            Translation3::from(position - rotation * self.mounts.gnss_antenna),
+            rotation,
+        );
         let x0 = Key::pose(0);
         let graph = &mut self.pending;
         let sigma_xy = covariance[(0, 0)].max(covariance[(1, 1)]).sqrt();
-        graph.add_prior_pose(x0, &pose, &sigma_noise(&[tilt_sigma, tilt_sigma, heading_sigma, sigma_xy, sigma_xy, covariance[(2, 2)].sqrt()])?)?;
-        graph.add_prior_vector3(Key::velocity(0), &velocity, &NoiseModel::isotropic(3, velocity_sigma)?)?;
-        graph.add_prior_bias(Key::bias(0), &ImuBias::default(), &sigma_noise(&p.bias_sigmas)?)?;
+        graph.add_prior_pose(
+            x0,
+            &pose,
+            &sigma_noise(&[
+                tilt_sigma,
+                tilt_sigma,
+                heading_sigma,
+                sigma_xy,
+                sigma_xy,
+                covariance[(2, 2)].sqrt(),
+            ])?,
+        )?;
+        graph.add_prior_vector3(
+            Key::velocity(0),
+            &velocity,
+            &NoiseModel::isotropic(3, velocity_sigma)?,
+        )?;
+        graph.add_prior_bias(
+            Key::bias(0),
+            &ImuBias::default(),
+            &sigma_noise(&p.bias_sigmas)?,
+        )?;
         self.tally.start = Some(source);
         self.state = NavState { pose, velocity };
         self.bias = ImuBias::default();
@@ -634,9 +803,14 @@ impl Localizer {
         self.integrated_until = stamp;
         self.add_keyframe_factors(0, stamp, Some((position, covariance)))?;
         self.pending_values.insert(x0, &self.state.pose)?;
-        self.pending_values.insert(Key::velocity(0), &self.state.velocity)?;
+        self.pending_values
+            .insert(Key::velocity(0), &self.state.velocity)?;
         self.pending_values.insert(Key::bias(0), &self.bias)?;
-        self.keyframes.push(Keyframe { index: 0, stamp, gnss: true });
+        self.keyframes.push(Keyframe {
+            index: 0,
+            stamp,
+            gnss: true,
+        });
         self.tally.gnss_used += 1;
         self.last_gnss_keyframe = Some(stamp);
         self.commit_update(0)
@@ -644,13 +818,22 @@ impl Localizer {
 
     /// The per-keyframe factors: GPS, attitude and heading (from an orientation of that instant
     /// only), non-holonomic.
-    fn add_keyframe_factors(&mut self, k: u64, stamp: u64, gnss: Option<(Vector3<f64>, Matrix3<f64>)>) -> Result<(), MappingError> {
+    fn add_keyframe_factors(
+        &mut self,
+        k: u64,
+        stamp: u64,
+        gnss: Option<(Vector3<f64>, Matrix3<f64>)>,
+    ) -> Result<(), MappingError> {
         let (x, v) = (Key::pose(k), Key::velocity(k));
         let orientation = self.orientation_at(stamp);
         let p = &self.params;
         let graph = &mut self.pending;
         if let (Some((position, covariance)), true) = (gnss, p.factors.gnss) {
-            let noise = NoiseModel::covariance(&nalgebra::DMatrix::from_column_slice(3, 3, covariance.as_slice()))?;
+            let noise = NoiseModel::covariance(&nalgebra::DMatrix::from_column_slice(
+                3,
+                3,
+                covariance.as_slice(),
+            ))?;
             graph.add_gps_with_lever_arm(x, &position, &self.mounts.gnss_antenna, &noise)?;
         }
         if let (Some(q), true) = (orientation, p.factors.attitude) {
@@ -673,29 +856,47 @@ impl Localizer {
             }
         }
         if p.factors.non_holonomic {
-            let noise = NoiseModel::isotropic(2, p.non_holonomic_sigma)?.robust(RobustKernel::Huber(p.non_holonomic_huber))?;
+            let noise = NoiseModel::isotropic(2, p.non_holonomic_sigma)?
+                .robust(RobustKernel::Huber(p.non_holonomic_huber))?;
             graph.add_non_holonomic(x, v, &noise)?;
         }
         Ok(())
     }
 
     /// A keyframe at `stamp`, with the IMU factor from the previous one.
-    fn keyframe(&mut self, stamp: u64, gnss: Option<(Vector3<f64>, Matrix3<f64>)>) -> Result<(), MappingError> {
+    fn keyframe(
+        &mut self,
+        stamp: u64,
+        gnss: Option<(Vector3<f64>, Matrix3<f64>)>,
+    ) -> Result<(), MappingError> {
         self.integrate_to(stamp)?;
         let k = self.keyframes.len() as u64;
         let predicted = self.predict()?;
         let pim = self.pim.as_ref().expect("keyframe after start");
-        self.pending.add_combined_imu((Key::pose(k - 1), Key::velocity(k - 1)), (Key::pose(k), Key::velocity(k)), (Key::bias(k - 1), Key::bias(k)), pim)?;
+        self.pending.add_combined_imu(
+            (Key::pose(k - 1), Key::velocity(k - 1)),
+            (Key::pose(k), Key::velocity(k)),
+            (Key::bias(k - 1), Key::bias(k)),
+            pim,
+        )?;
         self.add_keyframe_factors(k, stamp, gnss)?;
         self.pending_values.insert(Key::pose(k), &predicted.pose)?;
-        self.pending_values.insert(Key::velocity(k), &predicted.velocity)?;
+        self.pending_values
+            .insert(Key::velocity(k), &predicted.velocity)?;
         self.pending_values.insert(Key::bias(k), &self.bias)?;
         let with_gnss = gnss.is_some() && self.params.factors.gnss;
-        self.keyframes.push(Keyframe { index: k, stamp, gnss: with_gnss });
+        self.keyframes.push(Keyframe {
+            index: k,
+            stamp,
+            gnss: with_gnss,
+        });
         if with_gnss {
             self.tally.gnss_used += 1;
             if let Some(last) = self.last_gnss_keyframe {
-                self.tally.longest_gnss_gap_s = self.tally.longest_gnss_gap_s.max((stamp - last) as f64 * 1e-9);
+                self.tally.longest_gnss_gap_s = self
+                    .tally
+                    .longest_gnss_gap_s
+                    .max((stamp - last) as f64 * 1e-9);
             }
             self.last_gnss_keyframe = Some(stamp);
         } else {
@@ -708,11 +909,16 @@ impl Localizer {
     fn commit_update(&mut self, k: u64) -> Result<(), MappingError> {
         let started = std::time::Instant::now();
         self.isam.update(&self.pending, &self.pending_values)?;
-        self.tally.update_times.push(started.elapsed().as_secs_f64());
+        self.tally
+            .update_times
+            .push(started.elapsed().as_secs_f64());
         self.pending = FactorGraph::new();
         self.pending_values = Values::new();
         self.tally.keyframes += 1;
-        self.state = NavState { pose: self.isam.estimate_of(Key::pose(k))?, velocity: self.isam.estimate_of(Key::velocity(k))? };
+        self.state = NavState {
+            pose: self.isam.estimate_of(Key::pose(k))?,
+            velocity: self.isam.estimate_of(Key::velocity(k))?,
+        };
         self.bias = self.isam.estimate_of(Key::bias(k))?;
         if self.imu_noise_settled {
             self.pim.as_mut().expect("started").reset(&self.bias);
@@ -727,16 +933,24 @@ impl Localizer {
     /// Where base_link is at `stamp` (not before the latest keyframe, nor past the IMU): the
     /// latest keyframe's estimate moved by the IMU preintegrated since.
     pub fn pose_at(&mut self, stamp: u64) -> Result<Option<PoseAt>, MappingError> {
-        let Some(last) = self.keyframes.last().copied() else { return Ok(None) };
+        let Some(last) = self.keyframes.last().copied() else {
+            return Ok(None);
+        };
         // Not before the keyframe, and not so far past the last IMU sample that the held motion
         // would be extrapolated (observations of another campaign, a camera beyond the IMU).
-        let beyond_imu = self.last_imu_stamp.is_none_or(|imu| stamp.saturating_sub(imu) > self.params.max_imu_gap_ns);
+        let beyond_imu = self
+            .last_imu_stamp
+            .is_none_or(|imu| stamp.saturating_sub(imu) > self.params.max_imu_gap_ns);
         if stamp < last.stamp || beyond_imu {
             return Ok(None);
         }
         self.integrate_to(stamp)?;
         let world = self.predict()?.pose;
-        Ok(Some(PoseAt { keyframe: last.index, from_keyframe: self.state.pose.inverse() * world, world }))
+        Ok(Some(PoseAt {
+            keyframe: last.index,
+            from_keyframe: self.state.pose.inverse() * world,
+            world,
+        }))
     }
 
     /// Runs one more update with whatever factors are pending (landmark factors after the last
@@ -745,7 +959,9 @@ impl Localizer {
         if !self.pending.is_empty() || !self.pending_values.is_empty() {
             let started = std::time::Instant::now();
             self.isam.update(&self.pending, &self.pending_values)?;
-            self.tally.update_times.push(started.elapsed().as_secs_f64());
+            self.tally
+                .update_times
+                .push(started.elapsed().as_secs_f64());
             self.pending = FactorGraph::new();
             self.pending_values = Values::new();
         }
@@ -775,7 +991,11 @@ pub fn yaw_of(q: &UnitQuaternion<f64>) -> f64 {
 /// The heading from the magnetometer: the field in base_link, levelled with the AHRS's roll and
 /// pitch; magnetic north lies at ENU angle 90° − declination, so yaw = (90° − D) − (angle of
 /// magnetic north from the forward axis). None when the horizontal field vanishes.
-pub fn magnetic_heading(field: &Vector3<f64>, orientation: &UnitQuaternion<f64>, declination: f64) -> Option<f64> {
+pub fn magnetic_heading(
+    field: &Vector3<f64>,
+    orientation: &UnitQuaternion<f64>,
+    declination: f64,
+) -> Option<f64> {
     let yaw = yaw_of(orientation);
     // Levelled body frame: the orientation with its yaw taken out.
     let tilt = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), -yaw) * orientation;
@@ -804,6 +1024,13 @@ mod tests {
             let heading = magnetic_heading(&body, &q, d).unwrap();
             assert!((heading - yaw).abs() < 1e-9, "yaw {yaw}: {heading}");
         }
-        assert_eq!(magnetic_heading(&Vector3::new(0.0, 0.0, -4e-5), &UnitQuaternion::identity(), d), None);
+        assert_eq!(
+            magnetic_heading(
+                &Vector3::new(0.0, 0.0, -4e-5),
+                &UnitQuaternion::identity(),
+                d
+            ),
+            None
+        );
     }
 }

@@ -62,12 +62,17 @@ pub struct LandmarkEstimate {
 impl LandmarkEstimate {
     /// Standard deviations east and north, m.
     pub fn sigma_en(&self) -> (f64, f64) {
-        (self.covariance[(0, 0)].max(0.0).sqrt(), self.covariance[(1, 1)].max(0.0).sqrt())
+        (
+            self.covariance[(0, 0)].max(0.0).sqrt(),
+            self.covariance[(1, 1)].max(0.0).sqrt(),
+        )
     }
 
     /// Horizontal σ, m: √(σ_e² + σ_n²), the horizontal distance RMS (DRMS).
     pub fn sigma_horizontal(&self) -> f64 {
-        (self.covariance[(0, 0)] + self.covariance[(1, 1)]).max(0.0).sqrt()
+        (self.covariance[(0, 0)] + self.covariance[(1, 1)])
+            .max(0.0)
+            .sqrt()
     }
 }
 
@@ -152,8 +157,21 @@ impl BackendTimings {
     fn from_updates(times: &[f64]) -> BackendTimings {
         let mut sorted = times.to_vec();
         sorted.sort_by(f64::total_cmp);
-        let at = |q: f64| if sorted.is_empty() { 0.0 } else { crate::stats::quantile(&sorted, q) };
-        BackendTimings { isam2_updates: sorted.len(), isam2_update_median: at(0.5), isam2_update_p99: at(0.99), isam2_update_max: at(1.0), isam2_total: sorted.iter().sum(), ..Default::default() }
+        let at = |q: f64| {
+            if sorted.is_empty() {
+                0.0
+            } else {
+                crate::stats::quantile(&sorted, q)
+            }
+        };
+        BackendTimings {
+            isam2_updates: sorted.len(),
+            isam2_update_median: at(0.5),
+            isam2_update_p99: at(0.99),
+            isam2_update_max: at(1.0),
+            isam2_total: sorted.iter().sum(),
+            ..Default::default()
+        }
     }
 }
 
@@ -170,7 +188,13 @@ pub struct TraverseInputs<'a> {
 /// Maps a whole traverse: the inputs merged by sensor stamp (at equal stamps the IMU first, so
 /// a frame sees the motion up to it, then magnetometer, GNSS and frames) and fed to a
 /// [`Backend`]. `progress(done, total)` is called every thousand inputs.
-pub fn map_traverse(config: &Config, mounts: SensorMounts, camera: CameraModel, inputs: TraverseInputs, mut progress: impl FnMut(u64, u64)) -> Result<MapResult, MappingError> {
+pub fn map_traverse(
+    config: &Config,
+    mounts: SensorMounts,
+    camera: CameraModel,
+    inputs: TraverseInputs,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<MapResult, MappingError> {
     enum Input<'a> {
         Imu(&'a ImuSample),
         Magnetic(&'a MagneticSample),
@@ -181,9 +205,16 @@ pub fn map_traverse(config: &Config, mounts: SensorMounts, camera: CameraModel, 
     observations.sort_by_key(|o| (o.stamp, o.track_id));
     let owned: Vec<Observation> = observations.into_iter().cloned().collect();
     let frames: Vec<&[Observation]> = owned.chunk_by(|a, b| a.stamp == b.stamp).collect();
-    let mut events: Vec<(u64, u8, Input)> = Vec::with_capacity(inputs.imu.len() + inputs.gnss.len() + inputs.magnetic.len() + frames.len());
+    let mut events: Vec<(u64, u8, Input)> = Vec::with_capacity(
+        inputs.imu.len() + inputs.gnss.len() + inputs.magnetic.len() + frames.len(),
+    );
     events.extend(inputs.imu.iter().map(|s| (s.stamp, 0, Input::Imu(s))));
-    events.extend(inputs.magnetic.iter().map(|s| (s.stamp, 1, Input::Magnetic(s))));
+    events.extend(
+        inputs
+            .magnetic
+            .iter()
+            .map(|s| (s.stamp, 1, Input::Magnetic(s))),
+    );
     events.extend(inputs.gnss.iter().map(|f| (f.stamp, 2, Input::Gnss(f))));
     events.extend(frames.iter().map(|f| (f[0].stamp, 3, Input::Frame(f))));
     events.sort_by_key(|(stamp, order, _)| (*stamp, *order));
@@ -226,7 +257,12 @@ pub struct Backend {
 
 impl Backend {
     /// `datum`: the ENU origin, or None to take the first valid fix.
-    pub fn new(config: &Config, mounts: SensorMounts, camera: CameraModel, datum: Option<Datum>) -> Backend {
+    pub fn new(
+        config: &Config,
+        mounts: SensorMounts,
+        camera: CameraModel,
+        datum: Option<Datum>,
+    ) -> Backend {
         let r = &config.refinement;
         Backend {
             localizer: Localizer::new(LocalizationParams::from_config(config), mounts, datum),
@@ -240,12 +276,19 @@ impl Backend {
             },
             landmarks_on: config.factors.landmarks,
             trajectory_covariance: config.refinement.trajectory_covariance,
-            rows: config.rows.enabled.then_some(rows::RowParams { gap: config.rows.gap, min_landmarks: config.rows.min_landmarks }),
+            rows: config.rows.enabled.then_some(rows::RowParams {
+                gap: config.rows.gap,
+                min_landmarks: config.rows.min_landmarks,
+            }),
         }
     }
 
     /// Runs `step`, then lets the association react to a keyframe it made.
-    fn step(&mut self, stamp: u64, step: impl FnOnce(&mut Localizer) -> Result<(), MappingError>) -> Result<(), MappingError> {
+    fn step(
+        &mut self,
+        stamp: u64,
+        step: impl FnOnce(&mut Localizer) -> Result<(), MappingError>,
+    ) -> Result<(), MappingError> {
         let before = self.localizer.keyframes().len();
         step(&mut self.localizer)?;
         if self.localizer.keyframes().len() > before {
@@ -269,7 +312,8 @@ impl Backend {
     /// The observations of one camera frame stamped `stamp`.
     pub fn frame(&mut self, stamp: u64, observations: &[Observation]) -> Result<(), MappingError> {
         if self.landmarks_on {
-            self.associator.observe(&mut self.localizer, stamp, observations)
+            self.associator
+                .observe(&mut self.localizer, stamp, observations)
         } else {
             Ok(())
         }
@@ -277,7 +321,11 @@ impl Backend {
 
     /// Commits what is still buffered, refines the map and re-optimises.
     pub fn finish(mut self) -> Result<MapResult, MappingError> {
-        let Some(datum) = self.localizer.datum() else { return Err(MappingError::NotStarted("no valid GNSS fix in the campaign".into())) };
+        let Some(datum) = self.localizer.datum() else {
+            return Err(MappingError::NotStarted(
+                "no valid GNSS fix in the campaign".into(),
+            ));
+        };
         if !self.localizer.started() {
             let t = &self.localizer.tally;
             return Err(MappingError::NotStarted(format!(
@@ -292,16 +340,29 @@ impl Backend {
         }
         self.associator.finish(&mut self.localizer)?;
         self.localizer.flush()?;
-        let mut report = MappingReport { localization: std::mem::take(&mut self.localizer.tally), association: self.associator.tally.clone(), ..Default::default() };
+        let mut report = MappingReport {
+            localization: std::mem::take(&mut self.localizer.tally),
+            association: self.associator.tally.clone(),
+            ..Default::default()
+        };
         report.timings = BackendTimings::from_updates(&report.localization.update_times);
 
         let started = Instant::now();
         let estimate = self.localizer.isam.estimate()?;
         let landmarks = &self.associator.landmarks;
-        let positions: Vec<Vector3<f64>> = landmarks.iter().map(|l| estimate.get(l.key)).collect::<Result<_, _>>()?;
-        let mut refinement = RefinementReport { enabled: self.refinement.enabled, ..Default::default() };
+        let positions: Vec<Vector3<f64>> = landmarks
+            .iter()
+            .map(|l| estimate.get(l.key))
+            .collect::<Result<_, _>>()?;
+        let mut refinement = RefinementReport {
+            enabled: self.refinement.enabled,
+            ..Default::default()
+        };
         for l in landmarks {
-            *refinement.landmarks_by_class.entry(l.class().name().into()).or_default() += 1;
+            *refinement
+                .landmarks_by_class
+                .entry(l.class().name().into())
+                .or_default() += 1;
         }
         // Clusters as lists of landmark indices, whatever their class.
         let mut clusters: Vec<Vec<usize>> = Vec::new();
@@ -309,9 +370,15 @@ impl Backend {
             let mut graph = self.localizer.isam.factors();
             let noise = NoiseModel::isotropic(3, self.refinement.zero_displacement_sigma)?;
             for class in [LandmarkClass::Trunk, LandmarkClass::Pole] {
-                let members: Vec<usize> = (0..landmarks.len()).filter(|&i| landmarks[i].class() == class).collect();
+                let members: Vec<usize> = (0..landmarks.len())
+                    .filter(|&i| landmarks[i].class() == class)
+                    .collect();
                 let xy: Vec<Vector2<f64>> = members.iter().map(|&i| positions[i].xy()).collect();
-                let found = refinement::cluster(&xy, self.refinement.epsilon_factor, self.refinement.min_samples);
+                let found = refinement::cluster(
+                    &xy,
+                    self.refinement.epsilon_factor,
+                    self.refinement.min_samples,
+                );
                 if let Some(e) = found.epsilon {
                     refinement.epsilon.insert(class.name().into(), e);
                 }
@@ -344,21 +411,39 @@ impl Backend {
             for (l, row) in result_landmarks.iter_mut().zip(&found.rows) {
                 l.row = *row;
             }
-            report.rows = RowsReport { enabled: true, rows: found.row_count, azimuth_deg: found.azimuth.to_degrees(), without_row: found.rows.iter().filter(|r| r.is_none()).count() };
+            report.rows = RowsReport {
+                enabled: true,
+                rows: found.row_count,
+                azimuth_deg: found.azimuth.to_degrees(),
+                without_row: found.rows.iter().filter(|r| r.is_none()).count(),
+            };
         }
         let trajectory = self.trajectory(&solution, &marginals)?;
         report.timings.marginals = started.elapsed().as_secs_f64();
         report.refinement = refinement;
         report.map_points = result_landmarks.len();
         for l in &result_landmarks {
-            *report.map_points_by_class.entry(l.class.name().into()).or_default() += 1;
+            *report
+                .map_points_by_class
+                .entry(l.class.name().into())
+                .or_default() += 1;
         }
-        Ok(MapResult { datum, landmarks: result_landmarks, trajectory, report })
+        Ok(MapResult {
+            datum,
+            landmarks: result_landmarks,
+            trajectory,
+            report,
+        })
     }
 
     /// The map points: every landmark variable, or with `fuse_clusters` one per cluster at the
     /// members' mean, with the covariance of its best-observed member.
-    fn map_points(&self, solution: &Values, marginals: &Marginals, clusters: &[Vec<usize>]) -> Result<Vec<LandmarkEstimate>, MappingError> {
+    fn map_points(
+        &self,
+        solution: &Values,
+        marginals: &Marginals,
+        clusters: &[Vec<usize>],
+    ) -> Result<Vec<LandmarkEstimate>, MappingError> {
         let landmarks = &self.associator.landmarks;
         let mut groups: Vec<Vec<usize>> = Vec::new();
         let mut in_cluster = vec![false; landmarks.len()];
@@ -368,7 +453,11 @@ impl Backend {
                 groups.push(c.clone());
             }
         }
-        groups.extend((0..landmarks.len()).filter(|&i| !in_cluster[i]).map(|i| vec![i]));
+        groups.extend(
+            (0..landmarks.len())
+                .filter(|&i| !in_cluster[i])
+                .map(|i| vec![i]),
+        );
         groups.sort_by_key(|g| g[0]);
         let mut points = Vec::with_capacity(groups.len());
         for group in groups {
@@ -383,11 +472,18 @@ impl Backend {
                 tracks += landmarks[i].tracks;
             }
             enu /= group.len() as f64;
-            let best = *group.iter().max_by_key(|&&i| (landmarks[i].observations, std::cmp::Reverse(i))).expect("groups are not empty");
+            let best = *group
+                .iter()
+                .max_by_key(|&&i| (landmarks[i].observations, std::cmp::Reverse(i)))
+                .expect("groups are not empty");
             let covariance = marginals.covariance(landmarks[best].key)?;
             points.push(LandmarkEstimate {
                 id: points.len() as u64,
-                class: if votes[1] > votes[0] { LandmarkClass::Pole } else { LandmarkClass::Trunk },
+                class: if votes[1] > votes[0] {
+                    LandmarkClass::Pole
+                } else {
+                    LandmarkClass::Trunk
+                },
                 enu,
                 covariance: Matrix3::from_fn(|r, c| covariance[(r, c)]),
                 observations,
@@ -399,7 +495,11 @@ impl Backend {
         Ok(points)
     }
 
-    fn trajectory(&self, solution: &Values, marginals: &Marginals) -> Result<Vec<TrajectoryPose>, MappingError> {
+    fn trajectory(
+        &self,
+        solution: &Values,
+        marginals: &Marginals,
+    ) -> Result<Vec<TrajectoryPose>, MappingError> {
         self.localizer
             .keyframes()
             .iter()
@@ -412,11 +512,21 @@ impl Backend {
                     let body = Matrix3::from_fn(|r, col| c[(3 + r, 3 + col)]);
                     let r = pose.rotation.to_rotation_matrix();
                     let enu = r.matrix() * body * r.matrix().transpose();
-                    Some(Vector3::new(enu[(0, 0)].max(0.0).sqrt(), enu[(1, 1)].max(0.0).sqrt(), enu[(2, 2)].max(0.0).sqrt()))
+                    Some(Vector3::new(
+                        enu[(0, 0)].max(0.0).sqrt(),
+                        enu[(1, 1)].max(0.0).sqrt(),
+                        enu[(2, 2)].max(0.0).sqrt(),
+                    ))
                 } else {
                     None
                 };
-                Ok(TrajectoryPose { stamp: k.stamp, pose, velocity: solution.get(Key::velocity(k.index))?, position_sigma, gnss: k.gnss })
+                Ok(TrajectoryPose {
+                    stamp: k.stamp,
+                    pose,
+                    velocity: solution.get(Key::velocity(k.index))?,
+                    position_sigma,
+                    gnss: k.gnss,
+                })
             })
             .collect()
     }

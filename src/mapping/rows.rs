@@ -43,23 +43,43 @@ fn sharpness(points: &[Vector2<f64>], azimuth: f64) -> f64 {
     let normal = Vector2::new(-azimuth.sin(), azimuth.cos());
     let mut total = 0.0;
     for phase in [0.0, 0.5] {
-        let mut bins: Vec<i64> = points.iter().map(|p| (p.dot(&normal) / BIN + phase).floor() as i64).collect();
+        let mut bins: Vec<i64> = points
+            .iter()
+            .map(|p| (p.dot(&normal) / BIN + phase).floor() as i64)
+            .collect();
         bins.sort_unstable();
-        total += bins.chunk_by(|a, b| a == b).map(|run| (run.len() * run.len()) as f64).sum::<f64>();
+        total += bins
+            .chunk_by(|a, b| a == b)
+            .map(|run| (run.len() * run.len()) as f64)
+            .sum::<f64>();
     }
     total
 }
 
 /// The best azimuth in [from, from + span) at `steps` even steps (the first on a tie).
 fn search(points: &[Vector2<f64>], from: f64, span: f64, steps: usize) -> f64 {
-    (0..steps).map(|i| from + span * i as f64 / steps as f64).map(|a| (a, sharpness(points, a))).fold((from, f64::NEG_INFINITY), |best, c| if c.1 > best.1 { c } else { best }).0
+    (0..steps)
+        .map(|i| from + span * i as f64 / steps as f64)
+        .map(|a| (a, sharpness(points, a)))
+        .fold((from, f64::NEG_INFINITY), |best, c| {
+            if c.1 > best.1 {
+                c
+            } else {
+                best
+            }
+        })
+        .0
 }
 
 /// Assigns each of `points` (ENU east, north) a row. Fewer than two points: no rows.
 pub fn assign_rows(points: &[Vector2<f64>], params: &RowParams) -> RowAssignment {
     use std::f64::consts::{FRAC_PI_2, PI};
     if points.len() < 2 {
-        return RowAssignment { azimuth: 0.0, rows: vec![None; points.len()], row_count: 0 };
+        return RowAssignment {
+            azimuth: 0.0,
+            rows: vec![None; points.len()],
+            row_count: 0,
+        };
     }
     // 0.5° then 0.01° steps: at 100 m a 0.01° error moves a row end by 2 cm.
     let coarse = search(points, -FRAC_PI_2, PI, 360);
@@ -71,7 +91,11 @@ pub fn assign_rows(points: &[Vector2<f64>], params: &RowParams) -> RowAssignment
         azimuth -= PI;
     }
     let normal = Vector2::new(-azimuth.sin(), azimuth.cos());
-    let mut order: Vec<(f64, usize)> = points.iter().enumerate().map(|(i, p)| (p.dot(&normal), i)).collect();
+    let mut order: Vec<(f64, usize)> = points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (p.dot(&normal), i))
+        .collect();
     order.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
     let mut rows = vec![None; points.len()];
     let mut row_count = 0;
@@ -83,26 +107,49 @@ pub fn assign_rows(points: &[Vector2<f64>], params: &RowParams) -> RowAssignment
             row_count += 1;
         }
     }
-    RowAssignment { azimuth, rows, row_count }
+    RowAssignment {
+        azimuth,
+        rows,
+        row_count,
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    const PARAMS: RowParams = RowParams { gap: 1.0, min_landmarks: 3 };
+    const PARAMS: RowParams = RowParams {
+        gap: 1.0,
+        min_landmarks: 3,
+    };
 
     /// Rows `spacing` apart at `azimuth`, plants every metre, each row bowed by `bow` at its
     /// middle and jittered ±2 cm across (a fixed pattern, no randomness).
-    fn vineyard(azimuth_deg: f64, rows: u32, spacing: f64, bow: f64, plants: u32) -> Vec<(Vector2<f64>, u32)> {
+    fn vineyard(
+        azimuth_deg: f64,
+        rows: u32,
+        spacing: f64,
+        bow: f64,
+        plants: u32,
+    ) -> Vec<(Vector2<f64>, u32)> {
         let a = azimuth_deg.to_radians();
-        let (along, across) = (Vector2::new(a.cos(), a.sin()), Vector2::new(-a.sin(), a.cos()));
+        let (along, across) = (
+            Vector2::new(a.cos(), a.sin()),
+            Vector2::new(-a.sin(), a.cos()),
+        );
         let mut points = Vec::new();
         for r in 0..rows {
             for k in 0..plants {
                 let s = k as f64;
-                let sideways = bow * (std::f64::consts::PI * s / (plants - 1) as f64).sin() + 0.02 * ((k * 7 + r * 3) % 5) as f64 / 2.0 - 0.02;
-                points.push((Vector2::new(100.0, -40.0) + along * s + across * (r as f64 * spacing + sideways), r));
+                let sideways = bow * (std::f64::consts::PI * s / (plants - 1) as f64).sin()
+                    + 0.02 * ((k * 7 + r * 3) % 5) as f64 / 2.0
+                    - 0.02;
+                points.push((
+                    Vector2::new(100.0, -40.0)
+                        + along * s
+                        + across * (r as f64 * spacing + sideways),
+                    r,
+                ));
             }
         }
         points
@@ -118,7 +165,12 @@ mod tests {
         }
         // The search finds the row direction to within the bow's tilt.
         let error = (found.azimuth - azimuth_deg.to_radians()).to_degrees();
-        assert!(error.abs() < 0.6, "azimuth {} found as {}°", azimuth_deg, found.azimuth.to_degrees());
+        assert!(
+            error.abs() < 0.6,
+            "azimuth {} found as {}°",
+            azimuth_deg,
+            found.azimuth.to_degrees()
+        );
     }
 
     #[test]
@@ -137,7 +189,11 @@ mod tests {
         let truth = vineyard(200.0, 4, 2.5, 0.0, 40);
         let points: Vec<Vector2<f64>> = truth.iter().map(|t| t.0).collect();
         let found = assign_rows(&points, &PARAMS);
-        assert!((found.azimuth.to_degrees() - 20.0).abs() < 0.1, "{}", found.azimuth.to_degrees());
+        assert!(
+            (found.azimuth.to_degrees() - 20.0).abs() < 0.1,
+            "{}",
+            found.azimuth.to_degrees()
+        );
         for ((_, row), got) in truth.iter().zip(&found.rows) {
             assert_eq!(*got, Some(3 - row));
         }
@@ -145,7 +201,10 @@ mod tests {
 
     #[test]
     fn a_stray_point_between_rows_gets_no_row() {
-        let mut points: Vec<Vector2<f64>> = vineyard(0.0, 2, 2.5, 0.0, 20).into_iter().map(|t| t.0).collect();
+        let mut points: Vec<Vector2<f64>> = vineyard(0.0, 2, 2.5, 0.0, 20)
+            .into_iter()
+            .map(|t| t.0)
+            .collect();
         // Rows at north −40 and −37.5; the stray point halfway, 1.25 m from both.
         points.push(Vector2::new(110.0, -38.75));
         let found = assign_rows(&points, &PARAMS);
@@ -157,6 +216,9 @@ mod tests {
     #[test]
     fn too_few_points_make_no_rows() {
         assert_eq!(assign_rows(&[], &PARAMS).rows, Vec::<Option<u32>>::new());
-        assert_eq!(assign_rows(&[Vector2::new(1.0, 2.0)], &PARAMS).rows, vec![None]);
+        assert_eq!(
+            assign_rows(&[Vector2::new(1.0, 2.0)], &PARAMS).rows,
+            vec![None]
+        );
     }
 }

@@ -112,7 +112,9 @@ pub fn annotate(image: &RgbImage, detections: &[Annotation<'_>]) -> RgbImage {
     let mut order: Vec<&Annotation<'_>> = detections.iter().collect();
     order.sort_by_key(|a| a.track_id.is_some());
     for a in order {
-        let colour = a.track_id.map_or(UNTRACKED, |id| PALETTE[id as usize % PALETTE.len()]);
+        let colour = a
+            .track_id
+            .map_or(UNTRACKED, |id| PALETTE[id as usize % PALETTE.len()]);
         if a.track_id.is_some() {
             let (w, h) = out.dimensions();
             for (u, v) in a.mask.pixels().filter(|&(u, v)| u < w && v < h) {
@@ -124,13 +126,23 @@ pub fn annotate(image: &RgbImage, detections: &[Annotation<'_>]) -> RgbImage {
         }
         let [x0, y0, x1, y1] = a.bbox.map(|v| v.round() as i32);
         if x1 > x0 && y1 > y0 {
-            draw_hollow_rect_mut(&mut out, Rect::at(x0, y0).of_size((x1 - x0) as u32, (y1 - y0) as u32), Rgb(colour));
+            draw_hollow_rect_mut(
+                &mut out,
+                Rect::at(x0, y0).of_size((x1 - x0) as u32, (y1 - y0) as u32),
+                Rgb(colour),
+            );
         }
         let label = label_of(a);
         let (lw, lh) = (label.chars().count() as u32 * 4 * SCALE + SCALE, 7 * SCALE);
         let top = (y0 - lh as i32).max(0);
         draw_filled_rect_mut(&mut out, Rect::at(x0, top).of_size(lw, lh), Rgb(colour));
-        draw_text(&mut out, i64::from(x0) + i64::from(SCALE), i64::from(top) + i64::from(SCALE), &label, Rgb([255, 255, 255]));
+        draw_text(
+            &mut out,
+            i64::from(x0) + i64::from(SCALE),
+            i64::from(top) + i64::from(SCALE),
+            &label,
+            Rgb([255, 255, 255]),
+        );
     }
     out
 }
@@ -142,8 +154,20 @@ mod tests {
     #[test]
     fn a_tracked_mask_is_tinted_boxed_and_labelled() {
         let image = RgbImage::from_pixel(40, 40, Rgb([0, 0, 0]));
-        let mask = Mask { x0: 10, y0: 20, width: 4, height: 10, data: vec![true; 40] };
-        let a = Annotation { mask: &mask, bbox: [10.0, 20.0, 14.0, 30.0], class: LandmarkClass::Pole, confidence: 0.91, track_id: Some(3) };
+        let mask = Mask {
+            x0: 10,
+            y0: 20,
+            width: 4,
+            height: 10,
+            data: vec![true; 40],
+        };
+        let a = Annotation {
+            mask: &mask,
+            bbox: [10.0, 20.0, 14.0, 30.0],
+            class: LandmarkClass::Pole,
+            confidence: 0.91,
+            track_id: Some(3),
+        };
         assert_eq!(label_of(&a), "P3 0.91");
         let out = annotate(&image, &[a]);
         // Track 3's colour is palette entry 3, half-blended into black inside the mask.
@@ -161,8 +185,23 @@ mod tests {
     #[test]
     fn untracked_detections_are_grey_outlines_without_a_tint() {
         let image = RgbImage::from_pixel(20, 24, Rgb([10, 10, 10]));
-        let mask = Mask { x0: 2, y0: 16, width: 4, height: 4, data: vec![true; 16] };
-        let out = annotate(&image, &[Annotation { mask: &mask, bbox: [2.0, 16.0, 6.0, 20.0], class: LandmarkClass::Trunk, confidence: 0.5, track_id: None }]);
+        let mask = Mask {
+            x0: 2,
+            y0: 16,
+            width: 4,
+            height: 4,
+            data: vec![true; 16],
+        };
+        let out = annotate(
+            &image,
+            &[Annotation {
+                mask: &mask,
+                bbox: [2.0, 16.0, 6.0, 20.0],
+                class: LandmarkClass::Trunk,
+                confidence: 0.5,
+                track_id: None,
+            }],
+        );
         assert_eq!(out.get_pixel(3, 18).0, [10, 10, 10]);
         assert_eq!(out.get_pixel(2, 18).0, UNTRACKED);
     }

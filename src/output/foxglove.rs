@@ -20,7 +20,8 @@ use std::io::Cursor;
 use std::path::Path;
 
 use foxglove::messages::{
-    location_fix::PositionCovarianceType, ArrowPrimitive, Color, CylinderPrimitive, FrameTransform, GeoJson, KeyValuePair, LinePrimitive, LocationFix, Point3, Pose, Quaternion, SceneEntity,
+    location_fix::PositionCovarianceType, ArrowPrimitive, Color, CylinderPrimitive, FrameTransform,
+    GeoJson, KeyValuePair, LinePrimitive, LocationFix, Point3, Pose, Quaternion, SceneEntity,
     SceneUpdate, SpherePrimitive, TextPrimitive, Timestamp, Vector3 as FoxVector3,
 };
 use foxglove::Encode;
@@ -58,21 +59,63 @@ const TRAJECTORY_COLOUR: [u8; 3] = [64, 64, 64];
 /// The bytes of `map.mcap` (the path is for error messages).
 pub fn map_mcap(result: &MapResult, path: &Path) -> Result<Vec<u8>, OutputError> {
     let fail = |e: mcap::McapError| OutputError::encode(path, e);
-    let mut file = Mcap { writer: mcap::WriteOptions::new().library(concat!("vinept ", env!("CARGO_PKG_VERSION"))).create(Cursor::new(Vec::new())).map_err(fail)?, channels: BTreeMap::new(), path };
+    let mut file = Mcap {
+        writer: mcap::WriteOptions::new()
+            .library(concat!("vinept ", env!("CARGO_PKG_VERSION")))
+            .create(Cursor::new(Vec::new()))
+            .map_err(fail)?,
+        channels: BTreeMap::new(),
+        path,
+    };
     let start = result.trajectory.first().map_or(0, |k| k.stamp);
     let datum = &result.datum.0;
     let notes = BTreeMap::from([
-        ("vinept_version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        (
+            "vinept_version".to_string(),
+            env!("CARGO_PKG_VERSION").to_string(),
+        ),
         ("enu_frame".to_string(), ENU_FRAME.to_string()),
-        ("enu_datum".to_string(), format!("lat {:.9} lon {:.9} alt {:.4} (WGS84)", datum.lat, datum.lon, datum.alt)),
+        (
+            "enu_datum".to_string(),
+            format!(
+                "lat {:.9} lon {:.9} alt {:.4} (WGS84)",
+                datum.lat, datum.lon, datum.alt
+            ),
+        ),
         ("ellipsoid_sigma".to_string(), ELLIPSOID_SIGMA.to_string()),
     ]);
-    file.writer.write_metadata(&mcap::records::Metadata { name: "vinept".into(), metadata: notes }).map_err(fail)?;
+    file.writer
+        .write_metadata(&mcap::records::Metadata {
+            name: "vinept".into(),
+            metadata: notes,
+        })
+        .map_err(fail)?;
 
-    let styled = |text: String, style: &dyn Fn(&Value) -> (String, Value)| GeoJson { geojson: with_names_and_styles(&text, style) };
-    file.write(MAP_TOPIC, start, &styled(map_geojson(result), &|p| landmark_style(p)))?;
-    file.write(ROWS_TOPIC, start, &styled(rows_geojson(result), &|p| (format!("row {}", p["row"]), line_style(ROW_COLOUR, 3.0))))?;
-    file.write(TRAJECTORY_LINE_TOPIC, start, &styled(trajectory_geojson(result), &|p| (format!("trajectory, {} keyframes", p["keyframes"]), line_style(TRAJECTORY_COLOUR, 2.0))))?;
+    let styled = |text: String, style: &dyn Fn(&Value) -> (String, Value)| GeoJson {
+        geojson: with_names_and_styles(&text, style),
+    };
+    file.write(
+        MAP_TOPIC,
+        start,
+        &styled(map_geojson(result), &|p| landmark_style(p)),
+    )?;
+    file.write(
+        ROWS_TOPIC,
+        start,
+        &styled(rows_geojson(result), &|p| {
+            (format!("row {}", p["row"]), line_style(ROW_COLOUR, 3.0))
+        }),
+    )?;
+    file.write(
+        TRAJECTORY_LINE_TOPIC,
+        start,
+        &styled(trajectory_geojson(result), &|p| {
+            (
+                format!("trajectory, {} keyframes", p["keyframes"]),
+                line_style(TRAJECTORY_COLOUR, 2.0),
+            )
+        }),
+    )?;
     file.write(SCENE_TOPIC, start, &scene(result, start))?;
     for k in &result.trajectory {
         file.write(TRAJECTORY_TOPIC, k.stamp, &location_fix(result, k))?;
@@ -91,20 +134,44 @@ struct Mcap<'a> {
 }
 
 impl Mcap<'_> {
-    fn write<M: Encode>(&mut self, topic: &'static str, log_time: u64, message: &M) -> Result<(), OutputError> {
-        let fail = |e: &dyn std::fmt::Display| OutputError::encode(self.path, format!("{topic}: {e}"));
+    fn write<M: Encode>(
+        &mut self,
+        topic: &'static str,
+        log_time: u64,
+        message: &M,
+    ) -> Result<(), OutputError> {
+        let fail =
+            |e: &dyn std::fmt::Display| OutputError::encode(self.path, format!("{topic}: {e}"));
         if !self.channels.contains_key(topic) {
             let schema = M::get_schema().ok_or_else(|| fail(&"no schema"))?;
-            let schema_id = self.writer.add_schema(&schema.name, &schema.encoding, &schema.data).map_err(|e| fail(&e))?;
-            let id = self.writer.add_channel(schema_id, topic, &M::get_message_encoding(), &BTreeMap::new()).map_err(|e| fail(&e))?;
+            let schema_id = self
+                .writer
+                .add_schema(&schema.name, &schema.encoding, &schema.data)
+                .map_err(|e| fail(&e))?;
+            let id = self
+                .writer
+                .add_channel(
+                    schema_id,
+                    topic,
+                    &M::get_message_encoding(),
+                    &BTreeMap::new(),
+                )
+                .map_err(|e| fail(&e))?;
             self.channels.insert(topic, (id, 0));
         }
         let (channel_id, sequence) = self.channels[topic];
         self.channels.insert(topic, (channel_id, sequence + 1));
         let mut data = Vec::with_capacity(message.encoded_len().unwrap_or(256));
         message.encode(&mut data).map_err(|e| fail(&e))?;
-        let header = mcap::records::MessageHeader { channel_id, sequence, log_time, publish_time: log_time };
-        self.writer.write_to_known_channel(&header, &data).map_err(|e| fail(&e))
+        let header = mcap::records::MessageHeader {
+            channel_id,
+            sequence,
+            log_time,
+            publish_time: log_time,
+        };
+        self.writer
+            .write_to_known_channel(&header, &data)
+            .map_err(|e| fail(&e))
     }
 }
 
@@ -129,9 +196,19 @@ fn hex([r, g, b]: [u8; 3]) -> String {
 
 fn landmark_style(properties: &Value) -> (String, Value) {
     let class = properties["class"].as_str().unwrap_or_default();
-    let colour = class_colour(if class == LandmarkClass::Pole.name() { LandmarkClass::Pole } else { LandmarkClass::Trunk });
-    let name = format!("{class} {} (σ {} m, {} observations)", properties["id"], properties["sigma_h"], properties["n_obs"]);
-    (name, json!({"color": hex(colour), "fillColor": hex(colour), "opacity": 1.0, "fillOpacity": 0.9, "weight": 1, "radius": 4}))
+    let colour = class_colour(if class == LandmarkClass::Pole.name() {
+        LandmarkClass::Pole
+    } else {
+        LandmarkClass::Trunk
+    });
+    let name = format!(
+        "{class} {} (σ {} m, {} observations)",
+        properties["id"], properties["sigma_h"], properties["n_obs"]
+    );
+    (
+        name,
+        json!({"color": hex(colour), "fillColor": hex(colour), "opacity": 1.0, "fillOpacity": 0.9, "weight": 1, "radius": 4}),
+    )
 }
 
 fn line_style(colour: [u8; 3], weight: f64) -> Value {
@@ -140,27 +217,50 @@ fn line_style(colour: [u8; 3], weight: f64) -> Value {
 
 fn timestamp(stamp_ns: u64) -> Timestamp {
     // u32 seconds reach 2106; a stamp beyond is no sensor time.
-    Timestamp::new((stamp_ns / 1_000_000_000).min(u32::MAX as u64) as u32, (stamp_ns % 1_000_000_000) as u32)
+    Timestamp::new(
+        (stamp_ns / 1_000_000_000).min(u32::MAX as u64) as u32,
+        (stamp_ns % 1_000_000_000) as u32,
+    )
 }
 
 fn colour([r, g, b]: [u8; 3], a: f64) -> Color {
-    Color { r: r as f64 / 255.0, g: g as f64 / 255.0, b: b as f64 / 255.0, a }
+    Color {
+        r: r as f64 / 255.0,
+        g: g as f64 / 255.0,
+        b: b as f64 / 255.0,
+        a,
+    }
 }
 
 fn vector(v: &Vector3<f64>) -> FoxVector3 {
-    FoxVector3 { x: v.x, y: v.y, z: v.z }
+    FoxVector3 {
+        x: v.x,
+        y: v.y,
+        z: v.z,
+    }
 }
 
 fn quaternion(q: &UnitQuaternion<f64>) -> Quaternion {
-    Quaternion { x: q.i, y: q.j, z: q.k, w: q.w }
+    Quaternion {
+        x: q.i,
+        y: q.j,
+        z: q.k,
+        w: q.w,
+    }
 }
 
 fn pose(position: &Vector3<f64>, orientation: &UnitQuaternion<f64>) -> Pose {
-    Pose { position: Some(vector(position)), orientation: Some(quaternion(orientation)) }
+    Pose {
+        position: Some(vector(position)),
+        orientation: Some(quaternion(orientation)),
+    }
 }
 
 fn key_value(key: &str, value: impl ToString) -> KeyValuePair {
-    KeyValuePair { key: key.into(), value: value.to_string() }
+    KeyValuePair {
+        key: key.into(),
+        value: value.to_string(),
+    }
 }
 
 /// The ellipsoid of a covariance at [`ELLIPSOID_SIGMA`]: its principal axes (a right-handed
@@ -172,8 +272,14 @@ fn ellipsoid(centre: &Vector3<f64>, covariance: &Matrix3<f64>, rgb: [u8; 3]) -> 
         axes.set_column(2, &-axes.column(2));
     }
     let orientation = UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(axes));
-    let size = eigen.eigenvalues.map(|v| 2.0 * ELLIPSOID_SIGMA * v.max(0.0).sqrt());
-    SpherePrimitive { pose: Some(pose(centre, &orientation)), size: Some(vector(&size)), color: Some(colour(rgb, 0.35)) }
+    let size = eigen
+        .eigenvalues
+        .map(|v| 2.0 * ELLIPSOID_SIGMA * v.max(0.0).sqrt());
+    SpherePrimitive {
+        pose: Some(pose(centre, &orientation)),
+        size: Some(vector(&size)),
+        color: Some(colour(rgb, 0.35)),
+    }
 }
 
 fn landmark_entity(l: &LandmarkEstimate, stamp: Timestamp) -> SceneEntity {
@@ -223,7 +329,15 @@ fn landmark_entity(l: &LandmarkEstimate, stamp: Timestamp) -> SceneEntity {
 }
 
 fn trajectory_entity(trajectory: &[TrajectoryPose], stamp: Timestamp) -> SceneEntity {
-    let points = trajectory.iter().map(|k| k.pose.translation.vector).map(|t| Point3 { x: t.x, y: t.y, z: t.z }).collect();
+    let points = trajectory
+        .iter()
+        .map(|k| k.pose.translation.vector)
+        .map(|t| Point3 {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+        })
+        .collect();
     let arrows = trajectory
         .iter()
         .map(|k| ArrowPrimitive {
@@ -235,7 +349,18 @@ fn trajectory_entity(trajectory: &[TrajectoryPose], stamp: Timestamp) -> SceneEn
             color: Some(colour(TRAJECTORY_COLOUR, 1.0)),
         })
         .collect();
-    let spheres = trajectory.iter().filter_map(|k| k.position_sigma.map(|s| ellipsoid(&k.pose.translation.vector, &Matrix3::from_diagonal(&s.component_mul(&s)), TRAJECTORY_COLOUR))).collect();
+    let spheres = trajectory
+        .iter()
+        .filter_map(|k| {
+            k.position_sigma.map(|s| {
+                ellipsoid(
+                    &k.pose.translation.vector,
+                    &Matrix3::from_diagonal(&s.component_mul(&s)),
+                    TRAJECTORY_COLOUR,
+                )
+            })
+        })
+        .collect();
     SceneEntity {
         timestamp: Some(stamp),
         frame_id: ENU_FRAME.into(),
@@ -256,16 +381,36 @@ fn trajectory_entity(trajectory: &[TrajectoryPose], stamp: Timestamp) -> SceneEn
 
 fn scene(result: &MapResult, start: u64) -> SceneUpdate {
     let stamp = timestamp(start);
-    let mut entities: Vec<SceneEntity> = result.landmarks.iter().map(|l| landmark_entity(l, stamp)).collect();
+    let mut entities: Vec<SceneEntity> = result
+        .landmarks
+        .iter()
+        .map(|l| landmark_entity(l, stamp))
+        .collect();
     entities.push(trajectory_entity(&result.trajectory, stamp));
-    SceneUpdate { deletions: Vec::new(), entities }
+    SceneUpdate {
+        deletions: Vec::new(),
+        entities,
+    }
 }
 
 fn location_fix(result: &MapResult, k: &TrajectoryPose) -> LocationFix {
     let t = k.pose.translation.vector;
     let g = result.datum.to_geodetic(&t);
     let (covariance, kind) = match k.position_sigma {
-        Some(s) => (vec![s.x * s.x, 0.0, 0.0, 0.0, s.y * s.y, 0.0, 0.0, 0.0, s.z * s.z], PositionCovarianceType::DiagonalKnown),
+        Some(s) => (
+            vec![
+                s.x * s.x,
+                0.0,
+                0.0,
+                0.0,
+                s.y * s.y,
+                0.0,
+                0.0,
+                0.0,
+                s.z * s.z,
+            ],
+            PositionCovarianceType::DiagonalKnown,
+        ),
         None => (vec![0.0; 9], PositionCovarianceType::Unknown),
     };
     // Foxglove's heading is clockwise from north; the body's x axis in ENU gives it.

@@ -20,18 +20,27 @@ use crate::mapping::{LandmarkEstimate, MapResult, TrajectoryPose};
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
     #[error("{}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{}: {message}", path.display())]
     Encode { path: PathBuf, message: String },
 }
 
 impl OutputError {
     pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> OutputError + '_ {
-        move |source| OutputError::Io { path: path.to_path_buf(), source }
+        move |source| OutputError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
     }
 
     pub(crate) fn encode(path: &Path, message: impl ToString) -> OutputError {
-        OutputError::Encode { path: path.to_path_buf(), message: message.to_string() }
+        OutputError::Encode {
+            path: path.to_path_buf(),
+            message: message.to_string(),
+        }
     }
 }
 
@@ -53,7 +62,9 @@ pub fn write_map_outputs(dir: &Path, result: &MapResult) -> Result<Vec<PathBuf>,
         (MAP_CSV, map_csv),
         (TRAJECTORY_CSV, trajectory_csv),
         (TRAJECTORY_TUM, |r, _| Ok(trajectory_tum(r).into_bytes())),
-        (TRAJECTORY_GEOJSON, |r, _| Ok(trajectory_geojson(r).into_bytes())),
+        (TRAJECTORY_GEOJSON, |r, _| {
+            Ok(trajectory_geojson(r).into_bytes())
+        }),
         (ROWS_GEOJSON, |r, _| Ok(rows_geojson(r).into_bytes())),
         (super::foxglove::MAP_MCAP, super::foxglove::map_mcap),
     ];
@@ -69,7 +80,12 @@ pub fn write_map_outputs(dir: &Path, result: &MapResult) -> Result<Vec<PathBuf>,
 
 /// A landmark as the map files write it: WGS84, with its id, class and row.
 pub fn map_point(datum: &crate::geo::Datum, l: &LandmarkEstimate) -> MapPoint {
-    MapPoint { id: l.id, class: l.class, row: l.row, position: datum.to_geodetic(&l.enu) }
+    MapPoint {
+        id: l.id,
+        class: l.class,
+        row: l.row,
+        position: datum.to_geodetic(&l.enu),
+    }
 }
 
 /// What a GIS user needs to read a file right, as the collection's `vinept` member: the
@@ -89,20 +105,31 @@ fn file_notes(result: &MapResult) -> JsonObject {
 /// `map.geojson`: the landmarks through `landmarks::to_geojson`, with the estimate's quality as
 /// extra properties.
 pub fn map_geojson(result: &MapResult) -> String {
-    let points: Vec<MapPoint> = result.landmarks.iter().map(|l| map_point(&result.datum, l)).collect();
+    let points: Vec<MapPoint> = result
+        .landmarks
+        .iter()
+        .map(|l| map_point(&result.datum, l))
+        .collect();
     let notes = file_notes(result);
     to_geojson(
         &points,
         |p| {
             // The closure gets a point of `points`; its index finds the estimate even if ids repeat.
-            let Some(l) = points.iter().position(|q| std::ptr::eq(q, p)).map(|i| &result.landmarks[i]) else {
+            let Some(l) = points
+                .iter()
+                .position(|q| std::ptr::eq(q, p))
+                .map(|i| &result.landmarks[i])
+            else {
                 return JsonObject::new();
             };
             let (sigma_e, sigma_n) = l.sigma_en();
             let mut extra = JsonObject::new();
             extra.insert("n_obs".into(), JsonValue::from(l.observations));
             extra.insert("tracks".into(), JsonValue::from(l.tracks));
-            extra.insert("sigma_h".into(), JsonValue::from(tenth_mm(l.sigma_horizontal())));
+            extra.insert(
+                "sigma_h".into(),
+                JsonValue::from(tenth_mm(l.sigma_horizontal())),
+            );
             extra.insert("sigma_e".into(), JsonValue::from(tenth_mm(sigma_e)));
             extra.insert("sigma_n".into(), JsonValue::from(tenth_mm(sigma_n)));
             if l.members.len() > 1 {
@@ -119,16 +146,26 @@ fn tenth_mm(v: f64) -> f64 {
     (v * 1e4).round() / 1e4
 }
 
-fn csv_bytes(path: &Path, header: &[&str], rows: impl Iterator<Item = Vec<String>>) -> Result<Vec<u8>, OutputError> {
+fn csv_bytes(
+    path: &Path,
+    header: &[&str],
+    rows: impl Iterator<Item = Vec<String>>,
+) -> Result<Vec<u8>, OutputError> {
     let mut w = csv::Writer::from_writer(Vec::new());
-    w.write_record(header).map_err(|e| OutputError::encode(path, e))?;
+    w.write_record(header)
+        .map_err(|e| OutputError::encode(path, e))?;
     for row in rows {
-        w.write_record(&row).map_err(|e| OutputError::encode(path, e))?;
+        w.write_record(&row)
+            .map_err(|e| OutputError::encode(path, e))?;
     }
-    w.into_inner().map_err(|e| OutputError::encode(path, e.error()))
+    w.into_inner()
+        .map_err(|e| OutputError::encode(path, e.error()))
 }
 
-pub const MAP_CSV_HEADER: [&str; 14] = ["id", "class", "east", "north", "up", "lat", "lon", "alt", "sigma_e", "sigma_n", "sigma_h", "n_obs", "tracks", "row"];
+pub const MAP_CSV_HEADER: [&str; 14] = [
+    "id", "class", "east", "north", "up", "lat", "lon", "alt", "sigma_e", "sigma_n", "sigma_h",
+    "n_obs", "tracks", "row",
+];
 
 /// `map.csv`: ENU to 0.1 mm, lat/lon to 1e-9° (0.1 mm), heights and σ to 0.1 mm.
 fn map_csv(result: &MapResult, path: &Path) -> Result<Vec<u8>, OutputError> {
@@ -139,7 +176,11 @@ fn map_csv(result: &MapResult, path: &Path) -> Result<Vec<u8>, OutputError> {
         row.extend(enu_fields(&l.enu));
         row.extend(geodetic_fields(&g));
         row.extend([sigma_e, sigma_n, l.sigma_horizontal()].map(|s| format!("{s:.4}")));
-        row.extend([l.observations.to_string(), l.tracks.to_string(), l.row.map(|r| r.to_string()).unwrap_or_default()]);
+        row.extend([
+            l.observations.to_string(),
+            l.tracks.to_string(),
+            l.row.map(|r| r.to_string()).unwrap_or_default(),
+        ]);
         row
     });
     csv_bytes(path, &MAP_CSV_HEADER, rows)
@@ -150,10 +191,17 @@ fn enu_fields(enu: &Vector3<f64>) -> [String; 3] {
 }
 
 fn geodetic_fields(g: &Geodetic) -> [String; 3] {
-    [format!("{:.9}", g.lat), format!("{:.9}", g.lon), format!("{:.4}", g.alt)]
+    [
+        format!("{:.9}", g.lat),
+        format!("{:.9}", g.lon),
+        format!("{:.4}", g.alt),
+    ]
 }
 
-pub const TRAJECTORY_CSV_HEADER: [&str; 18] = ["stamp_ns", "east", "north", "up", "qx", "qy", "qz", "qw", "ve", "vn", "vu", "lat", "lon", "alt", "sigma_e", "sigma_n", "sigma_u", "gnss"];
+pub const TRAJECTORY_CSV_HEADER: [&str; 18] = [
+    "stamp_ns", "east", "north", "up", "qx", "qy", "qz", "qw", "ve", "vn", "vu", "lat", "lon",
+    "alt", "sigma_e", "sigma_n", "sigma_u", "gnss",
+];
 
 /// `trajectory.csv`: one row per keyframe; σ empty where the marginal was not computed.
 fn trajectory_csv(result: &MapResult, path: &Path) -> Result<Vec<u8>, OutputError> {
@@ -181,7 +229,11 @@ fn quaternion_fields(k: &TrajectoryPose) -> [String; 4] {
 
 /// Nanoseconds as decimal seconds, exactly (a u64 of ns does not fit an f64's 53 bits).
 fn seconds(stamp_ns: u64) -> String {
-    format!("{}.{:09}", stamp_ns / 1_000_000_000, stamp_ns % 1_000_000_000)
+    format!(
+        "{}.{:09}",
+        stamp_ns / 1_000_000_000,
+        stamp_ns % 1_000_000_000
+    )
 }
 
 /// `trajectory.tum`: `timestamp tx ty tz qx qy qz qw` in ENU for `evo`, after a `#` line giving
@@ -191,7 +243,13 @@ pub fn trajectory_tum(result: &MapResult) -> String {
     for k in &result.trajectory {
         let t = k.pose.translation.vector;
         let [qx, qy, qz, qw] = quaternion_fields(k);
-        text.push_str(&format!("{} {:.6} {:.6} {:.6} {qx} {qy} {qz} {qw}\n", seconds(k.stamp), t.x, t.y, t.z));
+        text.push_str(&format!(
+            "{} {:.6} {:.6} {:.6} {qx} {qy} {qz} {qw}\n",
+            seconds(k.stamp),
+            t.x,
+            t.y,
+            t.z
+        ));
     }
     text
 }
@@ -199,7 +257,11 @@ pub fn trajectory_tum(result: &MapResult) -> String {
 /// `trajectory.geojson`: one LineString feature `[lon, lat, alt]` of the keyframes. RFC 7946
 /// wants two positions or more in a LineString, so a shorter trajectory gets a null geometry.
 pub fn trajectory_geojson(result: &MapResult) -> String {
-    let coords: Vec<Vec<f64>> = result.trajectory.iter().map(|k| geojson_position(&result.datum.to_geodetic(&k.pose.translation.vector))).collect();
+    let coords: Vec<Vec<f64>> = result
+        .trajectory
+        .iter()
+        .map(|k| geojson_position(&result.datum.to_geodetic(&k.pose.translation.vector)))
+        .collect();
     let mut properties = JsonObject::new();
     properties.insert("keyframes".into(), JsonValue::from(result.trajectory.len()));
     if let (Some(first), Some(last)) = (result.trajectory.first(), result.trajectory.last()) {
@@ -207,12 +269,20 @@ pub fn trajectory_geojson(result: &MapResult) -> String {
         properties.insert("end_stamp_ns".into(), JsonValue::from(last.stamp));
     }
     let geometry = (coords.len() >= 2).then(|| Geometry::new_line_string(coords));
-    let feature = Feature { geometry, properties: Some(properties), ..Feature::default() };
+    let feature = Feature {
+        geometry,
+        properties: Some(properties),
+        ..Feature::default()
+    };
     feature_collection(vec![feature], file_notes(result))
 }
 
 fn feature_collection(features: Vec<Feature>, notes: JsonObject) -> String {
-    let collection = FeatureCollection { bbox: None, features, foreign_members: Some(notes) };
+    let collection = FeatureCollection {
+        bbox: None,
+        features,
+        foreign_members: Some(notes),
+    };
     let mut text = serde_json::to_string_pretty(&collection).expect("GeoJSON serialises");
     text.push('\n');
     text
@@ -222,7 +292,8 @@ fn feature_collection(features: Vec<Feature>, notes: JsonObject) -> String {
 /// along the row (by their projection on the row's principal direction), with the row number, its
 /// counts of poles and trunks, and its length. A row of one landmark has a null geometry.
 pub fn rows_geojson(result: &MapResult) -> String {
-    let mut rows: std::collections::BTreeMap<u32, Vec<&LandmarkEstimate>> = std::collections::BTreeMap::new();
+    let mut rows: std::collections::BTreeMap<u32, Vec<&LandmarkEstimate>> =
+        std::collections::BTreeMap::new();
     for l in &result.landmarks {
         if let Some(row) = l.row {
             rows.entry(row).or_default().push(l);
@@ -231,22 +302,57 @@ pub fn rows_geojson(result: &MapResult) -> String {
     let features = rows
         .into_iter()
         .map(|(row, mut members)| {
-            let mean = members.iter().map(|l| l.enu.xy()).sum::<nalgebra::Vector2<f64>>() / members.len() as f64;
-            let scatter = members.iter().map(|l| (l.enu.xy() - mean) * (l.enu.xy() - mean).transpose()).sum::<nalgebra::Matrix2<f64>>();
+            let mean = members
+                .iter()
+                .map(|l| l.enu.xy())
+                .sum::<nalgebra::Vector2<f64>>()
+                / members.len() as f64;
+            let scatter = members
+                .iter()
+                .map(|l| (l.enu.xy() - mean) * (l.enu.xy() - mean).transpose())
+                .sum::<nalgebra::Matrix2<f64>>();
             let eigen = scatter.symmetric_eigen();
-            let along = eigen.eigenvectors.column(eigen.eigenvalues.imax()).into_owned();
+            let along = eigen
+                .eigenvectors
+                .column(eigen.eigenvalues.imax())
+                .into_owned();
             // A fixed sign, so that the same row is drawn in the same direction every time.
-            let along = if along.x + 1e-12 * along.y < 0.0 { -along } else { along };
-            members.sort_by(|a, b| (a.enu.xy() - mean).dot(&along).total_cmp(&(b.enu.xy() - mean).dot(&along)).then(a.id.cmp(&b.id)));
-            let coords: Vec<Vec<f64>> = members.iter().map(|l| geojson_position(&result.datum.to_geodetic(&l.enu))).collect();
-            let length: f64 = members.windows(2).map(|w| (w[1].enu.xy() - w[0].enu.xy()).norm()).sum();
+            let along = if along.x + 1e-12 * along.y < 0.0 {
+                -along
+            } else {
+                along
+            };
+            members.sort_by(|a, b| {
+                (a.enu.xy() - mean)
+                    .dot(&along)
+                    .total_cmp(&(b.enu.xy() - mean).dot(&along))
+                    .then(a.id.cmp(&b.id))
+            });
+            let coords: Vec<Vec<f64>> = members
+                .iter()
+                .map(|l| geojson_position(&result.datum.to_geodetic(&l.enu)))
+                .collect();
+            let length: f64 = members
+                .windows(2)
+                .map(|w| (w[1].enu.xy() - w[0].enu.xy()).norm())
+                .sum();
             let count = |class| members.iter().filter(|l| l.class == class).count();
             let mut properties = JsonObject::new();
             properties.insert("row".into(), JsonValue::from(row));
-            properties.insert("poles".into(), JsonValue::from(count(crate::landmarks::LandmarkClass::Pole)));
-            properties.insert("trunks".into(), JsonValue::from(count(crate::landmarks::LandmarkClass::Trunk)));
+            properties.insert(
+                "poles".into(),
+                JsonValue::from(count(crate::landmarks::LandmarkClass::Pole)),
+            );
+            properties.insert(
+                "trunks".into(),
+                JsonValue::from(count(crate::landmarks::LandmarkClass::Trunk)),
+            );
             properties.insert("length".into(), JsonValue::from(tenth_mm(length)));
-            Feature { geometry: (coords.len() >= 2).then(|| Geometry::new_line_string(coords)), properties: Some(properties), ..Feature::default() }
+            Feature {
+                geometry: (coords.len() >= 2).then(|| Geometry::new_line_string(coords)),
+                properties: Some(properties),
+                ..Feature::default()
+            }
         })
         .collect();
     feature_collection(features, file_notes(result))
@@ -280,7 +386,16 @@ mod tests {
             members: vec![4, 9],
             row: None,
         };
-        MapResult { datum: Datum(Geodetic { lat: 44.5, lon: 11.3, alt: 40.0 }), landmarks: vec![landmark], trajectory, report: MappingReport::default() }
+        MapResult {
+            datum: Datum(Geodetic {
+                lat: 44.5,
+                lon: 11.3,
+                alt: 40.0,
+            }),
+            landmarks: vec![landmark],
+            trajectory,
+            report: MappingReport::default(),
+        }
     }
 
     #[test]
@@ -291,13 +406,23 @@ mod tests {
         let tum = trajectory_tum(&r);
         assert_eq!(tum.lines().nth(1).unwrap(), "1700000000.123456789 0.000000 0.000000 0.000000 0.000000000 0.000000000 0.000000000 1.000000000");
         let csv = String::from_utf8(map_csv(&r, Path::new("map.csv")).unwrap()).unwrap();
-        assert!(csv.lines().nth(1).unwrap().ends_with(",0.0300,0.0400,0.0500,12,2,"), "{csv}");
+        assert!(
+            csv.lines()
+                .nth(1)
+                .unwrap()
+                .ends_with(",0.0300,0.0400,0.0500,12,2,"),
+            "{csv}"
+        );
         let json: serde_json::Value = serde_json::from_str(&map_geojson(&r)).unwrap();
         let props = &json["features"][0]["properties"];
-        assert_eq!((props["members"].clone(), props["sigma_h"].as_f64()), (serde_json::json!([4, 9]), Some(0.05)));
+        assert_eq!(
+            (props["members"].clone(), props["sigma_h"].as_f64()),
+            (serde_json::json!([4, 9]), Some(0.05))
+        );
         assert!(props.get("row").is_none());
         // One keyframe is no LineString (RFC 7946 §3.1.4) but still a feature with its count.
-        let json: serde_json::Value = serde_json::from_str(&trajectory_geojson(&result(1))).unwrap();
+        let json: serde_json::Value =
+            serde_json::from_str(&trajectory_geojson(&result(1))).unwrap();
         assert!(json["features"][0]["geometry"].is_null());
         assert_eq!(json["features"][0]["properties"]["keyframes"], 1);
     }

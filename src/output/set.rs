@@ -11,13 +11,19 @@ use crate::files::temporary::Temporary;
 #[derive(Debug, thiserror::Error)]
 pub enum SetError {
     #[error("{}", path.display())]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{}: holds files that are not a vinept output set (no {marker}): choose a new or empty folder for --out", dir.display())]
     NotASet { dir: PathBuf, marker: &'static str },
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> SetError + '_ {
-    move |source| SetError::Io { path: path.to_path_buf(), source }
+    move |source| SetError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 /// The report every map run writes; it marks a folder as a set this module wrote (and may replace).
@@ -32,7 +38,9 @@ pub struct OutputSet {
 }
 
 fn beside(out: &Path, suffix: &str) -> PathBuf {
-    let name = out.file_name().map_or_else(|| "out".into(), |n| n.to_string_lossy().into_owned());
+    let name = out
+        .file_name()
+        .map_or_else(|| "out".into(), |n| n.to_string_lossy().into_owned());
     out.with_file_name(format!(".{name}.{suffix}"))
 }
 
@@ -44,13 +52,19 @@ impl OutputSet {
             let mut entries = std::fs::read_dir(out).map_err(io(out))?;
             let earlier_set = out.join(MARKER).is_file();
             if !earlier_set && entries.next().is_some() {
-                return Err(SetError::NotASet { dir: out.to_path_buf(), marker: MARKER });
+                return Err(SetError::NotASet {
+                    dir: out.to_path_buf(),
+                    marker: MARKER,
+                });
             }
             // Replacing the folder removes the old files: that needs write access to it.
             let probe = tempfile::NamedTempFile::new_in(out).map_err(io(out))?;
             drop(probe);
         }
-        let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let parent = out
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
         std::fs::create_dir_all(parent).map_err(io(parent))?;
         let staging = beside(out, "partial");
         if staging.exists() {
@@ -59,7 +73,11 @@ impl OutputSet {
         }
         std::fs::create_dir(&staging).map_err(io(&staging))?;
         let temporary = Some(Temporary::new(&staging));
-        Ok(OutputSet { out: out.to_path_buf(), staging, temporary })
+        Ok(OutputSet {
+            out: out.to_path_buf(),
+            staging,
+            temporary,
+        })
     }
 
     /// Where the set's files are written until [`OutputSet::commit`].
@@ -69,7 +87,9 @@ impl OutputSet {
 
     /// The path a staged file will have once the set is committed.
     pub fn final_path(&self, staged_file: &Path) -> PathBuf {
-        staged_file.strip_prefix(&self.staging).map_or_else(|_| staged_file.to_path_buf(), |rel| self.out.join(rel))
+        staged_file
+            .strip_prefix(&self.staging)
+            .map_or_else(|_| staged_file.to_path_buf(), |rel| self.out.join(rel))
     }
 
     /// Puts the staged set in place of `out` in one step, then removes the old set.
@@ -126,10 +146,19 @@ fn sync_dir(dir: &Path) -> std::io::Result<()> {
 /// Swaps two paths atomically (Linux `renameat2(RENAME_EXCHANGE)`).
 fn exchange(a: &Path, b: &Path) -> std::io::Result<()> {
     use std::os::unix::ffi::OsStrExt;
-    let c = |p: &Path| std::ffi::CString::new(p.as_os_str().as_bytes()).map_err(std::io::Error::other);
+    let c =
+        |p: &Path| std::ffi::CString::new(p.as_os_str().as_bytes()).map_err(std::io::Error::other);
     let (a, b) = (c(a)?, c(b)?);
     // SAFETY: both are NUL-terminated paths that outlive the call.
-    let rc = unsafe { libc::renameat2(libc::AT_FDCWD, a.as_ptr(), libc::AT_FDCWD, b.as_ptr(), libc::RENAME_EXCHANGE) };
+    let rc = unsafe {
+        libc::renameat2(
+            libc::AT_FDCWD,
+            a.as_ptr(),
+            libc::AT_FDCWD,
+            b.as_ptr(),
+            libc::RENAME_EXCHANGE,
+        )
+    };
     if rc == 0 {
         Ok(())
     } else {
@@ -156,11 +185,21 @@ mod tests {
         set.commit().unwrap();
         let set = OutputSet::begin(&out).unwrap();
         write(&set, MARKER, "2");
-        assert_eq!(std::fs::read_to_string(out.join("a.csv")).unwrap(), "first", "the old set stays until the commit");
+        assert_eq!(
+            std::fs::read_to_string(out.join("a.csv")).unwrap(),
+            "first",
+            "the old set stays until the commit"
+        );
         set.commit().unwrap();
-        assert!(!out.join("a.csv").exists(), "a file the new set lacks is gone with the old set");
+        assert!(
+            !out.join("a.csv").exists(),
+            "a file the new set lacks is gone with the old set"
+        );
         assert_eq!(std::fs::read_to_string(out.join(MARKER)).unwrap(), "2");
-        let names: Vec<_> = std::fs::read_dir(parent.path()).unwrap().map(|e| e.unwrap().file_name()).collect();
+        let names: Vec<_> = std::fs::read_dir(parent.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("map")]);
     }
 
@@ -173,7 +212,10 @@ mod tests {
         let set = OutputSet::begin(&out).unwrap();
         write(&set, "observations.csv", "costly");
         let kept = set.keep_incomplete().unwrap();
-        assert_eq!(std::fs::read_to_string(kept.join("observations.csv")).unwrap(), "costly");
+        assert_eq!(
+            std::fs::read_to_string(kept.join("observations.csv")).unwrap(),
+            "costly"
+        );
         assert_eq!(std::fs::read_to_string(out.join(MARKER)).unwrap(), "old");
         // Dropped without a commit: the staging folder goes.
         drop(OutputSet::begin(&out).unwrap());
@@ -185,6 +227,9 @@ mod tests {
         let parent = tempfile::tempdir().unwrap();
         std::fs::write(parent.path().join("thesis.tex"), "years of work").unwrap();
         let err = OutputSet::begin(parent.path()).err().unwrap().to_string();
-        assert!(err.contains("holds files that are not a vinept output set"), "{err}");
+        assert!(
+            err.contains("holds files that are not a vinept output set"),
+            "{err}"
+        );
     }
 }

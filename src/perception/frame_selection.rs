@@ -30,7 +30,11 @@ pub struct SelectionOptions {
 impl SelectionOptions {
     /// The thresholds of the configuration's motion selection; None when it perceives every frame.
     pub fn of(frames: &Frames) -> Option<SelectionOptions> {
-        (frames.selection == FrameSelection::Motion).then(|| SelectionOptions { min_distance: frames.min_distance, min_angle: frames.min_angle.to_radians(), max_interval: frames.max_interval })
+        (frames.selection == FrameSelection::Motion).then(|| SelectionOptions {
+            min_distance: frames.min_distance,
+            min_angle: frames.min_angle.to_radians(),
+            max_interval: frames.max_interval,
+        })
     }
 }
 
@@ -66,13 +70,23 @@ struct Motion {
 
 impl Motion {
     fn new(imu: &[ImuSample], gnss: &[GnssFix]) -> Motion {
-        let mut fixes: Vec<&GnssFix> = gnss.iter().filter(|f| f.status != FixStatus::NoFix).collect();
+        let mut fixes: Vec<&GnssFix> = gnss
+            .iter()
+            .filter(|f| f.status != FixStatus::NoFix)
+            .collect();
         fixes.sort_by_key(|f| f.stamp);
-        let geodetic = |f: &GnssFix| Geodetic { lat: f.latitude, lon: f.longitude, alt: f.altitude };
+        let geodetic = |f: &GnssFix| Geodetic {
+            lat: f.latitude,
+            lon: f.longitude,
+            alt: f.altitude,
+        };
         let positions = match fixes.first() {
             Some(first) => {
                 let datum = Datum(geodetic(first));
-                fixes.iter().map(|f| (f.stamp, datum.to_enu(&geodetic(f)))).collect()
+                fixes
+                    .iter()
+                    .map(|f| (f.stamp, datum.to_enu(&geodetic(f))))
+                    .collect()
             }
             None => Vec::new(),
         };
@@ -87,14 +101,22 @@ impl Motion {
             }
             attitudes.push((s.stamp, q));
         }
-        Motion { positions, attitudes }
+        Motion {
+            positions,
+            attitudes,
+        }
     }
 
     /// The antenna's position at `t`, linear between the fixes around it (held beyond them).
     fn position(&self, t: u64) -> Option<Vector3<f64>> {
         let i = self.positions.partition_point(|(s, _)| *s <= t);
-        match (i.checked_sub(1).map(|j| self.positions[j]), self.positions.get(i)) {
-            (Some((ta, a)), Some(&(tb, b))) => Some(a + (b - a) * ((t - ta) as f64 / (tb - ta) as f64)),
+        match (
+            i.checked_sub(1).map(|j| self.positions[j]),
+            self.positions.get(i),
+        ) {
+            (Some((ta, a)), Some(&(tb, b))) => {
+                Some(a + (b - a) * ((t - ta) as f64 / (tb - ta) as f64))
+            }
             (Some((_, a)), None) => Some(a),
             (None, Some(&(_, b))) => Some(b),
             (None, None) => None,
@@ -110,19 +132,33 @@ impl Motion {
 
 /// The colour frames to perceive among `color_stamps` (ns, in any order): the first, then each
 /// one at which the motion since the last perceived frame reaches a threshold of `options`.
-pub fn select_frames(color_stamps: &[u64], imu: &[ImuSample], gnss: &[GnssFix], options: &SelectionOptions) -> Selection {
+pub fn select_frames(
+    color_stamps: &[u64],
+    imu: &[ImuSample],
+    gnss: &[GnssFix],
+    options: &SelectionOptions,
+) -> Selection {
     let motion = Motion::new(imu, gnss);
     let mut stamps: Vec<u64> = color_stamps.to_vec();
     stamps.sort_unstable();
     stamps.dedup();
-    let mut selection = Selection { considered: stamps.len() as u64, ..Default::default() };
+    let mut selection = Selection {
+        considered: stamps.len() as u64,
+        ..Default::default()
+    };
     let mut last: Option<u64> = None;
     for t in stamps {
         let trigger = match last {
             None => Some(Trigger::First),
             Some(l) => {
-                let moved = motion.position(l).zip(motion.position(t)).map_or(0.0, |(a, b)| (b - a).norm());
-                let turned = motion.attitude(l).zip(motion.attitude(t)).map_or(0.0, |(a, b)| a.angle_to(&b));
+                let moved = motion
+                    .position(l)
+                    .zip(motion.position(t))
+                    .map_or(0.0, |(a, b)| (b - a).norm());
+                let turned = motion
+                    .attitude(l)
+                    .zip(motion.attitude(t))
+                    .map_or(0.0, |(a, b)| a.angle_to(&b));
                 if moved >= options.min_distance {
                     Some(Trigger::Moved)
                 } else if turned >= options.min_angle {
@@ -179,7 +215,11 @@ mod tests {
     }
 
     fn options() -> SelectionOptions {
-        SelectionOptions { min_distance: 0.1, min_angle: 3f64.to_radians(), max_interval: 0.5 }
+        SelectionOptions {
+            min_distance: 0.1,
+            min_angle: 3f64.to_radians(),
+            max_interval: 0.5,
+        }
     }
 
     #[test]
@@ -193,10 +233,16 @@ mod tests {
         let s = select_frames(&frames, &gyro, &fixes, &options());
         assert!((16..=21).contains(&s.perceived), "{s:?}");
         assert_eq!(s.by_trigger.get(&Trigger::First), Some(&1));
-        assert_eq!(s.by_trigger.get(&Trigger::Moved).copied().unwrap_or(0), s.perceived - 1);
+        assert_eq!(
+            s.by_trigger.get(&Trigger::Moved).copied().unwrap_or(0),
+            s.perceived - 1
+        );
         for w in s.stamps.windows(2) {
             let metres = (w[1] - w[0]) as f64 * 1e-9;
-            assert!((0.099..0.14).contains(&metres), "{metres} m between perceived frames");
+            assert!(
+                (0.099..0.14).contains(&metres),
+                "{metres} m between perceived frames"
+            );
         }
     }
 
@@ -206,7 +252,9 @@ mod tests {
         // first second, 2 by the 0.5 s floor in the second.
         let frames: Vec<u64> = (0..60).map(|i| i * S / 30).collect();
         let fixes: Vec<GnssFix> = (0..=10).map(|i| fix(i * S / 5, 0.0)).collect();
-        let gyro: Vec<ImuSample> = (0..=200).map(|i| imu(i * S / 100, if i < 100 { 30f64.to_radians() } else { 0.0 })).collect();
+        let gyro: Vec<ImuSample> = (0..=200)
+            .map(|i| imu(i * S / 100, if i < 100 { 30f64.to_radians() } else { 0.0 }))
+            .collect();
         let s = select_frames(&frames, &gyro, &fixes, &options());
         let turned = s.by_trigger.get(&Trigger::Turned).copied().unwrap_or(0);
         let interval = s.by_trigger.get(&Trigger::Interval).copied().unwrap_or(0);

@@ -21,7 +21,11 @@ pub enum PerceptionError {
     #[error("{model}: {message}")]
     Model { model: PathBuf, message: String },
     #[error("the execution provider {provider} of {library}: {message}")]
-    ExecutionProvider { provider: &'static str, library: PathBuf, message: String },
+    ExecutionProvider {
+        provider: &'static str,
+        library: PathBuf,
+        message: String,
+    },
     /// A configuration the stage cannot run with.
     #[error("{0}")]
     Unsupported(String),
@@ -41,7 +45,16 @@ pub struct Mask {
 impl Mask {
     /// The image pixels (u, v) the mask covers.
     pub fn pixels(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
-        self.data.iter().enumerate().filter(|(_, &b)| b).map(|(i, _)| (self.x0 + i as u32 % self.width, self.y0 + i as u32 / self.width))
+        self.data
+            .iter()
+            .enumerate()
+            .filter(|(_, &b)| b)
+            .map(|(i, _)| {
+                (
+                    self.x0 + i as u32 % self.width,
+                    self.y0 + i as u32 / self.width,
+                )
+            })
     }
 }
 

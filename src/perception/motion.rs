@@ -63,10 +63,18 @@ fn reflect101(i: isize, n: usize) -> usize {
 
 /// `src` (`w × h`, row-major) with `p` pixels of reflect-101 border on every side, converted by
 /// `f`; the padded image's stride is `w + 2p`.
-fn pad_reflect<S: Copy, T: Copy + Default>(src: &[S], w: usize, h: usize, p: usize, f: impl Fn(S) -> T) -> Vec<T> {
+fn pad_reflect<S: Copy, T: Copy + Default>(
+    src: &[S],
+    w: usize,
+    h: usize,
+    p: usize,
+    f: impl Fn(S) -> T,
+) -> Vec<T> {
     let stride = w + 2 * p;
     let mut out = vec![T::default(); stride * (h + 2 * p)];
-    let left: Vec<usize> = (0..p).map(|x| reflect101(x as isize - p as isize, w)).collect();
+    let left: Vec<usize> = (0..p)
+        .map(|x| reflect101(x as isize - p as isize, w))
+        .collect();
     let right: Vec<usize> = (0..p).map(|x| reflect101((w + x) as isize, w)).collect();
     for (y, dst) in out.chunks_exact_mut(stride).enumerate() {
         let row = &src[reflect101(y as isize - p as isize, h) * w..][..w];
@@ -86,8 +94,18 @@ fn pad_reflect<S: Copy, T: Copy + Default>(src: &[S], w: usize, h: usize, p: usi
 /// `cv2.cvtColor(COLOR_BGR2GRAY)` of the frame (ultralytics gets BGR frames; ours are RGB, so
 /// R takes 0.299): Y = (4899 R + 9617 G + 1868 B + 2¹³) >> 14.
 pub fn to_gray(rgb: &RgbImage) -> Gray {
-    let data = rgb.as_raw().chunks_exact(3).map(|p| ((4899 * p[0] as u32 + 9617 * p[1] as u32 + 1868 * p[2] as u32 + 8192) >> 14) as u8).collect();
-    Gray { width: rgb.width() as usize, height: rgb.height() as usize, data }
+    let data = rgb
+        .as_raw()
+        .chunks_exact(3)
+        .map(|p| {
+            ((4899 * p[0] as u32 + 9617 * p[1] as u32 + 1868 * p[2] as u32 + 8192) >> 14) as u8
+        })
+        .collect();
+    Gray {
+        width: rgb.width() as usize,
+        height: rgb.height() as usize,
+        data,
+    }
 }
 
 /// `cv2.resize(gray, (w // s, h // s))` (INTER_LINEAR). For s = 2 and even sizes OpenCV switches to
@@ -103,7 +121,9 @@ pub fn downscale(g: &Gray, s: u32) -> Gray {
     if s == 2 && g.width == 2 * w && g.height == 2 * h {
         for y in 0..h {
             let (r0, r1) = (g.row(2 * y), g.row(2 * y + 1));
-            data.extend(r0.chunks_exact(2).zip(r1.chunks_exact(2)).map(|(a, b)| ((a[0] as u32 + a[1] as u32 + b[0] as u32 + b[1] as u32 + 2) >> 2) as u8));
+            data.extend(r0.chunks_exact(2).zip(r1.chunks_exact(2)).map(|(a, b)| {
+                ((a[0] as u32 + a[1] as u32 + b[0] as u32 + b[1] as u32 + 2) >> 2) as u8
+            }));
         }
     } else {
         let at = |x: usize, y: usize| g.data[y * g.width + x] as f64;
@@ -116,12 +136,17 @@ pub fn downscale(g: &Gray, s: u32) -> Gray {
                 let sx = ((x as f64 + 0.5) * fx - 0.5).max(0.0);
                 let (x0, a) = (sx.floor() as usize, sx - sx.floor());
                 let x1 = (x0 + 1).min(g.width - 1);
-                let v = (1.0 - b) * ((1.0 - a) * at(x0, y0) + a * at(x1, y0)) + b * ((1.0 - a) * at(x0, y1) + a * at(x1, y1));
+                let v = (1.0 - b) * ((1.0 - a) * at(x0, y0) + a * at(x1, y0))
+                    + b * ((1.0 - a) * at(x0, y1) + a * at(x1, y1));
                 data.push(v.round().clamp(0.0, 255.0) as u8);
             }
         }
     }
-    Gray { width: w, height: h, data }
+    Gray {
+        width: w,
+        height: h,
+        data,
+    }
 }
 
 /// Shi–Tomasi parameters (`cv2.goodFeaturesToTrack`).
@@ -136,7 +161,11 @@ impl Default for FeatureParams {
     /// The installed ultralytics 8.4.190's `feature_params` (maxCorners 400, minDistance 0;
     /// upstream releases use 1000 and 1 — minDistance 1 rejects nothing between integer pixels).
     fn default() -> Self {
-        FeatureParams { max_corners: 400, quality_level: 0.01, min_distance: 0.0 }
+        FeatureParams {
+            max_corners: 400,
+            quality_level: 0.01,
+            min_distance: 0.0,
+        }
     }
 }
 
@@ -147,9 +176,22 @@ fn box3(plane: &[f32], w: usize, h: usize) -> Vec<f32> {
     let s = w + 2;
     let mut out = vec![0f32; w * h];
     for (y, o) in out.chunks_exact_mut(w).enumerate() {
-        let (r0, r1, r2) = (&p[y * s..][..s], &p[(y + 1) * s..][..s], &p[(y + 2) * s..][..s]);
+        let (r0, r1, r2) = (
+            &p[y * s..][..s],
+            &p[(y + 1) * s..][..s],
+            &p[(y + 2) * s..][..s],
+        );
         for x in 0..w {
-            o[x] = 0.0 + r0[x] + r0[x + 1] + r0[x + 2] + r1[x] + r1[x + 1] + r1[x + 2] + r2[x] + r2[x + 1] + r2[x + 2];
+            o[x] = 0.0
+                + r0[x]
+                + r0[x + 1]
+                + r0[x + 2]
+                + r1[x]
+                + r1[x + 1]
+                + r1[x + 2]
+                + r2[x]
+                + r2[x + 1]
+                + r2[x + 2];
         }
     }
     out
@@ -165,8 +207,16 @@ pub fn min_eigen_response(g: &Gray) -> Vec<f32> {
     let scale = 1.0f32 / (4.0 * 3.0 * 255.0);
     let (mut xx, mut xy, mut yy) = (vec![0f32; w * h], vec![0f32; w * h], vec![0f32; w * h]);
     for y in 0..h {
-        let (r0, r1, r2) = (&p[y * s..][..s], &p[(y + 1) * s..][..s], &p[(y + 2) * s..][..s]);
-        let (oxx, oxy, oyy) = (&mut xx[y * w..][..w], &mut xy[y * w..][..w], &mut yy[y * w..][..w]);
+        let (r0, r1, r2) = (
+            &p[y * s..][..s],
+            &p[(y + 1) * s..][..s],
+            &p[(y + 2) * s..][..s],
+        );
+        let (oxx, oxy, oyy) = (
+            &mut xx[y * w..][..w],
+            &mut xy[y * w..][..w],
+            &mut yy[y * w..][..w],
+        );
         for x in 0..w {
             // The Sobel sums are small integers, exact in f32 as OpenCV's float Sobel has them.
             let dx = (r0[x + 2] - r0[x]) + 2 * (r1[x + 2] - r1[x]) + (r2[x + 2] - r2[x]);
@@ -206,20 +256,37 @@ pub fn good_features_to_track(g: &Gray, p: &FeatureParams) -> Vec<[f32; 2]> {
     }
     let mut cand: Vec<usize> = Vec::new();
     for y in 1..h - 1 {
-        let (r0, r1, r2) = (&eig[(y - 1) * w..][..w], &eig[y * w..][..w], &eig[(y + 1) * w..][..w]);
+        let (r0, r1, r2) = (
+            &eig[(y - 1) * w..][..w],
+            &eig[y * w..][..w],
+            &eig[(y + 1) * w..][..w],
+        );
         for x in 1..w - 1 {
             let v = r1[x];
             if v == 0.0 {
                 continue;
             }
-            let n = [r0[x - 1], r0[x], r0[x + 1], r1[x - 1], r1[x + 1], r2[x - 1], r2[x], r2[x + 1]];
+            let n = [
+                r0[x - 1],
+                r0[x],
+                r0[x + 1],
+                r1[x - 1],
+                r1[x + 1],
+                r2[x - 1],
+                r2[x],
+                r2[x + 1],
+            ];
             if n.iter().all(|&u| u <= v) {
                 cand.push(y * w + x);
             }
         }
     }
     cand.sort_unstable_by(|&a, &b| eig[b].partial_cmp(&eig[a]).unwrap().then(b.cmp(&a)));
-    let limit = if p.max_corners == 0 { usize::MAX } else { p.max_corners };
+    let limit = if p.max_corners == 0 {
+        usize::MAX
+    } else {
+        p.max_corners
+    };
     let mut out: Vec<[f32; 2]> = Vec::new();
     let md2 = p.min_distance * p.min_distance;
     for idx in cand {
@@ -227,7 +294,11 @@ pub fn good_features_to_track(g: &Gray, p: &FeatureParams) -> Vec<[f32; 2]> {
             break;
         }
         let c = [(idx % w) as f32, (idx / w) as f32];
-        if p.min_distance >= 1.0 && out.iter().any(|q| (q[0] - c[0]).powi(2) + (q[1] - c[1]).powi(2) < md2) {
+        if p.min_distance >= 1.0
+            && out
+                .iter()
+                .any(|q| (q[0] - c[0]).powi(2) + (q[1] - c[1]).powi(2) < md2)
+        {
             continue;
         }
         out.push(c);
@@ -257,7 +328,11 @@ fn pyr_down(g: &Gray) -> Gray {
             o[x] = ((r0[x] + 4 * r1[x] + 6 * r2[x] + 4 * r3[x] + r4[x] + 128) >> 8) as u8;
         }
     }
-    Gray { width: w, height: h, data }
+    Gray {
+        width: w,
+        height: h,
+        data,
+    }
 }
 
 /// Padding (pixels) around each pyramid level, ≥ the window size plus one for interpolation.
@@ -311,7 +386,14 @@ impl Level {
                 }
             }
         }
-        Level { w, h, stride, img, dx, dy }
+        Level {
+            w,
+            h,
+            stride,
+            img,
+            dx,
+            dy,
+        }
     }
 }
 
@@ -361,7 +443,13 @@ fn weights(a: f32, b: f32) -> [i32; 4] {
 fn interpolate_row(r0: &[i16], r1: &[i16], wt: &[i32; 4], n: u32, out: &mut [i16; WX]) {
     let (r0, r1) = (&r0[..WX + 1], &r1[..WX + 1]);
     for x in 0..WX {
-        out[x] = descale(r0[x] as i32 * wt[0] + r0[x + 1] as i32 * wt[1] + r1[x] as i32 * wt[2] + r1[x + 1] as i32 * wt[3], n) as i16;
+        out[x] = descale(
+            r0[x] as i32 * wt[0]
+                + r0[x + 1] as i32 * wt[1]
+                + r1[x] as i32 * wt[2]
+                + r1[x + 1] as i32 * wt[3],
+            n,
+        ) as i16;
     }
 }
 
@@ -390,7 +478,11 @@ fn track_points(pp: &Pyramid, np: &Pyramid, pts: &[[f32; 2]]) -> (Vec<[f32; 2]>,
             let (li, lj) = (&pp.0[level], &np.0[level]);
             let sc = 1.0 / (1u32 << level) as f32;
             let mut prev_pt = [p[0] * sc, p[1] * sc];
-            let mut next_pt = if level == levels - 1 { prev_pt } else { [out[k][0] * 2.0, out[k][1] * 2.0] };
+            let mut next_pt = if level == levels - 1 {
+                prev_pt
+            } else {
+                [out[k][0] * 2.0, out[k][1] * 2.0]
+            };
             out[k] = next_pt;
             prev_pt = [prev_pt[0] - half, prev_pt[1] - half];
             let ip = [prev_pt[0].floor() as isize, prev_pt[1].floor() as isize];
@@ -417,7 +509,8 @@ fn track_points(pp: &Pyramid, np: &Pyramid, pts: &[[f32; 2]]) -> (Vec<[f32; 2]>,
             }
             let (a11, a12, a22) = (a11 as f32 * flt, a12 as f32 * flt, a22 as f32 * flt);
             let det = a11 * a22 - a12 * a12;
-            let min_eig = (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt()) / (2 * WIN * WIN) as f32;
+            let min_eig = (a22 + a11 - ((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12).sqrt())
+                / (2 * WIN * WIN) as f32;
             if min_eig < 1e-4 || det < f32::EPSILON {
                 if level == 0 {
                     status[k] = false;
@@ -430,14 +523,19 @@ fn track_points(pp: &Pyramid, np: &Pyramid, pts: &[[f32; 2]]) -> (Vec<[f32; 2]>,
             let s = lj.stride;
             for j in 0..30 {
                 let inx = [next_pt[0].floor() as isize, next_pt[1].floor() as isize];
-                if inx[0] < -wn || inx[0] >= lj.w as isize || inx[1] < -wn || inx[1] >= lj.h as isize {
+                if inx[0] < -wn
+                    || inx[0] >= lj.w as isize
+                    || inx[1] < -wn
+                    || inx[1] >= lj.h as isize
+                {
                     if level == 0 {
                         status[k] = false;
                     }
                     break;
                 }
                 let wt = weights(next_pt[0] - inx[0] as f32, next_pt[1] - inx[1] as f32);
-                let origin = (inx[1] + PAD as isize) as usize * s + (inx[0] + PAD as isize) as usize;
+                let origin =
+                    (inx[1] + PAD as isize) as usize * s + (inx[0] + PAD as isize) as usize;
                 let (mut b1, mut b2) = (0i64, 0i64);
                 for y in 0..WIN {
                     let o = origin + y * s;
@@ -456,7 +554,10 @@ fn track_points(pp: &Pyramid, np: &Pyramid, pts: &[[f32; 2]]) -> (Vec<[f32; 2]>,
                 if delta[0] * delta[0] + delta[1] * delta[1] <= 0.01 * 0.01 {
                     break;
                 }
-                if j > 0 && (delta[0] + prev_delta[0]).abs() < 0.01 && (delta[1] + prev_delta[1]).abs() < 0.01 {
+                if j > 0
+                    && (delta[0] + prev_delta[0]).abs() < 0.01
+                    && (delta[1] + prev_delta[1]).abs() < 0.01
+                {
                     out[k] = [out[k][0] - delta[0] * 0.5, out[k][1] - delta[1] * 0.5];
                     break;
                 }
@@ -475,8 +576,15 @@ fn track_points_avx2(pp: &Pyramid, np: &Pyramid, pts: &[[f32; 2]]) -> (Vec<[f32;
 
 /// `cv2.calcOpticalFlowPyrLK` on prebuilt pyramids (`prev` with derivatives): the tracked points
 /// and their status.
-pub fn lucas_kanade_pyramids(prev: &Pyramid, next: &Pyramid, pts: &[[f32; 2]]) -> (Vec<[f32; 2]>, Vec<bool>) {
-    assert!(prev.has_derivatives(), "the previous pyramid needs its derivatives");
+pub fn lucas_kanade_pyramids(
+    prev: &Pyramid,
+    next: &Pyramid,
+    pts: &[[f32; 2]],
+) -> (Vec<[f32; 2]>, Vec<bool>) {
+    assert!(
+        prev.has_derivatives(),
+        "the previous pyramid needs its derivatives"
+    );
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2.
@@ -489,8 +597,17 @@ pub fn lucas_kanade_pyramids(prev: &Pyramid, next: &Pyramid, pts: &[[f32; 2]]) -
 /// criteria (COUNT|EPS, 30, 0.01), minEigThreshold 1e-4: the tracked points and their status.
 /// The window sums are exact integers converted to f32 once (OpenCV sums the same integer
 /// products in f32 lanes; the two agree to ~1e-5 px).
-pub fn lucas_kanade(prev: &Gray, next: &Gray, pts: &[[f32; 2]], max_level: usize) -> (Vec<[f32; 2]>, Vec<bool>) {
-    lucas_kanade_pyramids(&Pyramid::new(prev, max_level, true), &Pyramid::new(next, max_level, false), pts)
+pub fn lucas_kanade(
+    prev: &Gray,
+    next: &Gray,
+    pts: &[[f32; 2]],
+    max_level: usize,
+) -> (Vec<[f32; 2]>, Vec<bool>) {
+    lucas_kanade_pyramids(
+        &Pyramid::new(prev, max_level, true),
+        &Pyramid::new(next, max_level, false),
+        pts,
+    )
 }
 
 /// The least-squares 4-DOF similarity q ≈ [[a, −b], [b, a]] p + t (closed form; exact for two
@@ -517,7 +634,10 @@ pub fn fit_similarity(src: &[[f64; 2]], dst: &[[f64; 2]]) -> Option<[[f64; 3]; 2
         return None;
     }
     let (a, b) = (sa / sxx, sb / sxx);
-    Some([[a, -b, qm[0] - (a * pm[0] - b * pm[1])], [b, a, qm[1] - (b * pm[0] + a * pm[1])]])
+    Some([
+        [a, -b, qm[0] - (a * pm[0] - b * pm[1])],
+        [b, a, qm[1] - (b * pm[0] + a * pm[1])],
+    ])
 }
 
 fn sq_err(m: &[[f64; 3]; 2], p: &[f64; 2], q: &[f64; 2]) -> f64 {
@@ -547,7 +667,14 @@ fn ransac_update_num_iters(p: f64, ep: f64, model_points: i32, max_iters: usize)
 /// 2-point similarity hypotheses, inliers at squared error ≤ threshold², the adaptive iteration
 /// bound of OpenCV, then the least-squares similarity over the best inlier set. Returns the
 /// warp and the inlier mask; None when no hypothesis has 2 inliers.
-pub fn estimate_affine_partial_2d(src: &[[f64; 2]], dst: &[[f64; 2]], threshold: f64, max_iters: usize, confidence: f64, seed: u64) -> Option<([[f64; 3]; 2], Vec<bool>)> {
+pub fn estimate_affine_partial_2d(
+    src: &[[f64; 2]],
+    dst: &[[f64; 2]],
+    threshold: f64,
+    max_iters: usize,
+    confidence: f64,
+    seed: u64,
+) -> Option<([[f64; 3]; 2], Vec<bool>)> {
     let n = src.len();
     if n < 2 || dst.len() != n {
         return None;
@@ -601,7 +728,10 @@ pub fn estimate_affine_partial_2d(src: &[[f64; 2]], dst: &[[f64; 2]], threshold:
     if best_count < 2 {
         return None;
     }
-    let (s, d): (Vec<_>, Vec<_>) = (0..n).filter(|&k| best_mask[k]).map(|k| (src[k], dst[k])).unzip();
+    let (s, d): (Vec<_>, Vec<_>) = (0..n)
+        .filter(|&k| best_mask[k])
+        .map(|k| (src[k], dst[k]))
+        .unzip();
     fit_similarity(&s, &d).map(|m| (m, best_mask))
 }
 
@@ -620,7 +750,11 @@ const MAX_LEVEL: usize = 3;
 
 impl SparseOpticalFlow {
     pub fn new(downscale: u32) -> Self {
-        SparseOpticalFlow { downscale: downscale.max(1), features: FeatureParams::default(), prev: None }
+        SparseOpticalFlow {
+            downscale: downscale.max(1),
+            features: FeatureParams::default(),
+            prev: None,
+        }
     }
 
     /// The 2×3 affine warp [[a, b, tx], [c, d, ty]] taking the previous frame's pixel coordinates to
@@ -633,13 +767,23 @@ impl SparseOpticalFlow {
         let prev = self.prev.take().filter(|(_, k)| !k.is_empty());
         // This frame's pyramid serves as LK's next image now and as its previous one on the next
         // frame (so it carries derivatives); not needed at all when neither happens.
-        let pyramid = (prev.is_some() || !keypoints.is_empty()).then(|| Pyramid::new(&frame, MAX_LEVEL, true));
+        let pyramid = (prev.is_some() || !keypoints.is_empty())
+            .then(|| Pyramid::new(&frame, MAX_LEVEL, true));
         if let (Some((prev_pyramid, prev_pts)), Some(pyramid)) = (prev, &pyramid) {
             let (tracked, status) = lucas_kanade_pyramids(&prev_pyramid, pyramid, &prev_pts);
-            let (src, dst): (Vec<[f64; 2]>, Vec<[f64; 2]>) =
-                (0..prev_pts.len()).filter(|&k| status[k]).map(|k| ([prev_pts[k][0] as f64, prev_pts[k][1] as f64], [tracked[k][0] as f64, tracked[k][1] as f64])).unzip();
+            let (src, dst): (Vec<[f64; 2]>, Vec<[f64; 2]>) = (0..prev_pts.len())
+                .filter(|&k| status[k])
+                .map(|k| {
+                    (
+                        [prev_pts[k][0] as f64, prev_pts[k][1] as f64],
+                        [tracked[k][0] as f64, tracked[k][1] as f64],
+                    )
+                })
+                .unzip();
             if src.len() > 4 {
-                if let Some((m, _)) = estimate_affine_partial_2d(&src, &dst, 3.0, 2000, 0.99, RANSAC_SEED) {
+                if let Some((m, _)) =
+                    estimate_affine_partial_2d(&src, &dst, 3.0, 2000, 0.99, RANSAC_SEED)
+                {
                     h = m;
                     h[0][2] *= self.downscale as f64;
                     h[1][2] *= self.downscale as f64;
@@ -668,7 +812,11 @@ mod tests {
                 data.push(f(x as f64, y as f64).round().clamp(0.0, 255.0) as u8);
             }
         }
-        Gray { width: w, height: h, data }
+        Gray {
+            width: w,
+            height: h,
+            data,
+        }
     }
 
     /// The straightforward versions (per-pixel reflect-101 look-ups, as first written and checked
@@ -687,8 +835,12 @@ mod tests {
             let mut cov = vec![[0f32; 3]; w * h];
             for y in 0..h as isize {
                 for x in 0..w as isize {
-                    let dx = (px(x + 1, y - 1) - px(x - 1, y - 1)) + 2.0 * (px(x + 1, y) - px(x - 1, y)) + (px(x + 1, y + 1) - px(x - 1, y + 1));
-                    let dy = (px(x - 1, y + 1) - px(x - 1, y - 1)) + 2.0 * (px(x, y + 1) - px(x, y - 1)) + (px(x + 1, y + 1) - px(x + 1, y - 1));
+                    let dx = (px(x + 1, y - 1) - px(x - 1, y - 1))
+                        + 2.0 * (px(x + 1, y) - px(x - 1, y))
+                        + (px(x + 1, y + 1) - px(x - 1, y + 1));
+                    let dy = (px(x - 1, y + 1) - px(x - 1, y - 1))
+                        + 2.0 * (px(x, y + 1) - px(x, y - 1))
+                        + (px(x + 1, y + 1) - px(x + 1, y - 1));
                     let (dx, dy) = (dx * scale, dy * scale);
                     cov[y as usize * w + x as usize] = [dx * dx, dx * dy, dy * dy];
                 }
@@ -721,13 +873,19 @@ mod tests {
                     let mut s = 0i32;
                     for (j, kj) in K.iter().enumerate() {
                         for (i, ki) in K.iter().enumerate() {
-                            s += kj * ki * at(g, 2 * x + i as isize - 2, 2 * y + j as isize - 2) as i32;
+                            s += kj
+                                * ki
+                                * at(g, 2 * x + i as isize - 2, 2 * y + j as isize - 2) as i32;
                         }
                     }
                     data.push(((s + 128) >> 8) as u8);
                 }
             }
-            Gray { width: w, height: h, data }
+            Gray {
+                width: w,
+                height: h,
+                data,
+            }
         }
 
         /// The padded image and Scharr derivatives of one level, [image, ∂x, ∂y] per padded pixel.
@@ -759,70 +917,131 @@ mod tests {
     fn noise(w: usize, h: usize, seed: u64) -> Gray {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         // Smooth structure plus noise, so that there are corners of every strength.
-        let data = (0..w * h).map(|i| ((((i % w) / 5 + (i / w) / 7) % 2) as f64 * 120.0 + rng.gen_range(0.0..100.0)) as u8).collect();
-        Gray { width: w, height: h, data }
+        let data = (0..w * h)
+            .map(|i| {
+                ((((i % w) / 5 + (i / w) / 7) % 2) as f64 * 120.0 + rng.gen_range(0.0..100.0)) as u8
+            })
+            .collect();
+        Gray {
+            width: w,
+            height: h,
+            data,
+        }
     }
 
     #[test]
     fn fast_filters_equal_the_reference_ones_bit_for_bit() {
-        for (k, &(w, h)) in [(1, 5), (2, 2), (7, 3), (37, 23), (64, 48), (161, 121)].iter().enumerate() {
+        for (k, &(w, h)) in [(1, 5), (2, 2), (7, 3), (37, 23), (64, 48), (161, 121)]
+            .iter()
+            .enumerate()
+        {
             let g = noise(w, h, k as u64);
             let (ours, theirs) = (min_eigen_response(&g), reference::min_eigen_response(&g));
-            assert!(ours.iter().zip(&theirs).all(|(a, b)| a.to_bits() == b.to_bits()), "{w}×{h} eigenvalues");
+            assert!(
+                ours.iter()
+                    .zip(&theirs)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{w}×{h} eigenvalues"
+            );
             assert_eq!(pyr_down(&g), reference::pyr_down(&g), "{w}×{h} pyrDown");
             let level = Level::new(&g, true);
             let expected = reference::level(&g);
-            let got: Vec<[i32; 3]> = (0..expected.len()).map(|i| [level.img[i] as i32, level.dx[i] as i32, level.dy[i] as i32]).collect();
+            let got: Vec<[i32; 3]> = (0..expected.len())
+                .map(|i| [level.img[i] as i32, level.dx[i] as i32, level.dy[i] as i32])
+                .collect();
             assert_eq!(got, expected, "{w}×{h} level");
         }
     }
 
     #[test]
     fn shi_tomasi_finds_the_corners_of_a_square() {
-        let g = gray_from(40, 40, |x, y| if (12.0..=27.0).contains(&x) && (12.0..=27.0).contains(&y) { 200.0 } else { 20.0 });
+        let g = gray_from(40, 40, |x, y| {
+            if (12.0..=27.0).contains(&x) && (12.0..=27.0).contains(&y) {
+                200.0
+            } else {
+                20.0
+            }
+        });
         let eig = min_eigen_response(&g);
         // Flat area and straight edge: one eigenvalue is zero.
         assert_eq!(eig[5 * 40 + 5], 0.0);
-        assert!(eig[20 * 40 + 12].abs() < 1e-6, "edge response {}", eig[20 * 40 + 12]);
+        assert!(
+            eig[20 * 40 + 12].abs() < 1e-6,
+            "edge response {}",
+            eig[20 * 40 + 12]
+        );
         assert!(eig[12 * 40 + 12] > 0.01);
-        let c = good_features_to_track(&g, &FeatureParams { max_corners: 4, ..Default::default() });
+        let c = good_features_to_track(
+            &g,
+            &FeatureParams {
+                max_corners: 4,
+                ..Default::default()
+            },
+        );
         assert_eq!(c.len(), 4);
         for corner in [[12.0, 12.0], [27.0, 12.0], [12.0, 27.0], [27.0, 27.0]] {
-            let d = c.iter().map(|p| ((p[0] - corner[0]).powi(2) + (p[1] - corner[1]).powi(2)).sqrt()).fold(f32::MAX, f32::min);
+            let d = c
+                .iter()
+                .map(|p| ((p[0] - corner[0]).powi(2) + (p[1] - corner[1]).powi(2)).sqrt())
+                .fold(f32::MAX, f32::min);
             assert!(d <= 1.5, "no detection near {corner:?}: {c:?}");
         }
     }
 
     #[test]
     fn lucas_kanade_recovers_a_subpixel_shift() {
-        let f = |x: f64, y: f64| 128.0 + 50.0 * (x / 6.0).sin() * (y / 8.0).cos() + 30.0 * ((x + 0.7 * y) / 11.0).sin() + 20.0 * (x / 23.0 - y / 17.0).cos();
+        let f = |x: f64, y: f64| {
+            128.0
+                + 50.0 * (x / 6.0).sin() * (y / 8.0).cos()
+                + 30.0 * ((x + 0.7 * y) / 11.0).sin()
+                + 20.0 * (x / 23.0 - y / 17.0).cos()
+        };
         let (sx, sy) = (2.35, -1.6);
         let a = gray_from(160, 120, f);
         let b = gray_from(160, 120, |x, y| f(x - sx, y - sy));
-        let pts: Vec<[f32; 2]> = (0..6).flat_map(|j| (0..8).map(move |i| [30.0 + i as f32 * 14.0, 25.0 + j as f32 * 14.0])).collect();
+        let pts: Vec<[f32; 2]> = (0..6)
+            .flat_map(|j| (0..8).map(move |i| [30.0 + i as f32 * 14.0, 25.0 + j as f32 * 14.0]))
+            .collect();
         let (out, status) = lucas_kanade(&a, &b, &pts, 3);
         let mut errs: Vec<f64> = Vec::new();
         for k in 0..pts.len() {
             assert!(status[k]);
-            errs.push((((out[k][0] - pts[k][0]) as f64 - sx).powi(2) + ((out[k][1] - pts[k][1]) as f64 - sy).powi(2)).sqrt());
+            errs.push(
+                (((out[k][0] - pts[k][0]) as f64 - sx).powi(2)
+                    + ((out[k][1] - pts[k][1]) as f64 - sy).powi(2))
+                .sqrt(),
+            );
         }
         errs.sort_by(|a, b| a.partial_cmp(b).unwrap());
         let median = errs[errs.len() / 2];
-        assert!(median < 0.05, "median error {median}, max {}", errs.last().unwrap());
+        assert!(
+            median < 0.05,
+            "median error {median}, max {}",
+            errs.last().unwrap()
+        );
     }
 
     #[test]
     fn ransac_recovers_a_similarity_among_outliers() {
         let (th, s, t) = (5f64.to_radians(), 1.02, [3.5, -2.25]);
-        let m = [[s * th.cos(), -s * th.sin(), t[0]], [s * th.sin(), s * th.cos(), t[1]]];
+        let m = [
+            [s * th.cos(), -s * th.sin(), t[0]],
+            [s * th.sin(), s * th.cos(), t[1]],
+        ];
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let noise = Normal::new(0.0, 0.3).unwrap();
         let (mut src, mut dst, mut outlier) = (Vec::new(), Vec::new(), Vec::new());
         for k in 0..200 {
             let p = [rng.gen_range(0.0..320.0), rng.gen_range(0.0..240.0)];
-            let mut q = [m[0][0] * p[0] + m[0][1] * p[1] + m[0][2], m[1][0] * p[0] + m[1][1] * p[1] + m[1][2]];
+            let mut q = [
+                m[0][0] * p[0] + m[0][1] * p[1] + m[0][2],
+                m[1][0] * p[0] + m[1][1] * p[1] + m[1][2],
+            ];
             if k % 3 == 0 {
-                q = [q[0] + rng.gen_range(-60.0..60.0), q[1] + rng.gen_range(-60.0..60.0)];
+                q = [
+                    q[0] + rng.gen_range(-60.0..60.0),
+                    q[1] + rng.gen_range(-60.0..60.0),
+                ];
                 outlier.push(true);
             } else {
                 q = [q[0] + noise.sample(&mut rng), q[1] + noise.sample(&mut rng)];
@@ -838,15 +1057,29 @@ mod tests {
             }
             assert!((est[r][2] - m[r][2]).abs() < 0.2, "{est:?} vs {m:?}");
         }
-        let inliers_ok = (0..200).filter(|&k| !outlier[k]).filter(|&k| mask[k]).count();
+        let inliers_ok = (0..200)
+            .filter(|&k| !outlier[k])
+            .filter(|&k| mask[k])
+            .count();
         assert!(inliers_ok >= 130, "{inliers_ok} of 134 true inliers kept");
         // Deterministic.
-        assert_eq!(estimate_affine_partial_2d(&src, &dst, 3.0, 2000, 0.99, 1).unwrap().0, est);
+        assert_eq!(
+            estimate_affine_partial_2d(&src, &dst, 3.0, 2000, 0.99, 1)
+                .unwrap()
+                .0,
+            est
+        );
     }
 
     #[test]
     fn first_frame_and_featureless_frames_give_identity() {
-        let img = RgbImage::from_fn(64, 48, |x, y| image::Rgb([((x * 37 + y * 91) % 251) as u8, (x * 3) as u8, (y * 5) as u8]));
+        let img = RgbImage::from_fn(64, 48, |x, y| {
+            image::Rgb([
+                ((x * 37 + y * 91) % 251) as u8,
+                (x * 3) as u8,
+                (y * 5) as u8,
+            ])
+        });
         let mut gmc = SparseOpticalFlow::new(2);
         assert_eq!(gmc.apply(&img), IDENTITY);
         let flat = RgbImage::from_pixel(64, 48, image::Rgb([90, 90, 90]));

@@ -36,14 +36,35 @@ pub struct Observation {
 /// The file's name in an output folder.
 pub const FILE: &str = "observations.csv";
 
-pub const HEADER: [&str; 16] = ["frame", "stamp_ns", "track_id", "class", "confidence", "x0", "y0", "x1", "y1", "x", "y", "z", "centroid_x", "centroid_y", "centroid_z", "points"];
+pub const HEADER: [&str; 16] = [
+    "frame",
+    "stamp_ns",
+    "track_id",
+    "class",
+    "confidence",
+    "x0",
+    "y0",
+    "x1",
+    "y1",
+    "x",
+    "y",
+    "z",
+    "centroid_x",
+    "centroid_y",
+    "centroid_z",
+    "points",
+];
 
 #[derive(Debug, thiserror::Error)]
 pub enum ObservationsError {
     #[error("{path}")]
     Csv { path: String, source: csv::Error },
     #[error("{path}: line {line}: {message}")]
-    Row { path: String, line: u64, message: String },
+    Row {
+        path: String,
+        line: u64,
+        message: String,
+    },
     #[error("{path}: the header is not vinept's observations header ({expected})")]
     Header { path: String, expected: String },
 }
@@ -83,19 +104,55 @@ pub fn to_csv<'a>(observations: impl IntoIterator<Item = &'a Observation>) -> St
 /// Reads a file written by [`to_csv`]; `detection` is 0 (the frame's detections are not kept).
 pub fn read_csv(path: &Path) -> Result<Vec<Observation>, ObservationsError> {
     let shown = path.display().to_string();
-    let mut reader = csv::Reader::from_path(path).map_err(|source| ObservationsError::Csv { path: shown.clone(), source })?;
-    let header = reader.headers().map_err(|source| ObservationsError::Csv { path: shown.clone(), source })?;
+    let mut reader = csv::Reader::from_path(path).map_err(|source| ObservationsError::Csv {
+        path: shown.clone(),
+        source,
+    })?;
+    let header = reader.headers().map_err(|source| ObservationsError::Csv {
+        path: shown.clone(),
+        source,
+    })?;
     if header.iter().ne(HEADER.iter().copied()) {
-        return Err(ObservationsError::Header { path: shown, expected: HEADER.join(",") });
+        return Err(ObservationsError::Header {
+            path: shown,
+            expected: HEADER.join(","),
+        });
     }
     let mut out = Vec::new();
     for record in reader.records() {
-        let record = record.map_err(|source| ObservationsError::Csv { path: shown.clone(), source })?;
+        let record = record.map_err(|source| ObservationsError::Csv {
+            path: shown.clone(),
+            source,
+        })?;
         let line = record.position().map_or(0, |p| p.line());
-        let fail = |message: String| ObservationsError::Row { path: shown.clone(), line, message };
+        let fail = |message: String| ObservationsError::Row {
+            path: shown.clone(),
+            line,
+            message,
+        };
         let field = |i: usize| record.get(i).unwrap_or("");
-        let number = |i: usize| field(i).parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| fail(format!("{} = {:?} is not a finite number", HEADER[i], field(i))));
-        let integer = |i: usize| field(i).parse::<u64>().map_err(|_| fail(format!("{} = {:?} is not a whole number", HEADER[i], field(i))));
+        let number = |i: usize| {
+            field(i)
+                .parse::<f64>()
+                .ok()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| {
+                    fail(format!(
+                        "{} = {:?} is not a finite number",
+                        HEADER[i],
+                        field(i)
+                    ))
+                })
+        };
+        let integer = |i: usize| {
+            field(i).parse::<u64>().map_err(|_| {
+                fail(format!(
+                    "{} = {:?} is not a whole number",
+                    HEADER[i],
+                    field(i)
+                ))
+            })
+        };
         let class = match field(3) {
             "trunk" => LandmarkClass::Trunk,
             "pole" => LandmarkClass::Pole,
@@ -107,8 +164,16 @@ pub fn read_csv(path: &Path) -> Result<Vec<Observation>, ObservationsError> {
             track_id: integer(2)?,
             class,
             confidence: number(4)? as f32,
-            bbox: [number(5)? as f32, number(6)? as f32, number(7)? as f32, number(8)? as f32],
-            reference: ReferencePoints { base: Vector3::new(number(9)?, number(10)?, number(11)?), centroid: Vector3::new(number(12)?, number(13)?, number(14)?) },
+            bbox: [
+                number(5)? as f32,
+                number(6)? as f32,
+                number(7)? as f32,
+                number(8)? as f32,
+            ],
+            reference: ReferencePoints {
+                base: Vector3::new(number(9)?, number(10)?, number(11)?),
+                centroid: Vector3::new(number(12)?, number(13)?, number(14)?),
+            },
             points: integer(15)? as usize,
             detection: 0,
         });
@@ -129,7 +194,10 @@ mod tests {
             class: LandmarkClass::Pole,
             confidence: 0.9125,
             bbox: [10.0, 20.5, 30.25, 400.0],
-            reference: ReferencePoints { base: Vector3::new(-0.5, 0.25, 4.125), centroid: Vector3::new(-0.5000000000000001, -0.3, 1e-300) },
+            reference: ReferencePoints {
+                base: Vector3::new(-0.5, 0.25, 4.125),
+                centroid: Vector3::new(-0.5000000000000001, -0.3, 1e-300),
+            },
             points: 321,
             detection: 0,
         };
@@ -137,18 +205,54 @@ mod tests {
         let path = dir.path().join("observations.csv");
         std::fs::write(&path, to_csv([&o])).unwrap();
         assert_eq!(read_csv(&path).unwrap(), vec![o]);
-        std::fs::write(&path, format!("{}\n1,2,3,tree,0.9,0,0,1,1,0,0,1,0,0,1,40\n", HEADER.join(","))).unwrap();
+        std::fs::write(
+            &path,
+            format!(
+                "{}\n1,2,3,tree,0.9,0,0,1,1,0,0,1,0,0,1,40\n",
+                HEADER.join(",")
+            ),
+        )
+        .unwrap();
         let e = read_csv(&path).unwrap_err().to_string();
-        assert!(e.contains("observations.csv: line 2: class = \"tree\""), "{e}");
-        std::fs::write(&path, format!("{}\n1,2,3,pole,0.9,0,0,1,1,0,NaN,1,0,0,1,40\n", HEADER.join(","))).unwrap();
-        assert!(read_csv(&path).unwrap_err().to_string().contains("y = \"NaN\""));
-        std::fs::write(&path, format!("{}\n1,2,3,pole,0.9,0,0,1,1,0,0,1,0,inf,1,40\n", HEADER.join(","))).unwrap();
-        assert!(read_csv(&path).unwrap_err().to_string().contains("centroid_y = \"inf\""));
+        assert!(
+            e.contains("observations.csv: line 2: class = \"tree\""),
+            "{e}"
+        );
+        std::fs::write(
+            &path,
+            format!(
+                "{}\n1,2,3,pole,0.9,0,0,1,1,0,NaN,1,0,0,1,40\n",
+                HEADER.join(",")
+            ),
+        )
+        .unwrap();
+        assert!(read_csv(&path)
+            .unwrap_err()
+            .to_string()
+            .contains("y = \"NaN\""));
+        std::fs::write(
+            &path,
+            format!(
+                "{}\n1,2,3,pole,0.9,0,0,1,1,0,0,1,0,inf,1,40\n",
+                HEADER.join(",")
+            ),
+        )
+        .unwrap();
+        assert!(read_csv(&path)
+            .unwrap_err()
+            .to_string()
+            .contains("centroid_y = \"inf\""));
         std::fs::write(&path, "a,b\n1,2\n").unwrap();
-        assert!(matches!(read_csv(&path), Err(ObservationsError::Header { .. })));
+        assert!(matches!(
+            read_csv(&path),
+            Err(ObservationsError::Header { .. })
+        ));
         // A file of the earlier 13-column format (no centroid) is refused by its header, not misread.
         let old = "frame,stamp_ns,track_id,class,confidence,x0,y0,x1,y1,x,y,z,points\n1,2,3,pole,0.9,0,0,1,1,0,0,1,40\n";
         std::fs::write(&path, old).unwrap();
-        assert!(matches!(read_csv(&path), Err(ObservationsError::Header { .. })));
+        assert!(matches!(
+            read_csv(&path),
+            Err(ObservationsError::Header { .. })
+        ));
     }
 }

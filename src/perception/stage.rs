@@ -83,7 +83,10 @@ impl PartialEq for FrameInput {
 impl std::fmt::Debug for FrameInput {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let (log_time, color, depth) = self.stamps();
-        write!(f, "RgbdFrame {{ log_time: {log_time}, color stamp: {color}, depth stamp: {depth} }}")
+        write!(
+            f,
+            "RgbdFrame {{ log_time: {log_time}, color stamp: {color}, depth stamp: {depth} }}"
+        )
     }
 }
 
@@ -143,12 +146,26 @@ impl PerceptionTally {
             return None;
         }
         let problems = self.problems();
-        Some(format!("no usable RGB-D frame ({} colour, {} depth frames read: {})", self.color_frames, self.depth_frames, if problems.is_empty() { "none".to_string() } else { problems.join("; ") }))
+        Some(format!(
+            "no usable RGB-D frame ({} colour, {} depth frames read: {})",
+            self.color_frames,
+            self.depth_frames,
+            if problems.is_empty() {
+                "none".to_string()
+            } else {
+                problems.join("; ")
+            }
+        ))
     }
 
     /// The reader's problems, one line each (see [`StreamTally::problems`]).
     pub fn problems(&self) -> Vec<String> {
-        crate::io::stream::problems(&self.frames_skipped, &self.repaired, &self.first_problems, |_| true)
+        crate::io::stream::problems(
+            &self.frames_skipped,
+            &self.repaired,
+            &self.first_problems,
+            |_| true,
+        )
     }
 
     /// Takes the reader's frame counts and skip reasons.
@@ -185,7 +202,11 @@ impl Default for StageOptions {
     /// of one, although decoding and motion compensation share the cores with them. (Beside a
     /// training job one thread had been faster: the cores were not free.)
     fn default() -> Self {
-        StageOptions { evaluation_confidence: None, camera_rate: None, threads: 0 }
+        StageOptions {
+            evaluation_confidence: None,
+            camera_rate: None,
+            threads: 0,
+        }
     }
 }
 
@@ -212,13 +233,21 @@ const QUEUE: usize = 2;
 /// stamped on a 100 Hz tick is 30, 30, 40 ms apart — median 33.33 Hz, mean 30 Hz. Rounding lets
 /// 33 333 333 / 33 333 334 ns intervals give 30 and the tracker's int(30 / 30 · buffer) frames.
 pub fn camera_rate_from_stamps(stamps: &[u64]) -> Option<f64> {
-    let mut dt: Vec<u64> = stamps.windows(2).filter(|w| w[1] > w[0]).map(|w| w[1] - w[0]).collect();
+    let mut dt: Vec<u64> = stamps
+        .windows(2)
+        .filter(|w| w[1] > w[0])
+        .map(|w| w[1] - w[0])
+        .collect();
     if dt.is_empty() {
         return None;
     }
     dt.sort_unstable();
     let limit = dt[dt.len() / 2] as f64 * 1.5;
-    let kept: Vec<f64> = dt.iter().map(|&d| d as f64).filter(|&d| d <= limit).collect();
+    let kept: Vec<f64> = dt
+        .iter()
+        .map(|&d| d as f64)
+        .filter(|&d| d <= limit)
+        .collect();
     let mean = kept.iter().sum::<f64>() / kept.len() as f64;
     Some((1e11 / mean).round() / 100.0)
 }
@@ -252,7 +281,13 @@ struct Jobs<F: FnMut(Item) -> ControlFlow<()>> {
 
 impl<F: FnMut(Item) -> ControlFlow<()>> Jobs<F> {
     fn new(estimate_rate: bool, emit: F) -> Self {
-        Jobs { emit, k: None, index: 0, held: estimate_rate.then(Vec::new), error: None }
+        Jobs {
+            emit,
+            k: None,
+            index: 0,
+            held: estimate_rate.then(Vec::new),
+            error: None,
+        }
     }
 
     fn event(&mut self, event: SensorEvent) -> ControlFlow<()> {
@@ -260,10 +295,17 @@ impl<F: FnMut(Item) -> ControlFlow<()>> Jobs<F> {
             SensorEvent::Intrinsics(k) => self.k = Some(Arc::new(k)),
             SensorEvent::Frame(frame) => {
                 let Some(k) = self.k.clone() else {
-                    self.error = Some(PerceptionError::Unsupported(format!("no camera intrinsics before the first RGB-D frame (log time {})", frame.log_time)));
+                    self.error = Some(PerceptionError::Unsupported(format!(
+                        "no camera intrinsics before the first RGB-D frame (log time {})",
+                        frame.log_time
+                    )));
                     return ControlFlow::Break(());
                 };
-                let job = Job { index: self.index, frame: Arc::new(frame), k };
+                let job = Job {
+                    index: self.index,
+                    frame: Arc::new(frame),
+                    k,
+                };
                 self.index += 1;
                 match &mut self.held {
                     Some(held) => {
@@ -282,12 +324,15 @@ impl<F: FnMut(Item) -> ControlFlow<()>> Jobs<F> {
 
     /// Emits the held frames, preceded by the rate they give.
     fn release(&mut self) -> ControlFlow<()> {
-        let Some(held) = self.held.take() else { return ControlFlow::Continue(()) };
+        let Some(held) = self.held.take() else {
+            return ControlFlow::Continue(());
+        };
         let stamps: Vec<u64> = held.iter().map(|j| j.frame.color.stamp).collect();
         if let Some(hz) = camera_rate_from_stamps(&stamps) {
             (self.emit)(Item::Rate(hz))?;
         }
-        held.into_iter().try_for_each(|job| (self.emit)(Item::Job(job)))
+        held.into_iter()
+            .try_for_each(|job| (self.emit)(Item::Job(job)))
     }
 }
 
@@ -327,11 +372,28 @@ impl Back {
         // The segmenter keeps scores > its confidence and its greedy NMS goes by score, so that a
         // box above θ_conf is only ever suppressed by a better one, also above θ_conf: keeping the
         // detections above θ_conf of a lower-confidence run gives exactly a run at θ_conf.
-        let handed: Vec<usize> = (0..s.detections.len()).filter(|&i| self.track_confidence.is_none_or(|c| s.detections[i].confidence > c)).collect();
-        let inputs: Vec<TrackerDetection> = handed.iter().map(|&i| &s.detections[i]).map(|d| TrackerDetection { bbox: d.bbox, score: d.confidence, class: d.class_index }).collect();
+        let handed: Vec<usize> = (0..s.detections.len())
+            .filter(|&i| {
+                self.track_confidence
+                    .is_none_or(|c| s.detections[i].confidence > c)
+            })
+            .collect();
+        let inputs: Vec<TrackerDetection> = handed
+            .iter()
+            .map(|&i| &s.detections[i])
+            .map(|d| TrackerDetection {
+                bbox: d.bbox,
+                score: d.confidence,
+                class: d.class_index,
+            })
+            .collect();
         // Camera frames since the last perceived one, at the tracker's frame rate.
         let stamp = frame.color.stamp;
-        let frames = self.last_stamp.map_or(1, |last| (stamp.saturating_sub(last) as f64 * 1e-9 * f64::from(self.tracker_options.frame_rate)).round().max(1.0) as u32);
+        let frames = self.last_stamp.map_or(1, |last| {
+            (stamp.saturating_sub(last) as f64 * 1e-9 * f64::from(self.tracker_options.frame_rate))
+                .round()
+                .max(1.0) as u32
+        });
         self.last_stamp = Some(stamp);
         let tracked = self.tracker.update_after(&inputs, s.warp, frames);
         let tracked_at = Instant::now();
@@ -350,7 +412,12 @@ impl Back {
             // The tracker reports the index of the detection it matched this frame.
             let index = handed[object.detection];
             let detection = &s.detections[index];
-            let points = back_project(&detection.mask, &frame.depth, k, self.projection.depth_range);
+            let points = back_project(
+                &detection.mask,
+                &frame.depth,
+                k,
+                self.projection.depth_range,
+            );
             match reference_points(&points, &self.projection) {
                 Ok(reference) => result.observations.push(Observation {
                     frame: job.index,
@@ -363,7 +430,12 @@ impl Back {
                     points: points.len(),
                     detection: index,
                 }),
-                Err(NoReference::TooFewPoints(n)) => result.dropped.push(Dropped { track_id: object.track_id, class: detection.class, reason: DropReason::TooFewPoints(n), detection: index }),
+                Err(NoReference::TooFewPoints(n)) => result.dropped.push(Dropped {
+                    track_id: object.track_id,
+                    class: detection.class,
+                    reason: DropReason::TooFewPoints(n),
+                    detection: index,
+                }),
             }
         }
         let projected = Instant::now();
@@ -407,11 +479,20 @@ pub struct PerceptionStage {
 
 impl PerceptionStage {
     /// Loads `model` through the onnxruntime `library`, with the thresholds of `config`.
-    pub fn new(config: &Config, model: &Path, library: &Path) -> Result<PerceptionStage, PerceptionError> {
+    pub fn new(
+        config: &Config,
+        model: &Path,
+        library: &Path,
+    ) -> Result<PerceptionStage, PerceptionError> {
         Self::with_options(config, model, library, StageOptions::default())
     }
 
-    pub fn with_options(config: &Config, model: &Path, library: &Path, options: StageOptions) -> Result<PerceptionStage, PerceptionError> {
+    pub fn with_options(
+        config: &Config,
+        model: &Path,
+        library: &Path,
+        options: StageOptions,
+    ) -> Result<PerceptionStage, PerceptionError> {
         let motion = match config.tracking.gmc_method {
             MotionCompensation::SparseOpticalFlow => Some(SparseOpticalFlow::new(GMC_DOWNSCALE)),
             MotionCompensation::None => None,
@@ -439,12 +520,33 @@ impl PerceptionStage {
             track_buffer: t.track_buffer,
             match_thresh: t.match_thresh as f32,
             fuse_score: t.fuse_score,
-            frame_rate: options.camera_rate.map_or(TrackerOptions::default().frame_rate, |hz| hz as f32),
+            frame_rate: options
+                .camera_rate
+                .map_or(TrackerOptions::default().frame_rate, |hz| hz as f32),
         };
-        let projection = ProjectionOptions { depth_range: (p.depth_min, p.depth_max), min_points: p.min_points, base_fraction: p.base_fraction };
-        let tally = PerceptionTally { tracker_frame_rate: tracker_options.frame_rate, ..Default::default() };
-        let back = Back { tracker: BotSort::new(tracker_options), tracker_options, track_confidence, projection, tally, last_stamp: None };
-        Ok(PerceptionStage { segmenter, motion, back, camera_rate_known: options.camera_rate.is_some() })
+        let projection = ProjectionOptions {
+            depth_range: (p.depth_min, p.depth_max),
+            min_points: p.min_points,
+            base_fraction: p.base_fraction,
+        };
+        let tally = PerceptionTally {
+            tracker_frame_rate: tracker_options.frame_rate,
+            ..Default::default()
+        };
+        let back = Back {
+            tracker: BotSort::new(tracker_options),
+            tracker_options,
+            track_confidence,
+            projection,
+            tally,
+            last_stamp: None,
+        };
+        Ok(PerceptionStage {
+            segmenter,
+            motion,
+            back,
+            camera_rate_known: options.camera_rate.is_some(),
+        })
     }
 
     pub fn tally(&self) -> &PerceptionTally {
@@ -456,14 +558,31 @@ impl PerceptionStage {
     }
 
     /// One RGB-D frame, `frame_index` counting from 0 (the camera rate as given, else 30 Hz).
-    pub fn process(&mut self, frame_index: u64, frame: &RgbdFrame, k: &CameraIntrinsics) -> Result<FrameResult, PerceptionError> {
-        self.process_job(&Job { index: frame_index, frame: Arc::new(frame.clone()), k: Arc::new(k.clone()) })
+    pub fn process(
+        &mut self,
+        frame_index: u64,
+        frame: &RgbdFrame,
+        k: &CameraIntrinsics,
+    ) -> Result<FrameResult, PerceptionError> {
+        self.process_job(&Job {
+            index: frame_index,
+            frame: Arc::new(frame.clone()),
+            k: Arc::new(k.clone()),
+        })
     }
 
     fn process_job(&mut self, job: &Job) -> Result<FrameResult, PerceptionError> {
         let (detections, segmentation_s) = segment(&mut self.segmenter, job)?;
         let (warp, motion_s) = compensate(self.motion.as_mut(), job);
-        Ok(self.back.finish(job, Segmented { detections, segmentation_s, warp, motion_s }))
+        Ok(self.back.finish(
+            job,
+            Segmented {
+                detections,
+                segmentation_s,
+                warp,
+                motion_s,
+            },
+        ))
     }
 
     /// The whole stage over a stream of sensor events: `source` feeds the events it reads to the
@@ -592,10 +711,22 @@ impl PerceptionStage {
                         Out::Frame(job, segmented) => {
                             let (detections, segmentation_s) = segmented?;
                             let (warp, motion_s) = match &warp_rx {
-                                Some(rx) => rx.recv().expect("the motion thread answers every frame"),
+                                Some(rx) => {
+                                    rx.recv().expect("the motion thread answers every frame")
+                                }
                                 None => (None, 0.0),
                             };
-                            if sink(back.finish(&job, Segmented { detections, segmentation_s, warp, motion_s })).is_break() {
+                            if sink(back.finish(
+                                &job,
+                                Segmented {
+                                    detections,
+                                    segmentation_s,
+                                    warp,
+                                    motion_s,
+                                },
+                            ))
+                            .is_break()
+                            {
                                 break;
                             }
                         }
@@ -629,17 +760,43 @@ mod tests {
     }
 
     fn library() -> PathBuf {
-        crate::environment::onnxruntime_library().expect("libonnxruntime.so (scripts/setup installs it)")
+        crate::environment::onnxruntime_library()
+            .expect("libonnxruntime.so (scripts/setup installs it)")
     }
 
     fn intrinsics() -> CameraIntrinsics {
-        CameraIntrinsics { width: 128, height: 64, fx: 100.0, fy: 100.0, cx: 64.0, cy: 32.0, distortion_model: String::new(), distortion: Vec::new(), frame_id: String::new() }
+        CameraIntrinsics {
+            width: 128,
+            height: 64,
+            fx: 100.0,
+            fy: 100.0,
+            cx: 64.0,
+            cy: 32.0,
+            distortion_model: String::new(),
+            distortion: Vec::new(),
+            frame_id: String::new(),
+        }
     }
 
     /// A 128 × 64 frame: the tiny model finds a pole and a trunk at image x 32–48, y 16–48.
     fn frame(stamp: u64, depth: impl Fn(u32, u32) -> f32) -> RgbdFrame {
-        let meters = (0..64).flat_map(|v| (0..128).map(move |u| (u, v))).map(|(u, v)| depth(u, v)).collect();
-        RgbdFrame { log_time: stamp, color: ColorImage { stamp, image: RgbImage::new(128, 64) }, depth: DepthImage { stamp, width: 128, height: 64, meters } }
+        let meters = (0..64)
+            .flat_map(|v| (0..128).map(move |u| (u, v)))
+            .map(|(u, v)| depth(u, v))
+            .collect();
+        RgbdFrame {
+            log_time: stamp,
+            color: ColorImage {
+                stamp,
+                image: RgbImage::new(128, 64),
+            },
+            depth: DepthImage {
+                stamp,
+                width: 128,
+                height: 64,
+                meters,
+            },
+        }
     }
 
     /// Frames 1/15 s apart with a texture sliding 2 px per frame (so that the motion
@@ -650,7 +807,8 @@ mod tests {
             let stamp = 1_000_000_000 + i * 66_666_667;
             let mut f = frame(stamp, |u, _| if u % 7 == 0 { f32::NAN } else { 2.0 });
             f.color.image = RgbImage::from_fn(128, 64, |x, y| {
-                let v = ((((x + 2 * i as u32) / 6 + y / 5) % 2) * 150 + (x * 7 + y * 13) % 40) as u8;
+                let v =
+                    ((((x + 2 * i as u32) / 6 + y / 5) % 2) * 150 + (x * 7 + y * 13) % 40) as u8;
                 image::Rgb([v, v / 2, 255 - v])
             });
             events.push(SensorEvent::Frame(f));
@@ -658,12 +816,22 @@ mod tests {
         events
     }
 
-    fn run(stage: &mut PerceptionStage, schedule: Schedule, events: &[SensorEvent]) -> Vec<FrameResult> {
+    fn run(
+        stage: &mut PerceptionStage,
+        schedule: Schedule,
+        events: &[SensorEvent],
+    ) -> Vec<FrameResult> {
         let mut results = Vec::new();
         let fed = stage
             .run(
                 schedule,
-                |emit| events.iter().cloned().take_while(|e| emit(e.clone()).is_continue()).count(),
+                |emit| {
+                    events
+                        .iter()
+                        .cloned()
+                        .take_while(|e| emit(e.clone()).is_continue())
+                        .count()
+                },
                 |r| {
                     results.push(r);
                     ControlFlow::Continue(())
@@ -677,38 +845,79 @@ mod tests {
     #[test]
     fn the_pipelined_run_gives_the_serial_results_and_estimates_the_camera_rate() {
         let config = Config::default();
-        assert_eq!(config.tracking.gmc_method, MotionCompensation::SparseOpticalFlow);
+        assert_eq!(
+            config.tracking.gmc_method,
+            MotionCompensation::SparseOpticalFlow
+        );
         let events = events(14);
         let mut serial = PerceptionStage::new(&config, &fixture(), &library()).unwrap();
         let a = run(&mut serial, Schedule::Serial, &events);
         let mut pipelined = PerceptionStage::new(&config, &fixture(), &library()).unwrap();
         let b = run(&mut pipelined, Schedule::Pipelined, &events);
         assert_eq!(a.len(), 14);
-        assert!(a.iter().map(|r| r.observations.len()).sum::<usize>() > 10, "{a:?}");
+        assert!(
+            a.iter().map(|r| r.observations.len()).sum::<usize>() > 10,
+            "{a:?}"
+        );
         assert_eq!(a, b);
-        assert_eq!(a.iter().map(|r| r.frame).collect::<Vec<_>>(), (0..14).collect::<Vec<_>>());
+        assert_eq!(
+            a.iter().map(|r| r.frame).collect::<Vec<_>>(),
+            (0..14).collect::<Vec<_>>()
+        );
         let (ta, tb) = (serial.tally(), pipelined.tally());
-        assert_eq!((ta.frames_processed, ta.detections, ta.observations), (tb.frames_processed, tb.detections, tb.observations));
-        assert!((ta.tracker_frame_rate - 15.0).abs() < 1e-3 && ta.tracker_frame_rate == tb.tracker_frame_rate, "{}", ta.tracker_frame_rate);
+        assert_eq!(
+            (ta.frames_processed, ta.detections, ta.observations),
+            (tb.frames_processed, tb.detections, tb.observations)
+        );
+        assert!(
+            (ta.tracker_frame_rate - 15.0).abs() < 1e-3
+                && ta.tracker_frame_rate == tb.tracker_frame_rate,
+            "{}",
+            ta.tracker_frame_rate
+        );
         // Each observation points at its detection in `segmented`.
-        for o in a.iter().flat_map(|r| r.observations.iter().map(move |o| (r, o))) {
+        for o in a
+            .iter()
+            .flat_map(|r| r.observations.iter().map(move |o| (r, o)))
+        {
             let d = &o.0.segmented[o.1.detection];
-            assert_eq!((d.bbox, d.confidence, d.class), (o.1.bbox, o.1.confidence, o.1.class));
+            assert_eq!(
+                (d.bbox, d.confidence, d.class),
+                (o.1.bbox, o.1.confidence, o.1.class)
+            );
         }
         // A given rate is taken as is; fewer frames than the estimate needs still get through.
-        let mut given = PerceptionStage::with_options(&config, &fixture(), &library(), StageOptions { camera_rate: Some(6.0), ..Default::default() }).unwrap();
+        let mut given = PerceptionStage::with_options(
+            &config,
+            &fixture(),
+            &library(),
+            StageOptions {
+                camera_rate: Some(6.0),
+                ..Default::default()
+            },
+        )
+        .unwrap();
         assert_eq!(run(&mut given, Schedule::Pipelined, &events[..4]), a[..3]);
         assert_eq!(given.tally().tracker_frame_rate, 6.0);
     }
 
     #[test]
     fn the_camera_rate_is_the_mean_interval_without_gaps_rounded() {
-        assert_eq!(camera_rate_from_stamps(&[0, 33_333_334, 66_666_667, 100_000_000]), Some(30.0));
+        assert_eq!(
+            camera_rate_from_stamps(&[0, 33_333_334, 66_666_667, 100_000_000]),
+            Some(30.0)
+        );
         // A dropped frame (133 ms) is left out.
-        assert_eq!(camera_rate_from_stamps(&[0, 33_366_700, 66_733_400, 200_000_000]), Some(29.97));
+        assert_eq!(
+            camera_rate_from_stamps(&[0, 33_366_700, 66_733_400, 200_000_000]),
+            Some(29.97)
+        );
         // Stamped on a 100 Hz clock, as the simulator's are: 40, 30, 30, 40, 30, 30 ms.
         let ms = [0u64, 40, 70, 100, 140, 170, 200];
-        assert_eq!(camera_rate_from_stamps(&ms.map(|t| t * 1_000_000)), Some(30.0));
+        assert_eq!(
+            camera_rate_from_stamps(&ms.map(|t| t * 1_000_000)),
+            Some(30.0)
+        );
         assert_eq!(camera_rate_from_stamps(&[5, 5]), None);
     }
 
@@ -727,7 +936,13 @@ mod tests {
         let mut seen = 0;
         let fed = stage.run(
             Schedule::Pipelined,
-            |emit| events.iter().cloned().take_while(|e| emit(e.clone()).is_continue()).count(),
+            |emit| {
+                events
+                    .iter()
+                    .cloned()
+                    .take_while(|e| emit(e.clone()).is_continue())
+                    .count()
+            },
             |_| {
                 seen += 1;
                 if seen == 12 {
@@ -741,8 +956,24 @@ mod tests {
         assert!(fed.unwrap() < events.len());
         for schedule in [Schedule::Serial, Schedule::Pipelined] {
             let mut stage = PerceptionStage::new(&config, &fixture(), &library()).unwrap();
-            let e = stage.run(schedule, |emit| events[1..].iter().cloned().take_while(|e| emit(e.clone()).is_continue()).count(), |_| ControlFlow::Continue(())).unwrap_err();
-            assert!(e.to_string().contains("no camera intrinsics before the first RGB-D frame"), "{e}");
+            let e = stage
+                .run(
+                    schedule,
+                    |emit| {
+                        events[1..]
+                            .iter()
+                            .cloned()
+                            .take_while(|e| emit(e.clone()).is_continue())
+                            .count()
+                    },
+                    |_| ControlFlow::Continue(()),
+                )
+                .unwrap_err();
+            assert!(
+                e.to_string()
+                    .contains("no camera intrinsics before the first RGB-D frame"),
+                "{e}"
+            );
         }
     }
 
@@ -754,19 +985,39 @@ mod tests {
         config.perception.confidence_threshold = 0.92;
         let mut at_theta = PerceptionStage::new(&config, &fixture(), &library()).unwrap();
         let b = run(&mut at_theta, Schedule::Serial, &events);
-        let options = StageOptions { evaluation_confidence: Some(0.01), ..Default::default() };
-        let mut evaluating = PerceptionStage::with_options(&config, &fixture(), &library(), options).unwrap();
+        let options = StageOptions {
+            evaluation_confidence: Some(0.01),
+            ..Default::default()
+        };
+        let mut evaluating =
+            PerceptionStage::with_options(&config, &fixture(), &library(), options).unwrap();
         let c = run(&mut evaluating, Schedule::Pipelined, &events);
-        assert!(b.iter().all(|r| r.segmented.len() == 1 && r.detections == 1), "{b:?}");
-        assert!(c.iter().all(|r| r.segmented.len() == 2 && r.segmented[1].confidence == 0.9 && r.detections == 1), "{c:?}");
+        assert!(
+            b.iter()
+                .all(|r| r.segmented.len() == 1 && r.detections == 1),
+            "{b:?}"
+        );
+        assert!(
+            c.iter().all(|r| r.segmented.len() == 2
+                && r.segmented[1].confidence == 0.9
+                && r.detections == 1),
+            "{c:?}"
+        );
         for (b, c) in b.iter().zip(&c) {
-            assert_eq!((&b.observations, &b.dropped, b.detections), (&c.observations, &c.dropped, c.detections));
+            assert_eq!(
+                (&b.observations, &b.dropped, b.detections),
+                (&c.observations, &c.dropped, c.detections)
+            );
             assert_eq!(b.segmented[..], c.segmented[..b.segmented.len()]);
         }
         assert_eq!(at_theta.tally().detections, evaluating.tally().detections);
         // An evaluation confidence above θ_conf changes nothing.
-        let options = StageOptions { evaluation_confidence: Some(0.99), ..Default::default() };
-        let mut above = PerceptionStage::with_options(&config, &fixture(), &library(), options).unwrap();
+        let options = StageOptions {
+            evaluation_confidence: Some(0.99),
+            ..Default::default()
+        };
+        let mut above =
+            PerceptionStage::with_options(&config, &fixture(), &library(), options).unwrap();
         assert_eq!(run(&mut above, Schedule::Serial, &events), b);
     }
 
@@ -776,19 +1027,57 @@ mod tests {
         config.tracking.gmc_method = MotionCompensation::None;
         let mut stage = PerceptionStage::new(&config, &fixture(), &library()).unwrap();
         // A wall at 2 m: the base (lowest quarter, v 40–47) at [mean x, mean y, median z].
-        let r = stage.process(0, &frame(10, |_, _| 2.0), &intrinsics()).unwrap();
+        let r = stage
+            .process(0, &frame(10, |_, _| 2.0), &intrinsics())
+            .unwrap();
         assert_eq!(r.detections, 2);
-        assert_eq!(r.observations.iter().map(|o| (o.track_id, o.class, o.points)).collect::<Vec<_>>(), vec![(1, LandmarkClass::Pole, 512), (2, LandmarkClass::Trunk, 512)]);
+        assert_eq!(
+            r.observations
+                .iter()
+                .map(|o| (o.track_id, o.class, o.points))
+                .collect::<Vec<_>>(),
+            vec![
+                (1, LandmarkClass::Pole, 512),
+                (2, LandmarkClass::Trunk, 512)
+            ]
+        );
         let p = r.observations[0].reference;
         // u 32–47: mean 39.5 → x = (39.5 − 64) · 2 / 100; v 40–47: mean 43.5 → y = 11.5 · 2 / 100.
-        assert!((p.base - Vector3::new(-0.49, 0.23, 2.0)).norm() < 1e-9, "{p:?}");
+        assert!(
+            (p.base - Vector3::new(-0.49, 0.23, 2.0)).norm() < 1e-9,
+            "{p:?}"
+        );
         // The centroid of the whole mask, v 16–47: mean 31.5 → y = −0.5 · 2 / 100.
-        assert!((p.centroid - Vector3::new(-0.49, -0.01, 2.0)).norm() < 1e-9, "{p:?}");
+        assert!(
+            (p.centroid - Vector3::new(-0.49, -0.01, 2.0)).norm() < 1e-9,
+            "{p:?}"
+        );
         // No valid depth: both tracks continue but give no point.
-        let r = stage.process(1, &frame(20, |_, _| f32::NAN), &intrinsics()).unwrap();
+        let r = stage
+            .process(1, &frame(20, |_, _| f32::NAN), &intrinsics())
+            .unwrap();
         assert!(r.observations.is_empty());
-        assert_eq!(r.dropped.iter().map(|d| (d.track_id, d.reason)).collect::<Vec<_>>(), vec![(1, DropReason::TooFewPoints(0)), (2, DropReason::TooFewPoints(0))]);
+        assert_eq!(
+            r.dropped
+                .iter()
+                .map(|d| (d.track_id, d.reason))
+                .collect::<Vec<_>>(),
+            vec![
+                (1, DropReason::TooFewPoints(0)),
+                (2, DropReason::TooFewPoints(0))
+            ]
+        );
         let t = stage.tally();
-        assert_eq!((t.frames_processed, t.detections, t.tracked, t.untracked, t.observations, t.dropped_too_few_points), (2, 4, 4, 0, 2, 2));
+        assert_eq!(
+            (
+                t.frames_processed,
+                t.detections,
+                t.tracked,
+                t.untracked,
+                t.observations,
+                t.dropped_too_few_points
+            ),
+            (2, 4, 4, 0, 2, 2)
+        );
     }
 }

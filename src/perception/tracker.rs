@@ -43,7 +43,15 @@ pub struct TrackerOptions {
 
 impl Default for TrackerOptions {
     fn default() -> Self {
-        TrackerOptions { track_high_thresh: 0.25, track_low_thresh: 0.1, new_track_thresh: 0.25, track_buffer: 30, match_thresh: 0.8, fuse_score: true, frame_rate: 30.0 }
+        TrackerOptions {
+            track_high_thresh: 0.25,
+            track_low_thresh: 0.1,
+            new_track_thresh: 0.25,
+            track_buffer: 30,
+            match_thresh: 0.8,
+            fuse_score: true,
+            frame_rate: 30.0,
+        }
     }
 }
 
@@ -93,7 +101,10 @@ mod kalman {
         mean.fixed_rows_mut::<4>(0).copy_from(&measurement);
         let (w, h) = (measurement[2], measurement[3]);
         let (p, v) = (2.0 * STD_WEIGHT_POSITION, 10.0 * STD_WEIGHT_VELOCITY);
-        (mean, diagonal_squares([p * w, p * h, p * w, p * h, v * w, v * h, v * w, v * h]))
+        (
+            mean,
+            diagonal_squares([p * w, p * h, p * w, p * h, v * w, v * h, v * w, v * h]),
+        )
     }
 
     /// x ← F x, P ← F P Fᵀ + Q with Q from the size before the step.
@@ -105,7 +116,10 @@ mod kalman {
         for i in 0..4 {
             motion[(i, 4 + i)] = 1.0;
         }
-        (motion * mean, motion * covariance * motion.transpose() + motion_cov)
+        (
+            motion * mean,
+            motion * covariance * motion.transpose() + motion_cov,
+        )
     }
 
     /// The state distribution in measurement space: H x and H P Hᵀ + R.
@@ -113,12 +127,19 @@ mod kalman {
         let (w, h) = (mean[2], mean[3]);
         let p = STD_WEIGHT_POSITION;
         let innovation_cov = diagonal_squares([p * w, p * h, p * w, p * h]);
-        (mean.fixed_rows::<4>(0).into_owned(), covariance.fixed_view::<4, 4>(0, 0) + innovation_cov)
+        (
+            mean.fixed_rows::<4>(0).into_owned(),
+            covariance.fixed_view::<4, 4>(0, 0) + innovation_cov,
+        )
     }
 
     /// The correction with a measurement (x, y, w, h): K = P Hᵀ S⁻¹ (solved by Cholesky, S being
     /// symmetric positive definite), x ← x + K (z − H x), P ← P − K S Kᵀ (no gating).
-    pub fn update(mean: &Mean, covariance: &Covariance, measurement: Vector4<f64>) -> (Mean, Covariance) {
+    pub fn update(
+        mean: &Mean,
+        covariance: &Covariance,
+        measurement: Vector4<f64>,
+    ) -> (Mean, Covariance) {
         let (projected_mean, projected_cov) = project(mean, covariance);
         // Kᵀ = S⁻¹ H P, H P being the first four rows of P (P symmetric).
         let hp = covariance.fixed_rows::<4>(0).into_owned();
@@ -132,7 +153,10 @@ mod kalman {
         };
         let gain = gain_t.transpose();
         let innovation = measurement - projected_mean;
-        (mean + gain * innovation, covariance - gain * projected_cov * gain_t)
+        (
+            mean + gain * innovation,
+            covariance - gain * projected_cov * gain_t,
+        )
     }
 }
 
@@ -165,7 +189,12 @@ impl Candidate {
         // xywh2ltwh works on the f64 array parse_bboxes makes (it appends the index column).
         let left = (f64::from(cx) - f64::from(w) / 2.0) as f32;
         let top = (f64::from(cy) - f64::from(h) / 2.0) as f32;
-        Some(Candidate { tlwh: [left, top, w, h], score: detection.score, class: detection.class, detection: index })
+        Some(Candidate {
+            tlwh: [left, top, w, h],
+            score: detection.score,
+            class: detection.class,
+            detection: index,
+        })
     }
 
     fn xyxy(&self) -> [f32; 4] {
@@ -176,7 +205,12 @@ impl Candidate {
     /// (x, y, w, h), the centre computed in f32 from the tlwh box as BOTrack.tlwh_to_xywh does.
     fn measurement(&self) -> Vector4<f64> {
         let [l, t, w, h] = self.tlwh;
-        Vector4::new(f64::from(l + w / 2.0), f64::from(t + h / 2.0), f64::from(w), f64::from(h))
+        Vector4::new(
+            f64::from(l + w / 2.0),
+            f64::from(t + h / 2.0),
+            f64::from(w),
+            f64::from(h),
+        )
     }
 }
 
@@ -216,7 +250,8 @@ impl Track {
     /// STrack.update (a tracked track) and STrack.re_activate (a lost one, keeping its id) differ
     /// only in the tracklet length, which nothing here reads.
     fn update(&mut self, candidate: &Candidate, frame_id: u32) {
-        (self.mean, self.covariance) = kalman::update(&self.mean, &self.covariance, candidate.measurement());
+        (self.mean, self.covariance) =
+            kalman::update(&self.mean, &self.covariance, candidate.measurement());
         self.state = TrackState::Tracked;
         self.is_activated = true;
         self.frame_id = frame_id;
@@ -290,8 +325,17 @@ impl BotSort {
         // camera's rate estimated from jittered stamps (29.9 Hz) must keep 30 frames, not 29.
         // Ultralytics 8.4 takes track_buffer as is (it no longer knows the frame rate): the same
         // at about 30 fps.
-        let max_frames_lost = (f64::from(options.frame_rate) / 30.0 * f64::from(options.track_buffer)).round() as u32;
-        BotSort { options, frame_id: 0, max_frames_lost, last_id: 0, tracked: Vec::new(), lost: Vec::new(), removed: VecDeque::new() }
+        let max_frames_lost =
+            (f64::from(options.frame_rate) / 30.0 * f64::from(options.track_buffer)).round() as u32;
+        BotSort {
+            options,
+            frame_id: 0,
+            max_frames_lost,
+            last_id: 0,
+            tracked: Vec::new(),
+            lost: Vec::new(),
+            removed: VecDeque::new(),
+        }
     }
 
     pub fn options(&self) -> &TrackerOptions {
@@ -303,7 +347,11 @@ impl BotSort {
     /// applied to the predicted tracked and lost tracks and to the unconfirmed ones.
     ///
     /// Returns the confirmed tracks, each matched with one of `detections` this frame.
-    pub fn update(&mut self, detections: &[TrackerDetection], motion: Option<[[f64; 3]; 2]>) -> Vec<TrackedObject> {
+    pub fn update(
+        &mut self,
+        detections: &[TrackerDetection],
+        motion: Option<[[f64; 3]; 2]>,
+    ) -> Vec<TrackedObject> {
         self.update_after(detections, motion, 1)
     }
 
@@ -311,14 +359,23 @@ impl BotSort {
     /// between them were not perceived): the Kalman filter predicts that many constant-velocity
     /// steps and the lost tracks age by as many frames, so that the tracker runs in time, not
     /// in frames perceived. The first frame is frame 1 whatever `frames` says.
-    pub fn update_after(&mut self, detections: &[TrackerDetection], motion: Option<[[f64; 3]; 2]>, frames: u32) -> Vec<TrackedObject> {
+    pub fn update_after(
+        &mut self,
+        detections: &[TrackerDetection],
+        motion: Option<[[f64; 3]; 2]>,
+        frames: u32,
+    ) -> Vec<TrackedObject> {
         let steps = if self.frame_id == 0 { 1 } else { frames.max(1) };
         self.frame_id += steps;
         let frame_id = self.frame_id;
         let options = self.options;
 
         let (mut high, mut low) = (Vec::new(), Vec::new());
-        for candidate in detections.iter().enumerate().filter_map(|(i, d)| Candidate::new(d, i)) {
+        for candidate in detections
+            .iter()
+            .enumerate()
+            .filter_map(|(i, d)| Candidate::new(d, i))
+        {
             if candidate.score >= options.track_high_thresh {
                 high.push(candidate);
             } else if candidate.score > options.track_low_thresh {
@@ -333,9 +390,12 @@ impl BotSort {
         arena.append(&mut self.lost);
         let tracked_before: Vec<usize> = (0..previously_tracked).collect();
         let lost_before: Vec<usize> = (previously_tracked..arena.len()).collect();
-        let (unconfirmed, confirmed): (Vec<usize>, Vec<usize>) = tracked_before.iter().partition(|&&i| !arena[i].is_activated);
+        let (unconfirmed, confirmed): (Vec<usize>, Vec<usize>) = tracked_before
+            .iter()
+            .partition(|&&i| !arena[i].is_activated);
 
-        let (mut activated, mut refind, mut lost, mut removed) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut activated, mut refind, mut lost, mut removed) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
 
         // The unconfirmed tracks are not predicted, only motion-compensated, as in ultralytics.
         let pool = joint_tracks(&arena, &confirmed, &lost_before);
@@ -364,9 +424,17 @@ impl BotSort {
         }
 
         // 2. Low-score detections against the tracked (not lost) tracks left.
-        let remaining: Vec<usize> = first.unmatched_rows.iter().map(|&t| pool[t]).filter(|&i| arena[i].state == TrackState::Tracked).collect();
+        let remaining: Vec<usize> = first
+            .unmatched_rows
+            .iter()
+            .map(|&t| pool[t])
+            .filter(|&i| arena[i].state == TrackState::Tracked)
+            .collect();
         let unmatched = if !remaining.is_empty() && !low.is_empty() {
-            let dists = iou_distance(&boxes(&arena, &remaining), &low.iter().map(Candidate::xyxy).collect::<Vec<_>>());
+            let dists = iou_distance(
+                &boxes(&arena, &remaining),
+                &low.iter().map(Candidate::xyxy).collect::<Vec<_>>(),
+            );
             let second = linear_assignment(&dists, SECOND_MATCH_THRESH);
             for &(t, d) in &second.matches {
                 arena[remaining[t]].update(&low[d], frame_id);
@@ -420,9 +488,20 @@ impl BotSort {
         }
 
         // merge_track_pools.
-        let still_tracked: Vec<usize> = tracked_before.into_iter().filter(|&i| arena[i].state == TrackState::Tracked).collect();
-        let tracked = joint_tracks(&arena, &joint_tracks(&arena, &still_tracked, &activated), &refind);
-        let mut lost_pool = sub_tracks(&arena, &lost_before, tracked.iter().map(|&i| arena[i].track_id).collect());
+        let still_tracked: Vec<usize> = tracked_before
+            .into_iter()
+            .filter(|&i| arena[i].state == TrackState::Tracked)
+            .collect();
+        let tracked = joint_tracks(
+            &arena,
+            &joint_tracks(&arena, &still_tracked, &activated),
+            &refind,
+        );
+        let mut lost_pool = sub_tracks(
+            &arena,
+            &lost_before,
+            tracked.iter().map(|&i| arena[i].track_id).collect(),
+        );
         lost_pool.extend(lost);
         let lost_pool = sub_tracks(&arena, &lost_pool, self.removed.iter().copied().collect());
         let (tracked, lost_pool) = remove_duplicate_tracks(&arena, &tracked, &lost_pool);
@@ -432,18 +511,43 @@ impl BotSort {
         }
 
         let mut slots: Vec<Option<Track>> = arena.into_iter().map(Some).collect();
-        let mut take = |i: usize| slots[i].take().expect("the tracked and lost pools are disjoint");
+        let mut take = |i: usize| {
+            slots[i]
+                .take()
+                .expect("the tracked and lost pools are disjoint")
+        };
         self.tracked = tracked.into_iter().map(&mut take).collect();
         self.lost = lost_pool.into_iter().map(&mut take).collect();
 
-        self.tracked.iter().filter(|t| t.is_activated).map(|t| TrackedObject { track_id: t.track_id, bbox: t.xyxy(), score: t.score, class: t.class, detection: t.detection }).collect()
+        self.tracked
+            .iter()
+            .filter(|t| t.is_activated)
+            .map(|t| TrackedObject {
+                track_id: t.track_id,
+                bbox: t.xyxy(),
+                score: t.score,
+                class: t.class,
+                detection: t.detection,
+            })
+            .collect()
     }
 
     /// BOTSORT.get_dists without ReID: the IoU distance, fused with the detection scores.
-    fn distances(&self, arena: &[Track], tracks: &[usize], candidates: &[Candidate]) -> DMatrix<f32> {
-        let mut dists = iou_distance(&boxes(arena, tracks), &candidates.iter().map(Candidate::xyxy).collect::<Vec<_>>());
+    fn distances(
+        &self,
+        arena: &[Track],
+        tracks: &[usize],
+        candidates: &[Candidate],
+    ) -> DMatrix<f32> {
+        let mut dists = iou_distance(
+            &boxes(arena, tracks),
+            &candidates.iter().map(Candidate::xyxy).collect::<Vec<_>>(),
+        );
         if self.options.fuse_score {
-            fuse_score(&mut dists, &candidates.iter().map(|c| c.score).collect::<Vec<_>>());
+            fuse_score(
+                &mut dists,
+                &candidates.iter().map(|c| c.score).collect::<Vec<_>>(),
+            );
         }
         dists
     }
@@ -456,12 +560,22 @@ fn boxes(arena: &[Track], tracks: &[usize]) -> Vec<[f32; 4]> {
 /// `a` followed by the tracks of `b` whose id is not in `a`.
 fn joint_tracks(arena: &[Track], a: &[usize], b: &[usize]) -> Vec<usize> {
     let ids: HashSet<u64> = a.iter().map(|&i| arena[i].track_id).collect();
-    a.iter().copied().chain(b.iter().copied().filter(|&i| !ids.contains(&arena[i].track_id))).collect()
+    a.iter()
+        .copied()
+        .chain(
+            b.iter()
+                .copied()
+                .filter(|&i| !ids.contains(&arena[i].track_id)),
+        )
+        .collect()
 }
 
 /// The tracks of `a` whose id is not in `ids`.
 fn sub_tracks(arena: &[Track], a: &[usize], ids: HashSet<u64>) -> Vec<usize> {
-    a.iter().copied().filter(|&i| !ids.contains(&arena[i].track_id)).collect()
+    a.iter()
+        .copied()
+        .filter(|&i| !ids.contains(&arena[i].track_id))
+        .collect()
 }
 
 /// Of a tracked and a lost track overlapping with IoU > 0.85, the one tracked for fewer frames
@@ -481,7 +595,13 @@ fn remove_duplicate_tracks(arena: &[Track], a: &[usize], b: &[usize]) -> (Vec<us
             }
         }
     }
-    let keep = |list: &[usize], drop: &[bool]| list.iter().zip(drop).filter(|(_, &d)| !d).map(|(&i, _)| i).collect();
+    let keep = |list: &[usize], drop: &[bool]| {
+        list.iter()
+            .zip(drop)
+            .filter(|(_, &d)| !d)
+            .map(|(&i, _)| i)
+            .collect()
+    };
     (keep(a, &drop_a), keep(b, &drop_b))
 }
 
@@ -524,19 +644,32 @@ struct Assignment {
 fn linear_assignment(cost: &DMatrix<f32>, cost_limit: f64) -> Assignment {
     let (n, m) = cost.shape();
     if n == 0 || m == 0 {
-        return Assignment { matches: Vec::new(), unmatched_rows: (0..n).collect(), unmatched_cols: (0..m).collect() };
+        return Assignment {
+            matches: Vec::new(),
+            unmatched_rows: (0..n).collect(),
+            unmatched_cols: (0..m).collect(),
+        };
     }
     let extended = lapjv::Matrix::from_shape_fn((n + m, n + m), |(i, j)| match (i < n, j < m) {
         // A NaN (from a NaN box) or infinite cost would break the solver's arithmetic: never match it.
-        (true, true) => Some(f64::from(cost[(i, j)])).filter(|c| c.is_finite()).unwrap_or(2.0 * cost_limit.abs() + 1.0),
+        (true, true) => Some(f64::from(cost[(i, j)]))
+            .filter(|c| c.is_finite())
+            .unwrap_or(2.0 * cost_limit.abs() + 1.0),
         (false, false) => 0.0,
         _ => cost_limit / 2.0,
     });
     let Ok((row_to_col, col_to_row)) = lapjv::lapjv(&extended) else {
-        return Assignment { matches: Vec::new(), unmatched_rows: (0..n).collect(), unmatched_cols: (0..m).collect() };
+        return Assignment {
+            matches: Vec::new(),
+            unmatched_rows: (0..n).collect(),
+            unmatched_cols: (0..m).collect(),
+        };
     };
     Assignment {
-        matches: (0..n).filter(|&i| row_to_col[i] < m).map(|i| (i, row_to_col[i])).collect(),
+        matches: (0..n)
+            .filter(|&i| row_to_col[i] < m)
+            .map(|i| (i, row_to_col[i]))
+            .collect(),
         unmatched_rows: (0..n).filter(|&i| row_to_col[i] >= m).collect(),
         unmatched_cols: (0..m).filter(|&j| col_to_row[j] >= n).collect(),
     }
@@ -554,18 +687,30 @@ mod tests {
     #[test]
     fn initiate_then_project_gives_the_documented_covariance() {
         let (mean, cov) = kalman::initiate(Vector4::new(100.0, 50.0, 20.0, 40.0));
-        assert_eq!(mean, Mean::from([100.0, 50.0, 20.0, 40.0, 0.0, 0.0, 0.0, 0.0]));
+        assert_eq!(
+            mean,
+            Mean::from([100.0, 50.0, 20.0, 40.0, 0.0, 0.0, 0.0, 0.0])
+        );
         // std = (2/20 w, 2/20 h, 2/20 w, 2/20 h, 10/160 w, 10/160 h, 10/160 w, 10/160 h)
         let expected = [4.0, 16.0, 4.0, 16.0, 1.5625, 6.25, 1.5625, 6.25];
         for i in 0..8 {
             for j in 0..8 {
-                assert!(close(cov[(i, j)], if i == j { expected[i] } else { 0.0 }), "P[{i},{j}] = {}", cov[(i, j)]);
+                assert!(
+                    close(cov[(i, j)], if i == j { expected[i] } else { 0.0 }),
+                    "P[{i},{j}] = {}",
+                    cov[(i, j)]
+                );
             }
         }
         // R = diag((w/20)², (h/20)², …) = diag(1, 4, 1, 4).
         let (z, s) = kalman::project(&mean, &cov);
         assert_eq!(z, Vector4::new(100.0, 50.0, 20.0, 40.0));
-        assert!((s - Matrix4::from_diagonal(&Vector4::new(5.0, 20.0, 5.0, 20.0))).abs().max() < 1e-12);
+        assert!(
+            (s - Matrix4::from_diagonal(&Vector4::new(5.0, 20.0, 5.0, 20.0)))
+                .abs()
+                .max()
+                < 1e-12
+        );
     }
 
     #[test]
@@ -576,7 +721,12 @@ mod tests {
         assert!(close(mean[0], 102.0) && close(mean[1], 50.0));
         // x: P_xx + P_vv + (w/20)² = 4 + 1.5625 + 1; x–vx: P_vv; vx: P_vv + (w/160)².
         let (pxx, pxv, pvv) = (6.5625, 1.5625, 1.5625 + 0.015625);
-        assert!(close(cov[(0, 0)], pxx) && close(cov[(0, 4)], pxv) && close(cov[(4, 0)], pxv) && close(cov[(4, 4)], pvv));
+        assert!(
+            close(cov[(0, 0)], pxx)
+                && close(cov[(0, 4)], pxv)
+                && close(cov[(4, 0)], pxv)
+                && close(cov[(4, 4)], pvv)
+        );
         assert!(close(cov[(1, 1)], 16.0 + 6.25 + 4.0));
 
         // The axes are independent: in x, S = P_xx + 1, K = (P_xx, P_xv) / S.
@@ -591,36 +741,68 @@ mod tests {
         assert!(close(new_cov[(0, 0)], pxx - pxx * pxx / s));
         assert!(close(new_cov[(0, 4)], pxv - pxx * pxv / s));
         assert!(close(new_cov[(4, 4)], pvv - pxv * pxv / s));
-        assert!(close(new_cov[(2, 2)], cov[(2, 2)] - cov[(2, 2)] * cov[(2, 2)] / (cov[(2, 2)] + 1.0)));
+        assert!(close(
+            new_cov[(2, 2)],
+            cov[(2, 2)] - cov[(2, 2)] * cov[(2, 2)] / (cov[(2, 2)] + 1.0)
+        ));
     }
 
     #[test]
     fn lost_tracks_keep_their_position_velocity_but_not_their_size_velocity() {
-        let candidate = Candidate::new(&TrackerDetection { bbox: [0.0, 0.0, 10.0, 20.0], score: 0.9, class: 0 }, 0).unwrap();
+        let candidate = Candidate::new(
+            &TrackerDetection {
+                bbox: [0.0, 0.0, 10.0, 20.0],
+                score: 0.9,
+                class: 0,
+            },
+            0,
+        )
+        .unwrap();
         let mut track = Track::activate(&candidate, 1, 1);
         track.mean[4] = 1.0;
         track.mean[6] = 0.5;
         track.state = TrackState::Lost;
         track.predict();
-        assert_eq!((track.mean[0], track.mean[2], track.mean[6]), (6.0, 10.0, 0.0));
+        assert_eq!(
+            (track.mean[0], track.mean[2], track.mean[6]),
+            (6.0, 10.0, 0.0)
+        );
     }
 
     #[test]
     fn motion_compensation_rotates_centres_and_velocities_and_scales_sizes() {
-        let candidate = Candidate::new(&TrackerDetection { bbox: [0.0, 0.0, 10.0, 20.0], score: 0.9, class: 0 }, 0).unwrap();
+        let candidate = Candidate::new(
+            &TrackerDetection {
+                bbox: [0.0, 0.0, 10.0, 20.0],
+                score: 0.9,
+                class: 0,
+            },
+            0,
+        )
+        .unwrap();
         let mut track = Track::activate(&candidate, 1, 1);
         track.mean[4] = 1.0;
         let before = track.covariance;
         // A quarter turn then (3, 4): (5, 10) → (−10 + 3, 5 + 4); sizes swap through |R|.
         track.compensate_motion(&[[0.0, -1.0, 3.0], [1.0, 0.0, 4.0]]);
-        assert_eq!(track.mean, Mean::from([-7.0, 9.0, 20.0, 10.0, 0.0, 1.0, 0.0, 0.0]));
-        assert_eq!((track.covariance[(0, 0)], track.covariance[(1, 1)]), (before[(1, 1)], before[(0, 0)]));
+        assert_eq!(
+            track.mean,
+            Mean::from([-7.0, 9.0, 20.0, 10.0, 0.0, 1.0, 0.0, 0.0])
+        );
+        assert_eq!(
+            (track.covariance[(0, 0)], track.covariance[(1, 1)]),
+            (before[(1, 1)], before[(0, 0)])
+        );
     }
 
     #[test]
     fn iou_distance_and_fused_score() {
         let a = [[0.0, 0.0, 10.0, 10.0], [20.0, 20.0, 30.0, 30.0]];
-        let b = [[5.0, 5.0, 15.0, 15.0], [0.0, 0.0, 10.0, 10.0], [100.0, 100.0, 110.0, 120.0]];
+        let b = [
+            [5.0, 5.0, 15.0, 15.0],
+            [0.0, 0.0, 10.0, 10.0],
+            [100.0, 100.0, 110.0, 120.0],
+        ];
         let d = iou_distance(&a, &b);
         assert_eq!(d.shape(), (2, 3));
         assert!((d[(0, 0)] - 6.0 / 7.0).abs() < 1e-6); // 25 / (100 + 100 − 25)
@@ -636,11 +818,23 @@ mod tests {
 
     #[test]
     fn candidates_without_area_are_dropped() {
-        let det = |bbox| TrackerDetection { bbox, score: 0.9, class: 0 };
+        let det = |bbox| TrackerDetection {
+            bbox,
+            score: 0.9,
+            class: 0,
+        };
         assert!(Candidate::new(&det([5.0, 5.0, 5.0, 9.0]), 0).is_none());
         assert!(Candidate::new(&det([5.0, 9.0, 6.0, 9.0]), 0).is_none());
         let c = Candidate::new(&det([1.0, 2.0, 4.0, 8.0]), 3).unwrap();
-        assert_eq!((c.tlwh, c.xyxy(), c.measurement(), c.detection), ([1.0, 2.0, 3.0, 6.0], [1.0, 2.0, 4.0, 8.0], Vector4::new(2.5, 5.0, 3.0, 6.0), 3));
+        assert_eq!(
+            (c.tlwh, c.xyxy(), c.measurement(), c.detection),
+            (
+                [1.0, 2.0, 3.0, 6.0],
+                [1.0, 2.0, 4.0, 8.0],
+                Vector4::new(2.5, 5.0, 3.0, 6.0),
+                3
+            )
+        );
     }
 
     fn assignment(cost: &[&[f32]], limit: f64) -> Assignment {
@@ -652,20 +846,58 @@ mod tests {
     fn assignment_is_optimal_under_the_cost_limit() {
         // Greedy would take (0, 0); the optimum pairs across.
         let a = assignment(&[&[0.3, 0.4], &[0.35, 0.79]], 0.8);
-        assert_eq!(a, Assignment { matches: vec![(0, 1), (1, 0)], unmatched_rows: vec![], unmatched_cols: vec![] });
+        assert_eq!(
+            a,
+            Assignment {
+                matches: vec![(0, 1), (1, 0)],
+                unmatched_rows: vec![],
+                unmatched_cols: vec![]
+            }
+        );
         // Above the limit nothing pairs.
         let a = assignment(&[&[0.1, 0.9], &[0.9, 0.95]], 0.8);
-        assert_eq!(a, Assignment { matches: vec![(0, 0)], unmatched_rows: vec![1], unmatched_cols: vec![1] });
+        assert_eq!(
+            a,
+            Assignment {
+                matches: vec![(0, 0)],
+                unmatched_rows: vec![1],
+                unmatched_cols: vec![1]
+            }
+        );
         // Row 1 could pair with column 0 under the limit, but (0,0) alone costs less than
         // (0,1) + (1,0) counted against the limit: (0.1 − 0.8) < (0.75 − 0.8) + (0.2 − 0.8).
         let a = assignment(&[&[0.1, 0.75], &[0.2, 0.9]], 0.8);
-        assert_eq!(a, Assignment { matches: vec![(0, 0)], unmatched_rows: vec![1], unmatched_cols: vec![1] });
+        assert_eq!(
+            a,
+            Assignment {
+                matches: vec![(0, 0)],
+                unmatched_rows: vec![1],
+                unmatched_cols: vec![1]
+            }
+        );
         // Rectangular, and the empty cases.
         let a = assignment(&[&[0.5, 0.1, 0.6]], 0.8);
-        assert_eq!(a, Assignment { matches: vec![(0, 1)], unmatched_rows: vec![], unmatched_cols: vec![0, 2] });
-        assert_eq!(assignment(&[], 0.8), Assignment { matches: vec![], unmatched_rows: vec![], unmatched_cols: vec![] });
+        assert_eq!(
+            a,
+            Assignment {
+                matches: vec![(0, 1)],
+                unmatched_rows: vec![],
+                unmatched_cols: vec![0, 2]
+            }
+        );
+        assert_eq!(
+            assignment(&[], 0.8),
+            Assignment {
+                matches: vec![],
+                unmatched_rows: vec![],
+                unmatched_cols: vec![]
+            }
+        );
         let a = linear_assignment(&DMatrix::zeros(2, 0), 0.8);
-        assert_eq!((a.matches.len(), a.unmatched_rows, a.unmatched_cols), (0, vec![0, 1], vec![]));
+        assert_eq!(
+            (a.matches.len(), a.unmatched_rows, a.unmatched_cols),
+            (0, vec![0, 1], vec![])
+        );
     }
 
     /// Brute force: the partial matching minimising Σ (c − limit) over its pairs.
@@ -677,7 +909,8 @@ mod tests {
         for j in 0..cost.ncols() {
             if !used[j] {
                 used[j] = true;
-                best_value = best_value.min(f64::from(cost[(row, j)]) - limit + best(cost, limit, row + 1, used));
+                best_value = best_value
+                    .min(f64::from(cost[(row, j)]) - limit + best(cost, limit, row + 1, used));
                 used[j] = false;
             }
         }
@@ -693,8 +926,15 @@ mod tests {
             let cost = DMatrix::from_fn(n, m, |_, _| rng.gen_range(0..=10) as f32 / 10.0);
             let limit = [0.5, 0.7, 0.8][rng.gen_range(0..3)];
             let a = linear_assignment(&cost, limit);
-            let value: f64 = a.matches.iter().map(|&(i, j)| f64::from(cost[(i, j)]) - limit).sum();
-            assert!((value - best(&cost, limit, 0, &mut vec![false; m])).abs() < 1e-6, "{cost} limit {limit}: {a:?}");
+            let value: f64 = a
+                .matches
+                .iter()
+                .map(|&(i, j)| f64::from(cost[(i, j)]) - limit)
+                .sum();
+            assert!(
+                (value - best(&cost, limit, 0, &mut vec![false; m])).abs() < 1e-6,
+                "{cost} limit {limit}: {a:?}"
+            );
             assert_eq!(a.matches.len() + a.unmatched_rows.len(), n);
             assert_eq!(a.matches.len() + a.unmatched_cols.len(), m);
         }
@@ -702,58 +942,129 @@ mod tests {
 
     #[test]
     fn a_track_is_confirmed_on_its_second_frame_and_removed_after_the_buffer() {
-        let mut tracker = BotSort::new(TrackerOptions { track_buffer: 3, ..Default::default() });
-        let det = |x: f32, score| TrackerDetection { bbox: [x, 10.0, x + 20.0, 50.0], score, class: 1 };
+        let mut tracker = BotSort::new(TrackerOptions {
+            track_buffer: 3,
+            ..Default::default()
+        });
+        let det = |x: f32, score| TrackerDetection {
+            bbox: [x, 10.0, x + 20.0, 50.0],
+            score,
+            class: 1,
+        };
         // Frame 1 confirms at once.
         let out = tracker.update(&[det(0.0, 0.9)], None);
-        assert_eq!(out.iter().map(|o| (o.track_id, o.detection, o.class)).collect::<Vec<_>>(), vec![(1, 0, 1)]);
+        assert_eq!(
+            out.iter()
+                .map(|o| (o.track_id, o.detection, o.class))
+                .collect::<Vec<_>>(),
+            vec![(1, 0, 1)]
+        );
         assert_eq!(out[0].bbox, [0.0, 10.0, 20.0, 50.0]);
         // Later tracks output from their second match on; low scores only extend tracks.
-        assert_eq!(tracker.update(&[det(300.0, 0.9), det(1.0, 0.2)], None).iter().map(|o| (o.track_id, o.detection)).collect::<Vec<_>>(), vec![(1, 1)]);
-        assert_eq!(tracker.update(&[det(2.0, 0.9), det(301.0, 0.9)], None).iter().map(|o| (o.track_id, o.detection)).collect::<Vec<_>>(), vec![(1, 0), (2, 1)]);
+        assert_eq!(
+            tracker
+                .update(&[det(300.0, 0.9), det(1.0, 0.2)], None)
+                .iter()
+                .map(|o| (o.track_id, o.detection))
+                .collect::<Vec<_>>(),
+            vec![(1, 1)]
+        );
+        assert_eq!(
+            tracker
+                .update(&[det(2.0, 0.9), det(301.0, 0.9)], None)
+                .iter()
+                .map(|o| (o.track_id, o.detection))
+                .collect::<Vec<_>>(),
+            vec![(1, 0), (2, 1)]
+        );
         // Unseen: lost for track_buffer frames, then re-found with its id...
         for _ in 0..3 {
             assert!(tracker.update(&[], None).is_empty());
         }
-        assert_eq!(tracker.update(&[det(3.0, 0.9)], None).iter().map(|o| o.track_id).collect::<Vec<_>>(), vec![1]);
+        assert_eq!(
+            tracker
+                .update(&[det(3.0, 0.9)], None)
+                .iter()
+                .map(|o| o.track_id)
+                .collect::<Vec<_>>(),
+            vec![1]
+        );
         // ...but not after more: a new track (id 3, as track 2 was started too).
         for _ in 0..5 {
             tracker.update(&[], None);
         }
         assert!(tracker.update(&[det(3.0, 0.9)], None).is_empty());
-        assert_eq!(tracker.update(&[det(3.0, 0.9)], None).iter().map(|o| o.track_id).collect::<Vec<_>>(), vec![3]);
+        assert_eq!(
+            tracker
+                .update(&[det(3.0, 0.9)], None)
+                .iter()
+                .map(|o| o.track_id)
+                .collect::<Vec<_>>(),
+            vec![3]
+        );
     }
 
     #[test]
     fn a_track_removed_as_stale_can_be_refound_on_the_next_frame_only_as_in_ultralytics() {
-        let mut tracker = BotSort::new(TrackerOptions { track_buffer: 3, ..Default::default() });
-        let det = [TrackerDetection { bbox: [0.0, 10.0, 20.0, 50.0], score: 0.9, class: 0 }];
+        let mut tracker = BotSort::new(TrackerOptions {
+            track_buffer: 3,
+            ..Default::default()
+        });
+        let det = [TrackerDetection {
+            bbox: [0.0, 10.0, 20.0, 50.0],
+            score: 0.9,
+            class: 0,
+        }];
         tracker.update(&det, None);
         // Frames 2..=5 unseen: removed on frame 5 (5 − 1 > 3) but still in the lost pool on frame 6.
         for _ in 2..=5 {
             tracker.update(&[], None);
         }
-        assert_eq!(tracker.update(&det, None).iter().map(|o| o.track_id).collect::<Vec<_>>(), vec![1]);
+        assert_eq!(
+            tracker
+                .update(&det, None)
+                .iter()
+                .map(|o| o.track_id)
+                .collect::<Vec<_>>(),
+            vec![1]
+        );
         // Its id being among the removed ones, losing it again drops it at once.
         tracker.update(&[], None);
         assert!(tracker.lost.is_empty() && tracker.tracked.is_empty());
         assert!(tracker.update(&det, None).is_empty());
-        assert_eq!(tracker.update(&det, None).iter().map(|o| o.track_id).collect::<Vec<_>>(), vec![2]);
+        assert_eq!(
+            tracker
+                .update(&det, None)
+                .iter()
+                .map(|o| o.track_id)
+                .collect::<Vec<_>>(),
+            vec![2]
+        );
     }
 
     #[test]
     fn skipped_frames_age_a_lost_track_in_camera_frames() {
-        let det = [TrackerDetection { bbox: [0.0, 10.0, 20.0, 50.0], score: 0.9, class: 0 }];
+        let det = [TrackerDetection {
+            bbox: [0.0, 10.0, 20.0, 50.0],
+            score: 0.9,
+            class: 0,
+        }];
         let ids = |out: Vec<TrackedObject>| out.iter().map(|o| o.track_id).collect::<Vec<_>>();
         // Unseen for four perceived frames: 4 camera frames, kept (4 ≤ 10)...
-        let mut tracker = BotSort::new(TrackerOptions { track_buffer: 10, ..Default::default() });
+        let mut tracker = BotSort::new(TrackerOptions {
+            track_buffer: 10,
+            ..Default::default()
+        });
         tracker.update(&det, None);
         for _ in 0..4 {
             tracker.update_after(&[], None, 1);
         }
         assert_eq!(ids(tracker.update_after(&det, None, 1)), vec![1]);
         // ...but 16 camera frames when each came 4 frames after the last: removed, a new track.
-        let mut tracker = BotSort::new(TrackerOptions { track_buffer: 10, ..Default::default() });
+        let mut tracker = BotSort::new(TrackerOptions {
+            track_buffer: 10,
+            ..Default::default()
+        });
         tracker.update(&det, None);
         for _ in 0..4 {
             tracker.update_after(&[], None, 4);
@@ -766,14 +1077,30 @@ mod tests {
     fn a_box_at_constant_speed_keeps_its_id_across_uneven_gaps() {
         // 20 px wide, 6 px a camera frame; perceived after gaps of 1 to 7 frames.
         let gaps = [1, 1, 1, 1, 5, 1, 6, 2, 7, 3, 5];
-        let det = |frame: u32| [TrackerDetection { bbox: [6.0 * frame as f32, 10.0, 6.0 * frame as f32 + 20.0, 50.0], score: 0.9, class: 0 }];
+        let det = |frame: u32| {
+            [TrackerDetection {
+                bbox: [6.0 * frame as f32, 10.0, 6.0 * frame as f32 + 20.0, 50.0],
+                score: 0.9,
+                class: 0,
+            }]
+        };
         let run = |in_time: bool| {
             let mut tracker = BotSort::default();
             let mut frame = 0;
-            let mut ids = vec![tracker.update(&det(frame), None).iter().map(|o| o.track_id).collect::<Vec<_>>()];
+            let mut ids = vec![tracker
+                .update(&det(frame), None)
+                .iter()
+                .map(|o| o.track_id)
+                .collect::<Vec<_>>()];
             for gap in gaps {
                 frame += gap;
-                ids.push(tracker.update_after(&det(frame), None, if in_time { gap } else { 1 }).iter().map(|o| o.track_id).collect());
+                ids.push(
+                    tracker
+                        .update_after(&det(frame), None, if in_time { gap } else { 1 })
+                        .iter()
+                        .map(|o| o.track_id)
+                        .collect(),
+                );
             }
             ids
         };
@@ -786,9 +1113,23 @@ mod tests {
     fn thresholds_read_as_python_reads_the_yaml() {
         assert_eq!(decimal_f64(0.8), 0.8);
         assert_eq!(decimal_f64(0.25), 0.25);
-        assert_eq!(BotSort::new(TrackerOptions { frame_rate: 15.0, ..Default::default() }).max_frames_lost, 15);
+        assert_eq!(
+            BotSort::new(TrackerOptions {
+                frame_rate: 15.0,
+                ..Default::default()
+            })
+            .max_frames_lost,
+            15
+        );
         assert_eq!(BotSort::default().max_frames_lost, 30);
         // A 30 Hz camera whose rate was estimated a little low still keeps 30 frames.
-        assert_eq!(BotSort::new(TrackerOptions { frame_rate: 29.9, ..Default::default() }).max_frames_lost, 30);
+        assert_eq!(
+            BotSort::new(TrackerOptions {
+                frame_rate: 29.9,
+                ..Default::default()
+            })
+            .max_frames_lost,
+            30
+        );
     }
 }

@@ -79,14 +79,20 @@ impl CameraSpec {
     pub fn optical_mount(&self) -> nalgebra::Isometry3<f64> {
         use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
         let r = self.rpy;
-        Isometry3::from_parts(Translation3::from(Vector3::from(self.translation)), UnitQuaternion::from_euler_angles(r[0], r[1], r[2])) * optical_in_camera_link()
+        Isometry3::from_parts(
+            Translation3::from(Vector3::from(self.translation)),
+            UnitQuaternion::from_euler_angles(r[0], r[1], r[2]),
+        ) * optical_in_camera_link()
     }
 }
 
 /// camera_link → its optical frame: the ROS convention's fixed rotation (roll −90°, yaw −90°).
 pub fn optical_in_camera_link() -> nalgebra::Isometry3<f64> {
     let half_pi = std::f64::consts::FRAC_PI_2;
-    nalgebra::Isometry3::from_parts(nalgebra::Translation3::identity(), nalgebra::UnitQuaternion::from_euler_angles(-half_pi, 0.0, -half_pi))
+    nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::identity(),
+        nalgebra::UnitQuaternion::from_euler_angles(-half_pi, 0.0, -half_pi),
+    )
 }
 
 impl Default for CameraSpec {
@@ -94,7 +100,14 @@ impl Default for CameraSpec {
         // Mounted frontally (as on the paper's Husky), turned towards the row on the right. The
         // D435's colour stream at 640 × 480 is a 4:3 crop of its 69° × 42° sensor: fx ≈ 607–615
         // px in the camera_info of real units (campaigns/README.md), 55.2° across.
-        CameraSpec { width: 640, height: 480, fps: 30.0, hfov_deg: 55.2, translation: [0.45, 0.0, 0.55], rpy: [0.0, 0.12, -0.6] }
+        CameraSpec {
+            width: 640,
+            height: 480,
+            fps: 30.0,
+            hfov_deg: 55.2,
+            translation: [0.45, 0.0, 0.55],
+            rpy: [0.0, 0.12, -0.6],
+        }
     }
 }
 
@@ -158,15 +171,22 @@ impl CampaignSpec {
     /// Reads a campaign file; keys left out keep their defaults, unknown keys are errors. A
     /// relative `layout` path is taken relative to the campaign file.
     pub fn from_file(path: &Path) -> Result<CampaignSpec, CampaignError> {
-        let invalid = |message: String| CampaignError::Invalid { path: path.display().to_string(), message };
+        let invalid = |message: String| CampaignError::Invalid {
+            path: path.display().to_string(),
+            message,
+        };
         let text = std::fs::read_to_string(path).map_err(|e| invalid(e.to_string()))?;
         let mut table: toml::Table = toml::from_str(&text).map_err(|e| invalid(e.to_string()))?;
         let errors = match table.remove("errors") {
             None => ErrorSpec::default(),
-            Some(toml::Value::Table(t)) => ErrorSpec::from_table(t).map_err(|e| invalid(format!("[errors] {e}")))?,
+            Some(toml::Value::Table(t)) => {
+                ErrorSpec::from_table(t).map_err(|e| invalid(format!("[errors] {e}")))?
+            }
             Some(other) => return Err(invalid(format!("errors: expected a table, got {other}"))),
         };
-        let mut spec: CampaignSpec = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| invalid(e.to_string()))?;
+        let mut spec: CampaignSpec = toml::Value::Table(table)
+            .try_into()
+            .map_err(|e: toml::de::Error| invalid(e.to_string()))?;
         spec.errors = errors;
         if let Some(layout) = &spec.layout {
             if layout.is_relative() {
@@ -186,7 +206,9 @@ impl CampaignSpec {
             if v > lo && v <= hi {
                 Ok(())
             } else {
-                Err(format!("{key} = {v} must be above {lo} and at most {hi}{unit}"))
+                Err(format!(
+                    "{key} = {v} must be above {lo} and at most {hi}{unit}"
+                ))
             }
         };
         let (c, l, t) = (&self.camera, &self.vineyard, &self.traverse);
@@ -206,15 +228,36 @@ impl CampaignSpec {
         in_range("vineyard.trunk_spacing", l.trunk_spacing, 0.05, 100.0, " m")?;
         in_range("traverse.speed", t.speed, 0.0, 10.0, " m/s")?;
         in_range("traverse.max_yaw_rate", t.max_yaw_rate, 0.0, 10.0, " rad/s")?;
-        in_range("traverse.max_acceleration", t.max_acceleration, 0.0, 20.0, " m/s²")?;
-        in_range("traverse.max_lateral_acceleration", t.max_lateral_acceleration, 0.0, 20.0, " m/s²")?;
+        in_range(
+            "traverse.max_acceleration",
+            t.max_acceleration,
+            0.0,
+            20.0,
+            " m/s²",
+        )?;
+        in_range(
+            "traverse.max_lateral_acceleration",
+            t.max_lateral_acceleration,
+            0.0,
+            20.0,
+            " m/s²",
+        )?;
         // A surveyed layout brings its own rows.
         if t.inter_rows == 0 || (self.layout.is_none() && t.inter_rows >= l.rows as usize) {
-            return Err(format!("traverse.inter_rows = {} must be at least 1 and fewer than vineyard.rows ({})", t.inter_rows, l.rows));
+            return Err(format!(
+                "traverse.inter_rows = {} must be at least 1 and fewer than vineyard.rows ({})",
+                t.inter_rows, l.rows
+            ));
         }
-        for (key, p) in [("vineyard.missing_pole", l.missing_pole), ("vineyard.replaced_pole", l.replaced_pole), ("vineyard.missing_vine", l.missing_vine)] {
+        for (key, p) in [
+            ("vineyard.missing_pole", l.missing_pole),
+            ("vineyard.replaced_pole", l.replaced_pole),
+            ("vineyard.missing_vine", l.missing_vine),
+        ] {
             if !(0.0..=1.0).contains(&p) {
-                return Err(format!("{key} = {p} is a probability: it must be in [0, 1]"));
+                return Err(format!(
+                    "{key} = {p} is a probability: it must be in [0, 1]"
+                ));
             }
         }
         Ok(())
@@ -223,11 +266,20 @@ impl CampaignSpec {
 
 /// The first number in `value` that is not finite, by its dotted key.
 fn not_finite(key: &str, value: &toml::Value) -> Result<(), String> {
-    let child = |k: &str| if key.is_empty() { k.to_string() } else { format!("{key}.{k}") };
+    let child = |k: &str| {
+        if key.is_empty() {
+            k.to_string()
+        } else {
+            format!("{key}.{k}")
+        }
+    };
     match value {
         toml::Value::Float(f) if !f.is_finite() => Err(format!("{key} = {f} must be finite")),
         toml::Value::Table(t) => t.iter().try_for_each(|(k, v)| not_finite(&child(k), v)),
-        toml::Value::Array(a) => a.iter().enumerate().try_for_each(|(i, v)| not_finite(&format!("{key}[{i}]"), v)),
+        toml::Value::Array(a) => a
+            .iter()
+            .enumerate()
+            .try_for_each(|(i, v)| not_finite(&format!("{key}[{i}]"), v)),
         _ => Ok(()),
     }
 }

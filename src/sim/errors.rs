@@ -190,7 +190,17 @@ pub struct ErrorSpec {
 }
 
 /// The groups of [`ErrorSpec`], by their names in a campaign file.
-pub const GROUPS: [&str; 9] = ["calibration", "intrinsics", "timing", "depth", "gnss", "heading", "terrain", "layout", "survey"];
+pub const GROUPS: [&str; 9] = [
+    "calibration",
+    "intrinsics",
+    "timing",
+    "depth",
+    "gnss",
+    "heading",
+    "terrain",
+    "layout",
+    "survey",
+];
 
 impl Default for ErrorSpec {
     fn default() -> Self {
@@ -202,10 +212,32 @@ impl ErrorSpec {
     pub fn preset(preset: Preset) -> ErrorSpec {
         match preset {
             Preset::Ideal => ErrorSpec {
-                calibration: CalibrationErrors { camera_rotation_deg: 0.0, camera_translation_m: 0.0, antenna_m: 0.0, imu_rotation_deg: 0.0 },
-                intrinsics: IntrinsicErrors { focal_share: 0.0, principal_point_px: 0.0, k1: 0.0 },
-                timing: TimingErrors { camera_latency_ms: [0.0, 0.0], camera_jitter_ms: 0.0, camera_clock_drift_ppm: 0.0, gnss_latency_ms: [0.0, 0.0], gnss_jitter_ms: 0.0, depth_offset_frames: 0.0 },
-                depth: DepthErrors { scale: 0.0, correlated_share: 0.0, correlation_px: 32.0, edge_fattening_px: 0, stereo_baseline_m: 0.0 },
+                calibration: CalibrationErrors {
+                    camera_rotation_deg: 0.0,
+                    camera_translation_m: 0.0,
+                    antenna_m: 0.0,
+                    imu_rotation_deg: 0.0,
+                },
+                intrinsics: IntrinsicErrors {
+                    focal_share: 0.0,
+                    principal_point_px: 0.0,
+                    k1: 0.0,
+                },
+                timing: TimingErrors {
+                    camera_latency_ms: [0.0, 0.0],
+                    camera_jitter_ms: 0.0,
+                    camera_clock_drift_ppm: 0.0,
+                    gnss_latency_ms: [0.0, 0.0],
+                    gnss_jitter_ms: 0.0,
+                    depth_offset_frames: 0.0,
+                },
+                depth: DepthErrors {
+                    scale: 0.0,
+                    correlated_share: 0.0,
+                    correlation_px: 32.0,
+                    edge_fattening_px: 0,
+                    stereo_baseline_m: 0.0,
+                },
                 gnss: GnssErrors {
                     correlated_m: 0.0,
                     correlation_s: 120.0,
@@ -217,14 +249,38 @@ impl ErrorSpec {
                     datum_offset_m: 0.0,
                     datum_offset_up_m: 0.0,
                 },
-                heading: HeadingErrors { hard_iron_ut: 0.0, soft_iron: 0.0, motor_ut: 0.0, post_ut: 0.0, ahrs_time_constant_s: 10.0 },
-                terrain: TerrainErrors { cross_slope_deg: 0.0, slip_deg: 0.0, slip_period_s: [5.0, 20.0], slip_per_slope: 0.0, turn_slip_deg_per_mps2: 0.0 },
+                heading: HeadingErrors {
+                    hard_iron_ut: 0.0,
+                    soft_iron: 0.0,
+                    motor_ut: 0.0,
+                    post_ut: 0.0,
+                    ahrs_time_constant_s: 10.0,
+                },
+                terrain: TerrainErrors {
+                    cross_slope_deg: 0.0,
+                    slip_deg: 0.0,
+                    slip_period_s: [5.0, 20.0],
+                    slip_per_slope: 0.0,
+                    turn_slip_deg_per_mps2: 0.0,
+                },
                 layout: LayoutErrors { pole_lean_deg: 0.0 },
-                survey: SurveyErrors { model: SurveyModel::Exact, sigma_m: 0.0 },
+                survey: SurveyErrors {
+                    model: SurveyModel::Exact,
+                    sigma_m: 0.0,
+                },
             },
             Preset::Realistic => ErrorSpec {
-                calibration: CalibrationErrors { camera_rotation_deg: 0.7, camera_translation_m: 0.015, antenna_m: 0.015, imu_rotation_deg: 0.7 },
-                intrinsics: IntrinsicErrors { focal_share: 0.007, principal_point_px: 3.0, k1: 0.03 },
+                calibration: CalibrationErrors {
+                    camera_rotation_deg: 0.7,
+                    camera_translation_m: 0.015,
+                    antenna_m: 0.015,
+                    imu_rotation_deg: 0.7,
+                },
+                intrinsics: IntrinsicErrors {
+                    focal_share: 0.007,
+                    principal_point_px: 3.0,
+                    k1: 0.03,
+                },
                 timing: TimingErrors {
                     camera_latency_ms: [15.0, 45.0],
                     camera_jitter_ms: 2.0,
@@ -233,7 +289,13 @@ impl ErrorSpec {
                     gnss_jitter_ms: 5.0,
                     depth_offset_frames: 0.5,
                 },
-                depth: DepthErrors { scale: 0.015, correlated_share: 0.6, correlation_px: 32.0, edge_fattening_px: 2, stereo_baseline_m: 0.05 },
+                depth: DepthErrors {
+                    scale: 0.015,
+                    correlated_share: 0.6,
+                    correlation_px: 32.0,
+                    edge_fattening_px: 2,
+                    stereo_baseline_m: 0.05,
+                },
                 gnss: GnssErrors {
                     correlated_m: 0.02,
                     correlation_s: 120.0,
@@ -245,10 +307,25 @@ impl ErrorSpec {
                     datum_offset_m: 0.03,
                     datum_offset_up_m: 0.05,
                 },
-                heading: HeadingErrors { hard_iron_ut: 0.5, soft_iron: 0.02, motor_ut: 1.0, post_ut: 2.0, ahrs_time_constant_s: 10.0 },
-                terrain: TerrainErrors { cross_slope_deg: 3.0, slip_deg: 0.5, slip_period_s: [5.0, 20.0], slip_per_slope: 0.3, turn_slip_deg_per_mps2: 2.0 },
+                heading: HeadingErrors {
+                    hard_iron_ut: 0.5,
+                    soft_iron: 0.02,
+                    motor_ut: 1.0,
+                    post_ut: 2.0,
+                    ahrs_time_constant_s: 10.0,
+                },
+                terrain: TerrainErrors {
+                    cross_slope_deg: 3.0,
+                    slip_deg: 0.5,
+                    slip_period_s: [5.0, 20.0],
+                    slip_per_slope: 0.3,
+                    turn_slip_deg_per_mps2: 2.0,
+                },
                 layout: LayoutErrors { pole_lean_deg: 2.5 },
-                survey: SurveyErrors { model: SurveyModel::RtkBase, sigma_m: 0.02 },
+                survey: SurveyErrors {
+                    model: SurveyModel::RtkBase,
+                    sigma_m: 0.02,
+                },
             },
         }
     }
@@ -266,7 +343,12 @@ impl ErrorSpec {
             "terrain" => self.terrain = ideal.terrain,
             "layout" => self.layout = ideal.layout,
             "survey" => self.survey = ideal.survey,
-            other => return Err(format!("no error group {other:?} (groups: {})", GROUPS.join(", "))),
+            other => {
+                return Err(format!(
+                    "no error group {other:?} (groups: {})",
+                    GROUPS.join(", ")
+                ))
+            }
         }
         Ok(())
     }
@@ -276,7 +358,9 @@ impl ErrorSpec {
     pub fn from_table(mut table: toml::Table) -> Result<ErrorSpec, String> {
         let preset = match table.remove("preset") {
             None => Preset::Realistic,
-            Some(toml::Value::String(s)) => toml::Value::String(s.clone()).try_into::<Preset>().map_err(|_| format!("preset {s:?}: expected \"ideal\" or \"realistic\""))?,
+            Some(toml::Value::String(s)) => toml::Value::String(s.clone())
+                .try_into::<Preset>()
+                .map_err(|_| format!("preset {s:?}: expected \"ideal\" or \"realistic\""))?,
             Some(other) => return Err(format!("preset: expected a string, got {other}")),
         };
         let mut spec = ErrorSpec::preset(preset);
@@ -284,20 +368,33 @@ impl ErrorSpec {
             None => {}
             Some(toml::Value::Array(groups)) => {
                 for g in groups {
-                    let name = g.as_str().ok_or_else(|| format!("off: expected group names, got {g}"))?;
+                    let name = g
+                        .as_str()
+                        .ok_or_else(|| format!("off: expected group names, got {g}"))?;
                     spec.switch_off(name)?;
                 }
             }
             Some(other) => return Err(format!("off: expected a list of group names, got {other}")),
         }
-        let toml::Value::Table(mut merged) = toml::Value::try_from(&spec).map_err(|e| e.to_string())? else { unreachable!("a struct serialises to a table") };
+        let toml::Value::Table(mut merged) =
+            toml::Value::try_from(&spec).map_err(|e| e.to_string())?
+        else {
+            unreachable!("a struct serialises to a table")
+        };
         for (group, value) in table {
-            let (Some(toml::Value::Table(base)), toml::Value::Table(keys)) = (merged.get_mut(&group), &value) else {
-                return Err(format!("{group}: not an error group with keys (groups: {})", GROUPS.join(", ")));
+            let (Some(toml::Value::Table(base)), toml::Value::Table(keys)) =
+                (merged.get_mut(&group), &value)
+            else {
+                return Err(format!(
+                    "{group}: not an error group with keys (groups: {})",
+                    GROUPS.join(", ")
+                ));
             };
             base.extend(keys.clone());
         }
-        let spec: ErrorSpec = toml::Value::Table(merged).try_into().map_err(|e: toml::de::Error| e.message().to_string())?;
+        let spec: ErrorSpec = toml::Value::Table(merged)
+            .try_into()
+            .map_err(|e: toml::de::Error| e.message().to_string())?;
         spec.validate()?;
         Ok(spec)
     }
@@ -309,7 +406,8 @@ impl ErrorSpec {
             "realistic" => Ok(ErrorSpec::preset(Preset::Realistic)),
             path => {
                 let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: {e}"))?;
-                let table: toml::Table = toml::from_str(&text).map_err(|e| format!("{path}: {e}"))?;
+                let table: toml::Table =
+                    toml::from_str(&text).map_err(|e| format!("{path}: {e}"))?;
                 ErrorSpec::from_table(table).map_err(|e| format!("{path}: {e}"))
             }
         }
@@ -351,7 +449,10 @@ impl ErrorSpec {
             ("terrain.cross_slope_deg", self.terrain.cross_slope_deg),
             ("terrain.slip_deg", self.terrain.slip_deg),
             ("terrain.slip_per_slope", self.terrain.slip_per_slope),
-            ("terrain.turn_slip_deg_per_mps2", self.terrain.turn_slip_deg_per_mps2),
+            (
+                "terrain.turn_slip_deg_per_mps2",
+                self.terrain.turn_slip_deg_per_mps2,
+            ),
             ("layout.pole_lean_deg", self.layout.pole_lean_deg),
             ("survey.sigma_m", self.survey.sigma_m),
         ];
@@ -360,7 +461,11 @@ impl ErrorSpec {
                 return Err(format!("{name} = {v}: must be finite and ≥ 0"));
             }
         }
-        for (name, v) in [("depth.correlation_px", d.correlation_px), ("gnss.correlation_s", g.correlation_s), ("heading.ahrs_time_constant_s", h.ahrs_time_constant_s)] {
+        for (name, v) in [
+            ("depth.correlation_px", d.correlation_px),
+            ("gnss.correlation_s", g.correlation_s),
+            ("heading.ahrs_time_constant_s", h.ahrs_time_constant_s),
+        ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} = {v}: must be finite and > 0"));
             }
@@ -372,15 +477,21 @@ impl ErrorSpec {
             ("terrain.slip_period_s", self.terrain.slip_period_s),
         ] {
             if !(a.is_finite() && b.is_finite() && 0.0 <= a && a <= b) {
-                return Err(format!("{name} = [{a}, {b}]: must be finite with 0 ≤ first ≤ second"));
+                return Err(format!(
+                    "{name} = [{a}, {b}]: must be finite with 0 ≤ first ≤ second"
+                ));
             }
         }
         if d.correlated_share > 1.0 || t.depth_offset_frames > 1.0 {
-            return Err("depth.correlated_share and timing.depth_offset_frames are at most 1".into());
+            return Err(
+                "depth.correlated_share and timing.depth_offset_frames are at most 1".into(),
+            );
         }
         // A σ beyond these draws slopes no rover drives and side-slips no tracker holds.
         if self.terrain.cross_slope_deg > 10.0 || self.terrain.slip_deg > 10.0 {
-            return Err("terrain.cross_slope_deg and terrain.slip_deg are at most 10 (σ, deg)".into());
+            return Err(
+                "terrain.cross_slope_deg and terrain.slip_deg are at most 10 (σ, deg)".into(),
+            );
         }
         if self.terrain.slip_period_s[0] <= 0.0 {
             return Err("terrain.slip_period_s: periods must be longer than 0 s".into());
@@ -395,7 +506,9 @@ impl ErrorSpec {
 /// The random stream of one error source: the campaign seed and the source's own constant.
 pub fn stream(seed: u64, source: &str) -> ChaCha8Rng {
     // FNV-1a of the name, so each source's stream is fixed by its name alone.
-    let tag = source.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+    let tag = source.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    });
     ChaCha8Rng::seed_from_u64(seed ^ tag)
 }
 
@@ -431,11 +544,17 @@ pub struct Mount {
 impl Mount {
     pub fn of(iso: &Isometry3<f64>) -> Mount {
         let (r, p, y) = iso.rotation.euler_angles();
-        Mount { translation: iso.translation.vector.into(), rpy: [r, p, y] }
+        Mount {
+            translation: iso.translation.vector.into(),
+            rpy: [r, p, y],
+        }
     }
     pub fn isometry(&self) -> Isometry3<f64> {
         let [r, p, y] = self.rpy;
-        Isometry3::from_parts(Translation3::from(Vector3::from(self.translation)), UnitQuaternion::from_euler_angles(r, p, y))
+        Isometry3::from_parts(
+            Translation3::from(Vector3::from(self.translation)),
+            UnitQuaternion::from_euler_angles(r, p, y),
+        )
     }
 }
 
@@ -489,7 +608,13 @@ pub struct Lens {
 
 impl Lens {
     pub fn of(k: &CameraIntrinsics) -> Lens {
-        Lens { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, distortion: k.distortion.clone() }
+        Lens {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+            distortion: k.distortion.clone(),
+        }
     }
 }
 
@@ -515,12 +640,19 @@ impl Drawn {
         let e = &spec.errors;
         let c = &spec.camera;
         let mut rng = stream(spec.seed, "calibration");
-        let nominal = Mount { translation: c.translation, rpy: c.rpy }.isometry();
+        let nominal = Mount {
+            translation: c.translation,
+            rpy: c.rpy,
+        }
+        .isometry();
         let camera_link = Isometry3::from_parts(
-            Translation3::from(nominal.translation.vector + normal3(&mut rng) * e.calibration.camera_translation_m),
+            Translation3::from(
+                nominal.translation.vector + normal3(&mut rng) * e.calibration.camera_translation_m,
+            ),
             nominal.rotation * small_rotation(&mut rng, e.calibration.camera_rotation_deg),
         );
-        let antenna = Vector3::from(spec.gnss.antenna) + normal3(&mut rng) * e.calibration.antenna_m;
+        let antenna =
+            Vector3::from(spec.gnss.antenna) + normal3(&mut rng) * e.calibration.antenna_m;
         let imu_mount = small_rotation(&mut rng, e.calibration.imu_rotation_deg);
         let optical_mount = camera_link * super::campaign::optical_in_camera_link();
 
@@ -557,7 +689,8 @@ mod tests {
 
     #[test]
     fn a_table_starts_from_its_preset_and_replaces_only_the_keys_it_names() {
-        let table: toml::Table = toml::from_str("preset = \"ideal\"\n[gnss]\nwrong_fixes_per_hour = 10.0\n").unwrap();
+        let table: toml::Table =
+            toml::from_str("preset = \"ideal\"\n[gnss]\nwrong_fixes_per_hour = 10.0\n").unwrap();
         let spec = ErrorSpec::from_table(table).unwrap();
         let mut want = ErrorSpec::preset(Preset::Ideal);
         want.gnss.wrong_fixes_per_hour = 10.0;

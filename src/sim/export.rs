@@ -49,7 +49,10 @@ pub struct LabelRule {
 
 impl Default for LabelRule {
     fn default() -> Self {
-        LabelRule { min_area: 100, min_visibility: 0.5 }
+        LabelRule {
+            min_area: 100,
+            min_visibility: 0.5,
+        }
     }
 }
 
@@ -74,7 +77,13 @@ pub struct DatasetOptions {
 
 impl Default for DatasetOptions {
     fn default() -> Self {
-        DatasetOptions { every: 10, block: 30, jpeg_quality: 92, label: LabelRule::default(), randomise: 0.0 }
+        DatasetOptions {
+            every: 10,
+            block: 30,
+            jpeg_quality: 92,
+            label: LabelRule::default(),
+            randomise: 0.0,
+        }
     }
 }
 
@@ -98,7 +107,9 @@ impl Split {
     /// Block `b` of campaign `name`: eight in ten train, one val, one test, the pattern shifted
     /// per campaign so short campaigns still get all three.
     fn of_block(name: &str, b: u64) -> Split {
-        let shift = name.bytes().fold(0u64, |h, c| h.wrapping_mul(31).wrapping_add(c as u64));
+        let shift = name
+            .bytes()
+            .fold(0u64, |h, c| h.wrapping_mul(31).wrapping_add(c as u64));
         match (b + shift) % 10 {
             8 => Split::Val,
             9 => Split::Test,
@@ -119,7 +130,11 @@ pub struct Instance {
 }
 
 /// The instances of a frame's mask, by landmark id.
-pub fn instances(frame: &Frame, width: u32, class_of: &impl Fn(u64) -> Option<LandmarkClass>) -> Vec<Instance> {
+pub fn instances(
+    frame: &Frame,
+    width: u32,
+    class_of: &impl Fn(u64) -> Option<LandmarkClass>,
+) -> Vec<Instance> {
     let mut by_id: BTreeMap<u64, Instance> = BTreeMap::new();
     for (i, &value) in frame.instance.iter().enumerate() {
         if value == 0 {
@@ -128,7 +143,12 @@ pub fn instances(frame: &Frame, width: u32, class_of: &impl Fn(u64) -> Option<La
         let id = u64::from(value - 1);
         let (u, v) = (i as u32 % width, i as u32 / width);
         let Some(class) = class_of(id) else { continue };
-        let entry = by_id.entry(id).or_insert(Instance { id, class, area: 0, bbox: [u, v, u, v] });
+        let entry = by_id.entry(id).or_insert(Instance {
+            id,
+            class,
+            area: 0,
+            bbox: [u, v, u, v],
+        });
         entry.area += 1;
         let b = &mut entry.bbox;
         *b = [b[0].min(u), b[1].min(v), b[2].max(u), b[3].max(v)];
@@ -147,14 +167,32 @@ pub fn polygon(frame: &Frame, width: u32, instance: &Instance) -> Vec<[f64; 2]> 
     let mask = GrayImage::from_fn(w, h, |x, y| {
         let (u, v) = (x as i64 + u0 as i64 - 1, y as i64 + v0 as i64 - 1);
         let inside = u >= 0 && v >= 0 && u <= u1 as i64 && v <= v1 as i64;
-        image::Luma([if inside && frame.instance[(v as u32 * width + u as u32) as usize] == value { 255 } else { 0 }])
+        image::Luma([
+            if inside && frame.instance[(v as u32 * width + u as u32) as usize] == value {
+                255
+            } else {
+                0
+            },
+        ])
     });
     let mut pieces: Vec<Vec<[f64; 2]>> = find_contours::<i32>(&mask)
         .into_iter()
         .filter(|c| c.border_type == BorderType::Outer)
         .map(|c| {
-            let points = if c.points.len() > 3 { approximate_polygon_dp(&c.points, 0.5, true) } else { c.points };
-            points.iter().map(|p: &Point<i32>| [(p.x + u0 as i32 - 1) as f64 + 0.5, (p.y + v0 as i32 - 1) as f64 + 0.5]).collect()
+            let points = if c.points.len() > 3 {
+                approximate_polygon_dp(&c.points, 0.5, true)
+            } else {
+                c.points
+            };
+            points
+                .iter()
+                .map(|p: &Point<i32>| {
+                    [
+                        (p.x + u0 as i32 - 1) as f64 + 0.5,
+                        (p.y + v0 as i32 - 1) as f64 + 0.5,
+                    ]
+                })
+                .collect()
         })
         .collect();
     pieces.sort_by_key(|p| std::cmp::Reverse(p.len()));
@@ -183,7 +221,9 @@ fn join_pieces(mut pieces: Vec<Vec<[f64; 2]>>) -> Vec<[f64; 2]> {
     let mut chain = vec![pieces.remove(0)];
     while !pieces.is_empty() {
         let last = chain.last().expect("not empty");
-        let k = (0..pieces.len()).min_by(|&a, &b| dist(last, &pieces[a]).total_cmp(&dist(last, &pieces[b]))).expect("not empty");
+        let k = (0..pieces.len())
+            .min_by(|&a, &b| dist(last, &pieces[a]).total_cmp(&dist(last, &pieces[b])))
+            .expect("not empty");
         chain.push(pieces.remove(k));
     }
     let mut out = Vec::new();
@@ -232,7 +272,9 @@ pub struct DatasetReport {
 }
 
 fn write(path: PathBuf, bytes: &[u8]) -> Result<(), SimError> {
-    write_atomic(&path, bytes).map(|_| ()).map_err(|source| SimError::Write { path, source })
+    write_atomic(&path, bytes)
+        .map(|_| ())
+        .map_err(|source| SimError::Write { path, source })
 }
 
 impl Dataset {
@@ -240,10 +282,17 @@ impl Dataset {
         for kind in ["images", "labels"] {
             for split in [Split::Train, Split::Val, Split::Test] {
                 let dir = root.join(kind).join(split.name());
-                std::fs::create_dir_all(&dir).map_err(|source| SimError::Write { path: dir, source })?;
+                std::fs::create_dir_all(&dir)
+                    .map_err(|source| SimError::Write { path: dir, source })?;
             }
         }
-        Ok(Dataset { root: root.to_path_buf(), options, images: BTreeMap::new(), labels: BTreeMap::new(), sequences: Vec::new() })
+        Ok(Dataset {
+            root: root.to_path_buf(),
+            options,
+            images: BTreeMap::new(),
+            labels: BTreeMap::new(),
+            sequences: Vec::new(),
+        })
     }
 
     /// The share of training images rendered as randomised variants.
@@ -258,13 +307,27 @@ impl Dataset {
 
     /// Starts the tracking ground truth of one campaign.
     pub fn sequence(&self, campaign: &str, width: u32, height: u32, fps: f64) -> Sequence {
-        Sequence { campaign: campaign.to_string(), width, height, fps, frames: 0, gt: BTreeMap::new() }
+        Sequence {
+            campaign: campaign.to_string(),
+            width,
+            height,
+            fps,
+            frames: 0,
+            gt: BTreeMap::new(),
+        }
     }
 
     /// Adds camera frame `index` (from 0) of `sequence`: always to the tracking ground truth, and
     /// as a training image when it falls on the stride. `unoccluded` gives a landmark's
     /// unoccluded area in this frame.
-    pub fn add(&mut self, sequence: &mut Sequence, index: u64, frame: &Frame, instances: &[Instance], unoccluded: impl Fn(u64) -> u32) -> Result<(), SimError> {
+    pub fn add(
+        &mut self,
+        sequence: &mut Sequence,
+        index: u64,
+        frame: &Frame,
+        instances: &[Instance],
+        unoccluded: impl Fn(u64) -> u32,
+    ) -> Result<(), SimError> {
         let (visibility, labelled) = self.label(instances, unoccluded);
         sequence.add(index, instances, &visibility, &labelled);
         if !self.keeps(index) {
@@ -275,41 +338,91 @@ impl Dataset {
 
     /// Adds camera frame `index` of `sequence` as a training image only: a randomised variant,
     /// which belongs to no tracking sequence (its camera jumps from one such frame to the next).
-    pub fn add_variant(&mut self, sequence: &Sequence, index: u64, frame: &Frame, instances: &[Instance], unoccluded: impl Fn(u64) -> u32) -> Result<(), SimError> {
+    pub fn add_variant(
+        &mut self,
+        sequence: &Sequence,
+        index: u64,
+        frame: &Frame,
+        instances: &[Instance],
+        unoccluded: impl Fn(u64) -> u32,
+    ) -> Result<(), SimError> {
         let (_, labelled) = self.label(instances, unoccluded);
         self.write_image(sequence, index, frame, instances, &labelled)
     }
 
     /// Each instance's visibility and whether the label rule labels it.
-    fn label(&self, instances: &[Instance], unoccluded: impl Fn(u64) -> u32) -> (Vec<f64>, Vec<bool>) {
-        let visibility: Vec<f64> = instances.iter().map(|i| (i.area as f64 / unoccluded(i.id).max(i.area) as f64).min(1.0)).collect();
-        let labelled = instances.iter().zip(&visibility).map(|(i, &v)| self.options.label.labels(i.area, v)).collect();
+    fn label(
+        &self,
+        instances: &[Instance],
+        unoccluded: impl Fn(u64) -> u32,
+    ) -> (Vec<f64>, Vec<bool>) {
+        let visibility: Vec<f64> = instances
+            .iter()
+            .map(|i| (i.area as f64 / unoccluded(i.id).max(i.area) as f64).min(1.0))
+            .collect();
+        let labelled = instances
+            .iter()
+            .zip(&visibility)
+            .map(|(i, &v)| self.options.label.labels(i.area, v))
+            .collect();
         (visibility, labelled)
     }
 
-    fn write_image(&mut self, sequence: &Sequence, index: u64, frame: &Frame, instances: &[Instance], labelled: &[bool]) -> Result<(), SimError> {
+    fn write_image(
+        &mut self,
+        sequence: &Sequence,
+        index: u64,
+        frame: &Frame,
+        instances: &[Instance],
+        labelled: &[bool],
+    ) -> Result<(), SimError> {
         let split = Split::of_block(&sequence.campaign, index / self.options.block);
         let stem = format!("{}_{:06}", sequence.campaign, index);
         let mut jpeg = Vec::new();
         image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, self.options.jpeg_quality)
             .encode_image(&frame.color)
-            .map_err(|e| SimError::Write { path: self.root.join(&stem), source: std::io::Error::other(e) })?;
-        write(self.root.join("images").join(split.name()).join(format!("{stem}.jpg")), &jpeg)?;
+            .map_err(|e| SimError::Write {
+                path: self.root.join(&stem),
+                source: std::io::Error::other(e),
+            })?;
+        write(
+            self.root
+                .join("images")
+                .join(split.name())
+                .join(format!("{stem}.jpg")),
+            &jpeg,
+        )?;
         let (w, h) = (sequence.width as f64, sequence.height as f64);
         let mut label = String::new();
-        for inst in instances.iter().zip(labelled).filter(|(_, &l)| l).map(|(i, _)| i) {
+        for inst in instances
+            .iter()
+            .zip(labelled)
+            .filter(|(_, &l)| l)
+            .map(|(i, _)| i)
+        {
             let outline = polygon(frame, sequence.width, inst);
             if outline.len() < 3 {
                 continue;
             }
             let _ = write!(label, "{}", inst.class.id());
             for [x, y] in outline {
-                let _ = write!(label, " {:.6} {:.6}", (x / w).clamp(0.0, 1.0), (y / h).clamp(0.0, 1.0));
+                let _ = write!(
+                    label,
+                    " {:.6} {:.6}",
+                    (x / w).clamp(0.0, 1.0),
+                    (y / h).clamp(0.0, 1.0)
+                );
             }
             label.push('\n');
             *self.labels.entry(inst.class).or_default() += 1;
         }
-        write(self.root.join("labels").join(split.name()).join(format!("{stem}.txt")), label.as_bytes())?;
+        write(
+            self.root
+                .join("labels")
+                .join(split.name())
+                .join(format!("{stem}.txt")),
+            label.as_bytes(),
+        )?;
         *self.images.entry(split).or_default() += 1;
         Ok(())
     }
@@ -317,13 +430,22 @@ impl Dataset {
     /// Writes a campaign's tracking ground truth, with its map (`ground_truth/<campaign>_gt.geojson`).
     pub fn finish_sequence(&mut self, sequence: Sequence, map: &str) -> Result<(), SimError> {
         let dir = self.root.join("ground_truth");
-        std::fs::create_dir_all(&dir).map_err(|source| SimError::Write { path: dir.clone(), source })?;
-        write(dir.join(format!("{}_gt.geojson", sequence.campaign)), map.as_bytes())?;
+        std::fs::create_dir_all(&dir).map_err(|source| SimError::Write {
+            path: dir.clone(),
+            source,
+        })?;
+        write(
+            dir.join(format!("{}_gt.geojson", sequence.campaign)),
+            map.as_bytes(),
+        )?;
         for (class, rows) in &sequence.gt {
             let name = format!("{}_{}", sequence.campaign, class.name());
             let dir = self.root.join("mot").join(&name);
             let gt_dir = dir.join("gt");
-            std::fs::create_dir_all(&gt_dir).map_err(|source| SimError::Write { path: gt_dir.clone(), source })?;
+            std::fs::create_dir_all(&gt_dir).map_err(|source| SimError::Write {
+                path: gt_dir.clone(),
+                source,
+            })?;
             write(gt_dir.join("gt.txt"), rows.as_bytes())?;
             let info = format!(
                 "[Sequence]\nname={name}\nimDir=img1\nframeRate={}\nseqLength={}\nimWidth={}\nimHeight={}\nimExt=.jpg\n",
@@ -352,9 +474,17 @@ impl Dataset {
             seqmap += s;
             seqmap.push('\n');
         }
-        std::fs::create_dir_all(self.root.join("mot")).map_err(|source| SimError::Write { path: self.root.join("mot"), source })?;
+        std::fs::create_dir_all(self.root.join("mot")).map_err(|source| SimError::Write {
+            path: self.root.join("mot"),
+            source,
+        })?;
         write(self.root.join("mot").join("seqmap.txt"), seqmap.as_bytes())?;
-        Ok(DatasetReport { root: self.root, images: self.images, labels: self.labels, sequences })
+        Ok(DatasetReport {
+            root: self.root,
+            images: self.images,
+            labels: self.labels,
+            sequences,
+        })
     }
 }
 
@@ -376,7 +506,17 @@ impl Sequence {
             let consider = u8::from(labelled);
             // frame, id, left, top, width, height, conf (1 = evaluate), class, visibility; MOT
             // boxes are 1-based.
-            let row = format!("{},{},{},{},{},{},{},1,{:.3}\n", index + 1, inst.id + 1, u0 + 1, v0 + 1, u1 - u0 + 1, v1 - v0 + 1, consider, visibility);
+            let row = format!(
+                "{},{},{},{},{},{},{},1,{:.3}\n",
+                index + 1,
+                inst.id + 1,
+                u0 + 1,
+                v0 + 1,
+                u1 - u0 + 1,
+                v1 - v0 + 1,
+                consider,
+                visibility
+            );
             self.gt.entry(inst.class).or_default().push_str(&row);
         }
     }
@@ -396,7 +536,12 @@ mod tests {
             }
         }
         let n = (width * height) as usize;
-        Frame { color: image::RgbImage::new(width, height), depth: vec![1.0; n], instance, thin: vec![false; n] }
+        Frame {
+            color: image::RgbImage::new(width, height),
+            depth: vec![1.0; n],
+            instance,
+            thin: vec![false; n],
+        }
     }
 
     #[test]
@@ -404,11 +549,22 @@ mod tests {
         // Landmark 4 (value 5) covers columns 10–14, rows 20–39.
         let f = frame_with(64, 48, &[(5, [10, 20, 14, 39])]);
         let insts = instances(&f, 64, &|id| (id == 4).then_some(LandmarkClass::Pole));
-        assert_eq!(insts, vec![Instance { id: 4, class: LandmarkClass::Pole, area: 100, bbox: [10, 20, 14, 39] }]);
+        assert_eq!(
+            insts,
+            vec![Instance {
+                id: 4,
+                class: LandmarkClass::Pole,
+                area: 100,
+                bbox: [10, 20, 14, 39]
+            }]
+        );
         let mut outline = polygon(&f, 64, &insts[0]);
         outline.sort_by(|a, b| a.partial_cmp(b).unwrap());
         // The outline runs through the centres of the corner pixels.
-        assert_eq!(outline, vec![[10.5, 20.5], [10.5, 39.5], [14.5, 20.5], [14.5, 39.5]]);
+        assert_eq!(
+            outline,
+            vec![[10.5, 20.5], [10.5, 39.5], [14.5, 20.5], [14.5, 39.5]]
+        );
     }
 
     #[test]
@@ -430,20 +586,48 @@ mod tests {
     fn only_landmarks_large_and_unhidden_enough_are_labelled_the_rest_are_ignored_in_tracking() {
         // Landmark 0: 10 × 20 = 200 px of 200 (labelled); landmark 1: 5 × 10 = 50 px, too small;
         // landmark 2: 10 × 20 = 200 px of a 500 px silhouette (visibility 0.4), too hidden.
-        let f = frame_with(64, 48, &[(1, [0, 0, 9, 19]), (2, [20, 0, 24, 9]), (3, [40, 0, 49, 19])]);
+        let f = frame_with(
+            64,
+            48,
+            &[
+                (1, [0, 0, 9, 19]),
+                (2, [20, 0, 24, 9]),
+                (3, [40, 0, 49, 19]),
+            ],
+        );
         let insts = instances(&f, 64, &|_| Some(LandmarkClass::Trunk));
         let root = std::env::temp_dir().join(format!("vinept-label-rule-{}", std::process::id()));
-        let mut dataset = Dataset::create(&root, DatasetOptions { every: 1, ..Default::default() }).unwrap();
+        let mut dataset = Dataset::create(
+            &root,
+            DatasetOptions {
+                every: 1,
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let mut sequence = dataset.sequence("august", 64, 48, 30.0);
-        dataset.add(&mut sequence, 0, &f, &insts, |id| [200, 50, 500][id as usize]).unwrap();
+        dataset
+            .add(&mut sequence, 0, &f, &insts, |id| {
+                [200, 50, 500][id as usize]
+            })
+            .unwrap();
         dataset.finish_sequence(sequence, "{}").unwrap();
         let split = Split::of_block("august", 0).name();
-        let label = std::fs::read_to_string(root.join("labels").join(split).join("august_000000.txt")).unwrap();
+        let label =
+            std::fs::read_to_string(root.join("labels").join(split).join("august_000000.txt"))
+                .unwrap();
         assert_eq!(label.lines().count(), 1, "{label}");
         assert!(label.starts_with("0 0.007812 0.010417 "), "{label}");
         let gt = std::fs::read_to_string(root.join("mot/august_trunk/gt/gt.txt")).unwrap();
-        let consider: Vec<(&str, &str)> = gt.lines().map(|l| l.split(',').collect::<Vec<_>>()).map(|r| (r[6], r[8])).collect();
-        assert_eq!(consider, vec![("1", "1.000"), ("0", "1.000"), ("0", "0.400")]);
+        let consider: Vec<(&str, &str)> = gt
+            .lines()
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .map(|r| (r[6], r[8]))
+            .collect();
+        assert_eq!(
+            consider,
+            vec![("1", "1.000"), ("0", "1.000"), ("0", "0.400")]
+        );
         std::fs::remove_dir_all(&root).unwrap();
     }
 

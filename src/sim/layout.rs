@@ -85,7 +85,11 @@ pub struct LayoutParams {
 impl Default for LayoutParams {
     fn default() -> Self {
         LayoutParams {
-            datum: Geodetic { lat: 44.5, lon: 11.35, alt: 40.0 },
+            datum: Geodetic {
+                lat: 44.5,
+                lon: 11.35,
+                alt: 40.0,
+            },
             rows: 4,
             row_length: 100.0,
             row_spacing: 2.5,
@@ -119,14 +123,38 @@ impl LayoutParams {
         let mut next_id = 0u64;
         for r in 0..self.rows {
             let steps = (self.row_length / 2.0).ceil() as usize;
-            rows.push(Row { id: r, line: (0..=steps).map(|i| point_at(r, self.row_length * i as f64 / steps as f64, 0.0)).collect() });
+            rows.push(Row {
+                id: r,
+                line: (0..=steps)
+                    .map(|i| point_at(r, self.row_length * i as f64 / steps as f64, 0.0))
+                    .collect(),
+            });
             // The vineyard's usual pole material for this row; a replaced pole differs.
-            let usual = if r % 2 == 0 { Material::Concrete } else { Material::Wood };
+            let usual = if r % 2 == 0 {
+                Material::Concrete
+            } else {
+                Material::Wood
+            };
             let n_spans = (self.row_length / self.pole_spacing).round().max(1.0) as usize;
             let span = self.row_length / n_spans as f64;
-            let mut push = |class, s: f64, axis: Vector3<f64>, height, radius, material, rng: &mut ChaCha8Rng| {
+            let mut push = |class,
+                            s: f64,
+                            axis: Vector3<f64>,
+                            height,
+                            radius,
+                            material,
+                            rng: &mut ChaCha8Rng| {
                 let p = point_at(r, s + jitter.sample(rng), jitter.sample(rng));
-                landmarks.push(SimLandmark { id: next_id, class, row: r, base: Vector3::new(p.x, p.y, 0.0), axis, height, radius, material });
+                landmarks.push(SimLandmark {
+                    id: next_id,
+                    class,
+                    row: r,
+                    base: Vector3::new(p.x, p.y, 0.0),
+                    axis,
+                    height,
+                    radius,
+                    material,
+                });
                 next_id += 1;
             };
             for k in 0..=n_spans {
@@ -135,7 +163,11 @@ impl LayoutParams {
                 // A missing pole leaves its span's vines in place.
                 let missing = !is_end && rng.gen_bool(self.missing_pole);
                 let material = if rng.gen_bool(self.replaced_pole) {
-                    [Material::Concrete, Material::Wood, Material::Metal].into_iter().filter(|m| *m != usual).nth(rng.gen_range(0..2)).expect("two others")
+                    [Material::Concrete, Material::Wood, Material::Metal]
+                        .into_iter()
+                        .filter(|m| *m != usual)
+                        .nth(rng.gen_range(0..2))
+                        .expect("two others")
                 } else {
                     usual
                 };
@@ -154,7 +186,15 @@ impl LayoutParams {
                 };
                 let height = rng.gen_range(1.8..2.1);
                 if !missing {
-                    push(LandmarkClass::Pole, s, axis, height, radius, material, &mut rng);
+                    push(
+                        LandmarkClass::Pole,
+                        s,
+                        axis,
+                        height,
+                        radius,
+                        material,
+                        &mut rng,
+                    );
                 }
                 if k == n_spans {
                     break;
@@ -166,12 +206,26 @@ impl LayoutParams {
                         continue;
                     }
                     let sv = s + span * (v as f64 + 0.5) / vines as f64;
-                    let lean = Vector3::new(rng.gen_range(-0.08..0.08), rng.gen_range(-0.08..0.08), 1.0).normalize();
-                    push(LandmarkClass::Trunk, sv, lean, rng.gen_range(0.6..0.9), rng.gen_range(0.03..0.06), Material::Vine, &mut rng);
+                    let lean =
+                        Vector3::new(rng.gen_range(-0.08..0.08), rng.gen_range(-0.08..0.08), 1.0)
+                            .normalize();
+                    push(
+                        LandmarkClass::Trunk,
+                        sv,
+                        lean,
+                        rng.gen_range(0.6..0.9),
+                        rng.gen_range(0.03..0.06),
+                        Material::Vine,
+                        &mut rng,
+                    );
                 }
             }
         }
-        Layout { datum: Datum(self.datum), rows, landmarks }
+        Layout {
+            datum: Datum(self.datum),
+            rows,
+            landmarks,
+        }
     }
 }
 
@@ -187,9 +241,15 @@ impl Layout {
     /// The vineyard of a survey: exactly its points (ground truth = the survey), rows from the
     /// row property, each row's line fitted through its points (principal axis, ordered along
     /// it), the datum at the points' mean position on the ground.
-    pub fn from_survey(path: &std::path::Path, names: &crate::landmarks::PropertyNames) -> Result<Layout, SurveyError> {
+    pub fn from_survey(
+        path: &std::path::Path,
+        names: &crate::landmarks::PropertyNames,
+    ) -> Result<Layout, SurveyError> {
         let points = crate::landmarks::read_geojson(path, names)?;
-        let unusable = |message: String| SurveyError::Unusable { path: path.display().to_string(), message };
+        let unusable = |message: String| SurveyError::Unusable {
+            path: path.display().to_string(),
+            message,
+        };
         if points.is_empty() {
             return Err(unusable("no points".into()));
         }
@@ -199,37 +259,76 @@ impl Layout {
             lon: points.iter().map(|p| p.position.lon).sum::<f64>() / n,
             alt: points.iter().map(|p| p.position.alt).sum::<f64>() / n,
         });
-        let mut by_row: std::collections::BTreeMap<u32, Vec<&MapPoint>> = std::collections::BTreeMap::new();
+        let mut by_row: std::collections::BTreeMap<u32, Vec<&MapPoint>> =
+            std::collections::BTreeMap::new();
         for p in &points {
-            let row = p.row.ok_or_else(|| unusable(format!("point {} has no {:?} property; every point needs its row", p.id, names.row)))?;
+            let row = p.row.ok_or_else(|| {
+                unusable(format!(
+                    "point {} has no {:?} property; every point needs its row",
+                    p.id, names.row
+                ))
+            })?;
             by_row.entry(row).or_default().push(p);
         }
         let mut rows = Vec::new();
         let mut landmarks = Vec::new();
         for (row, members) in by_row {
-            let xy: Vec<Vector2<f64>> = members.iter().map(|p| datum.to_enu(&p.position).xy()).collect();
+            let xy: Vec<Vector2<f64>> = members
+                .iter()
+                .map(|p| datum.to_enu(&p.position).xy())
+                .collect();
             let mean = xy.iter().sum::<Vector2<f64>>() / xy.len() as f64;
-            let scatter = xy.iter().fold(nalgebra::Matrix2::zeros(), |m, p| m + (p - mean) * (p - mean).transpose());
+            let scatter = xy.iter().fold(nalgebra::Matrix2::zeros(), |m, p| {
+                m + (p - mean) * (p - mean).transpose()
+            });
             let eigen = scatter.symmetric_eigen();
             let axis: Vector2<f64> = eigen.eigenvectors.column(eigen.eigenvalues.imax()).into();
             let mut order: Vec<usize> = (0..xy.len()).collect();
-            order.sort_by(|&a, &b| (xy[a] - mean).dot(&axis).total_cmp(&(xy[b] - mean).dot(&axis)));
-            rows.push(Row { id: row, line: order.iter().map(|&i| xy[i]).collect() });
+            order.sort_by(|&a, &b| {
+                (xy[a] - mean)
+                    .dot(&axis)
+                    .total_cmp(&(xy[b] - mean).dot(&axis))
+            });
+            rows.push(Row {
+                id: row,
+                line: order.iter().map(|&i| xy[i]).collect(),
+            });
             for &i in &order {
                 let p = members[i];
                 let (height, radius, material) = match p.class {
                     LandmarkClass::Pole => (1.9, 0.045, Material::Concrete),
                     LandmarkClass::Trunk => (0.75, 0.045, Material::Vine),
                 };
-                landmarks.push(SimLandmark { id: p.id, class: p.class, row, base: Vector3::new(xy[i].x, xy[i].y, 0.0), axis: Vector3::z(), height, radius, material });
+                landmarks.push(SimLandmark {
+                    id: p.id,
+                    class: p.class,
+                    row,
+                    base: Vector3::new(xy[i].x, xy[i].y, 0.0),
+                    axis: Vector3::z(),
+                    height,
+                    radius,
+                    material,
+                });
             }
         }
-        Ok(Layout { datum, rows, landmarks })
+        Ok(Layout {
+            datum,
+            rows,
+            landmarks,
+        })
     }
 
     /// The ground truth map: every landmark's base in WGS84.
     pub fn ground_truth(&self) -> Vec<MapPoint> {
-        self.landmarks.iter().map(|l| MapPoint { id: l.id, class: l.class, row: Some(l.row), position: self.datum.to_geodetic(&l.base) }).collect()
+        self.landmarks
+            .iter()
+            .map(|l| MapPoint {
+                id: l.id,
+                class: l.class,
+                row: Some(l.row),
+                position: self.datum.to_geodetic(&l.base),
+            })
+            .collect()
     }
 
     /// Leans every vertical pole (not the anchor posts, which lean by design) by `rms_deg` RMS
@@ -239,8 +338,15 @@ impl Layout {
             return;
         }
         let per_axis = (rms_deg / std::f64::consts::SQRT_2).to_radians();
-        for l in self.landmarks.iter_mut().filter(|l| l.class == LandmarkClass::Pole && l.axis == Vector3::z()) {
-            let tilt = Vector2::new(crate::sim::errors::normal(rng), crate::sim::errors::normal(rng)) * per_axis;
+        for l in self
+            .landmarks
+            .iter_mut()
+            .filter(|l| l.class == LandmarkClass::Pole && l.axis == Vector3::z())
+        {
+            let tilt = Vector2::new(
+                crate::sim::errors::normal(rng),
+                crate::sim::errors::normal(rng),
+            ) * per_axis;
             l.axis = Vector3::new(tilt.x.tan(), tilt.y.tan(), 1.0).normalize();
         }
     }
@@ -254,17 +360,35 @@ impl Layout {
 
     /// The ground truth as a survey of it reads: each landmark's base (RTK) or top (aerial
     /// imagery) with the survey's error, in WGS84.
-    pub fn surveyed(&self, survey: &crate::sim::errors::SurveyErrors, rng: &mut ChaCha8Rng) -> Vec<MapPoint> {
+    pub fn surveyed(
+        &self,
+        survey: &crate::sim::errors::SurveyErrors,
+        rng: &mut ChaCha8Rng,
+    ) -> Vec<MapPoint> {
         use crate::sim::errors::{normal, SurveyModel};
         self.landmarks
             .iter()
             .map(|l| {
                 let point = match survey.model {
                     SurveyModel::Exact => l.base,
-                    SurveyModel::RtkBase => l.base + Vector3::new(normal(rng), normal(rng), 1.5 * normal(rng)) * survey.sigma_m,
-                    SurveyModel::AerialTop => l.base + l.axis * (l.height / l.axis.z) + Vector3::new(normal(rng), normal(rng), 2.0 * normal(rng)) * survey.sigma_m,
+                    SurveyModel::RtkBase => {
+                        l.base
+                            + Vector3::new(normal(rng), normal(rng), 1.5 * normal(rng))
+                                * survey.sigma_m
+                    }
+                    SurveyModel::AerialTop => {
+                        l.base
+                            + l.axis * (l.height / l.axis.z)
+                            + Vector3::new(normal(rng), normal(rng), 2.0 * normal(rng))
+                                * survey.sigma_m
+                    }
                 };
-                MapPoint { id: l.id, class: l.class, row: Some(l.row), position: self.datum.to_geodetic(&point) }
+                MapPoint {
+                    id: l.id,
+                    class: l.class,
+                    row: Some(l.row),
+                    position: self.datum.to_geodetic(&point),
+                }
             })
             .collect()
     }
@@ -275,13 +399,22 @@ mod tests {
     use super::*;
 
     fn spacings(layout: &Layout, class: LandmarkClass, row: u32) -> Vec<f64> {
-        let pts: Vec<Vector3<f64>> = layout.landmarks.iter().filter(|l| l.class == class && l.row == row).map(|l| l.base).collect();
+        let pts: Vec<Vector3<f64>> = layout
+            .landmarks
+            .iter()
+            .filter(|l| l.class == class && l.row == row)
+            .map(|l| l.base)
+            .collect();
         pts.windows(2).map(|w| (w[1] - w[0]).norm()).collect()
     }
 
     #[test]
     fn rows_poles_and_trunks_are_where_the_parameters_say() {
-        let params = LayoutParams { missing_pole: 0.0, missing_vine: 0.0, ..LayoutParams::default() };
+        let params = LayoutParams {
+            missing_pole: 0.0,
+            missing_vine: 0.0,
+            ..LayoutParams::default()
+        };
         let layout = params.generate(1);
         assert_eq!(layout.rows.len(), 4);
         // 100 m / 5.5 m → 18 spans of 5.556 m: 19 poles per row, 6 vines per span (0.926 m).
@@ -289,7 +422,10 @@ mod tests {
             let poles = spacings(&layout, LandmarkClass::Pole, row);
             assert_eq!(poles.len(), 18, "row {row}");
             let mean = poles.iter().sum::<f64>() / poles.len() as f64;
-            assert!((mean - 100.0 / 18.0).abs() < 0.02, "row {row}: mean pole spacing {mean}");
+            assert!(
+                (mean - 100.0 / 18.0).abs() < 0.02,
+                "row {row}: mean pole spacing {mean}"
+            );
             let trunks = spacings(&layout, LandmarkClass::Trunk, row);
             assert_eq!(trunks.len() + 1, 18 * 6);
         }
@@ -297,12 +433,20 @@ mod tests {
         let heading = 20f64.to_radians();
         let across = Vector2::new(-heading.sin(), heading.cos());
         let offset = |l: &SimLandmark| Vector2::new(l.base.x, l.base.y).dot(&across);
-        let first_pole = |row| layout.landmarks.iter().find(|l| l.row == row && l.class == LandmarkClass::Pole).unwrap();
+        let first_pole = |row| {
+            layout
+                .landmarks
+                .iter()
+                .find(|l| l.row == row && l.class == LandmarkClass::Pole)
+                .unwrap()
+        };
         assert!((offset(first_pole(1)) - offset(first_pole(0)) - 2.5).abs() < 0.15);
         // End posts lean outwards by 25°; intermediate poles stand upright.
         let p = first_pole(0);
         assert!((p.axis.z.acos().to_degrees() - 25.0).abs() < 1e-9);
-        assert!(Vector2::new(p.axis.x, p.axis.y).dot(&Vector2::new(heading.cos(), heading.sin())) < 0.0);
+        assert!(
+            Vector2::new(p.axis.x, p.axis.y).dot(&Vector2::new(heading.cos(), heading.sin())) < 0.0
+        );
     }
 
     #[test]
@@ -311,14 +455,26 @@ mod tests {
         assert_eq!(params.generate(42), params.generate(42));
         assert_ne!(params.generate(42), params.generate(43));
         let missing = params.generate(42).landmarks.len();
-        let full = LayoutParams { missing_pole: 0.0, missing_vine: 0.0, ..params.clone() }.generate(42).landmarks.len();
+        let full = LayoutParams {
+            missing_pole: 0.0,
+            missing_vine: 0.0,
+            ..params.clone()
+        }
+        .generate(42)
+        .landmarks
+        .len();
         assert!(missing < full, "gaps remove landmarks: {missing} vs {full}");
         // Gaps are single missing vines or poles, never whole spans: no two neighbouring trunks
         // are more than two spacings and a bit apart.
         let layout = params.generate(42);
         for row in 0..params.rows {
-            let worst = spacings(&layout, LandmarkClass::Trunk, row).into_iter().fold(0.0, f64::max);
-            assert!(worst < 3.2 * params.trunk_spacing, "row {row}: a {worst:.2} m gap between trunks");
+            let worst = spacings(&layout, LandmarkClass::Trunk, row)
+                .into_iter()
+                .fold(0.0, f64::max);
+            assert!(
+                worst < 3.2 * params.trunk_spacing,
+                "row {row}: a {worst:.2} m gap between trunks"
+            );
         }
     }
 
@@ -328,7 +484,15 @@ mod tests {
         let original = LayoutParams::default().generate(9);
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("survey.geojson");
-        std::fs::write(&path, crate::landmarks::to_geojson(&original.ground_truth(), |_| Default::default(), Default::default())).unwrap();
+        std::fs::write(
+            &path,
+            crate::landmarks::to_geojson(
+                &original.ground_truth(),
+                |_| Default::default(),
+                Default::default(),
+            ),
+        )
+        .unwrap();
         let names = crate::landmarks::PropertyNames::default();
         let surveyed = Layout::from_survey(&path, &names).unwrap();
         assert_eq!(surveyed.rows.len(), 4);
@@ -346,12 +510,22 @@ mod tests {
         // Each row's line runs along the rows' 20° heading.
         let line = &surveyed.rows[0].line;
         let dir = (line[line.len() - 1] - line[0]).normalize();
-        assert!(dir.dot(&Vector2::new(20f64.to_radians().cos(), 20f64.to_radians().sin())).abs() > 0.999);
+        assert!(
+            dir.dot(&Vector2::new(
+                20f64.to_radians().cos(),
+                20f64.to_radians().sin()
+            ))
+            .abs()
+                > 0.999
+        );
 
         let no_rows = r#"{"type":"FeatureCollection","features":[{"type":"Feature","geometry":{"type":"Point","coordinates":[11.5,44.5]},"properties":{"class":"pole"}}]}"#;
         std::fs::write(&path, no_rows).unwrap();
         let e = Layout::from_survey(&path, &names).unwrap_err().to_string();
-        assert!(e.contains("survey.geojson") && e.contains("every point needs its row"), "{e}");
+        assert!(
+            e.contains("survey.geojson") && e.contains("every point needs its row"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -16,7 +16,10 @@ fn plumb_bob(k: &CameraIntrinsics) -> Option<[f64; 5]> {
 fn distort([k1, k2, p1, p2, k3]: [f64; 5], x: f64, y: f64) -> (f64, f64) {
     let r2 = x * x + y * y;
     let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-    (x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x), y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y)
+    (
+        x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+        y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+    )
 }
 
 /// The inverse of [`distort`] by fixed-point iteration, as OpenCV's undistortPoints does; the
@@ -64,8 +67,14 @@ pub struct Lens {
 impl Lens {
     pub fn new(k: &CameraIntrinsics) -> Lens {
         let (w, h) = (k.width as usize, k.height as usize);
-        let rays = (0..w * h).map(|i| pixel_ray(k, (i % w) as f64, (i / w) as f64)).collect();
-        Lens { intrinsics: k.clone(), rays, margin: pinhole_margin(k) }
+        let rays = (0..w * h)
+            .map(|i| pixel_ray(k, (i % w) as f64, (i / w) as f64))
+            .collect();
+        Lens {
+            intrinsics: k.clone(),
+            rays,
+            margin: pinhole_margin(k),
+        }
     }
 
     /// [`pixel_ray`] of pixel (u, v).
@@ -105,7 +114,17 @@ mod tests {
     use super::*;
 
     fn camera(distortion: Vec<f64>) -> CameraIntrinsics {
-        CameraIntrinsics { width: 640, height: 480, fx: 615.0, fy: 612.0, cx: 322.0, cy: 238.0, distortion_model: "plumb_bob".into(), distortion, frame_id: String::new() }
+        CameraIntrinsics {
+            width: 640,
+            height: 480,
+            fx: 615.0,
+            fy: 612.0,
+            cx: 322.0,
+            cy: 238.0,
+            distortion_model: "plumb_bob".into(),
+            distortion,
+            frame_id: String::new(),
+        }
     }
 
     #[test]
@@ -114,7 +133,10 @@ mod tests {
         for (u, v) in [(0.0, 0.0), (639.0, 479.0), (320.0, 10.0), (17.5, 400.25)] {
             let (ray, _) = pixel_ray(&k, u, v);
             let [pu, pv] = project(&k, &Point3::from(ray * 3.0)).unwrap();
-            assert!((pu - u).abs() < 1e-6 && (pv - v).abs() < 1e-6, "({u}, {v}) came back at ({pu}, {pv})");
+            assert!(
+                (pu - u).abs() < 1e-6 && (pv - v).abs() < 1e-6,
+                "({u}, {v}) came back at ({pu}, {pv})"
+            );
         }
     }
 
@@ -124,9 +146,18 @@ mod tests {
         // 0.5 · (1 − 0.04 · 0.25) = 0.495, i.e. u = 322 + 615 · 0.495 = 626.425.
         let k = camera(vec![-0.04, 0.0, 0.0, 0.0, 0.0]);
         let [u, v] = project(&k, &Point3::new(0.5, 0.0, 1.0)).unwrap();
-        assert!((u - 626.425).abs() < 1e-9 && (v - 238.0).abs() < 1e-9, "({u}, {v})");
+        assert!(
+            (u - 626.425).abs() < 1e-9 && (v - 238.0).abs() < 1e-9,
+            "({u}, {v})"
+        );
         let pinhole = camera(vec![0.0; 5]);
-        assert_eq!(pixel_ray(&pinhole, 600.0, 7.0), (Vector3::new((600.0 - 322.0) / 615.0, (7.0 - 238.0) / 612.0, 1.0), [600.0, 7.0]));
+        assert_eq!(
+            pixel_ray(&pinhole, 600.0, 7.0),
+            (
+                Vector3::new((600.0 - 322.0) / 615.0, (7.0 - 238.0) / 612.0, 1.0),
+                [600.0, 7.0]
+            )
+        );
         assert_eq!(pinhole_margin(&pinhole), 0.0);
         // The corner (0, 0) is 0.52 × 0.39 normalised: r² ≈ 0.42, about 0.04 · 0.42 · 420 px ≈ 7 px.
         let m = pinhole_margin(&k);

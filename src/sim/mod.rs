@@ -54,9 +54,15 @@ pub enum SimError {
     #[error(transparent)]
     Survey(#[from] layout::SurveyError),
     #[error("{path}")]
-    Write { path: PathBuf, source: std::io::Error },
+    Write {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{topic}: the message does not serialise: {message}")]
-    Serialise { topic: &'static str, message: String },
+    Serialise {
+        topic: &'static str,
+        message: String,
+    },
 }
 
 /// What a simulation writes — the recording (an `.mcap`, with `<stem>_gt.geojson`,
@@ -101,21 +107,40 @@ impl World {
             Some(path) => Layout::from_survey(path, survey)?,
             None => spec.vineyard.generate(spec.seed),
         };
-        layout.lean_poles(spec.errors.layout.pole_lean_deg, &mut errors::stream(spec.seed, "layout"));
+        layout.lean_poles(
+            spec.errors.layout.pole_lean_deg,
+            &mut errors::stream(spec.seed, "layout"),
+        );
         let traverse = Traverse::plan(&layout, &spec.traverse, &spec.errors.terrain, spec.seed);
         layout.drape(traverse.terrain());
-        let scene = Scene::new(&layout, Dressing::of(spec.season), traverse.terrain().clone(), spec.seed);
-        Ok(World { layout, traverse, scene, drawn: errors::Drawn::draw(spec) })
+        let scene = Scene::new(
+            &layout,
+            Dressing::of(spec.season),
+            traverse.terrain().clone(),
+            spec.seed,
+        );
+        Ok(World {
+            layout,
+            traverse,
+            scene,
+            drawn: errors::Drawn::draw(spec),
+        })
     }
 
     /// The colour optical frame in ENU at traverse time `t`.
     pub fn camera(&self, t: f64) -> Isometry3<f64> {
         let state = self.traverse.state(t.clamp(0.0, self.traverse.duration()));
-        Isometry3::from_parts(Translation3::from(state.position), state.orientation) * self.drawn.optical_mount
+        Isometry3::from_parts(Translation3::from(state.position), state.orientation)
+            * self.drawn.optical_mount
     }
 
     pub fn depth_camera(&self, spec: &CampaignSpec) -> depth::DepthCamera {
-        depth::DepthCamera::new(spec.season.sunny(), &spec.errors.depth, self.drawn.depth_scale_error, self.drawn.intrinsics.fx)
+        depth::DepthCamera::new(
+            spec.season.sunny(),
+            &spec.errors.depth,
+            self.drawn.depth_scale_error,
+            self.drawn.intrinsics.fx,
+        )
     }
 }
 
@@ -130,12 +155,25 @@ fn start_time_ns(season: Season) -> u64 {
     s * 1_000_000_000
 }
 
-fn transform<'a>(t0: u64, parent: &'a str, child: &'a str, translation: [f64; 3], rpy: [f64; 3]) -> msgs::TransformStamped<'a> {
+fn transform<'a>(
+    t0: u64,
+    parent: &'a str,
+    child: &'a str,
+    translation: [f64; 3],
+    rpy: [f64; 3],
+) -> msgs::TransformStamped<'a> {
     msgs::TransformStamped {
-        header: msgs::Header { stamp: stamp(t0), frame_id: parent },
+        header: msgs::Header {
+            stamp: stamp(t0),
+            frame_id: parent,
+        },
         child_frame_id: child,
         transform: msgs::Transform {
-            translation: msgs::Vector3 { x: translation[0], y: translation[1], z: translation[2] },
+            translation: msgs::Vector3 {
+                x: translation[0],
+                y: translation[1],
+                z: translation[2],
+            },
             rotation: quaternion(&UnitQuaternion::from_euler_angles(rpy[0], rpy[1], rpy[2])),
         },
     }
@@ -155,24 +193,43 @@ struct Recorder {
 const REORDER_WINDOW: u64 = 500_000_000;
 
 impl Recorder {
-    fn write<T: Serialize>(&mut self, topic: &'static str, kind: MessageKind, log_time: u64, message: &T) -> Result<(), SimError> {
+    fn write<T: Serialize>(
+        &mut self,
+        topic: &'static str,
+        kind: MessageKind,
+        log_time: u64,
+        message: &T,
+    ) -> Result<(), SimError> {
         if self.writer.is_some() {
-            let payload = crate::io::ros::wire::to_cdr(message).map_err(|e| SimError::Serialise { topic, message: e.to_string() })?;
+            let payload =
+                crate::io::ros::wire::to_cdr(message).map_err(|e| SimError::Serialise {
+                    topic,
+                    message: e.to_string(),
+                })?;
             self.write_raw(topic, kind, log_time, payload);
         }
         Ok(())
     }
 
-    fn write_raw(&mut self, topic: &'static str, kind: MessageKind, log_time: u64, payload: Vec<u8>) {
+    fn write_raw(
+        &mut self,
+        topic: &'static str,
+        kind: MessageKind,
+        log_time: u64,
+        payload: Vec<u8>,
+    ) {
         if self.writer.is_some() {
-            self.pending.insert((log_time, self.sequence), (topic, kind, payload));
+            self.pending
+                .insert((log_time, self.sequence), (topic, kind, payload));
             self.sequence += 1;
         }
     }
 
     /// Writes what was logged before `now` less the window (`None`: everything).
     fn flush(&mut self, now: Option<u64>) -> Result<(), SimError> {
-        let Some(w) = &mut self.writer else { return Ok(()) };
+        let Some(w) = &mut self.writer else {
+            return Ok(());
+        };
         while let Some(entry) = self.pending.first_entry() {
             if now.is_some_and(|now| entry.key().0 + REORDER_WINDOW > now) {
                 break;
@@ -227,26 +284,74 @@ struct LandmarkTruth {
 pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimReport, SimError> {
     let world = World::new(spec, &outputs.survey)?;
     let (layout, scene, drawn) = (&world.layout, &world.scene, &world.drawn);
-    let duration = spec.duration.map_or(world.traverse.duration(), |d| d.min(world.traverse.duration()));
+    let duration = spec.duration.map_or(world.traverse.duration(), |d| {
+        d.min(world.traverse.duration())
+    });
     let mut imu_noise = ChaCha8Rng::seed_from_u64(spec.seed ^ 0x5e75_0125);
     // Posts of steel or reinforced concrete bend the magnetometer's field.
-    let posts = layout.landmarks.iter().filter(|l| l.class == crate::landmarks::LandmarkClass::Pole && l.material != layout::Material::Wood).map(|l| l.base.xy()).collect();
-    let mut imu = Imu::mounted(&spec.imu, drawn.imu_mount, drawn.field.clone(), posts, &mut imu_noise);
+    let posts = layout
+        .landmarks
+        .iter()
+        .filter(|l| {
+            l.class == crate::landmarks::LandmarkClass::Pole && l.material != layout::Material::Wood
+        })
+        .map(|l| l.base.xy())
+        .collect();
+    let mut imu = Imu::mounted(
+        &spec.imu,
+        drawn.imu_mount,
+        drawn.field.clone(),
+        posts,
+        &mut imu_noise,
+    );
     let (accel_bias, gyro_bias) = imu.biases();
-    let mut gnss = Gnss::with_errors(&spec.gnss, layout.datum, drawn.antenna, &spec.errors.gnss, spec.season.foliage(), spec.seed);
+    let mut gnss = Gnss::with_errors(
+        &spec.gnss,
+        layout.datum,
+        drawn.antenna,
+        &spec.errors.gnss,
+        spec.season.foliage(),
+        spec.seed,
+    );
     let depth_camera = world.depth_camera(spec);
     // Every noise draws from a stream of its own, so that what one source draws (the depth
     // noise, a pixel at a time) never shifts another's realisation.
-    let (mut jitter, mut depth_field, mut depth_noise) = (errors::stream(spec.seed, "jitter"), errors::stream(spec.seed, "depth_field"), errors::stream(spec.seed, "depth_noise"));
+    let (mut jitter, mut depth_field, mut depth_noise) = (
+        errors::stream(spec.seed, "jitter"),
+        errors::stream(spec.seed, "depth_field"),
+        errors::stream(spec.seed, "depth_noise"),
+    );
     let mut gnss_noise = errors::stream(spec.seed, "gnss_noise");
     let timing = &drawn.timing;
     let t0 = start_time_ns(spec.season);
     // Signed: a depth frame captured just before the first colour frame is stamped before t0.
     let ns = |t: f64| (t0 as i64 + (t * 1e9).round() as i64) as u64;
-    let mut rec = Recorder { writer: outputs.recording.as_deref().map(CampaignWriter::create).transpose()?, counts: Default::default(), pending: Default::default(), sequence: 0 };
-    let class_of: std::collections::HashMap<u64, crate::landmarks::LandmarkClass> = layout.landmarks.iter().map(|l| (l.id, l.class)).collect();
-    let mut sequence = outputs.dataset.as_ref().map(|d| d.sequence(&spec.name, spec.camera.width, spec.camera.height, spec.camera.fps));
-    let mut randomiser = outputs.dataset.as_ref().map(|d| d.randomise()).filter(|&share| share > 0.0).map(|share| randomise::Randomiser::new(spec.seed, share));
+    let mut rec = Recorder {
+        writer: outputs
+            .recording
+            .as_deref()
+            .map(CampaignWriter::create)
+            .transpose()?,
+        counts: Default::default(),
+        pending: Default::default(),
+        sequence: 0,
+    };
+    let class_of: std::collections::HashMap<u64, crate::landmarks::LandmarkClass> =
+        layout.landmarks.iter().map(|l| (l.id, l.class)).collect();
+    let mut sequence = outputs.dataset.as_ref().map(|d| {
+        d.sequence(
+            &spec.name,
+            spec.camera.width,
+            spec.camera.height,
+            spec.camera.fps,
+        )
+    });
+    let mut randomiser = outputs
+        .dataset
+        .as_ref()
+        .map(|d| d.randomise())
+        .filter(|&share| share > 0.0)
+        .map(|share| randomise::Randomiser::new(spec.seed, share));
     let total_frames = (duration * spec.camera.fps).floor() as u64 + 1;
     let mut frames = 0u64;
     // Frames in which each landmark shows ≥ MIN_AREA pixels: what a short campaign can be scored on.
@@ -257,8 +362,20 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
     let transforms = msgs::TfMessage {
         transforms: vec![
             transform(t0, "base_link", "camera_link", c.translation, c.rpy),
-            transform(t0, "camera_link", campaign::OPTICAL_FRAME, [0.0; 3], [-FRAC_PI_2, 0.0, -FRAC_PI_2]),
-            transform(t0, "base_link", sensors::GNSS_FRAME, spec.gnss.antenna, [0.0; 3]),
+            transform(
+                t0,
+                "camera_link",
+                campaign::OPTICAL_FRAME,
+                [0.0; 3],
+                [-FRAC_PI_2, 0.0, -FRAC_PI_2],
+            ),
+            transform(
+                t0,
+                "base_link",
+                sensors::GNSS_FRAME,
+                spec.gnss.antenna,
+                [0.0; 3],
+            ),
             transform(t0, "base_link", sensors::IMU_FRAME, [0.0; 3], [0.0; 3]),
         ],
     };
@@ -281,57 +398,165 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
         let (imu_sample, mag) = imu.sample(&state, ns(t), &mut imu_noise);
         poses.push((ns(t), state.position, state.orientation));
         // Log time: when the driver's message arrived, a little after its stamp.
-        rec.write("/imu/data", MessageKind::Imu, ns(t) + 1_500_000, &imu_sample.to_msg(sensors::IMU_FRAME))?;
-        rec.write("/imu/mag", MessageKind::MagneticField, ns(t) + 1_500_000, &mag.to_msg(sensors::IMU_FRAME))?;
+        rec.write(
+            "/imu/data",
+            MessageKind::Imu,
+            ns(t) + 1_500_000,
+            &imu_sample.to_msg(sensors::IMU_FRAME),
+        )?;
+        rec.write(
+            "/imu/mag",
+            MessageKind::MagneticField,
+            ns(t) + 1_500_000,
+            &mag.to_msg(sensors::IMU_FRAME),
+        )?;
         if t + 1e-9 >= next_gnss {
             let stamp = ns(timing.gnss_stamp(t, &mut jitter));
             let fix = gnss.sample(&state, stamp, &mut gnss_noise);
             if fix.status != crate::io::sensors::FixStatus::NoFix {
-                first_fix.get_or_insert(crate::geo::Geodetic { lat: fix.latitude, lon: fix.longitude, alt: fix.altitude });
+                first_fix.get_or_insert(crate::geo::Geodetic {
+                    lat: fix.latitude,
+                    lon: fix.longitude,
+                    alt: fix.altitude,
+                });
             }
-            rec.write("/fix", MessageKind::NavSatFix, stamp + 40_000_000, &fix.to_msg(sensors::GNSS_FRAME))?;
+            rec.write(
+                "/fix",
+                MessageKind::NavSatFix,
+                stamp + 40_000_000,
+                &fix.to_msg(sensors::GNSS_FRAME),
+            )?;
             next_gnss += 1.0 / spec.gnss.rate_hz;
         }
         if t + 1e-9 >= next_camera {
-            let (color_stamp, depth_stamp) = (ns(timing.camera_stamp(t, &mut jitter)), ns(timing.camera_stamp(t + timing.depth_offset_s, &mut jitter)));
+            let (color_stamp, depth_stamp) = (
+                ns(timing.camera_stamp(t, &mut jitter)),
+                ns(timing.camera_stamp(t + timing.depth_offset_s, &mut jitter)),
+            );
             let info = msgs::CameraInfo {
-                header: msgs::Header { stamp: stamp(color_stamp), frame_id: campaign::OPTICAL_FRAME },
+                header: msgs::Header {
+                    stamp: stamp(color_stamp),
+                    frame_id: campaign::OPTICAL_FRAME,
+                },
                 height: c.height,
                 width: c.width,
                 distortion_model: &published.distortion_model,
                 d: published.distortion.clone(),
-                k: [published.fx, 0.0, published.cx, 0.0, published.fy, published.cy, 0.0, 0.0, 1.0],
+                k: [
+                    published.fx,
+                    0.0,
+                    published.cx,
+                    0.0,
+                    published.fy,
+                    published.cy,
+                    0.0,
+                    0.0,
+                    1.0,
+                ],
                 r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-                p: [published.fx, 0.0, published.cx, 0.0, 0.0, published.fy, published.cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+                p: [
+                    published.fx,
+                    0.0,
+                    published.cx,
+                    0.0,
+                    0.0,
+                    published.fy,
+                    published.cy,
+                    0.0,
+                    0.0,
+                    0.0,
+                    1.0,
+                    0.0,
+                ],
                 binning_x: 0,
                 binning_y: 0,
                 roi: msgs::RegionOfInterest::default(),
             };
-            rec.write("/camera/color/camera_info", MessageKind::CameraInfo, color_stamp + 30_000_000, &info)?;
-            let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * drawn.optical_mount;
+            rec.write(
+                "/camera/color/camera_info",
+                MessageKind::CameraInfo,
+                color_stamp + 30_000_000,
+                &info,
+            )?;
+            let camera =
+                Isometry3::from_parts(Translation3::from(state.position), state.orientation)
+                    * drawn.optical_mount;
             let kept = outputs.dataset.as_ref().is_some_and(|d| d.keeps(frames));
-            let variant = if kept { randomiser.as_mut().and_then(|r| r.draw(spec.season, c)) } else { None };
+            let variant = if kept {
+                randomiser.as_mut().and_then(|r| r.draw(spec.season, c))
+            } else {
+                None
+            };
             // Without a recording only the frames the dataset keeps in the campaign's look are
             // worth rendering.
             let wanted = rec.writer.is_some() || (kept && variant.is_none());
-            let frame = if wanted { Some(render(scene, &camera, lens, 20.0)) } else { None };
+            let frame = if wanted {
+                Some(render(scene, &camera, lens, 20.0))
+            } else {
+                None
+            };
             let image = |at: u64, encoding: &'static str, step: u32, data: &[u8]| -> Vec<u8> {
-                let header = msgs::Header { stamp: stamp(at), frame_id: campaign::OPTICAL_FRAME };
-                let img = msgs::Image { header, height: c.height, width: c.width, encoding, is_bigendian: 0, step, data };
+                let header = msgs::Header {
+                    stamp: stamp(at),
+                    frame_id: campaign::OPTICAL_FRAME,
+                };
+                let img = msgs::Image {
+                    header,
+                    height: c.height,
+                    width: c.width,
+                    encoding,
+                    is_bigendian: 0,
+                    step,
+                    data,
+                };
                 crate::io::ros::wire::to_cdr(&img).expect("an image always serialises")
             };
             if let (Some(frame), true) = (&frame, rec.writer.is_some()) {
                 let depth = if timing.depth_offset_s == 0.0 {
-                    depth_camera.measure(&frame.depth, &frame.thin, c.width as usize, &mut depth_noise, &mut depth_field)
+                    depth_camera.measure(
+                        &frame.depth,
+                        &frame.thin,
+                        c.width as usize,
+                        &mut depth_noise,
+                        &mut depth_field,
+                    )
                 } else {
-                    let (moved, thin) = depth::capture_offset(&frame.depth, &frame.thin, lens, &camera, &world.camera(t + timing.depth_offset_s));
-                    depth_camera.measure(&moved, &thin, c.width as usize, &mut depth_noise, &mut depth_field)
+                    let (moved, thin) = depth::capture_offset(
+                        &frame.depth,
+                        &frame.thin,
+                        lens,
+                        &camera,
+                        &world.camera(t + timing.depth_offset_s),
+                    );
+                    depth_camera.measure(
+                        &moved,
+                        &thin,
+                        c.width as usize,
+                        &mut depth_noise,
+                        &mut depth_field,
+                    )
                 };
-                let instances: Vec<u8> = frame.instance.iter().flat_map(|&id| (id.min(65535) as u16).to_le_bytes()).collect();
+                let instances: Vec<u8> = frame
+                    .instance
+                    .iter()
+                    .flat_map(|&id| (id.min(65535) as u16).to_le_bytes())
+                    .collect();
                 for (topic, at, payload) in [
-                    ("/camera/color/image_raw", color_stamp, image(color_stamp, "rgb8", c.width * 3, frame.color.as_raw())),
-                    ("/camera/aligned_depth_to_color/image_raw", depth_stamp, image(depth_stamp, "16UC1", c.width * 2, &depth)),
-                    ("/vinept/gt/instances", color_stamp, image(color_stamp, "16UC1", c.width * 2, &instances)),
+                    (
+                        "/camera/color/image_raw",
+                        color_stamp,
+                        image(color_stamp, "rgb8", c.width * 3, frame.color.as_raw()),
+                    ),
+                    (
+                        "/camera/aligned_depth_to_color/image_raw",
+                        depth_stamp,
+                        image(depth_stamp, "16UC1", c.width * 2, &depth),
+                    ),
+                    (
+                        "/vinept/gt/instances",
+                        color_stamp,
+                        image(color_stamp, "16UC1", c.width * 2, &instances),
+                    ),
                 ] {
                     rec.write_raw(topic, MessageKind::Image, at + 33_000_000, payload);
                 }
@@ -341,18 +566,42 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
                 for inst in seen.iter().filter(|i| i.area >= export::MIN_AREA) {
                     *frames_visible.entry(inst.id).or_default() += 1;
                 }
-                if let (Some(dataset), Some(seq), None) = (outputs.dataset.as_deref_mut(), sequence.as_mut(), &variant) {
-                    dataset.add(seq, frames, frame, &seen, |id| scene.silhouette_area(id, &camera, lens))?;
+                if let (Some(dataset), Some(seq), None) =
+                    (outputs.dataset.as_deref_mut(), sequence.as_mut(), &variant)
+                {
+                    dataset.add(seq, frames, frame, &seen, |id| {
+                        scene.silhouette_area(id, &camera, lens)
+                    })?;
                 }
             }
-            if let (Some(dataset), Some(seq), Some(variant)) = (outputs.dataset.as_deref_mut(), sequence.as_ref(), variant) {
-                let scene = Scene::new(layout, variant.dressing, world.traverse.terrain().clone(), spec.seed);
-                let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * variant.camera.optical_mount();
-                let lens = lens::Lens::new(&crate::io::sensors::CameraIntrinsics { distortion: variant.distortion.to_vec(), ..variant.camera.intrinsics() });
+            if let (Some(dataset), Some(seq), Some(variant)) =
+                (outputs.dataset.as_deref_mut(), sequence.as_ref(), variant)
+            {
+                let scene = Scene::new(
+                    layout,
+                    variant.dressing,
+                    world.traverse.terrain().clone(),
+                    spec.seed,
+                );
+                let camera =
+                    Isometry3::from_parts(Translation3::from(state.position), state.orientation)
+                        * variant.camera.optical_mount();
+                let lens = lens::Lens::new(&crate::io::sensors::CameraIntrinsics {
+                    distortion: variant.distortion.to_vec(),
+                    ..variant.camera.intrinsics()
+                });
                 let mut frame = render::render_with(&scene, &camera, &lens, 20.0, &variant.palette);
-                frame.color = variant.effects.apply(&frame.color).map_err(|e| SimError::Write { path: PathBuf::from(&spec.name), source: std::io::Error::other(e) })?;
+                frame.color = variant
+                    .effects
+                    .apply(&frame.color)
+                    .map_err(|e| SimError::Write {
+                        path: PathBuf::from(&spec.name),
+                        source: std::io::Error::other(e),
+                    })?;
                 let seen = export::instances(&frame, c.width, &|id| class_of.get(&id).copied());
-                dataset.add_variant(seq, frames, &frame, &seen, |id| scene.silhouette_area(id, &camera, &lens))?;
+                dataset.add_variant(seq, frames, &frame, &seen, |id| {
+                    scene.silhouette_area(id, &camera, &lens)
+                })?;
             }
             frames += 1;
             if let Some(progress) = outputs.progress {
@@ -367,13 +616,27 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
     let visible = |p: &crate::landmarks::MapPoint| {
         let mut extra = geojson::JsonObject::new();
         if rec.writer.is_some() {
-            extra.insert(FRAMES_VISIBLE.into(), frames_visible.get(&p.id).copied().unwrap_or(0).into());
+            extra.insert(
+                FRAMES_VISIBLE.into(),
+                frames_visible.get(&p.id).copied().unwrap_or(0).into(),
+            );
         }
         extra
     };
     let exact = to_geojson(&layout.ground_truth(), visible, Default::default());
-    let surveyed = to_geojson(&layout.surveyed(&spec.errors.survey, &mut errors::stream(spec.seed, "survey")), visible, Default::default());
-    let write = |path: PathBuf, text: &str| crate::files::write_atomic(&path, text.as_bytes()).map(|_| path.clone()).map_err(|source| SimError::Write { path, source });
+    let surveyed = to_geojson(
+        &layout.surveyed(
+            &spec.errors.survey,
+            &mut errors::stream(spec.seed, "survey"),
+        ),
+        visible,
+        Default::default(),
+    );
+    let write = |path: PathBuf, text: &str| {
+        crate::files::write_atomic(&path, text.as_bytes())
+            .map(|_| path.clone())
+            .map_err(|source| SimError::Write { path, source })
+    };
     let mut report = SimReport {
         mcap: None,
         ground_truth: None,
@@ -388,7 +651,10 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
     if let (Some(writer), Some(out)) = (rec.writer.take(), &outputs.recording) {
         report.mcap = Some(writer.finish()?);
         let sidecar = |suffix: &str| {
-            let stem = out.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "campaign".into());
+            let stem = out
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "campaign".into());
             out.with_file_name(format!("{stem}{suffix}"))
         };
         let rpy = |q: &nalgebra::UnitQuaternion<f64>| {
@@ -399,7 +665,10 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             campaign: &spec.name,
             seed: spec.seed,
             errors: &spec.errors,
-            camera_mount_nominal: errors::Mount { translation: c.translation, rpy: c.rpy },
+            camera_mount_nominal: errors::Mount {
+                translation: c.translation,
+                rpy: c.rpy,
+            },
             camera_mount_true: errors::Mount::of(&drawn.camera_link),
             intrinsics_nominal: errors::Lens::of(&published),
             intrinsics_true: errors::Lens::of(&drawn.intrinsics),
@@ -418,7 +687,13 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             landmarks: layout
                 .landmarks
                 .iter()
-                .map(|l| LandmarkTruth { id: l.id, class: l.class.name(), row: l.row, base_enu: l.base.into(), top_enu: (l.base + l.axis * (l.height / l.axis.z)).into() })
+                .map(|l| LandmarkTruth {
+                    id: l.id,
+                    class: l.class.name(),
+                    row: l.row,
+                    base_enu: l.base.into(),
+                    top_enu: (l.base + l.axis * (l.height / l.axis.z)).into(),
+                })
                 .collect(),
         };
         let mut json = serde_json::to_string_pretty(&truth).expect("the truth serialises");
@@ -426,7 +701,10 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
         report.ground_truth = Some(write(sidecar("_gt.geojson"), &surveyed)?);
         report.exact_ground_truth = Some(write(sidecar("_gt_exact.geojson"), &exact)?);
         report.truth = Some(write(sidecar("_truth.json"), &json)?);
-        report.trajectory = Some(write(sidecar("_trajectory.tum"), &truth_trajectory(&layout.datum, first_fix, &poses))?);
+        report.trajectory = Some(write(
+            sidecar("_trajectory.tum"),
+            &truth_trajectory(&layout.datum, first_fix, &poses),
+        )?);
     }
     if let (Some(dataset), Some(seq)) = (outputs.dataset.as_deref_mut(), sequence) {
         dataset.finish_sequence(seq, &exact)?;
@@ -439,17 +717,33 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
 /// datum when it has none): the frame `vinept map` puts its trajectory in by default, so that
 /// `evo_ape tum` compares the two files as they are. Positions go through WGS84; orientations
 /// turn by the fixed rotation between the two tangent frames.
-fn truth_trajectory(layout: &crate::geo::Datum, first_fix: Option<crate::geo::Geodetic>, poses: &[(u64, Vector3<f64>, UnitQuaternion<f64>)]) -> String {
+fn truth_trajectory(
+    layout: &crate::geo::Datum,
+    first_fix: Option<crate::geo::Geodetic>,
+    poses: &[(u64, Vector3<f64>, UnitQuaternion<f64>)],
+) -> String {
     let datum = first_fix.map_or(*layout, crate::geo::Datum);
     let to_datum = |p: &Vector3<f64>| datum.to_enu(&layout.to_geodetic(p));
     // Each axis of the layout's frame, 100 m long, as seen in the datum's frame.
     let origin = to_datum(&Vector3::zeros());
-    let axes = nalgebra::Matrix3::from_columns(&[0, 1, 2].map(|i| (to_datum(&(100.0 * Vector3::ith(i, 1.0))) - origin) / 100.0));
+    let axes = nalgebra::Matrix3::from_columns(
+        &[0, 1, 2].map(|i| (to_datum(&(100.0 * Vector3::ith(i, 1.0))) - origin) / 100.0),
+    );
     let turn = UnitQuaternion::from_matrix(&axes);
     let mut text = crate::io::tum::datum_line(&datum);
     for (stamp, p, q) in poses {
         let (p, q) = (to_datum(p), turn * q);
-        text += &format!("{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}\n", *stamp as f64 * 1e-9, p.x, p.y, p.z, q.i, q.j, q.k, q.w);
+        text += &format!(
+            "{:.6} {:.6} {:.6} {:.6} {:.9} {:.9} {:.9} {:.9}\n",
+            *stamp as f64 * 1e-9,
+            p.x,
+            p.y,
+            p.z,
+            q.i,
+            q.j,
+            q.k,
+            q.w
+        );
     }
     text
 }

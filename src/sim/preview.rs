@@ -35,23 +35,55 @@ fn mask_colour(id: u64, class: Option<LandmarkClass>) -> Rgb<u8> {
 }
 
 /// One row per campaign at traverse time `at` (s): colour | measured depth | ground-truth masks.
-pub fn contact_sheet(specs: &[CampaignSpec], at: f64, survey: &PropertyNames) -> Result<RgbImage, SimError> {
-    let (w, h) = specs.first().map_or((0, 0), |s| (s.camera.width, s.camera.height));
-    let mut sheet = RgbImage::from_pixel(3 * w + 8, specs.len() as u32 * (h + 4), Rgb([255, 255, 255]));
+pub fn contact_sheet(
+    specs: &[CampaignSpec],
+    at: f64,
+    survey: &PropertyNames,
+) -> Result<RgbImage, SimError> {
+    let (w, h) = specs
+        .first()
+        .map_or((0, 0), |s| (s.camera.width, s.camera.height));
+    let mut sheet = RgbImage::from_pixel(
+        3 * w + 8,
+        specs.len() as u32 * (h + 4),
+        Rgb([255, 255, 255]),
+    );
     for (row, spec) in specs.iter().enumerate() {
         let world = World::new(spec, survey)?;
         let k = &world.drawn.intrinsics;
-        let frame = render(&world.scene, &world.camera(at), &super::lens::Lens::new(k), 20.0);
-        let depth = world.depth_camera(spec).measure(&frame.depth, &frame.thin, k.width as usize, &mut ChaCha8Rng::seed_from_u64(spec.seed), &mut errors::stream(spec.seed, "depth_field"));
-        let class_of: std::collections::HashMap<u64, LandmarkClass> = world.layout.landmarks.iter().map(|l| (l.id, l.class)).collect();
+        let frame = render(
+            &world.scene,
+            &world.camera(at),
+            &super::lens::Lens::new(k),
+            20.0,
+        );
+        let depth = world.depth_camera(spec).measure(
+            &frame.depth,
+            &frame.thin,
+            k.width as usize,
+            &mut ChaCha8Rng::seed_from_u64(spec.seed),
+            &mut errors::stream(spec.seed, "depth_field"),
+        );
+        let class_of: std::collections::HashMap<u64, LandmarkClass> = world
+            .layout
+            .landmarks
+            .iter()
+            .map(|l| (l.id, l.class))
+            .collect();
         let top = row as u32 * (h + 4);
         for v in 0..h.min(k.height) {
             for u in 0..w.min(k.width) {
                 let i = (v * k.width + u) as usize;
                 sheet.put_pixel(u, top + v, *frame.color.get_pixel(u, v));
-                sheet.put_pixel(w + 4 + u, top + v, depth_colour(u16::from_le_bytes([depth[2 * i], depth[2 * i + 1]])));
+                sheet.put_pixel(
+                    w + 4 + u,
+                    top + v,
+                    depth_colour(u16::from_le_bytes([depth[2 * i], depth[2 * i + 1]])),
+                );
                 let id = frame.instance[i];
-                let class = (id > 0).then(|| class_of.get(&u64::from(id - 1)).copied()).flatten();
+                let class = (id > 0)
+                    .then(|| class_of.get(&u64::from(id - 1)).copied())
+                    .flatten();
                 sheet.put_pixel(2 * w + 8 + u, top + v, mask_colour(u64::from(id), class));
             }
         }

@@ -86,17 +86,32 @@ impl Backdrop {
         let azimuth = dir.y.atan2(dir.x);
         // Blocks of about 5° of azimuth, each its own height, kind and colour.
         let block = (azimuth * 12.0).floor() as i64;
-        let (h, kind, pick) = (hash3(block, 1, self.seed), hash3(block, 2, self.seed), hash3(block, 3, self.seed));
+        let (h, kind, pick) = (
+            hash3(block, 1, self.seed),
+            hash3(block, 2, self.seed),
+            hash3(block, 3, self.seed),
+        );
         let ragged = kind > 0.4;
-        let top = self.height * h * if ragged { 0.6 + 0.4 * value_noise(azimuth * 150.0, 0.0, self.seed + 4) } else { 1.0 };
+        let top = self.height
+            * h
+            * if ragged {
+                0.6 + 0.4 * value_noise(azimuth * 150.0, 0.0, self.seed + 4)
+            } else {
+                1.0
+            };
         if up < top {
             let c = self.colours[((pick * 4.0) as usize).min(3)];
-            let texture =
-                if ragged { 0.75 + 0.35 * hash3((azimuth * 900.0) as i64, (up * 900.0) as i64, self.seed) } else { 0.9 + 0.1 * hash3((azimuth * 60.0) as i64, (up * 60.0) as i64, self.seed) };
+            let texture = if ragged {
+                0.75 + 0.35 * hash3((azimuth * 900.0) as i64, (up * 900.0) as i64, self.seed)
+            } else {
+                0.9 + 0.1 * hash3((azimuth * 60.0) as i64, (up * 60.0) as i64, self.seed)
+            };
             return c.map(|v| v * texture);
         }
         let f = up.sqrt().min(1.0);
-        let cloud = self.clouds * (value_noise(azimuth * 6.0, up * 10.0, self.seed + 8) - 0.5 + 0.5 * value_noise(azimuth * 25.0, up * 40.0, self.seed + 9));
+        let cloud = self.clouds
+            * (value_noise(azimuth * 6.0, up * 10.0, self.seed + 8) - 0.5
+                + 0.5 * value_noise(azimuth * 25.0, up * 40.0, self.seed + 9));
         std::array::from_fn(|c| self.horizon[c] * (1.0 - f) + self.zenith[c] * f + cloud)
     }
 }
@@ -110,8 +125,16 @@ fn material_colour(m: Material, along: f64, around: f64) -> [f64; 3] {
     match m {
         Material::Concrete => {
             // Soil splashed on the lowest 30 cm.
-            let dirt = if along < 0.3 { 0.8 + 0.2 * along / 0.3 } else { 1.0 };
-            [(0.62 + 0.08 * n) * dirt, (0.61 + 0.08 * n) * dirt, (0.58 + 0.08 * n) * dirt * 0.97]
+            let dirt = if along < 0.3 {
+                0.8 + 0.2 * along / 0.3
+            } else {
+                1.0
+            };
+            [
+                (0.62 + 0.08 * n) * dirt,
+                (0.61 + 0.08 * n) * dirt,
+                (0.58 + 0.08 * n) * dirt * 0.97,
+            ]
         }
         Material::Wood => {
             let grain = 0.5 + 0.5 * (around * 9.0 + 3.0 * hash3((along * 3.0) as i64, 7, 0)).sin();
@@ -124,7 +147,9 @@ fn material_colour(m: Material, along: f64, around: f64) -> [f64; 3] {
 
 /// Dark, fissured vine bark whose furrows twist around the trunk.
 fn bark(along: f64, around: f64) -> [f64; 3] {
-    let furrow = ((around * 5.0 + along * 4.0 + 2.0 * hash3((along * 8.0) as i64, 3, 1)).sin() * 0.5 + 0.5).powi(3);
+    let furrow =
+        ((around * 5.0 + along * 4.0 + 2.0 * hash3((along * 8.0) as i64, 3, 1)).sin() * 0.5 + 0.5)
+            .powi(3);
     let n = hash3((along * 60.0) as i64, (around * 10.0) as i64, 2);
     let v = 0.85 - 0.45 * furrow + 0.15 * n;
     [0.31 * v, 0.25 * v, 0.2 * v]
@@ -151,8 +176,20 @@ impl Light<'_> {
             (true, true, _) => [0.5, 0.5, 0.26],
             (false, true, _) => [0.34, 0.47, 0.22],
         };
-        let (yellowing, berry, ripe) = d.foliage.as_ref().map_or((0.0, [0.0; 3], 0.0), |f| (f.yellowing, f.berry, f.ripe));
-        Light { palette, sunny: d.sunny, sun: d.sun, grass: tint(grass, palette.grass), soil: palette.soil, yellowing, berry, ripe }
+        let (yellowing, berry, ripe) = d
+            .foliage
+            .as_ref()
+            .map_or((0.0, [0.0; 3], 0.0), |f| (f.yellowing, f.berry, f.ripe));
+        Light {
+            palette,
+            sunny: d.sunny,
+            sun: d.sun,
+            grass: tint(grass, palette.grass),
+            soil: palette.soil,
+            yellowing,
+            berry,
+            ripe,
+        }
     }
 
     fn base_colour(&self, hit: &Hit, p: &Point3<f64>) -> [f64; 3] {
@@ -172,12 +209,20 @@ impl Light<'_> {
             Look::Wire => [0.5, 0.52, 0.55],
             Look::Pipe => [0.05, 0.05, 0.055],
             Look::Leaf(tone) => {
-                let leaf = if tone < self.yellowing { [0.55 + 0.1 * tone, 0.5, 0.16] } else { [0.16 + 0.1 * tone, 0.34 + 0.14 * tone, 0.09 + 0.05 * tone] };
+                let leaf = if tone < self.yellowing {
+                    [0.55 + 0.1 * tone, 0.5, 0.16]
+                } else {
+                    [0.16 + 0.1 * tone, 0.34 + 0.14 * tone, 0.09 + 0.05 * tone]
+                };
                 tint(leaf, palette.foliage)
             }
             Look::Grape(ripeness) => {
                 // Berries: bumps on the cluster; clusters still turning are greener.
-                let n = hash3((hit.normal.x * 6.0) as i64, (hit.normal.y * 6.0) as i64, (hit.normal.z * 6.0) as i64);
+                let n = hash3(
+                    (hit.normal.x * 6.0) as i64,
+                    (hit.normal.y * 6.0) as i64,
+                    (hit.normal.z * 6.0) as i64,
+                );
                 let k = 0.75 + 0.5 * n;
                 let green = [0.42, 0.48, 0.2];
                 let turned = ((self.ripe - ripeness) * 4.0 + 0.5).clamp(0.0, 1.0);
@@ -190,10 +235,15 @@ impl Light<'_> {
             }
             Look::Ground => {
                 // Patches of soil among the grass.
-                let patch = value_noise(p.x * 1.5, p.y * 1.5, 9) * 0.6 + 0.4 * hash3((p.x * 40.0) as i64, (p.y * 40.0) as i64, 4);
+                let patch = value_noise(p.x * 1.5, p.y * 1.5, 9) * 0.6
+                    + 0.4 * hash3((p.x * 40.0) as i64, (p.y * 40.0) as i64, 4);
                 let patch = patch + palette.bare_ground * (1.0 - patch);
                 let mix = |a: f64, b: f64| a * (1.0 - patch) + b * patch;
-                [mix(self.grass[0], self.soil[0]), mix(self.grass[1], self.soil[1]), mix(self.grass[2], self.soil[2])]
+                [
+                    mix(self.grass[0], self.soil[0]),
+                    mix(self.grass[1], self.soil[1]),
+                    mix(self.grass[2], self.soil[2]),
+                ]
             }
         }
     }
@@ -205,15 +255,24 @@ impl Light<'_> {
         let two_sided = matches!(hit.look, Look::Leaf(_) | Look::Grass(_));
         let intensity = if self.sunny {
             let cos = n.dot(&self.sun);
-            let facing = if two_sided { cos.abs() * if cos < 0.0 { 0.45 } else { 1.0 } } else { cos.max(0.0) };
-            let lit = if facing > 0.0 { scene.sunlight(&(p + n * 1e-3), hit) } else { 0.0 };
+            let facing = if two_sided {
+                cos.abs() * if cos < 0.0 { 0.45 } else { 1.0 }
+            } else {
+                cos.max(0.0)
+            };
+            let lit = if facing > 0.0 {
+                scene.sunlight(&(p + n * 1e-3), hit)
+            } else {
+                0.0
+            };
             let specular = if matches!(hit.look, Look::Pole(Material::Metal)) {
                 let h = (self.sun - dir).normalize();
                 0.6 * n.dot(&h).max(0.0).powi(40)
             } else {
                 0.0
             };
-            self.palette.skylight * (0.32 + 0.12 * n.z.max(0.0)) + self.palette.sunlight * lit * (0.85 * facing + specular)
+            self.palette.skylight * (0.32 + 0.12 * n.z.max(0.0))
+                + self.palette.sunlight * lit * (0.85 * facing + specular)
         } else {
             self.palette.skylight * (0.62 + 0.25 * (0.5 + 0.5 * n.z))
         };
@@ -225,7 +284,9 @@ fn sky(sunny: bool, dir: &Vector3<f64>) -> [f64; 3] {
     let up = dir.z.max(0.0);
     // A treeline along the horizon, a degree or three high, beyond the depth camera's range.
     let azimuth = dir.y.atan2(dir.x);
-    let treeline = 0.02 + 0.03 * (0.5 + 0.5 * (azimuth * 7.0).sin() * (azimuth * 3.0).cos()) + 0.01 * hash3((azimuth * 200.0) as i64, 0, 5);
+    let treeline = 0.02
+        + 0.03 * (0.5 + 0.5 * (azimuth * 7.0).sin() * (azimuth * 3.0).cos())
+        + 0.01 * hash3((azimuth * 200.0) as i64, 0, 5);
     if up < treeline {
         let shade = 0.7 + 0.3 * hash3((azimuth * 400.0) as i64, (up * 800.0) as i64, 6);
         return [0.16 * shade, 0.24 * shade, 0.13 * shade];
@@ -233,7 +294,8 @@ fn sky(sunny: bool, dir: &Vector3<f64>) -> [f64; 3] {
     if sunny {
         [0.55 + 0.2 * (1.0 - up), 0.7 + 0.15 * (1.0 - up), 0.95]
     } else {
-        let cloud = 0.06 * value_noise(azimuth * 8.0, up * 14.0, 8) + 0.03 * value_noise(azimuth * 30.0, up * 50.0, 12);
+        let cloud = 0.06 * value_noise(azimuth * 8.0, up * 14.0, 8)
+            + 0.03 * value_noise(azimuth * 30.0, up * 50.0, 12);
         [0.76 + cloud, 0.78 + cloud, 0.8 + cloud]
     }
 }
@@ -245,7 +307,13 @@ pub fn render(scene: &Scene, camera: &Isometry3<f64>, lens: &lens::Lens, max_ran
 }
 
 /// [`render`] in the colours and light of `palette`.
-pub fn render_with(scene: &Scene, camera: &Isometry3<f64>, lens: &lens::Lens, max_range: f64, palette: &Palette) -> Frame {
+pub fn render_with(
+    scene: &Scene,
+    camera: &Isometry3<f64>,
+    lens: &lens::Lens,
+    max_range: f64,
+    palette: &Palette,
+) -> Frame {
     let k = &lens.intrinsics;
     let origin = Point3::from(camera.translation.vector);
     let view = scene.view(camera, lens, max_range);
@@ -256,27 +324,41 @@ pub fn render_with(scene: &Scene, camera: &Isometry3<f64>, lens: &lens::Lens, ma
     let mut depth = vec![f32::INFINITY; w * h];
     let mut instance = vec![0u32; w * h];
     let mut thin = vec![false; w * h];
-    color.par_chunks_mut(w * 3).zip(depth.par_chunks_mut(w)).zip(instance.par_chunks_mut(w)).zip(thin.par_chunks_mut(w)).enumerate().for_each(|(v, (((crow, drow), irow), trow))| {
-        for u in 0..w {
-            // Pixel centres at integer coordinates, as CameraInfo's cx, cy assume.
-            let &(ray_cam, pinhole) = lens.ray(u, v);
-            let dir = (camera.rotation * ray_cam).normalize();
-            let rgb = match view.trace(pinhole, &dir, max_range, pixel_angle) {
-                None => palette.backdrop.as_ref().map_or_else(|| sky(light.sunny, &dir), |b| b.colour(&dir)),
-                Some(hit) => {
-                    let p = origin + dir * hit.t;
-                    irow[u] = hit.landmark.map_or(0, |id| id as u32 + 1);
-                    trow[u] = hit.thin;
-                    drow[u] = (hit.t * ray_cam.z / ray_cam.norm()) as f32;
-                    light.shade(scene, &hit, &p, &dir)
+    color
+        .par_chunks_mut(w * 3)
+        .zip(depth.par_chunks_mut(w))
+        .zip(instance.par_chunks_mut(w))
+        .zip(thin.par_chunks_mut(w))
+        .enumerate()
+        .for_each(|(v, (((crow, drow), irow), trow))| {
+            for u in 0..w {
+                // Pixel centres at integer coordinates, as CameraInfo's cx, cy assume.
+                let &(ray_cam, pinhole) = lens.ray(u, v);
+                let dir = (camera.rotation * ray_cam).normalize();
+                let rgb = match view.trace(pinhole, &dir, max_range, pixel_angle) {
+                    None => palette
+                        .backdrop
+                        .as_ref()
+                        .map_or_else(|| sky(light.sunny, &dir), |b| b.colour(&dir)),
+                    Some(hit) => {
+                        let p = origin + dir * hit.t;
+                        irow[u] = hit.landmark.map_or(0, |id| id as u32 + 1);
+                        trow[u] = hit.thin;
+                        drow[u] = (hit.t * ray_cam.z / ray_cam.norm()) as f32;
+                        light.shade(scene, &hit, &p, &dir)
+                    }
+                };
+                for c in 0..3 {
+                    crow[3 * u + c] = (rgb[c].clamp(0.0, 1.0) * 255.0).round() as u8;
                 }
-            };
-            for c in 0..3 {
-                crow[3 * u + c] = (rgb[c].clamp(0.0, 1.0) * 255.0).round() as u8;
             }
-        }
-    });
-    Frame { color: RgbImage::from_raw(k.width, k.height, color).expect("w × h × 3"), depth, instance, thin }
+        });
+    Frame {
+        color: RgbImage::from_raw(k.width, k.height, color).expect("w × h × 3"),
+        depth,
+        instance,
+        thin,
+    }
 }
 
 #[cfg(test)]
@@ -290,13 +372,24 @@ mod tests {
     use nalgebra::{Translation3, UnitQuaternion};
 
     fn pole(id: u64, x: f64, y: f64, radius: f64) -> SimLandmark {
-        SimLandmark { id, class: LandmarkClass::Pole, row: 0, base: Vector3::new(x, y, 0.0), axis: Vector3::z(), height: 2.0, radius, material: Material::Wood }
+        SimLandmark {
+            id,
+            class: LandmarkClass::Pole,
+            row: 0,
+            base: Vector3::new(x, y, 0.0),
+            axis: Vector3::z(),
+            height: 2.0,
+            radius,
+            material: Material::Wood,
+        }
     }
 
     /// A camera 1 m above the ground at the origin looking along +x (optical z = world x,
     /// optical x = world −y, optical y = world −z).
     fn camera() -> (Isometry3<f64>, crate::io::sensors::CameraIntrinsics) {
-        let rotation = UnitQuaternion::from_matrix(&nalgebra::Matrix3::new(0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0));
+        let rotation = UnitQuaternion::from_matrix(&nalgebra::Matrix3::new(
+            0.0, 0.0, 1.0, -1.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+        ));
         let k = crate::io::sensors::CameraIntrinsics {
             width: 160,
             height: 120,
@@ -308,19 +401,40 @@ mod tests {
             distortion: vec![0.0; 5],
             frame_id: String::new(),
         };
-        (Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), rotation), k)
+        (
+            Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.0), rotation),
+            k,
+        )
     }
 
     #[test]
     fn a_pole_appears_where_projection_says_at_its_true_depth() {
-        let layout = Layout { datum: Datum(Geodetic { lat: 0.0, lon: 0.0, alt: 0.0 }), rows: vec![], landmarks: vec![pole(7, 4.0, 0.5, 0.05)] };
+        let layout = Layout {
+            datum: Datum(Geodetic {
+                lat: 0.0,
+                lon: 0.0,
+                alt: 0.0,
+            }),
+            rows: vec![],
+            landmarks: vec![pole(7, 4.0, 0.5, 0.05)],
+        };
         let (cam, k) = camera();
-        let f = render(&Scene::new(&layout, Dressing::bare(true), Terrain::flat(), 0), &cam, &lens::Lens::new(&k), 20.0);
+        let f = render(
+            &Scene::new(&layout, Dressing::bare(true), Terrain::flat(), 0),
+            &cam,
+            &lens::Lens::new(&k),
+            20.0,
+        );
         // The axis at x = 4, y = 0.5 projects to u = cx + fx·(−0.5)/4 = 67.0.
         let row = 59; // the horizon row, 1 m up the pole
-        let hits: Vec<usize> = (0..160).filter(|&u| f.instance[row * 160 + u] == 8).collect();
+        let hits: Vec<usize> = (0..160)
+            .filter(|&u| f.instance[row * 160 + u] == 8)
+            .collect();
         let centre = hits.iter().sum::<usize>() as f64 / hits.len() as f64;
-        assert!((centre - 67.0).abs() < 1.0, "pole centred at u = {centre}, hits {hits:?}");
+        assert!(
+            (centre - 67.0).abs() < 1.0,
+            "pole centred at u = {centre}, hits {hits:?}"
+        );
         // Width: 2 r fx / z = 2.5 px.
         assert!((2..=4).contains(&hits.len()), "{} px wide", hits.len());
         // The nearest surface point is 4 − r·(4/‖(4, 0.5)‖) along the optical axis ≈ 3.95 m.
@@ -329,23 +443,47 @@ mod tests {
         // Below the horizon the ground: its depth at row v is 1 m · fy / (v − cy).
         let v = 100;
         let ground = f.depth[v * 160 + 5];
-        assert!((ground as f64 - 100.0 / (v as f64 - 59.5)).abs() < 1e-3, "ground depth {ground}");
+        assert!(
+            (ground as f64 - 100.0 / (v as f64 - 59.5)).abs() < 1e-3,
+            "ground depth {ground}"
+        );
         assert!(f.depth[5].is_infinite() && f.instance[5] == 0, "sky above");
     }
 
     #[test]
     fn the_nearer_landmark_occludes_the_farther() {
         // Both on the optical axis: the near one 3.3 px wide, the far one 6.7 px.
-        let layout = Layout { datum: Datum(Geodetic { lat: 0.0, lon: 0.0, alt: 0.0 }), rows: vec![], landmarks: vec![pole(1, 6.0, 0.0, 0.2), pole(2, 3.0, 0.0, 0.05)] };
+        let layout = Layout {
+            datum: Datum(Geodetic {
+                lat: 0.0,
+                lon: 0.0,
+                alt: 0.0,
+            }),
+            rows: vec![],
+            landmarks: vec![pole(1, 6.0, 0.0, 0.2), pole(2, 3.0, 0.0, 0.05)],
+        };
         let (cam, k) = camera();
         let scene = Scene::new(&layout, Dressing::bare(false), Terrain::flat(), 0);
         let lens = lens::Lens::new(&k);
         let f = render(&scene, &cam, &lens, 20.0);
-        let row = |id: u32| (0..160).filter(|&u| f.instance[59 * 160 + u] == id).collect::<Vec<_>>();
+        let row = |id: u32| {
+            (0..160)
+                .filter(|&u| f.instance[59 * 160 + u] == id)
+                .collect::<Vec<_>>()
+        };
         let (near, far) = (row(3), row(2));
-        assert_eq!(f.instance[59 * 160 + 80], 3, "the near pole covers the centre");
+        assert_eq!(
+            f.instance[59 * 160 + 80],
+            3,
+            "the near pole covers the centre"
+        );
         assert!((3..=4).contains(&near.len()), "near {near:?}");
-        assert!(far.len() >= 2 && far.iter().any(|&u| u < near[0]) && far.iter().any(|&u| u > near[near.len() - 1]), "far {far:?} should show on both sides of {near:?}");
+        assert!(
+            far.len() >= 2
+                && far.iter().any(|&u| u < near[0])
+                && far.iter().any(|&u| u > near[near.len() - 1]),
+            "far {far:?} should show on both sides of {near:?}"
+        );
         assert!(far.len() + near.len() <= 8);
         // Same input, same image.
         assert!(render(&scene, &cam, &lens, 20.0).color == f.color);

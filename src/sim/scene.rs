@@ -59,7 +59,15 @@ pub struct Foliage {
 impl Dressing {
     /// The paper's campaign table as scenery.
     pub fn of(season: Season) -> Dressing {
-        let foliage = |density, grapes, yellowing, berry, ripe| Some(Foliage { density, grapes, yellowing, berry, ripe });
+        let foliage = |density, grapes, yellowing, berry, ripe| {
+            Some(Foliage {
+                density,
+                grapes,
+                yellowing,
+                berry,
+                ripe,
+            })
+        };
         let wires = vec![-0.03, 0.35, 0.75, 1.05];
         // The sun at 10:00 UTC on each campaign date at 44.5° N, 11.35° E (elevation, azimuth
         // clockwise from north, degrees).
@@ -68,8 +76,26 @@ impl Dressing {
             Vector3::new(a.sin() * e.cos(), a.cos() * e.cos(), e.sin())
         };
         match season {
-            Season::February => Dressing { sunny: false, sun: sun(27.8, 155.5), grass_height: 0.05, wires, vine_arms: true, foliage: None, trunk_wobble: 0.015, drip_line: None },
-            Season::March => Dressing { sunny: true, sun: sun(41.0, 152.1), grass_height: 0.20, wires, vine_arms: true, foliage: None, trunk_wobble: 0.015, drip_line: None },
+            Season::February => Dressing {
+                sunny: false,
+                sun: sun(27.8, 155.5),
+                grass_height: 0.05,
+                wires,
+                vine_arms: true,
+                foliage: None,
+                trunk_wobble: 0.015,
+                drip_line: None,
+            },
+            Season::March => Dressing {
+                sunny: true,
+                sun: sun(41.0, 152.1),
+                grass_height: 0.20,
+                wires,
+                vine_arms: true,
+                foliage: None,
+                trunk_wobble: 0.015,
+                drip_line: None,
+            },
             // Mid-August: dense canopy, berries through veraison (green to purple).
             Season::August => Dressing {
                 sunny: true,
@@ -97,7 +123,16 @@ impl Dressing {
 
     /// Only the poles and trunks on bare ground (for tests that work out images by hand).
     pub fn bare(sunny: bool) -> Dressing {
-        Dressing { sunny, sun: Vector3::new(0.4, -0.5, 0.77).normalize(), grass_height: 0.0, wires: vec![], vine_arms: false, foliage: None, trunk_wobble: 0.015, drip_line: None }
+        Dressing {
+            sunny,
+            sun: Vector3::new(0.4, -0.5, 0.77).normalize(),
+            grass_height: 0.0,
+            wires: vec![],
+            vine_arms: false,
+            foliage: None,
+            trunk_wobble: 0.015,
+            drip_line: None,
+        }
     }
 }
 
@@ -139,7 +174,9 @@ pub struct Hit {
 
 /// A small integer hash for deterministic texture and placement noise.
 pub fn hash_bits(x: i64, y: i64, z: i64) -> u64 {
-    let mut h = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F) ^ (z as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
+    let mut h = (x as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        ^ (y as u64).wrapping_mul(0xC2B2_AE3D_27D4_EB4F)
+        ^ (z as u64).wrapping_mul(0x1656_67B1_9E37_79F9);
     h ^= h >> 29;
     h = h.wrapping_mul(0xBF58_476D_1CE4_E5B9);
     h ^= h >> 32;
@@ -173,7 +210,11 @@ impl Draws {
 
 /// Two unit vectors perpendicular to `n` and to each other.
 fn basis(n: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
-    let helper = if n.z.abs() < 0.9 { Vector3::z() } else { Vector3::x() };
+    let helper = if n.z.abs() < 0.9 {
+        Vector3::z()
+    } else {
+        Vector3::x()
+    };
     let a = n.cross(&helper).normalize();
     (a, n.cross(&a))
 }
@@ -228,7 +269,10 @@ impl Cylinder {
         let (da, wa, dp, wp) = self.split(o, d);
         let radial = (wp + dp * t) / self.radius;
         let (e1, e2) = basis(&self.axis);
-        (radial, [wa + t * da, radial.dot(&e2).atan2(radial.dot(&e1))])
+        (
+            radial,
+            [wa + t * da, radial.dot(&e2).atan2(radial.dot(&e1))],
+        )
     }
 }
 
@@ -272,10 +316,20 @@ impl Prism {
         Some((t0, face))
     }
 
-    fn surface(&self, o: &Point3<f64>, d: &Vector3<f64>, t: f64, face: usize) -> (Vector3<f64>, [f64; 2]) {
+    fn surface(
+        &self,
+        o: &Point3<f64>,
+        d: &Vector3<f64>,
+        t: f64,
+        face: usize,
+    ) -> (Vector3<f64>, [f64; 2]) {
         let p = o.coords - self.a + d * t;
         let normal = facing(self.frame[face], d);
-        let around = if face == 1 { p.dot(&self.frame[2]) } else { p.dot(&self.frame[1]) };
+        let around = if face == 1 {
+            p.dot(&self.frame[2])
+        } else {
+            p.dot(&self.frame[1])
+        };
         (normal, [p.dot(&self.frame[0]), around * 20.0])
     }
 }
@@ -316,7 +370,13 @@ impl Wire {
 
     fn surface(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(Vector3<f64>, [f64; 2])> {
         let (_, s, gap) = self.approach(o, d)?;
-        Some((facing(gap.try_normalize(1e-12).unwrap_or_else(|| -d.normalize()), d), [s, 0.0]))
+        Some((
+            facing(
+                gap.try_normalize(1e-12).unwrap_or_else(|| -d.normalize()),
+                d,
+            ),
+            [s, 0.0],
+        ))
     }
 }
 
@@ -431,14 +491,32 @@ impl Canopy {
     }
 
     /// The nearest leaf or grape of one cell along the ray (local coordinates).
-    fn cell_hit(&self, lo: &Vector3<f64>, ld: &Vector3<f64>, cell: [i64; 3]) -> Option<(f64, Vector3<f64>, Look)> {
-        let key = |k: i64| hash_bits(self.seed.wrapping_mul(7919) + cell[0], cell[1] * 131 + cell[2], k);
+    fn cell_hit(
+        &self,
+        lo: &Vector3<f64>,
+        ld: &Vector3<f64>,
+        cell: [i64; 3],
+    ) -> Option<(f64, Vector3<f64>, Look)> {
+        let key = |k: i64| {
+            hash_bits(
+                self.seed.wrapping_mul(7919) + cell[0],
+                cell[1] * 131 + cell[2],
+                k,
+            )
+        };
         let mut draw = Draws(key(0));
-        let centre = Vector3::new((cell[0] as f64 + 0.5) * CELL, (cell[1] as f64 + 0.5) * CELL, (cell[2] as f64 + 0.5) * CELL);
+        let centre = Vector3::new(
+            (cell[0] as f64 + 0.5) * CELL,
+            (cell[1] as f64 + 0.5) * CELL,
+            (cell[2] as f64 + 0.5) * CELL,
+        );
         let h = centre.z - self.cordon;
         let to_world = |v: Vector3<f64>| self.along * v.x + self.across * v.y + Vector3::z() * v.z;
         let (fruit, occupied) = (draw.next(), draw.next());
-        if (-0.3..-0.02).contains(&h) && (centre.y - self.size[1] / 2.0).abs() < 0.15 && fruit < self.foliage.grapes {
+        if (-0.3..-0.02).contains(&h)
+            && (centre.y - self.size[1] / 2.0).abs() < 0.15
+            && fruit < self.foliage.grapes
+        {
             // A cluster: three berries' worth of spheres narrowing downwards, within the cell.
             let ripeness = draw.next();
             let offset = Vector3::new(draw.next() - 0.5, draw.next() - 0.5, 0.0) * 0.02;
@@ -446,7 +524,11 @@ impl Canopy {
             for (dz, radius) in [(0.02, 0.03), (-0.008, 0.026), (-0.032, 0.018)] {
                 let c = centre + offset + Vector3::new(0.0, 0.0, dz);
                 let w = lo - c;
-                let (a, b, cc) = (ld.norm_squared(), w.dot(ld), w.norm_squared() - radius * radius);
+                let (a, b, cc) = (
+                    ld.norm_squared(),
+                    w.dot(ld),
+                    w.norm_squared() - radius * radius,
+                );
                 let disc = b * b - cc * a;
                 if disc >= 0.0 {
                     let t = (-b - disc.sqrt()) / a;
@@ -467,9 +549,11 @@ impl Canopy {
             let mut q = Draws(key(1 + leaf));
             let radius = 0.04 + 0.01 * q.next();
             let margin = (CELL / 2.0 - radius).max(0.0);
-            let c = centre + Vector3::new(q.next() - 0.5, q.next() - 0.5, q.next() - 0.5) * 2.0 * margin;
+            let c = centre
+                + Vector3::new(q.next() - 0.5, q.next() - 0.5, q.next() - 0.5) * 2.0 * margin;
             // Leaves face mostly sideways and up, as shoot-positioned leaves do.
-            let n = Vector3::new(q.next() - 0.5, (q.next() - 0.5) * 2.5, 0.3 + q.next()).normalize();
+            let n =
+                Vector3::new(q.next() - 0.5, (q.next() - 0.5) * 2.5, 0.3 + q.next()).normalize();
             let dn = ld.dot(&n);
             if dn.abs() < 1e-9 {
                 continue;
@@ -488,7 +572,11 @@ impl Canopy {
             let x = p.dot(&e1) / r.max(1e-12);
             let cos5 = x * (5.0 + x * x * (-20.0 + 16.0 * x * x));
             if r < radius * (0.78 + 0.22 * cos5) {
-                best = Some((t, to_world(n), Look::Leaf(hash3(self.seed, cell[0] * 31 + cell[1], cell[2] * 7 + leaf))));
+                best = Some((
+                    t,
+                    to_world(n),
+                    Look::Leaf(hash3(self.seed, cell[0] * 31 + cell[1], cell[2] * 7 + leaf)),
+                ));
             }
         }
         best.map(|(t, n, look)| (t, facing(n, &to_world(*ld)), look))
@@ -531,13 +619,21 @@ impl Primitive {
             Shape::Cylinder(c) => (c.distance(o, d)?, Found::Distance),
             Shape::Prism(p) => p.entry(o, d).map(|(t, face)| (t, Found::Face(face)))?,
             Shape::Wire(w) => (w.distance(o, d, pixel_angle)?, Found::Distance),
-            Shape::Canopy(c) => c.hit(o, d).map(|(t, n, look, cell)| (t, Found::Canopy(n, look, cell)))?,
+            Shape::Canopy(c) => c
+                .hit(o, d)
+                .map(|(t, n, look, cell)| (t, Found::Canopy(n, look, cell)))?,
         };
         Some(Meeting { t, found })
     }
 
     /// The hit of `meeting` on this primitive, which is `self.prims[index]` of the scene.
-    fn hit(&self, index: usize, o: &Point3<f64>, d: &Vector3<f64>, meeting: Meeting) -> Option<Hit> {
+    fn hit(
+        &self,
+        index: usize,
+        o: &Point3<f64>,
+        d: &Vector3<f64>,
+        meeting: Meeting,
+    ) -> Option<Hit> {
         let t = meeting.t;
         let mut canopy_cell = None;
         let (normal, uv, look) = match (&self.shape, meeting.found) {
@@ -560,7 +656,15 @@ impl Primitive {
             // A meeting found on another primitive.
             (Shape::Prism(_) | Shape::Canopy(_), _) => return None,
         };
-        Some(Hit { t, normal: facing(normal, d), look, landmark: self.landmark, uv, thin: self.thin, canopy_cell })
+        Some(Hit {
+            t,
+            normal: facing(normal, d),
+            look,
+            landmark: self.landmark,
+            uv,
+            thin: self.thin,
+            canopy_cell,
+        })
     }
 }
 
@@ -624,21 +728,45 @@ impl Scene {
     /// The vineyard of `layout` (its landmarks already standing on `terrain`), dressed.
     pub fn new(layout: &Layout, dressing: Dressing, terrain: Terrain, seed: u64) -> Scene {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5ce4e);
-        let mut builder = Builder { prims: Vec::new(), clusters: Vec::new() };
+        let mut builder = Builder {
+            prims: Vec::new(),
+            clusters: Vec::new(),
+        };
         // Each row's cordon height: its trunks' median, so arms run level along the wire.
-        let rows: std::collections::BTreeSet<u32> = layout.landmarks.iter().map(|l| l.row).collect();
+        let rows: std::collections::BTreeSet<u32> =
+            layout.landmarks.iter().map(|l| l.row).collect();
         for row in rows {
-            let members: Vec<usize> = (0..layout.landmarks.len()).filter(|&i| layout.landmarks[i].row == row).collect();
-            let mut heights: Vec<f64> = members.iter().map(|&i| &layout.landmarks[i]).filter(|l| l.class == LandmarkClass::Trunk).map(|l| l.height).collect();
+            let members: Vec<usize> = (0..layout.landmarks.len())
+                .filter(|&i| layout.landmarks[i].row == row)
+                .collect();
+            let mut heights: Vec<f64> = members
+                .iter()
+                .map(|&i| &layout.landmarks[i])
+                .filter(|l| l.class == LandmarkClass::Trunk)
+                .map(|l| l.height)
+                .collect();
             heights.sort_by(f64::total_cmp);
             let cordon = heights.get(heights.len() / 2).copied().unwrap_or(0.75);
-            let trunks: Vec<usize> = members.iter().copied().filter(|&i| layout.landmarks[i].class == LandmarkClass::Trunk).collect();
-            let tops: Vec<Vector3<f64>> = trunks.iter().map(|&i| trunk_top(&layout.landmarks[i], cordon)).collect();
+            let trunks: Vec<usize> = members
+                .iter()
+                .copied()
+                .filter(|&i| layout.landmarks[i].class == LandmarkClass::Trunk)
+                .collect();
+            let tops: Vec<Vector3<f64>> = trunks
+                .iter()
+                .map(|&i| trunk_top(&layout.landmarks[i], cordon))
+                .collect();
             for (k, &i) in trunks.iter().enumerate() {
                 let l = &layout.landmarks[i];
                 // The cordon arms reach half way to each neighbouring vine (not across a gap).
-                let neighbour = |j: Option<usize>| j.map(|j| tops[j]).filter(|p: &Vector3<f64>| (p - tops[k]).norm() < 1.6);
-                let arms = [neighbour(k.checked_sub(1)), neighbour(Some(k + 1).filter(|&j| j < tops.len()))];
+                let neighbour = |j: Option<usize>| {
+                    j.map(|j| tops[j])
+                        .filter(|p: &Vector3<f64>| (p - tops[k]).norm() < 1.6)
+                };
+                let arms = [
+                    neighbour(k.checked_sub(1)),
+                    neighbour(Some(k + 1).filter(|&j| j < tops.len())),
+                ];
                 builder.vine(l, tops[k], arms, &dressing, &mut rng);
                 if let (Some(foliage), Some(next)) = (&dressing.foliage, arms[1]) {
                     builder.canopy(tops[k], next, l.base.z, cordon, i as i64, foliage);
@@ -647,12 +775,21 @@ impl Scene {
             if let Some(height) = dressing.drip_line {
                 builder.drip_line(trunks.iter().map(|&i| &layout.landmarks[i]), height);
             }
-            let poles: Vec<usize> = members.iter().copied().filter(|&i| layout.landmarks[i].class == LandmarkClass::Pole).collect();
+            let poles: Vec<usize> = members
+                .iter()
+                .copied()
+                .filter(|&i| layout.landmarks[i].class == LandmarkClass::Pole)
+                .collect();
             for &i in &poles {
                 builder.pole(&layout.landmarks[i]);
             }
             for pair in poles.windows(2) {
-                builder.wires(&layout.landmarks[pair[0]], &layout.landmarks[pair[1]], cordon, &dressing.wires);
+                builder.wires(
+                    &layout.landmarks[pair[0]],
+                    &layout.landmarks[pair[1]],
+                    cordon,
+                    &dressing.wires,
+                );
             }
         }
         Builder::into_scene(builder, dressing, terrain)
@@ -661,21 +798,47 @@ impl Scene {
     /// The nearest surface along `o + t·d` (d a unit vector): the ground wherever it is, poles,
     /// vines, wires, canopy and grass within `t_max`. `pixel_angle` (rad) widens wires to stay
     /// visible; 0 for shadow rays. For camera rays, [`View::trace`] is the faster way.
-    pub fn trace(&self, o: &Point3<f64>, d: &Vector3<f64>, t_max: f64, pixel_angle: f64) -> Option<Hit> {
-        self.trace_with(o, d, t_max, |limit| self.trace_objects(o, d, limit, pixel_angle))
+    pub fn trace(
+        &self,
+        o: &Point3<f64>,
+        d: &Vector3<f64>,
+        t_max: f64,
+        pixel_angle: f64,
+    ) -> Option<Hit> {
+        self.trace_with(o, d, t_max, |limit| {
+            self.trace_objects(o, d, limit, pixel_angle)
+        })
     }
 
     /// Ground, then the objects `objects` finds before a limit, then grass in front of both.
-    fn trace_with(&self, o: &Point3<f64>, d: &Vector3<f64>, t_max: f64, objects: impl FnOnce(f64) -> Option<Hit>) -> Option<Hit> {
+    fn trace_with(
+        &self,
+        o: &Point3<f64>,
+        d: &Vector3<f64>,
+        t_max: f64,
+        objects: impl FnOnce(f64) -> Option<Hit>,
+    ) -> Option<Hit> {
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
         if d.z > 1e-12 {
             // Nothing stands higher than the scene's top.
             limit = limit.min(((self.top - o.z) / d.z).max(0.0));
         }
-        if let Some((t, gradient)) = self.terrain.intersect(o, d, limit).filter(|&(t, _)| t > 0.0) {
+        if let Some((t, gradient)) = self
+            .terrain
+            .intersect(o, d, limit)
+            .filter(|&(t, _)| t > 0.0)
+        {
             let p = o + d * t;
-            best = Some(Hit { t, normal: Terrain::normal(gradient), look: Look::Ground, landmark: None, uv: [p.x, p.y], thin: false, canopy_cell: None });
+            best = Some(Hit {
+                t,
+                normal: Terrain::normal(gradient),
+                look: Look::Ground,
+                landmark: None,
+                uv: [p.x, p.y],
+                thin: false,
+                canopy_cell: None,
+            });
             limit = t;
         }
         if let Some(h) = objects(limit) {
@@ -689,14 +852,25 @@ impl Scene {
     }
 
     /// Tests the primitives of cluster `c`, keeping the nearest hit before `limit`.
-    fn hit_cluster(&self, c: u32, o: &Point3<f64>, d: &Vector3<f64>, inv: &Vector3<f64>, pixel_angle: f64, best: &mut Option<Hit>, limit: &mut f64) {
+    fn hit_cluster(
+        &self,
+        c: u32,
+        o: &Point3<f64>,
+        d: &Vector3<f64>,
+        inv: &Vector3<f64>,
+        pixel_angle: f64,
+        best: &mut Option<Hit>,
+        limit: &mut f64,
+    ) {
         let cluster = &self.clusters[c as usize];
         if !cluster.reached(o, inv, *limit) {
             return;
         }
         for index in cluster.prims.clone() {
             let prim = &self.prims[index];
-            let Some(meeting) = prim.meet(o, d, pixel_angle).filter(|m| m.t < *limit) else { continue };
+            let Some(meeting) = prim.meet(o, d, pixel_angle).filter(|m| m.t < *limit) else {
+                continue;
+            };
             if let Some(h) = prim.hit(index, o, d, meeting) {
                 *limit = h.t;
                 *best = Some(h);
@@ -706,27 +880,57 @@ impl Scene {
 
     /// How many pixels landmark `id` would cover with nothing in front of it: its own primitives
     /// traced alone over the pixels its box projects to.
-    pub fn silhouette_area(&self, id: u64, camera: &Isometry3<f64>, lens: &super::lens::Lens) -> u32 {
+    pub fn silhouette_area(
+        &self,
+        id: u64,
+        camera: &Isometry3<f64>,
+        lens: &super::lens::Lens,
+    ) -> u32 {
         let k = &lens.intrinsics;
-        let Some(&c) = self.landmark_cluster.get(&id) else { return 0 };
+        let Some(&c) = self.landmark_cluster.get(&id) else {
+            return 0;
+        };
         let cluster = &self.clusters[c as usize];
-        let Some([u0, v0, u1, v1]) = project_box(cluster, &camera.inverse(), k) else { return 0 };
+        let Some([u0, v0, u1, v1]) = project_box(cluster, &camera.inverse(), k) else {
+            return 0;
+        };
         // The box is in pinhole pixels; the lens's pixels that look into it lie within its margin.
         let margin = lens.margin().ceil();
-        if u1 < -margin || v1 < -margin || u0 > k.width as f64 - 1.0 + margin || v0 > k.height as f64 - 1.0 + margin {
+        if u1 < -margin
+            || v1 < -margin
+            || u0 > k.width as f64 - 1.0 + margin
+            || v0 > k.height as f64 - 1.0 + margin
+        {
             return 0;
         }
-        let (u0, v0) = ((u0 - margin).max(0.0).floor() as u32, (v0 - margin).max(0.0).floor() as u32);
-        let (u1, v1) = (((u1 + margin).ceil() as u32).min(k.width - 1), ((v1 + margin).ceil() as u32).min(k.height - 1));
+        let (u0, v0) = (
+            (u0 - margin).max(0.0).floor() as u32,
+            (v0 - margin).max(0.0).floor() as u32,
+        );
+        let (u1, v1) = (
+            ((u1 + margin).ceil() as u32).min(k.width - 1),
+            ((v1 + margin).ceil() as u32).min(k.height - 1),
+        );
         let origin = Point3::from(camera.translation.vector);
-        let own: Vec<usize> = cluster.prims.clone().filter(|&i| self.prims[i].landmark == Some(id)).collect();
+        let own: Vec<usize> = cluster
+            .prims
+            .clone()
+            .filter(|&i| self.prims[i].landmark == Some(id))
+            .collect();
         let mut area = 0;
         for v in v0..=v1 {
             for u in u0..=u1 {
                 let d = (camera.rotation * lens.ray(u as usize, v as usize).0).normalize();
-                let t = own.iter().filter_map(|&i| self.prims[i].meet(&origin, &d, 0.0)).map(|m| m.t).fold(f64::INFINITY, f64::min);
+                let t = own
+                    .iter()
+                    .filter_map(|&i| self.prims[i].meet(&origin, &d, 0.0))
+                    .map(|m| m.t)
+                    .fold(f64::INFINITY, f64::min);
                 // Below the ground it would not be seen either.
-                let ground = self.terrain.intersect(&origin, &d, f64::INFINITY).map_or(f64::INFINITY, |(t, _)| t);
+                let ground = self
+                    .terrain
+                    .intersect(&origin, &d, f64::INFINITY)
+                    .map_or(f64::INFINITY, |(t, _)| t);
                 area += u32::from(t < ground);
             }
         }
@@ -735,11 +939,19 @@ impl Scene {
 
     /// The clusters a camera sees, binned by the 16 × 16 pixel tiles their boxes project to and
     /// sorted by distance, for tracing every pixel of one frame.
-    pub fn view(&self, camera: &Isometry3<f64>, lens: &super::lens::Lens, max_range: f64) -> View<'_> {
+    pub fn view(
+        &self,
+        camera: &Isometry3<f64>,
+        lens: &super::lens::Lens,
+        max_range: f64,
+    ) -> View<'_> {
         let k = &lens.intrinsics;
         let origin = Point3::from(camera.translation.vector);
         let to_camera = camera.inverse();
-        let (tiles_x, tiles_y) = ((k.width as usize).div_ceil(TILE), (k.height as usize).div_ceil(TILE));
+        let (tiles_x, tiles_y) = (
+            (k.width as usize).div_ceil(TILE),
+            (k.height as usize).div_ceil(TILE),
+        );
         let mut tiles: Vec<Vec<(f64, u32)>> = vec![Vec::new(); tiles_x * tiles_y];
         // A lens's rays reach pinhole positions beyond the image: boxes that far out count too,
         // in the edge tiles, where those rays look them up.
@@ -749,10 +961,16 @@ impl Scene {
             if near > max_range {
                 continue;
             }
-            let Some([u0, v0, u1, v1]) = project_box(c, &to_camera, k) else { continue };
+            let Some([u0, v0, u1, v1]) = project_box(c, &to_camera, k) else {
+                continue;
+            };
             let clamp_x = |u: f64| (u.max(0.0) as usize / TILE).min(tiles_x - 1);
             let clamp_y = |v: f64| (v.max(0.0) as usize / TILE).min(tiles_y - 1);
-            if u1 < -margin || v1 < -margin || u0 > k.width as f64 + margin || v0 > k.height as f64 + margin {
+            if u1 < -margin
+                || v1 < -margin
+                || u0 > k.width as f64 + margin
+                || v0 > k.height as f64 + margin
+            {
                 continue;
             }
             for ty in clamp_y(v0 - margin)..=clamp_y(v1 + margin) {
@@ -764,7 +982,12 @@ impl Scene {
         for tile in &mut tiles {
             tile.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         }
-        View { scene: self, origin, tiles_x, tiles }
+        View {
+            scene: self,
+            origin,
+            tiles_x,
+            tiles,
+        }
     }
 
     /// How much direct sunlight reaches the surface `hit` at `p` (0–1). The ground and grass
@@ -777,26 +1000,38 @@ impl Scene {
         }
         if !matches!(hit.look, Look::Ground | Look::Grass(_)) {
             let start = p + sun * 2e-3;
-            let blocked = self.occluded(&start, &sun, (self.top - p.z).max(0.0) / sun.z.max(0.05)) || self.trace_grass(&start, &sun, 1.0).is_some();
+            let blocked = self.occluded(&start, &sun, (self.top - p.z).max(0.0) / sun.z.max(0.05))
+                || self.trace_grass(&start, &sun, 1.0).is_some();
             return if blocked { 0.0 } else { 1.0 };
         }
         // Where the sun's ray through p meets the ground; blades lower in the grass get less.
-        let above = if let Look::Grass(_) = hit.look { hit.uv[0] } else { 0.0 };
+        let above = if let Look::Grass(_) = hit.look {
+            hit.uv[0]
+        } else {
+            0.0
+        };
         let foot = Vector2::new(p.x, p.y) - Vector2::new(sun.x, sun.y) * (above / sun.z.max(0.05));
         let top = self.dressing.grass_height;
-        let in_grass = if top > 0.0 { 0.45 + 0.55 * (above / top).clamp(0.0, 1.0) } else { 1.0 };
+        let in_grass = if top > 0.0 {
+            0.45 + 0.55 * (above / top).clamp(0.0, 1.0)
+        } else {
+            1.0
+        };
         let g = (foot - self.shadows.origin) / SHADOW_TEXEL - Vector2::repeat(0.5);
         let (x0, y0) = (g.x.floor(), g.y.floor());
         let (fx, fy) = (g.x - x0, g.y - y0);
         let texel = |dx: i64, dy: i64| self.lit_texel(x0 as i64 + dx, y0 as i64 + dy);
-        let lit = (texel(0, 0) * (1.0 - fx) + texel(1, 0) * fx) * (1.0 - fy) + (texel(0, 1) * (1.0 - fx) + texel(1, 1) * fx) * fy;
+        let lit = (texel(0, 0) * (1.0 - fx) + texel(1, 0) * fx) * (1.0 - fy)
+            + (texel(0, 1) * (1.0 - fx) + texel(1, 1) * fx) * fy;
         lit * in_grass
     }
 
     /// Sunlight in one canopy cell, traced from the cell's centre once per block, when first
     /// needed: leaves are cell-sized, so a leaf is lit or shaded as its cell is.
     fn canopy_light(&self, prim: u32, cell: usize) -> f64 {
-        let Shape::Canopy(block) = &self.prims[prim as usize].shape else { return 1.0 };
+        let Shape::Canopy(block) = &self.prims[prim as usize].shape else {
+            return 1.0;
+        };
         let light = block.light.get_or_init(|| {
             let n = block.cells();
             let sun = self.dressing.sun;
@@ -804,11 +1039,24 @@ impl Scene {
             for z in 0..n[2] {
                 for y in 0..n[1] {
                     for x in 0..n[0] {
-                        let local = Vector3::new((x as f64 + 0.5) * CELL, (y as f64 + 0.5) * CELL, (z as f64 + 0.5) * CELL);
-                        let centre = Point3::from(block.origin + block.along * local.x + block.across * local.y + Vector3::z() * local.z);
+                        let local = Vector3::new(
+                            (x as f64 + 0.5) * CELL,
+                            (y as f64 + 0.5) * CELL,
+                            (z as f64 + 0.5) * CELL,
+                        );
+                        let centre = Point3::from(
+                            block.origin
+                                + block.along * local.x
+                                + block.across * local.y
+                                + Vector3::z() * local.z,
+                        );
                         // Leave the cell's own leaves behind before looking for shade.
                         let start = centre + sun * CELL * 0.9;
-                        let blocked = self.occluded(&start, &sun, (self.top - start.z).max(0.0) / sun.z.max(0.05));
+                        let blocked = self.occluded(
+                            &start,
+                            &sun,
+                            (self.top - start.z).max(0.0) / sun.z.max(0.05),
+                        );
                         light.push(if blocked { 0 } else { 255 });
                     }
                 }
@@ -829,8 +1077,14 @@ impl Scene {
             let mut texels = vec![0u8; SHADOW_TILE * SHADOW_TILE];
             let sun = self.dressing.sun;
             for (k, texel) in texels.iter_mut().enumerate() {
-                let (ix, iy) = (tx * n + (k % SHADOW_TILE) as i64, ty * n + (k / SHADOW_TILE) as i64);
-                let foot = Vector2::new(map.origin.x + (ix as f64 + 0.5) * SHADOW_TEXEL, map.origin.y + (iy as f64 + 0.5) * SHADOW_TEXEL);
+                let (ix, iy) = (
+                    tx * n + (k % SHADOW_TILE) as i64,
+                    ty * n + (k / SHADOW_TILE) as i64,
+                );
+                let foot = Vector2::new(
+                    map.origin.x + (ix as f64 + 0.5) * SHADOW_TEXEL,
+                    map.origin.y + (iy as f64 + 0.5) * SHADOW_TEXEL,
+                );
                 let p = Point3::new(foot.x, foot.y, self.terrain.height(foot) + 1e-3);
                 let blocked = self.occluded(&p, &sun, (self.top - p.z).max(0.0) / sun.z.max(0.05));
                 *texel = if blocked { 0 } else { 255 };
@@ -840,7 +1094,13 @@ impl Scene {
         f64::from(tile[(y.rem_euclid(n) * n + x.rem_euclid(n)) as usize]) / 255.0
     }
 
-    fn trace_objects(&self, o: &Point3<f64>, d: &Vector3<f64>, t_max: f64, pixel_angle: f64) -> Option<Hit> {
+    fn trace_objects(
+        &self,
+        o: &Point3<f64>,
+        d: &Vector3<f64>,
+        t_max: f64,
+        pixel_angle: f64,
+    ) -> Option<Hit> {
         let inv = Vector3::new(1.0 / d.x, 1.0 / d.y, 1.0 / d.z);
         let mut best: Option<Hit> = None;
         let mut limit = t_max;
@@ -863,7 +1123,11 @@ impl Scene {
         self.walk_grid(o, d, t_max, |cell, _| {
             blocked = cell.iter().filter(|&&c| recent.first_time(c)).any(|&c| {
                 let cluster = &self.clusters[c as usize];
-                cluster.reached(o, &inv, t_max) && cluster.prims.clone().any(|i| self.prims[i].meet(o, d, 0.0).is_some_and(|m| m.t < t_max))
+                cluster.reached(o, &inv, t_max)
+                    && cluster
+                        .prims
+                        .clone()
+                        .any(|i| self.prims[i].meet(o, d, 0.0).is_some_and(|m| m.t < t_max))
             });
             blocked
         });
@@ -873,7 +1137,13 @@ impl Scene {
     /// Walks the grid cells the ray's ground track crosses up to `t_max`, calling `visit` with
     /// each cell's clusters and the ray parameter where it leaves the cell; stops when `visit`
     /// says so.
-    fn walk_grid(&self, o: &Point3<f64>, d: &Vector3<f64>, t_max: f64, mut visit: impl FnMut(&[u32], f64) -> bool) {
+    fn walk_grid(
+        &self,
+        o: &Point3<f64>,
+        d: &Vector3<f64>,
+        t_max: f64,
+        mut visit: impl FnMut(&[u32], f64) -> bool,
+    ) {
         let (nx, ny) = (self.grid_size[0] as i64, self.grid_size[1] as i64);
         let extent = Vector2::new(nx as f64, ny as f64) * GRID;
         // Clip the ray to the grid's rectangle.
@@ -893,8 +1163,14 @@ impl Scene {
         if t0 > t1 {
             return;
         }
-        let start = Vector2::new(o.x + d.x * t0 - self.grid_origin.x, o.y + d.y * t0 - self.grid_origin.y);
-        let mut cell = [((start.x / GRID).floor() as i64).clamp(0, nx - 1), ((start.y / GRID).floor() as i64).clamp(0, ny - 1)];
+        let start = Vector2::new(
+            o.x + d.x * t0 - self.grid_origin.x,
+            o.y + d.y * t0 - self.grid_origin.y,
+        );
+        let mut cell = [
+            ((start.x / GRID).floor() as i64).clamp(0, nx - 1),
+            ((start.y / GRID).floor() as i64).clamp(0, ny - 1),
+        ];
         let (mut next, mut delta, mut step) = ([f64::MAX; 2], [f64::MAX; 2], [0i64; 2]);
         for k in 0..2 {
             if d[k].abs() > 1e-14 {
@@ -957,18 +1233,38 @@ impl Scene {
         }
         if t0 > GRASS_DETAIL {
             // Far away blades are under a pixel: the layer reads as a surface at 60 % height.
-            let t = if d.z.abs() > 1e-14 { ((ground + 0.6 * top - o.z) / d.z).clamp(t0, t1) } else { t0 };
-            let tone = hash3((o.x + d.x * t).mul_add(50.0, 0.0) as i64, (o.y + d.y * t).mul_add(50.0, 0.0) as i64, 11);
-            return Some(Hit { t, normal: Vector3::z(), look: Look::Grass(tone), landmark: None, uv: [0.6 * top, 0.0], thin: false, canopy_cell: None });
+            let t = if d.z.abs() > 1e-14 {
+                ((ground + 0.6 * top - o.z) / d.z).clamp(t0, t1)
+            } else {
+                t0
+            };
+            let tone = hash3(
+                (o.x + d.x * t).mul_add(50.0, 0.0) as i64,
+                (o.y + d.y * t).mul_add(50.0, 0.0) as i64,
+                11,
+            );
+            return Some(Hit {
+                t,
+                normal: Vector3::z(),
+                look: Look::Grass(tone),
+                landmark: None,
+                uv: [0.6 * top, 0.0],
+                thin: false,
+                canopy_cell: None,
+            });
         }
         let t1 = t1.min(GRASS_DETAIL);
         let p0 = Vector2::new(o.x, o.y) + flat * t0;
-        let mut cell = [(p0.x / GRASS_CELL).floor() as i64, (p0.y / GRASS_CELL).floor() as i64];
+        let mut cell = [
+            (p0.x / GRASS_CELL).floor() as i64,
+            (p0.y / GRASS_CELL).floor() as i64,
+        ];
         let (mut next, mut delta, mut step) = ([f64::MAX; 2], [f64::MAX; 2], [0i64; 2]);
         for k in 0..2 {
             if flat[k].abs() > 1e-14 {
                 step[k] = if flat[k] > 0.0 { 1 } else { -1 };
-                next[k] = t0 + ((cell[k] + i64::from(flat[k] > 0.0)) as f64 * GRASS_CELL - p0[k]) / flat[k];
+                next[k] = t0
+                    + ((cell[k] + i64::from(flat[k] > 0.0)) as f64 * GRASS_CELL - p0[k]) / flat[k];
                 delta[k] = GRASS_CELL / flat[k].abs();
             }
         }
@@ -978,11 +1274,18 @@ impl Scene {
             for blade in 0..3 {
                 let mut r = Draws(hash_bits(cell[0], cell[1], blade));
                 let height = top * (0.35 + 0.65 * r.next());
-                let centre = Vector2::new((cell[0] as f64 + 0.15 + 0.7 * r.next()) * GRASS_CELL, (cell[1] as f64 + 0.15 + 0.7 * r.next()) * GRASS_CELL);
+                let centre = Vector2::new(
+                    (cell[0] as f64 + 0.15 + 0.7 * r.next()) * GRASS_CELL,
+                    (cell[1] as f64 + 0.15 + 0.7 * r.next()) * GRASS_CELL,
+                );
                 let radius = 0.0015 + 0.0015 * r.next();
                 // The ray's ground track against the blade's circle.
                 let w = Vector2::new(o.x, o.y) - centre;
-                let (a, b, c) = (flat.norm_squared(), w.dot(&flat), w.norm_squared() - radius * radius);
+                let (a, b, c) = (
+                    flat.norm_squared(),
+                    w.dot(&flat),
+                    w.norm_squared() - radius * radius,
+                );
                 let disc = b * b - a * c;
                 if disc < 0.0 {
                     continue;
@@ -997,7 +1300,15 @@ impl Scene {
             }
             if let Some((t, n, tone, above)) = best {
                 let normal = facing(Vector3::new(n.x, n.y, 0.0), d);
-                return Some(Hit { t, normal, look: Look::Grass(tone), landmark: None, uv: [above.max(0.0), 0.0], thin: false, canopy_cell: None });
+                return Some(Hit {
+                    t,
+                    normal,
+                    look: Look::Grass(tone),
+                    landmark: None,
+                    uv: [above.max(0.0), 0.0],
+                    thin: false,
+                    canopy_cell: None,
+                });
             }
             let k = if next[0] < next[1] { 0 } else { 1 };
             t_cell = next[k];
@@ -1018,7 +1329,10 @@ struct Recent {
 
 impl Default for Recent {
     fn default() -> Self {
-        Recent { clusters: [u32::MAX; 16], slot: 0 }
+        Recent {
+            clusters: [u32::MAX; 16],
+            slot: 0,
+        }
     }
 }
 
@@ -1040,7 +1354,13 @@ fn project_box(c: &Cluster, to_camera: &Isometry3<f64>, k: &CameraIntrinsics) ->
     let (mut u0, mut v0, mut u1, mut v1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
     let mut behind = 0;
     for corner in 0..8 {
-        let pick = |bit: usize, axis: usize| if corner >> bit & 1 == 1 { c.max[axis] } else { c.min[axis] };
+        let pick = |bit: usize, axis: usize| {
+            if corner >> bit & 1 == 1 {
+                c.max[axis]
+            } else {
+                c.min[axis]
+            }
+        };
         let p = to_camera * Point3::new(pick(0, 0), pick(1, 1), pick(2, 2));
         if p.z < 0.02 {
             behind += 1;
@@ -1068,11 +1388,18 @@ pub struct View<'a> {
 impl View<'_> {
     /// The nearest surface along the unit ray `d`, which a pinhole camera would put at `pinhole`
     /// (px; the tiles were binned by pinhole projection).
-    pub fn trace(&self, pinhole: [f64; 2], d: &Vector3<f64>, t_max: f64, pixel_angle: f64) -> Option<Hit> {
+    pub fn trace(
+        &self,
+        pinhole: [f64; 2],
+        d: &Vector3<f64>,
+        t_max: f64,
+        pixel_angle: f64,
+    ) -> Option<Hit> {
         let scene = self.scene;
         let tiles_y = self.tiles.len() / self.tiles_x;
         let tile = |p: f64, n: usize| (p.max(0.0) as usize / TILE).min(n - 1);
-        let list = &self.tiles[tile(pinhole[1], tiles_y) * self.tiles_x + tile(pinhole[0], self.tiles_x)];
+        let list =
+            &self.tiles[tile(pinhole[1], tiles_y) * self.tiles_x + tile(pinhole[0], self.tiles_x)];
         scene.trace_with(&self.origin, d, t_max, |mut limit| {
             let inv = Vector3::new(1.0 / d.x, 1.0 / d.y, 1.0 / d.z);
             let mut best = None;
@@ -1112,24 +1439,46 @@ impl Builder {
             min = min.inf(&lo);
             max = max.sup(&hi);
         }
-        self.clusters.push(Cluster { min, max, prims: start..self.prims.len() });
+        self.clusters.push(Cluster {
+            min,
+            max,
+            prims: start..self.prims.len(),
+        });
     }
 
     /// A trunk (thicker at the base, twisting, in four stacked pieces that lean a little each
     /// way) with its cordon arms and spurs or canes.
-    fn vine(&mut self, l: &super::layout::SimLandmark, top: Vector3<f64>, arms: [Option<Vector3<f64>>; 2], dressing: &Dressing, rng: &mut ChaCha8Rng) {
+    fn vine(
+        &mut self,
+        l: &super::layout::SimLandmark,
+        top: Vector3<f64>,
+        arms: [Option<Vector3<f64>>; 2],
+        dressing: &Dressing,
+        rng: &mut ChaCha8Rng,
+    ) {
         let pieces = 4;
         let mut points = vec![l.base - l.axis * 0.05];
         for k in 1..=pieces {
             let f = k as f64 / pieces as f64;
             let w = dressing.trunk_wobble;
-            let wobble = if k < pieces { Vector3::new(rng.gen_range(-w..w), rng.gen_range(-w..w), 0.0) } else { Vector3::zeros() };
+            let wobble = if k < pieces {
+                Vector3::new(rng.gen_range(-w..w), rng.gen_range(-w..w), 0.0)
+            } else {
+                Vector3::zeros()
+            };
             points.push(l.base + (top - l.base) * f + wobble);
         }
         self.cluster(|prims| {
             for (k, pair) in points.windows(2).enumerate() {
                 let radius = l.radius * (1.25 - 0.5 * k as f64 / pieces as f64);
-                prims.push(cylinder(pair[0], pair[1] + (pair[1] - pair[0]).normalize() * radius * 0.5, radius, Look::Bark, Some(l.id), false));
+                prims.push(cylinder(
+                    pair[0],
+                    pair[1] + (pair[1] - pair[0]).normalize() * radius * 0.5,
+                    radius,
+                    Look::Bark,
+                    Some(l.id),
+                    false,
+                ));
             }
         });
         if !dressing.vine_arms {
@@ -1152,9 +1501,25 @@ impl Builder {
                 prims.push(cylinder(top, mid, 0.016, Look::Bark, None, false));
                 for root in &roots {
                     let (tip, radius, look) = if summer {
-                        (root + Vector3::new(rng.gen_range(-0.2..0.2), rng.gen_range(-0.2..0.2), rng.gen_range(0.7..1.0)), 0.005, Look::Shoot)
+                        (
+                            root + Vector3::new(
+                                rng.gen_range(-0.2..0.2),
+                                rng.gen_range(-0.2..0.2),
+                                rng.gen_range(0.7..1.0),
+                            ),
+                            0.005,
+                            Look::Shoot,
+                        )
                     } else {
-                        (root + Vector3::new(rng.gen_range(-0.02..0.02), rng.gen_range(-0.02..0.02), rng.gen_range(0.04..0.09)), 0.007, Look::Bark)
+                        (
+                            root + Vector3::new(
+                                rng.gen_range(-0.02..0.02),
+                                rng.gen_range(-0.02..0.02),
+                                rng.gen_range(0.04..0.09),
+                            ),
+                            0.007,
+                            Look::Bark,
+                        )
                     };
                     prims.push(cylinder(*root, tip, radius, look, None, true));
                 }
@@ -1166,33 +1531,84 @@ impl Builder {
         let a = l.base - l.axis * 0.05;
         let shape = match l.material {
             Material::Concrete => {
-                let across = Vector3::z().cross(&l.axis).try_normalize(1e-9).unwrap_or_else(Vector3::x);
+                let across = Vector3::z()
+                    .cross(&l.axis)
+                    .try_normalize(1e-9)
+                    .unwrap_or_else(Vector3::x);
                 let spin = hash3(l.id as i64, 1, 1) * std::f64::consts::FRAC_PI_2;
-                let e1 = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Unit::new_normalize(l.axis), spin) * across;
-                Shape::Prism(Prism { a, frame: [l.axis, e1, l.axis.cross(&e1)], length: l.height + 0.05, half: l.radius * 0.85 })
+                let e1 = nalgebra::UnitQuaternion::from_axis_angle(
+                    &nalgebra::Unit::new_normalize(l.axis),
+                    spin,
+                ) * across;
+                Shape::Prism(Prism {
+                    a,
+                    frame: [l.axis, e1, l.axis.cross(&e1)],
+                    length: l.height + 0.05,
+                    half: l.radius * 0.85,
+                })
             }
-            _ => Shape::Cylinder(Cylinder { a, axis: l.axis, length: l.height + 0.05, radius: l.radius }),
+            _ => Shape::Cylinder(Cylinder {
+                a,
+                axis: l.axis,
+                length: l.height + 0.05,
+                radius: l.radius,
+            }),
         };
-        self.cluster(|prims| prims.push(Primitive { shape, look: Look::Pole(l.material), landmark: Some(l.id), thin: false }));
+        self.cluster(|prims| {
+            prims.push(Primitive {
+                shape,
+                look: Look::Pole(l.material),
+                landmark: Some(l.id),
+                thin: false,
+            })
+        });
     }
 
     /// A drip line along one row's trunks (in row order), `height` over each trunk's foot,
     /// hung a few centimetres to one side: not part of any landmark.
-    fn drip_line<'l>(&mut self, trunks: impl Iterator<Item = &'l super::layout::SimLandmark>, height: f64) {
+    fn drip_line<'l>(
+        &mut self,
+        trunks: impl Iterator<Item = &'l super::layout::SimLandmark>,
+        height: f64,
+    ) {
         let feet: Vec<Vector3<f64>> = trunks.map(|l| l.base + Vector3::z() * height).collect();
         for pair in feet.windows(2) {
-            let across = Vector3::z().cross(&(pair[1] - pair[0])).try_normalize(1e-9).unwrap_or_else(Vector3::y) * 0.04;
-            self.cluster(|prims| prims.push(cylinder(pair[0] + across, pair[1] + across, 0.008, Look::Pipe, None, true)));
+            let across = Vector3::z()
+                .cross(&(pair[1] - pair[0]))
+                .try_normalize(1e-9)
+                .unwrap_or_else(Vector3::y)
+                * 0.04;
+            self.cluster(|prims| {
+                prims.push(cylinder(
+                    pair[0] + across,
+                    pair[1] + across,
+                    0.008,
+                    Look::Pipe,
+                    None,
+                    true,
+                ))
+            });
         }
     }
 
     /// The trellis wires between two neighbouring poles, each at its height on the poles' axes.
-    fn wires(&mut self, a: &super::layout::SimLandmark, b: &super::layout::SimLandmark, cordon: f64, heights: &[f64]) {
+    fn wires(
+        &mut self,
+        a: &super::layout::SimLandmark,
+        b: &super::layout::SimLandmark,
+        cordon: f64,
+        heights: &[f64],
+    ) {
         let ends: Vec<(Vector3<f64>, Vector3<f64>)> = heights
             .iter()
             .map(|h| cordon + h)
             .filter(|&z| z <= a.height.min(b.height) * a.axis.z.min(b.axis.z))
-            .map(|z| (a.base + a.axis * (z / a.axis.z), b.base + b.axis * (z / b.axis.z)))
+            .map(|z| {
+                (
+                    a.base + a.axis * (z / a.axis.z),
+                    b.base + b.axis * (z / b.axis.z),
+                )
+            })
             .collect();
         // In pieces of about a metre, so that each piece's box stays small on screen.
         let pieces = ((b.base - a.base).norm().ceil() as usize).max(1);
@@ -1200,8 +1616,17 @@ impl Builder {
             let (f0, f1) = (k as f64 / pieces as f64, (k + 1) as f64 / pieces as f64);
             self.cluster(|prims| {
                 for (pa, pb) in &ends {
-                    let wire = Wire { a: pa + (pb - pa) * f0, b: pa + (pb - pa) * f1, radius: 0.0012 };
-                    prims.push(Primitive { shape: Shape::Wire(wire), look: Look::Wire, landmark: None, thin: true });
+                    let wire = Wire {
+                        a: pa + (pb - pa) * f0,
+                        b: pa + (pb - pa) * f1,
+                        radius: 0.0012,
+                    };
+                    prims.push(Primitive {
+                        shape: Shape::Wire(wire),
+                        look: Look::Wire,
+                        landmark: None,
+                        thin: true,
+                    });
                 }
             });
         }
@@ -1209,7 +1634,15 @@ impl Builder {
 
     /// The canopy over the cordon (`cordon` m above the ground at `ground` m) from one vine's top
     /// to the next.
-    fn canopy(&mut self, from: Vector3<f64>, to: Vector3<f64>, ground: f64, cordon: f64, seed: i64, foliage: &Foliage) {
+    fn canopy(
+        &mut self,
+        from: Vector3<f64>,
+        to: Vector3<f64>,
+        ground: f64,
+        cordon: f64,
+        seed: i64,
+        foliage: &Foliage,
+    ) {
         let flat = Vector3::new(to.x - from.x, to.y - from.y, 0.0);
         let length = flat.norm();
         if length < 0.1 {
@@ -1219,8 +1652,24 @@ impl Builder {
         let across = Vector3::z().cross(&along);
         let (half, floor, top) = (0.32, (cordon - 0.4).max(0.1), cordon + 1.05);
         let origin = Vector3::new(from.x, from.y, ground + floor) - across * half;
-        let block = Canopy { origin, along, across, size: [length, 2.0 * half, top - floor], cordon: cordon - floor, seed, foliage: foliage.clone(), light: std::sync::OnceLock::new() };
-        self.cluster(|prims| prims.push(Primitive { shape: Shape::Canopy(Box::new(block)), look: Look::Leaf(0.0), landmark: None, thin: false }));
+        let block = Canopy {
+            origin,
+            along,
+            across,
+            size: [length, 2.0 * half, top - floor],
+            cordon: cordon - floor,
+            seed,
+            foliage: foliage.clone(),
+            light: std::sync::OnceLock::new(),
+        };
+        self.cluster(|prims| {
+            prims.push(Primitive {
+                shape: Shape::Canopy(Box::new(block)),
+                look: Look::Leaf(0.0),
+                landmark: None,
+                thin: false,
+            })
+        });
     }
 
     fn into_scene(self, dressing: Dressing, terrain: Terrain) -> Scene {
@@ -1233,7 +1682,10 @@ impl Builder {
             (min, max) = (Vector2::zeros(), Vector2::repeat(GRID));
         }
         let origin = min - Vector2::repeat(GRID);
-        let size = [((max.x - origin.x) / GRID).ceil() as usize + 1, ((max.y - origin.y) / GRID).ceil() as usize + 1];
+        let size = [
+            ((max.x - origin.x) / GRID).ceil() as usize + 1,
+            ((max.y - origin.y) / GRID).ceil() as usize + 1,
+        ];
         let mut cells = vec![Vec::new(); size[0] * size[1]];
         for (i, c) in self.clusters.iter().enumerate() {
             let lo = ((c.min.xy() - origin) / GRID).map(|v| v.floor() as usize);
@@ -1245,12 +1697,22 @@ impl Builder {
             }
         }
         // Shadows fall up to (tallest object) / tan(sun elevation) beyond the objects.
-        let reach = SCENE_TOP / dressing.sun.z.max(0.2) * Vector2::new(dressing.sun.x, dressing.sun.y).norm();
+        let reach = SCENE_TOP / dressing.sun.z.max(0.2)
+            * Vector2::new(dressing.sun.x, dressing.sun.y).norm();
         let shadow_origin = origin - Vector2::repeat(reach);
         let span = (max - shadow_origin) + Vector2::repeat(reach + GRID);
-        let tiles = [(span.x / (SHADOW_TEXEL * SHADOW_TILE as f64)).ceil() as usize, (span.y / (SHADOW_TEXEL * SHADOW_TILE as f64)).ceil() as usize];
-        let lit = (0..tiles[0] * tiles[1]).map(|_| std::sync::OnceLock::new()).collect();
-        let shadows = ShadowMap { origin: shadow_origin, tiles, lit };
+        let tiles = [
+            (span.x / (SHADOW_TEXEL * SHADOW_TILE as f64)).ceil() as usize,
+            (span.y / (SHADOW_TEXEL * SHADOW_TILE as f64)).ceil() as usize,
+        ];
+        let lit = (0..tiles[0] * tiles[1])
+            .map(|_| std::sync::OnceLock::new())
+            .collect();
+        let shadows = ShadowMap {
+            origin: shadow_origin,
+            tiles,
+            lit,
+        };
         let mut landmark_cluster = std::collections::HashMap::new();
         for (i, c) in self.clusters.iter().enumerate() {
             if let Some(id) = self.prims[c.prims.clone()].iter().find_map(|p| p.landmark) {
@@ -1258,26 +1720,71 @@ impl Builder {
             }
         }
         let top = terrain.highest_over(shadow_origin, shadow_origin + span) + SCENE_TOP;
-        Scene { dressing, prims: self.prims, clusters: self.clusters, grid_origin: origin, grid_size: size, cells, shadows, terrain, top, landmark_cluster }
+        Scene {
+            dressing,
+            prims: self.prims,
+            clusters: self.clusters,
+            grid_origin: origin,
+            grid_size: size,
+            cells,
+            shadows,
+            terrain,
+            top,
+            landmark_cluster,
+        }
     }
 }
 
-fn cylinder(a: Vector3<f64>, b: Vector3<f64>, radius: f64, look: Look, landmark: Option<u64>, thin: bool) -> Primitive {
+fn cylinder(
+    a: Vector3<f64>,
+    b: Vector3<f64>,
+    radius: f64,
+    look: Look,
+    landmark: Option<u64>,
+    thin: bool,
+) -> Primitive {
     let length = (b - a).norm();
-    Primitive { shape: Shape::Cylinder(Cylinder { a, axis: (b - a) / length, length, radius }), look, landmark, thin }
+    Primitive {
+        shape: Shape::Cylinder(Cylinder {
+            a,
+            axis: (b - a) / length,
+            length,
+            radius,
+        }),
+        look,
+        landmark,
+        thin,
+    }
 }
 
 /// An axis-aligned box around a shape.
 fn bounds(shape: &Shape) -> (Vector3<f64>, Vector3<f64>) {
-    let around = |a: Vector3<f64>, b: Vector3<f64>, r: f64| (a.inf(&b) - Vector3::repeat(r), a.sup(&b) + Vector3::repeat(r));
+    let around = |a: Vector3<f64>, b: Vector3<f64>, r: f64| {
+        (
+            a.inf(&b) - Vector3::repeat(r),
+            a.sup(&b) + Vector3::repeat(r),
+        )
+    };
     match shape {
         Shape::Cylinder(c) => around(c.a, c.a + c.axis * c.length, c.radius),
-        Shape::Prism(p) => around(p.a, p.a + p.frame[0] * p.length, p.half * std::f64::consts::SQRT_2),
+        Shape::Prism(p) => around(
+            p.a,
+            p.a + p.frame[0] * p.length,
+            p.half * std::f64::consts::SQRT_2,
+        ),
         // Wires are widened on screen: give the box room for that (a pixel at 12 m).
         Shape::Wire(w) => around(w.a, w.b, 0.02),
         Shape::Canopy(c) => {
-            let corners = (0..8).map(|k| c.origin + c.along * c.size[0] * f64::from(k & 1) + c.across * c.size[1] * f64::from((k >> 1) & 1) + Vector3::z() * c.size[2] * f64::from(k >> 2));
-            corners.fold((Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)), |(lo, hi), p| (lo.inf(&p), hi.sup(&p)))
+            let corners = (0..8).map(|k| {
+                c.origin
+                    + c.along * c.size[0] * f64::from(k & 1)
+                    + c.across * c.size[1] * f64::from((k >> 1) & 1)
+                    + Vector3::z() * c.size[2] * f64::from(k >> 2)
+            });
+            corners.fold(
+                (Vector3::repeat(f64::MAX), Vector3::repeat(f64::MIN)),
+                |(lo, hi), p| (lo.inf(&p), hi.sup(&p)),
+            )
         }
     }
 }
@@ -1289,12 +1796,33 @@ mod tests {
     use crate::sim::layout::SimLandmark;
 
     fn landmark(id: u64, class: LandmarkClass, x: f64, y: f64, height: f64) -> SimLandmark {
-        let (radius, material) = if class == LandmarkClass::Pole { (0.05, Material::Wood) } else { (0.04, Material::Vine) };
-        SimLandmark { id, class, row: 0, base: Vector3::new(x, y, 0.0), axis: Vector3::z(), height, radius, material }
+        let (radius, material) = if class == LandmarkClass::Pole {
+            (0.05, Material::Wood)
+        } else {
+            (0.04, Material::Vine)
+        };
+        SimLandmark {
+            id,
+            class,
+            row: 0,
+            base: Vector3::new(x, y, 0.0),
+            axis: Vector3::z(),
+            height,
+            radius,
+            material,
+        }
     }
 
     fn layout(landmarks: Vec<SimLandmark>) -> Layout {
-        Layout { datum: Datum(Geodetic { lat: 44.5, lon: 11.35, alt: 0.0 }), rows: vec![], landmarks }
+        Layout {
+            datum: Datum(Geodetic {
+                lat: 44.5,
+                lon: 11.35,
+                alt: 0.0,
+            }),
+            rows: vec![],
+            landmarks,
+        }
     }
 
     /// Share of horizontal rays from 3 m in front of landmark `id` (at x = `x`) that end on it.
@@ -1304,7 +1832,10 @@ mod tests {
             .filter(|k| {
                 let dx = (*k as f64 / n as f64 - 0.5) * 0.06;
                 let d = Vector3::new(dx, 3.0, 0.0).normalize();
-                scene.trace(&Point3::new(x, -3.0, z), &d, 10.0, 0.0).and_then(|h| h.landmark) == Some(id)
+                scene
+                    .trace(&Point3::new(x, -3.0, z), &d, 10.0, 0.0)
+                    .and_then(|h| h.landmark)
+                    == Some(id)
             })
             .count();
         hits as f64 / n as f64
@@ -1331,10 +1862,16 @@ mod tests {
     #[test]
     fn the_canopy_hides_the_top_of_a_trunk_more_than_its_foot() {
         // A row of vines along x, 1 m apart.
-        let vines = layout((0..41).map(|k| landmark(k, LandmarkClass::Trunk, k as f64, 0.0, 0.75)).collect());
+        let vines = layout(
+            (0..41)
+                .map(|k| landmark(k, LandmarkClass::Trunk, k as f64, 0.0, 0.75))
+                .collect(),
+        );
         // Averaged over 39 vines and four heights in each band.
         let mean = |scene: &Scene, heights: [f64; 4]| {
-            let samples: Vec<f64> = (1..40).flat_map(|k| heights.map(|z| seen_at(scene, k, k as f64, z))).collect();
+            let samples: Vec<f64> = (1..40)
+                .flat_map(|k| heights.map(|z| seen_at(scene, k, k as f64, z)))
+                .collect();
             samples.iter().sum::<f64>() / samples.len() as f64
         };
         let (feet, tops) = ([0.12, 0.16, 0.2, 0.24], [0.62, 0.66, 0.7, 0.74]);
@@ -1345,29 +1882,55 @@ mod tests {
         assert!(foot > 0.95, "foot {foot}");
         assert!(top < 0.85, "top {top}");
         let winter = Scene::new(&vines, Dressing::of(Season::February), Terrain::flat(), 1);
-        assert!(mean(&winter, tops) > 0.9, "bare in winter: {}", mean(&winter, tops));
+        assert!(
+            mean(&winter, tops) > 0.9,
+            "bare in winter: {}",
+            mean(&winter, tops)
+        );
     }
 
     #[test]
     fn a_pole_casts_its_shadow_away_from_the_sun() {
         let pole = layout(vec![landmark(0, LandmarkClass::Pole, 0.0, 0.0, 2.0)]);
-        let scene = Scene::new(&pole, Dressing { grass_height: 0.0, ..Dressing::of(Season::August) }, Terrain::flat(), 1);
+        let scene = Scene::new(
+            &pole,
+            Dressing {
+                grass_height: 0.0,
+                ..Dressing::of(Season::August)
+            },
+            Terrain::flat(),
+            1,
+        );
         let sun = scene.dressing.sun;
         let away = -Vector2::new(sun.x, sun.y).normalize();
-        let ground = scene.trace(&Point3::new(0.0, 0.0, 1.0), &-Vector3::z(), 5.0, 0.0).expect("the ground below");
+        let ground = scene
+            .trace(&Point3::new(0.0, 0.0, 1.0), &-Vector3::z(), 5.0, 0.0)
+            .expect("the ground below");
         // A 2 m pole at 55.4° elevation: a shadow 2 / tan(55.4°) = 1.38 m long.
         for (distance, lit) in [(0.5, 0.0), (1.2, 0.0), (1.6, 1.0)] {
             let p = away * distance;
-            assert_eq!(scene.sunlight(&Point3::new(p.x, p.y, 0.0), &ground), lit, "{distance} m along the shadow");
+            assert_eq!(
+                scene.sunlight(&Point3::new(p.x, p.y, 0.0), &ground),
+                lit,
+                "{distance} m along the shadow"
+            );
         }
         let side = Vector2::new(-away.y, away.x) * 0.3 + away * 0.5;
-        assert_eq!(scene.sunlight(&Point3::new(side.x, side.y, 0.0), &ground), 1.0);
+        assert_eq!(
+            scene.sunlight(&Point3::new(side.x, side.y, 0.0), &ground),
+            1.0
+        );
     }
 
     #[test]
     fn a_wire_shows_as_an_unbroken_thin_line() {
-        let mut posts = layout(vec![landmark(0, LandmarkClass::Pole, -3.0, 0.0, 2.0), landmark(1, LandmarkClass::Pole, 3.0, 0.0, 2.0)]);
-        posts.landmarks.push(landmark(2, LandmarkClass::Trunk, 0.0, 5.0, 0.75));
+        let mut posts = layout(vec![
+            landmark(0, LandmarkClass::Pole, -3.0, 0.0, 2.0),
+            landmark(1, LandmarkClass::Pole, 3.0, 0.0, 2.0),
+        ]);
+        posts
+            .landmarks
+            .push(landmark(2, LandmarkClass::Trunk, 0.0, 5.0, 0.75));
         let mut dressing = Dressing::bare(false);
         dressing.wires = vec![0.35];
         let scene = Scene::new(&posts, dressing, Terrain::flat(), 1);
@@ -1377,7 +1940,10 @@ mod tests {
         for k in -100..100 {
             let d = Vector3::new(k as f64 * pixel, 1.0, 0.0).normalize();
             let hit = scene.trace(&origin, &d, 20.0, pixel).expect("the wire");
-            assert!(hit.look == Look::Wire && hit.thin && hit.landmark.is_none(), "column {k}: {hit:?}");
+            assert!(
+                hit.look == Look::Wire && hit.thin && hit.landmark.is_none(),
+                "column {k}: {hit:?}"
+            );
         }
     }
 }

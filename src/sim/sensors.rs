@@ -105,7 +105,11 @@ impl Default for GnssSpec {
 }
 
 fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
-    Vector3::new(rng.sample(StandardNormal), rng.sample(StandardNormal), rng.sample(StandardNormal))
+    Vector3::new(
+        rng.sample(StandardNormal),
+        rng.sample(StandardNormal),
+        rng.sample(StandardNormal),
+    )
 }
 
 /// First-order Gauss–Markov step keeping a stationary σ.
@@ -132,9 +136,11 @@ impl FieldDisturbance {
     pub fn draw(spec: &HeadingErrors, seed: u64) -> FieldDisturbance {
         let mut rng = errors::stream(seed, "heading");
         let hard_iron = errors::normal3(&mut rng) * spec.hard_iron_ut * 1e-6;
-        let soft_iron = Matrix3::identity() + Matrix3::from_fn(|_, _| errors::normal(&mut rng) * spec.soft_iron);
+        let soft_iron = Matrix3::identity()
+            + Matrix3::from_fn(|_, _| errors::normal(&mut rng) * spec.soft_iron);
         let direction = errors::normal3(&mut rng);
-        let motor = direction.try_normalize(1e-12).unwrap_or_else(Vector3::x) * spec.motor_ut * 1e-6;
+        let motor =
+            direction.try_normalize(1e-12).unwrap_or_else(Vector3::x) * spec.motor_ut * 1e-6;
         FieldDisturbance {
             hard_iron: hard_iron.into(),
             soft_iron: std::array::from_fn(|r| std::array::from_fn(|c| soft_iron[(r, c)])),
@@ -145,7 +151,14 @@ impl FieldDisturbance {
     }
 
     fn is_none(&self) -> bool {
-        *self == FieldDisturbance { hard_iron: [0.0; 3], soft_iron: Matrix3::identity().into(), motor: [0.0; 3], post: 0.0, ahrs_time_constant: self.ahrs_time_constant }
+        *self
+            == FieldDisturbance {
+                hard_iron: [0.0; 3],
+                soft_iron: Matrix3::identity().into(),
+                motor: [0.0; 3],
+                post: 0.0,
+                ahrs_time_constant: self.ahrs_time_constant,
+            }
     }
 }
 
@@ -168,11 +181,18 @@ pub struct Imu {
 impl Imu {
     /// An ideal AHRS on base_link, axes aligned, in an undisturbed field.
     pub fn new(spec: &ImuSpec, rng: &mut ChaCha8Rng) -> Imu {
-        let none = FieldDisturbance::draw(&errors::ErrorSpec::preset(errors::Preset::Ideal).heading, 0);
+        let none =
+            FieldDisturbance::draw(&errors::ErrorSpec::preset(errors::Preset::Ideal).heading, 0);
         Imu::mounted(spec, UnitQuaternion::identity(), none, Vec::new(), rng)
     }
 
-    pub fn mounted(spec: &ImuSpec, mount: UnitQuaternion<f64>, disturbance: FieldDisturbance, posts: Vec<Vector2<f64>>, rng: &mut ChaCha8Rng) -> Imu {
+    pub fn mounted(
+        spec: &ImuSpec,
+        mount: UnitQuaternion<f64>,
+        disturbance: FieldDisturbance,
+        posts: Vec<Vector2<f64>>,
+        rng: &mut ChaCha8Rng,
+    ) -> Imu {
         let declination = 3f64.to_radians();
         Imu {
             mount,
@@ -197,21 +217,37 @@ impl Imu {
     }
 
     /// One IMU sample and one magnetometer sample for the rover state `s`, stamped `stamp` ns.
-    pub fn sample(&mut self, s: &RoverState, stamp: u64, rng: &mut ChaCha8Rng) -> (ImuSample, MagneticSample) {
+    pub fn sample(
+        &mut self,
+        s: &RoverState,
+        stamp: u64,
+        rng: &mut ChaCha8Rng,
+    ) -> (ImuSample, MagneticSample) {
         let spec = &self.spec;
         let dt = 1.0 / spec.rate_hz;
         let walk = |instability: f64| instability * (dt / spec.bias_time).sqrt();
         self.accel_bias += normal3(rng) * walk(spec.accel_bias_instability);
         self.gyro_bias += normal3(rng) * walk(spec.gyro_bias_instability);
-        let (rp, hd, tau) = (spec.roll_pitch_sigma, spec.heading_sigma, spec.attitude_correlation_time);
-        self.attitude_error =
-            Vector3::new(gauss_markov(self.attitude_error.x, rp, tau, dt, rng), gauss_markov(self.attitude_error.y, rp, tau, dt, rng), gauss_markov(self.attitude_error.z, hd, tau, dt, rng));
+        let (rp, hd, tau) = (
+            spec.roll_pitch_sigma,
+            spec.heading_sigma,
+            spec.attitude_correlation_time,
+        );
+        self.attitude_error = Vector3::new(
+            gauss_markov(self.attitude_error.x, rp, tau, dt, rng),
+            gauss_markov(self.attitude_error.y, rp, tau, dt, rng),
+            gauss_markov(self.attitude_error.z, hd, tau, dt, rng),
+        );
         // The IMU frame in ENU: the body's orientation times the true mounting.
         let r = s.orientation * self.mount;
         let specific_force = r.inverse() * (s.acceleration + Vector3::new(0.0, 0.0, G));
         let sample_sigma = |density: f64| density * spec.rate_hz.sqrt();
-        let accel = specific_force + self.accel_bias + normal3(rng) * sample_sigma(spec.accel_noise_density);
-        let gyro = self.mount.inverse() * s.angular_velocity + self.gyro_bias + normal3(rng) * sample_sigma(spec.gyro_noise_density);
+        let accel = specific_force
+            + self.accel_bias
+            + normal3(rng) * sample_sigma(spec.accel_noise_density);
+        let gyro = self.mount.inverse() * s.angular_velocity
+            + self.gyro_bias
+            + normal3(rng) * sample_sigma(spec.gyro_noise_density);
         // The field as the IMU's magnetometer feels it, disturbances included.
         let field = self.disturbed_field(s, &r);
         if !self.disturbance.is_none() {
@@ -219,8 +255,11 @@ impl Imu {
             // with its filter's time constant: a biased, slowly varying error.
             let (seen, truth) = ((r * field).xy(), self.field.xy());
             let wrong = -(seen.y.atan2(seen.x) - truth.y.atan2(truth.x));
-            let wrap = |a: f64| (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
-            self.heading_lag += wrap(wrong - self.heading_lag) * (1.0 - (-dt / self.disturbance.ahrs_time_constant).exp());
+            let wrap = |a: f64| {
+                (a + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI
+            };
+            self.heading_lag += wrap(wrong - self.heading_lag)
+                * (1.0 - (-dt / self.disturbance.ahrs_time_constant).exp());
         }
         // The AHRS reports its orientation with the error applied in the world frame (heading
         // error about up, tilt errors about east/north).
@@ -232,14 +271,30 @@ impl Imu {
             orientation: Some(error * r),
             orientation_covariance: diag(rp * rp, rp * rp, hd * hd),
             angular_velocity: gyro,
-            angular_velocity_covariance: diag(sample_sigma(spec.gyro_noise_density).powi(2), sample_sigma(spec.gyro_noise_density).powi(2), sample_sigma(spec.gyro_noise_density).powi(2)),
+            angular_velocity_covariance: diag(
+                sample_sigma(spec.gyro_noise_density).powi(2),
+                sample_sigma(spec.gyro_noise_density).powi(2),
+                sample_sigma(spec.gyro_noise_density).powi(2),
+            ),
             linear_acceleration: accel,
-            linear_acceleration_covariance: diag(sample_sigma(spec.accel_noise_density).powi(2), sample_sigma(spec.accel_noise_density).powi(2), sample_sigma(spec.accel_noise_density).powi(2)),
+            linear_acceleration_covariance: diag(
+                sample_sigma(spec.accel_noise_density).powi(2),
+                sample_sigma(spec.accel_noise_density).powi(2),
+                sample_sigma(spec.accel_noise_density).powi(2),
+            ),
             frame_id: IMU_FRAME.into(),
         };
         let mag_sigma = sample_sigma(spec.mag_noise_density);
         let field = field + Vector3::from(spec.mag_bias) + normal3(rng) * mag_sigma;
-        let mag = MagneticSample { stamp, field, covariance: diag(mag_sigma * mag_sigma, mag_sigma * mag_sigma, mag_sigma * mag_sigma) };
+        let mag = MagneticSample {
+            stamp,
+            field,
+            covariance: diag(
+                mag_sigma * mag_sigma,
+                mag_sigma * mag_sigma,
+                mag_sigma * mag_sigma,
+            ),
+        };
         (imu, mag)
     }
 }
@@ -262,7 +317,9 @@ impl Imu {
         }
         let along = s.orientation.inverse() * s.acceleration;
         let load = s.velocity.xy().norm() + along.x.abs() / 0.5;
-        Matrix3::from_row_slice(d.soft_iron.as_flattened()) * (r.inverse() * world) + Vector3::from(d.hard_iron) + Vector3::from(d.motor) * load
+        Matrix3::from_row_slice(d.soft_iron.as_flattened()) * (r.inverse() * world)
+            + Vector3::from(d.hard_iron)
+            + Vector3::from(d.motor) * load
     }
 }
 
@@ -315,18 +372,52 @@ pub struct Gnss {
 impl Gnss {
     /// An ideal receiver: white noise, the true σ reported, the antenna where the spec puts it.
     pub fn new(spec: &GnssSpec, datum: Datum) -> Gnss {
-        Gnss::with_errors(spec, datum, Vector3::from(spec.antenna), &errors::ErrorSpec::preset(errors::Preset::Ideal).gnss, false, 0)
+        Gnss::with_errors(
+            spec,
+            datum,
+            Vector3::from(spec.antenna),
+            &errors::ErrorSpec::preset(errors::Preset::Ideal).gnss,
+            false,
+            0,
+        )
     }
 
     /// A receiver with the campaign's `[errors.gnss]`, its antenna truly at `antenna`;
     /// `canopy` when the season is in leaf.
-    pub fn with_errors(spec: &GnssSpec, datum: Datum, antenna: Vector3<f64>, errors: &GnssErrors, canopy: bool, seed: u64) -> Gnss {
+    pub fn with_errors(
+        spec: &GnssSpec,
+        datum: Datum,
+        antenna: Vector3<f64>,
+        errors: &GnssErrors,
+        canopy: bool,
+        seed: u64,
+    ) -> Gnss {
         let mut rng = errors::stream(seed, "gnss");
-        let datum_offset = Vector3::new(errors::normal(&mut rng) * errors.datum_offset_m, errors::normal(&mut rng) * errors.datum_offset_m, errors::normal(&mut rng) * errors.datum_offset_up_m);
+        let datum_offset = Vector3::new(
+            errors::normal(&mut rng) * errors.datum_offset_m,
+            errors::normal(&mut rng) * errors.datum_offset_m,
+            errors::normal(&mut rng) * errors.datum_offset_up_m,
+        );
         let factor = if canopy { errors.canopy_factor } else { 1.0 };
-        let process =
-            GnssProcess { errors: errors.clone(), correlated_sigma: errors.correlated_m * factor, correlated: Vector3::zeros(), hdop: 0.8, wrong: None, wrong_fixes: Vec::new(), last_t: None, rng };
-        Gnss { spec: spec.clone(), datum, solution: Solution::Fixed, antenna, datum_offset, float_rate_factor: factor, process }
+        let process = GnssProcess {
+            errors: errors.clone(),
+            correlated_sigma: errors.correlated_m * factor,
+            correlated: Vector3::zeros(),
+            hdop: 0.8,
+            wrong: None,
+            wrong_fixes: Vec::new(),
+            last_t: None,
+            rng,
+        };
+        Gnss {
+            spec: spec.clone(),
+            datum,
+            solution: Solution::Fixed,
+            antenna,
+            datum_offset,
+            float_rate_factor: factor,
+            process,
+        }
     }
 
     pub fn datum_offset(&self) -> Vector3<f64> {
@@ -344,19 +435,50 @@ impl Gnss {
         let dt = 1.0 / spec.rate_hz;
         let t = s.t;
         self.solution = match self.solution {
-            Solution::Float { until, .. } | Solution::Outage { until } if t >= until => Solution::Fixed,
-            Solution::Fixed if rng.gen_bool((spec.outages_per_hour * dt / 3600.0).min(1.0)) => Solution::Outage { until: t + rng.gen_range(spec.outage_duration[0]..spec.outage_duration[1]) },
-            Solution::Fixed if rng.gen_bool((spec.float_per_hour * self.float_rate_factor * dt / 3600.0).min(1.0)) => {
-                let jump = Vector3::new(rng.sample::<f64, _>(StandardNormal), rng.sample::<f64, _>(StandardNormal), 0.0) * spec.float_sigma_h;
-                Solution::Float { until: t + rng.gen_range(spec.float_duration[0]..spec.float_duration[1]), offset: jump }
+            Solution::Float { until, .. } | Solution::Outage { until } if t >= until => {
+                Solution::Fixed
+            }
+            Solution::Fixed if rng.gen_bool((spec.outages_per_hour * dt / 3600.0).min(1.0)) => {
+                Solution::Outage {
+                    until: t + rng.gen_range(spec.outage_duration[0]..spec.outage_duration[1]),
+                }
+            }
+            Solution::Fixed
+                if rng.gen_bool(
+                    (spec.float_per_hour * self.float_rate_factor * dt / 3600.0).min(1.0),
+                ) =>
+            {
+                let jump = Vector3::new(
+                    rng.sample::<f64, _>(StandardNormal),
+                    rng.sample::<f64, _>(StandardNormal),
+                    0.0,
+                ) * spec.float_sigma_h;
+                Solution::Float {
+                    until: t + rng.gen_range(spec.float_duration[0]..spec.float_duration[1]),
+                    offset: jump,
+                }
             }
             other => other,
         };
-        let (correlated, wrong, hdop) = self.process.step(t, matches!(self.solution, Solution::Fixed));
+        let (correlated, wrong, hdop) = self
+            .process
+            .step(t, matches!(self.solution, Solution::Fixed));
         let antenna = s.position + s.orientation * self.antenna + self.datum_offset;
         let (status, sigma_h, sigma_v, offset, epe) = match self.solution {
-            Solution::Fixed => (FixStatus::Gbas, spec.fixed_sigma_h, spec.fixed_sigma_v, correlated + wrong.unwrap_or_default(), NMEA_EPE_RTK_FIXED),
-            Solution::Float { offset, .. } => (FixStatus::Gbas, spec.float_sigma_h, 1.5 * spec.float_sigma_h, offset, NMEA_EPE_RTK_FLOAT),
+            Solution::Fixed => (
+                FixStatus::Gbas,
+                spec.fixed_sigma_h,
+                spec.fixed_sigma_v,
+                correlated + wrong.unwrap_or_default(),
+                NMEA_EPE_RTK_FIXED,
+            ),
+            Solution::Float { offset, .. } => (
+                FixStatus::Gbas,
+                spec.float_sigma_h,
+                1.5 * spec.float_sigma_h,
+                offset,
+                NMEA_EPE_RTK_FLOAT,
+            ),
             Solution::Outage { .. } => {
                 let p = self.datum.to_geodetic(&antenna);
                 return GnssFix {
@@ -371,16 +493,35 @@ impl Gnss {
                 };
             }
         };
-        let noise = Vector3::new(rng.sample::<f64, _>(StandardNormal) * sigma_h, rng.sample::<f64, _>(StandardNormal) * sigma_h, rng.sample::<f64, _>(StandardNormal) * sigma_v);
+        let noise = Vector3::new(
+            rng.sample::<f64, _>(StandardNormal) * sigma_h,
+            rng.sample::<f64, _>(StandardNormal) * sigma_h,
+            rng.sample::<f64, _>(StandardNormal) * sigma_v,
+        );
         let p = self.datum.to_geodetic(&(antenna + offset + noise));
         let (covariance, covariance_type) = match self.process.errors.covariance {
-            CovarianceReport::True => (Vector3::new(sigma_h * sigma_h, sigma_h * sigma_h, sigma_v * sigma_v), CovarianceType::DiagonalKnown),
+            CovarianceReport::True => (
+                Vector3::new(sigma_h * sigma_h, sigma_h * sigma_h, sigma_v * sigma_v),
+                CovarianceType::DiagonalKnown,
+            ),
             CovarianceReport::Hdop => {
                 let (h, v) = (hdop * epe, 2.0 * hdop * 2.0 * epe);
-                (Vector3::new(h * h, h * h, v * v), CovarianceType::Approximated)
+                (
+                    Vector3::new(h * h, h * h, v * v),
+                    CovarianceType::Approximated,
+                )
             }
         };
-        GnssFix { stamp, status, latitude: p.lat, longitude: p.lon, altitude: p.alt, covariance: Some(Matrix3::from_diagonal(&covariance)), covariance_type, frame_id: GNSS_FRAME.into() }
+        GnssFix {
+            stamp,
+            status,
+            latitude: p.lat,
+            longitude: p.lon,
+            altitude: p.alt,
+            covariance: Some(Matrix3::from_diagonal(&covariance)),
+            covariance_type,
+            frame_id: GNSS_FRAME.into(),
+        }
     }
 }
 
@@ -392,9 +533,19 @@ impl GnssProcess {
         let dt = self.last_t.map_or(0.0, |last| t - last);
         self.last_t = Some(t);
         let rng = &mut self.rng;
-        let sigma = Vector3::new(self.correlated_sigma, self.correlated_sigma, 1.5 * self.correlated_sigma);
+        let sigma = Vector3::new(
+            self.correlated_sigma,
+            self.correlated_sigma,
+            1.5 * self.correlated_sigma,
+        );
         if sigma.x > 0.0 {
-            self.correlated = if dt == 0.0 { errors::normal3(rng).component_mul(&sigma) } else { Vector3::from_fn(|i, _| gauss_markov(self.correlated[i], sigma[i], e.correlation_s, dt, rng)) };
+            self.correlated = if dt == 0.0 {
+                errors::normal3(rng).component_mul(&sigma)
+            } else {
+                Vector3::from_fn(|i, _| {
+                    gauss_markov(self.correlated[i], sigma[i], e.correlation_s, dt, rng)
+                })
+            };
         }
         // HDOP wanders about 0.8 over minutes.
         self.hdop = 0.8 + gauss_markov(self.hdop - 0.8, 0.12, 300.0, dt.max(1e-3), rng);
@@ -406,11 +557,19 @@ impl GnssProcess {
                 }
                 self.wrong = None;
             }
-        } else if fixed && e.wrong_fixes_per_hour > 0.0 && rng.gen_bool((e.wrong_fixes_per_hour * dt / 3600.0).clamp(0.0, 1.0)) {
-            let offset = Vector3::new(errors::normal(rng), errors::normal(rng), 0.0) * e.wrong_fix_m;
+        } else if fixed
+            && e.wrong_fixes_per_hour > 0.0
+            && rng.gen_bool((e.wrong_fixes_per_hour * dt / 3600.0).clamp(0.0, 1.0))
+        {
+            let offset =
+                Vector3::new(errors::normal(rng), errors::normal(rng), 0.0) * e.wrong_fix_m;
             let until = t + errors::uniform(rng, e.wrong_fix_s);
             self.wrong = Some((until, offset));
-            self.wrong_fixes.push(WrongFix { start_s: t, end_s: until, offset: offset.into() });
+            self.wrong_fixes.push(WrongFix {
+                start_s: t,
+                end_s: until,
+                offset: offset.into(),
+            });
         }
         (self.correlated, self.wrong.map(|(_, o)| o), self.hdop)
     }
@@ -444,7 +603,8 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let mut imu = Imu::new(&spec, &mut rng);
         let n = 20_000; // 200 s at 100 Hz
-        let (mut ax, mut gz, mut heading_err, mut roll_err) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut ax, mut gz, mut heading_err, mut roll_err) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         let mut prev_ax = None;
         let mut diffs = Vec::new();
         for k in 0..n {
@@ -464,16 +624,34 @@ mod tests {
         let want = spec.accel_noise_density * spec.rate_hz.sqrt();
         let got = std(&diffs) / 2f64.sqrt();
         eprintln!("accelerometer σ {got:.3e} m/s² (spec {want:.3e})");
-        assert!((got / want - 1.0).abs() < 0.03, "accelerometer white noise {got:e} vs spec {want:e}");
+        assert!(
+            (got / want - 1.0).abs() < 0.03,
+            "accelerometer white noise {got:e} vs spec {want:e}"
+        );
         let want = spec.gyro_noise_density * spec.rate_hz.sqrt();
         let got = std(&gz.windows(2).map(|w| w[1] - w[0]).collect::<Vec<_>>()) / 2f64.sqrt();
         eprintln!("gyroscope σ {got:.3e} rad/s (spec {want:.3e})");
-        assert!((got / want - 1.0).abs() < 0.03, "gyroscope white noise {got:e} vs spec {want:e}");
+        assert!(
+            (got / want - 1.0).abs() < 0.03,
+            "gyroscope white noise {got:e} vs spec {want:e}"
+        );
         // The AHRS errors over 200 s (20 correlation times): RMS near the spec.
         let rms = |v: &[f64]| (v.iter().map(|x| x * x).sum::<f64>() / v.len() as f64).sqrt();
-        eprintln!("AHRS heading RMS {:.3}°, roll RMS {:.3}°", rms(&heading_err).to_degrees(), rms(&roll_err).to_degrees());
-        assert!((rms(&heading_err) / spec.heading_sigma - 1.0).abs() < 0.4, "heading RMS {}°", rms(&heading_err).to_degrees());
-        assert!((rms(&roll_err) / spec.roll_pitch_sigma - 1.0).abs() < 0.4, "roll RMS {}°", rms(&roll_err).to_degrees());
+        eprintln!(
+            "AHRS heading RMS {:.3}°, roll RMS {:.3}°",
+            rms(&heading_err).to_degrees(),
+            rms(&roll_err).to_degrees()
+        );
+        assert!(
+            (rms(&heading_err) / spec.heading_sigma - 1.0).abs() < 0.4,
+            "heading RMS {}°",
+            rms(&heading_err).to_degrees()
+        );
+        assert!(
+            (rms(&roll_err) / spec.roll_pitch_sigma - 1.0).abs() < 0.4,
+            "roll RMS {}°",
+            rms(&roll_err).to_degrees()
+        );
         // Standing still, the accelerometer reads +g up and the mean gyro is its bias.
         assert!((ax.iter().sum::<f64>() / n as f64).abs() < 1e-3);
     }
@@ -481,23 +659,39 @@ mod tests {
     #[test]
     fn magnetometer_heading_is_the_true_heading_plus_declination() {
         let mut rng = ChaCha8Rng::seed_from_u64(2);
-        let spec = ImuSpec { mag_bias: [0.0; 3], ..ImuSpec::default() };
+        let spec = ImuSpec {
+            mag_bias: [0.0; 3],
+            ..ImuSpec::default()
+        };
         let mut imu = Imu::new(&spec, &mut rng);
         for yaw in [-3.0, -1.2, 0.0, 0.8, 2.9] {
             // 100 samples: one has 0.4 µT of noise on 23 µT horizontal, ≈1° of heading.
-            let field = (0..100).map(|_| imu.sample(&still(0.0, yaw), 0, &mut rng).1.field).sum::<Vector3<f64>>() / 100.0;
+            let field = (0..100)
+                .map(|_| imu.sample(&still(0.0, yaw), 0, &mut rng).1.field)
+                .sum::<Vector3<f64>>()
+                / 100.0;
             // Level: the field's horizontal part points to magnetic north, at (90° − D) in ENU.
             let north_in_body = field.y.atan2(field.x);
             let expected = (90f64 - 3.0).to_radians() - yaw;
-            let diff = (north_in_body - expected + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+            let diff = (north_in_body - expected + std::f64::consts::PI)
+                .rem_euclid(std::f64::consts::TAU)
+                - std::f64::consts::PI;
             assert!(diff.abs() < 0.01, "yaw {yaw}: off by {diff}");
         }
     }
 
     #[test]
     fn rtk_fixes_have_centimetre_noise_float_jumps_and_outages() {
-        let datum = Datum(Geodetic { lat: 44.5, lon: 11.35, alt: 40.0 });
-        let spec = GnssSpec { float_per_hour: 60.0, outages_per_hour: 60.0, ..GnssSpec::default() };
+        let datum = Datum(Geodetic {
+            lat: 44.5,
+            lon: 11.35,
+            alt: 40.0,
+        });
+        let spec = GnssSpec {
+            float_per_hour: 60.0,
+            outages_per_hour: 60.0,
+            ..GnssSpec::default()
+        };
         let mut gnss = Gnss::new(&spec, datum);
         let mut rng = ChaCha8Rng::seed_from_u64(3);
         let truth = still(0.0, 0.0);
@@ -510,7 +704,11 @@ mod tests {
             match fix.status {
                 FixStatus::NoFix => outages += 1,
                 _ => {
-                    let e = datum.to_enu(&Geodetic { lat: fix.latitude, lon: fix.longitude, alt: fix.altitude }) - antenna;
+                    let e = datum.to_enu(&Geodetic {
+                        lat: fix.latitude,
+                        lon: fix.longitude,
+                        alt: fix.altitude,
+                    }) - antenna;
                     let sigma = fix.covariance.unwrap()[(0, 0)].sqrt();
                     if sigma == spec.fixed_sigma_h {
                         fixed_err.push(e.x);
@@ -521,8 +719,15 @@ mod tests {
             }
         }
         let got = std(&fixed_err);
-        eprintln!("RTK fixed σ_east {got:.4} m; {} s outage, {} s float in the hour", outages as f64 / spec.rate_hz, floats as f64 / spec.rate_hz);
-        assert!((got / spec.fixed_sigma_h - 1.0).abs() < 0.05, "RTK fixed σ {got} m");
+        eprintln!(
+            "RTK fixed σ_east {got:.4} m; {} s outage, {} s float in the hour",
+            outages as f64 / spec.rate_hz,
+            floats as f64 / spec.rate_hz
+        );
+        assert!(
+            (got / spec.fixed_sigma_h - 1.0).abs() < 0.05,
+            "RTK fixed σ {got} m"
+        );
         // About 60 outages of 2–8 s and 60 float episodes of 5–20 s in the hour.
         let outage_s = outages as f64 / spec.rate_hz;
         let float_s = floats as f64 / spec.rate_hz;

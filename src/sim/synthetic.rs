@@ -82,7 +82,12 @@ pub struct SyntheticTraverse {
 pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> SyntheticTraverse {
     let layout = spec.vineyard.generate(spec.seed);
     // An error-free world: the ground's relief, no cross-slope, no side-slip.
-    let traverse = Traverse::plan(&layout, &spec.traverse, &ErrorSpec::preset(Preset::Ideal).terrain, spec.seed);
+    let traverse = Traverse::plan(
+        &layout,
+        &spec.traverse,
+        &ErrorSpec::preset(Preset::Ideal).terrain,
+        spec.seed,
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(options.seed);
     // The centroids draw from a generator of their own: the base observations stay as they were.
     let mut centroid_rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0xce47_901d);
@@ -92,7 +97,16 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
     let k = spec.camera.intrinsics();
     let t0 = 1_739_354_400_000_000_000u64;
     let ns = |t: f64| t0 + (t * 1e9).round() as u64;
-    let mut out = SyntheticTraverse { layout, traverse, t0, imu: Vec::new(), gnss: Vec::new(), magnetic: Vec::new(), observations: Vec::new(), frames_seen: BTreeMap::new() };
+    let mut out = SyntheticTraverse {
+        layout,
+        traverse,
+        t0,
+        imu: Vec::new(),
+        gnss: Vec::new(),
+        magnetic: Vec::new(),
+        observations: Vec::new(),
+        frames_seen: BTreeMap::new(),
+    };
     let (mut next_fix, mut next_frame, mut frame) = (0.0, 0.0, 0u64);
     let dt = 1.0 / spec.imu.rate_hz;
     let duration = options.duration.min(out.traverse.duration());
@@ -110,22 +124,34 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
             continue;
         }
         next_frame += 1.0 / options.camera_rate;
-        let camera = Isometry3::from_parts(Translation3::from(state.position), state.orientation) * mount;
+        let camera =
+            Isometry3::from_parts(Translation3::from(state.position), state.orientation) * mount;
         for l in &out.layout.landmarks {
             let axis = l.base + Vector3::new(0.0, 0.0, options.reference_height);
-            let towards = Vector3::new(camera.translation.x - axis.x, camera.translation.y - axis.y, 0.0).normalize();
+            let towards = Vector3::new(
+                camera.translation.x - axis.x,
+                camera.translation.y - axis.y,
+                0.0,
+            )
+            .normalize();
             // The lowest quarter's median depth lies on the near surface: 0.87 r in front of the
             // axis for a cylinder (the median of r cos θ over its visible half, uniform in sin θ);
             // the centroid's mean depth π/4 r (the mean of r cos θ).
             let surface = axis + towards * (0.75f64.sqrt() * l.radius);
-            let centroid = axis + Vector3::new(0.0, 0.0, options.centroid_height - options.reference_height) + towards * (std::f64::consts::FRAC_PI_4 * l.radius);
-            let mut p = camera.inverse_transform_point(&Point3::from(surface)).coords;
+            let centroid = axis
+                + Vector3::new(0.0, 0.0, options.centroid_height - options.reference_height)
+                + towards * (std::f64::consts::FRAC_PI_4 * l.radius);
+            let mut p = camera
+                .inverse_transform_point(&Point3::from(surface))
+                .coords;
             let (u, v) = (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
             let inside = u >= 0.0 && u < k.width as f64 && v >= 0.0 && v < k.height as f64;
             if !(p.z >= options.depth_range.0 && p.z <= options.depth_range.1 && inside) {
                 continue;
             }
-            let mut c = camera.inverse_transform_point(&Point3::from(centroid)).coords;
+            let mut c = camera
+                .inverse_transform_point(&Point3::from(centroid))
+                .coords;
             let sigma = options.lateral_sigma + options.depth_coefficient * p.z * p.z;
             p += noise(&mut rng, options.lateral_sigma, sigma);
             c += noise(&mut centroid_rng, options.lateral_sigma, sigma);
@@ -144,7 +170,10 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
                 class: l.class,
                 confidence: 0.9,
                 bbox: [u as f32, v as f32, u as f32, v as f32],
-                reference: ReferencePoints { base: p, centroid: c },
+                reference: ReferencePoints {
+                    base: p,
+                    centroid: c,
+                },
                 points: 500,
                 detection: 0,
             });
@@ -156,5 +185,9 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
 
 /// Camera-frame noise: σ_lateral across the optical axis, σ_depth along it.
 fn noise(rng: &mut ChaCha8Rng, lateral: f64, depth: f64) -> Vector3<f64> {
-    Vector3::new(rng.sample::<f64, _>(StandardNormal) * lateral, rng.sample::<f64, _>(StandardNormal) * lateral, rng.sample::<f64, _>(StandardNormal) * depth)
+    Vector3::new(
+        rng.sample::<f64, _>(StandardNormal) * lateral,
+        rng.sample::<f64, _>(StandardNormal) * lateral,
+        rng.sample::<f64, _>(StandardNormal) * depth,
+    )
 }

@@ -104,7 +104,11 @@ impl Spline {
     /// Value and first two derivatives at `x`.
     fn eval(&self, x: f64) -> (f64, f64, f64) {
         let x = x.clamp(self.s[0], self.s[self.s.len() - 1]);
-        let i = self.s.partition_point(|&k| k <= x).clamp(1, self.s.len() - 1) - 1;
+        let i = self
+            .s
+            .partition_point(|&k| k <= x)
+            .clamp(1, self.s.len() - 1)
+            - 1;
         let h = self.s[i + 1] - self.s[i];
         let (a, b) = ((self.s[i + 1] - x) / h, (x - self.s[i]) / h);
         let (mi, mj, yi, yj) = (self.m[i], self.m[i + 1], self.y[i], self.y[i + 1]);
@@ -133,9 +137,17 @@ pub struct Traverse {
 impl Traverse {
     /// Plans the traverse through the first `inter_rows` gaps between the layout's rows, on a
     /// ground sloping across them and with side-slip as `terrain` draws (its own stream).
-    pub fn plan(layout: &Layout, params: &TraverseParams, terrain: &TerrainErrors, seed: u64) -> Traverse {
+    pub fn plan(
+        layout: &Layout,
+        params: &TraverseParams,
+        terrain: &TerrainErrors,
+        seed: u64,
+    ) -> Traverse {
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7261_7665);
-        let gaps = params.inter_rows.min(layout.rows.len().saturating_sub(1)).max(1);
+        let gaps = params
+            .inter_rows
+            .min(layout.rows.len().saturating_sub(1))
+            .max(1);
         let mut waypoints: Vec<Vector2<f64>> = Vec::new();
         for g in 0..gaps {
             let (a, b) = (&layout.rows[g].line, &layout.rows[g + 1].line);
@@ -144,7 +156,9 @@ impl Traverse {
             let dir = (centre[k - 1] - centre[0]).normalize();
             let normal = Vector2::new(-dir.y, dir.x);
             // Sideways drifts: smooth bumps of the lateral offset along the inter-row.
-            let drifts = (params.drifts_per_row + rng.gen_range(-0.5..0.5)).round().max(0.0) as usize;
+            let drifts = (params.drifts_per_row + rng.gen_range(-0.5..0.5))
+                .round()
+                .max(0.0) as usize;
             for _ in 0..drifts {
                 let at = rng.gen_range(0.15..0.85) * (k - 1) as f64;
                 let width = rng.gen_range(4.0..10.0) / 2.0; // in knots of ≈2 m
@@ -168,7 +182,11 @@ impl Traverse {
             if g + 1 < gaps {
                 // U-turn on the headland: a half circle towards the next inter-row.
                 let (na, nb) = (&layout.rows[g + 1].line, &layout.rows[g + 2].line);
-                let next_exit_side = if g % 2 == 0 { (na[na.len() - 1] + nb[nb.len() - 1]) / 2.0 } else { (na[0] + nb[0]) / 2.0 };
+                let next_exit_side = if g % 2 == 0 {
+                    (na[na.len() - 1] + nb[nb.len() - 1]) / 2.0
+                } else {
+                    (na[0] + nb[0]) / 2.0
+                };
                 let next_entry = next_exit_side + heading * params.headland;
                 let centre_of_turn = (exit + next_entry) / 2.0;
                 let radius = (next_entry - exit).norm() / 2.0;
@@ -177,8 +195,17 @@ impl Traverse {
                 for j in 1..8 {
                     let angle = side * std::f64::consts::PI * j as f64 / 8.0;
                     let (c, s) = (angle.cos(), angle.sin());
-                    let r = Vector2::new(c * start.x - s * start.y, s * start.x + c * start.y).normalize() * radius;
-                    waypoints.push(centre_of_turn + r + heading * radius * 0.6 * (std::f64::consts::PI * j as f64 / 8.0).sin());
+                    let r = Vector2::new(c * start.x - s * start.y, s * start.x + c * start.y)
+                        .normalize()
+                        * radius;
+                    waypoints.push(
+                        centre_of_turn
+                            + r
+                            + heading
+                                * radius
+                                * 0.6
+                                * (std::f64::consts::PI * j as f64 / 8.0).sin(),
+                    );
                 }
             } else {
                 waypoints.push(exit + heading * 1.0);
@@ -193,10 +220,28 @@ impl Traverse {
         let y = Spline::new(s.clone(), waypoints.iter().map(|w| w.y).collect());
         let mut drawn = super::errors::stream(seed, "terrain");
         let cross_slope = super::errors::normal(&mut drawn) * terrain.cross_slope_deg.to_radians();
-        let along = layout.rows.first().and_then(|r| (r.line[r.line.len() - 1] - r.line[0]).try_normalize(1e-9)).unwrap_or_else(Vector2::x);
-        let ground = Terrain::new(params.bump_height, cross_slope, Vector2::new(-along.y, along.x), &mut rng);
+        let along = layout
+            .rows
+            .first()
+            .and_then(|r| (r.line[r.line.len() - 1] - r.line[0]).try_normalize(1e-9))
+            .unwrap_or_else(Vector2::x);
+        let ground = Terrain::new(
+            params.bump_height,
+            cross_slope,
+            Vector2::new(-along.y, along.x),
+            &mut rng,
+        );
         let slip = Slip::draw(terrain, &mut drawn);
-        let mut traverse = Traverse { x, y, profile_s: Vec::new(), profile_t: Vec::new(), profile_v: Vec::new(), params: params.clone(), terrain: ground, slip };
+        let mut traverse = Traverse {
+            x,
+            y,
+            profile_s: Vec::new(),
+            profile_t: Vec::new(),
+            profile_v: Vec::new(),
+            params: params.clone(),
+            terrain: ground,
+            slip,
+        };
         traverse.time_profile(s[s.len() - 1]);
         traverse
     }
@@ -217,21 +262,30 @@ impl Traverse {
             .iter()
             .map(|&si| {
                 let k = self.curvature(si).abs().max(1e-9);
-                p.speed.min(0.9 * p.max_yaw_rate / k).min((p.max_lateral_acceleration / k).sqrt())
+                p.speed
+                    .min(0.9 * p.max_yaw_rate / k)
+                    .min((p.max_lateral_acceleration / k).sqrt())
             })
             .collect();
         v[0] = 0.0;
         v[n - 1] = 0.0;
         for i in 1..n {
-            v[i] = v[i].min((v[i - 1].powi(2) + 2.0 * p.max_acceleration * (s[i] - s[i - 1])).sqrt());
+            v[i] =
+                v[i].min((v[i - 1].powi(2) + 2.0 * p.max_acceleration * (s[i] - s[i - 1])).sqrt());
         }
         for i in (0..n - 1).rev() {
-            v[i] = v[i].min((v[i + 1].powi(2) + 2.0 * p.max_acceleration * (s[i + 1] - s[i])).sqrt());
+            v[i] =
+                v[i].min((v[i + 1].powi(2) + 2.0 * p.max_acceleration * (s[i + 1] - s[i])).sqrt());
         }
         let mut t = vec![0.0; n];
         for i in 1..n {
             let mean = 0.5 * (v[i] + v[i - 1]);
-            t[i] = t[i - 1] + if mean > 1e-9 { (s[i] - s[i - 1]) / mean } else { 0.0 };
+            t[i] = t[i - 1]
+                + if mean > 1e-9 {
+                    (s[i] - s[i - 1]) / mean
+                } else {
+                    0.0
+                };
         }
         self.profile_s = s;
         self.profile_t = t;
@@ -246,16 +300,40 @@ impl Traverse {
     /// profile's (t, s, v) samples, so speed is continuous (a piecewise-linear s(t) would step).
     fn arc(&self, t: f64) -> (f64, f64, f64) {
         let t = t.clamp(0.0, self.duration());
-        let i = self.profile_t.partition_point(|&k| k <= t).clamp(1, self.profile_t.len() - 1) - 1;
-        let (t0, t1, s0, s1) = (self.profile_t[i], self.profile_t[i + 1], self.profile_s[i], self.profile_s[i + 1]);
+        let i = self
+            .profile_t
+            .partition_point(|&k| k <= t)
+            .clamp(1, self.profile_t.len() - 1)
+            - 1;
+        let (t0, t1, s0, s1) = (
+            self.profile_t[i],
+            self.profile_t[i + 1],
+            self.profile_s[i],
+            self.profile_s[i + 1],
+        );
         let h = (t1 - t0).max(1e-9);
         let (v0, v1) = (self.profile_v[i], self.profile_v[i + 1]);
         let u = (t - t0) / h;
-        let (h00, h10, h01, h11) = (2.0 * u.powi(3) - 3.0 * u * u + 1.0, u.powi(3) - 2.0 * u * u + u, -2.0 * u.powi(3) + 3.0 * u * u, u.powi(3) - u * u);
+        let (h00, h10, h01, h11) = (
+            2.0 * u.powi(3) - 3.0 * u * u + 1.0,
+            u.powi(3) - 2.0 * u * u + u,
+            -2.0 * u.powi(3) + 3.0 * u * u,
+            u.powi(3) - u * u,
+        );
         let s = h00 * s0 + h10 * h * v0 + h01 * s1 + h11 * h * v1;
-        let (d00, d10, d01, d11) = (6.0 * u * u - 6.0 * u, 3.0 * u * u - 4.0 * u + 1.0, -6.0 * u * u + 6.0 * u, 3.0 * u * u - 2.0 * u);
+        let (d00, d10, d01, d11) = (
+            6.0 * u * u - 6.0 * u,
+            3.0 * u * u - 4.0 * u + 1.0,
+            -6.0 * u * u + 6.0 * u,
+            3.0 * u * u - 2.0 * u,
+        );
         let v = (d00 * s0 + d01 * s1) / h + d10 * v0 + d11 * v1;
-        let (e00, e10, e01, e11) = (12.0 * u - 6.0, 6.0 * u - 4.0, -12.0 * u + 6.0, 6.0 * u - 2.0);
+        let (e00, e10, e01, e11) = (
+            12.0 * u - 6.0,
+            6.0 * u - 4.0,
+            -12.0 * u + 6.0,
+            6.0 * u - 2.0,
+        );
         let a = (e00 * s0 + e01 * s1) / (h * h) + (e10 * v0 + e11 * v1) / h;
         (s, v.max(0.0), a)
     }
@@ -283,8 +361,18 @@ impl Traverse {
         let (c, sn) = (yaw.cos(), yaw.sin());
         let slope_along = grad.x * c + grad.y * sn;
         let slope_across = -grad.x * sn + grad.y * c;
-        let orientation = UnitQuaternion::from_euler_angles(slope_across.atan(), -slope_along.atan(), yaw);
-        Pose { s, v, a_t, position: Vector3::new(x, y, z), tangent, grad, hessian, orientation }
+        let orientation =
+            UnitQuaternion::from_euler_angles(slope_across.atan(), -slope_along.atan(), yaw);
+        Pose {
+            s,
+            v,
+            a_t,
+            position: Vector3::new(x, y, z),
+            tangent,
+            grad,
+            hessian,
+            orientation,
+        }
     }
 
     /// The rover at time `t`: on the path, on the ground, facing along the path with the wobble.
@@ -299,12 +387,20 @@ impl Traverse {
         let planar_velocity = tangent * v;
         let planar_acceleration = tangent * pose.a_t + normal_dir * kappa * v * v;
         let vz = pose.grad.dot(&planar_velocity);
-        let az = planar_velocity.dot(&(pose.hessian * planar_velocity)) + pose.grad.dot(&planar_acceleration);
+        let az = planar_velocity.dot(&(pose.hessian * planar_velocity))
+            + pose.grad.dot(&planar_acceleration);
         // Body rates from the orientation ±h: R(t-h)ᵀ R(t+h) = Exp(2h ω_body) to O(h²).
         let h = ORIENTATION_STEP;
-        let (before, after) = (self.pose((t - h).max(0.0)).orientation, self.pose((t + h).min(self.duration())).orientation);
+        let (before, after) = (
+            self.pose((t - h).max(0.0)).orientation,
+            self.pose((t + h).min(self.duration())).orientation,
+        );
         let span = (t + h).min(self.duration()) - (t - h).max(0.0);
-        let angular_velocity = if span > 0.0 { (before.inverse() * after).scaled_axis() / span } else { Vector3::zeros() };
+        let angular_velocity = if span > 0.0 {
+            (before.inverse() * after).scaled_axis() / span
+        } else {
+            Vector3::zeros()
+        };
         RoverState {
             t,
             position: pose.position,
@@ -338,7 +434,12 @@ mod tests {
 
     fn traverse() -> (Layout, Traverse) {
         let layout = LayoutParams::default().generate(5);
-        let t = Traverse::plan(&layout, &TraverseParams::default(), &crate::sim::errors::ErrorSpec::default().terrain, 5);
+        let t = Traverse::plan(
+            &layout,
+            &TraverseParams::default(),
+            &crate::sim::errors::ErrorSpec::default().terrain,
+            5,
+        );
         (layout, t)
     }
 
@@ -347,16 +448,27 @@ mod tests {
         let (_, tr) = traverse();
         let p = TraverseParams::default();
         // Three 100 m inter-rows plus headlands and two U-turns, at ≤ 0.8 m/s.
-        assert!(tr.duration() > 3.0 * 100.0 / p.speed && tr.duration() < 700.0, "{} s", tr.duration());
+        assert!(
+            tr.duration() > 3.0 * 100.0 / p.speed && tr.duration() < 700.0,
+            "{} s",
+            tr.duration()
+        );
         let mut t = 0.0;
         while t < tr.duration() {
             let s = tr.state(t);
             let speed = s.velocity.xy().norm();
             assert!(speed <= p.speed * 1.02, "t {t}: {speed} m/s");
-            assert!(s.angular_velocity.z.abs() <= p.max_yaw_rate, "t {t}: {} rad/s", s.angular_velocity.z);
+            assert!(
+                s.angular_velocity.z.abs() <= p.max_yaw_rate,
+                "t {t}: {} rad/s",
+                s.angular_velocity.z
+            );
             t += 0.05;
         }
-        assert!(tr.state(0.0).velocity.norm() < 1e-6 && tr.state(tr.duration()).velocity.norm() < 1e-6, "starts and ends at rest");
+        assert!(
+            tr.state(0.0).velocity.norm() < 1e-6 && tr.state(tr.duration()).velocity.norm() < 1e-6,
+            "starts and ends at rest"
+        );
     }
 
     #[test]
@@ -366,13 +478,30 @@ mod tests {
         for t in [5.0, 60.0, 130.0, 200.0, 290.0] {
             let (a, b, c) = (tr.state(t - dt), tr.state(t), tr.state(t + dt));
             let v_fd = (c.position - a.position) / (2.0 * dt);
-            assert!((v_fd.xy() - b.velocity.xy()).norm() < 2e-3, "t {t}: {v_fd} vs {}", b.velocity);
-            assert!((v_fd.z - b.velocity.z).abs() < 2e-4, "t {t}: vertical {} vs {}", v_fd.z, b.velocity.z);
+            assert!(
+                (v_fd.xy() - b.velocity.xy()).norm() < 2e-3,
+                "t {t}: {v_fd} vs {}",
+                b.velocity
+            );
+            assert!(
+                (v_fd.z - b.velocity.z).abs() < 2e-4,
+                "t {t}: vertical {} vs {}",
+                v_fd.z,
+                b.velocity.z
+            );
             let a_fd = (c.velocity - a.velocity) / (2.0 * dt);
-            assert!((a_fd - b.acceleration).norm() < 2e-2, "t {t}: {a_fd} vs {}", b.acceleration);
+            assert!(
+                (a_fd - b.acceleration).norm() < 2e-2,
+                "t {t}: {a_fd} vs {}",
+                b.acceleration
+            );
             // What a gyroscope measures: the body-frame rate of the orientation, tilt included.
             let w_fd = (a.orientation.inverse() * c.orientation).scaled_axis() / (2.0 * dt);
-            assert!((w_fd - b.angular_velocity).norm() < 1e-4, "t {t}: body rate {w_fd} vs {}", b.angular_velocity);
+            assert!(
+                (w_fd - b.angular_velocity).norm() < 1e-4,
+                "t {t}: body rate {w_fd} vs {}",
+                b.angular_velocity
+            );
         }
     }
 
@@ -390,7 +519,10 @@ mod tests {
             let p = tr.state(t).position.xy() - row0;
             let (s, d) = (p.dot(&along), p.dot(&across));
             if (5.0..95.0).contains(&s) && d < 2.5 {
-                assert!(d > 0.4 && d < 2.1, "t {t}: {d} m across, too close to a row");
+                assert!(
+                    d > 0.4 && d < 2.1,
+                    "t {t}: {d} m across, too close to a row"
+                );
                 inside += 1;
             }
             t += 0.5;

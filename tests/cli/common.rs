@@ -5,7 +5,10 @@ use std::process::{Command, Output};
 
 /// Runs the `vinept` binary under test.
 pub fn vinept(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_vinept")).args(args).output().expect("vinept runs")
+    Command::new(env!("CARGO_BIN_EXE_vinept"))
+        .args(args)
+        .output()
+        .expect("vinept runs")
 }
 
 /// A file of tests/fixtures/.

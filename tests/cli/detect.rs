@@ -9,11 +9,18 @@ use std::process::Command;
 use serde_json::Value;
 
 fn vinept(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_vinept")).args(args).current_dir(env!("CARGO_MANIFEST_DIR")).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_vinept"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .unwrap()
 }
 
 fn read(path: &Path) -> Value {
-    serde_json::from_slice(&std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))).unwrap()
+    serde_json::from_slice(
+        &std::fs::read(path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    )
+    .unwrap()
 }
 
 /// Row-major runs (0 first, as golden.json) to COCO's uncompressed RLE (column-major, 0 first).
@@ -51,12 +58,30 @@ fn detect_finds_what_ultralytics_finds_and_eval_coco_scores_it() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("detect");
     let confidence = golden["confidence"].as_f64().unwrap().to_string();
-    let run = vinept(&["detect", fixtures.to_str().unwrap(), "--confidence", &confidence, "--annotate", "--out", out.to_str().unwrap()]);
+    let run = vinept(&[
+        "detect",
+        fixtures.to_str().unwrap(),
+        "--confidence",
+        &confidence,
+        "--annotate",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "{stderr}");
 
     let images = read(&out.join("images.json"));
-    let ids: std::collections::BTreeMap<String, u64> = images["images"].as_array().unwrap().iter().map(|im| (im["file_name"].as_str().unwrap().to_string(), im["id"].as_u64().unwrap())).collect();
+    let ids: std::collections::BTreeMap<String, u64> = images["images"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|im| {
+            (
+                im["file_name"].as_str().unwrap().to_string(),
+                im["id"].as_u64().unwrap(),
+            )
+        })
+        .collect();
     let results = read(&out.join("detections.json"));
     let results = results.as_array().unwrap();
     let mut labels = Vec::new();
@@ -68,18 +93,40 @@ fn detect_finds_what_ultralytics_finds_and_eval_coco_scores_it() {
         let theirs = image["detections"].as_array().unwrap();
         assert_eq!(ours.len(), theirs.len(), "{file}");
         for g in theirs {
-            let b: Vec<f64> = g["bbox"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+            let b: Vec<f64> = g["bbox"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect();
             let category = g["class"].as_u64().unwrap() + 1;
             // The same detection: class, box (COCO's x, y, w, h) and score.
             let found = ours.iter().any(|r| {
-                let c: Vec<f64> = r["bbox"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect();
+                let c: Vec<f64> = r["bbox"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|v| v.as_f64().unwrap())
+                    .collect();
                 r["category_id"] == category
-                    && box_iou([c[0], c[1], c[0] + c[2], c[1] + c[3]], [b[0], b[1], b[2], b[3]]) > 0.9
-                    && (r["score"].as_f64().unwrap() - g["confidence"].as_f64().unwrap()).abs() < 1e-3
+                    && box_iou(
+                        [c[0], c[1], c[0] + c[2], c[1] + c[3]],
+                        [b[0], b[1], b[2], b[3]],
+                    ) > 0.9
+                    && (r["score"].as_f64().unwrap() - g["confidence"].as_f64().unwrap()).abs()
+                        < 1e-3
             });
             assert!(found, "{file}: ultralytics' {g} not among vinept's");
-            let (w, h) = (image["width"].as_u64().unwrap() as usize, image["height"].as_u64().unwrap() as usize);
-            let runs: Vec<u64> = g["mask_runs"].as_array().unwrap().iter().map(|v| v.as_u64().unwrap()).collect();
+            let (w, h) = (
+                image["width"].as_u64().unwrap() as usize,
+                image["height"].as_u64().unwrap() as usize,
+            );
+            let runs: Vec<u64> = g["mask_runs"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_u64().unwrap())
+                .collect();
             total += 1;
             // A prediction whose mask is empty (one in February) makes no label.
             if runs.iter().skip(1).step_by(2).sum::<u64>() == 0 {
@@ -92,10 +139,18 @@ fn detect_finds_what_ultralytics_finds_and_eval_coco_scores_it() {
             }));
         }
         // The annotated copy: the image's size, with something drawn on it.
-        let drawn = image::open(out.join("annotated").join(Path::new(file).with_extension("png"))).unwrap().to_rgb8();
+        let drawn = image::open(
+            out.join("annotated")
+                .join(Path::new(file).with_extension("png")),
+        )
+        .unwrap()
+        .to_rgb8();
         let original = image::open(fixtures.join(file)).unwrap().to_rgb8();
         assert_eq!(drawn.dimensions(), original.dimensions());
-        assert!(theirs.is_empty() || drawn != original, "{file}: nothing drawn");
+        assert!(
+            theirs.is_empty() || drawn != original,
+            "{file}: nothing drawn"
+        );
     }
     assert!(total > 20, "{total} detections compared");
 
@@ -105,13 +160,26 @@ fn detect_finds_what_ultralytics_finds_and_eval_coco_scores_it() {
     gt["annotations"] = Value::Array(labels);
     let gt_path = dir.path().join("labels.json");
     std::fs::write(&gt_path, serde_json::to_vec(&gt).unwrap()).unwrap();
-    let scored = vinept(&["eval", "coco", out.join("detections.json").to_str().unwrap(), "--gt", gt_path.to_str().unwrap(), "--json"]);
-    assert!(scored.status.success(), "{}", String::from_utf8_lossy(&scored.stderr));
+    let scored = vinept(&[
+        "eval",
+        "coco",
+        out.join("detections.json").to_str().unwrap(),
+        "--gt",
+        gt_path.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        scored.status.success(),
+        "{}",
+        String::from_utf8_lossy(&scored.stderr)
+    );
     let summary: Value = serde_json::from_slice(&scored.stdout).unwrap();
     println!("{summary}");
     for class in ["trunk", "pole"] {
         for kind in ["bbox", "segm"] {
-            let ap50 = summary[kind]["per_class"][class]["ap50"].as_f64().unwrap_or_else(|| panic!("{kind} {class} in {summary}"));
+            let ap50 = summary[kind]["per_class"][class]["ap50"]
+                .as_f64()
+                .unwrap_or_else(|| panic!("{kind} {class} in {summary}"));
             assert!(ap50 > 0.99, "{kind} {class} AP50 {ap50}");
         }
     }
@@ -119,21 +187,54 @@ fn detect_finds_what_ultralytics_finds_and_eval_coco_scores_it() {
     // The same run numbered as the labels' images: their ids, so eval coco takes the results.
     let renumbered = dir.path().join("renumbered");
     let mut shuffled = gt.clone();
-    for (i, im) in shuffled["images"].as_array_mut().unwrap().iter_mut().enumerate() {
+    for (i, im) in shuffled["images"]
+        .as_array_mut()
+        .unwrap()
+        .iter_mut()
+        .enumerate()
+    {
         im["id"] = Value::from(100 + i as u64);
     }
     shuffled["annotations"] = Value::Array(Vec::new());
     let shuffled_path = dir.path().join("ids.json");
     std::fs::write(&shuffled_path, serde_json::to_vec(&shuffled).unwrap()).unwrap();
-    let run = vinept(&["detect", fixtures.to_str().unwrap(), "--confidence", &confidence, "--images", shuffled_path.to_str().unwrap(), "--out", renumbered.to_str().unwrap()]);
-    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let run = vinept(&[
+        "detect",
+        fixtures.to_str().unwrap(),
+        "--confidence",
+        &confidence,
+        "--images",
+        shuffled_path.to_str().unwrap(),
+        "--out",
+        renumbered.to_str().unwrap(),
+    ]);
+    assert!(
+        run.status.success(),
+        "{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
     let results = read(&renumbered.join("detections.json"));
-    assert!(results.as_array().unwrap().iter().all(|r| r["image_id"].as_u64().unwrap() >= 100));
-    assert!(!renumbered.join("images.json").exists(), "the labels' file lists the images already");
+    assert!(results
+        .as_array()
+        .unwrap()
+        .iter()
+        .all(|r| r["image_id"].as_u64().unwrap() >= 100));
+    assert!(
+        !renumbered.join("images.json").exists(),
+        "the labels' file lists the images already"
+    );
 
     // A folder without images, and a missing file, are errors naming them.
     let empty = dir.path().join("empty");
     std::fs::create_dir(&empty).unwrap();
-    let run = vinept(&["detect", empty.to_str().unwrap(), "--out", dir.path().join("x").to_str().unwrap()]);
-    assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("no JPEG or PNG file in this folder"));
+    let run = vinept(&[
+        "detect",
+        empty.to_str().unwrap(),
+        "--out",
+        dir.path().join("x").to_str().unwrap(),
+    ]);
+    assert!(
+        !run.status.success()
+            && String::from_utf8_lossy(&run.stderr).contains("no JPEG or PNG file in this folder")
+    );
 }

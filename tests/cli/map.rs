@@ -11,10 +11,25 @@ use crate::common;
 use common::{fixture, tiny_campaign, vinept};
 
 fn text(o: &Output) -> String {
-    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    )
 }
 
-const OUTPUTS: [&str; 10] = ["map.geojson", "map.csv", "trajectory.csv", "trajectory.tum", "trajectory.geojson", "rows.geojson", "map.mcap", "map.png", "observations.csv", "run_report.json"];
+const OUTPUTS: [&str; 10] = [
+    "map.geojson",
+    "map.csv",
+    "trajectory.csv",
+    "trajectory.tum",
+    "trajectory.geojson",
+    "rows.geojson",
+    "map.mcap",
+    "map.png",
+    "observations.csv",
+    "run_report.json",
+];
 
 fn simulated(dir: &Path) -> String {
     let campaign = tiny_campaign(dir, "tiny", "february", 4.0);
@@ -33,17 +48,37 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
     std::fs::write(&motion, "[frames]\nselection = \"motion\"\n").unwrap();
     let motion = motion.to_string_lossy().into_owned();
     let out = dir.path().join("map");
-    let run = vinept(&["map", &mcap, "--config", &motion, "--model", &fixture("tiny_seg.onnx"), "--out", &out.to_string_lossy()]);
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--config",
+        &motion,
+        "--model",
+        &fixture("tiny_seg.onnx"),
+        "--out",
+        &out.to_string_lossy(),
+    ]);
     assert!(run.status.success(), "{}", text(&run));
-    let mut names: Vec<String> = std::fs::read_dir(&out).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let mut names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
     names.sort();
     let mut expected: Vec<String> = OUTPUTS.iter().map(|s| s.to_string()).collect();
     expected.sort();
     assert_eq!(names, expected, "no temporary file is left behind");
 
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("run_report.json")).unwrap()).unwrap();
-    let (loc, assoc, perception) = (&report["mapping"]["localization"], &report["mapping"]["association"], &report["run"]["perception"]);
-    let n = |v: &serde_json::Value, key: &str| v[key].as_u64().unwrap_or_else(|| panic!("{key} in {v}"));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run_report.json")).unwrap())
+            .unwrap();
+    let (loc, assoc, perception) = (
+        &report["mapping"]["localization"],
+        &report["mapping"]["association"],
+        &report["run"]["perception"],
+    );
+    let n = |v: &serde_json::Value, key: &str| {
+        v[key].as_u64().unwrap_or_else(|| panic!("{key} in {v}"))
+    };
     // 4 s at 30 Hz (121 frames), all paired; perceived each time the camera moved 0.1 m (or
     // after 0.2 s), the others left undecoded. The true path (the simulator's trajectory) says
     // how many 0.1 m steps there were: a frame comes at the first one past each step, so a step
@@ -52,7 +87,10 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
     let selection = &perception["frame_selection"];
     assert_eq!(n(selection, "considered"), 121, "{selection}");
     assert_eq!(n(selection, "perceived"), n(perception, "frames_processed"));
-    assert_eq!(n(perception, "frames_processed") + n(perception, "frames_not_selected"), 121);
+    assert_eq!(
+        n(perception, "frames_processed") + n(perception, "frames_not_selected"),
+        121
+    );
     let truth = std::fs::read_to_string(mcap.replace(".mcap", "_trajectory.tum")).unwrap();
     let xy: Vec<(f64, f64)> = truth
         .lines()
@@ -62,98 +100,249 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
             (v[1], v[2])
         })
         .collect();
-    let path: f64 = xy.windows(2).map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1)).sum();
+    let path: f64 = xy
+        .windows(2)
+        .map(|w| (w[1].0 - w[0].0).hypot(w[1].1 - w[0].1))
+        .sum();
     let moved = n(&selection["by_trigger"], "moved") as f64;
-    assert!(moved <= path / 0.1 && moved >= path / 0.15, "{moved} frames by distance on a {path:.2} m path");
+    assert!(
+        moved <= path / 0.1 && moved >= path / 0.15,
+        "{moved} frames by distance on a {path:.2} m path"
+    );
     assert!(n(perception, "frames_processed") < 60, "{perception}");
     assert_eq!(n(assoc, "observations"), n(perception, "observations"));
     assert_eq!(
         n(assoc, "observations"),
-        n(assoc, "observations_committed") + n(assoc, "observations_rejected_mad") + n(assoc, "observations_in_short_tracks") + n(assoc, "observations_without_pose"),
+        n(assoc, "observations_committed")
+            + n(assoc, "observations_rejected_mad")
+            + n(assoc, "observations_in_short_tracks")
+            + n(assoc, "observations_without_pose"),
         "{assoc}"
     );
     assert!(n(assoc, "observations_committed") > 0, "{assoc}");
     // 401 IMU samples, 21 fixes at 5 Hz: keyframes at fixes, none without GNSS.
     assert_eq!(n(loc, "imu_samples"), 401, "{loc}");
     assert_eq!(n(loc, "gnss_fixes"), 21, "{loc}");
-    assert_eq!(n(loc, "gnss_fixes"), n(loc, "gnss_used") + n(loc, "gnss_no_fix") + n(loc, "gnss_between_keyframes") + n(loc, "gnss_before_start") + n(loc, "gnss_invalid"), "{loc}");
+    assert_eq!(
+        n(loc, "gnss_fixes"),
+        n(loc, "gnss_used")
+            + n(loc, "gnss_no_fix")
+            + n(loc, "gnss_between_keyframes")
+            + n(loc, "gnss_before_start")
+            + n(loc, "gnss_invalid"),
+        "{loc}"
+    );
     assert_eq!(n(loc, "keyframes_without_gnss"), 0);
     let keyframes = n(loc, "keyframes");
     let tum = std::fs::read_to_string(out.join("trajectory.tum")).unwrap();
-    assert_eq!(tum.lines().filter(|l| !l.starts_with('#')).count() as u64, keyframes);
+    assert_eq!(
+        tum.lines().filter(|l| !l.starts_with('#')).count() as u64,
+        keyframes
+    );
     // The simulator's truth is in the frame of the map's trajectory (the recording's first fix),
     // so that evo_ape compares the two TUM files without alignment; the lines are worked out
     // independently, from the recording and from the truth.
-    assert_eq!(tum.lines().next(), truth.lines().next(), "one ENU frame for the estimate and the truth");
-    let layout_datum = serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(mcap.replace(".mcap", "_truth.json")).unwrap()).unwrap()["datum"].clone();
-    assert!(!truth.lines().next().unwrap().contains(&format!("{:.9}", layout_datum["lat"].as_f64().unwrap())), "the first fix is off the layout's origin: {layout_datum}");
+    assert_eq!(
+        tum.lines().next(),
+        truth.lines().next(),
+        "one ENU frame for the estimate and the truth"
+    );
+    let layout_datum = serde_json::from_str::<serde_json::Value>(
+        &std::fs::read_to_string(mcap.replace(".mcap", "_truth.json")).unwrap(),
+    )
+    .unwrap()["datum"]
+        .clone();
+    assert!(
+        !truth
+            .lines()
+            .next()
+            .unwrap()
+            .contains(&format!("{:.9}", layout_datum["lat"].as_f64().unwrap())),
+        "the first fix is off the layout's origin: {layout_datum}"
+    );
     // Every message of every topic accounted for: 121 frames, the camera info said once and
     // repeated 120 times, the ground-truth masks read by no role.
     for (topic, a) in report["run"]["messages"].as_object().unwrap() {
-        let total: u64 = a["accounted"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
-        assert_eq!((total, a["unaccounted"].as_u64()), (a["messages"].as_u64().unwrap(), Some(0)), "{topic}: {a}");
+        let total: u64 = a["accounted"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|v| v.as_u64().unwrap())
+            .sum();
+        assert_eq!(
+            (total, a["unaccounted"].as_u64()),
+            (a["messages"].as_u64().unwrap(), Some(0)),
+            "{topic}: {a}"
+        );
     }
     let messages = &report["run"]["messages"];
-    assert_eq!(messages["/camera/color/camera_info"]["accounted"], serde_json::json!({"used": 1, "repeated": 120}));
+    assert_eq!(
+        messages["/camera/color/camera_info"]["accounted"],
+        serde_json::json!({"used": 1, "repeated": 120})
+    );
     let used = n(perception, "frames_processed");
-    assert_eq!(messages["/camera/color/image_raw"]["accounted"], serde_json::json!({"used": used, "not perceived: the camera moved too little (frames.selection)": 121 - used}));
-    assert_eq!(messages["/vinept/gt/instances"]["accounted"], serde_json::json!({"not read: no role": 121}));
+    assert_eq!(
+        messages["/camera/color/image_raw"]["accounted"],
+        serde_json::json!({"used": used, "not perceived: the camera moved too little (frames.selection)": 121 - used})
+    );
+    assert_eq!(
+        messages["/vinept/gt/instances"]["accounted"],
+        serde_json::json!({"not read: no role": 121})
+    );
     // The audit: what made the run.
     assert_eq!(report["run"]["vinept_version"], env!("CARGO_PKG_VERSION"));
     use sha2::Digest;
-    let model_sha = format!("{:x}", sha2::Sha256::digest(std::fs::read(fixture("tiny_seg.onnx")).unwrap()));
+    let model_sha = format!(
+        "{:x}",
+        sha2::Sha256::digest(std::fs::read(fixture("tiny_seg.onnx")).unwrap())
+    );
     assert_eq!(report["run"]["model_sha256"], model_sha.as_str());
     assert_eq!(report["config"]["perception"]["confidence_threshold"], 0.8);
 
     // The same campaign again: the same bytes.
     let again = dir.path().join("again");
-    let run = vinept(&["map", &mcap, "--config", &motion, "--model", &fixture("tiny_seg.onnx"), "--out", &again.to_string_lossy()]);
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--config",
+        &motion,
+        "--model",
+        &fixture("tiny_seg.onnx"),
+        "--out",
+        &again.to_string_lossy(),
+    ]);
     assert!(run.status.success(), "{}", text(&run));
     for name in OUTPUTS.iter().filter(|n| **n != "run_report.json") {
-        assert!(std::fs::read(out.join(name)).unwrap() == std::fs::read(again.join(name)).unwrap(), "{name} differs between two runs");
+        assert!(
+            std::fs::read(out.join(name)).unwrap() == std::fs::read(again.join(name)).unwrap(),
+            "{name} differs between two runs"
+        );
     }
 
     // The back-end alone from the observations gives the same map.
     let rerun = dir.path().join("rerun");
     let observations = out.join("observations.csv").to_string_lossy().into_owned();
-    let run = vinept(&["map", &mcap, "--config", &motion, "--observations", &observations, "--out", &rerun.to_string_lossy()]);
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--config",
+        &motion,
+        "--observations",
+        &observations,
+        "--out",
+        &rerun.to_string_lossy(),
+    ]);
     assert!(run.status.success(), "{}", text(&run));
     for name in ["map.csv", "trajectory.tum"] {
-        assert!(std::fs::read(out.join(name)).unwrap() == std::fs::read(rerun.join(name)).unwrap(), "{name} differs when re-run from observations.csv");
+        assert!(
+            std::fs::read(out.join(name)).unwrap() == std::fs::read(rerun.join(name)).unwrap(),
+            "{name} differs when re-run from observations.csv"
+        );
     }
 
     // ¬rd is the back-end's choice of the observations' centroid: from the campaign and from the
     // observations (which carry both points) it gives the same map, another than the base's.
-    let (centroid, centroid_rerun) = (dir.path().join("centroid"), dir.path().join("centroid_rerun"));
-    let run = vinept(&["map", &mcap, "--config", &motion, "--model", &fixture("tiny_seg.onnx"), "--no-rd", "--out", &centroid.to_string_lossy()]);
+    let (centroid, centroid_rerun) = (
+        dir.path().join("centroid"),
+        dir.path().join("centroid_rerun"),
+    );
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--config",
+        &motion,
+        "--model",
+        &fixture("tiny_seg.onnx"),
+        "--no-rd",
+        "--out",
+        &centroid.to_string_lossy(),
+    ]);
     assert!(run.status.success(), "{}", text(&run));
-    let run = vinept(&["map", &mcap, "--config", &motion, "--observations", &observations, "--no-rd", "--out", &centroid_rerun.to_string_lossy()]);
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--config",
+        &motion,
+        "--observations",
+        &observations,
+        "--no-rd",
+        "--out",
+        &centroid_rerun.to_string_lossy(),
+    ]);
     assert!(run.status.success(), "{}", text(&run));
-    assert!(std::fs::read(centroid.join("observations.csv")).unwrap() == std::fs::read(out.join("observations.csv")).unwrap(), "perception does not depend on rd");
+    assert!(
+        std::fs::read(centroid.join("observations.csv")).unwrap()
+            == std::fs::read(out.join("observations.csv")).unwrap(),
+        "perception does not depend on rd"
+    );
     let map = |dir: &Path| std::fs::read_to_string(dir.join("map.csv")).unwrap();
     assert_eq!(map(&centroid), map(&centroid_rerun));
-    assert_ne!(map(&centroid), map(&out), "the centroid moves the map points");
+    assert_ne!(
+        map(&centroid),
+        map(&out),
+        "the centroid moves the map points"
+    );
 
     // Every frame, as the paper (and the default): each one perceived, over the configuration's motion.
     let every = dir.path().join("every");
-    let run = vinept(&["map", &mcap, "--config", &motion, "--model", &fixture("tiny_seg.onnx"), "--every-frame", "--out", &every.to_string_lossy()]);
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--config",
+        &motion,
+        "--model",
+        &fixture("tiny_seg.onnx"),
+        "--every-frame",
+        "--out",
+        &every.to_string_lossy(),
+    ]);
     assert!(run.status.success(), "{}", text(&run));
-    let report: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(every.join("run_report.json")).unwrap()).unwrap();
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(every.join("run_report.json")).unwrap())
+            .unwrap();
     assert_eq!(n(&report["run"]["perception"], "frames_processed"), 121);
     assert!(report["run"]["perception"]["frame_selection"].is_null());
-    assert_eq!(report["run"]["messages"]["/camera/color/image_raw"]["accounted"], serde_json::json!({"used": 121}));
+    assert_eq!(
+        report["run"]["messages"]["/camera/color/image_raw"]["accounted"],
+        serde_json::json!({"used": 121})
+    );
     let default = dir.path().join("default");
-    let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--out", &default.to_string_lossy()]);
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--model",
+        &fixture("tiny_seg.onnx"),
+        "--out",
+        &default.to_string_lossy(),
+    ]);
     assert!(run.status.success(), "{}", text(&run));
-    assert!(std::fs::read(default.join("map.csv")).unwrap() == std::fs::read(every.join("map.csv")).unwrap(), "every frame by default");
+    assert!(
+        std::fs::read(default.join("map.csv")).unwrap()
+            == std::fs::read(every.join("map.csv")).unwrap(),
+        "every frame by default"
+    );
 
     // Trajectory only: no landmarks, the same keyframes.
     let trajectory = dir.path().join("trajectory");
-    let run = vinept(&["map", &mcap, "--config", &motion, "--trajectory-only", "--out", &trajectory.to_string_lossy()]);
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--config",
+        &motion,
+        "--trajectory-only",
+        "--out",
+        &trajectory.to_string_lossy(),
+    ]);
     assert!(run.status.success(), "{}", text(&run));
     let csv = std::fs::read_to_string(trajectory.join("map.csv")).unwrap();
     assert_eq!(csv.lines().count(), 1, "only the header: {csv}");
-    assert_eq!(std::fs::read_to_string(trajectory.join("trajectory.tum")).unwrap().lines().count(), tum.lines().count());
+    assert_eq!(
+        std::fs::read_to_string(trajectory.join("trajectory.tum"))
+            .unwrap()
+            .lines()
+            .count(),
+        tum.lines().count()
+    );
 }
 
 #[test]
@@ -163,19 +352,60 @@ fn an_execution_provider_this_onnxruntime_lacks_is_a_clear_error() {
     let out = dir.path().join("map");
     // scripts/setup installs the CPU build of onnxruntime (the PyPI `onnxruntime` wheel): no GPU
     // provider in it. The run stops before any output, naming the provider and the library.
-    for (flag, name) in [("cuda", "CUDAExecutionProvider"), ("tensorrt", "TensorrtExecutionProvider")] {
-        let run = vinept(&["map", &mcap, "--model", &fixture("tiny_seg.onnx"), "--execution-provider", flag, "--out", &out.to_string_lossy()]);
+    for (flag, name) in [
+        ("cuda", "CUDAExecutionProvider"),
+        ("tensorrt", "TensorrtExecutionProvider"),
+    ] {
+        let run = vinept(&[
+            "map",
+            &mcap,
+            "--model",
+            &fixture("tiny_seg.onnx"),
+            "--execution-provider",
+            flag,
+            "--out",
+            &out.to_string_lossy(),
+        ]);
         assert!(!run.status.success(), "{}", text(&run));
         let message = text(&run);
-        assert!(message.contains(name) && message.contains("not in this onnxruntime build") && message.contains("libonnxruntime.so"), "{message}");
+        assert!(
+            message.contains(name)
+                && message.contains("not in this onnxruntime build")
+                && message.contains("libonnxruntime.so"),
+            "{message}"
+        );
         assert!(!out.exists(), "no output after a failed run");
     }
     // The same through the configuration; and the CPU, which every build has, maps.
     let config = dir.path().join("cuda.toml");
     std::fs::write(&config, "[perception]\nexecution_provider = \"cuda\"\n").unwrap();
-    let run = vinept(&["map", &mcap, "--config", &config.to_string_lossy(), "--model", &fixture("tiny_seg.onnx"), "--out", &out.to_string_lossy()]);
-    assert!(text(&run).contains("CUDAExecutionProvider"), "{}", text(&run));
-    let run = vinept(&["map", &mcap, "--config", &config.to_string_lossy(), "--model", &fixture("tiny_seg.onnx"), "--execution-provider", "cpu", "--out", &out.to_string_lossy()]);
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--config",
+        &config.to_string_lossy(),
+        "--model",
+        &fixture("tiny_seg.onnx"),
+        "--out",
+        &out.to_string_lossy(),
+    ]);
+    assert!(
+        text(&run).contains("CUDAExecutionProvider"),
+        "{}",
+        text(&run)
+    );
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--config",
+        &config.to_string_lossy(),
+        "--model",
+        &fixture("tiny_seg.onnx"),
+        "--execution-provider",
+        "cpu",
+        "--out",
+        &out.to_string_lossy(),
+    ]);
     assert!(run.status.success(), "{}", text(&run));
     assert!(out.join("map.geojson").is_file());
 }
@@ -185,17 +415,49 @@ fn missing_inputs_are_named() {
     let dir = tempfile::tempdir().unwrap();
     let mcap = simulated(dir.path());
     let out = dir.path().join("map").to_string_lossy().into_owned();
-    let run = vinept(&["map", &mcap, "--trajectory-only", "--topic", "gnss=/no/such/fix", "--out", &out]);
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--trajectory-only",
+        "--topic",
+        "gnss=/no/such/fix",
+        "--out",
+        &out,
+    ]);
     assert!(!run.status.success());
     let message = text(&run);
-    assert!(message.contains("tiny.mcap") && message.contains("/no/such/fix"), "{message}");
-    let run = vinept(&["map", &mcap, "--model", "/no/such/model.onnx", "--out", &out]);
+    assert!(
+        message.contains("tiny.mcap") && message.contains("/no/such/fix"),
+        "{message}"
+    );
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--model",
+        "/no/such/model.onnx",
+        "--out",
+        &out,
+    ]);
     assert!(!run.status.success());
     assert!(text(&run).contains("/no/such/model.onnx"), "{}", text(&run));
     let bad = dir.path().join("observations.csv");
     std::fs::write(&bad, "frame,stamp_ns\n1,2\n").unwrap();
-    let run = vinept(&["map", &mcap, "--observations", &bad.to_string_lossy(), "--out", &out]);
+    let run = vinept(&[
+        "map",
+        &mcap,
+        "--observations",
+        &bad.to_string_lossy(),
+        "--out",
+        &out,
+    ]);
     assert!(!run.status.success());
-    assert!(text(&run).contains("observations.csv: the header is not vinept's observations header"), "{}", text(&run));
-    assert!(!Path::new(&out).join("map.geojson").exists(), "no output after a failed run");
+    assert!(
+        text(&run).contains("observations.csv: the header is not vinept's observations header"),
+        "{}",
+        text(&run)
+    );
+    assert!(
+        !Path::new(&out).join("map.geojson").exists(),
+        "no output after a failed run"
+    );
 }

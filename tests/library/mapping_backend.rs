@@ -15,36 +15,78 @@ use vinept::sim::campaign::CampaignSpec;
 use vinept::sim::synthetic::{synthetic_traverse, SyntheticOptions, SyntheticTraverse};
 
 fn february() -> CampaignSpec {
-    CampaignSpec::from_file(std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/campaigns/february.toml"))).unwrap()
+    CampaignSpec::from_file(std::path::Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/campaigns/february.toml"
+    )))
+    .unwrap()
 }
 
 /// The back-end over the first minute of the February traverse; `outliers`: the share of
 /// observations pushed 0.5–1.5 m back along the line of sight.
 fn run(config: &Config, outliers: f64) -> (Result<MapResult, MappingError>, SyntheticTraverse) {
     let spec = february();
-    let truth = synthetic_traverse(&spec, &SyntheticOptions { outliers, ..SyntheticOptions::default() });
-    let mounts = SensorMounts { imu: Isometry3::identity(), gnss_antenna: Vector3::from(spec.gnss.antenna) };
-    let camera = CameraModel { mount: spec.camera.optical_mount(), intrinsics: spec.camera.intrinsics() };
-    let inputs = TraverseInputs { imu: &truth.imu, gnss: &truth.gnss, magnetic: &truth.magnetic, observations: &truth.observations };
-    (map_traverse(config, mounts, camera, inputs, |_, _| {}), truth)
+    let truth = synthetic_traverse(
+        &spec,
+        &SyntheticOptions {
+            outliers,
+            ..SyntheticOptions::default()
+        },
+    );
+    let mounts = SensorMounts {
+        imu: Isometry3::identity(),
+        gnss_antenna: Vector3::from(spec.gnss.antenna),
+    };
+    let camera = CameraModel {
+        mount: spec.camera.optical_mount(),
+        intrinsics: spec.camera.intrinsics(),
+    };
+    let inputs = TraverseInputs {
+        imu: &truth.imu,
+        gnss: &truth.gnss,
+        magnetic: &truth.magnetic,
+        observations: &truth.observations,
+    };
+    (
+        map_traverse(config, mounts, camera, inputs, |_, _| {}),
+        truth,
+    )
 }
 
 /// Landmark ids observed in at least 5 frames.
 fn seen(truth: &SyntheticTraverse) -> Vec<u64> {
-    truth.frames_seen.iter().filter(|&(_, &n)| n >= 5).map(|(&id, _)| id).collect()
+    truth
+        .frames_seen
+        .iter()
+        .filter(|&(_, &n)| n >= 5)
+        .map(|(&id, _)| id)
+        .collect()
 }
 
 /// Per seen landmark the horizontal distance to the nearest map point of its class, and the
 /// number of map points within 0.5 m of it.
-fn landmark_errors(map: &MapResult, truth: &SyntheticTraverse) -> Vec<(u64, LandmarkClass, f64, usize)> {
+fn landmark_errors(
+    map: &MapResult,
+    truth: &SyntheticTraverse,
+) -> Vec<(u64, LandmarkClass, f64, usize)> {
     let datum_shift = truth.layout.datum.to_enu(&map.datum.0);
     seen(truth)
         .iter()
         .map(|id| {
             let l = truth.layout.landmarks.iter().find(|l| l.id == *id).unwrap();
-            let distances: Vec<f64> = map.landmarks.iter().filter(|m| m.class == l.class).map(|m| ((m.enu + datum_shift).xy() - l.base.xy()).norm()).collect();
+            let distances: Vec<f64> = map
+                .landmarks
+                .iter()
+                .filter(|m| m.class == l.class)
+                .map(|m| ((m.enu + datum_shift).xy() - l.base.xy()).norm())
+                .collect();
             let nearest = distances.iter().copied().fold(f64::INFINITY, f64::min);
-            (*id, l.class, nearest, distances.iter().filter(|&&d| d < 0.5).count())
+            (
+                *id,
+                l.class,
+                nearest,
+                distances.iter().filter(|&&d| d < 0.5).count(),
+            )
         })
         .collect()
 }
@@ -52,7 +94,14 @@ fn landmark_errors(map: &MapResult, truth: &SyntheticTraverse) -> Vec<(u64, Land
 /// Map points farther than 0.5 m from every landmark of their class: false positives.
 fn spurious(map: &MapResult, truth: &SyntheticTraverse) -> usize {
     let datum_shift = truth.layout.datum.to_enu(&map.datum.0);
-    map.landmarks.iter().filter(|m| !truth.layout.landmarks.iter().any(|l| l.class == m.class && ((m.enu + datum_shift).xy() - l.base.xy()).norm() < 0.5)).count()
+    map.landmarks
+        .iter()
+        .filter(|m| {
+            !truth.layout.landmarks.iter().any(|l| {
+                l.class == m.class && ((m.enu + datum_shift).xy() - l.base.xy()).norm() < 0.5
+            })
+        })
+        .count()
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -70,7 +119,9 @@ fn trajectory_rms(map: &MapResult, truth: &SyntheticTraverse) -> (f64, f64) {
         position2 += e.norm_squared();
         let yaw = |q: &UnitQuaternion<f64>| vinept::mapping::localization::yaw_of(q);
         let d = yaw(&k.pose.rotation) - yaw(&state.orientation);
-        heading2 += ((d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI).powi(2);
+        heading2 += ((d + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU)
+            - std::f64::consts::PI)
+            .powi(2);
     }
     let n = map.trajectory.len() as f64;
     ((position2 / n).sqrt(), (heading2 / n).sqrt().to_degrees())
@@ -80,14 +131,34 @@ fn trajectory_rms(map: &MapResult, truth: &SyntheticTraverse) -> (f64, f64) {
 /// readings `strip` leaves.
 fn trajectory_only(strip: impl Fn(&mut SyntheticTraverse)) -> (MapResult, SyntheticTraverse) {
     let spec = february();
-    let mut truth = synthetic_traverse(&spec, &SyntheticOptions { duration: 40.0, ..SyntheticOptions::default() });
+    let mut truth = synthetic_traverse(
+        &spec,
+        &SyntheticOptions {
+            duration: 40.0,
+            ..SyntheticOptions::default()
+        },
+    );
     strip(&mut truth);
     let mut config = Config::default();
     config.factors.landmarks = false;
-    let mounts = SensorMounts { imu: Isometry3::identity(), gnss_antenna: Vector3::from(spec.gnss.antenna) };
-    let camera = CameraModel { mount: spec.camera.optical_mount(), intrinsics: spec.camera.intrinsics() };
-    let inputs = TraverseInputs { imu: &truth.imu, gnss: &truth.gnss, magnetic: &truth.magnetic, observations: &[] };
-    (map_traverse(&config, mounts, camera, inputs, |_, _| {}).unwrap(), truth)
+    let mounts = SensorMounts {
+        imu: Isometry3::identity(),
+        gnss_antenna: Vector3::from(spec.gnss.antenna),
+    };
+    let camera = CameraModel {
+        mount: spec.camera.optical_mount(),
+        intrinsics: spec.camera.intrinsics(),
+    };
+    let inputs = TraverseInputs {
+        imu: &truth.imu,
+        gnss: &truth.gnss,
+        magnetic: &truth.magnetic,
+        observations: &[],
+    };
+    (
+        map_traverse(&config, mounts, camera, inputs, |_, _| {}).unwrap(),
+        truth,
+    )
 }
 
 fn without_orientation(truth: &mut SyntheticTraverse) {
@@ -109,10 +180,21 @@ fn a_raw_imu_starts_from_gravity_and_the_course_of_the_fixes() {
     let started = (map.trajectory[0].stamp - truth.t0) as f64 * 1e-9;
     eprintln!("started at {started:.1} s after {} fixes; {} keyframes: position RMS {position_rms:.4} m, heading RMS {heading_rms:.2}°", l.gnss_before_start, l.keyframes);
     assert_eq!(l.start, Some(StartOrientation::GravityCourse));
-    let moved = truth.traverse.state(started).position.xy() - truth.traverse.state(0.0).position.xy();
-    assert!(moved.norm() >= 1.0 && started < 5.0, "started at {started} s, {} m from the start", moved.norm());
-    assert_eq!((l.attitude_skipped, l.heading_skipped), (l.keyframes, l.keyframes));
-    assert!(position_rms < 0.03 && heading_rms < 2.0, "{position_rms} m, {heading_rms}°");
+    let moved =
+        truth.traverse.state(started).position.xy() - truth.traverse.state(0.0).position.xy();
+    assert!(
+        moved.norm() >= 1.0 && started < 5.0,
+        "started at {started} s, {} m from the start",
+        moved.norm()
+    );
+    assert_eq!(
+        (l.attitude_skipped, l.heading_skipped),
+        (l.keyframes, l.keyframes)
+    );
+    assert!(
+        position_rms < 0.03 && heading_rms < 2.0,
+        "{position_rms} m, {heading_rms}°"
+    );
 }
 
 #[test]
@@ -128,8 +210,14 @@ fn an_orientation_serves_only_its_own_instant() {
     let (position_rms, heading_rms) = trajectory_rms(&map, &truth);
     eprintln!("{} keyframes, attitude skipped at {}, heading at {}: position RMS {position_rms:.4} m, heading RMS {heading_rms:.2}°", l.keyframes, l.attitude_skipped, l.heading_skipped);
     assert_eq!(l.start, Some(StartOrientation::Ahrs));
-    assert_eq!((l.attitude_skipped, l.heading_skipped), (l.keyframes - 1, l.keyframes - 1));
-    assert!(position_rms < 0.03 && heading_rms < 2.0, "{position_rms} m, {heading_rms}°");
+    assert_eq!(
+        (l.attitude_skipped, l.heading_skipped),
+        (l.keyframes - 1, l.keyframes - 1)
+    );
+    assert!(
+        position_rms < 0.03 && heading_rms < 2.0,
+        "{position_rms} m, {heading_rms}°"
+    );
 }
 
 #[test]
@@ -137,10 +225,20 @@ fn a_raw_imu_with_a_magnetometer_takes_its_heading_at_the_start() {
     let (map, truth) = trajectory_only(without_orientation);
     let l = &map.report.localization;
     let (position_rms, heading_rms) = trajectory_rms(&map, &truth);
-    eprintln!("started after {} fixes: position RMS {position_rms:.4} m, heading RMS {heading_rms:.2}°", l.gnss_before_start);
+    eprintln!(
+        "started after {} fixes: position RMS {position_rms:.4} m, heading RMS {heading_rms:.2}°",
+        l.gnss_before_start
+    );
     assert_eq!(l.start, Some(StartOrientation::GravityMagnetometer));
-    assert!(l.gnss_before_start <= 1, "no wait for a course: {}", l.gnss_before_start);
-    assert!(position_rms < 0.03 && heading_rms < 2.0, "{position_rms} m, {heading_rms}°");
+    assert!(
+        l.gnss_before_start <= 1,
+        "no wait for a course: {}",
+        l.gnss_before_start
+    );
+    assert!(
+        position_rms < 0.03 && heading_rms < 2.0,
+        "{position_rms} m, {heading_rms}°"
+    );
 }
 
 #[test]
@@ -194,7 +292,10 @@ fn isam2s_running_estimate_is_at_the_optimum_levenberg_marquardt_finds() {
     let (stale, stale_lm) = error_ratio(&config);
     eprintln!("graph error at iSAM2's estimate {isam2:.1}, after LM {lm:.1}; bias threshold 0.1: {stale:.1} and {stale_lm:.1}");
     assert!(isam2 < 1.05 * lm, "iSAM2 {isam2} against LM {lm}");
-    assert!(stale > 10.0 * stale_lm, "the old thresholds were not far off: {stale} against {stale_lm}");
+    assert!(
+        stale > 10.0 * stale_lm,
+        "the old thresholds were not far off: {stale} against {stale_lm}"
+    );
 }
 
 #[test]
@@ -205,23 +306,52 @@ fn without_deferred_commitment_outliers_move_the_landmarks() {
     let (immediate, _) = run(&config, 0.2);
     let (full, immediate) = (full.unwrap(), immediate.unwrap());
     let full_median = median(landmark_errors(&full, &truth).iter().map(|e| e.2).collect());
-    let immediate_median = median(landmark_errors(&immediate, &truth).iter().map(|e| e.2).collect());
-    let (full_spurious, immediate_spurious) = (spurious(&full, &truth), spurious(&immediate, &truth));
+    let immediate_median = median(
+        landmark_errors(&immediate, &truth)
+            .iter()
+            .map(|e| e.2)
+            .collect(),
+    );
+    let (full_spurious, immediate_spurious) =
+        (spurious(&full, &truth), spurious(&immediate, &truth));
     eprintln!(
         "with 20 % outliers: deferred + MAD median error {full_median:.3} m, {full_spurious} spurious of {} map points; every observation at once {immediate_median:.3} m, {immediate_spurious} spurious of {}",
         full.landmarks.len(),
         immediate.landmarks.len()
     );
-    assert!(immediate_median > full_median, "MAD rejection did not help: {immediate_median} vs {full_median}");
-    assert!(immediate_spurious > full_spurious + 5, "outliers made no false landmarks without MAD: {immediate_spurious}");
+    assert!(
+        immediate_median > full_median,
+        "MAD rejection did not help: {immediate_median} vs {full_median}"
+    );
+    assert!(
+        immediate_spurious > full_spurious + 5,
+        "outliers made no false landmarks without MAD: {immediate_spurious}"
+    );
 }
 
 #[test]
 fn a_campaign_without_a_gnss_fix_is_a_clear_error() {
     let spec = february();
-    let truth = synthetic_traverse(&spec, &SyntheticOptions { duration: 2.0, ..SyntheticOptions::default() });
-    let mounts = SensorMounts { imu: Isometry3::identity(), gnss_antenna: Vector3::zeros() };
-    let mut backend = Backend::new(&Config::default(), mounts, CameraModel { mount: spec.camera.optical_mount(), intrinsics: spec.camera.intrinsics() }, None);
+    let truth = synthetic_traverse(
+        &spec,
+        &SyntheticOptions {
+            duration: 2.0,
+            ..SyntheticOptions::default()
+        },
+    );
+    let mounts = SensorMounts {
+        imu: Isometry3::identity(),
+        gnss_antenna: Vector3::zeros(),
+    };
+    let mut backend = Backend::new(
+        &Config::default(),
+        mounts,
+        CameraModel {
+            mount: spec.camera.optical_mount(),
+            intrinsics: spec.camera.intrinsics(),
+        },
+        None,
+    );
     for sample in &truth.imu {
         backend.imu(sample).unwrap();
     }
@@ -232,19 +362,39 @@ fn a_campaign_without_a_gnss_fix_is_a_clear_error() {
 #[test]
 fn gnss_outages_imu_gaps_and_time_jumps_are_bridged_and_reported() {
     let spec = february();
-    let mut truth = synthetic_traverse(&spec, &SyntheticOptions { duration: 40.0, ..SyntheticOptions::default() });
+    let mut truth = synthetic_traverse(
+        &spec,
+        &SyntheticOptions {
+            duration: 40.0,
+            ..SyntheticOptions::default()
+        },
+    );
     let at = |s: f64| truth.t0 + (s * 1e9) as u64;
     // No fix from 15 s to 25 s; no IMU sample from 30.0 s to 30.3 s; one sample repeated and one
     // from the past (a clock step) at 32 s.
     let (outage, gap) = ((at(15.0), at(25.0)), (at(30.0), at(30.3)));
-    truth.gnss.retain(|f| f.stamp < outage.0 || f.stamp >= outage.1);
+    truth
+        .gnss
+        .retain(|f| f.stamp < outage.0 || f.stamp >= outage.1);
     truth.imu.retain(|s| s.stamp < gap.0 || s.stamp >= gap.1);
     let i = truth.imu.iter().position(|s| s.stamp >= at(32.0)).unwrap();
-    let (repeat, past) = (truth.imu[i].clone(), ImuSample { stamp: at(31.0), ..truth.imu[i + 1].clone() });
+    let (repeat, past) = (
+        truth.imu[i].clone(),
+        ImuSample {
+            stamp: at(31.0),
+            ..truth.imu[i + 1].clone()
+        },
+    );
     truth.imu.insert(i + 1, repeat);
     truth.imu.insert(i + 3, past);
-    let mounts = SensorMounts { imu: Isometry3::identity(), gnss_antenna: Vector3::from(spec.gnss.antenna) };
-    let camera = CameraModel { mount: spec.camera.optical_mount(), intrinsics: spec.camera.intrinsics() };
+    let mounts = SensorMounts {
+        imu: Isometry3::identity(),
+        gnss_antenna: Vector3::from(spec.gnss.antenna),
+    };
+    let camera = CameraModel {
+        mount: spec.camera.optical_mount(),
+        intrinsics: spec.camera.intrinsics(),
+    };
     // The inputs are merged by stamp, so the sample from the past is fed where its stamp puts it:
     // feed the IMU by hand, in file order, to see the jump.
     let config = Config::default();
@@ -257,7 +407,10 @@ fn gnss_outages_imu_gaps_and_time_jumps_are_bridged_and_reported() {
         }
         while o < truth.observations.len() && truth.observations[o].stamp <= s.stamp {
             let stamp = truth.observations[o].stamp;
-            let n = truth.observations[o..].iter().take_while(|x| x.stamp == stamp).count();
+            let n = truth.observations[o..]
+                .iter()
+                .take_while(|x| x.stamp == stamp)
+                .count();
             backend.frame(stamp, &truth.observations[o..o + n]).unwrap();
             o += n;
         }
@@ -271,13 +424,37 @@ fn gnss_outages_imu_gaps_and_time_jumps_are_bridged_and_reported() {
     );
     assert_eq!(l.imu_out_of_order, 2, "the repeated and the earlier sample");
     assert_eq!(l.imu_gaps, 1);
-    assert!((l.longest_imu_gap_s - 0.31).abs() < 0.011, "{}", l.longest_imu_gap_s);
-    assert!(l.keyframes_without_gnss >= 10, "the 10 s outage is bridged by IMU keyframes: {}", l.keyframes_without_gnss);
-    assert!((l.longest_gnss_gap_s - 10.0).abs() < 0.5, "{}", l.longest_gnss_gap_s);
+    assert!(
+        (l.longest_imu_gap_s - 0.31).abs() < 0.011,
+        "{}",
+        l.longest_imu_gap_s
+    );
+    assert!(
+        l.keyframes_without_gnss >= 10,
+        "the 10 s outage is bridged by IMU keyframes: {}",
+        l.keyframes_without_gnss
+    );
+    assert!(
+        (l.longest_gnss_gap_s - 10.0).abs() < 0.5,
+        "{}",
+        l.longest_gnss_gap_s
+    );
     // Through the outage the IMU (with the heading and non-holonomic factors) keeps the error
     // to decimetres.
     let datum_shift = truth.layout.datum.to_enu(&map.datum.0);
-    let worst = map.trajectory.iter().map(|k| ((k.pose.translation.vector + datum_shift).xy() - truth.traverse.state((k.stamp - truth.t0) as f64 * 1e-9).position.xy()).norm()).fold(0.0, f64::max);
+    let worst = map
+        .trajectory
+        .iter()
+        .map(|k| {
+            ((k.pose.translation.vector + datum_shift).xy()
+                - truth
+                    .traverse
+                    .state((k.stamp - truth.t0) as f64 * 1e-9)
+                    .position
+                    .xy())
+            .norm()
+        })
+        .fold(0.0, f64::max);
     eprintln!("worst keyframe error {worst:.3} m");
     assert!(worst < 0.2, "worst keyframe error {worst} m");
 }
@@ -288,30 +465,65 @@ fn worst_error_between(map: &MapResult, truth: &SyntheticTraverse, from: f64, to
     map.trajectory
         .iter()
         .filter(|k| (from..to).contains(&((k.stamp - truth.t0) as f64 * 1e-9)))
-        .map(|k| ((k.pose.translation.vector + datum_shift).xy() - truth.traverse.state((k.stamp - truth.t0) as f64 * 1e-9).position.xy()).norm())
+        .map(|k| {
+            ((k.pose.translation.vector + datum_shift).xy()
+                - truth
+                    .traverse
+                    .state((k.stamp - truth.t0) as f64 * 1e-9)
+                    .position
+                    .xy())
+            .norm()
+        })
         .fold(0.0, f64::max)
 }
 
 #[test]
 fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
     let spec = february();
-    let mut truth = synthetic_traverse(&spec, &SyntheticOptions { duration: 40.0, ..SyntheticOptions::default() });
+    let mut truth = synthetic_traverse(
+        &spec,
+        &SyntheticOptions {
+            duration: 40.0,
+            ..SyntheticOptions::default()
+        },
+    );
     // From 15 s to 30 s the receiver is in RTK float: every fix is off by the same 0.54 m
     // (0.45 east, −0.30 north) and says σ 0.25 m, as the simulator's and real receivers' floats do.
     let (from, to) = (truth.t0 + 15_000_000_000, truth.t0 + 30_000_000_000);
     let datum = truth.layout.datum;
     let mut floated = 0;
-    for f in truth.gnss.iter_mut().filter(|f| (from..to).contains(&f.stamp) && f.covariance.is_some()) {
+    for f in truth
+        .gnss
+        .iter_mut()
+        .filter(|f| (from..to).contains(&f.stamp) && f.covariance.is_some())
+    {
         floated += 1;
-        let enu = datum.to_enu(&vinept::geo::Geodetic { lat: f.latitude, lon: f.longitude, alt: f.altitude }) + Vector3::new(0.45, -0.30, 0.0);
+        let enu = datum.to_enu(&vinept::geo::Geodetic {
+            lat: f.latitude,
+            lon: f.longitude,
+            alt: f.altitude,
+        }) + Vector3::new(0.45, -0.30, 0.0);
         let g = datum.to_geodetic(&enu);
         (f.latitude, f.longitude) = (g.lat, g.lon);
-        f.covariance = Some(nalgebra::Matrix3::from_diagonal(&Vector3::new(0.0625, 0.0625, 0.14)));
+        f.covariance = Some(nalgebra::Matrix3::from_diagonal(&Vector3::new(
+            0.0625, 0.0625, 0.14,
+        )));
     }
-    let mounts = SensorMounts { imu: Isometry3::identity(), gnss_antenna: Vector3::from(spec.gnss.antenna) };
-    let camera = CameraModel { mount: spec.camera.optical_mount(), intrinsics: spec.camera.intrinsics() };
+    let mounts = SensorMounts {
+        imu: Isometry3::identity(),
+        gnss_antenna: Vector3::from(spec.gnss.antenna),
+    };
+    let camera = CameraModel {
+        mount: spec.camera.optical_mount(),
+        intrinsics: spec.camera.intrinsics(),
+    };
     let map_with = |config: &Config| {
-        let inputs = TraverseInputs { imu: &truth.imu, gnss: &truth.gnss, magnetic: &truth.magnetic, observations: &truth.observations };
+        let inputs = TraverseInputs {
+            imu: &truth.imu,
+            gnss: &truth.gnss,
+            magnetic: &truth.magnetic,
+            observations: &truth.observations,
+        };
         map_traverse(config, mounts.clone(), camera.clone(), inputs, |_, _| {}).unwrap()
     };
     let down_weighted = map_with(&Config::default());
@@ -319,27 +531,74 @@ fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
     let mut config = Config::default();
     config.localization.gps_correlation_time = config.localization.keyframe_interval;
     let independent = map_with(&config);
-    let (a, b) = (worst_error_between(&down_weighted, &truth, 15.0, 30.0), worst_error_between(&independent, &truth, 15.0, 30.0));
+    let (a, b) = (
+        worst_error_between(&down_weighted, &truth, 15.0, 30.0),
+        worst_error_between(&independent, &truth, 15.0, 30.0),
+    );
     eprintln!("worst keyframe error in the float episode: {a:.3} m down-weighted, {b:.3} m counted as independent fixes; {} fixes down-weighted", down_weighted.report.localization.gnss_correlated);
     // Counted as independent, the episode's fixes outweigh the landmarks and the IMU and pull the path
     // toward the offset (7.7 cm measured); down-weighted, the path stays at RTK-fixed quality
     // (2.2 cm measured).
-    assert!(b > 0.06, "independent float fixes pull the trajectory toward the 0.54 m offset: {b}");
-    assert!(a < 0.035 && a < b / 2.0, "down-weighted, the IMU and landmarks hold it: {a} (independent: {b})");
-    assert_eq!(down_weighted.report.localization.gnss_correlated, floated, "every fix of the episode");
+    assert!(
+        b > 0.06,
+        "independent float fixes pull the trajectory toward the 0.54 m offset: {b}"
+    );
+    assert!(
+        a < 0.035 && a < b / 2.0,
+        "down-weighted, the IMU and landmarks hold it: {a} (independent: {b})"
+    );
+    assert_eq!(
+        down_weighted.report.localization.gnss_correlated, floated,
+        "every fix of the episode"
+    );
     // The same σ from a receiver without corrections (a plain fix) is the driver's own σ of
     // that fix: used as it is, nothing down-weighted.
-    let plain: Vec<_> = truth.gnss.iter().map(|f| vinept::io::sensors::GnssFix { status: vinept::io::sensors::FixStatus::Fix, ..f.clone() }).collect();
-    let inputs = TraverseInputs { imu: &truth.imu, gnss: &plain, magnetic: &truth.magnetic, observations: &truth.observations };
-    let face_value = map_traverse(&Config::default(), mounts.clone(), camera.clone(), inputs, |_, _| {}).unwrap();
+    let plain: Vec<_> = truth
+        .gnss
+        .iter()
+        .map(|f| vinept::io::sensors::GnssFix {
+            status: vinept::io::sensors::FixStatus::Fix,
+            ..f.clone()
+        })
+        .collect();
+    let inputs = TraverseInputs {
+        imu: &truth.imu,
+        gnss: &plain,
+        magnetic: &truth.magnetic,
+        observations: &truth.observations,
+    };
+    let face_value = map_traverse(
+        &Config::default(),
+        mounts.clone(),
+        camera.clone(),
+        inputs,
+        |_, _| {},
+    )
+    .unwrap();
     assert_eq!(face_value.report.localization.gnss_correlated, 0);
 }
 
 /// Rows of one of GTSAM's KITTI example files (a header line, then numbers).
 fn kitti_rows(name: &str) -> Vec<Vec<f64>> {
-    let data = vinept::environment::cache_dir().expect("a cache folder").join("build/gtsam-4.1.1/gtsam/examples/Data");
-    let text = std::fs::read_to_string(data.join(name)).unwrap_or_else(|e| panic!("{}: {e} (scripts/setup unpacks GTSAM's source with KITTI's data)", data.join(name).display()));
-    text.lines().skip(1).filter(|l| !l.trim().is_empty()).map(|l| l.split(|c: char| c == ',' || c.is_whitespace()).filter(|v| !v.is_empty()).map(|v| v.parse().unwrap()).collect()).collect()
+    let data = vinept::environment::cache_dir()
+        .expect("a cache folder")
+        .join("build/gtsam-4.1.1/gtsam/examples/Data");
+    let text = std::fs::read_to_string(data.join(name)).unwrap_or_else(|e| {
+        panic!(
+            "{}: {e} (scripts/setup unpacks GTSAM's source with KITTI's data)",
+            data.join(name).display()
+        )
+    });
+    text.lines()
+        .skip(1)
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            l.split(|c: char| c == ',' || c.is_whitespace())
+                .filter(|v| !v.is_empty())
+                .map(|v| v.parse().unwrap())
+                .collect()
+        })
+        .collect()
 }
 
 #[test]
@@ -367,7 +626,11 @@ fn kittis_real_car_imu_and_gps_are_fused_with_the_default_configuration() {
             frame_id: "imu_link".into(),
         })
         .collect();
-    let kitti = vinept::geo::Datum(vinept::geo::Geodetic { lat: 49.011, lon: 8.4237, alt: 115.0 });
+    let kitti = vinept::geo::Datum(vinept::geo::Geodetic {
+        lat: 49.011,
+        lon: 8.4237,
+        alt: 115.0,
+    });
     let gnss: Vec<_> = gps_rows
         .iter()
         .map(|r| {
@@ -385,42 +648,73 @@ fn kittis_real_car_imu_and_gps_are_fused_with_the_default_configuration() {
         })
         .collect();
     let spec = february();
-    let camera = CameraModel { mount: spec.camera.optical_mount(), intrinsics: spec.camera.intrinsics() };
-    let mounts = SensorMounts { imu: Isometry3::identity(), gnss_antenna: Vector3::zeros() };
-    let inputs = TraverseInputs { imu: &imu, gnss: &gnss, magnetic: &[], observations: &[] };
+    let camera = CameraModel {
+        mount: spec.camera.optical_mount(),
+        intrinsics: spec.camera.intrinsics(),
+    };
+    let mounts = SensorMounts {
+        imu: Isometry3::identity(),
+        gnss_antenna: Vector3::zeros(),
+    };
+    let inputs = TraverseInputs {
+        imu: &imu,
+        gnss: &gnss,
+        magnetic: &[],
+        observations: &[],
+    };
     let map = map_traverse(&Config::default(), mounts, camera, inputs, |_, _| {}).unwrap();
     let report = &map.report.localization;
     assert_eq!(report.start, Some(StartOrientation::GravityCourse));
     let noise = report.imu_noise.as_ref().unwrap();
     assert!(
-        (noise.accelerometer_noise_density / meta[6] - 1.0).abs() < 0.01 && (noise.gyroscope_noise_density / meta[7] - 1.0).abs() < 0.01,
+        (noise.accelerometer_noise_density / meta[6] - 1.0).abs() < 0.01
+            && (noise.gyroscope_noise_density / meta[7] - 1.0).abs() < 0.01,
         "{noise:?} from the messages, metadata {} and {}",
         meta[6],
         meta[7]
     );
-    assert_eq!((report.gnss_correlated, report.gnss_rejected), (0, 0), "plain fixes at face value, none inconsistent");
+    assert_eq!(
+        (report.gnss_correlated, report.gnss_rejected),
+        (0, 0),
+        "plain fixes at face value, none inconsistent"
+    );
     // Against the GPS at the keyframes that fall on a fix, as GTSAM's example is scored (it
     // reaches 0.17 m and 2.4° with every fix; issue 20's targets are 0.20 m and 2.5°).
     let shift = kitti.to_enu(&map.datum.0);
     let (mut squared, mut heading_squared, mut n, mut n_heading) = (0.0, 0.0, 0, 0);
     for (i, r) in gps_rows.iter().enumerate() {
-        let Some(k) = map.trajectory.iter().find(|k| k.stamp.abs_diff(ns(r[0])) < 1_000_000) else { continue };
-        squared += ((k.pose.translation.vector + shift).xy() - Vector3::new(r[1], r[2], r[3]).xy()).norm_squared();
+        let Some(k) = map
+            .trajectory
+            .iter()
+            .find(|k| k.stamp.abs_diff(ns(r[0])) < 1_000_000)
+        else {
+            continue;
+        };
+        squared += ((k.pose.translation.vector + shift).xy() - Vector3::new(r[1], r[2], r[3]).xy())
+            .norm_squared();
         n += 1;
         // The GPS course from the neighbouring fixes, where the car drives above 2 m/s.
         if let (Some(a), Some(b)) = (i.checked_sub(1).map(|j| &gps_rows[j]), gps_rows.get(i + 1)) {
             let (dt, dx, dy) = (b[0] - a[0], b[1] - a[1], b[2] - a[2]);
             if dt < 2.5 && dx.hypot(dy) / dt > 2.0 {
                 let (_, _, yaw) = k.pose.rotation.euler_angles();
-                let e = (yaw - dy.atan2(dx) + std::f64::consts::PI).rem_euclid(std::f64::consts::TAU) - std::f64::consts::PI;
+                let e = (yaw - dy.atan2(dx) + std::f64::consts::PI)
+                    .rem_euclid(std::f64::consts::TAU)
+                    - std::f64::consts::PI;
                 heading_squared += e * e;
                 n_heading += 1;
             }
         }
     }
-    let (rmse, heading) = ((squared / n as f64).sqrt(), (heading_squared / n_heading as f64).sqrt().to_degrees());
+    let (rmse, heading) = (
+        (squared / n as f64).sqrt(),
+        (heading_squared / n_heading as f64).sqrt().to_degrees(),
+    );
     eprintln!("KITTI: {n} keyframes at fixes, horizontal RMSE {rmse:.3} m; heading RMSE {heading:.2}° over {n_heading}");
-    assert!(n > 450 && n_heading > 400, "{n} keyframes on fixes, {n_heading} with a course");
+    assert!(
+        n > 450 && n_heading > 400,
+        "{n} keyframes on fixes, {n_heading} with a course"
+    );
     // Measured 0.205 m and 1.59° (2026-12-17): within 10 % of that, and the heading target.
     assert!(rmse < 0.225, "horizontal RMSE {rmse} m");
     assert!(heading < 2.5, "heading RMSE {heading}°");

@@ -5,7 +5,9 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use vinept::perception::motion::{downscale, good_features_to_track, lucas_kanade, to_gray, FeatureParams, SparseOpticalFlow};
+use vinept::perception::motion::{
+    downscale, good_features_to_track, lucas_kanade, to_gray, FeatureParams, SparseOpticalFlow,
+};
 
 fn dir() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/motion")
@@ -33,7 +35,9 @@ fn mat(v: &serde_json::Value) -> [[f64; 3]; 2] {
 fn diff(a: &[[f64; 3]; 2], b: &[[f64; 3]; 2]) -> (f64, f64, f64) {
     let dt = ((a[0][2] - b[0][2]).powi(2) + (a[1][2] - b[1][2]).powi(2)).sqrt();
     let rot = |m: &[[f64; 3]; 2]| m[1][0].atan2(m[0][0]).to_degrees();
-    let da = (0..2).flat_map(|r| (0..2).map(move |c| (a[r][c] - b[r][c]).abs())).fold(0.0, f64::max);
+    let da = (0..2)
+        .flat_map(|r| (0..2).map(move |c| (a[r][c] - b[r][c]).abs()))
+        .fold(0.0, f64::max);
     (dt, rot(a) - rot(b), da)
 }
 
@@ -57,33 +61,68 @@ fn warps_match_truth_and_opencv() {
         println!("  ours {ours:?}\n  cv   {cv:?}\n  true {truth:?}");
         // Measured (fixtures as committed): ours−truth |Δt| ≤ 0.06 px, |Δrot| ≤ 0.008°, |ΔA| ≤ 2.5e-4,
         // the same gap OpenCV has to the truth; ours−OpenCV |Δt| ≤ 4e-5 px, |ΔA| ≤ 4e-7.
-        assert!(t_ours < 0.1 && r_ours.abs() < 0.02 && a_ours < 5e-4, "ours vs truth");
-        assert!(t_cv < 1e-3 && r_cv.abs() < 1e-3 && a_cv < 1e-5, "ours vs OpenCV");
+        assert!(
+            t_ours < 0.1 && r_ours.abs() < 0.02 && a_ours < 5e-4,
+            "ours vs truth"
+        );
+        assert!(
+            t_cv < 1e-3 && r_cv.abs() < 1e-3 && a_cv < 1e-5,
+            "ours vs OpenCV"
+        );
     }
 }
 
 #[test]
 fn corners_and_tracks_match_opencv() {
     let g = golden();
-    let to_pts = |v: &serde_json::Value| v.as_array().unwrap().iter().map(|p| [p[0].as_f64().unwrap() as f32, p[1].as_f64().unwrap() as f32]).collect::<Vec<_>>();
+    let to_pts = |v: &serde_json::Value| {
+        v.as_array()
+            .unwrap()
+            .iter()
+            .map(|p| [p[0].as_f64().unwrap() as f32, p[1].as_f64().unwrap() as f32])
+            .collect::<Vec<_>>()
+    };
     let cv_corners = to_pts(&g["first_pair_corners"]);
     let cv_tracked = to_pts(&g["first_pair_tracked"]);
-    let cv_status: Vec<bool> = g["first_pair_status"].as_array().unwrap().iter().map(|s| s.as_i64().unwrap() == 1).collect();
+    let cv_status: Vec<bool> = g["first_pair_status"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| s.as_i64().unwrap() == 1)
+        .collect();
     let f0 = downscale(&to_gray(&load("frame0.png")), 2);
     let f1 = downscale(&to_gray(&load("frame1.png")), 2);
     let ours = good_features_to_track(&f0, &FeatureParams::default());
     assert_eq!(ours.len(), cv_corners.len());
     let shared = ours.iter().filter(|p| cv_corners.contains(p)).count();
-    let same_order = ours.iter().zip(&cv_corners).take_while(|(a, b)| a == b).count();
-    println!("corners: {} ours, {} OpenCV, {shared} shared, first {same_order} in identical order", ours.len(), cv_corners.len());
+    let same_order = ours
+        .iter()
+        .zip(&cv_corners)
+        .take_while(|(a, b)| a == b)
+        .count();
+    println!(
+        "corners: {} ours, {} OpenCV, {shared} shared, first {same_order} in identical order",
+        ours.len(),
+        cv_corners.len()
+    );
     // Measured: all 224 identical, in the same order.
     assert!(shared as f64 >= 0.97 * cv_corners.len() as f64);
 
     // LK from OpenCV's own corners, so that only the tracker is compared.
     let (tracked, status) = lucas_kanade(&f0, &f1, &cv_corners, 3);
-    let agree = status.iter().zip(&cv_status).filter(|(a, b)| a == b).count();
-    let mut d: Vec<f64> =
-        (0..tracked.len()).filter(|&k| status[k] && cv_status[k]).map(|k| (((tracked[k][0] - cv_tracked[k][0]).powi(2) + (tracked[k][1] - cv_tracked[k][1]).powi(2)) as f64).sqrt()).collect();
+    let agree = status
+        .iter()
+        .zip(&cv_status)
+        .filter(|(a, b)| a == b)
+        .count();
+    let mut d: Vec<f64> = (0..tracked.len())
+        .filter(|&k| status[k] && cv_status[k])
+        .map(|k| {
+            (((tracked[k][0] - cv_tracked[k][0]).powi(2)
+                + (tracked[k][1] - cv_tracked[k][1]).powi(2)) as f64)
+                .sqrt()
+        })
+        .collect();
     d.sort_by(|a, b| a.partial_cmp(b).unwrap());
     let (median, p95, max) = (d[d.len() / 2], d[d.len() * 95 / 100], d[d.len() - 1]);
     println!("LK: status agrees on {agree}/{}; |ours − OpenCV| median {median:.2e} p95 {p95:.2e} max {max:.2e} px (downscaled)", status.len());
@@ -94,7 +133,12 @@ fn corners_and_tracks_match_opencv() {
 
 #[test]
 fn apply_speed_on_640x480() {
-    let big = image::imageops::resize(&load("frame0.png"), 640, 480, image::imageops::FilterType::Triangle);
+    let big = image::imageops::resize(
+        &load("frame0.png"),
+        640,
+        480,
+        image::imageops::FilterType::Triangle,
+    );
     let mut gmc = SparseOpticalFlow::new(2);
     gmc.apply(&big);
     let n = 3;
@@ -102,5 +146,13 @@ fn apply_speed_on_640x480() {
     for _ in 0..n {
         gmc.apply(&big);
     }
-    println!("apply on 640x480: {:.1} ms per call ({} build)", t.elapsed().as_secs_f64() * 1e3 / n as f64, if cfg!(debug_assertions) { "debug" } else { "release" });
+    println!(
+        "apply on 640x480: {:.1} ms per call ({} build)",
+        t.elapsed().as_secs_f64() * 1e3 / n as f64,
+        if cfg!(debug_assertions) {
+            "debug"
+        } else {
+            "release"
+        }
+    );
 }

@@ -22,7 +22,10 @@ const KINDS: [MessageKind; 9] = [
 
 /// `PROPTEST_CASES` scales a longer fuzzing run; CI uses the defaults here.
 fn cases(default: u32) -> u32 {
-    std::env::var("PROPTEST_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(default)
+    std::env::var("PROPTEST_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(default)
 }
 
 proptest! {
@@ -43,14 +46,22 @@ fn read_everything(path: &Path) {
     if let Ok(mut campaign) = Campaign::open(path) {
         let topics = campaign.topics();
         let _ = campaign.read(None, |m| {
-            if let (Some(kind), Some(dialect)) = (MessageKind::from_schema(&m.channel.schema), m.channel.encoding.dialect()) {
+            if let (Some(kind), Some(dialect)) = (
+                MessageKind::from_schema(&m.channel.schema),
+                m.channel.encoding.dialect(),
+            ) {
                 let _ = kind.decode(m.data, dialect);
             }
             ControlFlow::Continue(())
         });
         // And as the pipeline reads it: images decoded, every sample validated, frames paired.
         if let Ok(roles) = vinept::io::assign_roles(&topics, &Default::default()) {
-            let _ = vinept::io::stream::sensor_events(&mut campaign, &roles, &vinept::config::Config::default().input.stream(), |_| ControlFlow::Continue(()));
+            let _ = vinept::io::stream::sensor_events(
+                &mut campaign,
+                &roles,
+                &vinept::config::Config::default().input.stream(),
+                |_| ControlFlow::Continue(()),
+            );
         }
     }
 }

@@ -60,46 +60,108 @@ fn full_mask(d: &Detection, width: u32, height: u32) -> Vec<bool> {
 #[test]
 fn decoding_agrees_with_ultralytics_on_the_same_model() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let golden_path = std::env::var_os("VINEPT_SEGMENTER_GOLDEN").map(PathBuf::from).unwrap_or_else(|| root.join("tests/fixtures/segmenter/golden.json"));
+    let golden_path = std::env::var_os("VINEPT_SEGMENTER_GOLDEN")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("tests/fixtures/segmenter/golden.json"));
     let golden: Golden = serde_json::from_slice(&std::fs::read(&golden_path).unwrap()).unwrap();
-    let model = std::env::var_os("VINEPT_SEGMENTER_MODEL").map(PathBuf::from).unwrap_or_else(|| root.join("models").join(&golden.model));
+    let model = std::env::var_os("VINEPT_SEGMENTER_MODEL")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("models").join(&golden.model));
     let sha = format!("{:x}", Sha256::digest(std::fs::read(&model).unwrap()));
-    assert_eq!(sha, golden.model_sha256, "{} is not the model {} was made with: rerun scripts/make_segmenter_golden.py", model.display(), golden_path.display());
+    assert_eq!(
+        sha,
+        golden.model_sha256,
+        "{} is not the model {} was made with: rerun scripts/make_segmenter_golden.py",
+        model.display(),
+        golden_path.display()
+    );
 
-    let library = vinept::environment::onnxruntime_library().expect("libonnxruntime.so (scripts/setup installs it)");
-    let options = SegmenterOptions { confidence: golden.confidence, iou: golden.iou, ..Default::default() };
+    let library = vinept::environment::onnxruntime_library()
+        .expect("libonnxruntime.so (scripts/setup installs it)");
+    let options = SegmenterOptions {
+        confidence: golden.confidence,
+        iou: golden.iou,
+        ..Default::default()
+    };
     let mut segmenter = Segmenter::load(&model, &library, options).unwrap();
-    let (mut compared, mut max_conf, mut max_box, mut min_iou, mut iou_sum, mut differing_pixels, mut mask_pixels, mut ties) = (0, 0f32, 0f32, 1f64, 0f64, 0usize, 0usize, 0usize);
+    let (
+        mut compared,
+        mut max_conf,
+        mut max_box,
+        mut min_iou,
+        mut iou_sum,
+        mut differing_pixels,
+        mut mask_pixels,
+        mut ties,
+    ) = (0, 0f32, 0f32, 1f64, 0f64, 0usize, 0usize, 0usize);
     for image in &golden.images {
-        let rgb = image::open(golden_path.with_file_name(&image.file)).unwrap().to_rgb8();
+        let rgb = image::open(golden_path.with_file_name(&image.file))
+            .unwrap()
+            .to_rgb8();
         assert_eq!(rgb.dimensions(), (image.width, image.height));
         let ours = segmenter.segment(&rgb).unwrap();
-        let listed = |v: Vec<(usize, f32, [f32; 4])>| v.iter().map(|(c, s, b)| format!("{c} {s:.4} [{:.1} {:.1} {:.1} {:.1}]", b[0], b[1], b[2], b[3])).collect::<Vec<_>>().join("\n  ");
+        let listed = |v: Vec<(usize, f32, [f32; 4])>| {
+            v.iter()
+                .map(|(c, s, b)| {
+                    format!(
+                        "{c} {s:.4} [{:.1} {:.1} {:.1} {:.1}]",
+                        b[0], b[1], b[2], b[3]
+                    )
+                })
+                .collect::<Vec<_>>()
+                .join("\n  ")
+        };
         assert_eq!(
             ours.len(),
             image.detections.len(),
             "{}: vinept\n  {}\nultralytics\n  {}",
             image.file,
-            listed(ours.iter().map(|d| (d.class_index, d.confidence, d.bbox)).collect()),
-            listed(image.detections.iter().map(|d| (d.class, d.confidence, d.bbox)).collect())
+            listed(
+                ours.iter()
+                    .map(|d| (d.class_index, d.confidence, d.bbox))
+                    .collect()
+            ),
+            listed(
+                image
+                    .detections
+                    .iter()
+                    .map(|d| (d.class, d.confidence, d.bbox))
+                    .collect()
+            )
         );
         for (k, (d, g)) in ours.iter().zip(&image.detections).enumerate() {
             assert_eq!(d.class_index, g.class, "{} detection {k}", image.file);
             max_conf = max_conf.max((d.confidence - g.confidence).abs());
-            let box_difference = d.bbox.iter().zip(&g.bbox).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+            let box_difference = d
+                .bbox
+                .iter()
+                .zip(&g.bbox)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0, f32::max);
             // Two anchors on one object can score within the input's rounding (≈ 1e-5) of each
             // other; NMS then keeps either, and the kept box is the neighbouring anchor's. Such a
             // tie is counted, not failed, while the two boxes overlap at IoU > 0.9.
-            if box_difference > 1e-2 && box_iou(d.bbox.map(f64::from), g.bbox.map(f64::from)) > 0.9 {
-                eprintln!("{} detection {k}: a tie at confidence {:.6}: box {:?}, ultralytics {:?}", image.file, d.confidence, d.bbox, g.bbox);
+            if box_difference > 1e-2 && box_iou(d.bbox.map(f64::from), g.bbox.map(f64::from)) > 0.9
+            {
+                eprintln!(
+                    "{} detection {k}: a tie at confidence {:.6}: box {:?}, ultralytics {:?}",
+                    image.file, d.confidence, d.bbox, g.bbox
+                );
                 ties += 1;
             } else {
                 max_box = max_box.max(box_difference);
             }
-            let (a, b) = (full_mask(d, image.width, image.height), decode_runs(&g.mask_runs, (image.width * image.height) as usize));
+            let (a, b) = (
+                full_mask(d, image.width, image.height),
+                decode_runs(&g.mask_runs, (image.width * image.height) as usize),
+            );
             let inter = a.iter().zip(&b).filter(|(x, y)| **x && **y).count();
             let union = a.iter().zip(&b).filter(|(x, y)| **x || **y).count();
-            let iou = if union == 0 { 1.0 } else { inter as f64 / union as f64 };
+            let iou = if union == 0 {
+                1.0
+            } else {
+                inter as f64 / union as f64
+            };
             min_iou = min_iou.min(iou);
             iou_sum += iou;
             differing_pixels += union - inter;
@@ -113,7 +175,13 @@ fn decoding_agrees_with_ultralytics_on_the_same_model() {
         iou_sum / compared.max(1) as f64
     );
     assert!(compared > 0, "the golden set has detections");
-    assert!(max_conf < 1e-4 && max_box < 1e-2, "confidence {max_conf}, box {max_box} px");
-    assert!(ties * 50 <= compared, "{ties} of {compared} detections took another anchor's box: more than ties explain");
+    assert!(
+        max_conf < 1e-4 && max_box < 1e-2,
+        "confidence {max_conf}, box {max_box} px"
+    );
+    assert!(
+        ties * 50 <= compared,
+        "{ties} of {compared} detections took another anchor's box: more than ties explain"
+    );
     assert!(min_iou > 0.98, "mask IoU {min_iou}");
 }

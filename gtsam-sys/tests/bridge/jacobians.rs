@@ -12,16 +12,27 @@ const STEP: f64 = 1e-6;
 const TOLERANCE: f64 = 1e-6;
 
 fn pose(roll: f64, pitch: f64, yaw: f64, t: Vector3<f64>) -> Isometry3<f64> {
-    Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_euler_angles(roll, pitch, yaw))
+    Isometry3::from_parts(
+        Translation3::from(t),
+        UnitQuaternion::from_euler_angles(roll, pitch, yaw),
+    )
 }
 
 fn random_pose(rng: &mut StdRng, yaw: f64) -> Isometry3<f64> {
-    let t = Vector3::new(rng.gen_range(-50.0..50.0), rng.gen_range(-50.0..50.0), rng.gen_range(-2.0..2.0));
+    let t = Vector3::new(
+        rng.gen_range(-50.0..50.0),
+        rng.gen_range(-50.0..50.0),
+        rng.gen_range(-2.0..2.0),
+    );
     pose(rng.gen_range(-0.4..0.4), rng.gen_range(-0.4..0.4), yaw, t)
 }
 
 /// Central differences of factor 0's unwhitened error with respect to each of its keys.
-fn numerical_jacobians(graph: &FactorGraph, values: &Values, keys: &[(Key, usize)]) -> Vec<DMatrix<f64>> {
+fn numerical_jacobians(
+    graph: &FactorGraph,
+    values: &Values,
+    keys: &[(Key, usize)],
+) -> Vec<DMatrix<f64>> {
     keys.iter()
         .map(|&(key, dim)| {
             let rows = graph.linearize_factor(0, values).unwrap().error.len();
@@ -48,7 +59,10 @@ fn assert_jacobians_match(graph: &FactorGraph, values: &Values, keys: &[(Key, us
     let numeric = numerical_jacobians(graph, values, keys);
     for (k, (a, n)) in analytic.iter().zip(&numeric).enumerate() {
         let diff = (a - n).abs().max();
-        assert!(diff < TOLERANCE, "{what}: Jacobian {k} differs by {diff:e}\nanalytic {a}\nnumeric {n}");
+        assert!(
+            diff < TOLERANCE,
+            "{what}: Jacobian {k} differs by {diff:e}\nanalytic {a}\nnumeric {n}"
+        );
     }
 }
 
@@ -64,7 +78,12 @@ fn heading_factor_jacobian_matches_numerical_at_random_poses() {
         graph.add_heading(x, measured, &noise).unwrap();
         let mut values = Values::new();
         values.insert(x, &random_pose(&mut rng, yaw)).unwrap();
-        assert_jacobians_match(&graph, &values, &[(x, 6)], &format!("heading at yaw {yaw:.3}"));
+        assert_jacobians_match(
+            &graph,
+            &values,
+            &[(x, 6)],
+            &format!("heading at yaw {yaw:.3}"),
+        );
     }
 }
 
@@ -74,7 +93,12 @@ fn heading_factor_is_smooth_across_plus_minus_pi() {
     let noise = NoiseModel::isotropic(2, 0.05).unwrap();
     let x = Key::pose(0);
     // Estimate just below +π, measurement just above -π (and the other way round): 2 mrad apart.
-    for (yaw, measured) in [(PI - 1e-3, -PI + 1e-3), (-PI + 1e-3, PI - 1e-3), (PI, -PI), (PI - 0.2, -PI + 0.1)] {
+    for (yaw, measured) in [
+        (PI - 1e-3, -PI + 1e-3),
+        (-PI + 1e-3, PI - 1e-3),
+        (PI, -PI),
+        (PI - 0.2, -PI + 0.1),
+    ] {
         let mut graph = FactorGraph::new();
         graph.add_heading(x, measured, &noise).unwrap();
         let mut values = Values::new();
@@ -83,8 +107,17 @@ fn heading_factor_is_smooth_across_plus_minus_pi() {
         let mut gap = (yaw - measured).abs();
         gap = gap.min(2.0 * PI - gap);
         // |e| = 2 sin(gap / 2): the true angular gap, not the 2π - gap an angle difference gives.
-        assert!((lin.error.norm() - 2.0 * (gap / 2.0).sin()).abs() < 1e-9, "yaw {yaw} vs {measured}: |e| = {}", lin.error.norm());
-        assert_jacobians_match(&graph, &values, &[(x, 6)], &format!("heading at {yaw} vs {measured}"));
+        assert!(
+            (lin.error.norm() - 2.0 * (gap / 2.0).sin()).abs() < 1e-9,
+            "yaw {yaw} vs {measured}: |e| = {}",
+            lin.error.norm()
+        );
+        assert_jacobians_match(
+            &graph,
+            &values,
+            &[(x, 6)],
+            &format!("heading at {yaw} vs {measured}"),
+        );
     }
 }
 
@@ -96,8 +129,13 @@ fn heading_factor_ignores_pitch_and_roll() {
     graph.add_heading(x, 0.7, &noise).unwrap();
     for (roll, pitch) in [(0.0, 0.0), (0.3, 0.0), (0.0, 0.4), (-0.2, -0.35)] {
         let mut values = Values::new();
-        values.insert(x, &pose(roll, pitch, 0.7, Vector3::zeros())).unwrap();
-        assert!(graph.linearize_factor(0, &values).unwrap().error.norm() < 1e-12, "roll {roll} pitch {pitch}");
+        values
+            .insert(x, &pose(roll, pitch, 0.7, Vector3::zeros()))
+            .unwrap();
+        assert!(
+            graph.linearize_factor(0, &values).unwrap().error.norm() < 1e-12,
+            "roll {roll} pitch {pitch}"
+        );
     }
 }
 
@@ -112,7 +150,11 @@ fn non_holonomic_factor_jacobians_match_numerical() {
         let mut values = Values::new();
         let yaw = rng.gen_range(-PI..PI);
         values.insert(x, &random_pose(&mut rng, yaw)).unwrap();
-        let velocity = Vector3::new(rng.gen_range(-1.5..1.5), rng.gen_range(-1.5..1.5), rng.gen_range(-0.3..0.3));
+        let velocity = Vector3::new(
+            rng.gen_range(-1.5..1.5),
+            rng.gen_range(-1.5..1.5),
+            rng.gen_range(-0.3..0.3),
+        );
         values.insert(v, &velocity).unwrap();
         assert_jacobians_match(&graph, &values, &[(x, 6), (v, 3)], "non-holonomic");
     }
@@ -126,10 +168,15 @@ fn non_holonomic_factor_measures_body_lateral_and_vertical_velocity() {
     graph.add_non_holonomic(x, v, &noise).unwrap();
     let mut values = Values::new();
     // Facing north (yaw 90°): moving north is forward (no error), moving west is to the left.
-    values.insert(x, &pose(0.0, 0.0, PI / 2.0, Vector3::zeros())).unwrap();
+    values
+        .insert(x, &pose(0.0, 0.0, PI / 2.0, Vector3::zeros()))
+        .unwrap();
     values.insert(v, &Vector3::new(-0.3, 1.0, 0.2)).unwrap();
     let e = graph.linearize_factor(0, &values).unwrap().error;
-    assert!((e[0] - 0.3).abs() < 1e-12 && (e[1] - 0.2).abs() < 1e-12, "{e}");
+    assert!(
+        (e[0] - 0.3).abs() < 1e-12 && (e[1] - 0.2).abs() < 1e-12,
+        "{e}"
+    );
 }
 
 #[test]
@@ -141,14 +188,33 @@ fn gps_lever_arm_factor_jacobian_matches_numerical() {
         let yaw = rng.gen_range(-PI..PI);
         let pose = random_pose(&mut rng, yaw);
         // An antenna on a mast, off the axle and off centre: every component non-zero.
-        let arm = Vector3::new(rng.gen_range(-1.2..1.2), rng.gen_range(-0.6..0.6), rng.gen_range(0.4..1.5));
-        let measured = pose * nalgebra::Point3::from(arm) + Vector3::new(rng.gen_range(-0.5..0.5), rng.gen_range(-0.5..0.5), rng.gen_range(-0.2..0.2));
+        let arm = Vector3::new(
+            rng.gen_range(-1.2..1.2),
+            rng.gen_range(-0.6..0.6),
+            rng.gen_range(0.4..1.5),
+        );
+        let measured = pose * nalgebra::Point3::from(arm)
+            + Vector3::new(
+                rng.gen_range(-0.5..0.5),
+                rng.gen_range(-0.5..0.5),
+                rng.gen_range(-0.2..0.2),
+            );
         let mut graph = FactorGraph::new();
-        graph.add_gps_with_lever_arm(x, &measured.coords, &arm, &noise).unwrap();
+        graph
+            .add_gps_with_lever_arm(x, &measured.coords, &arm, &noise)
+            .unwrap();
         let mut values = Values::new();
         values.insert(x, &pose).unwrap();
         let lin = graph.linearize_factor(0, &values).unwrap();
-        assert!(lin.jacobians[0].columns(0, 3).abs().max() > 0.1, "the rotation block must not vanish with an arm");
-        assert_jacobians_match(&graph, &values, &[(x, 6)], &format!("GPS lever arm {arm:?}"));
+        assert!(
+            lin.jacobians[0].columns(0, 3).abs().max() > 0.1,
+            "the rotation block must not vanish with an arm"
+        );
+        assert_jacobians_match(
+            &graph,
+            &values,
+            &[(x, 6)],
+            &format!("GPS lever arm {arm:?}"),
+        );
     }
 }

@@ -34,12 +34,21 @@ pub struct Args {
 }
 
 pub fn run(config: &Config, args: Args) -> Result<()> {
-    let Args { campaigns, gt, out, model } = args;
+    let Args {
+        campaigns,
+        gt,
+        out,
+        model,
+    } = args;
     if !gt.is_empty() && gt.len() != campaigns.len() {
         bail!("--gt given {} times for {} campaigns: give it once per campaign, in their order, or not at all", gt.len(), campaigns.len());
     }
     let names: Vec<String> = campaigns.iter().map(|p| campaign_name(p)).collect();
-    if let Some(twice) = names.iter().enumerate().find_map(|(i, n)| names[..i].contains(n).then_some(n)) {
+    if let Some(twice) = names
+        .iter()
+        .enumerate()
+        .find_map(|(i, n)| names[..i].contains(n).then_some(n))
+    {
         bail!("two campaigns share the name {twice:?}: their outputs would overwrite each other in {}", out.display());
     }
     let bar = frame_bar("perception", 0);
@@ -54,15 +63,33 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         let dir = out.join(name);
         let earlier = dir.join(vinept::perception::observations::FILE);
         let front = if earlier.is_file() {
-            bar.suspend(|| println!("{name}: reusing {} of an earlier run instead of running perception", earlier.display()));
+            bar.suspend(|| {
+                println!(
+                    "{name}: reusing {} of an earlier run instead of running perception",
+                    earlier.display()
+                )
+            });
             Front::Observations(earlier)
         } else {
             let perception = model.resolve()?;
-            Front::Model { model: perception.model, library: perception.library }
+            Front::Model {
+                model: perception.model,
+                library: perception.library,
+            }
         };
-        let gt_path = gt.get(k).cloned().unwrap_or_else(|| path.with_file_name(format!("{name}_gt.geojson")));
-        let result = ablate_campaign(config, path, &gt_path, &front, &dir, &progress).with_context(|| format!("the ablation of {}", path.display()))?;
-        bar.suspend(|| println!("{name}: four maps from {} in {}/", result.front_end, dir.display()));
+        let gt_path = gt
+            .get(k)
+            .cloned()
+            .unwrap_or_else(|| path.with_file_name(format!("{name}_gt.geojson")));
+        let result = ablate_campaign(config, path, &gt_path, &front, &dir, &progress)
+            .with_context(|| format!("the ablation of {}", path.display()))?;
+        bar.suspend(|| {
+            println!(
+                "{name}: four maps from {} in {}/",
+                result.front_end,
+                dir.display()
+            )
+        });
         results.push(result);
     }
     bar.finish_and_clear();

@@ -4,7 +4,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use vinept::eval::perception::detection::IouType;
-use vinept::eval::perception::formats::{coco_summary, mot_hota, read_coco_ground_truth, read_coco_results, read_mot};
+use vinept::eval::perception::formats::{
+    coco_summary, mot_hota, read_coco_ground_truth, read_coco_results, read_mot,
+};
 
 /// A trajectory against a reference (e.g. the simulator's <campaign>_trajectory.tum): the
 /// horizontal RMSE, mean, median, p90 and max, vertical RMSE and heading RMSE, without
@@ -50,19 +52,45 @@ pub struct MotArgs {
 }
 
 pub fn trajectory(args: TrajectoryArgs) -> Result<()> {
-    let TrajectoryArgs { trajectory, gt, json } = args;
+    let TrajectoryArgs {
+        trajectory,
+        gt,
+        json,
+    } = args;
     let (estimate_datum, estimate) = vinept::io::tum::read_tum(&trajectory)?;
     let (reference_datum, reference) = vinept::io::tum::read_tum(&gt)?;
     if estimate_datum.is_some() != reference_datum.is_some() {
         eprintln!("vinept: warning: only one of the trajectories names its datum; both are taken to be in the same ENU frame");
     }
-    let e = vinept::eval::trajectory::trajectory_error(&estimate, estimate_datum, &reference, reference_datum).with_context(|| format!("{} against {}", trajectory.display(), gt.display()))?;
+    let e = vinept::eval::trajectory::trajectory_error(
+        &estimate,
+        estimate_datum,
+        &reference,
+        reference_datum,
+    )
+    .with_context(|| format!("{} against {}", trajectory.display(), gt.display()))?;
     if json {
         println!("{}", serde_json::to_string_pretty(&e)?);
     } else {
-        println!("{} against {}: {} poses ({} outside the reference's time span)", trajectory.display(), gt.display(), e.poses, e.outside_reference);
-        println!("  horizontal RMSE {:.4} m, mean {:.4}, median {:.4}, p90 {:.4}, max {:.4}", e.horizontal_rmse, e.horizontal_mean, e.horizontal_median, e.horizontal_p90, e.horizontal_max);
-        println!("  vertical RMSE {:.4} m, heading RMSE {:.3}°", e.vertical_rmse, e.heading_rmse_deg);
+        println!(
+            "{} against {}: {} poses ({} outside the reference's time span)",
+            trajectory.display(),
+            gt.display(),
+            e.poses,
+            e.outside_reference
+        );
+        println!(
+            "  horizontal RMSE {:.4} m, mean {:.4}, median {:.4}, p90 {:.4}, max {:.4}",
+            e.horizontal_rmse,
+            e.horizontal_mean,
+            e.horizontal_median,
+            e.horizontal_p90,
+            e.horizontal_max
+        );
+        println!(
+            "  vertical RMSE {:.4} m, heading RMSE {:.3}°",
+            e.vertical_rmse, e.heading_rmse_deg
+        );
     }
     Ok(())
 }
@@ -73,15 +101,35 @@ pub fn coco(args: CocoArgs) -> Result<()> {
     let found = read_coco_results(&results, &images)?;
     let [boxes, masks] = [IouType::Bbox, IouType::Segm].map(|t| coco_summary(&images, &found, t));
     if json {
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({"images": images.len(), "bbox": boxes, "segm": masks}))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &serde_json::json!({"images": images.len(), "bbox": boxes, "segm": masks})
+            )?
+        );
         return Ok(());
     }
     let cell = |v: Option<f64>| v.map_or("–".to_string(), |v| format!("{v:.3}"));
-    println!("{} against {}: {} images", results.display(), gt.display(), images.len());
+    println!(
+        "{} against {}: {} images",
+        results.display(),
+        gt.display(),
+        images.len()
+    );
     println!("| class | box AP50 | box AP | mask AP50 | mask AP |\n|---|---:|---:|---:|---:|");
-    let rows = boxes.per_class.iter().map(|(c, b)| (c.name(), *b, masks.per_class[c])).chain([("all", boxes.all, masks.all)]);
+    let rows = boxes
+        .per_class
+        .iter()
+        .map(|(c, b)| (c.name(), *b, masks.per_class[c]))
+        .chain([("all", boxes.all, masks.all)]);
     for (name, b, m) in rows {
-        println!("| {name} | {} | {} | {} | {} |", cell(b.ap50), cell(b.ap), cell(m.ap50), cell(m.ap));
+        println!(
+            "| {name} | {} | {} | {} | {} |",
+            cell(b.ap50),
+            cell(b.ap),
+            cell(m.ap50),
+            cell(m.ap)
+        );
     }
     Ok(())
 }
@@ -93,7 +141,13 @@ pub fn mot(args: MotArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&scores)?);
     } else {
         println!("{} against {}", tracker.display(), gt.display());
-        println!("  HOTA {:.3}, DetA {:.3}, AssA {:.3}, LocA {:.3}", 100.0 * scores.hota, 100.0 * scores.det_a, 100.0 * scores.ass_a, 100.0 * scores.loc_a);
+        println!(
+            "  HOTA {:.3}, DetA {:.3}, AssA {:.3}, LocA {:.3}",
+            100.0 * scores.hota,
+            100.0 * scores.det_a,
+            100.0 * scores.ass_a,
+            100.0 * scores.loc_a
+        );
     }
     Ok(())
 }

@@ -8,7 +8,9 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use vinept::config::Config;
-use vinept::eval::map::{evaluate_by_rows, evaluate_map, rows_by_number, rows_by_trajectory, Gates, Side};
+use vinept::eval::map::{
+    evaluate_by_rows, evaluate_map, rows_by_number, rows_by_trajectory, Gates, Side,
+};
 use vinept::landmarks::{read_landmarks, PropertyNames};
 
 use super::args::{parse_datum, ModelArgs};
@@ -110,15 +112,28 @@ fn score_map(config: &Config, args: Args) -> Result<()> {
     };
     let truth = read_landmarks(&gt, &config.ground_truth, args.gt_datum)?;
     // A vinept map names its properties vinept's way; another file as the ground truth does.
-    let estimated = read_landmarks(&map, &PropertyNames::default(), None).or_else(|_| read_landmarks(&map, &config.ground_truth, None))?;
-    let gates = Gates { pole: config.eval.gate_pole, trunk: config.eval.gate_trunk };
+    let estimated = read_landmarks(&map, &PropertyNames::default(), None)
+        .or_else(|_| read_landmarks(&map, &config.ground_truth, None))?;
+    let gates = Gates {
+        pole: config.eval.gate_pole,
+        trunk: config.eval.gate_trunk,
+    };
     let counted = match args.min_frames_visible {
         Some(n) => {
-            let seen = vinept::landmarks::frames_visible(&gt).with_context(|| format!("--min-frames-visible reads the ground truth's `{}` property", vinept::landmarks::FRAMES_VISIBLE))?;
+            let seen = vinept::landmarks::frames_visible(&gt).with_context(|| {
+                format!(
+                    "--min-frames-visible reads the ground truth's `{}` property",
+                    vinept::landmarks::FRAMES_VISIBLE
+                )
+            })?;
             if seen.len() != truth.len() || seen.iter().any(Option::is_none) {
                 anyhow::bail!("{}: --min-frames-visible needs a `{}` property on every landmark (written by `vinept simulate`)", gt.display(), vinept::landmarks::FRAMES_VISIBLE);
             }
-            Some(seen.iter().map(|v| v.is_some_and(|v| v >= n)).collect::<Vec<bool>>())
+            Some(
+                seen.iter()
+                    .map(|v| v.is_some_and(|v| v >= n))
+                    .collect::<Vec<bool>>(),
+            )
         }
         None => None,
     };
@@ -127,7 +142,13 @@ fn score_map(config: &Config, args: Args) -> Result<()> {
         eprintln!("vinept: warning: {}: {why}", gt.display());
     }
     let (mut value, table) = if args.by_rows {
-        let rows_of = || format!("{} (its row property: {:?})", gt.display(), config.ground_truth.row);
+        let rows_of = || {
+            format!(
+                "{} (its row property: {:?})",
+                gt.display(),
+                config.ground_truth.row
+            )
+        };
         let order = match &args.trajectory {
             Some(path) => {
                 let (datum, poses) = vinept::io::tum::read_tum(path)?;
@@ -140,16 +161,29 @@ fn score_map(config: &Config, args: Args) -> Result<()> {
             }
             None => rows_by_number(&truth).with_context(rows_of)?,
         };
-        let scores = evaluate_by_rows(&estimated, &truth, gates, counted.as_deref(), order, args.rows as usize).with_context(|| against.clone())?;
+        let scores = evaluate_by_rows(
+            &estimated,
+            &truth,
+            gates,
+            counted.as_deref(),
+            order,
+            args.rows as usize,
+        )
+        .with_context(|| against.clone())?;
         (serde_json::to_value(&scores)?, scores.table(args.markdown))
     } else {
-        let scores = evaluate_map(&estimated, &truth, gates, counted.as_deref()).with_context(|| against.clone())?;
+        let scores = evaluate_map(&estimated, &truth, gates, counted.as_deref())
+            .with_context(|| against.clone())?;
         (serde_json::to_value(&scores)?, scores.table(args.markdown))
     };
     if args.json {
         value["map"] = map.display().to_string().into();
         value["ground_truth"] = gt.display().to_string().into();
-        value["trajectory"] = args.trajectory.as_ref().map(|t| t.display().to_string()).into();
+        value["trajectory"] = args
+            .trajectory
+            .as_ref()
+            .map(|t| t.display().to_string())
+            .into();
         value["min_frames_visible"] = args.min_frames_visible.into();
         println!("{}", serde_json::to_string_pretty(&value)?);
     } else {

@@ -7,7 +7,10 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use vinept::config::Config;
 use vinept::eval::perception::detection::ScoredRegion;
-use vinept::eval::perception::table::{truth_regions, FrameOutput, PerceptionEvaluation, TrackerInput, TrackerInputDetection, TruthRegion};
+use vinept::eval::perception::table::{
+    truth_regions, FrameOutput, PerceptionEvaluation, TrackerInput, TrackerInputDetection,
+    TruthRegion,
+};
 use vinept::io::ros::{Message, MessageKind};
 use vinept::io::stream::FrameFilter;
 use vinept::io::Campaign;
@@ -69,35 +72,74 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     let mut reports = Vec::new();
     for (k, path) in args.campaigns.iter().enumerate() {
         let name = campaign_name(path);
-        let gt_map = args.gt.get(k).cloned().unwrap_or_else(|| path.with_file_name(format!("{name}_gt.geojson")));
-        let classes: BTreeMap<u64, vinept::landmarks::LandmarkClass> = vinept::landmarks::read_geojson(&gt_map, &config.ground_truth)
-            .with_context(|| format!("the ground truth of {} (pass --gt)", path.display()))?
-            .into_iter()
-            .map(|p| (p.id, p.class))
-            .collect();
+        let gt_map = args
+            .gt
+            .get(k)
+            .cloned()
+            .unwrap_or_else(|| path.with_file_name(format!("{name}_gt.geojson")));
+        let classes: BTreeMap<u64, vinept::landmarks::LandmarkClass> =
+            vinept::landmarks::read_geojson(&gt_map, &config.ground_truth)
+                .with_context(|| format!("the ground truth of {} (pass --gt)", path.display()))?
+                .into_iter()
+                .map(|p| (p.id, p.class))
+                .collect();
         let camera = camera_topics(config, path, &overrides)?;
         let mut campaign = Campaign::open_with(path, &config.input.read_limits())?;
-        let Some(topic) = campaign.topics().into_iter().find(|t| t.channel.topic == args.gt_topic) else {
-            bail!("{}: no ground-truth topic {} (choose it with --gt-topic)", path.display(), args.gt_topic);
+        let Some(topic) = campaign
+            .topics()
+            .into_iter()
+            .find(|t| t.channel.topic == args.gt_topic)
+        else {
+            bail!(
+                "{}: no ground-truth topic {} (choose it with --gt-topic)",
+                path.display(),
+                args.gt_topic
+            );
         };
-        let dialect = topic.channel.encoding.dialect().with_context(|| format!("{}: {} is not CDR or ROS1-encoded", path.display(), args.gt_topic))?;
+        let dialect = topic.channel.encoding.dialect().with_context(|| {
+            format!(
+                "{}: {} is not CDR or ROS1-encoded",
+                path.display(),
+                args.gt_topic
+            )
+        })?;
 
         // Pass 1: the ground truth, kept as regions (a few kB a frame) by stamp.
         let mut truth: BTreeMap<u64, Vec<TruthRegion>> = BTreeMap::new();
         let (mut size, mut problem) = (None, None);
         campaign.read(Some(&BTreeSet::from([args.gt_topic.clone()])), |m| {
-            let decoded = MessageKind::Image.decode(m.data, dialect).map_err(|e| e.to_string()).and_then(|msg| match msg {
-                Message::Image(image) => vinept::io::sensors::instances_from_image(&image, &config.input.stream().limits).map_err(|e| e.to_string()),
-                _ => Err("not an image".into()),
-            });
+            let decoded = MessageKind::Image
+                .decode(m.data, dialect)
+                .map_err(|e| e.to_string())
+                .and_then(|msg| match msg {
+                    Message::Image(image) => vinept::io::sensors::instances_from_image(
+                        &image,
+                        &config.input.stream().limits,
+                    )
+                    .map_err(|e| e.to_string()),
+                    _ => Err("not an image".into()),
+                });
             match decoded {
                 Ok(image) => {
                     size = Some((image.width, image.height));
-                    truth.insert(image.stamp, truth_regions(&image.ids, image.width, |id| classes.get(&id).copied(), args.min_area));
+                    truth.insert(
+                        image.stamp,
+                        truth_regions(
+                            &image.ids,
+                            image.width,
+                            |id| classes.get(&id).copied(),
+                            args.min_area,
+                        ),
+                    );
                     ControlFlow::Continue(())
                 }
                 Err(e) => {
-                    problem = Some(format!("{}: {} at log time {}: {e}", path.display(), args.gt_topic, m.log_time));
+                    problem = Some(format!(
+                        "{}: {} at log time {}: {e}",
+                        path.display(),
+                        args.gt_topic,
+                        m.log_time
+                    ));
                     ControlFlow::Break(())
                 }
             }
@@ -105,11 +147,17 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         if let Some(problem) = problem {
             bail!(problem);
         }
-        let Some((width, height)) = size else { bail!("{}: {} has no messages", path.display(), args.gt_topic) };
+        let Some((width, height)) = size else {
+            bail!("{}: {} has no messages", path.display(), args.gt_topic)
+        };
 
         // Pass 2: the front-end, frame by frame against the ground truth of the same stamp.
-        let options = StageOptions { evaluation_confidence: Some(args.confidence), ..Default::default() };
-        let stage = PerceptionStage::with_options(config, &perception.model, &perception.library, options)?;
+        let options = StageOptions {
+            evaluation_confidence: Some(args.confidence),
+            ..Default::default()
+        };
+        let stage =
+            PerceptionStage::with_options(config, &perception.model, &perception.library, options)?;
         evaluation.begin_sequence(&name, width, height);
         let bar = frame_bar("evaluate", camera.frames);
         let (mut evaluated, mut without_truth, mut failure) = (0u64, 0u64, None);
@@ -120,14 +168,43 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
                 return ControlFlow::Continue(());
             };
             let detections = result.segmented.iter().map(ScoredRegion::from).collect();
-            let tracked: BTreeMap<usize, u64> = result.observations.iter().map(|o| (o.detection, o.track_id)).chain(result.dropped.iter().map(|d| (d.detection, d.track_id))).collect();
-            let tracks = tracked.iter().map(|(&d, &id)| (id, result.segmented[d].class, result.segmented[d].bbox.map(f64::from))).collect();
+            let tracked: BTreeMap<usize, u64> = result
+                .observations
+                .iter()
+                .map(|o| (o.detection, o.track_id))
+                .chain(result.dropped.iter().map(|d| (d.detection, d.track_id)))
+                .collect();
+            let tracks = tracked
+                .iter()
+                .map(|(&d, &id)| {
+                    (
+                        id,
+                        result.segmented[d].class,
+                        result.segmented[d].bbox.map(f64::from),
+                    )
+                })
+                .collect();
             let handed = result.segmented[..result.detections].iter().enumerate();
             let tracker_input = TrackerInput {
-                detections: handed.map(|(i, d)| TrackerInputDetection { bbox: d.bbox, score: d.confidence, class_index: d.class_index, class: d.class, track_id: tracked.get(&i).copied() }).collect(),
+                detections: handed
+                    .map(|(i, d)| TrackerInputDetection {
+                        bbox: d.bbox,
+                        score: d.confidence,
+                        class_index: d.class_index,
+                        class: d.class,
+                        track_id: tracked.get(&i).copied(),
+                    })
+                    .collect(),
                 warp: result.warp,
             };
-            match evaluation.add_frame(gt, &FrameOutput { detections, tracks, tracker_input }) {
+            match evaluation.add_frame(
+                gt,
+                &FrameOutput {
+                    detections,
+                    tracks,
+                    tracker_input,
+                },
+            ) {
                 Ok(()) => evaluated += 1,
                 Err(e) => {
                     failure = Some(e);
@@ -145,7 +222,8 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         reports.push(serde_json::json!({"campaign": path.display().to_string(), "ground_truth": gt_map.display().to_string(), "frames_evaluated": evaluated, "frames_without_ground_truth": without_truth, "tally": tally}));
     }
 
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
     let table = evaluation.markdown();
     let summary = serde_json::json!({
         "model": perception.model.display().to_string(),
@@ -155,14 +233,26 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         "rows": evaluation.table(),
         "campaigns": reports,
     });
-    for (file, bytes) in [("table.md", table.clone().into_bytes()), ("table.json", serde_json::to_vec_pretty(&summary)?), ("metrics.json", serde_json::to_vec_pretty(&evaluation.metrics_json())?)] {
+    for (file, bytes) in [
+        ("table.md", table.clone().into_bytes()),
+        ("table.json", serde_json::to_vec_pretty(&summary)?),
+        (
+            "metrics.json",
+            serde_json::to_vec_pretty(&evaluation.metrics_json())?,
+        ),
+    ] {
         let path = args.out.join(file);
-        vinept::files::write_atomic(&path, &bytes).with_context(|| format!("writing {}", path.display()))?;
+        vinept::files::write_atomic(&path, &bytes)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     if args.export {
         evaluation.export(&args.out.join("export"))?;
     }
     print!("{table}");
-    println!("  wrote {}/table.md, table.json, metrics.json{}", args.out.display(), if args.export { " and export/" } else { "" });
+    println!(
+        "  wrote {}/table.md, table.json, metrics.json{}",
+        args.out.display(),
+        if args.export { " and export/" } else { "" }
+    );
     Ok(())
 }

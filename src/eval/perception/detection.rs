@@ -40,7 +40,14 @@ pub struct ScoredRegion {
 impl From<&Detection> for ScoredRegion {
     fn from(d: &Detection) -> Self {
         let bbox = d.bbox.map(f64::from);
-        ScoredRegion { region: Region { class: d.class, bbox, mask: d.mask.clone() }, score: f64::from(d.confidence) }
+        ScoredRegion {
+            region: Region {
+                class: d.class,
+                bbox,
+                mask: d.mask.clone(),
+            },
+            score: f64::from(d.confidence),
+        }
     }
 }
 
@@ -106,7 +113,13 @@ pub struct DetectionEvaluator {
 
 impl DetectionEvaluator {
     pub fn new(iou_type: IouType) -> Self {
-        DetectionEvaluator { iou_type, classes: CLASSES.iter().map(|&c| (c, ClassRecord::default())).collect() }
+        DetectionEvaluator {
+            iou_type,
+            classes: CLASSES
+                .iter()
+                .map(|&c| (c, ClassRecord::default()))
+                .collect(),
+        }
     }
 
     /// Matches one image's detections to its ground truth, class by class (COCOeval.evaluateImg).
@@ -114,12 +127,23 @@ impl DetectionEvaluator {
         let thresholds = iou_thresholds();
         for (&class, record) in self.classes.iter_mut() {
             let truth: Vec<&Region> = ground_truth.iter().filter(|g| g.class == class).collect();
-            let mut found: Vec<&ScoredRegion> = detections.iter().filter(|d| d.region.class == class).collect();
+            let mut found: Vec<&ScoredRegion> = detections
+                .iter()
+                .filter(|d| d.region.class == class)
+                .collect();
             // A stable sort by descending score, as np.argsort(-score, kind='mergesort'); + 0.0
             // makes −0 and +0 one score, as they are to numpy.
             found.sort_by(|a, b| (b.score + 0.0).total_cmp(&(a.score + 0.0)));
             found.truncate(MAX_DETECTIONS);
-            let ious: Vec<Vec<f64>> = found.iter().map(|d| truth.iter().map(|g| iou(self.iou_type, &d.region, g)).collect()).collect();
+            let ious: Vec<Vec<f64>> = found
+                .iter()
+                .map(|d| {
+                    truth
+                        .iter()
+                        .map(|g| iou(self.iou_type, &d.region, g))
+                        .collect()
+                })
+                .collect();
             let mut taken = vec![0u16; truth.len()];
             let mut matched = vec![0u16; found.len()];
             for (t, &threshold) in thresholds.iter().enumerate() {
@@ -140,7 +164,12 @@ impl DetectionEvaluator {
                     }
                 }
             }
-            record.outcomes.extend(found.iter().zip(matched).map(|(d, matched)| Outcome { score: d.score, matched }));
+            record
+                .outcomes
+                .extend(found.iter().zip(matched).map(|(d, matched)| Outcome {
+                    score: d.score,
+                    matched,
+                }));
             record.ground_truth += truth.len();
         }
     }
@@ -148,26 +177,45 @@ impl DetectionEvaluator {
     /// AP per class and over the classes, from the images so far (COCOeval.accumulate and the
     /// first two lines of summarize).
     pub fn summary(&self) -> DetectionSummary {
-        let per_class: BTreeMap<LandmarkClass, AveragePrecision> = self.classes.iter().map(|(&c, r)| (c, r.average_precision())).collect();
+        let per_class: BTreeMap<LandmarkClass, AveragePrecision> = self
+            .classes
+            .iter()
+            .map(|(&c, r)| (c, r.average_precision()))
+            .collect();
         let mean = |pick: fn(&AveragePrecision) -> Option<f64>| {
             let values: Vec<f64> = per_class.values().filter_map(pick).collect();
             (!values.is_empty()).then(|| values.iter().sum::<f64>() / values.len() as f64)
         };
-        let all = AveragePrecision { ap50: mean(|a| a.ap50), ap: mean(|a| a.ap) };
-        DetectionSummary { iou_type: self.iou_type, per_class, all }
+        let all = AveragePrecision {
+            ap50: mean(|a| a.ap50),
+            ap: mean(|a| a.ap),
+        };
+        DetectionSummary {
+            iou_type: self.iou_type,
+            per_class,
+            all,
+        }
     }
 }
 
 impl ClassRecord {
     fn average_precision(&self) -> AveragePrecision {
         if self.ground_truth == 0 {
-            return AveragePrecision { ap50: None, ap: None };
+            return AveragePrecision {
+                ap50: None,
+                ap: None,
+            };
         }
         let mut ranked = self.outcomes.clone();
         // All images' detections by descending score, stable: image order, then rank in image.
         ranked.sort_by(|a, b| (b.score + 0.0).total_cmp(&(a.score + 0.0)));
-        let per_threshold: Vec<f64> = (0..iou_thresholds().len()).map(|t| self.precision_at(&ranked, t)).collect();
-        AveragePrecision { ap50: Some(per_threshold[0]), ap: Some(per_threshold.iter().sum::<f64>() / per_threshold.len() as f64) }
+        let per_threshold: Vec<f64> = (0..iou_thresholds().len())
+            .map(|t| self.precision_at(&ranked, t))
+            .collect();
+        AveragePrecision {
+            ap50: Some(per_threshold[0]),
+            ap: Some(per_threshold.iter().sum::<f64>() / per_threshold.len() as f64),
+        }
     }
 
     /// The mean of the interpolated precision at the 101 recall thresholds, at IoU threshold t.
@@ -192,7 +240,12 @@ impl ClassRecord {
             }
         }
         // np.searchsorted(recall, thresholds, 'left'); thresholds past the last recall count 0.
-        let samples = recall_thresholds().map(|r| precision.get(recall.partition_point(|&x| x < r)).copied().unwrap_or(0.0));
+        let samples = recall_thresholds().map(|r| {
+            precision
+                .get(recall.partition_point(|&x| x < r))
+                .copied()
+                .unwrap_or(0.0)
+        });
         samples.iter().sum::<f64>() / samples.len() as f64
     }
 }
@@ -220,7 +273,10 @@ pub fn box_iou(d: [f64; 4], g: [f64; 4]) -> f64 {
 /// Intersection over union of two masks by pixels, counted over the overlap of their rectangles.
 pub fn mask_iou(a: &Mask, b: &Mask) -> f64 {
     let (x0, y0) = (a.x0.max(b.x0), a.y0.max(b.y0));
-    let (x1, y1) = ((a.x0 + a.width).min(b.x0 + b.width), (a.y0 + a.height).min(b.y0 + b.height));
+    let (x1, y1) = (
+        (a.x0 + a.width).min(b.x0 + b.width),
+        (a.y0 + a.height).min(b.y0 + b.height),
+    );
     if x1 <= x0 || y1 <= y0 {
         return 0.0;
     }
@@ -230,7 +286,11 @@ pub fn mask_iou(a: &Mask, b: &Mask) -> f64 {
         &m.data[start + (x0 - m.x0) as usize..start + (x1 - m.x0) as usize]
     }
     for y in y0..y1 {
-        intersection += row(a, y, x0, x1).iter().zip(row(b, y, x0, x1)).filter(|(&p, &q)| p && q).count();
+        intersection += row(a, y, x0, x1)
+            .iter()
+            .zip(row(b, y, x0, x1))
+            .filter(|(&p, &q)| p && q)
+            .count();
     }
     if intersection == 0 {
         return 0.0;
@@ -246,18 +306,40 @@ mod tests {
     /// A box and its mask, the rectangle filled.
     fn region(class: LandmarkClass, [x0, y0, x1, y1]: [u32; 4]) -> Region {
         let (width, height) = (x1 - x0, y1 - y0);
-        let mask = Mask { x0, y0, width, height, data: vec![true; (width * height) as usize] };
-        Region { class, bbox: [x0, y0, x1, y1].map(f64::from), mask }
+        let mask = Mask {
+            x0,
+            y0,
+            width,
+            height,
+            data: vec![true; (width * height) as usize],
+        };
+        Region {
+            class,
+            bbox: [x0, y0, x1, y1].map(f64::from),
+            mask,
+        }
     }
 
     #[test]
     fn three_ground_truths_four_detections_by_the_101_point_rule() {
         let trunk = |b| region(LandmarkClass::Trunk, b);
-        let truth = [trunk([0, 0, 10, 10]), trunk([20, 0, 30, 10]), trunk([40, 0, 50, 10])];
+        let truth = [
+            trunk([0, 0, 10, 10]),
+            trunk([20, 0, 30, 10]),
+            trunk([40, 0, 50, 10]),
+        ];
         // By score: the first region exactly (TP), nothing (FP), the second shifted by 2 px
         // (IoU 80/120 = 0.67, TP at 0.5), the first again, already taken (FP).
-        let scored = |score, b| ScoredRegion { region: trunk(b), score };
-        let found = [scored(0.6, [0, 0, 10, 10]), scored(0.8, [60, 0, 70, 10]), scored(0.9, [0, 0, 10, 10]), scored(0.7, [22, 0, 32, 10])];
+        let scored = |score, b| ScoredRegion {
+            region: trunk(b),
+            score,
+        };
+        let found = [
+            scored(0.6, [0, 0, 10, 10]),
+            scored(0.8, [60, 0, 70, 10]),
+            scored(0.9, [0, 0, 10, 10]),
+            scored(0.7, [22, 0, 32, 10]),
+        ];
         // Recall 1/3, 1/3, 2/3, 2/3; precision 1, 1/2, 2/3, 1/2, its envelope 1, 2/3, 2/3, 1/2.
         // Recall thresholds 0.00–0.33 (34) sample 1, 0.34–0.66 (33) 2/3, 0.67–1 (34) nothing:
         // AP50 = (34 + 33 · 2/3) / 101 = 56/101.
@@ -266,9 +348,18 @@ mod tests {
             evaluator.add_image(&truth, &found);
             let summary = evaluator.summary();
             let ap = summary.per_class[&LandmarkClass::Trunk];
-            assert!((ap.ap50.unwrap() - 56.0 / 101.0).abs() < 1e-12, "{iou_type:?}: {ap:?}");
+            assert!(
+                (ap.ap50.unwrap() - 56.0 / 101.0).abs() < 1e-12,
+                "{iou_type:?}: {ap:?}"
+            );
             // No pole in the ground truth: COCO's −1, and the mean is the trunks' alone.
-            assert_eq!(summary.per_class[&LandmarkClass::Pole], AveragePrecision { ap50: None, ap: None });
+            assert_eq!(
+                summary.per_class[&LandmarkClass::Pole],
+                AveragePrecision {
+                    ap50: None,
+                    ap: None
+                }
+            );
             assert_eq!(summary.all, ap);
         }
     }
@@ -280,20 +371,44 @@ mod tests {
         // precision 0 then 1/2, envelope 1/2, 1/2): AP50 = 1/2.
         let pole = |b| region(LandmarkClass::Pole, b);
         let mut evaluator = DetectionEvaluator::new(IouType::Bbox);
-        evaluator.add_image(&[], &[ScoredRegion { region: pole([0, 0, 5, 5]), score: 0.5 }]);
-        evaluator.add_image(&[pole([0, 0, 5, 5])], &[ScoredRegion { region: pole([0, 0, 5, 5]), score: 0.5 }]);
-        assert_eq!(evaluator.summary().per_class[&LandmarkClass::Pole].ap50, Some(0.5));
+        evaluator.add_image(
+            &[],
+            &[ScoredRegion {
+                region: pole([0, 0, 5, 5]),
+                score: 0.5,
+            }],
+        );
+        evaluator.add_image(
+            &[pole([0, 0, 5, 5])],
+            &[ScoredRegion {
+                region: pole([0, 0, 5, 5]),
+                score: 0.5,
+            }],
+        );
+        assert_eq!(
+            evaluator.summary().per_class[&LandmarkClass::Pole].ap50,
+            Some(0.5)
+        );
     }
 
     #[test]
     fn ious_as_pycocotools() {
-        assert_eq!(box_iou([0.0, 0.0, 10.0, 10.0], [5.0, 0.0, 15.0, 10.0]), 50.0 / 150.0);
-        assert_eq!(box_iou([0.0, 0.0, 10.0, 10.0], [10.0, 0.0, 15.0, 10.0]), 0.0);
+        assert_eq!(
+            box_iou([0.0, 0.0, 10.0, 10.0], [5.0, 0.0, 15.0, 10.0]),
+            50.0 / 150.0
+        );
+        assert_eq!(
+            box_iou([0.0, 0.0, 10.0, 10.0], [10.0, 0.0, 15.0, 10.0]),
+            0.0
+        );
         let a = region(LandmarkClass::Trunk, [0, 0, 4, 4]);
         let mut b = region(LandmarkClass::Trunk, [2, 2, 6, 6]);
         assert_eq!(mask_iou(&a.mask, &b.mask), 4.0 / 28.0);
         b.mask.data[0] = false; // pixel (2, 2), in both rectangles
         assert_eq!(mask_iou(&a.mask, &b.mask), 3.0 / 28.0);
-        assert_eq!(mask_iou(&a.mask, &region(LandmarkClass::Trunk, [9, 9, 10, 10]).mask), 0.0);
+        assert_eq!(
+            mask_iou(&a.mask, &region(LandmarkClass::Trunk, [9, 9, 10, 10]).mask),
+            0.0
+        );
     }
 }

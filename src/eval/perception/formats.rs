@@ -15,7 +15,9 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::eval::perception::detection::{DetectionEvaluator, DetectionSummary, IouType, Region, ScoredRegion};
+use crate::eval::perception::detection::{
+    DetectionEvaluator, DetectionSummary, IouType, Region, ScoredRegion,
+};
 use crate::eval::perception::tracking::{Hota, HotaEvaluator, TrackedBox};
 use crate::eval::EvalError;
 use crate::files::write_atomic;
@@ -40,32 +42,64 @@ pub struct MotRow {
 /// Reads a MOTChallenge file; the columns after the box may be missing (confidence 1, class
 /// −1, visibility 1).
 pub fn read_mot(path: &Path) -> Result<Vec<MotRow>, EvalError> {
-    let text = std::fs::read_to_string(path).map_err(|source| EvalError::Io { path: path.into(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| EvalError::Io {
+        path: path.into(),
+        source,
+    })?;
     let mut rows = Vec::new();
     for (index, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;
         }
-        let fail = |message: String| EvalError::Line { path: path.into(), line: index + 1, message };
+        let fail = |message: String| EvalError::Line {
+            path: path.into(),
+            line: index + 1,
+            message,
+        };
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         if fields.len() < 6 {
-            return Err(fail(format!("{} fields, expected frame,id,x,y,w,h[,conf,class,visibility]", fields.len())));
+            return Err(fail(format!(
+                "{} fields, expected frame,id,x,y,w,h[,conf,class,visibility]",
+                fields.len()
+            )));
         }
-        const NAMES: [&str; 9] = ["frame", "id", "x", "y", "w", "h", "conf", "class", "visibility"];
+        const NAMES: [&str; 9] = [
+            "frame",
+            "id",
+            "x",
+            "y",
+            "w",
+            "h",
+            "conf",
+            "class",
+            "visibility",
+        ];
         let number = |i: usize, default: f64| -> Result<f64, EvalError> {
             match fields.get(i) {
                 None => Ok(default),
-                Some(f) => f.parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| fail(format!("{}: not a finite number: {f:?}", NAMES[i]))),
+                Some(f) => f
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|v| v.is_finite())
+                    .ok_or_else(|| fail(format!("{}: not a finite number: {f:?}", NAMES[i]))),
             }
         };
         let whole = |i: usize, min: f64| -> Result<f64, EvalError> {
             let v = number(i, 0.0)?;
             if v.fract() != 0.0 || v < min {
-                return Err(fail(format!("{}: not a whole number ≥ {min}: {}", NAMES[i], fields[i])));
+                return Err(fail(format!(
+                    "{}: not a whole number ≥ {min}: {}",
+                    NAMES[i], fields[i]
+                )));
             }
             Ok(v)
         };
-        let (x, y, w, h) = (number(2, 0.0)?, number(3, 0.0)?, number(4, 0.0)?, number(5, 0.0)?);
+        let (x, y, w, h) = (
+            number(2, 0.0)?,
+            number(3, 0.0)?,
+            number(4, 0.0)?,
+            number(5, 0.0)?,
+        );
         rows.push(MotRow {
             frame: whole(0, 1.0)? as u32,
             id: whole(1, 0.0)? as u64,
@@ -84,20 +118,42 @@ pub fn write_mot(path: &Path, rows: &[MotRow]) -> Result<(), EvalError> {
         .iter()
         .map(|r| {
             let [x0, y0, x1, y1] = r.bbox;
-            format!("{},{},{},{},{},{},{},{},{}\n", r.frame, r.id, x0, y0, x1 - x0, y1 - y0, r.confidence, r.class, r.visibility)
+            format!(
+                "{},{},{},{},{},{},{},{},{}\n",
+                r.frame,
+                r.id,
+                x0,
+                y0,
+                x1 - x0,
+                y1 - y0,
+                r.confidence,
+                r.class,
+                r.visibility
+            )
         })
         .collect();
-    write_atomic(path, text.as_bytes()).map_err(|source| EvalError::Io { path: path.into(), source })
+    write_atomic(path, text.as_bytes()).map_err(|source| EvalError::Io {
+        path: path.into(),
+        source,
+    })
 }
 
 /// HOTA of one sequence from its MOTChallenge ground truth and tracker rows, frames 1 to the last
 /// frame of either; ground truth marked 0 is left out, as TrackEval's MotChallenge2DBox does.
 pub fn mot_hota(ground_truth: &[MotRow], tracker: &[MotRow]) -> Result<Hota, EvalError> {
-    let frames = ground_truth.iter().chain(tracker).map(|r| r.frame).max().unwrap_or(0) as usize;
+    let frames = ground_truth
+        .iter()
+        .chain(tracker)
+        .map(|r| r.frame)
+        .max()
+        .unwrap_or(0) as usize;
     let by_frame = |rows: &[MotRow], keep: fn(&MotRow) -> bool| {
         let mut frames = vec![Vec::new(); frames];
         for r in rows.iter().filter(|r| keep(r)) {
-            frames[r.frame as usize - 1].push(TrackedBox { id: r.id, bbox: r.bbox });
+            frames[r.frame as usize - 1].push(TrackedBox {
+                id: r.id,
+                bbox: r.bbox,
+            });
         }
         frames
     };
@@ -189,118 +245,264 @@ fn category_id(class: LandmarkClass) -> u64 {
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, EvalError> {
-    let text = std::fs::read(path).map_err(|source| EvalError::Io { path: path.into(), source })?;
-    serde_json::from_slice(&text).map_err(|e| EvalError::Line { path: path.into(), line: e.line(), message: format!("column {}: {e}", e.column()) })
+    let text = std::fs::read(path).map_err(|source| EvalError::Io {
+        path: path.into(),
+        source,
+    })?;
+    serde_json::from_slice(&text).map_err(|e| EvalError::Line {
+        path: path.into(),
+        line: e.line(),
+        message: format!("column {}: {e}", e.column()),
+    })
 }
 
 fn write_json(path: &Path, value: &impl Serialize) -> Result<(), EvalError> {
-    let bytes = serde_json::to_vec(value).map_err(|e| EvalError::Input(format!("{}: {e}", path.display())))?;
-    write_atomic(path, &bytes).map_err(|source| EvalError::Io { path: path.into(), source })
+    let bytes = serde_json::to_vec(value)
+        .map_err(|e| EvalError::Input(format!("{}: {e}", path.display())))?;
+    write_atomic(path, &bytes).map_err(|source| EvalError::Io {
+        path: path.into(),
+        source,
+    })
 }
 
 /// Reads COCO ground truth, images by increasing id (the order COCOeval takes them in).
 pub fn read_coco_ground_truth(path: &Path) -> Result<Vec<CocoImage>, EvalError> {
     let file: CocoFile = read_json(path)?;
-    let fail = |field: String, message: String| EvalError::Field { path: path.into(), field, message };
+    let fail = |field: String, message: String| EvalError::Field {
+        path: path.into(),
+        field,
+        message,
+    };
     let mut classes = BTreeMap::new();
     for (i, c) in file.categories.iter().enumerate() {
         let class = match c.name.to_ascii_lowercase().as_str() {
             "trunk" => LandmarkClass::Trunk,
             "pole" => LandmarkClass::Pole,
-            other => return Err(fail(format!("categories[{i}].name"), format!("{other:?} is neither trunk nor pole"))),
+            other => {
+                return Err(fail(
+                    format!("categories[{i}].name"),
+                    format!("{other:?} is neither trunk nor pole"),
+                ))
+            }
         };
         classes.insert(c.id, class);
     }
     let mut images: BTreeMap<u64, CocoImage> = BTreeMap::new();
     for (i, im) in file.images.iter().enumerate() {
-        let image = CocoImage { id: im.id, file_name: im.file_name.clone(), width: im.width, height: im.height, ground_truth: Vec::new() };
+        let image = CocoImage {
+            id: im.id,
+            file_name: im.file_name.clone(),
+            width: im.width,
+            height: im.height,
+            ground_truth: Vec::new(),
+        };
         if images.insert(im.id, image).is_some() {
-            return Err(fail(format!("images[{i}].id"), format!("image id {} twice", im.id)));
+            return Err(fail(
+                format!("images[{i}].id"),
+                format!("image id {} twice", im.id),
+            ));
         }
     }
     for (i, a) in file.annotations.iter().enumerate() {
         let field = |name: &str| format!("annotations[{i}].{name}");
         // COCOeval takes a match to the ground truth of id 0 for a false positive.
         if a.id == 0 {
-            return Err(fail(field("id"), "0; COCO annotation ids start at 1".into()));
+            return Err(fail(
+                field("id"),
+                "0; COCO annotation ids start at 1".into(),
+            ));
         }
         if a.iscrowd != 0 {
-            return Err(fail(field("iscrowd"), "crowd regions are not supported".into()));
+            return Err(fail(
+                field("iscrowd"),
+                "crowd regions are not supported".into(),
+            ));
         }
-        let class = *classes.get(&a.category_id).ok_or_else(|| fail(field("category_id"), format!("no category {}", a.category_id)))?;
-        let image = images.get_mut(&a.image_id).ok_or_else(|| fail(field("image_id"), format!("no image {}", a.image_id)))?;
-        let mask = decode(&a.segmentation, image.width, image.height).map_err(|m| fail(field("segmentation"), m))?;
-        image.ground_truth.push(Region { class, bbox: from_xywh(a.bbox), mask });
+        let class = *classes.get(&a.category_id).ok_or_else(|| {
+            fail(
+                field("category_id"),
+                format!("no category {}", a.category_id),
+            )
+        })?;
+        let image = images
+            .get_mut(&a.image_id)
+            .ok_or_else(|| fail(field("image_id"), format!("no image {}", a.image_id)))?;
+        let mask = decode(&a.segmentation, image.width, image.height)
+            .map_err(|m| fail(field("segmentation"), m))?;
+        image.ground_truth.push(Region {
+            class,
+            bbox: from_xywh(a.bbox),
+            mask,
+        });
     }
     Ok(images.into_values().collect())
 }
 
 /// Reads a COCO results list for the images of `ground_truth`. A result without segmentation
 /// gets its box as the mask, one without a box its mask's box, as pycocotools' loadRes.
-pub fn read_coco_results(path: &Path, ground_truth: &[CocoImage]) -> Result<CocoResults, EvalError> {
+pub fn read_coco_results(
+    path: &Path,
+    ground_truth: &[CocoImage],
+) -> Result<CocoResults, EvalError> {
     let entries: Vec<ResultEntry> = read_json(path)?;
-    let fail = |field: String, message: String| EvalError::Field { path: path.into(), field, message };
+    let fail = |field: String, message: String| EvalError::Field {
+        path: path.into(),
+        field,
+        message,
+    };
     let mut results = CocoResults::new();
     for (i, r) in entries.iter().enumerate() {
         let field = |name: &str| format!("[{i}].{name}");
-        let image = ground_truth.iter().find(|im| im.id == r.image_id).ok_or_else(|| fail(field("image_id"), format!("no image {} in the ground truth", r.image_id)))?;
+        let image = ground_truth
+            .iter()
+            .find(|im| im.id == r.image_id)
+            .ok_or_else(|| {
+                fail(
+                    field("image_id"),
+                    format!("no image {} in the ground truth", r.image_id),
+                )
+            })?;
         let class = [LandmarkClass::Trunk, LandmarkClass::Pole]
             .into_iter()
             .find(|&c| category_id(c) == r.category_id)
-            .ok_or_else(|| fail(field("category_id"), format!("{}: vinept's categories are trunk 1 and pole 2", r.category_id)))?;
+            .ok_or_else(|| {
+                fail(
+                    field("category_id"),
+                    format!(
+                        "{}: vinept's categories are trunk 1 and pole 2",
+                        r.category_id
+                    ),
+                )
+            })?;
         if !r.score.is_finite() {
             return Err(fail(field("score"), format!("{} is not finite", r.score)));
         }
         let (bbox, mask) = match (r.bbox, &r.segmentation) {
-            (Some(b), Some(s)) => (from_xywh(b), decode(s, image.width, image.height).map_err(|m| fail(field("segmentation"), m))?),
+            (Some(b), Some(s)) => (
+                from_xywh(b),
+                decode(s, image.width, image.height).map_err(|m| fail(field("segmentation"), m))?,
+            ),
             (None, Some(s)) => {
-                let mask = decode(s, image.width, image.height).map_err(|m| fail(field("segmentation"), m))?;
+                let mask = decode(s, image.width, image.height)
+                    .map_err(|m| fail(field("segmentation"), m))?;
                 (mask_box(&mask), mask)
             }
             (Some(b), None) => {
                 let [x0, y0, x1, y1] = from_xywh(b);
-                (from_xywh(b), polygon_mask(&[vec![x0, y0, x0, y1, x1, y1, x1, y0]], image.width, image.height))
+                (
+                    from_xywh(b),
+                    polygon_mask(
+                        &[vec![x0, y0, x0, y1, x1, y1, x1, y0]],
+                        image.width,
+                        image.height,
+                    ),
+                )
             }
-            (None, None) => return Err(fail(format!("[{i}]"), "neither bbox nor segmentation".into())),
+            (None, None) => {
+                return Err(fail(
+                    format!("[{i}]"),
+                    "neither bbox nor segmentation".into(),
+                ))
+            }
         };
-        results.entry(r.image_id).or_default().push(ScoredRegion { region: Region { class, bbox, mask }, score: r.score });
+        results.entry(r.image_id).or_default().push(ScoredRegion {
+            region: Region { class, bbox, mask },
+            score: r.score,
+        });
     }
     Ok(results)
 }
 
 /// Writes COCO ground truth: annotations numbered from 1 in image order, area the mask's pixels.
 pub fn write_coco_ground_truth(path: &Path, images: &[CocoImage]) -> Result<(), EvalError> {
-    let categories = [LandmarkClass::Trunk, LandmarkClass::Pole].map(|c| CategoryEntry { id: category_id(c), name: c.name().into() }).into();
+    let categories = [LandmarkClass::Trunk, LandmarkClass::Pole]
+        .map(|c| CategoryEntry {
+            id: category_id(c),
+            name: c.name().into(),
+        })
+        .into();
     let mut annotations = Vec::new();
     for im in images {
         for g in &im.ground_truth {
-            let segmentation = encode(&g.mask, im.width, im.height).map_err(|m| EvalError::Input(format!("{}: image {}: {m}", path.display(), im.id)))?;
+            let segmentation = encode(&g.mask, im.width, im.height).map_err(|m| {
+                EvalError::Input(format!("{}: image {}: {m}", path.display(), im.id))
+            })?;
             let area = g.mask.data.iter().filter(|&&p| p).count() as f64;
-            annotations.push(AnnotationEntry { id: annotations.len() as u64 + 1, image_id: im.id, category_id: category_id(g.class), bbox: to_xywh(g.bbox), area, iscrowd: 0, segmentation });
+            annotations.push(AnnotationEntry {
+                id: annotations.len() as u64 + 1,
+                image_id: im.id,
+                category_id: category_id(g.class),
+                bbox: to_xywh(g.bbox),
+                area,
+                iscrowd: 0,
+                segmentation,
+            });
         }
     }
-    let images = images.iter().map(|im| ImageEntry { id: im.id, file_name: im.file_name.clone(), width: im.width, height: im.height }).collect();
-    write_json(path, &CocoFile { images, categories, annotations })
+    let images = images
+        .iter()
+        .map(|im| ImageEntry {
+            id: im.id,
+            file_name: im.file_name.clone(),
+            width: im.width,
+            height: im.height,
+        })
+        .collect();
+    write_json(
+        path,
+        &CocoFile {
+            images,
+            categories,
+            annotations,
+        },
+    )
 }
 
 /// Writes a COCO results list for the images of `ground_truth`.
-pub fn write_coco_results(path: &Path, ground_truth: &[CocoImage], results: &CocoResults) -> Result<(), EvalError> {
+pub fn write_coco_results(
+    path: &Path,
+    ground_truth: &[CocoImage],
+    results: &CocoResults,
+) -> Result<(), EvalError> {
     let mut entries = Vec::new();
     for (&image_id, detections) in results {
-        let image = ground_truth.iter().find(|im| im.id == image_id).ok_or_else(|| EvalError::Input(format!("{}: no image {image_id} in the ground truth", path.display())))?;
+        let image = ground_truth
+            .iter()
+            .find(|im| im.id == image_id)
+            .ok_or_else(|| {
+                EvalError::Input(format!(
+                    "{}: no image {image_id} in the ground truth",
+                    path.display()
+                ))
+            })?;
         for d in detections {
-            let segmentation = encode(&d.region.mask, image.width, image.height).map_err(|m| EvalError::Input(format!("{}: image {image_id}: {m}", path.display())))?;
-            entries.push(ResultEntry { image_id, category_id: category_id(d.region.class), bbox: Some(to_xywh(d.region.bbox)), score: d.score, segmentation: Some(segmentation) });
+            let segmentation = encode(&d.region.mask, image.width, image.height).map_err(|m| {
+                EvalError::Input(format!("{}: image {image_id}: {m}", path.display()))
+            })?;
+            entries.push(ResultEntry {
+                image_id,
+                category_id: category_id(d.region.class),
+                bbox: Some(to_xywh(d.region.bbox)),
+                score: d.score,
+                segmentation: Some(segmentation),
+            });
         }
     }
     write_json(path, &entries)
 }
 
 /// COCO AP of ground truth and results read from COCO files, images in id order.
-pub fn coco_summary(ground_truth: &[CocoImage], results: &CocoResults, iou_type: IouType) -> DetectionSummary {
+pub fn coco_summary(
+    ground_truth: &[CocoImage],
+    results: &CocoResults,
+    iou_type: IouType,
+) -> DetectionSummary {
     let mut evaluator = DetectionEvaluator::new(iou_type);
     for im in ground_truth {
-        evaluator.add_image(&im.ground_truth, results.get(&im.id).map_or(&[][..], Vec::as_slice));
+        evaluator.add_image(
+            &im.ground_truth,
+            results.get(&im.id).map_or(&[][..], Vec::as_slice),
+        );
     }
     evaluator.summary()
 }
@@ -329,14 +531,25 @@ fn mask_box(mask: &Mask) -> [f64; 4] {
 fn decode(segmentation: &Segmentation, width: u32, height: u32) -> Result<Mask, String> {
     match segmentation {
         Segmentation::Polygons(polygons) => {
-            if let Some(p) = polygons.iter().find(|p| p.len() < 6 || p.len() % 2 != 0 || p.iter().any(|v| !v.is_finite())) {
-                return Err(format!("a polygon of {} coordinates; at least three finite x, y pairs expected", p.len()));
+            if let Some(p) = polygons
+                .iter()
+                .find(|p| p.len() < 6 || p.len() % 2 != 0 || p.iter().any(|v| !v.is_finite()))
+            {
+                return Err(format!(
+                    "a polygon of {} coordinates; at least three finite x, y pairs expected",
+                    p.len()
+                ));
             }
             Ok(polygon_mask(polygons, width, height))
         }
-        Segmentation::Rle { size: [h, w], counts } => {
+        Segmentation::Rle {
+            size: [h, w],
+            counts,
+        } => {
             if (*h, *w) != (height, width) {
-                return Err(format!("RLE size [{h}, {w}] is not the image's [{height}, {width}]"));
+                return Err(format!(
+                    "RLE size [{h}, {w}] is not the image's [{height}, {width}]"
+                ));
             }
             let runs = match counts {
                 RleCounts::Runs(runs) => runs.clone(),
@@ -356,7 +569,11 @@ fn decompress(text: &str) -> Result<Vec<u64>, String> {
     while p < bytes.len() {
         let (mut x, mut k, mut more) = (0i64, 0u32, true);
         while more {
-            let c = i64::from(*bytes.get(p).ok_or("a compressed RLE ends inside a number")?) - 48;
+            let c = i64::from(
+                *bytes
+                    .get(p)
+                    .ok_or("a compressed RLE ends inside a number")?,
+            ) - 48;
             if !(0..64).contains(&c) || k > 12 {
                 return Err("not a compressed COCO RLE".into());
             }
@@ -373,14 +590,19 @@ fn decompress(text: &str) -> Result<Vec<u64>, String> {
         }
         runs.push(x);
     }
-    runs.into_iter().map(|r| u64::try_from(r).map_err(|_| "a negative run in a compressed RLE".to_string())).collect()
+    runs.into_iter()
+        .map(|r| u64::try_from(r).map_err(|_| "a negative run in a compressed RLE".to_string()))
+        .collect()
 }
 
 /// A mask from column-major runs (zeros first) over a width × height image.
 fn mask_from_runs(runs: &[u64], width: u32, height: u32) -> Result<Mask, String> {
     let total: u64 = runs.iter().sum();
     if total != u64::from(width) * u64::from(height) {
-        return Err(format!("the RLE covers {total} pixels, the image {}", u64::from(width) * u64::from(height)));
+        return Err(format!(
+            "the RLE covers {total} pixels, the image {}",
+            u64::from(width) * u64::from(height)
+        ));
     }
     let mut spans = Vec::new();
     let mut at = 0u64;
@@ -391,7 +613,9 @@ fn mask_from_runs(runs: &[u64], width: u32, height: u32) -> Result<Mask, String>
         at += r;
     }
     let h = u64::from(height);
-    Ok(mask_from_pixels(spans.iter().flat_map(|&(a, b)| (a..b).map(move |i| ((i / h) as u32, (i % h) as u32)))))
+    Ok(mask_from_pixels(spans.iter().flat_map(|&(a, b)| {
+        (a..b).map(move |i| ((i / h) as u32, (i % h) as u32))
+    })))
 }
 
 /// The mask of the pixels (x, y) given, cropped to them.
@@ -401,20 +625,38 @@ fn mask_from_pixels(pixels: impl Iterator<Item = (u32, u32)> + Clone) -> Mask {
         (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x + 1), y1.max(y + 1));
     }
     if x0 == u32::MAX {
-        return Mask { x0: 0, y0: 0, width: 0, height: 0, data: Vec::new() };
+        return Mask {
+            x0: 0,
+            y0: 0,
+            width: 0,
+            height: 0,
+            data: Vec::new(),
+        };
     }
     let (width, height) = (x1 - x0, y1 - y0);
     let mut data = vec![false; (width * height) as usize];
     for (x, y) in pixels {
         data[((y - y0) * width + x - x0) as usize] = true;
     }
-    Mask { x0, y0, width, height, data }
+    Mask {
+        x0,
+        y0,
+        width,
+        height,
+        data,
+    }
 }
 
 /// Uncompressed COCO RLE of a mask over a width × height image.
 fn encode(mask: &Mask, width: u32, height: u32) -> Result<Segmentation, String> {
-    if mask.x0 + mask.width > width || mask.y0 + mask.height > height || mask.data.len() != (mask.width * mask.height) as usize {
-        return Err(format!("a mask of {}×{} at ({}, {}) does not fit the {width}×{height} image", mask.width, mask.height, mask.x0, mask.y0));
+    if mask.x0 + mask.width > width
+        || mask.y0 + mask.height > height
+        || mask.data.len() != (mask.width * mask.height) as usize
+    {
+        return Err(format!(
+            "a mask of {}×{} at ({}, {}) does not fit the {width}×{height} image",
+            mask.width, mask.height, mask.x0, mask.y0
+        ));
     }
     let mut runs = vec![0u64];
     let mut value = false;
@@ -436,7 +678,10 @@ fn encode(mask: &Mask, width: u32, height: u32) -> Result<Segmentation, String> 
         }
         push(false, u64::from(height - mask.y0 - mask.height));
     }
-    Ok(Segmentation::Rle { size: [height, width], counts: RleCounts::Runs(runs) })
+    Ok(Segmentation::Rle {
+        size: [height, width],
+        counts: RleCounts::Runs(runs),
+    })
 }
 
 /// The union of polygons rasterised exactly as pycocotools' rleFrPoly: the outline upsampled ×5,
@@ -449,7 +694,9 @@ fn polygon_mask(polygons: &[Vec<f64>], width: u32, height: u32) -> Mask {
         let k = xy.len() / 2;
         // C's (int)(v + .5): truncation toward zero.
         let mut xs: Vec<i64> = (0..k).map(|j| (scale * xy[2 * j] + 0.5) as i64).collect();
-        let mut ys: Vec<i64> = (0..k).map(|j| (scale * xy[2 * j + 1] + 0.5) as i64).collect();
+        let mut ys: Vec<i64> = (0..k)
+            .map(|j| (scale * xy[2 * j + 1] + 0.5) as i64)
+            .collect();
         xs.push(xs[0]);
         ys.push(ys[0]);
         let (mut u, mut v) = (Vec::new(), Vec::new());
@@ -505,7 +752,13 @@ fn polygon_mask(polygons: &[Vec<f64>], width: u32, height: u32) -> Mask {
         }
     }
     let h = h as usize;
-    mask_from_pixels(inside.iter().enumerate().filter(|(_, &p)| p).map(|(i, _)| ((i / h) as u32, (i % h) as u32)))
+    mask_from_pixels(
+        inside
+            .iter()
+            .enumerate()
+            .filter(|(_, &p)| p)
+            .map(|(i, _)| ((i / h) as u32, (i % h) as u32)),
+    )
 }
 
 #[cfg(test)]
@@ -514,8 +767,20 @@ mod tests {
 
     #[test]
     fn rle_round_trip_and_compressed_runs() {
-        let mask = Mask { x0: 1, y0: 2, width: 2, height: 2, data: vec![true, false, true, true] };
-        let Segmentation::Rle { counts: RleCounts::Runs(runs), .. } = encode(&mask, 4, 5).unwrap() else { panic!() };
+        let mask = Mask {
+            x0: 1,
+            y0: 2,
+            width: 2,
+            height: 2,
+            data: vec![true, false, true, true],
+        };
+        let Segmentation::Rle {
+            counts: RleCounts::Runs(runs),
+            ..
+        } = encode(&mask, 4, 5).unwrap()
+        else {
+            panic!()
+        };
         // Column-major over 4 × 5: column 0 empty, column 1 rows 2–3, column 2 row 3.
         assert_eq!(runs, [7, 2, 4, 1, 6]);
         assert_eq!(mask_from_runs(&runs, 4, 5).unwrap(), mask);
@@ -530,23 +795,45 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("gt.txt");
         std::fs::write(&path, "1,1,0,0,10,10,1,1,1\n2,x,0,0,10,10\n").unwrap();
-        assert_eq!(read_mot(&path).unwrap_err().to_string(), format!("{}:2: id: not a finite number: \"x\"", path.display()));
+        assert_eq!(
+            read_mot(&path).unwrap_err().to_string(),
+            format!("{}:2: id: not a finite number: \"x\"", path.display())
+        );
         std::fs::write(&path, "0,1,0,0,10,10\n").unwrap();
-        assert!(read_mot(&path).unwrap_err().to_string().contains(":1: frame"));
+        assert!(read_mot(&path)
+            .unwrap_err()
+            .to_string()
+            .contains(":1: frame"));
         let json = dir.path().join("gt.json");
         std::fs::write(&json, "{\"images\": [], \"categories\": [{\"id\": 1, \"name\": \"vine\"}], \"annotations\": []}").unwrap();
-        assert!(read_coco_ground_truth(&json).unwrap_err().to_string().contains("categories[0].name"));
+        assert!(read_coco_ground_truth(&json)
+            .unwrap_err()
+            .to_string()
+            .contains("categories[0].name"));
         std::fs::write(&json, "{\"images\": [\n}").unwrap();
-        assert!(read_coco_ground_truth(&json).unwrap_err().to_string().contains("gt.json:2:"));
+        assert!(read_coco_ground_truth(&json)
+            .unwrap_err()
+            .to_string()
+            .contains("gt.json:2:"));
     }
 
     #[test]
     fn mot_round_trip() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("tracker.txt");
-        let rows = [MotRow { frame: 3, id: 7, bbox: [1.25, 2.0, 11.25, 32.5], confidence: 0.875, class: -1, visibility: 1.0 }];
+        let rows = [MotRow {
+            frame: 3,
+            id: 7,
+            bbox: [1.25, 2.0, 11.25, 32.5],
+            confidence: 0.875,
+            class: -1,
+            visibility: 1.0,
+        }];
         write_mot(&path, &rows).unwrap();
-        assert_eq!(std::fs::read_to_string(&path).unwrap(), "3,7,1.25,2,10,30.5,0.875,-1,1\n");
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            "3,7,1.25,2,10,30.5,0.875,-1,1\n"
+        );
         assert_eq!(read_mot(&path).unwrap(), rows);
     }
 }

@@ -15,8 +15,12 @@ use std::path::Path;
 use serde::Serialize;
 use serde_json::{json, Value};
 
-use super::detection::{AveragePrecision, DetectionEvaluator, DetectionSummary, IouType, Region, ScoredRegion, CLASSES};
-use super::formats::{write_coco_ground_truth, write_coco_results, write_mot, CocoImage, CocoResults, MotRow};
+use super::detection::{
+    AveragePrecision, DetectionEvaluator, DetectionSummary, IouType, Region, ScoredRegion, CLASSES,
+};
+use super::formats::{
+    write_coco_ground_truth, write_coco_results, write_mot, CocoImage, CocoResults, MotRow,
+};
 use super::tracking::{combine_sequences, Hota, HotaEvaluator, HotaScores, TrackedBox};
 use crate::eval::EvalError;
 use crate::landmarks::LandmarkClass;
@@ -63,7 +67,12 @@ pub struct TrackerInputDetection {
 
 /// The regions of a ground-truth instance image (`ids[v · width + u]` = landmark id + 1, 0 for
 /// none) with at least `min_area` visible pixels; box from pixel edges, x1 = last column + 1.
-pub fn truth_regions(ids: &[u16], width: u32, class_of: impl Fn(u64) -> Option<LandmarkClass>, min_area: usize) -> Vec<TruthRegion> {
+pub fn truth_regions(
+    ids: &[u16],
+    width: u32,
+    class_of: impl Fn(u64) -> Option<LandmarkClass>,
+    min_area: usize,
+) -> Vec<TruthRegion> {
     let mut boxes: BTreeMap<u16, ([u32; 4], usize)> = BTreeMap::new();
     for (i, &value) in ids.iter().enumerate().filter(|(_, &v)| v != 0) {
         let (u, v) = (i as u32 % width, i as u32 / width);
@@ -78,9 +87,24 @@ pub fn truth_regions(ids: &[u16], width: u32, class_of: impl Fn(u64) -> Option<L
             let id = u64::from(value - 1);
             let class = class_of(id)?;
             let (w, h) = (u1 - u0 + 1, v1 - v0 + 1);
-            let data = (v0..=v1).flat_map(|v| (u0..=u1).map(move |u| ids[(v * width + u) as usize] == value)).collect();
-            let mask = Mask { x0: u0, y0: v0, width: w, height: h, data };
-            Some(TruthRegion { id, region: Region { class, bbox: [u0 as f64, v0 as f64, (u1 + 1) as f64, (v1 + 1) as f64], mask } })
+            let data = (v0..=v1)
+                .flat_map(|v| (u0..=u1).map(move |u| ids[(v * width + u) as usize] == value))
+                .collect();
+            let mask = Mask {
+                x0: u0,
+                y0: v0,
+                width: w,
+                height: h,
+                data,
+            };
+            Some(TruthRegion {
+                id,
+                region: Region {
+                    class,
+                    bbox: [u0 as f64, v0 as f64, (u1 + 1) as f64, (v1 + 1) as f64],
+                    mask,
+                },
+            })
         })
         .collect()
 }
@@ -162,28 +186,67 @@ impl PerceptionEvaluation {
     }
 
     /// The next frame of the current sequence.
-    pub fn add_frame(&mut self, truth: &[TruthRegion], output: &FrameOutput) -> Result<(), EvalError> {
-        let Some(seq) = self.sequences.last_mut() else { return Err(EvalError::Input("a frame before any sequence".into())) };
+    pub fn add_frame(
+        &mut self,
+        truth: &[TruthRegion],
+        output: &FrameOutput,
+    ) -> Result<(), EvalError> {
+        let Some(seq) = self.sequences.last_mut() else {
+            return Err(EvalError::Input("a frame before any sequence".into()));
+        };
         let index = seq.frames;
         seq.frames += 1;
         if index % self.detection_every == 0 {
             let regions: Vec<Region> = truth.iter().map(|t| t.region.clone()).collect();
-            for evaluator in [&mut seq.boxes, &mut seq.masks, &mut self.boxes, &mut self.masks] {
+            for evaluator in [
+                &mut seq.boxes,
+                &mut seq.masks,
+                &mut self.boxes,
+                &mut self.masks,
+            ] {
                 evaluator.add_image(&regions, &output.detections);
             }
             if self.keep {
                 let id = self.coco.0.len() as u64 + 1;
                 let (w, h) = seq.image_size;
-                self.coco.0.push(CocoImage { id, file_name: format!("{}_{index:06}", seq.name), width: w, height: h, ground_truth: regions });
+                self.coco.0.push(CocoImage {
+                    id,
+                    file_name: format!("{}_{index:06}", seq.name),
+                    width: w,
+                    height: h,
+                    ground_truth: regions,
+                });
                 self.coco.1.insert(id, output.detections.clone());
             }
         }
         for &class in &CLASSES {
-            let gt: Vec<TrackedBox> = truth.iter().filter(|t| t.region.class == class).map(|t| TrackedBox { id: t.id + 1, bbox: t.region.bbox }).collect();
-            let tracks: Vec<TrackedBox> = output.tracks.iter().filter(|t| t.1 == class).map(|&(id, _, bbox)| TrackedBox { id, bbox }).collect();
-            seq.tracking.get_mut(&class).expect("every class").add_frame(&gt, &tracks)?;
+            let gt: Vec<TrackedBox> = truth
+                .iter()
+                .filter(|t| t.region.class == class)
+                .map(|t| TrackedBox {
+                    id: t.id + 1,
+                    bbox: t.region.bbox,
+                })
+                .collect();
+            let tracks: Vec<TrackedBox> = output
+                .tracks
+                .iter()
+                .filter(|t| t.1 == class)
+                .map(|&(id, _, bbox)| TrackedBox { id, bbox })
+                .collect();
+            seq.tracking
+                .get_mut(&class)
+                .expect("every class")
+                .add_frame(&gt, &tracks)?;
             if self.keep {
-                let row = |b: &TrackedBox| MotRow { frame: index as u32 + 1, id: b.id, bbox: b.bbox, confidence: 1.0, class: 1, visibility: 1.0 };
+                let row = |b: &TrackedBox| MotRow {
+                    frame: index as u32 + 1,
+                    id: b.id,
+                    bbox: b.bbox,
+                    confidence: 1.0,
+                    class: 1,
+                    visibility: 1.0,
+                };
                 let (g, t) = seq.mot.entry(class).or_default();
                 g.extend(gt.iter().map(row));
                 t.extend(tracks.iter().map(row));
@@ -198,18 +261,34 @@ impl PerceptionEvaluation {
     /// The table: per class, each sequence's row, then the overall row.
     pub fn table(&self) -> Vec<TableRow> {
         let (boxes, masks) = (self.boxes.summary(), self.masks.summary());
-        let ap = |s: &DetectionSummary, c: LandmarkClass| s.per_class.get(&c).and_then(|a: &AveragePrecision| a.ap50);
+        let ap = |s: &DetectionSummary, c: LandmarkClass| {
+            s.per_class.get(&c).and_then(|a: &AveragePrecision| a.ap50)
+        };
         let mut rows = Vec::new();
         for &class in &CLASSES {
             let mut hotas: Vec<Hota> = Vec::new();
             for seq in &self.sequences {
                 let hota = seq.tracking[&class].finish();
                 let (b, m) = (seq.boxes.summary(), seq.masks.summary());
-                rows.push(TableRow { class, sequence: seq.name.clone(), frames: seq.frames, box_ap50: ap(&b, class), mask_ap50: ap(&m, class), tracking: hota.scores() });
+                rows.push(TableRow {
+                    class,
+                    sequence: seq.name.clone(),
+                    frames: seq.frames,
+                    box_ap50: ap(&b, class),
+                    mask_ap50: ap(&m, class),
+                    tracking: hota.scores(),
+                });
                 hotas.push(hota);
             }
             let frames = self.sequences.iter().map(|s| s.frames).sum();
-            rows.push(TableRow { class, sequence: "Overall".into(), frames, box_ap50: ap(&boxes, class), mask_ap50: ap(&masks, class), tracking: combine_sequences(&hotas).scores() });
+            rows.push(TableRow {
+                class,
+                sequence: "Overall".into(),
+                frames,
+                box_ap50: ap(&boxes, class),
+                mask_ap50: ap(&masks, class),
+                tracking: combine_sequences(&hotas).scores(),
+            });
         }
         rows
     }
@@ -241,18 +320,29 @@ impl PerceptionEvaluation {
     pub fn metrics_json(&self) -> Value {
         let detection = |s: DetectionSummary| {
             let ap = |a: &AveragePrecision| json!({"ap50": a.ap50, "ap": a.ap});
-            let mut per: serde_json::Map<String, Value> = s.per_class.iter().map(|(c, a)| (c.name().to_string(), ap(a))).collect();
+            let mut per: serde_json::Map<String, Value> = s
+                .per_class
+                .iter()
+                .map(|(c, a)| (c.name().to_string(), ap(a)))
+                .collect();
             per.insert("all".into(), ap(&s.all));
             Value::Object(per)
         };
         let mut sequences = serde_json::Map::new();
         let mut overall = serde_json::Map::new();
         for &class in &CLASSES {
-            let hotas: Vec<Hota> = self.sequences.iter().map(|s| s.tracking[&class].finish()).collect();
+            let hotas: Vec<Hota> = self
+                .sequences
+                .iter()
+                .map(|s| s.tracking[&class].finish())
+                .collect();
             for (seq, h) in self.sequences.iter().zip(&hotas) {
                 sequences.insert(format!("{}_{}", seq.name, class.name()), json!(h.scores()));
             }
-            overall.insert(class.name().to_string(), json!(combine_sequences(&hotas).scores()));
+            overall.insert(
+                class.name().to_string(),
+                json!(combine_sequences(&hotas).scores()),
+            );
         }
         json!({
             "detection": {"segm": detection(self.masks.summary()), "bbox": detection(self.boxes.summary())},
@@ -264,17 +354,24 @@ impl PerceptionEvaluation {
     /// `tracker_input/<sequence>.json` and `metrics.json` under `dir` (needs `keep`).
     pub fn export(&self, dir: &Path) -> Result<(), EvalError> {
         if !self.keep {
-            return Err(EvalError::Input("the evaluation was made without keeping its inputs".into()));
+            return Err(EvalError::Input(
+                "the evaluation was made without keeping its inputs".into(),
+            ));
         }
         fn io(path: &Path) -> impl FnOnce(std::io::Error) -> EvalError + '_ {
-            move |source| EvalError::Io { path: path.to_path_buf(), source }
+            move |source| EvalError::Io {
+                path: path.to_path_buf(),
+                source,
+            }
         }
         std::fs::create_dir_all(dir.join("coco")).map_err(io(dir))?;
         write_coco_ground_truth(&dir.join("coco/ground_truth.json"), &self.coco.0)?;
         write_coco_results(&dir.join("coco/results.json"), &self.coco.0, &self.coco.1)?;
         for seq in &self.sequences {
             for (class, (gt, tracks)) in &seq.mot {
-                let folder = dir.join("mot").join(format!("{}_{}", seq.name, class.name()));
+                let folder = dir
+                    .join("mot")
+                    .join(format!("{}_{}", seq.name, class.name()));
                 std::fs::create_dir_all(&folder).map_err(io(&folder))?;
                 write_mot(&folder.join("gt.txt"), gt)?;
                 write_mot(&folder.join("tracker.txt"), tracks)?;
@@ -282,8 +379,13 @@ impl PerceptionEvaluation {
             let folder = dir.join("tracker_input");
             std::fs::create_dir_all(&folder).map_err(io(&folder))?;
             let path = folder.join(format!("{}.json", seq.name));
-            let input = json!({"sequence": seq.name, "tracker": seq.tracker, "frames": seq.tracker_input});
-            crate::files::write_atomic(&path, &serde_json::to_vec(&input).expect("tracker input serialises")).map_err(io(&path))?;
+            let input =
+                json!({"sequence": seq.name, "tracker": seq.tracker, "frames": seq.tracker_input});
+            crate::files::write_atomic(
+                &path,
+                &serde_json::to_vec(&input).expect("tracker input serialises"),
+            )
+            .map_err(io(&path))?;
         }
         let metrics = serde_json::to_vec_pretty(&self.metrics_json()).expect("metrics serialise");
         let path = dir.join("metrics.json");
@@ -311,40 +413,120 @@ mod tests {
         };
         let regions = truth_regions(&ids, 4, class_of, 2);
         assert_eq!(regions.len(), 2);
-        assert_eq!((regions[0].id, regions[0].region.class, regions[0].region.bbox), (0, LandmarkClass::Trunk, [0.0, 0.0, 2.0, 3.0]));
-        assert_eq!(regions[0].region.mask.data, vec![true, false, true, false, true, true]);
-        assert_eq!((regions[1].id, regions[1].region.bbox), (5, [3.0, 0.0, 4.0, 2.0]));
+        assert_eq!(
+            (
+                regions[0].id,
+                regions[0].region.class,
+                regions[0].region.bbox
+            ),
+            (0, LandmarkClass::Trunk, [0.0, 0.0, 2.0, 3.0])
+        );
+        assert_eq!(
+            regions[0].region.mask.data,
+            vec![true, false, true, false, true, true]
+        );
+        assert_eq!(
+            (regions[1].id, regions[1].region.bbox),
+            (5, [3.0, 0.0, 4.0, 2.0])
+        );
         // Under the area threshold: left out.
         assert_eq!(truth_regions(&ids, 4, class_of, 3).len(), 1);
     }
 
     #[test]
     fn a_perfect_front_end_scores_one_everywhere_and_a_swap_costs_association() {
-        let region = |class, x: u32| Region { class, bbox: [x as f64, 0.0, (x + 4) as f64, 8.0], mask: Mask { x0: x, y0: 0, width: 4, height: 8, data: vec![true; 32] } };
+        let region = |class, x: u32| Region {
+            class,
+            bbox: [x as f64, 0.0, (x + 4) as f64, 8.0],
+            mask: Mask {
+                x0: x,
+                y0: 0,
+                width: 4,
+                height: 8,
+                data: vec![true; 32],
+            },
+        };
         let mut e = PerceptionEvaluation::new(1, false);
         e.begin_sequence("a", 20, 8);
         for _ in 0..4 {
-            let truth = vec![TruthRegion { id: 3, region: region(LandmarkClass::Trunk, 0) }, TruthRegion { id: 4, region: region(LandmarkClass::Pole, 10) }];
-            let detections = truth.iter().map(|t| ScoredRegion { region: t.region.clone(), score: 0.9 }).collect();
-            let tracks = truth.iter().map(|t| (t.id + 100, t.region.class, t.region.bbox)).collect();
-            e.add_frame(&truth, &FrameOutput { detections, tracks, tracker_input: TrackerInput::default() }).unwrap();
+            let truth = vec![
+                TruthRegion {
+                    id: 3,
+                    region: region(LandmarkClass::Trunk, 0),
+                },
+                TruthRegion {
+                    id: 4,
+                    region: region(LandmarkClass::Pole, 10),
+                },
+            ];
+            let detections = truth
+                .iter()
+                .map(|t| ScoredRegion {
+                    region: t.region.clone(),
+                    score: 0.9,
+                })
+                .collect();
+            let tracks = truth
+                .iter()
+                .map(|t| (t.id + 100, t.region.class, t.region.bbox))
+                .collect();
+            e.add_frame(
+                &truth,
+                &FrameOutput {
+                    detections,
+                    tracks,
+                    tracker_input: TrackerInput::default(),
+                },
+            )
+            .unwrap();
         }
         // Second sequence: the pole's track id changes half-way, detection still perfect.
         e.begin_sequence("b", 20, 8);
         for k in 0..4 {
-            let truth = vec![TruthRegion { id: 4, region: region(LandmarkClass::Pole, 10) }];
-            let detections = vec![ScoredRegion { region: truth[0].region.clone(), score: 0.9 }];
-            e.add_frame(&truth, &FrameOutput { detections, tracks: vec![(if k < 2 { 1 } else { 2 }, LandmarkClass::Pole, truth[0].region.bbox)], tracker_input: TrackerInput::default() }).unwrap();
+            let truth = vec![TruthRegion {
+                id: 4,
+                region: region(LandmarkClass::Pole, 10),
+            }];
+            let detections = vec![ScoredRegion {
+                region: truth[0].region.clone(),
+                score: 0.9,
+            }];
+            e.add_frame(
+                &truth,
+                &FrameOutput {
+                    detections,
+                    tracks: vec![(
+                        if k < 2 { 1 } else { 2 },
+                        LandmarkClass::Pole,
+                        truth[0].region.bbox,
+                    )],
+                    tracker_input: TrackerInput::default(),
+                },
+            )
+            .unwrap();
         }
         let table = e.table();
-        let row = |class, seq: &str| table.iter().find(|r| r.class == class && r.sequence == seq).unwrap().clone();
+        let row = |class, seq: &str| {
+            table
+                .iter()
+                .find(|r| r.class == class && r.sequence == seq)
+                .unwrap()
+                .clone()
+        };
         let a = row(LandmarkClass::Pole, "a");
-        assert_eq!((a.box_ap50, a.mask_ap50, a.tracking.hota, a.tracking.ass_a), (Some(1.0), Some(1.0), 1.0, 1.0));
+        assert_eq!(
+            (a.box_ap50, a.mask_ap50, a.tracking.hota, a.tracking.ass_a),
+            (Some(1.0), Some(1.0), 1.0, 1.0)
+        );
         // Each of the 4 true positives matches a track covering half of the ground truth's
         // frames: A = TPA / (TPA + FNA + FPA) = 2 / (2 + 2 + 0) = 0.5, so AssA 0.5, DetA 1,
         // HOTA √0.5.
         let b = row(LandmarkClass::Pole, "b");
-        assert!((b.tracking.ass_a - 0.5).abs() < 1e-12 && (b.tracking.hota - 0.5f64.sqrt()).abs() < 1e-12, "{b:?}");
+        assert!(
+            (b.tracking.ass_a - 0.5).abs() < 1e-12
+                && (b.tracking.hota - 0.5f64.sqrt()).abs() < 1e-12,
+            "{b:?}"
+        );
         let trunk_b = row(LandmarkClass::Trunk, "b");
         assert_eq!(trunk_b.box_ap50, None, "no trunk in b");
         // Overall pole: TrackEval weights AssA by the true positives, 4 and 4: 0.75.

@@ -79,12 +79,27 @@ impl HotaEvaluator {
     }
 
     /// Adds the next frame; an id twice in one frame is refused, as TrackEval refuses it.
-    pub fn add_frame(&mut self, ground_truth: &[TrackedBox], tracker: &[TrackedBox]) -> Result<(), EvalError> {
+    pub fn add_frame(
+        &mut self,
+        ground_truth: &[TrackedBox],
+        tracker: &[TrackedBox],
+    ) -> Result<(), EvalError> {
         let frame = self.frames.len() + 1;
-        let truth = dense_ids(&mut self.truth_ids, ground_truth).ok_or_else(|| EvalError::Input(format!("frame {frame}: a ground-truth id appears twice")))?;
-        let tracks = dense_ids(&mut self.track_ids, tracker).ok_or_else(|| EvalError::Input(format!("frame {frame}: a tracker id appears twice")))?;
-        let similarity = ground_truth.iter().flat_map(|g| tracker.iter().map(|t| box_iou(g.bbox, t.bbox))).collect();
-        self.frames.push(FrameSimilarity { truth, tracks, similarity });
+        let truth = dense_ids(&mut self.truth_ids, ground_truth).ok_or_else(|| {
+            EvalError::Input(format!("frame {frame}: a ground-truth id appears twice"))
+        })?;
+        let tracks = dense_ids(&mut self.track_ids, tracker).ok_or_else(|| {
+            EvalError::Input(format!("frame {frame}: a tracker id appears twice"))
+        })?;
+        let similarity = ground_truth
+            .iter()
+            .flat_map(|g| tracker.iter().map(|t| box_iou(g.bbox, t.bbox)))
+            .collect();
+        self.frames.push(FrameSimilarity {
+            truth,
+            tracks,
+            similarity,
+        });
         Ok(())
     }
 
@@ -107,20 +122,34 @@ impl HotaEvaluator {
         let mut track_count = vec![0.0f64; self.track_ids.len()];
         for f in &self.frames {
             let m = f.tracks.len();
-            let row_sum: Vec<f64> = f.similarity.chunks(m.max(1)).map(|r| r.iter().sum()).collect();
-            let col_sum: Vec<f64> = (0..m).map(|j| f.similarity.iter().skip(j).step_by(m).sum()).collect();
+            let row_sum: Vec<f64> = f
+                .similarity
+                .chunks(m.max(1))
+                .map(|r| r.iter().sum())
+                .collect();
+            let col_sum: Vec<f64> = (0..m)
+                .map(|j| f.similarity.iter().skip(j).step_by(m).sum())
+                .collect();
             for (i, &g) in f.truth.iter().enumerate() {
                 for (j, &t) in f.tracks.iter().enumerate() {
                     let s = f.similarity[i * m + j];
                     let denominator = col_sum[j] + row_sum[i] - s;
-                    let normalised = if denominator > f64::EPSILON { s / denominator } else { 0.0 };
+                    let normalised = if denominator > f64::EPSILON {
+                        s / denominator
+                    } else {
+                        0.0
+                    };
                     *potential.entry((g, t)).or_default() += normalised;
                 }
             }
             f.truth.iter().for_each(|&g| truth_count[g] += 1.0);
             f.tracks.iter().for_each(|&t| track_count[t] += 1.0);
         }
-        let alignment = |g: usize, t: usize| potential.get(&(g, t)).map_or(0.0, |&p| p / (truth_count[g] + track_count[t] - p));
+        let alignment = |g: usize, t: usize| {
+            potential
+                .get(&(g, t))
+                .map_or(0.0, |&p| p / (truth_count[g] + track_count[t] - p))
+        };
 
         // Second pass: per frame the assignment maximising alignment × similarity, counted at
         // each α where the pair is similar enough.
@@ -131,17 +160,25 @@ impl HotaEvaluator {
             let pairs = if n == 0 || m == 0 {
                 Vec::new()
             } else {
-                let score: Vec<f64> = (0..n * m).map(|k| alignment(f.truth[k / m], f.tracks[k % m]) * f.similarity[k]).collect();
+                let score: Vec<f64> = (0..n * m)
+                    .map(|k| alignment(f.truth[k / m], f.tracks[k % m]) * f.similarity[k])
+                    .collect();
                 max_score_assignment(&score, n, m)
             };
             for (a, &alpha) in alphas.iter().enumerate() {
-                let matched: Vec<(usize, usize)> = pairs.iter().copied().filter(|&(i, j)| f.similarity[i * m + j] >= alpha - f64::EPSILON).collect();
+                let matched: Vec<(usize, usize)> = pairs
+                    .iter()
+                    .copied()
+                    .filter(|&(i, j)| f.similarity[i * m + j] >= alpha - f64::EPSILON)
+                    .collect();
                 hota.true_positives[a] += matched.len() as u64;
                 hota.false_negatives[a] += (n - matched.len()) as u64;
                 hota.false_positives[a] += (m - matched.len()) as u64;
                 for &(i, j) in &matched {
                     similarity_sum[a] += f.similarity[i * m + j];
-                    matches.entry((f.truth[i], f.tracks[j])).or_insert([0; ALPHAS])[a] += 1;
+                    matches
+                        .entry((f.truth[i], f.tracks[j]))
+                        .or_insert([0; ALPHAS])[a] += 1;
                 }
             }
         }
@@ -157,7 +194,8 @@ impl HotaEvaluator {
             hota.ass_a[a] = ass_a / tp;
             hota.ass_re[a] = ass_re / tp;
             hota.ass_pr[a] = ass_pr / tp;
-            hota.loc_a[a] = similarity_sum[a].max(1e-10) / (hota.true_positives[a] as f64).max(1e-10);
+            hota.loc_a[a] =
+                similarity_sum[a].max(1e-10) / (hota.true_positives[a] as f64).max(1e-10);
         }
         hota
     }
@@ -183,7 +221,8 @@ fn dense_ids(ids: &mut HashMap<u64, usize>, objects: &[TrackedBox]) -> Option<Ve
 /// TrackEval's `_calculate_box_ious` on x0, y0, x1, y1 boxes: empty boxes and unions give 0.
 pub fn box_iou(a: [f64; 4], b: [f64; 4]) -> f64 {
     let eps = f64::EPSILON;
-    let intersection = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0) * (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let intersection =
+        (a[2].min(b[2]) - a[0].max(b[0])).max(0.0) * (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
     let area = |x: [f64; 4]| (x[2] - x[0]) * (x[3] - x[1]);
     let union = area(a) + area(b) - intersection;
     if area(a) <= eps || area(b) <= eps || union <= eps {
@@ -197,29 +236,50 @@ pub fn box_iou(a: [f64; 4], b: [f64; 4]) -> f64 {
 /// zero-score rows or columns.
 fn max_score_assignment(score: &[f64], n: usize, m: usize) -> Vec<(usize, usize)> {
     let k = n.max(m);
-    let cost = lapjv::Matrix::from_shape_fn((k, k), |(i, j)| if i < n && j < m { -score[i * m + j] } else { 0.0 });
+    let cost = lapjv::Matrix::from_shape_fn((k, k), |(i, j)| {
+        if i < n && j < m {
+            -score[i * m + j]
+        } else {
+            0.0
+        }
+    });
     // LAPJV fails only on non-finite costs, which box IoUs never give.
     let Ok((row_to_col, _)) = lapjv::lapjv(&cost) else {
         return Vec::new();
     };
-    (0..n).filter(|&i| row_to_col[i] < m).map(|i| (i, row_to_col[i])).collect()
+    (0..n)
+        .filter(|&i| row_to_col[i] < m)
+        .map(|i| (i, row_to_col[i]))
+        .collect()
 }
 
 impl Hota {
     fn empty() -> Self {
-        Hota { true_positives: [0; ALPHAS], false_negatives: [0; ALPHAS], false_positives: [0; ALPHAS], ass_a: [0.0; ALPHAS], ass_re: [0.0; ALPHAS], ass_pr: [0.0; ALPHAS], loc_a: [0.0; ALPHAS] }
+        Hota {
+            true_positives: [0; ALPHAS],
+            false_negatives: [0; ALPHAS],
+            false_positives: [0; ALPHAS],
+            ass_a: [0.0; ALPHAS],
+            ass_re: [0.0; ALPHAS],
+            ass_pr: [0.0; ALPHAS],
+            loc_a: [0.0; ALPHAS],
+        }
     }
 
     pub fn det_re(&self, a: usize) -> f64 {
-        self.true_positives[a] as f64 / ((self.true_positives[a] + self.false_negatives[a]) as f64).max(1.0)
+        self.true_positives[a] as f64
+            / ((self.true_positives[a] + self.false_negatives[a]) as f64).max(1.0)
     }
 
     pub fn det_pr(&self, a: usize) -> f64 {
-        self.true_positives[a] as f64 / ((self.true_positives[a] + self.false_positives[a]) as f64).max(1.0)
+        self.true_positives[a] as f64
+            / ((self.true_positives[a] + self.false_positives[a]) as f64).max(1.0)
     }
 
     pub fn det_a(&self, a: usize) -> f64 {
-        self.true_positives[a] as f64 / ((self.true_positives[a] + self.false_negatives[a] + self.false_positives[a]) as f64).max(1.0)
+        self.true_positives[a] as f64
+            / ((self.true_positives[a] + self.false_negatives[a] + self.false_positives[a]) as f64)
+                .max(1.0)
     }
 
     /// HOTA_α = √(DetA_α · AssA_α).
@@ -251,7 +311,12 @@ pub fn combine_sequences(sequences: &[Hota]) -> Hota {
         combined.false_negatives[a] = sequences.iter().map(|s| s.false_negatives[a]).sum();
         combined.false_positives[a] = sequences.iter().map(|s| s.false_positives[a]).sum();
         let tp = combined.true_positives[a] as f64;
-        let weighted = |field: fn(&Hota) -> &[f64; ALPHAS]| sequences.iter().map(|s| field(s)[a] * s.true_positives[a] as f64).sum::<f64>();
+        let weighted = |field: fn(&Hota) -> &[f64; ALPHAS]| {
+            sequences
+                .iter()
+                .map(|s| field(s)[a] * s.true_positives[a] as f64)
+                .sum::<f64>()
+        };
         combined.ass_a[a] = weighted(|s| &s.ass_a) / tp.max(1.0);
         combined.ass_re[a] = weighted(|s| &s.ass_re) / tp.max(1.0);
         combined.ass_pr[a] = weighted(|s| &s.ass_pr) / tp.max(1.0);
@@ -275,28 +340,62 @@ mod tests {
         // 1/(2 + 1 − 1) = 1/2. For the 11 α ≤ 0.55 both frames match: DetA 1, AssA (1·½ + 1·½)/2
         // = ½, AssRe ½, AssPr 1, LocA (1 + 0.55)/2. For the 8 α above, frame 1 only: TP 1, FN 1,
         // FP 1, DetA ⅓, AssA ½, LocA 1.
-        let truth = [TrackedBox { id: 1, bbox: [0.0, 0.0, 10.0, 10.0] }];
+        let truth = [TrackedBox {
+            id: 1,
+            bbox: [0.0, 0.0, 10.0, 10.0],
+        }];
         let mut evaluator = HotaEvaluator::new();
-        evaluator.add_frame(&truth, &[TrackedBox { id: 10, bbox: [0.0, 0.0, 10.0, 10.0] }]).unwrap();
-        evaluator.add_frame(&truth, &[TrackedBox { id: 20, bbox: [0.0, 0.0, 10.0, 5.5] }]).unwrap();
+        evaluator
+            .add_frame(
+                &truth,
+                &[TrackedBox {
+                    id: 10,
+                    bbox: [0.0, 0.0, 10.0, 10.0],
+                }],
+            )
+            .unwrap();
+        evaluator
+            .add_frame(
+                &truth,
+                &[TrackedBox {
+                    id: 20,
+                    bbox: [0.0, 0.0, 10.0, 5.5],
+                }],
+            )
+            .unwrap();
         let s = evaluator.finish().scores();
-        assert!(close(s.hota, (11.0 * 0.5f64.sqrt() + 8.0 * (1.0f64 / 6.0).sqrt()) / 19.0), "{s:?}");
+        assert!(
+            close(
+                s.hota,
+                (11.0 * 0.5f64.sqrt() + 8.0 * (1.0f64 / 6.0).sqrt()) / 19.0
+            ),
+            "{s:?}"
+        );
         assert!(close(s.det_a, (11.0 + 8.0 / 3.0) / 19.0));
         assert!(close(s.ass_a, 0.5) && close(s.ass_re, 0.5) && close(s.ass_pr, 1.0));
         assert!(close(s.det_re, (11.0 + 4.0) / 19.0) && close(s.det_pr, (11.0 + 4.0) / 19.0));
         assert!(close(s.loc_a, (11.0 * 0.775 + 8.0) / 19.0));
         // Two copies of a sequence combine to the sequence itself.
         let one = evaluator.finish();
-        assert!(close(combine_sequences(&[one.clone(), one]).scores().hota, s.hota));
+        assert!(close(
+            combine_sequences(&[one.clone(), one]).scores().hota,
+            s.hota
+        ));
     }
 
     #[test]
     fn no_tracks_and_repeated_ids() {
-        let truth = [TrackedBox { id: 1, bbox: [0.0, 0.0, 10.0, 10.0] }];
+        let truth = [TrackedBox {
+            id: 1,
+            bbox: [0.0, 0.0, 10.0, 10.0],
+        }];
         let mut evaluator = HotaEvaluator::new();
         evaluator.add_frame(&truth, &[]).unwrap();
         let h = evaluator.finish();
-        assert_eq!((h.false_negatives[0], h.scores().hota, h.scores().loc_a), (1, 0.0, 1.0));
+        assert_eq!(
+            (h.false_negatives[0], h.scores().hota, h.scores().loc_a),
+            (1, 0.0, 1.0)
+        );
         assert!(evaluator.add_frame(&[truth[0], truth[0]], &[]).is_err());
     }
 }

@@ -2,13 +2,28 @@
 //! uses, each after a line of 80 `=` and `MSG: package/Type`, as rosbag2 and Foxglove write them.
 
 const TIME: (&str, &str) = ("builtin_interfaces/Time", "int32 sec\nuint32 nanosec\n");
-const HEADER: (&str, &str) = ("std_msgs/Header", "builtin_interfaces/Time stamp\nstring frame_id\n");
+const HEADER: (&str, &str) = (
+    "std_msgs/Header",
+    "builtin_interfaces/Time stamp\nstring frame_id\n",
+);
 const VECTOR3: (&str, &str) = ("geometry_msgs/Vector3", "float64 x\nfloat64 y\nfloat64 z\n");
-const QUATERNION: (&str, &str) = ("geometry_msgs/Quaternion", "float64 x\nfloat64 y\nfloat64 z\nfloat64 w\n");
-const TRANSFORM: (&str, &str) = ("geometry_msgs/Transform", "Vector3 translation\nQuaternion rotation\n");
-const TRANSFORM_STAMPED: (&str, &str) = ("geometry_msgs/TransformStamped", "std_msgs/Header header\nstring child_frame_id\nTransform transform\n");
+const QUATERNION: (&str, &str) = (
+    "geometry_msgs/Quaternion",
+    "float64 x\nfloat64 y\nfloat64 z\nfloat64 w\n",
+);
+const TRANSFORM: (&str, &str) = (
+    "geometry_msgs/Transform",
+    "Vector3 translation\nQuaternion rotation\n",
+);
+const TRANSFORM_STAMPED: (&str, &str) = (
+    "geometry_msgs/TransformStamped",
+    "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
+);
 const NAV_SAT_STATUS: (&str, &str) = ("sensor_msgs/NavSatStatus", "int8 status\nuint16 service\n");
-const ROI: (&str, &str) = ("sensor_msgs/RegionOfInterest", "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n");
+const ROI: (&str, &str) = (
+    "sensor_msgs/RegionOfInterest",
+    "uint32 x_offset\nuint32 y_offset\nuint32 height\nuint32 width\nbool do_rectify\n",
+);
 
 const IMAGE: &str = "std_msgs/Header header\nuint32 height\nuint32 width\nstring encoding\nuint8 is_bigendian\nuint32 step\nuint8[] data\n";
 const COMPRESSED_IMAGE: &str = "std_msgs/Header header\nstring format\nuint8[] data\n";
@@ -39,7 +54,17 @@ pub fn ros2msg(kind: MessageKind) -> Option<String> {
         MessageKind::Imu => compose(IMU, &[HEADER, TIME, QUATERNION, VECTOR3]),
         MessageKind::NavSatFix => compose(NAV_SAT_FIX, &[HEADER, TIME, NAV_SAT_STATUS]),
         MessageKind::MagneticField => compose(MAGNETIC_FIELD, &[HEADER, TIME, VECTOR3]),
-        MessageKind::Tf => compose(TF_MESSAGE, &[TRANSFORM_STAMPED, HEADER, TIME, TRANSFORM, VECTOR3, QUATERNION]),
+        MessageKind::Tf => compose(
+            TF_MESSAGE,
+            &[
+                TRANSFORM_STAMPED,
+                HEADER,
+                TIME,
+                TRANSFORM,
+                VECTOR3,
+                QUATERNION,
+            ],
+        ),
         MessageKind::Odometry | MessageKind::PoseStamped => return None,
     })
 }

@@ -33,12 +33,19 @@ pub struct WireError {
 
 impl de::Error for WireError {
     fn custom<T: std::fmt::Display>(msg: T) -> Self {
-        WireError { message: msg.to_string(), offset: 0, len: 0 }
+        WireError {
+            message: msg.to_string(),
+            offset: 0,
+            len: 0,
+        }
     }
 }
 
 /// Decodes one message of type `T` from `payload`.
-pub fn from_payload<'de, T: Deserialize<'de>>(payload: &'de [u8], dialect: Dialect) -> Result<T, WireError> {
+pub fn from_payload<'de, T: Deserialize<'de>>(
+    payload: &'de [u8],
+    dialect: Dialect,
+) -> Result<T, WireError> {
     let mut de = WireDeserializer::new(payload, dialect)?;
     T::deserialize(&mut de).map_err(|mut e| {
         // serde-generated errors (`custom`) do not know where they happened.
@@ -61,21 +68,37 @@ pub struct WireDeserializer<'de> {
 
 impl<'de> WireDeserializer<'de> {
     pub fn new(input: &'de [u8], dialect: Dialect) -> Result<Self, WireError> {
-        let mut de = WireDeserializer { input, pos: 0, origin: 0, big_endian: false, dialect };
+        let mut de = WireDeserializer {
+            input,
+            pos: 0,
+            origin: 0,
+            big_endian: false,
+            dialect,
+        };
         if dialect == Dialect::Cdr {
             let header = de.take(4, "CDR encapsulation header")?;
-            de.big_endian = match (header[0], header[1]) {
-                (0x00, 0x00) => true,
-                (0x00, 0x01) => false,
-                (a, b) => return Err(de.error_at(0, format!("unsupported CDR encapsulation {a:#04x} {b:#04x} (plain CDR expected)"))),
-            };
+            de.big_endian =
+                match (header[0], header[1]) {
+                    (0x00, 0x00) => true,
+                    (0x00, 0x01) => false,
+                    (a, b) => return Err(de.error_at(
+                        0,
+                        format!(
+                            "unsupported CDR encapsulation {a:#04x} {b:#04x} (plain CDR expected)"
+                        ),
+                    )),
+                };
             de.origin = 4;
         }
         Ok(de)
     }
 
     fn error_at(&self, offset: usize, message: String) -> WireError {
-        WireError { message, offset, len: self.input.len() }
+        WireError {
+            message,
+            offset,
+            len: self.input.len(),
+        }
     }
 
     fn take(&mut self, n: usize, what: &str) -> Result<&'de [u8], WireError> {
@@ -86,7 +109,13 @@ impl<'de> WireDeserializer<'de> {
                 self.pos = end;
                 Ok(bytes)
             }
-            None => Err(self.error_at(self.pos, format!("message too short: {what} needs {n} bytes, {} left", self.input.len() - self.pos))),
+            None => Err(self.error_at(
+                self.pos,
+                format!(
+                    "message too short: {what} needs {n} bytes, {} left",
+                    self.input.len() - self.pos
+                ),
+            )),
         }
     }
 
@@ -102,7 +131,10 @@ impl<'de> WireDeserializer<'de> {
 
     fn fixed<const N: usize>(&mut self, what: &str) -> Result<[u8; N], WireError> {
         self.align(N)?;
-        let mut bytes: [u8; N] = self.take(N, what)?.try_into().expect("take returned N bytes");
+        let mut bytes: [u8; N] = self
+            .take(N, what)?
+            .try_into()
+            .expect("take returned N bytes");
         if self.big_endian {
             bytes.reverse();
         }
@@ -113,7 +145,13 @@ impl<'de> WireDeserializer<'de> {
         let n = u32::from_le_bytes(self.fixed::<4>(what)?) as usize;
         // A corrupt length must not make us reserve gigabytes: no element is smaller than a byte.
         if n > self.input.len() - self.pos {
-            return Err(self.error_at(self.pos, format!("{what} of {n} exceeds the {} bytes left", self.input.len() - self.pos)));
+            return Err(self.error_at(
+                self.pos,
+                format!(
+                    "{what} of {n} exceeds the {} bytes left",
+                    self.input.len() - self.pos
+                ),
+            ));
         }
         Ok(n)
     }
@@ -128,7 +166,8 @@ impl<'de> WireDeserializer<'de> {
                 bytes = rest;
             }
         }
-        std::str::from_utf8(bytes).map_err(|e| self.error_at(start, format!("string is not UTF-8: {e}")))
+        std::str::from_utf8(bytes)
+            .map_err(|e| self.error_at(start, format!("string is not UTF-8: {e}")))
     }
 
     fn unsupported(&self, what: &str) -> WireError {
@@ -208,11 +247,19 @@ impl<'de> de::Deserializer<'de> for &mut WireDeserializer<'de> {
         visitor.visit_unit()
     }
 
-    fn deserialize_unit_struct<V: Visitor<'de>>(self, _name: &'static str, visitor: V) -> Result<V::Value, WireError> {
+    fn deserialize_unit_struct<V: Visitor<'de>>(
+        self,
+        _name: &'static str,
+        visitor: V,
+    ) -> Result<V::Value, WireError> {
         visitor.visit_unit()
     }
 
-    fn deserialize_newtype_struct<V: Visitor<'de>>(self, _name: &'static str, visitor: V) -> Result<V::Value, WireError> {
+    fn deserialize_newtype_struct<V: Visitor<'de>>(
+        self,
+        _name: &'static str,
+        visitor: V,
+    ) -> Result<V::Value, WireError> {
         visitor.visit_newtype_struct(self)
     }
 
@@ -223,11 +270,23 @@ impl<'de> de::Deserializer<'de> for &mut WireDeserializer<'de> {
     }
 
     /// Fixed-length arrays (`float64[9]`): the elements only.
-    fn deserialize_tuple<V: Visitor<'de>>(self, len: usize, visitor: V) -> Result<V::Value, WireError> {
-        visitor.visit_seq(Elements { de: self, left: len })
+    fn deserialize_tuple<V: Visitor<'de>>(
+        self,
+        len: usize,
+        visitor: V,
+    ) -> Result<V::Value, WireError> {
+        visitor.visit_seq(Elements {
+            de: self,
+            left: len,
+        })
     }
 
-    fn deserialize_tuple_struct<V: Visitor<'de>>(self, _name: &'static str, len: usize, visitor: V) -> Result<V::Value, WireError> {
+    fn deserialize_tuple_struct<V: Visitor<'de>>(
+        self,
+        _name: &'static str,
+        len: usize,
+        visitor: V,
+    ) -> Result<V::Value, WireError> {
         self.deserialize_tuple(len, visitor)
     }
 
@@ -235,14 +294,27 @@ impl<'de> de::Deserializer<'de> for &mut WireDeserializer<'de> {
         Err(self.unsupported("a map"))
     }
 
-    fn deserialize_struct<V: Visitor<'de>>(self, name: &'static str, fields: &'static [&'static str], visitor: V) -> Result<V::Value, WireError> {
+    fn deserialize_struct<V: Visitor<'de>>(
+        self,
+        name: &'static str,
+        fields: &'static [&'static str],
+        visitor: V,
+    ) -> Result<V::Value, WireError> {
         if name == "Header" && self.dialect == Dialect::Ros1 {
             self.take(4, "ROS1 header seq")?;
         }
-        visitor.visit_seq(Elements { de: self, left: fields.len() })
+        visitor.visit_seq(Elements {
+            de: self,
+            left: fields.len(),
+        })
     }
 
-    fn deserialize_enum<V: Visitor<'de>>(self, _name: &'static str, _variants: &'static [&'static str], _visitor: V) -> Result<V::Value, WireError> {
+    fn deserialize_enum<V: Visitor<'de>>(
+        self,
+        _name: &'static str,
+        _variants: &'static [&'static str],
+        _visitor: V,
+    ) -> Result<V::Value, WireError> {
         Err(self.unsupported("an enum"))
     }
 
@@ -267,7 +339,10 @@ struct Elements<'a, 'de> {
 impl<'de> de::SeqAccess<'de> for Elements<'_, 'de> {
     type Error = WireError;
 
-    fn next_element_seed<T: DeserializeSeed<'de>>(&mut self, seed: T) -> Result<Option<T::Value>, WireError> {
+    fn next_element_seed<T: DeserializeSeed<'de>>(
+        &mut self,
+        seed: T,
+    ) -> Result<Option<T::Value>, WireError> {
         if self.left == 0 {
             return Ok(None);
         }
@@ -327,7 +402,16 @@ mod tests {
 
     fn expected(payload: &[u8]) -> Sample<'_> {
         let data_start = payload.len() - 3;
-        Sample { header: Header { stamp: (-5, 7), frame_id: "cam" }, flag: 1, value: 2.5, fixed: [513, 2], data: &payload[data_start..] }
+        Sample {
+            header: Header {
+                stamp: (-5, 7),
+                frame_id: "cam",
+            },
+            flag: 1,
+            value: 2.5,
+            fixed: [513, 2],
+            data: &payload[data_start..],
+        }
     }
 
     #[test]
@@ -364,7 +448,10 @@ mod tests {
         let bytes = cdr(false);
         for cut in [0, 3, 4, 10, 17, 30, bytes.len() - 1] {
             let err = from_payload::<Sample>(&bytes[..cut], Dialect::Cdr).unwrap_err();
-            assert!(err.message.contains("too short") || err.message.contains("exceeds"), "cut {cut}: {err}");
+            assert!(
+                err.message.contains("too short") || err.message.contains("exceeds"),
+                "cut {cut}: {err}"
+            );
             assert_eq!(err.len, cut);
         }
         let mut huge = bytes.clone();
@@ -373,21 +460,30 @@ mod tests {
         assert!(err.message.contains("exceeds") && err.offset == 16, "{err}");
         let mut bad = bytes.clone();
         bad[1] = 0x07;
-        assert!(from_payload::<Sample>(&bad, Dialect::Cdr).unwrap_err().message.contains("encapsulation"));
+        assert!(from_payload::<Sample>(&bad, Dialect::Cdr)
+            .unwrap_err()
+            .message
+            .contains("encapsulation"));
     }
 }
 
 /// CDR (little-endian) serialisation of the same message structs, for writing campaigns: the
 /// inverse of [`from_payload`] with [`Dialect::Cdr`].
 pub fn to_cdr<T: serde::Serialize>(value: &T) -> Result<Vec<u8>, WireError> {
-    let mut out = CdrWriter { out: vec![0x00, 0x01, 0x00, 0x00] };
+    let mut out = CdrWriter {
+        out: vec![0x00, 0x01, 0x00, 0x00],
+    };
     value.serialize(&mut out)?;
     Ok(out.out)
 }
 
 impl serde::ser::Error for WireError {
     fn custom<T: std::fmt::Display>(msg: T) -> Self {
-        WireError { message: msg.to_string(), offset: 0, len: 0 }
+        WireError {
+            message: msg.to_string(),
+            offset: 0,
+            len: 0,
+        }
     }
 }
 
@@ -406,7 +502,9 @@ impl CdrWriter {
         self.out.extend(bytes);
     }
     fn length(&mut self, n: usize) -> Result<(), WireError> {
-        let n = u32::try_from(n).map_err(|_| <WireError as serde::ser::Error>::custom("sequence longer than 2³² elements"))?;
+        let n = u32::try_from(n).map_err(|_| {
+            <WireError as serde::ser::Error>::custom("sequence longer than 2³² elements")
+        })?;
         self.put(n.to_le_bytes());
         Ok(())
     }
@@ -456,7 +554,9 @@ impl<'a> serde::Serializer for &'a mut CdrWriter {
     put_primitive!(serialize_f32, f32);
     put_primitive!(serialize_f64, f64);
     fn serialize_char(self, v: char) -> Result<(), WireError> {
-        u8::try_from(v).map(|b| self.out.push(b)).map_err(|_| CdrWriter::unsupported("a non-ASCII char"))
+        u8::try_from(v)
+            .map(|b| self.out.push(b))
+            .map_err(|_| CdrWriter::unsupported("a non-ASCII char"))
     }
     fn serialize_str(self, v: &str) -> Result<(), WireError> {
         self.length(v.len() + 1)?;
@@ -481,13 +581,28 @@ impl<'a> serde::Serializer for &'a mut CdrWriter {
     fn serialize_unit_struct(self, _: &'static str) -> Result<(), WireError> {
         Ok(())
     }
-    fn serialize_unit_variant(self, _: &'static str, _: u32, _: &'static str) -> Result<(), WireError> {
+    fn serialize_unit_variant(
+        self,
+        _: &'static str,
+        _: u32,
+        _: &'static str,
+    ) -> Result<(), WireError> {
         Err(CdrWriter::unsupported("an enum"))
     }
-    fn serialize_newtype_struct<T: ?Sized + serde::Serialize>(self, _: &'static str, v: &T) -> Result<(), WireError> {
+    fn serialize_newtype_struct<T: ?Sized + serde::Serialize>(
+        self,
+        _: &'static str,
+        v: &T,
+    ) -> Result<(), WireError> {
         v.serialize(self)
     }
-    fn serialize_newtype_variant<T: ?Sized + serde::Serialize>(self, _: &'static str, _: u32, _: &'static str, _: &T) -> Result<(), WireError> {
+    fn serialize_newtype_variant<T: ?Sized + serde::Serialize>(
+        self,
+        _: &'static str,
+        _: u32,
+        _: &'static str,
+        _: &T,
+    ) -> Result<(), WireError> {
         Err(CdrWriter::unsupported("an enum"))
     }
     fn serialize_seq(self, len: Option<usize>) -> Result<Self, WireError> {
@@ -500,7 +615,13 @@ impl<'a> serde::Serializer for &'a mut CdrWriter {
     fn serialize_tuple_struct(self, _: &'static str, _: usize) -> Result<Self, WireError> {
         Ok(self)
     }
-    fn serialize_tuple_variant(self, _: &'static str, _: u32, _: &'static str, _: usize) -> Result<Self::SerializeTupleVariant, WireError> {
+    fn serialize_tuple_variant(
+        self,
+        _: &'static str,
+        _: u32,
+        _: &'static str,
+        _: usize,
+    ) -> Result<Self::SerializeTupleVariant, WireError> {
         Err(CdrWriter::unsupported("an enum"))
     }
     fn serialize_map(self, _: Option<usize>) -> Result<Self::SerializeMap, WireError> {
@@ -509,7 +630,13 @@ impl<'a> serde::Serializer for &'a mut CdrWriter {
     fn serialize_struct(self, _: &'static str, _: usize) -> Result<Self, WireError> {
         Ok(self)
     }
-    fn serialize_struct_variant(self, _: &'static str, _: u32, _: &'static str, _: usize) -> Result<Self::SerializeStructVariant, WireError> {
+    fn serialize_struct_variant(
+        self,
+        _: &'static str,
+        _: u32,
+        _: &'static str,
+        _: usize,
+    ) -> Result<Self::SerializeStructVariant, WireError> {
         Err(CdrWriter::unsupported("an enum"))
     }
     fn is_human_readable(&self) -> bool {
@@ -547,7 +674,8 @@ mod writer_tests {
     /// back rosbags' bytes exactly (modulo trailing padding): the writer is the reader's inverse.
     #[test]
     fn to_cdr_reproduces_rosbags_bytes() {
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/rosbag2_sqlite");
+        let path =
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/rosbag2_sqlite");
         let mut campaign = crate::io::Campaign::open(&path).unwrap();
         let mut n = 0;
         campaign
@@ -567,7 +695,13 @@ mod writer_tests {
                 }
                 .unwrap();
                 let theirs = m.data;
-                assert!(theirs.starts_with(&bytes) && theirs[bytes.len()..].iter().all(|&b| b == 0), "{}: {} vs {} bytes", m.channel.topic, bytes.len(), theirs.len());
+                assert!(
+                    theirs.starts_with(&bytes) && theirs[bytes.len()..].iter().all(|&b| b == 0),
+                    "{}: {} vs {} bytes",
+                    m.channel.topic,
+                    bytes.len(),
+                    theirs.len()
+                );
                 n += 1;
                 std::ops::ControlFlow::Continue(())
             })
