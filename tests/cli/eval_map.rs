@@ -3,23 +3,13 @@
 //! map.geojson alike, the ENU CSV ground truth like the GeoJSON one, `--by-rows` in the order of a
 //! trajectory that drives rows 2, 0, 1 and in row-number order, the tables, and clear errors.
 
-use std::process::Output;
-
 use crate::common;
 
-use common::{fixture, vinept};
+use common::{fixture, text, vinept};
 use serde_json::Value;
 
 /// Map coordinates are rounded to 1e-9° (as vinept's map.csv), so hand-worked errors hold to 0.1 mm.
 const TOLERANCE: f64 = 2e-4;
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 fn eval_json(args: &[&str]) -> Value {
     let mut all = vec!["eval"];

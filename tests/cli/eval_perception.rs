@@ -6,22 +6,12 @@
 
 use crate::common;
 
-use std::process::Output;
-
-use common::{fixture, tiny_campaign, vinept};
+use common::{fixture, text, tiny_campaign, vinept};
 use vinept::eval::perception::detection::IouType;
 use vinept::eval::perception::formats::{
     coco_summary, mot_hota, read_coco_ground_truth, read_coco_results, read_mot,
 };
 use vinept::landmarks::LandmarkClass;
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
 
 #[test]
 fn the_table_is_what_the_exported_coco_and_mot_files_give() {

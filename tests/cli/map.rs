@@ -4,19 +4,10 @@
 //! are clear errors.
 
 use std::path::Path;
-use std::process::Output;
 
 use crate::common;
 
-use common::{fixture, tiny_campaign, vinept};
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+use common::{fixture, text, tiny_campaign, vinept};
 
 const OUTPUTS: [&str; 10] = [
     "map.geojson",

@@ -4,19 +4,10 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
-use std::process::Output;
 
 use crate::common;
 
-use common::{fixture, tiny_campaign, vinept};
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+use common::{fixture, text, tiny_campaign, vinept};
 
 #[test]
 fn perceive_writes_tracked_observations_and_a_report_that_adds_up() {

@@ -5,19 +5,9 @@
 //! command's own behaviour on a tiny campaign: a figure beyond its limit fails the run with a
 //! table, a cached recording is reused.
 
-use std::process::Output;
-
 use crate::common;
 
-use common::{fixture, tiny_campaign, vinept};
-
-fn text(o: &Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&o.stdout),
-        String::from_utf8_lossy(&o.stderr)
-    )
-}
+use common::{fixture, text, tiny_campaign, vinept};
 
 #[test]
 #[ignore = "the slow tier: scripts/test runs it (cargo test --test cli -- --ignored)"]

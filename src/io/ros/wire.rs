@@ -77,17 +77,18 @@ impl<'de> WireDeserializer<'de> {
         };
         if dialect == Dialect::Cdr {
             let header = de.take(4, "CDR encapsulation header")?;
-            de.big_endian =
-                match (header[0], header[1]) {
-                    (0x00, 0x00) => true,
-                    (0x00, 0x01) => false,
-                    (a, b) => return Err(de.error_at(
+            de.big_endian = match (header[0], header[1]) {
+                (0x00, 0x00) => true,
+                (0x00, 0x01) => false,
+                (a, b) => {
+                    return Err(de.error_at(
                         0,
                         format!(
                             "unsupported CDR encapsulation {a:#04x} {b:#04x} (plain CDR expected)"
                         ),
-                    )),
-                };
+                    ))
+                }
+            };
             de.origin = 4;
         }
         Ok(de)
