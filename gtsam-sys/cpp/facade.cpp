@@ -15,6 +15,7 @@
 #include <string>
 
 #include "gtsam-sys/cpp/GpsLeverArmFactor.h"
+#include "gtsam-sys/cpp/PreintegratedGpsFactor.h"
 #include "gtsam-sys/cpp/HeadingFactor.h"
 #include "gtsam-sys/cpp/NonHolonomicFactor.h"
 #include "gtsam-sys/src/ffi.rs.h"
@@ -260,6 +261,12 @@ rust::Vec<double> Preintegrated::covariance() const {
   return to_row_major(plain_->preintMeasCov());
 }
 
+gtsam::PreintegratedImuMeasurements Preintegrated::motion() const {
+  if (plain_) return *plain_;
+  return gtsam::PreintegratedImuMeasurements(base(),
+                                             combined_->preintMeasCov().topLeftCorner<9, 9>());
+}
+
 // ------------------------------------------------------------------------------------- graph
 
 std::unique_ptr<Graph> new_graph() { return std::make_unique<Graph>(); }
@@ -324,6 +331,17 @@ void Graph::add_gps_lever_arm(std::uint64_t key, const Vec3 &position, const Vec
   require_finite(to_eigen(position), "GPS position");
   require_finite(to_eigen(lever_arm), "GPS lever arm");
   inner.emplace_shared<GpsLeverArmFactor>(key, to_eigen(position), to_eigen(lever_arm), noise.model);
+}
+
+void Graph::add_gps_preintegrated(std::uint64_t pose_i, std::uint64_t velocity_i,
+                                  std::uint64_t bias_i, const Preintegrated &pim,
+                                  const Vec3 &position, const Vec3 &lever_arm, const Noise &noise) {
+  require_dim(noise, 3, "preintegrated GPS factor");
+  require_finite(to_eigen(position), "GPS position");
+  require_finite(to_eigen(lever_arm), "GPS lever arm");
+  inner.emplace_shared<PreintegratedGpsFactor>(pose_i, velocity_i, bias_i, pim.motion(),
+                                               to_eigen(position), to_eigen(lever_arm),
+                                               noise.model);
 }
 
 void Graph::add_attitude(std::uint64_t key, const Vec3 &nav_direction, const Vec3 &body_direction,

@@ -95,6 +95,9 @@ class Preintegrated {
   double delta_t() const;
   NavState predict(const NavState &state, const Bias &bias) const;
   rust::Vec<double> covariance() const;
+  // The motion preintegrated so far, without the combined form's bias random walk (which only
+  // the CombinedImuFactor between keyframes uses).
+  gtsam::PreintegratedImuMeasurements motion() const;
 
   // Exactly one is set, as chosen by ImuParams::combined.
   std::unique_ptr<gtsam::PreintegratedImuMeasurements> plain_;
@@ -126,6 +129,9 @@ class Graph {
   void add_gps(std::uint64_t key, const Vec3 &position, const Noise &noise);
   void add_gps_lever_arm(std::uint64_t key, const Vec3 &position, const Vec3 &lever_arm,
                          const Noise &noise);
+  void add_gps_preintegrated(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t bias_i,
+                             const Preintegrated &pim, const Vec3 &position,
+                             const Vec3 &lever_arm, const Noise &noise);
   void add_attitude(std::uint64_t key, const Vec3 &nav_direction, const Vec3 &body_direction,
                     const Noise &noise);
   void add_heading(std::uint64_t key, double yaw, const Noise &noise);

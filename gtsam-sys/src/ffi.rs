@@ -162,6 +162,17 @@ pub(crate) mod bridge {
             lever_arm: &Vec3,
             noise: &Noise,
         ) -> Result<()>;
+        #[allow(clippy::too_many_arguments)]
+        fn add_gps_preintegrated(
+            self: Pin<&mut Graph>,
+            pose_i: u64,
+            velocity_i: u64,
+            bias_i: u64,
+            pim: &Preintegrated,
+            position: &Vec3,
+            lever_arm: &Vec3,
+            noise: &Noise,
+        ) -> Result<()>;
         fn add_attitude(
             self: Pin<&mut Graph>,
             key: u64,

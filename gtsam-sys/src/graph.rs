@@ -176,6 +176,35 @@ impl FactorGraph {
             .during("GpsLeverArmFactor")
     }
 
+    /// A GPS fix at an instant after keyframe i, placed through `pim`, the IMU motion
+    /// preintegrated from keyframe i to that instant (see `cpp/PreintegratedGpsFactor.h`): the
+    /// antenna at `lever_arm` of the predicted pose on the ENU position `enu`. It involves
+    /// keyframe i's (pose, velocity) and bias. The factor keeps a copy of `pim` as it is now.
+    /// `noise` is 3-dimensional (metres); it should include the preintegration's own position
+    /// uncertainty ([`Preintegration::covariance`]).
+    pub fn add_gps_preintegrated(
+        &mut self,
+        i: (Key, Key),
+        bias_i: Key,
+        pim: &Preintegration,
+        enu: &Vector3<f64>,
+        lever_arm: &Vector3<f64>,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_gps_preintegrated(
+                i.0 .0,
+                i.1 .0,
+                bias_i.0,
+                &pim.inner,
+                &vec3_to_ffi(enu),
+                &vec3_to_ffi(lever_arm),
+                &noise.inner,
+            )
+            .during("PreintegratedGpsFactor")
+    }
+
     /// `Pose3AttitudeFactor` on roll and pitch: the estimated orientation must map the
     /// body-frame gravity direction measured by the AHRS, `R_ahrsᵀ · [0, 0, -1]`, onto the ENU
     /// gravity direction `[0, 0, -1]`. Yaw is left free. `noise` is 2-dimensional (radians).

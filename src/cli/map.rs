@@ -64,6 +64,8 @@ struct AblationArgs {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 enum FactorKind {
     Gnss,
+    /// The fixes between keyframes (through the preintegrated motion); `gnss` leaves out both.
+    GnssBetweenKeyframes,
     Attitude,
     Heading,
     NonHolonomic,
@@ -83,6 +85,7 @@ impl AblationArgs {
         for f in &self.no_factor {
             let switch = match f {
                 FactorKind::Gnss => &mut config.factors.gnss,
+                FactorKind::GnssBetweenKeyframes => &mut config.factors.gnss_between_keyframes,
                 FactorKind::Attitude => &mut config.factors.attitude,
                 FactorKind::Heading => &mut config.factors.heading,
                 FactorKind::NonHolonomic => &mut config.factors.non_holonomic,

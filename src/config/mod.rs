@@ -113,6 +113,9 @@ pub struct Localization {
     pub keyframe_interval: f64,
     pub keyframe_distance: f64,
     pub gps_sigma_floor: f64,
+    /// Where a fix's σ comes from: its NavSatFix covariance when filled, else
+    /// `gps_sigma_by_status`; or always `gps_sigma_by_status`.
+    pub gps_covariance_source: NoiseSource,
     pub gps_sigma_by_status: [f64; 3],
     pub gps_correlated_sigma: f64,
     pub gps_correlation_time: f64,
@@ -155,7 +158,9 @@ pub enum HeadingSource {
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
-pub enum ImuNoiseSource {
+/// Where a sensor's noise comes from: what its driver wrote in the messages, or the
+/// configuration.
+pub enum NoiseSource {
     Messages,
     Config,
 }
@@ -165,7 +170,7 @@ pub enum ImuNoiseSource {
 pub struct Imu {
     /// Where the white-noise densities come from: the IMU messages' covariances when they are
     /// filled, else the two densities below; or always the densities below.
-    pub noise_source: ImuNoiseSource,
+    pub noise_source: NoiseSource,
     pub accelerometer_noise_density: f64,
     pub gyroscope_noise_density: f64,
     pub accelerometer_bias_walk: f64,
@@ -179,6 +184,8 @@ pub struct Imu {
 #[serde(deny_unknown_fields)]
 pub struct Factors {
     pub gnss: bool,
+    /// The fixes that come between keyframes, placed through the preintegrated IMU motion.
+    pub gnss_between_keyframes: bool,
     pub attitude: bool,
     pub heading: bool,
     pub non_holonomic: bool,

@@ -1,6 +1,8 @@
 //! Robot localisation (paper §III-D1): keyframes on an iSAM2 factor graph with IMU
 //! preintegration between them, and per keyframe the RTK-GPS position (with the antenna's lever
-//! arm), the AHRS attitude, the heading and the non-holonomic factor.
+//! arm), the AHRS attitude, the heading and the non-holonomic factor. A fix that comes between
+//! keyframes is placed through the IMU motion preintegrated since the keyframe before it, so a
+//! 5–10 Hz receiver is used in full while keyframes stay half a second apart.
 //!
 //! Sensor samples must arrive in stamp order. The graph starts at a valid GNSS fix with the
 //! rover's orientation from, in order: an AHRS orientation of that instant; roll and pitch from
@@ -18,7 +20,7 @@ use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
 
 use super::MappingError;
-use crate::config::{Config, HeadingSource, ImuNoiseSource};
+use crate::config::{Config, HeadingSource, NoiseSource};
 use crate::geo::{Datum, Geodetic};
 use crate::io::sensors::{FixStatus, GnssFix, ImuSample, MagneticSample};
 
@@ -50,7 +52,7 @@ pub struct Keyframe {
 /// The IMU's white-noise densities, from its messages' covariances or from the configuration.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ImuNoise {
-    pub source: ImuNoiseSource,
+    pub source: NoiseSource,
     /// m/s²/√Hz and rad/s/√Hz: the square roots of the covariances' mean diagonals.
     pub accelerometer_noise_density: f64,
     pub gyroscope_noise_density: f64,
@@ -82,9 +84,16 @@ pub struct LocalizationTally {
     /// Valid fixes that fell between keyframes (keyframes are taken at most every
     /// `keyframe_distance` / `keyframe_interval`).
     pub gnss_between_keyframes: u64,
+    /// Those of them placed in the graph through the IMU motion preintegrated since the
+    /// keyframe before (`factors.gnss_between_keyframes`); the others were left out by the
+    /// consistency gate or by the switch.
+    pub gnss_preintegrated: u64,
     pub gnss_invalid: u64,
     /// Fixes without a usable covariance: σ by status from the configuration.
     pub gnss_without_covariance: u64,
+    /// Fixes whose σ came from `gps_sigma_by_status`: those without a covariance, or every fix
+    /// when `gps_covariance_source = "config"`.
+    pub gnss_sigma_by_status: u64,
     /// RTK float fixes (a differential status with a σ above `gps_correlated_sigma`): their
     /// error is correlated over seconds, so they were down-weighted.
     pub gnss_correlated: u64,
@@ -143,10 +152,10 @@ impl LocalizationTally {
                 l.attitude_skipped, l.keyframes, l.heading_skipped
             ));
         }
-        if config.imu.noise_source == ImuNoiseSource::Messages
+        if config.imu.noise_source == NoiseSource::Messages
             && l.imu_noise
                 .as_ref()
-                .is_some_and(|n| n.source == ImuNoiseSource::Config)
+                .is_some_and(|n| n.source == NoiseSource::Config)
         {
             warnings.push("the IMU messages carry no covariances: noise densities from [imu] of the configuration".to_string());
         }
@@ -179,6 +188,7 @@ pub struct LocalizationParams {
     keyframe_interval_ns: u64,
     keyframe_distance: f64,
     gps_sigma_floor: f64,
+    gps_covariance_source: NoiseSource,
     gps_sigma_by_status: [f64; 3],
     gps_correlated_sigma: f64,
     /// How long an RTK float solution's error persists, s.
@@ -197,7 +207,7 @@ pub struct LocalizationParams {
     start_course_distance: f64,
     start_heading_sigma: f64,
     imu: ImuParams,
-    imu_noise_source: ImuNoiseSource,
+    imu_noise_source: NoiseSource,
     bias_sigmas: [f64; 6],
     isam: Isam2Params,
     factors: crate::config::Factors,
@@ -235,6 +245,7 @@ impl LocalizationParams {
             keyframe_interval_ns: (l.keyframe_interval * 1e9).round() as u64,
             keyframe_distance: l.keyframe_distance,
             gps_sigma_floor: l.gps_sigma_floor,
+            gps_covariance_source: l.gps_covariance_source,
             gps_sigma_by_status: l.gps_sigma_by_status,
             gps_correlated_sigma: l.gps_correlated_sigma,
             gps_correlation_time: l.gps_correlation_time,
@@ -514,10 +525,14 @@ impl Localizer {
             return None;
         }
         let floor = self.params.gps_sigma_floor.powi(2);
+        let from_messages = self.params.gps_covariance_source == NoiseSource::Messages;
         let mut covariance = match fix.covariance {
-            Some(c) if c.iter().all(|x| x.is_finite()) && c[(0, 0)] > 0.0 => c,
+            Some(c) if from_messages && c.iter().all(|x| x.is_finite()) && c[(0, 0)] > 0.0 => c,
             _ => {
-                self.tally.gnss_without_covariance += 1;
+                self.tally.gnss_sigma_by_status += 1;
+                if from_messages {
+                    self.tally.gnss_without_covariance += 1;
+                }
                 let sigma = match fix.status {
                     FixStatus::Gbas => self.params.gps_sigma_by_status[2],
                     FixStatus::Sbas => self.params.gps_sigma_by_status[1],
@@ -534,7 +549,14 @@ impl Localizer {
         let since_last = self
             .last_fix
             .map_or(0, |last| fix.stamp.saturating_sub(last));
-        let interval = since_last.max(self.params.keyframe_interval_ns) as f64 * 1e-9;
+        // Weighed by the spacing of the fixes that reach the graph: every one of them when
+        // those between keyframes are placed too, else about one a keyframe interval.
+        let spacing = if self.params.factors.gnss_between_keyframes && since_last > 0 {
+            since_last
+        } else {
+            since_last.max(self.params.keyframe_interval_ns)
+        };
+        let interval = spacing as f64 * 1e-9;
         self.last_fix = Some(fix.stamp);
         if fix.status == FixStatus::Gbas
             && covariance[(0, 0)].max(covariance[(1, 1)]) > self.params.gps_correlated_sigma.powi(2)
@@ -561,19 +583,19 @@ impl Localizer {
         let interval = (count > 0).then(|| sum as f64 * 1e-9 / count as f64);
         let imu = &mut self.params.imu;
         match (self.params.imu_noise_source, self.imu_covariances, interval) {
-            (ImuNoiseSource::Messages, Some((a, g)), Some(dt)) if dt > 0.0 => {
+            (NoiseSource::Messages, Some((a, g)), Some(dt)) if dt > 0.0 => {
                 (imu.accelerometer_covariance, imu.gyroscope_covariance) = (a * dt, g * dt);
                 self.imu_noise_settled = true;
                 ImuNoise {
-                    source: ImuNoiseSource::Messages,
+                    source: NoiseSource::Messages,
                     accelerometer_noise_density: density(&(a * dt)),
                     gyroscope_noise_density: density(&(g * dt)),
                 }
             }
             (source, ..) => {
-                self.imu_noise_settled = source == ImuNoiseSource::Config;
+                self.imu_noise_settled = source == NoiseSource::Config;
                 ImuNoise {
-                    source: ImuNoiseSource::Config,
+                    source: NoiseSource::Config,
                     accelerometer_noise_density: density(&imu.accelerometer_covariance),
                     gyroscope_noise_density: density(&imu.gyroscope_covariance),
                 }
@@ -614,8 +636,49 @@ impl Localizer {
             self.keyframe(fix.stamp, accepted.then_some(measured))
         } else {
             self.tally.gnss_between_keyframes += 1;
+            let factors = &self.params.factors;
+            if factors.gnss
+                && factors.gnss_between_keyframes
+                && fix.stamp > last.stamp
+                && self.consistent(fix.stamp, &measured, &predicted.pose)?
+            {
+                self.fix_between_keyframes(last.index, measured)?;
+            }
             Ok(())
         }
+    }
+
+    /// A fix after keyframe `k` (and before the next), placed through the motion preintegrated
+    /// since `k`. Its noise is the fix's plus the preintegration's own position uncertainty,
+    /// rotated into ENU (GTSAM orders that covariance rotation, position, velocity, in keyframe
+    /// k's body frame).
+    fn fix_between_keyframes(
+        &mut self,
+        k: u64,
+        (position, covariance): (Vector3<f64>, Matrix3<f64>),
+    ) -> Result<(), MappingError> {
+        let pim = self
+            .pim
+            .as_ref()
+            .expect("a fix between keyframes comes after the start");
+        let r = self.state.pose.rotation.to_rotation_matrix();
+        let motion: Matrix3<f64> = pim.covariance().fixed_view::<3, 3>(3, 3).into_owned();
+        let total = covariance + r.matrix() * motion * r.matrix().transpose();
+        let noise = NoiseModel::covariance(&nalgebra::DMatrix::from_column_slice(
+            3,
+            3,
+            total.as_slice(),
+        ))?;
+        self.pending.add_gps_preintegrated(
+            (Key::pose(k), Key::velocity(k)),
+            Key::bias(k),
+            pim,
+            &position,
+            &self.mounts.gnss_antenna,
+            &noise,
+        )?;
+        self.tally.gnss_preintegrated += 1;
+        Ok(())
     }
 
     /// The consistency test of a fix against the IMU's prediction of the antenna at its stamp:

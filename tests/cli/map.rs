@@ -124,6 +124,13 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
         "{loc}"
     );
     assert_eq!(n(loc, "keyframes_without_gnss"), 0);
+    // Every fix between keyframes reaches the graph through the preintegrated motion.
+    assert!(n(loc, "gnss_between_keyframes") > 0, "{loc}");
+    assert_eq!(
+        n(loc, "gnss_preintegrated"),
+        n(loc, "gnss_between_keyframes"),
+        "{loc}"
+    );
     let keyframes = n(loc, "keyframes");
     let tum = std::fs::read_to_string(out.join("trajectory.tum")).unwrap();
     assert_eq!(

@@ -130,6 +130,13 @@ fn trajectory_rms(map: &MapResult, truth: &SyntheticTraverse) -> (f64, f64) {
 /// The trajectory alone (no camera) over the first 40 s, from the IMU samples and magnetometer
 /// readings `strip` leaves.
 fn trajectory_only(strip: impl Fn(&mut SyntheticTraverse)) -> (MapResult, SyntheticTraverse) {
+    trajectory_only_with(Config::default(), strip)
+}
+
+fn trajectory_only_with(
+    mut config: Config,
+    strip: impl Fn(&mut SyntheticTraverse),
+) -> (MapResult, SyntheticTraverse) {
     let spec = february();
     let mut truth = synthetic_traverse(
         &spec,
@@ -139,7 +146,6 @@ fn trajectory_only(strip: impl Fn(&mut SyntheticTraverse)) -> (MapResult, Synthe
         },
     );
     strip(&mut truth);
-    let mut config = Config::default();
     config.factors.landmarks = false;
     let mounts = SensorMounts {
         imu: Isometry3::identity(),
@@ -159,6 +165,71 @@ fn trajectory_only(strip: impl Fn(&mut SyntheticTraverse)) -> (MapResult, Synthe
         map_traverse(&config, mounts, camera, inputs, |_, _| {}).unwrap(),
         truth,
     )
+}
+
+#[test]
+fn fixes_between_keyframes_reach_the_graph_through_the_preintegrated_motion() {
+    // The receiver gives 5 Hz and keyframes come at a fix at least 0.5 s after the last: about
+    // half the valid fixes fall between them.
+    let (with, truth) = trajectory_only(|_| {});
+    let mut config = Config::default();
+    config.factors.gnss_between_keyframes = false;
+    let (without, _) = trajectory_only_with(config, |_| {});
+    let l = &with.report.localization;
+    let valid = truth.gnss.len() as u64 - l.gnss_no_fix;
+    eprintln!("{valid} valid fixes: {} at keyframes, {} between, {} placed through the preintegration; without: {}", l.gnss_used, l.gnss_between_keyframes, l.gnss_preintegrated, without.report.localization.gnss_preintegrated);
+    assert!(l.gnss_between_keyframes * 5 > valid * 2, "{l:?}");
+    assert_eq!(
+        l.gnss_preintegrated, l.gnss_between_keyframes,
+        "none of the clean fixes is gated out"
+    );
+    assert_eq!(without.report.localization.gnss_preintegrated, 0);
+    assert_eq!(
+        without.report.localization.gnss_between_keyframes,
+        l.gnss_between_keyframes
+    );
+    let (rms_with, _) = trajectory_rms(&with, &truth);
+    let (rms_without, _) = trajectory_rms(&without, &truth);
+    eprintln!("horizontal RMS: {rms_with:.4} m with the fixes between keyframes, {rms_without:.4} m without");
+    // Twice the fixes would average white fix noise down by up to √2; the IMU, the attitude and
+    // the heading hold much of the trajectory already (7.9 against 8.5 mm measured).
+    assert!(rms_with < rms_without * 0.97, "{rms_with} vs {rms_without}");
+}
+
+#[test]
+fn a_drivers_covariance_can_be_overridden_by_the_configuration() {
+    // A driver that writes σ 3 m into every RTK fix (a wrong covariance, not a bad fix).
+    let pessimistic = |truth: &mut SyntheticTraverse| {
+        for f in &mut truth.gnss {
+            f.covariance = Some(nalgebra::Matrix3::identity() * 9.0);
+        }
+    };
+    let (as_written, truth) = trajectory_only(pessimistic);
+    let mut config = Config::default();
+    config.localization.gps_covariance_source = vinept::config::NoiseSource::Config;
+    let (by_status, _) = trajectory_only_with(config, pessimistic);
+    let (a, b) = (
+        &as_written.report.localization,
+        &by_status.report.localization,
+    );
+    let valid = truth.gnss.len() as u64 - b.gnss_no_fix - b.gnss_invalid;
+    assert_eq!(
+        (a.gnss_sigma_by_status, a.gnss_without_covariance),
+        (0, 0),
+        "{a:?}"
+    );
+    assert_eq!(
+        (b.gnss_sigma_by_status, b.gnss_without_covariance),
+        (valid, 0),
+        "{b:?}"
+    );
+    let (rms_as_written, _) = trajectory_rms(&as_written, &truth);
+    let (rms_by_status, _) = trajectory_rms(&by_status, &truth);
+    eprintln!("horizontal RMS: {rms_as_written:.4} m with the driver's 3 m, {rms_by_status:.4} m with σ by status");
+    assert!(
+        rms_by_status < rms_as_written / 2.0,
+        "{rms_by_status} vs {rms_as_written}"
+    );
 }
 
 fn without_orientation(truth: &mut SyntheticTraverse) {
@@ -527,9 +598,9 @@ fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
         map_traverse(config, mounts.clone(), camera.clone(), inputs, |_, _| {}).unwrap()
     };
     let down_weighted = map_with(&Config::default());
-    // A correlation time of one keyframe interval: each float fix counts as independent.
+    // A correlation time shorter than the fixes' interval: each float fix counts as independent.
     let mut config = Config::default();
-    config.localization.gps_correlation_time = config.localization.keyframe_interval;
+    config.localization.gps_correlation_time = 1e-3;
     let independent = map_with(&config);
     let (a, b) = (
         worst_error_between(&down_weighted, &truth, 15.0, 30.0),
@@ -537,8 +608,8 @@ fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
     );
     eprintln!("worst keyframe error in the float episode: {a:.3} m down-weighted, {b:.3} m counted as independent fixes; {} fixes down-weighted", down_weighted.report.localization.gnss_correlated);
     // Counted as independent, the episode's fixes outweigh the landmarks and the IMU and pull the path
-    // toward the offset (7.7 cm measured); down-weighted, the path stays at RTK-fixed quality
-    // (2.2 cm measured).
+    // toward the offset (12.1 cm measured); down-weighted, the path stays at RTK-fixed quality
+    // (3.3 cm measured; 2.8 and 8.0 cm with the fixes between keyframes left out).
     assert!(
         b > 0.06,
         "independent float fixes pull the trajectory toward the 0.54 m offset: {b}"

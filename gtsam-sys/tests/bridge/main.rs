@@ -8,5 +8,6 @@ mod gps_lever_arm;
 mod isam_estimate;
 mod jacobians;
 mod landmark;
+mod preintegrated_gps;
 mod relinearization;
 mod robust;
