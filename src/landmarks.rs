@@ -150,8 +150,8 @@ pub fn to_geojson(
     text
 }
 
-/// Reads Point features with a class property (others are errors naming the feature).
-pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>, GeoJsonError> {
+/// The FeatureCollection of a GeoJSON file.
+fn read_feature_collection(path: &Path) -> Result<FeatureCollection, GeoJsonError> {
     let shown = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|source| GeoJsonError::Io {
         path: shown.clone(),
@@ -168,6 +168,54 @@ pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>,
             path: shown.clone(),
             message: e.to_string(),
         })?;
+    Ok(collection)
+}
+
+/// A Point feature's position (GeoJSON's [longitude, latitude, height]), checked to lie on Earth.
+fn point_position(feature: &geojson::Feature) -> Result<Geodetic, String> {
+    let coords = match feature.geometry.as_ref().map(|g| &g.value) {
+        Some(GeometryValue::Point { coordinates: c }) if c.len() >= 2 => c.as_slice(),
+        Some(other) => {
+            return Err(format!(
+                "a {} where a Point was expected",
+                other.type_name()
+            ))
+        }
+        None => return Err("no geometry".into()),
+    };
+    let position = Geodetic {
+        lat: coords[1],
+        lon: coords[0],
+        alt: coords.get(2).copied().unwrap_or(0.0),
+    };
+    position
+        .on_earth()
+        .map_err(|e| format!("{e} (GeoJSON coordinates are [longitude, latitude, height])"))?;
+    Ok(position)
+}
+
+/// The positions of a GeoJSON file's Point features, whatever their properties (others are
+/// errors naming the feature).
+pub fn read_points(path: &Path) -> Result<Vec<Geodetic>, GeoJsonError> {
+    let collection = read_feature_collection(path)?;
+    collection
+        .features
+        .iter()
+        .enumerate()
+        .map(|(index, feature)| {
+            point_position(feature).map_err(|message| GeoJsonError::Feature {
+                path: path.display().to_string(),
+                index,
+                message,
+            })
+        })
+        .collect()
+}
+
+/// Reads Point features with a class property (others are errors naming the feature).
+pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>, GeoJsonError> {
+    let shown = path.display().to_string();
+    let collection = read_feature_collection(path)?;
     let mut points = Vec::with_capacity(collection.features.len());
     for (index, feature) in collection.features.iter().enumerate() {
         let fail = |message: String| GeoJsonError::Feature {
@@ -175,16 +223,7 @@ pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>,
             index,
             message,
         };
-        let coords = match feature.geometry.as_ref().map(|g| &g.value) {
-            Some(GeometryValue::Point { coordinates: c }) if c.len() >= 2 => c.as_slice(),
-            Some(other) => {
-                return Err(fail(format!(
-                    "a {} where a Point was expected",
-                    other.type_name()
-                )))
-            }
-            None => return Err(fail("no geometry".into())),
-        };
+        let position = point_position(feature).map_err(fail)?;
         let property = |name: &str| feature.properties.as_ref().and_then(|p| p.get(name));
         let class_value = property(&names.class)
             .and_then(JsonValue::as_str)
@@ -196,16 +235,6 @@ pub fn read_geojson(path: &Path, names: &PropertyNames) -> Result<Vec<MapPoint>,
                     .or_else(|| v.as_str().and_then(|s| s.trim().parse().ok()))
             })
         };
-        let position = Geodetic {
-            lat: coords[1],
-            lon: coords[0],
-            alt: coords.get(2).copied().unwrap_or(0.0),
-        };
-        position.on_earth().map_err(|e| {
-            fail(format!(
-                "{e} (GeoJSON coordinates are [longitude, latitude, height])"
-            ))
-        })?;
         points.push(MapPoint {
             id: number(property(&names.id)).unwrap_or(index as u64),
             class,

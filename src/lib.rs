@@ -10,6 +10,7 @@ pub mod environment;
 pub mod eval;
 pub mod files;
 pub mod geo;
+pub mod inventory;
 pub mod io;
 pub mod landmarks;
 pub mod mapping;

@@ -7,6 +7,7 @@ mod detect;
 mod doctor;
 mod eval;
 mod inspect;
+mod inventory;
 mod map;
 mod perceive;
 mod preview;
@@ -42,6 +43,7 @@ enum Command {
     Perceive(perceive::Args),
     Detect(detect::Args),
     Map(map::Args),
+    Inventory(inventory::Args),
     Eval(eval::Args),
     Regression(regression::Args),
     Doctor(doctor::Args),
@@ -77,6 +79,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Perceive(args) => perceive::run(&config, args),
         Command::Detect(args) => detect::run(&config, args),
         Command::Map(args) => map::run(config, args),
+        Command::Inventory(args) => inventory::run(&config, args),
         Command::Eval(args) => eval::run(&config, args),
         Command::Regression(args) => regression::run(&config, args),
         Command::Doctor(args) => doctor::run(&config, args),

@@ -227,6 +227,14 @@ pub struct Rows {
     pub min_landmarks: usize,
 }
 
+/// `vinept inventory`: the gaps of a row's planting pattern.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Inventory {
+    pub tolerance: f64,
+    pub min_trunks: usize,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Eval {
@@ -344,6 +352,7 @@ pub struct Config {
     pub association: Association,
     pub refinement: Refinement,
     pub rows: Rows,
+    pub inventory: Inventory,
     pub eval: Eval,
     pub plot: Plot,
     pub isam2: Isam2,
@@ -533,6 +542,7 @@ impl Config {
                 r.zero_displacement_sigma,
             ),
             ("rows.gap", self.rows.gap),
+            ("inventory.tolerance", self.inventory.tolerance),
             ("eval.gate_pole", self.eval.gate_pole),
             ("eval.gate_trunk", self.eval.gate_trunk),
             ("input.pair_tolerance", self.input.pair_tolerance),
@@ -550,6 +560,18 @@ impl Config {
                 "must be positive and finite",
             )?;
         }
+        check(
+            self.inventory.tolerance < 0.5,
+            "inventory.tolerance",
+            self.inventory.tolerance.to_string(),
+            "must be below 0.5 (of a spacing): any distance is within half a spacing of a whole number",
+        )?;
+        check(
+            self.inventory.min_trunks >= 2,
+            "inventory.min_trunks",
+            self.inventory.min_trunks.to_string(),
+            "must be at least 2 (a spacing needs two trunks)",
+        )?;
         check(
             a.depth_sigma_coefficient >= 0.0 && a.depth_sigma_coefficient.is_finite(),
             "association.depth_sigma_coefficient",

@@ -3,6 +3,7 @@
 //! to, the interchange formats those tools read, so a user's numbers can be reproduced with them.
 
 pub mod ablation;
+pub mod gaps;
 pub mod map;
 pub mod perception;
 pub mod trajectory;

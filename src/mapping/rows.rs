@@ -71,6 +71,27 @@ fn search(points: &[Vector2<f64>], from: f64, span: f64, steps: usize) -> f64 {
         .0
 }
 
+/// The principal direction of `points` (ENU east, north): the axis along which they spread most,
+/// with a fixed sign (towards east; north for a line due north–south), so that the same row runs
+/// the same way every time.
+pub fn principal_direction(points: &[Vector2<f64>]) -> Vector2<f64> {
+    let mean = points.iter().sum::<Vector2<f64>>() / points.len().max(1) as f64;
+    let scatter = points
+        .iter()
+        .map(|p| (p - mean) * (p - mean).transpose())
+        .sum::<nalgebra::Matrix2<f64>>();
+    let eigen = scatter.symmetric_eigen();
+    let along = eigen
+        .eigenvectors
+        .column(eigen.eigenvalues.imax())
+        .into_owned();
+    if along.x + 1e-12 * along.y < 0.0 {
+        -along
+    } else {
+        along
+    }
+}
+
 /// Assigns each of `points` (ENU east, north) a row. Fewer than two points: no rows.
 pub fn assign_rows(points: &[Vector2<f64>], params: &RowParams) -> RowAssignment {
     use std::f64::consts::{FRAC_PI_2, PI};

@@ -146,7 +146,7 @@ fn tenth_mm(v: f64) -> f64 {
     (v * 1e4).round() / 1e4
 }
 
-fn csv_bytes(
+pub(crate) fn csv_bytes(
     path: &Path,
     header: &[&str],
     rows: impl Iterator<Item = Vec<String>>,
@@ -302,26 +302,9 @@ pub fn rows_geojson(result: &MapResult) -> String {
     let features = rows
         .into_iter()
         .map(|(row, mut members)| {
-            let mean = members
-                .iter()
-                .map(|l| l.enu.xy())
-                .sum::<nalgebra::Vector2<f64>>()
-                / members.len() as f64;
-            let scatter = members
-                .iter()
-                .map(|l| (l.enu.xy() - mean) * (l.enu.xy() - mean).transpose())
-                .sum::<nalgebra::Matrix2<f64>>();
-            let eigen = scatter.symmetric_eigen();
-            let along = eigen
-                .eigenvectors
-                .column(eigen.eigenvalues.imax())
-                .into_owned();
-            // A fixed sign, so that the same row is drawn in the same direction every time.
-            let along = if along.x + 1e-12 * along.y < 0.0 {
-                -along
-            } else {
-                along
-            };
+            let xy: Vec<nalgebra::Vector2<f64>> = members.iter().map(|l| l.enu.xy()).collect();
+            let mean = xy.iter().sum::<nalgebra::Vector2<f64>>() / xy.len() as f64;
+            let along = crate::mapping::rows::principal_direction(&xy);
             members.sort_by(|a, b| {
                 (a.enu.xy() - mean)
                     .dot(&along)

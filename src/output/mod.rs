@@ -3,6 +3,7 @@
 pub mod annotate;
 pub mod boxplot;
 pub mod foxglove;
+pub mod inventory_files;
 pub mod map_files;
 pub mod plot;
 pub mod set;

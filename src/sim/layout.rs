@@ -45,11 +45,22 @@ pub struct Row {
     pub line: Vec<Vector2<f64>>,
 }
 
+/// A place in a row's planting pattern without its vine (dead, not replanted): the gap an
+/// inventory should find.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MissingVine {
+    pub row: u32,
+    /// Where the vine would stand, on the row's line, ENU.
+    pub base: Vector3<f64>,
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Layout {
     pub datum: Datum,
     pub rows: Vec<Row>,
     pub landmarks: Vec<SimLandmark>,
+    /// Known for a generated layout; a survey's is empty (a survey lists what stands).
+    pub missing_vines: Vec<MissingVine>,
 }
 
 /// The knobs of a generated vineyard (a campaign file's `[vineyard]`).
@@ -120,6 +131,7 @@ impl LayoutParams {
         };
         let mut rows = Vec::new();
         let mut landmarks = Vec::new();
+        let mut missing_vines = Vec::new();
         let mut next_id = 0u64;
         for r in 0..self.rows {
             let steps = (self.row_length / 2.0).ceil() as usize;
@@ -202,10 +214,15 @@ impl LayoutParams {
                 // Vines fill the span, starting half a spacing after the pole.
                 let vines = ((span / self.trunk_spacing).round() as usize).max(1);
                 for v in 0..vines {
+                    let sv = s + span * (v as f64 + 0.5) / vines as f64;
                     if rng.gen_bool(self.missing_vine) {
+                        let p = point_at(r, sv, 0.0);
+                        missing_vines.push(MissingVine {
+                            row: r,
+                            base: Vector3::new(p.x, p.y, 0.0),
+                        });
                         continue;
                     }
-                    let sv = s + span * (v as f64 + 0.5) / vines as f64;
                     let lean =
                         Vector3::new(rng.gen_range(-0.08..0.08), rng.gen_range(-0.08..0.08), 1.0)
                             .normalize();
@@ -225,6 +242,7 @@ impl LayoutParams {
             datum: Datum(self.datum),
             rows,
             landmarks,
+            missing_vines,
         }
     }
 }
@@ -315,6 +333,7 @@ impl Layout {
             datum,
             rows,
             landmarks,
+            missing_vines: Vec::new(),
         })
     }
 

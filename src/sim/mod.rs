@@ -269,6 +269,15 @@ struct Truth<'a> {
     datum: crate::geo::Geodetic,
     /// Every landmark exactly: base and top in the local ENU frame of `datum`.
     landmarks: Vec<LandmarkTruth>,
+    /// The places of the planting pattern without a vine (the gaps an inventory should find),
+    /// in the same frame.
+    missing_vines: Vec<MissingVineTruth>,
+}
+
+#[derive(Serialize)]
+struct MissingVineTruth {
+    row: u32,
+    base_enu: [f64; 3],
 }
 
 #[derive(Serialize)]
@@ -693,6 +702,14 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
                     row: l.row,
                     base_enu: l.base.into(),
                     top_enu: (l.base + l.axis * (l.height / l.axis.z)).into(),
+                })
+                .collect(),
+            missing_vines: layout
+                .missing_vines
+                .iter()
+                .map(|m| MissingVineTruth {
+                    row: m.row,
+                    base_enu: m.base.into(),
                 })
                 .collect(),
         };

@@ -417,6 +417,7 @@ mod tests {
             }),
             rows: vec![],
             landmarks: vec![pole(7, 4.0, 0.5, 0.05)],
+            missing_vines: vec![],
         };
         let (cam, k) = camera();
         let f = render(
@@ -461,6 +462,7 @@ mod tests {
             }),
             rows: vec![],
             landmarks: vec![pole(1, 6.0, 0.0, 0.2), pole(2, 3.0, 0.0, 0.05)],
+            missing_vines: vec![],
         };
         let (cam, k) = camera();
         let scene = Scene::new(&layout, Dressing::bare(false), Terrain::flat(), 0);

@@ -1822,6 +1822,7 @@ mod tests {
             }),
             rows: vec![],
             landmarks,
+            missing_vines: vec![],
         }
     }
 

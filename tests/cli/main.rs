@@ -8,6 +8,7 @@ mod detect;
 mod eval_map;
 mod eval_perception;
 mod hostile_input;
+mod inventory;
 mod map;
 mod perceive;
 mod perception_metrics;

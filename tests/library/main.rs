@@ -2,6 +2,7 @@
 //! simulator's sidecar, GTSAM's own results, numbers worked by hand.
 
 mod campaign_input;
+mod inventory;
 mod map_outputs;
 mod mapping_backend;
 mod motion;

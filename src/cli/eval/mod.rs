@@ -2,6 +2,7 @@
 
 mod ablation;
 mod formats;
+mod gaps;
 mod perception;
 
 use std::path::PathBuf;
@@ -82,6 +83,7 @@ enum Stage {
     Mot(formats::MotArgs),
     Perception(perception::Args),
     Ablation(ablation::Args),
+    Gaps(gaps::Args),
 }
 
 impl Args {
@@ -102,13 +104,14 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         Some(Stage::Mot(a)) => formats::mot(a),
         Some(Stage::Perception(a)) => perception::run(config, a),
         Some(Stage::Ablation(a)) => ablation::run(config, a),
+        Some(Stage::Gaps(a)) => gaps::run(config, a),
         None => score_map(config, args),
     }
 }
 
 fn score_map(config: &Config, args: Args) -> Result<()> {
     let (Some(map), Some(gt)) = (args.map.clone(), args.gt.clone()) else {
-        anyhow::bail!("vinept eval needs a MAP and --gt FILE (or a subcommand: perception, trajectory, coco, mot, ablation)");
+        anyhow::bail!("vinept eval needs a MAP and --gt FILE (or a subcommand: perception, trajectory, coco, mot, ablation, gaps)");
     };
     let truth = read_landmarks(&gt, &config.ground_truth, args.gt_datum)?;
     // A vinept map names its properties vinept's way; another file as the ground truth does.
