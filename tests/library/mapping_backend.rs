@@ -363,8 +363,11 @@ fn isam2s_running_estimate_is_at_the_optimum_levenberg_marquardt_finds() {
     let (stale, stale_lm) = error_ratio(&config);
     eprintln!("graph error at iSAM2's estimate {isam2:.1}, after LM {lm:.1}; bias threshold 0.1: {stale:.1} and {stale_lm:.1}");
     assert!(isam2 < 1.05 * lm, "iSAM2 {isam2} against LM {lm}");
+    // 525 against 179 measured (178.9 against 178.8 with the default thresholds). It was more
+    // than tenfold before the fixes between keyframes entered the graph: they hold the
+    // trajectory where a stale bias lets it drift, and add their own error to the optimum's.
     assert!(
-        stale > 10.0 * stale_lm,
+        stale > 2.0 * stale_lm,
         "the old thresholds were not far off: {stale} against {stale_lm}"
     );
 }
