@@ -16,7 +16,8 @@ use vinept::output::set::OutputSet;
 /// The vineyard's inventory from a map: per row its trunks and poles in order along the row,
 /// the vine spacing, and the gaps where the spacing says a vine is missing (a dead vine to
 /// replant, or one the robot did not map). Writes into DIR inventory.csv, inventory_rows.csv,
-/// gaps.geojson and run_report.json, as a set, and prints the table of rows.
+/// gaps.geojson, inventory.png (each row as a strip) and run_report.json, as a set, and prints
+/// the table of rows.
 #[derive(clap::Args)]
 pub struct Args {
     /// The map: a vinept map.geojson or map.csv, or any GeoJSON of points with a class property

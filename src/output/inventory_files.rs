@@ -1,7 +1,8 @@
 //! The inventory of a map ([`crate::inventory`]) as files: `inventory.csv` (every place of every
 //! row in order, gaps included), `inventory_rows.csv` (per row its counts, spacing and length),
-//! `gaps.geojson` (the gaps as points, for a GIS tool or a replanting list) and
-//! `run_report.json` (the summary and the parameters). Identical input gives identical bytes.
+//! `gaps.geojson` (the gaps as points, for a GIS tool or a replanting list), `inventory.png`
+//! (each row as a strip, [`super::inventory_strip`]) and `run_report.json` (the summary and the
+//! parameters). Identical input gives identical bytes.
 
 use std::path::{Path, PathBuf};
 
@@ -9,6 +10,7 @@ use geojson::{Feature, FeatureCollection, Geometry, JsonObject, JsonValue};
 use nalgebra::Vector3;
 use serde::Serialize;
 
+use super::inventory_strip::{plot_inventory, INVENTORY_PNG};
 use super::map_files::{csv_bytes, OutputError};
 use crate::files::write_atomic;
 use crate::geo::Datum;
@@ -64,7 +66,7 @@ fn mm(v: f64) -> String {
     format!("{v:.4}")
 }
 
-/// Writes the four files into `dir` (which must exist); `datum` is the ENU frame of the rows'
+/// Writes the five files into `dir` (which must exist); `datum` is the ENU frame of the rows'
 /// positions. Returns their paths.
 pub fn write_inventory(
     dir: &Path,
@@ -175,10 +177,17 @@ pub fn write_inventory(
         (dir.join(GAPS_GEOJSON), gaps_text.into_bytes()),
         (dir.join(super::set::RUN_REPORT), report_text.into_bytes()),
     ];
-    let mut written = Vec::with_capacity(files.len());
+    let mut written = Vec::with_capacity(files.len() + 1);
     for (path, bytes) in files {
         write_atomic(&path, &bytes).map_err(OutputError::io(&path))?;
         written.push(path);
     }
+    let picture = dir.join(INVENTORY_PNG);
+    let name = map.file_name().map_or_else(
+        || map.display().to_string(),
+        |n| n.to_string_lossy().into_owned(),
+    );
+    plot_inventory(&picture, rows, &format!("Inventory of {name}"))?;
+    written.insert(3, picture);
     Ok(written)
 }

@@ -4,6 +4,7 @@ pub mod annotate;
 pub mod boxplot;
 pub mod foxglove;
 pub mod inventory_files;
+pub mod inventory_strip;
 pub mod map_files;
 pub mod plot;
 pub mod set;

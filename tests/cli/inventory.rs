@@ -75,6 +75,17 @@ fn rows_spacing_and_gaps_of_a_hand_made_map() {
     assert_eq!(kinds[..5], ["pole", "gap", "trunk", "trunk", "gap"]);
     assert_eq!(kinds.len(), 7 + 3 + 3);
 
+    // The picture: two strips of 10 m over 1400 px from x = 450, the first at y = 50 + 28. The
+    // gap at 0.5 m is a red ring of radii 5.5–8 px around x = 520; the vine at 1.5 m an orange
+    // disc at x = 660; between them only the strip's grey line.
+    let png = image::open(out.join("inventory.png")).unwrap().to_rgb8();
+    assert_eq!(png.dimensions(), (1880, 208));
+    assert_eq!(png.get_pixel(520 + 7, 78).0, [214, 39, 40]);
+    assert_eq!(png.get_pixel(520, 78 - 7).0, [214, 39, 40]);
+    assert_ne!(png.get_pixel(520, 78).0, [214, 39, 40], "a ring, not a disc");
+    assert_eq!(png.get_pixel(660, 78).0, [255, 127, 14]);
+    assert_eq!(png.get_pixel(590, 90).0, [255, 255, 255]);
+
     // The same map again gives the same bytes.
     let again = dir.path().join("again");
     let o = vinept(&[
@@ -84,7 +95,12 @@ fn rows_spacing_and_gaps_of_a_hand_made_map() {
         again.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", text(&o));
-    for name in ["inventory.csv", "inventory_rows.csv", "gaps.geojson"] {
+    for name in [
+        "inventory.csv",
+        "inventory_rows.csv",
+        "gaps.geojson",
+        "inventory.png",
+    ] {
         assert_eq!(
             std::fs::read(out.join(name)).unwrap(),
             std::fs::read(again.join(name)).unwrap(),
