@@ -642,6 +642,7 @@ pub fn map_perceived(
     })?;
     timings.insert("backend".to_string(), t.elapsed().as_secs_f64());
     warnings.extend(result.report.localization.warnings(config));
+    warnings.extend(result.report.calibration.warnings());
     let wall = started.elapsed().as_secs_f64();
     timings.insert("total".to_string(), wall);
 

@@ -13,11 +13,9 @@
 // covariance.
 #pragma once
 
-#include <gtsam/geometry/Pose3.h>
-#include <gtsam/navigation/ImuBias.h>
-#include <gtsam/navigation/ImuFactor.h>
-#include <gtsam/navigation/NavState.h>
 #include <gtsam/nonlinear/NonlinearFactor.h>
+
+#include "gtsam-sys/cpp/PreintegratedPrediction.h"
 
 namespace vinept_gtsam {
 
@@ -43,23 +41,17 @@ class PreintegratedGpsFactor
                               boost::optional<gtsam::Matrix &> H_pose = boost::none,
                               boost::optional<gtsam::Matrix &> H_velocity = boost::none,
                               boost::optional<gtsam::Matrix &> H_bias = boost::none) const override {
-    gtsam::Matrix96 state_pose;
-    gtsam::Matrix93 state_velocity;
-    const gtsam::NavState x_i =
-        gtsam::NavState::FromPoseVelocity(pose, velocity, state_pose, state_velocity);
-    gtsam::Matrix9 predicted_state;
-    gtsam::Matrix96 predicted_bias;
-    const gtsam::NavState x_t = pim_.predict(x_i, bias, predicted_state, predicted_bias);
+    const PreintegratedPrediction x_t = predict_through(pim_, pose, velocity, bias);
     gtsam::Matrix39 position_state, attitude_state;
-    const gtsam::Point3 &p = x_t.position(position_state);
-    const gtsam::Rot3 &R = x_t.attitude(attitude_state);
+    const gtsam::Point3 &p = x_t.state.position(position_state);
+    const gtsam::Rot3 &R = x_t.state.attitude(attitude_state);
     gtsam::Matrix3 arm_rotation;
     const gtsam::Point3 arm = R.rotate(lever_arm_, arm_rotation);
     // de/dx_t, then down the chain to keyframe i's variables.
     const gtsam::Matrix39 error_state = position_state + arm_rotation * attitude_state;
-    if (H_pose) *H_pose = error_state * predicted_state * state_pose;
-    if (H_velocity) *H_velocity = error_state * predicted_state * state_velocity;
-    if (H_bias) *H_bias = error_state * predicted_bias;
+    if (H_pose) *H_pose = error_state * x_t.pose;
+    if (H_velocity) *H_velocity = error_state * x_t.velocity;
+    if (H_bias) *H_bias = error_state * x_t.bias;
     return p + arm - measured_;
   }
 

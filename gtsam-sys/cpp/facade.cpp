@@ -15,6 +15,7 @@
 #include <string>
 
 #include "gtsam-sys/cpp/GpsLeverArmFactor.h"
+#include "gtsam-sys/cpp/GpsTimeOffsetFactor.h"
 #include "gtsam-sys/cpp/PreintegratedGpsFactor.h"
 #include "gtsam-sys/cpp/HeadingFactor.h"
 #include "gtsam-sys/cpp/NonHolonomicFactor.h"
@@ -157,6 +158,9 @@ void Values::put_vector3(std::uint64_t key, const Vec3 &v, bool replace) {
 void Values::put_bias(std::uint64_t key, const Bias &bias, bool replace) {
   put(inner, key, to_gtsam(bias), replace);
 }
+void Values::put_scalar(std::uint64_t key, double value, bool replace) {
+  put(inner, key, value, replace);
+}
 void Values::insert_all(const Values &other) { inner.insert(other.inner); }
 void Values::erase(std::uint64_t key) { inner.erase(key); }
 
@@ -165,6 +169,7 @@ Vec3 Values::vector3(std::uint64_t key) const { return to_vec3(inner.at<Vector3>
 Bias Values::bias(std::uint64_t key) const {
   return from_gtsam(inner.at<gtsam::imuBias::ConstantBias>(key));
 }
+double Values::scalar(std::uint64_t key) const { return inner.at<double>(key); }
 
 rust::Vec<std::uint64_t> Values::keys() const {
   rust::Vec<std::uint64_t> out;
@@ -306,6 +311,12 @@ void Graph::add_prior_bias(std::uint64_t key, const Bias &bias, const Noise &noi
                                                                          noise.model);
 }
 
+void Graph::add_prior_scalar(std::uint64_t key, double value, const Noise &noise) {
+  require_dim(noise, 1, "scalar prior");
+  if (!std::isfinite(value)) throw std::invalid_argument("scalar prior is not finite");
+  inner.emplace_shared<gtsam::PriorFactor<double>>(key, value, noise.model);
+}
+
 void Graph::add_between_bias(std::uint64_t key1, std::uint64_t key2, const Noise &noise) {
   require_dim(noise, 6, "IMU bias random walk");
   inner.emplace_shared<gtsam::BetweenFactor<gtsam::imuBias::ConstantBias>>(
@@ -342,6 +353,20 @@ void Graph::add_gps_preintegrated(std::uint64_t pose_i, std::uint64_t velocity_i
   inner.emplace_shared<PreintegratedGpsFactor>(pose_i, velocity_i, bias_i, pim.motion(),
                                                to_eigen(position), to_eigen(lever_arm),
                                                noise.model);
+}
+
+void Graph::add_gps_time_offset(std::uint64_t pose_i, std::uint64_t velocity_i,
+                                std::uint64_t bias_i, std::uint64_t time_offset,
+                                const Preintegrated &pim, const Vec3 &position,
+                                const Vec3 &lever_arm, const Vec3 &angular_velocity,
+                                const Noise &noise) {
+  require_dim(noise, 3, "GPS time-offset factor");
+  require_finite(to_eigen(position), "GPS position");
+  require_finite(to_eigen(lever_arm), "GPS lever arm");
+  require_finite(to_eigen(angular_velocity), "angular velocity");
+  inner.emplace_shared<GpsTimeOffsetFactor>(pose_i, velocity_i, bias_i, time_offset, pim.motion(),
+                                            to_eigen(position), to_eigen(lever_arm),
+                                            to_eigen(angular_velocity), noise.model);
 }
 
 void Graph::add_attitude(std::uint64_t key, const Vec3 &nav_direction, const Vec3 &body_direction,
@@ -438,6 +463,9 @@ Vec3 Isam::estimate_vector3(std::uint64_t key) const {
 }
 Bias Isam::estimate_bias(std::uint64_t key) const {
   return from_gtsam(inner.calculateEstimate<gtsam::imuBias::ConstantBias>(key));
+}
+double Isam::estimate_scalar(std::uint64_t key) const {
+  return inner.calculateEstimate<double>(key);
 }
 rust::Vec<double> Isam::marginal_covariance(std::uint64_t key) const {
   return to_row_major(inner.marginalCovariance(key));

@@ -71,11 +71,13 @@ class Values {
   void put_pose(std::uint64_t key, const Pose3 &pose, bool replace);
   void put_vector3(std::uint64_t key, const Vec3 &v, bool replace);
   void put_bias(std::uint64_t key, const Bias &bias, bool replace);
+  void put_scalar(std::uint64_t key, double value, bool replace);
   void insert_all(const Values &other);
   void erase(std::uint64_t key);
   Pose3 pose(std::uint64_t key) const;
   Vec3 vector3(std::uint64_t key) const;
   Bias bias(std::uint64_t key) const;
+  double scalar(std::uint64_t key) const;
   bool exists(std::uint64_t key) const { return inner.exists(key); }
   std::size_t size() const { return inner.size(); }
   rust::Vec<std::uint64_t> keys() const;
@@ -123,6 +125,7 @@ class Graph {
   void add_prior_pose(std::uint64_t key, const Pose3 &pose, const Noise &noise);
   void add_prior_vector3(std::uint64_t key, const Vec3 &v, const Noise &noise);
   void add_prior_bias(std::uint64_t key, const Bias &bias, const Noise &noise);
+  void add_prior_scalar(std::uint64_t key, double value, const Noise &noise);
   void add_between_bias(std::uint64_t key1, std::uint64_t key2, const Noise &noise);
   void add_between_point3(std::uint64_t key1, std::uint64_t key2, const Vec3 &displacement,
                           const Noise &noise);
@@ -132,6 +135,10 @@ class Graph {
   void add_gps_preintegrated(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t bias_i,
                              const Preintegrated &pim, const Vec3 &position,
                              const Vec3 &lever_arm, const Noise &noise);
+  void add_gps_time_offset(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t bias_i,
+                           std::uint64_t time_offset, const Preintegrated &pim,
+                           const Vec3 &position, const Vec3 &lever_arm,
+                           const Vec3 &angular_velocity, const Noise &noise);
   void add_attitude(std::uint64_t key, const Vec3 &nav_direction, const Vec3 &body_direction,
                     const Noise &noise);
   void add_heading(std::uint64_t key, double yaw, const Noise &noise);
@@ -159,6 +166,7 @@ class Isam {
   Pose3 estimate_pose(std::uint64_t key) const;
   Vec3 estimate_vector3(std::uint64_t key) const;
   Bias estimate_bias(std::uint64_t key) const;
+  double estimate_scalar(std::uint64_t key) const;
   rust::Vec<double> marginal_covariance(std::uint64_t key) const;
   std::unique_ptr<Graph> factors() const;
 

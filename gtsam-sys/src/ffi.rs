@@ -95,11 +95,13 @@ pub(crate) mod bridge {
         fn put_pose(self: Pin<&mut Values>, key: u64, pose: &Pose3, replace: bool) -> Result<()>;
         fn put_vector3(self: Pin<&mut Values>, key: u64, v: &Vec3, replace: bool) -> Result<()>;
         fn put_bias(self: Pin<&mut Values>, key: u64, bias: &Bias, replace: bool) -> Result<()>;
+        fn put_scalar(self: Pin<&mut Values>, key: u64, value: f64, replace: bool) -> Result<()>;
         fn insert_all(self: Pin<&mut Values>, other: &Values) -> Result<()>;
         fn erase(self: Pin<&mut Values>, key: u64) -> Result<()>;
         fn pose(self: &Values, key: u64) -> Result<Pose3>;
         fn vector3(self: &Values, key: u64) -> Result<Vec3>;
         fn bias(self: &Values, key: u64) -> Result<Bias>;
+        fn scalar(self: &Values, key: u64) -> Result<f64>;
         fn exists(self: &Values, key: u64) -> bool;
         fn size(self: &Values) -> usize;
         fn keys(self: &Values) -> Vec<u64>;
@@ -141,6 +143,12 @@ pub(crate) mod bridge {
             bias: &Bias,
             noise: &Noise,
         ) -> Result<()>;
+        fn add_prior_scalar(
+            self: Pin<&mut Graph>,
+            key: u64,
+            value: f64,
+            noise: &Noise,
+        ) -> Result<()>;
         fn add_between_bias(
             self: Pin<&mut Graph>,
             key1: u64,
@@ -171,6 +179,19 @@ pub(crate) mod bridge {
             pim: &Preintegrated,
             position: &Vec3,
             lever_arm: &Vec3,
+            noise: &Noise,
+        ) -> Result<()>;
+        #[allow(clippy::too_many_arguments)]
+        fn add_gps_time_offset(
+            self: Pin<&mut Graph>,
+            pose_i: u64,
+            velocity_i: u64,
+            bias_i: u64,
+            time_offset: u64,
+            pim: &Preintegrated,
+            position: &Vec3,
+            lever_arm: &Vec3,
+            angular_velocity: &Vec3,
             noise: &Noise,
         ) -> Result<()>;
         fn add_attitude(
@@ -224,6 +245,7 @@ pub(crate) mod bridge {
         fn estimate_pose(self: &Isam, key: u64) -> Result<Pose3>;
         fn estimate_vector3(self: &Isam, key: u64) -> Result<Vec3>;
         fn estimate_bias(self: &Isam, key: u64) -> Result<Bias>;
+        fn estimate_scalar(self: &Isam, key: u64) -> Result<f64>;
         fn marginal_covariance(self: &Isam, key: u64) -> Result<Vec<f64>>;
         fn factors(self: &Isam) -> UniquePtr<Graph>;
 

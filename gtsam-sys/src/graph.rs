@@ -119,6 +119,14 @@ impl FactorGraph {
             .during("PriorFactor<ConstantBias>")
     }
 
+    /// A prior on a scalar variable (a calibration's nominal value); `noise` is 1-dimensional.
+    pub fn add_prior_scalar(&mut self, key: Key, value: f64, noise: &NoiseModel) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_prior_scalar(key.0, value, &noise.inner)
+            .during("PriorFactor<double>")
+    }
+
     /// Bias random walk between consecutive keyframes (with `ImuFactor`): zero expected change.
     pub fn add_bias_random_walk(&mut self, from: Key, to: Key, noise: &NoiseModel) -> Result<()> {
         self.inner
@@ -203,6 +211,41 @@ impl FactorGraph {
                 &noise.inner,
             )
             .during("PreintegratedGpsFactor")
+    }
+
+    /// A GPS fix stamped late by the scalar variable `time_offset` (seconds; see
+    /// `cpp/GpsTimeOffsetFactor.h`): placed through `pim`, the IMU motion preintegrated from
+    /// keyframe i to the fix's stamp (an empty one for a fix at keyframe i), the antenna at
+    /// `lever_arm` is taken back along its velocity by the offset, the body turning at
+    /// `angular_velocity` (rad/s, body frame). It involves keyframe i's (pose, velocity), its bias
+    /// and the offset. `noise` is 3-dimensional (metres), as for
+    /// [`FactorGraph::add_gps_preintegrated`].
+    #[allow(clippy::too_many_arguments)]
+    pub fn add_gps_time_offset(
+        &mut self,
+        i: (Key, Key),
+        bias_i: Key,
+        time_offset: Key,
+        pim: &Preintegration,
+        enu: &Vector3<f64>,
+        lever_arm: &Vector3<f64>,
+        angular_velocity: &Vector3<f64>,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_gps_time_offset(
+                i.0 .0,
+                i.1 .0,
+                bias_i.0,
+                time_offset.0,
+                &pim.inner,
+                &vec3_to_ffi(enu),
+                &vec3_to_ffi(lever_arm),
+                &vec3_to_ffi(angular_velocity),
+                &noise.inner,
+            )
+            .during("GpsTimeOffsetFactor")
     }
 
     /// `Pose3AttitudeFactor` on roll and pitch: the estimated orientation must map the

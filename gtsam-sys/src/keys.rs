@@ -2,7 +2,7 @@ use std::fmt;
 
 /// A GTSAM variable key, built like `gtsam::Symbol`: a character in the top byte, an index in
 /// the lower 56 bits. The paper's variables are `x` poses, `v` velocities, `b` IMU biases and
-/// `l` landmarks.
+/// `l` landmarks; online calibration adds `t` time offsets.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Key(pub u64);
 
@@ -33,6 +33,10 @@ impl Key {
     pub const fn landmark(j: u64) -> Key {
         Key::symbol(b'l', j)
     }
+    /// `T(s)`: the time offset of sensor `s`'s stamps (a scalar, seconds).
+    pub const fn time_offset(s: u64) -> Key {
+        Key::symbol(b't', s)
+    }
     pub const fn chr(self) -> u8 {
         (self.0 >> INDEX_BITS) as u8
     }
@@ -58,6 +62,7 @@ mod tests {
             (Key::velocity(7), b'v', 7),
             (Key::bias(123_456), b'b', 123_456),
             (Key::landmark((1 << 40) + 5), b'l', (1 << 40) + 5),
+            (Key::time_offset(0), b't', 0),
         ] {
             assert_eq!(key.0, crate::ffi::bridge::symbol(chr, index), "{key}");
         }

@@ -13,8 +13,8 @@ pub struct Values {
     pub(crate) inner: UniquePtr<bridge::Values>,
 }
 
-/// The variable types vinept stores: poses (`Isometry3`), points and velocities (`Vector3`) and
-/// IMU biases.
+/// The variable types vinept stores: poses (`Isometry3`), points and velocities (`Vector3`), IMU
+/// biases and scalars (`f64`: a calibration such as a sensor's time offset).
 pub trait Value: Sized + private::Sealed {
     #[doc(hidden)]
     fn put(
@@ -34,6 +34,7 @@ mod private {
     impl Sealed for nalgebra::Isometry3<f64> {}
     impl Sealed for nalgebra::Vector3<f64> {}
     impl Sealed for crate::imu::ImuBias {}
+    impl Sealed for f64 {}
 }
 
 pub(crate) fn pose_to_ffi(pose: &Isometry3<f64>) -> bridge::Pose3 {
@@ -123,6 +124,23 @@ impl Value for ImuBias {
     }
     fn estimate(isam: &bridge::Isam, key: u64) -> std::result::Result<Self, cxx::Exception> {
         isam.estimate_bias(key).map(|b| ImuBias::from_ffi(&b))
+    }
+}
+
+impl Value for f64 {
+    fn put(
+        &self,
+        values: Pin<&mut bridge::Values>,
+        key: u64,
+        replace: bool,
+    ) -> std::result::Result<(), cxx::Exception> {
+        values.put_scalar(key, *self, replace)
+    }
+    fn read(values: &bridge::Values, key: u64) -> std::result::Result<Self, cxx::Exception> {
+        values.scalar(key)
+    }
+    fn estimate(isam: &bridge::Isam, key: u64) -> std::result::Result<Self, cxx::Exception> {
+        isam.estimate_scalar(key)
     }
 }
 

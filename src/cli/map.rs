@@ -209,6 +209,15 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
         r.timings.isam2_update_p99 * 1e3,
         r.timings.refinement
     );
+    if let Some(e) = &r.calibration.gnss_time_offset {
+        println!(
+            "  calibration: GNSS stamps {:.1} ± {:.1} ms late (prior {:.1} ± {:.1} ms)",
+            e.estimate * 1e3,
+            e.sigma * 1e3,
+            e.prior.nominal * 1e3,
+            e.prior.sigma * 1e3
+        );
+    }
     for w in &run.report.warnings {
         eprintln!("vinept: warning: {w}");
     }

@@ -179,6 +179,16 @@ pub struct Imu {
     pub gyroscope_bias_sigma: f64,
 }
 
+/// Online calibration: the quantities the graph estimates, each from a prior at its nominal value.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Calibration {
+    /// Estimate how late the GNSS stamps are (s).
+    pub gnss_time_offset: bool,
+    pub gnss_time_offset_nominal: f64,
+    pub gnss_time_offset_sigma: f64,
+}
+
 /// Which factor types go into the graph (the ablation switches beyond the paper's).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -271,6 +281,7 @@ pub struct Isam2 {
     pub velocity_threshold: [f64; 3],
     pub bias_threshold: [f64; 6],
     pub landmark_threshold: [f64; 3],
+    pub time_offset_threshold: f64,
     pub relinearize_skip: i32,
 }
 
@@ -349,6 +360,7 @@ pub struct Config {
     pub localization: Localization,
     pub imu: Imu,
     pub factors: Factors,
+    pub calibration: Calibration,
     pub association: Association,
     pub refinement: Refinement,
     pub rows: Rows,
@@ -531,6 +543,10 @@ impl Config {
                 self.imu.accelerometer_bias_sigma,
             ),
             ("imu.gyroscope_bias_sigma", self.imu.gyroscope_bias_sigma),
+            (
+                "calibration.gnss_time_offset_sigma",
+                self.calibration.gnss_time_offset_sigma,
+            ),
             ("association.commit_after_lost", a.commit_after_lost),
             ("association.point_sigma", a.point_sigma),
             ("association.mad_lambda", a.mad_lambda),
@@ -560,6 +576,12 @@ impl Config {
                 "must be positive and finite",
             )?;
         }
+        check(
+            self.calibration.gnss_time_offset_nominal.abs() <= 1.0,
+            "calibration.gnss_time_offset_nominal",
+            self.calibration.gnss_time_offset_nominal.to_string(),
+            "must be within ±1 s (a stamp farther off is a clock, not a latency: input.max_stamp_offset)",
+        )?;
         check(
             self.inventory.tolerance < 0.5,
             "inventory.tolerance",
@@ -664,6 +686,10 @@ impl Config {
             ("isam2.velocity_threshold", &i.velocity_threshold[..]),
             ("isam2.bias_threshold", &i.bias_threshold[..]),
             ("isam2.landmark_threshold", &i.landmark_threshold[..]),
+            (
+                "isam2.time_offset_threshold",
+                std::slice::from_ref(&i.time_offset_threshold),
+            ),
         ] {
             check(
                 values.iter().all(|&v| v > 0.0 && v.is_finite()),

@@ -12,23 +12,8 @@ use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
 use super::map::assign;
-use super::EvalError;
+use super::{field, read, EvalError};
 use crate::geo::{Datum, Geodetic};
-
-fn field(path: &Path, field: &str, message: impl ToString) -> EvalError {
-    EvalError::Field {
-        path: path.to_path_buf(),
-        field: field.to_string(),
-        message: message.to_string(),
-    }
-}
-
-fn read(path: &Path) -> Result<String, EvalError> {
-    std::fs::read_to_string(path).map_err(|source| EvalError::Io {
-        path: path.to_path_buf(),
-        source,
-    })
-}
 
 #[derive(Deserialize)]
 struct MissingVine {

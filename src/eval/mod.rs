@@ -3,12 +3,13 @@
 //! to, the interchange formats those tools read, so a user's numbers can be reproduced with them.
 
 pub mod ablation;
+pub mod calibration;
 pub mod gaps;
 pub mod map;
 pub mod perception;
 pub mod trajectory;
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
@@ -34,4 +35,20 @@ pub enum EvalError {
     /// Input handed to an evaluator directly that the reference tools would refuse too.
     #[error("{0}")]
     Input(String),
+}
+
+/// An error in `field` of the JSON file `path`.
+fn field(path: &Path, field: &str, message: impl ToString) -> EvalError {
+    EvalError::Field {
+        path: path.to_path_buf(),
+        field: field.to_string(),
+        message: message.to_string(),
+    }
+}
+
+fn read(path: &Path) -> Result<String, EvalError> {
+    std::fs::read_to_string(path).map_err(|source| EvalError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
 }

@@ -13,8 +13,8 @@
 //! of it; without one that keyframe has no attitude or heading factor, and the skip is counted.
 
 use gtsam_sys::{
-    FactorGraph, ImuBias, ImuParams, Isam2, Isam2Params, Key, NavState, NoiseModel, Preintegration,
-    RobustKernel, Values,
+    FactorGraph, Factorization, ImuBias, ImuParams, Isam2, Isam2Params, Key, NavState, NoiseModel,
+    Preintegration, RobustKernel, Values,
 };
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
@@ -211,7 +211,19 @@ pub struct LocalizationParams {
     bias_sigmas: [f64; 6],
     isam: Isam2Params,
     factors: crate::config::Factors,
+    /// The prior of the GNSS time offset, when the graph estimates it.
+    gnss_time_offset: Option<ScalarPrior>,
 }
+
+/// A calibration's prior: its nominal value and how far off a set-up may have it.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct ScalarPrior {
+    pub nominal: f64,
+    pub sigma: f64,
+}
+
+/// The variable of the GNSS stamps' time offset (s): how late each stamp is.
+pub const GNSS_TIME_OFFSET: Key = Key::time_offset(0);
 
 /// The consistency test a fix passes to enter the graph (see `Localizer::consistent`).
 #[derive(Clone, Copy, Debug)]
@@ -282,11 +294,27 @@ impl LocalizationParams {
                         Key::landmark(0).chr(),
                         config.isam2.landmark_threshold.to_vec(),
                     ),
+                    (
+                        GNSS_TIME_OFFSET.chr(),
+                        vec![config.isam2.time_offset_threshold],
+                    ),
                 ],
                 relinearize_skip: config.isam2.relinearize_skip,
+                // A time offset ties every fix to one variable, and along straight rows it is
+                // nearly one with an along-track shift of the whole trajectory: iSAM2's Cholesky
+                // then finds the relinearised system indefinite, QR does not.
+                factorization: if config.calibration.gnss_time_offset {
+                    Factorization::Qr
+                } else {
+                    Factorization::Cholesky
+                },
                 ..Isam2Params::default()
             },
             factors: config.factors.clone(),
+            gnss_time_offset: config.calibration.gnss_time_offset.then_some(ScalarPrior {
+                nominal: config.calibration.gnss_time_offset_nominal,
+                sigma: config.calibration.gnss_time_offset_sigma,
+            }),
         }
     }
 }
@@ -301,6 +329,8 @@ pub struct Localizer {
     /// Estimate at the latest keyframe.
     state: NavState,
     bias: ImuBias,
+    /// The GNSS time offset's latest estimate (its nominal value when not estimated), s.
+    gnss_time_offset: f64,
     pim: Option<Preintegration>,
     /// Sensor time the preintegration has reached.
     integrated_until: u64,
@@ -333,6 +363,15 @@ pub struct Localizer {
     pub tally: LocalizationTally,
 }
 
+/// A valid fix in the local ENU frame, with the covariance it enters the graph with.
+#[derive(Clone, Copy, Debug)]
+struct EnuFix {
+    position: Vector3<f64>,
+    covariance: Matrix3<f64>,
+    /// An RTK float solution: its error persists for seconds (see `fix_enu`).
+    correlated: bool,
+}
+
 /// The pose of base_link at an instant between keyframes, relative to the latest keyframe.
 #[derive(Clone, Copy, Debug)]
 pub struct PoseAt {
@@ -355,6 +394,7 @@ impl Localizer {
         datum: Option<Datum>,
     ) -> Localizer {
         let isam = Isam2::new(&params.isam);
+        let gnss_time_offset = params.gnss_time_offset.map_or(0.0, |p| p.nominal);
         Localizer {
             params,
             mounts,
@@ -366,6 +406,7 @@ impl Localizer {
                 velocity: Vector3::zeros(),
             },
             bias: ImuBias::default(),
+            gnss_time_offset,
             pim: None,
             integrated_until: 0,
             last_motion: None,
@@ -393,6 +434,11 @@ impl Localizer {
     /// How far the fixes must move for a start from their course, m.
     pub fn start_course_distance(&self) -> f64 {
         self.params.start_course_distance
+    }
+
+    /// The GNSS time offset's prior, when the graph estimates it.
+    pub fn gnss_time_offset_prior(&self) -> Option<ScalarPrior> {
+        self.params.gnss_time_offset
     }
 
     pub fn datum(&self) -> Option<Datum> {
@@ -512,7 +558,7 @@ impl Localizer {
     }
 
     /// The fix's ENU position and covariance, or None when it is no fix.
-    fn fix_enu(&mut self, fix: &GnssFix, datum: &Datum) -> Option<(Vector3<f64>, Matrix3<f64>)> {
+    fn fix_enu(&mut self, fix: &GnssFix, datum: &Datum) -> Option<EnuFix> {
         let geodetic = Geodetic {
             lat: fix.latitude,
             lon: fix.longitude,
@@ -558,9 +604,10 @@ impl Localizer {
         };
         let interval = spacing as f64 * 1e-9;
         self.last_fix = Some(fix.stamp);
-        if fix.status == FixStatus::Gbas
-            && covariance[(0, 0)].max(covariance[(1, 1)]) > self.params.gps_correlated_sigma.powi(2)
-        {
+        let correlated = fix.status == FixStatus::Gbas
+            && covariance[(0, 0)].max(covariance[(1, 1)])
+                > self.params.gps_correlated_sigma.powi(2);
+        if correlated {
             let inflation = (self.params.gps_correlation_time / interval).max(1.0);
             covariance *= inflation;
             self.tally.gnss_correlated += 1;
@@ -570,7 +617,11 @@ impl Localizer {
         for i in 0..3 {
             covariance[(i, i)] = covariance[(i, i)].max(floor);
         }
-        Some((datum.to_enu(&geodetic), covariance))
+        Some(EnuFix {
+            position: datum.to_enu(&geodetic),
+            covariance,
+            correlated,
+        })
     }
 
     /// Settles preintegration's white noise (at the start, or at a keyframe while the messages
@@ -632,7 +683,7 @@ impl Localizer {
         let due = fix.stamp.saturating_sub(last.stamp) >= self.params.keyframe_interval_ns
             || moved.norm() >= self.params.keyframe_distance;
         if due && fix.stamp > last.stamp {
-            let accepted = self.consistent(fix.stamp, &measured, &predicted.pose)?;
+            let accepted = self.consistent(fix.stamp, &measured, &predicted)?;
             self.keyframe(fix.stamp, accepted.then_some(measured))
         } else {
             self.tally.gnss_between_keyframes += 1;
@@ -640,48 +691,89 @@ impl Localizer {
             if factors.gnss
                 && factors.gnss_between_keyframes
                 && fix.stamp > last.stamp
-                && self.consistent(fix.stamp, &measured, &predicted.pose)?
+                && self.consistent(fix.stamp, &measured, &predicted)?
             {
-                self.fix_between_keyframes(last.index, measured)?;
+                self.add_fix(last.index, true, measured)?;
+                self.tally.gnss_preintegrated += 1;
             }
             Ok(())
         }
     }
 
-    /// A fix after keyframe `k` (and before the next), placed through the motion preintegrated
-    /// since `k`. Its noise is the fix's plus the preintegration's own position uncertainty,
-    /// rotated into ENU (GTSAM orders that covariance rotation, position, velocity, in keyframe
-    /// k's body frame).
-    fn fix_between_keyframes(
-        &mut self,
-        k: u64,
-        (position, covariance): (Vector3<f64>, Matrix3<f64>),
-    ) -> Result<(), MappingError> {
+    /// The factor of a fix at keyframe `k`, or after it (`through_motion`: at the instant the
+    /// preintegration has reached, placed through the motion preintegrated since `k`); with the
+    /// GNSS time offset estimated, the antenna is taken back along its velocity by the offset.
+    /// Through the motion, its noise is the fix's plus the preintegration's own position
+    /// uncertainty, rotated into ENU (GTSAM orders that covariance rotation, position, velocity,
+    /// in keyframe k's body frame).
+    ///
+    /// An RTK float fix's error persists for seconds; it would pull the time offset, and so the
+    /// whole trajectory along its track (along a straight row the two are one), so it is taken
+    /// back by the offset's current estimate instead, without informing it.
+    fn add_fix(&mut self, k: u64, through_motion: bool, fix: EnuFix) -> Result<(), MappingError> {
+        let EnuFix {
+            mut position,
+            covariance,
+            correlated,
+        } = fix;
+        let offset_factor = self.params.gnss_time_offset.is_some() && !correlated;
+        if self.params.gnss_time_offset.is_some() && correlated {
+            position += self.predict()?.velocity * self.gnss_time_offset;
+        }
+        let (keys, bias) = ((Key::pose(k), Key::velocity(k)), Key::bias(k));
+        let antenna = &self.mounts.gnss_antenna;
         let pim = self
             .pim
             .as_ref()
-            .expect("a fix between keyframes comes after the start");
-        let r = self.state.pose.rotation.to_rotation_matrix();
-        let motion: Matrix3<f64> = pim.covariance().fixed_view::<3, 3>(3, 3).into_owned();
-        let total = covariance + r.matrix() * motion * r.matrix().transpose();
+            .expect("a fix's factor comes after the start");
+        let total = if through_motion {
+            let r = self.state.pose.rotation.to_rotation_matrix();
+            let motion: Matrix3<f64> = pim.covariance().fixed_view::<3, 3>(3, 3).into_owned();
+            covariance + r.matrix() * motion * r.matrix().transpose()
+        } else {
+            covariance
+        };
         let noise = NoiseModel::covariance(&nalgebra::DMatrix::from_column_slice(
             3,
             3,
             total.as_slice(),
         ))?;
-        self.pending.add_gps_preintegrated(
-            (Key::pose(k), Key::velocity(k)),
-            Key::bias(k),
-            pim,
-            &position,
-            &self.mounts.gnss_antenna,
-            &noise,
-        )?;
-        self.tally.gnss_preintegrated += 1;
+        let graph = &mut self.pending;
+        match (offset_factor, through_motion) {
+            (false, true) => {
+                graph.add_gps_preintegrated(keys, bias, pim, &position, antenna, &noise)?
+            }
+            (false, false) => graph.add_gps_with_lever_arm(keys.0, &position, antenna, &noise)?,
+            (true, _) => {
+                // At the keyframe itself the fix is placed through no motion at all.
+                let at_keyframe;
+                let motion = if through_motion {
+                    pim
+                } else {
+                    at_keyframe = Preintegration::new(&self.params.imu, &self.bias)?;
+                    &at_keyframe
+                };
+                let turning = self
+                    .last_motion
+                    .map_or(Vector3::zeros(), |m| m.angular_velocity)
+                    - self.bias.gyroscope;
+                graph.add_gps_time_offset(
+                    keys,
+                    bias,
+                    GNSS_TIME_OFFSET,
+                    motion,
+                    &position,
+                    antenna,
+                    &turning,
+                    &noise,
+                )?;
+            }
+        }
         Ok(())
     }
 
-    /// The consistency test of a fix against the IMU's prediction of the antenna at its stamp:
+    /// The consistency test of a fix against the IMU's prediction of the antenna at its stamp
+    /// (less the GNSS time offset's estimate):
     /// the miss within `sigmas` of the combined σ of the fix and the prediction (at least
     /// `floor`). The prediction's σ comes from iSAM2's marginals of the last keyframe (its
     /// position; its heading and velocity carried over the time since) plus `drift` · t² of IMU
@@ -690,12 +782,18 @@ impl Localizer {
     fn consistent(
         &mut self,
         stamp: u64,
-        (position, covariance): &(Vector3<f64>, Matrix3<f64>),
-        predicted: &Isometry3<f64>,
+        EnuFix {
+            position,
+            covariance,
+            ..
+        }: &EnuFix,
+        predicted: &NavState,
     ) -> Result<bool, MappingError> {
         let gate = self.params.gnss_gate;
-        let antenna = predicted * nalgebra::Point3::from(self.mounts.gnss_antenna);
-        let miss = (position - antenna.coords).xy().norm();
+        let antenna = predicted.pose * nalgebra::Point3::from(self.mounts.gnss_antenna);
+        let miss = (position - antenna.coords + predicted.velocity * self.gnss_time_offset)
+            .xy()
+            .norm();
         let last = *self
             .keyframes
             .last()
@@ -759,11 +857,12 @@ impl Localizer {
     /// magnetometer's or the course's heading (see the module's documentation); its velocity
     /// from the previous fix when one is recent, else zero, with a wide prior; zero bias.
     /// Waits (counting the fix) while no orientation can be had.
-    fn start(
-        &mut self,
-        stamp: u64,
-        (position, covariance): (Vector3<f64>, Matrix3<f64>),
-    ) -> Result<(), MappingError> {
+    fn start(&mut self, stamp: u64, fix: EnuFix) -> Result<(), MappingError> {
+        let EnuFix {
+            position,
+            covariance,
+            ..
+        } = fix;
         let p = &self.params;
         let history = &mut self.fixes_before_start;
         while history
@@ -858,13 +957,22 @@ impl Localizer {
             &ImuBias::default(),
             &sigma_noise(&p.bias_sigmas)?,
         )?;
+        if let Some(prior) = p.gnss_time_offset {
+            graph.add_prior_scalar(
+                GNSS_TIME_OFFSET,
+                prior.nominal,
+                &NoiseModel::isotropic(1, prior.sigma)?,
+            )?;
+            self.pending_values
+                .insert(GNSS_TIME_OFFSET, &prior.nominal)?;
+        }
         self.tally.start = Some(source);
         self.state = NavState { pose, velocity };
         self.bias = ImuBias::default();
         self.tally.imu_noise = Some(self.imu_noise());
         self.pim = Some(Preintegration::new(&self.params.imu, &self.bias)?);
         self.integrated_until = stamp;
-        self.add_keyframe_factors(0, stamp, Some((position, covariance)))?;
+        self.add_keyframe_factors(0, stamp, Some(fix))?;
         self.pending_values.insert(x0, &self.state.pose)?;
         self.pending_values
             .insert(Key::velocity(0), &self.state.velocity)?;
@@ -885,20 +993,15 @@ impl Localizer {
         &mut self,
         k: u64,
         stamp: u64,
-        gnss: Option<(Vector3<f64>, Matrix3<f64>)>,
+        gnss: Option<EnuFix>,
     ) -> Result<(), MappingError> {
         let (x, v) = (Key::pose(k), Key::velocity(k));
+        if let (Some(fix), true) = (gnss, self.params.factors.gnss) {
+            self.add_fix(k, false, fix)?;
+        }
         let orientation = self.orientation_at(stamp);
         let p = &self.params;
         let graph = &mut self.pending;
-        if let (Some((position, covariance)), true) = (gnss, p.factors.gnss) {
-            let noise = NoiseModel::covariance(&nalgebra::DMatrix::from_column_slice(
-                3,
-                3,
-                covariance.as_slice(),
-            ))?;
-            graph.add_gps_with_lever_arm(x, &position, &self.mounts.gnss_antenna, &noise)?;
-        }
         if let (Some(q), true) = (orientation, p.factors.attitude) {
             graph.add_attitude(x, &q, &NoiseModel::isotropic(2, p.attitude_sigma)?)?;
         } else if p.factors.attitude {
@@ -927,11 +1030,7 @@ impl Localizer {
     }
 
     /// A keyframe at `stamp`, with the IMU factor from the previous one.
-    fn keyframe(
-        &mut self,
-        stamp: u64,
-        gnss: Option<(Vector3<f64>, Matrix3<f64>)>,
-    ) -> Result<(), MappingError> {
+    fn keyframe(&mut self, stamp: u64, gnss: Option<EnuFix>) -> Result<(), MappingError> {
         self.integrate_to(stamp)?;
         let k = self.keyframes.len() as u64;
         let predicted = self.predict()?;
@@ -983,6 +1082,9 @@ impl Localizer {
             velocity: self.isam.estimate_of(Key::velocity(k))?,
         };
         self.bias = self.isam.estimate_of(Key::bias(k))?;
+        if self.params.gnss_time_offset.is_some() {
+            self.gnss_time_offset = self.isam.estimate_of(GNSS_TIME_OFFSET)?;
+        }
         if self.imu_noise_settled {
             self.pim.as_mut().expect("started").reset(&self.bias);
         } else {

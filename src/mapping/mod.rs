@@ -1,8 +1,8 @@
 //! The mapping back-end (paper §III-D): robot localisation on a factor graph solved with iSAM2
-//! (IMU preintegration, RTK-GPS, attitude, heading, non-holonomic factors), landmark data
-//! association (deferred per-track commitment, MAD rejection, class-aware merging), bearing–range
-//! landmark factors, and the map refinement after the traverse (DBSCAN, zero-displacement
-//! factors, full re-optimisation).
+//! (IMU preintegration, RTK-GPS, attitude, heading, non-holonomic factors; the GNSS time offset
+//! as online calibration), landmark data association (deferred per-track commitment, MAD
+//! rejection, class-aware merging), bearing–range landmark factors, and the map refinement after
+//! the traverse (DBSCAN, zero-displacement factors, full re-optimisation).
 //!
 //! Its output, a [`MapResult`], is plain data in the local ENU frame of its [`Datum`]; the
 //! writers in `crate::output` turn it into files.
@@ -24,7 +24,9 @@ use crate::io::sensors::{GnssFix, ImuSample, MagneticSample};
 use crate::landmarks::LandmarkClass;
 use crate::perception::observations::Observation;
 use association::{AssociationParams, AssociationTally, Associator, CameraModel};
-use localization::{LocalizationParams, LocalizationTally, Localizer, SensorMounts};
+use localization::{
+    LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts, GNSS_TIME_OFFSET,
+};
 
 #[derive(Debug, thiserror::Error)]
 pub enum MappingError {
@@ -111,7 +113,55 @@ pub struct MappingReport {
     pub map_points: usize,
     pub map_points_by_class: std::collections::BTreeMap<String, usize>,
     pub rows: RowsReport,
+    pub calibration: CalibrationReport,
     pub timings: BackendTimings,
+}
+
+/// What the graph estimated of the set-up (online calibration), each beside its prior.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct CalibrationReport {
+    /// How late the GNSS stamps were, s (`calibration.gnss_time_offset`).
+    pub gnss_time_offset: Option<CalibrationEstimate>,
+}
+
+/// One calibration's estimate and σ from the final marginals, with its prior.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct CalibrationEstimate {
+    pub estimate: f64,
+    pub sigma: f64,
+    pub prior: ScalarPrior,
+}
+
+impl CalibrationEstimate {
+    /// Whether the data told the graph more than its prior: a σ under half the prior's. When
+    /// not, the campaign did not make it observable and the estimate stays near the nominal.
+    pub fn observed(&self) -> bool {
+        self.sigma < 0.5 * self.prior.sigma
+    }
+}
+
+impl CalibrationReport {
+    /// An estimate the campaign did not make observable, or one far (beyond twice the prior's
+    /// σ) from its nominal value, one line each.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut warnings = Vec::new();
+        if let Some(e) = &self.gnss_time_offset {
+            let ms = |s: f64| s * 1e3;
+            if !e.observed() {
+                warnings.push(format!(
+                    "the GNSS time offset was hardly observed (σ {:.1} ms of the prior's {:.1} ms: few turns or changes of speed); its estimate {:.1} ms stays near the nominal {:.1} ms",
+                    ms(e.sigma), ms(e.prior.sigma), ms(e.estimate), ms(e.prior.nominal)
+                ));
+            }
+            if (e.estimate - e.prior.nominal).abs() > 2.0 * e.prior.sigma {
+                warnings.push(format!(
+                    "the GNSS stamps are {:.1} ± {:.1} ms late, far from the nominal {:.1} ms (calibration.gnss_time_offset_nominal): check the driver's stamping",
+                    ms(e.estimate), ms(e.sigma), ms(e.prior.nominal)
+                ));
+            }
+        }
+        warnings
+    }
 }
 
 /// What the row assignment found (see [`rows`]).
@@ -417,6 +467,13 @@ impl Backend {
                 azimuth_deg: found.azimuth.to_degrees(),
                 without_row: found.rows.iter().filter(|r| r.is_none()).count(),
             };
+        }
+        if let Some(prior) = self.localizer.gnss_time_offset_prior() {
+            report.calibration.gnss_time_offset = Some(CalibrationEstimate {
+                estimate: solution.get(GNSS_TIME_OFFSET)?,
+                sigma: marginals.covariance(GNSS_TIME_OFFSET)?[(0, 0)].sqrt(),
+                prior,
+            });
         }
         let trajectory = self.trajectory(&solution, &marginals)?;
         report.timings.marginals = started.elapsed().as_secs_f64();

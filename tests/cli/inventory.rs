@@ -82,7 +82,11 @@ fn rows_spacing_and_gaps_of_a_hand_made_map() {
     assert_eq!(png.dimensions(), (1880, 208));
     assert_eq!(png.get_pixel(520 + 7, 78).0, [214, 39, 40]);
     assert_eq!(png.get_pixel(520, 78 - 7).0, [214, 39, 40]);
-    assert_ne!(png.get_pixel(520, 78).0, [214, 39, 40], "a ring, not a disc");
+    assert_ne!(
+        png.get_pixel(520, 78).0,
+        [214, 39, 40],
+        "a ring, not a disc"
+    );
     assert_eq!(png.get_pixel(660, 78).0, [255, 127, 14]);
     assert_eq!(png.get_pixel(590, 90).0, [255, 255, 255]);
 

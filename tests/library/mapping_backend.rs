@@ -53,6 +53,17 @@ fn run(config: &Config, outliers: f64) -> (Result<MapResult, MappingError>, Synt
     )
 }
 
+/// The configuration for the synthetic traverse's fixes, stamped at the epoch they measured: the
+/// GNSS time offset is not estimated. Tests of other mechanisms use it, so that the offset's own
+/// wander along a straight minute, where it is one with an along-track shift of the trajectory,
+/// does not blur what they measure (`the_gnss_time_offset_follows_how_late_the_stamps_are`
+/// tests the offset itself).
+fn on_time() -> Config {
+    let mut config = Config::default();
+    config.calibration.gnss_time_offset = false;
+    config
+}
+
 /// Landmark ids observed in at least 5 frames.
 fn seen(truth: &SyntheticTraverse) -> Vec<u64> {
     truth
@@ -134,6 +145,15 @@ fn trajectory_only(strip: impl Fn(&mut SyntheticTraverse)) -> (MapResult, Synthe
 }
 
 fn trajectory_only_with(
+    config: Config,
+    strip: impl Fn(&mut SyntheticTraverse),
+) -> (MapResult, SyntheticTraverse) {
+    trajectory_over(40.0, config, strip)
+}
+
+/// The same over the first `duration` seconds.
+fn trajectory_over(
+    duration: f64,
     mut config: Config,
     strip: impl Fn(&mut SyntheticTraverse),
 ) -> (MapResult, SyntheticTraverse) {
@@ -141,7 +161,7 @@ fn trajectory_only_with(
     let mut truth = synthetic_traverse(
         &spec,
         &SyntheticOptions {
-            duration: 40.0,
+            duration,
             ..SyntheticOptions::default()
         },
     );
@@ -242,7 +262,7 @@ fn without_orientation(truth: &mut SyntheticTraverse) {
 fn a_raw_imu_starts_from_gravity_and_the_course_of_the_fixes() {
     // No AHRS orientation and no magnetometer: roll and pitch from gravity, the heading from the
     // fixes once the rover (starting at rest) has driven a metre, no attitude or heading factor.
-    let (map, truth) = trajectory_only(|t| {
+    let (map, truth) = trajectory_only_with(on_time(), |t| {
         without_orientation(t);
         t.magnetic.clear();
     });
@@ -355,7 +375,7 @@ fn isam2s_running_estimate_is_at_the_optimum_levenberg_marquardt_finds() {
         let r = map.unwrap().report.refinement;
         (r.error_before, r.error_after)
     };
-    let mut config = Config::default();
+    let mut config = on_time();
     config.factors.landmarks = false;
     let (isam2, lm) = error_ratio(&config);
     // A bias never relinearised (0.1 m/s² is five times its prior σ) leaves iSAM2 far off.
@@ -600,9 +620,9 @@ fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
         };
         map_traverse(config, mounts.clone(), camera.clone(), inputs, |_, _| {}).unwrap()
     };
-    let down_weighted = map_with(&Config::default());
+    let down_weighted = map_with(&on_time());
     // A correlation time shorter than the fixes' interval: each float fix counts as independent.
-    let mut config = Config::default();
+    let mut config = on_time();
     config.localization.gps_correlation_time = 1e-3;
     let independent = map_with(&config);
     let (a, b) = (
@@ -784,12 +804,74 @@ fn kittis_real_car_imu_and_gps_are_fused_with_the_default_configuration() {
         (squared / n as f64).sqrt(),
         (heading_squared / n_heading as f64).sqrt().to_degrees(),
     );
-    eprintln!("KITTI: {n} keyframes at fixes, horizontal RMSE {rmse:.3} m; heading RMSE {heading:.2}° over {n_heading}");
+    let offset = map
+        .report
+        .calibration
+        .gnss_time_offset
+        .expect("estimated by default");
+    eprintln!("KITTI: {n} keyframes at fixes, horizontal RMSE {rmse:.3} m; heading RMSE {heading:.2}° over {n_heading}; GNSS time offset {:.1} ± {:.1} ms", offset.estimate * 1e3, offset.sigma * 1e3);
     assert!(
         n > 450 && n_heading > 400,
         "{n} keyframes on fixes, {n_heading} with a course"
     );
-    // Measured 0.205 m and 1.59° (2026-12-17): within 10 % of that, and the heading target.
+    // Measured 0.205 m and 1.59° (2026-12-17), 0.223 m and 1.59° with the GNSS time offset
+    // estimated (2026-12-21): within 10 % of the first, and the heading target.
     assert!(rmse < 0.225, "horizontal RMSE {rmse} m");
     assert!(heading < 2.5, "heading RMSE {heading}°");
+}
+
+#[test]
+fn the_gnss_time_offset_follows_how_late_the_stamps_are() {
+    // The first row of February and the headland turn into the next, its fixes stamped on time
+    // and by a driver that stamps on receipt, 70 ms after the epoch measured. What the
+    // trajectory alone does not tell apart from an along-track shift (this realisation's own
+    // error) is in both estimates; their difference is the lateness.
+    const DURATION: f64 = 180.0;
+    let run = |late_ns: u64, estimate: bool| {
+        let mut config = Config::default();
+        config.calibration.gnss_time_offset = estimate;
+        trajectory_over(DURATION, config, |truth| {
+            for f in &mut truth.gnss {
+                f.stamp += late_ns;
+            }
+        })
+    };
+    let (on_time, _) = run(0, true);
+    let (late, truth) = run(70_000_000, true);
+    let (late_unestimated, _) = run(70_000_000, false);
+    let (a, b) = (
+        on_time
+            .report
+            .calibration
+            .gnss_time_offset
+            .expect("estimated"),
+        late.report.calibration.gnss_time_offset.expect("estimated"),
+    );
+    eprintln!(
+        "GNSS time offset: {:.1} ± {:.1} ms on time, {:.1} ± {:.1} ms 70 ms late",
+        a.estimate * 1e3,
+        a.sigma * 1e3,
+        b.estimate * 1e3,
+        b.sigma * 1e3
+    );
+    assert!(a.observed() && b.observed(), "{a:?} {b:?}");
+    assert!(
+        ((b.estimate - a.estimate) - 0.070).abs() < 0.005,
+        "{a:?} {b:?}"
+    );
+    assert!(late_unestimated
+        .report
+        .calibration
+        .gnss_time_offset
+        .is_none());
+    let (rms_estimated, _) = trajectory_rms(&late, &truth);
+    let (rms_unestimated, _) = trajectory_rms(&late_unestimated, &truth);
+    eprintln!(
+        "70 ms late, horizontal RMS: {rms_estimated:.4} m with the offset estimated, {rms_unestimated:.4} m without"
+    );
+    // 70 ms at 0.8 m/s is 56 mm along the track.
+    assert!(
+        rms_estimated < rms_unestimated * 0.75,
+        "{rms_estimated} vs {rms_unestimated}"
+    );
 }

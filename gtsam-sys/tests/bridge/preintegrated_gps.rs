@@ -5,11 +5,11 @@
 use std::f64::consts::PI;
 
 use gtsam_sys::{FactorGraph, ImuBias, ImuParams, Key, NoiseModel, Preintegration, Values};
-use nalgebra::{DMatrix, Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 
-const STEP: f64 = 1e-6;
+use crate::random_motion::{numerical, random_motion, RandomMotion};
 
 fn keys() -> (Key, Key, Key) {
     (Key::pose(3), Key::velocity(3), Key::bias(3))
@@ -24,24 +24,6 @@ fn values_at(pose: &Isometry3<f64>, velocity: &Vector3<f64>, bias: &ImuBias) -> 
     values
 }
 
-/// Central differences of factor 0's error on GTSAM's manifold, one block per key.
-fn numerical(graph: &FactorGraph, values: &Values, key: Key, dim: usize) -> DMatrix<f64> {
-    let mut j = DMatrix::zeros(3, dim);
-    for c in 0..dim {
-        let mut delta = vec![0.0; dim];
-        delta[c] = STEP;
-        let mut plus = values.clone();
-        plus.retract(key, &delta).unwrap();
-        delta[c] = -STEP;
-        let mut minus = values.clone();
-        minus.retract(key, &delta).unwrap();
-        let e_plus = graph.linearize_factor(0, &plus).unwrap().error;
-        let e_minus = graph.linearize_factor(0, &minus).unwrap().error;
-        j.set_column(c, &((e_plus - e_minus) / (2.0 * STEP)));
-    }
-    j
-}
-
 fn params(combined: bool) -> ImuParams {
     ImuParams::from_densities(2e-3, 2e-4, 1e-4, 1e-5, combined)
 }
@@ -53,34 +35,12 @@ fn its_jacobians_match_finite_differences_along_random_motion() {
     let (x, v, b) = keys();
     for trial in 0..60 {
         let combined = trial % 2 == 0;
-        let bias = ImuBias {
-            accelerometer: Vector3::from_fn(|_, _| rng.gen_range(-0.1..0.1)),
-            gyroscope: Vector3::from_fn(|_, _| rng.gen_range(-0.01..0.01)),
-        };
-        let mut pim = Preintegration::new(&params(combined), &ImuBias::default()).unwrap();
-        // Up to half a second of a turning, accelerating rover at 100 Hz.
-        for _ in 0..rng.gen_range(5..50) {
-            let a = Vector3::new(
-                rng.gen_range(-1.0..1.0),
-                rng.gen_range(-0.5..0.5),
-                9.81 + rng.gen_range(-0.3..0.3),
-            );
-            let w = Vector3::new(
-                rng.gen_range(-0.2..0.2),
-                rng.gen_range(-0.2..0.2),
-                rng.gen_range(-0.8..0.8),
-            );
-            pim.integrate(&a, &w, 0.01).unwrap();
-        }
-        let pose = Isometry3::from_parts(
-            Translation3::new(rng.gen_range(-50.0..50.0), rng.gen_range(-50.0..50.0), 0.3),
-            UnitQuaternion::from_euler_angles(
-                rng.gen_range(-0.3..0.3),
-                rng.gen_range(-0.3..0.3),
-                rng.gen_range(-PI..PI),
-            ),
-        );
-        let velocity = Vector3::new(rng.gen_range(-2.0..2.0), rng.gen_range(-2.0..2.0), 0.1);
+        let RandomMotion {
+            bias,
+            pim,
+            pose,
+            velocity,
+        } = random_motion(&mut rng, &params(combined), 5..50);
         let arm = Vector3::new(-0.3, 0.1, 0.9);
         let measured = pose.translation.vector + Vector3::new(0.4, -0.2, 1.0);
         let mut graph = FactorGraph::new();

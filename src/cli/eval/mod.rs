@@ -1,6 +1,7 @@
 //! `vinept eval`: a map scored against surveyed ground truth, or one stage against its own.
 
 mod ablation;
+mod calibration;
 mod formats;
 mod gaps;
 mod perception;
@@ -84,6 +85,7 @@ enum Stage {
     Perception(perception::Args),
     Ablation(ablation::Args),
     Gaps(gaps::Args),
+    Calibration(calibration::Args),
 }
 
 impl Args {
@@ -105,13 +107,14 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         Some(Stage::Perception(a)) => perception::run(config, a),
         Some(Stage::Ablation(a)) => ablation::run(config, a),
         Some(Stage::Gaps(a)) => gaps::run(config, a),
+        Some(Stage::Calibration(a)) => calibration::run(a),
         None => score_map(config, args),
     }
 }
 
 fn score_map(config: &Config, args: Args) -> Result<()> {
     let (Some(map), Some(gt)) = (args.map.clone(), args.gt.clone()) else {
-        anyhow::bail!("vinept eval needs a MAP and --gt FILE (or a subcommand: perception, trajectory, coco, mot, ablation, gaps)");
+        anyhow::bail!("vinept eval needs a MAP and --gt FILE (or a subcommand: perception, trajectory, coco, mot, ablation, gaps, calibration)");
     };
     let truth = read_landmarks(&gt, &config.ground_truth, args.gt_datum)?;
     // A vinept map names its properties vinept's way; another file as the ground truth does.

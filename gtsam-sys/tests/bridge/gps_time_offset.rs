@@ -1,0 +1,172 @@
+//! The GPS fix stamped late by an estimated time offset: its Jacobians against finite
+//! differences (the offset's included), its error against a turning rover's antenna worked by
+//! hand, and with a zero offset against the factors without one.
+
+use std::f64::consts::PI;
+
+use gtsam_sys::{FactorGraph, ImuBias, ImuParams, Key, NoiseModel, Preintegration, Values};
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+
+use crate::random_motion::{numerical, random_motion, RandomMotion};
+
+const OFFSET: Key = Key::time_offset(0);
+
+fn keys() -> (Key, Key, Key) {
+    (Key::pose(5), Key::velocity(5), Key::bias(5))
+}
+
+fn values_at(pose: &Isometry3<f64>, velocity: &Vector3<f64>, bias: &ImuBias, tau: f64) -> Values {
+    let (x, v, b) = keys();
+    let mut values = Values::new();
+    values.insert(x, pose).unwrap();
+    values.insert(v, velocity).unwrap();
+    values.insert(b, bias).unwrap();
+    values.insert(OFFSET, &tau).unwrap();
+    values
+}
+
+fn params() -> ImuParams {
+    ImuParams::from_densities(2e-3, 2e-4, 1e-4, 1e-5, true)
+}
+
+fn unit_noise() -> NoiseModel {
+    NoiseModel::isotropic(3, 1.0).unwrap()
+}
+
+/// A graph of the one factor: the fix `measured` of the antenna at `arm`, placed through `pim`,
+/// the body turning at `turning`.
+fn time_offset_factor(
+    pim: &Preintegration,
+    measured: &Vector3<f64>,
+    arm: &Vector3<f64>,
+    turning: &Vector3<f64>,
+) -> FactorGraph {
+    let (x, v, b) = keys();
+    let mut graph = FactorGraph::new();
+    graph
+        .add_gps_time_offset(
+            (x, v),
+            b,
+            OFFSET,
+            pim,
+            measured,
+            arm,
+            turning,
+            &unit_noise(),
+        )
+        .unwrap();
+    graph
+}
+
+#[test]
+fn its_jacobians_match_finite_differences_along_random_motion() {
+    let mut rng = StdRng::seed_from_u64(23);
+    let (x, v, b) = keys();
+    for trial in 0..60 {
+        // None (a fix at the keyframe) up to half a second of motion.
+        let RandomMotion {
+            bias,
+            pim,
+            pose,
+            velocity,
+        } = random_motion(&mut rng, &params(), 0..50);
+        let turning = Vector3::new(
+            rng.gen_range(-0.2..0.2),
+            rng.gen_range(-0.2..0.2),
+            rng.gen_range(-0.8..0.8),
+        );
+        let tau = rng.gen_range(-0.1..0.15);
+        let arm = Vector3::new(-0.3, 0.1, 0.9);
+        let measured = pose.translation.vector + Vector3::new(0.4, -0.2, 1.0);
+        let graph = time_offset_factor(&pim, &measured, &arm, &turning);
+        let values = values_at(&pose, &velocity, &bias, tau);
+        let lin = graph.linearize_factor(0, &values).unwrap();
+        for (k, (key, dim)) in [(x, 6), (v, 3), (b, 6), (OFFSET, 1)]
+            .into_iter()
+            .enumerate()
+        {
+            let n = numerical(&graph, &values, key, dim);
+            let diff = (&lin.jacobians[k] - &n).abs().max();
+            assert!(
+                diff < 1e-6,
+                "trial {trial}, Jacobian {k} differs by {diff:e}\nanalytic {}\nnumeric {n}",
+                lin.jacobians[k]
+            );
+        }
+        // The offset moves the fix by the antenna's velocity: a second late is a velocity off.
+        assert!(
+            lin.jacobians[3].norm() > 0.1,
+            "trial {trial}: {}",
+            lin.jacobians[3]
+        );
+    }
+}
+
+#[test]
+fn a_late_stamp_is_taken_back_to_where_a_turning_rover_had_its_antenna() {
+    // A level rover at 1.2 m/s (constant in ENU) turning left at 0.5 rad/s, its antenna 0.3 m
+    // behind and 0.1 m left of base_link, 0.9 m up; the fix was measured 80 ms before its
+    // stamp. Then base_link was 1.2 × 0.08 m back along the velocity and the heading 0.04 rad
+    // less, so the antenna stood at p - v τ + Rz(ψ - ω τ) l.
+    let (yaw, rate, tau) = (PI / 5.0, 0.5, 0.08);
+    let velocity = Vector3::new(1.2 * yaw.cos(), 1.2 * yaw.sin(), 0.0);
+    let pose = Isometry3::from_parts(
+        Translation3::new(12.0, -3.0, 0.4),
+        UnitQuaternion::from_euler_angles(0.0, 0.0, yaw),
+    );
+    let arm = Vector3::new(-0.3, 0.1, 0.9);
+    let earlier = UnitQuaternion::from_euler_angles(0.0, 0.0, yaw - rate * tau);
+    let measured = pose.translation.vector - velocity * tau + earlier * arm;
+    let at_keyframe = Preintegration::new(&params(), &ImuBias::default()).unwrap();
+    let graph = time_offset_factor(&at_keyframe, &measured, &arm, &Vector3::new(0.0, 0.0, rate));
+    let error = |tau: f64| {
+        let values = values_at(&pose, &velocity, &ImuBias::default(), tau);
+        graph.linearize_factor(0, &values).unwrap().error.norm()
+    };
+    // The factor turns the arm to first order: |l_xy| (ω τ)² / 2 = 0.25 mm of the 0.1 m the late
+    // stamp puts between the fix and the antenna at the stamp.
+    assert!(error(tau) < 5e-4, "with the true offset: {} m", error(tau));
+    assert!(error(0.0) > 0.09, "taken at its stamp: {} m", error(0.0));
+}
+
+#[test]
+fn at_a_zero_offset_it_is_the_factor_without_one() {
+    let pose = Isometry3::from_parts(
+        Translation3::new(-4.0, 7.5, 0.2),
+        UnitQuaternion::from_euler_angles(0.1, -0.2, 2.9),
+    );
+    let arm = Vector3::new(0.5, 0.3, 1.1);
+    let measured = (pose * Point3::from(arm)).coords + Vector3::new(0.05, -0.08, 0.02);
+    let mut pim = Preintegration::new(&params(), &ImuBias::default()).unwrap();
+    for _ in 0..30 {
+        pim.integrate(
+            &Vector3::new(0.3, 0.1, 9.8),
+            &Vector3::new(0.0, 0.02, 0.3),
+            0.01,
+        )
+        .unwrap();
+    }
+    let (x, v, b) = keys();
+    let turning = Vector3::new(0.0, 0.0, 0.3);
+    let mut graph = time_offset_factor(&pim, &measured, &arm, &turning);
+    graph
+        .add_gps_preintegrated((x, v), b, &pim, &measured, &arm, &unit_noise())
+        .unwrap();
+    let values = values_at(
+        &pose,
+        &Vector3::new(1.0, 0.5, 0.0),
+        &ImuBias::default(),
+        0.0,
+    );
+    let ours = graph.linearize_factor(0, &values).unwrap();
+    let without = graph.linearize_factor(1, &values).unwrap();
+    assert!((&ours.error - &without.error).abs().max() < 1e-12);
+    for k in 0..3 {
+        assert!(
+            (&ours.jacobians[k] - &without.jacobians[k]).abs().max() < 1e-12,
+            "Jacobian {k}"
+        );
+    }
+}
