@@ -330,6 +330,17 @@ pub fn run_campaign(
         path: dir.clone(),
         source,
     })?;
+    // The observations first, so that the back-end can be mapped again alone
+    // (`vinept map --observations`) without perceiving the campaign again.
+    let observations = dir.join(crate::perception::observations::FILE);
+    crate::files::write_atomic(
+        &observations,
+        crate::perception::observations::to_csv(&run.observations).as_bytes(),
+    )
+    .map_err(|source| RunError::Write {
+        path: observations,
+        source,
+    })?;
     let truth = read_geojson(&gt_path, &config.ground_truth)?;
     write_run(
         &dir,

@@ -26,7 +26,8 @@ pub struct Args {
     /// Where simulated recordings are kept and reused.
     #[arg(long, value_name = "DIR", default_value = "campaigns/generated")]
     cache: PathBuf,
-    /// Each campaign's map outputs go to OUT/<name>/, the summary to OUT/regression.json.
+    /// Each campaign's map outputs (observations.csv among them, for `vinept map --observations`)
+    /// go to OUT/<name>/, the summary to OUT/regression.json.
     #[arg(long, value_name = "DIR", default_value = "out/regression")]
     out: PathBuf,
 }

@@ -103,6 +103,7 @@ fn a_figure_beyond_its_limit_fails_the_run_with_a_table() {
         "tiny/map.geojson",
         "tiny/trajectory.tum",
         "tiny/map.png",
+        "tiny/observations.csv",
         "regression.json",
     ] {
         assert!(out.join(file).is_file(), "{file} written");
