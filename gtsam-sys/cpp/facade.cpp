@@ -14,6 +14,7 @@
 #include <stdexcept>
 #include <string>
 
+#include "gtsam-sys/cpp/CameraTimeOffsetFactor.h"
 #include "gtsam-sys/cpp/GpsLeverArmFactor.h"
 #include "gtsam-sys/cpp/GpsTimeOffsetFactor.h"
 #include "gtsam-sys/cpp/PreintegratedGpsFactor.h"
@@ -395,6 +396,22 @@ void Graph::add_bearing_range(std::uint64_t pose_key, std::uint64_t landmark_key
     throw std::invalid_argument("bearing-range factor: range must be positive and finite");
   inner.emplace_shared<gtsam::BearingRangeFactor<gtsam::Pose3, gtsam::Point3>>(
       pose_key, landmark_key, gtsam::Unit3(to_eigen(bearing)), range, noise.model);
+}
+
+void Graph::add_bearing_range_time_offset(std::uint64_t pose_key, std::uint64_t velocity_key,
+                                          std::uint64_t landmark_key, std::uint64_t time_offset,
+                                          const Vec3 &bearing, double range,
+                                          const Vec3 &angular_velocity,
+                                          const Vec3 &stamp_position, const Noise &noise) {
+  require_dim(noise, 3, "camera time-offset factor");
+  if (!(range > 0) || !std::isfinite(range))
+    throw std::invalid_argument("camera time-offset factor: range must be positive and finite");
+  require_finite(to_eigen(bearing), "bearing");
+  require_finite(to_eigen(angular_velocity), "angular velocity");
+  require_finite(to_eigen(stamp_position), "stamp position");
+  inner.emplace_shared<CameraTimeOffsetFactor>(
+      pose_key, velocity_key, landmark_key, time_offset, gtsam::Unit3(to_eigen(bearing)), range,
+      to_eigen(angular_velocity), to_eigen(stamp_position), noise.model);
 }
 
 void Graph::add_imu(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t pose_j,

@@ -145,6 +145,11 @@ class Graph {
   void add_non_holonomic(std::uint64_t pose_key, std::uint64_t velocity_key, const Noise &noise);
   void add_bearing_range(std::uint64_t pose_key, std::uint64_t landmark_key, const Vec3 &bearing,
                          double range, const Noise &noise);
+  void add_bearing_range_time_offset(std::uint64_t pose_key, std::uint64_t velocity_key,
+                                     std::uint64_t landmark_key, std::uint64_t time_offset,
+                                     const Vec3 &bearing, double range,
+                                     const Vec3 &angular_velocity, const Vec3 &stamp_position,
+                                     const Noise &noise);
   void add_imu(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t pose_j,
                std::uint64_t velocity_j, std::uint64_t bias_i, const Preintegrated &pim);
   void add_combined_imu(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t pose_j,

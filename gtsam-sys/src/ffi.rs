@@ -217,6 +217,19 @@ pub(crate) mod bridge {
             noise: &Noise,
         ) -> Result<()>;
         #[allow(clippy::too_many_arguments)]
+        fn add_bearing_range_time_offset(
+            self: Pin<&mut Graph>,
+            pose_key: u64,
+            velocity_key: u64,
+            landmark_key: u64,
+            time_offset: u64,
+            bearing: &Vec3,
+            range: f64,
+            angular_velocity: &Vec3,
+            stamp_position: &Vec3,
+            noise: &Noise,
+        ) -> Result<()>;
+        #[allow(clippy::too_many_arguments)]
         fn add_imu(
             self: Pin<&mut Graph>,
             pose_i: u64,

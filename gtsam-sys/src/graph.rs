@@ -312,6 +312,42 @@ impl FactorGraph {
             .during("BearingRangeFactor<Pose3, Point3>")
     }
 
+    /// A bearing–range observation from a camera frame stamped late by the scalar variable
+    /// `time_offset` (seconds; see `cpp/CameraTimeOffsetFactor.h`): the landmark is where
+    /// keyframe i's base_link saw it that long before the stamp, moving at keyframe i's velocity
+    /// and turning at `angular_velocity` (rad/s), base_link at the stamp standing at
+    /// `stamp_position` (both in keyframe i's base_link). It involves keyframe i's (pose,
+    /// velocity), the landmark and the offset. With a zero offset it is the bearing–range factor
+    /// of [`FactorGraph::add_bearing_range`], its bearing error taken in the measured bearing's
+    /// tangent plane, where `BearingRangeMeasurement`'s covariance is expressed.
+    #[allow(clippy::too_many_arguments)]
+    pub fn add_bearing_range_time_offset(
+        &mut self,
+        i: (Key, Key),
+        landmark: Key,
+        time_offset: Key,
+        bearing: &Vector3<f64>,
+        range: f64,
+        angular_velocity: &Vector3<f64>,
+        stamp_position: &Vector3<f64>,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_bearing_range_time_offset(
+                i.0 .0,
+                i.1 .0,
+                landmark.0,
+                time_offset.0,
+                &vec3_to_ffi(bearing),
+                range,
+                &vec3_to_ffi(angular_velocity),
+                &vec3_to_ffi(stamp_position),
+                &noise.inner,
+            )
+            .during("CameraTimeOffsetFactor")
+    }
+
     /// `ImuFactor` between keyframes i and j with bias `bias_i` (needs a non-combined
     /// preintegration; add [`FactorGraph::add_bias_random_walk`] too).
     pub fn add_imu(

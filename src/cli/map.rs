@@ -209,9 +209,14 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
         r.timings.isam2_update_p99 * 1e3,
         r.timings.refinement
     );
-    if let Some(e) = &r.calibration.gnss_time_offset {
+    let offsets = [
+        ("GNSS", &r.calibration.gnss_time_offset),
+        ("camera", &r.calibration.camera_time_offset),
+    ];
+    for (sensor, e) in offsets {
+        let Some(e) = e else { continue };
         println!(
-            "  calibration: GNSS stamps {:.1} ± {:.1} ms late (prior {:.1} ± {:.1} ms)",
+            "  calibration: {sensor} stamps {:.1} ± {:.1} ms late (prior {:.1} ± {:.1} ms)",
             e.estimate * 1e3,
             e.sigma * 1e3,
             e.prior.nominal * 1e3,

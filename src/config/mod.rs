@@ -187,6 +187,10 @@ pub struct Calibration {
     pub gnss_time_offset: bool,
     pub gnss_time_offset_nominal: f64,
     pub gnss_time_offset_sigma: f64,
+    /// Estimate how late the camera's stamps are (s).
+    pub camera_time_offset: bool,
+    pub camera_time_offset_nominal: f64,
+    pub camera_time_offset_sigma: f64,
 }
 
 /// Which factor types go into the graph (the ablation switches beyond the paper's).
@@ -547,6 +551,10 @@ impl Config {
                 "calibration.gnss_time_offset_sigma",
                 self.calibration.gnss_time_offset_sigma,
             ),
+            (
+                "calibration.camera_time_offset_sigma",
+                self.calibration.camera_time_offset_sigma,
+            ),
             ("association.commit_after_lost", a.commit_after_lost),
             ("association.point_sigma", a.point_sigma),
             ("association.mad_lambda", a.mad_lambda),
@@ -576,12 +584,23 @@ impl Config {
                 "must be positive and finite",
             )?;
         }
-        check(
-            self.calibration.gnss_time_offset_nominal.abs() <= 1.0,
-            "calibration.gnss_time_offset_nominal",
-            self.calibration.gnss_time_offset_nominal.to_string(),
-            "must be within ±1 s (a stamp farther off is a clock, not a latency: input.max_stamp_offset)",
-        )?;
+        for (key, nominal) in [
+            (
+                "calibration.gnss_time_offset_nominal",
+                self.calibration.gnss_time_offset_nominal,
+            ),
+            (
+                "calibration.camera_time_offset_nominal",
+                self.calibration.camera_time_offset_nominal,
+            ),
+        ] {
+            check(
+                nominal.abs() <= 1.0,
+                key,
+                nominal.to_string(),
+                "must be within ±1 s (a stamp farther off is a clock, not a latency: input.max_stamp_offset)",
+            )?;
+        }
         check(
             self.inventory.tolerance < 0.5,
             "inventory.tolerance",

@@ -17,6 +17,8 @@ struct Estimate {
 #[derive(Deserialize)]
 struct Calibration {
     gnss_time_offset: Option<Estimate>,
+    #[serde(default)]
+    camera_time_offset: Option<Estimate>,
 }
 
 #[derive(Deserialize)]
@@ -32,6 +34,7 @@ struct Report {
 #[derive(Deserialize)]
 struct Timing {
     gnss_latency_s: f64,
+    camera_latency_s: f64,
 }
 
 #[derive(Deserialize)]
@@ -57,19 +60,35 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
     let r: Report = serde_json::from_str(&read(report)?)
         .map_err(|e| field(report, "mapping.calibration", e))?;
     let t: Truth = serde_json::from_str(&read(truth)?).map_err(|e| field(truth, "timing", e))?;
-    let mut checks = Vec::new();
-    if let Some(e) = r.mapping.calibration.gnss_time_offset {
-        let true_value = t.timing.gnss_latency_s;
-        checks.push(CalibrationCheck {
-            quantity: "GNSS time offset",
-            unit: "s",
-            estimate: e.estimate,
-            sigma: e.sigma,
-            truth: true_value,
-            error: e.estimate - true_value,
-            error_sigmas: (e.estimate - true_value) / e.sigma,
-        });
-    }
+    // The camera's latency without its clock's drift (tens of ppm: a millisecond a minute),
+    // which a constant offset does not model.
+    let c = r.mapping.calibration;
+    let offsets = [
+        (
+            "GNSS time offset",
+            c.gnss_time_offset,
+            t.timing.gnss_latency_s,
+        ),
+        (
+            "camera time offset",
+            c.camera_time_offset,
+            t.timing.camera_latency_s,
+        ),
+    ];
+    let checks: Vec<CalibrationCheck> = offsets
+        .into_iter()
+        .filter_map(|(quantity, e, truth)| {
+            e.map(|e| CalibrationCheck {
+                quantity,
+                unit: "s",
+                estimate: e.estimate,
+                sigma: e.sigma,
+                truth,
+                error: e.estimate - truth,
+                error_sigmas: (e.estimate - truth) / e.sigma,
+            })
+        })
+        .collect();
     if checks.is_empty() {
         return Err(field(
             report,
@@ -103,6 +122,13 @@ mod tests {
         assert_eq!((c.quantity, c.truth), ("GNSS time offset", 0.08));
         // 92 ms against 80 ms: 12 ms off, 0.6 of the estimate's 20 ms.
         assert!((c.error - 0.012).abs() < 1e-12 && (c.error_sigmas - 0.6).abs() < 1e-9);
+        // With the camera's too: 25 ms against 40 ms, 15 ms early, -1.5 of its 10 ms.
+        std::fs::write(&report, r#"{"mapping": {"calibration": {"gnss_time_offset": {"estimate": 0.092, "sigma": 0.02}, "camera_time_offset": {"estimate": 0.025, "sigma": 0.01}}}}"#).unwrap();
+        let checks = check_calibration(&report, &truth).unwrap();
+        assert_eq!(checks.len(), 2);
+        let c = &checks[1];
+        assert_eq!((c.quantity, c.truth), ("camera time offset", 0.04));
+        assert!((c.error + 0.015).abs() < 1e-12 && (c.error_sigmas + 1.5).abs() < 1e-9);
         std::fs::write(
             &report,
             r#"{"mapping": {"calibration": {"gnss_time_offset": null}}}"#,

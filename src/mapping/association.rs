@@ -2,7 +2,8 @@
 //! committed when the landmark leaves the camera's field of view (deferred commitment), filtered
 //! with the MAD rule, then merged into an existing landmark of the same class within d_merge or
 //! made a new landmark; each committed observation becomes a bearing–range factor with its
-//! covariance propagated from the camera frame.
+//! covariance propagated from the camera frame (with the camera time offset estimated, one that
+//! takes the observation back to the frame's exposure along the rover's motion).
 
 use std::collections::BTreeMap;
 
@@ -10,7 +11,7 @@ use gtsam_sys::{BearingRangeMeasurement, Key, RobustKernel};
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use serde::Serialize;
 
-use super::localization::Localizer;
+use super::localization::{Localizer, ScalarPrior, CAMERA_TIME_OFFSET};
 use super::MappingError;
 use crate::config::{Config, ReferencePoint};
 use crate::io::sensors::CameraIntrinsics;
@@ -42,6 +43,8 @@ pub struct AssociationParams {
     pub axis_offset_pole: f64,
     /// Which of an observation's reference points to use (the `rd` switch).
     pub reference_point: ReferencePoint,
+    /// The prior of the camera time offset, when the graph estimates it.
+    pub camera_time_offset: Option<ScalarPrior>,
 }
 
 impl AssociationParams {
@@ -61,6 +64,13 @@ impl AssociationParams {
             axis_offset_trunk: a.axis_offset_trunk,
             axis_offset_pole: a.axis_offset_pole,
             reference_point: config.perception.reference_point,
+            camera_time_offset: config
+                .calibration
+                .camera_time_offset
+                .then_some(ScalarPrior {
+                    nominal: config.calibration.camera_time_offset_nominal,
+                    sigma: config.calibration.camera_time_offset_sigma,
+                }),
         }
     }
 
@@ -111,6 +121,10 @@ struct Record {
     covariance: Matrix3<f64>,
     /// ℓ̃ = T_t ∘ p^b, the approximate world position.
     world: Vector3<f64>,
+    /// The body's rate at the frame's stamp and where base_link stood then, both in the
+    /// keyframe's base_link: what the camera time offset's factor needs of the motion.
+    turning: Vector3<f64>,
+    stamp_position: Vector3<f64>,
     confidence: f32,
     class: LandmarkClass,
 }
@@ -181,6 +195,19 @@ pub struct Associator {
     buffers: BTreeMap<u64, TrackBuffer>,
     pub landmarks: Vec<LandmarkVariable>,
     pub tally: AssociationTally,
+    /// Whether the camera time offset's variable and prior are in the graph (from the first
+    /// bearing–range factor on).
+    camera_time_offset_added: bool,
+}
+
+/// The observations of one track attached to one keyframe, fused into one factor.
+#[derive(Clone, Debug)]
+struct KeyframeGroup {
+    information: Matrix3<f64>,
+    weighted: Vector3<f64>,
+    turning: Vector3<f64>,
+    stamp_position: Vector3<f64>,
+    count: f64,
 }
 
 /// Why a buffer is committed.
@@ -225,6 +252,7 @@ impl Associator {
             buffers: BTreeMap::new(),
             landmarks: Vec::new(),
             tally: AssociationTally::default(),
+            camera_time_offset_added: false,
         }
     }
 
@@ -279,6 +307,8 @@ impl Associator {
                 point: point.coords,
                 covariance,
                 world: world.coords,
+                turning: at.from_keyframe.rotation * at.angular_velocity,
+                stamp_position: at.from_keyframe.translation.vector,
                 confidence: o.confidence,
                 class: o.class,
             };
@@ -325,6 +355,14 @@ impl Associator {
             self.commit(localizer, buffer.records, trigger)?;
         }
         Ok(())
+    }
+
+    /// The camera time offset's prior, when its variable is in the graph: the offset is
+    /// estimated and at least one landmark factor came.
+    pub fn camera_time_offset_prior(&self) -> Option<ScalarPrior> {
+        self.params
+            .camera_time_offset
+            .filter(|_| self.camera_time_offset_added)
     }
 
     /// Commits every buffer (the traverse is over).
@@ -409,27 +447,46 @@ impl Associator {
         };
         let key = self.landmarks[index].key;
         let huber = self.params.huber;
-        let (graph, _) = localizer.pending();
+        let camera_time_offset = self.params.camera_time_offset;
+        let (graph, values) = localizer.pending();
+        if let (Some(prior), false) = (camera_time_offset, self.camera_time_offset_added) {
+            graph.add_prior_scalar(
+                CAMERA_TIME_OFFSET,
+                prior.nominal,
+                &gtsam_sys::NoiseModel::isotropic(1, prior.sigma)?,
+            )?;
+            values.insert(CAMERA_TIME_OFFSET, &prior.nominal)?;
+            self.camera_time_offset_added = true;
+        }
         // Observations attached to one keyframe measure one point in one frame: their
         // information-weighted mean is one factor carrying the same information, and keeps the
-        // graph (a 30 Hz camera gives a dozen frames per keyframe) small.
-        let mut by_keyframe: BTreeMap<u64, (Matrix3<f64>, Vector3<f64>)> = BTreeMap::new();
+        // graph (a 30 Hz camera gives a dozen frames per keyframe) small. The motion at their
+        // stamps, for the camera time offset, is their mean.
+        let mut by_keyframe: BTreeMap<u64, KeyframeGroup> = BTreeMap::new();
         for &i in &inliers {
             let r = &records[i];
             let information = r.covariance.try_inverse().ok_or_else(|| {
                 MappingError::Singular(format!("observation covariance {:?}", r.covariance))
             })?;
-            let entry = by_keyframe
-                .entry(r.keyframe)
-                .or_insert((Matrix3::zeros(), Vector3::zeros()));
-            entry.0 += information;
-            entry.1 += information * r.point;
+            let group = by_keyframe.entry(r.keyframe).or_insert(KeyframeGroup {
+                information: Matrix3::zeros(),
+                weighted: Vector3::zeros(),
+                turning: Vector3::zeros(),
+                stamp_position: Vector3::zeros(),
+                count: 0.0,
+            });
+            group.information += information;
+            group.weighted += information * r.point;
+            group.turning += r.turning;
+            group.stamp_position += r.stamp_position;
+            group.count += 1.0;
         }
-        for (keyframe, (information, weighted)) in by_keyframe {
+        for (keyframe, group) in by_keyframe {
+            let information = group.information;
             let covariance = information.try_inverse().ok_or_else(|| {
                 MappingError::Singular(format!("fused information {information:?}"))
             })?;
-            let point = covariance * weighted;
+            let point = covariance * group.weighted;
             let measurement =
                 BearingRangeMeasurement::from_point(&point, &covariance, EIGENVALUE_FLOOR)?;
             let noise = measurement.noise()?;
@@ -438,13 +495,26 @@ impl Associator {
             } else {
                 noise
             };
-            graph.add_bearing_range(
-                Key::pose(keyframe),
-                key,
-                &measurement.bearing,
-                measurement.range,
-                &noise,
-            )?;
+            if camera_time_offset.is_some() {
+                graph.add_bearing_range_time_offset(
+                    (Key::pose(keyframe), Key::velocity(keyframe)),
+                    key,
+                    CAMERA_TIME_OFFSET,
+                    &measurement.bearing,
+                    measurement.range,
+                    &(group.turning / group.count),
+                    &(group.stamp_position / group.count),
+                    &noise,
+                )?;
+            } else {
+                graph.add_bearing_range(
+                    Key::pose(keyframe),
+                    key,
+                    &measurement.bearing,
+                    measurement.range,
+                    &noise,
+                )?;
+            }
             self.tally.bearing_range_factors += 1;
         }
         let landmark = &mut self.landmarks[index];

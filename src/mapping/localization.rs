@@ -224,6 +224,8 @@ pub struct ScalarPrior {
 
 /// The variable of the GNSS stamps' time offset (s): how late each stamp is.
 pub const GNSS_TIME_OFFSET: Key = Key::time_offset(0);
+/// The variable of the camera stamps' time offset (s).
+pub const CAMERA_TIME_OFFSET: Key = Key::time_offset(1);
 
 /// The consistency test a fix passes to enter the graph (see `Localizer::consistent`).
 #[derive(Clone, Copy, Debug)]
@@ -303,7 +305,9 @@ impl LocalizationParams {
                 // A time offset ties every fix to one variable, and along straight rows it is
                 // nearly one with an along-track shift of the whole trajectory: iSAM2's Cholesky
                 // then finds the relinearised system indefinite, QR does not.
-                factorization: if config.calibration.gnss_time_offset {
+                factorization: if config.calibration.gnss_time_offset
+                    || (config.calibration.camera_time_offset && config.factors.landmarks)
+                {
                     Factorization::Qr
                 } else {
                     Factorization::Cholesky
@@ -380,6 +384,8 @@ pub struct PoseAt {
     pub from_keyframe: Isometry3<f64>,
     /// T_t: base_link at t in ENU (current estimate).
     pub world: Isometry3<f64>,
+    /// The body's rate at t less the gyroscope bias, rad/s, base_link at t.
+    pub angular_velocity: Vector3<f64>,
 }
 
 fn sigma_noise(sigmas: &[f64]) -> Result<NoiseModel, MappingError> {
@@ -738,6 +744,7 @@ impl Localizer {
             3,
             total.as_slice(),
         ))?;
+        let turning = self.turning();
         let graph = &mut self.pending;
         match (offset_factor, through_motion) {
             (false, true) => {
@@ -753,10 +760,6 @@ impl Localizer {
                     at_keyframe = Preintegration::new(&self.params.imu, &self.bias)?;
                     &at_keyframe
                 };
-                let turning = self
-                    .last_motion
-                    .map_or(Vector3::zeros(), |m| m.angular_velocity)
-                    - self.bias.gyroscope;
                 graph.add_gps_time_offset(
                     keys,
                     bias,
@@ -826,6 +829,13 @@ impl Localizer {
         self.tally.gnss_rejected += 1;
         self.tally.first_gnss_rejected.get_or_insert_with(|| format!("the fix at {:.3} s lies {miss:.2} m from the IMU's prediction (allowed {allowed:.2} m)", stamp as f64 * 1e-9));
         Ok(false)
+    }
+
+    /// The body's rate now (the held gyroscope sample less the bias), base_link.
+    fn turning(&self) -> Vector3<f64> {
+        self.last_motion
+            .map_or(Vector3::zeros(), |m| m.angular_velocity)
+            - self.bias.gyroscope
     }
 
     fn predict(&self) -> Result<NavState, MappingError> {
@@ -1115,6 +1125,7 @@ impl Localizer {
             keyframe: last.index,
             from_keyframe: self.state.pose.inverse() * world,
             world,
+            angular_velocity: self.turning(),
         }))
     }
 

@@ -25,7 +25,8 @@ use crate::landmarks::LandmarkClass;
 use crate::perception::observations::Observation;
 use association::{AssociationParams, AssociationTally, Associator, CameraModel};
 use localization::{
-    LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts, GNSS_TIME_OFFSET,
+    LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts,
+    CAMERA_TIME_OFFSET, GNSS_TIME_OFFSET,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -122,6 +123,9 @@ pub struct MappingReport {
 pub struct CalibrationReport {
     /// How late the GNSS stamps were, s (`calibration.gnss_time_offset`).
     pub gnss_time_offset: Option<CalibrationEstimate>,
+    /// How late the camera's stamps were, s (`calibration.camera_time_offset`; none without a
+    /// landmark factor).
+    pub camera_time_offset: Option<CalibrationEstimate>,
 }
 
 /// One calibration's estimate and σ from the final marginals, with its prior.
@@ -144,18 +148,33 @@ impl CalibrationReport {
     /// An estimate the campaign did not make observable, or one far (beyond twice the prior's
     /// σ) from its nominal value, one line each.
     pub fn warnings(&self) -> Vec<String> {
+        let offsets = [
+            (
+                "GNSS",
+                &self.gnss_time_offset,
+                "few turns or changes of speed",
+                "gnss",
+            ),
+            (
+                "camera",
+                &self.camera_time_offset,
+                "few landmarks seen from both sides of a row or in turns",
+                "camera",
+            ),
+        ];
         let mut warnings = Vec::new();
-        if let Some(e) = &self.gnss_time_offset {
+        for (sensor, estimate, unobserved_because, key) in offsets {
+            let Some(e) = estimate else { continue };
             let ms = |s: f64| s * 1e3;
             if !e.observed() {
                 warnings.push(format!(
-                    "the GNSS time offset was hardly observed (σ {:.1} ms of the prior's {:.1} ms: few turns or changes of speed); its estimate {:.1} ms stays near the nominal {:.1} ms",
+                    "the {sensor} time offset was hardly observed (σ {:.1} ms of the prior's {:.1} ms: {unobserved_because}); its estimate {:.1} ms stays near the nominal {:.1} ms",
                     ms(e.sigma), ms(e.prior.sigma), ms(e.estimate), ms(e.prior.nominal)
                 ));
             }
             if (e.estimate - e.prior.nominal).abs() > 2.0 * e.prior.sigma {
                 warnings.push(format!(
-                    "the GNSS stamps are {:.1} ± {:.1} ms late, far from the nominal {:.1} ms (calibration.gnss_time_offset_nominal): check the driver's stamping",
+                    "the {sensor} stamps are {:.1} ± {:.1} ms late, far from the nominal {:.1} ms (calibration.{key}_time_offset_nominal): check the driver's stamping",
                     ms(e.estimate), ms(e.sigma), ms(e.prior.nominal)
                 ));
             }
@@ -468,12 +487,19 @@ impl Backend {
                 without_row: found.rows.iter().filter(|r| r.is_none()).count(),
             };
         }
+        let estimate =
+            |key: Key, prior: ScalarPrior| -> Result<CalibrationEstimate, MappingError> {
+                Ok(CalibrationEstimate {
+                    estimate: solution.get(key)?,
+                    sigma: marginals.covariance(key)?[(0, 0)].sqrt(),
+                    prior,
+                })
+            };
         if let Some(prior) = self.localizer.gnss_time_offset_prior() {
-            report.calibration.gnss_time_offset = Some(CalibrationEstimate {
-                estimate: solution.get(GNSS_TIME_OFFSET)?,
-                sigma: marginals.covariance(GNSS_TIME_OFFSET)?[(0, 0)].sqrt(),
-                prior,
-            });
+            report.calibration.gnss_time_offset = Some(estimate(GNSS_TIME_OFFSET, prior)?);
+        }
+        if let Some(prior) = self.associator.camera_time_offset_prior() {
+            report.calibration.camera_time_offset = Some(estimate(CAMERA_TIME_OFFSET, prior)?);
         }
         let trajectory = self.trajectory(&solution, &marginals)?;
         report.timings.marginals = started.elapsed().as_secs_f64();

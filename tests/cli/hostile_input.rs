@@ -64,8 +64,15 @@ fn partial_problems_are_warnings_with_a_count_and_the_first_example() {
     let dir = tempfile::tempdir().unwrap();
     let base = map("base", &dir.path().join("base"));
     assert!(base.status.success(), "{}", stderr(&base));
+    // Nothing wrong with its input; a campaign this short only leaves the camera's time offset
+    // unobserved, which the run says.
+    let input_warnings: Vec<String> = stderr(&base)
+        .lines()
+        .filter(|l| l.contains("warning") && !l.contains("time offset was hardly observed"))
+        .map(str::to_string)
+        .collect();
     assert!(
-        !stderr(&base).contains("warning"),
+        input_warnings.is_empty(),
         "nothing wrong with the base campaign: {}",
         stderr(&base)
     );

@@ -158,25 +158,34 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
             .contains(&format!("{:.9}", layout_datum["lat"].as_f64().unwrap())),
         "the first fix is off the layout's origin: {layout_datum}"
     );
-    // The GNSS time offset the graph estimated, beside the simulator's truth.
+    // The time offsets the graph estimated, beside the simulator's truth.
     let sidecar = mcap.replace(".mcap", "_truth.json");
-    let latency =
+    let timing =
         serde_json::from_str::<serde_json::Value>(&std::fs::read_to_string(&sidecar).unwrap())
-            .unwrap()["timing"]["gnss_latency_s"]
-            .as_f64()
-            .unwrap();
-    let offset = &report["mapping"]["calibration"]["gnss_time_offset"];
-    assert!(offset["sigma"].as_f64().unwrap() > 0.0, "{offset}");
+            .unwrap()["timing"]
+            .clone();
     let report_path = out.join("run_report.json").to_string_lossy().into_owned();
     let checked = vinept(&["eval", "calibration", &report_path, "--truth", &sidecar]);
     assert!(checked.status.success(), "{}", text(&checked));
-    let row = text(&checked);
-    let expected = offset["estimate"].as_f64().unwrap() - latency;
-    assert!(
-        row.contains(&format!("{:.1} ms", latency * 1e3))
-            && row.contains(&format!("{:.1} ms", expected * 1e3)),
-        "truth {latency} s, error {expected} s in:\n{row}"
-    );
+    let rows = text(&checked);
+    for (sensor, quantity) in [
+        ("gnss", "GNSS time offset"),
+        ("camera", "camera time offset"),
+    ] {
+        let latency = timing[format!("{sensor}_latency_s")].as_f64().unwrap();
+        let offset = &report["mapping"]["calibration"][format!("{sensor}_time_offset")];
+        assert!(offset["sigma"].as_f64().unwrap() > 0.0, "{offset}");
+        let expected = offset["estimate"].as_f64().unwrap() - latency;
+        let row = rows
+            .lines()
+            .find(|l| l.contains(quantity))
+            .unwrap_or_default();
+        assert!(
+            row.contains(&format!("{:.1} ms", latency * 1e3))
+                && row.contains(&format!("{:.1} ms", expected * 1e3)),
+            "{quantity}: truth {latency} s, error {expected} s in:\n{rows}"
+        );
+    }
     // Every message of every topic accounted for: 121 frames, the camera info said once and
     // repeated 120 times, the ground-truth masks read by no role.
     for (topic, a) in report["run"]["messages"].as_object().unwrap() {

@@ -25,14 +25,34 @@ fn february() -> CampaignSpec {
 /// The back-end over the first minute of the February traverse; `outliers`: the share of
 /// observations pushed 0.5–1.5 m back along the line of sight.
 fn run(config: &Config, outliers: f64) -> (Result<MapResult, MappingError>, SyntheticTraverse) {
-    let spec = february();
-    let truth = synthetic_traverse(
-        &spec,
+    run_with(
+        config,
         &SyntheticOptions {
             outliers,
             ..SyntheticOptions::default()
         },
-    );
+        |_| {},
+    )
+}
+
+/// The back-end with observations made as `options` says, over the inputs `alter` leaves.
+fn run_with(
+    config: &Config,
+    options: &SyntheticOptions,
+    alter: impl Fn(&mut SyntheticTraverse),
+) -> (Result<MapResult, MappingError>, SyntheticTraverse) {
+    run_on(&february(), config, options, alter)
+}
+
+/// The same on the traverse of campaign `spec`.
+fn run_on(
+    spec: &CampaignSpec,
+    config: &Config,
+    options: &SyntheticOptions,
+    alter: impl Fn(&mut SyntheticTraverse),
+) -> (Result<MapResult, MappingError>, SyntheticTraverse) {
+    let mut truth = synthetic_traverse(spec, options);
+    alter(&mut truth);
     let mounts = SensorMounts {
         imu: Isometry3::identity(),
         gnss_antenna: Vector3::from(spec.gnss.antenna),
@@ -874,4 +894,67 @@ fn the_gnss_time_offset_follows_how_late_the_stamps_are() {
         rms_estimated < rms_unestimated * 0.75,
         "{rms_estimated} vs {rms_unestimated}"
     );
+}
+
+#[test]
+fn the_camera_time_offset_follows_how_late_the_frames_are() {
+    // February's three inter-rows, shortened to 30 m: the camera looks to the right and the
+    // rover turns left, then right, so the vine line between the second and third inter-rows is
+    // seen from both sides, driven in opposite directions, where a late camera shifts its
+    // landmarks one way and then the other. The GNSS stamps are on time and their offset is not
+    // estimated, to isolate the camera's.
+    let mut spec = february();
+    spec.vineyard.row_length = 30.0;
+    let options = SyntheticOptions {
+        duration: f64::INFINITY,
+        ..SyntheticOptions::default()
+    };
+    let run = |late_ns: u64, estimate: bool| {
+        let mut config = on_time();
+        config.calibration.camera_time_offset = estimate;
+        let (map, truth) = run_on(&spec, &config, &options, |truth| {
+            for o in &mut truth.observations {
+                o.stamp += late_ns;
+            }
+        });
+        (map.unwrap(), truth)
+    };
+    let (on_time, _) = run(0, true);
+    let (late, truth) = run(40_000_000, true);
+    let (late_unestimated, _) = run(40_000_000, false);
+    let offset = |m: &MapResult| m.report.calibration.camera_time_offset.expect("estimated");
+    let (a, b) = (offset(&on_time), offset(&late));
+    eprintln!(
+        "camera time offset: {:.1} ± {:.1} ms on time, {:.1} ± {:.1} ms 40 ms late",
+        a.estimate * 1e3,
+        a.sigma * 1e3,
+        b.estimate * 1e3,
+        b.sigma * 1e3
+    );
+    assert!(a.observed() && b.observed(), "{a:?} {b:?}");
+    assert!(a.estimate.abs() < 0.005, "{a:?}");
+    assert!((b.estimate - 0.040).abs() < 0.005, "{b:?}");
+    assert!(late_unestimated
+        .report
+        .calibration
+        .camera_time_offset
+        .is_none());
+    let mean_error = |m: &MapResult| {
+        let e = landmark_errors(m, &truth);
+        e.iter().map(|e| e.2).sum::<f64>() / e.len() as f64
+    };
+    let (estimated, unestimated, reference) = (
+        mean_error(&late),
+        mean_error(&late_unestimated),
+        mean_error(&on_time),
+    );
+    eprintln!(
+        "mean landmark error: {reference:.4} m on time, 40 ms late {estimated:.4} m with the offset estimated, {unestimated:.4} m without"
+    );
+    // 40 ms at 0.8 m/s is 32 mm along the track.
+    assert!(
+        estimated < unestimated - 0.005,
+        "{estimated} vs {unestimated}"
+    );
+    assert!(estimated < reference + 0.003, "{estimated} vs {reference}");
 }
