@@ -7,7 +7,7 @@ use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
-use crate::random_motion::numerical;
+use crate::random_motion::checked_jacobians;
 
 const OFFSET: Key = Key::time_offset(1);
 
@@ -100,19 +100,12 @@ fn its_jacobians_match_finite_differences() {
         let tau = rng.gen_range(-0.05..0.1);
         let graph = time_offset_factor(&seen, &turning, &stamp_position);
         let values = values_at(&pose, &velocity, &landmark, tau);
-        let lin = graph.linearize_factor(0, &values).unwrap();
-        for (k, (key, dim)) in [(x, 6), (v, 3), (l, 3), (OFFSET, 1)]
-            .into_iter()
-            .enumerate()
-        {
-            let n = numerical(&graph, &values, key, dim);
-            let diff = (&lin.jacobians[k] - &n).abs().max();
-            assert!(
-                diff < 1e-6,
-                "trial {trial}, Jacobian {k} differs by {diff:e}\nanalytic {}\nnumeric {n}",
-                lin.jacobians[k]
-            );
-        }
+        let lin = checked_jacobians(
+            &graph,
+            &values,
+            &[(x, 6), (v, 3), (l, 3), (OFFSET, 1)],
+            &format!("trial {trial}"),
+        );
         assert!(
             lin.jacobians[3].norm() > 1e-3,
             "trial {trial}: {}",

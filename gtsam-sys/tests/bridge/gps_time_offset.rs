@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
-use crate::random_motion::{numerical, random_motion, RandomMotion};
+use crate::random_motion::{checked_jacobians, random_motion, RandomMotion};
 
 const OFFSET: Key = Key::time_offset(0);
 
@@ -82,19 +82,12 @@ fn its_jacobians_match_finite_differences_along_random_motion() {
         let measured = pose.translation.vector + Vector3::new(0.4, -0.2, 1.0);
         let graph = time_offset_factor(&pim, &measured, &arm, &turning);
         let values = values_at(&pose, &velocity, &bias, tau);
-        let lin = graph.linearize_factor(0, &values).unwrap();
-        for (k, (key, dim)) in [(x, 6), (v, 3), (b, 6), (OFFSET, 1)]
-            .into_iter()
-            .enumerate()
-        {
-            let n = numerical(&graph, &values, key, dim);
-            let diff = (&lin.jacobians[k] - &n).abs().max();
-            assert!(
-                diff < 1e-6,
-                "trial {trial}, Jacobian {k} differs by {diff:e}\nanalytic {}\nnumeric {n}",
-                lin.jacobians[k]
-            );
-        }
+        let lin = checked_jacobians(
+            &graph,
+            &values,
+            &[(x, 6), (v, 3), (b, 6), (OFFSET, 1)],
+            &format!("trial {trial}"),
+        );
         // The offset moves the fix by the antenna's velocity: a second late is a velocity off.
         assert!(
             lin.jacobians[3].norm() > 0.1,

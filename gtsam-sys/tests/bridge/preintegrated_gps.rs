@@ -9,7 +9,7 @@ use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::SeedableRng;
 
-use crate::random_motion::{numerical, random_motion, RandomMotion};
+use crate::random_motion::{checked_jacobians, random_motion, RandomMotion};
 
 fn keys() -> (Key, Key, Key) {
     (Key::pose(3), Key::velocity(3), Key::bias(3))
@@ -48,16 +48,12 @@ fn its_jacobians_match_finite_differences_along_random_motion() {
             .add_gps_preintegrated((x, v), b, &pim, &measured, &arm, &noise)
             .unwrap();
         let values = values_at(&pose, &velocity, &bias);
-        let lin = graph.linearize_factor(0, &values).unwrap();
-        for (k, (key, dim)) in [(x, 6), (v, 3), (b, 6)].into_iter().enumerate() {
-            let n = numerical(&graph, &values, key, dim);
-            let diff = (&lin.jacobians[k] - &n).abs().max();
-            assert!(
-                diff < 1e-6,
-                "trial {trial} (combined {combined}), Jacobian {k} differs by {diff:e}\nanalytic {}\nnumeric {n}",
-                lin.jacobians[k]
-            );
-        }
+        let lin = checked_jacobians(
+            &graph,
+            &values,
+            &[(x, 6), (v, 3), (b, 6)],
+            &format!("trial {trial} (combined {combined})"),
+        );
         // Over a preintegrated interval the fix says something about the bias and the velocity.
         assert!(lin.jacobians[1].abs().max() > 1e-2 && lin.jacobians[2].abs().max() > 1e-5);
     }

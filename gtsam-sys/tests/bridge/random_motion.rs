@@ -1,11 +1,12 @@
 //! What the tests of the factors that place a fix through preintegrated motion share: a random
 //! keyframe state with up to half a second of a turning, accelerating rover integrated after it,
-//! and central differences of a factor's error on GTSAM's manifold.
+//! and central differences of a factor's error on GTSAM's manifold, against which every new
+//! factor's analytic Jacobians are checked.
 
 use std::f64::consts::PI;
 use std::ops::Range;
 
-use gtsam_sys::{FactorGraph, ImuBias, ImuParams, Key, Preintegration, Values};
+use gtsam_sys::{FactorGraph, ImuBias, ImuParams, Key, Linearization, Preintegration, Values};
 use nalgebra::{DMatrix, Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::StdRng;
 use rand::Rng;
@@ -28,6 +29,28 @@ pub fn numerical(graph: &FactorGraph, values: &Values, key: Key, dim: usize) -> 
         j.set_column(c, &((e_plus - e_minus) / (2.0 * STEP)));
     }
     j
+}
+
+/// Factor 0's linearisation at `values`, after asserting that its analytic Jacobian of each
+/// variable in `variables` (key, tangent dimension; in the factor's key order) is within 1e-6 of
+/// central differences. `case` names the trial in the message.
+pub fn checked_jacobians(
+    graph: &FactorGraph,
+    values: &Values,
+    variables: &[(Key, usize)],
+    case: &str,
+) -> Linearization {
+    let lin = graph.linearize_factor(0, values).unwrap();
+    for (k, &(key, dim)) in variables.iter().enumerate() {
+        let n = numerical(graph, values, key, dim);
+        let diff = (&lin.jacobians[k] - &n).abs().max();
+        assert!(
+            diff < 1e-6,
+            "{case}, Jacobian {k} differs by {diff:e}\nanalytic {}\nnumeric {n}",
+            lin.jacobians[k]
+        );
+    }
+    lin
 }
 
 /// A keyframe's state and the motion preintegrated since it.
