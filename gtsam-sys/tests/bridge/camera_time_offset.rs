@@ -71,6 +71,15 @@ fn random_pose(rng: &mut StdRng) -> Isometry3<f64> {
     )
 }
 
+/// A trunk 1–6 m to the left of base_link, within 3 m ahead or behind, in base_link.
+fn beside(rng: &mut StdRng) -> Vector3<f64> {
+    Vector3::new(
+        rng.gen_range(-3.0..3.0),
+        rng.gen_range(1.0..6.0),
+        rng.gen_range(-0.6..0.2),
+    )
+}
+
 #[test]
 fn its_jacobians_match_finite_differences() {
     let mut rng = StdRng::seed_from_u64(31);
@@ -89,12 +98,8 @@ fn its_jacobians_match_finite_differences() {
         );
         let stamp_position =
             Vector3::new(rng.gen_range(-0.4..0.4), rng.gen_range(-0.05..0.05), 0.0);
-        // A trunk 1-6 m to the side, seen somewhat off where the variables put it.
-        let body = Vector3::new(
-            rng.gen_range(-3.0..3.0),
-            rng.gen_range(1.0..6.0),
-            rng.gen_range(-0.6..0.2),
-        );
+        // Seen somewhat off where the variables put it.
+        let body = beside(&mut rng);
         let landmark = (pose * nalgebra::Point3::from(body)).coords;
         let seen = body + Vector3::from_fn(|_, _| rng.gen_range(-0.1..0.1));
         let tau = rng.gen_range(-0.05..0.1);
@@ -154,11 +159,7 @@ fn with_no_offset_it_is_gtsams_bearing_range_factor() {
     let (x, v, l) = keys();
     for _ in 0..20 {
         let pose = random_pose(&mut rng);
-        let body = Vector3::new(
-            rng.gen_range(-3.0..3.0),
-            rng.gen_range(1.0..6.0),
-            rng.gen_range(-0.6..0.2),
-        );
+        let body = beside(&mut rng);
         let landmark = (pose * nalgebra::Point3::from(body)).coords;
         // A few millimetres off: GTSAM's factor takes its bearing error in the predicted
         // bearing's tangent plane, this one in the measured one's; they agree to first order.
