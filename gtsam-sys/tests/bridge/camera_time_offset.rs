@@ -98,9 +98,9 @@ fn its_jacobians_match_finite_differences() {
         );
         let stamp_position =
             Vector3::new(rng.gen_range(-0.4..0.4), rng.gen_range(-0.05..0.05), 0.0);
-        // Seen somewhat off where the variables put it.
         let body = beside(&mut rng);
         let landmark = (pose * nalgebra::Point3::from(body)).coords;
+        // Seen somewhat off where the variables put it.
         let seen = body + Vector3::from_fn(|_, _| rng.gen_range(-0.1..0.1));
         let tau = rng.gen_range(-0.05..0.1);
         let graph = time_offset_factor(&seen, &turning, &stamp_position);
