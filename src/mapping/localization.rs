@@ -302,9 +302,10 @@ impl LocalizationParams {
                     ),
                 ],
                 relinearize_skip: config.isam2.relinearize_skip,
-                // A time offset ties every fix to one variable, and along straight rows it is
-                // nearly one with an along-track shift of the whole trajectory: iSAM2's Cholesky
-                // then finds the relinearised system indefinite, QR does not.
+                // A time offset ties every fix (or every landmark factor) to one variable, and
+                // along straight rows it is nearly one with an along-track shift of the whole
+                // trajectory (or map): iSAM2's Cholesky then finds the relinearised system
+                // indefinite, QR does not.
                 factorization: if config.calibration.gnss_time_offset
                     || (config.calibration.camera_time_offset && config.factors.landmarks)
                 {
