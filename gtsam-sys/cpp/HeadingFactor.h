@@ -20,6 +20,25 @@
 
 namespace vinept_gtsam {
 
+// The horizontal direction of the body's forward axis, u = normalise([R00, R10]), and its
+// Jacobian with respect to the pose.
+inline gtsam::Vector2 horizontal_forward(const gtsam::Pose3 &pose,
+                                         gtsam::OptionalJacobian<2, 6> H = boost::none) {
+  const gtsam::Matrix3 R = pose.rotation().matrix();
+  const gtsam::Vector3 forward = R.col(0);
+  const double norm = std::max(std::hypot(forward.x(), forward.y()), 1e-9);
+  const gtsam::Vector2 u = forward.head<2>() / norm;
+  if (H) {
+    // d u / d forward_xy = (I - u u^T) / |forward_xy|; d forward / d omega = -R [e_x]_x for the
+    // right perturbation R Exp(omega) GTSAM uses; translation does not enter.
+    const gtsam::Matrix2 du_dxy = (gtsam::Matrix2::Identity() - u * u.transpose()) / norm;
+    const gtsam::Matrix3 dforward_domega = -R * gtsam::skewSymmetric(1.0, 0.0, 0.0);
+    H->setZero();
+    H->block<2, 3>(0, 0) = du_dxy * dforward_domega.topRows<2>();
+  }
+  return u;
+}
+
 class HeadingFactor : public gtsam::NoiseModelFactor1<gtsam::Pose3> {
  public:
   HeadingFactor(gtsam::Key pose, double measured_yaw, const gtsam::SharedNoiseModel &model)
@@ -32,19 +51,9 @@ class HeadingFactor : public gtsam::NoiseModelFactor1<gtsam::Pose3> {
 
   gtsam::Vector evaluateError(const gtsam::Pose3 &pose,
                               boost::optional<gtsam::Matrix &> H = boost::none) const override {
-    const gtsam::Matrix3 R = pose.rotation().matrix();
-    const gtsam::Vector3 forward = R.col(0);
-    const double norm = std::max(std::hypot(forward.x(), forward.y()), 1e-9);
-    const gtsam::Vector2 u = forward.head<2>() / norm;
-    if (H) {
-      // d u / d forward_xy = (I - u u^T) / |forward_xy|; d forward / d omega = -R [e_x]_x for the
-      // right perturbation R Exp(omega) GTSAM uses; translation does not enter.
-      const gtsam::Matrix2 du_dxy = (gtsam::Matrix2::Identity() - u * u.transpose()) / norm;
-      const gtsam::Matrix3 dforward_domega = -R * gtsam::skewSymmetric(1.0, 0.0, 0.0);
-      gtsam::Matrix J = gtsam::Matrix::Zero(2, 6);
-      J.block<2, 3>(0, 0) = du_dxy * dforward_domega.topRows<2>();
-      *H = J;
-    }
+    gtsam::Matrix26 u_pose;
+    const gtsam::Vector2 u = horizontal_forward(pose, H ? &u_pose : nullptr);
+    if (H) *H = u_pose;
     return u - measured_;
   }
 

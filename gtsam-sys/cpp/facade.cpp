@@ -14,7 +14,8 @@
 #include <stdexcept>
 #include <string>
 
-#include "gtsam-sys/cpp/CameraTimeOffsetFactor.h"
+#include "gtsam-sys/cpp/BiasedHeadingFactor.h"
+#include "gtsam-sys/cpp/CameraObservationFactor.h"
 #include "gtsam-sys/cpp/GpsLeverArmFactor.h"
 #include "gtsam-sys/cpp/GpsTimeOffsetFactor.h"
 #include "gtsam-sys/cpp/PreintegratedGpsFactor.h"
@@ -324,6 +325,11 @@ void Graph::add_between_bias(std::uint64_t key1, std::uint64_t key2, const Noise
       key1, key2, gtsam::imuBias::ConstantBias(), noise.model);
 }
 
+void Graph::add_between_scalar(std::uint64_t key1, std::uint64_t key2, const Noise &noise) {
+  require_dim(noise, 1, "scalar random walk");
+  inner.emplace_shared<gtsam::BetweenFactor<double>>(key1, key2, 0.0, noise.model);
+}
+
 void Graph::add_between_point3(std::uint64_t key1, std::uint64_t key2, const Vec3 &displacement,
                                const Noise &noise) {
   require_dim(noise, 3, "point between-factor");
@@ -384,6 +390,13 @@ void Graph::add_heading(std::uint64_t key, double yaw, const Noise &noise) {
   inner.emplace_shared<HeadingFactor>(key, yaw, noise.model);
 }
 
+void Graph::add_biased_heading(std::uint64_t pose_key, std::uint64_t bias_key, double yaw,
+                               const Noise &noise) {
+  require_dim(noise, 2, "biased heading factor");
+  if (!std::isfinite(yaw)) throw std::invalid_argument("heading is not finite");
+  inner.emplace_shared<BiasedHeadingFactor>(pose_key, bias_key, yaw, noise.model);
+}
+
 void Graph::add_non_holonomic(std::uint64_t pose_key, std::uint64_t velocity_key, const Noise &noise) {
   require_dim(noise, 2, "non-holonomic factor");
   inner.emplace_shared<NonHolonomicFactor>(pose_key, velocity_key, noise.model);
@@ -398,20 +411,26 @@ void Graph::add_bearing_range(std::uint64_t pose_key, std::uint64_t landmark_key
       pose_key, landmark_key, gtsam::Unit3(to_eigen(bearing)), range, noise.model);
 }
 
-void Graph::add_bearing_range_time_offset(std::uint64_t pose_key, std::uint64_t velocity_key,
-                                          std::uint64_t landmark_key, std::uint64_t time_offset,
-                                          const Vec3 &bearing, double range,
-                                          const Vec3 &angular_velocity,
-                                          const Vec3 &stamp_position, const Noise &noise) {
-  require_dim(noise, 3, "camera time-offset factor");
-  if (!(range > 0) || !std::isfinite(range))
-    throw std::invalid_argument("camera time-offset factor: range must be positive and finite");
-  require_finite(to_eigen(bearing), "bearing");
-  require_finite(to_eigen(angular_velocity), "angular velocity");
-  require_finite(to_eigen(stamp_position), "stamp position");
-  inner.emplace_shared<CameraTimeOffsetFactor>(
-      pose_key, velocity_key, landmark_key, time_offset, gtsam::Unit3(to_eigen(bearing)), range,
-      to_eigen(angular_velocity), to_eigen(stamp_position), noise.model);
+void Graph::add_camera_observation(std::uint64_t pose_key, std::uint64_t landmark_key,
+                                   const CameraCalibrationKeys &calibration,
+                                   const CameraObservation &observation, const Noise &noise) {
+  require_dim(noise, 3, "camera observation factor");
+  if (!(observation.range > 0) || !std::isfinite(observation.range))
+    throw std::invalid_argument("camera observation factor: range must be positive and finite");
+  require_finite(to_eigen(observation.bearing), "bearing");
+  require_finite(to_eigen(observation.angular_velocity), "angular velocity");
+  require_finite(to_eigen(observation.stamp_position), "stamp position");
+  require_finite(to_eigen(observation.camera_centre), "camera centre");
+  CameraObservationFactor::Calibration keys;
+  if (calibration.with_time_offset)
+    keys.time_offset = std::make_pair(gtsam::Key(calibration.velocity), gtsam::Key(calibration.time_offset));
+  if (calibration.with_mount_rotation) keys.mount_rotation = gtsam::Key(calibration.mount_rotation);
+  if (calibration.with_depth_scale) keys.depth_scale = gtsam::Key(calibration.depth_scale);
+  const CameraObservationFactor::Seen seen{
+      gtsam::Unit3(to_eigen(observation.bearing)), observation.range,
+      to_eigen(observation.angular_velocity), to_eigen(observation.stamp_position),
+      to_eigen(observation.camera_centre)};
+  inner.emplace_shared<CameraObservationFactor>(pose_key, landmark_key, keys, seen, noise.model);
 }
 
 void Graph::add_imu(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t pose_j,

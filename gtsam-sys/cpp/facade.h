@@ -50,6 +50,8 @@ struct IsamParams;
 struct LmParams;
 struct BearingRange;
 struct Linearized;
+struct CameraObservation;
+struct CameraCalibrationKeys;
 
 class Noise {
  public:
@@ -127,6 +129,7 @@ class Graph {
   void add_prior_bias(std::uint64_t key, const Bias &bias, const Noise &noise);
   void add_prior_scalar(std::uint64_t key, double value, const Noise &noise);
   void add_between_bias(std::uint64_t key1, std::uint64_t key2, const Noise &noise);
+  void add_between_scalar(std::uint64_t key1, std::uint64_t key2, const Noise &noise);
   void add_between_point3(std::uint64_t key1, std::uint64_t key2, const Vec3 &displacement,
                           const Noise &noise);
   void add_gps(std::uint64_t key, const Vec3 &position, const Noise &noise);
@@ -142,14 +145,14 @@ class Graph {
   void add_attitude(std::uint64_t key, const Vec3 &nav_direction, const Vec3 &body_direction,
                     const Noise &noise);
   void add_heading(std::uint64_t key, double yaw, const Noise &noise);
+  void add_biased_heading(std::uint64_t pose_key, std::uint64_t bias_key, double yaw,
+                          const Noise &noise);
   void add_non_holonomic(std::uint64_t pose_key, std::uint64_t velocity_key, const Noise &noise);
   void add_bearing_range(std::uint64_t pose_key, std::uint64_t landmark_key, const Vec3 &bearing,
                          double range, const Noise &noise);
-  void add_bearing_range_time_offset(std::uint64_t pose_key, std::uint64_t velocity_key,
-                                     std::uint64_t landmark_key, std::uint64_t time_offset,
-                                     const Vec3 &bearing, double range,
-                                     const Vec3 &angular_velocity, const Vec3 &stamp_position,
-                                     const Noise &noise);
+  void add_camera_observation(std::uint64_t pose_key, std::uint64_t landmark_key,
+                              const CameraCalibrationKeys &calibration,
+                              const CameraObservation &observation, const Noise &noise);
   void add_imu(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t pose_j,
                std::uint64_t velocity_j, std::uint64_t bias_i, const Preintegrated &pim);
   void add_combined_imu(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t pose_j,

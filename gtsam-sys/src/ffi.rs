@@ -29,6 +29,27 @@ pub(crate) mod bridge {
         velocity: Vec3,
     }
 
+    /// What a camera observation factor saw (see `cpp/CameraObservationFactor.h`).
+    struct CameraObservation {
+        bearing: Vec3,
+        range: f64,
+        angular_velocity: Vec3,
+        stamp_position: Vec3,
+        camera_centre: Vec3,
+    }
+
+    /// The calibration variables a camera observation factor involves: each key counts only
+    /// when its flag is set (`velocity` goes with the time offset).
+    struct CameraCalibrationKeys {
+        velocity: u64,
+        time_offset: u64,
+        mount_rotation: u64,
+        depth_scale: u64,
+        with_time_offset: bool,
+        with_mount_rotation: bool,
+        with_depth_scale: bool,
+    }
+
     struct ImuParams {
         gravity: f64,
         accelerometer_covariance: [f64; 9],
@@ -155,6 +176,12 @@ pub(crate) mod bridge {
             key2: u64,
             noise: &Noise,
         ) -> Result<()>;
+        fn add_between_scalar(
+            self: Pin<&mut Graph>,
+            key1: u64,
+            key2: u64,
+            noise: &Noise,
+        ) -> Result<()>;
         fn add_between_point3(
             self: Pin<&mut Graph>,
             key1: u64,
@@ -202,6 +229,13 @@ pub(crate) mod bridge {
             noise: &Noise,
         ) -> Result<()>;
         fn add_heading(self: Pin<&mut Graph>, key: u64, yaw: f64, noise: &Noise) -> Result<()>;
+        fn add_biased_heading(
+            self: Pin<&mut Graph>,
+            pose_key: u64,
+            bias_key: u64,
+            yaw: f64,
+            noise: &Noise,
+        ) -> Result<()>;
         fn add_non_holonomic(
             self: Pin<&mut Graph>,
             pose_key: u64,
@@ -216,17 +250,12 @@ pub(crate) mod bridge {
             range: f64,
             noise: &Noise,
         ) -> Result<()>;
-        #[allow(clippy::too_many_arguments)]
-        fn add_bearing_range_time_offset(
+        fn add_camera_observation(
             self: Pin<&mut Graph>,
             pose_key: u64,
-            velocity_key: u64,
             landmark_key: u64,
-            time_offset: u64,
-            bearing: &Vec3,
-            range: f64,
-            angular_velocity: &Vec3,
-            stamp_position: &Vec3,
+            calibration: &CameraCalibrationKeys,
+            observation: &CameraObservation,
             noise: &Noise,
         ) -> Result<()>;
         #[allow(clippy::too_many_arguments)]

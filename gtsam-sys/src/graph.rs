@@ -1,6 +1,7 @@
 use cxx::UniquePtr;
 use nalgebra::{DMatrix, DVector, Isometry3, UnitQuaternion, Vector3};
 
+use crate::camera_observation::{CameraCalibration, CameraObservation};
 use crate::error::{Context, Result};
 use crate::ffi::bridge;
 use crate::imu::{ImuBias, Preintegration};
@@ -133,6 +134,15 @@ impl FactorGraph {
             .pin_mut()
             .add_between_bias(from.0, to.0, &noise.inner)
             .during("BetweenFactor<ConstantBias>")
+    }
+
+    /// A scalar's random walk between consecutive keyframes (a slowly varying calibration such
+    /// as a heading bias): zero expected change, `noise` 1-dimensional.
+    pub fn add_scalar_random_walk(&mut self, from: Key, to: Key, noise: &NoiseModel) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_between_scalar(from.0, to.0, &noise.inner)
+            .during("BetweenFactor<double>")
     }
 
     /// `BetweenFactor<Point3>`: `b - a` should equal `displacement`.
@@ -277,6 +287,21 @@ impl FactorGraph {
             .during("HeadingFactor")
     }
 
+    /// The heading factor of an AHRS whose heading is off by the scalar variable `bias` (rad,
+    /// counter-clockwise; see `cpp/BiasedHeadingFactor.h`): it measured yaw + bias.
+    pub fn add_biased_heading(
+        &mut self,
+        pose: Key,
+        bias: Key,
+        yaw: f64,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_biased_heading(pose.0, bias.0, yaw, &noise.inner)
+            .during("BiasedHeadingFactor")
+    }
+
     /// The non-holonomic factor on body lateral and vertical velocity (2-D noise; wrap it in
     /// [`crate::RobustKernel::Huber`] as the paper does).
     pub fn add_non_holonomic(
@@ -312,40 +337,31 @@ impl FactorGraph {
             .during("BearingRangeFactor<Pose3, Point3>")
     }
 
-    /// A bearing–range observation from a camera frame stamped late by the scalar variable
-    /// `time_offset` (seconds; see `cpp/CameraTimeOffsetFactor.h`): the landmark is where
-    /// keyframe i's base_link saw it that long before the stamp, moving at keyframe i's velocity
-    /// and turning at `angular_velocity` (rad/s), base_link at the stamp standing at
-    /// `stamp_position` (both in keyframe i's base_link). It involves keyframe i's (pose,
-    /// velocity), the landmark and the offset. With a zero offset it is the bearing–range factor
-    /// of [`FactorGraph::add_bearing_range`], its bearing error taken in the measured bearing's
-    /// tangent plane, where `BearingRangeMeasurement`'s covariance is expressed.
-    #[allow(clippy::too_many_arguments)]
-    pub fn add_bearing_range_time_offset(
+    /// A bearing–range observation from the camera through the calibrations `calibration`
+    /// estimates (see `cpp/CameraObservationFactor.h`): keyframe i's (pose, velocity; the
+    /// velocity only with a time offset), the landmark and those calibrations' variables, in
+    /// that order. With every calibration at its nominal value (τ 0, rotation 0, scale 1) it is
+    /// the bearing–range factor of [`FactorGraph::add_bearing_range`], its bearing error taken
+    /// in the measured bearing's tangent plane, where `BearingRangeMeasurement`'s covariance is
+    /// expressed.
+    pub fn add_camera_observation(
         &mut self,
         i: (Key, Key),
         landmark: Key,
-        time_offset: Key,
-        bearing: &Vector3<f64>,
-        range: f64,
-        angular_velocity: &Vector3<f64>,
-        stamp_position: &Vector3<f64>,
+        calibration: CameraCalibration,
+        observation: &CameraObservation,
         noise: &NoiseModel,
     ) -> Result<()> {
         self.inner
             .pin_mut()
-            .add_bearing_range_time_offset(
+            .add_camera_observation(
                 i.0 .0,
-                i.1 .0,
                 landmark.0,
-                time_offset.0,
-                &vec3_to_ffi(bearing),
-                range,
-                &vec3_to_ffi(angular_velocity),
-                &vec3_to_ffi(stamp_position),
+                &calibration.to_ffi(i.1),
+                &observation.to_ffi(),
                 &noise.inner,
             )
-            .during("CameraTimeOffsetFactor")
+            .during("CameraObservationFactor")
     }
 
     /// `ImuFactor` between keyframes i and j with bias `bias_i` (needs a non-combined

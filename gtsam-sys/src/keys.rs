@@ -2,7 +2,8 @@ use std::fmt;
 
 /// A GTSAM variable key, built like `gtsam::Symbol`: a character in the top byte, an index in
 /// the lower 56 bits. The paper's variables are `x` poses, `v` velocities, `b` IMU biases and
-/// `l` landmarks; online calibration adds `t` time offsets.
+/// `l` landmarks; online calibration adds `t` time offsets, `r` mount rotations, `d` depth
+/// scales and `h` heading biases.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Key(pub u64);
 
@@ -37,6 +38,18 @@ impl Key {
     pub const fn time_offset(s: u64) -> Key {
         Key::symbol(b't', s)
     }
+    /// `H(k)`: the AHRS heading's bias at keyframe k (a scalar, rad).
+    pub const fn heading_bias(k: u64) -> Key {
+        Key::symbol(b'h', k)
+    }
+    /// `R(s)`: how sensor `s`'s mount is rotated from its nominal one (a rotation vector).
+    pub const fn mount_rotation(s: u64) -> Key {
+        Key::symbol(b'r', s)
+    }
+    /// `D(s)`: depth camera `s`'s scale, its reported depth over the true one (a scalar).
+    pub const fn depth_scale(s: u64) -> Key {
+        Key::symbol(b'd', s)
+    }
     pub const fn chr(self) -> u8 {
         (self.0 >> INDEX_BITS) as u8
     }
@@ -63,6 +76,9 @@ mod tests {
             (Key::bias(123_456), b'b', 123_456),
             (Key::landmark((1 << 40) + 5), b'l', (1 << 40) + 5),
             (Key::time_offset(0), b't', 0),
+            (Key::mount_rotation(1), b'r', 1),
+            (Key::depth_scale(0), b'd', 0),
+            (Key::heading_bias(12), b'h', 12),
         ] {
             assert_eq!(key.0, crate::ffi::bridge::symbol(chr, index), "{key}");
         }

@@ -9,6 +9,7 @@
 //! Every call that GTSAM may throw from returns [`Result`]; the C++ exception's text is kept.
 
 mod bearing_range;
+mod camera_observation;
 mod error;
 mod ffi;
 mod graph;
@@ -19,6 +20,7 @@ mod solvers;
 mod values;
 
 pub use bearing_range::{bearing_local_coordinates, BearingRangeMeasurement};
+pub use camera_observation::{CameraCalibration, CameraObservation};
 pub use error::{Error, Result};
 pub use graph::{FactorGraph, Linearization};
 pub use imu::{ImuBias, ImuParams, NavState, Preintegration};

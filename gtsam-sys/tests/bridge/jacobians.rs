@@ -140,6 +140,72 @@ fn heading_factor_ignores_pitch_and_roll() {
 }
 
 #[test]
+fn biased_heading_factor_jacobians_match_numerical_at_random_poses_and_biases() {
+    let mut rng = StdRng::seed_from_u64(13);
+    let noise = NoiseModel::isotropic(2, 0.05).unwrap();
+    let (x, h) = (Key::pose(4), Key::heading_bias(4));
+    for _ in 0..200 {
+        let yaw = rng.gen_range(-PI..PI);
+        let bias = rng.gen_range(-0.2..0.2);
+        let measured = yaw + bias + rng.gen_range(-0.3..0.3);
+        let mut graph = FactorGraph::new();
+        graph.add_biased_heading(x, h, measured, &noise).unwrap();
+        let mut values = Values::new();
+        values.insert(x, &random_pose(&mut rng, yaw)).unwrap();
+        values.insert(h, &bias).unwrap();
+        assert_jacobians_match(
+            &graph,
+            &values,
+            &[(x, 6), (h, 1)],
+            &format!("biased heading at yaw {yaw:.3}, bias {bias:.3}"),
+        );
+    }
+}
+
+#[test]
+fn a_biased_heading_is_the_body_heading_plus_the_bias() {
+    // An AHRS that reads 3° left of the body's heading of 170°: 173°, which it gives as -187°
+    // (the same direction, across ±π). The factor vanishes at the true bias; at zero bias it is
+    // the plain heading factor, 3° off (|e| = 2 sin 1.5°).
+    let noise = NoiseModel::isotropic(2, 0.05).unwrap();
+    let (x, h) = (Key::pose(0), Key::heading_bias(0));
+    let (yaw, bias) = (170f64.to_radians(), 3f64.to_radians());
+    let measured = -187f64.to_radians();
+    let mut biased = FactorGraph::new();
+    biased.add_biased_heading(x, h, measured, &noise).unwrap();
+    let mut plain = FactorGraph::new();
+    plain.add_heading(x, measured, &noise).unwrap();
+    let mut values = Values::new();
+    values
+        .insert(x, &pose(0.1, -0.05, yaw, Vector3::new(3.0, 4.0, 0.0)))
+        .unwrap();
+    values.insert(h, &bias).unwrap();
+    let at_truth = biased.linearize_factor(0, &values).unwrap();
+    assert!(at_truth.error.norm() < 1e-12, "{}", at_truth.error);
+    values.update(h, &0.0).unwrap();
+    let unbiased = biased.linearize_factor(0, &values).unwrap();
+    let reference = plain.linearize_factor(0, &values).unwrap();
+    assert!((unbiased.error.norm() - 2.0 * 1.5f64.to_radians().sin()).abs() < 1e-12);
+    assert!((&unbiased.error - &reference.error).norm() < 1e-12);
+    assert!((&unbiased.jacobians[0] - &reference.jacobians[0]).norm() < 1e-12);
+}
+
+#[test]
+fn a_scalar_random_walk_costs_its_change() {
+    // BetweenFactor<double> with zero expected change: a bias that moved 0.02 rad against a σ of
+    // 0.01 rad costs (2²) / 2 = 2.
+    let (a, b) = (Key::heading_bias(0), Key::heading_bias(1));
+    let mut graph = FactorGraph::new();
+    graph
+        .add_scalar_random_walk(a, b, &NoiseModel::isotropic(1, 0.01).unwrap())
+        .unwrap();
+    let mut values = Values::new();
+    values.insert(a, &0.01).unwrap();
+    values.insert(b, &0.03).unwrap();
+    assert!((graph.error(&values).unwrap() - 2.0).abs() < 1e-9);
+}
+
+#[test]
 fn non_holonomic_factor_jacobians_match_numerical() {
     let mut rng = StdRng::seed_from_u64(3);
     let noise = NoiseModel::isotropic(2, 0.1).unwrap();

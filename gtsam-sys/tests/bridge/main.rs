@@ -1,7 +1,7 @@
 //! The bridge against GTSAM itself: every factor's Jacobians checked numerically, estimates
 //! against hand-worked answers and GTSAM's own results, errors as values.
 
-mod camera_time_offset;
+mod camera_observation;
 mod covariance;
 mod errors;
 mod fusion;
