@@ -223,6 +223,37 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
             e.prior.sigma * 1e3
         );
     }
+    if let Some(m) = &r.calibration.camera_rotation {
+        let deg = |e: &vinept::mapping::CalibrationEstimate| {
+            format!(
+                "{:.2} ± {:.2}°",
+                e.estimate.to_degrees(),
+                e.sigma.to_degrees()
+            )
+        };
+        println!(
+            "  calibration: camera mount turned roll {}, pitch {}, yaw {} from /tf_static's (prior ± {:.1}°)",
+            deg(&m.roll),
+            deg(&m.pitch),
+            deg(&m.yaw),
+            m.yaw.prior.sigma.to_degrees()
+        );
+    }
+    if let Some(h) = &r.calibration.heading_bias {
+        println!(
+            "  calibration: AHRS heading off by {:.2}° on average ({:.2}° to {:.2}°; σ {:.2}° at the end)",
+            h.mean.to_degrees(),
+            h.min.to_degrees(),
+            h.max.to_degrees(),
+            h.sigma_last.to_degrees()
+        );
+    }
+    if let Some(e) = &r.calibration.depth_scale {
+        println!(
+            "  calibration: depth reported × {:.4} ± {:.4} of the true depth (prior {:.2} ± {:.2})",
+            e.estimate, e.sigma, e.prior.nominal, e.prior.sigma
+        );
+    }
     for w in &run.report.warnings {
         eprintln!("vinept: warning: {w}");
     }

@@ -191,6 +191,25 @@ pub struct Calibration {
     pub camera_time_offset: bool,
     pub camera_time_offset_nominal: f64,
     pub camera_time_offset_sigma: f64,
+    /// Estimate how the camera's mount is rotated from its nominal (`/tf_static`) one; the
+    /// prior's σ per axis, degrees.
+    pub camera_rotation: bool,
+    pub camera_rotation_sigma: f64,
+    /// Estimate the depth camera's scale (reported over true depth) from a prior at 1.
+    pub depth_scale: bool,
+    pub depth_scale_sigma: f64,
+    /// Estimate the AHRS heading's bias as a random walk from a prior at zero: σ (rad) and
+    /// walk (rad/√s).
+    pub heading_bias: bool,
+    pub heading_bias_sigma: f64,
+    pub heading_bias_walk: f64,
+}
+
+impl Calibration {
+    /// Whether the graph estimates any of the camera's calibrations.
+    pub fn camera_calibrated(&self) -> bool {
+        self.camera_time_offset || self.camera_rotation || self.depth_scale
+    }
 }
 
 /// Which factor types go into the graph (the ablation switches beyond the paper's).
@@ -286,6 +305,9 @@ pub struct Isam2 {
     pub bias_threshold: [f64; 6],
     pub landmark_threshold: [f64; 3],
     pub time_offset_threshold: f64,
+    pub mount_rotation_threshold: f64,
+    pub depth_scale_threshold: f64,
+    pub heading_bias_threshold: f64,
     pub relinearize_skip: i32,
 }
 
@@ -555,6 +577,22 @@ impl Config {
                 "calibration.camera_time_offset_sigma",
                 self.calibration.camera_time_offset_sigma,
             ),
+            (
+                "calibration.camera_rotation_sigma",
+                self.calibration.camera_rotation_sigma,
+            ),
+            (
+                "calibration.depth_scale_sigma",
+                self.calibration.depth_scale_sigma,
+            ),
+            (
+                "calibration.heading_bias_sigma",
+                self.calibration.heading_bias_sigma,
+            ),
+            (
+                "calibration.heading_bias_walk",
+                self.calibration.heading_bias_walk,
+            ),
             ("association.commit_after_lost", a.commit_after_lost),
             ("association.point_sigma", a.point_sigma),
             ("association.mad_lambda", a.mad_lambda),
@@ -708,6 +746,18 @@ impl Config {
             (
                 "isam2.time_offset_threshold",
                 std::slice::from_ref(&i.time_offset_threshold),
+            ),
+            (
+                "isam2.mount_rotation_threshold",
+                std::slice::from_ref(&i.mount_rotation_threshold),
+            ),
+            (
+                "isam2.depth_scale_threshold",
+                std::slice::from_ref(&i.depth_scale_threshold),
+            ),
+            (
+                "isam2.heading_bias_threshold",
+                std::slice::from_ref(&i.heading_bias_threshold),
             ),
         ] {
             check(

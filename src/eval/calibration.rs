@@ -4,6 +4,7 @@
 
 use std::path::Path;
 
+use nalgebra::UnitQuaternion;
 use serde::{Deserialize, Serialize};
 
 use super::{field, read, EvalError};
@@ -15,10 +16,22 @@ struct Estimate {
 }
 
 #[derive(Deserialize)]
+struct Rotation {
+    roll: Estimate,
+    pitch: Estimate,
+    yaw: Estimate,
+}
+
+#[derive(Deserialize)]
 struct Calibration {
     gnss_time_offset: Option<Estimate>,
+    // Absent from the reports of runs before these were estimated.
     #[serde(default)]
     camera_time_offset: Option<Estimate>,
+    #[serde(default)]
+    camera_rotation: Option<Rotation>,
+    #[serde(default)]
+    depth_scale: Option<Estimate>,
 }
 
 #[derive(Deserialize)]
@@ -37,15 +50,32 @@ struct Timing {
     camera_latency_s: f64,
 }
 
+/// A mount as the sidecar writes it: roll, pitch, yaw (rad) of base_link → the sensor's link.
+#[derive(Deserialize)]
+struct Mount {
+    rpy: [f64; 3],
+}
+
+impl Mount {
+    fn rotation(&self) -> UnitQuaternion<f64> {
+        let [r, p, y] = self.rpy;
+        UnitQuaternion::from_euler_angles(r, p, y)
+    }
+}
+
 #[derive(Deserialize)]
 struct Truth {
     timing: Timing,
+    camera_mount_nominal: Option<Mount>,
+    camera_mount_true: Option<Mount>,
+    depth_scale: Option<f64>,
 }
 
 /// One calibration quantity, estimated and true.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CalibrationCheck {
     pub quantity: &'static str,
+    /// "s", "rad" or "" (a ratio).
     pub unit: &'static str,
     pub estimate: f64,
     pub sigma: f64,
@@ -55,40 +85,74 @@ pub struct CalibrationCheck {
     pub error_sigmas: f64,
 }
 
-/// The quantities `report` estimated, each against `truth`; an error when it estimated none.
+/// The quantities `report` estimated, each against `truth`; an error when it estimated none, or
+/// one the truth does not hold.
 pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationCheck>, EvalError> {
     let r: Report = serde_json::from_str(&read(report)?)
         .map_err(|e| field(report, "mapping.calibration", e))?;
     let t: Truth = serde_json::from_str(&read(truth)?).map_err(|e| field(truth, "timing", e))?;
+    let c = r.mapping.calibration;
+    // The true mount's rotation from the nominal one, as the graph estimates it: the rotation
+    // vector of R_true R_nominalᵀ in base_link.
+    let mount = match (&t.camera_mount_nominal, &t.camera_mount_true) {
+        (Some(nominal), Some(truth)) => {
+            Some((truth.rotation() * nominal.rotation().inverse()).scaled_axis())
+        }
+        _ => None,
+    };
+    let axis = |i: usize| mount.map(|m| m[i]);
+    let (roll, pitch, yaw) = match c.camera_rotation {
+        Some(r) => (Some(r.roll), Some(r.pitch), Some(r.yaw)),
+        None => (None, None, None),
+    };
     // The camera's latency without its clock's drift (tens of ppm: a millisecond a minute),
     // which a constant offset does not model.
-    let c = r.mapping.calibration;
-    let offsets = [
+    let quantities = [
         (
             "GNSS time offset",
+            "s",
             c.gnss_time_offset,
-            t.timing.gnss_latency_s,
+            Some(t.timing.gnss_latency_s),
+            "timing.gnss_latency_s",
         ),
         (
             "camera time offset",
+            "s",
             c.camera_time_offset,
-            t.timing.camera_latency_s,
+            Some(t.timing.camera_latency_s),
+            "timing.camera_latency_s",
+        ),
+        ("camera roll", "rad", roll, axis(0), "camera_mount_true"),
+        ("camera pitch", "rad", pitch, axis(1), "camera_mount_true"),
+        ("camera yaw", "rad", yaw, axis(2), "camera_mount_true"),
+        (
+            "depth scale",
+            "",
+            c.depth_scale,
+            t.depth_scale,
+            "depth_scale",
         ),
     ];
-    let checks: Vec<CalibrationCheck> = offsets
-        .into_iter()
-        .filter_map(|(quantity, e, truth)| {
-            e.map(|e| CalibrationCheck {
-                quantity,
-                unit: "s",
-                estimate: e.estimate,
-                sigma: e.sigma,
+    let mut checks = Vec::new();
+    for (quantity, unit, estimate, truth_value, key) in quantities {
+        let Some(e) = estimate else { continue };
+        let truth_value = truth_value.ok_or_else(|| {
+            field(
                 truth,
-                error: e.estimate - truth,
-                error_sigmas: (e.estimate - truth) / e.sigma,
-            })
-        })
-        .collect();
+                key,
+                format!("the run estimated the {quantity}, the truth does not hold it"),
+            )
+        })?;
+        checks.push(CalibrationCheck {
+            quantity,
+            unit,
+            estimate: e.estimate,
+            sigma: e.sigma,
+            truth: truth_value,
+            error: e.estimate - truth_value,
+            error_sigmas: (e.estimate - truth_value) / e.sigma,
+        });
+    }
     if checks.is_empty() {
         return Err(field(
             report,
@@ -136,5 +200,67 @@ mod tests {
         .unwrap();
         let none = check_calibration(&report, &truth).unwrap_err().to_string();
         assert!(none.contains("mapping.calibration"), "{none}");
+    }
+
+    #[test]
+    fn the_mount_rotation_is_the_true_mount_against_the_nominal_in_base_link() {
+        let dir = tempfile::tempdir().unwrap();
+        let (report, truth) = (
+            dir.path().join("run_report.json"),
+            dir.path().join("t.json"),
+        );
+        // The camera looks right (yaw -0.6) and down (pitch 0.12); truly it is turned 0.01 rad
+        // further right about base_link's z: yaw -0.61 with the same pitch, which is a rotation
+        // of -0.01 about z applied after the nominal one (Rz(a) Rz(b) = Rz(a + b)).
+        std::fs::write(
+            &truth,
+            r#"{"timing": {"gnss_latency_s": 0.08, "camera_latency_s": 0.04},
+                "camera_mount_nominal": {"translation": [0.45, 0, 0.55], "rpy": [0.0, 0.12, -0.6]},
+                "camera_mount_true": {"translation": [0.45, 0, 0.55], "rpy": [0.0, 0.12, -0.61]},
+                "depth_scale": 1.02}"#,
+        )
+        .unwrap();
+        let e = |v: f64| format!(r#"{{"estimate": {v}, "sigma": 0.002}}"#);
+        std::fs::write(
+            &report,
+            format!(
+                r#"{{"mapping": {{"calibration": {{"gnss_time_offset": null,
+                    "camera_rotation": {{"roll": {}, "pitch": {}, "yaw": {}}},
+                    "depth_scale": {}}}}}}}"#,
+                e(0.001),
+                e(0.0),
+                e(-0.012),
+                e(1.016)
+            ),
+        )
+        .unwrap();
+        let checks = check_calibration(&report, &truth).unwrap();
+        let names: Vec<_> = checks.iter().map(|c| c.quantity).collect();
+        assert_eq!(
+            names,
+            ["camera roll", "camera pitch", "camera yaw", "depth scale"]
+        );
+        for (c, want) in checks.iter().zip([0.0, 0.0, -0.01, 1.02]) {
+            assert!((c.truth - want).abs() < 1e-12, "{c:?}");
+        }
+        // Yaw: -0.012 against -0.01, 1 σ early; the scale 0.004 under, -2 σ.
+        assert!(
+            (checks[2].error_sigmas + 1.0).abs() < 1e-6,
+            "{:?}",
+            checks[2]
+        );
+        assert!(
+            (checks[3].error_sigmas + 2.0).abs() < 1e-6,
+            "{:?}",
+            checks[3]
+        );
+        // A sidecar without the mount cannot score a rotation estimate.
+        std::fs::write(
+            &truth,
+            r#"{"timing": {"gnss_latency_s": 0.08, "camera_latency_s": 0.04}}"#,
+        )
+        .unwrap();
+        let missing = check_calibration(&report, &truth).unwrap_err().to_string();
+        assert!(missing.contains("camera_mount_true"), "{missing}");
     }
 }

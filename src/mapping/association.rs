@@ -2,16 +2,21 @@
 //! committed when the landmark leaves the camera's field of view (deferred commitment), filtered
 //! with the MAD rule, then merged into an existing landmark of the same class within d_merge or
 //! made a new landmark; each committed observation becomes a bearing–range factor with its
-//! covariance propagated from the camera frame (with the camera time offset estimated, one that
-//! takes the observation back to the frame's exposure along the rover's motion).
+//! covariance propagated from the camera frame (with the camera's calibration estimated, one that
+//! takes the observation back to the frame's exposure along the rover's motion and through the
+//! true mount and depth scale).
 
 use std::collections::BTreeMap;
 
-use gtsam_sys::{BearingRangeMeasurement, Key, RobustKernel};
+use gtsam_sys::{
+    BearingRangeMeasurement, CameraCalibration, CameraObservation, Key, NoiseModel, RobustKernel,
+};
 use nalgebra::{Isometry3, Matrix3, Vector3};
 use serde::Serialize;
 
-use super::localization::{Localizer, ScalarPrior, CAMERA_TIME_OFFSET};
+use super::localization::{
+    Localizer, ScalarPrior, CAMERA_ROTATION, CAMERA_TIME_OFFSET, DEPTH_SCALE,
+};
 use super::MappingError;
 use crate::config::{Config, ReferencePoint};
 use crate::io::sensors::CameraIntrinsics;
@@ -43,13 +48,35 @@ pub struct AssociationParams {
     pub axis_offset_pole: f64,
     /// Which of an observation's reference points to use (the `rd` switch).
     pub reference_point: ReferencePoint,
-    /// The prior of the camera time offset, when the graph estimates it.
-    pub camera_time_offset: Option<ScalarPrior>,
+    /// The priors of the camera's calibrations the graph estimates.
+    pub camera_calibration: CameraPriors,
+}
+
+/// The prior of each of the camera's calibrations that the graph estimates.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct CameraPriors {
+    /// How late the frames' stamps are, s.
+    pub time_offset: Option<ScalarPrior>,
+    /// The mount's rotation from the nominal one, per axis of base_link (nominal 0), rad.
+    pub rotation: Option<ScalarPrior>,
+    /// Reported over true depth (nominal 1).
+    pub depth_scale: Option<ScalarPrior>,
+}
+
+impl CameraPriors {
+    fn variables(&self) -> CameraCalibration {
+        CameraCalibration {
+            time_offset: self.time_offset.map(|_| CAMERA_TIME_OFFSET),
+            mount_rotation: self.rotation.map(|_| CAMERA_ROTATION),
+            depth_scale: self.depth_scale.map(|_| DEPTH_SCALE),
+        }
+    }
 }
 
 impl AssociationParams {
     pub fn from_config(config: &Config) -> AssociationParams {
         let a = &config.association;
+        let c = &config.calibration;
         AssociationParams {
             deferred_commitment: a.deferred_commitment,
             mad_lambda: a.mad_lambda,
@@ -64,13 +91,20 @@ impl AssociationParams {
             axis_offset_trunk: a.axis_offset_trunk,
             axis_offset_pole: a.axis_offset_pole,
             reference_point: config.perception.reference_point,
-            camera_time_offset: config
-                .calibration
-                .camera_time_offset
-                .then_some(ScalarPrior {
-                    nominal: config.calibration.camera_time_offset_nominal,
-                    sigma: config.calibration.camera_time_offset_sigma,
+            camera_calibration: CameraPriors {
+                time_offset: c.camera_time_offset.then_some(ScalarPrior {
+                    nominal: c.camera_time_offset_nominal,
+                    sigma: c.camera_time_offset_sigma,
                 }),
+                rotation: c.camera_rotation.then_some(ScalarPrior {
+                    nominal: 0.0,
+                    sigma: c.camera_rotation_sigma.to_radians(),
+                }),
+                depth_scale: c.depth_scale.then_some(ScalarPrior {
+                    nominal: 1.0,
+                    sigma: c.depth_scale_sigma,
+                }),
+            },
         }
     }
 
@@ -121,10 +155,11 @@ struct Record {
     covariance: Matrix3<f64>,
     /// ℓ̃ = T_t ∘ p^b, the approximate world position.
     world: Vector3<f64>,
-    /// The body's rate at the frame's stamp and where base_link stood then, both in the
-    /// keyframe's base_link: what the camera time offset's factor needs of the motion.
+    /// The body's rate at the frame's stamp and where base_link and the optical centre stood
+    /// then, all in the keyframe's base_link: what the camera's calibration needs of the frame.
     turning: Vector3<f64>,
     stamp_position: Vector3<f64>,
+    camera_centre: Vector3<f64>,
     confidence: f32,
     class: LandmarkClass,
 }
@@ -195,9 +230,9 @@ pub struct Associator {
     buffers: BTreeMap<u64, TrackBuffer>,
     pub landmarks: Vec<LandmarkVariable>,
     pub tally: AssociationTally,
-    /// Whether the camera time offset's variable and prior are in the graph (from the first
+    /// Whether the camera calibration's variables and priors are in the graph (from the first
     /// bearing–range factor on).
-    camera_time_offset_added: bool,
+    camera_calibration_added: bool,
 }
 
 /// The observations of one track attached to one keyframe, fused into one factor.
@@ -207,6 +242,7 @@ struct KeyframeGroup {
     weighted: Vector3<f64>,
     turning: Vector3<f64>,
     stamp_position: Vector3<f64>,
+    camera_centre: Vector3<f64>,
     count: f64,
 }
 
@@ -252,7 +288,7 @@ impl Associator {
             buffers: BTreeMap::new(),
             landmarks: Vec::new(),
             tally: AssociationTally::default(),
-            camera_time_offset_added: false,
+            camera_calibration_added: false,
         }
     }
 
@@ -309,6 +345,7 @@ impl Associator {
                 world: world.coords,
                 turning: at.from_keyframe.rotation * at.angular_velocity,
                 stamp_position: at.from_keyframe.translation.vector,
+                camera_centre: to_keyframe.translation.vector,
                 confidence: o.confidence,
                 class: o.class,
             };
@@ -357,12 +394,40 @@ impl Associator {
         Ok(())
     }
 
-    /// The camera time offset's prior, when its variable is in the graph: the offset is
-    /// estimated and at least one landmark factor came.
-    pub fn camera_time_offset_prior(&self) -> Option<ScalarPrior> {
-        self.params
-            .camera_time_offset
-            .filter(|_| self.camera_time_offset_added)
+    /// The priors of the camera's calibrations whose variables are in the graph: those
+    /// estimated, once a landmark factor came.
+    pub fn camera_priors(&self) -> CameraPriors {
+        if self.camera_calibration_added {
+            self.params.camera_calibration
+        } else {
+            CameraPriors::default()
+        }
+    }
+
+    /// The camera calibration's variables at their nominal values and their priors, with the
+    /// first landmark factor (so a run without one has none).
+    fn add_camera_calibration(&mut self, localizer: &mut Localizer) -> Result<(), MappingError> {
+        let priors = self.params.camera_calibration;
+        let (graph, values) = localizer.pending();
+        for (key, prior) in [
+            (CAMERA_TIME_OFFSET, priors.time_offset),
+            (DEPTH_SCALE, priors.depth_scale),
+        ] {
+            let Some(prior) = prior else { continue };
+            graph.add_prior_scalar(key, prior.nominal, &NoiseModel::isotropic(1, prior.sigma)?)?;
+            values.insert(key, &prior.nominal)?;
+        }
+        if let Some(prior) = priors.rotation {
+            let nominal = Vector3::repeat(prior.nominal);
+            graph.add_prior_vector3(
+                CAMERA_ROTATION,
+                &nominal,
+                &NoiseModel::isotropic(3, prior.sigma)?,
+            )?;
+            values.insert(CAMERA_ROTATION, &nominal)?;
+        }
+        self.camera_calibration_added = true;
+        Ok(())
     }
 
     /// Commits every buffer (the traverse is over).
@@ -447,21 +512,15 @@ impl Associator {
         };
         let key = self.landmarks[index].key;
         let huber = self.params.huber;
-        let camera_time_offset = self.params.camera_time_offset;
-        let (graph, values) = localizer.pending();
-        if let (Some(prior), false) = (camera_time_offset, self.camera_time_offset_added) {
-            graph.add_prior_scalar(
-                CAMERA_TIME_OFFSET,
-                prior.nominal,
-                &gtsam_sys::NoiseModel::isotropic(1, prior.sigma)?,
-            )?;
-            values.insert(CAMERA_TIME_OFFSET, &prior.nominal)?;
-            self.camera_time_offset_added = true;
+        let calibration = self.params.camera_calibration.variables();
+        if !calibration.is_empty() && !self.camera_calibration_added {
+            self.add_camera_calibration(localizer)?;
         }
+        let (graph, _) = localizer.pending();
         // Observations attached to one keyframe measure one point in one frame: their
         // information-weighted mean is one factor carrying the same information, and keeps the
-        // graph (a 30 Hz camera gives a dozen frames per keyframe) small. The motion at their
-        // stamps, for the camera time offset, is their mean.
+        // graph (a 30 Hz camera gives a dozen frames per keyframe) small. The motion and optical
+        // centre at their stamps, for the camera's calibration, are their mean.
         let mut by_keyframe: BTreeMap<u64, KeyframeGroup> = BTreeMap::new();
         for &i in &inliers {
             let r = &records[i];
@@ -473,12 +532,14 @@ impl Associator {
                 weighted: Vector3::zeros(),
                 turning: Vector3::zeros(),
                 stamp_position: Vector3::zeros(),
+                camera_centre: Vector3::zeros(),
                 count: 0.0,
             });
             group.information += information;
             group.weighted += information * r.point;
             group.turning += r.turning;
             group.stamp_position += r.stamp_position;
+            group.camera_centre += r.camera_centre;
             group.count += 1.0;
         }
         for (keyframe, group) in by_keyframe {
@@ -495,15 +556,19 @@ impl Associator {
             } else {
                 noise
             };
-            if camera_time_offset.is_some() {
-                graph.add_bearing_range_time_offset(
+            if !calibration.is_empty() {
+                let observation = CameraObservation {
+                    bearing: measurement.bearing,
+                    range: measurement.range,
+                    angular_velocity: group.turning / group.count,
+                    stamp_position: group.stamp_position / group.count,
+                    camera_centre: group.camera_centre / group.count,
+                };
+                graph.add_camera_observation(
                     (Key::pose(keyframe), Key::velocity(keyframe)),
                     key,
-                    CAMERA_TIME_OFFSET,
-                    &measurement.bearing,
-                    measurement.range,
-                    &(group.turning / group.count),
-                    &(group.stamp_position / group.count),
+                    calibration,
+                    &observation,
                     &noise,
                 )?;
             } else {

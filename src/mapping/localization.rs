@@ -213,6 +213,17 @@ pub struct LocalizationParams {
     factors: crate::config::Factors,
     /// The prior of the GNSS time offset, when the graph estimates it.
     gnss_time_offset: Option<ScalarPrior>,
+    /// The AHRS heading's bias, when the graph estimates it (and has heading factors).
+    heading_bias: Option<HeadingBias>,
+}
+
+/// How the AHRS heading's bias is modelled: a random walk from a prior at zero.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct HeadingBias {
+    /// σ of the first keyframe's bias, rad.
+    pub sigma: f64,
+    /// Its random walk, rad/√s.
+    pub walk: f64,
 }
 
 /// A calibration's prior: its nominal value and how far off a set-up may have it.
@@ -226,6 +237,10 @@ pub struct ScalarPrior {
 pub const GNSS_TIME_OFFSET: Key = Key::time_offset(0);
 /// The variable of the camera stamps' time offset (s).
 pub const CAMERA_TIME_OFFSET: Key = Key::time_offset(1);
+/// The camera mount's rotation from its nominal one (a rotation vector in base_link, rad).
+pub const CAMERA_ROTATION: Key = Key::mount_rotation(0);
+/// The depth camera's scale (reported over true depth).
+pub const DEPTH_SCALE: Key = Key::depth_scale(0);
 
 /// The consistency test a fix passes to enter the graph (see `Localizer::consistent`).
 #[derive(Clone, Copy, Debug)]
@@ -300,14 +315,24 @@ impl LocalizationParams {
                         GNSS_TIME_OFFSET.chr(),
                         vec![config.isam2.time_offset_threshold],
                     ),
+                    (
+                        CAMERA_ROTATION.chr(),
+                        vec![config.isam2.mount_rotation_threshold; 3],
+                    ),
+                    (DEPTH_SCALE.chr(), vec![config.isam2.depth_scale_threshold]),
+                    (
+                        Key::heading_bias(0).chr(),
+                        vec![config.isam2.heading_bias_threshold],
+                    ),
                 ],
                 relinearize_skip: config.isam2.relinearize_skip,
                 // A time offset ties every fix (or every landmark factor) to one variable, and
                 // along straight rows it is nearly one with an along-track shift of the whole
-                // trajectory (or map): iSAM2's Cholesky then finds the relinearised system
-                // indefinite, QR does not.
+                // trajectory (or map), as the camera's rotation and depth scale are with the
+                // map's: iSAM2's Cholesky then finds the relinearised system indefinite, QR does
+                // not.
                 factorization: if config.calibration.gnss_time_offset
-                    || (config.calibration.camera_time_offset && config.factors.landmarks)
+                    || (config.calibration.camera_calibrated() && config.factors.landmarks)
                 {
                     Factorization::Qr
                 } else {
@@ -320,6 +345,12 @@ impl LocalizationParams {
                 nominal: config.calibration.gnss_time_offset_nominal,
                 sigma: config.calibration.gnss_time_offset_sigma,
             }),
+            heading_bias: (config.calibration.heading_bias && config.factors.heading).then_some(
+                HeadingBias {
+                    sigma: config.calibration.heading_bias_sigma,
+                    walk: config.calibration.heading_bias_walk,
+                },
+            ),
         }
     }
 }
@@ -336,6 +367,10 @@ pub struct Localizer {
     bias: ImuBias,
     /// The GNSS time offset's latest estimate (its nominal value when not estimated), s.
     gnss_time_offset: f64,
+    /// The AHRS heading bias's latest estimate (0 when not estimated), rad, and the keyframe
+    /// its variables start at (the first with a heading).
+    heading_bias: f64,
+    heading_bias_from: Option<u64>,
     pim: Option<Preintegration>,
     /// Sensor time the preintegration has reached.
     integrated_until: u64,
@@ -414,6 +449,8 @@ impl Localizer {
             },
             bias: ImuBias::default(),
             gnss_time_offset,
+            heading_bias: 0.0,
+            heading_bias_from: None,
             pim: None,
             integrated_until: 0,
             last_motion: None,
@@ -446,6 +483,14 @@ impl Localizer {
     /// The GNSS time offset's prior, when the graph estimates it.
     pub fn gnss_time_offset_prior(&self) -> Option<ScalarPrior> {
         self.params.gnss_time_offset
+    }
+
+    /// The AHRS heading bias's model and the keyframes that have its variable (from the first
+    /// with a heading on), when the graph estimates it.
+    pub fn heading_bias(&self) -> Option<(HeadingBias, &[Keyframe])> {
+        let from = self.heading_bias_from?;
+        let prior = self.params.heading_bias?;
+        Some((prior, &self.keyframes[from as usize..]))
     }
 
     pub fn datum(&self) -> Option<Datum> {
@@ -999,7 +1044,7 @@ impl Localizer {
     }
 
     /// The per-keyframe factors: GPS, attitude and heading (from an orientation of that instant
-    /// only), non-holonomic.
+    /// only; with its bias, when estimated), non-holonomic.
     fn add_keyframe_factors(
         &mut self,
         k: u64,
@@ -1026,10 +1071,35 @@ impl Localizer {
                     _ => None,
                 },
             };
-            if let Some(yaw) = yaw {
-                graph.add_heading(x, yaw, &NoiseModel::isotropic(2, p.heading_sigma)?)?;
-            } else {
-                self.tally.heading_skipped += 1;
+            // The bias from the first heading on, at every keyframe after it, heading factor
+            // or not, so that its walk is unbroken.
+            let h = Key::heading_bias(k);
+            if let Some(bias) = p
+                .heading_bias
+                .filter(|_| yaw.is_some() || self.heading_bias_from.is_some())
+            {
+                match (self.heading_bias_from, self.keyframes.last()) {
+                    (Some(_), Some(previous)) => {
+                        let dt = (stamp - previous.stamp) as f64 * 1e-9;
+                        let sigma = (bias.walk * dt.sqrt()).max(1e-9);
+                        graph.add_scalar_random_walk(
+                            Key::heading_bias(k - 1),
+                            h,
+                            &NoiseModel::isotropic(1, sigma)?,
+                        )?;
+                    }
+                    _ => {
+                        graph.add_prior_scalar(h, 0.0, &NoiseModel::isotropic(1, bias.sigma)?)?;
+                        self.heading_bias_from = Some(k);
+                    }
+                }
+                self.pending_values.insert(h, &self.heading_bias)?;
+            }
+            let noise = NoiseModel::isotropic(2, p.heading_sigma)?;
+            match (yaw, p.heading_bias) {
+                (Some(yaw), Some(_)) => graph.add_biased_heading(x, h, yaw, &noise)?,
+                (Some(yaw), None) => graph.add_heading(x, yaw, &noise)?,
+                (None, _) => self.tally.heading_skipped += 1,
             }
         }
         if p.factors.non_holonomic {
@@ -1095,6 +1165,9 @@ impl Localizer {
         self.bias = self.isam.estimate_of(Key::bias(k))?;
         if self.params.gnss_time_offset.is_some() {
             self.gnss_time_offset = self.isam.estimate_of(GNSS_TIME_OFFSET)?;
+        }
+        if self.heading_bias_from.is_some() {
+            self.heading_bias = self.isam.estimate_of(Key::heading_bias(k))?;
         }
         if self.imu_noise_settled {
             self.pim.as_mut().expect("started").reset(&self.bias);

@@ -25,8 +25,8 @@ use crate::landmarks::LandmarkClass;
 use crate::perception::observations::Observation;
 use association::{AssociationParams, AssociationTally, Associator, CameraModel};
 use localization::{
-    LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts,
-    CAMERA_TIME_OFFSET, GNSS_TIME_OFFSET,
+    HeadingBias, LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts,
+    CAMERA_ROTATION, CAMERA_TIME_OFFSET, DEPTH_SCALE, GNSS_TIME_OFFSET,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -123,9 +123,27 @@ pub struct MappingReport {
 pub struct CalibrationReport {
     /// How late the GNSS stamps were, s (`calibration.gnss_time_offset`).
     pub gnss_time_offset: Option<CalibrationEstimate>,
-    /// How late the camera's stamps were, s (`calibration.camera_time_offset`; none without a
-    /// landmark factor).
+    /// How late the camera's stamps were, s (`calibration.camera_time_offset`; this and the
+    /// camera's other calibrations are none without a landmark factor).
     pub camera_time_offset: Option<CalibrationEstimate>,
+    /// How the camera's mount is rotated from the nominal one, rad (`calibration.camera_rotation`).
+    pub camera_rotation: Option<RotationEstimate>,
+    /// The depth camera's reported over its true depth (`calibration.depth_scale`).
+    pub depth_scale: Option<CalibrationEstimate>,
+    /// The AHRS heading's bias over the keyframes, rad (`calibration.heading_bias`).
+    pub heading_bias: Option<HeadingBiasEstimate>,
+}
+
+/// The AHRS heading's bias as estimated along the traverse (a random walk, one value per
+/// keyframe): how far the AHRS was off, counter-clockwise.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct HeadingBiasEstimate {
+    pub mean: f64,
+    pub min: f64,
+    pub max: f64,
+    /// σ at the last keyframe, from the final marginals.
+    pub sigma_last: f64,
+    pub prior: HeadingBias,
 }
 
 /// One calibration's estimate and σ from the final marginals, with its prior.
@@ -136,6 +154,15 @@ pub struct CalibrationEstimate {
     pub prior: ScalarPrior,
 }
 
+/// A mount rotation from its nominal one: the components of its rotation vector about
+/// base_link's x (roll), y (pitch) and z (yaw) axes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct RotationEstimate {
+    pub roll: CalibrationEstimate,
+    pub pitch: CalibrationEstimate,
+    pub yaw: CalibrationEstimate,
+}
+
 impl CalibrationEstimate {
     /// Whether the data told the graph more than its prior: a σ under half the prior's. When
     /// not, the campaign did not make it observable and the estimate stays near the nominal.
@@ -144,11 +171,25 @@ impl CalibrationEstimate {
     }
 }
 
+/// How a calibration quantity is written in a warning.
+struct Quantity<'a> {
+    name: String,
+    estimate: &'a CalibrationEstimate,
+    unit: &'static str,
+    scale: f64,
+    /// What the campaign lacked when the quantity is unobserved.
+    unobserved_because: &'static str,
+    /// What to check when it is far from its nominal value.
+    far: String,
+}
+
 impl CalibrationReport {
     /// An estimate the campaign did not make observable, or one far (beyond twice the prior's
     /// σ) from its nominal value, one line each.
     pub fn warnings(&self) -> Vec<String> {
-        let offsets = [
+        let both_sides = "few landmarks seen from both sides of a row";
+        let mut quantities = Vec::new();
+        for (sensor, estimate, unobserved_because, key) in [
             (
                 "GNSS",
                 &self.gnss_time_offset,
@@ -161,21 +202,66 @@ impl CalibrationReport {
                 "few landmarks seen from both sides of a row or in turns",
                 "camera",
             ),
-        ];
+        ] {
+            let Some(estimate) = estimate else { continue };
+            quantities.push(Quantity {
+                name: format!("the {sensor} time offset"),
+                estimate,
+                unit: " ms",
+                scale: 1e3,
+                unobserved_because,
+                far: format!("the {sensor} stamps are late by this, far from calibration.{key}_time_offset_nominal: check the driver's stamping"),
+            });
+        }
+        if let Some(r) = &self.camera_rotation {
+            for (axis, estimate) in [("roll", &r.roll), ("pitch", &r.pitch), ("yaw", &r.yaw)] {
+                quantities.push(Quantity {
+                    name: format!("the camera mount's {axis}"),
+                    estimate,
+                    unit: "°",
+                    scale: 1f64.to_degrees(),
+                    unobserved_because: both_sides,
+                    far: "the camera's mount is turned this far from /tf_static's: check the mount and the published extrinsics".into(),
+                });
+            }
+        }
+        if let Some(estimate) = &self.depth_scale {
+            quantities.push(Quantity {
+                name: "the depth scale".into(),
+                estimate,
+                unit: "",
+                scale: 1.0,
+                unobserved_because: both_sides,
+                far: "the depth camera's scale is this far off: run its self-calibration".into(),
+            });
+        }
         let mut warnings = Vec::new();
-        for (sensor, estimate, unobserved_because, key) in offsets {
-            let Some(e) = estimate else { continue };
-            let ms = |s: f64| s * 1e3;
+        if let Some(h) = &self.heading_bias {
+            let worst = if h.max.abs() > h.min.abs() {
+                h.max
+            } else {
+                h.min
+            };
+            if worst.abs() > 2.0 * h.prior.sigma {
+                warnings.push(format!(
+                    "the AHRS heading was off by up to {:.1}° (mean {:.1}°), beyond twice calibration.heading_bias_sigma: calibrate its magnetometer (hard and soft iron) on the rover",
+                    worst.to_degrees(), h.mean.to_degrees()
+                ));
+            }
+        }
+        for q in quantities {
+            let (e, u) = (q.estimate, q.unit);
+            let at = |v: f64| v * q.scale;
             if !e.observed() {
                 warnings.push(format!(
-                    "the {sensor} time offset was hardly observed (σ {:.1} ms of the prior's {:.1} ms: {unobserved_because}); its estimate {:.1} ms stays near the nominal {:.1} ms",
-                    ms(e.sigma), ms(e.prior.sigma), ms(e.estimate), ms(e.prior.nominal)
+                    "{} was hardly observed (σ {:.3}{u} of the prior's {:.3}{u}: {}); its estimate {:.3}{u} stays near the nominal {:.3}{u}",
+                    q.name, at(e.sigma), at(e.prior.sigma), q.unobserved_because, at(e.estimate), at(e.prior.nominal)
                 ));
             }
             if (e.estimate - e.prior.nominal).abs() > 2.0 * e.prior.sigma {
                 warnings.push(format!(
-                    "the {sensor} stamps are {:.1} ± {:.1} ms late, far from the nominal {:.1} ms (calibration.{key}_time_offset_nominal): check the driver's stamping",
-                    ms(e.estimate), ms(e.sigma), ms(e.prior.nominal)
+                    "{} is {:.3} ± {:.3}{u}, beyond twice the prior's σ from the nominal {:.3}{u} ({})",
+                    q.name, at(e.estimate), at(e.sigma), at(e.prior.nominal), q.far
                 ));
             }
         }
@@ -498,8 +584,40 @@ impl Backend {
         if let Some(prior) = self.localizer.gnss_time_offset_prior() {
             report.calibration.gnss_time_offset = Some(estimate(GNSS_TIME_OFFSET, prior)?);
         }
-        if let Some(prior) = self.associator.camera_time_offset_prior() {
+        if let Some((prior, keyframes)) = self.localizer.heading_bias() {
+            let biases = keyframes
+                .iter()
+                .map(|k| solution.get::<f64>(Key::heading_bias(k.index)))
+                .collect::<Result<Vec<f64>, _>>()?;
+            let last = keyframes.last().expect("the bias starts at a keyframe");
+            report.calibration.heading_bias = Some(HeadingBiasEstimate {
+                mean: biases.iter().sum::<f64>() / biases.len() as f64,
+                min: biases.iter().copied().fold(f64::INFINITY, f64::min),
+                max: biases.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                sigma_last: marginals.covariance(Key::heading_bias(last.index))?[(0, 0)].sqrt(),
+                prior,
+            });
+        }
+        let camera = self.associator.camera_priors();
+        if let Some(prior) = camera.time_offset {
             report.calibration.camera_time_offset = Some(estimate(CAMERA_TIME_OFFSET, prior)?);
+        }
+        if let Some(prior) = camera.depth_scale {
+            report.calibration.depth_scale = Some(estimate(DEPTH_SCALE, prior)?);
+        }
+        if let Some(prior) = camera.rotation {
+            let phi: Vector3<f64> = solution.get(CAMERA_ROTATION)?;
+            let covariance = marginals.covariance(CAMERA_ROTATION)?;
+            let axis = |i: usize| CalibrationEstimate {
+                estimate: phi[i],
+                sigma: covariance[(i, i)].sqrt(),
+                prior,
+            };
+            report.calibration.camera_rotation = Some(RotationEstimate {
+                roll: axis(0),
+                pitch: axis(1),
+                yaw: axis(2),
+            });
         }
         let trajectory = self.trajectory(&solution, &marginals)?;
         report.timings.marginals = started.elapsed().as_secs_f64();

@@ -68,7 +68,7 @@ fn partial_problems_are_warnings_with_a_count_and_the_first_example() {
     // unobserved, which the run says.
     let input_warnings: Vec<String> = stderr(&base)
         .lines()
-        .filter(|l| l.contains("warning") && !l.contains("time offset was hardly observed"))
+        .filter(|l| l.contains("warning") && !l.contains("was hardly observed"))
         .map(str::to_string)
         .collect();
     assert!(

@@ -11,7 +11,7 @@ use vinept::landmarks::LandmarkClass;
 use vinept::mapping::association::CameraModel;
 use vinept::mapping::localization::{SensorMounts, StartOrientation};
 use vinept::mapping::{map_traverse, Backend, MapResult, MappingError, TraverseInputs};
-use vinept::sim::campaign::CampaignSpec;
+use vinept::sim::campaign::{CameraSpec, CampaignSpec};
 use vinept::sim::synthetic::{synthetic_traverse, SyntheticOptions, SyntheticTraverse};
 
 fn february() -> CampaignSpec {
@@ -51,6 +51,17 @@ fn run_on(
     options: &SyntheticOptions,
     alter: impl Fn(&mut SyntheticTraverse),
 ) -> (Result<MapResult, MappingError>, SyntheticTraverse) {
+    run_told(spec, &spec.camera, config, options, alter)
+}
+
+/// The same, the mapper told the camera `nominal` while the observations came from `spec`'s.
+fn run_told(
+    spec: &CampaignSpec,
+    nominal: &CameraSpec,
+    config: &Config,
+    options: &SyntheticOptions,
+    alter: impl Fn(&mut SyntheticTraverse),
+) -> (Result<MapResult, MappingError>, SyntheticTraverse) {
     let mut truth = synthetic_traverse(spec, options);
     alter(&mut truth);
     let mounts = SensorMounts {
@@ -58,8 +69,8 @@ fn run_on(
         gnss_antenna: Vector3::from(spec.gnss.antenna),
     };
     let camera = CameraModel {
-        mount: spec.camera.optical_mount(),
-        intrinsics: spec.camera.intrinsics(),
+        mount: nominal.optical_mount(),
+        intrinsics: nominal.intrinsics(),
     };
     let inputs = TraverseInputs {
         imu: &truth.imu,
@@ -957,4 +968,99 @@ fn the_camera_time_offset_follows_how_late_the_frames_are() {
         "{estimated} vs {unestimated}"
     );
     assert!(estimated < reference + 0.003, "{estimated} vs {reference}");
+}
+
+#[test]
+fn the_camera_mount_and_depth_scale_follow_how_the_camera_is_set_up() {
+    // The three inter-rows of the camera time offset's test, cut to 20 m, the camera truly turned
+    // 1° to the left and 0.5° down from what the mapper is told, and its depth 2 % long; its stamps on
+    // time. A turned camera shifts the landmarks along the row by the yaw times their range, the
+    // opposite way from the row's other side; a long depth pushes them away from each camera
+    // track. The estimates must find both, and the map must lose what they did to it.
+    let mut spec = february();
+    spec.vineyard.row_length = 20.0;
+    let nominal = spec.camera.clone();
+    let (yaw, pitch, scale) = (1f64.to_radians(), 0.5f64.to_radians(), 1.02);
+    let mut turned = spec.clone();
+    // camera_link's roll, pitch, yaw (base_link's x, y, z); this camera looks ahead and to the
+    // right, so its own pitch is not base_link's: turn it about base_link's axes.
+    let truth_rotation = UnitQuaternion::from_euler_angles(0.0, pitch, yaw);
+    let [r, p, y] = nominal.rpy;
+    let (r, p, y) = (truth_rotation * UnitQuaternion::from_euler_angles(r, p, y)).euler_angles();
+    turned.camera.rpy = [r, p, y];
+    let options = SyntheticOptions {
+        duration: f64::INFINITY,
+        ..SyntheticOptions::default()
+    };
+    let run = |spec: &CampaignSpec, depth: f64, estimate: bool| {
+        let mut config = on_time();
+        config.calibration.camera_rotation = estimate;
+        config.calibration.depth_scale = estimate;
+        let (map, truth) = run_told(spec, &nominal, &config, &options, |truth| {
+            for o in &mut truth.observations {
+                o.reference.base *= depth;
+                o.reference.centroid *= depth;
+            }
+        });
+        (map.unwrap(), truth)
+    };
+    let (exact, _) = run(&spec, 1.0, true);
+    let (set_up, truth) = run(&turned, scale, true);
+    let (unestimated, _) = run(&turned, scale, false);
+    let calibration = |m: &MapResult| {
+        let c = &m.report.calibration;
+        (
+            c.camera_rotation.expect("estimated"),
+            c.depth_scale.expect("estimated"),
+        )
+    };
+    let cases = [
+        ("exact", &exact, (0.0, 0.0, 1.0)),
+        ("turned", &set_up, (pitch, yaw, scale)),
+    ];
+    for (name, m, _) in cases {
+        let (rotation, depth) = calibration(m);
+        eprintln!(
+            "{name} camera: roll {:.3} ± {:.3}°, pitch {:.3} ± {:.3}°, yaw {:.3} ± {:.3}°, depth scale {:.4} ± {:.4}",
+            rotation.roll.estimate.to_degrees(),
+            rotation.roll.sigma.to_degrees(),
+            rotation.pitch.estimate.to_degrees(),
+            rotation.pitch.sigma.to_degrees(),
+            rotation.yaw.estimate.to_degrees(),
+            rotation.yaw.sigma.to_degrees(),
+            depth.estimate,
+            depth.sigma
+        );
+    }
+    for (name, m, want) in cases {
+        let (rotation, depth) = calibration(m);
+        assert!(rotation.yaw.observed() && depth.observed(), "{name}");
+        // Measured: yaw within 0.04° (σ 0.17°) of the truth in both cases, pitch within 0.03°,
+        // the scale within 0.001.
+        assert!(
+            (rotation.yaw.estimate - want.1).abs() < 0.3f64.to_radians(),
+            "{name}: {rotation:?}"
+        );
+        assert!(
+            (rotation.pitch.estimate - want.0).abs() < 0.2f64.to_radians(),
+            "{name}: {rotation:?}"
+        );
+        assert!((depth.estimate - want.2).abs() < 0.003, "{name}: {depth:?}");
+    }
+    assert!(unestimated.report.calibration.camera_rotation.is_none());
+    let mean_error = |m: &MapResult| {
+        let e = landmark_errors(m, &truth);
+        e.iter().map(|e| e.2).sum::<f64>() / e.len() as f64
+    };
+    let (estimated, without, reference) = (
+        mean_error(&set_up),
+        mean_error(&unestimated),
+        mean_error(&exact),
+    );
+    eprintln!(
+        "mean landmark error: {reference:.4} m with the camera as told, turned and scaled {estimated:.4} m with its calibration estimated, {without:.4} m without"
+    );
+    // 1° at 2 m is 35 mm along the row, 2 % of 2 m is 40 mm across it.
+    assert!(estimated < without - 0.01, "{estimated} vs {without}");
+    assert!(estimated < reference + 0.005, "{estimated} vs {reference}");
 }

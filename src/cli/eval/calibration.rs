@@ -31,13 +31,13 @@ pub fn run(args: Args) -> Result<()> {
         "quantity", "estimate", "σ", "truth", "error", "error/σ"
     );
     for c in &checks {
-        // Time offsets read best in milliseconds.
-        let (scale, unit) = if c.unit == "s" {
-            (1e3, "ms")
-        } else {
-            (1.0, c.unit)
+        // Time offsets read best in milliseconds, rotations in degrees.
+        let (scale, unit, decimals) = match c.unit {
+            "s" => (1e3, " ms", 1),
+            "rad" => (1f64.to_degrees(), "°", 3),
+            other => (1.0, other, 4),
         };
-        let v = |x: f64| format!("{:.1} {unit}", x * scale);
+        let v = |x: f64| format!("{:.*}{unit}", decimals, x * scale);
         println!(
             "{:<18} {:>12} {:>10} {:>12} {:>12} {:>8.2}",
             c.quantity,
