@@ -329,10 +329,11 @@ impl LocalizationParams {
                 // A time offset ties every fix (or every landmark factor) to one variable, and
                 // along straight rows it is nearly one with an along-track shift of the whole
                 // trajectory (or map), as the camera's rotation and depth scale are with the
-                // map's: iSAM2's Cholesky then finds the relinearised system indefinite, QR does
-                // not.
+                // map's, and the heading bias with the heading where the rover barely moves:
+                // iSAM2's Cholesky then finds the relinearised system indefinite, QR does not.
                 factorization: if config.calibration.gnss_time_offset
                     || (config.calibration.camera_calibrated() && config.factors.landmarks)
+                    || (config.calibration.heading_bias && config.factors.heading)
                 {
                     Factorization::Qr
                 } else {

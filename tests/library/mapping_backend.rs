@@ -133,6 +133,12 @@ fn landmark_errors(
         .collect()
 }
 
+/// The mean of [`landmark_errors`]' distances.
+fn mean_landmark_error(map: &MapResult, truth: &SyntheticTraverse) -> f64 {
+    let e = landmark_errors(map, truth);
+    e.iter().map(|e| e.2).sum::<f64>() / e.len() as f64
+}
+
 /// Map points farther than 0.5 m from every landmark of their class: false positives.
 fn spurious(map: &MapResult, truth: &SyntheticTraverse) -> usize {
     let datum_shift = truth.layout.datum.to_enu(&map.datum.0);
@@ -950,14 +956,10 @@ fn the_camera_time_offset_follows_how_late_the_frames_are() {
         .calibration
         .camera_time_offset
         .is_none());
-    let mean_error = |m: &MapResult| {
-        let e = landmark_errors(m, &truth);
-        e.iter().map(|e| e.2).sum::<f64>() / e.len() as f64
-    };
     let (estimated, unestimated, reference) = (
-        mean_error(&late),
-        mean_error(&late_unestimated),
-        mean_error(&on_time),
+        mean_landmark_error(&late, &truth),
+        mean_landmark_error(&late_unestimated, &truth),
+        mean_landmark_error(&on_time, &truth),
     );
     eprintln!(
         "mean landmark error: {reference:.4} m on time, 40 ms late {estimated:.4} m with the offset estimated, {unestimated:.4} m without"
@@ -1048,14 +1050,10 @@ fn the_camera_mount_and_depth_scale_follow_how_the_camera_is_set_up() {
         assert!((depth.estimate - want.2).abs() < 0.003, "{name}: {depth:?}");
     }
     assert!(unestimated.report.calibration.camera_rotation.is_none());
-    let mean_error = |m: &MapResult| {
-        let e = landmark_errors(m, &truth);
-        e.iter().map(|e| e.2).sum::<f64>() / e.len() as f64
-    };
     let (estimated, without, reference) = (
-        mean_error(&set_up),
-        mean_error(&unestimated),
-        mean_error(&exact),
+        mean_landmark_error(&set_up, &truth),
+        mean_landmark_error(&unestimated, &truth),
+        mean_landmark_error(&exact, &truth),
     );
     eprintln!(
         "mean landmark error: {reference:.4} m with the camera as told, turned and scaled {estimated:.4} m with its calibration estimated, {without:.4} m without"
