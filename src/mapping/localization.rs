@@ -270,6 +270,11 @@ impl LocalizationParams {
             g * g,
             g * g,
         ));
+        let heading_bias =
+            (config.calibration.heading_bias && config.factors.heading).then_some(HeadingBias {
+                sigma: config.calibration.heading_bias_sigma,
+                walk: config.calibration.heading_bias_walk,
+            });
         LocalizationParams {
             keyframe_interval_ns: (l.keyframe_interval * 1e9).round() as u64,
             keyframe_distance: l.keyframe_distance,
@@ -333,7 +338,7 @@ impl LocalizationParams {
                 // iSAM2's Cholesky then finds the relinearised system indefinite, QR does not.
                 factorization: if config.calibration.gnss_time_offset
                     || (config.calibration.camera_calibrated() && config.factors.landmarks)
-                    || (config.calibration.heading_bias && config.factors.heading)
+                    || heading_bias.is_some()
                 {
                     Factorization::Qr
                 } else {
@@ -346,12 +351,7 @@ impl LocalizationParams {
                 nominal: config.calibration.gnss_time_offset_nominal,
                 sigma: config.calibration.gnss_time_offset_sigma,
             }),
-            heading_bias: (config.calibration.heading_bias && config.factors.heading).then_some(
-                HeadingBias {
-                    sigma: config.calibration.heading_bias_sigma,
-                    walk: config.calibration.heading_bias_walk,
-                },
-            ),
+            heading_bias,
         }
     }
 }
