@@ -21,6 +21,7 @@
 #include "gtsam-sys/cpp/PreintegratedGpsFactor.h"
 #include "gtsam-sys/cpp/HeadingFactor.h"
 #include "gtsam-sys/cpp/NonHolonomicFactor.h"
+#include "gtsam-sys/cpp/NonHolonomicSlipFactor.h"
 #include "gtsam-sys/src/ffi.rs.h"
 
 namespace vinept_gtsam {
@@ -400,6 +401,16 @@ void Graph::add_biased_heading(std::uint64_t pose_key, std::uint64_t bias_key, d
 void Graph::add_non_holonomic(std::uint64_t pose_key, std::uint64_t velocity_key, const Noise &noise) {
   require_dim(noise, 2, "non-holonomic factor");
   inner.emplace_shared<NonHolonomicFactor>(pose_key, velocity_key, noise.model);
+}
+
+void Graph::add_non_holonomic_slip(std::uint64_t pose_key, std::uint64_t velocity_key,
+                                   std::uint64_t travel_key, double lateral_force,
+                                   const Noise &noise) {
+  require_dim(noise, 2, "non-holonomic slip factor");
+  if (!std::isfinite(lateral_force))
+    throw std::invalid_argument("non-holonomic slip factor: lateral force is not finite");
+  inner.emplace_shared<NonHolonomicSlipFactor>(pose_key, velocity_key, travel_key, lateral_force,
+                                               noise.model);
 }
 
 void Graph::add_bearing_range(std::uint64_t pose_key, std::uint64_t landmark_key, const Vec3 &bearing,

@@ -242,6 +242,14 @@ pub(crate) mod bridge {
             velocity_key: u64,
             noise: &Noise,
         ) -> Result<()>;
+        fn add_non_holonomic_slip(
+            self: Pin<&mut Graph>,
+            pose_key: u64,
+            velocity_key: u64,
+            travel_key: u64,
+            lateral_force: f64,
+            noise: &Noise,
+        ) -> Result<()>;
         fn add_bearing_range(
             self: Pin<&mut Graph>,
             pose_key: u64,

@@ -316,6 +316,23 @@ impl FactorGraph {
             .during("NonHolonomicFactor")
     }
 
+    /// The non-holonomic factor of a rover whose direction of travel departs from base_link's
+    /// x axis (see `cpp/NonHolonomicSlipFactor.h`): by the Vector3 variable `travel` = (angle to
+    /// the left, angle up, side-slip per m/s² of `lateral_force`, the accelerometer's reading
+    /// across the body at the keyframe).
+    pub fn add_non_holonomic_slip(
+        &mut self,
+        (pose, velocity): (Key, Key),
+        travel: Key,
+        lateral_force: f64,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_non_holonomic_slip(pose.0, velocity.0, travel.0, lateral_force, &noise.inner)
+            .during("NonHolonomicSlipFactor")
+    }
+
     /// `BearingRangeFactor<Pose3, Point3>` with a 3×3 noise model in (bearing tangent, range).
     pub fn add_bearing_range(
         &mut self,

@@ -3,7 +3,7 @@ use std::fmt;
 /// A GTSAM variable key, built like `gtsam::Symbol`: a character in the top byte, an index in
 /// the lower 56 bits. The paper's variables are `x` poses, `v` velocities, `b` IMU biases and
 /// `l` landmarks; online calibration adds `t` time offsets, `r` mount rotations, `d` depth
-/// scales and `h` heading biases.
+/// scales, `h` heading biases and `n` the non-holonomic direction of travel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Key(pub u64);
 
@@ -50,6 +50,11 @@ impl Key {
     pub const fn depth_scale(s: u64) -> Key {
         Key::symbol(b'd', s)
     }
+    /// `N(s)`: how vehicle `s` travels off its base_link x axis (a Vector3: angle to the left,
+    /// angle up, side-slip per m/s² of lateral specific force).
+    pub const fn travel_direction(s: u64) -> Key {
+        Key::symbol(b'n', s)
+    }
     pub const fn chr(self) -> u8 {
         (self.0 >> INDEX_BITS) as u8
     }
@@ -79,6 +84,7 @@ mod tests {
             (Key::mount_rotation(1), b'r', 1),
             (Key::depth_scale(0), b'd', 0),
             (Key::heading_bias(12), b'h', 12),
+            (Key::travel_direction(0), b'n', 0),
         ] {
             assert_eq!(key.0, crate::ffi::bridge::symbol(chr, index), "{key}");
         }

@@ -223,20 +223,35 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
             e.prior.sigma * 1e3
         );
     }
+    let deg = |e: &vinept::mapping::CalibrationEstimate| {
+        format!(
+            "{:.2} ± {:.2}°",
+            e.estimate.to_degrees(),
+            e.sigma.to_degrees()
+        )
+    };
     if let Some(m) = &r.calibration.camera_rotation {
-        let deg = |e: &vinept::mapping::CalibrationEstimate| {
-            format!(
-                "{:.2} ± {:.2}°",
-                e.estimate.to_degrees(),
-                e.sigma.to_degrees()
-            )
-        };
         println!(
             "  calibration: camera mount turned roll {}, pitch {}, yaw {} from /tf_static's (prior ± {:.1}°)",
             deg(&m.roll),
             deg(&m.pitch),
             deg(&m.yaw),
             m.yaw.prior.sigma.to_degrees()
+        );
+    }
+    if let Some(t) = &r.calibration.travel_direction {
+        let slip = t.side_slip.as_ref().map_or(String::new(), |k| {
+            format!(
+                "; side-slip {} per m/s² of lateral force (prior ± {:.1}°)",
+                deg(k),
+                k.prior.sigma.to_degrees()
+            )
+        });
+        println!(
+            "  calibration: travel {} left of and {} above base_link's x (prior ± {:.1}°){slip}",
+            deg(&t.left),
+            deg(&t.up),
+            t.left.prior.sigma.to_degrees(),
         );
     }
     if let Some(h) = &r.calibration.heading_bias {

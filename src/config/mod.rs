@@ -203,6 +203,14 @@ pub struct Calibration {
     pub heading_bias: bool,
     pub heading_bias_sigma: f64,
     pub heading_bias_walk: f64,
+    /// Estimate how the rover travels off base_link's x axis (the non-holonomic factor's
+    /// assumption): the IMU's yaw and pitch misalignment to the wheels (σ, degrees), the
+    /// tyres' side-slip per m/s² of lateral specific force (σ, degrees per m/s²).
+    pub travel_direction: bool,
+    pub travel_direction_sigma: f64,
+    /// With it, whether the side-slip is estimated too (else the misalignment alone).
+    pub side_slip: bool,
+    pub side_slip_sigma: f64,
 }
 
 impl Calibration {
@@ -308,6 +316,7 @@ pub struct Isam2 {
     pub mount_rotation_threshold: f64,
     pub depth_scale_threshold: f64,
     pub heading_bias_threshold: f64,
+    pub travel_direction_threshold: f64,
     pub relinearize_skip: i32,
 }
 
@@ -593,6 +602,14 @@ impl Config {
                 "calibration.heading_bias_walk",
                 self.calibration.heading_bias_walk,
             ),
+            (
+                "calibration.travel_direction_sigma",
+                self.calibration.travel_direction_sigma,
+            ),
+            (
+                "calibration.side_slip_sigma",
+                self.calibration.side_slip_sigma,
+            ),
             ("association.commit_after_lost", a.commit_after_lost),
             ("association.point_sigma", a.point_sigma),
             ("association.mad_lambda", a.mad_lambda),
@@ -758,6 +775,10 @@ impl Config {
             (
                 "isam2.heading_bias_threshold",
                 std::slice::from_ref(&i.heading_bias_threshold),
+            ),
+            (
+                "isam2.travel_direction_threshold",
+                std::slice::from_ref(&i.travel_direction_threshold),
             ),
         ] {
             check(

@@ -23,6 +23,12 @@ struct Rotation {
 }
 
 #[derive(Deserialize)]
+struct TravelDirection {
+    left: Estimate,
+    up: Estimate,
+}
+
+#[derive(Deserialize)]
 struct Calibration {
     gnss_time_offset: Option<Estimate>,
     // Absent from the reports of runs before these were estimated.
@@ -32,6 +38,8 @@ struct Calibration {
     camera_rotation: Option<Rotation>,
     #[serde(default)]
     depth_scale: Option<Estimate>,
+    #[serde(default)]
+    travel_direction: Option<TravelDirection>,
 }
 
 #[derive(Deserialize)]
@@ -69,6 +77,8 @@ struct Truth {
     camera_mount_nominal: Option<Mount>,
     camera_mount_true: Option<Mount>,
     depth_scale: Option<f64>,
+    /// The IMU's mount in base_link (roll, pitch, yaw), beyond the nominal one.
+    imu_rotation_true: Option<[f64; 3]>,
 }
 
 /// One calibration quantity, estimated and true.
@@ -101,6 +111,16 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
         _ => None,
     };
     let axis = |i: usize| mount.map(|m| m[i]);
+    // The wheels' axis in the IMU's frame (the graph's base_link), Mᵀ x: the direction of
+    // travel's angles to the left of the IMU's x and above it.
+    let travel = t.imu_rotation_true.map(|[r, p, y]| {
+        let x = UnitQuaternion::from_euler_angles(r, p, y).inverse() * nalgebra::Vector3::x();
+        (x.y.atan2(x.x), x.z.atan2(x.xy().norm()))
+    });
+    let (left, up) = match c.travel_direction {
+        Some(t) => (Some(t.left), Some(t.up)),
+        None => (None, None),
+    };
     let (roll, pitch, yaw) = match c.camera_rotation {
         Some(r) => (Some(r.roll), Some(r.pitch), Some(r.yaw)),
         None => (None, None, None),
@@ -131,6 +151,20 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
             c.depth_scale,
             t.depth_scale,
             "depth_scale",
+        ),
+        (
+            "travel left",
+            "rad",
+            left,
+            travel.map(|t| t.0),
+            "imu_rotation_true",
+        ),
+        (
+            "travel up",
+            "rad",
+            up,
+            travel.map(|t| t.1),
+            "imu_rotation_true",
         ),
     ];
     let mut checks = Vec::new();
@@ -262,5 +296,45 @@ mod tests {
         .unwrap();
         let missing = check_calibration(&report, &truth).unwrap_err().to_string();
         assert!(missing.contains("camera_mount_true"), "{missing}");
+    }
+
+    #[test]
+    fn the_direction_of_travel_is_the_wheels_axis_in_the_imus_frame() {
+        let dir = tempfile::tempdir().unwrap();
+        let (report, truth) = (
+            dir.path().join("run_report.json"),
+            dir.path().join("t.json"),
+        );
+        std::fs::write(&report, r#"{"mapping": {"calibration": {"gnss_time_offset": null, "travel_direction": {"left": {"estimate": 0.012, "sigma": 0.004}, "up": {"estimate": 0.0, "sigma": 0.001}}}}}"#).unwrap();
+        let timing = r#""timing": {"gnss_latency_s": 0.08, "camera_latency_s": 0.04}"#;
+        // An IMU turned 0.01 rad clockwise on its bracket: in its frame the wheels' axis lies
+        // (cos 0.01, sin 0.01, 0), 0.01 rad to the left. One pitched 0.005 rad nose down (about
+        // y): (cos 0.005, 0, sin 0.005), 0.005 rad above.
+        for (rpy, left, up) in [("[0, 0, -0.01]", 0.01, 0.0), ("[0, 0.005, 0]", 0.0, 0.005)] {
+            std::fs::write(
+                &truth,
+                format!(r#"{{{timing}, "imu_rotation_true": {rpy}}}"#),
+            )
+            .unwrap();
+            let checks = check_calibration(&report, &truth).unwrap();
+            assert_eq!(checks.len(), 2);
+            assert_eq!(
+                (checks[0].quantity, checks[1].quantity),
+                ("travel left", "travel up")
+            );
+            assert!((checks[0].truth - left).abs() < 1e-12, "{checks:?}");
+            assert!((checks[1].truth - up).abs() < 1e-12, "{checks:?}");
+        }
+        // 0.012 against 0.01: half the estimate's σ.
+        std::fs::write(
+            &truth,
+            format!(r#"{{{timing}, "imu_rotation_true": [0, 0, -0.01]}}"#),
+        )
+        .unwrap();
+        let checks = check_calibration(&report, &truth).unwrap();
+        assert!((checks[0].error_sigmas - 0.5).abs() < 1e-6, "{checks:?}");
+        std::fs::write(&truth, format!("{{{timing}}}")).unwrap();
+        let missing = check_calibration(&report, &truth).unwrap_err().to_string();
+        assert!(missing.contains("imu_rotation_true"), "{missing}");
     }
 }

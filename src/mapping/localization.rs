@@ -215,6 +215,18 @@ pub struct LocalizationParams {
     gnss_time_offset: Option<ScalarPrior>,
     /// The AHRS heading's bias, when the graph estimates it (and has heading factors).
     heading_bias: Option<HeadingBias>,
+    /// The direction of travel's prior, when the graph estimates it (and has non-holonomic
+    /// factors).
+    travel_direction: Option<TravelDirectionPrior>,
+}
+
+/// The prior of how the rover travels off base_link's x axis, at zero: σ of the misalignment's
+/// yaw and pitch (rad) and of the side-slip per m/s² of lateral specific force (rad s²/m), when
+/// the side-slip is estimated.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct TravelDirectionPrior {
+    pub angle_sigma: f64,
+    pub side_slip_sigma: Option<f64>,
 }
 
 /// How the AHRS heading's bias is modelled: a random walk from a prior at zero.
@@ -241,6 +253,9 @@ pub const CAMERA_TIME_OFFSET: Key = Key::time_offset(1);
 pub const CAMERA_ROTATION: Key = Key::mount_rotation(0);
 /// The depth camera's scale (reported over true depth).
 pub const DEPTH_SCALE: Key = Key::depth_scale(0);
+/// How the rover travels off base_link's x axis: (angle to the left, angle up, side-slip per
+/// m/s² of lateral specific force).
+pub const TRAVEL_DIRECTION: Key = Key::travel_direction(0);
 
 /// The consistency test a fix passes to enter the graph (see `Localizer::consistent`).
 #[derive(Clone, Copy, Debug)]
@@ -274,6 +289,15 @@ impl LocalizationParams {
             (config.calibration.heading_bias && config.factors.heading).then_some(HeadingBias {
                 sigma: config.calibration.heading_bias_sigma,
                 walk: config.calibration.heading_bias_walk,
+            });
+        let travel_direction = (config.calibration.travel_direction
+            && config.factors.non_holonomic)
+            .then_some(TravelDirectionPrior {
+                angle_sigma: config.calibration.travel_direction_sigma.to_radians(),
+                side_slip_sigma: config
+                    .calibration
+                    .side_slip
+                    .then_some(config.calibration.side_slip_sigma.to_radians()),
             });
         LocalizationParams {
             keyframe_interval_ns: (l.keyframe_interval * 1e9).round() as u64,
@@ -329,16 +353,22 @@ impl LocalizationParams {
                         Key::heading_bias(0).chr(),
                         vec![config.isam2.heading_bias_threshold],
                     ),
+                    (
+                        TRAVEL_DIRECTION.chr(),
+                        vec![config.isam2.travel_direction_threshold; 3],
+                    ),
                 ],
                 relinearize_skip: config.isam2.relinearize_skip,
                 // A time offset ties every fix (or every landmark factor) to one variable, and
                 // along straight rows it is nearly one with an along-track shift of the whole
                 // trajectory (or map), as the camera's rotation and depth scale are with the
-                // map's, and the heading bias with the heading where the rover barely moves:
-                // iSAM2's Cholesky then finds the relinearised system indefinite, QR does not.
+                // map's, the heading bias with the heading where the rover barely moves, and
+                // the direction of travel with the heading along a straight row: iSAM2's
+                // Cholesky then finds the relinearised system indefinite, QR does not.
                 factorization: if config.calibration.gnss_time_offset
                     || (config.calibration.camera_calibrated() && config.factors.landmarks)
                     || heading_bias.is_some()
+                    || travel_direction.is_some()
                 {
                     Factorization::Qr
                 } else {
@@ -352,6 +382,7 @@ impl LocalizationParams {
                 sigma: config.calibration.gnss_time_offset_sigma,
             }),
             heading_bias,
+            travel_direction,
         }
     }
 }
@@ -390,6 +421,9 @@ pub struct Localizer {
     field: Option<(u64, Vector3<f64>)>,
     /// The specific force in base_link, low-passed (gravity's direction before the start).
     gravity: Option<Vector3<f64>>,
+    /// The specific force across base_link (y), low-passed over a tyre's relaxation length: the
+    /// lateral force per unit mass the tyres carry, for the side-slip, m/s².
+    lateral_force: Option<f64>,
     /// The valid fixes of the last `START_HISTORY_NS` before the start: (stamp, ENU position,
     /// covariance), oldest first.
     fixes_before_start: std::collections::VecDeque<(u64, Vector3<f64>, Matrix3<f64>)>,
@@ -462,6 +496,7 @@ impl Localizer {
             orientation: None,
             field: None,
             gravity: None,
+            lateral_force: None,
             fixes_before_start: Default::default(),
             last_gnss_keyframe: None,
             last_fix: None,
@@ -484,6 +519,11 @@ impl Localizer {
     /// The GNSS time offset's prior, when the graph estimates it.
     pub fn gnss_time_offset_prior(&self) -> Option<ScalarPrior> {
         self.params.gnss_time_offset
+    }
+
+    /// The direction of travel's prior, when the graph estimates it.
+    pub fn travel_direction_prior(&self) -> Option<TravelDirectionPrior> {
+        self.params.travel_direction
     }
 
     /// The AHRS heading bias's model and the keyframes that have its variable (from the first
@@ -561,6 +601,15 @@ impl Localizer {
             None => self.tally.imu_without_orientation += 1,
         }
         let motion = self.to_base(sample);
+        let dt = previous.map_or(0.0, |p| (sample.stamp - p) as f64 * 1e-9);
+        // Over the distance travelled, not the time: a tyre's slip builds up over its
+        // relaxation length, whatever the speed.
+        let travelled = self.state.velocity.norm() * dt;
+        let share = 1.0 - (-travelled / RELAXATION_LENGTH).exp();
+        self.lateral_force = Some(match self.lateral_force {
+            Some(f) => f + (motion.acceleration.y - f) * share,
+            None => motion.acceleration.y,
+        });
         if !self.imu_noise_settled {
             if let Some(interval) = previous
                 .map(|p| sample.stamp - p)
@@ -583,7 +632,6 @@ impl Localizer {
             self.tally.imu_before_start += 1;
             // Gravity's direction: the specific force low-passed over about a second (the motion's
             // own accelerations mostly average out; what remains, the start's tilt prior covers).
-            let dt = previous.map_or(0.0, |p| (sample.stamp - p) as f64 * 1e-9);
             let share = 1.0 - (-dt / GRAVITY_TIME_CONSTANT).exp();
             self.gravity = Some(match self.gravity {
                 Some(g) => g + (motion.acceleration - g) * share,
@@ -1014,6 +1062,19 @@ impl Localizer {
             &ImuBias::default(),
             &sigma_noise(&p.bias_sigmas)?,
         )?;
+        if let Some(prior) = p.travel_direction {
+            // Without the side-slip its component meets no lateral force: the prior alone holds
+            // it, at any σ.
+            let a = prior.angle_sigma;
+            let k = prior.side_slip_sigma.unwrap_or(a);
+            graph.add_prior_vector3(
+                TRAVEL_DIRECTION,
+                &Vector3::zeros(),
+                &sigma_noise(&[a, a, k])?,
+            )?;
+            self.pending_values
+                .insert(TRAVEL_DIRECTION, &Vector3::zeros())?;
+        }
         if let Some(prior) = p.gnss_time_offset {
             graph.add_prior_scalar(
                 GNSS_TIME_OFFSET,
@@ -1106,7 +1167,15 @@ impl Localizer {
         if p.factors.non_holonomic {
             let noise = NoiseModel::isotropic(2, p.non_holonomic_sigma)?
                 .robust(RobustKernel::Huber(p.non_holonomic_huber))?;
-            graph.add_non_holonomic(x, v, &noise)?;
+            if let Some(prior) = p.travel_direction {
+                let force = match prior.side_slip_sigma {
+                    Some(_) => self.lateral_force.unwrap_or(0.0) - self.bias.accelerometer.y,
+                    None => 0.0,
+                };
+                graph.add_non_holonomic_slip((x, v), TRAVEL_DIRECTION, force, &noise)?;
+            } else {
+                graph.add_non_holonomic(x, v, &noise)?;
+            }
         }
         Ok(())
     }
@@ -1229,6 +1298,11 @@ const VELOCITY_FROM_FIXES_NS: u64 = 5_000_000_000;
 const START_ACCELERATION: f64 = 1.0;
 /// Time constant of the low-pass that takes gravity's direction from the accelerometer, s.
 const GRAVITY_TIME_CONSTANT: f64 = 1.0;
+/// The distance over which the lateral force is low-passed, m: a tyre's relaxation length, the
+/// distance its slip takes to build up after the force changes (about half a tyre's
+/// circumference for car and field tyres alike); the relief's bumps and the accelerometer's
+/// noise average out over it too.
+const RELAXATION_LENGTH: f64 = 0.3;
 /// σ of the roll and pitch taken from gravity, rad: an accelerating rover's specific force
 /// leans by atan(a / g), 3° at 0.5 m/s², 10° as a car pulls away.
 const GRAVITY_TILT_SIGMA: f64 = 0.15;

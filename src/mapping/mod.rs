@@ -26,7 +26,7 @@ use crate::perception::observations::Observation;
 use association::{AssociationParams, AssociationTally, Associator, CameraModel};
 use localization::{
     HeadingBias, LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts,
-    CAMERA_ROTATION, CAMERA_TIME_OFFSET, DEPTH_SCALE, GNSS_TIME_OFFSET,
+    CAMERA_ROTATION, CAMERA_TIME_OFFSET, DEPTH_SCALE, GNSS_TIME_OFFSET, TRAVEL_DIRECTION,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -132,6 +132,18 @@ pub struct CalibrationReport {
     pub depth_scale: Option<CalibrationEstimate>,
     /// The AHRS heading's bias over the keyframes, rad (`calibration.heading_bias`).
     pub heading_bias: Option<HeadingBiasEstimate>,
+    /// How the rover travelled off base_link's x axis (`calibration.travel_direction`).
+    pub travel_direction: Option<TravelDirectionEstimate>,
+}
+
+/// The direction of travel in base_link: its angles to the left of and above the x axis (rad;
+/// the IMU's misalignment to the wheels) and the side-slip per m/s² of lateral specific force
+/// (rad s²/m; the heading turned by it from the course, nose into the force), when estimated.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct TravelDirectionEstimate {
+    pub left: CalibrationEstimate,
+    pub up: CalibrationEstimate,
+    pub side_slip: Option<CalibrationEstimate>,
 }
 
 /// The AHRS heading's bias as estimated along the traverse (a random walk, one value per
@@ -222,6 +234,37 @@ impl CalibrationReport {
                     scale: 1f64.to_degrees(),
                     unobserved_because: both_sides,
                     far: "the camera's mount is turned this far from /tf_static's: check the mount and the published extrinsics".into(),
+                });
+            }
+        }
+        if let Some(t) = &self.travel_direction {
+            let imu = "the IMU is turned this far from the wheels' axis: check the IMU's mount and /tf_static";
+            let slip = "the tyres slip this much: soft or wet ground, tyre pressure";
+            for (name, estimate, far) in [
+                (
+                    "the direction of travel's angle to the left of base_link's x axis",
+                    Some(&t.left),
+                    imu,
+                ),
+                (
+                    "the direction of travel's angle above base_link's x axis",
+                    Some(&t.up),
+                    imu,
+                ),
+                (
+                    "the side-slip per m/s² of lateral force",
+                    t.side_slip.as_ref(),
+                    slip,
+                ),
+            ] {
+                let Some(estimate) = estimate else { continue };
+                quantities.push(Quantity {
+                    name: name.into(),
+                    estimate,
+                    unit: "°",
+                    scale: 1f64.to_degrees(),
+                    unobserved_because: "few turns, or no cross-slope driven both ways",
+                    far: far.into(),
                 });
             }
         }
@@ -596,6 +639,23 @@ impl Backend {
                 max: biases.iter().copied().fold(f64::NEG_INFINITY, f64::max),
                 sigma_last: marginals.covariance(Key::heading_bias(last.index))?[(0, 0)].sqrt(),
                 prior,
+            });
+        }
+        if let Some(prior) = self.localizer.travel_direction_prior() {
+            let s: Vector3<f64> = solution.get(TRAVEL_DIRECTION)?;
+            let covariance = marginals.covariance(TRAVEL_DIRECTION)?;
+            let component = |i: usize, sigma: f64| CalibrationEstimate {
+                estimate: s[i],
+                sigma: covariance[(i, i)].sqrt(),
+                prior: ScalarPrior {
+                    nominal: 0.0,
+                    sigma,
+                },
+            };
+            report.calibration.travel_direction = Some(TravelDirectionEstimate {
+                left: component(0, prior.angle_sigma),
+                up: component(1, prior.angle_sigma),
+                side_slip: prior.side_slip_sigma.map(|sigma| component(2, sigma)),
             });
         }
         let camera = self.associator.camera_priors();

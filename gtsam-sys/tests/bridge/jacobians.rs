@@ -246,6 +246,97 @@ fn non_holonomic_factor_measures_body_lateral_and_vertical_velocity() {
 }
 
 #[test]
+fn non_holonomic_slip_factor_jacobians_match_numerical() {
+    let mut rng = StdRng::seed_from_u64(17);
+    let noise = NoiseModel::isotropic(2, 0.1).unwrap();
+    for i in 0..200 {
+        let (x, v, n) = (Key::pose(i), Key::velocity(i), Key::travel_direction(0));
+        let force = rng.gen_range(-3.0..3.0);
+        let mut graph = FactorGraph::new();
+        graph
+            .add_non_holonomic_slip((x, v), n, force, &noise)
+            .unwrap();
+        let mut values = Values::new();
+        let yaw = rng.gen_range(-PI..PI);
+        values.insert(x, &random_pose(&mut rng, yaw)).unwrap();
+        let velocity = Vector3::new(
+            rng.gen_range(-1.5..1.5),
+            rng.gen_range(-1.5..1.5),
+            rng.gen_range(-0.3..0.3),
+        );
+        values.insert(v, &velocity).unwrap();
+        let travel = Vector3::new(
+            rng.gen_range(-0.05..0.05),
+            rng.gen_range(-0.05..0.05),
+            rng.gen_range(-0.1..0.1),
+        );
+        values.insert(n, &travel).unwrap();
+        assert_jacobians_match(
+            &graph,
+            &values,
+            &[(x, 6), (v, 3), (n, 3)],
+            &format!("non-holonomic slip, lateral force {force:.2}"),
+        );
+    }
+}
+
+#[test]
+fn a_slipping_rover_travels_off_its_axis_by_misalignment_less_slip() {
+    // Facing north, the IMU's x axis 1° right of the wheels' (the travel 1° left of it) and
+    // 0.5° above, on a slope that pushes 0.5 m/s² across the body, with tyres that slip by
+    // 0.02 rad per m/s²: the rover travels tan θ = 0.01745 - 0.01 to the left and tan φ = 0.00873
+    // up. Along that direction the factor vanishes; straight along x it measures the lateral
+    // and vertical speed that direction asks for.
+    let noise = NoiseModel::isotropic(2, 0.1).unwrap();
+    let (x, v, n) = (Key::pose(0), Key::velocity(0), Key::travel_direction(0));
+    let (left, up) = (1f64.to_radians() - 0.02 * 0.5, 0.5f64.to_radians());
+    let mut graph = FactorGraph::new();
+    graph
+        .add_non_holonomic_slip((x, v), n, 0.5, &noise)
+        .unwrap();
+    let mut values = Values::new();
+    values
+        .insert(x, &pose(0.0, 0.0, PI / 2.0, Vector3::zeros()))
+        .unwrap();
+    // 1.2 m/s along body (1, left, up): north, a little west, a little up.
+    values
+        .insert(v, &Vector3::new(-1.2 * left, 1.2, 1.2 * up))
+        .unwrap();
+    values
+        .insert(n, &Vector3::new(1f64.to_radians(), up, 0.02))
+        .unwrap();
+    let along = graph.linearize_factor(0, &values).unwrap().error;
+    assert!(along.norm() < 1e-12, "{along}");
+    values.update(v, &Vector3::new(0.0, 1.2, 0.0)).unwrap();
+    let straight = graph.linearize_factor(0, &values).unwrap().error;
+    assert!((straight[0] + 1.2 * left).abs() < 1e-12, "{straight}");
+    assert!((straight[1] + 1.2 * up).abs() < 1e-12, "{straight}");
+}
+
+#[test]
+fn without_travel_offsets_the_slip_factor_is_the_plain_non_holonomic_factor() {
+    let mut rng = StdRng::seed_from_u64(19);
+    let noise = NoiseModel::isotropic(2, 0.1).unwrap();
+    let (x, v, n) = (Key::pose(0), Key::velocity(0), Key::travel_direction(0));
+    let mut slip = FactorGraph::new();
+    slip.add_non_holonomic_slip((x, v), n, 1.7, &noise).unwrap();
+    let mut plain = FactorGraph::new();
+    plain.add_non_holonomic(x, v, &noise).unwrap();
+    let mut values = Values::new();
+    values.insert(x, &random_pose(&mut rng, 0.7)).unwrap();
+    values.insert(v, &Vector3::new(0.9, -0.2, 0.05)).unwrap();
+    values.insert(n, &Vector3::zeros()).unwrap();
+    let (with, without) = (
+        slip.linearize_factor(0, &values).unwrap(),
+        plain.linearize_factor(0, &values).unwrap(),
+    );
+    assert!((&with.error - &without.error).norm() < 1e-12);
+    for j in 0..2 {
+        assert!((&with.jacobians[j] - &without.jacobians[j]).norm() < 1e-12);
+    }
+}
+
+#[test]
 fn gps_lever_arm_factor_jacobian_matches_numerical() {
     let mut rng = StdRng::seed_from_u64(5);
     let noise = NoiseModel::isotropic(3, 0.02).unwrap();
