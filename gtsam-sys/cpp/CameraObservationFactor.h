@@ -1,30 +1,33 @@
 // A landmark observed by the camera, through what of the camera's calibration the graph
 // estimates. The observation was taken into keyframe i's base_link with the nominal mount
-// (`/tf_static`), at the frame's stamp, and with the depth the camera reported; each of three
+// (`/tf_static`), at the frame's stamp, and with the depth the camera reported; each of four
 // calibrations, when estimated, undoes one of those:
 //
 //     y = R_iᵀ (l - p_i)                          landmark in keyframe i's base_link
 //     x = y + τ (ω × (y - c) + R_iᵀ v_i)           time offset τ: where it was τ before the stamp
-//     h = a + k Exp(φ)ᵀ (x - a)                    mount rotation φ and depth scale k: how the
-//                                                 nominal mount and the reported depth put it
+//     h = a + k Exp(φ)ᵀ (x - a - R_c δ)            mount translation δ and rotation φ, depth
+//                                                 scale k: how the nominal mount and the
+//                                                 reported depth put it
 //     e = [B_mᵀ h / |h| ; |h| - r_m]              bearing (tangent coordinates at the measured
 //                                                 bearing, basis B_m) and range, as the
 //                                                 bearing-range factor's covariance is expressed
 //
-// ω (the body's rate), c (where base_link was at the frames' stamps) and a (where the camera's
-// optical centre was) are constants of the factor, in keyframe i's base_link; over τ, tens of
-// milliseconds, velocity and rate are taken as constant.
+// ω (the body's rate), c and R_c (where base_link was at the frames' stamps, and how it was
+// turned) and a (where the camera's optical centre was) are constants of the factor, in
+// keyframe i's base_link; over τ, tens of milliseconds, velocity and rate are taken as constant.
 //
-// τ (s) is a scalar. φ is the rotation vector that takes the nominal mount to the true one in
+// τ (s) is a scalar. δ is where the true optical centre lies from the nominal one, in base_link
+// (m). φ is the rotation vector that takes the nominal mount to the true one in
 // base_link (true = Exp(φ) nominal); a Vector3 rather than a Rot3, since a mount is off by
 // degrees at most, where the vector's chart is as good as the manifold's. k is the reported
 // depth over the true one (a stereo camera's scale error: every point of the camera frame
 // scaled about the optical centre). Each is one variable shared by every observation; the
-// factor has the keys of those estimated, in the order (pose, landmark[, velocity, τ][, φ][, k]).
+// factor has the keys of those estimated, in the order
+// (pose, landmark[, velocity, τ][, δ][, φ][, k]).
 //
 // Observability: a straight row at constant speed seen from one side cannot tell a late camera
-// (v τ along the track), a yawed one (|x - a| φ_z along the track) or a depth scale (|x - a|
-// (k - 1) across it) from where the landmarks are; they become observable where the same
+// (v τ along the track), a yawed one (|x - a| φ_z along the track), one mounted off (δ) or a
+// depth scale (|x - a| (k - 1) across it) from where the landmarks are; they become observable where the same
 // landmarks are seen from both sides of the row (driven in opposite directions, they move the
 // other way), at other ranges, and through turns (τ). The priors hold what the campaign leaves
 // unobserved at the nominal value.
@@ -44,6 +47,7 @@ class CameraObservationFactor : public gtsam::NoiseModelFactor {
   // The calibrations this factor involves: the key of each, when the graph estimates it.
   struct Calibration {
     boost::optional<std::pair<gtsam::Key, gtsam::Key>> time_offset;  // (velocity_i, τ)
+    boost::optional<gtsam::Key> mount_translation;
     boost::optional<gtsam::Key> mount_rotation;
     boost::optional<gtsam::Key> depth_scale;
   };
@@ -56,6 +60,7 @@ class CameraObservationFactor : public gtsam::NoiseModelFactor {
     gtsam::Vector3 angular_velocity;
     gtsam::Point3 stamp_position;
     gtsam::Point3 camera_centre;
+    gtsam::Rot3 stamp_rotation;
   };
 
   CameraObservationFactor(gtsam::Key pose_i, gtsam::Key landmark, const Calibration &calibration,
@@ -97,7 +102,9 @@ class CameraObservationFactor : public gtsam::NoiseModelFactor {
     }
 
     // h and its Jacobians.
-    const gtsam::Vector3 z = x - seen_.camera_centre;
+    gtsam::Vector3 z = x - seen_.camera_centre;
+    if (calibration_.mount_translation)
+      z -= seen_.stamp_rotation.rotate(values.at<gtsam::Vector3>(keys()[next++]));
     gtsam::Vector3 w = z;
     gtsam::Matrix3 w_z = gtsam::Matrix3::Identity(), w_phi;
     if (calibration_.mount_rotation) {
@@ -129,6 +136,7 @@ class CameraObservationFactor : public gtsam::NoiseModelFactor {
         (*H)[j++] = e_x * x_velocity;
         (*H)[j++] = e_x * x_tau;
       }
+      if (calibration_.mount_translation) (*H)[j++] = -e_x * seen_.stamp_rotation.matrix();
       if (calibration_.mount_rotation) (*H)[j++] = e_h * k * w_phi;
       if (calibration_.depth_scale) (*H)[j++] = e_h * w;
     }
@@ -146,6 +154,7 @@ class CameraObservationFactor : public gtsam::NoiseModelFactor {
       keys.push_back(calibration.time_offset->first);
       keys.push_back(calibration.time_offset->second);
     }
+    if (calibration.mount_translation) keys.push_back(*calibration.mount_translation);
     if (calibration.mount_rotation) keys.push_back(*calibration.mount_rotation);
     if (calibration.depth_scale) keys.push_back(*calibration.depth_scale);
     return keys;

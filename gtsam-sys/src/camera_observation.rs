@@ -22,6 +22,9 @@ pub struct CameraObservation {
     /// Where the camera's optical centre was, about which a mount rotation and a depth scale
     /// act.
     pub camera_centre: Vector3<f64>,
+    /// How base_link was turned at the frames' stamps (a rotation vector): the frame a mount
+    /// translation is in.
+    pub stamp_rotation: Vector3<f64>,
 }
 
 /// The variables of the camera's calibration that the graph estimates (none: a plain
@@ -30,6 +33,8 @@ pub struct CameraObservation {
 pub struct CameraCalibration {
     /// How late the frames' stamps are (a scalar, s).
     pub time_offset: Option<Key>,
+    /// Where the true optical centre lies from the nominal one in base_link (a Vector3, m).
+    pub mount_translation: Option<Key>,
     /// The rotation vector taking the nominal mount to the true one in base_link (a Vector3,
     /// rad).
     pub mount_rotation: Option<Key>,
@@ -47,9 +52,11 @@ impl CameraCalibration {
         bridge::CameraCalibrationKeys {
             velocity: velocity.0,
             time_offset: key(self.time_offset),
+            mount_translation: key(self.mount_translation),
             mount_rotation: key(self.mount_rotation),
             depth_scale: key(self.depth_scale),
             with_time_offset: self.time_offset.is_some(),
+            with_mount_translation: self.mount_translation.is_some(),
             with_mount_rotation: self.mount_rotation.is_some(),
             with_depth_scale: self.depth_scale.is_some(),
         }
@@ -64,6 +71,7 @@ impl CameraObservation {
             angular_velocity: vec3_to_ffi(&self.angular_velocity),
             stamp_position: vec3_to_ffi(&self.stamp_position),
             camera_centre: vec3_to_ffi(&self.camera_centre),
+            stamp_rotation: vec3_to_ffi(&self.stamp_rotation),
         }
     }
 }

@@ -36,6 +36,7 @@ pub(crate) mod bridge {
         angular_velocity: Vec3,
         stamp_position: Vec3,
         camera_centre: Vec3,
+        stamp_rotation: Vec3,
     }
 
     /// The calibration variables a camera observation factor involves: each key counts only
@@ -43,9 +44,11 @@ pub(crate) mod bridge {
     struct CameraCalibrationKeys {
         velocity: u64,
         time_offset: u64,
+        mount_translation: u64,
         mount_rotation: u64,
         depth_scale: u64,
         with_time_offset: bool,
+        with_mount_translation: bool,
         with_mount_rotation: bool,
         with_depth_scale: bool,
     }

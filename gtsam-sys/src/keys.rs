@@ -2,7 +2,7 @@ use std::fmt;
 
 /// A GTSAM variable key, built like `gtsam::Symbol`: a character in the top byte, an index in
 /// the lower 56 bits. The paper's variables are `x` poses, `v` velocities, `b` IMU biases and
-/// `l` landmarks; online calibration adds `t` time offsets, `r` mount rotations, `d` depth
+/// `l` landmarks; online calibration adds `t` time offsets, `m` mount translations, `r` mount rotations, `d` depth
 /// scales, `h` heading biases and `n` the non-holonomic direction of travel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Key(pub u64);
@@ -41,6 +41,10 @@ impl Key {
     /// `H(k)`: the AHRS heading's bias at keyframe k (a scalar, rad).
     pub const fn heading_bias(k: u64) -> Key {
         Key::symbol(b'h', k)
+    }
+    /// `M(s)`: where sensor `s` truly sits from its nominal mount, in base_link (a Vector3, m).
+    pub const fn mount_translation(s: u64) -> Key {
+        Key::symbol(b'm', s)
     }
     /// `R(s)`: how sensor `s`'s mount is rotated from its nominal one (a rotation vector).
     pub const fn mount_rotation(s: u64) -> Key {
@@ -82,6 +86,7 @@ mod tests {
             (Key::landmark((1 << 40) + 5), b'l', (1 << 40) + 5),
             (Key::time_offset(0), b't', 0),
             (Key::mount_rotation(1), b'r', 1),
+            (Key::mount_translation(0), b'm', 0),
             (Key::depth_scale(0), b'd', 0),
             (Key::heading_bias(12), b'h', 12),
             (Key::travel_direction(0), b'n', 0),

@@ -230,6 +230,18 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
             e.sigma.to_degrees()
         )
     };
+    if let Some(t) = &r.calibration.camera_translation {
+        let cm = |e: &vinept::mapping::CalibrationEstimate| {
+            format!("{:.1} ± {:.1} cm", e.estimate * 1e2, e.sigma * 1e2)
+        };
+        println!(
+            "  calibration: camera mount off x {}, y {}, z {} from /tf_static's (prior ± {:.1} cm)",
+            cm(&t.x),
+            cm(&t.y),
+            cm(&t.z),
+            t.x.prior.sigma * 1e2
+        );
+    }
     if let Some(m) = &r.calibration.camera_rotation {
         println!(
             "  calibration: camera mount turned roll {}, pitch {}, yaw {} from /tf_static's (prior ± {:.1}°)",

@@ -191,6 +191,10 @@ pub struct Calibration {
     pub camera_time_offset: bool,
     pub camera_time_offset_nominal: f64,
     pub camera_time_offset_sigma: f64,
+    /// Estimate where the camera truly sits from its nominal (`/tf_static`) mount; the prior's
+    /// σ per axis, m.
+    pub camera_translation: bool,
+    pub camera_translation_sigma: f64,
     /// Estimate how the camera's mount is rotated from its nominal (`/tf_static`) one; the
     /// prior's σ per axis, degrees.
     pub camera_rotation: bool,
@@ -216,7 +220,10 @@ pub struct Calibration {
 impl Calibration {
     /// Whether the graph estimates any of the camera's calibrations.
     pub fn camera_calibrated(&self) -> bool {
-        self.camera_time_offset || self.camera_rotation || self.depth_scale
+        self.camera_time_offset
+            || self.camera_translation
+            || self.camera_rotation
+            || self.depth_scale
     }
 }
 
@@ -313,6 +320,7 @@ pub struct Isam2 {
     pub bias_threshold: [f64; 6],
     pub landmark_threshold: [f64; 3],
     pub time_offset_threshold: f64,
+    pub mount_translation_threshold: f64,
     pub mount_rotation_threshold: f64,
     pub depth_scale_threshold: f64,
     pub heading_bias_threshold: f64,
@@ -587,6 +595,10 @@ impl Config {
                 self.calibration.camera_time_offset_sigma,
             ),
             (
+                "calibration.camera_translation_sigma",
+                self.calibration.camera_translation_sigma,
+            ),
+            (
                 "calibration.camera_rotation_sigma",
                 self.calibration.camera_rotation_sigma,
             ),
@@ -763,6 +775,10 @@ impl Config {
             (
                 "isam2.time_offset_threshold",
                 std::slice::from_ref(&i.time_offset_threshold),
+            ),
+            (
+                "isam2.mount_translation_threshold",
+                std::slice::from_ref(&i.mount_translation_threshold),
             ),
             (
                 "isam2.mount_rotation_threshold",

@@ -23,6 +23,13 @@ struct Rotation {
 }
 
 #[derive(Deserialize)]
+struct Translation {
+    x: Estimate,
+    y: Estimate,
+    z: Estimate,
+}
+
+#[derive(Deserialize)]
 struct TravelDirection {
     left: Estimate,
     up: Estimate,
@@ -34,6 +41,8 @@ struct Calibration {
     // Absent from the reports of runs before these were estimated.
     #[serde(default)]
     camera_time_offset: Option<Estimate>,
+    #[serde(default)]
+    camera_translation: Option<Translation>,
     #[serde(default)]
     camera_rotation: Option<Rotation>,
     #[serde(default)]
@@ -58,9 +67,11 @@ struct Timing {
     camera_latency_s: f64,
 }
 
-/// A mount as the sidecar writes it: roll, pitch, yaw (rad) of base_link → the sensor's link.
+/// A mount as the sidecar writes it: the position (m) and roll, pitch, yaw (rad) of base_link →
+/// the sensor's link.
 #[derive(Deserialize)]
 struct Mount {
+    translation: [f64; 3],
     rpy: [f64; 3],
 }
 
@@ -85,7 +96,7 @@ struct Truth {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CalibrationCheck {
     pub quantity: &'static str,
-    /// "s", "rad" or "" (a ratio).
+    /// "s", "m", "rad" or "" (a ratio).
     pub unit: &'static str,
     pub estimate: f64,
     pub sigma: f64,
@@ -111,6 +122,16 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
         _ => None,
     };
     let axis = |i: usize| mount.map(|m| m[i]);
+    let offset = |i: usize| {
+        t.camera_mount_nominal
+            .as_ref()
+            .zip(t.camera_mount_true.as_ref())
+            .map(|(nominal, truth)| truth.translation[i] - nominal.translation[i])
+    };
+    let (x, y, z) = match c.camera_translation {
+        Some(t) => (Some(t.x), Some(t.y), Some(t.z)),
+        None => (None, None, None),
+    };
     // The wheels' axis in the IMU's frame (the graph's base_link), Mᵀ x: the direction of
     // travel's angles to the left of the IMU's x and above it.
     let travel = t.imu_rotation_true.map(|[r, p, y]| {
@@ -142,6 +163,9 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
             Some(t.timing.camera_latency_s),
             "timing.camera_latency_s",
         ),
+        ("camera x", "m", x, offset(0), "camera_mount_true"),
+        ("camera y", "m", y, offset(1), "camera_mount_true"),
+        ("camera z", "m", z, offset(2), "camera_mount_true"),
         ("camera roll", "rad", roll, axis(0), "camera_mount_true"),
         ("camera pitch", "rad", pitch, axis(1), "camera_mount_true"),
         ("camera yaw", "rad", yaw, axis(2), "camera_mount_true"),
@@ -245,12 +269,13 @@ mod tests {
         );
         // The camera looks right (yaw -0.6) and down (pitch 0.12); truly it is turned 0.01 rad
         // further right about base_link's z: yaw -0.61 with the same pitch, which is a rotation
-        // of -0.01 about z applied after the nominal one (Rz(a) Rz(b) = Rz(a + b)).
+        // of -0.01 about z applied after the nominal one (Rz(a) Rz(b) = Rz(a + b)); and it sits
+        // 2 cm further forward and 1 cm further right.
         std::fs::write(
             &truth,
             r#"{"timing": {"gnss_latency_s": 0.08, "camera_latency_s": 0.04},
                 "camera_mount_nominal": {"translation": [0.45, 0, 0.55], "rpy": [0.0, 0.12, -0.6]},
-                "camera_mount_true": {"translation": [0.45, 0, 0.55], "rpy": [0.0, 0.12, -0.61]},
+                "camera_mount_true": {"translation": [0.47, -0.01, 0.55], "rpy": [0.0, 0.12, -0.61]},
                 "depth_scale": 1.02}"#,
         )
         .unwrap();
@@ -259,8 +284,12 @@ mod tests {
             &report,
             format!(
                 r#"{{"mapping": {{"calibration": {{"gnss_time_offset": null,
+                    "camera_translation": {{"x": {}, "y": {}, "z": {}}},
                     "camera_rotation": {{"roll": {}, "pitch": {}, "yaw": {}}},
                     "depth_scale": {}}}}}}}"#,
+                e(0.021),
+                e(-0.01),
+                e(0.0),
                 e(0.001),
                 e(0.0),
                 e(-0.012),
@@ -272,22 +301,28 @@ mod tests {
         let names: Vec<_> = checks.iter().map(|c| c.quantity).collect();
         assert_eq!(
             names,
-            ["camera roll", "camera pitch", "camera yaw", "depth scale"]
+            [
+                "camera x",
+                "camera y",
+                "camera z",
+                "camera roll",
+                "camera pitch",
+                "camera yaw",
+                "depth scale"
+            ]
         );
-        for (c, want) in checks.iter().zip([0.0, 0.0, -0.01, 1.02]) {
+        for (c, want) in checks.iter().zip([0.02, -0.01, 0.0, 0.0, 0.0, -0.01, 1.02]) {
             assert!((c.truth - want).abs() < 1e-12, "{c:?}");
         }
-        // Yaw: -0.012 against -0.01, 1 σ early; the scale 0.004 under, -2 σ.
-        assert!(
-            (checks[2].error_sigmas + 1.0).abs() < 1e-6,
-            "{:?}",
-            checks[2]
-        );
-        assert!(
-            (checks[3].error_sigmas + 2.0).abs() < 1e-6,
-            "{:?}",
-            checks[3]
-        );
+        // x: 0.021 against 0.02, half a σ forward; yaw: -0.012 against -0.01, 1 σ early; the
+        // scale 0.004 under, -2 σ.
+        for (i, want) in [(0, 0.5), (5, -1.0), (6, -2.0)] {
+            assert!(
+                (checks[i].error_sigmas - want).abs() < 1e-6,
+                "{:?}",
+                checks[i]
+            );
+        }
         // A sidecar without the mount cannot score a rotation estimate.
         std::fs::write(
             &truth,

@@ -15,7 +15,7 @@ use nalgebra::{Isometry3, Matrix3, Vector3};
 use serde::Serialize;
 
 use super::localization::{
-    Localizer, ScalarPrior, CAMERA_ROTATION, CAMERA_TIME_OFFSET, DEPTH_SCALE,
+    Localizer, ScalarPrior, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
 };
 use super::MappingError;
 use crate::config::{Config, ReferencePoint};
@@ -57,6 +57,8 @@ pub struct AssociationParams {
 pub struct CameraPriors {
     /// How late the frames' stamps are, s.
     pub time_offset: Option<ScalarPrior>,
+    /// Where the optical centre lies from the nominal one, per axis of base_link (nominal 0), m.
+    pub translation: Option<ScalarPrior>,
     /// The mount's rotation from the nominal one, per axis of base_link (nominal 0), rad.
     pub rotation: Option<ScalarPrior>,
     /// Reported over true depth (nominal 1).
@@ -67,6 +69,7 @@ impl CameraPriors {
     fn variables(&self) -> CameraCalibration {
         CameraCalibration {
             time_offset: self.time_offset.map(|_| CAMERA_TIME_OFFSET),
+            mount_translation: self.translation.map(|_| CAMERA_TRANSLATION),
             mount_rotation: self.rotation.map(|_| CAMERA_ROTATION),
             depth_scale: self.depth_scale.map(|_| DEPTH_SCALE),
         }
@@ -95,6 +98,10 @@ impl AssociationParams {
                 time_offset: c.camera_time_offset.then_some(ScalarPrior {
                     nominal: c.camera_time_offset_nominal,
                     sigma: c.camera_time_offset_sigma,
+                }),
+                translation: c.camera_translation.then_some(ScalarPrior {
+                    nominal: 0.0,
+                    sigma: c.camera_translation_sigma,
                 }),
                 rotation: c.camera_rotation.then_some(ScalarPrior {
                     nominal: 0.0,
@@ -160,6 +167,8 @@ struct Record {
     turning: Vector3<f64>,
     stamp_position: Vector3<f64>,
     camera_centre: Vector3<f64>,
+    /// base_link's rotation at the stamp in the keyframe's (a rotation vector).
+    stamp_rotation: Vector3<f64>,
     confidence: f32,
     class: LandmarkClass,
 }
@@ -243,6 +252,7 @@ struct KeyframeGroup {
     turning: Vector3<f64>,
     stamp_position: Vector3<f64>,
     camera_centre: Vector3<f64>,
+    stamp_rotation: Vector3<f64>,
     count: f64,
 }
 
@@ -346,6 +356,7 @@ impl Associator {
                 turning: at.from_keyframe.rotation * at.angular_velocity,
                 stamp_position: at.from_keyframe.translation.vector,
                 camera_centre: to_keyframe.translation.vector,
+                stamp_rotation: at.from_keyframe.rotation.scaled_axis(),
                 confidence: o.confidence,
                 class: o.class,
             };
@@ -417,14 +428,14 @@ impl Associator {
             graph.add_prior_scalar(key, prior.nominal, &NoiseModel::isotropic(1, prior.sigma)?)?;
             values.insert(key, &prior.nominal)?;
         }
-        if let Some(prior) = priors.rotation {
+        for (key, prior) in [
+            (CAMERA_TRANSLATION, priors.translation),
+            (CAMERA_ROTATION, priors.rotation),
+        ] {
+            let Some(prior) = prior else { continue };
             let nominal = Vector3::repeat(prior.nominal);
-            graph.add_prior_vector3(
-                CAMERA_ROTATION,
-                &nominal,
-                &NoiseModel::isotropic(3, prior.sigma)?,
-            )?;
-            values.insert(CAMERA_ROTATION, &nominal)?;
+            graph.add_prior_vector3(key, &nominal, &NoiseModel::isotropic(3, prior.sigma)?)?;
+            values.insert(key, &nominal)?;
         }
         self.camera_calibration_added = true;
         Ok(())
@@ -533,6 +544,7 @@ impl Associator {
                 turning: Vector3::zeros(),
                 stamp_position: Vector3::zeros(),
                 camera_centre: Vector3::zeros(),
+                stamp_rotation: Vector3::zeros(),
                 count: 0.0,
             });
             group.information += information;
@@ -540,6 +552,7 @@ impl Associator {
             group.turning += r.turning;
             group.stamp_position += r.stamp_position;
             group.camera_centre += r.camera_centre;
+            group.stamp_rotation += r.stamp_rotation;
             group.count += 1.0;
         }
         for (keyframe, group) in by_keyframe {
@@ -563,6 +576,7 @@ impl Associator {
                     angular_velocity: group.turning / group.count,
                     stamp_position: group.stamp_position / group.count,
                     camera_centre: group.camera_centre / group.count,
+                    stamp_rotation: group.stamp_rotation / group.count,
                 };
                 graph.add_camera_observation(
                     (Key::pose(keyframe), Key::velocity(keyframe)),

@@ -249,6 +249,8 @@ pub struct ScalarPrior {
 pub const GNSS_TIME_OFFSET: Key = Key::time_offset(0);
 /// The variable of the camera stamps' time offset (s).
 pub const CAMERA_TIME_OFFSET: Key = Key::time_offset(1);
+/// Where the camera's optical centre truly lies from its nominal one (base_link, m).
+pub const CAMERA_TRANSLATION: Key = Key::mount_translation(0);
 /// The camera mount's rotation from its nominal one (a rotation vector in base_link, rad).
 pub const CAMERA_ROTATION: Key = Key::mount_rotation(0);
 /// The depth camera's scale (reported over true depth).
@@ -343,6 +345,10 @@ impl LocalizationParams {
                     (
                         GNSS_TIME_OFFSET.chr(),
                         vec![config.isam2.time_offset_threshold],
+                    ),
+                    (
+                        CAMERA_TRANSLATION.chr(),
+                        vec![config.isam2.mount_translation_threshold; 3],
                     ),
                     (
                         CAMERA_ROTATION.chr(),

@@ -26,7 +26,8 @@ use crate::perception::observations::Observation;
 use association::{AssociationParams, AssociationTally, Associator, CameraModel};
 use localization::{
     HeadingBias, LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts,
-    CAMERA_ROTATION, CAMERA_TIME_OFFSET, DEPTH_SCALE, GNSS_TIME_OFFSET, TRAVEL_DIRECTION,
+    CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE, GNSS_TIME_OFFSET,
+    TRAVEL_DIRECTION,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -126,6 +127,8 @@ pub struct CalibrationReport {
     /// How late the camera's stamps were, s (`calibration.camera_time_offset`; this and the
     /// camera's other calibrations are none without a landmark factor).
     pub camera_time_offset: Option<CalibrationEstimate>,
+    /// Where the camera truly sits from the nominal mount, m (`calibration.camera_translation`).
+    pub camera_translation: Option<TranslationEstimate>,
     /// How the camera's mount is rotated from the nominal one, rad (`calibration.camera_rotation`).
     pub camera_rotation: Option<RotationEstimate>,
     /// The depth camera's reported over its true depth (`calibration.depth_scale`).
@@ -164,6 +167,14 @@ pub struct CalibrationEstimate {
     pub estimate: f64,
     pub sigma: f64,
     pub prior: ScalarPrior,
+}
+
+/// A mount translation from its nominal one, along base_link's x, y and z axes.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct TranslationEstimate {
+    pub x: CalibrationEstimate,
+    pub y: CalibrationEstimate,
+    pub z: CalibrationEstimate,
 }
 
 /// A mount rotation from its nominal one: the components of its rotation vector about
@@ -224,6 +235,19 @@ impl CalibrationReport {
                 unobserved_because,
                 far: format!("the {sensor} stamps are late by this, far from calibration.{key}_time_offset_nominal: check the driver's stamping"),
             });
+        }
+        if let Some(t) = &self.camera_translation {
+            // Not z: the landmarks' heights are free, so it stays at its prior in any campaign.
+            for (axis, estimate) in [("x", &t.x), ("y", &t.y)] {
+                quantities.push(Quantity {
+                    name: format!("the camera mount's {axis} offset"),
+                    estimate,
+                    unit: " m",
+                    scale: 1.0,
+                    unobserved_because: both_sides,
+                    far: "the camera sits this far from where /tf_static puts it: measure the mount again".into(),
+                });
+            }
         }
         if let Some(r) = &self.camera_rotation {
             for (axis, estimate) in [("roll", &r.roll), ("pitch", &r.pitch), ("yaw", &r.yaw)] {
@@ -665,19 +689,23 @@ impl Backend {
         if let Some(prior) = camera.depth_scale {
             report.calibration.depth_scale = Some(estimate(DEPTH_SCALE, prior)?);
         }
-        if let Some(prior) = camera.rotation {
-            let phi: Vector3<f64> = solution.get(CAMERA_ROTATION)?;
-            let covariance = marginals.covariance(CAMERA_ROTATION)?;
-            let axis = |i: usize| CalibrationEstimate {
-                estimate: phi[i],
-                sigma: covariance[(i, i)].sqrt(),
-                prior,
+        let vector =
+            |key: Key, prior: ScalarPrior| -> Result<[CalibrationEstimate; 3], MappingError> {
+                let value: Vector3<f64> = solution.get(key)?;
+                let covariance = marginals.covariance(key)?;
+                Ok([0, 1, 2].map(|i| CalibrationEstimate {
+                    estimate: value[i],
+                    sigma: covariance[(i, i)].sqrt(),
+                    prior,
+                }))
             };
-            report.calibration.camera_rotation = Some(RotationEstimate {
-                roll: axis(0),
-                pitch: axis(1),
-                yaw: axis(2),
-            });
+        if let Some(prior) = camera.translation {
+            let [x, y, z] = vector(CAMERA_TRANSLATION, prior)?;
+            report.calibration.camera_translation = Some(TranslationEstimate { x, y, z });
+        }
+        if let Some(prior) = camera.rotation {
+            let [roll, pitch, yaw] = vector(CAMERA_ROTATION, prior)?;
+            report.calibration.camera_rotation = Some(RotationEstimate { roll, pitch, yaw });
         }
         let trajectory = self.trajectory(&solution, &marginals)?;
         report.timings.marginals = started.elapsed().as_secs_f64();

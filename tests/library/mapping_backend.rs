@@ -1135,3 +1135,64 @@ fn the_camera_mount_and_depth_scale_follow_how_the_camera_is_set_up() {
     assert!(estimated < without - 0.01, "{estimated} vs {without}");
     assert!(estimated < reference + 0.005, "{estimated} vs {reference}");
 }
+
+#[test]
+fn the_camera_translation_follows_where_the_camera_sits() {
+    // The three inter-rows of the camera mount's test, cut to 20 m, the camera truly 3 cm further
+    // forward and 2 cm further right than the mapper is told. Forward, it shifts the landmarks
+    // along the row, the opposite way from the row's other side; to the right, towards the row
+    // it looks at, and away from the other side's.
+    let mut spec = february();
+    spec.vineyard.row_length = 20.0;
+    let nominal = spec.camera.clone();
+    let offset = Vector3::new(0.03, -0.02, 0.0);
+    let mut shifted = spec.clone();
+    for (t, d) in shifted.camera.translation.iter_mut().zip(offset.iter()) {
+        *t += d;
+    }
+    let options = SyntheticOptions {
+        duration: f64::INFINITY,
+        ..SyntheticOptions::default()
+    };
+    let run = |spec: &CampaignSpec, estimate: bool| {
+        let mut config = on_time();
+        config.calibration.camera_translation = estimate;
+        let (map, truth) = run_told(spec, &nominal, &config, &options, |_| {});
+        (map.unwrap(), truth)
+    };
+    let (exact, _) = run(&spec, true);
+    let (set_up, truth) = run(&shifted, true);
+    let (unestimated, _) = run(&shifted, false);
+    let translation = |m: &MapResult| m.report.calibration.camera_translation.expect("estimated");
+    let (a, b) = (translation(&exact), translation(&set_up));
+    for (name, t) in [("as told", &a), ("shifted", &b)] {
+        eprintln!(
+            "camera {name}: x {:.2} ± {:.2} cm, y {:.2} ± {:.2} cm, z {:.2} ± {:.2} cm",
+            t.x.estimate * 1e2,
+            t.x.sigma * 1e2,
+            t.y.estimate * 1e2,
+            t.y.sigma * 1e2,
+            t.z.estimate * 1e2,
+            t.z.sigma * 1e2
+        );
+    }
+    // Measured: x 0.41 and 3.08 cm (σ 0.3), y 0.02 and -1.82 cm (σ 0.5); z, which only the
+    // landmarks' heights see, stays at its prior.
+    for (name, t, want) in [("as told", &a, Vector3::zeros()), ("shifted", &b, offset)] {
+        assert!(t.x.observed() && t.y.observed(), "{name}: {t:?}");
+        assert!((t.x.estimate - want.x).abs() < 0.006, "{name}: {t:?}");
+        assert!((t.y.estimate - want.y).abs() < 0.006, "{name}: {t:?}");
+    }
+    assert!(unestimated.report.calibration.camera_translation.is_none());
+    let (estimated, without, reference) = (
+        mean_landmark_error(&set_up, &truth),
+        mean_landmark_error(&unestimated, &truth),
+        mean_landmark_error(&exact, &truth),
+    );
+    eprintln!(
+        "mean landmark error: {reference:.4} m as told, shifted {estimated:.4} m with the translation estimated, {without:.4} m without"
+    );
+    // Measured 0.0131, 0.0123 and 0.0192 m.
+    assert!(estimated < without - 0.004, "{estimated} vs {without}");
+    assert!(estimated < reference + 0.003, "{estimated} vs {reference}");
+}

@@ -1,7 +1,7 @@
 //! The camera observation factor, through the calibrations it estimates (time offset, mount
-//! rotation, depth scale): its Jacobians against finite differences for every combination, its
-//! error worked by hand for a late frame, a turned mount and a scaled depth, and at the nominal
-//! calibration against GTSAM's own bearing–range factor.
+//! translation and rotation, depth scale): its Jacobians against finite differences for every
+//! combination, its error worked by hand for a late frame, a shifted mount, a turned mount and a
+//! scaled depth, and at the nominal calibration against GTSAM's own bearing–range factor.
 
 use gtsam_sys::{
     BearingRangeMeasurement, CameraCalibration, CameraObservation, FactorGraph, Key, NoiseModel,
@@ -18,6 +18,7 @@ const VELOCITY: Key = Key::velocity(3);
 const LANDMARK: Key = Key::landmark(7);
 const ALL: CameraCalibration = CameraCalibration {
     time_offset: Some(Key::time_offset(1)),
+    mount_translation: Some(Key::mount_translation(0)),
     mount_rotation: Some(Key::mount_rotation(0)),
     depth_scale: Some(Key::depth_scale(0)),
 };
@@ -30,6 +31,7 @@ struct State {
     velocity: Vector3<f64>,
     landmark: Vector3<f64>,
     tau: f64,
+    translation: Vector3<f64>,
     rotation: Vector3<f64>,
     scale: f64,
 }
@@ -43,6 +45,7 @@ impl State {
             velocity: Vector3::zeros(),
             landmark: body,
             tau: 0.0,
+            translation: Vector3::zeros(),
             rotation: Vector3::zeros(),
             scale: 1.0,
         }
@@ -55,6 +58,9 @@ impl State {
         values.insert(LANDMARK, &self.landmark).unwrap();
         values.insert(ALL.time_offset.unwrap(), &self.tau).unwrap();
         values
+            .insert(ALL.mount_translation.unwrap(), &self.translation)
+            .unwrap();
+        values
             .insert(ALL.mount_rotation.unwrap(), &self.rotation)
             .unwrap();
         values
@@ -65,12 +71,12 @@ impl State {
 }
 
 /// A graph of the one factor: the base_link point `seen`, the body turning at `turning` with
-/// base_link at the stamps at `stamp_position`.
+/// base_link at the stamps at `stamp_position`, turned by `stamp_rotation`.
 fn observation_factor(
     calibration: CameraCalibration,
     seen: &Vector3<f64>,
     turning: &Vector3<f64>,
-    stamp_position: &Vector3<f64>,
+    (stamp_position, stamp_rotation): (&Vector3<f64>, &Vector3<f64>),
 ) -> FactorGraph {
     let m =
         BearingRangeMeasurement::from_point(seen, &(Matrix3::identity() * 1e-4), 1e-12).unwrap();
@@ -80,6 +86,7 @@ fn observation_factor(
         angular_velocity: *turning,
         stamp_position: *stamp_position,
         camera_centre: CAMERA_CENTRE,
+        stamp_rotation: *stamp_rotation,
     };
     let mut graph = FactorGraph::new();
     graph
@@ -96,7 +103,8 @@ fn observation_factor(
 
 /// The error of a factor that saw `seen` from a rover at rest, at `state`.
 fn error_at(calibration: CameraCalibration, seen: &Vector3<f64>, state: &State) -> Vector3<f64> {
-    let graph = observation_factor(calibration, seen, &Vector3::zeros(), &Vector3::zeros());
+    let zero = Vector3::zeros();
+    let graph = observation_factor(calibration, seen, &zero, (&zero, &zero));
     let e = graph.linearize_factor(0, &state.values()).unwrap().error;
     Vector3::new(e[0], e[1], e[2])
 }
@@ -128,13 +136,14 @@ fn beside(rng: &mut StdRng) -> Vector3<f64> {
 #[test]
 fn its_jacobians_match_finite_differences_whatever_it_estimates() {
     let mut rng = StdRng::seed_from_u64(31);
-    for trial in 0..64 {
-        // Every subset of the three calibrations, eight times each.
-        let subset = trial % 8;
+    for trial in 0..128 {
+        // Every subset of the four calibrations, eight times each.
+        let subset = trial % 16;
         let calibration = CameraCalibration {
             time_offset: ALL.time_offset.filter(|_| subset & 1 != 0),
             mount_rotation: ALL.mount_rotation.filter(|_| subset & 2 != 0),
             depth_scale: ALL.depth_scale.filter(|_| subset & 4 != 0),
+            mount_translation: ALL.mount_translation.filter(|_| subset & 8 != 0),
         };
         let pose = random_pose(&mut rng);
         let body = beside(&mut rng);
@@ -147,6 +156,7 @@ fn its_jacobians_match_finite_differences_whatever_it_estimates() {
                 rng.gen_range(-0.1..0.1),
             ),
             tau: rng.gen_range(-0.05..0.1),
+            translation: Vector3::from_fn(|_, _| rng.gen_range(-0.03..0.03)),
             rotation: Vector3::from_fn(|_, _| rng.gen_range(-0.05..0.05)),
             scale: rng.gen_range(0.95..1.05),
         };
@@ -157,12 +167,21 @@ fn its_jacobians_match_finite_differences_whatever_it_estimates() {
         );
         let stamp_position =
             Vector3::new(rng.gen_range(-0.4..0.4), rng.gen_range(-0.05..0.05), 0.0);
+        let stamp_rotation = Vector3::new(0.0, 0.0, rng.gen_range(-0.3..0.3));
         // Seen somewhat off where the variables put it.
         let seen = body + Vector3::from_fn(|_, _| rng.gen_range(-0.1..0.1));
-        let graph = observation_factor(calibration, &seen, &turning, &stamp_position);
+        let graph = observation_factor(
+            calibration,
+            &seen,
+            &turning,
+            (&stamp_position, &stamp_rotation),
+        );
         let mut variables = vec![(POSE, 6), (LANDMARK, 3)];
         if let Some(tau) = calibration.time_offset {
             variables.extend([(VELOCITY, 3), (tau, 1)]);
+        }
+        if let Some(translation) = calibration.mount_translation {
+            variables.push((translation, 3));
         }
         if let Some(rotation) = calibration.mount_rotation {
             variables.push((rotation, 3));
@@ -210,7 +229,7 @@ fn a_late_frame_is_seen_from_where_the_rover_stood_before_its_stamp() {
         calibration,
         &seen,
         &Vector3::new(0.0, 0.0, rate),
-        &Vector3::zeros(),
+        (&Vector3::zeros(), &Vector3::zeros()),
     );
     let mut state = State {
         landmark: (pose * nalgebra::Point3::from(q)).coords,
@@ -260,6 +279,43 @@ fn a_turned_mount_is_undone_about_the_optical_centre() {
 }
 
 #[test]
+fn a_shifted_mount_is_undone_in_the_frames_base_link() {
+    // The camera sits truly 2 cm further forward and 1 cm further right than /tf_static says,
+    // on a frame whose base_link had turned 0.2 rad left of the keyframe's: through the nominal
+    // mount every point appears shifted by the opposite, -Rz(0.2) (0.02, -0.01, 0), in the
+    // keyframe's base_link.
+    let q = CAMERA_CENTRE + Vector3::new(0.05, -1.5, -0.25);
+    let turned = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.2);
+    let offset = Vector3::new(0.02, -0.01, 0.0);
+    let seen = q - turned * offset;
+    let calibration = CameraCalibration {
+        mount_translation: ALL.mount_translation,
+        ..CameraCalibration::default()
+    };
+    let graph = |seen: &Vector3<f64>| {
+        observation_factor(
+            calibration,
+            seen,
+            &Vector3::zeros(),
+            (&Vector3::zeros(), &Vector3::new(0.0, 0.0, 0.2)),
+        )
+    };
+    let shifted = State {
+        translation: offset,
+        ..State::at_rest(q)
+    };
+    let at_truth = graph(&seen).linearize_factor(0, &shifted.values()).unwrap();
+    assert!(at_truth.error.norm() < 1e-9, "{}", at_truth.error);
+    // Taken as mounted as published, the trunk is 2.2 cm off where it stands.
+    let e = graph(&seen)
+        .linearize_factor(0, &State::at_rest(q).values())
+        .unwrap()
+        .error;
+    let across = e[0].hypot(e[1]) * q.norm();
+    assert!((across.hypot(e[2]) - 0.0224).abs() < 1e-3, "{e}");
+}
+
+#[test]
 fn a_scaled_depth_is_undone_about_the_optical_centre() {
     // A camera that reports depth 2 % long puts every point 2 % farther from its optical
     // centre: the trunk 1.52 m from the camera at 1.55 m, 3 cm too far.
@@ -303,6 +359,7 @@ fn at_the_nominal_calibration_it_is_gtsams_bearing_range_factor() {
             angular_velocity: Vector3::new(0.0, 0.0, 0.5),
             stamp_position: Vector3::new(0.3, 0.0, 0.0),
             camera_centre: CAMERA_CENTRE,
+            stamp_rotation: Vector3::new(0.0, 0.0, 0.1),
         };
         calibrated
             .add_camera_observation((POSE, VELOCITY), LANDMARK, ALL, &observation, &noise)
