@@ -205,6 +205,19 @@ fn a_scalar_random_walk_costs_its_change() {
     assert!((graph.error(&values).unwrap() - 2.0).abs() < 1e-9);
 }
 
+/// A pose at any heading and a ground rover's velocity (up to 1.5 m/s, with some climb) under
+/// the keys `x` and `v`.
+fn insert_random_motion(values: &mut Values, (x, v): (Key, Key), rng: &mut StdRng) {
+    let yaw = rng.gen_range(-PI..PI);
+    values.insert(x, &random_pose(rng, yaw)).unwrap();
+    let velocity = Vector3::new(
+        rng.gen_range(-1.5..1.5),
+        rng.gen_range(-1.5..1.5),
+        rng.gen_range(-0.3..0.3),
+    );
+    values.insert(v, &velocity).unwrap();
+}
+
 #[test]
 fn non_holonomic_factor_jacobians_match_numerical() {
     let mut rng = StdRng::seed_from_u64(3);
@@ -214,14 +227,7 @@ fn non_holonomic_factor_jacobians_match_numerical() {
         let mut graph = FactorGraph::new();
         graph.add_non_holonomic(x, v, &noise).unwrap();
         let mut values = Values::new();
-        let yaw = rng.gen_range(-PI..PI);
-        values.insert(x, &random_pose(&mut rng, yaw)).unwrap();
-        let velocity = Vector3::new(
-            rng.gen_range(-1.5..1.5),
-            rng.gen_range(-1.5..1.5),
-            rng.gen_range(-0.3..0.3),
-        );
-        values.insert(v, &velocity).unwrap();
+        insert_random_motion(&mut values, (x, v), &mut rng);
         assert_jacobians_match(&graph, &values, &[(x, 6), (v, 3)], "non-holonomic");
     }
 }
@@ -257,14 +263,7 @@ fn non_holonomic_slip_factor_jacobians_match_numerical() {
             .add_non_holonomic_slip((x, v), n, force, &noise)
             .unwrap();
         let mut values = Values::new();
-        let yaw = rng.gen_range(-PI..PI);
-        values.insert(x, &random_pose(&mut rng, yaw)).unwrap();
-        let velocity = Vector3::new(
-            rng.gen_range(-1.5..1.5),
-            rng.gen_range(-1.5..1.5),
-            rng.gen_range(-0.3..0.3),
-        );
-        values.insert(v, &velocity).unwrap();
+        insert_random_motion(&mut values, (x, v), &mut rng);
         let travel = Vector3::new(
             rng.gen_range(-0.05..0.05),
             rng.gen_range(-0.05..0.05),
