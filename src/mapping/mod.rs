@@ -264,20 +264,23 @@ impl CalibrationReport {
         if let Some(t) = &self.travel_direction {
             let imu = "the IMU is turned this far from the wheels' axis: check the IMU's mount and /tf_static";
             let slip = "the tyres slip this much: soft or wet ground, tyre pressure";
-            for (name, estimate, far) in [
+            for (name, estimate, unobserved_because, far) in [
                 (
                     "the direction of travel's angle to the left of base_link's x axis",
                     Some(&t.left),
+                    "few turns, where the accelerations show the IMU's heading apart from the course",
                     imu,
                 ),
                 (
                     "the direction of travel's angle above base_link's x axis",
                     Some(&t.up),
+                    "few fixes: the heights of the track show it",
                     imu,
                 ),
                 (
                     "the side-slip per m/s² of lateral force",
                     t.side_slip.as_ref(),
+                    "little change of lateral force: a cross-slope driven both ways, turns",
                     slip,
                 ),
             ] {
@@ -287,7 +290,7 @@ impl CalibrationReport {
                     estimate,
                     unit: "°",
                     scale: 1f64.to_degrees(),
-                    unobserved_because: "few turns, or no cross-slope driven both ways",
+                    unobserved_because,
                     far: far.into(),
                 });
             }
