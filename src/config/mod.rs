@@ -805,6 +805,12 @@ impl Config {
             )?;
         }
         check(
+            !self.calibration.side_slip || self.calibration.travel_direction,
+            "calibration.side_slip",
+            "true".to_string(),
+            "needs calibration.travel_direction = true (the side-slip is a part of the direction of travel)",
+        )?;
+        check(
             self.input.max_image_pixels >= 1,
             "input.max_image_pixels",
             self.input.max_image_pixels.to_string(),
@@ -913,6 +919,21 @@ mod tests {
                 .to_string();
             assert!(e.contains("plot.inset"), "{e}");
         }
+    }
+
+    #[test]
+    fn a_side_slip_without_the_direction_of_travel_is_refused() {
+        let e = Config::from_toml(
+            "[calibration]\ntravel_direction = false\nside_slip = true\n",
+            "u.toml",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(
+            e.contains("calibration.side_slip") && e.contains("travel_direction"),
+            "{e}"
+        );
+        assert!(Config::from_toml("[calibration]\nside_slip = true\n", "u.toml").is_ok());
     }
 
     #[test]
