@@ -27,9 +27,9 @@
 //
 // Observability: a straight row at constant speed seen from one side cannot tell a late camera
 // (v τ along the track), a yawed one (|x - a| φ_z along the track), one mounted off (δ) or a
-// depth scale (|x - a| (k - 1) across it) from where the landmarks are; they become observable where the same
-// landmarks are seen from both sides of the row (driven in opposite directions, they move the
-// other way), at other ranges, and through turns (τ). The priors hold what the campaign leaves
+// depth scale (|x - a| (k - 1) across it) from where the landmarks are; they become observable
+// where the same landmarks are seen from both sides of the row (driven in opposite directions,
+// they move the other way), at other ranges, and through turns (τ). The priors hold what the campaign leaves
 // unobserved at the nominal value.
 #pragma once
 

@@ -2,8 +2,8 @@ use std::fmt;
 
 /// A GTSAM variable key, built like `gtsam::Symbol`: a character in the top byte, an index in
 /// the lower 56 bits. The paper's variables are `x` poses, `v` velocities, `b` IMU biases and
-/// `l` landmarks; online calibration adds `t` time offsets, `m` mount translations, `r` mount rotations, `d` depth
-/// scales, `h` heading biases and `n` the non-holonomic direction of travel.
+/// `l` landmarks; online calibration adds `t` time offsets, `m` mount translations, `r` mount
+/// rotations, `d` depth scales, `h` heading biases and `n` the non-holonomic direction of travel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Key(pub u64);
 

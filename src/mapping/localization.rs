@@ -428,7 +428,8 @@ pub struct Localizer {
     /// The specific force in base_link, low-passed (gravity's direction before the start).
     gravity: Option<Vector3<f64>>,
     /// The specific force across base_link (y), low-passed over a tyre's relaxation length: the
-    /// lateral force per unit mass the tyres carry, for the side-slip, m/s².
+    /// lateral force per unit mass the tyres carry, m/s² (kept only when the side-slip is
+    /// estimated).
     lateral_force: Option<f64>,
     /// The valid fixes of the last `START_HISTORY_NS` before the start: (stamp, ENU position,
     /// covariance), oldest first.
@@ -610,12 +611,18 @@ impl Localizer {
         let dt = previous.map_or(0.0, |p| (sample.stamp - p) as f64 * 1e-9);
         // Over the distance travelled, not the time: a tyre's slip builds up over its
         // relaxation length, whatever the speed.
-        let travelled = self.state.velocity.norm() * dt;
-        let share = 1.0 - (-travelled / RELAXATION_LENGTH).exp();
-        self.lateral_force = Some(match self.lateral_force {
-            Some(f) => f + (motion.acceleration.y - f) * share,
-            None => motion.acceleration.y,
-        });
+        let side_slip = self
+            .params
+            .travel_direction
+            .is_some_and(|t| t.side_slip_sigma.is_some());
+        if side_slip {
+            let travelled = self.state.velocity.norm() * dt;
+            let share = 1.0 - (-travelled / RELAXATION_LENGTH).exp();
+            self.lateral_force = Some(match self.lateral_force {
+                Some(f) => f + (motion.acceleration.y - f) * share,
+                None => motion.acceleration.y,
+            });
+        }
         if !self.imu_noise_settled {
             if let Some(interval) = previous
                 .map(|p| sample.stamp - p)
