@@ -74,6 +74,7 @@ fn main() {
             imu: &inputs.imu,
             gnss: &inputs.gnss,
             magnetic: &inputs.magnetic,
+            wheels: &[],
             observations: &inputs.observations,
         },
         |_, _| {},

@@ -12,7 +12,7 @@ use sha2::Digest;
 
 use crate::config::Config;
 use crate::files::write_atomic;
-use crate::io::sensors::{CameraIntrinsics, GnssFix, ImuSample, MagneticSample};
+use crate::io::sensors::{CameraIntrinsics, GnssFix, ImuSample, MagneticSample, WheelSample};
 use crate::io::stream::{sensor_events_of, FrameFilter, SensorEvent, StreamOptions, StreamTally};
 use crate::io::transforms::{extrinsic, ExtrinsicSource, TransformTree};
 use crate::io::{assign_roles, Campaign, IoError, Role, RoleError, Roles, Topic};
@@ -70,6 +70,7 @@ struct Sensors {
     imu: Vec<ImuSample>,
     gnss: Vec<GnssFix>,
     magnetic: Vec<MagneticSample>,
+    wheels: Vec<WheelSample>,
     intrinsics: Option<CameraIntrinsics>,
     transforms: TransformTree,
     /// The colour frames' header stamps, when the frames are to be selected by motion.
@@ -89,7 +90,8 @@ pub struct RunReport {
     pub extrinsics: BTreeMap<String, ExtrinsicSource>,
     /// Every message of every topic, by what became of it.
     pub messages: BTreeMap<String, TopicAccount>,
-    /// The sensor pass over the campaign (IMU, GNSS, magnetometer, intrinsics, static tf).
+    /// The sensor pass over the campaign (IMU, GNSS, magnetometer, wheel odometry, intrinsics,
+    /// static tf).
     pub sensor_stream: StreamTally,
     pub perception: Option<PerceptionTally>,
     /// Sensor time covered by the campaign's IMU, s.
@@ -165,6 +167,7 @@ fn account_messages(
                         Role::Imu => "imu",
                         Role::Gnss => "gnss",
                         Role::Magnetometer => "magnetic",
+                        Role::WheelOdometry => "wheel",
                         Role::CameraInfo => "intrinsics",
                         _ => "static_transforms",
                     };
@@ -195,7 +198,7 @@ fn input_error(path: &Path, message: impl Into<String>) -> PipelineError {
     }
 }
 
-/// Reads the IMU, GNSS, magnetometer, intrinsics and static transforms (no images decoded),
+/// Reads the IMU, GNSS, magnetometer, wheel odometry, intrinsics and static transforms (no images decoded),
 /// and with `color_stamps` the colour frames' header stamps.
 fn read_sensors(
     campaign: &mut Campaign,
@@ -221,6 +224,7 @@ fn read_sensors(
                 SensorEvent::Imu(s) => sensors.imu.push(s),
                 SensorEvent::Gnss(f) => sensors.gnss.push(f),
                 SensorEvent::Magnetic(m) => sensors.magnetic.push(m),
+                SensorEvent::Wheel(w) => sensors.wheels.push(w),
                 SensorEvent::Intrinsics(k) => {
                     sensors.intrinsics.get_or_insert(k);
                 }
@@ -624,6 +628,7 @@ pub fn map_perceived(
         imu: &sensors.imu,
         gnss: &sensors.gnss,
         magnetic: &sensors.magnetic,
+        wheels: &sensors.wheels,
         observations: &observations,
     };
     let result = map_traverse(

@@ -22,6 +22,7 @@
 #include "gtsam-sys/cpp/HeadingFactor.h"
 #include "gtsam-sys/cpp/NonHolonomicFactor.h"
 #include "gtsam-sys/cpp/NonHolonomicSlipFactor.h"
+#include "gtsam-sys/cpp/WheelOdometryFactor.h"
 #include "gtsam-sys/src/ffi.rs.h"
 
 namespace vinept_gtsam {
@@ -411,6 +412,14 @@ void Graph::add_non_holonomic_slip(std::uint64_t pose_key, std::uint64_t velocit
     throw std::invalid_argument("non-holonomic slip factor: lateral force is not finite");
   inner.emplace_shared<NonHolonomicSlipFactor>(pose_key, velocity_key, travel_key, lateral_force,
                                                noise.model);
+}
+
+void Graph::add_wheel_odometry(std::uint64_t pose_i, std::uint64_t pose_j, std::uint64_t scale_key,
+                               double distance, const Noise &noise) {
+  require_dim(noise, 1, "wheel odometry factor");
+  if (!std::isfinite(distance))
+    throw std::invalid_argument("wheel odometry factor: distance is not finite");
+  inner.emplace_shared<WheelOdometryFactor>(pose_i, pose_j, scale_key, distance, noise.model);
 }
 
 void Graph::add_bearing_range(std::uint64_t pose_key, std::uint64_t landmark_key, const Vec3 &bearing,

@@ -150,6 +150,8 @@ class Graph {
   void add_non_holonomic(std::uint64_t pose_key, std::uint64_t velocity_key, const Noise &noise);
   void add_non_holonomic_slip(std::uint64_t pose_key, std::uint64_t velocity_key,
                               std::uint64_t travel_key, double lateral_force, const Noise &noise);
+  void add_wheel_odometry(std::uint64_t pose_i, std::uint64_t pose_j, std::uint64_t scale_key,
+                          double distance, const Noise &noise);
   void add_bearing_range(std::uint64_t pose_key, std::uint64_t landmark_key, const Vec3 &bearing,
                          double range, const Noise &noise);
   void add_camera_observation(std::uint64_t pose_key, std::uint64_t landmark_key,

@@ -253,6 +253,14 @@ pub(crate) mod bridge {
             lateral_force: f64,
             noise: &Noise,
         ) -> Result<()>;
+        fn add_wheel_odometry(
+            self: Pin<&mut Graph>,
+            pose_i: u64,
+            pose_j: u64,
+            scale_key: u64,
+            distance: f64,
+            noise: &Noise,
+        ) -> Result<()>;
         fn add_bearing_range(
             self: Pin<&mut Graph>,
             pose_key: u64,

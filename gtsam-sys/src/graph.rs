@@ -333,6 +333,22 @@ impl FactorGraph {
             .during("NonHolonomicSlipFactor")
     }
 
+    /// The distance the wheels rolled from keyframe i to keyframe j (the length of their move),
+    /// off by the scalar variable `scale`, against the length of base_link's move (see
+    /// `cpp/WheelOdometryFactor.h`); `noise` is 1-dimensional.
+    pub fn add_wheel_odometry(
+        &mut self,
+        (pose_i, pose_j): (Key, Key),
+        scale: Key,
+        distance: f64,
+        noise: &NoiseModel,
+    ) -> Result<()> {
+        self.inner
+            .pin_mut()
+            .add_wheel_odometry(pose_i.0, pose_j.0, scale.0, distance, &noise.inner)
+            .during("WheelOdometryFactor")
+    }
+
     /// `BearingRangeFactor<Pose3, Point3>` with a 3×3 noise model in (bearing tangent, range).
     pub fn add_bearing_range(
         &mut self,

@@ -59,6 +59,11 @@ impl Key {
     pub const fn travel_direction(s: u64) -> Key {
         Key::symbol(b'n', s)
     }
+    /// `W(s)`: the ratio of vehicle `s`'s wheels' effective rolling radius to the nominal one
+    /// (a scalar, 1 when the odometry is exact).
+    pub const fn wheel_scale(s: u64) -> Key {
+        Key::symbol(b'w', s)
+    }
     pub const fn chr(self) -> u8 {
         (self.0 >> INDEX_BITS) as u8
     }

@@ -69,6 +69,8 @@ enum FactorKind {
     Attitude,
     Heading,
     NonHolonomic,
+    /// The wheels' distance between keyframes (when the campaign has wheel odometry).
+    WheelOdometry,
 }
 
 impl AblationArgs {
@@ -89,6 +91,7 @@ impl AblationArgs {
                 FactorKind::Attitude => &mut config.factors.attitude,
                 FactorKind::Heading => &mut config.factors.heading,
                 FactorKind::NonHolonomic => &mut config.factors.non_holonomic,
+                FactorKind::WheelOdometry => &mut config.factors.wheel_odometry,
             };
             *switch = false;
         }
@@ -198,6 +201,19 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
         r.map_points,
         by_class.join(", ")
     );
+    let l = &r.localization;
+    if l.wheel_samples > 0 {
+        println!(
+            "  wheel odometry: {} messages, {} wheel factors between keyframes{}",
+            l.wheel_samples,
+            l.wheel_factors,
+            if config.factors.wheel_odometry {
+                ""
+            } else {
+                " (factors.wheel_odometry is off)"
+            }
+        );
+    }
     let a = &r.association;
     println!(
         "  observations: {} ({} without a pose: before the graph started or past the IMU), {} committed, {} rejected by MAD, {} in tracks too short; {} landmarks created, {} commits merged",
@@ -278,6 +294,12 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
     if let Some(e) = &r.calibration.depth_scale {
         println!(
             "  calibration: depth reported × {:.4} ± {:.4} of the true depth (prior {:.2} ± {:.2})",
+            e.estimate, e.sigma, e.prior.nominal, e.prior.sigma
+        );
+    }
+    if let Some(e) = &r.calibration.wheel_scale {
+        println!(
+            "  calibration: the wheels roll {:.4} ± {:.4} m per metre their odometry reports (prior {:.2} ± {:.2})",
             e.estimate, e.sigma, e.prior.nominal, e.prior.sigma
         );
     }

@@ -60,11 +60,11 @@ pub struct Args {
     /// `ideal` (exact calibration, stamps and σ), `realistic`, or a TOML file of [errors] keys
     /// (`preset`, `off = [groups]`, any group's keys). The truth goes to <name>_truth.json.
     #[arg(long, value_name = "ideal|realistic|FILE", value_parser = parse_errors)]
-    errors: Option<ErrorSpec>,
+    errors: Option<Box<ErrorSpec>>,
 }
 
-fn parse_errors(s: &str) -> Result<ErrorSpec, String> {
-    ErrorSpec::from_argument(s)
+fn parse_errors(s: &str) -> Result<Box<ErrorSpec>, String> {
+    ErrorSpec::from_argument(s).map(Box::new)
 }
 
 pub fn run(config: &Config, args: Args) -> Result<()> {
@@ -88,7 +88,7 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         spec.season = args.season.unwrap_or(spec.season);
         spec.layout = args.layout.clone().or(spec.layout.take());
         if let Some(errors) = &args.errors {
-            spec.errors = errors.clone();
+            spec.errors = (**errors).clone();
         }
         if args.export_yolo.is_some() && spec.purpose == Some(Purpose::Evaluation) {
             bail!("{}: an evaluation campaign (purpose = \"evaluation\") is never exported for training: its scores would be on training data", spec.name);

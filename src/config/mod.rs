@@ -130,6 +130,13 @@ pub struct Localization {
     pub hard_iron: [f64; 3],
     pub non_holonomic_sigma: f64,
     pub non_holonomic_huber: f64,
+    /// σ of the wheels' distance between two keyframes: a floor (m) and a share of the distance
+    /// (the slip that no scale explains).
+    pub wheel_odometry_sigma_floor: f64,
+    pub wheel_odometry_sigma_share: f64,
+    /// Wheel odometry messages farther apart than this leave the keyframes between them
+    /// without a wheel factor (counted), s.
+    pub max_wheel_gap: f64,
     pub max_imu_gap: f64,
     pub initial_velocity_sigma: f64,
     pub orientation_tolerance: f64,
@@ -215,6 +222,10 @@ pub struct Calibration {
     /// With it, whether the side-slip is estimated too (else the misalignment alone).
     pub side_slip: bool,
     pub side_slip_sigma: f64,
+    /// Estimate the wheels' distance scale (true distance per distance the odometry reports)
+    /// from a prior at 1 with this σ (a share).
+    pub wheel_scale: bool,
+    pub wheel_scale_sigma: f64,
 }
 
 impl Calibration {
@@ -237,6 +248,8 @@ pub struct Factors {
     pub attitude: bool,
     pub heading: bool,
     pub non_holonomic: bool,
+    /// The wheels' distance between keyframes, when the campaign has wheel odometry.
+    pub wheel_odometry: bool,
     pub landmarks: bool,
 }
 
@@ -325,6 +338,7 @@ pub struct Isam2 {
     pub depth_scale_threshold: f64,
     pub heading_bias_threshold: f64,
     pub travel_direction_threshold: f64,
+    pub wheel_scale_threshold: f64,
     pub relinearize_skip: i32,
 }
 
@@ -338,6 +352,7 @@ pub struct Topics {
     pub imu: String,
     pub gnss: String,
     pub magnetometer: String,
+    pub wheel_odometry: String,
     pub static_tf: String,
 }
 
@@ -351,6 +366,7 @@ impl Topics {
             (Role::Imu, &self.imu),
             (Role::Gnss, &self.gnss),
             (Role::Magnetometer, &self.magnetometer),
+            (Role::WheelOdometry, &self.wheel_odometry),
             (Role::StaticTf, &self.static_tf),
         ]
         .into_iter()
@@ -554,6 +570,15 @@ impl Config {
             ("localization.heading_sigma", l.heading_sigma),
             ("localization.non_holonomic_sigma", l.non_holonomic_sigma),
             ("localization.non_holonomic_huber", l.non_holonomic_huber),
+            (
+                "localization.wheel_odometry_sigma_floor",
+                l.wheel_odometry_sigma_floor,
+            ),
+            (
+                "localization.wheel_odometry_sigma_share",
+                l.wheel_odometry_sigma_share,
+            ),
+            ("localization.max_wheel_gap", l.max_wheel_gap),
             ("localization.max_imu_gap", l.max_imu_gap),
             (
                 "localization.initial_velocity_sigma",
@@ -621,6 +646,10 @@ impl Config {
             (
                 "calibration.side_slip_sigma",
                 self.calibration.side_slip_sigma,
+            ),
+            (
+                "calibration.wheel_scale_sigma",
+                self.calibration.wheel_scale_sigma,
             ),
             ("association.commit_after_lost", a.commit_after_lost),
             ("association.point_sigma", a.point_sigma),
@@ -795,6 +824,10 @@ impl Config {
             (
                 "isam2.travel_direction_threshold",
                 std::slice::from_ref(&i.travel_direction_threshold),
+            ),
+            (
+                "isam2.wheel_scale_threshold",
+                std::slice::from_ref(&i.wheel_scale_threshold),
             ),
         ] {
             check(

@@ -49,6 +49,8 @@ struct Calibration {
     depth_scale: Option<Estimate>,
     #[serde(default)]
     travel_direction: Option<TravelDirection>,
+    #[serde(default)]
+    wheel_scale: Option<Estimate>,
 }
 
 #[derive(Deserialize)]
@@ -90,6 +92,7 @@ struct Truth {
     depth_scale: Option<f64>,
     /// The IMU's mount in base_link (roll, pitch, yaw), beyond the nominal one.
     imu_rotation_true: Option<[f64; 3]>,
+    wheel_scale: Option<f64>,
 }
 
 /// One calibration quantity, estimated and true.
@@ -189,6 +192,13 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
             up,
             travel.map(|t| t.1),
             "imu_rotation_true",
+        ),
+        (
+            "wheel scale",
+            "",
+            c.wheel_scale,
+            t.wheel_scale,
+            "wheel_scale",
         ),
     ];
     let mut checks = Vec::new();

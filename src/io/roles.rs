@@ -19,17 +19,24 @@ pub enum Role {
     Imu,
     Gnss,
     Magnetometer,
+    WheelOdometry,
     StaticTf,
 }
 
+/// Words in the names of odometry topics that are estimates fused from other sensors.
+const FUSED_ODOMETRY: [&str; 9] = [
+    "filtered", "fused", "ekf", "ukf", "gps", "global", "visual", "lidar", "slam",
+];
+
 impl Role {
-    pub const ALL: [Role; 7] = [
+    pub const ALL: [Role; 8] = [
         Role::Color,
         Role::Depth,
         Role::CameraInfo,
         Role::Imu,
         Role::Gnss,
         Role::Magnetometer,
+        Role::WheelOdometry,
         Role::StaticTf,
     ];
 
@@ -42,6 +49,7 @@ impl Role {
             Role::Imu => "imu",
             Role::Gnss => "gnss",
             Role::Magnetometer => "magnetometer",
+            Role::WheelOdometry => "wheel_odometry",
             Role::StaticTf => "static_tf",
         }
     }
@@ -57,6 +65,7 @@ impl Role {
             Role::Imu => &[MessageKind::Imu],
             Role::Gnss => &[MessageKind::NavSatFix],
             Role::Magnetometer => &[MessageKind::MagneticField],
+            Role::WheelOdometry => &[MessageKind::Odometry],
             Role::StaticTf => &[MessageKind::Tf],
         }
     }
@@ -68,6 +77,12 @@ impl Role {
             Role::Color => !depth && !topic.contains("infra"),
             Role::Depth => depth,
             Role::StaticTf => topic.ends_with("tf_static"),
+            // The wheels' own odometry, never a filter's output that has fused the GNSS and the
+            // IMU already (robot_localization's `odometry/filtered`, a SLAM's): the graph would
+            // count them twice.
+            Role::WheelOdometry => {
+                topic.contains("odom") && !FUSED_ODOMETRY.iter().any(|word| topic.contains(word))
+            }
             _ => true,
         }
     }
@@ -82,6 +97,9 @@ impl Role {
             Role::Imu => u8::from(topic.ends_with("/data") || topic.ends_with("imu")),
             Role::Gnss => u8::from(topic.ends_with("fix")),
             Role::CameraInfo => u8::from(has("color") || has("rgb")),
+            Role::WheelOdometry => {
+                u8::from(has("wheel") || has("controller")) + u8::from(topic.ends_with("odom"))
+            }
             Role::Magnetometer | Role::StaticTf => 0,
         }
     }
@@ -96,6 +114,7 @@ impl fmt::Display for Role {
             Role::Imu => "IMU / AHRS",
             Role::Gnss => "GNSS fix",
             Role::Magnetometer => "magnetometer",
+            Role::WheelOdometry => "wheel odometry",
             Role::StaticTf => "static transforms",
         })
     }
@@ -255,6 +274,25 @@ mod tests {
         assert_eq!(get(Role::Gnss), Some("/fix"));
         assert_eq!(get(Role::Magnetometer), Some("/imu/mag"));
         assert_eq!(get(Role::StaticTf), Some("/tf_static"));
+    }
+
+    #[test]
+    fn the_wheels_odometry_is_taken_never_a_filters_fused_output() {
+        let mut topics = realsense();
+        topics.extend([
+            topic("/odometry/filtered", "nav_msgs/msg/Odometry"),
+            topic("/odometry/gps", "nav_msgs/msg/Odometry"),
+            topic("/husky_velocity_controller/odom", "nav_msgs/msg/Odometry"),
+        ]);
+        let roles = assign_roles(&topics, &BTreeMap::new()).unwrap();
+        assert_eq!(
+            roles.get(&Role::WheelOdometry).map(String::as_str),
+            Some("/husky_velocity_controller/odom")
+        );
+        // Only fused estimates: no wheel odometry, rather than the filter's.
+        topics.pop();
+        let roles = assign_roles(&topics, &BTreeMap::new()).unwrap();
+        assert_eq!(roles.get(&Role::WheelOdometry), None);
     }
 
     #[test]

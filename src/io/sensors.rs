@@ -280,6 +280,42 @@ impl From<&msgs::MagneticField<'_>> for MagneticSample {
     }
 }
 
+/// One wheel-odometry message (`nav_msgs/Odometry` of a base controller): the twist its
+/// encoders measure, in the child frame, and the planar pose it integrated from them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct WheelSample {
+    pub stamp: u64,
+    /// Speed along and across the child frame's x axis, m/s; yaw rate about its z, rad/s.
+    pub forward: f64,
+    pub lateral: f64,
+    pub yaw_rate: f64,
+    /// The integrated pose in the odometry frame: x, y (m) and yaw (rad).
+    pub position: [f64; 2],
+    pub yaw: f64,
+    /// The odometry frame (`header.frame_id`) and the robot's (`child_frame_id`).
+    pub frame_id: String,
+    pub child_frame_id: String,
+}
+
+impl From<&msgs::Odometry<'_>> for WheelSample {
+    fn from(m: &msgs::Odometry<'_>) -> Self {
+        let p = &m.pose.pose;
+        let q = p.orientation;
+        let orientation = UnitQuaternion::from_quaternion(Quaternion::new(q.w, q.x, q.y, q.z));
+        let t = &m.twist.twist;
+        WheelSample {
+            stamp: m.header.stamp.nanos(),
+            forward: t.linear.x,
+            lateral: t.linear.y,
+            yaw_rate: t.angular.z,
+            position: [p.position.x, p.position.y],
+            yaw: orientation.euler_angles().2,
+            frame_id: m.header.frame_id.trim_start_matches('/').to_string(),
+            child_frame_id: m.child_frame_id.trim_start_matches('/').to_string(),
+        }
+    }
+}
+
 /// A transform `parent → child`: a point in the child frame maps to `rotation · p + translation`
 /// in the parent frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -643,6 +679,56 @@ impl GnssFix {
             altitude: f.altitude,
             position_covariance: to_covariance(&f.covariance, 0.0),
             position_covariance_type: covariance_type,
+        }
+    }
+}
+
+/// The diagonal a ROS 2 diff_drive_controller publishes with every odometry message unless
+/// configured otherwise (`pose_covariance_diagonal`, `twist_covariance_diagonal`): fixed
+/// placeholders, not estimates.
+const WHEEL_COVARIANCE_DIAGONAL: [f64; 6] = [0.001, 0.001, 0.001, 0.001, 0.001, 0.01];
+
+impl WheelSample {
+    /// The message as a diff_drive_controller publishes it, the inverse of
+    /// `From<&msgs::Odometry>`.
+    pub fn to_msg(&self) -> msgs::Odometry<'_> {
+        let s = self;
+        // Row-major 6 × 6: the diagonal is every 7th element.
+        let mut diagonal = [0.0; 36];
+        for (d, v) in diagonal.iter_mut().step_by(7).zip(WHEEL_COVARIANCE_DIAGONAL) {
+            *d = v;
+        }
+        msgs::Odometry {
+            header: msgs::Header {
+                stamp: stamp(s.stamp),
+                frame_id: &s.frame_id,
+            },
+            child_frame_id: &s.child_frame_id,
+            pose: msgs::PoseWithCovariance {
+                pose: msgs::Pose {
+                    position: msgs::Vector3 {
+                        x: s.position[0],
+                        y: s.position[1],
+                        ..Default::default()
+                    },
+                    orientation: quaternion(&UnitQuaternion::from_euler_angles(0.0, 0.0, s.yaw)),
+                },
+                covariance: diagonal,
+            },
+            twist: msgs::TwistWithCovariance {
+                twist: msgs::Twist {
+                    linear: msgs::Vector3 {
+                        x: s.forward,
+                        y: s.lateral,
+                        ..Default::default()
+                    },
+                    angular: msgs::Vector3 {
+                        z: s.yaw_rate,
+                        ..Default::default()
+                    },
+                },
+                covariance: diagonal,
+            },
         }
     }
 }

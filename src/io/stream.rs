@@ -1,5 +1,5 @@
 //! The campaign as the pipeline sees it: time-ordered sensor events (paired RGB-D frames, IMU,
-//! GNSS, magnetometer, camera intrinsics, static transforms) decoded from the topics of the
+//! GNSS, magnetometer, wheel odometry, camera intrinsics, static transforms) decoded from the topics of the
 //! assigned roles, with every colour and depth frame accounted for as used or skipped.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -11,7 +11,7 @@ use super::pairing::{Paired, Pairer, Unpaired};
 use super::ros::{Dialect, Message, MessageKind};
 use super::sensors::{
     self, CameraIntrinsics, ColorImage, DepthImage, FrameTransform, GnssFix, ImageLimits,
-    ImuSample, MagneticSample,
+    ImuSample, MagneticSample, WheelSample,
 };
 use super::validate::{self, Repair};
 use super::{Campaign, IoError, Role, Roles};
@@ -41,6 +41,7 @@ pub enum SensorEvent {
     Imu(ImuSample),
     Gnss(GnssFix),
     Magnetic(MagneticSample),
+    Wheel(WheelSample),
     /// The colour camera's intrinsics, each time they change.
     Intrinsics(CameraIntrinsics),
     /// The transforms of one static-transform message.
@@ -202,6 +203,7 @@ pub fn sensor_events_of(
                 SensorEvent::Imu(_) => "imu",
                 SensorEvent::Gnss(_) => "gnss",
                 SensorEvent::Magnetic(_) => "magnetic",
+                SensorEvent::Wheel(_) => "wheel",
                 SensorEvent::Intrinsics(_) => "intrinsics",
                 SensorEvent::StaticTransforms(_) => "static_transforms",
                 SensorEvent::ColorStamp(_) => "color_stamp",
@@ -324,6 +326,12 @@ pub fn sensor_events_of(
                     stamp_ok(sample.stamp)?;
                     validate::magnetic(&sample).map_err(Refused::Invalid)?;
                     Ok(Some(SensorEvent::Magnetic(sample)))
+                }
+                (Role::WheelOdometry, Message::Odometry(odometry)) => {
+                    let sample = WheelSample::from(odometry);
+                    stamp_ok(sample.stamp)?;
+                    validate::wheel(&sample).map_err(Refused::Invalid)?;
+                    Ok(Some(SensorEvent::Wheel(sample)))
                 }
                 // Static transforms are latched: their stamps say when they were published, not
                 // when they hold, so only their values are checked, each transform on its own.

@@ -12,7 +12,9 @@
 
 use nalgebra::{Quaternion, Vector3};
 
-use super::sensors::{CameraIntrinsics, FrameTransform, GnssFix, ImuSample, MagneticSample};
+use super::sensors::{
+    CameraIntrinsics, FrameTransform, GnssFix, ImuSample, MagneticSample, WheelSample,
+};
 
 /// Beyond every MEMS IMU's range (±16 g, ±2000 °/s are the widest common ones): a reading past
 /// these is a driver's garbage, not motion.
@@ -124,6 +126,22 @@ pub fn magnetic(sample: &MagneticSample) -> Result<(), String> {
     if !finite(&sample.field) || b > MAX_MAGNETIC_FIELD {
         return Err(format!(
             "field of {b:.3e} T: not finite, or past any magnetometer's range"
+        ));
+    }
+    Ok(())
+}
+
+/// Faster than any field rover or car drives, or turns: an encoder's overflow or a garbage
+/// message.
+const MAX_WHEEL_SPEED: f64 = 50.0;
+const MAX_WHEEL_YAW_RATE: f64 = 10.0;
+
+pub fn wheel(sample: &WheelSample) -> Result<(), String> {
+    let (v, u, w) = (sample.forward, sample.lateral, sample.yaw_rate);
+    if !(v.abs() <= MAX_WHEEL_SPEED && u.abs() <= MAX_WHEEL_SPEED && w.abs() <= MAX_WHEEL_YAW_RATE)
+    {
+        return Err(format!(
+            "twist of {v} m/s forward, {u} m/s across, {w} rad/s: not finite, or faster than any rover"
         ));
     }
     Ok(())

@@ -22,7 +22,7 @@ use serde::Serialize;
 use super::MappingError;
 use crate::config::{Config, HeadingSource, NoiseSource};
 use crate::geo::{Datum, Geodetic};
-use crate::io::sensors::{FixStatus, GnssFix, ImuSample, MagneticSample};
+use crate::io::sensors::{FixStatus, GnssFix, ImuSample, MagneticSample, WheelSample};
 
 /// Where the sensors sit on the robot (`base_link`).
 #[derive(Clone, Debug, PartialEq)]
@@ -109,6 +109,18 @@ pub struct LocalizationTally {
     /// The longest time between two keyframes with a GNSS factor, bridged by the IMU, s.
     pub longest_gnss_gap_s: f64,
     pub magnetometer_samples: u64,
+    pub wheel_samples: u64,
+    /// Wheel odometry messages whose stamp did not advance.
+    pub wheel_out_of_order: u64,
+    /// Intervals between wheel odometry messages longer than `max_wheel_gap`, and the
+    /// keyframes in them, which got no wheel factor.
+    pub wheel_gaps: u64,
+    pub keyframes_in_wheel_gaps: u64,
+    /// Wheel factors in the graph (one between each two keyframes the odometry covered).
+    pub wheel_factors: u64,
+    /// The odometry's child frame when it is not base_link (or base_footprint, below it): its
+    /// x axis was taken as base_link's.
+    pub wheel_frame_not_base: Option<String>,
     pub keyframes: u64,
     pub keyframes_without_gnss: u64,
     /// Wall time of each iSAM2 update, s.
@@ -178,6 +190,15 @@ impl LocalizationTally {
                 l.gnss_correlated, l.gnss_fixes, c.gps_correlated_sigma, c.gps_correlation_time, l.gnss_correlated_inflation
             ));
         }
+        if l.wheel_gaps > 0 || l.wheel_out_of_order > 0 {
+            warnings.push(format!(
+                "wheel odometry: {} gaps longer than localization.max_wheel_gap ({} keyframes in them without a wheel factor), {} messages out of order (skipped)",
+                l.wheel_gaps, l.keyframes_in_wheel_gaps, l.wheel_out_of_order
+            ));
+        }
+        if let Some(frame) = &l.wheel_frame_not_base {
+            warnings.push(format!("the wheel odometry is of frame {frame:?}, not base_link: its x axis was taken as base_link's"));
+        }
         warnings
     }
 }
@@ -218,6 +239,23 @@ pub struct LocalizationParams {
     /// The direction of travel's prior, when the graph estimates it (and has non-holonomic
     /// factors).
     travel_direction: Option<TravelDirectionPrior>,
+    /// The wheel factor's noise, when the graph has wheel factors.
+    wheel_odometry: Option<WheelOdometryParams>,
+}
+
+/// How the wheels' distance between keyframes enters the graph.
+#[derive(Clone, Debug)]
+struct WheelOdometryParams {
+    sigma_floor: f64,
+    sigma_share: f64,
+    huber: f64,
+    max_gap_ns: u64,
+    /// The scale's prior (nominal 1); its σ the configured one when estimated, else
+    /// `WHEEL_SCALE_HELD_SIGMA`.
+    scale: ScalarPrior,
+    scale_estimated: bool,
+    /// The robot's body frame, whose x axis the odometry's child frame should share.
+    base_frame: String,
 }
 
 /// The prior of how the rover travels off base_link's x axis, at zero: σ of the misalignment's
@@ -258,6 +296,11 @@ pub const DEPTH_SCALE: Key = Key::depth_scale(0);
 /// How the rover travels off base_link's x axis: (angle to the left, angle up, side-slip per
 /// m/s² of lateral specific force).
 pub const TRAVEL_DIRECTION: Key = Key::travel_direction(0);
+/// The wheels' distance scale: true distance per distance the odometry reports.
+pub const WHEEL_SCALE: Key = Key::wheel_scale(0);
+/// σ that holds the wheels' scale at its nominal 1 when it is not estimated: a hundredth of a
+/// per cent, a millimetre over 10 m.
+const WHEEL_SCALE_HELD_SIGMA: f64 = 1e-4;
 
 /// The consistency test a fix passes to enter the graph (see `Localizer::consistent`).
 #[derive(Clone, Copy, Debug)]
@@ -363,6 +406,7 @@ impl LocalizationParams {
                         TRAVEL_DIRECTION.chr(),
                         vec![config.isam2.travel_direction_threshold; 3],
                     ),
+                    (WHEEL_SCALE.chr(), vec![config.isam2.wheel_scale_threshold]),
                 ],
                 relinearize_skip: config.isam2.relinearize_skip,
                 // A time offset ties every fix (or every landmark factor) to one variable, and
@@ -389,6 +433,25 @@ impl LocalizationParams {
             }),
             heading_bias,
             travel_direction,
+            wheel_odometry: config.factors.wheel_odometry.then(|| {
+                let c = &config.calibration;
+                WheelOdometryParams {
+                    sigma_floor: l.wheel_odometry_sigma_floor,
+                    sigma_share: l.wheel_odometry_sigma_share,
+                    huber: l.non_holonomic_huber,
+                    max_gap_ns: (l.max_wheel_gap * 1e9).round() as u64,
+                    scale: ScalarPrior {
+                        nominal: 1.0,
+                        sigma: if c.wheel_scale {
+                            c.wheel_scale_sigma
+                        } else {
+                            WHEEL_SCALE_HELD_SIGMA
+                        },
+                    },
+                    scale_estimated: c.wheel_scale,
+                    base_frame: config.input.base_frame.clone(),
+                }
+            }),
         }
     }
 }
@@ -439,10 +502,51 @@ pub struct Localizer {
     last_fix: Option<u64>,
     /// When the current run of rejected fixes began.
     rejected_since: Option<u64>,
+    /// The wheels' planar motion, integrated in the odometry's frame from their twist.
+    wheels: Option<WheelTrack>,
+    /// Keyframes (index, stamp) past the latest wheel message: the next message's twist covers
+    /// the interval their stamps fall in.
+    wheel_keyframes: std::collections::VecDeque<(u64, u64)>,
+    /// The odometry's pose at the latest keyframe it covered: (keyframe, pose).
+    wheel_at_keyframe: Option<(u64, WheelPose)>,
+    wheel_scale_in_graph: bool,
     /// Factors and values of the next update, with the landmark factors added by association.
     pending: FactorGraph,
     pending_values: Values,
     pub tally: LocalizationTally,
+}
+
+/// A planar pose in the wheel odometry's frame: x, y (m), yaw (rad).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct WheelPose {
+    x: f64,
+    y: f64,
+    yaw: f64,
+}
+
+impl WheelPose {
+    /// Moved by the twist of `sample` held for `dt` s (the yaw rate's arc at its mid-point).
+    fn advanced(self, sample: &WheelSample, dt: f64) -> WheelPose {
+        let heading = self.yaw + 0.5 * sample.yaw_rate * dt;
+        let (sin, cos) = heading.sin_cos();
+        WheelPose {
+            x: self.x + (sample.forward * cos - sample.lateral * sin) * dt,
+            y: self.y + (sample.forward * sin + sample.lateral * cos) * dt,
+            yaw: self.yaw + sample.yaw_rate * dt,
+        }
+    }
+
+    /// How far `to` lies from this pose, m.
+    fn distance_to(&self, to: &WheelPose) -> f64 {
+        (to.x - self.x).hypot(to.y - self.y)
+    }
+}
+
+/// The wheels' integrated pose at the stamp of their latest message.
+#[derive(Clone, Copy, Debug)]
+struct WheelTrack {
+    stamp: u64,
+    pose: WheelPose,
 }
 
 /// A valid fix in the local ENU frame, with the covariance it enters the graph with.
@@ -505,6 +609,10 @@ impl Localizer {
             gravity: None,
             lateral_force: None,
             fixes_before_start: Default::default(),
+            wheels: None,
+            wheel_keyframes: Default::default(),
+            wheel_at_keyframe: None,
+            wheel_scale_in_graph: false,
             last_gnss_keyframe: None,
             last_fix: None,
             rejected_since: None,
@@ -531,6 +639,12 @@ impl Localizer {
     /// The direction of travel's prior, when the graph estimates it.
     pub fn travel_direction_prior(&self) -> Option<TravelDirectionPrior> {
         self.params.travel_direction
+    }
+
+    /// The wheels' scale prior, when the graph estimates it (and has a wheel factor).
+    pub fn wheel_scale_prior(&self) -> Option<ScalarPrior> {
+        let params = self.params.wheel_odometry.as_ref()?;
+        (params.scale_estimated && self.wheel_scale_in_graph).then_some(params.scale)
     }
 
     /// The AHRS heading bias's model and the keyframes that have its variable (from the first
@@ -672,6 +786,102 @@ impl Localizer {
     }
 
     /// The fix's ENU position and covariance, or None when it is no fix.
+    /// One wheel odometry message. Its twist is the wheels' motion over the interval that ends
+    /// at its stamp: integrated over it, it gives the odometry's pose at the keyframes in that
+    /// interval, and between each two consecutive ones a wheel factor.
+    pub fn wheel(&mut self, sample: &WheelSample) -> Result<(), MappingError> {
+        self.tally.wheel_samples += 1;
+        let Some(params) = self.params.wheel_odometry.clone() else {
+            return Ok(());
+        };
+        let child = sample.child_frame_id.as_str();
+        if child != params.base_frame
+            && child != "base_footprint"
+            && self.tally.wheel_frame_not_base.is_none()
+        {
+            self.tally.wheel_frame_not_base = Some(child.to_string());
+        }
+        let Some(mut track) = self.wheels else {
+            self.wheels = Some(WheelTrack {
+                stamp: sample.stamp,
+                pose: WheelPose {
+                    x: 0.0,
+                    y: 0.0,
+                    yaw: 0.0,
+                },
+            });
+            return Ok(());
+        };
+        if sample.stamp <= track.stamp {
+            self.tally.wheel_out_of_order += 1;
+            return Ok(());
+        }
+        if sample.stamp - track.stamp > params.max_gap_ns {
+            // Nothing measured the motion across the gap: no factor spans it.
+            self.tally.wheel_gaps += 1;
+            self.tally.keyframes_in_wheel_gaps += self.wheel_keyframes.len() as u64;
+            self.wheel_keyframes.clear();
+            self.wheel_at_keyframe = None;
+            self.wheels = Some(WheelTrack {
+                stamp: sample.stamp,
+                pose: track.pose,
+            });
+            return Ok(());
+        }
+        while let Some(&(k, stamp)) = self.wheel_keyframes.front() {
+            if stamp > sample.stamp {
+                break;
+            }
+            self.wheel_keyframes.pop_front();
+            let dt = stamp.saturating_sub(track.stamp) as f64 * 1e-9;
+            track = WheelTrack {
+                stamp: stamp.max(track.stamp),
+                pose: track.pose.advanced(sample, dt),
+            };
+            self.add_wheel_factor(k, track.pose, &params)?;
+        }
+        let dt = (sample.stamp - track.stamp) as f64 * 1e-9;
+        self.wheels = Some(WheelTrack {
+            stamp: sample.stamp,
+            pose: track.pose.advanced(sample, dt),
+        });
+        Ok(())
+    }
+
+    /// The wheel factor from the keyframe before `k` (when the odometry covered it) to `k`.
+    fn add_wheel_factor(
+        &mut self,
+        k: u64,
+        pose: WheelPose,
+        params: &WheelOdometryParams,
+    ) -> Result<(), MappingError> {
+        if let Some((previous, from)) = self.wheel_at_keyframe.filter(|(p, _)| p + 1 == k) {
+            let distance = from.distance_to(&pose);
+            if !self.wheel_scale_in_graph {
+                self.pending.add_prior_scalar(
+                    WHEEL_SCALE,
+                    params.scale.nominal,
+                    &NoiseModel::isotropic(1, params.scale.sigma)?,
+                )?;
+                self.pending_values
+                    .insert(WHEEL_SCALE, &params.scale.nominal)?;
+                self.wheel_scale_in_graph = true;
+            }
+            let sigma = params.sigma_floor.hypot(params.sigma_share * distance);
+            let noise =
+                NoiseModel::isotropic(1, sigma)?.robust(RobustKernel::Huber(params.huber))?;
+            self.pending.add_wheel_odometry(
+                (Key::pose(previous), Key::pose(k)),
+                WHEEL_SCALE,
+                distance,
+                &noise,
+            )?;
+            self.tally.wheel_factors += 1;
+        }
+        self.wheel_at_keyframe = Some((k, pose));
+        Ok(())
+    }
+
     fn fix_enu(&mut self, fix: &GnssFix, datum: &Datum) -> Option<EnuFix> {
         let geodetic = Geodetic {
             lat: fix.latitude,
@@ -1113,6 +1323,7 @@ impl Localizer {
             stamp,
             gnss: true,
         });
+        self.await_wheels(0, stamp);
         self.tally.gnss_used += 1;
         self.last_gnss_keyframe = Some(stamp);
         self.commit_update(0)
@@ -1216,6 +1427,7 @@ impl Localizer {
             stamp,
             gnss: with_gnss,
         });
+        self.await_wheels(k, stamp);
         if with_gnss {
             self.tally.gnss_used += 1;
             if let Some(last) = self.last_gnss_keyframe {
@@ -1229,6 +1441,14 @@ impl Localizer {
             self.tally.keyframes_without_gnss += 1;
         }
         self.commit_update(k)
+    }
+
+    /// Keyframe `k` at `stamp` waits for the wheel message whose interval holds it, once the
+    /// campaign has wheel odometry.
+    fn await_wheels(&mut self, k: u64, stamp: u64) {
+        if self.params.wheel_odometry.is_some() && self.wheels.is_some() {
+            self.wheel_keyframes.push_back((k, stamp));
+        }
     }
 
     /// Hands the pending factors to iSAM2 and reads back the newest state.

@@ -20,14 +20,14 @@ use serde::Serialize;
 
 use crate::config::Config;
 use crate::geo::Datum;
-use crate::io::sensors::{GnssFix, ImuSample, MagneticSample};
+use crate::io::sensors::{GnssFix, ImuSample, MagneticSample, WheelSample};
 use crate::landmarks::LandmarkClass;
 use crate::perception::observations::Observation;
 use association::{AssociationParams, AssociationTally, Associator, CameraModel};
 use localization::{
     HeadingBias, LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts,
     CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE, GNSS_TIME_OFFSET,
-    TRAVEL_DIRECTION,
+    TRAVEL_DIRECTION, WHEEL_SCALE,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -137,6 +137,9 @@ pub struct CalibrationReport {
     pub heading_bias: Option<HeadingBiasEstimate>,
     /// How the rover travelled off base_link's x axis (`calibration.travel_direction`).
     pub travel_direction: Option<TravelDirectionEstimate>,
+    /// The wheels' true distance per distance the odometry reported (`calibration.wheel_scale`;
+    /// none without wheel odometry).
+    pub wheel_scale: Option<CalibrationEstimate>,
 }
 
 /// The direction of travel in base_link: its angles to the left of and above the x axis (rad;
@@ -295,6 +298,16 @@ impl CalibrationReport {
                 });
             }
         }
+        if let Some(estimate) = &self.wheel_scale {
+            quantities.push(Quantity {
+                name: "the wheels' distance scale".into(),
+                estimate,
+                unit: "",
+                scale: 1.0,
+                unobserved_because: "few GNSS fixes while the wheels rolled",
+                far: "the wheels roll on a radius this far from the driver's: check the tyre pressure and the controller's wheel radius".into(),
+            });
+        }
         if let Some(estimate) = &self.depth_scale {
             quantities.push(Quantity {
                 name: "the depth scale".into(),
@@ -406,12 +419,14 @@ pub struct TraverseInputs<'a> {
     pub imu: &'a [ImuSample],
     pub gnss: &'a [GnssFix],
     pub magnetic: &'a [MagneticSample],
+    /// The wheel odometry's messages (none when the campaign has no wheel odometry).
+    pub wheels: &'a [WheelSample],
     /// The perception stage's observations (a frame's share the stamp of its colour image).
     pub observations: &'a [Observation],
 }
 
 /// Maps a whole traverse: the inputs merged by sensor stamp (at equal stamps the IMU first, so
-/// a frame sees the motion up to it, then magnetometer, GNSS and frames) and fed to a
+/// a frame sees the motion up to it, then magnetometer and wheels, GNSS and frames) and fed to a
 /// [`Backend`]. `progress(done, total)` is called every thousand inputs.
 pub fn map_traverse(
     config: &Config,
@@ -423,6 +438,7 @@ pub fn map_traverse(
     enum Input<'a> {
         Imu(&'a ImuSample),
         Magnetic(&'a MagneticSample),
+        Wheel(&'a WheelSample),
         Gnss(&'a GnssFix),
         Frame(&'a [Observation]),
     }
@@ -431,7 +447,11 @@ pub fn map_traverse(
     let owned: Vec<Observation> = observations.into_iter().cloned().collect();
     let frames: Vec<&[Observation]> = owned.chunk_by(|a, b| a.stamp == b.stamp).collect();
     let mut events: Vec<(u64, u8, Input)> = Vec::with_capacity(
-        inputs.imu.len() + inputs.gnss.len() + inputs.magnetic.len() + frames.len(),
+        inputs.imu.len()
+            + inputs.gnss.len()
+            + inputs.magnetic.len()
+            + inputs.wheels.len()
+            + frames.len(),
     );
     events.extend(inputs.imu.iter().map(|s| (s.stamp, 0, Input::Imu(s))));
     events.extend(
@@ -440,6 +460,7 @@ pub fn map_traverse(
             .iter()
             .map(|s| (s.stamp, 1, Input::Magnetic(s))),
     );
+    events.extend(inputs.wheels.iter().map(|s| (s.stamp, 1, Input::Wheel(s))));
     events.extend(inputs.gnss.iter().map(|f| (f.stamp, 2, Input::Gnss(f))));
     events.extend(frames.iter().map(|f| (f[0].stamp, 3, Input::Frame(f))));
     events.sort_by_key(|(stamp, order, _)| (*stamp, *order));
@@ -449,6 +470,7 @@ pub fn map_traverse(
         match input {
             Input::Imu(s) => backend.imu(s)?,
             Input::Magnetic(m) => backend.magnetic(m),
+            Input::Wheel(w) => backend.wheel(w)?,
             Input::Gnss(f) => backend.gnss(f)?,
             Input::Frame(o) => backend.frame(*stamp, o)?,
         }
@@ -532,6 +554,10 @@ impl Backend {
 
     pub fn magnetic(&mut self, sample: &MagneticSample) {
         self.localizer.magnetic(sample);
+    }
+
+    pub fn wheel(&mut self, sample: &WheelSample) -> Result<(), MappingError> {
+        self.localizer.wheel(sample)
     }
 
     /// The observations of one camera frame stamped `stamp`.
@@ -684,6 +710,9 @@ impl Backend {
                 up: component(1, prior.angle_sigma),
                 side_slip: prior.side_slip_sigma.map(|sigma| component(2, sigma)),
             });
+        }
+        if let Some(prior) = self.localizer.wheel_scale_prior() {
+            report.calibration.wheel_scale = Some(estimate(WHEEL_SCALE, prior)?);
         }
         let camera = self.associator.camera_priors();
         if let Some(prior) = camera.time_offset {

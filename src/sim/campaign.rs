@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use super::errors::ErrorSpec;
 use super::layout::LayoutParams;
-use super::sensors::{GnssSpec, ImuSpec};
+use super::sensors::{GnssSpec, ImuSpec, WheelSpec};
 use super::trajectory::TraverseParams;
 
 /// The paper's four campaigns (its campaign table).
@@ -126,6 +126,7 @@ pub struct CampaignSpec {
     pub camera: CameraSpec,
     pub imu: ImuSpec,
     pub gnss: GnssSpec,
+    pub wheels: WheelSpec,
     /// What the campaign is for; `None` (a user's own campaign): anything.
     pub purpose: Option<Purpose>,
     /// What the recording gets wrong and does not say (`[errors]`: a preset, groups switched
@@ -155,6 +156,7 @@ impl Default for CampaignSpec {
             camera: CameraSpec::default(),
             imu: ImuSpec::default(),
             gnss: GnssSpec::default(),
+            wheels: WheelSpec::default(),
             purpose: None,
             errors: ErrorSpec::default(),
         }
@@ -221,6 +223,13 @@ impl CampaignSpec {
         in_range("camera.hfov_deg", c.hfov_deg, 0.0, 170.0, "°")?;
         in_range("imu.rate_hz", self.imu.rate_hz, 0.0, 4000.0, " Hz")?;
         in_range("gnss.rate_hz", self.gnss.rate_hz, 0.0, 100.0, " Hz")?;
+        // 0 Hz is a rover without wheel odometry.
+        if self.wheels.rate_hz != 0.0 {
+            in_range("wheels.rate_hz", self.wheels.rate_hz, 0.0, 1000.0, " Hz")?;
+        }
+        if self.wheels.speed_noise < 0.0 || self.wheels.yaw_rate_noise < 0.0 {
+            return Err("wheels.speed_noise and wheels.yaw_rate_noise must be ≥ 0".into());
+        }
         in_range("vineyard.rows", l.rows.into(), 0.0, 1000.0, "")?;
         in_range("vineyard.row_length", l.row_length, 0.0, 5000.0, " m")?;
         in_range("vineyard.row_spacing", l.row_spacing, 0.0, 50.0, " m")?;

@@ -154,6 +154,23 @@ pub struct TerrainErrors {
     pub turn_slip_deg_per_mps2: f64,
 }
 
+/// What the wheel odometry gets wrong: the wheels roll on an effective radius the driver does
+/// not know, slip on the soil, and a skid-steer turns on wider a track than its wheels'.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WheelErrors {
+    /// σ of the campaign's distance scale error (a share: effective rolling radius against the
+    /// nominal one).
+    pub scale: f64,
+    /// σ of the longitudinal slip that wanders as the soil changes (a share), and its
+    /// correlation time, s.
+    pub slip: f64,
+    pub slip_correlation_s: f64,
+    /// The range the skid-steer's effective track width is drawn from, as a multiple of the
+    /// wheels' own: the odometry's yaw rate over-reads every turn by it.
+    pub track_factor: [f64; 2],
+}
+
 /// Where the ground-truth file's points were surveyed.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -185,12 +202,13 @@ pub struct ErrorSpec {
     pub gnss: GnssErrors,
     pub heading: HeadingErrors,
     pub terrain: TerrainErrors,
+    pub wheels: WheelErrors,
     pub layout: LayoutErrors,
     pub survey: SurveyErrors,
 }
 
 /// The groups of [`ErrorSpec`], by their names in a campaign file.
-pub const GROUPS: [&str; 9] = [
+pub const GROUPS: [&str; 10] = [
     "calibration",
     "intrinsics",
     "timing",
@@ -198,6 +216,7 @@ pub const GROUPS: [&str; 9] = [
     "gnss",
     "heading",
     "terrain",
+    "wheels",
     "layout",
     "survey",
 ];
@@ -263,6 +282,12 @@ impl ErrorSpec {
                     slip_per_slope: 0.0,
                     turn_slip_deg_per_mps2: 0.0,
                 },
+                wheels: WheelErrors {
+                    scale: 0.0,
+                    slip: 0.0,
+                    slip_correlation_s: 3.0,
+                    track_factor: [1.0, 1.0],
+                },
                 layout: LayoutErrors { pole_lean_deg: 0.0 },
                 survey: SurveyErrors {
                     model: SurveyModel::Exact,
@@ -321,6 +346,12 @@ impl ErrorSpec {
                     slip_per_slope: 0.3,
                     turn_slip_deg_per_mps2: 2.0,
                 },
+                wheels: WheelErrors {
+                    scale: 0.02,
+                    slip: 0.02,
+                    slip_correlation_s: 3.0,
+                    track_factor: [1.3, 1.7],
+                },
                 layout: LayoutErrors { pole_lean_deg: 2.5 },
                 survey: SurveyErrors {
                     model: SurveyModel::RtkBase,
@@ -341,6 +372,7 @@ impl ErrorSpec {
             "gnss" => self.gnss = ideal.gnss,
             "heading" => self.heading = ideal.heading,
             "terrain" => self.terrain = ideal.terrain,
+            "wheels" => self.wheels = ideal.wheels,
             "layout" => self.layout = ideal.layout,
             "survey" => self.survey = ideal.survey,
             other => {
@@ -453,6 +485,8 @@ impl ErrorSpec {
                 "terrain.turn_slip_deg_per_mps2",
                 self.terrain.turn_slip_deg_per_mps2,
             ),
+            ("wheels.scale", self.wheels.scale),
+            ("wheels.slip", self.wheels.slip),
             ("layout.pole_lean_deg", self.layout.pole_lean_deg),
             ("survey.sigma_m", self.survey.sigma_m),
         ];
@@ -465,6 +499,7 @@ impl ErrorSpec {
             ("depth.correlation_px", d.correlation_px),
             ("gnss.correlation_s", g.correlation_s),
             ("heading.ahrs_time_constant_s", h.ahrs_time_constant_s),
+            ("wheels.slip_correlation_s", self.wheels.slip_correlation_s),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(format!("{name} = {v}: must be finite and > 0"));
@@ -475,6 +510,7 @@ impl ErrorSpec {
             ("timing.gnss_latency_ms", t.gnss_latency_ms),
             ("gnss.wrong_fix_s", g.wrong_fix_s),
             ("terrain.slip_period_s", self.terrain.slip_period_s),
+            ("wheels.track_factor", self.wheels.track_factor),
         ] {
             if !(a.is_finite() && b.is_finite() && 0.0 <= a && a <= b) {
                 return Err(format!(
@@ -491,6 +527,12 @@ impl ErrorSpec {
         if self.terrain.cross_slope_deg > 10.0 || self.terrain.slip_deg > 10.0 {
             return Err(
                 "terrain.cross_slope_deg and terrain.slip_deg are at most 10 (σ, deg)".into(),
+            );
+        }
+        // A scale or slip beyond these is a flat tyre or a wheel spinning in mud, not a campaign.
+        if self.wheels.scale > 0.2 || self.wheels.slip > 0.2 || self.wheels.track_factor[0] < 1.0 {
+            return Err(
+                "wheels.scale and wheels.slip are at most 0.2 (σ, a share); wheels.track_factor is at least 1".into(),
             );
         }
         if self.terrain.slip_period_s[0] <= 0.0 {
@@ -633,6 +675,9 @@ pub struct Drawn {
     pub timing: Timing,
     pub depth_scale_error: f64,
     pub field: FieldDisturbance,
+    /// The wheels' true distance per nominal metre, and the skid-steer's track factor.
+    pub wheel_scale: f64,
+    pub track_factor: f64,
 }
 
 impl Drawn {
@@ -670,6 +715,9 @@ impl Drawn {
         }
 
         let depth_scale_error = normal(&mut stream(spec.seed, "depth")) * e.depth.scale;
+        let mut rng = stream(spec.seed, "wheels");
+        let wheel_scale = 1.0 + normal(&mut rng) * e.wheels.scale;
+        let track_factor = uniform(&mut rng, e.wheels.track_factor);
         Drawn {
             camera_link,
             optical_mount,
@@ -679,6 +727,8 @@ impl Drawn {
             timing: Timing::draw(&e.timing, 1.0 / c.fps, spec.seed),
             depth_scale_error,
             field: FieldDisturbance::draw(&e.heading, spec.seed),
+            wheel_scale,
+            track_factor,
         }
     }
 }

@@ -191,6 +191,8 @@ struct Recorder {
 
 /// How long a message may wait for ones logged before it, ns (above every latency drawn).
 const REORDER_WINDOW: u64 = 500_000_000;
+/// Where a ROS 2 diff_drive_controller publishes its odometry.
+const WHEEL_ODOMETRY_TOPIC: &str = "/diff_drive_controller/odom";
 
 impl Recorder {
     fn write<T: Serialize>(
@@ -264,6 +266,10 @@ struct Truth<'a> {
     gnss_wrong_fixes: &'a [sensors::WrongFix],
     timing: &'a errors::Timing,
     depth_scale: f64,
+    /// The wheels' true distance per distance their odometry reports, and the factor by which
+    /// their yaw rate over-reads turns (skid steering).
+    wheel_scale: f64,
+    wheel_track_factor: f64,
     /// The ground's tilt (dz/dx, dz/dy in ENU) under its relief.
     ground_slope: [f64; 2],
     datum: crate::geo::Geodetic,
@@ -314,6 +320,12 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
         &mut imu_noise,
     );
     let (accel_bias, gyro_bias) = imu.biases();
+    let mut wheels = sensors::Wheels::new(
+        &spec.wheels,
+        &spec.errors.wheels,
+        drawn.wheel_scale,
+        drawn.track_factor,
+    );
     let mut gnss = Gnss::with_errors(
         &spec.gnss,
         layout.datum,
@@ -331,6 +343,7 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
         errors::stream(spec.seed, "depth_noise"),
     );
     let mut gnss_noise = errors::stream(spec.seed, "gnss_noise");
+    let mut wheel_noise = errors::stream(spec.seed, "wheel_noise");
     let timing = &drawn.timing;
     let t0 = start_time_ns(spec.season);
     // Signed: a depth frame captured just before the first colour frame is stamped before t0.
@@ -394,7 +407,7 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
     let lens = &lens::Lens::new(&drawn.intrinsics);
 
     let imu_dt = 1.0 / spec.imu.rate_hz;
-    let (mut next_gnss, mut next_camera) = (0.0, 0.0);
+    let (mut next_gnss, mut next_camera, mut next_wheels) = (0.0, 0.0, 0.0);
     // The truth trajectory (base_link in the layout's ENU at every IMU step, dense enough for
     // evo's nearest-stamp association) and the first fix the recording holds: the mapper's
     // datum unless it is configured otherwise.
@@ -419,6 +432,16 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             ns(t) + 1_500_000,
             &mag.to_msg(sensors::IMU_FRAME),
         )?;
+        if spec.wheels.rate_hz > 0.0 && t + 1e-9 >= next_wheels {
+            let sample = wheels.sample(&state, ns(t), &mut wheel_noise);
+            rec.write(
+                WHEEL_ODOMETRY_TOPIC,
+                MessageKind::Odometry,
+                ns(t) + 1_000_000,
+                &sample.to_msg(),
+            )?;
+            next_wheels += 1.0 / spec.wheels.rate_hz;
+        }
         if t + 1e-9 >= next_gnss {
             let stamp = ns(timing.gnss_stamp(t, &mut jitter));
             let fix = gnss.sample(&state, stamp, &mut gnss_noise);
@@ -691,6 +714,8 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             gnss_wrong_fixes: gnss.wrong_fixes(),
             timing,
             depth_scale: 1.0 + drawn.depth_scale_error,
+            wheel_scale: drawn.wheel_scale,
+            wheel_track_factor: drawn.track_factor,
             ground_slope: world.traverse.terrain().slope().into(),
             datum: layout.datum.0,
             landmarks: layout

@@ -7,6 +7,10 @@
 //!   0.01 m + 1 ppm horizontal, ≈1.5 × that vertical; float solutions at decimetres), published
 //!   like `nmea_navsat_driver` does: GBAS status for RTK fixed and float, covariance from the
 //!   receiver's accuracy (type DIAGONAL_KNOWN), NO_FIX during outages.
+//! - Wheel odometry: a skid-steer base controller (ROS 2 diff_drive_controller) at 50 Hz: the
+//!   speed along base_link's x from the encoders, 1 cm/s of noise per message, and the yaw rate
+//!   from the wheels' speed difference over the nominal track; published with the controller's
+//!   fixed placeholder covariances.
 //! - Earth's field at the default datum (northern Italy, WMM): 23 µT horizontal, 42 µT down,
 //!   declination 3° east.
 //!
@@ -23,12 +27,17 @@ use serde::{Deserialize, Serialize};
 use super::errors::{self, CovarianceReport, GnssErrors, HeadingErrors};
 use super::trajectory::RoverState;
 use crate::geo::Datum;
-use crate::io::sensors::{CovarianceType, FixStatus, GnssFix, ImuSample, MagneticSample};
+use crate::io::sensors::{
+    CovarianceType, FixStatus, GnssFix, ImuSample, MagneticSample, WheelSample,
+};
 
 const G: f64 = 9.80665;
 /// The frames the sensors publish in (`/tf_static` places them on base_link).
 pub const IMU_FRAME: &str = "imu_link";
 pub const GNSS_FRAME: &str = "gps_link";
+/// The base controller's odometry frame and the frame its twist is in.
+pub const ODOMETRY_FRAME: &str = "odom";
+pub const BASE_FRAME: &str = "base_link";
 const MICRO_G: f64 = 1e-6 * G;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -100,6 +109,98 @@ impl Default for GnssSpec {
             outages_per_hour: 4.0,
             outage_duration: [2.0, 8.0],
             antenna: [-0.25, 0.0, 0.75],
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WheelSpec {
+    /// Messages per second; 0: the rover has no wheel odometry.
+    pub rate_hz: f64,
+    /// σ of each message's speed (encoder ticks over a controller period), m/s, and of its yaw
+    /// rate, rad/s.
+    pub speed_noise: f64,
+    pub yaw_rate_noise: f64,
+}
+
+impl Default for WheelSpec {
+    fn default() -> Self {
+        WheelSpec {
+            rate_hz: 50.0,
+            speed_noise: 0.01,
+            yaw_rate_noise: 0.01,
+        }
+    }
+}
+
+/// The wheel odometry of one campaign: its true scale and track factor (`errors::Drawn`), the
+/// slip wandering over time, and the pose it integrates.
+pub struct Wheels {
+    spec: WheelSpec,
+    scale: f64,
+    track_factor: f64,
+    slip_sigma: f64,
+    slip_time: f64,
+    slip: f64,
+    pose: [f64; 3],
+    last: Option<f64>,
+}
+
+impl Wheels {
+    pub fn new(
+        spec: &WheelSpec,
+        errors: &errors::WheelErrors,
+        scale: f64,
+        track_factor: f64,
+    ) -> Wheels {
+        Wheels {
+            spec: spec.clone(),
+            scale,
+            track_factor,
+            slip_sigma: errors.slip,
+            slip_time: errors.slip_correlation_s,
+            slip: 0.0,
+            pose: [0.0; 3],
+            last: None,
+        }
+    }
+
+    /// The controller's message for the rover state `s` (time `s.t`), stamped `stamp` ns. The
+    /// wheels read the speed along base_link's x, a true metre as 1 / scale of them, more
+    /// where they slip; the yaw rate over-reads turns by the track factor.
+    pub fn sample(&mut self, s: &RoverState, stamp: u64, rng: &mut ChaCha8Rng) -> WheelSample {
+        let dt = self.last.map_or(0.0, |t| s.t - t);
+        self.last = Some(s.t);
+        self.slip = gauss_markov(
+            self.slip,
+            self.slip_sigma,
+            self.slip_time,
+            dt.max(1e-9),
+            rng,
+        );
+        let along = (s.orientation.inverse() * s.velocity).x;
+        let forward = along / self.scale * (1.0 + self.slip)
+            + self.spec.speed_noise * rng.sample::<f64, _>(StandardNormal);
+        let yaw_rate = s.angular_velocity.z * self.track_factor
+            + self.spec.yaw_rate_noise * rng.sample::<f64, _>(StandardNormal);
+        // The controller integrates its own twist over its period.
+        let [x, y, yaw] = self.pose;
+        let heading = yaw + 0.5 * yaw_rate * dt;
+        self.pose = [
+            x + forward * heading.cos() * dt,
+            y + forward * heading.sin() * dt,
+            yaw + yaw_rate * dt,
+        ];
+        WheelSample {
+            stamp,
+            forward,
+            lateral: 0.0,
+            yaw_rate,
+            position: [self.pose[0], self.pose[1]],
+            yaw: self.pose[2],
+            frame_id: ODOMETRY_FRAME.into(),
+            child_frame_id: BASE_FRAME.into(),
         }
     }
 }
@@ -595,6 +696,43 @@ mod tests {
     fn std(xs: &[f64]) -> f64 {
         let m = xs.iter().sum::<f64>() / xs.len() as f64;
         (xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (xs.len() - 1) as f64).sqrt()
+    }
+
+    #[test]
+    fn the_wheels_report_distance_off_by_their_scale_and_turns_by_their_track() {
+        // 200 s north-east at 1 m/s, turning at 0.1 rad/s, on wheels 3 % large whose odometry
+        // over-reads turns 1.5-fold, slipping by 2 %: the distance they report is the true
+        // 200 m over 1.03, within the slip's wander; the yaw they integrate 1.5 × the true 20 rad.
+        let errors = errors::WheelErrors {
+            scale: 0.0,
+            slip: 0.02,
+            slip_correlation_s: 3.0,
+            track_factor: [1.5, 1.5],
+        };
+        let mut wheels = Wheels::new(&WheelSpec::default(), &errors, 1.03, 1.5);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (mut distance, mut last) = (0.0, None);
+        let mut sample = None;
+        for i in 0..=10_000 {
+            let t = i as f64 * 0.02;
+            let mut s = still(t, std::f64::consts::FRAC_PI_4 + 0.1 * t);
+            s.velocity = s.orientation * Vector3::x();
+            s.angular_velocity = Vector3::new(0.0, 0.0, 0.1);
+            let w = wheels.sample(&s, i as u64 * 20_000_000, &mut rng);
+            if let Some(l) = last {
+                distance += w.forward * (t - l);
+            }
+            last = Some(t);
+            sample = Some(w);
+        }
+        let w = sample.unwrap();
+        // The slip's mean over 200 s of a 3 s correlation: σ ≈ 0.02 √(2 · 3 / 200) ≈ 0.35 %.
+        assert!(
+            (distance * 1.03 / 200.0 - 1.0).abs() < 0.012,
+            "{distance} m"
+        );
+        assert!((w.yaw - 30.0).abs() < 0.1, "yaw {}", w.yaw);
+        assert_eq!((w.lateral, w.child_frame_id.as_str()), (0.0, BASE_FRAME));
     }
 
     #[test]

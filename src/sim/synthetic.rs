@@ -1,5 +1,6 @@
-//! A campaign's back-end inputs without rendering: the simulator's own IMU/AHRS/magnetometer and
-//! RTK models along the traverse, and as observations the true landmark reference points seen
+//! A campaign's back-end inputs without rendering: the simulator's own IMU/AHRS/magnetometer,
+//! RTK and wheel odometry models along the traverse (the wheels with the campaign's `[errors]`
+//! of them, the rest error-free), and as observations the true landmark reference points seen
 //! through the camera model — on the landmark's near surface, as a depth camera sees it — with
 //! depth-like noise, broken tracks and outliers (a mask bleeding
 //! onto the background puts the point behind the landmark); the centroid (the `rd` ablation)
@@ -14,11 +15,11 @@ use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 
 use super::campaign::CampaignSpec;
-use super::errors::{ErrorSpec, Preset};
+use super::errors::{Drawn, ErrorSpec, Preset};
 use super::layout::Layout;
-use super::sensors::{Gnss, Imu};
+use super::sensors::{Gnss, Imu, Wheels};
 use super::trajectory::Traverse;
-use crate::io::sensors::{GnssFix, ImuSample, MagneticSample};
+use crate::io::sensors::{GnssFix, ImuSample, MagneticSample, WheelSample};
 use crate::perception::observations::Observation;
 use crate::perception::reference_point::ReferencePoints;
 
@@ -73,6 +74,9 @@ pub struct SyntheticTraverse {
     pub imu: Vec<ImuSample>,
     pub gnss: Vec<GnssFix>,
     pub magnetic: Vec<MagneticSample>,
+    /// The wheel odometry (none when the campaign's `wheels.rate_hz` is 0) and its true scale.
+    pub wheels: Vec<WheelSample>,
+    pub wheel_scale: f64,
     pub observations: Vec<Observation>,
     /// Frames in which each landmark id was observed.
     pub frames_seen: BTreeMap<u64, u32>,
@@ -93,6 +97,15 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
     let mut centroid_rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0xce47_901d);
     let mut imu = Imu::new(&spec.imu, &mut rng);
     let mut gnss = Gnss::new(&spec.gnss, layout.datum);
+    let drawn = Drawn::draw(spec);
+    let mut wheels = Wheels::new(
+        &spec.wheels,
+        &spec.errors.wheels,
+        drawn.wheel_scale,
+        drawn.track_factor,
+    );
+    // The wheels draw from a generator of their own: the other inputs stay as they were.
+    let mut wheel_rng = ChaCha8Rng::seed_from_u64(options.seed ^ 0x3bee_1500);
     let mount = spec.camera.optical_mount();
     let k = spec.camera.intrinsics();
     let t0 = 1_739_354_400_000_000_000u64;
@@ -104,10 +117,12 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
         imu: Vec::new(),
         gnss: Vec::new(),
         magnetic: Vec::new(),
+        wheels: Vec::new(),
+        wheel_scale: drawn.wheel_scale,
         observations: Vec::new(),
         frames_seen: BTreeMap::new(),
     };
-    let (mut next_fix, mut next_frame, mut frame) = (0.0, 0.0, 0u64);
+    let (mut next_fix, mut next_frame, mut next_wheels, mut frame) = (0.0, 0.0, 0.0, 0u64);
     let dt = 1.0 / spec.imu.rate_hz;
     let duration = options.duration.min(out.traverse.duration());
     for step in 0..=(duration / dt) as u64 {
@@ -119,6 +134,11 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
         if t + 1e-9 >= next_fix {
             out.gnss.push(gnss.sample(&state, ns(t), &mut rng));
             next_fix += 1.0 / spec.gnss.rate_hz;
+        }
+        if spec.wheels.rate_hz > 0.0 && t + 1e-9 >= next_wheels {
+            out.wheels
+                .push(wheels.sample(&state, ns(t), &mut wheel_rng));
+            next_wheels += 1.0 / spec.wheels.rate_hz;
         }
         if t + 1e-9 < next_frame {
             continue;

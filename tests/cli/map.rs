@@ -215,6 +215,17 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
         messages["/vinept/gt/instances"]["accounted"],
         serde_json::json!({"not read: no role": 121})
     );
+    // The base controller's odometry: every message used, a wheel factor between each two
+    // keyframes, its scale set beside the sidecar's.
+    let odometry = &messages["/diff_drive_controller/odom"];
+    assert_eq!(odometry["role"], "wheel_odometry");
+    assert_eq!(
+        odometry["accounted"],
+        serde_json::json!({"used": odometry["messages"]})
+    );
+    let l = &report["mapping"]["localization"];
+    assert_eq!(n(l, "wheel_factors") + 1, n(l, "keyframes"), "{l}");
+    assert!(rows.lines().any(|l| l.contains("wheel scale")), "{rows}");
     // The audit: what made the run.
     assert_eq!(report["run"]["vinept_version"], env!("CARGO_PKG_VERSION"));
     use sha2::Digest;

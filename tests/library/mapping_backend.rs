@@ -76,6 +76,7 @@ fn run_told(
         imu: &truth.imu,
         gnss: &truth.gnss,
         magnetic: &truth.magnetic,
+        wheels: &[],
         observations: &truth.observations,
     };
     (
@@ -175,8 +176,8 @@ fn trajectory_rms(map: &MapResult, truth: &SyntheticTraverse) -> (f64, f64) {
     ((position2 / n).sqrt(), (heading2 / n).sqrt().to_degrees())
 }
 
-/// The trajectory alone (no camera) over the first 40 s, from the IMU samples and magnetometer
-/// readings `strip` leaves.
+/// The trajectory alone (no camera, no wheel odometry) over the first 40 s, from the IMU
+/// samples and magnetometer readings `strip` leaves.
 fn trajectory_only(strip: impl Fn(&mut SyntheticTraverse)) -> (MapResult, SyntheticTraverse) {
     trajectory_only_with(Config::default(), strip)
 }
@@ -185,10 +186,13 @@ fn trajectory_only_with(
     config: Config,
     strip: impl Fn(&mut SyntheticTraverse),
 ) -> (MapResult, SyntheticTraverse) {
-    trajectory_over(40.0, config, strip)
+    trajectory_over(40.0, config, |truth| {
+        truth.wheels.clear();
+        strip(truth)
+    })
 }
 
-/// The same over the first `duration` seconds.
+/// The same over the first `duration` seconds, with the wheel odometry `strip` leaves.
 fn trajectory_over(
     duration: f64,
     mut config: Config,
@@ -216,6 +220,7 @@ fn trajectory_over(
         imu: &truth.imu,
         gnss: &truth.gnss,
         magnetic: &truth.magnetic,
+        wheels: &truth.wheels,
         observations: &[],
     };
     (
@@ -656,6 +661,7 @@ fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
             imu: &truth.imu,
             gnss: &truth.gnss,
             magnetic: &truth.magnetic,
+            wheels: &[],
             observations: &truth.observations,
         };
         map_traverse(config, mounts.clone(), camera.clone(), inputs, |_, _| {}).unwrap()
@@ -699,6 +705,7 @@ fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
         imu: &truth.imu,
         gnss: &plain,
         magnetic: &truth.magnetic,
+        wheels: &[],
         observations: &truth.observations,
     };
     let face_value = map_traverse(
@@ -794,6 +801,7 @@ fn kittis_real_car_imu_and_gps_are_fused_with_the_default_configuration() {
         imu: &imu,
         gnss: &gnss,
         magnetic: &[],
+        wheels: &[],
         observations: &[],
     };
     let map = map_traverse(&Config::default(), mounts, camera, inputs, |_, _| {}).unwrap();
@@ -934,6 +942,9 @@ fn the_direction_of_travel_follows_how_the_imu_is_mounted() {
         let mut config = Config::default();
         config.calibration.travel_direction = estimate;
         trajectory_over(DURATION, config, |truth| {
+            // The IMU alone, as on KITTI's car: with the wheels the as-mounted run's own yaw
+            // estimate moves from 0.0° to 0.3° (docs/results.md).
+            truth.wheels.clear();
             // The IMU's frame in the world is base_link's times the mount.
             for s in &mut truth.imu {
                 s.linear_acceleration = mount.inverse() * s.linear_acceleration;
@@ -1195,4 +1206,52 @@ fn the_camera_translation_follows_where_the_camera_sits() {
     // Measured 0.0131, 0.0123 and 0.0192 m.
     assert!(estimated < without - 0.004, "{estimated} vs {without}");
     assert!(estimated < reference + 0.003, "{estimated} vs {reference}");
+}
+
+#[test]
+fn wheel_odometry_carries_the_trajectory_through_a_gnss_gap() {
+    // February's first rows with 30 s of GNSS removed, once with the base controller's wheel
+    // odometry (the campaign's realistic wheel errors: a scale drawn off by a few per cent, a
+    // slip wandering by 2 %) and once without. Through the gap the IMU alone drifts with its
+    // velocity error; the wheels hold the distance, at the scale the fixes before the gap
+    // calibrated.
+    const DURATION: f64 = 200.0;
+    const GAP: (f64, f64) = (120.0, 150.0);
+    let gap = |truth: &mut SyntheticTraverse| {
+        let t0 = truth.t0;
+        let at = |t: f64| t0 + (t * 1e9) as u64;
+        truth
+            .gnss
+            .retain(|f| f.stamp < at(GAP.0) || f.stamp >= at(GAP.1));
+    };
+    let (with, truth) = trajectory_over(DURATION, Config::default(), gap);
+    let (without, _) = trajectory_over(DURATION, Config::default(), |truth| {
+        gap(truth);
+        truth.wheels.clear();
+    });
+    let l = &with.report.localization;
+    let scale = with.report.calibration.wheel_scale.expect("estimated");
+    let (worst_with, worst_without) = (
+        worst_error_between(&with, &truth, GAP.0, GAP.1),
+        worst_error_between(&without, &truth, GAP.0, GAP.1),
+    );
+    eprintln!(
+        "wheel scale {:.4} ± {:.4} (true {:.4}); {} wheel factors of {} keyframes; worst error in the gap {worst_with:.3} m with wheels, {worst_without:.3} m without",
+        scale.estimate, scale.sigma, truth.wheel_scale, l.wheel_factors, l.keyframes
+    );
+    assert!(without.report.calibration.wheel_scale.is_none());
+    assert_eq!(
+        l.wheel_factors + 1,
+        l.keyframes,
+        "one between each two keyframes"
+    );
+    assert!(
+        (scale.estimate - truth.wheel_scale).abs() < 3.0 * scale.sigma.max(0.002),
+        "scale {scale:?}, true {}",
+        truth.wheel_scale
+    );
+    assert!(
+        worst_with < 0.5 * worst_without,
+        "{worst_with} m vs {worst_without} m"
+    );
 }

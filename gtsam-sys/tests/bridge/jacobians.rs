@@ -374,3 +374,77 @@ fn gps_lever_arm_factor_jacobian_matches_numerical() {
         );
     }
 }
+
+#[test]
+fn wheel_odometry_factor_jacobians_match_numerical() {
+    let mut rng = StdRng::seed_from_u64(23);
+    let noise = NoiseModel::isotropic(1, 0.01).unwrap();
+    for i in 0..200 {
+        let (xi, xj, w) = (Key::pose(2 * i), Key::pose(2 * i + 1), Key::wheel_scale(0));
+        let yaw = rng.gen_range(-PI..PI);
+        let from = random_pose(&mut rng, yaw);
+        // Half a second on: a metre at most, turning, rolling and pitching a little.
+        let step = pose(
+            rng.gen_range(-0.05..0.05),
+            rng.gen_range(-0.05..0.05),
+            rng.gen_range(-0.3..0.3),
+            Vector3::new(
+                rng.gen_range(-1.0..1.0),
+                rng.gen_range(-0.1..0.1),
+                rng.gen_range(-0.05..0.05),
+            ),
+        );
+        let mut graph = FactorGraph::new();
+        graph
+            .add_wheel_odometry((xi, xj), w, rng.gen_range(-1.0..1.0), &noise)
+            .unwrap();
+        let mut values = Values::new();
+        values.insert(xi, &from).unwrap();
+        values.insert(xj, &(from * step)).unwrap();
+        values.insert(w, &rng.gen_range(0.9..1.1)).unwrap();
+        assert_jacobians_match(
+            &graph,
+            &values,
+            &[(xi, 6), (xj, 6), (w, 1)],
+            "wheel odometry",
+        );
+    }
+}
+
+#[test]
+fn wheel_odometry_measures_the_length_of_the_move_whatever_its_direction() {
+    // Facing north on a 5° uphill, the rover moves 0.4 m along its axis and 0.3 m to its left
+    // (0.5 m in all) as it turns; its wheels, 2 % large, report 0.49 m. The scale 1/0.98
+    // explains that exactly; at scale 1 the factor measures the 0.01 m the wheels fell short.
+    // Turning either pose leaves the length, and so the error, as it is: the wheels do not say
+    // which way the rover moved.
+    let noise = NoiseModel::isotropic(1, 0.01).unwrap();
+    let (xi, xj, w) = (Key::pose(0), Key::pose(1), Key::wheel_scale(0));
+    let pitch = -5f64.to_radians();
+    let from = pose(0.0, pitch, PI / 2.0, Vector3::new(3.0, 4.0, 0.2));
+    let to = from * pose(0.0, 0.0, 0.2, Vector3::new(0.4, 0.3, 0.0));
+    let mut graph = FactorGraph::new();
+    graph.add_wheel_odometry((xi, xj), w, 0.49, &noise).unwrap();
+    let mut values = Values::new();
+    values.insert(xi, &from).unwrap();
+    values.insert(xj, &to).unwrap();
+    // The factor's lengths are softened by 1 mm: sqrt(l² + 1e-6).
+    let soft = |l: f64| l.hypot(1e-3);
+    values.insert(w, &(soft(0.5) / soft(0.49))).unwrap();
+    let exact = graph.linearize_factor(0, &values).unwrap().error;
+    assert!(exact[0].abs() < 1e-12, "{exact}");
+    values.update(w, &1.0).unwrap();
+    let short = graph.linearize_factor(0, &values).unwrap().error;
+    assert!(
+        (short[0] - (soft(0.5) - soft(0.49))).abs() < 1e-12,
+        "{short}"
+    );
+    values
+        .update(xj, &(to * pose(0.1, 0.0, 0.5, Vector3::zeros())))
+        .unwrap();
+    values
+        .update(xi, &(from * pose(0.0, 0.2, -0.4, Vector3::zeros())))
+        .unwrap();
+    let turned = graph.linearize_factor(0, &values).unwrap().error;
+    assert!((turned[0] - short[0]).abs() < 1e-12, "{turned}");
+}

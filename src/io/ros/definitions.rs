@@ -19,6 +19,20 @@ const TRANSFORM_STAMPED: (&str, &str) = (
     "geometry_msgs/TransformStamped",
     "std_msgs/Header header\nstring child_frame_id\nTransform transform\n",
 );
+const POINT: (&str, &str) = ("geometry_msgs/Point", "float64 x\nfloat64 y\nfloat64 z\n");
+const POSE: (&str, &str) = (
+    "geometry_msgs/Pose",
+    "Point position\nQuaternion orientation\n",
+);
+const POSE_WITH_COVARIANCE: (&str, &str) = (
+    "geometry_msgs/PoseWithCovariance",
+    "Pose pose\nfloat64[36] covariance\n",
+);
+const TWIST: (&str, &str) = ("geometry_msgs/Twist", "Vector3 linear\nVector3 angular\n");
+const TWIST_WITH_COVARIANCE: (&str, &str) = (
+    "geometry_msgs/TwistWithCovariance",
+    "Twist twist\nfloat64[36] covariance\n",
+);
 const NAV_SAT_STATUS: (&str, &str) = ("sensor_msgs/NavSatStatus", "int8 status\nuint16 service\n");
 const ROI: (&str, &str) = (
     "sensor_msgs/RegionOfInterest",
@@ -32,6 +46,7 @@ const CAMERA_INFO: &str =
 const IMU: &str = "std_msgs/Header header\ngeometry_msgs/Quaternion orientation\nfloat64[9] orientation_covariance\ngeometry_msgs/Vector3 angular_velocity\nfloat64[9] angular_velocity_covariance\ngeometry_msgs/Vector3 linear_acceleration\nfloat64[9] linear_acceleration_covariance\n";
 const NAV_SAT_FIX: &str = "std_msgs/Header header\nNavSatStatus status\nfloat64 latitude\nfloat64 longitude\nfloat64 altitude\nfloat64[9] position_covariance\nuint8 position_covariance_type\n";
 const MAGNETIC_FIELD: &str = "std_msgs/Header header\ngeometry_msgs/Vector3 magnetic_field\nfloat64[9] magnetic_field_covariance\n";
+const ODOMETRY: &str = "std_msgs/Header header\nstring child_frame_id\ngeometry_msgs/PoseWithCovariance pose\ngeometry_msgs/TwistWithCovariance twist\n";
 const TF_MESSAGE: &str = "geometry_msgs/TransformStamped[] transforms\n";
 
 fn compose(main: &str, deps: &[(&str, &str)]) -> String {
@@ -65,6 +80,20 @@ pub fn ros2msg(kind: MessageKind) -> Option<String> {
                 QUATERNION,
             ],
         ),
-        MessageKind::Odometry | MessageKind::PoseStamped => return None,
+        MessageKind::Odometry => compose(
+            ODOMETRY,
+            &[
+                HEADER,
+                TIME,
+                POSE_WITH_COVARIANCE,
+                POSE,
+                POINT,
+                QUATERNION,
+                TWIST_WITH_COVARIANCE,
+                TWIST,
+                VECTOR3,
+            ],
+        ),
+        MessageKind::PoseStamped => return None,
     })
 }
