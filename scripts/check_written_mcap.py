@@ -32,7 +32,7 @@ def same(a, b):
 
 
 expected = json.loads((Path(__file__).resolve().parent.parent / "tests/fixtures/expected.json").read_text())
-expected = [e for e in expected if e["topic"] not in ("/odom", "/pose")]
+expected = [e for e in expected if e["topic"] != "/pose"]
 with open(sys.argv[1], "rb") as f:
     got = [(c.topic, m.log_time, plain(d)) for _, c, m, d in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()]
 assert len(got) == len(expected), (len(got), len(expected))

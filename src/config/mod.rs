@@ -134,6 +134,10 @@ pub struct Localization {
     /// (the slip that no scale explains).
     pub wheel_odometry_sigma_floor: f64,
     pub wheel_odometry_sigma_share: f64,
+    /// A keyframe interval whose wheels' length misses the graph's move by more than this floor
+    /// (m) plus this share of the move gets no wheel factor (counted).
+    pub wheel_gate_floor: f64,
+    pub wheel_gate_share: f64,
     /// Wheel odometry messages farther apart than this leave the keyframes between them
     /// without a wheel factor (counted), s.
     pub max_wheel_gap: f64,
@@ -579,6 +583,8 @@ impl Config {
                 l.wheel_odometry_sigma_share,
             ),
             ("localization.max_wheel_gap", l.max_wheel_gap),
+            ("localization.wheel_gate_floor", l.wheel_gate_floor),
+            ("localization.wheel_gate_share", l.wheel_gate_share),
             ("localization.max_imu_gap", l.max_imu_gap),
             (
                 "localization.initial_velocity_sigma",

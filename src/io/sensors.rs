@@ -695,7 +695,11 @@ impl WheelSample {
         let s = self;
         // Row-major 6 × 6: the diagonal is every 7th element.
         let mut diagonal = [0.0; 36];
-        for (d, v) in diagonal.iter_mut().step_by(7).zip(WHEEL_COVARIANCE_DIAGONAL) {
+        for (d, v) in diagonal
+            .iter_mut()
+            .step_by(7)
+            .zip(WHEEL_COVARIANCE_DIAGONAL)
+        {
             *d = v;
         }
         msgs::Odometry {

@@ -118,6 +118,11 @@ pub struct LocalizationTally {
     pub keyframes_in_wheel_gaps: u64,
     /// Wheel factors in the graph (one between each two keyframes the odometry covered).
     pub wheel_factors: u64,
+    /// Intervals whose wheels disagreed with the graph's move by more than the gate
+    /// (`localization.wheel_gate_*`: a wheel spinning in mud, a stuck encoder, a driver whose
+    /// twist is not the wheels'): no factor; the first of them for the report.
+    pub wheel_rejected: u64,
+    pub first_wheel_rejected: Option<String>,
     /// The odometry's child frame when it is not base_link (or base_footprint, below it): its
     /// x axis was taken as base_link's.
     pub wheel_frame_not_base: Option<String>,
@@ -196,6 +201,14 @@ impl LocalizationTally {
                 l.wheel_gaps, l.keyframes_in_wheel_gaps, l.wheel_out_of_order
             ));
         }
+        if l.wheel_rejected > 0 {
+            warnings.push(format!(
+                "{} of {} wheel odometry intervals left out, inconsistent with the graph's motion (localization.wheel_gate_*); the first: {}",
+                l.wheel_rejected,
+                l.wheel_rejected + l.wheel_factors,
+                l.first_wheel_rejected.as_deref().unwrap_or("-")
+            ));
+        }
         if let Some(frame) = &l.wheel_frame_not_base {
             warnings.push(format!("the wheel odometry is of frame {frame:?}, not base_link: its x axis was taken as base_link's"));
         }
@@ -249,6 +262,10 @@ struct WheelOdometryParams {
     sigma_floor: f64,
     sigma_share: f64,
     huber: f64,
+    /// A move whose wheels' length (times the scale) misses the graph's by more than the floor
+    /// (m) plus the share of its length is left out.
+    gate_floor: f64,
+    gate_share: f64,
     max_gap_ns: u64,
     /// The scale's prior (nominal 1); its σ the configured one when estimated, else
     /// `WHEEL_SCALE_HELD_SIGMA`.
@@ -439,6 +456,8 @@ impl LocalizationParams {
                     sigma_floor: l.wheel_odometry_sigma_floor,
                     sigma_share: l.wheel_odometry_sigma_share,
                     huber: l.non_holonomic_huber,
+                    gate_floor: l.wheel_gate_floor,
+                    gate_share: l.wheel_gate_share,
                     max_gap_ns: (l.max_wheel_gap * 1e9).round() as u64,
                     scale: ScalarPrior {
                         nominal: 1.0,
@@ -857,6 +876,40 @@ impl Localizer {
     ) -> Result<(), MappingError> {
         if let Some((previous, from)) = self.wheel_at_keyframe.filter(|(p, _)| p + 1 == k) {
             let distance = from.distance_to(&pose);
+            // Both keyframes are in iSAM2 by now: the graph's move between them, at the wheels'
+            // scale as estimated so far.
+            let scale = if self.wheel_scale_in_graph {
+                self.isam.estimate_of::<f64>(WHEEL_SCALE)?
+            } else {
+                params.scale.nominal
+            };
+            let moved = (self
+                .isam
+                .estimate_of::<Isometry3<f64>>(Key::pose(k))?
+                .translation
+                .vector
+                - self
+                    .isam
+                    .estimate_of::<Isometry3<f64>>(Key::pose(previous))?
+                    .translation
+                    .vector)
+                .norm();
+            let (miss, allowed) = (
+                (moved - scale * distance).abs(),
+                params.gate_floor + params.gate_share * moved,
+            );
+            if miss > allowed {
+                self.tally.wheel_rejected += 1;
+                let stamp = self.keyframes.get(k as usize).map_or(0, |f| f.stamp);
+                self.tally.first_wheel_rejected.get_or_insert_with(|| {
+                    format!(
+                        "the wheels rolled {distance:.2} m to the keyframe at {:.3} s, the graph moved {moved:.2} m (allowed {allowed:.2} m apart)",
+                        stamp as f64 * 1e-9
+                    )
+                });
+                self.wheel_at_keyframe = Some((k, pose));
+                return Ok(());
+            }
             if !self.wheel_scale_in_graph {
                 self.pending.add_prior_scalar(
                     WHEEL_SCALE,

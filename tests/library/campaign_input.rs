@@ -793,10 +793,9 @@ fn campaign_writer_round_trips_every_message_type() {
                 Message::NavSatFix(x) => writer.write(topic, kind, m.log_time, &x),
                 Message::MagneticField(x) => writer.write(topic, kind, m.log_time, &x),
                 Message::Tf(x) => writer.write(topic, kind, m.log_time, &x),
+                Message::Odometry(x) => writer.write(topic, kind, m.log_time, &x),
                 // vinept reads these but has no reason to write them.
-                Message::Odometry(_) | Message::PoseStamped(_) | Message::CompressedImage(_) => {
-                    Ok(())
-                }
+                Message::PoseStamped(_) | Message::CompressedImage(_) => Ok(()),
             }
             .unwrap();
             ControlFlow::Continue(())
@@ -807,7 +806,7 @@ fn campaign_writer_round_trips_every_message_type() {
     assert!(warnings.is_empty());
     let written: Vec<Value> = expected()
         .into_iter()
-        .filter(|e| e["topic"] != "/odom" && e["topic"] != "/pose")
+        .filter(|e| e["topic"] != "/pose")
         .collect();
     assert_eq!(decoded.len(), written.len());
     for (d, e) in decoded.iter().zip(&written) {

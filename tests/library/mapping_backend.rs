@@ -1241,8 +1241,8 @@ fn wheel_odometry_carries_the_trajectory_through_a_gnss_gap() {
     );
     assert!(without.report.calibration.wheel_scale.is_none());
     assert_eq!(
-        l.wheel_factors + 1,
-        l.keyframes,
+        (l.wheel_factors + 1, l.wheel_rejected),
+        (l.keyframes, 0),
         "one between each two keyframes"
     );
     assert!(
@@ -1253,5 +1253,51 @@ fn wheel_odometry_carries_the_trajectory_through_a_gnss_gap() {
     assert!(
         worst_with < 0.5 * worst_without,
         "{worst_with} m vs {worst_without} m"
+    );
+}
+
+#[test]
+fn wheels_that_disagree_with_the_motion_are_left_out_and_counted() {
+    // February's first two minutes, the encoders stuck for 20 s (the twist reads 0 while the
+    // rover drives on: a wheel spinning in mud reads too much, a stuck one nothing): those
+    // intervals are left out by the gate, and the trajectory stays as good as without wheels.
+    const STUCK: (f64, f64) = (60.0, 80.0);
+    let (clean, truth) = trajectory_over(120.0, Config::default(), |truth| truth.wheels.clear());
+    let (stuck, _) = trajectory_over(120.0, Config::default(), |truth| {
+        let t0 = truth.t0;
+        for w in &mut truth.wheels {
+            let t = (w.stamp - t0) as f64 * 1e-9;
+            if (STUCK.0..STUCK.1).contains(&t) {
+                w.forward = 0.0;
+            }
+        }
+    });
+    let l = &stuck.report.localization;
+    let (rms_clean, _) = trajectory_rms(&clean, &truth);
+    let (rms_stuck, _) = trajectory_rms(&stuck, &truth);
+    eprintln!(
+        "{} wheel intervals left out ({}), {} in the graph; horizontal RMS {rms_stuck:.4} m (without wheels {rms_clean:.4} m)",
+        l.wheel_rejected,
+        l.first_wheel_rejected.as_deref().unwrap_or("-"),
+        l.wheel_factors
+    );
+    // Every interval that ends in the 20 s, less any where the rover stood.
+    let within = stuck
+        .trajectory
+        .iter()
+        .filter(|k| (STUCK.0..STUCK.1).contains(&((k.stamp - truth.t0) as f64 * 1e-9)))
+        .count() as u64;
+    assert!(
+        (within - 2..=within).contains(&l.wheel_rejected),
+        "{} of {within}",
+        l.wheel_rejected
+    );
+    assert!(l
+        .first_wheel_rejected
+        .as_deref()
+        .is_some_and(|f| f.contains("rolled 0.00 m")));
+    assert!(
+        rms_stuck < 1.2 * rms_clean,
+        "{rms_stuck} m vs {rms_clean} m"
     );
 }
