@@ -942,8 +942,8 @@ fn the_direction_of_travel_follows_how_the_imu_is_mounted() {
         let mut config = Config::default();
         config.calibration.travel_direction = estimate;
         trajectory_over(DURATION, config, |truth| {
-            // The IMU alone, as on KITTI's car: with the wheels the as-mounted run's own yaw
-            // estimate moves from 0.0° to 0.3° (docs/results.md).
+            // The IMU alone, as on KITTI's car (with the wheels the difference measured 0.69°
+            // against 0.78° without: their distance shifts what the turns show of the heading).
             truth.wheels.clear();
             // The IMU's frame in the world is base_link's times the mount.
             for s in &mut truth.imu {
