@@ -1560,8 +1560,21 @@ impl Localizer {
     }
 
     /// Runs one more update with whatever factors are pending (landmark factors after the last
-    /// keyframe).
+    /// keyframe). Keyframes still waiting for wheel odometry that stopped more than
+    /// `max_wheel_gap` before them are counted as in a gap.
     pub fn flush(&mut self) -> Result<(), MappingError> {
+        if let (Some(params), Some(track)) = (&self.params.wheel_odometry, self.wheels) {
+            let stopped = self
+                .wheel_keyframes
+                .iter()
+                .filter(|(_, stamp)| stamp.saturating_sub(track.stamp) > params.max_gap_ns)
+                .count() as u64;
+            if stopped > 0 {
+                self.tally.wheel_gaps += 1;
+                self.tally.keyframes_in_wheel_gaps += stopped;
+            }
+            self.wheel_keyframes.clear();
+        }
         if !self.pending.is_empty() || !self.pending_values.is_empty() {
             let started = std::time::Instant::now();
             self.isam.update(&self.pending, &self.pending_values)?;

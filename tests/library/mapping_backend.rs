@@ -1301,3 +1301,32 @@ fn wheels_that_disagree_with_the_motion_are_left_out_and_counted() {
         "{rms_stuck} m vs {rms_clean} m"
     );
 }
+
+#[test]
+fn wheel_odometry_that_stops_is_counted_as_a_gap() {
+    // The odometry falls silent 40 s into a minute: the keyframes after it get no wheel factor,
+    // and the report says how many, as it does for a gap the odometry recovers from.
+    let (map, truth) = trajectory_over(60.0, Config::default(), |truth| {
+        let until = truth.t0 + 40_000_000_000;
+        truth.wheels.retain(|w| w.stamp < until);
+    });
+    let l = &map.report.localization;
+    let after = map
+        .trajectory
+        .iter()
+        .filter(|k| k.stamp > truth.wheels.last().unwrap().stamp + 200_000_000)
+        .count() as u64;
+    assert_eq!(
+        (l.wheel_gaps, l.keyframes_in_wheel_gaps),
+        (1, after),
+        "{l:?}"
+    );
+    assert_eq!(l.wheel_factors + after + 1, l.keyframes);
+    let warnings = l.warnings(&Config::default());
+    assert!(
+        warnings.iter().any(|w| w.contains(&format!(
+            "({after} keyframes in them without a wheel factor)"
+        ))),
+        "{warnings:?}"
+    );
+}
