@@ -2,7 +2,9 @@
 //! preintegration between them, and per keyframe the RTK-GPS position (with the antenna's lever
 //! arm), the AHRS attitude, the heading and the non-holonomic factor. A fix that comes between
 //! keyframes is placed through the IMU motion preintegrated since the keyframe before it, so a
-//! 5–10 Hz receiver is used in full while keyframes stay half a second apart.
+//! 5–10 Hz receiver is used in full while keyframes stay half a second apart. When the campaign
+//! has wheel odometry, its twist is integrated and between each two keyframes the length the
+//! wheels rolled enters as a wheel factor, with the wheels' distance scale as a variable.
 //!
 //! Sensor samples must arrive in stamp order. The graph starts at a valid GNSS fix with the
 //! rover's orientation from, in order: an AHRS orientation of that instant; roll and pitch from
