@@ -223,8 +223,12 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
         odometry["accounted"],
         serde_json::json!({"used": odometry["messages"]})
     );
+    // Every keyframe but the first (no interval before it) and, when the recording ends within
+    // a message of it, the last (no message covers its stamp).
     let l = &report["mapping"]["localization"];
-    assert_eq!(n(l, "wheel_factors") + 1, n(l, "keyframes"), "{l}");
+    let without = n(l, "keyframes") - n(l, "wheel_factors");
+    assert!((1..=2).contains(&without), "{l}");
+    assert_eq!((n(l, "wheel_gaps"), n(l, "wheel_rejected")), (0, 0), "{l}");
     assert!(rows.lines().any(|l| l.contains("wheel scale")), "{rows}");
     // The audit: what made the run.
     assert_eq!(report["run"]["vinept_version"], env!("CARGO_PKG_VERSION"));
