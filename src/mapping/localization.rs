@@ -256,10 +256,12 @@ pub struct LocalizationParams {
     travel_direction: Option<TravelDirectionPrior>,
     /// The wheel factor's noise, when the graph has wheel factors.
     wheel_odometry: Option<WheelOdometryParams>,
+    /// The robot's body frame, whose x axis the wheel odometry's child frame should share.
+    base_frame: String,
 }
 
 /// How the wheels' distance between keyframes enters the graph.
-#[derive(Clone, Debug)]
+#[derive(Clone, Copy, Debug)]
 struct WheelOdometryParams {
     sigma_floor: f64,
     sigma_share: f64,
@@ -273,8 +275,6 @@ struct WheelOdometryParams {
     /// `WHEEL_SCALE_HELD_SIGMA`.
     scale: ScalarPrior,
     scale_estimated: bool,
-    /// The robot's body frame, whose x axis the odometry's child frame should share.
-    base_frame: String,
 }
 
 /// The prior of how the rover travels off base_link's x axis, at zero: σ of the misalignment's
@@ -470,9 +470,9 @@ impl LocalizationParams {
                         },
                     },
                     scale_estimated: c.wheel_scale,
-                    base_frame: config.input.base_frame.clone(),
                 }
             }),
+            base_frame: config.input.base_frame.clone(),
         }
     }
 }
@@ -812,11 +812,11 @@ impl Localizer {
     /// interval, and between each two consecutive ones a wheel factor.
     pub fn wheel(&mut self, sample: &WheelSample) -> Result<(), MappingError> {
         self.tally.wheel_samples += 1;
-        let Some(params) = self.params.wheel_odometry.clone() else {
+        let Some(params) = self.params.wheel_odometry else {
             return Ok(());
         };
         let child = sample.child_frame_id.as_str();
-        if child != params.base_frame
+        if child != self.params.base_frame
             && child != "base_footprint"
             && self.tally.wheel_frame_not_base.is_none()
         {
