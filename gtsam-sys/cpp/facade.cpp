@@ -17,7 +17,7 @@
 #include "gtsam-sys/cpp/BiasedHeadingFactor.h"
 #include "gtsam-sys/cpp/CameraObservationFactor.h"
 #include "gtsam-sys/cpp/GpsLeverArmFactor.h"
-#include "gtsam-sys/cpp/GpsTimeOffsetFactor.h"
+#include "gtsam-sys/cpp/GpsAntennaFactor.h"
 #include "gtsam-sys/cpp/PreintegratedGpsFactor.h"
 #include "gtsam-sys/cpp/HeadingFactor.h"
 #include "gtsam-sys/cpp/NonHolonomicFactor.h"
@@ -364,18 +364,20 @@ void Graph::add_gps_preintegrated(std::uint64_t pose_i, std::uint64_t velocity_i
                                                noise.model);
 }
 
-void Graph::add_gps_time_offset(std::uint64_t pose_i, std::uint64_t velocity_i,
-                                std::uint64_t bias_i, std::uint64_t time_offset,
-                                const Preintegrated &pim, const Vec3 &position,
-                                const Vec3 &lever_arm, const Vec3 &angular_velocity,
-                                const Noise &noise) {
-  require_dim(noise, 3, "GPS time-offset factor");
+void Graph::add_gps_antenna(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t bias_i,
+                            const GnssCalibrationKeys &calibration, const Preintegrated &pim,
+                            const Vec3 &position, const Vec3 &lever_arm,
+                            const Vec3 &angular_velocity, const Noise &noise) {
+  require_dim(noise, 3, "GPS antenna factor");
   require_finite(to_eigen(position), "GPS position");
   require_finite(to_eigen(lever_arm), "GPS lever arm");
   require_finite(to_eigen(angular_velocity), "angular velocity");
-  inner.emplace_shared<GpsTimeOffsetFactor>(pose_i, velocity_i, bias_i, time_offset, pim.motion(),
-                                            to_eigen(position), to_eigen(lever_arm),
-                                            to_eigen(angular_velocity), noise.model);
+  GpsAntennaFactor::Calibration keys;
+  if (calibration.with_time_offset) keys.time_offset = gtsam::Key(calibration.time_offset);
+  if (calibration.with_lever_arm) keys.lever_arm = gtsam::Key(calibration.lever_arm);
+  inner.emplace_shared<GpsAntennaFactor>(pose_i, velocity_i, bias_i, keys, pim.motion(),
+                                         to_eigen(position), to_eigen(lever_arm),
+                                         to_eigen(angular_velocity), noise.model);
 }
 
 void Graph::add_attitude(std::uint64_t key, const Vec3 &nav_direction, const Vec3 &body_direction,

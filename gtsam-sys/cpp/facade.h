@@ -52,6 +52,7 @@ struct BearingRange;
 struct Linearized;
 struct CameraObservation;
 struct CameraCalibrationKeys;
+struct GnssCalibrationKeys;
 
 class Noise {
  public:
@@ -138,10 +139,10 @@ class Graph {
   void add_gps_preintegrated(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t bias_i,
                              const Preintegrated &pim, const Vec3 &position,
                              const Vec3 &lever_arm, const Noise &noise);
-  void add_gps_time_offset(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t bias_i,
-                           std::uint64_t time_offset, const Preintegrated &pim,
-                           const Vec3 &position, const Vec3 &lever_arm,
-                           const Vec3 &angular_velocity, const Noise &noise);
+  void add_gps_antenna(std::uint64_t pose_i, std::uint64_t velocity_i, std::uint64_t bias_i,
+                       const GnssCalibrationKeys &calibration, const Preintegrated &pim,
+                       const Vec3 &position, const Vec3 &lever_arm, const Vec3 &angular_velocity,
+                       const Noise &noise);
   void add_attitude(std::uint64_t key, const Vec3 &nav_direction, const Vec3 &body_direction,
                     const Noise &noise);
   void add_heading(std::uint64_t key, double yaw, const Noise &noise);

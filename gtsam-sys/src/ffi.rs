@@ -39,6 +39,15 @@ pub(crate) mod bridge {
         stamp_rotation: Vec3,
     }
 
+    /// The calibration variables a GPS antenna factor involves: each key counts only when its
+    /// flag is set.
+    struct GnssCalibrationKeys {
+        time_offset: u64,
+        lever_arm: u64,
+        with_time_offset: bool,
+        with_lever_arm: bool,
+    }
+
     /// The calibration variables a camera observation factor involves: each key counts only
     /// when its flag is set (`velocity` goes with the time offset).
     struct CameraCalibrationKeys {
@@ -212,12 +221,12 @@ pub(crate) mod bridge {
             noise: &Noise,
         ) -> Result<()>;
         #[allow(clippy::too_many_arguments)]
-        fn add_gps_time_offset(
+        fn add_gps_antenna(
             self: Pin<&mut Graph>,
             pose_i: u64,
             velocity_i: u64,
             bias_i: u64,
-            time_offset: u64,
+            calibration: &GnssCalibrationKeys,
             pim: &Preintegrated,
             position: &Vec3,
             lever_arm: &Vec3,

@@ -21,6 +21,30 @@ pub struct Linearization {
     pub jacobians: Vec<DMatrix<f64>>,
 }
 
+/// The variables of the GNSS set-up that a GPS antenna factor involves.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct GnssCalibration {
+    /// How late the fixes' stamps are (a scalar, s).
+    pub time_offset: Option<Key>,
+    /// Where the antenna lies from its nominal lever arm in base_link (a Vector3, m).
+    pub lever_arm: Option<Key>,
+}
+
+impl GnssCalibration {
+    pub fn is_empty(&self) -> bool {
+        *self == GnssCalibration::default()
+    }
+
+    fn to_ffi(self) -> bridge::GnssCalibrationKeys {
+        bridge::GnssCalibrationKeys {
+            time_offset: self.time_offset.map_or(0, |k| k.0),
+            lever_arm: self.lever_arm.map_or(0, |k| k.0),
+            with_time_offset: self.time_offset.is_some(),
+            with_lever_arm: self.lever_arm.is_some(),
+        }
+    }
+}
+
 /// Gravity's direction in the ENU navigation frame.
 const DOWN: Vector3<f64> = Vector3::new(0.0, 0.0, -1.0);
 
@@ -223,19 +247,20 @@ impl FactorGraph {
             .during("PreintegratedGpsFactor")
     }
 
-    /// A GPS fix stamped late by the scalar variable `time_offset` (seconds; see
-    /// `cpp/GpsTimeOffsetFactor.h`): placed through `pim`, the IMU motion preintegrated from
+    /// A GPS fix through what of the GNSS set-up the graph estimates (see
+    /// `cpp/GpsAntennaFactor.h`): placed through `pim`, the IMU motion preintegrated from
     /// keyframe i to the fix's stamp (an empty one for a fix at keyframe i), the antenna at
-    /// `lever_arm` is taken back along its velocity by the offset, the body turning at
-    /// `angular_velocity` (rad/s, body frame). It involves keyframe i's (pose, velocity), its bias
-    /// and the offset. `noise` is 3-dimensional (metres), as for
+    /// `lever_arm` plus the variable `calibration.lever_arm` (when estimated) is taken back along
+    /// its velocity by the variable `calibration.time_offset` (when estimated), the body turning
+    /// at `angular_velocity` (rad/s, body frame). It involves keyframe i's (pose, velocity), its
+    /// bias and those variables. `noise` is 3-dimensional (metres), as for
     /// [`FactorGraph::add_gps_preintegrated`].
     #[allow(clippy::too_many_arguments)]
-    pub fn add_gps_time_offset(
+    pub fn add_gps_antenna(
         &mut self,
         i: (Key, Key),
         bias_i: Key,
-        time_offset: Key,
+        calibration: GnssCalibration,
         pim: &Preintegration,
         enu: &Vector3<f64>,
         lever_arm: &Vector3<f64>,
@@ -244,18 +269,18 @@ impl FactorGraph {
     ) -> Result<()> {
         self.inner
             .pin_mut()
-            .add_gps_time_offset(
+            .add_gps_antenna(
                 i.0 .0,
                 i.1 .0,
                 bias_i.0,
-                time_offset.0,
+                &calibration.to_ffi(),
                 &pim.inner,
                 &vec3_to_ffi(enu),
                 &vec3_to_ffi(lever_arm),
                 &vec3_to_ffi(angular_velocity),
                 &noise.inner,
             )
-            .during("GpsTimeOffsetFactor")
+            .during("GpsAntennaFactor")
     }
 
     /// `Pose3AttitudeFactor` on roll and pitch: the estimated orientation must map the

@@ -22,7 +22,7 @@ mod values;
 pub use bearing_range::{bearing_local_coordinates, BearingRangeMeasurement};
 pub use camera_observation::{CameraCalibration, CameraObservation};
 pub use error::{Error, Result};
-pub use graph::{FactorGraph, Linearization};
+pub use graph::{FactorGraph, GnssCalibration, Linearization};
 pub use imu::{ImuBias, ImuParams, NavState, Preintegration};
 pub use keys::Key;
 pub use noise::{NoiseModel, RobustKernel};

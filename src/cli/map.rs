@@ -246,12 +246,17 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
             e.sigma.to_degrees()
         )
     };
-    if let Some(t) = &r.calibration.camera_translation {
+    let mounts = [
+        ("GNSS antenna", &r.calibration.gnss_lever_arm),
+        ("camera mount", &r.calibration.camera_translation),
+    ];
+    for (what, t) in mounts {
+        let Some(t) = t else { continue };
         let cm = |e: &vinept::mapping::CalibrationEstimate| {
             format!("{:.1} ± {:.1} cm", e.estimate * 1e2, e.sigma * 1e2)
         };
         println!(
-            "  calibration: camera mount off x {}, y {}, z {} from /tf_static's (prior ± {:.1} cm)",
+            "  calibration: {what} off x {}, y {}, z {} from /tf_static's (prior ± {:.1} cm)",
             cm(&t.x),
             cm(&t.y),
             cm(&t.z),

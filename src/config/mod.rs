@@ -198,6 +198,10 @@ pub struct Calibration {
     pub gnss_time_offset: bool,
     pub gnss_time_offset_nominal: f64,
     pub gnss_time_offset_sigma: f64,
+    /// Estimate where the GNSS antenna truly sits from its nominal (`/tf_static`) lever arm; the
+    /// prior's σ per axis, m.
+    pub gnss_lever_arm: bool,
+    pub gnss_lever_arm_sigma: f64,
     /// Estimate how late the camera's stamps are (s).
     pub camera_time_offset: bool,
     pub camera_time_offset_nominal: f64,
@@ -620,6 +624,10 @@ impl Config {
             (
                 "calibration.gnss_time_offset_sigma",
                 self.calibration.gnss_time_offset_sigma,
+            ),
+            (
+                "calibration.gnss_lever_arm_sigma",
+                self.calibration.gnss_lever_arm_sigma,
             ),
             (
                 "calibration.camera_time_offset_sigma",

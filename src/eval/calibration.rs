@@ -40,6 +40,8 @@ struct Calibration {
     gnss_time_offset: Option<Estimate>,
     // Absent from the reports of runs before these were estimated.
     #[serde(default)]
+    gnss_lever_arm: Option<Translation>,
+    #[serde(default)]
     camera_time_offset: Option<Estimate>,
     #[serde(default)]
     camera_translation: Option<Translation>,
@@ -92,6 +94,9 @@ struct Truth {
     depth_scale: Option<f64>,
     /// The IMU's mount in base_link (roll, pitch, yaw), beyond the nominal one.
     imu_rotation_true: Option<[f64; 3]>,
+    /// The GNSS antenna in base_link, as /tf_static published it and as it truly was.
+    antenna_nominal: Option<[f64; 3]>,
+    antenna_true: Option<[f64; 3]>,
     wheel_scale: Option<f64>,
 }
 
@@ -135,6 +140,25 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
         Some(t) => (Some(t.x), Some(t.y), Some(t.z)),
         None => (None, None, None),
     };
+    // The true antenna from the nominal one in the IMU's frame (the graph's base_link: the IMU
+    // turned by its nominal mount), Mᵀ l_true - l_nominal: an IMU turned by a degree moves a
+    // mast's antenna by a centimetre there.
+    let imu = t
+        .imu_rotation_true
+        .map_or(UnitQuaternion::identity(), |[r, p, y]| {
+            UnitQuaternion::from_euler_angles(r, p, y)
+        });
+    let antenna = t
+        .antenna_nominal
+        .zip(t.antenna_true)
+        .map(|(nominal, truth)| {
+            imu.inverse() * nalgebra::Vector3::from(truth) - nalgebra::Vector3::from(nominal)
+        });
+    let antenna_axis = |i: usize| antenna.map(|a| a[i]);
+    let (ax, ay, az) = match c.gnss_lever_arm {
+        Some(t) => (Some(t.x), Some(t.y), Some(t.z)),
+        None => (None, None, None),
+    };
     // The wheels' axis in the IMU's frame (the graph's base_link), Mᵀ x: the direction of
     // travel's angles to the left of the IMU's x and above it.
     let travel = t.imu_rotation_true.map(|[r, p, y]| {
@@ -166,6 +190,9 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
             Some(t.timing.camera_latency_s),
             "timing.camera_latency_s",
         ),
+        ("GNSS antenna x", "m", ax, antenna_axis(0), "antenna_true"),
+        ("GNSS antenna y", "m", ay, antenna_axis(1), "antenna_true"),
+        ("GNSS antenna z", "m", az, antenna_axis(2), "antenna_true"),
         ("camera x", "m", x, offset(0), "camera_mount_true"),
         ("camera y", "m", y, offset(1), "camera_mount_true"),
         ("camera z", "m", z, offset(2), "camera_mount_true"),
@@ -235,13 +262,19 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
 mod tests {
     use super::*;
 
-    #[test]
-    fn an_estimate_is_set_beside_the_truth() {
+    /// A folder for a test's run report and truth sidecar, and their paths.
+    fn files() -> (tempfile::TempDir, std::path::PathBuf, std::path::PathBuf) {
         let dir = tempfile::tempdir().unwrap();
         let (report, truth) = (
             dir.path().join("run_report.json"),
             dir.path().join("t.json"),
         );
+        (dir, report, truth)
+    }
+
+    #[test]
+    fn an_estimate_is_set_beside_the_truth() {
+        let (_dir, report, truth) = files();
         std::fs::write(&report, r#"{"mapping": {"calibration": {"gnss_time_offset": {"estimate": 0.092, "sigma": 0.02, "prior": {"nominal": 0.0, "sigma": 0.1}}}}}"#).unwrap();
         std::fs::write(
             &truth,
@@ -272,11 +305,7 @@ mod tests {
 
     #[test]
     fn the_mount_rotation_is_the_true_mount_against_the_nominal_in_base_link() {
-        let dir = tempfile::tempdir().unwrap();
-        let (report, truth) = (
-            dir.path().join("run_report.json"),
-            dir.path().join("t.json"),
-        );
+        let (_dir, report, truth) = files();
         // The camera looks right (yaw -0.6) and down (pitch 0.12); truly it is turned 0.01 rad
         // further right about base_link's z: yaw -0.61 with the same pitch, which is a rotation
         // of -0.01 about z applied after the nominal one (Rz(a) Rz(b) = Rz(a + b)); and it sits
@@ -344,12 +373,40 @@ mod tests {
     }
 
     #[test]
-    fn the_direction_of_travel_is_the_wheels_axis_in_the_imus_frame() {
-        let dir = tempfile::tempdir().unwrap();
-        let (report, truth) = (
-            dir.path().join("run_report.json"),
-            dir.path().join("t.json"),
+    fn the_antennas_offset_is_taken_in_the_imus_frame() {
+        let (_dir, report, truth) = files();
+        // A mast antenna published 0.25 m behind and 0.75 m above base_link, truly 1 cm further
+        // left; the IMU pitched 0.01 rad nose down. In the IMU's frame the true antenna lies at
+        // Ry(-0.01) (-0.25, 0.01, 0.75): x = -0.25 cos 0.01 - 0.75 sin 0.01 = -0.2574874,
+        // z = -0.25 sin 0.01 + 0.75 cos 0.01 = 0.7474625.
+        std::fs::write(
+            &truth,
+            r#"{"timing": {"gnss_latency_s": 0.08, "camera_latency_s": 0.04},
+                "imu_rotation_true": [0, 0.01, 0],
+                "antenna_nominal": [-0.25, 0, 0.75], "antenna_true": [-0.25, 0.01, 0.75]}"#,
+        )
+        .unwrap();
+        std::fs::write(&report, r#"{"mapping": {"calibration": {"gnss_time_offset": null, "gnss_lever_arm": {"x": {"estimate": -0.005, "sigma": 0.005}, "y": {"estimate": 0.011, "sigma": 0.004}, "z": {"estimate": 0.0, "sigma": 0.02}}}}}"#).unwrap();
+        let checks = check_calibration(&report, &truth).unwrap();
+        let names: Vec<_> = checks.iter().map(|c| c.quantity).collect();
+        assert_eq!(
+            names,
+            ["GNSS antenna x", "GNSS antenna y", "GNSS antenna z"]
         );
+        for (c, want) in checks.iter().zip([-0.0074874, 0.01, -0.0025375]) {
+            assert!((c.truth - want).abs() < 1e-6, "{c:?}");
+        }
+        // y: 0.011 against 0.01, a quarter of its σ.
+        assert!(
+            (checks[1].error_sigmas - 0.25).abs() < 1e-9,
+            "{:?}",
+            checks[1]
+        );
+    }
+
+    #[test]
+    fn the_direction_of_travel_is_the_wheels_axis_in_the_imus_frame() {
+        let (_dir, report, truth) = files();
         std::fs::write(&report, r#"{"mapping": {"calibration": {"gnss_time_offset": null, "travel_direction": {"left": {"estimate": 0.012, "sigma": 0.004}, "up": {"estimate": 0.0, "sigma": 0.001}}}}}"#).unwrap();
         let timing = r#""timing": {"gnss_latency_s": 0.08, "camera_latency_s": 0.04}"#;
         // An IMU turned 0.01 rad clockwise on its bracket: in its frame the wheels' axis lies

@@ -15,8 +15,8 @@
 //! of it; without one that keyframe has no attitude or heading factor, and the skip is counted.
 
 use gtsam_sys::{
-    FactorGraph, Factorization, ImuBias, ImuParams, Isam2, Isam2Params, Key, NavState, NoiseModel,
-    Preintegration, RobustKernel, Values,
+    FactorGraph, Factorization, GnssCalibration, ImuBias, ImuParams, Isam2, Isam2Params, Key,
+    NavState, NoiseModel, Preintegration, RobustKernel, Values,
 };
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
 use serde::Serialize;
@@ -249,6 +249,9 @@ pub struct LocalizationParams {
     factors: crate::config::Factors,
     /// The prior of the GNSS time offset, when the graph estimates it.
     gnss_time_offset: Option<ScalarPrior>,
+    /// σ per axis of the prior of the antenna's offset from its nominal lever arm (m), when the
+    /// graph estimates it.
+    gnss_lever_arm: Option<f64>,
     /// The AHRS heading's bias, when the graph estimates it (and has heading factors).
     heading_bias: Option<HeadingBias>,
     /// The direction of travel's prior, when the graph estimates it (and has non-holonomic
@@ -306,6 +309,8 @@ pub struct ScalarPrior {
 pub const GNSS_TIME_OFFSET: Key = Key::time_offset(0);
 /// The variable of the camera stamps' time offset (s).
 pub const CAMERA_TIME_OFFSET: Key = Key::time_offset(1);
+/// Where the GNSS antenna truly lies from its nominal lever arm (base_link, m).
+pub const GNSS_LEVER_ARM: Key = Key::mount_translation(1);
 /// Where the camera's optical centre truly lies from its nominal one (base_link, m).
 pub const CAMERA_TRANSLATION: Key = Key::mount_translation(0);
 /// The camera mount's rotation from its nominal one (a rotation vector in base_link, rad).
@@ -435,6 +440,7 @@ impl LocalizationParams {
                 // the direction of travel with the heading along a straight row: iSAM2's
                 // Cholesky then finds the relinearised system indefinite, QR does not.
                 factorization: if config.calibration.gnss_time_offset
+                    || config.calibration.gnss_lever_arm
                     || (config.calibration.camera_calibrated() && config.factors.landmarks)
                     || heading_bias.is_some()
                     || travel_direction.is_some()
@@ -450,6 +456,10 @@ impl LocalizationParams {
                 nominal: config.calibration.gnss_time_offset_nominal,
                 sigma: config.calibration.gnss_time_offset_sigma,
             }),
+            gnss_lever_arm: config
+                .calibration
+                .gnss_lever_arm
+                .then_some(config.calibration.gnss_lever_arm_sigma),
             heading_bias,
             travel_direction,
             wheel_odometry: config.factors.wheel_odometry.then(|| {
@@ -489,6 +499,9 @@ pub struct Localizer {
     bias: ImuBias,
     /// The GNSS time offset's latest estimate (its nominal value when not estimated), s.
     gnss_time_offset: f64,
+    /// The antenna's latest estimated offset from its nominal lever arm (zero when not
+    /// estimated), base_link, m.
+    gnss_lever_arm: Vector3<f64>,
     /// The AHRS heading bias's latest estimate (0 when not estimated), rad, and the keyframe
     /// its variables start at (the first with a heading).
     heading_bias: f64,
@@ -616,6 +629,7 @@ impl Localizer {
             },
             bias: ImuBias::default(),
             gnss_time_offset,
+            gnss_lever_arm: Vector3::zeros(),
             heading_bias: 0.0,
             heading_bias_from: None,
             pim: None,
@@ -655,6 +669,15 @@ impl Localizer {
     /// The GNSS time offset's prior, when the graph estimates it.
     pub fn gnss_time_offset_prior(&self) -> Option<ScalarPrior> {
         self.params.gnss_time_offset
+    }
+
+    /// σ per axis of the prior of the antenna's offset from its nominal lever arm, when the
+    /// graph estimates it.
+    pub fn gnss_lever_arm_prior(&self) -> Option<ScalarPrior> {
+        self.params.gnss_lever_arm.map(|sigma| ScalarPrior {
+            nominal: 0.0,
+            sigma,
+        })
     }
 
     /// The direction of travel's prior, when the graph estimates it.
@@ -1081,26 +1104,39 @@ impl Localizer {
 
     /// The factor of a fix at keyframe `k`, or after it (`through_motion`: at the instant the
     /// preintegration has reached, placed through the motion preintegrated since `k`); with the
-    /// GNSS time offset estimated, the antenna is taken back along its velocity by the offset.
+    /// GNSS time offset estimated, the antenna is taken back along its velocity by the offset,
+    /// and with the lever arm estimated, the antenna is its nominal one plus that offset.
     /// Through the motion, its noise is the fix's plus the preintegration's own position
     /// uncertainty, rotated into ENU (GTSAM orders that covariance rotation, position, velocity,
     /// in keyframe k's body frame).
     ///
     /// An RTK float fix's error persists for seconds; it would pull the time offset, and so the
-    /// whole trajectory along its track (along a straight row the two are one), so it is taken
-    /// back by the offset's current estimate instead, without informing it.
+    /// whole trajectory along its track (along a straight row the two are one), and the lever
+    /// arm, so it is taken back by the offset's current estimate and placed at the lever arm's
+    /// instead, without informing either.
     fn add_fix(&mut self, k: u64, through_motion: bool, fix: EnuFix) -> Result<(), MappingError> {
         let EnuFix {
             mut position,
             covariance,
             correlated,
         } = fix;
-        let offset_factor = self.params.gnss_time_offset.is_some() && !correlated;
-        if self.params.gnss_time_offset.is_some() && correlated {
-            position += self.predict()?.velocity * self.gnss_time_offset;
+        let calibration = if correlated {
+            GnssCalibration::default()
+        } else {
+            GnssCalibration {
+                time_offset: self.params.gnss_time_offset.map(|_| GNSS_TIME_OFFSET),
+                lever_arm: self.params.gnss_lever_arm.map(|_| GNSS_LEVER_ARM),
+            }
+        };
+        let mut antenna = self.mounts.gnss_antenna;
+        if correlated {
+            if self.params.gnss_time_offset.is_some() {
+                position += self.predict()?.velocity * self.gnss_time_offset;
+            }
+            antenna += self.gnss_lever_arm;
         }
+        let antenna = &antenna;
         let (keys, bias) = ((Key::pose(k), Key::velocity(k)), Key::bias(k));
-        let antenna = &self.mounts.gnss_antenna;
         let pim = self
             .pim
             .as_ref()
@@ -1119,12 +1155,12 @@ impl Localizer {
         ))?;
         let turning = self.turning();
         let graph = &mut self.pending;
-        match (offset_factor, through_motion) {
-            (false, true) => {
+        match (calibration.is_empty(), through_motion) {
+            (true, true) => {
                 graph.add_gps_preintegrated(keys, bias, pim, &position, antenna, &noise)?
             }
-            (false, false) => graph.add_gps_with_lever_arm(keys.0, &position, antenna, &noise)?,
-            (true, _) => {
+            (true, false) => graph.add_gps_with_lever_arm(keys.0, &position, antenna, &noise)?,
+            (false, _) => {
                 // At the keyframe itself the fix is placed through no motion at all.
                 let at_keyframe;
                 let motion = if through_motion {
@@ -1133,10 +1169,10 @@ impl Localizer {
                     at_keyframe = Preintegration::new(&self.params.imu, &self.bias)?;
                     &at_keyframe
                 };
-                graph.add_gps_time_offset(
+                graph.add_gps_antenna(
                     keys,
                     bias,
-                    GNSS_TIME_OFFSET,
+                    calibration,
                     motion,
                     &position,
                     antenna,
@@ -1148,8 +1184,8 @@ impl Localizer {
         Ok(())
     }
 
-    /// The consistency test of a fix against the IMU's prediction of the antenna at its stamp
-    /// (less the GNSS time offset's estimate):
+    /// The consistency test of a fix against the IMU's prediction of the antenna (at the lever
+    /// arm's estimate) at its stamp (less the GNSS time offset's estimate):
     /// the miss within `sigmas` of the combined σ of the fix and the prediction (at least
     /// `floor`). The prediction's σ comes from iSAM2's marginals of the last keyframe (its
     /// position; its heading and velocity carried over the time since) plus `drift` · t² of IMU
@@ -1166,7 +1202,8 @@ impl Localizer {
         predicted: &NavState,
     ) -> Result<bool, MappingError> {
         let gate = self.params.gnss_gate;
-        let antenna = predicted.pose * nalgebra::Point3::from(self.mounts.gnss_antenna);
+        let antenna =
+            predicted.pose * nalgebra::Point3::from(self.mounts.gnss_antenna + self.gnss_lever_arm);
         let miss = (position - antenna.coords + predicted.velocity * self.gnss_time_offset)
             .xy()
             .norm();
@@ -1362,6 +1399,15 @@ impl Localizer {
             self.pending_values
                 .insert(GNSS_TIME_OFFSET, &prior.nominal)?;
         }
+        if let Some(sigma) = p.gnss_lever_arm {
+            graph.add_prior_vector3(
+                GNSS_LEVER_ARM,
+                &Vector3::zeros(),
+                &sigma_noise(&[sigma; 3])?,
+            )?;
+            self.pending_values
+                .insert(GNSS_LEVER_ARM, &Vector3::zeros())?;
+        }
         self.tally.start = Some(source);
         self.state = NavState { pose, velocity };
         self.bias = ImuBias::default();
@@ -1523,6 +1569,9 @@ impl Localizer {
         self.bias = self.isam.estimate_of(Key::bias(k))?;
         if self.params.gnss_time_offset.is_some() {
             self.gnss_time_offset = self.isam.estimate_of(GNSS_TIME_OFFSET)?;
+        }
+        if self.params.gnss_lever_arm.is_some() {
+            self.gnss_lever_arm = self.isam.estimate_of(GNSS_LEVER_ARM)?;
         }
         if self.heading_bias_from.is_some() {
             self.heading_bias = self.isam.estimate_of(Key::heading_bias(k))?;

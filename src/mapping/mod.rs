@@ -26,8 +26,8 @@ use crate::perception::observations::Observation;
 use association::{AssociationParams, AssociationTally, Associator, CameraModel};
 use localization::{
     HeadingBias, LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts,
-    CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE, GNSS_TIME_OFFSET,
-    TRAVEL_DIRECTION, WHEEL_SCALE,
+    CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE, GNSS_LEVER_ARM,
+    GNSS_TIME_OFFSET, TRAVEL_DIRECTION, WHEEL_SCALE,
 };
 
 #[derive(Debug, thiserror::Error)]
@@ -124,6 +124,9 @@ pub struct MappingReport {
 pub struct CalibrationReport {
     /// How late the GNSS stamps were, s (`calibration.gnss_time_offset`).
     pub gnss_time_offset: Option<CalibrationEstimate>,
+    /// Where the GNSS antenna truly sits from its nominal lever arm, m
+    /// (`calibration.gnss_lever_arm`).
+    pub gnss_lever_arm: Option<TranslationEstimate>,
     /// How late the camera's stamps were, s (`calibration.camera_time_offset`; this and the
     /// camera's other calibrations are none without a landmark factor).
     pub camera_time_offset: Option<CalibrationEstimate>,
@@ -239,16 +242,23 @@ impl CalibrationReport {
                 far: format!("the {sensor} stamps are late by this, far from calibration.{key}_time_offset_nominal: check the driver's stamping"),
             });
         }
-        if let Some(t) = &self.camera_translation {
-            // Not z: the landmarks' heights are free, so it stays at its prior in any campaign.
+        // Not z: the landmarks' heights are free, and the antenna's height shows only through
+        // roll and pitch, so each stays at its prior in most campaigns.
+        for (what, translation, unobserved_because) in [
+            ("camera mount", &self.camera_translation, both_sides),
+            ("GNSS antenna", &self.gnss_lever_arm, "few turns"),
+        ] {
+            let Some(t) = translation else { continue };
             for (axis, estimate) in [("x", &t.x), ("y", &t.y)] {
                 quantities.push(Quantity {
-                    name: format!("the camera mount's {axis} offset"),
+                    name: format!("the {what}'s {axis} offset"),
                     estimate,
                     unit: " m",
                     scale: 1.0,
-                    unobserved_because: both_sides,
-                    far: "the camera sits this far from where /tf_static puts it: measure the mount again".into(),
+                    unobserved_because,
+                    far: format!(
+                        "the {what} sits this far from where /tf_static puts it: measure it again"
+                    ),
                 });
             }
         }
@@ -731,6 +741,10 @@ impl Backend {
                     prior,
                 }))
             };
+        if let Some(prior) = self.localizer.gnss_lever_arm_prior() {
+            let [x, y, z] = vector(GNSS_LEVER_ARM, prior)?;
+            report.calibration.gnss_lever_arm = Some(TranslationEstimate { x, y, z });
+        }
         if let Some(prior) = camera.translation {
             let [x, y, z] = vector(CAMERA_TRANSLATION, prior)?;
             report.calibration.camera_translation = Some(TranslationEstimate { x, y, z });

@@ -186,6 +186,18 @@ fn map_writes_every_output_and_the_back_end_reruns_alone() {
             "{quantity}: truth {latency} s, error {expected} s in:\n{rows}"
         );
     }
+    // The antenna's lever arm beside the sidecar's (its x and y hardly observed on a straight
+    // drive, so not its value).
+    let lever = &report["mapping"]["calibration"]["gnss_lever_arm"];
+    for axis in ["x", "y", "z"] {
+        let estimate = lever[axis]["estimate"].as_f64().unwrap();
+        assert!(
+            rows.lines()
+                .any(|l| l.starts_with(&format!("GNSS antenna {axis}"))
+                    && l.contains(&format!("{:.2} cm", estimate * 1e2))),
+            "GNSS antenna {axis} at {estimate} m in:\n{rows}"
+        );
+    }
     // Every message of every topic accounted for: 121 frames, the camera info said once and
     // repeated 120 times, the ground-truth masks read by no role.
     for (topic, a) in report["run"]["messages"].as_object().unwrap() {

@@ -10,7 +10,9 @@ use vinept::io::sensors::ImuSample;
 use vinept::landmarks::LandmarkClass;
 use vinept::mapping::association::CameraModel;
 use vinept::mapping::localization::{SensorMounts, StartOrientation};
-use vinept::mapping::{map_traverse, Backend, MapResult, MappingError, TraverseInputs};
+use vinept::mapping::{
+    map_traverse, Backend, MapResult, MappingError, TranslationEstimate, TraverseInputs,
+};
 use vinept::sim::campaign::{CameraSpec, CampaignSpec};
 use vinept::sim::synthetic::{synthetic_traverse, SyntheticOptions, SyntheticTraverse};
 
@@ -85,14 +87,17 @@ fn run_told(
     )
 }
 
-/// The configuration for the synthetic traverse's fixes, stamped at the epoch they measured: the
-/// GNSS time offset is not estimated. Tests of other mechanisms use it, so that the offset's own
-/// wander along a straight minute, where it is one with an along-track shift of the trajectory,
-/// does not blur what they measure (`the_gnss_time_offset_follows_how_late_the_stamps_are`
-/// tests the offset itself).
-fn on_time() -> Config {
+/// The configuration for the synthetic traverse's fixes, stamped at the epoch they measured, of
+/// an antenna where the mapper is told: neither the GNSS time offset nor the lever arm is
+/// estimated. Tests of other mechanisms use it, so that these variables' own wander along a
+/// straight minute, where each is one with a shift of the trajectory (and with a camera
+/// further forward, or late), does not blur what they measure
+/// (`the_gnss_time_offset_follows_how_late_the_stamps_are` and
+/// `the_gnss_lever_arm_follows_where_the_antenna_sits` test them).
+fn gnss_as_told() -> Config {
     let mut config = Config::default();
     config.calibration.gnss_time_offset = false;
+    config.calibration.gnss_lever_arm = false;
     config
 }
 
@@ -192,10 +197,33 @@ fn trajectory_only_with(
     })
 }
 
+/// A mount translation's estimate, each axis with its σ, in cm.
+fn in_cm(t: &TranslationEstimate) -> String {
+    format!(
+        "x {:.2} ± {:.2} cm, y {:.2} ± {:.2} cm, z {:.2} ± {:.2} cm",
+        t.x.estimate * 1e2,
+        t.x.sigma * 1e2,
+        t.y.estimate * 1e2,
+        t.y.sigma * 1e2,
+        t.z.estimate * 1e2,
+        t.z.sigma * 1e2
+    )
+}
+
 /// The same over the first `duration` seconds, with the wheel odometry `strip` leaves.
 fn trajectory_over(
     duration: f64,
+    config: Config,
+    strip: impl Fn(&mut SyntheticTraverse),
+) -> (MapResult, SyntheticTraverse) {
+    trajectory_told(duration, config, Vector3::zeros(), strip)
+}
+
+/// The same, the mapper told an antenna `antenna_off` from where it truly sits.
+fn trajectory_told(
+    duration: f64,
     mut config: Config,
+    antenna_off: Vector3<f64>,
     strip: impl Fn(&mut SyntheticTraverse),
 ) -> (MapResult, SyntheticTraverse) {
     let spec = february();
@@ -210,7 +238,7 @@ fn trajectory_over(
     config.factors.landmarks = false;
     let mounts = SensorMounts {
         imu: Isometry3::identity(),
-        gnss_antenna: Vector3::from(spec.gnss.antenna),
+        gnss_antenna: Vector3::from(spec.gnss.antenna) + antenna_off,
     };
     let camera = CameraModel {
         mount: spec.camera.optical_mount(),
@@ -304,7 +332,7 @@ fn without_orientation(truth: &mut SyntheticTraverse) {
 fn a_raw_imu_starts_from_gravity_and_the_course_of_the_fixes() {
     // No AHRS orientation and no magnetometer: roll and pitch from gravity, the heading from the
     // fixes once the rover (starting at rest) has driven a metre, no attitude or heading factor.
-    let (map, truth) = trajectory_only_with(on_time(), |t| {
+    let (map, truth) = trajectory_only_with(gnss_as_told(), |t| {
         without_orientation(t);
         t.magnetic.clear();
     });
@@ -420,7 +448,7 @@ fn isam2s_running_estimate_is_at_the_optimum_levenberg_marquardt_finds() {
         let r = map.unwrap().report.refinement;
         (r.error_before, r.error_after)
     };
-    let mut config = on_time();
+    let mut config = gnss_as_told();
     config.factors.landmarks = false;
     let (isam2, lm) = error_ratio(&config);
     // A bias never relinearised (0.1 m/s² is five times its prior σ) leaves iSAM2 far off.
@@ -428,9 +456,7 @@ fn isam2s_running_estimate_is_at_the_optimum_levenberg_marquardt_finds() {
     let (stale, stale_lm) = error_ratio(&config);
     eprintln!("graph error at iSAM2's estimate {isam2:.1}, after LM {lm:.1}; bias threshold 0.1: {stale:.1} and {stale_lm:.1}");
     assert!(isam2 < 1.05 * lm, "iSAM2 {isam2} against LM {lm}");
-    // 525 against 179 measured (178.9 against 178.8 with the default thresholds). It was more
-    // than tenfold before the fixes between keyframes entered the graph: they hold the
-    // trajectory where a stale bias lets it drift, and add their own error to the optimum's.
+    // 11 305 against 177 measured (177.0 against 176.8 with the default thresholds).
     assert!(
         stale > 2.0 * stale_lm,
         "the old thresholds were not far off: {stale} against {stale_lm}"
@@ -666,9 +692,9 @@ fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
         };
         map_traverse(config, mounts.clone(), camera.clone(), inputs, |_, _| {}).unwrap()
     };
-    let down_weighted = map_with(&on_time());
+    let down_weighted = map_with(&gnss_as_told());
     // A correlation time shorter than the fixes' interval: each float fix counts as independent.
-    let mut config = on_time();
+    let mut config = gnss_as_told();
     config.localization.gps_correlation_time = 1e-3;
     let independent = map_with(&config);
     let (a, b) = (
@@ -925,6 +951,44 @@ fn the_gnss_time_offset_follows_how_late_the_stamps_are() {
 }
 
 #[test]
+fn the_gnss_lever_arm_follows_where_the_antenna_sits() {
+    // The first row of February and the headland turn into the next, the mapper told an antenna
+    // 4 cm ahead of and 4 cm left of where it truly sits on its mast (twice the prior's σ).
+    // Along the row the offset is one with a shift of the trajectory; the turn swings it round.
+    const DURATION: f64 = 180.0;
+    let told = Vector3::new(0.04, 0.04, 0.0);
+    let run = |estimate: bool| {
+        let mut config = gnss_as_told();
+        config.calibration.gnss_lever_arm = estimate;
+        trajectory_told(DURATION, config, told, |_| {})
+    };
+    let (estimated, truth) = run(true);
+    let (unestimated, _) = run(false);
+    let t = estimated
+        .report
+        .calibration
+        .gnss_lever_arm
+        .expect("estimated");
+    eprintln!("GNSS antenna off {} (told +4, +4, 0)", in_cm(&t));
+    assert!(unestimated.report.calibration.gnss_lever_arm.is_none());
+    let (rms_estimated, _) = trajectory_rms(&estimated, &truth);
+    let (rms_unestimated, _) = trajectory_rms(&unestimated, &truth);
+    eprintln!(
+        "told the antenna 5.7 cm off, horizontal RMS: {rms_estimated:.4} m with the lever arm estimated, {rms_unestimated:.4} m without"
+    );
+    // One turn in three minutes, with fixes of 1-2 cm wandering over minutes: the data's σ is
+    // about the prior's, so the estimate goes more than half way to the truth.
+    for (axis, e) in [("x", &t.x), ("y", &t.y)] {
+        assert!(e.sigma < 0.75 * e.prior.sigma, "{axis}: {e:?}");
+        assert!((e.estimate + 0.04).abs() < 0.02, "{axis}: {e:?}");
+    }
+    assert!(
+        rms_estimated < rms_unestimated * 0.75,
+        "{rms_estimated} vs {rms_unestimated}"
+    );
+}
+
+#[test]
 fn the_direction_of_travel_follows_how_the_imu_is_mounted() {
     // February's first rows and headland turns, with no side-slip: once with the IMU as
     // /tf_static has it, once turned 1° clockwise (yaw) and 0.5° nose down (pitch, about y)
@@ -1011,7 +1075,7 @@ fn the_camera_time_offset_follows_how_late_the_frames_are() {
         ..SyntheticOptions::default()
     };
     let run = |late_ns: u64, estimate: bool| {
-        let mut config = on_time();
+        let mut config = gnss_as_told();
         config.calibration.camera_time_offset = estimate;
         let (map, truth) = run_on(&spec, &config, &options, |truth| {
             for o in &mut truth.observations {
@@ -1079,7 +1143,7 @@ fn the_camera_mount_and_depth_scale_follow_how_the_camera_is_set_up() {
         ..SyntheticOptions::default()
     };
     let run = |spec: &CampaignSpec, depth: f64, estimate: bool| {
-        let mut config = on_time();
+        let mut config = gnss_as_told();
         config.calibration.camera_rotation = estimate;
         config.calibration.depth_scale = estimate;
         let (map, truth) = run_told(spec, &nominal, &config, &options, |truth| {
@@ -1166,7 +1230,7 @@ fn the_camera_translation_follows_where_the_camera_sits() {
         ..SyntheticOptions::default()
     };
     let run = |spec: &CampaignSpec, estimate: bool| {
-        let mut config = on_time();
+        let mut config = gnss_as_told();
         config.calibration.camera_translation = estimate;
         let (map, truth) = run_told(spec, &nominal, &config, &options, |_| {});
         (map.unwrap(), truth)
@@ -1177,15 +1241,7 @@ fn the_camera_translation_follows_where_the_camera_sits() {
     let translation = |m: &MapResult| m.report.calibration.camera_translation.expect("estimated");
     let (a, b) = (translation(&exact), translation(&set_up));
     for (name, t) in [("as told", &a), ("shifted", &b)] {
-        eprintln!(
-            "camera {name}: x {:.2} ± {:.2} cm, y {:.2} ± {:.2} cm, z {:.2} ± {:.2} cm",
-            t.x.estimate * 1e2,
-            t.x.sigma * 1e2,
-            t.y.estimate * 1e2,
-            t.y.sigma * 1e2,
-            t.z.estimate * 1e2,
-            t.z.sigma * 1e2
-        );
+        eprintln!("camera {name}: {}", in_cm(t));
     }
     // Measured: x 0.41 and 3.08 cm (σ 0.3), y 0.02 and -1.82 cm (σ 0.5); z, which only the
     // landmarks' heights see, stays at its prior.
