@@ -4,7 +4,9 @@
 //! keyframes is placed through the IMU motion preintegrated since the keyframe before it, so a
 //! 5–10 Hz receiver is used in full while keyframes stay half a second apart. When the campaign
 //! has wheel odometry, its twist is integrated and between each two keyframes the length the
-//! wheels rolled enters as a wheel factor, with the wheels' distance scale as a variable.
+//! wheels rolled enters as a wheel factor, with the wheels' distance scale as a variable. The
+//! fixes' time offset and the antenna's offset from its nominal lever arm may be variables too
+//! (`calibration.gnss_time_offset`, `calibration.gnss_lever_arm`), each shared by every fix.
 //!
 //! Sensor samples must arrive in stamp order. The graph starts at a valid GNSS fix with the
 //! rover's orientation from, in order: an AHRS orientation of that instant; roll and pitch from
