@@ -29,6 +29,14 @@ struct Translation {
     z: Estimate,
 }
 
+/// A translation's x, y and z estimates, each none when it was not estimated.
+fn axes(t: Option<Translation>) -> (Option<Estimate>, Option<Estimate>, Option<Estimate>) {
+    match t {
+        Some(t) => (Some(t.x), Some(t.y), Some(t.z)),
+        None => (None, None, None),
+    }
+}
+
 #[derive(Deserialize)]
 struct TravelDirection {
     left: Estimate,
@@ -136,10 +144,7 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
             .zip(t.camera_mount_true.as_ref())
             .map(|(nominal, truth)| truth.translation[i] - nominal.translation[i])
     };
-    let (x, y, z) = match c.camera_translation {
-        Some(t) => (Some(t.x), Some(t.y), Some(t.z)),
-        None => (None, None, None),
-    };
+    let (x, y, z) = axes(c.camera_translation);
     // The true antenna from the nominal one in the IMU's frame (the graph's base_link: the IMU
     // turned by its nominal mount), Mᵀ l_true - l_nominal: an IMU turned by a degree moves a
     // mast's antenna by a centimetre there.
@@ -155,10 +160,7 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
             imu.inverse() * nalgebra::Vector3::from(truth) - nalgebra::Vector3::from(nominal)
         });
     let antenna_axis = |i: usize| antenna.map(|a| a[i]);
-    let (ax, ay, az) = match c.gnss_lever_arm {
-        Some(t) => (Some(t.x), Some(t.y), Some(t.z)),
-        None => (None, None, None),
-    };
+    let (ax, ay, az) = axes(c.gnss_lever_arm);
     // The wheels' axis in the IMU's frame (the graph's base_link), Mᵀ x: the direction of
     // travel's angles to the left of the IMU's x and above it.
     let travel = t.imu_rotation_true.map(|[r, p, y]| {
