@@ -264,18 +264,24 @@ pub fn read_seen_geojson(
         .collect())
 }
 
-/// Each feature's [`FRAMES_VISIBLE`] property, in the order [`read_geojson`] reads them (None
-/// where a feature has none, e.g. in a surveyed file).
-pub fn frames_visible(path: &Path) -> Result<Vec<Option<u64>>, GeoJsonError> {
+/// A GeoJSON file as plain JSON, for the properties and members [`read_geojson`] does not read.
+pub fn read_json(path: &Path) -> Result<JsonValue, GeoJsonError> {
     let shown = path.display().to_string();
     let text = std::fs::read_to_string(path).map_err(|source| GeoJsonError::Io {
         path: shown.clone(),
         source,
     })?;
-    let json: JsonValue = serde_json::from_str(&text).map_err(|e| GeoJsonError::Parse {
-        path: shown.clone(),
+    serde_json::from_str(&text).map_err(|e| GeoJsonError::Parse {
+        path: shown,
         message: e.to_string(),
-    })?;
+    })
+}
+
+/// Each feature's [`FRAMES_VISIBLE`] property, in the order [`read_geojson`] reads them (None
+/// where a feature has none, e.g. in a surveyed file).
+pub fn frames_visible(path: &Path) -> Result<Vec<Option<u64>>, GeoJsonError> {
+    let shown = path.display().to_string();
+    let json = read_json(path)?;
     let features = json["features"]
         .as_array()
         .ok_or_else(|| GeoJsonError::Parse {

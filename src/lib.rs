@@ -13,6 +13,7 @@ pub mod geo;
 pub mod inventory;
 pub mod io;
 pub mod landmarks;
+pub mod localize;
 pub mod mapping;
 pub mod output;
 pub mod perception;

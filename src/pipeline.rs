@@ -61,6 +61,14 @@ pub enum Front {
     TrajectoryOnly,
 }
 
+/// Whether the back-end needs the campaign's GNSS fixes: mapping starts at one and takes its
+/// datum from it; a localisation against a map without GNSS does not.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GnssNeed {
+    Required,
+    NotUsed,
+}
+
 /// Progress of the long phases: (phase, done, total); total 0 when unknown.
 pub type Progress<'a> = &'a (dyn Fn(&'static str, u64, u64) + Sync);
 
@@ -330,7 +338,8 @@ pub fn map_campaign(
     front: &Front,
     progress: Progress,
 ) -> Result<MapRun, PipelineError> {
-    let perceived = perceive_campaign(config, path, overrides, front, progress)?;
+    let perceived =
+        perceive_campaign(config, path, overrides, front, GnssNeed::Required, progress)?;
     map_perceived(config, perceived, progress)
 }
 
@@ -358,6 +367,7 @@ pub fn perceive_campaign(
     path: &Path,
     overrides: &BTreeMap<Role, String>,
     front: &Front,
+    gnss: GnssNeed,
     progress: Progress,
 ) -> Result<Perceived, PipelineError> {
     let started = Instant::now();
@@ -375,7 +385,11 @@ pub fn perceive_campaign(
             .collect::<Vec<_>>()
             .join(", ")
     };
-    for role in [Role::Imu, Role::Gnss] {
+    let required: &[Role] = match gnss {
+        GnssNeed::Required => &[Role::Imu, Role::Gnss],
+        GnssNeed::NotUsed => &[Role::Imu],
+    };
+    for &role in required {
         if !roles.contains_key(&role) {
             return Err(input_error(
                 path,
@@ -437,7 +451,7 @@ pub fn perceive_campaign(
     if sensors.imu.is_empty() {
         return Err(none_usable(Role::Imu, &sensor_stream));
     }
-    if sensors.gnss.is_empty() {
+    if sensors.gnss.is_empty() && gnss == GnssNeed::Required {
         return Err(none_usable(Role::Gnss, &sensor_stream));
     }
 
@@ -530,6 +544,35 @@ pub fn map_perceived(
     perceived: Perceived,
     progress: Progress,
 ) -> Result<MapRun, PipelineError> {
+    let (result, report, observations) = run_back_end(
+        config,
+        perceived,
+        progress,
+        |mounts, camera, inputs, progress| map_traverse(config, mounts, camera, inputs, progress),
+        |result| result,
+    )?;
+    Ok(MapRun {
+        result,
+        report,
+        observations,
+    })
+}
+
+/// A back-end over what was perceived: the sensors' mounts found, `back_end` run on them and
+/// on the traverse's inputs, and the run report made (with the warnings of the input, the
+/// perception and the back-end's `result_of` its outcome).
+pub(crate) fn run_back_end<R>(
+    config: &Config,
+    perceived: Perceived,
+    progress: Progress,
+    back_end: impl FnOnce(
+        SensorMounts,
+        CameraModel,
+        TraverseInputs,
+        &mut dyn FnMut(u64, u64),
+    ) -> Result<R, MappingError>,
+    result_of: impl Fn(&R) -> &MapResult,
+) -> Result<(R, RunReport, Vec<Observation>), PipelineError> {
     let Perceived {
         path,
         started,
@@ -631,21 +674,21 @@ pub fn map_perceived(
         wheels: &sensors.wheels,
         observations: &observations,
     };
-    let result = map_traverse(
-        config,
+    let outcome = back_end(
         mounts,
         CameraModel {
             mount: camera,
             intrinsics,
         },
         inputs,
-        |done, total| progress("mapping", done, total),
+        &mut |done, total| progress("mapping", done, total),
     )
     .map_err(|source| PipelineError::Mapping {
         path: path.to_path_buf(),
         source,
     })?;
     timings.insert("backend".to_string(), t.elapsed().as_secs_f64());
+    let result = result_of(&outcome);
     warnings.extend(result.report.localization.warnings(config));
     warnings.extend(result.report.calibration.warnings());
     let wall = started.elapsed().as_secs_f64();
@@ -681,11 +724,7 @@ pub fn map_perceived(
         real_time_factor: if wall > 0.0 { traverse_s / wall } else { 0.0 },
         warnings,
     };
-    Ok(MapRun {
-        result,
-        report,
-        observations,
-    })
+    Ok((outcome, report, observations))
 }
 
 /// The file every map run writes into `dir`: the map files, `map.png` (with `ground_truth`

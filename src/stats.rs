@@ -23,6 +23,13 @@ pub fn quantile(sorted: &[f64], q: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
+/// One step of a first-order Gauss–Markov process of stationary σ and correlation time `tau`
+/// over `dt` (same unit), driven by the standard normal draw `w`.
+pub fn gauss_markov(x: f64, sigma: f64, tau: f64, dt: f64, w: f64) -> f64 {
+    let phi = (-dt / tau).exp();
+    phi * x + sigma * (1.0 - phi * phi).sqrt() * w
+}
+
 #[cfg(test)]
 mod tests {
     #[test]

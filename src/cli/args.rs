@@ -126,13 +126,20 @@ fn parse_topic(arg: &str) -> Result<(Role, String), String> {
     Ok((role, name.to_string()))
 }
 
-pub fn parse_datum(arg: &str) -> Result<vinept::geo::Datum, String> {
+/// Three finite numbers separated by commas, named `names` (e.g. "E,N,YAW") in the error.
+pub fn parse_three(arg: &str, names: &str) -> Result<[f64; 3], String> {
     let values: Vec<f64> = arg
         .split(',')
         .map(|v| v.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
         .collect::<Option<_>>()
-        .ok_or("expected three numbers LAT,LON,ALT")?;
-    match values[..] {
+        .ok_or_else(|| format!("expected three numbers {names}"))?;
+    values
+        .try_into()
+        .map_err(|_| format!("expected three numbers {names}"))
+}
+
+pub fn parse_datum(arg: &str) -> Result<vinept::geo::Datum, String> {
+    match parse_three(arg, "LAT,LON,ALT")? {
         [lat, lon, alt] if lat.abs() <= 90.0 && lon.abs() <= 180.0 => {
             Ok(vinept::geo::Datum(vinept::geo::Geodetic { lat, lon, alt }))
         }

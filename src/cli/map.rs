@@ -5,10 +5,11 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use vinept::config::{Config, FrameSelection, ReferencePoint};
 use vinept::output::set::OutputSet;
-use vinept::pipeline::{map_perceived, perceive_campaign, write_run, Front};
+use vinept::pipeline::{map_perceived, perceive_campaign, write_run, Front, GnssNeed};
 
 use super::args::{campaign_name, RecordingArgs, TopicArgs};
 use super::progress::PhaseBar;
+use super::run_set::{commit_or_keep, write_observations};
 
 /// Map a campaign: perception, factor-graph localisation and landmark mapping, refinement.
 /// Writes into DIR: map.geojson, map.csv, trajectory.csv / .tum / .geojson, rows.geojson,
@@ -146,18 +147,10 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
         path,
         &args.topics.overrides(config),
         &front,
+        GnssNeed::Required,
         &progress,
     )?;
-    let mut files = Vec::new();
-    if let Front::Model { .. } = front {
-        // The observations, for a later `--observations` run of the back-end alone; written
-        // first, so that a back-end or a write that fails later does not lose them.
-        let csv_path = set.dir().join(vinept::perception::observations::FILE);
-        let observations = vinept::perception::observations::to_csv(&perceived.observations);
-        vinept::files::write_atomic(&csv_path, observations.as_bytes())
-            .with_context(|| format!("writing {}", csv_path.display()))?;
-        files.push(csv_path);
-    }
+    let mut files = write_observations(&set, &front, &perceived.observations)?;
     let written = map_perceived(config, perceived, &progress)
         .map_err(anyhow::Error::from)
         .and_then(|run| {
@@ -169,20 +162,10 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
                 &name,
                 config,
             )?);
-            Ok(run)
+            Ok((run, files))
         });
     phases.bar.finish_and_clear();
-    let run = match written {
-        Ok(run) => run,
-        Err(e) if matches!(front, Front::Model { .. }) => {
-            let kept = set.keep_incomplete()?;
-            let csv = kept.join(vinept::perception::observations::FILE);
-            return Err(e.context(format!("{} is unchanged; the observations are kept in {}: map them again with --observations {}", out.display(), csv.display(), csv.display())));
-        }
-        Err(e) => return Err(e),
-    };
-    let files: Vec<PathBuf> = files.iter().map(|f| set.final_path(f)).collect();
-    set.commit()?;
+    let (run, files) = commit_or_keep(set, &out, &front, written, "map them again")?;
 
     let r = &run.result.report;
     let by_class: Vec<String> = r

@@ -8,11 +8,13 @@ mod doctor;
 mod eval;
 mod inspect;
 mod inventory;
+mod localize;
 mod map;
 mod perceive;
 mod preview;
 mod progress;
 mod regression;
+mod run_set;
 mod simulate;
 
 use std::path::PathBuf;
@@ -43,6 +45,7 @@ enum Command {
     Perceive(perceive::Args),
     Detect(detect::Args),
     Map(map::Args),
+    Localize(localize::Args),
     Inventory(inventory::Args),
     Eval(eval::Args),
     Regression(regression::Args),
@@ -55,6 +58,7 @@ impl Command {
         match self {
             Command::Perceive(a) => Some(&a.recording.model),
             Command::Map(a) => Some(&a.recording.model),
+            Command::Localize(a) => Some(a.model()),
             Command::Detect(a) => Some(&a.model),
             Command::Regression(a) => Some(&a.model),
             Command::Eval(a) => a.model(),
@@ -79,6 +83,7 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Perceive(args) => perceive::run(&config, args),
         Command::Detect(args) => detect::run(&config, args),
         Command::Map(args) => map::run(config, args),
+        Command::Localize(args) => localize::run(&config, args),
         Command::Inventory(args) => inventory::run(&config, args),
         Command::Eval(args) => eval::run(&config, args),
         Command::Regression(args) => regression::run(&config, args),

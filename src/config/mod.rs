@@ -304,6 +304,22 @@ pub struct Inventory {
     pub min_trunks: usize,
 }
 
+/// `vinept localize`: association with a prior map, the start, degraded GNSS, change hints.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Localize {
+    pub gate_probability: f64,
+    pub map_sigma: f64,
+    pub model_sigma: f64,
+    pub height_sigma: f64,
+    pub start_sigma: f64,
+    pub start_up_sigma: f64,
+    pub start_yaw_sigma: f64,
+    pub degraded_correlation_time: f64,
+    pub change_range: f64,
+    pub change_min_keyframes: usize,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Eval {
@@ -432,6 +448,7 @@ pub struct Config {
     pub refinement: Refinement,
     pub rows: Rows,
     pub inventory: Inventory,
+    pub localize: Localize,
     pub eval: Eval,
     pub plot: Plot,
     pub isam2: Isam2,
@@ -677,6 +694,17 @@ impl Config {
             ),
             ("rows.gap", self.rows.gap),
             ("inventory.tolerance", self.inventory.tolerance),
+            ("localize.map_sigma", self.localize.map_sigma),
+            ("localize.model_sigma", self.localize.model_sigma),
+            ("localize.height_sigma", self.localize.height_sigma),
+            ("localize.start_sigma", self.localize.start_sigma),
+            ("localize.start_up_sigma", self.localize.start_up_sigma),
+            ("localize.start_yaw_sigma", self.localize.start_yaw_sigma),
+            (
+                "localize.degraded_correlation_time",
+                self.localize.degraded_correlation_time,
+            ),
+            ("localize.change_range", self.localize.change_range),
             ("eval.gate_pole", self.eval.gate_pole),
             ("eval.gate_trunk", self.eval.gate_trunk),
             ("input.pair_tolerance", self.input.pair_tolerance),
@@ -711,6 +739,12 @@ impl Config {
                 "must be within ±1 s (a stamp farther off is a clock, not a latency: input.max_stamp_offset)",
             )?;
         }
+        check(
+            self.localize.gate_probability > 0.0 && self.localize.gate_probability < 1.0,
+            "localize.gate_probability",
+            self.localize.gate_probability.to_string(),
+            "must be in (0, 1)",
+        )?;
         check(
             self.inventory.tolerance < 0.5,
             "inventory.tolerance",

@@ -11,12 +11,13 @@ use std::collections::BTreeMap;
 use gtsam_sys::{
     BearingRangeMeasurement, CameraCalibration, CameraObservation, Key, NoiseModel, RobustKernel,
 };
-use nalgebra::{Isometry3, Matrix3, Vector3};
+use nalgebra::{Isometry3, Matrix3, Matrix6, Vector3};
 use serde::Serialize;
 
 use super::localization::{
     Localizer, ScalarPrior, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
 };
+use super::prior_map::{match_track, Match, MatchParams, MatchTally, PriorMap, UnmappedTrack};
 use super::MappingError;
 use crate::config::{Config, ReferencePoint};
 use crate::io::sensors::CameraIntrinsics;
@@ -189,6 +190,9 @@ pub struct LandmarkVariable {
     pub position: Vector3<f64>,
     pub observations: usize,
     pub tracks: usize,
+    /// Whether the variable is in the graph yet (a prior map's landmark joins at its first
+    /// match).
+    pub in_graph: bool,
 }
 
 impl LandmarkVariable {
@@ -232,10 +236,29 @@ pub struct AssociationTally {
     pub commits_merged: u64,
 }
 
+/// Where a committed track's factors go.
+enum Target {
+    /// To the landmark of its class within d_merge, else to a new one (mapping).
+    MergedOrNew,
+    /// To the one landmark of a prior map it matches (localisation; see [`super::prior_map`]).
+    PriorMap(PriorMapTarget),
+}
+
+struct PriorMapTarget {
+    map: PriorMap,
+    params: MatchParams,
+    tally: MatchTally,
+    unmapped: Vec<UnmappedTrack>,
+    /// The marginal (6 × 6) of a keyframe's pose, once computed since the latest update:
+    /// (keyframe, the latest keyframe then, marginal).
+    pose_covariance: Option<(u64, u64, Matrix6<f64>)>,
+}
+
 /// The association stage: track buffers and the landmark variables made so far.
 pub struct Associator {
     params: AssociationParams,
     camera: CameraModel,
+    target: Target,
     buffers: BTreeMap<u64, TrackBuffer>,
     pub landmarks: Vec<LandmarkVariable>,
     pub tally: AssociationTally,
@@ -296,9 +319,53 @@ impl Associator {
             params,
             camera,
             buffers: BTreeMap::new(),
+            target: Target::MergedOrNew,
             landmarks: Vec::new(),
             tally: AssociationTally::default(),
             camera_calibration_added: false,
+        }
+    }
+
+    /// The association of a localisation against `map`: each committed track goes to the map
+    /// landmark it matches, whose variable (landmark j of the map is `Key::landmark(j)`) joins
+    /// the graph with its prior at the first match.
+    pub fn with_prior_map(
+        params: AssociationParams,
+        camera: CameraModel,
+        map: PriorMap,
+        match_params: MatchParams,
+    ) -> Associator {
+        let landmarks = map
+            .landmarks
+            .iter()
+            .enumerate()
+            .map(|(j, l)| LandmarkVariable {
+                key: PriorMap::key(j),
+                votes: [0.0; 2],
+                position: l.enu,
+                observations: 0,
+                tracks: 0,
+                in_graph: false,
+            })
+            .collect();
+        Associator {
+            target: Target::PriorMap(PriorMapTarget {
+                map,
+                params: match_params,
+                tally: MatchTally::default(),
+                unmapped: Vec::new(),
+                pose_covariance: None,
+            }),
+            landmarks,
+            ..Associator::new(params, camera)
+        }
+    }
+
+    /// The prior map's account and its unmatched tracks, when localising against one.
+    pub fn prior_map(&self) -> Option<(&PriorMap, &MatchTally, &[UnmappedTrack])> {
+        match &self.target {
+            Target::PriorMap(t) => Some((&t.map, &t.tally, &t.unmapped)),
+            Target::MergedOrNew => None,
         }
     }
 
@@ -384,7 +451,7 @@ impl Associator {
         };
         let here = base.translation.vector;
         for landmark in &mut self.landmarks {
-            if (landmark.position - here).norm() < REFRESH_RADIUS {
+            if landmark.in_graph && (landmark.position - here).norm() < REFRESH_RADIUS {
                 landmark.position = localizer.isam.estimate_of(landmark.key)?;
             }
         }
@@ -449,6 +516,15 @@ impl Associator {
         Ok(())
     }
 
+    pub fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+
+    /// d_merge of `class`, m.
+    pub fn merge_distance(&self, class: LandmarkClass) -> f64 {
+        self.params.merge_distance(class)
+    }
+
     /// The nearest landmark of `class` whose xy lies within d_merge of `p`.
     fn merge_target(&self, class: LandmarkClass, p: &Vector3<f64>) -> Option<usize> {
         let limit = self.params.merge_distance(class);
@@ -460,6 +536,98 @@ impl Associator {
             .filter(|&(_, d)| d < limit)
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|(i, _)| i)
+    }
+
+    /// The prior map's landmark a committed track (its kept observations `records`) matches,
+    /// put into the graph with its prior at its first match; None when the track matched none
+    /// or several (counted, and kept as a change hint when none). The track's position is taken
+    /// through the current estimates of its keyframes, which the matches since it was seen have
+    /// corrected, and its uncertainty through the marginal of its last keyframe's pose.
+    fn match_prior(
+        &mut self,
+        localizer: &mut Localizer,
+        class: LandmarkClass,
+        records: &[&Record],
+    ) -> Result<Option<usize>, MappingError> {
+        let Target::PriorMap(target) = &mut self.target else {
+            unreachable!("only a prior map's association matches")
+        };
+        let mut poses: BTreeMap<u64, Isometry3<f64>> = BTreeMap::new();
+        let mut worlds = Vec::with_capacity(records.len());
+        for r in records {
+            let pose = match poses.get(&r.keyframe) {
+                Some(p) => *p,
+                None => {
+                    let p: Isometry3<f64> = localizer.isam.estimate_of(Key::pose(r.keyframe))?;
+                    poses.insert(r.keyframe, p);
+                    p
+                }
+            };
+            worlds.push((pose * nalgebra::Point3::from(r.point)).coords);
+        }
+        let position = component_median(&worlds);
+        let (&keyframe, &base) = poses.iter().next_back().expect("a track has observations");
+        let latest = localizer
+            .latest_pose()
+            .map_or((0, 0), |(k, _)| (k.index, k.stamp));
+        let pose_covariance = match target.pose_covariance {
+            Some((k, at, c)) if k == keyframe && at == latest.0 => c,
+            _ => {
+                let c = localizer.isam.marginal_covariance(Key::pose(keyframe))?;
+                let c = Matrix6::from_fn(|r, col| c[(r, col)]);
+                target.pose_covariance = Some((keyframe, latest.0, c));
+                c
+            }
+        };
+        let stamp = latest.1;
+        // The point moves with the pose: δℓ = R δt − R [b]× δθ, b the point in the pose's frame
+        // (GTSAM's Pose3 tangent is [rotation; translation] in the body frame).
+        let r = base.rotation.to_rotation_matrix().into_inner();
+        let b = base.inverse_transform_point(&position.into()).coords;
+        let mut jacobian = nalgebra::Matrix3x6::zeros();
+        jacobian
+            .fixed_view_mut::<3, 3>(0, 0)
+            .copy_from(&(-r * b.cross_matrix()));
+        jacobian.fixed_view_mut::<3, 3>(0, 3).copy_from(&r);
+        let from_pose = jacobian * pose_covariance * jacobian.transpose();
+        // The observations' own noise, averaged over the track, rotated like the pose.
+        let mean =
+            records.iter().map(|r| r.covariance).sum::<Matrix3<f64>>() / records.len() as f64;
+        let from_observations = r * mean * r.transpose() / records.len() as f64;
+        let covariance = (from_pose + from_observations)
+            .fixed_view::<2, 2>(0, 0)
+            .into_owned();
+        let found = match_track(
+            &target.map,
+            class,
+            &position.xy(),
+            &covariance,
+            &target.params,
+        );
+        target.tally.count(stamp, found);
+        let Match::Landmark(j) = found else {
+            if found == Match::Unmatched {
+                target.unmapped.push(UnmappedTrack {
+                    class,
+                    enu: position,
+                    observations: records.len(),
+                });
+            }
+            return Ok(None);
+        };
+        let landmark = &mut self.landmarks[j];
+        if !landmark.in_graph {
+            let prior = &target.map.landmarks[j];
+            let noise = NoiseModel::covariance(&nalgebra::DMatrix::from_fn(3, 3, |r, c| {
+                prior.covariance[(r, c)]
+            }))?;
+            let (graph, values) = localizer.pending();
+            graph.add_prior_vector3(landmark.key, &prior.enu, &noise)?;
+            values.insert(landmark.key, &prior.enu)?;
+            landmark.in_graph = true;
+            target.tally.landmarks_matched += 1;
+        }
+        Ok(Some(j))
     }
 
     fn commit(
@@ -502,23 +670,33 @@ impl Associator {
         }
         let kept: Vec<Vector3<f64>> = inliers.iter().map(|&i| worlds[i]).collect();
         let initial = component_median(&kept);
-        let index = match self.merge_target(class, &initial) {
-            Some(j) => {
-                self.tally.commits_merged += 1;
-                j
-            }
-            None => {
-                let key = Key::landmark(self.landmarks.len() as u64);
-                localizer.pending().1.insert(key, &initial)?;
-                self.landmarks.push(LandmarkVariable {
-                    key,
-                    votes: [0.0; 2],
-                    position: initial,
-                    observations: 0,
-                    tracks: 0,
-                });
-                self.tally.landmarks_created += 1;
-                self.landmarks.len() - 1
+        let index = match self.target {
+            Target::MergedOrNew => match self.merge_target(class, &initial) {
+                Some(j) => {
+                    self.tally.commits_merged += 1;
+                    j
+                }
+                None => {
+                    let key = Key::landmark(self.landmarks.len() as u64);
+                    localizer.pending().1.insert(key, &initial)?;
+                    self.landmarks.push(LandmarkVariable {
+                        key,
+                        votes: [0.0; 2],
+                        position: initial,
+                        observations: 0,
+                        tracks: 0,
+                        in_graph: true,
+                    });
+                    self.tally.landmarks_created += 1;
+                    self.landmarks.len() - 1
+                }
+            },
+            Target::PriorMap(_) => {
+                let records: Vec<&Record> = inliers.iter().map(|&i| &records[i]).collect();
+                match self.match_prior(localizer, class, &records)? {
+                    Some(j) => j,
+                    None => return Ok(()),
+                }
             }
         };
         let key = self.landmarks[index].key;

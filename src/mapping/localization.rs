@@ -12,8 +12,9 @@
 //! rover's orientation from, in order: an AHRS orientation of that instant; roll and pitch from
 //! gravity (the accelerometer) with the heading from the magnetometer; or roll and pitch from
 //! gravity with the heading from the fixes' course, once they have moved `start_course_distance`
-//! (whose displacement over time also gives the starting velocity). Until then samples are
-//! counted, not used. An AHRS orientation serves a keyframe only within `orientation_tolerance`
+//! (whose displacement over time also gives the starting velocity). A localisation against a
+//! prior map may start instead at a given pose (`Localizer::start_at`), with roll and pitch from
+//! the AHRS or gravity, and needs no fix at all. Until then samples are counted, not used. An AHRS orientation serves a keyframe only within `orientation_tolerance`
 //! of it; without one that keyframe has no attitude or heading factor, and the skip is counted.
 
 use gtsam_sys::{
@@ -147,6 +148,21 @@ pub enum StartOrientation {
     GravityMagnetometer,
     /// Roll and pitch from gravity, heading from the course of the fixes.
     GravityCourse,
+    /// A pose the user gave (`vinept localize --start`): its position and heading, with roll and
+    /// pitch from the AHRS or from gravity.
+    Given,
+}
+
+/// A start the user gives instead of a GNSS fix: where base_link stands in the ENU frame of the
+/// datum, its heading (rad, counter-clockwise from east) and how well each is known.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StartPose {
+    pub position: Vector3<f64>,
+    pub yaw: f64,
+    /// σ of east and north, of up, and of the heading (m, m, rad).
+    pub sigma_horizontal: f64,
+    pub sigma_up: f64,
+    pub sigma_yaw: f64,
 }
 
 impl LocalizationTally {
@@ -546,6 +562,11 @@ pub struct Localizer {
     /// The odometry's pose at the latest keyframe it covered: (keyframe, pose).
     wheel_at_keyframe: Option<(u64, WheelPose)>,
     wheel_scale_in_graph: bool,
+    /// Where to start instead of at the first fix, when given.
+    given_start: Option<StartPose>,
+    /// The IMU samples' time that the gravity estimate has averaged, s (a given start waits
+    /// for a time constant of it when there is no AHRS orientation).
+    gravity_settled: f64,
     /// Factors and values of the next update, with the landmark factors added by association.
     pending: FactorGraph,
     pending_values: Values,
@@ -653,10 +674,19 @@ impl Localizer {
             last_gnss_keyframe: None,
             last_fix: None,
             rejected_since: None,
+            given_start: None,
+            gravity_settled: 0.0,
             pending: FactorGraph::new(),
             pending_values: Values::new(),
             tally: LocalizationTally::default(),
         }
+    }
+
+    /// Starts the graph at `start` (at the first IMU sample with roll and pitch: an AHRS
+    /// orientation, or a second of gravity) instead of at the first GNSS fix; fixes before then
+    /// are counted, not used. Needs the datum given to [`Localizer::new`].
+    pub fn start_at(&mut self, start: StartPose) {
+        self.given_start = Some(start);
     }
 
     pub fn started(&self) -> bool {
@@ -666,6 +696,11 @@ impl Localizer {
     /// How far the fixes must move for a start from their course, m.
     pub fn start_course_distance(&self) -> f64 {
         self.params.start_course_distance
+    }
+
+    /// Whether the graph starts at a given pose rather than at a fix.
+    pub fn start_given(&self) -> bool {
+        self.given_start.is_some()
     }
 
     /// The GNSS time offset's prior, when the graph estimates it.
@@ -810,7 +845,11 @@ impl Localizer {
                 Some(g) => g + (motion.acceleration - g) * share,
                 None => motion.acceleration,
             });
+            self.gravity_settled += dt;
             self.last_motion = Some(motion);
+            if let Some(start) = self.given_start {
+                return self.start_at_given(sample.stamp, start);
+            }
             return Ok(());
         }
         self.last_motion = Some(motion);
@@ -1075,6 +1114,10 @@ impl Localizer {
             return Ok(());
         };
         if !self.started() {
+            if self.given_start.is_some() {
+                self.tally.gnss_before_start += 1;
+                return Ok(());
+            }
             return self.start(fix.stamp, measured);
         }
         self.integrate_to(fix.stamp)?;
@@ -1354,21 +1397,73 @@ impl Localizer {
             Translation3::from(position - rotation * self.mounts.gnss_antenna),
             rotation,
         );
+        let sigma_xy = covariance[(0, 0)].max(covariance[(1, 1)]).sqrt();
+        let sigmas = [
+            tilt_sigma,
+            tilt_sigma,
+            heading_sigma,
+            sigma_xy,
+            sigma_xy,
+            covariance[(2, 2)].sqrt(),
+        ];
+        self.begin(
+            stamp,
+            (pose, sigmas),
+            (velocity, velocity_sigma),
+            source,
+            Some(fix),
+        )
+    }
+
+    /// The first keyframe at a given start (see [`Localizer::start_at`]), once roll and pitch
+    /// can be had: from the AHRS orientation of the instant, else from gravity once it has been
+    /// averaged over a time constant. At rest or rolling, the velocity starts at zero with the
+    /// wide prior.
+    fn start_at_given(&mut self, stamp: u64, start: StartPose) -> Result<(), MappingError> {
+        let p = &self.params;
+        let (tilt, tilt_sigma) = match self.orientation_at(stamp) {
+            Some(q) => (q, p.attitude_sigma * 3.0),
+            None => match self.tilt_from_gravity() {
+                Some(t) if self.gravity_settled >= GRAVITY_TIME_CONSTANT => (t, GRAVITY_TILT_SIGMA),
+                _ => return Ok(()),
+            },
+        };
+        let (roll, pitch, _) = tilt.euler_angles();
+        let rotation = UnitQuaternion::from_euler_angles(roll, pitch, start.yaw);
+        let pose = Isometry3::from_parts(Translation3::from(start.position), rotation);
+        let sigmas = [
+            tilt_sigma,
+            tilt_sigma,
+            start.sigma_yaw,
+            start.sigma_horizontal,
+            start.sigma_horizontal,
+            start.sigma_up,
+        ];
+        let velocity_sigma = p.initial_velocity_sigma;
+        self.begin(
+            stamp,
+            (pose, sigmas),
+            (Vector3::zeros(), velocity_sigma),
+            StartOrientation::Given,
+            None,
+        )
+    }
+
+    /// Keyframe 0 at `pose` (with the σ of its rotation's and translation's axes, GTSAM's
+    /// order, base_link) and `velocity` (with an isotropic σ), zero bias, the calibrations'
+    /// priors, and the fix it was started at, if any.
+    fn begin(
+        &mut self,
+        stamp: u64,
+        (pose, sigmas): (Isometry3<f64>, [f64; 6]),
+        (velocity, velocity_sigma): (Vector3<f64>, f64),
+        source: StartOrientation,
+        fix: Option<EnuFix>,
+    ) -> Result<(), MappingError> {
+        let p = &self.params;
         let x0 = Key::pose(0);
         let graph = &mut self.pending;
-        let sigma_xy = covariance[(0, 0)].max(covariance[(1, 1)]).sqrt();
-        graph.add_prior_pose(
-            x0,
-            &pose,
-            &sigma_noise(&[
-                tilt_sigma,
-                tilt_sigma,
-                heading_sigma,
-                sigma_xy,
-                sigma_xy,
-                covariance[(2, 2)].sqrt(),
-            ])?,
-        )?;
+        graph.add_prior_pose(x0, &pose, &sigma_noise(&sigmas)?)?;
         graph.add_prior_vector3(
             Key::velocity(0),
             &velocity,
@@ -1416,7 +1511,8 @@ impl Localizer {
         self.tally.imu_noise = Some(self.imu_noise());
         self.pim = Some(Preintegration::new(&self.params.imu, &self.bias)?);
         self.integrated_until = stamp;
-        self.add_keyframe_factors(0, stamp, Some(fix))?;
+        let with_gnss = fix.is_some() && self.params.factors.gnss;
+        self.add_keyframe_factors(0, stamp, fix)?;
         self.pending_values.insert(x0, &self.state.pose)?;
         self.pending_values
             .insert(Key::velocity(0), &self.state.velocity)?;
@@ -1424,11 +1520,15 @@ impl Localizer {
         self.keyframes.push(Keyframe {
             index: 0,
             stamp,
-            gnss: true,
+            gnss: with_gnss,
         });
         self.await_wheels(0, stamp);
-        self.tally.gnss_used += 1;
-        self.last_gnss_keyframe = Some(stamp);
+        if with_gnss {
+            self.tally.gnss_used += 1;
+            self.last_gnss_keyframe = Some(stamp);
+        } else {
+            self.tally.keyframes_without_gnss += 1;
+        }
         self.commit_update(0)
     }
 

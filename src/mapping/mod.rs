@@ -9,6 +9,7 @@
 
 pub mod association;
 pub mod localization;
+pub mod prior_map;
 pub mod refinement;
 pub mod rows;
 
@@ -26,9 +27,10 @@ use crate::perception::observations::Observation;
 use association::{AssociationParams, AssociationTally, Associator, CameraModel};
 use localization::{
     HeadingBias, LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts,
-    CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE, GNSS_LEVER_ARM,
-    GNSS_TIME_OFFSET, TRAVEL_DIRECTION, WHEEL_SCALE,
+    StartPose, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
+    GNSS_LEVER_ARM, GNSS_TIME_OFFSET, TRAVEL_DIRECTION, WHEEL_SCALE,
 };
+use prior_map::{ChangeHint, MatchParams, MatchTally, PriorMap};
 
 #[derive(Debug, thiserror::Error)]
 pub enum MappingError {
@@ -103,6 +105,15 @@ pub struct MapResult {
     pub landmarks: Vec<LandmarkEstimate>,
     pub trajectory: Vec<TrajectoryPose>,
     pub report: MappingReport,
+}
+
+/// What a localisation made: the trajectory and the matched map landmarks as a [`MapResult`]
+/// (no refinement, no rows of its own: the map's), the association's account, the change hints.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LocalizationRun {
+    pub result: MapResult,
+    pub matching: MatchTally,
+    pub changes: Vec<ChangeHint>,
 }
 
 /// Counts and timings of a back-end run, for the run report.
@@ -435,16 +446,43 @@ pub struct TraverseInputs<'a> {
     pub observations: &'a [Observation],
 }
 
-/// Maps a whole traverse: the inputs merged by sensor stamp (at equal stamps the IMU first, so
-/// a frame sees the motion up to it, then magnetometer and wheels, GNSS and frames) and fed to a
-/// [`Backend`]. `progress(done, total)` is called every thousand inputs.
+/// Maps a whole traverse: the inputs fed to a [`Backend`] (see [`feed`]), then finished.
+/// `progress(done, total)` is called every thousand inputs.
 pub fn map_traverse(
     config: &Config,
     mounts: SensorMounts,
     camera: CameraModel,
     inputs: TraverseInputs,
-    mut progress: impl FnMut(u64, u64),
+    progress: impl FnMut(u64, u64),
 ) -> Result<MapResult, MappingError> {
+    let mut backend = Backend::new(config, mounts, camera, config.localization.datum());
+    feed(&mut backend, inputs, progress)?;
+    backend.finish()
+}
+
+/// Localises a whole traverse against `map` (see [`prior_map`]), from `start` when given, else
+/// from the first GNSS fix among `inputs`.
+pub fn localize_traverse(
+    config: &Config,
+    mounts: SensorMounts,
+    camera: CameraModel,
+    map: PriorMap,
+    start: Option<StartPose>,
+    inputs: TraverseInputs,
+    progress: impl FnMut(u64, u64),
+) -> Result<LocalizationRun, MappingError> {
+    let mut backend = Backend::localizing(config, mounts, camera, map, start);
+    feed(&mut backend, inputs, progress)?;
+    backend.finish_localization()
+}
+
+/// Feeds a traverse to `backend`: the inputs merged by sensor stamp (at equal stamps the IMU
+/// first, so a frame sees the motion up to it, then magnetometer and wheels, GNSS and frames).
+pub fn feed(
+    backend: &mut Backend,
+    inputs: TraverseInputs,
+    mut progress: impl FnMut(u64, u64),
+) -> Result<(), MappingError> {
     enum Input<'a> {
         Imu(&'a ImuSample),
         Magnetic(&'a MagneticSample),
@@ -474,7 +512,6 @@ pub fn map_traverse(
     events.extend(inputs.gnss.iter().map(|f| (f.stamp, 2, Input::Gnss(f))));
     events.extend(frames.iter().map(|f| (f[0].stamp, 3, Input::Frame(f))));
     events.sort_by_key(|(stamp, order, _)| (*stamp, *order));
-    let mut backend = Backend::new(config, mounts, camera, config.localization.datum());
     let total = events.len() as u64;
     for (i, (stamp, _, input)) in events.iter().enumerate() {
         match input {
@@ -488,7 +525,7 @@ pub fn map_traverse(
             progress(i as u64, total);
         }
     }
-    backend.finish()
+    Ok(())
 }
 
 /// The refinement's settings.
@@ -510,6 +547,9 @@ pub struct Backend {
     landmarks_on: bool,
     trajectory_covariance: bool,
     rows: Option<rows::RowParams>,
+    /// The change hints' range (m) and keyframes in view (localisation).
+    change_range: f64,
+    change_min_keyframes: usize,
 }
 
 impl Backend {
@@ -537,7 +577,30 @@ impl Backend {
                 gap: config.rows.gap,
                 min_landmarks: config.rows.min_landmarks,
             }),
+            change_range: config.localize.change_range,
+            change_min_keyframes: config.localize.change_min_keyframes,
         }
+    }
+
+    /// The back-end of a localisation against `map`, in its datum, from `start` when given.
+    pub fn localizing(
+        config: &Config,
+        mounts: SensorMounts,
+        camera: CameraModel,
+        map: PriorMap,
+        start: Option<StartPose>,
+    ) -> Backend {
+        let mut backend = Backend::new(config, mounts, camera.clone(), Some(map.datum));
+        backend.associator = Associator::with_prior_map(
+            AssociationParams::from_config(config),
+            camera,
+            map,
+            MatchParams::from_config(config),
+        );
+        if let Some(start) = start {
+            backend.localizer.start_at(start);
+        }
+        backend
     }
 
     /// Runs `step`, then lets the association react to a keyframe it made.
@@ -581,7 +644,87 @@ impl Backend {
     }
 
     /// Commits what is still buffered, refines the map and re-optimises.
-    pub fn finish(mut self) -> Result<MapResult, MappingError> {
+    /// Ends a localisation: the trajectory, the map landmarks it matched (their estimates
+    /// after this traverse), the association's account and the change hints.
+    pub fn finish_localization(mut self) -> Result<LocalizationRun, MappingError> {
+        let (datum, mut report) = self.close()?;
+        let started = Instant::now();
+        let solution = self.localizer.isam.estimate()?;
+        let marginals = Marginals::new(&self.localizer.isam.factors(), &solution)?;
+        report.calibration = self.calibration(&solution, &marginals)?;
+        let trajectory = self.trajectory(&solution, &marginals)?;
+        let (map, matching, unmapped) = self
+            .associator
+            .prior_map()
+            .expect("a localising back-end has a prior map");
+        let mut landmarks = Vec::new();
+        for (j, v) in self.associator.landmarks.iter().enumerate() {
+            if !v.in_graph {
+                continue;
+            }
+            let prior = &map.landmarks[j];
+            let covariance = marginals.covariance(v.key)?;
+            landmarks.push(LandmarkEstimate {
+                id: prior.id,
+                class: prior.class,
+                enu: solution.get(v.key)?,
+                covariance: Matrix3::from_fn(|r, c| covariance[(r, c)]),
+                observations: v.observations,
+                tracks: v.tracks,
+                members: vec![j as u64],
+                row: prior.row,
+            });
+        }
+        report.timings.marginals = started.elapsed().as_secs_f64();
+        report.map_points = landmarks.len();
+        for l in &landmarks {
+            *report
+                .map_points_by_class
+                .entry(l.class.name().into())
+                .or_default() += 1;
+        }
+        // In view: within change_range of the camera and inside its field of view.
+        let camera = self.associator.camera();
+        let range = (0.0, self.change_range);
+        let in_view: Vec<usize> = map
+            .landmarks
+            .iter()
+            .map(|l| {
+                trajectory
+                    .iter()
+                    .filter(|k| camera.sees(&k.pose, &l.enu, range))
+                    .count()
+            })
+            .collect();
+        let matched: Vec<bool> = self
+            .associator
+            .landmarks
+            .iter()
+            .map(|v| v.in_graph)
+            .collect();
+        let changes = prior_map::change_hints(
+            map,
+            &matched,
+            &in_view,
+            self.change_min_keyframes,
+            unmapped,
+            |class| self.associator.merge_distance(class),
+        );
+        Ok(LocalizationRun {
+            matching: matching.clone(),
+            changes,
+            result: MapResult {
+                datum,
+                landmarks,
+                trajectory,
+                report,
+            },
+        })
+    }
+
+    /// Commits what is still buffered and runs the last update: the report's tallies and
+    /// timings so far, or why the graph never started.
+    fn close(&mut self) -> Result<(Datum, MappingReport), MappingError> {
         let Some(datum) = self.localizer.datum() else {
             return Err(MappingError::NotStarted(
                 "no valid GNSS fix in the campaign".into(),
@@ -589,15 +732,19 @@ impl Backend {
         };
         if !self.localizer.started() {
             let t = &self.localizer.tally;
-            return Err(MappingError::NotStarted(format!(
-                "{} GNSS fixes came, but no orientation to start from: no AHRS orientation within localization.orientation_tolerance of a fix, and {}",
-                t.gnss_before_start,
-                if t.imu_samples == 0 {
-                    "no IMU sample to take roll and pitch from gravity".to_string()
-                } else {
-                    format!("neither a magnetometer nor fixes {} m apart for a heading", self.localizer.start_course_distance())
-                }
-            )));
+            let why = if t.imu_samples == 0 {
+                "no IMU sample to take roll and pitch from gravity".to_string()
+            } else {
+                format!(
+                    "neither a magnetometer nor fixes {} m apart for a heading",
+                    self.localizer.start_course_distance()
+                )
+            };
+            return Err(MappingError::NotStarted(if self.localizer.start_given() {
+                format!("a start pose was given, but {why}")
+            } else {
+                format!("{} GNSS fixes came, but no orientation to start from: no AHRS orientation within localization.orientation_tolerance of a fix, and {why}", t.gnss_before_start)
+            }));
         }
         self.associator.finish(&mut self.localizer)?;
         self.localizer.flush()?;
@@ -607,7 +754,11 @@ impl Backend {
             ..Default::default()
         };
         report.timings = BackendTimings::from_updates(&report.localization.update_times);
+        Ok((datum, report))
+    }
 
+    pub fn finish(mut self) -> Result<MapResult, MappingError> {
+        let (datum, mut report) = self.close()?;
         let started = Instant::now();
         let estimate = self.localizer.isam.estimate()?;
         let landmarks = &self.associator.landmarks;
@@ -679,6 +830,32 @@ impl Backend {
                 without_row: found.rows.iter().filter(|r| r.is_none()).count(),
             };
         }
+        report.calibration = self.calibration(&solution, &marginals)?;
+        let trajectory = self.trajectory(&solution, &marginals)?;
+        report.timings.marginals = started.elapsed().as_secs_f64();
+        report.refinement = refinement;
+        report.map_points = result_landmarks.len();
+        for l in &result_landmarks {
+            *report
+                .map_points_by_class
+                .entry(l.class.name().into())
+                .or_default() += 1;
+        }
+        Ok(MapResult {
+            datum,
+            landmarks: result_landmarks,
+            trajectory,
+            report,
+        })
+    }
+
+    /// What the graph estimated of the set-up, each beside its prior.
+    fn calibration(
+        &self,
+        solution: &Values,
+        marginals: &Marginals,
+    ) -> Result<CalibrationReport, MappingError> {
+        let mut calibration = CalibrationReport::default();
         let estimate =
             |key: Key, prior: ScalarPrior| -> Result<CalibrationEstimate, MappingError> {
                 Ok(CalibrationEstimate {
@@ -688,7 +865,7 @@ impl Backend {
                 })
             };
         if let Some(prior) = self.localizer.gnss_time_offset_prior() {
-            report.calibration.gnss_time_offset = Some(estimate(GNSS_TIME_OFFSET, prior)?);
+            calibration.gnss_time_offset = Some(estimate(GNSS_TIME_OFFSET, prior)?);
         }
         if let Some((prior, keyframes)) = self.localizer.heading_bias() {
             let biases = keyframes
@@ -696,7 +873,7 @@ impl Backend {
                 .map(|k| solution.get::<f64>(Key::heading_bias(k.index)))
                 .collect::<Result<Vec<f64>, _>>()?;
             let last = keyframes.last().expect("the bias starts at a keyframe");
-            report.calibration.heading_bias = Some(HeadingBiasEstimate {
+            calibration.heading_bias = Some(HeadingBiasEstimate {
                 mean: biases.iter().sum::<f64>() / biases.len() as f64,
                 min: biases.iter().copied().fold(f64::INFINITY, f64::min),
                 max: biases.iter().copied().fold(f64::NEG_INFINITY, f64::max),
@@ -715,21 +892,21 @@ impl Backend {
                     sigma,
                 },
             };
-            report.calibration.travel_direction = Some(TravelDirectionEstimate {
+            calibration.travel_direction = Some(TravelDirectionEstimate {
                 left: component(0, prior.angle_sigma),
                 up: component(1, prior.angle_sigma),
                 side_slip: prior.side_slip_sigma.map(|sigma| component(2, sigma)),
             });
         }
         if let Some(prior) = self.localizer.wheel_scale_prior() {
-            report.calibration.wheel_scale = Some(estimate(WHEEL_SCALE, prior)?);
+            calibration.wheel_scale = Some(estimate(WHEEL_SCALE, prior)?);
         }
         let camera = self.associator.camera_priors();
         if let Some(prior) = camera.time_offset {
-            report.calibration.camera_time_offset = Some(estimate(CAMERA_TIME_OFFSET, prior)?);
+            calibration.camera_time_offset = Some(estimate(CAMERA_TIME_OFFSET, prior)?);
         }
         if let Some(prior) = camera.depth_scale {
-            report.calibration.depth_scale = Some(estimate(DEPTH_SCALE, prior)?);
+            calibration.depth_scale = Some(estimate(DEPTH_SCALE, prior)?);
         }
         let vector =
             |key: Key, prior: ScalarPrior| -> Result<[CalibrationEstimate; 3], MappingError> {
@@ -743,32 +920,17 @@ impl Backend {
             };
         if let Some(prior) = self.localizer.gnss_lever_arm_prior() {
             let [x, y, z] = vector(GNSS_LEVER_ARM, prior)?;
-            report.calibration.gnss_lever_arm = Some(TranslationEstimate { x, y, z });
+            calibration.gnss_lever_arm = Some(TranslationEstimate { x, y, z });
         }
         if let Some(prior) = camera.translation {
             let [x, y, z] = vector(CAMERA_TRANSLATION, prior)?;
-            report.calibration.camera_translation = Some(TranslationEstimate { x, y, z });
+            calibration.camera_translation = Some(TranslationEstimate { x, y, z });
         }
         if let Some(prior) = camera.rotation {
             let [roll, pitch, yaw] = vector(CAMERA_ROTATION, prior)?;
-            report.calibration.camera_rotation = Some(RotationEstimate { roll, pitch, yaw });
+            calibration.camera_rotation = Some(RotationEstimate { roll, pitch, yaw });
         }
-        let trajectory = self.trajectory(&solution, &marginals)?;
-        report.timings.marginals = started.elapsed().as_secs_f64();
-        report.refinement = refinement;
-        report.map_points = result_landmarks.len();
-        for l in &result_landmarks {
-            *report
-                .map_points_by_class
-                .entry(l.class.name().into())
-                .or_default() += 1;
-        }
-        Ok(MapResult {
-            datum,
-            landmarks: result_landmarks,
-            trajectory,
-            report,
-        })
+        Ok(calibration)
     }
 
     /// The map points: every landmark variable, or with `fuse_clusters` one per cluster at the

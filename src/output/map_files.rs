@@ -57,17 +57,44 @@ type Render = fn(&MapResult, &Path) -> Result<Vec<u8>, OutputError>;
 /// Writes the seven map and trajectory files into `dir` (which must exist) and returns their
 /// paths in the order above. A failure leaves the files written before it in place, each whole.
 pub fn write_map_outputs(dir: &Path, result: &MapResult) -> Result<Vec<PathBuf>, OutputError> {
-    let files: [(&str, Render); 7] = [
-        (MAP_GEOJSON, |r, _| Ok(map_geojson(r).into_bytes())),
-        (MAP_CSV, map_csv),
-        (TRAJECTORY_CSV, trajectory_csv),
-        (TRAJECTORY_TUM, |r, _| Ok(trajectory_tum(r).into_bytes())),
-        (TRAJECTORY_GEOJSON, |r, _| {
-            Ok(trajectory_geojson(r).into_bytes())
-        }),
-        (ROWS_GEOJSON, |r, _| Ok(rows_geojson(r).into_bytes())),
-        (super::foxglove::MAP_MCAP, super::foxglove::map_mcap),
-    ];
+    let [csv, tum, geojson] = TRAJECTORY_FILES;
+    write_files(
+        dir,
+        result,
+        &[
+            (MAP_GEOJSON, |r, _| Ok(map_geojson(r).into_bytes())),
+            (MAP_CSV, map_csv),
+            csv,
+            tum,
+            geojson,
+            (ROWS_GEOJSON, |r, _| Ok(rows_geojson(r).into_bytes())),
+            (super::foxglove::MAP_MCAP, super::foxglove::map_mcap),
+        ],
+    )
+}
+
+/// The trajectory's three files: CSV, TUM, GeoJSON.
+const TRAJECTORY_FILES: [(&str, Render); 3] = [
+    (TRAJECTORY_CSV, trajectory_csv),
+    (TRAJECTORY_TUM, |r, _| Ok(trajectory_tum(r).into_bytes())),
+    (TRAJECTORY_GEOJSON, |r, _| {
+        Ok(trajectory_geojson(r).into_bytes())
+    }),
+];
+
+/// Writes the trajectory's three files into `dir` (`trajectory.csv`, `.tum`, `.geojson`).
+pub fn write_trajectory_outputs(
+    dir: &Path,
+    result: &MapResult,
+) -> Result<Vec<PathBuf>, OutputError> {
+    write_files(dir, result, &TRAJECTORY_FILES)
+}
+
+fn write_files(
+    dir: &Path,
+    result: &MapResult,
+    files: &[(&str, Render)],
+) -> Result<Vec<PathBuf>, OutputError> {
     let mut written = Vec::with_capacity(files.len());
     for (name, render) in files {
         let path = dir.join(name);
@@ -91,7 +118,7 @@ pub fn map_point(datum: &crate::geo::Datum, l: &LandmarkEstimate) -> MapPoint {
 /// What a GIS user needs to read a file right, as the collection's `vinept` member: the
 /// coordinates' reference system and precision, the units of the properties, and the datum of
 /// the ENU frame the CSV and TUM files share.
-fn file_notes(result: &MapResult) -> JsonObject {
+pub(crate) fn file_notes(result: &MapResult) -> JsonObject {
     let d = &result.datum.0;
     let notes = serde_json::json!({
         "coordinates": "WGS84 (EPSG:4979): longitude and latitude in degrees to 1e-9 (0.1 mm), ellipsoidal height in metres to 1e-4",
@@ -277,7 +304,7 @@ pub fn trajectory_geojson(result: &MapResult) -> String {
     feature_collection(vec![feature], file_notes(result))
 }
 
-fn feature_collection(features: Vec<Feature>, notes: JsonObject) -> String {
+pub(crate) fn feature_collection(features: Vec<Feature>, notes: JsonObject) -> String {
     let collection = FeatureCollection {
         bbox: None,
         features,

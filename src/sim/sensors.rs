@@ -215,8 +215,7 @@ fn normal3(rng: &mut ChaCha8Rng) -> Vector3<f64> {
 
 /// First-order Gauss–Markov step keeping a stationary σ.
 fn gauss_markov(x: f64, sigma: f64, tau: f64, dt: f64, rng: &mut ChaCha8Rng) -> f64 {
-    let phi = (-dt / tau).exp();
-    phi * x + sigma * (1.0 - phi * phi).sqrt() * rng.sample::<f64, _>(StandardNormal)
+    crate::stats::gauss_markov(x, sigma, tau, dt, rng.sample(StandardNormal))
 }
 
 /// What bends the field the magnetometer and the AHRS heading see, drawn for one campaign.

@@ -9,6 +9,7 @@ mod eval_map;
 mod eval_perception;
 mod hostile_input;
 mod inventory;
+mod localize;
 mod map;
 mod perceive;
 mod perception_metrics;

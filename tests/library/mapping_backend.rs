@@ -7,11 +7,13 @@
 use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 use vinept::config::Config;
 use vinept::io::sensors::ImuSample;
-use vinept::landmarks::LandmarkClass;
+use vinept::landmarks::{LandmarkClass, MapPoint};
 use vinept::mapping::association::CameraModel;
-use vinept::mapping::localization::{SensorMounts, StartOrientation};
+use vinept::mapping::localization::{SensorMounts, StartOrientation, StartPose};
+use vinept::mapping::prior_map::{Change, ChangeHint, PriorMap};
 use vinept::mapping::{
-    map_traverse, Backend, MapResult, MappingError, TranslationEstimate, TraverseInputs,
+    localize_traverse, map_traverse, Backend, LocalizationRun, MapResult, MappingError,
+    TranslationEstimate, TraverseInputs,
 };
 use vinept::sim::campaign::{CameraSpec, CampaignSpec};
 use vinept::sim::synthetic::{synthetic_traverse, SyntheticOptions, SyntheticTraverse};
@@ -84,6 +86,20 @@ fn run_told(
     (
         map_traverse(config, mounts, camera, inputs, |_, _| {}),
         truth,
+    )
+}
+
+/// The mounts and camera of `spec`, as the simulator sets them up (the mapper told the truth).
+fn as_set_up(spec: &CampaignSpec) -> (SensorMounts, CameraModel) {
+    (
+        SensorMounts {
+            imu: Isometry3::identity(),
+            gnss_antenna: Vector3::from(spec.gnss.antenna),
+        },
+        CameraModel {
+            mount: spec.camera.optical_mount(),
+            intrinsics: spec.camera.intrinsics(),
+        },
     )
 }
 
@@ -552,14 +568,7 @@ fn gnss_outages_imu_gaps_and_time_jumps_are_bridged_and_reported() {
     );
     truth.imu.insert(i + 1, repeat);
     truth.imu.insert(i + 3, past);
-    let mounts = SensorMounts {
-        imu: Isometry3::identity(),
-        gnss_antenna: Vector3::from(spec.gnss.antenna),
-    };
-    let camera = CameraModel {
-        mount: spec.camera.optical_mount(),
-        intrinsics: spec.camera.intrinsics(),
-    };
+    let (mounts, camera) = as_set_up(&spec);
     // The inputs are merged by stamp, so the sample from the past is fed where its stamp puts it:
     // feed the IMU by hand, in file order, to see the jump.
     let config = Config::default();
@@ -674,14 +683,7 @@ fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
             0.0625, 0.0625, 0.14,
         )));
     }
-    let mounts = SensorMounts {
-        imu: Isometry3::identity(),
-        gnss_antenna: Vector3::from(spec.gnss.antenna),
-    };
-    let camera = CameraModel {
-        mount: spec.camera.optical_mount(),
-        intrinsics: spec.camera.intrinsics(),
-    };
+    let (mounts, camera) = as_set_up(&spec);
     let map_with = |config: &Config| {
         let inputs = TraverseInputs {
             imu: &truth.imu,
@@ -1385,4 +1387,178 @@ fn wheel_odometry_that_stops_is_counted_as_a_gap() {
         ))),
         "{warnings:?}"
     );
+}
+
+/// A surveyed map of `truth`'s layout (each landmark's base moved by a survey error of σ 2 cm
+/// east and north, seeded), less the ids in `removed` and with those in `moved` 0.5 m east.
+fn surveyed_map(truth: &SyntheticTraverse, removed: &[u64], moved: &[u64]) -> PriorMap {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, Normal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(24);
+    let survey = Normal::new(0.0, 0.02).unwrap();
+    let datum = truth.layout.datum;
+    let points: Vec<MapPoint> = truth
+        .layout
+        .landmarks
+        .iter()
+        .map(|l| {
+            let error = Vector3::new(survey.sample(&mut rng), survey.sample(&mut rng), 0.0);
+            let shift = if moved.contains(&l.id) { 0.5 } else { 0.0 };
+            MapPoint {
+                id: l.id,
+                class: l.class,
+                row: Some(l.row),
+                position: datum.to_geodetic(&(l.base + error + Vector3::new(shift, 0.0, 0.0))),
+            }
+        })
+        .filter(|p| !removed.contains(&p.id))
+        .collect();
+    let mut config = Config::default();
+    config.localize.map_sigma = 0.02;
+    PriorMap::new(&config, datum, &points, &[])
+}
+
+/// The first minute of February localised against `map` without GNSS, from the true start
+/// moved 0.2 m and turned 2°.
+fn localized_without_gnss(
+    map: impl FnOnce(&SyntheticTraverse) -> PriorMap,
+) -> (LocalizationRun, SyntheticTraverse) {
+    let spec = february();
+    let truth = synthetic_traverse(&spec, &SyntheticOptions::default());
+    let map = map(&truth);
+    let config = Config::default();
+    let first = truth
+        .imu
+        .first()
+        .expect("the traverse has IMU samples")
+        .stamp;
+    let state = truth.traverse.state((first - truth.t0) as f64 * 1e-9);
+    let datum_shift = map.datum.to_enu(&truth.layout.datum.0);
+    let start = StartPose {
+        position: state.position + datum_shift + Vector3::new(0.14, -0.14, 0.0),
+        yaw: vinept::mapping::localization::yaw_of(&state.orientation) + 2f64.to_radians(),
+        sigma_horizontal: config.localize.start_sigma,
+        sigma_up: config.localize.start_up_sigma,
+        sigma_yaw: config.localize.start_yaw_sigma.to_radians(),
+    };
+    let (mounts, camera) = as_set_up(&spec);
+    let inputs = TraverseInputs {
+        imu: &truth.imu,
+        gnss: &[],
+        magnetic: &truth.magnetic,
+        wheels: &truth.wheels,
+        observations: &truth.observations,
+    };
+    let run = localize_traverse(&config, mounts, camera, map, Some(start), inputs, |_, _| {})
+        .expect("the localisation runs");
+    (run, truth)
+}
+
+#[test]
+fn without_gnss_a_surveyed_map_holds_the_trajectory() {
+    let (run, truth) = localized_without_gnss(|truth| surveyed_map(truth, &[], &[]));
+    let (rms, heading) = trajectory_rms(&run.result, &truth);
+    let m = &run.matching;
+    eprintln!(
+        "no GNSS, surveyed map: horizontal RMS {rms:.4} m, heading {heading:.3}°; tracks matched {}, ambiguous {}, unmatched {}; landmarks matched {}",
+        m.tracks_matched, m.tracks_ambiguous, m.tracks_unmatched, m.landmarks_matched
+    );
+    assert_eq!(
+        run.result.report.localization.start,
+        Some(StartOrientation::Given)
+    );
+    assert_eq!(run.result.report.localization.gnss_used, 0);
+    // The target; SLPF's particle filter reports 1.07 m.
+    assert!(rms < 0.10, "{rms}");
+    assert!(heading < 1.0, "{heading}");
+    // Every landmark seen for half a second is matched, and no track is matched wrongly: each
+    // matched landmark is one the camera saw.
+    let seen = seen(&truth);
+    assert!(
+        m.landmarks_matched as usize >= seen.len() * 9 / 10,
+        "{m:?} of {}",
+        seen.len()
+    );
+    for l in &run.result.landmarks {
+        assert!(
+            truth.frames_seen.contains_key(&l.id),
+            "landmark {} matched unseen",
+            l.id
+        );
+    }
+    assert!(m.tracks_unmatched <= m.tracks_matched / 20, "{m:?}");
+}
+
+#[test]
+fn a_changed_vineyard_shows_in_the_change_hints() {
+    // Of the landmarks seen for a second or more, every fifth is gone from the map (as if
+    // planted since) and every seventh else stands 0.5 m east of where the map has it. Not the
+    // first and last three along the row: at the start the pose is known to the start's 0.3 m,
+    // a moved landmark's 0.5 m within its gate, and the last ones are seen as the traverse ends.
+    let (_, truth) = localized_without_gnss(|truth| surveyed_map(truth, &[], &[]));
+    let seen: Vec<u64> = truth
+        .frames_seen
+        .iter()
+        .filter(|&(_, &n)| n >= 10)
+        .map(|(&id, _)| id)
+        .collect();
+    let seen = &seen[3..seen.len() - 3];
+    let removed: Vec<u64> = seen.iter().copied().step_by(5).collect();
+    let moved: Vec<u64> = seen
+        .iter()
+        .copied()
+        .filter(|id| !removed.contains(id))
+        .step_by(7)
+        .collect();
+    let (run, truth) = localized_without_gnss(|truth| surveyed_map(truth, &removed, &moved));
+    let (rms, heading) = trajectory_rms(&run.result, &truth);
+    let hints = |change: Change| -> Vec<&ChangeHint> {
+        run.changes.iter().filter(|h| h.change == change).collect()
+    };
+    let (unseen, unmapped) = (hints(Change::Unseen), hints(Change::Unmapped));
+    eprintln!(
+        "{} removed, {} moved: horizontal RMS {rms:.4} m, heading {heading:.3}°; {} unseen hints, {} unmapped",
+        removed.len(),
+        moved.len(),
+        unseen.len(),
+        unmapped.len()
+    );
+    assert!(rms < 0.10, "{rms}");
+    // Each landmark missing from the map is seen where it stands, and each moved one too. Most
+    // moved ones' map positions are passed and never matched; a track seen from afar (its
+    // depth σ decimetres) has a gate that reaches 0.5 m, and may match one.
+    let datum_shift = run.result.datum.to_enu(&truth.layout.datum.0);
+    let found = |id: &u64| {
+        let l = truth.layout.landmarks.iter().find(|l| l.id == *id).unwrap();
+        unmapped
+            .iter()
+            .any(|h| h.class == l.class && ((h.enu - datum_shift).xy() - l.base.xy()).norm() < 0.3)
+    };
+    let (removed_found, moved_found) = (
+        removed.iter().filter(|id| found(id)).count(),
+        moved.iter().filter(|id| found(id)).count(),
+    );
+    assert!(
+        removed_found * 10 >= removed.len() * 9,
+        "{removed_found} of {}",
+        removed.len()
+    );
+    assert!(
+        moved_found * 10 >= moved.len() * 9,
+        "{moved_found} of {}",
+        moved.len()
+    );
+    let unseen_moved = moved
+        .iter()
+        .filter(|id| unseen.iter().any(|h| h.map_id == Some(**id)))
+        .count();
+    assert!(
+        unseen_moved * 2 >= moved.len(),
+        "{unseen_moved} of {}",
+        moved.len()
+    );
+    // Nothing else is flagged: every unseen hint is a moved landmark's.
+    for h in &unseen {
+        assert!(moved.contains(&h.map_id.unwrap()), "{h:?}");
+    }
 }

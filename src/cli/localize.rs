@@ -1,0 +1,163 @@
+//! `vinept localize`: a campaign's trajectory against a prior map of trunks and poles.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use vinept::config::Config;
+use vinept::localize::{localize_perceived, start_pose, write_localization, GnssUse, PriorMapFile};
+use vinept::mapping::prior_map::{Change, PriorMap};
+use vinept::output::set::OutputSet;
+use vinept::pipeline::{perceive_campaign, Front, GnssNeed};
+
+use super::args::{campaign_name, RecordingArgs, TopicArgs};
+use super::progress::PhaseBar;
+use super::run_set::{commit_or_keep, write_observations};
+
+/// Localise a campaign against a prior map (GeoJSON: a `vinept map` of another season, or a
+/// survey): the perception of `vinept map`, each track matched to one of the map's landmarks,
+/// bearing–range factors to them in the iSAM2 graph with the IMU, heading, non-holonomic and
+/// wheel factors; GNSS optional. Writes into DIR: trajectory.csv / .tum / .geojson,
+/// change_hints.geojson (map landmarks passed but never seen, tracks where the map has none),
+/// localization.png, observations.csv and run_report.json (with each keyframe's matches).
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    recording: RecordingArgs,
+    /// The prior map: Point features with a class property (vinept's map.geojson, whose
+    /// sigma_e / sigma_n and datum it uses, or a survey's, σ localize.map_sigma).
+    #[arg(long, value_name = "GEOJSON")]
+    map: PathBuf,
+    /// Which of the campaign's GNSS fixes to use: off, as-recorded, or degrade=SIGMA (each fix
+    /// moved by a Gauss–Markov error of σ SIGMA m, reported as a single-point fix).
+    #[arg(long, value_name = "USE", default_value = "as-recorded", value_parser = parse_gnss)]
+    gnss: GnssUse,
+    /// Where the rover starts: east and north (m, in the map's ENU frame: its enu_datum, else
+    /// its first landmark) and heading (degrees counter-clockwise from east). Needed without
+    /// GNSS; with GNSS the start is the first fix.
+    #[arg(long, value_name = "E,N,YAW", value_parser = parse_start, allow_hyphen_values = true)]
+    start: Option<(f64, f64, f64)>,
+    /// Localise from the observations of an earlier run (its observations.csv) instead of
+    /// running the perception stage.
+    #[arg(long, value_name = "CSV")]
+    observations: Option<PathBuf>,
+    /// The seed of degrade=SIGMA's error.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    #[command(flatten)]
+    topics: TopicArgs,
+}
+
+impl Args {
+    pub(crate) fn model(&self) -> &super::args::ModelArgs {
+        &self.recording.model
+    }
+}
+
+fn parse_gnss(arg: &str) -> Result<GnssUse, String> {
+    arg.parse()
+}
+
+fn parse_start(arg: &str) -> Result<(f64, f64, f64), String> {
+    let [e, n, yaw] = super::args::parse_three(arg, "E,N,YAW")?;
+    Ok((e, n, yaw))
+}
+
+pub fn run(config: &Config, args: Args) -> Result<()> {
+    if args.gnss == GnssUse::Off && args.start.is_none() {
+        anyhow::bail!("--gnss off needs --start E,N,YAW: without a fix the localisation starts only from a given pose");
+    }
+    let file = PriorMapFile::read(&args.map, &config.ground_truth)
+        .with_context(|| format!("the prior map (--map {})", args.map.display()))?;
+    let datum = file
+        .datum()
+        .with_context(|| format!("the prior map {} has no landmarks", args.map.display()))?;
+    let map = PriorMap::new(config, datum, &file.points, &file.sigmas);
+    let start = args
+        .start
+        .map(|(e, n, yaw)| start_pose(config, &map, e, n, yaw));
+    let path = &args.recording.campaign;
+    let front = match &args.observations {
+        Some(csv) => Front::Observations(csv.clone()),
+        None => {
+            let perception = args.recording.model.resolve()?;
+            Front::Model {
+                model: perception.model,
+                library: perception.library,
+            }
+        }
+    };
+    let need = match args.gnss {
+        GnssUse::Off => GnssNeed::NotUsed,
+        _ => GnssNeed::Required,
+    };
+    let name = campaign_name(path);
+    let out = args
+        .recording
+        .out
+        .unwrap_or_else(|| PathBuf::from("out").join(format!("{name}_localized")));
+    let set = OutputSet::begin(&out)?;
+
+    let phases = PhaseBar::new(12);
+    let progress = |phase: &'static str, done: u64, total: u64| phases.show(phase, done, total);
+    let perceived = perceive_campaign(
+        config,
+        path,
+        &args.topics.overrides(config),
+        &front,
+        need,
+        &progress,
+    )?;
+    let mut files = write_observations(&set, &front, &perceived.observations)?;
+    let written = localize_perceived(
+        config, perceived, map, start, args.gnss, args.seed, &progress,
+    )
+    .map_err(anyhow::Error::from)
+    .and_then(|run| {
+        phases.bar.finish_and_clear();
+        files.extend(write_localization(
+            set.dir(),
+            &run,
+            &file.points,
+            &name,
+            config,
+        )?);
+        Ok((run, files))
+    });
+    phases.bar.finish_and_clear();
+    let (run, files) = commit_or_keep(set, &out, &front, written, "localise them again")?;
+
+    let r = &run.run.result.report;
+    let m = &run.run.matching;
+    println!(
+        "{}: {:.1} s of traverse in {:.1} s ({:.2}× real time); {} keyframes, {} with a GNSS factor ({} of {} fixes given)",
+        path.display(),
+        run.report.traverse_s,
+        run.report.timings_s.get("total").copied().unwrap_or(0.0),
+        run.report.real_time_factor,
+        r.localization.keyframes,
+        r.localization.keyframes - r.localization.keyframes_without_gnss,
+        run.gnss_used.0,
+        run.gnss_used.1,
+    );
+    println!(
+        "  tracks: {} matched to {} of the map's {} landmarks, {} ambiguous (left out), {} where the map has none",
+        m.tracks_matched,
+        m.landmarks_matched,
+        file.points.len(),
+        m.tracks_ambiguous,
+        m.tracks_unmatched
+    );
+    let count = |c: Change| run.run.changes.iter().filter(|h| h.change == c).count();
+    println!(
+        "  change hints: {} map landmarks passed but never seen, {} places seen where the map has none",
+        count(Change::Unseen),
+        count(Change::Unmapped)
+    );
+    for w in &run.report.warnings {
+        eprintln!("vinept: warning: {w}");
+    }
+    for f in &files {
+        println!("  wrote {}", f.display());
+    }
+    Ok(())
+}

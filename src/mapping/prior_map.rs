@@ -1,0 +1,380 @@
+//! Localisation against a prior map (`vinept localize`): the landmarks of an earlier map or of a
+//! survey become variables of the graph, each held by a prior of its σ, and each track that the
+//! association commits (deferred commitment and the MAD rule, as when mapping) is matched to one
+//! of them instead of being merged or made a new landmark.
+//!
+//! A track matches a map landmark of its class when the two are individually compatible: the
+//! squared Mahalanobis distance of their horizontal positions, under the sum of the map's, the
+//! track's and the robot pose's covariances (and `model_sigma` per axis), is within the χ²
+//! gate. With two or more landmarks in the gate the track is ambiguous — a row of identical posts
+//! seen from a pose too uncertain to tell them apart — and is left out rather than guessed. With
+//! none it is "unmapped", a change hint: something seen where the map has nothing. Heights are
+//! not compared: a map's point (a surveyed base, an earlier reference point) and today's
+//! reference point sit at different heights, so each landmark's height is held only loosely.
+
+use gtsam_sys::Key;
+use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use serde::Serialize;
+
+use crate::config::Config;
+use crate::geo::Datum;
+use crate::landmarks::{LandmarkClass, MapPoint};
+
+/// One landmark of the prior map, in the ENU frame of the localisation's datum.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PriorLandmark {
+    /// The map file's id.
+    pub id: u64,
+    pub class: LandmarkClass,
+    pub row: Option<u32>,
+    pub enu: Vector3<f64>,
+    /// The prior's covariance: the map's σ east and north, `height_sigma` up.
+    pub covariance: Matrix3<f64>,
+}
+
+/// The map a traverse is localised against.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PriorMap {
+    /// The ENU origin of the landmarks and of the trajectory.
+    pub datum: Datum,
+    pub landmarks: Vec<PriorLandmark>,
+}
+
+impl PriorMap {
+    /// The map of `points` (with each one's σ east and north where the file gives them, else
+    /// `localize.map_sigma`) in the ENU frame of `datum`.
+    pub fn new(
+        config: &Config,
+        datum: Datum,
+        points: &[MapPoint],
+        sigmas: &[Option<(f64, f64)>],
+    ) -> PriorMap {
+        let c = &config.localize;
+        let landmarks = points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let (e, n) = sigmas
+                    .get(i)
+                    .copied()
+                    .flatten()
+                    .unwrap_or((c.map_sigma, c.map_sigma));
+                PriorLandmark {
+                    id: p.id,
+                    class: p.class,
+                    row: p.row,
+                    enu: datum.to_enu(&p.position),
+                    covariance: Matrix3::from_diagonal(&Vector3::new(
+                        e * e,
+                        n * n,
+                        c.height_sigma * c.height_sigma,
+                    )),
+                }
+            })
+            .collect();
+        PriorMap { datum, landmarks }
+    }
+
+    /// The graph variable of landmark `index`.
+    pub fn key(index: usize) -> Key {
+        Key::landmark(index as u64)
+    }
+}
+
+/// The gate of the association with a prior map.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MatchParams {
+    /// χ² quantile (2 degrees of freedom) of the squared Mahalanobis distance.
+    pub gate: f64,
+    /// σ per axis added to the covariance of every pair, m.
+    pub model_sigma: f64,
+}
+
+impl MatchParams {
+    pub fn from_config(config: &Config) -> MatchParams {
+        let c = &config.localize;
+        MatchParams {
+            // The χ² quantile of 2 degrees of freedom in closed form: −2 ln(1 − p).
+            gate: -2.0 * (1.0 - c.gate_probability).ln(),
+            model_sigma: c.model_sigma,
+        }
+    }
+}
+
+/// What a committed track matched.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Match {
+    /// The one map landmark in the gate (its index).
+    Landmark(usize),
+    /// This many landmarks in the gate: left out.
+    Ambiguous(usize),
+    /// None in the gate.
+    Unmatched,
+}
+
+/// Matches a track of `class` at horizontal `position` (covariance `covariance`, the track's and
+/// the pose's, m²) against the landmarks of `map`.
+pub fn match_track(
+    map: &PriorMap,
+    class: LandmarkClass,
+    position: &Vector2<f64>,
+    covariance: &Matrix2<f64>,
+    params: &MatchParams,
+) -> Match {
+    let model = Matrix2::identity() * params.model_sigma * params.model_sigma;
+    let mut inside = map
+        .landmarks
+        .iter()
+        .enumerate()
+        .filter(|(_, l)| l.class == class)
+        .filter_map(|(i, l)| {
+            let s = covariance + l.covariance.fixed_view::<2, 2>(0, 0) + model;
+            let d = l.enu.xy() - position;
+            let d2 = s
+                .try_inverse()
+                .map(|inverse| (d.transpose() * inverse * d)[0])?;
+            (d2 <= params.gate).then_some(i)
+        });
+    match (inside.next(), inside.count()) {
+        (None, _) => Match::Unmatched,
+        (Some(i), 0) => Match::Landmark(i),
+        (Some(_), others) => Match::Ambiguous(others + 1),
+    }
+}
+
+/// The association's account of one keyframe's commits (only keyframes with any).
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct KeyframeMatches {
+    pub stamp_ns: u64,
+    pub matched: u32,
+    pub ambiguous: u32,
+    pub unmatched: u32,
+}
+
+/// What became of the committed tracks.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct MatchTally {
+    pub tracks_matched: u64,
+    pub tracks_ambiguous: u64,
+    pub tracks_unmatched: u64,
+    /// Map landmarks matched by at least one track.
+    pub landmarks_matched: u64,
+    pub per_keyframe: Vec<KeyframeMatches>,
+}
+
+impl MatchTally {
+    /// Counts `m`, committed after the keyframe stamped `stamp`.
+    pub fn count(&mut self, stamp: u64, m: Match) {
+        if self.per_keyframe.last().is_none_or(|k| k.stamp_ns != stamp) {
+            self.per_keyframe.push(KeyframeMatches {
+                stamp_ns: stamp,
+                ..Default::default()
+            });
+        }
+        let k = self.per_keyframe.last_mut().expect("pushed above");
+        match m {
+            Match::Landmark(_) => {
+                k.matched += 1;
+                self.tracks_matched += 1;
+            }
+            Match::Ambiguous(_) => {
+                k.ambiguous += 1;
+                self.tracks_ambiguous += 1;
+            }
+            Match::Unmatched => {
+                k.unmatched += 1;
+                self.tracks_unmatched += 1;
+            }
+        }
+    }
+}
+
+/// A track that matched nothing: where it was seen, ENU.
+#[derive(Clone, Debug, PartialEq)]
+pub struct UnmappedTrack {
+    pub class: LandmarkClass,
+    pub enu: Vector3<f64>,
+    pub observations: usize,
+}
+
+/// What a localisation says may have changed since the map was made.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Change {
+    /// A map landmark the camera passed close by, with it in view, and never matched: gone, or
+    /// hidden.
+    Unseen,
+    /// Tracks of one class, near one another, that matched no map landmark: new, or moved.
+    Unmapped,
+}
+
+/// One change hint, ENU.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ChangeHint {
+    pub change: Change,
+    pub class: LandmarkClass,
+    pub enu: Vector3<f64>,
+    /// The map landmark's id (unseen ones).
+    pub map_id: Option<u64>,
+    /// Its row in the map (unseen ones).
+    pub row: Option<u32>,
+    /// Tracks and observations behind it (unmapped ones).
+    pub tracks: usize,
+    pub observations: usize,
+    /// Keyframes at which it was close by and in the camera's view (unseen ones).
+    pub keyframes_in_view: usize,
+}
+
+/// The change hints: the map landmarks never matched though in view at `min_keyframes`
+/// keyframes or more (`in_view[j]` for landmark j), and the unmatched tracks, those of one
+/// class within `merge_distance(class)` of a group's first track taken as one.
+pub fn change_hints(
+    map: &PriorMap,
+    matched: &[bool],
+    in_view: &[usize],
+    min_keyframes: usize,
+    unmapped: &[UnmappedTrack],
+    merge_distance: impl Fn(LandmarkClass) -> f64,
+) -> Vec<ChangeHint> {
+    let mut hints: Vec<ChangeHint> = map
+        .landmarks
+        .iter()
+        .enumerate()
+        .filter(|&(j, _)| !matched[j] && in_view[j] >= min_keyframes)
+        .map(|(j, l)| ChangeHint {
+            change: Change::Unseen,
+            class: l.class,
+            enu: l.enu,
+            map_id: Some(l.id),
+            row: l.row,
+            tracks: 0,
+            observations: 0,
+            keyframes_in_view: in_view[j],
+        })
+        .collect();
+    // Groups of unmatched tracks: (first track's position, Σ positions, tracks, observations).
+    let mut groups: Vec<(LandmarkClass, Vector3<f64>, Vector3<f64>, usize, usize)> = Vec::new();
+    for t in unmapped {
+        let near = groups.iter_mut().find(|(class, first, ..)| {
+            *class == t.class && (first.xy() - t.enu.xy()).norm() < merge_distance(t.class)
+        });
+        match near {
+            Some(g) => {
+                g.2 += t.enu;
+                g.3 += 1;
+                g.4 += t.observations;
+            }
+            None => groups.push((t.class, t.enu, t.enu, 1, t.observations)),
+        }
+    }
+    hints.extend(
+        groups
+            .into_iter()
+            .map(|(class, _, sum, tracks, observations)| ChangeHint {
+                change: Change::Unmapped,
+                class,
+                enu: sum / tracks as f64,
+                map_id: None,
+                row: None,
+                tracks,
+                observations,
+                keyframes_in_view: 0,
+            }),
+    );
+    hints
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::geo::Geodetic;
+
+    fn map() -> PriorMap {
+        let datum = Datum(Geodetic {
+            lat: 44.5,
+            lon: 11.35,
+            alt: 40.0,
+        });
+        // A row of trunks 1 m apart along east, σ 3 cm, and a pole at 2.5 m.
+        let mut landmarks: Vec<PriorLandmark> = (0..5)
+            .map(|i| PriorLandmark {
+                id: i,
+                class: LandmarkClass::Trunk,
+                row: Some(0),
+                enu: Vector3::new(i as f64, 0.0, 0.0),
+                covariance: Matrix3::from_diagonal(&Vector3::new(9e-4, 9e-4, 0.25)),
+            })
+            .collect();
+        landmarks.push(PriorLandmark {
+            id: 9,
+            class: LandmarkClass::Pole,
+            row: Some(0),
+            enu: Vector3::new(2.5, 0.0, 0.0),
+            covariance: Matrix3::from_diagonal(&Vector3::new(9e-4, 9e-4, 0.25)),
+        });
+        PriorMap { datum, landmarks }
+    }
+
+    #[test]
+    fn a_track_matches_the_one_landmark_of_its_class_in_the_gate() {
+        let params = MatchParams {
+            gate: -2.0 * (0.01f64).ln(), // 9.21
+            model_sigma: 0.04,
+        };
+        // σ² per axis: track 0.03² + map 0.03² + model 0.04² = 0.0034; 0.15 m off east is
+        // d² = 0.0225 / 0.0034 = 6.6, inside; the next trunk 0.85 m away is 212, outside.
+        let tight = Matrix2::identity() * 9e-4;
+        let at = |x: f64| Vector2::new(x, 0.0);
+        let m = map();
+        assert_eq!(
+            match_track(&m, LandmarkClass::Trunk, &at(2.15), &tight, &params),
+            Match::Landmark(2)
+        );
+        // 0.2 m off: d² = 11.8, outside every gate.
+        assert_eq!(
+            match_track(&m, LandmarkClass::Trunk, &at(2.2), &tight, &params),
+            Match::Unmatched
+        );
+        // The pole at 2.5 m is no trunk's, and a pole sees only it.
+        assert_eq!(
+            match_track(&m, LandmarkClass::Pole, &at(2.45), &tight, &params),
+            Match::Landmark(5)
+        );
+        // A pose uncertain by 0.4 m along the row: σ² 0.1634, the gate reaches 1.23 m: trunks 2
+        // (d² 0.14), 3 (4.4) and 1 (8.1) are in it, 4 (20.9) is not.
+        let loose = Matrix2::new(0.16 + 9e-4, 0.0, 0.0, 9e-4);
+        assert_eq!(
+            match_track(&m, LandmarkClass::Trunk, &at(2.15), &loose, &params),
+            Match::Ambiguous(3)
+        );
+    }
+
+    #[test]
+    fn the_tally_counts_each_keyframes_commits() {
+        let mut t = MatchTally::default();
+        t.count(10, Match::Landmark(1));
+        t.count(10, Match::Unmatched);
+        t.count(20, Match::Ambiguous(2));
+        assert_eq!(
+            t.tracks_matched + t.tracks_unmatched + t.tracks_ambiguous,
+            3
+        );
+        assert_eq!(
+            t.per_keyframe,
+            vec![
+                KeyframeMatches {
+                    stamp_ns: 10,
+                    matched: 1,
+                    ambiguous: 0,
+                    unmatched: 1
+                },
+                KeyframeMatches {
+                    stamp_ns: 20,
+                    matched: 0,
+                    ambiguous: 1,
+                    unmatched: 0
+                },
+            ]
+        );
+    }
+}
