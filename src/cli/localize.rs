@@ -6,12 +6,10 @@ use anyhow::{Context, Result};
 use vinept::config::Config;
 use vinept::localize::{localize_perceived, start_pose, write_localization, GnssUse, PriorMapFile};
 use vinept::mapping::prior_map::{Change, PriorMap};
-use vinept::output::set::OutputSet;
-use vinept::pipeline::{perceive_campaign, Front, GnssNeed};
+use vinept::pipeline::{Front, GnssNeed};
 
 use super::args::{campaign_name, RecordingArgs, TopicArgs};
-use super::progress::PhaseBar;
-use super::run_set::{commit_or_keep, write_observations};
+use super::run_set::{perceive_into_set, RunInput};
 
 /// Localise a campaign against a prior map (GeoJSON: a `vinept map` of another season, or a
 /// survey): the perception of `vinept map`, each track matched to one of the map's landmarks,
@@ -95,36 +93,25 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         .recording
         .out
         .unwrap_or_else(|| PathBuf::from("out").join(format!("{name}_localized")));
-    let set = OutputSet::begin(&out)?;
-
-    let phases = PhaseBar::new(12);
-    let progress = |phase: &'static str, done: u64, total: u64| phases.show(phase, done, total);
-    let perceived = perceive_campaign(
+    let topics = args.topics.overrides(config);
+    let input = RunInput {
         config,
-        path,
-        &args.topics.overrides(config),
-        &front,
-        need,
-        &progress,
+        campaign: path,
+        topics: &topics,
+        front: &front,
+        gnss: need,
+        out: &out,
+        redo: "localise them again",
+    };
+    let (run, files) = perceive_into_set(
+        input,
+        |perceived, progress| {
+            Ok(localize_perceived(
+                config, perceived, map, start, args.gnss, args.seed, progress,
+            )?)
+        },
+        |dir, run| Ok(write_localization(dir, run, &file.points, &name, config)?),
     )?;
-    let mut files = write_observations(&set, &front, &perceived.observations)?;
-    let written = localize_perceived(
-        config, perceived, map, start, args.gnss, args.seed, &progress,
-    )
-    .map_err(anyhow::Error::from)
-    .and_then(|run| {
-        phases.bar.finish_and_clear();
-        files.extend(write_localization(
-            set.dir(),
-            &run,
-            &file.points,
-            &name,
-            config,
-        )?);
-        Ok((run, files))
-    });
-    phases.bar.finish_and_clear();
-    let (run, files) = commit_or_keep(set, &out, &front, written, "localise them again")?;
 
     let r = &run.run.result.report;
     let m = &run.run.matching;
@@ -140,13 +127,25 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         run.gnss_used.1,
     );
     println!(
-        "  tracks: {} matched to {} of the map's {} landmarks, {} ambiguous (left out), {} where the map has none",
+        "  tracks: {} matched one by one and {} by {} lock-ons, to {} of the map's {} landmarks; {} ambiguous ({} of them left out), {} where the map has none",
         m.tracks_matched,
+        m.tracks_locked_on,
+        m.lock_ons,
         m.landmarks_matched,
         file.points.len(),
         m.tracks_ambiguous,
+        m.tracks_ambiguous - m.tracks_locked_on,
         m.tracks_unmatched
     );
+    if let (Some(first), Some(start)) = (
+        m.lock_on_stamps_ns.first(),
+        run.run.result.trajectory.first(),
+    ) {
+        println!(
+            "  locked on to the map {:.1} s after the start",
+            first.saturating_sub(start.stamp) as f64 * 1e-9
+        );
+    }
     let count = |c: Change| run.run.changes.iter().filter(|h| h.change == c).count();
     println!(
         "  change hints: {} map landmarks passed but never seen, {} places seen where the map has none",

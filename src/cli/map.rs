@@ -4,12 +4,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use vinept::config::{Config, FrameSelection, ReferencePoint};
-use vinept::output::set::OutputSet;
-use vinept::pipeline::{map_perceived, perceive_campaign, write_run, Front, GnssNeed};
+use vinept::pipeline::{map_perceived, write_run, Front, GnssNeed};
 
 use super::args::{campaign_name, RecordingArgs, TopicArgs};
-use super::progress::PhaseBar;
-use super::run_set::{commit_or_keep, write_observations};
+use super::run_set::{perceive_into_set, RunInput};
 
 /// Map a campaign: perception, factor-graph localisation and landmark mapping, refinement.
 /// Writes into DIR: map.geojson, map.csv, trajectory.csv / .tum / .geojson, rows.geojson,
@@ -137,35 +135,21 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
         ),
         None => None,
     };
-    // Checked before the work: a folder that cannot take the set fails now, not after it.
-    let set = OutputSet::begin(&out)?;
-
-    let phases = PhaseBar::new(12);
-    let progress = |phase: &'static str, done: u64, total: u64| phases.show(phase, done, total);
-    let perceived = perceive_campaign(
+    let topics = args.topics.overrides(config);
+    let input = RunInput {
         config,
-        path,
-        &args.topics.overrides(config),
-        &front,
-        GnssNeed::Required,
-        &progress,
+        campaign: path,
+        topics: &topics,
+        front: &front,
+        gnss: GnssNeed::Required,
+        out: &out,
+        redo: "map them again",
+    };
+    let (run, files) = perceive_into_set(
+        input,
+        |perceived, progress| Ok(map_perceived(config, perceived, progress)?),
+        |dir, run| Ok(write_run(dir, run, ground_truth.as_deref(), &name, config)?),
     )?;
-    let mut files = write_observations(&set, &front, &perceived.observations)?;
-    let written = map_perceived(config, perceived, &progress)
-        .map_err(anyhow::Error::from)
-        .and_then(|run| {
-            phases.bar.finish_and_clear();
-            files.extend(write_run(
-                set.dir(),
-                &run,
-                ground_truth.as_deref(),
-                &name,
-                config,
-            )?);
-            Ok((run, files))
-        });
-    phases.bar.finish_and_clear();
-    let (run, files) = commit_or_keep(set, &out, &front, written, "map them again")?;
 
     let r = &run.result.report;
     let by_class: Vec<String> = r

@@ -118,6 +118,7 @@ pub struct Localization {
     pub gps_covariance_source: NoiseSource,
     pub gps_sigma_by_status: [f64; 3],
     pub gps_correlated_sigma: f64,
+    pub gps_code_sigma: f64,
     pub gps_correlation_time: f64,
     pub gnss_gate_sigmas: f64,
     pub gnss_gate_floor: f64,
@@ -318,6 +319,10 @@ pub struct Localize {
     pub degraded_correlation_time: f64,
     pub change_range: f64,
     pub change_min_keyframes: usize,
+    pub lock_radius: f64,
+    pub lock_tolerance: f64,
+    pub lock_min_tracks: usize,
+    pub lock_margin: usize,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -586,6 +591,7 @@ impl Config {
             ("localization.keyframe_distance", l.keyframe_distance),
             ("localization.gps_sigma_floor", l.gps_sigma_floor),
             ("localization.gps_correlated_sigma", l.gps_correlated_sigma),
+            ("localization.gps_code_sigma", l.gps_code_sigma),
             ("localization.gps_correlation_time", l.gps_correlation_time),
             ("localization.gnss_gate_sigmas", l.gnss_gate_sigmas),
             ("localization.gnss_gate_floor", l.gnss_gate_floor),
@@ -705,6 +711,8 @@ impl Config {
                 self.localize.degraded_correlation_time,
             ),
             ("localize.change_range", self.localize.change_range),
+            ("localize.lock_radius", self.localize.lock_radius),
+            ("localize.lock_tolerance", self.localize.lock_tolerance),
             ("eval.gate_pole", self.eval.gate_pole),
             ("eval.gate_trunk", self.eval.gate_trunk),
             ("input.pair_tolerance", self.input.pair_tolerance),
@@ -739,6 +747,12 @@ impl Config {
                 "must be within ±1 s (a stamp farther off is a clock, not a latency: input.max_stamp_offset)",
             )?;
         }
+        check(
+            self.localize.lock_min_tracks >= 2,
+            "localize.lock_min_tracks",
+            self.localize.lock_min_tracks.to_string(),
+            "must be at least 2 (one track fits some landmark under many shifts)",
+        )?;
         check(
             self.localize.gate_probability > 0.0 && self.localize.gate_probability < 1.0,
             "localize.gate_probability",

@@ -17,7 +17,9 @@ use serde::Serialize;
 use super::localization::{
     Localizer, ScalarPrior, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
 };
-use super::prior_map::{match_track, Match, MatchParams, MatchTally, PriorMap, UnmappedTrack};
+use super::prior_map::{
+    lock_on, match_track, LockOnParams, Match, MatchParams, MatchTally, PriorMap, UnmappedTrack,
+};
 use super::MappingError;
 use crate::config::{Config, ReferencePoint};
 use crate::io::sensors::CameraIntrinsics;
@@ -30,6 +32,8 @@ use crate::stats::median;
 const REFRESH_RADIUS: f64 = 20.0;
 /// Smallest eigenvalue of a bearing–range covariance (keeps the model positive definite).
 const EIGENVALUE_FLOOR: f64 = 1e-10;
+/// Ambiguous tracks kept for a lock-on: a few rows' worth of trunks.
+const AMBIGUOUS_KEPT: usize = 40;
 /// 1.4826 MAD estimates σ for Gaussian data.
 const MAD_SCALE: f64 = 1.4826;
 
@@ -249,6 +253,9 @@ struct PriorMapTarget {
     params: MatchParams,
     tally: MatchTally,
     unmapped: Vec<UnmappedTrack>,
+    lock: LockOnParams,
+    /// The latest ambiguous tracks (class, position, kept observations), oldest first.
+    ambiguous: Vec<(LandmarkClass, Vector3<f64>, Vec<Record>)>,
     /// The marginal (6 × 6) of a keyframe's pose, once computed since the latest update:
     /// (keyframe, the latest keyframe then, marginal).
     pose_covariance: Option<(u64, u64, Matrix6<f64>)>,
@@ -333,7 +340,7 @@ impl Associator {
         params: AssociationParams,
         camera: CameraModel,
         map: PriorMap,
-        match_params: MatchParams,
+        (match_params, lock_params): (MatchParams, LockOnParams),
     ) -> Associator {
         let landmarks = map
             .landmarks
@@ -354,6 +361,8 @@ impl Associator {
                 params: match_params,
                 tally: MatchTally::default(),
                 unmapped: Vec::new(),
+                lock: lock_params,
+                ambiguous: Vec::new(),
                 pose_covariance: None,
             }),
             landmarks,
@@ -538,17 +547,16 @@ impl Associator {
             .map(|(i, _)| i)
     }
 
-    /// The prior map's landmark a committed track (its kept observations `records`) matches,
-    /// put into the graph with its prior at its first match; None when the track matched none
-    /// or several (counted, and kept as a change hint when none). The track's position is taken
-    /// through the current estimates of its keyframes, which the matches since it was seen have
-    /// corrected, and its uncertainty through the marginal of its last keyframe's pose.
+    /// What a committed track (its kept observations `records`) matches in the prior map, and
+    /// where it is. Its position is taken through the current estimates of its keyframes, which
+    /// the matches since it was seen have corrected, and its uncertainty through the marginal
+    /// of its last keyframe's pose.
     fn match_prior(
         &mut self,
         localizer: &mut Localizer,
         class: LandmarkClass,
-        records: &[&Record],
-    ) -> Result<Option<usize>, MappingError> {
+        records: &[Record],
+    ) -> Result<(Match, Vector3<f64>), MappingError> {
         let Target::PriorMap(target) = &mut self.target else {
             unreachable!("only a prior map's association matches")
         };
@@ -605,15 +613,68 @@ impl Associator {
             &target.params,
         );
         target.tally.count(stamp, found);
-        let Match::Landmark(j) = found else {
-            if found == Match::Unmatched {
+        Ok((found, position))
+    }
+
+    /// A committed track against the prior map: its factors on the landmark it matches; kept
+    /// as a change hint when it matches none; when it matches several, kept with the other
+    /// ambiguous tracks of late until one offset fits them onto the map ([`lock_on`]).
+    fn commit_to_prior_map(
+        &mut self,
+        localizer: &mut Localizer,
+        class: LandmarkClass,
+        records: Vec<Record>,
+    ) -> Result<(), MappingError> {
+        let (found, position) = self.match_prior(localizer, class, &records)?;
+        let Target::PriorMap(target) = &mut self.target else {
+            unreachable!("only a prior map's association matches")
+        };
+        match found {
+            Match::Landmark(j) => {
+                self.join_graph(localizer, j)?;
+                self.attach(localizer, &records, j)
+            }
+            Match::Unmatched => {
                 target.unmapped.push(UnmappedTrack {
                     class,
                     enu: position,
                     observations: records.len(),
                 });
+                Ok(())
             }
-            return Ok(None);
+            Match::Ambiguous(_) => {
+                if target.ambiguous.len() == AMBIGUOUS_KEPT {
+                    target.ambiguous.remove(0);
+                }
+                target.ambiguous.push((class, position, records));
+                let tracks: Vec<(LandmarkClass, nalgebra::Vector2<f64>)> = target
+                    .ambiguous
+                    .iter()
+                    .map(|(c, p, _)| (*c, p.xy()))
+                    .collect();
+                let Some(locked) = lock_on(&target.map, &tracks, &target.lock) else {
+                    return Ok(());
+                };
+                let ambiguous = std::mem::take(&mut target.ambiguous);
+                target.tally.lock_ons += 1;
+                target.tally.tracks_locked_on += locked.matches.len() as u64;
+                target
+                    .tally
+                    .lock_on_stamps_ns
+                    .push(localizer.latest_pose().map_or(0, |(k, _)| k.stamp));
+                for (i, j) in locked.matches {
+                    self.join_graph(localizer, j)?;
+                    self.attach(localizer, &ambiguous[i].2, j)?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Puts the prior map's landmark `j` into the graph with its prior, at its first match.
+    fn join_graph(&mut self, localizer: &mut Localizer, j: usize) -> Result<(), MappingError> {
+        let Target::PriorMap(target) = &mut self.target else {
+            unreachable!("only a prior map's landmarks join the graph")
         };
         let landmark = &mut self.landmarks[j];
         if !landmark.in_graph {
@@ -627,7 +688,7 @@ impl Associator {
             landmark.in_graph = true;
             target.tally.landmarks_matched += 1;
         }
-        Ok(Some(j))
+        Ok(())
     }
 
     fn commit(
@@ -692,13 +753,21 @@ impl Associator {
                 }
             },
             Target::PriorMap(_) => {
-                let records: Vec<&Record> = inliers.iter().map(|&i| &records[i]).collect();
-                match self.match_prior(localizer, class, &records)? {
-                    Some(j) => j,
-                    None => return Ok(()),
-                }
+                let kept: Vec<Record> = inliers.iter().map(|&i| records[i].clone()).collect();
+                return self.commit_to_prior_map(localizer, class, kept);
             }
         };
+        let kept: Vec<Record> = inliers.iter().map(|&i| records[i].clone()).collect();
+        self.attach(localizer, &kept, index)
+    }
+
+    /// The factors of a committed track's kept observations `records` on landmark `index`.
+    fn attach(
+        &mut self,
+        localizer: &mut Localizer,
+        records: &[Record],
+        index: usize,
+    ) -> Result<(), MappingError> {
         let key = self.landmarks[index].key;
         let huber = self.params.huber;
         let calibration = self.params.camera_calibration.variables();
@@ -711,8 +780,7 @@ impl Associator {
         // graph (a 30 Hz camera gives a dozen frames per keyframe) small. The motion and optical
         // centre at their stamps, for the camera's calibration, are their mean.
         let mut by_keyframe: BTreeMap<u64, KeyframeGroup> = BTreeMap::new();
-        for &i in &inliers {
-            let r = &records[i];
+        for r in records {
             let information = r.covariance.try_inverse().ok_or_else(|| {
                 MappingError::Singular(format!("observation covariance {:?}", r.covariance))
             })?;
@@ -775,13 +843,13 @@ impl Associator {
             self.tally.bearing_range_factors += 1;
         }
         let landmark = &mut self.landmarks[index];
-        for &i in &inliers {
-            vote(&mut landmark.votes, records[i].class, records[i].confidence);
+        for r in records {
+            vote(&mut landmark.votes, r.class, r.confidence);
         }
-        landmark.observations += inliers.len();
+        landmark.observations += records.len();
         landmark.tracks += 1;
         self.tally.tracks_committed += 1;
-        self.tally.observations_committed += inliers.len() as u64;
+        self.tally.observations_committed += records.len() as u64;
         Ok(())
     }
 }

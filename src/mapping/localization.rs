@@ -99,8 +99,9 @@ pub struct LocalizationTally {
     /// Fixes whose σ came from `gps_sigma_by_status`: those without a covariance, or every fix
     /// when `gps_covariance_source = "config"`.
     pub gnss_sigma_by_status: u64,
-    /// RTK float fixes (a differential status with a σ above `gps_correlated_sigma`): their
-    /// error is correlated over seconds, so they were down-weighted.
+    /// RTK float fixes (a differential status with a σ above `gps_correlated_sigma`) and code
+    /// solutions (single-point or SBAS with a σ above `gps_code_sigma`): their error is
+    /// correlated over seconds, so they were down-weighted.
     pub gnss_correlated: u64,
     /// The largest variance factor applied to one of them.
     pub gnss_correlated_inflation: f64,
@@ -211,8 +212,8 @@ impl LocalizationTally {
         if l.gnss_correlated > 0 {
             let c = &config.localization;
             warnings.push(format!(
-                "{} of {} fixes were RTK float (GBAS status, horizontal σ above localization.gps_correlated_sigma = {} m): taken as correlated over {} s and their variance multiplied by up to {:.0}",
-                l.gnss_correlated, l.gnss_fixes, c.gps_correlated_sigma, c.gps_correlation_time, l.gnss_correlated_inflation
+                "{} of {} fixes were RTK float or code solutions (GBAS status with a horizontal σ above localization.gps_correlated_sigma = {} m, other statuses above gps_code_sigma = {} m): taken as correlated over {} s and their variance multiplied by up to {:.0}",
+                l.gnss_correlated, l.gnss_fixes, c.gps_correlated_sigma, c.gps_code_sigma, c.gps_correlation_time, l.gnss_correlated_inflation
             ));
         }
         if l.wheel_gaps > 0 || l.wheel_out_of_order > 0 {
@@ -245,6 +246,7 @@ pub struct LocalizationParams {
     gps_covariance_source: NoiseSource,
     gps_sigma_by_status: [f64; 3],
     gps_correlated_sigma: f64,
+    gps_code_sigma: f64,
     /// How long an RTK float solution's error persists, s.
     gps_correlation_time: f64,
     gnss_gate: GnssGate,
@@ -393,6 +395,7 @@ impl LocalizationParams {
             gps_covariance_source: l.gps_covariance_source,
             gps_sigma_by_status: l.gps_sigma_by_status,
             gps_correlated_sigma: l.gps_correlated_sigma,
+            gps_code_sigma: l.gps_code_sigma,
             gps_correlation_time: l.gps_correlation_time,
             gnss_gate: GnssGate {
                 sigmas: l.gnss_gate_sigmas,
@@ -1031,10 +1034,11 @@ impl Localizer {
             }
         };
         // An RTK float solution (a differential status, decimetres of σ) keeps its ambiguity
-        // offset for seconds: taken at face value at every keyframe it would count as that many
-        // independent fixes and pull the trajectory by the whole offset, so a correlation time's
-        // worth of them weighs as one. A plain fix's σ is its own (the driver's) and is used as
-        // it is.
+        // offset for seconds, and a code solution (single point or SBAS, a metre) its
+        // atmosphere's and multipath's error: taken at face value at every keyframe it would
+        // count as that many independent fixes and pull the trajectory by the whole offset, so a
+        // correlation time's worth of them weighs as one. Below those σ a fix's σ is its own
+        // (the driver's) and is used as it is.
         let since_last = self
             .last_fix
             .map_or(0, |last| fix.stamp.saturating_sub(last));
@@ -1047,9 +1051,11 @@ impl Localizer {
         };
         let interval = spacing as f64 * 1e-9;
         self.last_fix = Some(fix.stamp);
-        let correlated = fix.status == FixStatus::Gbas
-            && covariance[(0, 0)].max(covariance[(1, 1)])
-                > self.params.gps_correlated_sigma.powi(2);
+        let persists = match fix.status {
+            FixStatus::Gbas => self.params.gps_correlated_sigma,
+            _ => self.params.gps_code_sigma,
+        };
+        let correlated = covariance[(0, 0)].max(covariance[(1, 1)]) > persists.powi(2);
         if correlated {
             let inflation = (self.params.gps_correlation_time / interval).max(1.0);
             covariance *= inflation;

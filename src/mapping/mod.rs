@@ -30,7 +30,7 @@ use localization::{
     StartPose, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
     GNSS_LEVER_ARM, GNSS_TIME_OFFSET, TRAVEL_DIRECTION, WHEEL_SCALE,
 };
-use prior_map::{ChangeHint, MatchParams, MatchTally, PriorMap};
+use prior_map::{ChangeHint, LockOnParams, MatchParams, MatchTally, PriorMap};
 
 #[derive(Debug, thiserror::Error)]
 pub enum MappingError {
@@ -595,7 +595,10 @@ impl Backend {
             AssociationParams::from_config(config),
             camera,
             map,
-            MatchParams::from_config(config),
+            (
+                MatchParams::from_config(config),
+                LockOnParams::from_config(config),
+            ),
         );
         if let Some(start) = start {
             backend.localizer.start_at(start);

@@ -142,6 +142,107 @@ pub fn match_track(
     }
 }
 
+/// How ambiguous tracks are matched together when the pose is too uncertain to match them one
+/// by one ([`lock_on`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LockOnParams {
+    /// How far a track may lie from its landmark: candidate offsets up to this long, m.
+    pub radius: f64,
+    /// How far the tracks, moved by the offset, may lie from their landmarks, m.
+    pub tolerance: f64,
+    /// Tracks the offset must bring onto landmarks of their class.
+    pub min_tracks: usize,
+    /// How many more tracks than any rival offset it must bring (one more can be a detection
+    /// of the wrong class).
+    pub margin: usize,
+}
+
+impl LockOnParams {
+    pub fn from_config(config: &Config) -> LockOnParams {
+        let c = &config.localize;
+        LockOnParams {
+            radius: c.lock_radius,
+            tolerance: c.lock_tolerance,
+            min_tracks: c.lock_min_tracks,
+            margin: c.lock_margin,
+        }
+    }
+}
+
+/// One shift of the tracks onto the map: the offset (map − track, ENU xy) and, per track it
+/// brings within the tolerance of a landmark of its class, (track index, landmark index).
+#[derive(Clone, Debug, PartialEq)]
+pub struct LockOn {
+    pub offset: Vector2<f64>,
+    pub matches: Vec<(usize, usize)>,
+}
+
+/// The one offset that brings the most of `tracks` (class, horizontal position) onto map
+/// landmarks of their class, when it brings at least `min_tracks` and `margin` more than any
+/// offset more than twice the tolerance from it: a row of trunks at one spacing, which offsets
+/// of one spacing fit alike, locks on only once its poles, its end or another row tell the
+/// shifts apart. The tracks' positions relative to one another come from a few seconds of
+/// the robot's motion, and are far better known than where the robot is.
+pub fn lock_on(
+    map: &PriorMap,
+    tracks: &[(LandmarkClass, Vector2<f64>)],
+    params: &LockOnParams,
+) -> Option<LockOn> {
+    let nearest = |class: LandmarkClass, p: &Vector2<f64>| -> Option<(usize, f64)> {
+        map.landmarks
+            .iter()
+            .enumerate()
+            .filter(|(_, l)| l.class == class)
+            .map(|(j, l)| (j, (l.enu.xy() - p).norm()))
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    };
+    let fit = |offset: &Vector2<f64>| -> Vec<(usize, usize)> {
+        tracks
+            .iter()
+            .enumerate()
+            .filter_map(|(i, (class, p))| {
+                nearest(*class, &(p + offset))
+                    .filter(|&(_, d)| d <= params.tolerance)
+                    .map(|(j, _)| (i, j))
+            })
+            .collect()
+    };
+    // Every offset that puts one track on a landmark of its class within the radius, scored.
+    let mut scored: Vec<(Vector2<f64>, usize)> = Vec::new();
+    for (class, p) in tracks {
+        for l in map.landmarks.iter().filter(|l| l.class == *class) {
+            let offset = l.enu.xy() - p;
+            if offset.norm() <= params.radius {
+                scored.push((offset, fit(&offset).len()));
+            }
+        }
+    }
+    let (best, score) = scored
+        .iter()
+        .copied()
+        .max_by(|a, b| a.1.cmp(&b.1).then(b.0.norm().total_cmp(&a.0.norm())))?;
+    let rival = scored
+        .iter()
+        .filter(|(o, _)| (o - best).norm() > 2.0 * params.tolerance)
+        .map(|(_, n)| *n)
+        .max()
+        .unwrap_or(0);
+    if score < params.min_tracks || score < rival + params.margin {
+        return None;
+    }
+    // The offset refined to the mean of its matches', and the matches it then makes.
+    let matches = fit(&best);
+    let refined = matches
+        .iter()
+        .map(|&(i, j)| map.landmarks[j].enu.xy() - tracks[i].1)
+        .sum::<Vector2<f64>>()
+        / matches.len() as f64;
+    Some(LockOn {
+        offset: refined,
+        matches: fit(&refined),
+    })
+}
+
 /// The association's account of one keyframe's commits (only keyframes with any).
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct KeyframeMatches {
@@ -159,6 +260,12 @@ pub struct MatchTally {
     pub tracks_unmatched: u64,
     /// Map landmarks matched by at least one track.
     pub landmarks_matched: u64,
+    /// Times the ambiguous tracks were matched together by one offset ([`lock_on`]), and the
+    /// tracks so matched (counted in `tracks_ambiguous` when they came).
+    pub lock_ons: u64,
+    pub tracks_locked_on: u64,
+    /// The stamp of the keyframe after which each lock-on came, ns.
+    pub lock_on_stamps_ns: Vec<u64>,
     pub per_keyframe: Vec<KeyframeMatches>,
 }
 
@@ -295,7 +402,7 @@ mod tests {
             lon: 11.35,
             alt: 40.0,
         });
-        // A row of trunks 1 m apart along east, σ 3 cm, and a pole at 2.5 m.
+        // A row of trunks 1 m apart along east, σ 3 cm, and poles at 2.5 and 4.5 m.
         let mut landmarks: Vec<PriorLandmark> = (0..5)
             .map(|i| PriorLandmark {
                 id: i,
@@ -305,13 +412,15 @@ mod tests {
                 covariance: Matrix3::from_diagonal(&Vector3::new(9e-4, 9e-4, 0.25)),
             })
             .collect();
-        landmarks.push(PriorLandmark {
-            id: 9,
-            class: LandmarkClass::Pole,
-            row: Some(0),
-            enu: Vector3::new(2.5, 0.0, 0.0),
-            covariance: Matrix3::from_diagonal(&Vector3::new(9e-4, 9e-4, 0.25)),
-        });
+        for (id, x) in [(9, 2.5), (10, 4.5)] {
+            landmarks.push(PriorLandmark {
+                id,
+                class: LandmarkClass::Pole,
+                row: Some(0),
+                enu: Vector3::new(x, 0.0, 0.0),
+                covariance: Matrix3::from_diagonal(&Vector3::new(9e-4, 9e-4, 0.25)),
+            });
+        }
         PriorMap { datum, landmarks }
     }
 
@@ -347,6 +456,37 @@ mod tests {
             match_track(&m, LandmarkClass::Trunk, &at(2.15), &loose, &params),
             Match::Ambiguous(3)
         );
+    }
+
+    #[test]
+    fn ambiguous_tracks_lock_on_only_where_one_offset_fits_best() {
+        // The row's trunks 1 to 3 and its poles, seen 0.6 m west and 0.1 m north of where they
+        // stand (the pose's error), each 0.4 m from the next trunk's place.
+        let m = map();
+        let params = LockOnParams {
+            radius: 3.0,
+            tolerance: 0.2,
+            min_tracks: 3,
+            margin: 2,
+        };
+        let off = Vector2::new(-0.6, 0.1);
+        let seen = |class, x: f64| (class, Vector2::new(x, 0.0) + off);
+        let trunks: Vec<(LandmarkClass, Vector2<f64>)> = (1..4)
+            .map(|i| seen(LandmarkClass::Trunk, i as f64))
+            .collect();
+        // Trunks alone: shifting by (−0.4, −0.1) fits them as well as by (0.6, −0.1).
+        assert_eq!(lock_on(&m, &trunks, &params), None);
+        // With one pole the true shift fits one track more: not enough, it may be a trunk.
+        let mut tracks = trunks.clone();
+        tracks.push(seen(LandmarkClass::Pole, 2.5));
+        assert_eq!(lock_on(&m, &tracks, &params), None);
+        // With both poles only the true shift fits all five (the poles 1 m off at the other).
+        tracks.push(seen(LandmarkClass::Pole, 4.5));
+        let locked = lock_on(&m, &tracks, &params).expect("the poles break the tie");
+        assert!((locked.offset + off).norm() < 1e-9, "{:?}", locked.offset);
+        assert_eq!(locked.matches, vec![(0, 1), (1, 2), (2, 3), (3, 5), (4, 6)]);
+        // Fewer tracks than min_tracks never lock.
+        assert_eq!(lock_on(&m, &tracks[3..], &params), None);
     }
 
     #[test]

@@ -720,7 +720,8 @@ fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
         "every fix of the episode"
     );
     // The same σ from a receiver without corrections (a plain fix) is the driver's own σ of
-    // that fix: used as it is, nothing down-weighted.
+    // that fix, used as it is up to localization.gps_code_sigma (0.5 m); above, it is a code
+    // solution, whose error persists like a float's, and is down-weighted too.
     let plain: Vec<_> = truth
         .gnss
         .iter()
@@ -744,7 +745,17 @@ fn an_rtk_float_episode_is_down_weighted_as_one_correlated_error() {
         |_, _| {},
     )
     .unwrap();
-    assert_eq!(face_value.report.localization.gnss_correlated, 0);
+    // The episode's fixes say 0.25 m and are used as they are; those that come without a
+    // covariance take gps_sigma_by_status's 2 m of a plain fix, and are code solutions.
+    let code = plain
+        .iter()
+        .filter(|f| {
+            f.covariance
+                .is_none_or(|c| c[(0, 0)].max(c[(1, 1)]) > 0.5 * 0.5)
+        })
+        .count() as u64;
+    assert!(code > 0, "{code}");
+    assert_eq!(face_value.report.localization.gnss_correlated, code);
 }
 
 /// Rows of one of GTSAM's KITTI example files (a header line, then numbers).
@@ -1561,4 +1572,63 @@ fn a_changed_vineyard_shows_in_the_change_hints() {
     for h in &unseen {
         assert!(moved.contains(&h.map_id.unwrap()), "{h:?}");
     }
+}
+
+#[test]
+fn from_a_single_point_fix_the_localisation_locks_on_to_the_map() {
+    // The fixes of the February minute degraded to a cheap receiver's (σ 2 m, wandering over a
+    // minute) and no start given: the graph starts at the first of them, metres off, where
+    // every trunk's gate holds its neighbours too. The ambiguous tracks lock on together.
+    let spec = february();
+    let truth = synthetic_traverse(&spec, &SyntheticOptions::default());
+    let map = surveyed_map(&truth, &[], &[]);
+    let config = Config::default();
+    let fixes = vinept::localize::fixes_to_use(
+        &truth.gnss,
+        vinept::localize::GnssUse::Degraded { sigma: 2.0 },
+        config.localize.degraded_correlation_time,
+        3,
+    );
+    let (mounts, camera) = as_set_up(&spec);
+    let inputs = TraverseInputs {
+        imu: &truth.imu,
+        gnss: &fixes,
+        magnetic: &truth.magnetic,
+        wheels: &truth.wheels,
+        observations: &truth.observations,
+    };
+    let run = |config: &Config| {
+        localize_traverse(
+            config,
+            mounts.clone(),
+            camera.clone(),
+            map.clone(),
+            None,
+            inputs,
+            |_, _| {},
+        )
+        .expect("the localisation runs")
+    };
+    let locked = run(&config);
+    let mut never = config.clone();
+    never.localize.lock_min_tracks = 1000;
+    let unlocked = run(&never);
+    let (rms, heading) = trajectory_rms(&locked.result, &truth);
+    let (rms_unlocked, _) = trajectory_rms(&unlocked.result, &truth);
+    let m = &locked.matching;
+    let first = m
+        .lock_on_stamps_ns
+        .first()
+        .map(|t| (t - truth.t0) as f64 * 1e-9);
+    eprintln!(
+        "single-point start: RMS {rms:.4} m (heading {heading:.3}°) with lock-on, {rms_unlocked:.4} m without; {} lock-ons ({} tracks), the first at {first:?} s; {} matched one by one",
+        m.lock_ons, m.tracks_locked_on, m.tracks_matched
+    );
+    assert_eq!(
+        locked.result.report.localization.start,
+        Some(StartOrientation::Ahrs)
+    );
+    assert!(m.lock_ons >= 1 && first.is_some_and(|t| t < 20.0), "{m:?}");
+    assert!(rms < 0.10, "{rms}");
+    assert!(rms_unlocked > 2.0 * rms, "{rms_unlocked} vs {rms}");
 }
