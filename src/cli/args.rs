@@ -31,7 +31,7 @@ pub struct RecordingArgs {
     pub campaign: PathBuf,
     #[command(flatten)]
     pub model: ModelArgs,
-    /// Output folder (default: out/<campaign name>/).
+    /// Output folder (default: out/<campaign name>/; for localize out/<campaign name>_localized/).
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,
 }

@@ -30,8 +30,8 @@ pub struct Args {
     #[arg(long, value_name = "USE", default_value = "as-recorded", value_parser = parse_gnss)]
     gnss: GnssUse,
     /// Where the rover starts: east and north (m, in the map's ENU frame: its enu_datum, else
-    /// its first landmark) and heading (degrees counter-clockwise from east). Needed without
-    /// GNSS; with GNSS the start is the first fix.
+    /// its first landmark) and heading (degrees counter-clockwise from east). Needed with
+    /// --gnss off; when given, the graph starts there whatever the GNSS, else at the first fix.
     #[arg(long, value_name = "E,N,YAW", value_parser = parse_start, allow_hyphen_values = true)]
     start: Option<(f64, f64, f64)>,
     /// Localise from the observations of an earlier run (its observations.csv) instead of

@@ -238,6 +238,10 @@ pub struct AssociationTally {
     pub bearing_range_factors: u64,
     /// Commits redirected to an existing landmark of the same class within d_merge.
     pub commits_merged: u64,
+    /// Against a prior map: observations of tracks that matched no landmark (change hints), and
+    /// of tracks left out as ambiguous (those a lock-on matched later are committed instead).
+    pub observations_unmatched: u64,
+    pub observations_ambiguous: u64,
 }
 
 /// Where a committed track's factors go.
@@ -635,6 +639,7 @@ impl Associator {
                 self.attach(localizer, &records, j)
             }
             Match::Unmatched => {
+                self.tally.observations_unmatched += records.len() as u64;
                 target.unmapped.push(UnmappedTrack {
                     class,
                     enu: position,
@@ -643,6 +648,7 @@ impl Associator {
                 Ok(())
             }
             Match::Ambiguous(_) => {
+                self.tally.observations_ambiguous += records.len() as u64;
                 if target.ambiguous.len() == AMBIGUOUS_KEPT {
                     target.ambiguous.remove(0);
                 }
@@ -663,6 +669,7 @@ impl Associator {
                     .lock_on_stamps_ns
                     .push(localizer.latest_pose().map_or(0, |(k, _)| k.stamp));
                 for (i, j) in locked.matches {
+                    self.tally.observations_ambiguous -= ambiguous[i].2.len() as u64;
                     self.join_graph(localizer, j)?;
                     self.attach(localizer, &ambiguous[i].2, j)?;
                 }

@@ -1498,6 +1498,18 @@ fn without_gnss_a_surveyed_map_holds_the_trajectory() {
         );
     }
     assert!(m.tracks_unmatched <= m.tracks_matched / 20, "{m:?}");
+    // Every observation is accounted for once.
+    let a = &run.result.report.association;
+    assert_eq!(
+        a.observations,
+        a.observations_committed
+            + a.observations_rejected_mad
+            + a.observations_in_short_tracks
+            + a.observations_without_pose
+            + a.observations_unmatched
+            + a.observations_ambiguous,
+        "{a:?}"
+    );
 }
 
 #[test]
@@ -1631,4 +1643,15 @@ fn from_a_single_point_fix_the_localisation_locks_on_to_the_map() {
     assert!(m.lock_ons >= 1 && first.is_some_and(|t| t < 20.0), "{m:?}");
     assert!(rms < 0.10, "{rms}");
     assert!(rms_unlocked > 2.0 * rms, "{rms_unlocked} vs {rms}");
+    let a = &locked.result.report.association;
+    assert_eq!(
+        a.observations,
+        a.observations_committed
+            + a.observations_rejected_mad
+            + a.observations_in_short_tracks
+            + a.observations_without_pose
+            + a.observations_unmatched
+            + a.observations_ambiguous,
+        "{a:?}"
+    );
 }
