@@ -253,6 +253,8 @@ pub fn localize_perceived(
 }
 
 pub const CHANGE_HINTS_GEOJSON: &str = "change_hints.geojson";
+/// The trajectory and the matched landmarks for Foxglove (as `map.mcap` is for a map).
+pub const LOCALIZATION_MCAP: &str = "localization.mcap";
 
 /// `change_hints.geojson`: one Point per hint with its `change` (`unseen`, `unmapped`), class,
 /// the map's id and row (unseen ones), and the tracks, observations and keyframes behind it.
@@ -295,7 +297,8 @@ pub fn change_hints_geojson(run: &LocalizationRun) -> String {
 }
 
 /// Writes a localisation's files into `dir`: the trajectory (CSV, TUM, GeoJSON), the change
-/// hints, `localization.png` (the trajectory over the prior map, the landmarks it matched) and
+/// hints, `localization.mcap` (Foxglove: the trajectory and the matched landmarks),
+/// `localization.png` (the trajectory over the prior map, the landmarks it matched) and
 /// `run_report.json` (the run, the back-end's report, the association's account per keyframe,
 /// the datum and the effective configuration). Returns the paths written.
 pub fn write_localization(
@@ -311,6 +314,10 @@ pub fn write_localization(
     write_atomic(&hints, change_hints_geojson(&run.run).as_bytes())
         .map_err(OutputError::io(&hints))?;
     files.push(hints);
+    let foxglove = dir.join(LOCALIZATION_MCAP);
+    let bytes = crate::output::foxglove::map_mcap(result, &foxglove)?;
+    write_atomic(&foxglove, &bytes).map_err(OutputError::io(&foxglove))?;
+    files.push(foxglove);
     let picture = dir.join("localization.png");
     plot_map(
         &picture,

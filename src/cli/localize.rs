@@ -16,7 +16,7 @@ use super::run_set::{perceive_into_set, RunInput};
 /// bearing–range factors to them in the iSAM2 graph with the IMU, heading, non-holonomic and
 /// wheel factors; GNSS optional. Writes into DIR: trajectory.csv / .tum / .geojson,
 /// change_hints.geojson (map landmarks passed but never seen, tracks where the map has none),
-/// localization.png, observations.csv and run_report.json (with each keyframe's matches).
+/// localization.mcap (Foxglove), localization.png, observations.csv and run_report.json (with each keyframe's matches).
 #[derive(clap::Args)]
 pub struct Args {
     #[command(flatten)]

@@ -7,8 +7,9 @@ use crate::common;
 use common::{fixture, text, tiny_campaign, vinept};
 use vinept::geo::{Datum, Geodetic};
 
-const OUTPUTS: [&str; 7] = [
+const OUTPUTS: [&str; 8] = [
     "change_hints.geojson",
+    "localization.mcap",
     "localization.png",
     "observations.csv",
     "run_report.json",
