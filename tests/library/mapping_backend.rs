@@ -1465,6 +1465,21 @@ fn localized_without_gnss(
     (run, truth)
 }
 
+/// Each observation of a localisation is in exactly one of the association's counts.
+fn every_observation_accounted_for(run: &LocalizationRun) {
+    let a = &run.result.report.association;
+    assert_eq!(
+        a.observations,
+        a.observations_committed
+            + a.observations_rejected_mad
+            + a.observations_in_short_tracks
+            + a.observations_without_pose
+            + a.observations_unmatched
+            + a.observations_ambiguous,
+        "{a:?}"
+    );
+}
+
 #[test]
 fn without_gnss_a_surveyed_map_holds_the_trajectory() {
     let (run, truth) = localized_without_gnss(|truth| surveyed_map(truth, &[], &[]));
@@ -1498,18 +1513,7 @@ fn without_gnss_a_surveyed_map_holds_the_trajectory() {
         );
     }
     assert!(m.tracks_unmatched <= m.tracks_matched / 20, "{m:?}");
-    // Every observation is accounted for once.
-    let a = &run.result.report.association;
-    assert_eq!(
-        a.observations,
-        a.observations_committed
-            + a.observations_rejected_mad
-            + a.observations_in_short_tracks
-            + a.observations_without_pose
-            + a.observations_unmatched
-            + a.observations_ambiguous,
-        "{a:?}"
-    );
+    every_observation_accounted_for(&run);
 }
 
 #[test]
@@ -1643,15 +1647,5 @@ fn from_a_single_point_fix_the_localisation_locks_on_to_the_map() {
     assert!(m.lock_ons >= 1 && first.is_some_and(|t| t < 20.0), "{m:?}");
     assert!(rms < 0.10, "{rms}");
     assert!(rms_unlocked > 2.0 * rms, "{rms_unlocked} vs {rms}");
-    let a = &locked.result.report.association;
-    assert_eq!(
-        a.observations,
-        a.observations_committed
-            + a.observations_rejected_mad
-            + a.observations_in_short_tracks
-            + a.observations_without_pose
-            + a.observations_unmatched
-            + a.observations_ambiguous,
-        "{a:?}"
-    );
+    every_observation_accounted_for(&locked);
 }
