@@ -82,8 +82,11 @@ pub fn fixes_to_use(
     let mut last: Option<u64> = None;
     fixes
         .iter()
-        .filter(|f| f.status != FixStatus::NoFix)
         .map(|f| {
+            // A no-fix message stays one, for the localizer to count.
+            if f.status == FixStatus::NoFix {
+                return f.clone();
+            }
             if let Some(t) = last {
                 let dt = f.stamp.saturating_sub(t) as f64 * 1e-9;
                 let step = |x: f64, s: f64, w: f64| {

@@ -736,35 +736,37 @@ impl Associator {
             self.tally.observations_in_short_tracks += inliers.len() as u64;
             return Ok(());
         }
-        let kept: Vec<Vector3<f64>> = inliers.iter().map(|&i| worlds[i]).collect();
-        let initial = component_median(&kept);
-        let index = match self.target {
-            Target::MergedOrNew => match self.merge_target(class, &initial) {
-                Some(j) => {
-                    self.tally.commits_merged += 1;
-                    j
-                }
-                None => {
-                    let key = Key::landmark(self.landmarks.len() as u64);
-                    localizer.pending().1.insert(key, &initial)?;
-                    self.landmarks.push(LandmarkVariable {
-                        key,
-                        votes: [0.0; 2],
-                        position: initial,
-                        observations: 0,
-                        tracks: 0,
-                        in_graph: true,
-                    });
-                    self.tally.landmarks_created += 1;
-                    self.landmarks.len() - 1
-                }
-            },
-            Target::PriorMap(_) => {
-                let kept: Vec<Record> = inliers.iter().map(|&i| records[i].clone()).collect();
-                return self.commit_to_prior_map(localizer, class, kept);
+        // The inliers, in order (the MAD filter keeps indices ascending).
+        let kept: Vec<Record> = records
+            .into_iter()
+            .enumerate()
+            .filter(|(i, _)| inliers.binary_search(i).is_ok())
+            .map(|(_, r)| r)
+            .collect();
+        if let Target::PriorMap(_) = self.target {
+            return self.commit_to_prior_map(localizer, class, kept);
+        }
+        let initial = component_median(&kept.iter().map(|r| r.world).collect::<Vec<_>>());
+        let index = match self.merge_target(class, &initial) {
+            Some(j) => {
+                self.tally.commits_merged += 1;
+                j
+            }
+            None => {
+                let key = Key::landmark(self.landmarks.len() as u64);
+                localizer.pending().1.insert(key, &initial)?;
+                self.landmarks.push(LandmarkVariable {
+                    key,
+                    votes: [0.0; 2],
+                    position: initial,
+                    observations: 0,
+                    tracks: 0,
+                    in_graph: true,
+                });
+                self.tally.landmarks_created += 1;
+                self.landmarks.len() - 1
             }
         };
-        let kept: Vec<Record> = inliers.iter().map(|&i| records[i].clone()).collect();
         self.attach(localizer, &kept, index)
     }
 

@@ -130,6 +130,19 @@ pub struct MappingReport {
     pub timings: BackendTimings,
 }
 
+impl MappingReport {
+    /// `map_points` and `map_points_by_class` of the points written.
+    fn count_map_points(&mut self, points: &[LandmarkEstimate]) {
+        self.map_points = points.len();
+        for l in points {
+            *self
+                .map_points_by_class
+                .entry(l.class.name().into())
+                .or_default() += 1;
+        }
+    }
+}
+
 /// What the graph estimated of the set-up (online calibration), each beside its prior.
 #[derive(Clone, Debug, Default, PartialEq, Serialize)]
 pub struct CalibrationReport {
@@ -679,13 +692,7 @@ impl Backend {
             });
         }
         report.timings.marginals = started.elapsed().as_secs_f64();
-        report.map_points = landmarks.len();
-        for l in &landmarks {
-            *report
-                .map_points_by_class
-                .entry(l.class.name().into())
-                .or_default() += 1;
-        }
+        report.count_map_points(&landmarks);
         // In view: within change_range of the camera and inside its field of view.
         let camera = self.associator.camera();
         let range = (0.0, self.change_range);
@@ -837,13 +844,7 @@ impl Backend {
         let trajectory = self.trajectory(&solution, &marginals)?;
         report.timings.marginals = started.elapsed().as_secs_f64();
         report.refinement = refinement;
-        report.map_points = result_landmarks.len();
-        for l in &result_landmarks {
-            *report
-                .map_points_by_class
-                .entry(l.class.name().into())
-                .or_default() += 1;
-        }
+        report.count_map_points(&result_landmarks);
         Ok(MapResult {
             datum,
             landmarks: result_landmarks,
