@@ -391,10 +391,14 @@ pub fn perceive_campaign(
     };
     for &role in required {
         if !roles.contains_key(&role) {
+            let without = match role {
+                Role::Gnss => "; a campaign recorded without GNSS is localised against a prior map: `vinept localize --map MAP --gnss off --start E,N,YAW`",
+                _ => "",
+            };
             return Err(input_error(
                 path,
                 format!(
-                    "no {role} topic (topics: {}); choose one with `--topic {}=NAME`",
+                    "no {role} topic (topics: {}); choose one with `--topic {}=NAME`{without}",
                     names(),
                     role.key()
                 ),

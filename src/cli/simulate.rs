@@ -7,6 +7,7 @@ use vinept::config::Config;
 use vinept::sim::campaign::{CampaignSpec, Purpose, Season};
 use vinept::sim::errors::ErrorSpec;
 use vinept::sim::export::{Dataset, DatasetOptions, LabelRule};
+use vinept::sim::sensors::Receiver;
 
 use super::args::parse_share;
 use super::progress::frame_bar;
@@ -32,6 +33,11 @@ pub struct Args {
     /// Override the campaigns' season.
     #[arg(long, value_enum)]
     season: Option<Season>,
+    /// Override the campaigns' GNSS receiver ([gnss] receiver): `rtk` (fixed to centimetres,
+    /// float episodes, outages), `single` (single-point: an error of about a metre that wanders
+    /// over minutes) or `off` (no fixes recorded).
+    #[arg(long, value_enum)]
+    gnss: Option<Receiver>,
     /// Write an ultralytics YOLO-seg dataset (images, polygon labels, data.yaml; train/val/test
     /// split) and MOTChallenge tracking ground truth of all the campaigns into DIR.
     #[arg(long, value_name = "DIR")]
@@ -86,6 +92,7 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     for spec in &mut specs {
         spec.seed = args.seed.unwrap_or(spec.seed);
         spec.season = args.season.unwrap_or(spec.season);
+        spec.gnss.receiver = args.gnss.unwrap_or(spec.gnss.receiver);
         spec.layout = args.layout.clone().or(spec.layout.take());
         if let Some(errors) = &args.errors {
             spec.errors = (**errors).clone();

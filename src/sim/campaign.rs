@@ -121,6 +121,10 @@ pub struct CampaignSpec {
     pub duration: Option<f64>,
     /// A surveyed vineyard (GeoJSON) to simulate instead of generating one.
     pub layout: Option<PathBuf>,
+    /// The seed the vineyard (rows, posts, vines, the lean of the posts) is generated from,
+    /// when it is not `seed`: another season's campaign in the same vineyard, with its own
+    /// traverse, sensors and errors. Default: `seed`.
+    pub vineyard_seed: Option<u64>,
     pub vineyard: LayoutParams,
     pub traverse: TraverseParams,
     pub camera: CameraSpec,
@@ -151,6 +155,7 @@ impl Default for CampaignSpec {
             season: Season::August,
             duration: None,
             layout: None,
+            vineyard_seed: None,
             vineyard: LayoutParams::default(),
             traverse: TraverseParams::default(),
             camera: CameraSpec::default(),
@@ -170,6 +175,11 @@ pub enum CampaignError {
 }
 
 impl CampaignSpec {
+    /// The seed of the vineyard's layout.
+    pub fn vineyard_seed(&self) -> u64 {
+        self.vineyard_seed.unwrap_or(self.seed)
+    }
+
     /// Reads a campaign file; keys left out keep their defaults, unknown keys are errors. A
     /// relative `layout` path is taken relative to the campaign file.
     pub fn from_file(path: &Path) -> Result<CampaignSpec, CampaignError> {
@@ -223,6 +233,16 @@ impl CampaignSpec {
         in_range("camera.hfov_deg", c.hfov_deg, 0.0, 170.0, "°")?;
         in_range("imu.rate_hz", self.imu.rate_hz, 0.0, 4000.0, " Hz")?;
         in_range("gnss.rate_hz", self.gnss.rate_hz, 0.0, 100.0, " Hz")?;
+        in_range(
+            "gnss.single_correlation_s",
+            self.gnss.single_correlation_s,
+            0.0,
+            86_400.0,
+            " s",
+        )?;
+        if self.gnss.single_sigma_h < 0.0 || self.gnss.single_noise_h < 0.0 {
+            return Err("gnss.single_sigma_h and gnss.single_noise_h must be ≥ 0".into());
+        }
         // 0 Hz is a rover without wheel odometry.
         if self.wheels.rate_hz != 0.0 {
             in_range("wheels.rate_hz", self.wheels.rate_hz, 0.0, 1000.0, " Hz")?;

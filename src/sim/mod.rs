@@ -105,11 +105,12 @@ impl World {
     pub fn new(spec: &CampaignSpec, survey: &PropertyNames) -> Result<World, SimError> {
         let mut layout = match &spec.layout {
             Some(path) => Layout::from_survey(path, survey)?,
-            None => spec.vineyard.generate(spec.seed),
+            None => spec.vineyard.generate(spec.vineyard_seed()),
         };
+        // Posts lean as the vineyard was built, whichever season is recorded.
         layout.lean_poles(
             spec.errors.layout.pole_lean_deg,
-            &mut errors::stream(spec.seed, "layout"),
+            &mut errors::stream(spec.vineyard_seed(), "layout"),
         );
         let traverse = Traverse::plan(&layout, &spec.traverse, &spec.errors.terrain, spec.seed);
         layout.drape(traverse.terrain());
@@ -249,6 +250,7 @@ impl Recorder {
 struct Truth<'a> {
     campaign: &'a str,
     seed: u64,
+    vineyard_seed: u64,
     errors: &'a errors::ErrorSpec,
     /// base_link → camera_link, as published and as it is.
     camera_mount_nominal: errors::Mount,
@@ -262,6 +264,7 @@ struct Truth<'a> {
     magnetic_disturbance: &'a sensors::FieldDisturbance,
     antenna_nominal: [f64; 3],
     antenna_true: [f64; 3],
+    gnss_receiver: sensors::Receiver,
     gnss_datum_offset_enu: [f64; 3],
     gnss_wrong_fixes: &'a [sensors::WrongFix],
     timing: &'a errors::Timing,
@@ -442,7 +445,7 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             )?;
             next_wheels += 1.0 / spec.wheels.rate_hz;
         }
-        if t + 1e-9 >= next_gnss {
+        if spec.gnss.receiver != sensors::Receiver::Off && t + 1e-9 >= next_gnss {
             let stamp = ns(timing.gnss_stamp(t, &mut jitter));
             let fix = gnss.sample(&state, stamp, &mut gnss_noise);
             if fix.status != crate::io::sensors::FixStatus::NoFix {
@@ -696,6 +699,7 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
         let truth = Truth {
             campaign: &spec.name,
             seed: spec.seed,
+            vineyard_seed: spec.vineyard_seed(),
             errors: &spec.errors,
             camera_mount_nominal: errors::Mount {
                 translation: c.translation,
@@ -710,6 +714,7 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             magnetic_disturbance: &drawn.field,
             antenna_nominal: spec.gnss.antenna,
             antenna_true: drawn.antenna.into(),
+            gnss_receiver: spec.gnss.receiver,
             gnss_datum_offset_enu: gnss.datum_offset().into(),
             gnss_wrong_fixes: gnss.wrong_fixes(),
             timing,

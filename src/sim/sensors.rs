@@ -7,6 +7,14 @@
 //!   0.01 m + 1 ppm horizontal, ≈1.5 × that vertical; float solutions at decimetres), published
 //!   like `nmea_navsat_driver` does: GBAS status for RTK fixed and float, covariance from the
 //!   receiver's accuracy (type DIAGONAL_KNOWN), NO_FIX during outages.
+//! - Single-point GNSS (`receiver = "single"`: no base station, no corrections): the same
+//!   receiver's standalone solution, 1.5 m CEP (ZED-F9P datasheet), so σ ≈ 1.3 m per horizontal
+//!   axis. Its error (ionosphere, troposphere, multipath) is time-correlated: measured
+//!   autocorrelations of stationary receivers bend at about a minute (D. L. Wilson, "GPS
+//!   correlation of errors"), and an Ornstein–Uhlenbeck process fits them better than white
+//!   noise (Sensors 2020, 20(21), 6050); here a first-order Gauss–Markov process of τ = 60 s,
+//!   and a little white code noise. Published with status FIX, as nmea_navsat_driver does for
+//!   GGA quality 1 (its default accuracy 4 m × HDOP).
 //! - Wheel odometry: a skid-steer base controller (ROS 2 diff_drive_controller) at 50 Hz: the
 //!   speed along base_link's x from the encoders, 1 cm/s of noise per message, and the yaw rate
 //!   from the wheels' speed difference over the nominal track; published with the controller's
@@ -79,9 +87,24 @@ impl Default for ImuSpec {
     }
 }
 
+/// The GNSS receiver the rover carries.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Receiver {
+    /// Dual-frequency RTK against a base station: centimetres, float episodes and outages.
+    #[default]
+    Rtk,
+    /// Single-point positioning, no corrections: an error of a metre or so that wanders over
+    /// minutes.
+    Single,
+    /// None: the recording has no fixes.
+    Off,
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GnssSpec {
+    pub receiver: Receiver,
     pub rate_hz: f64,
     /// RTK fixed σ, horizontal and vertical, m.
     pub fixed_sigma_h: f64,
@@ -93,6 +116,11 @@ pub struct GnssSpec {
     /// Outages: per hour, and duration range (s).
     pub outages_per_hour: f64,
     pub outage_duration: [f64; 2],
+    /// Single-point solutions: σ of the correlated error per horizontal axis (m; 1.5 ×
+    /// vertically), its correlation time (s), and σ of the white code noise on top (m).
+    pub single_sigma_h: f64,
+    pub single_correlation_s: f64,
+    pub single_noise_h: f64,
     /// Antenna position in base_link, m.
     pub antenna: [f64; 3],
 }
@@ -100,6 +128,7 @@ pub struct GnssSpec {
 impl Default for GnssSpec {
     fn default() -> Self {
         GnssSpec {
+            receiver: Receiver::Rtk,
             rate_hz: 5.0,
             fixed_sigma_h: 0.01,
             fixed_sigma_v: 0.015,
@@ -108,6 +137,9 @@ impl Default for GnssSpec {
             float_duration: [5.0, 20.0],
             outages_per_hour: 4.0,
             outage_duration: [2.0, 8.0],
+            single_sigma_h: 1.3,
+            single_correlation_s: 60.0,
+            single_noise_h: 0.1,
             antenna: [-0.25, 0.0, 0.75],
         }
     }
@@ -434,6 +466,8 @@ enum Solution {
 /// vertical σ is 2 × HDOP × twice that.
 const NMEA_EPE_RTK_FIXED: f64 = 0.02;
 const NMEA_EPE_RTK_FLOAT: f64 = 4.0;
+/// …and for a GPS fix (quality 1), a single-point solution.
+const NMEA_EPE_GPS: f64 = 4.0;
 
 /// A wrong fix reported as fixed: when, and how far off (ENU, m).
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -493,15 +527,25 @@ impl Gnss {
         seed: u64,
     ) -> Gnss {
         let mut rng = errors::stream(seed, "gnss");
-        let datum_offset = Vector3::new(
+        let mut datum_offset = Vector3::new(
             errors::normal(&mut rng) * errors.datum_offset_m,
             errors::normal(&mut rng) * errors.datum_offset_m,
             errors::normal(&mut rng) * errors.datum_offset_up_m,
         );
         let factor = if canopy { errors.canopy_factor } else { 1.0 };
+        let mut errors = errors.clone();
+        let mut correlated_sigma = errors.correlated_m * factor;
+        if spec.receiver == Receiver::Single {
+            // No base station: no datum of its own, no ambiguities to fix wrongly; the
+            // correlated error is the standalone solution's own, worse under canopy too.
+            datum_offset = Vector3::zeros();
+            errors.wrong_fixes_per_hour = 0.0;
+            errors.correlation_s = spec.single_correlation_s;
+            correlated_sigma = spec.single_sigma_h * factor;
+        }
         let process = GnssProcess {
-            errors: errors.clone(),
-            correlated_sigma: errors.correlated_m * factor,
+            errors,
+            correlated_sigma,
             correlated: Vector3::zeros(),
             hdop: 0.8,
             wrong: None,
@@ -544,9 +588,10 @@ impl Gnss {
                 }
             }
             Solution::Fixed
-                if rng.gen_bool(
-                    (spec.float_per_hour * self.float_rate_factor * dt / 3600.0).min(1.0),
-                ) =>
+                if spec.receiver == Receiver::Rtk
+                    && rng.gen_bool(
+                        (spec.float_per_hour * self.float_rate_factor * dt / 3600.0).min(1.0),
+                    ) =>
             {
                 let jump = Vector3::new(
                     rng.sample::<f64, _>(StandardNormal),
@@ -565,6 +610,13 @@ impl Gnss {
             .step(t, matches!(self.solution, Solution::Fixed));
         let antenna = s.position + s.orientation * self.antenna + self.datum_offset;
         let (status, sigma_h, sigma_v, offset, epe) = match self.solution {
+            Solution::Fixed if spec.receiver == Receiver::Single => (
+                FixStatus::Fix,
+                spec.single_noise_h,
+                1.5 * spec.single_noise_h,
+                correlated,
+                NMEA_EPE_GPS,
+            ),
             Solution::Fixed => (
                 FixStatus::Gbas,
                 spec.fixed_sigma_h,
@@ -599,9 +651,17 @@ impl Gnss {
             rng.sample::<f64, _>(StandardNormal) * sigma_v,
         );
         let p = self.datum.to_geodetic(&(antenna + offset + noise));
+        // A single-point fix's true σ is mostly its correlated error's.
+        let (true_h, true_v) = match spec.receiver {
+            Receiver::Single => {
+                let c = self.process.correlated_sigma;
+                (sigma_h.hypot(c), sigma_v.hypot(1.5 * c))
+            }
+            Receiver::Rtk | Receiver::Off => (sigma_h, sigma_v),
+        };
         let (covariance, covariance_type) = match self.process.errors.covariance {
             CovarianceReport::True => (
-                Vector3::new(sigma_h * sigma_h, sigma_h * sigma_h, sigma_v * sigma_v),
+                Vector3::new(true_h * true_h, true_h * true_h, true_v * true_v),
                 CovarianceType::DiagonalKnown,
             ),
             CovarianceReport::Hdop => {
@@ -870,5 +930,64 @@ mod tests {
         let float_s = floats as f64 / spec.rate_hz;
         assert!((150.0..450.0).contains(&outage_s), "{outage_s} s of outage");
         assert!((400.0..1100.0).contains(&float_s), "{float_s} s of float");
+    }
+
+    #[test]
+    fn single_point_fixes_wander_by_a_metre_over_minutes_and_say_so() {
+        let datum = Datum(Geodetic {
+            lat: 44.5,
+            lon: 11.35,
+            alt: 40.0,
+        });
+        let spec = GnssSpec {
+            receiver: Receiver::Single,
+            outages_per_hour: 0.0,
+            ..GnssSpec::default()
+        };
+        let errors = errors::ErrorSpec::preset(errors::Preset::Realistic).gnss;
+        let antenna = Vector3::from(spec.antenna);
+        let mut gnss = Gnss::with_errors(&spec, datum, antenna, &errors, false, 7);
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let truth = still(0.0, 0.0).position + antenna;
+        // Ten hours at 5 Hz: six hundred correlation times, for the statistics.
+        let (mut east, mut reported) = (Vec::new(), Vec::new());
+        for k in 0..180_000 {
+            let fix = gnss.sample(&still(k as f64 / spec.rate_hz, 0.0), k, &mut rng);
+            assert_eq!(
+                fix.status,
+                FixStatus::Fix,
+                "a single-point fix is no RTK one"
+            );
+            let e = datum.to_enu(&Geodetic {
+                lat: fix.latitude,
+                lon: fix.longitude,
+                alt: fix.altitude,
+            }) - truth;
+            east.push(e.x);
+            reported.push(fix.covariance.unwrap()[(0, 0)].sqrt());
+        }
+        assert_eq!(gnss.datum_offset(), Vector3::zeros(), "no base station");
+        let sigma = std(&east);
+        let expected = spec.single_sigma_h.hypot(spec.single_noise_h);
+        assert!((sigma / expected - 1.0).abs() < 0.1, "σ_east {sigma} m");
+        // Correlated: fixes a second apart differ by far less than σ (first-order
+        // Gauss–Markov: √(2(1 − e^(−1/60))) σ ≈ 0.18 σ, and the white noise), fixes ten
+        // minutes apart by about √2 σ.
+        let lag = |n: usize| std(&east.windows(n + 1).map(|w| w[n] - w[0]).collect::<Vec<_>>());
+        let per_second = lag(5);
+        let gm = spec.single_sigma_h * (2.0 * (1.0 - (-1.0f64 / 60.0).exp())).sqrt();
+        let expected = gm.hypot(spec.single_noise_h * 2f64.sqrt());
+        assert!(
+            (per_second / expected - 1.0).abs() < 0.1,
+            "1 s apart: {per_second} m"
+        );
+        let ten_minutes = lag(3000);
+        assert!(
+            (ten_minutes / (sigma * 2f64.sqrt()) - 1.0).abs() < 0.15,
+            "{ten_minutes} m"
+        );
+        // Reported as nmea_navsat_driver does for GGA quality 1: 4 m × HDOP (≈ 0.8).
+        let mean = reported.iter().sum::<f64>() / reported.len() as f64;
+        assert!((2.5..4.5).contains(&mean), "reported σ {mean} m");
     }
 }

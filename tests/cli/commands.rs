@@ -709,3 +709,52 @@ fn simulate_errors_takes_a_preset_or_a_file_and_names_what_is_wrong() {
         serde_json::json!([0.45, 0.0, 0.55])
     );
 }
+
+#[test]
+fn simulate_gnss_records_no_fix_when_off_and_single_point_fixes_when_single() {
+    let dir = tempfile::tempdir().unwrap();
+    let campaign = tiny_campaign(dir.path(), "receiver", "march", 1.0);
+    let out = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
+    for receiver in ["off", "single"] {
+        let mcap = out(&format!("{receiver}.mcap"));
+        let run = vinept(&["simulate", &campaign, "--gnss", receiver, "--out", &mcap]);
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+        let truth: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(out(&format!("{receiver}_truth.json"))).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(truth["gnss_receiver"], receiver);
+        let inspect = vinept(&["inspect", "--json", &mcap]);
+        let report: serde_json::Value = serde_json::from_slice(&inspect.stdout).unwrap();
+        let fixes = report["topics"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|t| t["topic"] == "/fix")
+            .map(|t| t["count"].as_u64().unwrap());
+        match receiver {
+            "off" => {
+                assert_eq!(
+                    fixes, None,
+                    "a rover without a receiver records no fix topic"
+                );
+                // Mapping needs GNSS, and says where to go instead.
+                let map = vinept(&["map", &mcap, "--out", &out("map_off")]);
+                let said = String::from_utf8_lossy(&map.stderr);
+                assert!(
+                    !map.status.success()
+                        && said.contains("off.mcap: no GNSS fix topic")
+                        && said.contains("vinept localize"),
+                    "{said}"
+                );
+                assert!(!dir.path().join("map_off").exists(), "no output set");
+            }
+            // 5 Hz over 1 s.
+            _ => assert!(matches!(fixes, Some(5..=6)), "{fixes:?}"),
+        }
+    }
+}
