@@ -752,6 +752,23 @@ mod tests {
         }
     }
 
+    fn test_datum() -> Datum {
+        Datum(Geodetic {
+            lat: 44.5,
+            lon: 11.35,
+            alt: 40.0,
+        })
+    }
+
+    /// Where a fix puts the antenna, in the ENU frame of `datum`.
+    fn enu_of(fix: &GnssFix, datum: &Datum) -> Vector3<f64> {
+        datum.to_enu(&Geodetic {
+            lat: fix.latitude,
+            lon: fix.longitude,
+            alt: fix.altitude,
+        })
+    }
+
     fn std(xs: &[f64]) -> f64 {
         let m = xs.iter().sum::<f64>() / xs.len() as f64;
         (xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (xs.len() - 1) as f64).sqrt()
@@ -879,11 +896,7 @@ mod tests {
 
     #[test]
     fn rtk_fixes_have_centimetre_noise_float_jumps_and_outages() {
-        let datum = Datum(Geodetic {
-            lat: 44.5,
-            lon: 11.35,
-            alt: 40.0,
-        });
+        let datum = test_datum();
         let spec = GnssSpec {
             float_per_hour: 60.0,
             outages_per_hour: 60.0,
@@ -901,11 +914,7 @@ mod tests {
             match fix.status {
                 FixStatus::NoFix => outages += 1,
                 _ => {
-                    let e = datum.to_enu(&Geodetic {
-                        lat: fix.latitude,
-                        lon: fix.longitude,
-                        alt: fix.altitude,
-                    }) - antenna;
+                    let e = enu_of(&fix, &datum) - antenna;
                     let sigma = fix.covariance.unwrap()[(0, 0)].sqrt();
                     if sigma == spec.fixed_sigma_h {
                         fixed_err.push(e.x);
@@ -934,11 +943,7 @@ mod tests {
 
     #[test]
     fn single_point_fixes_wander_by_a_metre_over_minutes_and_say_so() {
-        let datum = Datum(Geodetic {
-            lat: 44.5,
-            lon: 11.35,
-            alt: 40.0,
-        });
+        let datum = test_datum();
         let spec = GnssSpec {
             receiver: Receiver::Single,
             outages_per_hour: 0.0,
@@ -958,11 +963,7 @@ mod tests {
                 FixStatus::Fix,
                 "a single-point fix is no RTK one"
             );
-            let e = datum.to_enu(&Geodetic {
-                lat: fix.latitude,
-                lon: fix.longitude,
-                alt: fix.altitude,
-            }) - truth;
+            let e = enu_of(&fix, &datum) - truth;
             east.push(e.x);
             reported.push(fix.covariance.unwrap()[(0, 0)].sqrt());
         }
