@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use super::errors::ErrorSpec;
-use super::layout::LayoutParams;
+use super::layout::{LayoutParams, VineyardChanges};
 use super::sensors::{GnssSpec, ImuSpec, WheelSpec};
 use super::trajectory::TraverseParams;
 
@@ -126,6 +126,8 @@ pub struct CampaignSpec {
     /// traverse, sensors and errors. Default: `seed`.
     pub vineyard_seed: Option<u64>,
     pub vineyard: LayoutParams,
+    /// What changed in the vineyard since the `vineyard_seed`'s campaign (`[changes]`).
+    pub changes: VineyardChanges,
     pub traverse: TraverseParams,
     pub camera: CameraSpec,
     pub imu: ImuSpec,
@@ -157,6 +159,7 @@ impl Default for CampaignSpec {
             layout: None,
             vineyard_seed: None,
             vineyard: LayoutParams::default(),
+            changes: VineyardChanges::default(),
             traverse: TraverseParams::default(),
             camera: CameraSpec::default(),
             imu: ImuSpec::default(),
@@ -278,6 +281,14 @@ impl CampaignSpec {
                 t.inter_rows, l.rows
             ));
         }
+        let ch = &self.changes;
+        if !(ch.post_move_m >= 0.0 && ch.post_move_m <= 100.0) {
+            return Err(format!(
+                "changes.post_move_m = {} must be in [0, 100] m",
+                ch.post_move_m
+            ));
+        }
+        in_range("changes.within_m", ch.within_m, 0.0, 1000.0, " m")?;
         for (key, p) in [
             ("vineyard.missing_pole", l.missing_pole),
             ("vineyard.replaced_pole", l.replaced_pole),

@@ -247,6 +247,66 @@ impl LayoutParams {
     }
 }
 
+/// What changed in the vineyard since the campaign of its `vineyard_seed` (a campaign file's
+/// `[changes]`): a later season of the same rows, as a grower's year changes them. Drawn among
+/// the landmarks near the recorded traverse (`within_m`), so that a short campaign sees them.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct VineyardChanges {
+    /// Vines dead and taken out: each leaves a gap.
+    pub vines_removed: u32,
+    /// Intermediate posts reset `post_move_m` away in a random horizontal direction.
+    pub posts_moved: u32,
+    pub post_move_m: f64,
+    /// Posts added, each midway between two neighbouring vines.
+    pub posts_added: u32,
+    /// How near the recorded traverse (horizontally, m) a landmark must stand to change.
+    pub within_m: f64,
+}
+
+/// The changes made, for the truth sidecar: ids and ENU positions (m) in the layout's frame.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct ChangeLog {
+    pub removed: Vec<ChangedLandmark>,
+    pub moved: Vec<MovedLandmark>,
+    pub added: Vec<ChangedLandmark>,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ChangedLandmark {
+    pub id: u64,
+    pub class: LandmarkClass,
+    pub row: u32,
+    pub base_enu: [f64; 3],
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MovedLandmark {
+    pub id: u64,
+    pub row: u32,
+    pub from_enu: [f64; 3],
+    pub to_enu: [f64; 3],
+}
+
+impl Default for VineyardChanges {
+    fn default() -> Self {
+        VineyardChanges {
+            vines_removed: 0,
+            posts_moved: 0,
+            post_move_m: 0.5,
+            posts_added: 0,
+            // The camera's reach across the inter-row and into the next one.
+            within_m: 4.0,
+        }
+    }
+}
+
+impl VineyardChanges {
+    pub fn any(&self) -> bool {
+        self.vines_removed + self.posts_moved + self.posts_added > 0
+    }
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum SurveyError {
     #[error(transparent)]
@@ -368,6 +428,115 @@ impl Layout {
             ) * per_axis;
             l.axis = Vector3::new(tilt.x.tan(), tilt.y.tan(), 1.0).normalize();
         }
+    }
+
+    /// Applies `changes` to the landmarks that `near` (horizontal ENU) holds: vines removed
+    /// (each becomes a missing vine), intermediate posts moved, posts added between neighbouring
+    /// vines (new ids above the largest). Asks for more than there are and gets what there is.
+    pub fn change(
+        &mut self,
+        changes: &VineyardChanges,
+        near: impl Fn(Vector2<f64>) -> bool,
+        rng: &mut ChaCha8Rng,
+    ) -> ChangeLog {
+        use rand::seq::SliceRandom;
+        let mut log = ChangeLog::default();
+        let candidates = |layout: &Layout, wanted: &dyn Fn(&SimLandmark) -> bool| -> Vec<u64> {
+            layout
+                .landmarks
+                .iter()
+                .filter(|l| wanted(l) && near(l.base.xy()))
+                .map(|l| l.id)
+                .collect()
+        };
+        let index_of = |layout: &Layout, id: u64| layout.landmarks.iter().position(|l| l.id == id);
+        // Added posts first, between vines that still stand side by side.
+        let trunk = |l: &SimLandmark| l.class == LandmarkClass::Trunk;
+        let first_id = self
+            .landmarks
+            .iter()
+            .map(|l| l.id)
+            .max()
+            .map_or(0, |m| m + 1);
+        let mut pairs: Vec<(u64, u64)> = self
+            .landmarks
+            .windows(2)
+            .filter(|w| trunk(&w[0]) && trunk(&w[1]) && w[0].row == w[1].row)
+            .filter(|w| (w[0].base - w[1].base).xy().norm() < 1.6 && near(w[0].base.xy()))
+            .map(|w| (w[0].id, w[1].id))
+            .collect();
+        pairs.shuffle(rng);
+        for (k, (a, _)) in pairs
+            .into_iter()
+            .take(changes.posts_added as usize)
+            .enumerate()
+        {
+            let i = index_of(self, a).expect("a standing vine");
+            let (l, next) = (&self.landmarks[i], &self.landmarks[i + 1]);
+            let base = (l.base + next.base) / 2.0;
+            // Dressed like the row's nearest post.
+            let like = self
+                .landmarks
+                .iter()
+                .filter(|p| p.class == LandmarkClass::Pole && p.row == l.row)
+                .min_by(|p, q| (p.base - base).norm().total_cmp(&(q.base - base).norm()));
+            let post = SimLandmark {
+                id: first_id + k as u64,
+                class: LandmarkClass::Pole,
+                row: l.row,
+                base,
+                axis: Vector3::z(),
+                height: rng.gen_range(1.8..2.1),
+                radius: like.map_or(0.04, |p| p.radius),
+                material: like.map_or(Material::Wood, |p| p.material),
+            };
+            log.added.push(ChangedLandmark {
+                id: post.id,
+                class: post.class,
+                row: post.row,
+                base_enu: post.base.into(),
+            });
+            self.landmarks.insert(i + 1, post);
+        }
+        let added: Vec<u64> = log.added.iter().map(|a| a.id).collect();
+        // Intermediate posts: upright (anchors lean out at the row ends), not one just added.
+        let mut posts = candidates(self, &|l| {
+            l.class == LandmarkClass::Pole
+                && l.axis.z > 10f64.to_radians().cos()
+                && !added.contains(&l.id)
+        });
+        posts.shuffle(rng);
+        for id in posts.into_iter().take(changes.posts_moved as usize) {
+            let i = index_of(self, id).expect("a candidate");
+            let l = &mut self.landmarks[i];
+            let angle = rng.gen_range(0.0..std::f64::consts::TAU);
+            let from = l.base;
+            l.base += Vector3::new(angle.cos(), angle.sin(), 0.0) * changes.post_move_m;
+            log.moved.push(MovedLandmark {
+                id,
+                row: l.row,
+                from_enu: from.into(),
+                to_enu: l.base.into(),
+            });
+        }
+        let mut vines = candidates(self, &trunk);
+        vines.shuffle(rng);
+        for id in vines.into_iter().take(changes.vines_removed as usize) {
+            let l = self
+                .landmarks
+                .remove(index_of(self, id).expect("a candidate"));
+            self.missing_vines.push(MissingVine {
+                row: l.row,
+                base: Vector3::new(l.base.x, l.base.y, 0.0),
+            });
+            log.removed.push(ChangedLandmark {
+                id,
+                class: l.class,
+                row: l.row,
+                base_enu: l.base.into(),
+            });
+        }
+        log
     }
 
     /// Stands every landmark on `terrain`: its base at the ground's height there.
@@ -555,5 +724,78 @@ mod tests {
         for (p, l) in gt.iter().zip(&layout.landmarks) {
             assert!((layout.datum.to_enu(&p.position) - l.base).norm() < 1e-6);
         }
+    }
+
+    #[test]
+    fn changes_remove_vines_move_and_add_posts_near_the_traverse_only() {
+        let before = LayoutParams::default().generate(3);
+        let changes = VineyardChanges {
+            vines_removed: 5,
+            posts_moved: 3,
+            post_move_m: 0.5,
+            posts_added: 2,
+            within_m: 4.0,
+        };
+        // "The traverse": the first 30 m of the vineyard along the rows (heading 20°).
+        let along = Vector2::new(20f64.to_radians().cos(), 20f64.to_radians().sin());
+        let near = |p: Vector2<f64>| p.dot(&along) < 30.0;
+        let mut after = before.clone();
+        let log = after.change(&changes, near, &mut ChaCha8Rng::seed_from_u64(1));
+        assert_eq!(
+            (log.removed.len(), log.moved.len(), log.added.len()),
+            (5, 3, 2)
+        );
+        let by_id = |l: &Layout, id: u64| l.landmarks.iter().find(|x| x.id == id).cloned();
+        for r in &log.removed {
+            assert_eq!(r.class, LandmarkClass::Trunk);
+            assert!(by_id(&after, r.id).is_none(), "vine {} still stands", r.id);
+            assert!(near(Vector2::new(r.base_enu[0], r.base_enu[1])));
+            assert!(after
+                .missing_vines
+                .iter()
+                .any(|m| (m.base.xy() - Vector2::new(r.base_enu[0], r.base_enu[1])).norm() < 1e-9));
+        }
+        for m in &log.moved {
+            let (was, is) = (by_id(&before, m.id).unwrap(), by_id(&after, m.id).unwrap());
+            assert_eq!(was.class, LandmarkClass::Pole);
+            assert!(was.axis.z > 0.98, "an intermediate post, not an anchor");
+            assert!(((is.base - was.base).xy().norm() - 0.5).abs() < 1e-12);
+            assert_eq!(is.base.z, was.base.z);
+            assert!(near(was.base.xy()));
+        }
+        let top = before.landmarks.iter().map(|l| l.id).max().unwrap();
+        for a in &log.added {
+            assert!(a.id > top, "a new id");
+            let i = after.landmarks.iter().position(|l| l.id == a.id).unwrap();
+            let (prev, next) = (&after.landmarks[i - 1], &after.landmarks[i + 1]);
+            assert!(prev.class == LandmarkClass::Trunk && next.class == LandmarkClass::Trunk);
+            assert_eq!((prev.row, next.row), (a.row, a.row));
+            let mid = (prev.base + next.base) / 2.0;
+            assert!(
+                (after.landmarks[i].base - mid).norm() < 1e-12,
+                "midway between two vines"
+            );
+        }
+        // Nothing else changed.
+        let changed: Vec<u64> = log.moved.iter().map(|m| m.id).collect();
+        let unchanged = before
+            .landmarks
+            .iter()
+            .filter(|l| !changed.contains(&l.id) && !log.removed.iter().any(|r| r.id == l.id));
+        for l in unchanged {
+            assert_eq!(by_id(&after, l.id).as_ref(), Some(l));
+        }
+        assert_eq!(
+            after.landmarks.len(),
+            before.landmarks.len() - 5 + 2,
+            "5 removed, 2 added"
+        );
+        // The same stream, the same changes.
+        let mut again = before.clone();
+        assert_eq!(
+            again.change(&changes, near, &mut ChaCha8Rng::seed_from_u64(1)),
+            log
+        );
+        assert_eq!(again, after);
     }
 }

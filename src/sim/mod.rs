@@ -29,7 +29,7 @@ pub mod trajectory;
 use std::f64::consts::FRAC_PI_2;
 use std::path::PathBuf;
 
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -99,6 +99,8 @@ pub struct World {
     pub traverse: Traverse,
     pub scene: Scene,
     pub drawn: errors::Drawn,
+    /// What `[changes]` changed in the vineyard since its `vineyard_seed`'s campaign.
+    pub changes: layout::ChangeLog,
 }
 
 impl World {
@@ -113,6 +115,23 @@ impl World {
             &mut errors::stream(spec.vineyard_seed(), "layout"),
         );
         let traverse = Traverse::plan(&layout, &spec.traverse, &spec.errors.terrain, spec.seed);
+        let changes = if spec.changes.any() {
+            // Where the recorded traverse passes, every half second.
+            let until = spec
+                .duration
+                .map_or(traverse.duration(), |d| d.min(traverse.duration()));
+            let path: Vec<Vector2<f64>> = (0..=(until / 0.5) as u64)
+                .map(|k| traverse.state(k as f64 * 0.5).position.xy())
+                .collect();
+            let within = spec.changes.within_m;
+            layout.change(
+                &spec.changes,
+                |p| path.iter().any(|q| (q - p).norm() <= within),
+                &mut errors::stream(spec.seed, "changes"),
+            )
+        } else {
+            layout::ChangeLog::default()
+        };
         layout.drape(traverse.terrain());
         let scene = Scene::new(
             &layout,
@@ -125,6 +144,7 @@ impl World {
             traverse,
             scene,
             drawn: errors::Drawn::draw(spec),
+            changes,
         })
     }
 
@@ -264,6 +284,8 @@ struct Truth<'a> {
     magnetic_disturbance: &'a sensors::FieldDisturbance,
     antenna_nominal: [f64; 3],
     antenna_true: [f64; 3],
+    /// What `[changes]` changed since the `vineyard_seed`'s campaign (ENU of the layout).
+    changes: &'a layout::ChangeLog,
     gnss_receiver: sensors::Receiver,
     gnss_datum_offset_enu: [f64; 3],
     gnss_wrong_fixes: &'a [sensors::WrongFix],
@@ -714,6 +736,7 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
             magnetic_disturbance: &drawn.field,
             antenna_nominal: spec.gnss.antenna,
             antenna_true: drawn.antenna.into(),
+            changes: &world.changes,
             gnss_receiver: spec.gnss.receiver,
             gnss_datum_offset_enu: gnss.datum_offset().into(),
             gnss_wrong_fixes: gnss.wrong_fixes(),

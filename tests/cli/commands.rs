@@ -758,3 +758,89 @@ fn simulate_gnss_records_no_fix_when_off_and_single_point_fixes_when_single() {
         }
     }
 }
+
+#[test]
+fn simulate_changes_the_vineyard_as_the_truth_sidecar_says() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
+    let plain = tiny_campaign(dir.path(), "before", "march", 0.5);
+    let text = std::fs::read_to_string(&plain)
+        .unwrap()
+        .replace("before", "after");
+    let changed = out("after.toml");
+    std::fs::write(
+        &changed,
+        format!("{text}[changes]\nvines_removed = 2\nposts_moved = 1\npost_move_m = 0.5\nposts_added = 1\nwithin_m = 12.0\n"),
+    )
+    .unwrap();
+    for (campaign, name) in [(&plain, "before"), (&changed, "after")] {
+        let run = vinept(&["simulate", campaign, "--out", &out(&format!("{name}.mcap"))]);
+        assert!(
+            run.status.success(),
+            "{}",
+            String::from_utf8_lossy(&run.stderr)
+        );
+    }
+    let json = |name: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(out(name)).unwrap()).unwrap()
+    };
+    let truth = json("after_truth.json");
+    let ids = |key: &str| -> Vec<u64> {
+        truth["changes"][key]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c["id"].as_u64().unwrap())
+            .collect()
+    };
+    let (removed, moved, added) = (ids("removed"), ids("moved"), ids("added"));
+    assert_eq!(
+        (removed.len(), moved.len(), added.len()),
+        (2, 1, 1),
+        "{truth}"
+    );
+    assert!(json("before_truth.json")["changes"]["removed"]
+        .as_array()
+        .unwrap()
+        .is_empty());
+    // The exact ground truth before and after, in metres east and north of a point near them
+    // (equirectangular: exact to well under a millimetre over a few metres).
+    let points = |name: &str| -> std::collections::BTreeMap<u64, (f64, f64)> {
+        let (lon0, lat0) = (11.35f64, 44.5f64);
+        let m = 6_378_137f64.to_radians();
+        json(name)["features"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| {
+                let c = &f["geometry"]["coordinates"];
+                let (lon, lat) = (c[0].as_f64().unwrap(), c[1].as_f64().unwrap());
+                (
+                    f["properties"]["id"].as_u64().unwrap(),
+                    ((lon - lon0) * m * lat0.to_radians().cos(), (lat - lat0) * m),
+                )
+            })
+            .collect()
+    };
+    let (was, is) = (
+        points("before_gt_exact.geojson"),
+        points("after_gt_exact.geojson"),
+    );
+    for id in &removed {
+        assert!(was.contains_key(id) && !is.contains_key(id), "vine {id}");
+    }
+    for id in &added {
+        assert!(!was.contains_key(id) && is.contains_key(id), "post {id}");
+    }
+    let (a, b) = (was[&moved[0]], is[&moved[0]]);
+    let d = (a.0 - b.0).hypot(a.1 - b.1);
+    assert!((d - 0.5).abs() < 0.01, "moved {d} m");
+    for (id, p) in &was {
+        if !removed.contains(id) && !moved.contains(id) {
+            assert!(
+                (p.0 - is[id].0).hypot(p.1 - is[id].1) < 1e-3,
+                "landmark {id} moved"
+            );
+        }
+    }
+}
