@@ -249,7 +249,8 @@ impl LayoutParams {
 
 /// What changed in the vineyard since the campaign of its `vineyard_seed` (a campaign file's
 /// `[changes]`): a later season of the same rows, as a grower's year changes them. Drawn among
-/// the landmarks near the recorded traverse (`within_m`), so that a short campaign sees them.
+/// the landmarks the camera looks at during the recording (in its field of view, `within_m`
+/// in front of it), so that a short campaign sees them.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct VineyardChanges {
@@ -260,7 +261,8 @@ pub struct VineyardChanges {
     pub post_move_m: f64,
     /// Posts added, each midway between two neighbouring vines.
     pub posts_added: u32,
-    /// How near the recorded traverse (horizontally, m) a landmark must stand to change.
+    /// How far in front of the camera (m, along its axis) a landmark in its field of view must
+    /// come, at some moment of the recording, to change.
     pub within_m: f64,
 }
 
@@ -295,8 +297,8 @@ impl Default for VineyardChanges {
             posts_moved: 0,
             post_move_m: 0.5,
             posts_added: 0,
-            // The camera's reach across the inter-row and into the next one.
-            within_m: 4.0,
+            // The depth at which the camera still sees trunks and posts clearly.
+            within_m: 5.0,
         }
     }
 }

@@ -29,7 +29,7 @@ pub mod trajectory;
 use std::f64::consts::FRAC_PI_2;
 use std::path::PathBuf;
 
-use nalgebra::{UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Point3, UnitQuaternion, Vector2, Vector3};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -115,18 +115,31 @@ impl World {
             &mut errors::stream(spec.vineyard_seed(), "layout"),
         );
         let traverse = Traverse::plan(&layout, &spec.traverse, &spec.errors.terrain, spec.seed);
+        let drawn = errors::Drawn::draw(spec);
         let changes = if spec.changes.any() {
-            // Where the recorded traverse passes, every half second.
+            // Where the camera looks during the recording, every half second: in front of it,
+            // within its horizontal field of view and `within_m`.
             let until = spec
                 .duration
                 .map_or(traverse.duration(), |d| d.min(traverse.duration()));
-            let path: Vec<Vector2<f64>> = (0..=(until / 0.5) as u64)
-                .map(|k| traverse.state(k as f64 * 0.5).position.xy())
+            let cameras: Vec<Isometry3<f64>> = (0..=(until / 0.5) as u64)
+                .map(|k| optical_frame(&traverse, &drawn.optical_mount, k as f64 * 0.5))
                 .collect();
-            let within = spec.changes.within_m;
+            let (within, half_fov) = (
+                spec.changes.within_m,
+                (spec.camera.hfov_deg / 2.0).to_radians(),
+            );
+            let in_view = |p: Vector2<f64>| {
+                cameras.iter().any(|c| {
+                    // The landmark's foot, at the camera's height: only the bearing matters.
+                    let q =
+                        c.inverse_transform_point(&Point3::new(p.x, p.y, c.translation.vector.z));
+                    q.z > 0.0 && q.z <= within && q.x.atan2(q.z).abs() <= half_fov
+                })
+            };
             layout.change(
                 &spec.changes,
-                |p| path.iter().any(|q| (q - p).norm() <= within),
+                in_view,
                 &mut errors::stream(spec.seed, "changes"),
             )
         } else {
@@ -143,16 +156,14 @@ impl World {
             layout,
             traverse,
             scene,
-            drawn: errors::Drawn::draw(spec),
+            drawn,
             changes,
         })
     }
 
     /// The colour optical frame in ENU at traverse time `t`.
     pub fn camera(&self, t: f64) -> Isometry3<f64> {
-        let state = self.traverse.state(t.clamp(0.0, self.traverse.duration()));
-        Isometry3::from_parts(Translation3::from(state.position), state.orientation)
-            * self.drawn.optical_mount
+        optical_frame(&self.traverse, &self.drawn.optical_mount, t)
     }
 
     pub fn depth_camera(&self, spec: &CampaignSpec) -> depth::DepthCamera {
@@ -163,6 +174,12 @@ impl World {
             self.drawn.intrinsics.fx,
         )
     }
+}
+
+/// The colour optical frame in ENU at traverse time `t`, the camera mounted at `optical_mount`.
+fn optical_frame(traverse: &Traverse, optical_mount: &Isometry3<f64>, t: f64) -> Isometry3<f64> {
+    let state = traverse.state(t.clamp(0.0, traverse.duration()));
+    Isometry3::from_parts(Translation3::from(state.position), state.orientation) * optical_mount
 }
 
 /// 10:00 UTC on the paper's campaign dates (2025).
