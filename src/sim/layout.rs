@@ -305,7 +305,7 @@ impl Default for VineyardChanges {
 
 impl VineyardChanges {
     pub fn any(&self) -> bool {
-        self.vines_removed + self.posts_moved + self.posts_added > 0
+        self.vines_removed > 0 || self.posts_moved > 0 || self.posts_added > 0
     }
 }
 
@@ -460,15 +460,16 @@ impl Layout {
             .map(|l| l.id)
             .max()
             .map_or(0, |m| m + 1);
-        let mut pairs: Vec<(u64, u64)> = self
+        // The first vine of each pair of neighbours.
+        let mut pairs: Vec<u64> = self
             .landmarks
             .windows(2)
             .filter(|w| trunk(&w[0]) && trunk(&w[1]) && w[0].row == w[1].row)
             .filter(|w| (w[0].base - w[1].base).xy().norm() < 1.6 && near(w[0].base.xy()))
-            .map(|w| (w[0].id, w[1].id))
+            .map(|w| w[0].id)
             .collect();
         pairs.shuffle(rng);
-        for (k, (a, _)) in pairs
+        for (k, a) in pairs
             .into_iter()
             .take(changes.posts_added as usize)
             .enumerate()
