@@ -168,6 +168,14 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
             "{}: {:.1} s of traverse, {} camera frames, {} landmarks, simulated in {:.1} s",
             spec.name, report.duration_s, report.camera_frames, report.landmarks, elapsed
         );
+        let ch = &spec.changes;
+        let asked = [ch.vines_removed, ch.posts_moved, ch.posts_added].map(|n| n as usize);
+        if report.changes_made != asked {
+            eprintln!(
+                "vinept: warning: {}: [changes] asked for {} vines removed, {} posts moved, {} added; the camera's view held enough for {}, {}, {} (within_m = {} m): {}_truth.json lists those made",
+                spec.name, asked[0], asked[1], asked[2], report.changes_made[0], report.changes_made[1], report.changes_made[2], ch.within_m, spec.name
+            );
+        }
         if let Some(mcap) = &report.mcap {
             let size = std::fs::metadata(mcap).map(|m| m.len()).unwrap_or(0);
             println!("  wrote {} ({:.1} MB)", mcap.display(), size as f64 / 1e6);

@@ -90,6 +90,9 @@ pub struct SimReport {
     pub camera_frames: u64,
     pub landmarks: usize,
     pub messages: std::collections::BTreeMap<String, u64>,
+    /// `[changes]` made: vines removed, posts moved, posts added (fewer than asked when fewer
+    /// stand in the camera's view).
+    pub changes_made: [usize; 3],
 }
 
 /// A campaign's world as it truly is: the vineyard (poles leant), the traverse, the dressed
@@ -721,6 +724,11 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
         camera_frames: frames,
         landmarks: layout.landmarks.len(),
         messages: Default::default(),
+        changes_made: [
+            world.changes.removed.len(),
+            world.changes.moved.len(),
+            world.changes.added.len(),
+        ],
     };
     if let (Some(writer), Some(out)) = (rec.writer.take(), &outputs.recording) {
         report.mcap = Some(writer.finish()?);

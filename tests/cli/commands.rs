@@ -843,4 +843,21 @@ fn simulate_changes_the_vineyard_as_the_truth_sidecar_says() {
             );
         }
     }
+    // Asked for more than the camera's view holds: made what there is, and said so.
+    let greedy = out("greedy.toml");
+    std::fs::write(
+        &greedy,
+        format!(
+            "{}[changes]\nvines_removed = 100000\n",
+            text.replace("after", "greedy")
+        ),
+    )
+    .unwrap();
+    let run = vinept(&["simulate", &greedy, "--out", &out("greedy.mcap")]);
+    let said = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        run.status.success()
+            && said.contains("warning: greedy: [changes] asked for 100000 vines removed"),
+        "{said}"
+    );
 }
