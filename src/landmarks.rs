@@ -9,8 +9,12 @@ use serde::{Deserialize, Serialize};
 
 use crate::geo::Geodetic;
 
+mod assignment;
 mod files;
+mod map_file;
+pub use assignment::{assign, AssignmentError};
 pub use files::{read_csv, read_landmarks, LandmarkFileError};
+pub use map_file::MapFile;
 
 /// c_i of the paper: trunk = 0, pole = 1 (the model's class ids).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]

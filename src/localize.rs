@@ -16,9 +16,7 @@ use crate::config::Config;
 use crate::files::write_atomic;
 use crate::geo::{Datum, Geodetic};
 use crate::io::sensors::{CovarianceType, FixStatus, GnssFix};
-use crate::landmarks::{
-    geojson_position, read_geojson, read_json, GeoJsonError, MapPoint, PropertyNames,
-};
+use crate::landmarks::{geojson_position, MapPoint};
 use crate::mapping::localization::StartPose;
 use crate::mapping::prior_map::{Change, PriorMap};
 use crate::mapping::{localize_traverse, LocalizationRun, TraverseInputs};
@@ -120,51 +118,6 @@ pub fn fixes_to_use(
             }
         })
         .collect()
-}
-
-/// A prior map's file: its landmarks, each one's σ east and north where it gives them
-/// (vinept's `sigma_e`, `sigma_n`), and the datum it names (vinept's `enu_datum`), if any.
-pub struct PriorMapFile {
-    pub points: Vec<MapPoint>,
-    pub sigmas: Vec<Option<(f64, f64)>>,
-    pub datum: Option<Datum>,
-}
-
-impl PriorMapFile {
-    pub fn read(path: &Path, names: &PropertyNames) -> Result<PriorMapFile, GeoJsonError> {
-        let points = read_geojson(path, names)?;
-        let json = read_json(path)?;
-        let sigmas = json["features"]
-            .as_array()
-            .map_or_else(Vec::new, |features| {
-                features
-                    .iter()
-                    .map(|f| {
-                        let p = &f["properties"];
-                        p["sigma_e"]
-                            .as_f64()
-                            .zip(p["sigma_n"].as_f64())
-                            .filter(|(e, n)| *e > 0.0 && *n > 0.0 && e.is_finite() && n.is_finite())
-                    })
-                    .collect()
-            });
-        let d = &json["vinept"]["enu_datum"];
-        let datum = match (d["lat"].as_f64(), d["lon"].as_f64(), d["alt"].as_f64()) {
-            (Some(lat), Some(lon), Some(alt)) => Some(Datum(Geodetic { lat, lon, alt })),
-            _ => None,
-        };
-        Ok(PriorMapFile {
-            points,
-            sigmas,
-            datum,
-        })
-    }
-
-    /// The datum the file names, else its first landmark's position.
-    pub fn datum(&self) -> Option<Datum> {
-        self.datum
-            .or_else(|| self.points.first().map(|p| Datum(p.position)))
-    }
 }
 
 /// A start at east, north (m, in the map's ENU frame) and yaw (degrees counter-clockwise from

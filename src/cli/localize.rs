@@ -4,7 +4,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use vinept::config::Config;
-use vinept::localize::{localize_perceived, start_pose, write_localization, GnssUse, PriorMapFile};
+use vinept::landmarks::MapFile;
+use vinept::localize::{localize_perceived, start_pose, write_localization, GnssUse};
 use vinept::mapping::prior_map::{Change, PriorMap};
 use vinept::pipeline::{Front, GnssNeed};
 
@@ -64,7 +65,7 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     if args.gnss == GnssUse::Off && args.start.is_none() {
         anyhow::bail!("--gnss off needs --start E,N,YAW: without a fix the localisation starts only from a given pose");
     }
-    let file = PriorMapFile::read(&args.map, &config.ground_truth)
+    let file = MapFile::read(&args.map, &config.ground_truth)
         .with_context(|| format!("the prior map (--map {})", args.map.display()))?;
     let datum = file
         .datum()

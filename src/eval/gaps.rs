@@ -11,9 +11,9 @@ use std::path::Path;
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
-use super::map::assign;
 use super::{field, read, EvalError};
 use crate::geo::{Datum, Geodetic};
+use crate::landmarks::assign;
 
 #[derive(Deserialize)]
 struct MissingVine {
@@ -42,8 +42,8 @@ pub fn read_missing_vines(path: &Path) -> Result<(Datum, Vec<Vector2<f64>>), Eva
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct GapScores {
-    /// Missing vines on the mapped stretches.
+pub struct PlaceScores {
+    /// True places (missing vines, changes) on the mapped stretches.
     pub truth: usize,
     pub estimated: usize,
     pub matched: usize,
@@ -56,23 +56,23 @@ pub struct GapScores {
     pub extent: f64,
 }
 
-/// Scores `estimated` gaps against the `missing` vines near the `mapped` landmarks (all
-/// horizontal ENU positions in one frame).
-pub fn score_gaps(
+/// Scores places found (gaps, changes) against the true places (`missing`) near the `mapped`
+/// landmarks, all horizontal ENU positions in one frame.
+pub fn score_places(
     estimated: &[Vector2<f64>],
     missing: &[Vector2<f64>],
     mapped: &[Vector2<f64>],
     radius: f64,
     extent: f64,
-) -> Result<GapScores, EvalError> {
+) -> Result<PlaceScores, EvalError> {
     let truth: Vec<Vector2<f64>> = missing
         .iter()
         .filter(|m| mapped.iter().any(|p| (*p - **m).norm() <= extent))
         .copied()
         .collect();
-    let matches = assign(estimated, &truth, radius)?;
+    let matches = assign(estimated, &truth, radius).map_err(|e| EvalError::Input(e.to_string()))?;
     let ratio = |a: usize, b: usize| (b > 0).then(|| a as f64 / b as f64);
-    Ok(GapScores {
+    Ok(PlaceScores {
         truth: truth.len(),
         estimated: estimated.len(),
         matched: matches.len(),
@@ -96,12 +96,12 @@ mod tests {
         let missing = [3.0, 6.0, 20.0].map(|x| Vector2::new(x, 0.0));
         // Found: 3.1 (right), 7.0 (a vine the map lacks, not a missing one), 6.4 (right).
         let estimated = [3.1, 7.0, 6.4].map(|x| Vector2::new(x, 0.0));
-        let s = score_gaps(&estimated, &missing, &mapped, 0.5, 1.5).unwrap();
+        let s = score_places(&estimated, &missing, &mapped, 0.5, 1.5).unwrap();
         assert_eq!((s.truth, s.estimated, s.matched), (2, 3, 2));
         assert!((s.precision.unwrap() - 2.0 / 3.0).abs() < 1e-12);
         assert_eq!(s.recall, Some(1.0));
         assert!((s.mean_error.unwrap() - 0.25).abs() < 1e-12);
-        let none = score_gaps(&[], &missing, &[], 0.5, 1.5).unwrap();
+        let none = score_places(&[], &missing, &[], 0.5, 1.5).unwrap();
         assert_eq!((none.truth, none.precision, none.recall), (0, None, None));
     }
 }

@@ -1,6 +1,6 @@
 //! A map against surveyed ground truth (paper §IV-C): per class, a one-to-one assignment
 //! between estimated and true landmarks that minimises the total horizontal distance among pairs
-//! closer than a gating radius (Hungarian method, the `lapjv` crate); then MAE (horizontal),
+//! closer than a gating radius ([`crate::landmarks::assign`]); then MAE (horizontal),
 //! RMSE, median and p90 error, TP% (matched / ground truth), false positives (unmatched
 //! estimates, duplicates of one landmark included) and false negatives. Distances are taken in
 //! the local ENU frame whose datum is the first ground-truth landmark.
@@ -27,7 +27,7 @@ use serde::Serialize;
 use super::EvalError;
 use crate::geo::{Datum, Geodetic};
 use crate::io::tum::TumPose;
-use crate::landmarks::{LandmarkClass, MapPoint};
+use crate::landmarks::{assign, LandmarkClass, MapPoint};
 use crate::stats::quantile;
 
 /// How close to a row's nearest landmark the trajectory must pass to count as alongside it, m:
@@ -82,45 +82,6 @@ pub struct ClassScores {
     pub matches: Vec<(usize, usize, f64)>,
 }
 
-/// The optimal one-to-one assignment between `estimated` and `truth` (horizontal positions)
-/// among pairs within `gate`: (estimate index, truth index, distance), in estimate order. As many
-/// pairs as possible, and among those the least total distance.
-pub fn assign(
-    estimated: &[Vector2<f64>],
-    truth: &[Vector2<f64>],
-    gate: f64,
-) -> Result<Vec<(usize, usize, f64)>, EvalError> {
-    let (n, m) = (estimated.len(), truth.len());
-    if n == 0 || m == 0 {
-        return Ok(Vec::new());
-    }
-    let k = n.max(m);
-    // The cost of a pair beyond the gate (and of padding) exceeds any sum of gated distances, so
-    // one more pair always wins; no larger, so the sums keep the distances' precision.
-    let infeasible = 1.0 + gate * k as f64;
-    let distance = |i: usize, j: usize| (estimated[i] - truth[j]).norm();
-    let cost = lapjv::Matrix::from_shape_fn((k, k), |(i, j)| {
-        if i < n && j < m {
-            let d = distance(i, j);
-            if d <= gate {
-                d
-            } else {
-                infeasible
-            }
-        } else {
-            infeasible
-        }
-    });
-    let (row_to_col, _) =
-        lapjv::lapjv(&cost).map_err(|e| EvalError::Input(format!("assignment failed: {e:?}")))?;
-    Ok((0..n)
-        .filter_map(|i| {
-            let j = row_to_col[i];
-            (j < m && distance(i, j) <= gate).then(|| (i, j, distance(i, j)))
-        })
-        .collect())
-}
-
 /// Scores one class.
 pub fn score_class(
     class: LandmarkClass,
@@ -128,7 +89,7 @@ pub fn score_class(
     truth: &[Vector2<f64>],
     gate: f64,
 ) -> Result<ClassScores, EvalError> {
-    let matches = assign(estimated, truth, gate)?;
+    let matches = assign(estimated, truth, gate).map_err(|e| EvalError::Input(e.to_string()))?;
     let mut errors: Vec<f64> = matches.iter().map(|m| m.2).collect();
     errors.sort_by(f64::total_cmp);
     let k = errors.len();

@@ -102,6 +102,18 @@ fn draw<DB: DrawingBackend>(
         }
     }
     let axis_y = TITLE_H + STRIP_H * rows.len().max(1) as i32 + 8;
+    draw_axis(root, &x, axis_y, length)?;
+    Ok(marks)
+}
+
+/// The distance axis under the strips at `axis_y`: a line from 0 to `length` m and a tick every
+/// [`tick_step`], `x` mapping metres along to pixels.
+pub(super) fn draw_axis<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    x: &impl Fn(f64) -> f64,
+    axis_y: i32,
+    length: f64,
+) -> DrawResult<DB, ()> {
     root.draw(&PathElement::new(
         vec![(x(0.0) as i32, axis_y), (x(length) as i32, axis_y)],
         BLACK,
@@ -120,7 +132,7 @@ fn draw<DB: DrawingBackend>(
             font(15.0).pos(Pos::new(HPos::Center, VPos::Center)),
         ))?;
     }
-    Ok(marks)
+    Ok(())
 }
 
 #[cfg(test)]

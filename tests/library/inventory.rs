@@ -2,7 +2,7 @@
 //! left out (the simulator's own record, not the inventory's reasoning).
 
 use nalgebra::Vector2;
-use vinept::eval::gaps::score_gaps;
+use vinept::eval::gaps::score_places;
 use vinept::inventory::{inventory, InventoryParams, Item, RowPoint};
 use vinept::sim::campaign::CampaignSpec;
 
@@ -38,7 +38,7 @@ fn the_gaps_of_the_seasons_layouts_are_the_vines_their_generator_left_out() {
             .collect();
         let missing: Vec<Vector2<f64>> = layout.missing_vines.iter().map(|m| m.base.xy()).collect();
         let mapped: Vec<Vector2<f64>> = points.iter().map(|p| p.position).collect();
-        let s = score_gaps(&gaps, &missing, &mapped, 0.5, 1.5).unwrap();
+        let s = score_places(&gaps, &missing, &mapped, 0.5, 1.5).unwrap();
         eprintln!(
             "{season}: {} rows, {} trunks; {} missing vines, {} gaps found, {} matched (mean error {:.3} m)",
             rows.len(),

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Result;
 use nalgebra::Vector2;
 use vinept::config::Config;
-use vinept::eval::gaps::{read_missing_vines, score_gaps};
+use vinept::eval::gaps::{read_missing_vines, score_places};
 use vinept::landmarks::{read_landmarks, read_points, PropertyNames};
 
 /// An inventory's gaps (`vinept inventory`'s gaps.geojson) against the missing vines of a
@@ -47,7 +47,7 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         .iter()
         .map(|p| to_xy(&p.position))
         .collect();
-    let s = score_gaps(&estimated, &missing, &mapped, args.radius, args.extent)?;
+    let s = score_places(&estimated, &missing, &mapped, args.radius, args.extent)?;
     if args.json {
         println!("{}", serde_json::to_string_pretty(&s)?);
         return Ok(());
