@@ -19,6 +19,7 @@ pub mod output;
 pub mod perception;
 pub mod pipeline;
 pub mod regression;
+pub mod seasons;
 pub mod sim;
 pub mod stats;
 

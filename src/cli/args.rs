@@ -157,3 +157,86 @@ pub fn campaign_name(path: &Path) -> String {
         .to_string_lossy()
         .into_owned()
 }
+
+/// `--no-align`: the maps' datum offset, estimated unless the user says the maps share one.
+#[derive(clap::Args, Clone, Debug)]
+pub struct SeasonArgs {
+    /// Take the maps' datums as they are instead of estimating the offset between them (maps
+    /// from one RTK base whose position was surveyed once).
+    #[arg(long)]
+    pub no_align: bool,
+}
+
+/// The maps of several campaigns: each one's file read, and the comparison's parameters from
+/// [seasons] of the configuration.
+pub struct SeasonMaps {
+    /// The first map's datum: the frame the maps are compared in.
+    pub datum: vinept::geo::Datum,
+    pub maps: Vec<Vec<vinept::seasons::SeasonLandmark>>,
+    pub gates: vinept::seasons::ClassGates,
+    pub moved: vinept::seasons::MoveTest,
+    pub align: Option<vinept::seasons::align::AlignParams>,
+}
+
+impl SeasonArgs {
+    pub fn read(&self, config: &vinept::config::Config, paths: &[PathBuf]) -> Result<SeasonMaps> {
+        let s = &config.seasons;
+        let mut files = Vec::with_capacity(paths.len());
+        for path in paths {
+            let file = vinept::landmarks::MapFile::read(path, &config.ground_truth)
+                .with_context(|| format!("the map {}", path.display()))?;
+            if file.points.is_empty() {
+                anyhow::bail!("{}: no landmarks", path.display());
+            }
+            files.push(file);
+        }
+        let datum = files[0].datum().expect("a map with landmarks has a datum");
+        Ok(SeasonMaps {
+            datum,
+            maps: files
+                .iter()
+                .map(|f| vinept::seasons::season_landmarks(f, &datum, s.default_sigma))
+                .collect(),
+            gates: vinept::seasons::ClassGates {
+                pole: s.gate_pole,
+                trunk: s.gate_trunk,
+            },
+            moved: vinept::seasons::MoveTest::new(s.moved_probability, s.moved_min),
+            align: (!self.no_align).then_some(vinept::seasons::align::AlignParams {
+                max_offset: s.max_offset,
+                tolerance: s.align_tolerance,
+                min_support: s.align_min_support,
+            }),
+        })
+    }
+}
+
+/// The names of map files for a report: each one's folder (`out/february_short/map.geojson` is
+/// "february_short"), with as many folders above it as it takes to tell the files apart
+/// (`x/march/map/map.geojson` and `x/august/map/map.geojson`: "march/map", "august/map").
+pub fn map_names(paths: &[PathBuf]) -> Vec<String> {
+    let folders = |p: &Path, k: usize| -> String {
+        let parts: Vec<String> = p
+            .parent()
+            .map(|d| {
+                d.components()
+                    .map(|c| c.as_os_str().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        let from = parts.len().saturating_sub(k);
+        match parts[from..].join("/") {
+            name if name.is_empty() => p.display().to_string(),
+            name => name,
+        }
+    };
+    let deepest = paths
+        .iter()
+        .map(|p| p.components().count())
+        .max()
+        .unwrap_or(1);
+    (1..=deepest)
+        .map(|k| paths.iter().map(|p| folders(p, k)).collect::<Vec<_>>())
+        .find(|names| (1..names.len()).all(|i| !names[..i].contains(&names[i])))
+        .unwrap_or_else(|| paths.iter().map(|p| p.display().to_string()).collect())
+}

@@ -4,12 +4,14 @@
 
 mod args;
 mod detect;
+mod diff;
 mod doctor;
 mod eval;
 mod inspect;
 mod inventory;
 mod localize;
 mod map;
+mod merge;
 mod perceive;
 mod preview;
 mod progress;
@@ -47,6 +49,8 @@ enum Command {
     Map(map::Args),
     Localize(localize::Args),
     Inventory(inventory::Args),
+    Diff(diff::Args),
+    Merge(merge::Args),
     Eval(eval::Args),
     Regression(regression::Args),
     Doctor(doctor::Args),
@@ -85,6 +89,8 @@ pub fn run(cli: Cli) -> Result<()> {
         Command::Map(args) => map::run(config, args),
         Command::Localize(args) => localize::run(&config, args),
         Command::Inventory(args) => inventory::run(&config, args),
+        Command::Diff(args) => diff::run(&config, args),
+        Command::Merge(args) => merge::run(&config, args),
         Command::Eval(args) => eval::run(&config, args),
         Command::Regression(args) => regression::run(&config, args),
         Command::Doctor(args) => doctor::run(&config, args),

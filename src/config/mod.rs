@@ -305,6 +305,22 @@ pub struct Inventory {
     pub min_trunks: usize,
 }
 
+/// `vinept diff` and `vinept merge`: one vineyard's maps from several campaigns.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Seasons {
+    pub gate_pole: f64,
+    pub gate_trunk: f64,
+    pub moved_probability: f64,
+    pub moved_min: f64,
+    pub coverage: f64,
+    pub lateral: f64,
+    pub max_offset: f64,
+    pub align_tolerance: f64,
+    pub align_min_support: usize,
+    pub default_sigma: f64,
+}
+
 /// `vinept localize`: association with a prior map, the start, degraded GNSS, change hints.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -453,6 +469,7 @@ pub struct Config {
     pub refinement: Refinement,
     pub rows: Rows,
     pub inventory: Inventory,
+    pub seasons: Seasons,
     pub localize: Localize,
     pub eval: Eval,
     pub plot: Plot,
@@ -700,6 +717,14 @@ impl Config {
             ),
             ("rows.gap", self.rows.gap),
             ("inventory.tolerance", self.inventory.tolerance),
+            ("seasons.gate_pole", self.seasons.gate_pole),
+            ("seasons.gate_trunk", self.seasons.gate_trunk),
+            ("seasons.moved_min", self.seasons.moved_min),
+            ("seasons.coverage", self.seasons.coverage),
+            ("seasons.lateral", self.seasons.lateral),
+            ("seasons.max_offset", self.seasons.max_offset),
+            ("seasons.align_tolerance", self.seasons.align_tolerance),
+            ("seasons.default_sigma", self.seasons.default_sigma),
             ("localize.map_sigma", self.localize.map_sigma),
             ("localize.model_sigma", self.localize.model_sigma),
             ("localize.height_sigma", self.localize.height_sigma),
@@ -758,6 +783,18 @@ impl Config {
             "localize.gate_probability",
             self.localize.gate_probability.to_string(),
             "must be in (0, 1)",
+        )?;
+        check(
+            self.seasons.moved_probability > 0.0 && self.seasons.moved_probability < 1.0,
+            "seasons.moved_probability",
+            self.seasons.moved_probability.to_string(),
+            "must be in (0, 1)",
+        )?;
+        check(
+            self.seasons.align_min_support >= 2,
+            "seasons.align_min_support",
+            self.seasons.align_min_support.to_string(),
+            "must be at least 2 (one landmark fits some landmark under many shifts)",
         )?;
         check(
             self.inventory.tolerance < 0.5,

@@ -4,6 +4,7 @@
 
 pub mod ablation;
 pub mod calibration;
+pub mod changes;
 pub mod gaps;
 pub mod map;
 pub mod perception;

@@ -2,9 +2,12 @@
 
 pub mod annotate;
 pub mod boxplot;
+pub mod diff_files;
+pub mod diff_strip;
 pub mod foxglove;
 pub mod inventory_files;
 pub mod inventory_strip;
 pub mod map_files;
+pub mod merge_files;
 pub mod plot;
 pub mod set;

@@ -14,3 +14,4 @@ mod map;
 mod perceive;
 mod perception_metrics;
 mod regression;
+mod seasons;

@@ -2,6 +2,7 @@
 
 mod ablation;
 mod calibration;
+mod changes;
 mod formats;
 mod gaps;
 mod perception;
@@ -85,6 +86,7 @@ enum Stage {
     Perception(perception::Args),
     Ablation(ablation::Args),
     Gaps(gaps::Args),
+    Changes(changes::Args),
     Calibration(calibration::Args),
 }
 
@@ -107,6 +109,7 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         Some(Stage::Perception(a)) => perception::run(config, a),
         Some(Stage::Ablation(a)) => ablation::run(config, a),
         Some(Stage::Gaps(a)) => gaps::run(config, a),
+        Some(Stage::Changes(a)) => changes::run(a),
         Some(Stage::Calibration(a)) => calibration::run(a),
         None => score_map(config, args),
     }

@@ -1,0 +1,252 @@
+//! A change report ([`crate::seasons::diff`]) as files: `diff.geojson` (every landmark of both
+//! maps as a point where it stands now, with a `change` property: unchanged, moved, removed,
+//! added, outside), `diff.csv` (the same as a table), `diff.png` (row by row, the old map's strip
+//! above the new one's with the changes marked, [`super::diff_strip`]) and `run_report.json`
+//! (the datum offset, the counts by class and by row, the parameters). Identical input gives
+//! identical bytes.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use geojson::{Feature, Geometry, JsonObject, JsonValue};
+use nalgebra::Vector2;
+use serde::Serialize;
+
+use super::diff_strip::{plot_diff, DIFF_PNG};
+use super::map_files::{csv_bytes, feature_collection, OutputError};
+use crate::files::write_atomic;
+use crate::geo::Datum;
+use crate::landmarks::geojson_position;
+use crate::seasons::align::Alignment;
+use crate::seasons::diff::{Change, Diff, DiffEntry, DiffParams};
+use crate::seasons::{SeasonLandmark, CLASSES};
+
+pub const DIFF_GEOJSON: &str = "diff.geojson";
+pub const DIFF_CSV: &str = "diff.csv";
+
+pub const DIFF_CSV_HEADER: [&str; 13] = [
+    "change",
+    "class",
+    "row",
+    "old_id",
+    "new_id",
+    "lat",
+    "lon",
+    "east",
+    "north",
+    "old_east",
+    "old_north",
+    "distance_m",
+    "mahalanobis2",
+];
+
+/// The two maps compared, in the diff's ENU frame (the old map's datum).
+pub struct DiffInputs<'a> {
+    pub old_path: &'a Path,
+    pub new_path: &'a Path,
+    pub old: &'a [SeasonLandmark],
+    pub new: &'a [SeasonLandmark],
+    pub datum: &'a Datum,
+}
+
+#[derive(Serialize)]
+struct Report<'a> {
+    old: &'a Path,
+    new: &'a Path,
+    /// The shift added to the new map, m (null: not estimated).
+    alignment: Option<&'a Alignment>,
+    /// Per class, per change: how many.
+    counts: BTreeMap<&'static str, BTreeMap<&'static str, usize>>,
+    /// Per row (null: in no row), per change: how many.
+    rows: BTreeMap<String, BTreeMap<&'static str, usize>>,
+    gates: crate::seasons::ClassGates,
+    moved: crate::seasons::MoveTest,
+    coverage: f64,
+    lateral: f64,
+}
+
+/// 0.1 mm, as the map's own files.
+fn mm(v: f64) -> String {
+    format!("{v:.4}")
+}
+
+fn rounded(v: f64) -> f64 {
+    (v * 1e4).round() / 1e4
+}
+
+impl DiffInputs<'_> {
+    fn ids(&self, e: &DiffEntry) -> (Option<u64>, Option<u64>) {
+        (e.old.map(|i| self.old[i].id), e.new.map(|j| self.new[j].id))
+    }
+
+    /// The entry's point now, with the height of the map point it comes from.
+    fn geodetic(&self, e: &DiffEntry) -> crate::geo::Geodetic {
+        let up = e
+            .new
+            .map(|j| self.new[j].enu.z)
+            .or(e.old.map(|i| self.old[i].enu.z))
+            .unwrap_or(0.0);
+        self.datum.to_geodetic(&e.position().push(up))
+    }
+}
+
+/// Writes the four files into `dir` (which must exist). Returns their paths.
+pub fn write_diff(
+    dir: &Path,
+    inputs: &DiffInputs<'_>,
+    diff: &Diff,
+    params: &DiffParams,
+) -> Result<Vec<PathBuf>, OutputError> {
+    let features: Vec<Feature> = diff
+        .entries
+        .iter()
+        .map(|e| {
+            let (old_id, new_id) = inputs.ids(e);
+            let mut properties = JsonObject::new();
+            properties.insert("change".into(), JsonValue::from(e.change.name()));
+            properties.insert("class".into(), JsonValue::from(e.class.name()));
+            if let Some(row) = e.row {
+                properties.insert("row".into(), JsonValue::from(row));
+            }
+            if let Some(id) = old_id {
+                properties.insert("old_id".into(), JsonValue::from(id));
+            }
+            if let Some(id) = new_id {
+                properties.insert("new_id".into(), JsonValue::from(id));
+            }
+            if let Some(d) = e.distance {
+                properties.insert("distance_m".into(), JsonValue::from(rounded(d)));
+            }
+            if let Some(m) = e.mahalanobis {
+                properties.insert("mahalanobis2".into(), JsonValue::from(rounded(m)));
+            }
+            if let (Change::Moved, Some(from)) = (e.change, e.old_xy) {
+                let up = e.old.map_or(0.0, |i| inputs.old[i].enu.z);
+                let g = inputs.datum.to_geodetic(&from.push(up));
+                properties.insert("from".into(), JsonValue::from(geojson_position(&g)));
+            }
+            Feature {
+                geometry: Some(Geometry::new_point(geojson_position(&inputs.geodetic(e)))),
+                properties: Some(properties),
+                ..Feature::default()
+            }
+        })
+        .collect();
+    let d = &inputs.datum.0;
+    let notes = serde_json::json!({
+        "coordinates": "WGS84 (EPSG:4979): where each landmark stands now (the new map's point, brought onto the old map's datum), else where it stood; a moved one's old point in `from`",
+        "units": "distance_m: metres; mahalanobis2: the squared Mahalanobis distance of the two maps' points by their σ",
+        "enu_datum": {"lat": d.lat, "lon": d.lon, "alt": d.alt},
+        "vinept_version": env!("CARGO_PKG_VERSION"),
+    });
+    let geojson = feature_collection(
+        features,
+        JsonObject::from_iter([("vinept".to_string(), notes)]),
+    );
+
+    let lines = diff.entries.iter().map(|e| {
+        let (old_id, new_id) = inputs.ids(e);
+        let g = inputs.geodetic(e);
+        let p = e.position();
+        let old = e.old_xy.filter(|_| e.new_xy.is_some());
+        let text = |v: Option<String>| v.unwrap_or_default();
+        vec![
+            e.change.name().to_string(),
+            e.class.name().to_string(),
+            text(e.row.map(|r| r.to_string())),
+            text(old_id.map(|i| i.to_string())),
+            text(new_id.map(|i| i.to_string())),
+            format!("{:.9}", g.lat),
+            format!("{:.9}", g.lon),
+            mm(p.x),
+            mm(p.y),
+            text(old.map(|o| mm(o.x))),
+            text(old.map(|o| mm(o.y))),
+            text(e.distance.map(mm)),
+            text(e.mahalanobis.map(mm)),
+        ]
+    });
+    let csv_path = dir.join(DIFF_CSV);
+    let csv = csv_bytes(&csv_path, &DIFF_CSV_HEADER, lines)?;
+
+    let tally = |entries: &mut dyn Iterator<Item = &DiffEntry>| {
+        let mut counts: BTreeMap<&'static str, usize> =
+            Change::ALL.iter().map(|c| (c.name(), 0)).collect();
+        for e in entries {
+            *counts.entry(e.change.name()).or_default() += 1;
+        }
+        counts
+    };
+    let counts = CLASSES
+        .iter()
+        .map(|&c| {
+            (
+                c.name(),
+                tally(&mut diff.entries.iter().filter(|e| e.class == c)),
+            )
+        })
+        .collect();
+    let mut row_keys: Vec<Option<u32>> = diff.entries.iter().map(|e| e.row).collect();
+    row_keys.sort_unstable();
+    row_keys.dedup();
+    let rows = row_keys
+        .iter()
+        .map(|&r| {
+            let key = r.map_or_else(|| "none".to_string(), |r| format!("{r:03}"));
+            (key, tally(&mut diff.entries.iter().filter(|e| e.row == r)))
+        })
+        .collect();
+    let report = Report {
+        old: inputs.old_path,
+        new: inputs.new_path,
+        alignment: diff.alignment.as_ref(),
+        counts,
+        rows,
+        gates: params.gates,
+        moved: params.moved,
+        coverage: params.coverage,
+        lateral: params.lateral,
+    };
+    let mut report_text = serde_json::to_string_pretty(&report).expect("the report serialises");
+    report_text.push('\n');
+
+    let files = [
+        (dir.join(DIFF_GEOJSON), geojson.into_bytes()),
+        (csv_path, csv),
+        (dir.join(super::set::RUN_REPORT), report_text.into_bytes()),
+    ];
+    let mut written = Vec::with_capacity(files.len() + 1);
+    for (path, bytes) in files {
+        write_atomic(&path, &bytes).map_err(OutputError::io(&path))?;
+        written.push(path);
+    }
+    let picture = dir.join(DIFF_PNG);
+    let name = |p: &Path| {
+        p.file_name().map_or_else(
+            || p.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        )
+    };
+    let direction = Vector2::new(diff.azimuth.cos(), diff.azimuth.sin());
+    plot_diff(
+        &picture,
+        diff,
+        direction,
+        &format!(
+            "Changes from {} ({}) to {} ({})",
+            name(inputs.old_path),
+            parent_name(inputs.old_path),
+            name(inputs.new_path),
+            parent_name(inputs.new_path)
+        ),
+    )?;
+    written.insert(2, picture);
+    Ok(written)
+}
+
+/// The folder a file is in, by name (a campaign's output folder names the campaign).
+fn parent_name(p: &Path) -> String {
+    p.parent()
+        .and_then(Path::file_name)
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
+}

@@ -1,0 +1,251 @@
+//! `vinept diff`, `vinept eval changes` and `vinept merge` end to end on two hand-made maps of
+//! one row: every change, id and count below is worked by hand.
+
+use std::path::Path;
+
+use crate::common;
+
+use common::{text, vinept};
+use serde_json::{json, Value};
+use vinept::geo::{Datum, Geodetic};
+
+const DATUM: Geodetic = Geodetic {
+    lat: 44.5,
+    lon: 11.35,
+    alt: 40.0,
+};
+
+/// A map.geojson of (id, class, east, north) in the ENU frame of [`DATUM`], each with σ 3 cm.
+fn write_map(path: &Path, points: &[(u64, &str, f64, f64)]) {
+    let datum = Datum(DATUM);
+    let features: Vec<Value> = points
+        .iter()
+        .map(|&(id, class, e, n)| {
+            let g = datum.to_geodetic(&nalgebra::Vector3::new(e, n, 0.0));
+            json!({"type": "Feature",
+                   "geometry": {"type": "Point", "coordinates": [g.lon, g.lat, g.alt]},
+                   "properties": {"id": id, "class": class, "sigma_e": 0.03, "sigma_n": 0.03}})
+        })
+        .collect();
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    std::fs::write(
+        path,
+        json!({"type": "FeatureCollection", "features": features}).to_string(),
+    )
+    .unwrap();
+}
+
+/// One row due east: vines every metre at 0…20 m (ids 0–20), posts at 0.5, 5.5, 10.5, 15.5 m
+/// (ids 100–103).
+fn row() -> Vec<(u64, &'static str, f64, f64)> {
+    let mut out: Vec<_> = (0..=20).map(|k| (k, "trunk", k as f64, 0.0)).collect();
+    for (k, e) in [0.5, 5.5, 10.5, 15.5].into_iter().enumerate() {
+        out.push((100 + k as u64, "pole", e, 0.0));
+    }
+    out
+}
+
+/// Next season: vine 7 taken out, post 101 reset 0.5 m along the row, a post added at 12.5 m,
+/// the campaign stopped at 17 m (vines 18–20 unmapped), all on a datum 0.7 m east and 0.3 m
+/// south of the old one.
+fn next_season() -> Vec<(u64, &'static str, f64, f64)> {
+    let mut out: Vec<_> = row()
+        .into_iter()
+        .filter(|&(id, class, ..)| id != 7 && !(class == "trunk" && id > 17))
+        .map(|(id, class, e, n)| (id, class, if id == 101 { e + 0.5 } else { e }, n))
+        .collect();
+    out.push((200, "pole", 12.5, 0.0));
+    out.into_iter()
+        .map(|(id, class, e, n)| (id, class, e + 0.7, n - 0.3))
+        .collect()
+}
+
+#[test]
+fn diff_finds_the_changes_through_a_datum_offset_and_eval_scores_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let (old, new) = (
+        dir.path().join("february/map.geojson"),
+        dir.path().join("march/map.geojson"),
+    );
+    write_map(&old, &row());
+    write_map(&new, &next_season());
+    let out = dir.path().join("diff");
+    let o = vinept(&[
+        "diff",
+        old.to_str().unwrap(),
+        new.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let printed = text(&o);
+    assert!(
+        printed.contains("east -0.700") && printed.contains("north +0.300"),
+        "{printed}"
+    );
+    // change, class, old id, new id of every line.
+    let csv = std::fs::read_to_string(out.join("diff.csv")).unwrap();
+    let lines: Vec<(String, String, String, String)> = csv
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            (f[0].into(), f[1].into(), f[3].into(), f[4].into())
+        })
+        .collect();
+    let of = |change: &str| -> Vec<(String, String)> {
+        lines
+            .iter()
+            .filter(|l| l.0 == change)
+            .map(|l| (l.2.clone(), l.3.clone()))
+            .collect()
+    };
+    let pair = |a: &str, b: &str| (a.to_string(), b.to_string());
+    assert_eq!(of("removed"), [pair("7", "")]);
+    assert_eq!(of("moved"), [pair("101", "101")]);
+    assert_eq!(of("added"), [pair("", "200")]);
+    assert_eq!(
+        of("outside"),
+        [pair("18", ""), pair("19", ""), pair("20", "")]
+    );
+    assert_eq!(of("unchanged").len(), 17 + 3);
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run_report.json")).unwrap())
+            .unwrap();
+    assert_eq!(report["counts"]["trunk"]["removed"], 1);
+    assert_eq!(report["counts"]["pole"]["moved"], 1);
+    let png = image::open(out.join("diff.png")).unwrap();
+    assert!(png.width() > 1000 && png.height() > 100);
+
+    // The truth: vine 7 removed, post 101 moved to 6.0 m, posts added at 12.5 m and at 19.5 m
+    // (where the old campaign mapped, but the new one never looked: not counted), in a sidecar
+    // and a ground truth with frames_visible as the simulator writes them.
+    let truth = dir.path().join("march_truth.json");
+    std::fs::write(
+        &truth,
+        json!({"datum": DATUM,
+               "changes": {"removed": [{"base_enu": [7.0, 0.0, 0.0]}],
+                           "moved": [{"to_enu": [6.0, 0.0, 0.0]}],
+                           "added": [{"base_enu": [12.5, 0.0, 0.0]}, {"base_enu": [19.5, 0.0, 0.0]}]}})
+        .to_string(),
+    )
+    .unwrap();
+    let datum = Datum(DATUM);
+    let gt: Vec<Value> = (0..=20)
+        .map(|k| {
+            let g = datum.to_geodetic(&nalgebra::Vector3::new(k as f64, 0.0, 0.0));
+            json!({"type": "Feature", "geometry": {"type": "Point", "coordinates": [g.lon, g.lat, g.alt]},
+                   "properties": {"class": "trunk", "frames_visible": if k <= 16 { 40 } else { 0 }}})
+        })
+        .collect();
+    std::fs::write(
+        dir.path().join("march_gt.geojson"),
+        json!({"type": "FeatureCollection", "features": gt}).to_string(),
+    )
+    .unwrap();
+    let o = vinept(&[
+        "eval",
+        "changes",
+        out.join("diff.geojson").to_str().unwrap(),
+        "--truth",
+        truth.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let scores: Value = serde_json::from_slice(&o.stdout).unwrap();
+    let counts: Vec<(String, u64, u64, u64)> = scores
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|s| {
+            (
+                s["change"].as_str().unwrap().to_string(),
+                s["estimated"].as_u64().unwrap(),
+                s["truth"].as_u64().unwrap(),
+                s["matched"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        counts,
+        [
+            ("removed".to_string(), 1, 1, 1),
+            ("moved".to_string(), 1, 1, 1),
+            ("added".to_string(), 1, 1, 1)
+        ]
+    );
+}
+
+#[test]
+fn merge_fuses_two_seasons_and_says_who_saw_what() {
+    let dir = tempfile::tempdir().unwrap();
+    let (old, new) = (
+        dir.path().join("february/map.geojson"),
+        dir.path().join("march/map.geojson"),
+    );
+    write_map(&old, &row());
+    write_map(&new, &next_season());
+    let out = dir.path().join("merged");
+    let run = |out: &Path| {
+        vinept(&[
+            "merge",
+            old.to_str().unwrap(),
+            new.to_str().unwrap(),
+            "--frame",
+            "first",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let o = run(&out);
+    assert!(o.status.success(), "{}", text(&o));
+    let map: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("map.geojson")).unwrap()).unwrap();
+    let features = map["features"].as_array().unwrap();
+    // 25 old landmarks; of the new ones 20 fuse (17 vines, 3 posts), post 101 replaces its old
+    // point, post 200 joins.
+    assert_eq!(features.len(), 26, "{}", text(&o));
+    let by_sources = |sources: &[&str]| {
+        features
+            .iter()
+            .find(|f| f["properties"]["sources"] == json!(sources))
+            .unwrap_or_else(|| panic!("no landmark from {sources:?}"))
+    };
+    let vine = &by_sources(&["february#3", "march#3"])["properties"];
+    assert_eq!(vine["maps"], 2);
+    // Two 3 cm σ fused: 3 / √2 = 2.12 cm.
+    assert_eq!(vine["sigma_e"], 0.0212);
+    assert_eq!(by_sources(&["february#18"])["properties"]["maps"], 1);
+    assert_eq!(by_sources(&["march#200"])["properties"]["class"], "pole");
+    // The moved post stands where March saw it, 6.0 m east in February's frame.
+    let post = by_sources(&["february#101", "march#101"]);
+    let c = &post["geometry"]["coordinates"];
+    let at = Datum(DATUM).to_enu(&Geodetic {
+        lon: c[0].as_f64().unwrap(),
+        lat: c[1].as_f64().unwrap(),
+        alt: 40.0,
+    });
+    assert!((at.x - 6.0).abs() < 0.01 && at.y.abs() < 0.01, "{at:?}");
+    let report: Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run_report.json")).unwrap())
+            .unwrap();
+    let second = &report["maps"][1];
+    assert_eq!(
+        (
+            second["fused"].as_u64(),
+            second["joined"].as_u64(),
+            second["moved"].as_u64()
+        ),
+        (Some(20), Some(1), Some(1))
+    );
+
+    let again = dir.path().join("again");
+    assert!(run(&again).status.success());
+    for name in ["map.geojson", "map.csv", "map.png"] {
+        assert_eq!(
+            std::fs::read(out.join(name)).unwrap(),
+            std::fs::read(again.join(name)).unwrap(),
+            "{name}"
+        );
+    }
+}
