@@ -10,7 +10,7 @@ use vinept::output::set::OutputSet;
 use vinept::seasons::diff::{diff, Change, DiffParams};
 use vinept::seasons::CLASSES;
 
-use super::args::SeasonArgs;
+use super::args::{map_names, SeasonArgs};
 
 /// What changed between two maps of one vineyard (two campaigns, or a survey and a campaign):
 /// each landmark unchanged, moved (farther than the two points' σ and [seasons] moved_min
@@ -55,9 +55,12 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
             args.old.display()
         )
     })?;
+    let names = map_names(&[args.old.clone(), args.new.clone()]);
     let inputs = DiffInputs {
         old_path: &args.old,
         new_path: &args.new,
+        old_name: &names[0],
+        new_name: &names[1],
         old,
         new,
         datum: &maps.datum,

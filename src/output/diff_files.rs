@@ -44,6 +44,9 @@ pub const DIFF_CSV_HEADER: [&str; 13] = [
 pub struct DiffInputs<'a> {
     pub old_path: &'a Path,
     pub new_path: &'a Path,
+    /// What the picture calls them.
+    pub old_name: &'a str,
+    pub new_name: &'a str,
     pub old: &'a [SeasonLandmark],
     pub new: &'a [SeasonLandmark],
     pub datum: &'a Datum,
@@ -221,32 +224,13 @@ pub fn write_diff(
         written.push(path);
     }
     let picture = dir.join(DIFF_PNG);
-    let name = |p: &Path| {
-        p.file_name().map_or_else(
-            || p.display().to_string(),
-            |n| n.to_string_lossy().into_owned(),
-        )
-    };
     let direction = Vector2::new(diff.azimuth.cos(), diff.azimuth.sin());
     plot_diff(
         &picture,
         diff,
         direction,
-        &format!(
-            "Changes from {} ({}) to {} ({})",
-            name(inputs.old_path),
-            parent_name(inputs.old_path),
-            name(inputs.new_path),
-            parent_name(inputs.new_path)
-        ),
+        &format!("Changes from {} to {}", inputs.old_name, inputs.new_name),
     )?;
     written.insert(2, picture);
     Ok(written)
-}
-
-/// The folder a file is in, by name (a campaign's output folder names the campaign).
-fn parent_name(p: &Path) -> String {
-    p.parent()
-        .and_then(Path::file_name)
-        .map_or_else(String::new, |n| n.to_string_lossy().into_owned())
 }
