@@ -13,8 +13,9 @@ use nalgebra::Vector2;
 use serde::Serialize;
 
 use super::diff_strip::{plot_diff, DIFF_PNG};
-use super::map_files::{csv_bytes, feature_collection, OutputError};
-use crate::files::write_atomic;
+use super::map_files::{
+    csv_bytes, feature_collection, report_bytes, write_files_atomic, OutputError,
+};
 use crate::geo::Datum;
 use crate::landmarks::geojson_position;
 use crate::seasons::align::Alignment;
@@ -210,19 +211,12 @@ pub fn write_diff(
         coverage: params.coverage,
         lateral: params.lateral,
     };
-    let mut report_text = serde_json::to_string_pretty(&report).expect("the report serialises");
-    report_text.push('\n');
 
-    let files = [
+    let mut written = write_files_atomic(vec![
         (dir.join(DIFF_GEOJSON), geojson.into_bytes()),
         (csv_path, csv),
-        (dir.join(super::set::RUN_REPORT), report_text.into_bytes()),
-    ];
-    let mut written = Vec::with_capacity(files.len() + 1);
-    for (path, bytes) in files {
-        write_atomic(&path, &bytes).map_err(OutputError::io(&path))?;
-        written.push(path);
-    }
+        (dir.join(super::set::RUN_REPORT), report_bytes(&report)),
+    ])?;
     let picture = dir.join(DIFF_PNG);
     let direction = Vector2::new(diff.azimuth.cos(), diff.azimuth.sin());
     plot_diff(

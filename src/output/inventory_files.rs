@@ -11,8 +11,7 @@ use nalgebra::Vector3;
 use serde::Serialize;
 
 use super::inventory_strip::{plot_inventory, INVENTORY_PNG};
-use super::map_files::{csv_bytes, OutputError};
-use crate::files::write_atomic;
+use super::map_files::{csv_bytes, report_bytes, write_files_atomic, OutputError};
 use crate::geo::Datum;
 use crate::inventory::{InventoryParams, Item, RowInventory};
 use crate::landmarks::geojson_position;
@@ -156,12 +155,10 @@ pub fn write_inventory(
         without_row,
         rows: summaries,
     };
-    let mut report_text = serde_json::to_string_pretty(&report).expect("the report serialises");
-    report_text.push('\n');
 
     let inventory_path = dir.join(INVENTORY_CSV);
     let rows_path = dir.join(INVENTORY_ROWS_CSV);
-    let files = [
+    let mut written = write_files_atomic(vec![
         (
             inventory_path.clone(),
             csv_bytes(&inventory_path, &INVENTORY_CSV_HEADER, places)?,
@@ -175,13 +172,8 @@ pub fn write_inventory(
             )?,
         ),
         (dir.join(GAPS_GEOJSON), gaps_text.into_bytes()),
-        (dir.join(super::set::RUN_REPORT), report_text.into_bytes()),
-    ];
-    let mut written = Vec::with_capacity(files.len() + 1);
-    for (path, bytes) in files {
-        write_atomic(&path, &bytes).map_err(OutputError::io(&path))?;
-        written.push(path);
-    }
+        (dir.join(super::set::RUN_REPORT), report_bytes(&report)),
+    ])?;
     let picture = dir.join(INVENTORY_PNG);
     let name = map.file_name().map_or_else(
         || map.display().to_string(),

@@ -173,6 +173,25 @@ fn tenth_mm(v: f64) -> f64 {
     (v * 1e4).round() / 1e4
 }
 
+/// Writes each file whole (atomically), in order; returns their paths.
+pub(crate) fn write_files_atomic(
+    files: Vec<(PathBuf, Vec<u8>)>,
+) -> Result<Vec<PathBuf>, OutputError> {
+    let mut written = Vec::with_capacity(files.len() + 1);
+    for (path, bytes) in files {
+        write_atomic(&path, &bytes).map_err(OutputError::io(&path))?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
+/// A run report as its file holds it: pretty JSON and a final newline.
+pub(crate) fn report_bytes(report: &impl serde::Serialize) -> Vec<u8> {
+    let mut text = serde_json::to_string_pretty(report).expect("the report serialises");
+    text.push('\n');
+    text.into_bytes()
+}
+
 pub(crate) fn csv_bytes(
     path: &Path,
     header: &[&str],

@@ -9,9 +9,10 @@ use std::path::{Path, PathBuf};
 use geojson::{JsonObject, JsonValue};
 use serde::Serialize;
 
-use super::map_files::{csv_bytes, OutputError, MAP_CSV, MAP_GEOJSON};
+use super::map_files::{
+    csv_bytes, report_bytes, write_files_atomic, OutputError, MAP_CSV, MAP_GEOJSON,
+};
 use super::plot::{plot_map, MapView, ViewLandmark, DEFAULT_WIDTH};
-use crate::files::write_atomic;
 use crate::geo::Datum;
 use crate::landmarks::{to_geojson, MapPoint};
 use crate::seasons::merge::{MapMerge, MergeParams, Merged};
@@ -145,19 +146,12 @@ pub fn write_merge(
         frame_shift: [merged.frame_shift.x, merged.frame_shift.y],
         params,
     };
-    let mut report_text = serde_json::to_string_pretty(&report).expect("the report serialises");
-    report_text.push('\n');
 
-    let files = [
+    let mut written = write_files_atomic(vec![
         (dir.join(MAP_GEOJSON), geojson.into_bytes()),
         (csv_path, csv),
-        (dir.join(super::set::RUN_REPORT), report_text.into_bytes()),
-    ];
-    let mut written = Vec::with_capacity(files.len() + 1);
-    for (path, bytes) in files {
-        write_atomic(&path, &bytes).map_err(OutputError::io(&path))?;
-        written.push(path);
-    }
+        (dir.join(super::set::RUN_REPORT), report_bytes(&report)),
+    ])?;
     let picture = dir.join("map.png");
     let view = MapView {
         title: format!(

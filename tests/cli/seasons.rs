@@ -1,7 +1,7 @@
 //! `vinept diff`, `vinept eval changes` and `vinept merge` end to end on two hand-made maps of
 //! one row: every change, id and count below is worked by hand.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use crate::common;
 
@@ -60,15 +60,21 @@ fn next_season() -> Vec<(u64, &'static str, f64, f64)> {
         .collect()
 }
 
-#[test]
-fn diff_finds_the_changes_through_a_datum_offset_and_eval_scores_them() {
-    let dir = tempfile::tempdir().unwrap();
+/// February's map and March's (next season's) in `dir`.
+fn two_seasons(dir: &Path) -> (PathBuf, PathBuf) {
     let (old, new) = (
-        dir.path().join("february/map.geojson"),
-        dir.path().join("march/map.geojson"),
+        dir.join("february/map.geojson"),
+        dir.join("march/map.geojson"),
     );
     write_map(&old, &row());
     write_map(&new, &next_season());
+    (old, new)
+}
+
+#[test]
+fn diff_finds_the_changes_through_a_datum_offset_and_eval_scores_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let (old, new) = two_seasons(dir.path());
     let out = dir.path().join("diff");
     let o = vinept(&[
         "diff",
@@ -179,12 +185,7 @@ fn diff_finds_the_changes_through_a_datum_offset_and_eval_scores_them() {
 #[test]
 fn merge_fuses_two_seasons_and_says_who_saw_what() {
     let dir = tempfile::tempdir().unwrap();
-    let (old, new) = (
-        dir.path().join("february/map.geojson"),
-        dir.path().join("march/map.geojson"),
-    );
-    write_map(&old, &row());
-    write_map(&new, &next_season());
+    let (old, new) = two_seasons(dir.path());
     let out = dir.path().join("merged");
     let run = |out: &Path| {
         vinept(&[
