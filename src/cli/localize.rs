@@ -128,7 +128,7 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         run.gnss_used.1,
     );
     println!(
-        "  tracks: {} matched one by one and {} by {} lock-ons, to {} of the map's {} landmarks; {} ambiguous ({} of them left out), {} where the map has none",
+        "  tracks: {} matched one by one and {} by {} lock-ons, to {} of the map's {} landmarks; {} ambiguous ({} of them left out), {} where the map has none, {} refused (a shift unlike the other tracks')",
         m.tracks_matched,
         m.tracks_locked_on,
         m.lock_ons,
@@ -136,7 +136,8 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         file.points.len(),
         m.tracks_ambiguous,
         m.tracks_ambiguous - m.tracks_locked_on,
-        m.tracks_unmatched
+        m.tracks_unmatched,
+        m.tracks_inconsistent
     );
     if let (Some(first), Some(start)) = (
         m.lock_on_stamps_ns.first(),

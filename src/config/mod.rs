@@ -339,6 +339,8 @@ pub struct Localize {
     pub lock_tolerance: f64,
     pub lock_min_tracks: usize,
     pub lock_margin: usize,
+    pub consistency_tolerance: f64,
+    pub consistency_horizon: f64,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -738,6 +740,14 @@ impl Config {
             ("localize.change_range", self.localize.change_range),
             ("localize.lock_radius", self.localize.lock_radius),
             ("localize.lock_tolerance", self.localize.lock_tolerance),
+            (
+                "localize.consistency_tolerance",
+                self.localize.consistency_tolerance,
+            ),
+            (
+                "localize.consistency_horizon",
+                self.localize.consistency_horizon,
+            ),
             ("eval.gate_pole", self.eval.gate_pole),
             ("eval.gate_trunk", self.eval.gate_trunk),
             ("input.pair_tolerance", self.input.pair_tolerance),

@@ -18,7 +18,8 @@ use super::localization::{
     Localizer, ScalarPrior, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
 };
 use super::prior_map::{
-    lock_on, match_track, LockOnParams, Match, MatchParams, MatchTally, PriorMap, UnmappedTrack,
+    lock_on, match_track, Agreement, LockOnParams, Match, MatchParams, MatchTally, PriorMap,
+    ShiftConsensus, UnmappedTrack,
 };
 use super::MappingError;
 use crate::config::{Config, ReferencePoint};
@@ -263,6 +264,7 @@ struct PriorMapTarget {
     /// The marginal (6 × 6) of a keyframe's pose, once computed since the latest update:
     /// (keyframe, the latest keyframe then, marginal).
     pose_covariance: Option<(u64, u64, Matrix6<f64>)>,
+    consensus: ShiftConsensus,
 }
 
 /// The association stage: track buffers and the landmark variables made so far.
@@ -368,6 +370,7 @@ impl Associator {
                 lock: lock_params,
                 ambiguous: Vec::new(),
                 pose_covariance: None,
+                consensus: ShiftConsensus::default(),
             }),
             landmarks,
             ..Associator::new(params, camera)
@@ -560,7 +563,7 @@ impl Associator {
         localizer: &mut Localizer,
         class: LandmarkClass,
         records: &[Record],
-    ) -> Result<(Match, Vector3<f64>), MappingError> {
+    ) -> Result<(Match, Vector3<f64>, u64), MappingError> {
         let Target::PriorMap(target) = &mut self.target else {
             unreachable!("only a prior map's association matches")
         };
@@ -616,12 +619,12 @@ impl Associator {
             &covariance,
             &target.params,
         );
-        target.tally.count(stamp, found);
-        Ok((found, position))
+        Ok((found, position, stamp))
     }
 
-    /// A committed track against the prior map: its factors on the landmark it matches; kept
-    /// as a change hint when it matches none; when it matches several, kept with the other
+    /// A committed track against the prior map: its factors on the landmark it matches, when
+    /// its shift agrees with the other matches' ([`ShiftConsensus`]); kept as a change hint when
+    /// it matches none or disagrees; when it matches several, kept with the other
     /// ambiguous tracks of late until one offset fits them onto the map ([`lock_on`]).
     fn commit_to_prior_map(
         &mut self,
@@ -629,16 +632,29 @@ impl Associator {
         class: LandmarkClass,
         records: Vec<Record>,
     ) -> Result<(), MappingError> {
-        let (found, position) = self.match_prior(localizer, class, &records)?;
+        let (found, position, stamp) = self.match_prior(localizer, class, &records)?;
         let Target::PriorMap(target) = &mut self.target else {
             unreachable!("only a prior map's association matches")
         };
+        let found = match found {
+            Match::Landmark(j) => {
+                let shift = target.map.landmarks[j].enu.xy() - position.xy();
+                match target.consensus.offer(stamp, shift, &target.params) {
+                    Agreement::Agrees => Match::Landmark(j),
+                    Agreement::Contradicts => Match::Inconsistent(j),
+                    // Waits, and is counted, with the ambiguous tracks for a lock-on.
+                    Agreement::Unconfirmed => Match::Ambiguous(1),
+                }
+            }
+            other => other,
+        };
+        target.tally.count(stamp, found);
         match found {
             Match::Landmark(j) => {
                 self.join_graph(localizer, j)?;
                 self.attach(localizer, &records, j)
             }
-            Match::Unmatched => {
+            Match::Unmatched | Match::Inconsistent(_) => {
                 self.tally.observations_unmatched += records.len() as u64;
                 target.unmapped.push(UnmappedTrack {
                     class,
@@ -668,6 +684,9 @@ impl Associator {
                     .tally
                     .lock_on_stamps_ns
                     .push(localizer.latest_pose().map_or(0, |(k, _)| k.stamp));
+                // The lock-on moves the pose by its offset: the shifts of the matches before it
+                // say nothing of the tracks after it.
+                target.consensus.reset();
                 for (i, j) in locked.matches {
                     self.tally.observations_ambiguous -= ambiguous[i].2.len() as u64;
                     self.join_graph(localizer, j)?;

@@ -88,6 +88,10 @@ pub struct MatchParams {
     pub gate: f64,
     /// σ per axis added to the covariance of every pair, m.
     pub model_sigma: f64,
+    /// How far a match's shift may lie from the recent matches' ([`ShiftConsensus`]), m, and
+    /// how recent they must be, ns.
+    pub consistency_tolerance: f64,
+    pub consistency_horizon_ns: u64,
 }
 
 impl MatchParams {
@@ -97,6 +101,8 @@ impl MatchParams {
             // The χ² quantile of 2 degrees of freedom in closed form: −2 ln(1 − p).
             gate: -2.0 * (1.0 - c.gate_probability).ln(),
             model_sigma: c.model_sigma,
+            consistency_tolerance: c.consistency_tolerance,
+            consistency_horizon_ns: (c.consistency_horizon * 1e9) as u64,
         }
     }
 }
@@ -110,6 +116,73 @@ pub enum Match {
     Ambiguous(usize),
     /// None in the gate.
     Unmatched,
+    /// One landmark in the gate (its index), but a shift unlike the other matches'
+    /// ([`ShiftConsensus`]): left out, as a track the map has no landmark for.
+    Inconsistent(usize),
+}
+
+/// The shifts (map landmark − track, ENU xy) of the latest matches. The pose's error moves every
+/// track seen within a few seconds alike, so their shifts agree to the tracks' and the map's own
+/// errors; a track whose landmark is missing from the map finds at best a neighbour in a gate the
+/// pose's uncertainty has widened, a spacing away, and asks for a shift a spacing unlike theirs.
+/// Taken, it would pull the pose a spacing and every later track onto the neighbours of their
+/// landmarks. With fewer than [`Self::CONSENSUS`] matches in the horizon (at the start, after a
+/// gap, after a lock-on) the shift is held against none, the pose as it stands: a lone landmark
+/// in the gate is taken only when it is within the tolerance, under half the closest vine
+/// spacing, so that it cannot be a missing landmark's neighbour; farther, it waits with the
+/// ambiguous tracks for a lock-on.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ShiftConsensus {
+    /// (stamp ns, shift) of the matches taken, oldest first.
+    recent: std::collections::VecDeque<(u64, Vector2<f64>)>,
+}
+
+/// What the shift of a match says.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Agreement {
+    /// Within the tolerance of the consensus (of no shift, without one): taken.
+    Agrees,
+    /// Beyond it, against the consensus of the recent matches.
+    Contradicts,
+    /// Beyond it, with no consensus to hold it against: as uncertain as an ambiguous match.
+    Unconfirmed,
+}
+
+impl ShiftConsensus {
+    /// Fewest matches in the horizon that make a consensus.
+    pub const CONSENSUS: usize = 2;
+
+    /// Whether a match at `stamp` asking for `shift` agrees with the matches of the last
+    /// horizon (the component-wise median of their shifts; without a consensus, the pose as it
+    /// stands: no shift); one that does joins them.
+    pub fn offer(&mut self, stamp: u64, shift: Vector2<f64>, params: &MatchParams) -> Agreement {
+        while self
+            .recent
+            .front()
+            .is_some_and(|(s, _)| s.saturating_add(params.consistency_horizon_ns) < stamp)
+        {
+            self.recent.pop_front();
+        }
+        let consensus = (self.recent.len() >= Self::CONSENSUS).then(|| {
+            let mut e: Vec<f64> = self.recent.iter().map(|(_, d)| d.x).collect();
+            let mut n: Vec<f64> = self.recent.iter().map(|(_, d)| d.y).collect();
+            Vector2::new(crate::stats::median(&mut e), crate::stats::median(&mut n))
+        });
+        if (shift - consensus.unwrap_or_else(Vector2::zeros)).norm() <= params.consistency_tolerance
+        {
+            self.recent.push_back((stamp, shift));
+            Agreement::Agrees
+        } else if consensus.is_some() {
+            Agreement::Contradicts
+        } else {
+            Agreement::Unconfirmed
+        }
+    }
+
+    /// Forgets the shifts: the pose moved (a lock-on).
+    pub fn reset(&mut self) {
+        self.recent.clear();
+    }
 }
 
 /// Matches a track of `class` at horizontal `position` (covariance `covariance`, the track's and
@@ -250,6 +323,7 @@ pub struct KeyframeMatches {
     pub matched: u32,
     pub ambiguous: u32,
     pub unmatched: u32,
+    pub inconsistent: u32,
 }
 
 /// What became of the committed tracks.
@@ -258,6 +332,8 @@ pub struct MatchTally {
     pub tracks_matched: u64,
     pub tracks_ambiguous: u64,
     pub tracks_unmatched: u64,
+    /// Tracks whose one landmark in the gate asked for a shift unlike the recent matches'.
+    pub tracks_inconsistent: u64,
     /// Map landmarks matched by at least one track.
     pub landmarks_matched: u64,
     /// Times the ambiguous tracks were matched together by one offset ([`lock_on`]), and the
@@ -291,6 +367,10 @@ impl MatchTally {
             Match::Unmatched => {
                 k.unmatched += 1;
                 self.tracks_unmatched += 1;
+            }
+            Match::Inconsistent(_) => {
+                k.inconsistent += 1;
+                self.tracks_inconsistent += 1;
             }
         }
     }
@@ -429,6 +509,8 @@ mod tests {
         let params = MatchParams {
             gate: -2.0 * (0.01f64).ln(), // 9.21
             model_sigma: 0.04,
+            consistency_tolerance: 0.35,
+            consistency_horizon_ns: 3_000_000_000,
         };
         // σ² per axis: track 0.03² + map 0.03² + model 0.04² = 0.0034; 0.15 m off east is
         // d² = 0.0225 / 0.0034 = 6.6, inside; the next trunk 0.85 m away is 212, outside.
@@ -490,14 +572,58 @@ mod tests {
     }
 
     #[test]
+    fn a_match_must_agree_with_the_shifts_of_the_last_seconds() {
+        let params = MatchParams {
+            gate: 9.21,
+            model_sigma: 0.05,
+            consistency_tolerance: 0.35,
+            consistency_horizon_ns: 3_000_000_000,
+        };
+        let mut c = ShiftConsensus::default();
+        let at = |s: f64| (s * 1e9) as u64;
+        let v = Vector2::new;
+        // No consensus yet: held against no shift.
+        assert_eq!(c.offer(at(0.0), v(0.1, 0.0), &params), Agreement::Agrees);
+        assert_eq!(
+            c.offer(at(0.5), v(0.5, 0.0), &params),
+            Agreement::Unconfirmed
+        );
+        assert_eq!(c.offer(at(1.0), v(0.05, 0.05), &params), Agreement::Agrees);
+        // Two matches make one: median (0.075, 0.025); a neighbour a vine spacing away is refused,
+        // a shift of 0.4 m now agrees though it would not against none.
+        assert_eq!(
+            c.offer(at(1.5), v(1.05, 0.0), &params),
+            Agreement::Contradicts
+        );
+        assert_eq!(c.offer(at(2.0), v(0.4, 0.0), &params), Agreement::Agrees);
+        // Three seconds after the last, the consensus is gone.
+        assert_eq!(
+            c.offer(at(5.5), v(0.9, 0.0), &params),
+            Agreement::Unconfirmed
+        );
+        assert_eq!(c.offer(at(5.6), v(0.3, 0.0), &params), Agreement::Agrees);
+        c.offer(at(5.7), v(0.3, 0.1), &params);
+        assert_eq!(
+            c.offer(at(5.8), v(0.9, 0.0), &params),
+            Agreement::Contradicts
+        );
+        c.reset();
+        assert_eq!(
+            c.offer(at(5.9), v(0.9, 0.0), &params),
+            Agreement::Unconfirmed
+        );
+    }
+
+    #[test]
     fn the_tally_counts_each_keyframes_commits() {
         let mut t = MatchTally::default();
         t.count(10, Match::Landmark(1));
         t.count(10, Match::Unmatched);
         t.count(20, Match::Ambiguous(2));
+        t.count(20, Match::Inconsistent(4));
         assert_eq!(
-            t.tracks_matched + t.tracks_unmatched + t.tracks_ambiguous,
-            3
+            t.tracks_matched + t.tracks_unmatched + t.tracks_ambiguous + t.tracks_inconsistent,
+            4
         );
         assert_eq!(
             t.per_keyframe,
@@ -506,13 +632,15 @@ mod tests {
                     stamp_ns: 10,
                     matched: 1,
                     ambiguous: 0,
-                    unmatched: 1
+                    unmatched: 1,
+                    inconsistent: 0
                 },
                 KeyframeMatches {
                     stamp_ns: 20,
                     matched: 0,
                     ambiguous: 1,
-                    unmatched: 0
+                    unmatched: 0,
+                    inconsistent: 1
                 },
             ]
         );
