@@ -122,6 +122,22 @@ fn diff_finds_the_changes_through_a_datum_offset_and_eval_scores_them() {
     assert_eq!(report["counts"]["pole"]["moved"], 1);
     let png = image::open(out.join("diff.png")).unwrap();
     assert!(png.width() > 1000 && png.height() > 100);
+    let again = dir.path().join("again");
+    let o = vinept(&[
+        "diff",
+        old.to_str().unwrap(),
+        new.to_str().unwrap(),
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    for name in ["diff.geojson", "diff.csv", "diff.png", "run_report.json"] {
+        assert_eq!(
+            std::fs::read(out.join(name)).unwrap(),
+            std::fs::read(again.join(name)).unwrap(),
+            "{name}"
+        );
+    }
 
     // The truth: vine 7 removed, post 101 moved to 6.0 m, posts added at 12.5 m and at 19.5 m
     // (where the old campaign mapped, but the new one never looked: not counted), in a sidecar
