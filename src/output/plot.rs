@@ -276,8 +276,10 @@ fn panel(
 
 fn legend_entries(view: &MapView, layout_sigma: bool) -> Vec<(LegendMark, String)> {
     let count = |class| view.landmarks.iter().filter(|l| l.class == class).count();
-    let mut entries = vec![
-        (LegendMark::Line, "trajectory".to_string()),
+    // A map without a path (a merge of several campaigns' maps) has no line to name.
+    let line = (!view.trajectory.is_empty()).then(|| (LegendMark::Line, "trajectory".to_string()));
+    let mut entries: Vec<(LegendMark, String)> = line.into_iter().collect();
+    entries.extend([
         (
             LegendMark::Estimate(LandmarkClass::Pole),
             format!("estimated poles ({})", count(LandmarkClass::Pole)),
@@ -286,7 +288,7 @@ fn legend_entries(view: &MapView, layout_sigma: bool) -> Vec<(LegendMark, String
             LegendMark::Estimate(LandmarkClass::Trunk),
             format!("estimated trunks ({})", count(LandmarkClass::Trunk)),
         ),
-    ];
+    ]);
     if let Some(truth) = &view.ground_truth {
         for (class, name) in [
             (LandmarkClass::Pole, "poles"),
