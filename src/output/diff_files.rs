@@ -14,7 +14,7 @@ use serde::Serialize;
 
 use super::diff_strip::{plot_diff, DIFF_PNG};
 use super::map_files::{
-    csv_bytes, feature_collection, report_bytes, write_files_atomic, OutputError,
+    csv_bytes, feature_collection, report_bytes, tenth_mm, write_files_atomic, OutputError,
 };
 use crate::geo::Datum;
 use crate::landmarks::geojson_position;
@@ -74,10 +74,6 @@ fn mm(v: f64) -> String {
     format!("{v:.4}")
 }
 
-fn rounded(v: f64) -> f64 {
-    (v * 1e4).round() / 1e4
-}
-
 impl DiffInputs<'_> {
     fn ids(&self, e: &DiffEntry) -> (Option<u64>, Option<u64>) {
         (e.old.map(|i| self.old[i].id), e.new.map(|j| self.new[j].id))
@@ -119,10 +115,10 @@ pub fn write_diff(
                 properties.insert("new_id".into(), JsonValue::from(id));
             }
             if let Some(d) = e.distance {
-                properties.insert("distance_m".into(), JsonValue::from(rounded(d)));
+                properties.insert("distance_m".into(), JsonValue::from(tenth_mm(d)));
             }
             if let Some(m) = e.mahalanobis {
-                properties.insert("mahalanobis2".into(), JsonValue::from(rounded(m)));
+                properties.insert("mahalanobis2".into(), JsonValue::from(tenth_mm(m)));
             }
             if let (Change::Moved, Some(from)) = (e.change, e.old_xy) {
                 let up = e.old.map_or(0.0, |i| inputs.old[i].enu.z);

@@ -169,7 +169,7 @@ pub fn map_geojson(result: &MapResult) -> String {
 }
 
 /// σ to 0.1 mm, as in `map.csv`: all the digits of an f64 are noise in a GIS attribute table.
-fn tenth_mm(v: f64) -> f64 {
+pub(crate) fn tenth_mm(v: f64) -> f64 {
     (v * 1e4).round() / 1e4
 }
 

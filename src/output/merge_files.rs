@@ -10,7 +10,7 @@ use geojson::{JsonObject, JsonValue};
 use serde::Serialize;
 
 use super::map_files::{
-    csv_bytes, report_bytes, write_files_atomic, OutputError, MAP_CSV, MAP_GEOJSON,
+    csv_bytes, report_bytes, tenth_mm, write_files_atomic, OutputError, MAP_CSV, MAP_GEOJSON,
 };
 use super::plot::{plot_map, MapView, ViewLandmark, DEFAULT_WIDTH};
 use crate::geo::Datum;
@@ -43,10 +43,6 @@ struct Report<'a> {
     /// The shift from the first map's frame to the merged map's, east and north, m.
     frame_shift: [f64; 2],
     params: &'a MergeParams,
-}
-
-fn tenth_mm(v: f64) -> f64 {
-    (v * 1e4).round() / 1e4
 }
 
 /// Writes the four files into `dir` (which must exist); `datum` is the ENU frame of `merged`,

@@ -76,13 +76,16 @@ fn diff_finds_the_changes_through_a_datum_offset_and_eval_scores_them() {
     let dir = tempfile::tempdir().unwrap();
     let (old, new) = two_seasons(dir.path());
     let out = dir.path().join("diff");
-    let o = vinept(&[
-        "diff",
-        old.to_str().unwrap(),
-        new.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let run = |out: &Path| {
+        vinept(&[
+            "diff",
+            old.to_str().unwrap(),
+            new.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let o = run(&out);
     assert!(o.status.success(), "{}", text(&o));
     let printed = text(&o);
     assert!(
@@ -123,13 +126,7 @@ fn diff_finds_the_changes_through_a_datum_offset_and_eval_scores_them() {
     let png = image::open(out.join("diff.png")).unwrap();
     assert!(png.width() > 1000 && png.height() > 100);
     let again = dir.path().join("again");
-    let o = vinept(&[
-        "diff",
-        old.to_str().unwrap(),
-        new.to_str().unwrap(),
-        "--out",
-        again.to_str().unwrap(),
-    ]);
+    let o = run(&again);
     assert!(o.status.success(), "{}", text(&o));
     for name in ["diff.geojson", "diff.csv", "diff.png", "run_report.json"] {
         assert_eq!(
