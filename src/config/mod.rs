@@ -58,6 +58,7 @@ pub struct Perception {
     pub depth_max: f64,
     pub min_points: usize,
     pub base_fraction: f64,
+    pub surface_to_axis: bool,
     pub reference_point: ReferencePoint,
     pub execution_provider: ExecutionProvider,
 }

@@ -3,6 +3,11 @@
 //! canopy that hides its upper part: the lowest quarter of the points along the camera's
 //! downward y axis, [mean x, mean y, median z]. The plain centroid is the ablation (`rd` off);
 //! both are computed for every mask, so that the back-end can choose without a second pass.
+//!
+//! Beyond the paper, both are moved from the surface to the axis (`surface_to_axis`): the depth
+//! pixels lie on the face of the trunk or post turned to the camera, the survey on its axis, a
+//! radius (3–6 cm) behind, and a rover that sees a row from one side would carry that bias into
+//! every landmark of the row.
 
 use nalgebra::Vector3;
 
@@ -20,7 +25,13 @@ pub struct ProjectionOptions {
     pub min_points: usize,
     /// Share of the points, lowest first, that make the base.
     pub base_fraction: f64,
+    /// Move both points from the visible surface to the cylinder's axis.
+    pub surface_to_axis: bool,
 }
+
+/// No trunk or post is thicker than this: a wider mask took in the background or a wall, and is
+/// not moved (it is not a cylinder).
+const MAX_AXIS_RADIUS: f64 = 0.15;
 
 /// p_i^c both ways, in the camera optical frame, m.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -87,14 +98,51 @@ pub fn reference_points(
     let base = &lowest[..keep];
     let m = keep as f64;
     let mut z: Vec<f64> = base.iter().map(|p| p.z).collect();
-    Ok(ReferencePoints {
+    let surface = ReferencePoints {
         base: Vector3::new(
             base.iter().map(|p| p.x).sum::<f64>() / m,
             base.iter().map(|p| p.y).sum::<f64>() / m,
             median(&mut z),
         ),
         centroid: points.iter().sum::<Vector3<f64>>() / n,
-    })
+    };
+    Ok(
+        match options.surface_to_axis.then(|| radius(base)).flatten() {
+            Some(r) => surface.moved_to_axis(r),
+            None => surface,
+        },
+    )
+}
+
+/// The cylinder's radius from the base's spread across the line of sight: the pixels cover its
+/// width evenly, so their offset across it is uniform on [−r, r], whose median absolute deviation
+/// is r / 2. The median keeps the edge pixels that took the background's depth out of it.
+fn radius(base: &[&Vector3<f64>]) -> Option<f64> {
+    let sight = base
+        .iter()
+        .map(|p| Vector3::new(p.x, 0.0, p.z))
+        .sum::<Vector3<f64>>()
+        .normalize();
+    let mut across: Vec<f64> = base.iter().map(|p| p.x * sight.z - p.z * sight.x).collect();
+    let centre = median(&mut across);
+    let mut deviation: Vec<f64> = across.iter().map(|s| (s - centre).abs()).collect();
+    let r = 2.0 * median(&mut deviation);
+    (r <= MAX_AXIS_RADIUS).then_some(r)
+}
+
+impl ReferencePoints {
+    /// Both points moved away from the camera, level (in the optical x–z plane, so that the
+    /// height stays), onto the axis of an upright cylinder of radius `r`. The surface at lateral
+    /// offset s from the axis lies √(r² − s²) in front of it; over s uniform on [−r, r] the
+    /// median of that is √3/2 · r (the base's median depth) and the mean π/4 · r (the
+    /// centroid's).
+    fn moved_to_axis(self, r: f64) -> Self {
+        let along = |p: Vector3<f64>, d: f64| p + Vector3::new(p.x, 0.0, p.z).normalize() * d;
+        ReferencePoints {
+            base: along(self.base, 3f64.sqrt() / 2.0 * r),
+            centroid: along(self.centroid, std::f64::consts::FRAC_PI_4 * r),
+        }
+    }
 }
 
 #[cfg(test)]
@@ -105,6 +153,7 @@ mod tests {
         depth_range: (0.3, 8.0),
         min_points: 3,
         base_fraction: 0.25,
+        surface_to_axis: false,
     };
 
     #[test]
@@ -142,6 +191,67 @@ mod tests {
         assert_eq!(
             reference_points(&points[..2], &OPTIONS),
             Err(NoReference::TooFewPoints(2))
+        );
+    }
+
+    /// The depth pixels of a vertical cylinder, axis at (`x`, `z`) in the camera frame, radius
+    /// `r`, as a 600 px focal length camera sees it: each column's ray meets the circle first at
+    /// the smaller root of |t·(a, 1) − (x, z)|² = r², a = (u − cx) / fx; rows y 0…0.4 m down.
+    fn cylinder(x: f64, z: f64, r: f64) -> Vec<Vector3<f64>> {
+        let f = 600.0;
+        let mut points = Vec::new();
+        for u in -400..400 {
+            let a = f64::from(u) / f;
+            let (qa, qb, qc) = (a * a + 1.0, -2.0 * (a * x + z), x * x + z * z - r * r);
+            let disc = qb * qb - 4.0 * qa * qc;
+            if disc < 0.0 {
+                continue;
+            }
+            let t = (-qb - disc.sqrt()) / (2.0 * qa);
+            for v in 0..100 {
+                points.push(Vector3::new(a * t, 0.004 * f64::from(v), t));
+            }
+        }
+        points
+    }
+
+    #[test]
+    fn a_cylinders_surface_points_move_to_its_axis() {
+        let axis = ProjectionOptions {
+            surface_to_axis: true,
+            ..OPTIONS
+        };
+        for (x, z, r) in [(0.3, 2.5, 0.05), (-0.6, 1.8, 0.03), (0.0, 4.0, 0.06)] {
+            let points = cylinder(x, z, r);
+            let surface = reference_points(&points, &OPTIONS).unwrap();
+            let moved = reference_points(&points, &axis).unwrap();
+            let plan = |p: Vector3<f64>| Vector3::new(p.x, 0.0, p.z);
+            let on_axis = Vector3::new(x, 0.0, z);
+            // The paper's base lies on the face, √3/2 · r in front of the axis (to a pixel's
+            // width of r), and the centroid π/4 · r.
+            let front = (plan(surface.base) - on_axis).norm();
+            assert!((front - 0.866 * r).abs() < 0.1 * r, "{x} {z} {r}: {front}");
+            let front = (plan(surface.centroid) - on_axis).norm();
+            assert!((front - 0.785 * r).abs() < 0.1 * r, "{x} {z} {r}: {front}");
+            // Moved, both are on the axis to within 1.5 pixel footprints (z / f): the width and
+            // the median are counted in whole columns, 20-odd of them.
+            for p in [moved.base, moved.centroid] {
+                assert!(
+                    (plan(p) - on_axis).norm() < 1.5 * z / 600.0,
+                    "{x} {z} {r}: {p}"
+                );
+            }
+            assert_eq!(moved.base.y, surface.base.y);
+        }
+        // A wall 0.5 m wide is no cylinder: its points stay where they are.
+        let wall: Vec<Vector3<f64>> = (0..50)
+            .flat_map(|u| {
+                (0..10).map(move |v| Vector3::new(0.01 * f64::from(u), 0.01 * f64::from(v), 2.0))
+            })
+            .collect();
+        assert_eq!(
+            reference_points(&wall, &axis),
+            reference_points(&wall, &OPTIONS)
         );
     }
 

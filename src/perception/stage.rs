@@ -528,6 +528,7 @@ impl PerceptionStage {
             depth_range: (p.depth_min, p.depth_max),
             min_points: p.min_points,
             base_fraction: p.base_fraction,
+            surface_to_axis: p.surface_to_axis,
         };
         let tally = PerceptionTally {
             tracker_frame_rate: tracker_options.frame_rate,
@@ -1025,6 +1026,8 @@ mod tests {
     fn tracked_masks_become_reference_points_and_shallow_ones_are_dropped() {
         let mut config = Config::default();
         config.tracking.gmc_method = MotionCompensation::None;
+        // The paper's points, on the surface (reference_point's tests move a cylinder's).
+        config.perception.surface_to_axis = false;
         let mut stage = PerceptionStage::new(&config, &fixture(), &library()).unwrap();
         // A wall at 2 m: the base (lowest quarter, v 40–47) at [mean x, mean y, median z].
         let r = stage
