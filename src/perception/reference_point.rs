@@ -33,6 +33,10 @@ pub struct ProjectionOptions {
 /// not moved (it is not a cylinder).
 const MAX_AXIS_RADIUS: f64 = 0.15;
 
+/// A mask fewer pixels wide does not resolve its radius (a pixel either way is a sixth of it or
+/// more), and is not moved.
+const MIN_RESOLVED_WIDTH_PX: f64 = 6.0;
+
 /// p_i^c both ways, in the camera optical frame, m.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReferencePoints {
@@ -82,10 +86,12 @@ pub fn back_project(
         .collect()
 }
 
-/// p_i^c of the paper for one mask, as the base and as the centroid.
+/// p_i^c of the paper for one mask, as the base and as the centroid, through a camera of focal
+/// length `fx` (px).
 pub fn reference_points(
     points: &[Vector3<f64>],
     options: &ProjectionOptions,
+    fx: f64,
 ) -> Result<ReferencePoints, NoReference> {
     if points.len() < options.min_points {
         return Err(NoReference::TooFewPoints(points.len()));
@@ -106,18 +112,15 @@ pub fn reference_points(
         ),
         centroid: points.iter().sum::<Vector3<f64>>() / n,
     };
-    Ok(
-        match options.surface_to_axis.then(|| radius(base)).flatten() {
-            Some(r) => surface.moved_to_axis(r),
-            None => surface,
-        },
-    )
+    let axis = options.surface_to_axis.then(|| radius(base, fx)).flatten();
+    Ok(axis.map_or(surface, |r| surface.moved_to_axis(r)))
 }
 
 /// The cylinder's radius from the base's spread across the line of sight: the pixels cover its
 /// width evenly, so their offset across it is uniform on [−r, r], whose median absolute deviation
-/// is r / 2. The median keeps the edge pixels that took the background's depth out of it.
-fn radius(base: &[&Vector3<f64>]) -> Option<f64> {
+/// is r / 2. The median keeps the edge pixels that took the background's depth out of it. None
+/// where the mask is no trunk or post, or too narrow to tell.
+fn radius(base: &[&Vector3<f64>], fx: f64) -> Option<f64> {
     let sight = base
         .iter()
         .map(|p| Vector3::new(p.x, 0.0, p.z))
@@ -127,7 +130,9 @@ fn radius(base: &[&Vector3<f64>]) -> Option<f64> {
     let centre = median(&mut across);
     let mut deviation: Vec<f64> = across.iter().map(|s| (s - centre).abs()).collect();
     let r = 2.0 * median(&mut deviation);
-    (r <= MAX_AXIS_RADIUS).then_some(r)
+    let mut depth: Vec<f64> = base.iter().map(|p| p.z).collect();
+    let width_px = 2.0 * r * fx / median(&mut depth);
+    (r <= MAX_AXIS_RADIUS && width_px >= MIN_RESOLVED_WIDTH_PX).then_some(r)
 }
 
 impl ReferencePoints {
@@ -169,7 +174,7 @@ mod tests {
             })
             .collect();
         // The lowest quarter: k = 0, 1 (y 0.7, 0.6): x̄ = 0.15, ȳ = 0.65, median z of {2.0, 2.1} = 2.05.
-        let r = reference_points(&points, &OPTIONS).unwrap();
+        let r = reference_points(&points, &OPTIONS, 600.0).unwrap();
         assert!(
             (r.base - Vector3::new(0.15, 0.65, 2.05)).norm() < 1e-12,
             "{r:?}"
@@ -186,10 +191,10 @@ mod tests {
         // A ninth point makes the quarter ⌈9/4⌉ = 3 points: k = 0, 1 and the new lowest.
         let mut nine = points.clone();
         nine.push(Vector3::new(0.0, 0.8, 1.9));
-        let p = reference_points(&nine, &OPTIONS).unwrap().base;
+        let p = reference_points(&nine, &OPTIONS, 600.0).unwrap().base;
         assert!((p - Vector3::new(0.1, 0.7, 2.0)).norm() < 1e-12, "{p}");
         assert_eq!(
-            reference_points(&points[..2], &OPTIONS),
+            reference_points(&points[..2], &OPTIONS, 600.0),
             Err(NoReference::TooFewPoints(2))
         );
     }
@@ -223,8 +228,8 @@ mod tests {
         };
         for (x, z, r) in [(0.3, 2.5, 0.05), (-0.6, 1.8, 0.03), (0.0, 4.0, 0.06)] {
             let points = cylinder(x, z, r);
-            let surface = reference_points(&points, &OPTIONS).unwrap();
-            let moved = reference_points(&points, &axis).unwrap();
+            let surface = reference_points(&points, &OPTIONS, 600.0).unwrap();
+            let moved = reference_points(&points, &axis, 600.0).unwrap();
             let plan = |p: Vector3<f64>| Vector3::new(p.x, 0.0, p.z);
             let on_axis = Vector3::new(x, 0.0, z);
             // The paper's base lies on the face, √3/2 · r in front of the axis (to a pixel's
@@ -250,8 +255,14 @@ mod tests {
             })
             .collect();
         assert_eq!(
-            reference_points(&wall, &axis),
-            reference_points(&wall, &OPTIONS)
+            reference_points(&wall, &axis, 600.0),
+            reference_points(&wall, &OPTIONS, 600.0)
+        );
+        // Nor do a cylinder's, had a camera of f = 30 px seen it: 1.2 pixels wide.
+        let narrow = cylinder(0.3, 2.5, 0.05);
+        assert_eq!(
+            reference_points(&narrow, &axis, 30.0),
+            reference_points(&narrow, &OPTIONS, 30.0)
         );
     }
 

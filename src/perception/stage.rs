@@ -418,7 +418,7 @@ impl Back {
                 k,
                 self.projection.depth_range,
             );
-            match reference_points(&points, &self.projection) {
+            match reference_points(&points, &self.projection, k.fx) {
                 Ok(reference) => result.observations.push(Observation {
                     frame: job.index,
                     stamp: frame.color.stamp,
