@@ -7,6 +7,7 @@ mod map_outputs;
 mod mapping_backend;
 mod motion;
 mod perception;
+mod reference_point;
 mod robustness;
 mod segmenter_agreement;
 mod sim_sensors;
