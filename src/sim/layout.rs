@@ -38,6 +38,23 @@ pub struct SimLandmark {
     pub material: Material,
 }
 
+impl SimLandmark {
+    /// An upright wooden post 2 m tall at ground point (`east`, `north`), in row 0: a scene built
+    /// by hand.
+    pub fn wooden_post(id: u64, east: f64, north: f64, radius: f64) -> SimLandmark {
+        SimLandmark {
+            id,
+            class: LandmarkClass::Pole,
+            row: 0,
+            base: Vector3::new(east, north, 0.0),
+            axis: Vector3::z(),
+            height: 2.0,
+            radius,
+            material: Material::Wood,
+        }
+    }
+}
+
 #[derive(Clone, Debug, PartialEq)]
 pub struct Row {
     pub id: u32,
@@ -318,6 +335,16 @@ pub enum SurveyError {
 }
 
 impl Layout {
+    /// Loose landmarks at `datum`, without rows or gaps (a scene built by hand).
+    pub fn of_landmarks(datum: Geodetic, landmarks: Vec<SimLandmark>) -> Layout {
+        Layout {
+            datum: Datum(datum),
+            rows: vec![],
+            landmarks,
+            missing_vines: vec![],
+        }
+    }
+
     /// The vineyard of a survey: exactly its points (ground truth = the survey), rows from the
     /// row property, each row's line fitted through its points (principal axis, ordered along
     /// it), the datum at the points' mean position on the ground.

@@ -364,25 +364,17 @@ pub fn render_with(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geo::{Datum, Geodetic};
-    use crate::landmarks::LandmarkClass;
+    use crate::geo::Geodetic;
     use crate::sim::layout::{Layout, SimLandmark};
     use crate::sim::scene::Dressing;
     use crate::sim::terrain::Terrain;
     use nalgebra::{Translation3, UnitQuaternion};
 
-    fn pole(id: u64, x: f64, y: f64, radius: f64) -> SimLandmark {
-        SimLandmark {
-            id,
-            class: LandmarkClass::Pole,
-            row: 0,
-            base: Vector3::new(x, y, 0.0),
-            axis: Vector3::z(),
-            height: 2.0,
-            radius,
-            material: Material::Wood,
-        }
-    }
+    const EQUATOR: Geodetic = Geodetic {
+        lat: 0.0,
+        lon: 0.0,
+        alt: 0.0,
+    };
 
     /// A camera 1 m above the ground at the origin looking along +x (optical z = world x,
     /// optical x = world −y, optical y = world −z).
@@ -409,16 +401,8 @@ mod tests {
 
     #[test]
     fn a_pole_appears_where_projection_says_at_its_true_depth() {
-        let layout = Layout {
-            datum: Datum(Geodetic {
-                lat: 0.0,
-                lon: 0.0,
-                alt: 0.0,
-            }),
-            rows: vec![],
-            landmarks: vec![pole(7, 4.0, 0.5, 0.05)],
-            missing_vines: vec![],
-        };
+        let layout =
+            Layout::of_landmarks(EQUATOR, vec![SimLandmark::wooden_post(7, 4.0, 0.5, 0.05)]);
         let (cam, k) = camera();
         let f = render(
             &Scene::new(&layout, Dressing::bare(true), Terrain::flat(), 0),
@@ -454,16 +438,13 @@ mod tests {
     #[test]
     fn the_nearer_landmark_occludes_the_farther() {
         // Both on the optical axis: the near one 3.3 px wide, the far one 6.7 px.
-        let layout = Layout {
-            datum: Datum(Geodetic {
-                lat: 0.0,
-                lon: 0.0,
-                alt: 0.0,
-            }),
-            rows: vec![],
-            landmarks: vec![pole(1, 6.0, 0.0, 0.2), pole(2, 3.0, 0.0, 0.05)],
-            missing_vines: vec![],
-        };
+        let layout = Layout::of_landmarks(
+            EQUATOR,
+            vec![
+                SimLandmark::wooden_post(1, 6.0, 0.0, 0.2),
+                SimLandmark::wooden_post(2, 3.0, 0.0, 0.05),
+            ],
+        );
         let (cam, k) = camera();
         let scene = Scene::new(&layout, Dressing::bare(false), Terrain::flat(), 0);
         let lens = lens::Lens::new(&k);

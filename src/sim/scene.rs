@@ -1792,7 +1792,7 @@ fn bounds(shape: &Shape) -> (Vector3<f64>, Vector3<f64>) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::geo::{Datum, Geodetic};
+    use crate::geo::Geodetic;
     use crate::sim::layout::SimLandmark;
 
     fn landmark(id: u64, class: LandmarkClass, x: f64, y: f64, height: f64) -> SimLandmark {
@@ -1814,16 +1814,12 @@ mod tests {
     }
 
     fn layout(landmarks: Vec<SimLandmark>) -> Layout {
-        Layout {
-            datum: Datum(Geodetic {
-                lat: 44.5,
-                lon: 11.35,
-                alt: 0.0,
-            }),
-            rows: vec![],
-            landmarks,
-            missing_vines: vec![],
-        }
+        let datum = Geodetic {
+            lat: 44.5,
+            lon: 11.35,
+            alt: 0.0,
+        };
+        Layout::of_landmarks(datum, landmarks)
     }
 
     /// Share of horizontal rays from 3 m in front of landmark `id` (at x = `x`) that end on it.

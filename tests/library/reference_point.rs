@@ -4,12 +4,11 @@
 //! front of the axis; moved (`surface_to_axis`), it is on the axis.
 
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
-use vinept::geo::{Datum, Geodetic};
+use vinept::geo::Geodetic;
 use vinept::io::sensors::{CameraIntrinsics, DepthImage};
-use vinept::landmarks::LandmarkClass;
 use vinept::perception::reference_point::{back_project, reference_points, ProjectionOptions};
 use vinept::perception::Mask;
-use vinept::sim::layout::{Layout, Material, SimLandmark};
+use vinept::sim::layout::{Layout, SimLandmark};
 use vinept::sim::lens::Lens;
 use vinept::sim::render::render;
 use vinept::sim::scene::{Dressing, Scene};
@@ -19,29 +18,19 @@ use vinept::sim::terrain::Terrain;
 fn a_rendered_posts_reference_point_moves_from_its_face_to_its_axis() {
     // (east, north, radius) of each post; all in view, none behind another.
     let posts = [(2.5, 0.4, 0.05), (3.5, -0.6, 0.03), (1.8, -0.2, 0.045)];
-    let layout = Layout {
-        datum: Datum(Geodetic {
-            lat: 0.0,
-            lon: 0.0,
-            alt: 0.0,
-        }),
-        rows: vec![],
-        landmarks: posts
+    let datum = Geodetic {
+        lat: 44.5,
+        lon: 11.35,
+        alt: 0.0,
+    };
+    let layout = Layout::of_landmarks(
+        datum,
+        posts
             .iter()
             .enumerate()
-            .map(|(i, &(x, y, radius))| SimLandmark {
-                id: i as u64,
-                class: LandmarkClass::Pole,
-                row: 0,
-                base: Vector3::new(x, y, 0.0),
-                axis: Vector3::z(),
-                height: 2.0,
-                radius,
-                material: Material::Wood,
-            })
+            .map(|(i, &(x, y, r))| SimLandmark::wooden_post(i as u64, x, y, r))
             .collect(),
-        missing_vines: vec![],
-    };
+    );
     // 1 m above the ground looking east: optical z = east, x = −north, y = −up.
     let camera = Isometry3::from_parts(
         Translation3::new(0.0, 0.0, 1.0),
