@@ -104,23 +104,27 @@ pub fn reference_points(
     let base = &lowest[..keep];
     let m = keep as f64;
     let mut z: Vec<f64> = base.iter().map(|p| p.z).collect();
+    let depth = median(&mut z);
     let surface = ReferencePoints {
         base: Vector3::new(
             base.iter().map(|p| p.x).sum::<f64>() / m,
             base.iter().map(|p| p.y).sum::<f64>() / m,
-            median(&mut z),
+            depth,
         ),
         centroid: points.iter().sum::<Vector3<f64>>() / n,
     };
-    let axis = options.surface_to_axis.then(|| radius(base, fx)).flatten();
+    let axis = options
+        .surface_to_axis
+        .then(|| radius(base, depth, fx))
+        .flatten();
     Ok(axis.map_or(surface, |r| surface.moved_to_axis(r)))
 }
 
 /// The cylinder's radius from the base's spread across the line of sight: the pixels cover its
 /// width evenly, so their offset across it is uniform on [−r, r], whose median absolute deviation
 /// is r / 2. The median keeps the edge pixels that took the background's depth out of it. None
-/// where the mask is no trunk or post, or too narrow to tell.
-fn radius(base: &[&Vector3<f64>], fx: f64) -> Option<f64> {
+/// where the mask is no trunk or post, or too narrow to tell at the base's median `depth`.
+fn radius(base: &[&Vector3<f64>], depth: f64, fx: f64) -> Option<f64> {
     let sight = base
         .iter()
         .map(|p| Vector3::new(p.x, 0.0, p.z))
@@ -130,8 +134,7 @@ fn radius(base: &[&Vector3<f64>], fx: f64) -> Option<f64> {
     let centre = median(&mut across);
     let mut deviation: Vec<f64> = across.iter().map(|s| (s - centre).abs()).collect();
     let r = 2.0 * median(&mut deviation);
-    let mut depth: Vec<f64> = base.iter().map(|p| p.z).collect();
-    let width_px = 2.0 * r * fx / median(&mut depth);
+    let width_px = 2.0 * r * fx / depth;
     (r <= MAX_AXIS_RADIUS && width_px >= MIN_RESOLVED_WIDTH_PX).then_some(r)
 }
 
