@@ -336,7 +336,6 @@ pub struct Localize {
     pub degraded_correlation_time: f64,
     pub change_range: f64,
     pub change_min_keyframes: usize,
-    pub lock_radius: f64,
     pub lock_tolerance: f64,
     pub lock_min_tracks: usize,
     pub lock_margin: usize,
@@ -739,7 +738,6 @@ impl Config {
                 self.localize.degraded_correlation_time,
             ),
             ("localize.change_range", self.localize.change_range),
-            ("localize.lock_radius", self.localize.lock_radius),
             ("localize.lock_tolerance", self.localize.lock_tolerance),
             (
                 "localize.consistency_tolerance",

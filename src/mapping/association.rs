@@ -11,7 +11,7 @@ use std::collections::BTreeMap;
 use gtsam_sys::{
     BearingRangeMeasurement, CameraCalibration, CameraObservation, Key, NoiseModel, RobustKernel,
 };
-use nalgebra::{Isometry3, Matrix3, Matrix6, Vector3};
+use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix6, Vector3};
 use serde::Serialize;
 
 use super::localization::{
@@ -19,7 +19,7 @@ use super::localization::{
 };
 use super::prior_map::{
     lock_on, match_track, Agreement, LockOnParams, Match, MatchParams, MatchTally, PriorMap,
-    ShiftConsensus, UnmappedTrack,
+    ShiftConsensus, UnmappedTrack, WaitingTrack,
 };
 use super::MappingError;
 use crate::config::{Config, ReferencePoint};
@@ -259,8 +259,8 @@ struct PriorMapTarget {
     tally: MatchTally,
     unmapped: Vec<UnmappedTrack>,
     lock: LockOnParams,
-    /// The latest ambiguous tracks (class, position, kept observations), oldest first.
-    ambiguous: Vec<(LandmarkClass, Vector3<f64>, Vec<Record>)>,
+    /// The latest ambiguous tracks and their kept observations, oldest first.
+    ambiguous: Vec<(WaitingTrack, Vec<Record>)>,
     /// The marginal (6 × 6) of a keyframe's pose, once computed since the latest update:
     /// (keyframe, the latest keyframe then, marginal).
     pose_covariance: Option<(u64, u64, Matrix6<f64>)>,
@@ -278,6 +278,30 @@ pub struct Associator {
     /// Whether the camera calibration's variables and priors are in the graph (from the first
     /// bearing–range factor on).
     camera_calibration_added: bool,
+}
+
+/// Where a track (its kept observations `records`) is, through the current estimates of its
+/// keyframes, which the matches and fixes since it was seen have corrected; with its last
+/// keyframe and that keyframe's pose.
+fn track_position(
+    localizer: &Localizer,
+    records: &[Record],
+) -> Result<(Vector3<f64>, u64, Isometry3<f64>), MappingError> {
+    let mut poses: BTreeMap<u64, Isometry3<f64>> = BTreeMap::new();
+    let mut worlds = Vec::with_capacity(records.len());
+    for r in records {
+        let pose = match poses.get(&r.keyframe) {
+            Some(p) => *p,
+            None => {
+                let p: Isometry3<f64> = localizer.isam.estimate_of(Key::pose(r.keyframe))?;
+                poses.insert(r.keyframe, p);
+                p
+            }
+        };
+        worlds.push((pose * nalgebra::Point3::from(r.point)).coords);
+    }
+    let (&keyframe, &base) = poses.iter().next_back().expect("a track has observations");
+    Ok((component_median(&worlds), keyframe, base))
 }
 
 /// The observations of one track attached to one keyframe, fused into one factor.
@@ -563,25 +587,11 @@ impl Associator {
         localizer: &mut Localizer,
         class: LandmarkClass,
         records: &[Record],
-    ) -> Result<(Match, Vector3<f64>, u64), MappingError> {
+    ) -> Result<(Match, Vector3<f64>, Matrix2<f64>, u64), MappingError> {
         let Target::PriorMap(target) = &mut self.target else {
             unreachable!("only a prior map's association matches")
         };
-        let mut poses: BTreeMap<u64, Isometry3<f64>> = BTreeMap::new();
-        let mut worlds = Vec::with_capacity(records.len());
-        for r in records {
-            let pose = match poses.get(&r.keyframe) {
-                Some(p) => *p,
-                None => {
-                    let p: Isometry3<f64> = localizer.isam.estimate_of(Key::pose(r.keyframe))?;
-                    poses.insert(r.keyframe, p);
-                    p
-                }
-            };
-            worlds.push((pose * nalgebra::Point3::from(r.point)).coords);
-        }
-        let position = component_median(&worlds);
-        let (&keyframe, &base) = poses.iter().next_back().expect("a track has observations");
+        let (position, keyframe, base) = track_position(localizer, records)?;
         let latest = localizer
             .latest_pose()
             .map_or((0, 0), |(k, _)| (k.index, k.stamp));
@@ -619,7 +629,7 @@ impl Associator {
             &covariance,
             &target.params,
         );
-        Ok((found, position, stamp))
+        Ok((found, position, covariance, stamp))
     }
 
     /// A committed track against the prior map: its factors on the landmark it matches, when
@@ -632,7 +642,7 @@ impl Associator {
         class: LandmarkClass,
         records: Vec<Record>,
     ) -> Result<(), MappingError> {
-        let (found, position, stamp) = self.match_prior(localizer, class, &records)?;
+        let (found, position, covariance, stamp) = self.match_prior(localizer, class, &records)?;
         let Target::PriorMap(target) = &mut self.target else {
             unreachable!("only a prior map's association matches")
         };
@@ -668,13 +678,24 @@ impl Associator {
                 if target.ambiguous.len() == AMBIGUOUS_KEPT {
                     target.ambiguous.remove(0);
                 }
-                target.ambiguous.push((class, position, records));
-                let tracks: Vec<(LandmarkClass, nalgebra::Vector2<f64>)> = target
-                    .ambiguous
-                    .iter()
-                    .map(|(c, p, _)| (*c, p.xy()))
-                    .collect();
-                let Some(locked) = lock_on(&target.map, &tracks, &target.lock) else {
+                let waiting = WaitingTrack {
+                    class,
+                    position: position.xy(),
+                    covariance,
+                };
+                target.ambiguous.push((waiting, records));
+                // The older tracks where the graph now puts them: their poses have been revised
+                // by the fixes since, and the lock-on needs them in one frame.
+                let mut tracks = Vec::with_capacity(target.ambiguous.len());
+                for (t, records) in &target.ambiguous {
+                    let (position, ..) = track_position(localizer, records)?;
+                    tracks.push(WaitingTrack {
+                        position: position.xy(),
+                        ..*t
+                    });
+                }
+                let Some(locked) = lock_on(&target.map, &tracks, &target.params, &target.lock)
+                else {
                     return Ok(());
                 };
                 let ambiguous = std::mem::take(&mut target.ambiguous);
@@ -688,9 +709,9 @@ impl Associator {
                 // say nothing of the tracks after it.
                 target.consensus.reset();
                 for (i, j) in locked.matches {
-                    self.tally.observations_ambiguous -= ambiguous[i].2.len() as u64;
+                    self.tally.observations_ambiguous -= ambiguous[i].1.len() as u64;
                     self.join_graph(localizer, j)?;
-                    self.attach(localizer, &ambiguous[i].2, j)?;
+                    self.attach(localizer, &ambiguous[i].1, j)?;
                 }
                 Ok(())
             }

@@ -185,6 +185,21 @@ impl ShiftConsensus {
     }
 }
 
+/// Whether a track at horizontal `position` (covariance `covariance`, the track's and the pose's,
+/// m²) is compatible with `landmark`: their squared Mahalanobis distance within the χ² gate.
+fn in_gate(
+    landmark: &PriorLandmark,
+    position: &Vector2<f64>,
+    covariance: &Matrix2<f64>,
+    params: &MatchParams,
+) -> bool {
+    let model = Matrix2::identity() * params.model_sigma * params.model_sigma;
+    let s = covariance + landmark.covariance.fixed_view::<2, 2>(0, 0) + model;
+    let d = landmark.enu.xy() - position;
+    s.try_inverse()
+        .is_some_and(|inverse| (d.transpose() * inverse * d)[0] <= params.gate)
+}
+
 /// Matches a track of `class` at horizontal `position` (covariance `covariance`, the track's and
 /// the pose's, m²) against the landmarks of `map`.
 pub fn match_track(
@@ -194,20 +209,12 @@ pub fn match_track(
     covariance: &Matrix2<f64>,
     params: &MatchParams,
 ) -> Match {
-    let model = Matrix2::identity() * params.model_sigma * params.model_sigma;
     let mut inside = map
         .landmarks
         .iter()
         .enumerate()
-        .filter(|(_, l)| l.class == class)
-        .filter_map(|(i, l)| {
-            let s = covariance + l.covariance.fixed_view::<2, 2>(0, 0) + model;
-            let d = l.enu.xy() - position;
-            let d2 = s
-                .try_inverse()
-                .map(|inverse| (d.transpose() * inverse * d)[0])?;
-            (d2 <= params.gate).then_some(i)
-        });
+        .filter(|(_, l)| l.class == class && in_gate(l, position, covariance, params))
+        .map(|(i, _)| i);
     match (inside.next(), inside.count()) {
         (None, _) => Match::Unmatched,
         (Some(i), 0) => Match::Landmark(i),
@@ -219,8 +226,6 @@ pub fn match_track(
 /// by one ([`lock_on`]).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LockOnParams {
-    /// How far a track may lie from its landmark: candidate offsets up to this long, m.
-    pub radius: f64,
     /// How far the tracks, moved by the offset, may lie from their landmarks, m.
     pub tolerance: f64,
     /// Tracks the offset must bring onto landmarks of their class.
@@ -234,7 +239,6 @@ impl LockOnParams {
     pub fn from_config(config: &Config) -> LockOnParams {
         let c = &config.localize;
         LockOnParams {
-            radius: c.lock_radius,
             tolerance: c.lock_tolerance,
             min_tracks: c.lock_min_tracks,
             margin: c.lock_margin,
@@ -250,17 +254,33 @@ pub struct LockOn {
     pub matches: Vec<(usize, usize)>,
 }
 
-/// The one offset that brings the most of `tracks` (class, horizontal position) onto map
-/// landmarks of their class, when it brings at least `min_tracks` and `margin` more than any
-/// offset more than twice the tolerance from it: a row of trunks at one spacing, which offsets
-/// of one spacing fit alike, locks on only once its poles, its end or another row tell the
-/// shifts apart. The tracks' positions relative to one another come from a few seconds of
-/// the robot's motion, and are far better known than where the robot is.
+/// An ambiguous track waiting for a lock-on: its class, horizontal position and covariance (the
+/// track's and its pose's, m²).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct WaitingTrack {
+    pub class: LandmarkClass,
+    pub position: Vector2<f64>,
+    pub covariance: Matrix2<f64>,
+}
+
+/// The one offset that brings the most of `tracks` onto map landmarks of their class, when it
+/// brings at least `min_tracks` and `margin` more than any offset more than twice the tolerance
+/// from it: a row of trunks at one spacing, which offsets of one spacing fit alike, locks on
+/// only once its poles, its end or another row tell the shifts apart. The tracks' positions
+/// relative to one another come from the robot's motion, and are far better known than where
+/// the robot is, once all are taken through the graph's present estimate of their poses (the
+/// caller's part: a single-point fix's error wanders, and so did the poses it gave them).
+///
+/// The offsets tried are those that put a track on a landmark in the newest track's gate: the
+/// pose's present covariance, not a fixed radius, bounds how far it can be off (a single-point
+/// fix's error reaches metres).
 pub fn lock_on(
     map: &PriorMap,
-    tracks: &[(LandmarkClass, Vector2<f64>)],
+    tracks: &[WaitingTrack],
+    match_params: &MatchParams,
     params: &LockOnParams,
 ) -> Option<LockOn> {
+    let newest = tracks.last()?;
     let nearest = |class: LandmarkClass, p: &Vector2<f64>| -> Option<(usize, f64)> {
         map.landmarks
             .iter()
@@ -273,19 +293,21 @@ pub fn lock_on(
         tracks
             .iter()
             .enumerate()
-            .filter_map(|(i, (class, p))| {
-                nearest(*class, &(p + offset))
+            .filter_map(|(i, t)| {
+                nearest(t.class, &(t.position + offset))
                     .filter(|&(_, d)| d <= params.tolerance)
                     .map(|(j, _)| (i, j))
             })
             .collect()
     };
-    // Every offset that puts one track on a landmark of its class within the radius, scored.
+    // Every offset that puts one track on a landmark of its class that the pose allows, scored.
     let mut scored: Vec<(Vector2<f64>, usize)> = Vec::new();
-    for (class, p) in tracks {
-        for l in map.landmarks.iter().filter(|l| l.class == *class) {
-            let offset = l.enu.xy() - p;
-            if offset.norm() <= params.radius {
+    for t in tracks {
+        for l in map.landmarks.iter().filter(|l| l.class == t.class) {
+            // The offset is the landmark's distance from this track: allowed when the pose's
+            // present covariance puts the track's landmark that far off.
+            if in_gate(l, &t.position, &newest.covariance, match_params) {
+                let offset = l.enu.xy() - t.position;
                 scored.push((offset, fit(&offset).len()));
             }
         }
@@ -307,7 +329,7 @@ pub fn lock_on(
     let matches = fit(&best);
     let refined = matches
         .iter()
-        .map(|&(i, j)| map.landmarks[j].enu.xy() - tracks[i].1)
+        .map(|&(i, j)| map.landmarks[j].enu.xy() - tracks[i].position)
         .sum::<Vector2<f64>>()
         / matches.len() as f64;
     Some(LockOn {
@@ -540,35 +562,85 @@ mod tests {
         );
     }
 
+    fn lock_params() -> (MatchParams, LockOnParams) {
+        (
+            MatchParams {
+                gate: 9.21,
+                model_sigma: 0.04,
+                consistency_tolerance: 0.35,
+                consistency_horizon_ns: 3_000_000_000,
+            },
+            LockOnParams {
+                tolerance: 0.2,
+                min_tracks: 3,
+                margin: 2,
+            },
+        )
+    }
+
+    /// Tracks of the map's landmarks at `(class, x)` on the row, seen moved by `off`, each under
+    /// a pose uncertain by `sigma` per axis.
+    fn seen(at: &[(LandmarkClass, f64)], off: Vector2<f64>, sigma: f64) -> Vec<WaitingTrack> {
+        at.iter()
+            .map(|&(class, x)| WaitingTrack {
+                class,
+                position: Vector2::new(x, 0.0) + off,
+                covariance: Matrix2::identity() * sigma * sigma,
+            })
+            .collect()
+    }
+
     #[test]
     fn ambiguous_tracks_lock_on_only_where_one_offset_fits_best() {
         // The row's trunks 1 to 3 and its poles, seen 0.6 m west and 0.1 m north of where they
-        // stand (the pose's error), each 0.4 m from the next trunk's place.
+        // stand (the pose's error, σ 0.5 m: the gate reaches 3.03 · 0.50 = 1.52 m), each 0.4 m
+        // from the next trunk's place.
         let m = map();
-        let params = LockOnParams {
-            radius: 3.0,
-            tolerance: 0.2,
-            min_tracks: 3,
-            margin: 2,
-        };
+        let (match_params, params) = lock_params();
         let off = Vector2::new(-0.6, 0.1);
-        let seen = |class, x: f64| (class, Vector2::new(x, 0.0) + off);
-        let trunks: Vec<(LandmarkClass, Vector2<f64>)> = (1..4)
-            .map(|i| seen(LandmarkClass::Trunk, i as f64))
-            .collect();
+        let (t, p) = (LandmarkClass::Trunk, LandmarkClass::Pole);
+        let trunks = seen(&[(t, 1.0), (t, 2.0), (t, 3.0)], off, 0.5);
         // Trunks alone: shifting by (−0.4, −0.1) fits them as well as by (0.6, −0.1).
-        assert_eq!(lock_on(&m, &trunks, &params), None);
+        assert_eq!(lock_on(&m, &trunks, &match_params, &params), None);
         // With one pole the true shift fits one track more: not enough, it may be a trunk.
-        let mut tracks = trunks.clone();
-        tracks.push(seen(LandmarkClass::Pole, 2.5));
-        assert_eq!(lock_on(&m, &tracks, &params), None);
+        let mut tracks = seen(&[(t, 1.0), (t, 2.0), (t, 3.0), (p, 2.5)], off, 0.5);
+        assert_eq!(lock_on(&m, &tracks, &match_params, &params), None);
         // With both poles only the true shift fits all five (the poles 1 m off at the other).
-        tracks.push(seen(LandmarkClass::Pole, 4.5));
-        let locked = lock_on(&m, &tracks, &params).expect("the poles break the tie");
+        tracks.extend(seen(&[(p, 4.5)], off, 0.5));
+        let locked = lock_on(&m, &tracks, &match_params, &params).expect("the poles break the tie");
         assert!((locked.offset + off).norm() < 1e-9, "{:?}", locked.offset);
         assert_eq!(locked.matches, vec![(0, 1), (1, 2), (2, 3), (3, 5), (4, 6)]);
         // Fewer tracks than min_tracks never lock.
-        assert_eq!(lock_on(&m, &tracks[3..], &params), None);
+        assert_eq!(lock_on(&m, &tracks[3..], &match_params, &params), None);
+    }
+
+    #[test]
+    fn the_pose_covariance_bounds_the_offsets_a_lock_on_tries() {
+        let m = map();
+        let (match_params, params) = lock_params();
+        let (t, p) = (LandmarkClass::Trunk, LandmarkClass::Pole);
+        let row = [
+            (t, 0.0),
+            (t, 1.0),
+            (t, 2.0),
+            (t, 3.0),
+            (t, 4.0),
+            (p, 2.5),
+            (p, 4.5),
+        ];
+        // The row seen 4 m north of where it stands (a single-point fix's error). Under a pose
+        // σ of 2 m the gate reaches 3.03 · 2.0 = 6.1 m: the true shift, 4 m south, fits all
+        // seven tracks.
+        let far = Vector2::new(0.0, 4.0);
+        let locked = lock_on(&m, &seen(&row, far, 2.0), &match_params, &params)
+            .expect("the pose allows 4 m");
+        assert!((locked.offset + far).norm() < 1e-9, "{:?}", locked.offset);
+        assert_eq!(locked.matches.len(), 7);
+        // Under σ 0.5 m (1.5 m) no shift that fits is allowed.
+        assert_eq!(
+            lock_on(&m, &seen(&row, far, 0.5), &match_params, &params),
+            None
+        );
     }
 
     #[test]
