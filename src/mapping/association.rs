@@ -259,8 +259,10 @@ struct PriorMapTarget {
     tally: MatchTally,
     unmapped: Vec<UnmappedTrack>,
     lock: LockOnParams,
-    /// The latest ambiguous tracks and their kept observations, oldest first.
-    ambiguous: Vec<(WaitingTrack, Vec<Record>)>,
+    /// The latest ambiguous tracks, oldest first: class, horizontal covariance when committed
+    /// (the track's and its pose's, m²) and kept observations. Their positions are taken anew at
+    /// each lock-on attempt.
+    ambiguous: Vec<(LandmarkClass, Matrix2<f64>, Vec<Record>)>,
     /// The marginal (6 × 6) of a keyframe's pose, once computed since the latest update:
     /// (keyframe, the latest keyframe then, marginal).
     pose_covariance: Option<(u64, u64, Matrix6<f64>)>,
@@ -678,20 +680,16 @@ impl Associator {
                 if target.ambiguous.len() == AMBIGUOUS_KEPT {
                     target.ambiguous.remove(0);
                 }
-                let waiting = WaitingTrack {
-                    class,
-                    position: position.xy(),
-                    covariance,
-                };
-                target.ambiguous.push((waiting, records));
+                target.ambiguous.push((class, covariance, records));
                 // The older tracks where the graph now puts them: their poses have been revised
                 // by the fixes since, and the lock-on needs them in one frame.
                 let mut tracks = Vec::with_capacity(target.ambiguous.len());
-                for (t, records) in &target.ambiguous {
+                for (class, covariance, records) in &target.ambiguous {
                     let (position, ..) = track_position(localizer, records)?;
                     tracks.push(WaitingTrack {
+                        class: *class,
                         position: position.xy(),
-                        ..*t
+                        covariance: *covariance,
                     });
                 }
                 let Some(locked) = lock_on(&target.map, &tracks, &target.params, &target.lock)
@@ -709,9 +707,9 @@ impl Associator {
                 // say nothing of the tracks after it.
                 target.consensus.reset();
                 for (i, j) in locked.matches {
-                    self.tally.observations_ambiguous -= ambiguous[i].1.len() as u64;
+                    self.tally.observations_ambiguous -= ambiguous[i].2.len() as u64;
                     self.join_graph(localizer, j)?;
-                    self.attach(localizer, &ambiguous[i].1, j)?;
+                    self.attach(localizer, &ambiguous[i].2, j)?;
                 }
                 Ok(())
             }
