@@ -139,13 +139,14 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         m.tracks_unmatched,
         m.tracks_inconsistent
     );
-    if let (Some(first), Some(start)) = (
-        m.lock_on_stamps_ns.first(),
-        run.run.result.trajectory.first(),
-    ) {
+    if let (Some(first), Some(start)) = (m.lock_on_moves.first(), run.run.result.trajectory.first())
+    {
         println!(
-            "  locked on to the map {:.1} s after the start",
-            first.saturating_sub(start.stamp) as f64 * 1e-9
+            "  locked on to the map {:.1} s after the start: the waiting tracks moved ({:+.2}, {:+.2}) m E, N after a turn of {:+.2}° about the newest",
+            first.stamp_ns.saturating_sub(start.stamp) as f64 * 1e-9,
+            first.offset[0],
+            first.offset[1],
+            first.turn_deg
         );
     }
     let count = |c: Change| run.run.changes.iter().filter(|h| h.change == c).count();

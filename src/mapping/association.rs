@@ -18,8 +18,8 @@ use super::localization::{
     Localizer, ScalarPrior, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
 };
 use super::prior_map::{
-    lock_on, match_track, Agreement, LockOnParams, Match, MatchParams, MatchTally, PriorMap,
-    ShiftConsensus, UnmappedTrack, WaitingTrack,
+    lock_on, match_track, Agreement, LockOnMove, LockOnParams, Match, MatchParams, MatchTally,
+    PriorMap, ShiftConsensus, UnmappedTrack, WaitingTrack,
 };
 use super::MappingError;
 use crate::config::{Config, ReferencePoint};
@@ -692,17 +692,29 @@ impl Associator {
                         covariance: *covariance,
                     });
                 }
-                let Some(locked) = lock_on(&target.map, &tracks, &target.params, &target.lock)
-                else {
+                // The newest track's pose, its marginal taken by `match_prior`: the heading's σ
+                // (the rotation about the body's up axis, for a rover near level).
+                let heading_sigma = target
+                    .pose_covariance
+                    .map_or(0.0, |(.., c)| c[(2, 2)].sqrt());
+                let Some(locked) = lock_on(
+                    &target.map,
+                    &tracks,
+                    heading_sigma,
+                    &target.params,
+                    &target.lock,
+                ) else {
                     return Ok(());
                 };
                 let ambiguous = std::mem::take(&mut target.ambiguous);
                 target.tally.lock_ons += 1;
                 target.tally.tracks_locked_on += locked.matches.len() as u64;
-                target
-                    .tally
-                    .lock_on_stamps_ns
-                    .push(localizer.latest_pose().map_or(0, |(k, _)| k.stamp));
+                target.tally.lock_on_moves.push(LockOnMove {
+                    stamp_ns: localizer.latest_pose().map_or(0, |(k, _)| k.stamp),
+                    offset: locked.offset.into(),
+                    turn_deg: locked.turn.to_degrees(),
+                    tracks: locked.matches.len(),
+                });
                 // The lock-on moves the pose by its offset: the shifts of the matches before it
                 // say nothing of the tracks after it.
                 target.consensus.reset();

@@ -246,11 +246,13 @@ impl LockOnParams {
     }
 }
 
-/// One shift of the tracks onto the map: the offset (map − track, ENU xy) and, per track it
-/// brings within the tolerance of a landmark of its class, (track index, landmark index).
+/// One move of the tracks onto the map: a turn of `turn` rad (counter-clockwise) about the
+/// newest track, then the offset (ENU xy), and, per track it brings within the tolerance of a
+/// landmark of its class, (track index, landmark index).
 #[derive(Clone, Debug, PartialEq)]
 pub struct LockOn {
     pub offset: Vector2<f64>,
+    pub turn: f64,
     pub matches: Vec<(usize, usize)>,
 }
 
@@ -263,24 +265,32 @@ pub struct WaitingTrack {
     pub covariance: Matrix2<f64>,
 }
 
-/// The one offset that brings the most of `tracks` onto map landmarks of their class, when it
-/// brings at least `min_tracks` and `margin` more than any offset more than twice the tolerance
-/// from it: a row of trunks at one spacing, which offsets of one spacing fit alike, locks on
-/// only once its poles, its end or another row tell the shifts apart. The tracks' positions
-/// relative to one another come from the robot's motion, and are far better known than where
-/// the robot is, once all are taken through the graph's present estimate of their poses (the
-/// caller's part: a single-point fix's error wanders, and so did the poses it gave them).
+/// The one move that brings the most of `tracks` onto map landmarks of their class, when it
+/// brings at least `min_tracks` and `margin` more than any move whose offset lies more than
+/// twice the tolerance from it: a row of trunks at one spacing, which offsets of one spacing fit
+/// alike, locks on only once its poles, its end or another row tell the shifts apart. The
+/// tracks' positions relative to one another come from the robot's motion, and are far better
+/// known than where the robot is, once all are taken through the graph's present estimate of
+/// their poses (the caller's part: a single-point fix's error wanders, and so did the poses it
+/// gave them).
 ///
 /// The offsets tried are those that put a track on a landmark in the newest track's gate: the
 /// pose's present covariance, not a fixed radius, bounds how far it can be off (a single-point
-/// fix's error reaches metres).
+/// fix's error reaches metres). Each is then refined, with the tracks it fits, to the least
+/// squares turn about the newest track and offset, and scored by the tracks the refined move
+/// fits. The heading the tracks were dead-reckoned under is off by up to degrees, which bends
+/// tracks ten metres back by tens of centimetres, past the tolerance; the turn is bounded by
+/// the gate's quantile of `heading_sigma` (rad, the newest pose's).
 pub fn lock_on(
     map: &PriorMap,
     tracks: &[WaitingTrack],
+    heading_sigma: f64,
     match_params: &MatchParams,
     params: &LockOnParams,
 ) -> Option<LockOn> {
     let newest = tracks.last()?;
+    let pivot = newest.position;
+    let max_turn = match_params.gate.sqrt() * heading_sigma;
     let nearest = |class: LandmarkClass, p: &Vector2<f64>| -> Option<(usize, f64)> {
         map.landmarks
             .iter()
@@ -289,53 +299,83 @@ pub fn lock_on(
             .map(|(j, l)| (j, (l.enu.xy() - p).norm()))
             .min_by(|a, b| a.1.total_cmp(&b.1))
     };
-    let fit = |offset: &Vector2<f64>| -> Vec<(usize, usize)> {
+    let moved = |t: &WaitingTrack, turn: f64, offset: &Vector2<f64>| {
+        pivot + nalgebra::Rotation2::new(turn) * (t.position - pivot) + offset
+    };
+    let fit = |turn: f64, offset: &Vector2<f64>| -> Vec<(usize, usize)> {
         tracks
             .iter()
             .enumerate()
             .filter_map(|(i, t)| {
-                nearest(t.class, &(t.position + offset))
+                nearest(t.class, &moved(t, turn, offset))
                     .filter(|&(_, d)| d <= params.tolerance)
                     .map(|(j, _)| (i, j))
             })
             .collect()
     };
-    // Every offset that puts one track on a landmark of its class that the pose allows, scored.
-    let mut scored: Vec<(Vector2<f64>, usize)> = Vec::new();
+    // The least squares turn about the pivot (within the bound) and offset that take the
+    // matched tracks onto their landmarks; the matches it then makes.
+    let refine = |matches: &[(usize, usize)]| -> LockOn {
+        let n = matches.len() as f64;
+        let from: Vec<Vector2<f64>> = matches
+            .iter()
+            .map(|&(i, _)| tracks[i].position - pivot)
+            .collect();
+        let to: Vec<Vector2<f64>> = matches
+            .iter()
+            .map(|&(_, j)| map.landmarks[j].enu.xy() - pivot)
+            .collect();
+        let (from_mean, to_mean) = (
+            from.iter().sum::<Vector2<f64>>() / n,
+            to.iter().sum::<Vector2<f64>>() / n,
+        );
+        let (mut cross, mut dot) = (0.0, 0.0);
+        for (a, b) in from.iter().zip(&to) {
+            let (a, b) = (a - from_mean, b - to_mean);
+            cross += a.perp(&b);
+            dot += a.dot(&b);
+        }
+        let turn = cross.atan2(dot).clamp(-max_turn, max_turn);
+        let offset = to_mean - nalgebra::Rotation2::new(turn) * from_mean;
+        LockOn {
+            matches: fit(turn, &offset),
+            offset,
+            turn,
+        }
+    };
+    // Every offset that puts one track on a landmark of its class that the pose allows, refined
+    // and scored.
+    let mut scored: Vec<LockOn> = Vec::new();
     for t in tracks {
         for l in map.landmarks.iter().filter(|l| l.class == t.class) {
             // The offset is the landmark's distance from this track: allowed when the pose's
             // present covariance puts the track's landmark that far off.
             if in_gate(l, &t.position, &newest.covariance, match_params) {
-                let offset = l.enu.xy() - t.position;
-                scored.push((offset, fit(&offset).len()));
+                let matches = fit(0.0, &(l.enu.xy() - t.position));
+                scored.push(refine(&matches));
             }
         }
     }
-    let (best, score) = scored
+    let best = scored
         .iter()
-        .copied()
-        .max_by(|a, b| a.1.cmp(&b.1).then(b.0.norm().total_cmp(&a.0.norm())))?;
+        .max_by(|a, b| {
+            a.matches
+                .len()
+                .cmp(&b.matches.len())
+                .then(b.offset.norm().total_cmp(&a.offset.norm()))
+        })?
+        .clone();
     let rival = scored
         .iter()
-        .filter(|(o, _)| (o - best).norm() > 2.0 * params.tolerance)
-        .map(|(_, n)| *n)
+        .filter(|o| (o.offset - best.offset).norm() > 2.0 * params.tolerance)
+        .map(|o| o.matches.len())
         .max()
         .unwrap_or(0);
+    let score = best.matches.len();
     if score < params.min_tracks || score < rival + params.margin {
         return None;
     }
-    // The offset refined to the mean of its matches', and the matches it then makes.
-    let matches = fit(&best);
-    let refined = matches
-        .iter()
-        .map(|&(i, j)| map.landmarks[j].enu.xy() - tracks[i].position)
-        .sum::<Vector2<f64>>()
-        / matches.len() as f64;
-    Some(LockOn {
-        offset: refined,
-        matches: fit(&refined),
-    })
+    Some(best)
 }
 
 /// The association's account of one keyframe's commits (only keyframes with any).
@@ -346,6 +386,18 @@ pub struct KeyframeMatches {
     pub ambiguous: u32,
     pub unmatched: u32,
     pub inconsistent: u32,
+}
+
+/// One lock-on as the run report gives it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct LockOnMove {
+    /// The stamp of the keyframe after which it came, ns.
+    pub stamp_ns: u64,
+    /// How it moved the waiting tracks onto the map: the offset (E, N, m) after the turn about
+    /// the newest track (degrees, counter-clockwise), and the tracks it matched.
+    pub offset: [f64; 2],
+    pub turn_deg: f64,
+    pub tracks: usize,
 }
 
 /// What became of the committed tracks.
@@ -362,8 +414,8 @@ pub struct MatchTally {
     /// tracks so matched (counted in `tracks_ambiguous` when they came).
     pub lock_ons: u64,
     pub tracks_locked_on: u64,
-    /// The stamp of the keyframe after which each lock-on came, ns.
-    pub lock_on_stamps_ns: Vec<u64>,
+    /// Each lock-on, in order.
+    pub lock_on_moves: Vec<LockOnMove>,
     pub per_keyframe: Vec<KeyframeMatches>,
 }
 
@@ -601,17 +653,21 @@ mod tests {
         let (t, p) = (LandmarkClass::Trunk, LandmarkClass::Pole);
         let trunks = seen(&[(t, 1.0), (t, 2.0), (t, 3.0)], off, 0.5);
         // Trunks alone: shifting by (−0.4, −0.1) fits them as well as by (0.6, −0.1).
-        assert_eq!(lock_on(&m, &trunks, &match_params, &params), None);
+        assert_eq!(lock_on(&m, &trunks, 0.01, &match_params, &params), None);
         // With one pole the true shift fits one track more: not enough, it may be a trunk.
         let mut tracks = seen(&[(t, 1.0), (t, 2.0), (t, 3.0), (p, 2.5)], off, 0.5);
-        assert_eq!(lock_on(&m, &tracks, &match_params, &params), None);
+        assert_eq!(lock_on(&m, &tracks, 0.01, &match_params, &params), None);
         // With both poles only the true shift fits all five (the poles 1 m off at the other).
         tracks.extend(seen(&[(p, 4.5)], off, 0.5));
-        let locked = lock_on(&m, &tracks, &match_params, &params).expect("the poles break the tie");
+        let locked =
+            lock_on(&m, &tracks, 0.01, &match_params, &params).expect("the poles break the tie");
         assert!((locked.offset + off).norm() < 1e-9, "{:?}", locked.offset);
         assert_eq!(locked.matches, vec![(0, 1), (1, 2), (2, 3), (3, 5), (4, 6)]);
         // Fewer tracks than min_tracks never lock.
-        assert_eq!(lock_on(&m, &tracks[3..], &match_params, &params), None);
+        assert_eq!(
+            lock_on(&m, &tracks[3..], 0.01, &match_params, &params),
+            None
+        );
     }
 
     #[test]
@@ -632,14 +688,64 @@ mod tests {
         // σ of 2 m the gate reaches 3.03 · 2.0 = 6.1 m: the true shift, 4 m south, fits all
         // seven tracks.
         let far = Vector2::new(0.0, 4.0);
-        let locked = lock_on(&m, &seen(&row, far, 2.0), &match_params, &params)
+        let locked = lock_on(&m, &seen(&row, far, 2.0), 0.01, &match_params, &params)
             .expect("the pose allows 4 m");
         assert!((locked.offset + far).norm() < 1e-9, "{:?}", locked.offset);
         assert_eq!(locked.matches.len(), 7);
         // Under σ 0.5 m (1.5 m) no shift that fits is allowed.
         assert_eq!(
-            lock_on(&m, &seen(&row, far, 0.5), &match_params, &params),
+            lock_on(&m, &seen(&row, far, 0.5), 0.01, &match_params, &params),
             None
+        );
+    }
+
+    #[test]
+    fn a_lock_on_turns_the_tracks_by_the_heading_they_were_dead_reckoned_under() {
+        // A row of 11 trunks 1 m apart along east and poles at 1.5, 4.5 and 7.5 m, seen under a
+        // heading 3° off: each track is turned 3° about the newest one (the trunk at 10 m), then
+        // moved (0.3, −0.4) m by the pose's error.
+        let mut m = map();
+        m.landmarks.clear();
+        let (t, p) = (LandmarkClass::Trunk, LandmarkClass::Pole);
+        let mut row: Vec<(LandmarkClass, f64)> = vec![(p, 1.5), (p, 4.5), (p, 7.5)];
+        row.extend((0..=10).map(|i| (t, i as f64)));
+        for (id, &(class, x)) in row.iter().enumerate() {
+            m.landmarks.push(PriorLandmark {
+                id: id as u64,
+                class,
+                row: Some(0),
+                enu: Vector3::new(x, 0.0, 0.0),
+                covariance: Matrix3::from_diagonal(&Vector3::new(9e-4, 9e-4, 0.25)),
+            });
+        }
+        let (match_params, params) = lock_params();
+        let (pivot, off, heading) = (Vector2::new(10.0, 0.0), Vector2::new(0.3, -0.4), 3f64);
+        let turned = nalgebra::Rotation2::new(heading.to_radians());
+        let tracks: Vec<WaitingTrack> = seen(&row, Vector2::zeros(), 0.5)
+            .into_iter()
+            .map(|w| WaitingTrack {
+                position: pivot + turned * (w.position - pivot) + off,
+                ..w
+            })
+            .collect();
+        // The pose's heading σ 1° allows 3.03°: the turn back, and every track on its landmark.
+        let locked = lock_on(&m, &tracks, 1f64.to_radians(), &match_params, &params)
+            .expect("the turned row fits");
+        assert!(
+            (locked.turn + heading.to_radians()).abs() < 1e-9,
+            "{locked:?}"
+        );
+        assert!((locked.offset + off).norm() < 1e-9, "{locked:?}");
+        let all: Vec<(usize, usize)> = (0..row.len()).map(|i| (i, i)).collect();
+        assert_eq!(locked.matches, all);
+        // Under σ 0.005° no turn is allowed: a shift alone leaves track d m along the row from
+        // the newest sin 3° · d north of its landmark, less the shift's own north part, so only
+        // tracks within 0.4 m / sin 3° = 7.64 m of one another fit within 0.2 m: at most 8
+        // trunks and the 3 poles.
+        let shifted = lock_on(&m, &tracks, 0.005f64.to_radians(), &match_params, &params);
+        assert!(
+            shifted.as_ref().map_or(0, |l| l.matches.len()) <= 11,
+            "{shifted:?}"
         );
     }
 

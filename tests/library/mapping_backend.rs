@@ -1633,9 +1633,9 @@ fn from_a_single_point_fix_the_localisation_locks_on_to_the_map() {
     let (rms_unlocked, _) = trajectory_rms(&unlocked.result, &truth);
     let m = &locked.matching;
     let first = m
-        .lock_on_stamps_ns
+        .lock_on_moves
         .first()
-        .map(|t| (t - truth.t0) as f64 * 1e-9);
+        .map(|l| (l.stamp_ns - truth.t0) as f64 * 1e-9);
     eprintln!(
         "single-point start: RMS {rms:.4} m (heading {heading:.3}°) with lock-on, {rms_unlocked:.4} m without; {} lock-ons ({} tracks), the first at {first:?} s; {} matched one by one",
         m.lock_ons, m.tracks_locked_on, m.tracks_matched
