@@ -211,13 +211,14 @@ Preintegrated::Preintegrated(const ImuParams &params, const Bias &bias) {
     set_common(*p, params);
     p->biasAccCovariance = to_matrix3(params.bias_accelerometer_covariance);
     p->biasOmegaCovariance = to_matrix3(params.bias_gyroscope_covariance);
-    gtsam::Matrix6 init;
-    for (int r = 0; r < 6; ++r)
-      for (int c = 0; c < 6; ++c) init(r, c) = params.bias_initial_covariance[6 * r + c];
+    // GTSAM 4.1 and 4.2 add this "covariance of the bias used for preintegration" to the white
+    // noise of every sample (as a density), so any value makes the IMU look noisier than its
+    // densities say. The bias is a variable of the graph, with its own prior and random walk:
+    // nothing is left for this term to model.
 #if GTSAM_VERSION_NUMERIC >= 40200
-    p->biasAccOmegaInit = init;
+    p->biasAccOmegaInit = gtsam::Matrix6::Zero();
 #else
-    p->biasAccOmegaInt = init;
+    p->biasAccOmegaInt = gtsam::Matrix6::Zero();
 #endif
     combined_ = std::make_unique<gtsam::PreintegratedCombinedMeasurements>(p, to_gtsam(bias));
   } else {

@@ -69,7 +69,6 @@ pub(crate) mod bridge {
         integration_covariance: [f64; 9],
         bias_accelerometer_covariance: [f64; 9],
         bias_gyroscope_covariance: [f64; 9],
-        bias_initial_covariance: [f64; 36],
         combined: bool,
     }
 

@@ -1,5 +1,5 @@
 use cxx::UniquePtr;
-use nalgebra::{DMatrix, Isometry3, Matrix3, Matrix6, Vector3};
+use nalgebra::{DMatrix, Isometry3, Matrix3, Vector3};
 
 use crate::error::{Context, Result};
 use crate::ffi::bridge;
@@ -49,8 +49,6 @@ pub struct ImuParams {
     /// Bias random walk (used by the combined factor only).
     pub bias_accelerometer_covariance: Matrix3<f64>,
     pub bias_gyroscope_covariance: Matrix3<f64>,
-    /// Covariance of the bias estimate at the start of preintegration (combined factor only).
-    pub bias_initial_covariance: Matrix6<f64>,
     /// `true` for `CombinedImuFactor` (bias evolves inside the factor), `false` for `ImuFactor`
     /// with separate bias random-walk between-factors.
     pub combined: bool,
@@ -72,7 +70,6 @@ impl ImuParams {
             integration_covariance: Matrix3::identity() * 1e-8,
             bias_accelerometer_covariance: Matrix3::identity() * accelerometer_bias_walk.powi(2),
             bias_gyroscope_covariance: Matrix3::identity() * gyroscope_bias_walk.powi(2),
-            bias_initial_covariance: Matrix6::identity() * 1e-5,
             combined,
         }
     }
@@ -87,12 +84,6 @@ impl ImuParams {
             }
             out
         }
-        let mut init = [0.0; 36];
-        for r in 0..6 {
-            for c in 0..6 {
-                init[6 * r + c] = self.bias_initial_covariance[(r, c)];
-            }
-        }
         bridge::ImuParams {
             gravity: self.gravity,
             accelerometer_covariance: m3(&self.accelerometer_covariance),
@@ -100,7 +91,6 @@ impl ImuParams {
             integration_covariance: m3(&self.integration_covariance),
             bias_accelerometer_covariance: m3(&self.bias_accelerometer_covariance),
             bias_gyroscope_covariance: m3(&self.bias_gyroscope_covariance),
-            bias_initial_covariance: init,
             combined: self.combined,
         }
     }

@@ -186,6 +186,11 @@ pub struct Imu {
     pub noise_source: NoiseSource,
     pub accelerometer_noise_density: f64,
     pub gyroscope_noise_density: f64,
+    /// What a real IMU does beyond its white noise and bias walk (scale factor, axis
+    /// misalignment, vibration), taken as white noise of these densities added to the white
+    /// noise's in quadrature.
+    pub accelerometer_unmodelled_density: f64,
+    pub gyroscope_unmodelled_density: f64,
     pub accelerometer_bias_walk: f64,
     pub gyroscope_bias_walk: f64,
     pub accelerometer_bias_sigma: f64,
@@ -823,6 +828,23 @@ impl Config {
             a.depth_sigma_coefficient.to_string(),
             "must be finite and not negative",
         )?;
+        for (key, v) in [
+            (
+                "imu.accelerometer_unmodelled_density",
+                self.imu.accelerometer_unmodelled_density,
+            ),
+            (
+                "imu.gyroscope_unmodelled_density",
+                self.imu.gyroscope_unmodelled_density,
+            ),
+        ] {
+            check(
+                v >= 0.0 && v.is_finite(),
+                key,
+                v.to_string(),
+                "must be finite and not negative",
+            )?;
+        }
         check(
             a.bearing_range_huber >= 0.0 && a.bearing_range_huber.is_finite(),
             "association.bearing_range_huber",

@@ -61,6 +61,10 @@ pub struct ImuNoise {
     /// m/s²/√Hz and rad/s/√Hz: the square roots of the covariances' mean diagonals.
     pub accelerometer_noise_density: f64,
     pub gyroscope_noise_density: f64,
+    /// The configuration's densities for what the IMU does beyond its model, added in
+    /// quadrature to the two above for preintegration.
+    pub accelerometer_unmodelled_density: f64,
+    pub gyroscope_unmodelled_density: f64,
 }
 
 /// What became of the localisation inputs.
@@ -262,8 +266,13 @@ pub struct LocalizationParams {
     orientation_tolerance_ns: u64,
     start_course_distance: f64,
     start_heading_sigma: f64,
+    /// Preintegration's noise; its white-noise covariances hold the unmodelled densities too.
     imu: ImuParams,
     imu_noise_source: NoiseSource,
+    /// The configuration's white-noise densities and unmodelled densities, accelerometer and
+    /// gyroscope.
+    imu_config_noise: [f64; 2],
+    imu_unmodelled: [f64; 2],
     bias_sigmas: [f64; 6],
     isam: Isam2Params,
     factors: crate::config::Factors,
@@ -359,6 +368,10 @@ impl LocalizationParams {
     pub fn from_config(config: &Config) -> LocalizationParams {
         let (l, i) = (&config.localization, &config.imu);
         let (a, g) = (i.accelerometer_bias_sigma, i.gyroscope_bias_sigma);
+        let imu_unmodelled = [
+            i.accelerometer_unmodelled_density,
+            i.gyroscope_unmodelled_density,
+        ];
         let mut imu = ImuParams::from_densities(
             i.accelerometer_noise_density,
             i.gyroscope_noise_density,
@@ -366,14 +379,8 @@ impl LocalizationParams {
             i.gyroscope_bias_walk,
             true,
         );
-        imu.bias_initial_covariance = nalgebra::Matrix6::from_diagonal(&nalgebra::Vector6::new(
-            a * a,
-            a * a,
-            a * a,
-            g * g,
-            g * g,
-            g * g,
-        ));
+        imu.accelerometer_covariance += unmodelled(imu_unmodelled[0]);
+        imu.gyroscope_covariance += unmodelled(imu_unmodelled[1]);
         let heading_bias =
             (config.calibration.heading_bias && config.factors.heading).then_some(HeadingBias {
                 sigma: config.calibration.heading_bias_sigma,
@@ -417,6 +424,8 @@ impl LocalizationParams {
             start_heading_sigma: l.start_heading_sigma,
             imu,
             imu_noise_source: i.noise_source,
+            imu_config_noise: [i.accelerometer_noise_density, i.gyroscope_noise_density],
+            imu_unmodelled,
             bias_sigmas: [a, a, a, g, g, g],
             isam: Isam2Params {
                 type_thresholds: vec![
@@ -628,6 +637,11 @@ pub struct PoseAt {
     pub world: Isometry3<f64>,
     /// The body's rate at t less the gyroscope bias, rad/s, base_link at t.
     pub angular_velocity: Vector3<f64>,
+}
+
+/// White noise of `density` on each axis, as a covariance (density²·I).
+fn unmodelled(density: f64) -> Matrix3<f64> {
+    Matrix3::from_diagonal_element(density * density)
 }
 
 fn sigma_noise(sigmas: &[f64]) -> Result<NoiseModel, MappingError> {
@@ -1081,25 +1095,33 @@ impl Localizer {
         let density = |c: &Matrix3<f64>| (c.trace() / 3.0).sqrt();
         let (sum, count) = self.imu_intervals;
         let interval = (count > 0).then(|| sum as f64 * 1e-9 / count as f64);
+        let [accelerometer_unmodelled_density, gyroscope_unmodelled_density] =
+            self.params.imu_unmodelled;
         let imu = &mut self.params.imu;
-        match (self.params.imu_noise_source, self.imu_covariances, interval) {
-            (NoiseSource::Messages, Some((a, g)), Some(dt)) if dt > 0.0 => {
-                (imu.accelerometer_covariance, imu.gyroscope_covariance) = (a * dt, g * dt);
-                self.imu_noise_settled = true;
-                ImuNoise {
-                    source: NoiseSource::Messages,
-                    accelerometer_noise_density: density(&(a * dt)),
-                    gyroscope_noise_density: density(&(g * dt)),
+        let (source, [accelerometer_noise_density, gyroscope_noise_density]) =
+            match (self.params.imu_noise_source, self.imu_covariances, interval) {
+                (NoiseSource::Messages, Some((a, g)), Some(dt)) if dt > 0.0 => {
+                    (imu.accelerometer_covariance, imu.gyroscope_covariance) = (
+                        a * dt + unmodelled(accelerometer_unmodelled_density),
+                        g * dt + unmodelled(gyroscope_unmodelled_density),
+                    );
+                    self.imu_noise_settled = true;
+                    (
+                        NoiseSource::Messages,
+                        [density(&(a * dt)), density(&(g * dt))],
+                    )
                 }
-            }
-            (source, ..) => {
-                self.imu_noise_settled = source == NoiseSource::Config;
-                ImuNoise {
-                    source: NoiseSource::Config,
-                    accelerometer_noise_density: density(&imu.accelerometer_covariance),
-                    gyroscope_noise_density: density(&imu.gyroscope_covariance),
+                (source, ..) => {
+                    self.imu_noise_settled = source == NoiseSource::Config;
+                    (NoiseSource::Config, self.params.imu_config_noise)
                 }
-            }
+            };
+        ImuNoise {
+            source,
+            accelerometer_noise_density,
+            gyroscope_noise_density,
+            accelerometer_unmodelled_density,
+            gyroscope_unmodelled_density,
         }
     }
 

@@ -7,6 +7,7 @@ mod errors;
 mod fusion;
 mod gps_antenna;
 mod gps_lever_arm;
+mod imu_noise;
 mod isam_estimate;
 mod jacobians;
 mod landmark;
