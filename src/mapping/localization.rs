@@ -205,8 +205,15 @@ impl LocalizationTally {
             warnings.push(format!("{} of {} fixes without a covariance: σ from localization.gps_sigma_by_status by their status", l.gnss_without_covariance, l.gnss_fixes));
         }
         if l.gnss_rejected > 0 || l.gnss_gate_resets > 0 {
+            // A run that ends by taking the fix means the prediction, not the receiver, had
+            // drifted: with a sound receiver, the IMU errs beyond the noise it was given.
+            let drifted = if l.gnss_gate_resets > 0 {
+                " (there the IMU's prediction had drifted beyond its σ: if the receiver is sound, the IMU is noisier than its model, [imu] *_unmodelled_density)"
+            } else {
+                ""
+            };
             warnings.push(format!(
-                "{} of {} fixes left out, inconsistent with the IMU's prediction (localization.gnss_gate_*); {} runs of them ended by taking the fix; the first: {}",
+                "{} of {} fixes left out, inconsistent with the IMU's prediction (localization.gnss_gate_*); {} runs of them ended by taking the fix{drifted}; the first: {}",
                 l.gnss_rejected,
                 l.gnss_fixes,
                 l.gnss_gate_resets,

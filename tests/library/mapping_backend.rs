@@ -781,22 +781,30 @@ fn kitti_rows(name: &str) -> Vec<Vec<f64>> {
         .collect()
 }
 
-#[test]
-fn kittis_real_car_imu_and_gps_are_fused_with_the_default_configuration() {
-    // KITTI's real IMU (≈100 Hz, raw: no orientation) and GPS (1 Hz, local ENU) as GTSAM's
-    // IMUKittiExampleGPS reads them; the messages carry the metadata's noise as each sample's
-    // variance (density² × rate) and each fix σ² = 0.07 m², as scripts/kitti_to_mcap.py writes.
+/// KITTI's stamps (s) as vinept's (ns), after an epoch of 2011.
+fn kitti_ns(t: f64) -> u64 {
+    ((t + 1_317_000_000.0) * 1e9).round() as u64
+}
+
+/// KITTI's real IMU (≈100 Hz, raw: no orientation) and GPS (1 Hz, local ENU) as GTSAM's
+/// IMUKittiExampleGPS reads them; the messages carry the metadata's noise as each sample's
+/// variance (density² × rate) and each fix σ² = 0.07 m², as scripts/kitti_to_mcap.py writes.
+/// The first `seconds` of the drive, mapped with `config` (trajectory only); with the
+/// metadata's line and the GPS rows, and the ENU datum of the GPS file.
+fn map_kitti(
+    config: &Config,
+    seconds: f64,
+) -> (MapResult, Vec<f64>, Vec<Vec<f64>>, vinept::geo::Datum) {
     let meta = &kitti_rows("KittiEquivBiasedImu_metadata.txt")[0];
     let imu_rows = kitti_rows("KittiEquivBiasedImu.txt");
     let gps_rows = kitti_rows("KittiGps_converted.txt");
     let rate = (imu_rows.len() - 1) as f64 / imu_rows[1..].iter().map(|r| r[1]).sum::<f64>();
     let (accel_var, gyro_var) = (meta[6] * meta[6] * rate, meta[7] * meta[7] * rate);
-    let epoch = 1_317_000_000.0;
-    let ns = |t: f64| ((t + epoch) * 1e9).round() as u64;
     let imu: Vec<ImuSample> = imu_rows
         .iter()
+        .filter(|r| r[0] - imu_rows[0][0] < seconds)
         .map(|r| ImuSample {
-            stamp: ns(r[0]),
+            stamp: kitti_ns(r[0]),
             orientation: None,
             orientation_covariance: None,
             angular_velocity: Vector3::new(r[5], r[6], r[7]),
@@ -813,10 +821,11 @@ fn kittis_real_car_imu_and_gps_are_fused_with_the_default_configuration() {
     });
     let gnss: Vec<_> = gps_rows
         .iter()
+        .filter(|r| r[0] - imu_rows[0][0] < seconds)
         .map(|r| {
             let g = kitti.to_geodetic(&Vector3::new(r[1], r[2], r[3]));
             vinept::io::sensors::GnssFix {
-                stamp: ns(r[0]),
+                stamp: kitti_ns(r[0]),
                 status: vinept::io::sensors::FixStatus::Fix,
                 latitude: g.lat,
                 longitude: g.lon,
@@ -843,7 +852,14 @@ fn kittis_real_car_imu_and_gps_are_fused_with_the_default_configuration() {
         wheels: &[],
         observations: &[],
     };
-    let map = map_traverse(&Config::default(), mounts, camera, inputs, |_, _| {}).unwrap();
+    let map = map_traverse(config, mounts, camera, inputs, |_, _| {}).unwrap();
+    (map, meta.clone(), gps_rows, kitti)
+}
+
+#[test]
+fn kittis_real_car_imu_and_gps_are_fused_with_the_default_configuration() {
+    let (map, meta, gps_rows, kitti) = map_kitti(&Config::default(), f64::INFINITY);
+    let ns = kitti_ns;
     let report = &map.report.localization;
     assert_eq!(report.start, Some(StartOrientation::GravityCourse));
     let noise = report.imu_noise.as_ref().unwrap();
@@ -905,6 +921,31 @@ fn kittis_real_car_imu_and_gps_are_fused_with_the_default_configuration() {
     // estimated (2026-12-21): within 10 % of the first, and the heading target.
     assert!(rmse < 0.225, "horizontal RMSE {rmse} m");
     assert!(heading < 2.5, "heading RMSE {heading}°");
+}
+
+#[test]
+fn kittis_imu_taken_at_its_data_sheet_noise_leaves_out_good_fixes_and_says_why() {
+    // The messages' densities alone, nothing for what the real IMU does beyond them: its
+    // prediction is too sure, so the gate leaves out fixes the default keeps (all of them, above),
+    // and runs of them end by taking the fix, which the warning lays on the IMU's noise.
+    let mut config = Config::default();
+    config.imu.accelerometer_unmodelled_density = 0.0;
+    config.imu.gyroscope_unmodelled_density = 0.0;
+    let (map, ..) = map_kitti(&config, 300.0);
+    let report = &map.report.localization;
+    assert!(
+        report.gnss_rejected > 0 && report.gnss_gate_resets > 0,
+        "{} fixes left out, {} runs ended by taking the fix",
+        report.gnss_rejected,
+        report.gnss_gate_resets
+    );
+    let warnings = report.warnings(&config);
+    assert!(
+        warnings
+            .iter()
+            .any(|w| w.contains("the IMU is noisier than its model, [imu] *_unmodelled_density")),
+        "{warnings:#?}"
+    );
 }
 
 #[test]
