@@ -1,16 +1,20 @@
 //! `vinept diff`: what changed between two maps of one vineyard.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use vinept::config::Config;
+use vinept::geo::Datum;
+use vinept::io::tum::{read_tum, TumPose};
 use vinept::mapping::rows::RowParams;
-use vinept::output::diff_files::{write_diff, DiffInputs};
+use vinept::output::diff_files::{write_diff, DiffInputs, SightlineReport};
 use vinept::output::set::OutputSet;
-use vinept::seasons::diff::{diff, Change, DiffParams};
+use vinept::seasons::diff::{diff, Change, DiffParams, Side};
+use vinept::seasons::recording::look_along;
+use vinept::seasons::sightline::{SightParams, Verdict};
 use vinept::seasons::CLASSES;
 
-use super::args::{map_names, SeasonArgs};
+use super::args::{map_names, SeasonArgs, TopicArgs};
 
 /// What changed between two maps of one vineyard (two campaigns, or a survey and a campaign):
 /// each landmark unchanged, moved (farther than the two points' σ and [seasons] moved_min
@@ -18,6 +22,11 @@ use super::args::{map_names, SeasonArgs};
 /// offset is estimated first. Writes into DIR diff.geojson (a `change` property on every
 /// landmark), diff.csv, diff.png (row by row, the old map above the new with the changes
 /// marked) and run_report.json, as a set, and prints the counts.
+///
+/// A map holds what its campaign detected. With a campaign's recording, each landmark its map
+/// lacks on a stretch it mapped is looked for in its depth frames, along the camera's line of
+/// sight to the place; where a trunk or post stands there it is `unmapped` (that campaign's
+/// detector missed it), not removed or added.
 #[derive(clap::Args)]
 pub struct Args {
     /// The earlier map: a vinept map.geojson, or any GeoJSON of points with a class property
@@ -29,9 +38,86 @@ pub struct Args {
     out: PathBuf,
     #[command(flatten)]
     seasons: SeasonArgs,
+    /// The new campaign's recording (as `vinept map` read it): each removal is looked for in
+    /// its depth frames, placed by the trajectory.tum beside NEW and the camera latency of the
+    /// run_report.json there.
+    #[arg(long, value_name = "FILE")]
+    new_recording: Option<PathBuf>,
+    /// The old campaign's recording: each addition is looked for in it, placed by the
+    /// trajectory.tum beside OLD.
+    #[arg(long, value_name = "FILE")]
+    old_recording: Option<PathBuf>,
+    #[command(flatten)]
+    topics: TopicArgs,
+}
+
+/// A recording to look at, with the trajectory and the camera latency of its campaign's map.
+struct Recording {
+    side: Side,
+    path: PathBuf,
+    trajectory_path: PathBuf,
+    trajectory: Vec<TumPose>,
+    datum: Datum,
+    time_offset: f64,
+}
+
+impl Recording {
+    /// Everything a recording needs, checked before any work: the file, and the map folder's
+    /// trajectory with its datum.
+    fn check(side: Side, path: &Path, map: &Path) -> Result<Recording> {
+        if !path.is_file() {
+            bail!("{}: no such recording", path.display());
+        }
+        let folder = map.parent().unwrap_or(Path::new("."));
+        let trajectory_path = folder.join("trajectory.tum");
+        if !trajectory_path.is_file() {
+            bail!(
+                "{}: no trajectory.tum beside the map; a recording needs the map's folder as `vinept map` writes it",
+                trajectory_path.display()
+            );
+        }
+        let (datum, trajectory) = read_tum(&trajectory_path)?;
+        let Some(datum) = datum else {
+            bail!(
+                "{}: no datum line (`# vinept ENU datum …`): the trajectory's frame is unknown",
+                trajectory_path.display()
+            );
+        };
+        Ok(Recording {
+            side,
+            path: path.to_path_buf(),
+            time_offset: camera_time_offset(&folder.join("run_report.json"))?,
+            trajectory_path,
+            trajectory,
+            datum,
+        })
+    }
+}
+
+/// The camera latency the map run estimated (`mapping.calibration.camera_time_offset`), s; 0
+/// where it estimated none (the calibration switched off, or no run report).
+fn camera_time_offset(report: &Path) -> Result<f64> {
+    if !report.is_file() {
+        return Ok(0.0);
+    }
+    let text =
+        std::fs::read_to_string(report).with_context(|| format!("reading {}", report.display()))?;
+    let value: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", report.display()))?;
+    Ok(value
+        .pointer("/mapping/calibration/camera_time_offset/estimate")
+        .and_then(serde_json::Value::as_f64)
+        .unwrap_or(0.0))
 }
 
 pub fn run(config: &Config, args: Args) -> Result<()> {
+    let recordings = [
+        (Side::Old, &args.old_recording, &args.old),
+        (Side::New, &args.new_recording, &args.new),
+    ]
+    .into_iter()
+    .filter_map(|(side, path, map)| path.as_ref().map(|p| Recording::check(side, p, map)))
+    .collect::<Result<Vec<_>>>()?;
     let set = OutputSet::begin(&args.out)?;
     let maps = args
         .seasons
@@ -48,13 +134,71 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         align: maps.align,
     };
     let (old, new) = (&maps.maps[0], &maps.maps[1]);
-    let found = diff(old, new, &params).with_context(|| {
+    let mut found = diff(old, new, &params).with_context(|| {
         format!(
             "the datum offset of {} to {}",
             args.new.display(),
             args.old.display()
         )
     })?;
+    let sight = sight_params(config);
+    let overrides = args.topics.overrides(config);
+    let (mut sightlines, mut looks) = (Vec::new(), Vec::new());
+    for r in &recordings {
+        // A window twice its half-width from a landmark of the campaign's own map would see that
+        // landmark.
+        let (entries, places) = found.sight_places(r.side, old, new, 2.0 * sight.half_width);
+        // The campaign's trajectory into the frame the maps are compared in: the old map's
+        // datum, and for the new campaign the shift its map was given.
+        let shift = match (r.side, &found.alignment) {
+            (Side::New, Some(a)) => a.offset().push(0.0),
+            _ => nalgebra::Vector3::zeros(),
+        };
+        let trajectory: Vec<TumPose> = r
+            .trajectory
+            .iter()
+            .map(|p| TumPose {
+                position: maps.datum.to_enu(&r.datum.to_geodetic(&p.position)) + shift,
+                ..p.clone()
+            })
+            .collect();
+        let looked = look_along(
+            config,
+            &r.path,
+            &overrides,
+            &trajectory,
+            r.time_offset,
+            &places,
+            &sight,
+        )
+        .with_context(|| format!("looking at {}", r.path.display()))?;
+        let verdicts = |v| {
+            looked
+                .sightings
+                .iter()
+                .filter(|s| s.verdict(&sight) == v)
+                .count()
+        };
+        sightlines.push(SightlineReport {
+            campaign: match r.side {
+                Side::Old => "old",
+                Side::New => "new",
+            },
+            recording: r.path.clone(),
+            trajectory: r.trajectory_path.clone(),
+            camera_time_offset: r.time_offset,
+            camera_mount: looked.mount,
+            frames: looked.frames,
+            frames_looked_at: looked.frames_looked_at,
+            places: places.len(),
+            standing: verdicts(Verdict::Standing),
+            clear: verdicts(Verdict::Clear),
+            unseen: verdicts(Verdict::Unseen),
+            params: sight,
+        });
+        looks.push((r.side, entries, looked.sightings));
+    }
+    found.take_sightings(&looks, &sight);
     let names = map_names(&[args.old.clone(), args.new.clone()]);
     let inputs = DiffInputs {
         old_path: &args.old,
@@ -64,6 +208,7 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         old,
         new,
         datum: &maps.datum,
+        sightlines: &sightlines,
     };
     let files = write_diff(set.dir(), &inputs, &found, &params)?;
     let files: Vec<PathBuf> = files.iter().map(|f| set.final_path(f)).collect();
@@ -82,21 +227,40 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
         ),
         None => println!("  datums taken as they are (--no-align)"),
     }
-    println!("  class  unchanged  moved  removed  added  outside");
+    for s in &sightlines {
+        println!(
+            "  looked along {} of the {} campaign's sight lines in {} of its {} frames (camera latency {:.3} s): {} standing (unmapped), {} clear, {} unseen",
+            s.places, s.campaign, s.frames_looked_at, s.frames, s.camera_time_offset, s.standing, s.clear, s.unseen
+        );
+    }
+    println!("  class  unchanged  moved  removed  added  outside  unmapped");
     for class in CLASSES {
         let n = |c| found.count(class, c);
         println!(
-            "  {:<5}  {:>9}  {:>5}  {:>7}  {:>5}  {:>7}",
+            "  {:<5}  {:>9}  {:>5}  {:>7}  {:>5}  {:>7}  {:>8}",
             class.name(),
             n(Change::Unchanged),
             n(Change::Moved),
             n(Change::Removed),
             n(Change::Added),
-            n(Change::Outside)
+            n(Change::Outside),
+            n(Change::Unmapped)
         );
     }
     for f in &files {
         println!("  wrote {}", f.display());
     }
     Ok(())
+}
+
+fn sight_params(config: &Config) -> SightParams {
+    let s = &config.seasons;
+    SightParams {
+        heights: (s.sight_heights[0], s.sight_heights[1]),
+        half_width: s.sight_half_width,
+        range_tolerance: s.sight_range_tolerance,
+        max_range: s.sight_max_range,
+        min_frames: s.sight_min_frames,
+        standing_share: s.sight_standing_share,
+    }
 }

@@ -325,6 +325,13 @@ pub struct Seasons {
     pub align_tolerance: f64,
     pub align_min_support: usize,
     pub default_sigma: f64,
+    /// `vinept diff --old-recording/--new-recording`: the sight lines to the places a map lacks.
+    pub sight_heights: [f64; 2],
+    pub sight_half_width: f64,
+    pub sight_range_tolerance: f64,
+    pub sight_max_range: f64,
+    pub sight_min_frames: u32,
+    pub sight_standing_share: f64,
 }
 
 /// `vinept localize`: association with a prior map, the start, degraded GNSS, change hints.
@@ -732,6 +739,12 @@ impl Config {
             ("seasons.max_offset", self.seasons.max_offset),
             ("seasons.align_tolerance", self.seasons.align_tolerance),
             ("seasons.default_sigma", self.seasons.default_sigma),
+            ("seasons.sight_half_width", self.seasons.sight_half_width),
+            (
+                "seasons.sight_range_tolerance",
+                self.seasons.sight_range_tolerance,
+            ),
+            ("seasons.sight_max_range", self.seasons.sight_max_range),
             ("localize.map_sigma", self.localize.map_sigma),
             ("localize.model_sigma", self.localize.model_sigma),
             ("localize.height_sigma", self.localize.height_sigma),
@@ -803,6 +816,25 @@ impl Config {
             "seasons.moved_probability",
             self.seasons.moved_probability.to_string(),
             "must be in (0, 1)",
+        )?;
+        let [low, high] = self.seasons.sight_heights;
+        check(
+            low.is_finite() && high.is_finite() && low >= 0.0 && low < high,
+            "seasons.sight_heights",
+            format!("{:?}", self.seasons.sight_heights),
+            "must be [low, high] with 0 ≤ low < high",
+        )?;
+        check(
+            self.seasons.sight_standing_share > 0.0 && self.seasons.sight_standing_share <= 1.0,
+            "seasons.sight_standing_share",
+            self.seasons.sight_standing_share.to_string(),
+            "must be in (0, 1]",
+        )?;
+        check(
+            self.seasons.sight_min_frames >= 1,
+            "seasons.sight_min_frames",
+            self.seasons.sight_min_frames.to_string(),
+            "must be at least 1",
         )?;
         check(
             self.seasons.align_min_support >= 2,

@@ -8,7 +8,7 @@ use serde::Serialize;
 
 use super::EvalError;
 use crate::geo::Datum;
-use crate::io::tum::TumPose;
+use crate::io::tum::{pose_at, TumPose};
 use crate::stats::quantile;
 
 /// Absolute position errors, m, over the estimate's poses inside the reference's time span.
@@ -50,19 +50,10 @@ pub fn trajectory_error(
     };
     let (mut horizontal, mut vertical2, mut heading2, mut outside) = (Vec::new(), 0.0, 0.0, 0);
     for pose in estimate {
-        let i = reference.partition_point(|r| r.time <= pose.time);
-        if i == 0 || i == reference.len() && reference[i - 1].time < pose.time {
+        let Some((truth, rotation)) = pose_at(reference, pose.time) else {
             outside += 1;
             continue;
-        }
-        let (a, b) = if i == reference.len() {
-            (&reference[i - 2], &reference[i - 1])
-        } else {
-            (&reference[i - 1], &reference[i])
         };
-        let s = (pose.time - a.time) / (b.time - a.time);
-        let truth = a.position.lerp(&b.position, s);
-        let rotation = a.rotation.slerp(&b.rotation, s);
         let e = to_reference(&pose.position) - truth;
         horizontal.push(e.xy().norm());
         vertical2 += e.z * e.z;

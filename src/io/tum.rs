@@ -42,6 +42,26 @@ pub struct TumPose {
     pub rotation: UnitQuaternion<f64>,
 }
 
+/// The pose at `time`, interpolated linearly (the position) and spherically (the rotation)
+/// between the poses on either side of it; None outside the poses' time span. `poses` are in
+/// increasing time.
+pub fn pose_at(poses: &[TumPose], time: f64) -> Option<(Vector3<f64>, UnitQuaternion<f64>)> {
+    let i = poses.partition_point(|p| p.time <= time);
+    if i == 0 || i == poses.len() && poses[i - 1].time < time {
+        return None;
+    }
+    let (a, b) = if i == poses.len() {
+        (&poses[i.checked_sub(2)?], &poses[i - 1])
+    } else {
+        (&poses[i - 1], &poses[i])
+    };
+    let s = (time - a.time) / (b.time - a.time);
+    Some((
+        a.position.lerp(&b.position, s),
+        a.rotation.slerp(&b.rotation, s),
+    ))
+}
+
 #[derive(Debug, thiserror::Error)]
 pub enum TumError {
     #[error("{path}")]

@@ -1,6 +1,7 @@
 //! A change report ([`crate::seasons::diff`]) as files: `diff.geojson` (every landmark of both
 //! maps as a point where it stands now, with a `change` property: unchanged, moved, removed,
-//! added, outside), `diff.csv` (the same as a table), `diff.png` (row by row, the old map's strip
+//! added, outside, unmapped; and what a recording's depth showed at the place of one a map
+//! lacks, `sight_standing`, `sight_clear`, `sight_hidden` frames), `diff.csv` (the same as a table), `diff.png` (row by row, the old map's strip
 //! above the new one's with the changes marked, [`super::diff_strip`]) and `run_report.json`
 //! (the datum offset, the counts by class and by row, the parameters). Identical input gives
 //! identical bytes.
@@ -25,7 +26,7 @@ use crate::seasons::{SeasonLandmark, CLASSES};
 pub const DIFF_GEOJSON: &str = "diff.geojson";
 pub const DIFF_CSV: &str = "diff.csv";
 
-pub const DIFF_CSV_HEADER: [&str; 13] = [
+pub const DIFF_CSV_HEADER: [&str; 16] = [
     "change",
     "class",
     "row",
@@ -39,6 +40,9 @@ pub const DIFF_CSV_HEADER: [&str; 13] = [
     "old_north",
     "distance_m",
     "mahalanobis2",
+    "sight_standing",
+    "sight_clear",
+    "sight_hidden",
 ];
 
 /// The two maps compared, in the diff's ENU frame (the old map's datum).
@@ -51,6 +55,28 @@ pub struct DiffInputs<'a> {
     pub old: &'a [SeasonLandmark],
     pub new: &'a [SeasonLandmark],
     pub datum: &'a Datum,
+    /// The recordings looked at for the landmarks a map lacks.
+    pub sightlines: &'a [SightlineReport],
+}
+
+/// One recording looked at ([`crate::seasons::recording`]), for the run report.
+#[derive(Clone, Debug, Serialize)]
+pub struct SightlineReport {
+    /// Whose recording: "old" (looked at for the additions) or "new" (the removals).
+    pub campaign: &'static str,
+    pub recording: PathBuf,
+    pub trajectory: PathBuf,
+    /// s, as its map run estimated it.
+    pub camera_time_offset: f64,
+    pub camera_mount: crate::io::transforms::ExtrinsicSource,
+    pub frames: u64,
+    pub frames_looked_at: u64,
+    /// Places looked for, and what the frames said of them.
+    pub places: usize,
+    pub standing: usize,
+    pub clear: usize,
+    pub unseen: usize,
+    pub params: crate::seasons::sightline::SightParams,
 }
 
 #[derive(Serialize)]
@@ -67,6 +93,7 @@ struct Report<'a> {
     moved: crate::seasons::MoveTest,
     coverage: f64,
     lateral: f64,
+    sightlines: &'a [SightlineReport],
 }
 
 /// 0.1 mm, as the map's own files.
@@ -81,12 +108,7 @@ impl DiffInputs<'_> {
 
     /// The entry's point now, with the height of the map point it comes from.
     fn geodetic(&self, e: &DiffEntry) -> crate::geo::Geodetic {
-        let up = e
-            .new
-            .map(|j| self.new[j].enu.z)
-            .or(e.old.map(|i| self.old[i].enu.z))
-            .unwrap_or(0.0);
-        self.datum.to_geodetic(&e.position().push(up))
+        self.datum.to_geodetic(&e.place(self.old, self.new))
     }
 }
 
@@ -119,6 +141,15 @@ pub fn write_diff(
             }
             if let Some(m) = e.mahalanobis {
                 properties.insert("mahalanobis2".into(), JsonValue::from(tenth_mm(m)));
+            }
+            if let Some(seen) = e.sightings {
+                for (key, n) in [
+                    ("sight_standing", seen.standing),
+                    ("sight_clear", seen.clear),
+                    ("sight_hidden", seen.hidden),
+                ] {
+                    properties.insert(key.into(), JsonValue::from(n));
+                }
             }
             if let (Change::Moved, Some(from)) = (e.change, e.old_xy) {
                 let up = e.old.map_or(0.0, |i| inputs.old[i].enu.z);
@@ -164,6 +195,9 @@ pub fn write_diff(
             text(old.map(|o| mm(o.y))),
             text(e.distance.map(mm)),
             text(e.mahalanobis.map(mm)),
+            text(e.sightings.map(|s| s.standing.to_string())),
+            text(e.sightings.map(|s| s.clear.to_string())),
+            text(e.sightings.map(|s| s.hidden.to_string())),
         ]
     });
     let csv_path = dir.join(DIFF_CSV);
@@ -206,6 +240,7 @@ pub fn write_diff(
         moved: params.moved,
         coverage: params.coverage,
         lateral: params.lateral,
+        sightlines: inputs.sightlines,
     };
 
     let mut written = write_files_atomic(vec![

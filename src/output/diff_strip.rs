@@ -22,6 +22,7 @@ pub const DIFF_PNG: &str = "diff.png";
 const REMOVED: [u8; 3] = [214, 39, 40];
 const ADDED: [u8; 3] = [44, 160, 44];
 const MOVED: [u8; 3] = [148, 103, 189];
+const UNMAPPED: [u8; 3] = [150, 150, 150];
 const LINE: RGBColor = RGBColor(190, 190, 190);
 // Layout, pixels.
 const TITLE_H: i32 = 50;
@@ -167,12 +168,12 @@ fn draw<DB: DrawingBackend>(
                 (
                     e.old_xy,
                     y_old,
-                    matches!(e.change, Change::Removed | Change::Moved),
+                    matches!(e.change, Change::Removed | Change::Moved | Change::Unmapped),
                 ),
                 (
                     e.new_xy,
                     y_new,
-                    matches!(e.change, Change::Added | Change::Moved),
+                    matches!(e.change, Change::Added | Change::Moved | Change::Unmapped),
                 ),
             ] {
                 let Some(p) = point else { continue };
@@ -190,6 +191,7 @@ fn draw<DB: DrawingBackend>(
                     let colour = match e.change {
                         Change::Removed => REMOVED,
                         Change::Added => ADDED,
+                        Change::Unmapped => UNMAPPED,
                         _ => MOVED,
                     };
                     marks.push(Mark {

@@ -9,17 +9,22 @@
 //!    Else it is **outside** (a stretch one of the campaigns never faced), neither a change nor a
 //!    confirmation.
 //!
+//! 4. With a campaign's recording ([`super::sightline`]), a landmark its map lacks is looked for
+//!    in its depth frames: where a trunk or post stands at the place, it is **unmapped** (that
+//!    campaign's detector missed it), not removed or added.
+//!
 //! The rows are found on both maps together ([`crate::mapping::rows`]), so the row numbers of a
 //! change report are the same for both maps.
 //!
-//! A map holds what its campaign detected, so a trunk the new campaign missed among the leaves
-//! is, to the maps, a removed vine: the change report is what the two maps say, and its false
-//! changes on two campaigns of an unchanged vineyard are measured (docs/results.md).
+//! A map holds what its campaign detected, so without its recording a trunk the new campaign
+//! missed among the leaves is, to the maps, a removed vine; the false changes of both ways on
+//! campaigns of an unchanged vineyard are measured (docs/results.md).
 
-use nalgebra::Vector2;
+use nalgebra::{Vector2, Vector3};
 use serde::Serialize;
 
 use super::align::{align, shifted, AlignError, AlignParams, Alignment};
+use super::sightline::{SightParams, Sightings, Verdict};
 use super::{associate, ClassGates, MoveTest, SeasonLandmark};
 use crate::landmarks::LandmarkClass;
 use crate::mapping::rows::{assign_rows, RowParams};
@@ -47,15 +52,19 @@ pub enum Change {
     Added,
     /// In one map, on a stretch the other did not map.
     Outside,
+    /// In one map only, where the other campaign's depth frames show a trunk or post standing:
+    /// that campaign's detector missed it.
+    Unmapped,
 }
 
 impl Change {
-    pub const ALL: [Change; 5] = [
+    pub const ALL: [Change; 6] = [
         Change::Unchanged,
         Change::Moved,
         Change::Removed,
         Change::Added,
         Change::Outside,
+        Change::Unmapped,
     ];
 
     pub fn name(self) -> &'static str {
@@ -65,6 +74,7 @@ impl Change {
             Change::Removed => "removed",
             Change::Added => "added",
             Change::Outside => "outside",
+            Change::Unmapped => "unmapped",
         }
     }
 }
@@ -85,6 +95,8 @@ pub struct DiffEntry {
     /// distance.
     pub distance: Option<f64>,
     pub mahalanobis: Option<f64>,
+    /// What the recording of the campaign whose map lacks it saw at its place, when looked at.
+    pub sightings: Option<Sightings>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -98,12 +110,30 @@ pub struct Diff {
     pub entries: Vec<DiffEntry>,
 }
 
+/// The two campaigns compared.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Side {
+    Old,
+    New,
+}
+
 impl DiffEntry {
     /// Where it stands now (the new map's point), else where it stood.
     pub fn position(&self) -> Vector2<f64> {
         self.new_xy
             .or(self.old_xy)
             .expect("every entry has a point")
+    }
+
+    /// [`Self::position`] with the height of the map point it comes from (`old`, `new`: the
+    /// maps compared).
+    pub fn place(&self, old: &[SeasonLandmark], new: &[SeasonLandmark]) -> Vector3<f64> {
+        let up = self
+            .new
+            .map(|j| new[j].enu.z)
+            .or(self.old.map(|i| old[i].enu.z))
+            .unwrap_or(0.0);
+        self.position().push(up)
     }
 }
 
@@ -114,6 +144,118 @@ impl Diff {
             .iter()
             .filter(|e| e.class == class && e.change == change)
             .count()
+    }
+
+    /// The entries whose place the campaign of `side` should show if the maps are right, and
+    /// where on its own map it has nothing (for the new campaign the removals and the old
+    /// points of the moves, for the old campaign the additions and the new points of the
+    /// moves), with those places (the map point's height). A place with a landmark of that
+    /// campaign's own map within `clearance` is left out: its window would see that one.
+    pub fn sight_places(
+        &self,
+        side: Side,
+        old: &[SeasonLandmark],
+        new: &[SeasonLandmark],
+        clearance: f64,
+    ) -> (Vec<usize>, Vec<Vector3<f64>>) {
+        let (wanted, own): (Change, Vec<Vector2<f64>>) = match side {
+            Side::New => (
+                Change::Removed,
+                self.entries.iter().filter_map(|e| e.new_xy).collect(),
+            ),
+            Side::Old => (
+                Change::Added,
+                self.entries.iter().filter_map(|e| e.old_xy).collect(),
+            ),
+        };
+        let mut entries = Vec::new();
+        let mut places = Vec::new();
+        for (i, e) in self.entries.iter().enumerate() {
+            if e.change != wanted && e.change != Change::Moved {
+                continue;
+            }
+            let place = match (side, e.old) {
+                (Side::New, Some(o)) => old[o].enu,
+                _ => e.place(old, new),
+            };
+            if own.iter().all(|q| (q - place.xy()).norm() > clearance) {
+                entries.push(i);
+                places.push(place);
+            }
+        }
+        (entries, places)
+    }
+
+    /// Takes what each campaign's depth frames saw at the places of its entries (from
+    /// [`Self::sight_places`]). A removal or an addition whose place has a trunk or post
+    /// standing is unmapped. A move whose old place still has one standing in the new
+    /// campaign, or whose new place had one in the old campaign, paired two landmarks: it is
+    /// split into the old point (unmapped where it still stands, else removed) and the new
+    /// point (unmapped where it stood before, else added).
+    pub fn take_sightings(
+        &mut self,
+        looked: &[(Side, Vec<usize>, Vec<Sightings>)],
+        params: &SightParams,
+    ) {
+        let n = self.entries.len();
+        let (mut by_new, mut by_old) = (vec![None; n], vec![None; n]);
+        for (side, entries, sightings) in looked {
+            let slot = match side {
+                Side::New => &mut by_new,
+                Side::Old => &mut by_old,
+            };
+            for (&i, seen) in entries.iter().zip(sightings) {
+                slot[i] = Some(*seen);
+            }
+        }
+        let standing =
+            |s: Option<Sightings>| s.is_some_and(|s| s.verdict(params) == Verdict::Standing);
+        for i in 0..n {
+            let e = self.entries[i];
+            match e.change {
+                Change::Removed | Change::Added => {
+                    let seen = if e.change == Change::Removed {
+                        by_new[i]
+                    } else {
+                        by_old[i]
+                    };
+                    let entry = &mut self.entries[i];
+                    entry.sightings = seen;
+                    if standing(seen) {
+                        entry.change = Change::Unmapped;
+                    }
+                }
+                Change::Moved if standing(by_new[i]) || standing(by_old[i]) => {
+                    let unmapped_or = |seen, otherwise| {
+                        if standing(seen) {
+                            Change::Unmapped
+                        } else {
+                            otherwise
+                        }
+                    };
+                    self.entries[i] = DiffEntry {
+                        change: unmapped_or(by_new[i], Change::Removed),
+                        new: None,
+                        new_xy: None,
+                        distance: None,
+                        mahalanobis: None,
+                        sightings: by_new[i],
+                        ..e
+                    };
+                    self.entries.push(DiffEntry {
+                        change: unmapped_or(by_old[i], Change::Added),
+                        old: None,
+                        old_xy: None,
+                        distance: None,
+                        mahalanobis: None,
+                        sightings: by_old[i],
+                        ..e
+                    });
+                }
+                Change::Moved => self.entries[i].sightings = by_new[i].or(by_old[i]),
+                _ => {}
+            }
+        }
     }
 }
 
@@ -181,6 +323,7 @@ pub fn diff(
                     new_xy: Some(new[j].xy()),
                     distance: Some(distance),
                     mahalanobis: Some(mahalanobis),
+                    sightings: None,
                 }
             }
             None => DiffEntry {
@@ -197,6 +340,7 @@ pub fn diff(
                 new_xy: None,
                 distance: None,
                 mahalanobis: None,
+                sightings: None,
             },
         };
         entries.push(entry);
@@ -216,6 +360,7 @@ pub fn diff(
             new_xy: Some(b.xy()),
             distance: None,
             mahalanobis: None,
+            sightings: None,
         });
     }
     Ok(Diff {
@@ -327,5 +472,86 @@ mod tests {
         let unaligned = diff(&old, &new, &params(None)).unwrap();
         assert_eq!(unaligned.count(Pole, Change::Moved), 4);
         assert_eq!(unaligned.count(Trunk, Change::Unchanged), 0);
+    }
+
+    #[test]
+    fn sightings_make_a_missed_landmark_unmapped_and_split_a_move_that_paired_two() {
+        let old = row();
+        // Vine 7 and vine 12 missing from the new map, post 101 paired 0.5 m north of where it
+        // was (0.71 m from vines 5 and 6).
+        let mut new: Vec<SeasonLandmark> = row()
+            .into_iter()
+            .filter(|l| l.id != 7 && l.id != 12)
+            .collect();
+        for l in &mut new {
+            if l.id == 101 {
+                l.enu.y += 0.5;
+            }
+        }
+        // A post 0.2 m from vine 3's place, which the old map has as vine 3 alone.
+        new.push(landmark(300, Pole, 3.2, 0.0));
+        let mut d = diff(&old, &new, &params(None)).unwrap();
+        assert_eq!(by_id(&d, &old, &new, Change::Removed), [7, 12]);
+        assert_eq!(by_id(&d, &old, &new, Change::Moved), [101]);
+        assert_eq!(by_id(&d, &old, &new, Change::Added), [300]);
+        let sight = SightParams {
+            heights: (0.05, 0.35),
+            half_width: 0.15,
+            range_tolerance: 0.15,
+            max_range: 5.0,
+            min_frames: 5,
+            standing_share: 0.2,
+        };
+        // The new campaign is looked at for the removals and the move's old place (5.5 m, the
+        // old map lists its posts after its trunks); the
+        // old one for the addition and the move's new place (6.0 m), but 300 stands 0.2 m from
+        // vine 3 of the old map, within the 0.3 m clearance: not looked at.
+        let (new_entries, new_places) = d.sight_places(Side::New, &old, &new, 0.3);
+        let at = |places: &[Vector3<f64>]| -> Vec<f64> { places.iter().map(|p| p.x).collect() };
+        assert_eq!(at(&new_places), [7.0, 12.0, 5.5]);
+        let (old_entries, old_places) = d.sight_places(Side::Old, &old, &new, 0.3);
+        assert_eq!(at(&old_places), [5.5]);
+        assert_eq!(old_places[0].y, 0.5);
+        let seen = |standing, clear| Sightings {
+            standing,
+            clear,
+            hidden: 0,
+            no_return: 0,
+        };
+        // Vine 7 still stands (10 of 40 frames: the 0.2 share), vine 12 is gone (4 of 40), the
+        // post still stands at its old place; nothing stood at its new place before.
+        d.take_sightings(
+            &[
+                (
+                    Side::New,
+                    new_entries,
+                    vec![seen(10, 30), seen(4, 36), seen(30, 2)],
+                ),
+                (Side::Old, old_entries, vec![seen(0, 40)]),
+            ],
+            &sight,
+        );
+        assert_eq!(by_id(&d, &old, &new, Change::Removed), [12]);
+        assert_eq!(by_id(&d, &old, &new, Change::Unmapped), [7, 101]);
+        assert_eq!(by_id(&d, &old, &new, Change::Added), [300, 101]);
+        assert_eq!(by_id(&d, &old, &new, Change::Moved), Vec::<u64>::new());
+        let split: Vec<&DiffEntry> = d
+            .entries
+            .iter()
+            .filter(|e| {
+                e.old.map(|i| old[i].id) == Some(101) || e.new.map(|j| new[j].id) == Some(101)
+            })
+            .collect();
+        assert_eq!(split.len(), 2);
+        assert_eq!(
+            (split[0].old_xy, split[0].new_xy),
+            (Some(Vector2::new(5.5, 0.0)), None)
+        );
+        assert_eq!(
+            (split[1].old_xy, split[1].new_xy),
+            (None, Some(Vector2::new(5.5, 0.5)))
+        );
+        assert_eq!(split[0].sightings, Some(seen(30, 2)));
+        assert_eq!(split[1].sightings, Some(seen(0, 40)));
     }
 }

@@ -9,6 +9,8 @@
 pub mod align;
 pub mod diff;
 pub mod merge;
+pub mod recording;
+pub mod sightline;
 
 use nalgebra::{Vector2, Vector3};
 

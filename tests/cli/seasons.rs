@@ -1,11 +1,12 @@
 //! `vinept diff`, `vinept eval changes` and `vinept merge` end to end on two hand-made maps of
-//! one row: every change, id and count below is worked by hand.
+//! one row: every change, id and count below is worked by hand; and `vinept diff` with a
+//! recording the simulator made, against the changes its truth sidecar lists.
 
 use std::path::{Path, PathBuf};
 
 use crate::common;
 
-use common::{text, vinept};
+use common::{text, tiny_campaign, vinept};
 use serde_json::{json, Value};
 use vinept::geo::{Datum, Geodetic};
 
@@ -262,4 +263,188 @@ fn merge_fuses_two_seasons_and_says_who_saw_what() {
             "{name}"
         );
     }
+}
+
+/// Features of `(id, class, ENU)` in the frame of `datum`, as a map.geojson without σ.
+fn write_points(path: &Path, datum: &Datum, points: &[(u64, String, [f64; 3])]) {
+    let features: Vec<Value> = points
+        .iter()
+        .map(|(id, class, enu)| {
+            let g = datum.to_geodetic(&nalgebra::Vector3::from(*enu));
+            json!({"type": "Feature",
+                   "geometry": {"type": "Point", "coordinates": [g.lon, g.lat, g.alt]},
+                   "properties": {"id": id, "class": class}})
+        })
+        .collect();
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    std::fs::write(
+        path,
+        json!({"type": "FeatureCollection", "features": features}).to_string(),
+    )
+    .unwrap();
+}
+
+#[test]
+fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = |name: &str| dir.path().join(name).to_string_lossy().into_owned();
+    // A dormant campaign of 5 s, exact sensors, in which the simulator took out two vines and
+    // reset a post 0.5 m away.
+    let plain = tiny_campaign(dir.path(), "after", "march", 5.0);
+    let campaign = out("after.toml");
+    std::fs::write(
+        &campaign,
+        format!(
+            "{}[errors]\npreset = \"ideal\"\n[changes]\nvines_removed = 2\nposts_moved = 1\npost_move_m = 0.5\nposts_added = 0\nwithin_m = 8.0\n",
+            std::fs::read_to_string(&plain).unwrap()
+        ),
+    )
+    .unwrap();
+    let run = vinept(&["simulate", &campaign, "--out", &out("after.mcap")]);
+    assert!(run.status.success(), "{}", text(&run));
+    let json_of = |name: &str| -> Value {
+        serde_json::from_str(&std::fs::read_to_string(out(name)).unwrap()).unwrap()
+    };
+    let truth = json_of("after_truth.json");
+    let datum: Datum = Datum(serde_json::from_value(truth["datum"].clone()).unwrap());
+    let enu = |v: &Value| -> [f64; 3] {
+        let a = v.as_array().unwrap();
+        [0, 1, 2].map(|k| a[k].as_f64().unwrap())
+    };
+    // The vineyard now, exactly, and how often the camera saw each landmark.
+    let seen: std::collections::BTreeMap<u64, u64> = json_of("after_gt.geojson")["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            (
+                f["properties"]["id"].as_u64().unwrap(),
+                f["properties"]["frames_visible"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    let now: Vec<(u64, String, [f64; 3])> = json_of("after_gt_exact.geojson")["features"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| {
+            let c = &f["geometry"]["coordinates"];
+            let g = Geodetic {
+                lon: c[0].as_f64().unwrap(),
+                lat: c[1].as_f64().unwrap(),
+                alt: c[2].as_f64().unwrap(),
+            };
+            let p = datum.to_enu(&g);
+            (
+                f["properties"]["id"].as_u64().unwrap(),
+                f["properties"]["class"].as_str().unwrap().to_string(),
+                [p.x, p.y, p.z],
+            )
+        })
+        .collect();
+    let changes = &truth["changes"];
+    let removed: Vec<u64> = changes["removed"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["id"].as_u64().unwrap())
+        .collect();
+    let moved = &changes["moved"][0];
+    let moved_id = moved["id"].as_u64().unwrap();
+    // The old map: the vineyard before, from the sidecar (the vines back, the post where it was).
+    let mut before: Vec<(u64, String, [f64; 3])> = now
+        .iter()
+        .map(|(id, class, p)| {
+            let p = if *id == moved_id {
+                enu(&moved["from_enu"])
+            } else {
+                *p
+            };
+            (*id, class.clone(), p)
+        })
+        .collect();
+    for c in changes["removed"].as_array().unwrap() {
+        before.push((
+            c["id"].as_u64().unwrap(),
+            "trunk".into(),
+            enu(&c["base_enu"]),
+        ));
+    }
+    // The new map: the vineyard now less the trunk the camera saw longest, as a detector that
+    // missed it would leave it, beside the campaign's trajectory.
+    let missed = now
+        .iter()
+        .filter(|(id, class, _)| class == "trunk" && !removed.contains(id))
+        .max_by_key(|(id, ..)| (seen[id], std::cmp::Reverse(*id)))
+        .unwrap()
+        .0;
+    let mapped: Vec<_> = now
+        .iter()
+        .filter(|(id, ..)| *id != missed)
+        .cloned()
+        .collect();
+    let (old, new) = (out("before/map.geojson"), out("now/map.geojson"));
+    write_points(Path::new(&old), &datum, &before);
+    write_points(Path::new(&new), &datum, &mapped);
+
+    // Without the trajectory beside the new map, the recording cannot be placed: said before
+    // any work, nothing written.
+    let o = vinept(&[
+        "diff",
+        &old,
+        &new,
+        "--new-recording",
+        &out("after.mcap"),
+        "--no-align",
+        "--out",
+        &out("d0"),
+    ]);
+    assert!(!o.status.success());
+    assert!(
+        text(&o).contains("now/trajectory.tum: no trajectory.tum beside the map"),
+        "{}",
+        text(&o)
+    );
+    assert!(!dir.path().join("d0").exists());
+
+    std::fs::copy(out("after_trajectory.tum"), out("now/trajectory.tum")).unwrap();
+    let o = vinept(&[
+        "diff",
+        &old,
+        &new,
+        "--new-recording",
+        &out("after.mcap"),
+        "--no-align",
+        "--out",
+        &out("d"),
+    ]);
+    assert!(o.status.success(), "{}", text(&o));
+    let csv = std::fs::read_to_string(out("d/diff.csv")).unwrap();
+    let of = |change: &str| -> Vec<u64> {
+        let mut ids: Vec<u64> = csv
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').collect::<Vec<_>>())
+            .filter(|f| f[0] == change)
+            .map(|f| f[3].parse().unwrap())
+            .collect();
+        ids.sort_unstable();
+        ids
+    };
+    let mut taken_out = removed.clone();
+    taken_out.sort_unstable();
+    // The trunk still stands: unmapped, not removed; the vines taken out stay removed; the post's
+    // old place is empty, so it moved.
+    assert_eq!(of("unmapped"), [missed], "{csv}");
+    assert_eq!(of("removed"), taken_out, "{csv}");
+    assert_eq!(of("moved"), [moved_id], "{csv}");
+    let report = json_of("d/run_report.json");
+    let looked = &report["sightlines"][0];
+    assert_eq!(looked["campaign"], "new");
+    assert_eq!(
+        looked["places"], 4,
+        "the two vines, the trunk, the post's old place"
+    );
+    assert_eq!(looked["standing"], 1);
+    assert_eq!(report["counts"]["trunk"]["unmapped"], 1);
 }

@@ -1,0 +1,141 @@
+//! A campaign's recording looked at again, along the sight lines to places its map lacks
+//! ([`super::sightline`]): the camera's pose at each colour frame from the campaign's own
+//! trajectory (`trajectory.tum` of its map), its mount from the recording's static transforms
+//! (else the configuration's), and only the frames with a place in view decoded.
+
+use std::collections::BTreeMap;
+use std::ops::ControlFlow;
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Translation3, Vector3};
+
+use super::sightline::{in_view, sight, SightParams, Sightings};
+use crate::config::Config;
+use crate::io::sensors::CameraIntrinsics;
+use crate::io::stream::{sensor_events_of, FrameFilter, SensorEvent};
+use crate::io::transforms::{extrinsic, ExtrinsicSource, TransformTree};
+use crate::io::tum::{pose_at, TumPose};
+use crate::io::{assign_roles, Campaign, Role};
+use crate::pipeline::{camera_topics, PipelineError};
+
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    #[error(transparent)]
+    Pipeline(#[from] PipelineError),
+    #[error("{path}: no camera info on {topic}: the depth cannot be projected")]
+    NoIntrinsics { path: PathBuf, topic: String },
+}
+
+/// What looking along the sight lines found.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Looked {
+    /// Per place, in the order given.
+    pub sightings: Vec<Sightings>,
+    /// Colour frames in the recording, and those decoded (a place in view, inside the
+    /// trajectory's time span).
+    pub frames: u64,
+    pub frames_looked_at: u64,
+    /// Where the camera's mount came from.
+    pub mount: ExtrinsicSource,
+}
+
+/// Looks at `places` (map points, in the frame of `trajectory`: base_link's poses, s) in the
+/// depth frames of `recording`. A colour frame stamped t shows the scene at t − `time_offset`
+/// (the camera's latency, as the map run estimated it).
+pub fn look_along(
+    config: &Config,
+    recording: &Path,
+    overrides: &BTreeMap<Role, String>,
+    trajectory: &[TumPose],
+    time_offset: f64,
+    places: &[Vector3<f64>],
+    params: &SightParams,
+) -> Result<Looked, RecordingError> {
+    let camera = camera_topics(config, recording, overrides)?;
+    let open = || Campaign::open_with(recording, &config.input.read_limits());
+    let options = config.input.stream();
+
+    // First the stamps, the intrinsics and the mount, no image decoded.
+    let mut campaign = open().map_err(PipelineError::from)?;
+    let all_roles =
+        assign_roles(&campaign.topics(), overrides).map_err(|source| PipelineError::Roles {
+            path: recording.to_path_buf(),
+            source,
+        })?;
+    let mut header_roles = camera.roles.clone();
+    header_roles.remove(&Role::Depth);
+    if let Some(topic) = all_roles.get(&Role::StaticTf) {
+        header_roles.insert(Role::StaticTf, topic.clone());
+    }
+    let (mut stamps, mut intrinsics, mut tree) = (Vec::new(), None, TransformTree::default());
+    sensor_events_of(
+        &mut campaign,
+        &header_roles,
+        &options,
+        FrameFilter::StampsOnly,
+        |event| {
+            match event {
+                SensorEvent::ColorStamp(t) => stamps.push(t),
+                SensorEvent::Intrinsics(k) => {
+                    intrinsics.get_or_insert(k);
+                }
+                SensorEvent::StaticTransforms(t) => tree.extend(t),
+                _ => {}
+            }
+            ControlFlow::Continue(())
+        },
+    )
+    .map_err(PipelineError::from)?;
+    let k: CameraIntrinsics = intrinsics.ok_or_else(|| RecordingError::NoIntrinsics {
+        path: recording.to_path_buf(),
+        topic: camera.roles[&Role::CameraInfo].clone(),
+    })?;
+    let (mount, source) = extrinsic(
+        &tree,
+        &config.input.base_frame,
+        &k.frame_id,
+        config.input.camera_translation,
+        config.input.camera_rotation_rpy,
+    );
+    let camera_at = |stamp: u64| {
+        pose_at(trajectory, stamp as f64 * 1e-9 - time_offset)
+            .map(|(p, q)| Isometry3::from_parts(Translation3::from(p), q) * mount)
+    };
+    stamps.sort_unstable();
+    stamps.dedup();
+    let selected: Vec<u64> = stamps
+        .iter()
+        .copied()
+        .filter(|&t| {
+            camera_at(t).is_some_and(|c| places.iter().any(|p| in_view(p, &c, &k, params)))
+        })
+        .collect();
+
+    // Then the depth of the frames with a place in view.
+    let mut sightings = vec![Sightings::default(); places.len()];
+    sensor_events_of(
+        &mut open().map_err(PipelineError::from)?,
+        &camera.roles,
+        &options,
+        FrameFilter::Selected(&selected),
+        |event| {
+            if let SensorEvent::Frame(frame) = event {
+                if let Some(c) = camera_at(frame.color.stamp) {
+                    for (place, seen) in places.iter().zip(sightings.iter_mut()) {
+                        if in_view(place, &c, &k, params) {
+                            seen.add(sight(place, &frame.depth, &c, &k, params));
+                        }
+                    }
+                }
+            }
+            ControlFlow::Continue(())
+        },
+    )
+    .map_err(PipelineError::from)?;
+    Ok(Looked {
+        sightings,
+        frames: stamps.len() as u64,
+        frames_looked_at: selected.len() as u64,
+        mount: source,
+    })
+}
