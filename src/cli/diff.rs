@@ -229,22 +229,23 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     }
     for s in &sightlines {
         println!(
-            "  looked along {} of the {} campaign's sight lines in {} of its {} frames (camera latency {:.3} s): {} standing (unmapped), {} clear, {} unseen",
+            "  looked along {} of the {} campaign's sight lines in {} of its {} frames (camera latency {:.3} s): {} standing, {} clear, {} unseen",
             s.places, s.campaign, s.frames_looked_at, s.frames, s.camera_time_offset, s.standing, s.clear, s.unseen
         );
     }
-    println!("  class  unchanged  moved  removed  added  outside  unmapped");
+    println!("  class  unchanged  moved  removed  added  outside  unmapped  unconfirmed");
     for class in CLASSES {
         let n = |c| found.count(class, c);
         println!(
-            "  {:<5}  {:>9}  {:>5}  {:>7}  {:>5}  {:>7}  {:>8}",
+            "  {:<5}  {:>9}  {:>5}  {:>7}  {:>5}  {:>7}  {:>8}  {:>11}",
             class.name(),
             n(Change::Unchanged),
             n(Change::Moved),
             n(Change::Removed),
             n(Change::Added),
             n(Change::Outside),
-            n(Change::Unmapped)
+            n(Change::Unmapped),
+            n(Change::Unconfirmed)
         );
     }
     for f in &files {

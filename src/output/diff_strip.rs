@@ -159,7 +159,7 @@ fn draw<DB: DrawingBackend>(
                 LandmarkClass::Trunk => 4.5,
                 LandmarkClass::Pole => 6.0,
             };
-            let opacity = if e.change == Change::Outside {
+            let opacity = if matches!(e.change, Change::Outside | Change::Unconfirmed) {
                 0.3
             } else {
                 1.0
@@ -168,12 +168,18 @@ fn draw<DB: DrawingBackend>(
                 (
                     e.old_xy,
                     y_old,
-                    matches!(e.change, Change::Removed | Change::Moved | Change::Unmapped),
+                    matches!(
+                        e.change,
+                        Change::Removed | Change::Moved | Change::Unmapped | Change::Unconfirmed
+                    ),
                 ),
                 (
                     e.new_xy,
                     y_new,
-                    matches!(e.change, Change::Added | Change::Moved | Change::Unmapped),
+                    matches!(
+                        e.change,
+                        Change::Added | Change::Moved | Change::Unmapped | Change::Unconfirmed
+                    ),
                 ),
             ] {
                 let Some(p) = point else { continue };
@@ -191,7 +197,7 @@ fn draw<DB: DrawingBackend>(
                     let colour = match e.change {
                         Change::Removed => REMOVED,
                         Change::Added => ADDED,
-                        Change::Unmapped => UNMAPPED,
+                        Change::Unmapped | Change::Unconfirmed => UNMAPPED,
                         _ => MOVED,
                     };
                     marks.push(Mark {

@@ -11,7 +11,9 @@
 //!
 //! 4. With a campaign's recording ([`super::sightline`]), a landmark its map lacks is looked for
 //!    in its depth frames: where a trunk or post stands at the place, it is **unmapped** (that
-//!    campaign's detector missed it), not removed or added.
+//!    campaign's detector missed it); where the frames never saw the place well enough to
+//!    tell, the removal or addition is **unconfirmed**; only a place seen clear stays removed
+//!    or added.
 //!
 //! The rows are found on both maps together ([`crate::mapping::rows`]), so the row numbers of a
 //! change report are the same for both maps.
@@ -55,16 +57,21 @@ pub enum Change {
     /// In one map only, where the other campaign's depth frames show a trunk or post standing:
     /// that campaign's detector missed it.
     Unmapped,
+    /// In one map only, where the other campaign's depth frames never saw the place well
+    /// enough to tell (hidden by leaves, too seldom in view within range): a removal or an
+    /// addition no sensor confirms.
+    Unconfirmed,
 }
 
 impl Change {
-    pub const ALL: [Change; 6] = [
+    pub const ALL: [Change; 7] = [
         Change::Unchanged,
         Change::Moved,
         Change::Removed,
         Change::Added,
         Change::Outside,
         Change::Unmapped,
+        Change::Unconfirmed,
     ];
 
     pub fn name(self) -> &'static str {
@@ -75,6 +82,7 @@ impl Change {
             Change::Added => "added",
             Change::Outside => "outside",
             Change::Unmapped => "unmapped",
+            Change::Unconfirmed => "unconfirmed",
         }
     }
 }
@@ -188,7 +196,8 @@ impl Diff {
 
     /// Takes what each campaign's depth frames saw at the places of its entries (from
     /// [`Self::sight_places`]). A removal or an addition whose place has a trunk or post
-    /// standing is unmapped. A move whose old place still has one standing in the new
+    /// standing is unmapped, one whose place was not seen well enough to tell is unconfirmed,
+    /// one seen clear stays. A move whose old place still has one standing in the new
     /// campaign, or whose new place had one in the old campaign, paired two landmarks: it is
     /// split into the old point (unmapped where it still stands, else removed) and the new
     /// point (unmapped where it stood before, else added).
@@ -221,8 +230,10 @@ impl Diff {
                     };
                     let entry = &mut self.entries[i];
                     entry.sightings = seen;
-                    if standing(seen) {
-                        entry.change = Change::Unmapped;
+                    match seen.map(|s| s.verdict(params)) {
+                        Some(Verdict::Standing) => entry.change = Change::Unmapped,
+                        Some(Verdict::Unseen) => entry.change = Change::Unconfirmed,
+                        Some(Verdict::Clear) | None => {}
                     }
                 }
                 Change::Moved if standing(by_new[i]) || standing(by_old[i]) => {
@@ -475,13 +486,13 @@ mod tests {
     }
 
     #[test]
-    fn sightings_make_a_missed_landmark_unmapped_and_split_a_move_that_paired_two() {
+    fn sightings_make_a_missed_landmark_unmapped_an_unseen_one_unconfirmed_and_split_a_move() {
         let old = row();
-        // Vine 7 and vine 12 missing from the new map, post 101 paired 0.5 m north of where it
+        // Vines 7, 12 and 15 missing from the new map, post 101 paired 0.5 m north of where it
         // was (0.71 m from vines 5 and 6).
         let mut new: Vec<SeasonLandmark> = row()
             .into_iter()
-            .filter(|l| l.id != 7 && l.id != 12)
+            .filter(|l| ![7, 12, 15].contains(&l.id))
             .collect();
         for l in &mut new {
             if l.id == 101 {
@@ -491,7 +502,7 @@ mod tests {
         // A post 0.2 m from vine 3's place, which the old map has as vine 3 alone.
         new.push(landmark(300, Pole, 3.2, 0.0));
         let mut d = diff(&old, &new, &params(None)).unwrap();
-        assert_eq!(by_id(&d, &old, &new, Change::Removed), [7, 12]);
+        assert_eq!(by_id(&d, &old, &new, Change::Removed), [7, 12, 15]);
         assert_eq!(by_id(&d, &old, &new, Change::Moved), [101]);
         assert_eq!(by_id(&d, &old, &new, Change::Added), [300]);
         let sight = SightParams {
@@ -508,7 +519,7 @@ mod tests {
         // vine 3 of the old map, within the 0.3 m clearance: not looked at.
         let (new_entries, new_places) = d.sight_places(Side::New, &old, &new, 0.3);
         let at = |places: &[Vector3<f64>]| -> Vec<f64> { places.iter().map(|p| p.x).collect() };
-        assert_eq!(at(&new_places), [7.0, 12.0, 5.5]);
+        assert_eq!(at(&new_places), [7.0, 12.0, 15.0, 5.5]);
         let (old_entries, old_places) = d.sight_places(Side::Old, &old, &new, 0.3);
         assert_eq!(at(&old_places), [5.5]);
         assert_eq!(old_places[0].y, 0.5);
@@ -518,20 +529,22 @@ mod tests {
             hidden: 0,
             no_return: 0,
         };
-        // Vine 7 still stands (10 of 40 frames: the 0.2 share), vine 12 is gone (4 of 40), the
-        // post still stands at its old place; nothing stood at its new place before.
+        // Vine 7 still stands (10 of 40 frames: the 0.2 share), vine 12 is gone (4 of 40), vine
+        // 15 was hidden but for 3 frames (under min_frames either way), the post still stands at
+        // its old place; nothing stood at its new place before.
         d.take_sightings(
             &[
                 (
                     Side::New,
                     new_entries,
-                    vec![seen(10, 30), seen(4, 36), seen(30, 2)],
+                    vec![seen(10, 30), seen(4, 36), seen(1, 2), seen(30, 2)],
                 ),
                 (Side::Old, old_entries, vec![seen(0, 40)]),
             ],
             &sight,
         );
         assert_eq!(by_id(&d, &old, &new, Change::Removed), [12]);
+        assert_eq!(by_id(&d, &old, &new, Change::Unconfirmed), [15]);
         assert_eq!(by_id(&d, &old, &new, Change::Unmapped), [7, 101]);
         assert_eq!(by_id(&d, &old, &new, Change::Added), [300, 101]);
         assert_eq!(by_id(&d, &old, &new, Change::Moved), Vec::<u64>::new());

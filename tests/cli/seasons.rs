@@ -433,10 +433,14 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
     };
     let mut taken_out = removed.clone();
     taken_out.sort_unstable();
-    // The trunk still stands: unmapped, not removed; the vines taken out stay removed; the post's
-    // old place is empty, so it moved.
+    // The trunk still stands: unmapped, not removed. The vines taken out are removed where the
+    // camera saw their places clear, unconfirmed where it never came close enough, and never
+    // unmapped; the post's old place is empty, so it moved.
     assert_eq!(of("unmapped"), [missed], "{csv}");
-    assert_eq!(of("removed"), taken_out, "{csv}");
+    let mut gone = [of("removed"), of("unconfirmed")].concat();
+    gone.sort_unstable();
+    assert_eq!(gone, taken_out, "{csv}");
+    assert!(!of("removed").is_empty(), "{csv}");
     assert_eq!(of("moved"), [moved_id], "{csv}");
     let report = json_of("d/run_report.json");
     let looked = &report["sightlines"][0];
