@@ -505,14 +505,7 @@ mod tests {
         assert_eq!(by_id(&d, &old, &new, Change::Removed), [7, 12, 15]);
         assert_eq!(by_id(&d, &old, &new, Change::Moved), [101]);
         assert_eq!(by_id(&d, &old, &new, Change::Added), [300]);
-        let sight = SightParams {
-            heights: (0.05, 0.35),
-            half_width: 0.15,
-            range_tolerance: 0.15,
-            max_range: 5.0,
-            min_frames: 5,
-            standing_share: 0.2,
-        };
+        let sight = super::super::sightline::tests::PARAMS;
         // The new campaign is looked at for the removals and the move's old place (5.5 m, the
         // old map lists its posts after its trunks); the
         // old one for the addition and the move's new place (6.0 m), but 300 stands 0.2 m from

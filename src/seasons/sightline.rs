@@ -216,11 +216,11 @@ pub fn sight(
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion};
 
-    const PARAMS: SightParams = SightParams {
+    pub(crate) const PARAMS: SightParams = SightParams {
         heights: (0.05, 0.35),
         half_width: 0.15,
         range_tolerance: 0.15,

@@ -18,14 +18,33 @@ const DATUM: Geodetic = Geodetic {
 
 /// A map.geojson of (id, class, east, north) in the ENU frame of [`DATUM`], each with σ 3 cm.
 fn write_map(path: &Path, points: &[(u64, &str, f64, f64)]) {
-    let datum = Datum(DATUM);
+    let points: Vec<(u64, String, [f64; 3])> = points
+        .iter()
+        .map(|&(id, class, e, n)| (id, class.to_string(), [e, n, 0.0]))
+        .collect();
+    write_points(path, &Datum(DATUM), &points, Some(0.03));
+}
+
+/// Features of `(id, class, ENU)` in the frame of `datum`, as a map.geojson, with σ east and
+/// north where given.
+fn write_points(
+    path: &Path,
+    datum: &Datum,
+    points: &[(u64, String, [f64; 3])],
+    sigma: Option<f64>,
+) {
     let features: Vec<Value> = points
         .iter()
-        .map(|&(id, class, e, n)| {
-            let g = datum.to_geodetic(&nalgebra::Vector3::new(e, n, 0.0));
+        .map(|(id, class, enu)| {
+            let g = datum.to_geodetic(&nalgebra::Vector3::from(*enu));
+            let mut properties = json!({"id": id, "class": class});
+            if let Some(s) = sigma {
+                properties["sigma_e"] = json!(s);
+                properties["sigma_n"] = json!(s);
+            }
             json!({"type": "Feature",
                    "geometry": {"type": "Point", "coordinates": [g.lon, g.lat, g.alt]},
-                   "properties": {"id": id, "class": class, "sigma_e": 0.03, "sigma_n": 0.03}})
+                   "properties": properties})
         })
         .collect();
     std::fs::create_dir_all(path.parent().unwrap()).unwrap();
@@ -265,25 +284,6 @@ fn merge_fuses_two_seasons_and_says_who_saw_what() {
     }
 }
 
-/// Features of `(id, class, ENU)` in the frame of `datum`, as a map.geojson without σ.
-fn write_points(path: &Path, datum: &Datum, points: &[(u64, String, [f64; 3])]) {
-    let features: Vec<Value> = points
-        .iter()
-        .map(|(id, class, enu)| {
-            let g = datum.to_geodetic(&nalgebra::Vector3::from(*enu));
-            json!({"type": "Feature",
-                   "geometry": {"type": "Point", "coordinates": [g.lon, g.lat, g.alt]},
-                   "properties": {"id": id, "class": class}})
-        })
-        .collect();
-    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
-    std::fs::write(
-        path,
-        json!({"type": "FeatureCollection", "features": features}).to_string(),
-    )
-    .unwrap();
-}
-
 #[test]
 fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
     let dir = tempfile::tempdir().unwrap();
@@ -384,21 +384,24 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
         .cloned()
         .collect();
     let (old, new) = (out("before/map.geojson"), out("now/map.geojson"));
-    write_points(Path::new(&old), &datum, &before);
-    write_points(Path::new(&new), &datum, &mapped);
+    write_points(Path::new(&old), &datum, &before, None);
+    write_points(Path::new(&new), &datum, &mapped, None);
 
+    let diff_into = |dir: &str| {
+        vinept(&[
+            "diff",
+            &old,
+            &new,
+            "--new-recording",
+            &out("after.mcap"),
+            "--no-align",
+            "--out",
+            &out(dir),
+        ])
+    };
     // Without the trajectory beside the new map, the recording cannot be placed: said before
     // any work, nothing written.
-    let o = vinept(&[
-        "diff",
-        &old,
-        &new,
-        "--new-recording",
-        &out("after.mcap"),
-        "--no-align",
-        "--out",
-        &out("d0"),
-    ]);
+    let o = diff_into("d0");
     assert!(!o.status.success());
     assert!(
         text(&o).contains("now/trajectory.tum: no trajectory.tum beside the map"),
@@ -408,16 +411,7 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
     assert!(!dir.path().join("d0").exists());
 
     std::fs::copy(out("after_trajectory.tum"), out("now/trajectory.tum")).unwrap();
-    let o = vinept(&[
-        "diff",
-        &old,
-        &new,
-        "--new-recording",
-        &out("after.mcap"),
-        "--no-align",
-        "--out",
-        &out("d"),
-    ]);
+    let o = diff_into("d");
     assert!(o.status.success(), "{}", text(&o));
     let csv = std::fs::read_to_string(out("d/diff.csv")).unwrap();
     let of = |change: &str| -> Vec<u64> {
