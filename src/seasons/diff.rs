@@ -199,8 +199,7 @@ impl Diff {
     /// standing is unmapped, one whose place was not seen well enough to tell is unconfirmed,
     /// one seen clear stays. A move whose old place still has one standing in the new
     /// campaign, or whose new place had one in the old campaign, paired two landmarks: it is
-    /// split into the old point (unmapped where it still stands, else removed) and the new
-    /// point (unmapped where it stood before, else added).
+    /// split into the old point (a removal) and the new one (an addition), each judged so.
     pub fn take_sightings(
         &mut self,
         looked: &[(Side, Vec<usize>, Vec<Sightings>)],
@@ -217,35 +216,28 @@ impl Diff {
                 slot[i] = Some(*seen);
             }
         }
-        let standing =
-            |s: Option<Sightings>| s.is_some_and(|s| s.verdict(params) == Verdict::Standing);
+        let verdict = |s: Option<Sightings>| s.map(|s| s.verdict(params));
+        // What a point one map lacks is, by what the other campaign saw at its place.
+        let judged = |seen: Option<Sightings>, otherwise: Change| match verdict(seen) {
+            Some(Verdict::Standing) => Change::Unmapped,
+            Some(Verdict::Unseen) => Change::Unconfirmed,
+            Some(Verdict::Clear) | None => otherwise,
+        };
+        let standing = |seen| verdict(seen) == Some(Verdict::Standing);
         for i in 0..n {
             let e = self.entries[i];
             match e.change {
-                Change::Removed | Change::Added => {
-                    let seen = if e.change == Change::Removed {
-                        by_new[i]
-                    } else {
-                        by_old[i]
-                    };
-                    let entry = &mut self.entries[i];
-                    entry.sightings = seen;
-                    match seen.map(|s| s.verdict(params)) {
-                        Some(Verdict::Standing) => entry.change = Change::Unmapped,
-                        Some(Verdict::Unseen) => entry.change = Change::Unconfirmed,
-                        Some(Verdict::Clear) | None => {}
-                    }
+                Change::Removed => {
+                    self.entries[i].change = judged(by_new[i], Change::Removed);
+                    self.entries[i].sightings = by_new[i];
+                }
+                Change::Added => {
+                    self.entries[i].change = judged(by_old[i], Change::Added);
+                    self.entries[i].sightings = by_old[i];
                 }
                 Change::Moved if standing(by_new[i]) || standing(by_old[i]) => {
-                    let unmapped_or = |seen, otherwise| {
-                        if standing(seen) {
-                            Change::Unmapped
-                        } else {
-                            otherwise
-                        }
-                    };
                     self.entries[i] = DiffEntry {
-                        change: unmapped_or(by_new[i], Change::Removed),
+                        change: judged(by_new[i], Change::Removed),
                         new: None,
                         new_xy: None,
                         distance: None,
@@ -254,7 +246,7 @@ impl Diff {
                         ..e
                     };
                     self.entries.push(DiffEntry {
-                        change: unmapped_or(by_old[i], Change::Added),
+                        change: judged(by_old[i], Change::Added),
                         old: None,
                         old_xy: None,
                         distance: None,
