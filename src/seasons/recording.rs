@@ -24,6 +24,15 @@ pub enum RecordingError {
     Pipeline(#[from] PipelineError),
     #[error("{path}: no camera info on {topic}: the depth cannot be projected")]
     NoIntrinsics { path: PathBuf, topic: String },
+    #[error("{path}: none of its {frames} colour frames ({first:.3}–{last:.3} s) falls within the trajectory's {start:.3}–{end:.3} s: it is not the recording of that map's campaign")]
+    NoOverlap {
+        path: PathBuf,
+        frames: usize,
+        first: f64,
+        last: f64,
+        start: f64,
+        end: f64,
+    },
 }
 
 /// What looking along the sight lines found.
@@ -103,6 +112,25 @@ pub fn look_along(
     };
     stamps.sort_unstable();
     stamps.dedup();
+    if !places.is_empty() && !stamps.iter().any(|&t| camera_at(t).is_some()) {
+        let span = |a: Option<f64>, b: Option<f64>| (a.unwrap_or(0.0), b.unwrap_or(0.0));
+        let (first, last) = span(
+            stamps.first().map(|&t| t as f64 * 1e-9),
+            stamps.last().map(|&t| t as f64 * 1e-9),
+        );
+        let (start, end) = span(
+            trajectory.first().map(|p| p.time),
+            trajectory.last().map(|p| p.time),
+        );
+        return Err(RecordingError::NoOverlap {
+            path: recording.to_path_buf(),
+            frames: stamps.len(),
+            first,
+            last,
+            start,
+            end,
+        });
+    }
     let selected: Vec<u64> = stamps
         .iter()
         .copied()

@@ -387,13 +387,13 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
     write_points(Path::new(&old), &datum, &before, None);
     write_points(Path::new(&new), &datum, &mapped, None);
 
-    let diff_into = |dir: &str| {
+    let diff_into = |recording: &str, dir: &str| {
         vinept(&[
             "diff",
             &old,
             &new,
             "--new-recording",
-            &out("after.mcap"),
+            recording,
             "--no-align",
             "--out",
             &out(dir),
@@ -401,7 +401,7 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
     };
     // Without the trajectory beside the new map, the recording cannot be placed: said before
     // any work, nothing written.
-    let o = diff_into("d0");
+    let o = diff_into(&out("after.mcap"), "d0");
     assert!(!o.status.success());
     assert!(
         text(&o).contains("now/trajectory.tum: no trajectory.tum beside the map"),
@@ -411,7 +411,17 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
     assert!(!dir.path().join("d0").exists());
 
     std::fs::copy(out("after_trajectory.tum"), out("now/trajectory.tum")).unwrap();
-    let o = diff_into("d");
+    // Another campaign's recording: no frame in the trajectory's time, refused by name.
+    let other = diff_into(&common::fixture("campaign.mcap"), "d1");
+    assert!(!other.status.success());
+    assert!(
+        text(&other).contains("campaign.mcap: none of its 3 colour frames")
+            && text(&other).contains("it is not the recording of that map's campaign"),
+        "{}",
+        text(&other)
+    );
+    assert!(!dir.path().join("d1").exists());
+    let o = diff_into(&out("after.mcap"), "d");
     assert!(o.status.success(), "{}", text(&o));
     let csv = std::fs::read_to_string(out("d/diff.csv")).unwrap();
     let of = |change: &str| -> Vec<u64> {
