@@ -139,27 +139,30 @@ pub fn look_along(
         })
         .collect();
 
-    // Then the depth of the frames with a place in view.
+    // Then the depth of the frames with a place in view; none, and the recording is not read
+    // again.
     let mut sightings = vec![Sightings::default(); places.len()];
-    sensor_events_of(
-        &mut open().map_err(PipelineError::from)?,
-        &camera.roles,
-        &options,
-        FrameFilter::Selected(&selected),
-        |event| {
-            if let SensorEvent::Frame(frame) = event {
-                if let Some(c) = camera_at(frame.color.stamp) {
-                    for (place, seen) in places.iter().zip(sightings.iter_mut()) {
-                        if in_view(place, &c, &k, params) {
-                            seen.add(sight(place, &frame.depth, &c, &k, params));
+    if !selected.is_empty() {
+        sensor_events_of(
+            &mut open().map_err(PipelineError::from)?,
+            &camera.roles,
+            &options,
+            FrameFilter::Selected(&selected),
+            |event| {
+                if let SensorEvent::Frame(frame) = event {
+                    if let Some(c) = camera_at(frame.color.stamp) {
+                        for (place, seen) in places.iter().zip(sightings.iter_mut()) {
+                            if in_view(place, &c, &k, params) {
+                                seen.add(sight(place, &frame.depth, &c, &k, params));
+                            }
                         }
                     }
                 }
-            }
-            ControlFlow::Continue(())
-        },
-    )
-    .map_err(PipelineError::from)?;
+                ControlFlow::Continue(())
+            },
+        )
+        .map_err(PipelineError::from)?;
+    }
     Ok(Looked {
         sightings,
         frames: stamps.len() as u64,
