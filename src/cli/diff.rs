@@ -10,7 +10,7 @@ use vinept::mapping::rows::RowParams;
 use vinept::output::diff_files::{write_diff, DiffInputs, SightlineReport};
 use vinept::output::set::OutputSet;
 use vinept::seasons::diff::{diff, Change, DiffParams, Side};
-use vinept::seasons::recording::look_along;
+use vinept::seasons::recording::{look_along, CameraEstimate};
 use vinept::seasons::sightline::{SightParams, Verdict};
 use vinept::seasons::CLASSES;
 
@@ -51,14 +51,14 @@ pub struct Args {
     topics: TopicArgs,
 }
 
-/// A recording to look at, with the trajectory and the camera latency of its campaign's map.
+/// A recording to look at, with the trajectory and the camera calibration of its campaign's map.
 struct Recording {
     side: Side,
     path: PathBuf,
     trajectory_path: PathBuf,
     trajectory: Vec<TumPose>,
     datum: Datum,
-    time_offset: f64,
+    camera: CameraEstimate,
 }
 
 impl Recording {
@@ -86,7 +86,7 @@ impl Recording {
         Ok(Recording {
             side,
             path: path.to_path_buf(),
-            time_offset: camera_time_offset(&folder.join("run_report.json"))?,
+            camera: camera_estimate(&folder.join("run_report.json"))?,
             trajectory_path,
             trajectory,
             datum,
@@ -94,20 +94,47 @@ impl Recording {
     }
 }
 
-/// The camera latency the map run estimated (`mapping.calibration.camera_time_offset`), s; 0
-/// where it estimated none (the calibration switched off, or no run report).
-fn camera_time_offset(report: &Path) -> Result<f64> {
+/// The camera as the map run estimated it (`mapping.calibration`: the time offset, the mount's
+/// rotation and translation, the depth scale), each nominal where it estimated none (the
+/// calibration switched off, or no run report).
+fn camera_estimate(report: &Path) -> Result<CameraEstimate> {
+    let mut camera = CameraEstimate::default();
     if !report.is_file() {
-        return Ok(0.0);
+        return Ok(camera);
     }
     let text =
         std::fs::read_to_string(report).with_context(|| format!("reading {}", report.display()))?;
     let value: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("{}: not JSON", report.display()))?;
-    Ok(value
-        .pointer("/mapping/calibration/camera_time_offset/estimate")
-        .and_then(serde_json::Value::as_f64)
-        .unwrap_or(0.0))
+    let estimate = |path: &str| {
+        value
+            .pointer(&format!("/mapping/calibration/{path}/estimate"))
+            .and_then(serde_json::Value::as_f64)
+    };
+    let vector = |of: &str, axes: [&str; 3], into: &mut [f64; 3]| {
+        for (k, axis) in axes.iter().enumerate() {
+            if let Some(v) = estimate(&format!("{of}/{axis}")) {
+                into[k] = v;
+            }
+        }
+    };
+    if let Some(t) = estimate("camera_time_offset") {
+        camera.time_offset = t;
+    }
+    vector(
+        "camera_rotation",
+        ["roll", "pitch", "yaw"],
+        &mut camera.mount_rotation,
+    );
+    vector(
+        "camera_translation",
+        ["x", "y", "z"],
+        &mut camera.mount_translation,
+    );
+    if let Some(k) = estimate("depth_scale") {
+        camera.depth_scale = k;
+    }
+    Ok(camera)
 }
 
 pub fn run(config: &Config, args: Args) -> Result<()> {
@@ -147,7 +174,7 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     for r in &recordings {
         // A window twice its half-width from a landmark of the campaign's own map would see that
         // landmark.
-        let (entries, places) = found.sight_places(r.side, old, new, 2.0 * sight.half_width);
+        let places = found.sight_places(r.side, old, new, 2.0 * sight.half_width);
         // The campaign's trajectory into the frame the maps are compared in: the old map's
         // datum, and for the new campaign the shift its map was given.
         let shift = match (r.side, &found.alignment) {
@@ -167,16 +194,16 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
             &r.path,
             &overrides,
             &trajectory,
-            r.time_offset,
-            &places,
+            &r.camera,
+            &places.iter().map(|p| p.place).collect::<Vec<_>>(),
             &sight,
         )
         .with_context(|| format!("looking at {}", r.path.display()))?;
-        let verdicts = |v| {
-            looked
-                .sightings
+        let verdicts = |own: bool, v: Option<Verdict>| {
+            places
                 .iter()
-                .filter(|s| s.verdict(&sight) == v)
+                .zip(&looked.sightings)
+                .filter(|(p, s)| p.own == own && v.is_none_or(|v| s.verdict(&sight) == v))
                 .count()
         };
         sightlines.push(SightlineReport {
@@ -186,17 +213,21 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
             },
             recording: r.path.clone(),
             trajectory: r.trajectory_path.clone(),
-            camera_time_offset: r.time_offset,
+            camera: r.camera,
             camera_mount: looked.mount,
             frames: looked.frames,
             frames_looked_at: looked.frames_looked_at,
-            places: places.len(),
-            standing: verdicts(Verdict::Standing),
-            clear: verdicts(Verdict::Clear),
-            unseen: verdicts(Verdict::Unseen),
+            places: verdicts(false, None),
+            standing: verdicts(false, Some(Verdict::Standing)),
+            clear: verdicts(false, Some(Verdict::Clear)),
+            unseen: verdicts(false, Some(Verdict::Unseen)),
+            own_places: verdicts(true, None),
+            own_standing: verdicts(true, Some(Verdict::Standing)),
+            own_clear: verdicts(true, Some(Verdict::Clear)),
+            own_unseen: verdicts(true, Some(Verdict::Unseen)),
             params: sight,
         });
-        looks.push((r.side, entries, looked.sightings));
+        looks.push((r.side, places, looked.sightings));
     }
     found.take_sightings(&looks, &sight);
     let names = map_names(&[args.old.clone(), args.new.clone()]);
@@ -229,15 +260,16 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
     }
     for s in &sightlines {
         println!(
-            "  looked along {} of the {} campaign's sight lines in {} of its {} frames (camera latency {:.3} s): {} standing, {} clear, {} unseen",
-            s.places, s.campaign, s.frames_looked_at, s.frames, s.camera_time_offset, s.standing, s.clear, s.unseen
+            "  looked along {} of the {} campaign's sight lines in {} of its {} frames (camera latency {:.3} s): {} standing, {} clear, {} unseen; and at {} of its own map's points the other lacks or moved: {} standing, {} clear (spurious), {} unseen",
+            s.places, s.campaign, s.frames_looked_at, s.frames, s.camera.time_offset, s.standing, s.clear, s.unseen,
+            s.own_places, s.own_standing, s.own_clear, s.own_unseen
         );
     }
-    println!("  class  unchanged  moved  removed  added  outside  unmapped  unconfirmed");
+    println!("  class  unchanged  moved  removed  added  outside  unmapped  unconfirmed  spurious");
     for class in CLASSES {
         let n = |c| found.count(class, c);
         println!(
-            "  {:<5}  {:>9}  {:>5}  {:>7}  {:>5}  {:>7}  {:>8}  {:>11}",
+            "  {:<5}  {:>9}  {:>5}  {:>7}  {:>5}  {:>7}  {:>8}  {:>11}  {:>8}",
             class.name(),
             n(Change::Unchanged),
             n(Change::Moved),
@@ -245,7 +277,8 @@ pub fn run(config: &Config, args: Args) -> Result<()> {
             n(Change::Added),
             n(Change::Outside),
             n(Change::Unmapped),
-            n(Change::Unconfirmed)
+            n(Change::Unconfirmed),
+            n(Change::Spurious)
         );
     }
     for f in &files {

@@ -1,7 +1,9 @@
 //! A change report ([`crate::seasons::diff`]) as files: `diff.geojson` (every landmark of both
 //! maps as a point where it stands now, with a `change` property: unchanged, moved, removed,
-//! added, outside, unmapped; and what a recording's depth showed at the place of one a map
-//! lacks, `sight_standing`, `sight_clear`, `sight_hidden` frames), `diff.csv` (the same as a table), `diff.png` (row by row, the old map's strip
+//! added, outside, unmapped, unconfirmed, spurious; and what a recording's depth showed at the
+//! place of one a map lacks, `sight_standing`, `sight_clear`, `sight_hidden` frames, and at that
+//! of a removal or addition in the recording of the map that has it, `own_standing`,
+//! `own_clear`, `own_hidden`), `diff.csv` (the same as a table), `diff.png` (row by row, the old map's strip
 //! above the new one's with the changes marked, [`super::diff_strip`]) and `run_report.json`
 //! (the datum offset, the counts by class and by row, the parameters). Identical input gives
 //! identical bytes.
@@ -26,7 +28,7 @@ use crate::seasons::{SeasonLandmark, CLASSES};
 pub const DIFF_GEOJSON: &str = "diff.geojson";
 pub const DIFF_CSV: &str = "diff.csv";
 
-pub const DIFF_CSV_HEADER: [&str; 16] = [
+pub const DIFF_CSV_HEADER: [&str; 19] = [
     "change",
     "class",
     "row",
@@ -43,6 +45,9 @@ pub const DIFF_CSV_HEADER: [&str; 16] = [
     "sight_standing",
     "sight_clear",
     "sight_hidden",
+    "own_standing",
+    "own_clear",
+    "own_hidden",
 ];
 
 /// The two maps compared, in the diff's ENU frame (the old map's datum).
@@ -62,20 +67,27 @@ pub struct DiffInputs<'a> {
 /// One recording looked at ([`crate::seasons::recording`]), for the run report.
 #[derive(Clone, Debug, Serialize)]
 pub struct SightlineReport {
-    /// Whose recording: "old" (looked at for the additions) or "new" (the removals).
+    /// Whose recording: "old" (looked at for the additions, and its own map's removals) or
+    /// "new" (the removals, and its own map's additions).
     pub campaign: &'static str,
     pub recording: PathBuf,
     pub trajectory: PathBuf,
-    /// s, as its map run estimated it.
-    pub camera_time_offset: f64,
+    /// The camera's time offset, mount and depth scale, as its map run estimated them.
+    pub camera: crate::seasons::recording::CameraEstimate,
     pub camera_mount: crate::io::transforms::ExtrinsicSource,
     pub frames: u64,
     pub frames_looked_at: u64,
-    /// Places looked for, and what the frames said of them.
+    /// Places its map lacks, and what the frames said of them.
     pub places: usize,
     pub standing: usize,
     pub clear: usize,
     pub unseen: usize,
+    /// Places of its own map's points the other lacks or moved, and what the frames said of
+    /// them.
+    pub own_places: usize,
+    pub own_standing: usize,
+    pub own_clear: usize,
+    pub own_unseen: usize,
     pub params: crate::seasons::sightline::SightParams,
 }
 
@@ -142,13 +154,14 @@ pub fn write_diff(
             if let Some(m) = e.mahalanobis {
                 properties.insert("mahalanobis2".into(), JsonValue::from(tenth_mm(m)));
             }
-            if let Some(seen) = e.sightings {
+            for (prefix, seen) in [("sight", e.sightings), ("own", e.own_sightings)] {
+                let Some(seen) = seen else { continue };
                 for (key, n) in [
-                    ("sight_standing", seen.standing),
-                    ("sight_clear", seen.clear),
-                    ("sight_hidden", seen.hidden),
+                    ("standing", seen.standing),
+                    ("clear", seen.clear),
+                    ("hidden", seen.hidden),
                 ] {
-                    properties.insert(key.into(), JsonValue::from(n));
+                    properties.insert(format!("{prefix}_{key}"), JsonValue::from(n));
                 }
             }
             if let (Change::Moved, Some(from)) = (e.change, e.old_xy) {
@@ -198,6 +211,9 @@ pub fn write_diff(
             text(e.sightings.map(|s| s.standing.to_string())),
             text(e.sightings.map(|s| s.clear.to_string())),
             text(e.sightings.map(|s| s.hidden.to_string())),
+            text(e.own_sightings.map(|s| s.standing.to_string())),
+            text(e.own_sightings.map(|s| s.clear.to_string())),
+            text(e.own_sightings.map(|s| s.hidden.to_string())),
         ]
     });
     let csv_path = dir.join(DIFF_CSV);

@@ -1,8 +1,9 @@
 //! The change report as a picture (`diff.png`): row by row, the old map's landmarks on one strip
 //! and the new map's on the strip under it, at one scale along the row, trunks and poles as
 //! discs in the map picture's colours; removed landmarks ringed red on the old strip, added ones
-//! green on the new, moved ones purple on both and joined by a line; landmarks on a stretch the
-//! other campaign did not map drawn faint.
+//! green on the new, moved ones purple on both and joined by a line, unmapped ones grey (a faint
+//! disc when unconfirmed); landmarks on a stretch the other campaign did not map, and a map's
+//! spurious ones, drawn faint.
 
 use std::path::Path;
 
@@ -159,7 +160,10 @@ fn draw<DB: DrawingBackend>(
                 LandmarkClass::Trunk => 4.5,
                 LandmarkClass::Pole => 6.0,
             };
-            let opacity = if matches!(e.change, Change::Outside | Change::Unconfirmed) {
+            let opacity = if matches!(
+                e.change,
+                Change::Outside | Change::Unconfirmed | Change::Spurious
+            ) {
                 0.3
             } else {
                 1.0

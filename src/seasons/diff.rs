@@ -13,7 +13,9 @@
 //!    in its depth frames: where a trunk or post stands at the place, it is **unmapped** (that
 //!    campaign's detector missed it); where the frames never saw the place well enough to
 //!    tell, the removal or addition is **unconfirmed**; only a place seen clear stays removed
-//!    or added.
+//!    or added. The campaign whose map has it is looked at too: where its own depth frames show
+//!    the place clear, nothing stood where its map put it, and the removal or addition is
+//!    **spurious** (that map's false landmark: a detection of something else, a duplicate).
 //!
 //! The rows are found on both maps together ([`crate::mapping::rows`]), so the row numbers of a
 //! change report are the same for both maps.
@@ -30,6 +32,9 @@ use super::sightline::{SightParams, Sightings, Verdict};
 use super::{associate, ClassGates, MoveTest, SeasonLandmark};
 use crate::landmarks::LandmarkClass;
 use crate::mapping::rows::{assign_rows, RowParams};
+
+/// How many of a campaign's own map points nearest to a place give its height.
+const OWN_HEIGHT_NEIGHBOURS: usize = 3;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DiffParams {
@@ -61,10 +66,13 @@ pub enum Change {
     /// enough to tell (hidden by leaves, too seldom in view within range): a removal or an
     /// addition no sensor confirms.
     Unconfirmed,
+    /// In one map only, where its own campaign's depth frames show the place clear (and the
+    /// other campaign's show nothing standing): that map's false landmark, not a change.
+    Spurious,
 }
 
 impl Change {
-    pub const ALL: [Change; 7] = [
+    pub const ALL: [Change; 8] = [
         Change::Unchanged,
         Change::Moved,
         Change::Removed,
@@ -72,6 +80,7 @@ impl Change {
         Change::Outside,
         Change::Unmapped,
         Change::Unconfirmed,
+        Change::Spurious,
     ];
 
     pub fn name(self) -> &'static str {
@@ -83,6 +92,7 @@ impl Change {
             Change::Outside => "outside",
             Change::Unmapped => "unmapped",
             Change::Unconfirmed => "unconfirmed",
+            Change::Spurious => "spurious",
         }
     }
 }
@@ -105,6 +115,9 @@ pub struct DiffEntry {
     pub mahalanobis: Option<f64>,
     /// What the recording of the campaign whose map lacks it saw at its place, when looked at.
     pub sightings: Option<Sightings>,
+    /// Of a removal or an addition: what the recording of the campaign whose map has it saw at
+    /// its place, when looked at.
+    pub own_sightings: Option<Sightings>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -116,6 +129,17 @@ pub struct Diff {
     /// The old map's landmarks in its order (paired, removed, outside), then the new map's
     /// unpaired ones in theirs.
     pub entries: Vec<DiffEntry>,
+}
+
+/// A place a campaign's recording is looked at ([`Diff::sight_places`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SightPlace {
+    /// The entry of the change report.
+    pub entry: usize,
+    /// The campaign's own map has a landmark there (else it lacks one the other has).
+    pub own: bool,
+    /// ENU of the old map's datum, m.
+    pub place: Vector3<f64>,
 }
 
 /// The two campaigns compared.
@@ -154,108 +178,159 @@ impl Diff {
             .count()
     }
 
-    /// The entries whose place the campaign of `side` should show if the maps are right, and
-    /// where on its own map it has nothing (for the new campaign the removals and the old
-    /// points of the moves, for the old campaign the additions and the new points of the
-    /// moves), with those places (the map point's height). A place with a landmark of that
-    /// campaign's own map within `clearance` is left out: its window would see that one.
+    /// The places the campaign of `side` should show if the maps are right, each with the
+    /// map point's height: first where its own map has nothing (for the new campaign the
+    /// removals and the old points of the moves, for the old campaign the additions and the new
+    /// points of the moves), then where its own map has a landmark the other lacks or moved (the
+    /// new campaign's additions and the new points of the moves, the old one's removals and old
+    /// points of the moves). A place with another landmark of that campaign's own map within
+    /// `clearance` is left out: its window would see that one.
     pub fn sight_places(
         &self,
         side: Side,
         old: &[SeasonLandmark],
         new: &[SeasonLandmark],
         clearance: f64,
-    ) -> (Vec<usize>, Vec<Vector3<f64>>) {
-        let (wanted, own): (Change, Vec<Vector2<f64>>) = match side {
-            Side::New => (
-                Change::Removed,
-                self.entries.iter().filter_map(|e| e.new_xy).collect(),
-            ),
-            Side::Old => (
-                Change::Added,
-                self.entries.iter().filter_map(|e| e.old_xy).collect(),
-            ),
+    ) -> Vec<SightPlace> {
+        // Each of its own map's points: its entry, where it stands, its height.
+        let own_point = |e: &DiffEntry| match side {
+            Side::New => e.new_xy.zip(e.new.map(|j| new[j].enu.z)),
+            Side::Old => e.old_xy.zip(e.old.map(|i| old[i].enu.z)),
         };
-        let mut entries = Vec::new();
+        let own_points: Vec<(usize, Vector2<f64>, f64)> = self
+            .entries
+            .iter()
+            .enumerate()
+            .filter_map(|(i, e)| own_point(e).map(|(p, up)| (i, p, up)))
+            .collect();
+        // A map point's height is its own camera's: a degree of pitch is 7 cm at 4 m, and the
+        // base of a mask seen across a row sits higher than one seen close. A place the
+        // campaign's map lacks is looked at above the base its own camera saw there: the median
+        // height of its map's points nearest to it (trunks of a row stand on one ground).
+        let own_height = |at: Vector2<f64>| {
+            let mut near: Vec<(f64, f64)> = own_points
+                .iter()
+                .map(|&(_, q, up)| ((q - at).norm(), up))
+                .collect();
+            near.sort_by(|a, b| a.0.total_cmp(&b.0));
+            let mut ups: Vec<f64> = near
+                .iter()
+                .take(OWN_HEIGHT_NEIGHBOURS)
+                .map(|n| n.1)
+                .collect();
+            (!ups.is_empty()).then(|| crate::stats::median(&mut ups))
+        };
+        let (lacked, had) = match side {
+            Side::New => (Change::Removed, Change::Added),
+            Side::Old => (Change::Added, Change::Removed),
+        };
         let mut places = Vec::new();
-        for (i, e) in self.entries.iter().enumerate() {
-            if e.change != wanted && e.change != Change::Moved {
-                continue;
-            }
-            let place = match (side, e.old) {
-                (Side::New, Some(o)) => old[o].enu,
-                _ => e.place(old, new),
-            };
-            if own.iter().all(|q| (q - place.xy()).norm() > clearance) {
-                entries.push(i);
-                places.push(place);
+        for own in [false, true] {
+            for (i, e) in self.entries.iter().enumerate() {
+                if e.change != Change::Moved && e.change != if own { had } else { lacked } {
+                    continue;
+                }
+                let place = if own {
+                    own_point(e).map(|(xy, up)| xy.push(up))
+                } else {
+                    let xy = match side {
+                        Side::New => e.old_xy,
+                        Side::Old => e.new_xy,
+                    };
+                    let up = xy
+                        .and_then(own_height)
+                        .unwrap_or_else(|| e.place(old, new).z);
+                    xy.map(|xy| xy.push(up))
+                };
+                let Some(place) = place else { continue };
+                if own_points
+                    .iter()
+                    .all(|&(j, q, _)| (own && j == i) || (q - place.xy()).norm() > clearance)
+                {
+                    places.push(SightPlace {
+                        entry: i,
+                        own,
+                        place,
+                    });
+                }
             }
         }
-        (entries, places)
+        places
     }
 
-    /// Takes what each campaign's depth frames saw at the places of its entries (from
+    /// Takes what each campaign's depth frames saw at its places (from
     /// [`Self::sight_places`]). A removal or an addition whose place has a trunk or post
     /// standing is unmapped, one whose place was not seen well enough to tell is unconfirmed,
-    /// one seen clear stays. A move whose old place still has one standing in the new
-    /// campaign, or whose new place had one in the old campaign, paired two landmarks: it is
-    /// split into the old point (a removal) and the new one (an addition), each judged so.
+    /// one seen clear stays; unless the campaign whose map has it saw its place clear and the
+    /// other saw nothing standing there: then it is spurious. A move whose old place still has
+    /// one standing in the new campaign, or whose new place had one in the old campaign, paired
+    /// two landmarks: it is split into the old point (a removal) and the new one (an addition),
+    /// each judged so.
     pub fn take_sightings(
         &mut self,
-        looked: &[(Side, Vec<usize>, Vec<Sightings>)],
+        looked: &[(Side, Vec<SightPlace>, Vec<Sightings>)],
         params: &SightParams,
     ) {
         let n = self.entries.len();
-        let (mut by_new, mut by_old) = (vec![None; n], vec![None; n]);
-        for (side, entries, sightings) in looked {
-            let slot = match side {
-                Side::New => &mut by_new,
-                Side::Old => &mut by_old,
-            };
-            for (&i, seen) in entries.iter().zip(sightings) {
-                slot[i] = Some(*seen);
+        // Per entry, what the new and the old campaign saw: at a place its map lacks, and at
+        // its own map's point.
+        let mut seen = [
+            [vec![None; n], vec![None; n]],
+            [vec![None; n], vec![None; n]],
+        ];
+        for (side, places, sightings) in looked {
+            let by_side = &mut seen[(*side == Side::Old) as usize];
+            for (p, s) in places.iter().zip(sightings) {
+                by_side[p.own as usize][p.entry] = Some(*s);
             }
         }
+        let [[lacked_new, own_new], [lacked_old, own_old]] = seen;
         let verdict = |s: Option<Sightings>| s.map(|s| s.verdict(params));
-        // What a point one map lacks is, by what the other campaign saw at its place.
-        let judged = |seen: Option<Sightings>, otherwise: Change| match verdict(seen) {
-            Some(Verdict::Standing) => Change::Unmapped,
-            Some(Verdict::Unseen) => Change::Unconfirmed,
-            Some(Verdict::Clear) | None => otherwise,
+        let standing = |s| verdict(s) == Some(Verdict::Standing);
+        // A landmark one map has, by what the other campaign saw at its place, and its own.
+        let judged = |other: Option<Sightings>, own: Option<Sightings>, otherwise: Change| match (
+            verdict(other),
+            verdict(own),
+        ) {
+            (Some(Verdict::Standing), _) => Change::Unmapped,
+            (_, Some(Verdict::Clear)) => Change::Spurious,
+            (Some(Verdict::Unseen), _) => Change::Unconfirmed,
+            _ => otherwise,
         };
-        let standing = |seen| verdict(seen) == Some(Verdict::Standing);
         for i in 0..n {
             let e = self.entries[i];
+            let removal = DiffEntry {
+                change: judged(lacked_new[i], own_old[i], Change::Removed),
+                sightings: lacked_new[i],
+                own_sightings: own_old[i],
+                ..e
+            };
+            let addition = DiffEntry {
+                change: judged(lacked_old[i], own_new[i], Change::Added),
+                sightings: lacked_old[i],
+                own_sightings: own_new[i],
+                ..e
+            };
             match e.change {
-                Change::Removed => {
-                    self.entries[i].change = judged(by_new[i], Change::Removed);
-                    self.entries[i].sightings = by_new[i];
-                }
-                Change::Added => {
-                    self.entries[i].change = judged(by_old[i], Change::Added);
-                    self.entries[i].sightings = by_old[i];
-                }
-                Change::Moved if standing(by_new[i]) || standing(by_old[i]) => {
+                Change::Removed => self.entries[i] = removal,
+                Change::Added => self.entries[i] = addition,
+                Change::Moved if standing(lacked_new[i]) || standing(lacked_old[i]) => {
                     self.entries[i] = DiffEntry {
-                        change: judged(by_new[i], Change::Removed),
                         new: None,
                         new_xy: None,
                         distance: None,
                         mahalanobis: None,
-                        sightings: by_new[i],
-                        ..e
+                        ..removal
                     };
                     self.entries.push(DiffEntry {
-                        change: judged(by_old[i], Change::Added),
                         old: None,
                         old_xy: None,
                         distance: None,
                         mahalanobis: None,
-                        sightings: by_old[i],
-                        ..e
+                        ..addition
                     });
                 }
-                Change::Moved => self.entries[i].sightings = by_new[i].or(by_old[i]),
+                Change::Moved => self.entries[i].sightings = lacked_new[i].or(lacked_old[i]),
                 _ => {}
             }
         }
@@ -327,6 +402,7 @@ pub fn diff(
                     distance: Some(distance),
                     mahalanobis: Some(mahalanobis),
                     sightings: None,
+                    own_sightings: None,
                 }
             }
             None => DiffEntry {
@@ -344,6 +420,7 @@ pub fn diff(
                 distance: None,
                 mahalanobis: None,
                 sightings: None,
+                own_sightings: None,
             },
         };
         entries.push(entry);
@@ -364,6 +441,7 @@ pub fn diff(
             distance: None,
             mahalanobis: None,
             sightings: None,
+            own_sightings: None,
         });
     }
     Ok(Diff {
@@ -404,6 +482,16 @@ mod tests {
                 min_landmarks: 3,
             },
             align,
+        }
+    }
+
+    /// Frames that saw a place standing and clear.
+    fn seen(standing: u32, clear: u32) -> Sightings {
+        Sightings {
+            standing,
+            clear,
+            hidden: 0,
+            no_return: 0,
         }
     }
 
@@ -498,33 +586,67 @@ mod tests {
         assert_eq!(by_id(&d, &old, &new, Change::Moved), [101]);
         assert_eq!(by_id(&d, &old, &new, Change::Added), [300]);
         let sight = super::super::sightline::tests::PARAMS;
-        // The new campaign is looked at for the removals and the move's old place (5.5 m, the
-        // old map lists its posts after its trunks); the
-        // old one for the addition and the move's new place (6.0 m), but 300 stands 0.2 m from
-        // vine 3 of the old map, within the 0.3 m clearance: not looked at.
-        let (new_entries, new_places) = d.sight_places(Side::New, &old, &new, 0.3);
-        let at = |places: &[Vector3<f64>]| -> Vec<f64> { places.iter().map(|p| p.x).collect() };
-        assert_eq!(at(&new_places), [7.0, 12.0, 15.0, 5.5]);
-        let (old_entries, old_places) = d.sight_places(Side::Old, &old, &new, 0.3);
-        assert_eq!(at(&old_places), [5.5]);
-        assert_eq!(old_places[0].y, 0.5);
-        let seen = |standing, clear| Sightings {
-            standing,
-            clear,
-            hidden: 0,
-            no_return: 0,
+        // The new campaign is looked at for the removals and the move's old place (the old map
+        // lists its posts after its trunks); the old one for the move's new place (0.5 m north),
+        // but not for 300, 0.2 m from vine 3 of the old map, within the 0.3 m clearance. Each
+        // campaign's own points come after: the new map's point of the move (300 is within the
+        // clearance of its own vine 3), the old map's removals and its point of the move.
+        let new_places = d.sight_places(Side::New, &old, &new, 0.3);
+        let old_places = d.sight_places(Side::Old, &old, &new, 0.3);
+        let at = |places: &[SightPlace]| -> Vec<(f64, f64, bool)> {
+            places
+                .iter()
+                .map(|p| (p.place.x, p.place.y, p.own))
+                .collect()
         };
+        assert_eq!(
+            at(&new_places),
+            [
+                (7.0, 0.0, false),
+                (12.0, 0.0, false),
+                (15.0, 0.0, false),
+                (5.5, 0.0, false),
+                (5.5, 0.5, true)
+            ]
+        );
+        assert_eq!(
+            at(&old_places),
+            [
+                (5.5, 0.5, false),
+                (7.0, 0.0, true),
+                (12.0, 0.0, true),
+                (15.0, 0.0, true),
+                (5.5, 0.0, true)
+            ]
+        );
         // Vine 7 still stands (10 of 40 frames: the 0.2 share), vine 12 is gone (4 of 40), vine
         // 15 was hidden but for 3 frames (under min_frames either way), the post still stands at
-        // its old place; nothing stood at its new place before.
+        // its old place (and at its new one); nothing stood at its new place before. Each
+        // campaign saw its own points standing.
         d.take_sightings(
             &[
                 (
                     Side::New,
-                    new_entries,
-                    vec![seen(10, 30), seen(4, 36), seen(1, 2), seen(30, 2)],
+                    new_places,
+                    vec![
+                        seen(10, 30),
+                        seen(4, 36),
+                        seen(1, 2),
+                        seen(30, 2),
+                        seen(40, 0),
+                    ],
                 ),
-                (Side::Old, old_entries, vec![seen(0, 40)]),
+                (
+                    Side::Old,
+                    old_places,
+                    vec![
+                        seen(0, 40),
+                        seen(40, 0),
+                        seen(40, 0),
+                        seen(40, 0),
+                        seen(40, 0),
+                    ],
+                ),
             ],
             &sight,
         );
@@ -551,5 +673,73 @@ mod tests {
         );
         assert_eq!(split[0].sightings, Some(seen(30, 2)));
         assert_eq!(split[1].sightings, Some(seen(0, 40)));
+    }
+
+    #[test]
+    fn a_landmark_its_own_recording_shows_clear_is_spurious() {
+        let old = row();
+        // The new map lacks vines 4 and 9 and has a trunk 0.5 m past vine 13 that the old one
+        // lacks.
+        let mut new: Vec<SeasonLandmark> = row()
+            .into_iter()
+            .filter(|l| ![4, 9].contains(&l.id))
+            .collect();
+        new.push(landmark(400, Trunk, 13.5, 0.0));
+        // The new campaign's camera puts the bases 0.2 m lower than the old one's.
+        for l in &mut new {
+            l.enu.z -= 0.2;
+        }
+        let mut d = diff(&old, &new, &params(None)).unwrap();
+        assert_eq!(by_id(&d, &old, &new, Change::Removed), [4, 9]);
+        assert_eq!(by_id(&d, &old, &new, Change::Added), [400]);
+        let sight = super::super::sightline::tests::PARAMS;
+        let new_places = d.sight_places(Side::New, &old, &new, 0.3);
+        let old_places = d.sight_places(Side::Old, &old, &new, 0.3);
+        let at = |places: &[SightPlace]| -> Vec<f64> { places.iter().map(|p| p.place.x).collect() };
+        // The new campaign: the removals, then its own addition; the old one: the addition,
+        // then its own removals.
+        assert_eq!(at(&new_places), [4.0, 9.0, 13.5]);
+        assert_eq!(at(&old_places), [13.5, 4.0, 9.0]);
+        // Each place at the height of the looking campaign's own points: where its map lacks
+        // one, that of its three nearest; where its map has it, its own.
+        let heights = |places: &[SightPlace]| -> Vec<f64> {
+            places
+                .iter()
+                .map(|p| (p.place.z * 100.0).round() / 100.0)
+                .collect()
+        };
+        let old_up = old[0].enu.z;
+        assert_eq!(heights(&new_places), [old_up - 0.2; 3]);
+        assert_eq!(heights(&old_places), [old_up; 3]);
+        // Vine 4 is gone (the new campaign saw its place clear) and stood in the old one; vine 9
+        // was never there (the old campaign saw its own place clear: the old map's false
+        // landmark); trunk 400 is the new map's own false landmark: its own campaign saw its
+        // place clear, as did the old one.
+        d.take_sightings(
+            &[
+                (
+                    Side::New,
+                    new_places,
+                    vec![seen(0, 40), seen(0, 40), seen(1, 39)],
+                ),
+                (
+                    Side::Old,
+                    old_places,
+                    vec![seen(0, 40), seen(35, 5), seen(2, 38)],
+                ),
+            ],
+            &sight,
+        );
+        assert_eq!(by_id(&d, &old, &new, Change::Removed), [4]);
+        assert_eq!(by_id(&d, &old, &new, Change::Spurious), [9, 400]);
+        assert_eq!(by_id(&d, &old, &new, Change::Added), Vec::<u64>::new());
+        let vine_4 = d
+            .entries
+            .iter()
+            .find(|e| e.old.map(|i| old[i].id) == Some(4));
+        assert_eq!(
+            vine_4.map(|e| (e.sightings, e.own_sightings)),
+            Some((Some(seen(0, 40)), Some(seen(35, 5))))
+        );
     }
 }

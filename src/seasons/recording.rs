@@ -1,13 +1,14 @@
 //! A campaign's recording looked at again, along the sight lines to places its map lacks
 //! ([`super::sightline`]): the camera's pose at each colour frame from the campaign's own
 //! trajectory (`trajectory.tum` of its map), its mount from the recording's static transforms
-//! (else the configuration's), and only the frames with a place in view decoded.
+//! (else the configuration's) as the map run corrected it ([`CameraEstimate`]), and only the
+//! frames with a place in view decoded.
 
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Translation3, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use super::sightline::{in_view, sight, SightParams, Sightings};
 use crate::config::Config;
@@ -35,6 +36,42 @@ pub enum RecordingError {
     },
 }
 
+/// What a map run estimated of its camera (its run report's `mapping.calibration`), each at its
+/// nominal value where the run did not estimate it: the map's points were placed through these,
+/// so its trajectory sees them through these too (a degree of the mount is 6 cm at 3.5 m).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct CameraEstimate {
+    /// How late the colour frames' stamps are, s.
+    pub time_offset: f64,
+    /// The rotation vector taking the nominal mount to the true one, in base_link, rad.
+    pub mount_rotation: [f64; 3],
+    /// Where the optical centre lies from the nominal one, in base_link, m.
+    pub mount_translation: [f64; 3],
+    /// The reported depth over the true one.
+    pub depth_scale: f64,
+}
+
+impl Default for CameraEstimate {
+    fn default() -> Self {
+        CameraEstimate {
+            time_offset: 0.0,
+            mount_rotation: [0.0; 3],
+            mount_translation: [0.0; 3],
+            depth_scale: 1.0,
+        }
+    }
+}
+
+impl CameraEstimate {
+    /// The mount `nominal` (base_link → optical frame) as estimated.
+    fn mount(&self, nominal: &Isometry3<f64>) -> Isometry3<f64> {
+        Isometry3::from_parts(
+            Translation3::from(nominal.translation.vector + Vector3::from(self.mount_translation)),
+            UnitQuaternion::from_scaled_axis(Vector3::from(self.mount_rotation)) * nominal.rotation,
+        )
+    }
+}
+
 /// What looking along the sight lines found.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Looked {
@@ -49,14 +86,14 @@ pub struct Looked {
 }
 
 /// Looks at `places` (map points, in the frame of `trajectory`: base_link's poses, s) in the
-/// depth frames of `recording`. A colour frame stamped t shows the scene at t − `time_offset`
-/// (the camera's latency, as the map run estimated it).
+/// depth frames of `recording`, through the camera as its map run estimated it: a colour frame
+/// stamped t shows the scene at t − its time offset (the camera's latency).
 pub fn look_along(
     config: &Config,
     recording: &Path,
     overrides: &BTreeMap<Role, String>,
     trajectory: &[TumPose],
-    time_offset: f64,
+    camera_estimate: &CameraEstimate,
     places: &[Vector3<f64>],
     params: &SightParams,
 ) -> Result<Looked, RecordingError> {
@@ -99,16 +136,20 @@ pub fn look_along(
         path: recording.to_path_buf(),
         topic: camera.roles[&Role::CameraInfo].clone(),
     })?;
-    let (mount, source) = extrinsic(
+    let (nominal, source) = extrinsic(
         &tree,
         &config.input.base_frame,
         &k.frame_id,
         config.input.camera_translation,
         config.input.camera_rotation_rpy,
     );
+    let mount = camera_estimate.mount(&nominal);
     let camera_at = |stamp: u64| {
-        pose_at(trajectory, stamp as f64 * 1e-9 - time_offset)
-            .map(|(p, q)| Isometry3::from_parts(Translation3::from(p), q) * mount)
+        pose_at(
+            trajectory,
+            stamp as f64 * 1e-9 - camera_estimate.time_offset,
+        )
+        .map(|(p, q)| Isometry3::from_parts(Translation3::from(p), q) * mount)
     };
     stamps.sort_unstable();
     stamps.dedup();
@@ -153,7 +194,14 @@ pub fn look_along(
                     if let Some(c) = camera_at(frame.color.stamp) {
                         for (place, seen) in places.iter().zip(sightings.iter_mut()) {
                             if in_view(place, &c, &k, params) {
-                                seen.add(sight(place, &frame.depth, &c, &k, params));
+                                seen.add(sight(
+                                    place,
+                                    &frame.depth,
+                                    camera_estimate.depth_scale,
+                                    &c,
+                                    &k,
+                                    params,
+                                ));
                             }
                         }
                     }

@@ -54,7 +54,8 @@ pub enum Sight {
     Standing,
     /// Most returns beyond the place's range: the camera sees past it.
     Clear,
-    /// Most returns in front of it: leaves, grass or another landmark hide it.
+    /// Not seen past: most returns in front of it or at its range without a strip (leaves,
+    /// grass, another landmark across the window).
     Hidden,
 }
 
@@ -139,12 +140,13 @@ pub fn in_view(
     stretch_in_camera(place, world_from_camera, k, params).is_some()
 }
 
-/// What `depth` (registered to the colour camera of intrinsics `k`, at `world_from_camera`)
-/// shows at the place whose map point is `place`: None when it is out of view or the window
-/// has too few returns.
+/// What `depth` (registered to the colour camera of intrinsics `k`, at `world_from_camera`;
+/// `depth_scale` the reported depth over the true) shows at the place whose map point is
+/// `place`: None when it is out of view or the window has too few returns.
 pub fn sight(
     place: &Vector3<f64>,
     depth: &DepthImage,
+    depth_scale: f64,
     world_from_camera: &Isometry3<f64>,
     k: &CameraIntrinsics,
     params: &SightParams,
@@ -163,7 +165,7 @@ pub fn sight(
     let columns = (2.0 * params.half_width * k.fx / depth_z).round().max(1.0) as usize;
     let mut at_range = vec![0u32; columns];
     let mut returns = vec![0u32; columns];
-    let (mut before, mut beyond, mut pixels) = (0u32, 0u32, 0u32);
+    let (mut beyond, mut pixels) = (0u32, 0u32);
     for v in first..=last {
         let s = if v1 == v0 {
             0.0
@@ -179,16 +181,14 @@ pub fn sight(
             if u < 0.0 {
                 continue;
             }
-            let d = depth.at(u as u32, v as u32) as f64;
+            let d = depth.at(u as u32, v as u32) as f64 / depth_scale;
             if !(d.is_finite() && d > 0.0) {
                 continue;
             }
             *ret += 1;
             if (d - p.z).abs() <= params.range_tolerance {
                 *at += 1;
-            } else if d < p.z {
-                before += 1;
-            } else {
+            } else if d > p.z {
                 beyond += 1;
             }
         }
@@ -208,10 +208,10 @@ pub fn sight(
     let column_width = 2.0 * params.half_width / columns as f64;
     Some(if widest as f64 * column_width >= MIN_STRIP_WIDTH {
         Sight::Standing
-    } else if 2 * before >= with_return && before > beyond {
-        Sight::Hidden
-    } else {
+    } else if 2 * beyond > with_return {
         Sight::Clear
+    } else {
+        Sight::Hidden
     })
 }
 
@@ -284,32 +284,47 @@ pub(crate) mod tests {
         // at 2 m, 50 px/m · 0.06 m = 3 px wide, in a window of 15 px.
         let standing = depth(6.0, Some((0.09, 2.0, 0.03)));
         assert_eq!(
-            sight(&place, &standing, &cam, &k, &PARAMS),
+            sight(&place, &standing, 1.0, &cam, &k, &PARAMS),
             Some(Sight::Standing)
         );
         // Nothing there: the next row at 6 m.
         let clear = depth(6.0, None);
-        assert_eq!(sight(&place, &clear, &cam, &k, &PARAMS), Some(Sight::Clear));
+        assert_eq!(
+            sight(&place, &clear, 1.0, &cam, &k, &PARAMS),
+            Some(Sight::Clear)
+        );
         // Leaves everywhere 0.8 m from the camera.
         let hidden = depth(0.8, None);
         assert_eq!(
-            sight(&place, &hidden, &cam, &k, &PARAMS),
+            sight(&place, &hidden, 1.0, &cam, &k, &PARAMS),
             Some(Sight::Hidden)
         );
         // No return at all (beyond the sensor's range): nothing said.
         let none = depth(0.0, None);
-        assert_eq!(sight(&place, &none, &cam, &k, &PARAMS), None);
+        assert_eq!(sight(&place, &none, 1.0, &cam, &k, &PARAMS), None);
         // A post beyond half_width (25 cm east of the place) is another landmark's.
         let beside = depth(6.0, Some((0.30, 2.0, 0.03)));
         assert_eq!(
-            sight(&place, &beside, &cam, &k, &PARAMS),
+            sight(&place, &beside, 1.0, &cam, &k, &PARAMS),
             Some(Sight::Clear)
         );
         // Behind the camera, or beyond max_range: out of view.
         let behind = Vector3::new(0.0, -2.0, 0.0);
         assert!(!in_view(&behind, &cam, &k, &PARAMS));
         assert!(!in_view(&Vector3::new(0.0, 5.5, 0.0), &cam, &k, &PARAMS));
-        assert_eq!(sight(&behind, &standing, &cam, &k, &PARAMS), None);
+        assert_eq!(sight(&behind, &standing, 1.0, &cam, &k, &PARAMS), None);
+        // A post at 4 m whose camera reports depth 5 % long (4.2 m): beyond the range tolerance
+        // as reported, at the place's range once the scale is undone.
+        let far = Vector3::new(0.05, 4.0, 0.0);
+        let long = depth(6.0, Some((0.09, 4.2, 0.06)));
+        assert_eq!(
+            sight(&far, &long, 1.0, &cam, &k, &PARAMS),
+            Some(Sight::Clear)
+        );
+        assert_eq!(
+            sight(&far, &long, 1.05, &cam, &k, &PARAMS),
+            Some(Sight::Standing)
+        );
     }
 
     #[test]

@@ -378,11 +378,26 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
         .max_by_key(|(id, ..)| (seen[id], std::cmp::Reverse(*id)))
         .unwrap()
         .0;
-    let mapped: Vec<_> = now
+    let mut mapped: Vec<_> = now
         .iter()
         .filter(|(id, ..)| *id != missed)
         .cloned()
         .collect();
+    // And a trunk where none stands, as a detector's false positive would put one: midway from
+    // the missed trunk to the trunk nearest to it.
+    let (_, _, a) = now.iter().find(|(id, ..)| *id == missed).unwrap();
+    let distance = |p: &[f64; 3]| (p[0] - a[0]).hypot(p[1] - a[1]);
+    let (_, _, b) = now
+        .iter()
+        .filter(|(_, class, p)| class == "trunk" && distance(p) > 0.0)
+        .min_by(|x, y| distance(&x.2).total_cmp(&distance(&y.2)))
+        .unwrap();
+    let phantom = 9_999;
+    mapped.push((
+        phantom,
+        "trunk".into(),
+        [0, 1, 2].map(|k| (a[k] + b[k]) / 2.0),
+    ));
     let (old, new) = (out("before/map.geojson"), out("now/map.geojson"));
     write_points(Path::new(&old), &datum, &before, None);
     write_points(Path::new(&new), &datum, &mapped, None);
@@ -430,7 +445,7 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
             .skip(1)
             .map(|l| l.split(',').collect::<Vec<_>>())
             .filter(|f| f[0] == change)
-            .map(|f| f[3].parse().unwrap())
+            .map(|f| if f[3].is_empty() { f[4] } else { f[3] }.parse().unwrap())
             .collect();
         ids.sort_unstable();
         ids
@@ -439,8 +454,11 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
     taken_out.sort_unstable();
     // The trunk still stands: unmapped, not removed. The vines taken out are removed where the
     // camera saw their places clear, unconfirmed where it never came close enough, and never
-    // unmapped; the post's old place is empty, so it moved.
+    // unmapped; the post's old place is empty, so it moved. The new map's false trunk is not an
+    // addition: its own campaign's depth shows nothing standing there.
     assert_eq!(of("unmapped"), [missed], "{csv}");
+    assert_eq!(of("spurious"), [phantom], "{csv}");
+    assert!(of("added").is_empty(), "{csv}");
     let mut gone = [of("removed"), of("unconfirmed")].concat();
     gone.sort_unstable();
     assert_eq!(gone, taken_out, "{csv}");
@@ -454,5 +472,11 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
         "the two vines, the trunk, the post's old place"
     );
     assert_eq!(looked["standing"], 1);
+    // The new map's own points of its two moves: the false trunk (paired with the missed one
+    // 0.4 m away, a move until that one was seen standing), seen clear, and the post at its new
+    // place (like its old place, never within range in these 5 s).
+    assert_eq!(looked["own_places"], 2);
+    assert_eq!(looked["own_clear"], 1, "{looked}");
+    assert_eq!(looked["own_unseen"], 1, "{looked}");
     assert_eq!(report["counts"]["trunk"]["unmapped"], 1);
 }
