@@ -132,6 +132,12 @@ fn camera_estimate(report: &Path) -> Result<CameraEstimate> {
         &mut camera.mount_translation,
     );
     if let Some(k) = estimate("depth_scale") {
+        if !(k.is_finite() && k > 0.0) {
+            bail!(
+                "{}: mapping.calibration.depth_scale.estimate is {k}, not a positive scale",
+                report.display()
+            );
+        }
         camera.depth_scale = k;
     }
     Ok(camera)

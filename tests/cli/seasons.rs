@@ -436,6 +436,22 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
         text(&other)
     );
     assert!(!dir.path().join("d1").exists());
+    // A run report whose camera estimate is nonsense is refused by name, not divided by.
+    let report = out("now/run_report.json");
+    std::fs::write(
+        &report,
+        r#"{"mapping": {"calibration": {"depth_scale": {"estimate": 0.0}}}}"#,
+    )
+    .unwrap();
+    let bad = diff_into(&out("after.mcap"), "d2");
+    assert!(!bad.status.success());
+    assert!(
+        text(&bad).contains("now/run_report.json: mapping.calibration.depth_scale.estimate is 0"),
+        "{}",
+        text(&bad)
+    );
+    assert!(!dir.path().join("d2").exists());
+    std::fs::remove_file(&report).unwrap();
     let o = diff_into(&out("after.mcap"), "d");
     assert!(o.status.success(), "{}", text(&o));
     let csv = std::fs::read_to_string(out("d/diff.csv")).unwrap();
