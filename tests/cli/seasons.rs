@@ -414,43 +414,41 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
             &out(dir),
         ])
     };
-    // Without the trajectory beside the new map, the recording cannot be placed: said before
-    // any work, nothing written.
-    let o = diff_into(&out("after.mcap"), "d0");
-    assert!(!o.status.success());
-    assert!(
-        text(&o).contains("now/trajectory.tum: no trajectory.tum beside the map"),
-        "{}",
-        text(&o)
+    // Each refusal names what is wrong before any work, and writes nothing.
+    let refused = |recording: &str, dir: &str, says: &[&str]| {
+        let o = diff_into(recording, dir);
+        assert!(!o.status.success());
+        assert!(says.iter().all(|s| text(&o).contains(s)), "{}", text(&o));
+        assert!(!Path::new(&out(dir)).exists());
+    };
+    // Without the trajectory beside the new map, the recording cannot be placed.
+    refused(
+        &out("after.mcap"),
+        "d0",
+        &["now/trajectory.tum: no trajectory.tum beside the map"],
     );
-    assert!(!dir.path().join("d0").exists());
-
     std::fs::copy(out("after_trajectory.tum"), out("now/trajectory.tum")).unwrap();
-    // Another campaign's recording: no frame in the trajectory's time, refused by name.
-    let other = diff_into(&common::fixture("campaign.mcap"), "d1");
-    assert!(!other.status.success());
-    assert!(
-        text(&other).contains("campaign.mcap: none of its 3 colour frames")
-            && text(&other).contains("it is not the recording of that map's campaign"),
-        "{}",
-        text(&other)
+    // Another campaign's recording: no frame in the trajectory's time.
+    refused(
+        &common::fixture("campaign.mcap"),
+        "d1",
+        &[
+            "campaign.mcap: none of its 3 colour frames",
+            "it is not the recording of that map's campaign",
+        ],
     );
-    assert!(!dir.path().join("d1").exists());
-    // A run report whose camera estimate is nonsense is refused by name, not divided by.
+    // A run report whose camera estimate is nonsense, not divided by.
     let report = out("now/run_report.json");
     std::fs::write(
         &report,
         r#"{"mapping": {"calibration": {"depth_scale": {"estimate": 0.0}}}}"#,
     )
     .unwrap();
-    let bad = diff_into(&out("after.mcap"), "d2");
-    assert!(!bad.status.success());
-    assert!(
-        text(&bad).contains("now/run_report.json: mapping.calibration.depth_scale.estimate is 0"),
-        "{}",
-        text(&bad)
+    refused(
+        &out("after.mcap"),
+        "d2",
+        &["now/run_report.json: mapping.calibration.depth_scale.estimate is 0"],
     );
-    assert!(!dir.path().join("d2").exists());
     std::fs::remove_file(&report).unwrap();
     let o = diff_into(&out("after.mcap"), "d");
     assert!(o.status.success(), "{}", text(&o));
