@@ -26,7 +26,9 @@ use super::args::{map_names, SeasonArgs, TopicArgs};
 /// A map holds what its campaign detected. With a campaign's recording, each landmark its map
 /// lacks on a stretch it mapped is looked for in its depth frames, along the camera's line of
 /// sight to the place; where a trunk or post stands there it is `unmapped` (that campaign's
-/// detector missed it), not removed or added.
+/// detector missed it), not removed or added; where the frames never saw it well enough,
+/// `unconfirmed`. Each recording is also looked at where its own map has a landmark the other
+/// lacks or moved: seen clear there, it is `spurious` (that map's false landmark).
 #[derive(clap::Args)]
 pub struct Args {
     /// The earlier map: a vinept map.geojson, or any GeoJSON of points with a class property
@@ -39,12 +41,12 @@ pub struct Args {
     #[command(flatten)]
     seasons: SeasonArgs,
     /// The new campaign's recording (as `vinept map` read it): each removal is looked for in
-    /// its depth frames, placed by the trajectory.tum beside NEW and the camera latency of the
-    /// run_report.json there.
+    /// its depth frames, and each addition checked, placed by the trajectory.tum beside NEW and
+    /// the camera (latency, mount, depth scale) its run_report.json estimated.
     #[arg(long, value_name = "FILE")]
     new_recording: Option<PathBuf>,
-    /// The old campaign's recording: each addition is looked for in it, placed by the
-    /// trajectory.tum beside OLD.
+    /// The old campaign's recording: each addition is looked for in it, and each removal
+    /// checked, placed by the trajectory.tum and run_report.json beside OLD.
     #[arg(long, value_name = "FILE")]
     old_recording: Option<PathBuf>,
     #[command(flatten)]
