@@ -7,6 +7,7 @@ use vinept::config::Config;
 use vinept::geo::Datum;
 use vinept::io::tum::{read_tum, TumPose};
 use vinept::mapping::rows::RowParams;
+use vinept::mapping::CalibrationReport;
 use vinept::output::diff_files::{write_diff, DiffInputs, SightlineReport};
 use vinept::output::set::OutputSet;
 use vinept::seasons::diff::{diff, Change, DiffParams, Side};
@@ -106,34 +107,18 @@ fn camera_estimate(report: &Path) -> Result<CameraEstimate> {
     }
     let text =
         std::fs::read_to_string(report).with_context(|| format!("reading {}", report.display()))?;
-    let value: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("{}: not JSON", report.display()))?;
-    let estimate = |path: &str| {
-        value
-            .pointer(&format!("/mapping/calibration/{path}/estimate"))
-            .and_then(serde_json::Value::as_f64)
-    };
-    let vector = |of: &str, axes: [&str; 3], into: &mut [f64; 3]| {
-        for (k, axis) in axes.iter().enumerate() {
-            if let Some(v) = estimate(&format!("{of}/{axis}")) {
-                into[k] = v;
-            }
-        }
-    };
-    if let Some(t) = estimate("camera_time_offset") {
-        camera.time_offset = t;
+    let calibration = CalibrationReport::from_run_report(&text)
+        .with_context(|| format!("{}: mapping.calibration", report.display()))?;
+    if let Some(t) = calibration.camera_time_offset {
+        camera.time_offset = t.estimate;
     }
-    vector(
-        "camera_rotation",
-        ["roll", "pitch", "yaw"],
-        &mut camera.mount_rotation,
-    );
-    vector(
-        "camera_translation",
-        ["x", "y", "z"],
-        &mut camera.mount_translation,
-    );
-    if let Some(k) = estimate("depth_scale") {
+    if let Some(r) = calibration.camera_rotation {
+        camera.mount_rotation = [r.roll.estimate, r.pitch.estimate, r.yaw.estimate];
+    }
+    if let Some(t) = calibration.camera_translation {
+        camera.mount_translation = [t.x.estimate, t.y.estimate, t.z.estimate];
+    }
+    if let Some(k) = calibration.depth_scale.map(|k| k.estimate) {
         if !(k.is_finite() && k > 0.0) {
             bail!(
                 "{}: mapping.calibration.depth_scale.estimate is {k}, not a positive scale",

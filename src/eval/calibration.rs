@@ -8,69 +8,20 @@ use nalgebra::UnitQuaternion;
 use serde::{Deserialize, Serialize};
 
 use super::{field, read, EvalError};
-
-#[derive(Deserialize)]
-struct Estimate {
-    estimate: f64,
-    sigma: f64,
-}
-
-#[derive(Deserialize)]
-struct Rotation {
-    roll: Estimate,
-    pitch: Estimate,
-    yaw: Estimate,
-}
-
-#[derive(Deserialize)]
-struct Translation {
-    x: Estimate,
-    y: Estimate,
-    z: Estimate,
-}
+use crate::mapping::{CalibrationEstimate, CalibrationReport, TranslationEstimate};
 
 /// A translation's x, y and z estimates, each none when it was not estimated.
-fn axes(t: Option<Translation>) -> (Option<Estimate>, Option<Estimate>, Option<Estimate>) {
+fn axes(
+    t: Option<TranslationEstimate>,
+) -> (
+    Option<CalibrationEstimate>,
+    Option<CalibrationEstimate>,
+    Option<CalibrationEstimate>,
+) {
     match t {
         Some(t) => (Some(t.x), Some(t.y), Some(t.z)),
         None => (None, None, None),
     }
-}
-
-#[derive(Deserialize)]
-struct TravelDirection {
-    left: Estimate,
-    up: Estimate,
-}
-
-#[derive(Deserialize)]
-struct Calibration {
-    gnss_time_offset: Option<Estimate>,
-    // Absent from the reports of runs before these were estimated.
-    #[serde(default)]
-    gnss_lever_arm: Option<Translation>,
-    #[serde(default)]
-    camera_time_offset: Option<Estimate>,
-    #[serde(default)]
-    camera_translation: Option<Translation>,
-    #[serde(default)]
-    camera_rotation: Option<Rotation>,
-    #[serde(default)]
-    depth_scale: Option<Estimate>,
-    #[serde(default)]
-    travel_direction: Option<TravelDirection>,
-    #[serde(default)]
-    wheel_scale: Option<Estimate>,
-}
-
-#[derive(Deserialize)]
-struct Mapping {
-    calibration: Calibration,
-}
-
-#[derive(Deserialize)]
-struct Report {
-    mapping: Mapping,
 }
 
 #[derive(Deserialize)]
@@ -125,10 +76,9 @@ pub struct CalibrationCheck {
 /// The quantities `report` estimated, each against `truth`; an error when it estimated none, or
 /// one the truth does not hold.
 pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationCheck>, EvalError> {
-    let r: Report = serde_json::from_str(&read(report)?)
+    let c = CalibrationReport::from_run_report(&read(report)?)
         .map_err(|e| field(report, "mapping.calibration", e))?;
     let t: Truth = serde_json::from_str(&read(truth)?).map_err(|e| field(truth, "timing", e))?;
-    let c = r.mapping.calibration;
     // The true mount's rotation from the nominal one, as the graph estimates it: the rotation
     // vector of R_true R_nominalᵀ in base_link.
     let mount = match (&t.camera_mount_nominal, &t.camera_mount_true) {
@@ -290,7 +240,7 @@ mod tests {
         // 92 ms against 80 ms: 12 ms off, 0.6 of the estimate's 20 ms.
         assert!((c.error - 0.012).abs() < 1e-12 && (c.error_sigmas - 0.6).abs() < 1e-9);
         // With the camera's too: 25 ms against 40 ms, 15 ms early, -1.5 of its 10 ms.
-        std::fs::write(&report, r#"{"mapping": {"calibration": {"gnss_time_offset": {"estimate": 0.092, "sigma": 0.02}, "camera_time_offset": {"estimate": 0.025, "sigma": 0.01}}}}"#).unwrap();
+        std::fs::write(&report, r#"{"mapping": {"calibration": {"gnss_time_offset": {"estimate": 0.092, "sigma": 0.02, "prior": {"nominal": 0.0, "sigma": 0.1}}, "camera_time_offset": {"estimate": 0.025, "sigma": 0.01, "prior": {"nominal": 0.0, "sigma": 0.05}}}}}"#).unwrap();
         let checks = check_calibration(&report, &truth).unwrap();
         assert_eq!(checks.len(), 2);
         let c = &checks[1];
@@ -320,7 +270,11 @@ mod tests {
                 "depth_scale": 1.02}"#,
         )
         .unwrap();
-        let e = |v: f64| format!(r#"{{"estimate": {v}, "sigma": 0.002}}"#);
+        let e = |v: f64| {
+            format!(
+                r#"{{"estimate": {v}, "sigma": 0.002, "prior": {{"nominal": 0.0, "sigma": 0.02}}}}"#
+            )
+        };
         std::fs::write(
             &report,
             format!(
@@ -388,7 +342,7 @@ mod tests {
                 "antenna_nominal": [-0.25, 0, 0.75], "antenna_true": [-0.25, 0.01, 0.75]}"#,
         )
         .unwrap();
-        std::fs::write(&report, r#"{"mapping": {"calibration": {"gnss_time_offset": null, "gnss_lever_arm": {"x": {"estimate": -0.005, "sigma": 0.005}, "y": {"estimate": 0.011, "sigma": 0.004}, "z": {"estimate": 0.0, "sigma": 0.02}}}}}"#).unwrap();
+        std::fs::write(&report, r#"{"mapping": {"calibration": {"gnss_time_offset": null, "gnss_lever_arm": {"x": {"estimate": -0.005, "sigma": 0.005, "prior": {"nominal": 0.0, "sigma": 0.05}}, "y": {"estimate": 0.011, "sigma": 0.004, "prior": {"nominal": 0.0, "sigma": 0.05}}, "z": {"estimate": 0.0, "sigma": 0.02, "prior": {"nominal": 0.0, "sigma": 0.05}}}}}}"#).unwrap();
         let checks = check_calibration(&report, &truth).unwrap();
         let names: Vec<_> = checks.iter().map(|c| c.quantity).collect();
         assert_eq!(
@@ -409,7 +363,7 @@ mod tests {
     #[test]
     fn the_direction_of_travel_is_the_wheels_axis_in_the_imus_frame() {
         let (_dir, report, truth) = files();
-        std::fs::write(&report, r#"{"mapping": {"calibration": {"gnss_time_offset": null, "travel_direction": {"left": {"estimate": 0.012, "sigma": 0.004}, "up": {"estimate": 0.0, "sigma": 0.001}}}}}"#).unwrap();
+        std::fs::write(&report, r#"{"mapping": {"calibration": {"gnss_time_offset": null, "travel_direction": {"left": {"estimate": 0.012, "sigma": 0.004, "prior": {"nominal": 0.0, "sigma": 0.05}}, "up": {"estimate": 0.0, "sigma": 0.001, "prior": {"nominal": 0.0, "sigma": 0.05}}}}}}"#).unwrap();
         let timing = r#""timing": {"gnss_latency_s": 0.08, "camera_latency_s": 0.04}"#;
         // An IMU turned 0.01 rad clockwise on its bracket: in its frame the wheels' axis lies
         // (cos 0.01, sin 0.01, 0), 0.01 rad to the left. One pitched 0.005 rad nose down (about

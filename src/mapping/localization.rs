@@ -22,7 +22,7 @@ use gtsam_sys::{
     NavState, NoiseModel, Preintegration, RobustKernel, Values,
 };
 use nalgebra::{Isometry3, Matrix3, Translation3, UnitQuaternion, Vector3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::MappingError;
 use crate::config::{Config, HeadingSource, NoiseSource};
@@ -326,7 +326,7 @@ pub struct TravelDirectionPrior {
 }
 
 /// How the AHRS heading's bias is modelled: a random walk from a prior at zero.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HeadingBias {
     /// σ of the first keyframe's bias, rad.
     pub sigma: f64,
@@ -335,7 +335,7 @@ pub struct HeadingBias {
 }
 
 /// A calibration's prior: its nominal value and how far off a set-up may have it.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct ScalarPrior {
     pub nominal: f64,
     pub sigma: f64,

@@ -17,7 +17,7 @@ use std::time::Instant;
 
 use gtsam_sys::{Key, LmParams, Marginals, NoiseModel, Values};
 use nalgebra::{Isometry3, Matrix3, Vector2, Vector3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::Config;
 use crate::geo::Datum;
@@ -144,7 +144,7 @@ impl MappingReport {
 }
 
 /// What the graph estimated of the set-up (online calibration), each beside its prior.
-#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct CalibrationReport {
     /// How late the GNSS stamps were, s (`calibration.gnss_time_offset`).
     pub gnss_time_offset: Option<CalibrationEstimate>,
@@ -172,7 +172,7 @@ pub struct CalibrationReport {
 /// The direction of travel in base_link: its angles to the left of and above the x axis (rad;
 /// the IMU's misalignment to the wheels) and the side-slip per m/s² of lateral specific force
 /// (rad s²/m; the heading turned by it from the course, nose into the force), when estimated.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TravelDirectionEstimate {
     pub left: CalibrationEstimate,
     pub up: CalibrationEstimate,
@@ -181,7 +181,7 @@ pub struct TravelDirectionEstimate {
 
 /// The AHRS heading's bias as estimated along the traverse (a random walk, one value per
 /// keyframe): how far the AHRS was off, counter-clockwise.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct HeadingBiasEstimate {
     pub mean: f64,
     pub min: f64,
@@ -192,7 +192,7 @@ pub struct HeadingBiasEstimate {
 }
 
 /// One calibration's estimate and σ from the final marginals, with its prior.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct CalibrationEstimate {
     pub estimate: f64,
     pub sigma: f64,
@@ -200,7 +200,7 @@ pub struct CalibrationEstimate {
 }
 
 /// A mount translation from its nominal one, along base_link's x, y and z axes.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TranslationEstimate {
     pub x: CalibrationEstimate,
     pub y: CalibrationEstimate,
@@ -209,7 +209,7 @@ pub struct TranslationEstimate {
 
 /// A mount rotation from its nominal one: the components of its rotation vector about
 /// base_link's x (roll), y (pitch) and z (yaw) axes.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RotationEstimate {
     pub roll: CalibrationEstimate,
     pub pitch: CalibrationEstimate,
@@ -237,6 +237,20 @@ struct Quantity<'a> {
 }
 
 impl CalibrationReport {
+    /// The calibration a run report (`run_report.json`) gives under `mapping.calibration`, as a
+    /// map run wrote it: what later stages (the evaluation, the seasons' sight lines) read back.
+    pub fn from_run_report(text: &str) -> Result<Self, serde_json::Error> {
+        #[derive(Deserialize)]
+        struct Mapping {
+            calibration: CalibrationReport,
+        }
+        #[derive(Deserialize)]
+        struct RunReport {
+            mapping: Mapping,
+        }
+        serde_json::from_str::<RunReport>(text).map(|r| r.mapping.calibration)
+    }
+
     /// An estimate the campaign did not make observable, or one far (beyond twice the prior's
     /// σ) from its nominal value, one line each.
     pub fn warnings(&self) -> Vec<String> {

@@ -441,7 +441,7 @@ fn a_recording_tells_a_landmark_its_map_missed_from_one_taken_out() {
     let report = out("now/run_report.json");
     std::fs::write(
         &report,
-        r#"{"mapping": {"calibration": {"depth_scale": {"estimate": 0.0}}}}"#,
+        r#"{"mapping": {"calibration": {"depth_scale": {"estimate": 0.0, "sigma": 0.01, "prior": {"nominal": 1.0, "sigma": 0.02}}}}}"#,
     )
     .unwrap();
     refused(
