@@ -203,8 +203,12 @@ void set_common(P &p, const ImuParams &params) {
 }
 }  // namespace
 
-Preintegrated::Preintegrated(const ImuParams &params, const Bias &bias) {
+Preintegrated::Preintegrated(const ImuParams &params, const Bias &bias)
+    : gyroscope_covariance_(to_matrix3(params.gyroscope_covariance)),
+      gyroscope_rate_covariance_(params.gyroscope_rate_covariance) {
   if (!(params.gravity > 0)) throw std::invalid_argument("gravity must be positive");
+  if (!(gyroscope_rate_covariance_ >= 0) || !std::isfinite(gyroscope_rate_covariance_))
+    throw std::invalid_argument("gyroscope rate covariance must be finite and not negative");
   if (params.combined) {
     // MakeSharedU: the navigation frame's z axis points up (ENU), gravity is -g z.
     auto p = gtsam::PreintegrationCombinedParams::MakeSharedU(params.gravity);
@@ -221,10 +225,12 @@ Preintegrated::Preintegrated(const ImuParams &params, const Bias &bias) {
     p->biasAccOmegaInt = gtsam::Matrix6::Zero();
 #endif
     combined_ = std::make_unique<gtsam::PreintegratedCombinedMeasurements>(p, to_gtsam(bias));
+    params_ = p;
   } else {
     auto p = gtsam::PreintegrationParams::MakeSharedU(params.gravity);
     set_common(*p, params);
     plain_ = std::make_unique<gtsam::PreintegratedImuMeasurements>(p, to_gtsam(bias));
+    params_ = p;
   }
 }
 
@@ -243,6 +249,9 @@ void Preintegrated::integrate(const Vec3 &acceleration, const Vec3 &angular_velo
   require_finite(w, "IMU angular velocity");
   if (!(dt > 0) || !std::isfinite(dt))
     throw std::invalid_argument("IMU integration step must be positive, got " + std::to_string(dt));
+  if (gyroscope_rate_covariance_ > 0)
+    params_->gyroscopeCovariance =
+        gyroscope_covariance_ + gyroscope_rate_covariance_ * w.squaredNorm() * gtsam::Matrix3::Identity();
   if (combined_)
     combined_->integrateMeasurement(a, w, dt);
   else

@@ -110,6 +110,11 @@ class Preintegrated {
 
  private:
   const gtsam::PreintegrationType &base() const;
+  // The preintegration's own parameters, whose gyroscope covariance each sample sets when the
+  // noise grows with the rate (GTSAM reads it at every integrateMeasurement).
+  boost::shared_ptr<gtsam::PreintegrationParams> params_;
+  gtsam::Matrix3 gyroscope_covariance_;
+  double gyroscope_rate_covariance_;
 };
 
 std::unique_ptr<Preintegrated> new_preintegrated(const ImuParams &params, const Bias &bias);

@@ -69,6 +69,7 @@ pub(crate) mod bridge {
         integration_covariance: [f64; 9],
         bias_accelerometer_covariance: [f64; 9],
         bias_gyroscope_covariance: [f64; 9],
+        gyroscope_rate_covariance: f64,
         combined: bool,
     }
 

@@ -49,6 +49,10 @@ pub struct ImuParams {
     /// Bias random walk (used by the combined factor only).
     pub bias_accelerometer_covariance: Matrix3<f64>,
     pub bias_gyroscope_covariance: Matrix3<f64>,
+    /// Per sample the gyroscope's covariance grows by this × |ω|² (ω the sample's rate, rad/s):
+    /// an error in proportion to the rate (scale factor, axis misalignment) as white noise,
+    /// σ_scale² T for errors that persist over an interval T (s).
+    pub gyroscope_rate_covariance: f64,
     /// `true` for `CombinedImuFactor` (bias evolves inside the factor), `false` for `ImuFactor`
     /// with separate bias random-walk between-factors.
     pub combined: bool,
@@ -70,6 +74,7 @@ impl ImuParams {
             integration_covariance: Matrix3::identity() * 1e-8,
             bias_accelerometer_covariance: Matrix3::identity() * accelerometer_bias_walk.powi(2),
             bias_gyroscope_covariance: Matrix3::identity() * gyroscope_bias_walk.powi(2),
+            gyroscope_rate_covariance: 0.0,
             combined,
         }
     }
@@ -91,6 +96,7 @@ impl ImuParams {
             integration_covariance: m3(&self.integration_covariance),
             bias_accelerometer_covariance: m3(&self.bias_accelerometer_covariance),
             bias_gyroscope_covariance: m3(&self.bias_gyroscope_covariance),
+            gyroscope_rate_covariance: self.gyroscope_rate_covariance,
             combined: self.combined,
         }
     }

@@ -191,6 +191,9 @@ pub struct Imu {
     /// noise's in quadrature.
     pub accelerometer_unmodelled_density: f64,
     pub gyroscope_unmodelled_density: f64,
+    /// A gyroscope's error in proportion to its rate (scale factor, axis misalignment), as a
+    /// share of the rate.
+    pub gyroscope_scale_sigma: f64,
     pub accelerometer_bias_walk: f64,
     pub gyroscope_bias_walk: f64,
     pub accelerometer_bias_sigma: f64,
@@ -869,6 +872,7 @@ impl Config {
                 "imu.gyroscope_unmodelled_density",
                 self.imu.gyroscope_unmodelled_density,
             ),
+            ("imu.gyroscope_scale_sigma", self.imu.gyroscope_scale_sigma),
         ] {
             check(
                 v >= 0.0 && v.is_finite(),

@@ -65,6 +65,8 @@ pub struct ImuNoise {
     /// quadrature to the two above for preintegration.
     pub accelerometer_unmodelled_density: f64,
     pub gyroscope_unmodelled_density: f64,
+    /// The configuration's share of the rate for the gyroscope's scale factor and misalignment.
+    pub gyroscope_scale_sigma: f64,
 }
 
 /// What became of the localisation inputs.
@@ -280,6 +282,8 @@ pub struct LocalizationParams {
     /// gyroscope.
     imu_config_noise: [f64; 2],
     imu_unmodelled: [f64; 2],
+    /// For the run report: `imu.gyroscope_rate_covariance` is this² × the keyframe interval.
+    gyroscope_scale_sigma: f64,
     bias_sigmas: [f64; 6],
     isam: Isam2Params,
     factors: crate::config::Factors,
@@ -388,6 +392,9 @@ impl LocalizationParams {
         );
         imu.accelerometer_covariance += unmodelled(imu_unmodelled[0]);
         imu.gyroscope_covariance += unmodelled(imu_unmodelled[1]);
+        // A scale factor's error persists: over a keyframe interval T it turns the rover by
+        // σ |ω| T, the white noise of density σ |ω| √T.
+        imu.gyroscope_rate_covariance = i.gyroscope_scale_sigma.powi(2) * l.keyframe_interval;
         let heading_bias =
             (config.calibration.heading_bias && config.factors.heading).then_some(HeadingBias {
                 sigma: config.calibration.heading_bias_sigma,
@@ -433,6 +440,7 @@ impl LocalizationParams {
             imu_noise_source: i.noise_source,
             imu_config_noise: [i.accelerometer_noise_density, i.gyroscope_noise_density],
             imu_unmodelled,
+            gyroscope_scale_sigma: i.gyroscope_scale_sigma,
             bias_sigmas: [a, a, a, g, g, g],
             isam: Isam2Params {
                 type_thresholds: vec![
@@ -1129,6 +1137,7 @@ impl Localizer {
             gyroscope_noise_density,
             accelerometer_unmodelled_density,
             gyroscope_unmodelled_density,
+            gyroscope_scale_sigma: self.params.gyroscope_scale_sigma,
         }
     }
 
