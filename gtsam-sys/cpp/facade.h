@@ -111,7 +111,9 @@ class Preintegrated {
  private:
   const gtsam::PreintegrationType &base() const;
   // The preintegration's own parameters, whose gyroscope covariance each sample sets when the
-  // noise grows with the rate (GTSAM reads it at every integrateMeasurement).
+  // noise grows with the rate (GTSAM reads it at every integrateMeasurement). The IMU factors
+  // made from this preintegration share them, but take their noise from the covariance
+  // integrated so far, and read only gravity and the like from them afterwards.
   boost::shared_ptr<gtsam::PreintegrationParams> params_;
   gtsam::Matrix3 gyroscope_covariance_;
   double gyroscope_rate_covariance_;
