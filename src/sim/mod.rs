@@ -44,7 +44,7 @@ use layout::Layout;
 use nalgebra::{Isometry3, Translation3};
 use render::render;
 use scene::{Dressing, Scene};
-use sensors::{Gnss, Imu};
+use sensors::{Gnss, Imu, SampleInterval};
 use trajectory::Traverse;
 
 #[derive(Debug, thiserror::Error)]
@@ -461,8 +461,9 @@ pub fn simulate(spec: &CampaignSpec, mut outputs: SimOptions) -> Result<SimRepor
     let steps = (duration / imu_dt).floor() as u64;
     for k in 0..=steps {
         let t = k as f64 * imu_dt;
-        let state = world.traverse.state(t);
-        let (imu_sample, mag) = imu.sample(&state, ns(t), &mut imu_noise);
+        let interval = SampleInterval::ending_at(t, imu_dt, |t| world.traverse.state(t));
+        let (imu_sample, mag) = imu.sample(&interval, ns(t), &mut imu_noise);
+        let state = interval.end;
         poses.push((ns(t), state.position, state.orientation));
         // Log time: when the driver's message arrived, a little after its stamp.
         rec.write(

@@ -22,6 +22,12 @@
 //! - Earth's field at the default datum (northern Italy, WMM): 23 µT horizontal, 42 µT down,
 //!   declination 3° east.
 //!
+//! The IMU reports, stamped at an interval's end, the mean rate and specific force over the
+//! interval since its last sample (a MEMS unit's decimation filter, or a rate-integrating
+//! unit's delta angle and velocity over dt): the sample lags the instant at its stamp by about
+//! half an interval, as KITTI's real unit does, and as a preintegration that holds each sample
+//! over the interval before its stamp assumes.
+//!
 //! The IMU sits at base_link, nominally with its axes aligned (the campaign's /tf_static says
 //! so); its true mounting rotation, the field disturbances its AHRS heading follows and the GNSS
 //! errors beyond white noise come from the campaign's `[errors]` (`super::errors`).
@@ -294,6 +300,43 @@ impl FieldDisturbance {
     }
 }
 
+/// The rover over one IMU sample interval: its state at the interval's start, middle and end
+/// (the sample's stamp).
+pub struct SampleInterval {
+    pub start: RoverState,
+    pub middle: RoverState,
+    pub end: RoverState,
+}
+
+impl SampleInterval {
+    /// The interval of length `dt` that ends at `t`, through the rover's states; it starts no
+    /// earlier than the recording.
+    pub fn ending_at(t: f64, dt: f64, state: impl Fn(f64) -> RoverState) -> SampleInterval {
+        let start = (t - dt).max(0.0);
+        SampleInterval {
+            start: state(start),
+            middle: state(0.5 * (start + t)),
+            end: state(t),
+        }
+    }
+
+    /// The mean body rate over the interval, from the rotation between its ends (the
+    /// instant's rate at an interval of no length).
+    fn mean_angular_velocity(&self) -> Vector3<f64> {
+        let span = self.end.t - self.start.t;
+        if span > 0.0 {
+            (self.start.orientation.inverse() * self.end.orientation).scaled_axis() / span
+        } else {
+            self.end.angular_velocity
+        }
+    }
+
+    /// The mean of `f` over the interval, by Simpson's rule.
+    fn mean<F: Fn(&RoverState) -> Vector3<f64>>(&self, f: F) -> Vector3<f64> {
+        (f(&self.start) + 4.0 * f(&self.middle) + f(&self.end)) / 6.0
+    }
+}
+
 /// The IMU/AHRS/magnetometer, stepped at its rate.
 pub struct Imu {
     spec: ImuSpec,
@@ -348,13 +391,15 @@ impl Imu {
         (self.accel_bias, self.gyro_bias)
     }
 
-    /// One IMU sample and one magnetometer sample for the rover state `s`, stamped `stamp` ns.
+    /// One IMU sample over `interval` and one magnetometer sample at its end, stamped `stamp`
+    /// ns.
     pub fn sample(
         &mut self,
-        s: &RoverState,
+        interval: &SampleInterval,
         stamp: u64,
         rng: &mut ChaCha8Rng,
     ) -> (ImuSample, MagneticSample) {
+        let s = &interval.end;
         let spec = &self.spec;
         let dt = 1.0 / spec.rate_hz;
         let walk = |instability: f64| instability * (dt / spec.bias_time).sqrt();
@@ -371,13 +416,16 @@ impl Imu {
             gauss_markov(self.attitude_error.z, hd, tau, dt, rng),
         );
         // The IMU frame in ENU: the body's orientation times the true mounting.
-        let r = s.orientation * self.mount;
-        let specific_force = r.inverse() * (s.acceleration + Vector3::new(0.0, 0.0, G));
+        let mount = self.mount;
+        let r = s.orientation * mount;
+        let specific_force = interval.mean(|s| {
+            (s.orientation * mount).inverse() * (s.acceleration + Vector3::new(0.0, 0.0, G))
+        });
         let sample_sigma = |density: f64| density * spec.rate_hz.sqrt();
         let accel = specific_force
             + self.accel_bias
             + normal3(rng) * sample_sigma(spec.accel_noise_density);
-        let gyro = self.mount.inverse() * s.angular_velocity
+        let gyro = mount.inverse() * interval.mean_angular_velocity()
             + self.gyro_bias
             + normal3(rng) * sample_sigma(spec.gyro_noise_density);
         // The field as the IMU's magnetometer feels it, disturbances included.
@@ -752,6 +800,58 @@ mod tests {
         }
     }
 
+    /// An interval of no length at `s`: the sample of the instant.
+    fn held(s: &RoverState) -> SampleInterval {
+        SampleInterval {
+            start: s.clone(),
+            middle: s.clone(),
+            end: s.clone(),
+        }
+    }
+
+    #[test]
+    fn an_imu_sample_is_the_mean_over_the_interval_before_its_stamp() {
+        // Turning up to speed at a constant 0.5 rad/s² while speeding up forward with a jerk
+        // of 2 m/s³: ψ = α t²/2, ω = α t, a = j t. Over [t − dt, t] the means are α (t − dt/2)
+        // and j (t − dt/2), half an interval behind the instant at the stamp.
+        let (alpha, jerk) = (0.5, 2.0);
+        let state = |t: f64| RoverState {
+            t,
+            position: Vector3::zeros(),
+            orientation: UnitQuaternion::from_euler_angles(0.0, 0.0, 0.5 * alpha * t * t),
+            velocity: Vector3::zeros(),
+            acceleration: UnitQuaternion::from_euler_angles(0.0, 0.0, 0.5 * alpha * t * t)
+                * Vector3::new(jerk * t, 0.0, 0.0),
+            angular_velocity: Vector3::new(0.0, 0.0, alpha * t),
+        };
+        let spec = ImuSpec {
+            accel_noise_density: 0.0,
+            gyro_noise_density: 0.0,
+            accel_bias_instability: 0.0,
+            gyro_bias_instability: 0.0,
+            ..ImuSpec::default()
+        };
+        let mut imu = Imu::new(&spec, &mut ChaCha8Rng::seed_from_u64(3));
+        let (t, dt) = (2.0, 0.01);
+        let (sample, _) = imu.sample(
+            &SampleInterval::ending_at(t, dt, state),
+            0,
+            &mut ChaCha8Rng::seed_from_u64(4),
+        );
+        let (w, a) = (sample.angular_velocity, sample.linear_acceleration);
+        assert!((w.z - alpha * (t - dt / 2.0)).abs() < 1e-9, "ω {w}");
+        assert!(w.xy().norm() < 1e-12, "ω {w}");
+        assert!((a.x - jerk * (t - dt / 2.0)).abs() < 1e-6, "a {a}");
+        assert!((a.z - G).abs() < 1e-12 && a.y.abs() < 1e-6, "a {a}");
+        // The first sample has no interval before the recording: the instant's.
+        let (first, _) = imu.sample(
+            &SampleInterval::ending_at(0.0, dt, state),
+            0,
+            &mut ChaCha8Rng::seed_from_u64(4),
+        );
+        assert_eq!(first.angular_velocity, Vector3::zeros());
+    }
+
     fn test_datum() -> Datum {
         Datum(Geodetic {
             lat: 44.5,
@@ -823,7 +923,7 @@ mod tests {
         let mut diffs = Vec::new();
         for k in 0..n {
             let s = still(k as f64 / spec.rate_hz, 0.7);
-            let (sample, _) = imu.sample(&s, k as u64, &mut rng);
+            let (sample, _) = imu.sample(&held(&s), k as u64, &mut rng);
             // White noise from successive differences (the slow bias cancels): σ_diff = √2 σ.
             if let Some(p) = prev_ax {
                 diffs.push(sample.linear_acceleration.x - p);
@@ -881,7 +981,7 @@ mod tests {
         for yaw in [-3.0, -1.2, 0.0, 0.8, 2.9] {
             // 100 samples: one has 0.4 µT of noise on 23 µT horizontal, ≈1° of heading.
             let field = (0..100)
-                .map(|_| imu.sample(&still(0.0, yaw), 0, &mut rng).1.field)
+                .map(|_| imu.sample(&held(&still(0.0, yaw)), 0, &mut rng).1.field)
                 .sum::<Vector3<f64>>()
                 / 100.0;
             // Level: the field's horizontal part points to magnetic north, at (90° − D) in ENU.

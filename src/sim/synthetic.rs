@@ -17,7 +17,7 @@ use rand_distr::StandardNormal;
 use super::campaign::CampaignSpec;
 use super::errors::{Drawn, ErrorSpec, Preset};
 use super::layout::Layout;
-use super::sensors::{Gnss, Imu, Wheels};
+use super::sensors::{Gnss, Imu, SampleInterval, Wheels};
 use super::trajectory::Traverse;
 use crate::io::sensors::{GnssFix, ImuSample, MagneticSample, WheelSample};
 use crate::perception::observations::Observation;
@@ -127,8 +127,9 @@ pub fn synthetic_traverse(spec: &CampaignSpec, options: &SyntheticOptions) -> Sy
     let duration = options.duration.min(out.traverse.duration());
     for step in 0..=(duration / dt) as u64 {
         let t = step as f64 * dt;
-        let state = out.traverse.state(t);
-        let (sample, mag) = imu.sample(&state, ns(t), &mut rng);
+        let interval = SampleInterval::ending_at(t, dt, |t| out.traverse.state(t));
+        let (sample, mag) = imu.sample(&interval, ns(t), &mut rng);
+        let state = interval.end;
         out.imu.push(sample);
         out.magnetic.push(mag);
         if t + 1e-9 >= next_fix {
