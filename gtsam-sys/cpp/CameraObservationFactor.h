@@ -4,7 +4,9 @@
 // calibrations, when estimated, undoes one of those:
 //
 //     y = R_iᵀ (l - p_i)                          landmark in keyframe i's base_link
-//     x = y + τ (ω × (y - c) + R_iᵀ v_i)           time offset τ: where it was τ before the stamp
+//     x = y + τ' (ω × (y - c) + R_iᵀ v_i)          time offset τ' = τ + d t: where it was τ' before
+//                                                 the stamp, t seconds after the clock drift's
+//                                                 reference, d the camera clock's drift
 //     h = a + k Exp(φ)ᵀ (x - a - R_c δ)            mount translation δ and rotation φ, depth
 //                                                 scale k: how the nominal mount and the
 //                                                 reported depth put it
@@ -16,14 +18,17 @@
 // turned) and a (where the camera's optical centre was) are constants of the factor, in
 // keyframe i's base_link; over τ, tens of milliseconds, velocity and rate are taken as constant.
 //
-// τ (s) is a scalar. δ is where the true optical centre lies from the nominal one, in base_link
+// τ (s) and d (s/s) are scalars; d is estimated only with τ. δ is where the true optical centre lies from the nominal one, in base_link
 // (m). φ is the rotation vector that takes the nominal mount to the true one in
 // base_link (true = Exp(φ) nominal); a Vector3 rather than a Rot3, since a mount is off by
 // degrees at most, where the vector's chart is as good as the manifold's. k is the reported
 // depth over the true one (a stereo camera's scale error: every point of the camera frame
 // scaled about the optical centre). Each is one variable shared by every observation; the
 // factor has the keys of those estimated, in the order
-// (pose, landmark[, velocity, τ][, δ][, φ][, k]).
+// (pose, landmark[, velocity, τ[, d]][, δ][, φ][, k]).
+//
+// A drift makes the offset grow along the campaign, so it is observable only where turns are
+// spread over it; elsewhere its prior holds it at 0.
 //
 // Observability: a straight row at constant speed seen from one side cannot tell a late camera
 // (v τ along the track), a yawed one (|x - a| φ_z along the track), one mounted off (δ) or a
@@ -47,13 +52,15 @@ class CameraObservationFactor : public gtsam::NoiseModelFactor {
   // The calibrations this factor involves: the key of each, when the graph estimates it.
   struct Calibration {
     boost::optional<std::pair<gtsam::Key, gtsam::Key>> time_offset;  // (velocity_i, τ)
+    boost::optional<gtsam::Key> clock_drift;                          // d, with τ only
     boost::optional<gtsam::Key> mount_translation;
     boost::optional<gtsam::Key> mount_rotation;
     boost::optional<gtsam::Key> depth_scale;
   };
 
   // What the camera saw: the measured bearing and range in keyframe i's base_link, and the
-  // frames' motion and optical centre there.
+  // frames' motion and optical centre there, and how long after the clock drift's reference
+  // the frames were stamped (s).
   struct Seen {
     gtsam::Unit3 bearing;
     double range;
@@ -61,6 +68,7 @@ class CameraObservationFactor : public gtsam::NoiseModelFactor {
     gtsam::Point3 stamp_position;
     gtsam::Point3 camera_centre;
     gtsam::Rot3 stamp_rotation;
+    double elapsed;
   };
 
   CameraObservationFactor(gtsam::Key pose_i, gtsam::Key landmark, const Calibration &calibration,
@@ -91,7 +99,8 @@ class CameraObservationFactor : public gtsam::NoiseModelFactor {
     gtsam::Vector3 x_tau;
     if (calibration_.time_offset) {
       const gtsam::Vector3 &velocity = values.at<gtsam::Vector3>(keys()[next++]);
-      const double tau = values.at<double>(keys()[next++]);
+      double tau = values.at<double>(keys()[next++]);
+      if (calibration_.clock_drift) tau += values.at<double>(keys()[next++]) * seen_.elapsed;
       gtsam::Matrix3 u_rotation, u_velocity;
       const gtsam::Vector3 u = pose.rotation().unrotate(velocity, u_rotation, u_velocity);
       x_tau = seen_.angular_velocity.cross(y - seen_.stamp_position) + u;
@@ -135,6 +144,7 @@ class CameraObservationFactor : public gtsam::NoiseModelFactor {
       if (calibration_.time_offset) {
         (*H)[j++] = e_x * x_velocity;
         (*H)[j++] = e_x * x_tau;
+        if (calibration_.clock_drift) (*H)[j++] = e_x * x_tau * seen_.elapsed;
       }
       if (calibration_.mount_translation) (*H)[j++] = -e_x * seen_.stamp_rotation.matrix();
       if (calibration_.mount_rotation) (*H)[j++] = e_h * k * w_phi;
@@ -153,6 +163,7 @@ class CameraObservationFactor : public gtsam::NoiseModelFactor {
     if (calibration.time_offset) {
       keys.push_back(calibration.time_offset->first);
       keys.push_back(calibration.time_offset->second);
+      if (calibration.clock_drift) keys.push_back(*calibration.clock_drift);
     }
     if (calibration.mount_translation) keys.push_back(*calibration.mount_translation);
     if (calibration.mount_rotation) keys.push_back(*calibration.mount_rotation);

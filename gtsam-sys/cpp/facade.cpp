@@ -454,9 +454,14 @@ void Graph::add_camera_observation(std::uint64_t pose_key, std::uint64_t landmar
   require_finite(to_eigen(observation.stamp_position), "stamp position");
   require_finite(to_eigen(observation.camera_centre), "camera centre");
   require_finite(to_eigen(observation.stamp_rotation), "stamp rotation");
+  if (!std::isfinite(observation.elapsed))
+    throw std::invalid_argument("camera observation factor: elapsed time is not finite");
+  if (calibration.with_clock_drift && !calibration.with_time_offset)
+    throw std::invalid_argument("camera observation factor: a clock drift needs the time offset");
   CameraObservationFactor::Calibration keys;
   if (calibration.with_time_offset)
     keys.time_offset = std::make_pair(gtsam::Key(calibration.velocity), gtsam::Key(calibration.time_offset));
+  if (calibration.with_clock_drift) keys.clock_drift = gtsam::Key(calibration.clock_drift);
   if (calibration.with_mount_translation)
     keys.mount_translation = gtsam::Key(calibration.mount_translation);
   if (calibration.with_mount_rotation) keys.mount_rotation = gtsam::Key(calibration.mount_rotation);
@@ -464,7 +469,8 @@ void Graph::add_camera_observation(std::uint64_t pose_key, std::uint64_t landmar
   const CameraObservationFactor::Seen seen{
       gtsam::Unit3(to_eigen(observation.bearing)), observation.range,
       to_eigen(observation.angular_velocity), to_eigen(observation.stamp_position),
-      to_eigen(observation.camera_centre), gtsam::Rot3::Expmap(to_eigen(observation.stamp_rotation))};
+      to_eigen(observation.camera_centre), gtsam::Rot3::Expmap(to_eigen(observation.stamp_rotation)),
+      observation.elapsed};
   inner.emplace_shared<CameraObservationFactor>(pose_key, landmark_key, keys, seen, noise.model);
 }
 

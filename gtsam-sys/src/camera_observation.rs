@@ -25,6 +25,8 @@ pub struct CameraObservation {
     /// How base_link was turned at the frames' stamps (a rotation vector): the frame a mount
     /// translation is in.
     pub stamp_rotation: Vector3<f64>,
+    /// How long after the camera clock drift's reference the frames were stamped, s.
+    pub elapsed: f64,
 }
 
 /// The variables of the camera's calibration that the graph estimates (none: a plain
@@ -33,6 +35,9 @@ pub struct CameraObservation {
 pub struct CameraCalibration {
     /// How late the frames' stamps are (a scalar, s).
     pub time_offset: Option<Key>,
+    /// The camera clock's drift, the offset's growth per second (a scalar, s/s); estimated only
+    /// with the time offset.
+    pub clock_drift: Option<Key>,
     /// Where the true optical centre lies from the nominal one in base_link (a Vector3, m).
     pub mount_translation: Option<Key>,
     /// The rotation vector taking the nominal mount to the true one in base_link (a Vector3,
@@ -52,10 +57,12 @@ impl CameraCalibration {
         bridge::CameraCalibrationKeys {
             velocity: velocity.0,
             time_offset: key(self.time_offset),
+            clock_drift: key(self.clock_drift),
             mount_translation: key(self.mount_translation),
             mount_rotation: key(self.mount_rotation),
             depth_scale: key(self.depth_scale),
             with_time_offset: self.time_offset.is_some(),
+            with_clock_drift: self.clock_drift.is_some(),
             with_mount_translation: self.mount_translation.is_some(),
             with_mount_rotation: self.mount_rotation.is_some(),
             with_depth_scale: self.depth_scale.is_some(),
@@ -72,6 +79,7 @@ impl CameraObservation {
             stamp_position: vec3_to_ffi(&self.stamp_position),
             camera_centre: vec3_to_ffi(&self.camera_centre),
             stamp_rotation: vec3_to_ffi(&self.stamp_rotation),
+            elapsed: self.elapsed,
         }
     }
 }

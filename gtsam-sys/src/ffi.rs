@@ -37,6 +37,7 @@ pub(crate) mod bridge {
         stamp_position: Vec3,
         camera_centre: Vec3,
         stamp_rotation: Vec3,
+        elapsed: f64,
     }
 
     /// The calibration variables a GPS antenna factor involves: each key counts only when its
@@ -53,10 +54,12 @@ pub(crate) mod bridge {
     struct CameraCalibrationKeys {
         velocity: u64,
         time_offset: u64,
+        clock_drift: u64,
         mount_translation: u64,
         mount_rotation: u64,
         depth_scale: u64,
         with_time_offset: bool,
+        with_clock_drift: bool,
         with_mount_translation: bool,
         with_mount_rotation: bool,
         with_depth_scale: bool,

@@ -3,7 +3,8 @@ use std::fmt;
 /// A GTSAM variable key, built like `gtsam::Symbol`: a character in the top byte, an index in
 /// the lower 56 bits. The paper's variables are `x` poses, `v` velocities, `b` IMU biases and
 /// `l` landmarks; online calibration adds `t` time offsets, `m` mount translations, `r` mount
-/// rotations, `d` depth scales, `h` heading biases and `n` the non-holonomic direction of travel.
+/// rotations, `d` depth scales, `h` heading biases, `n` the non-holonomic direction of travel,
+/// `w` wheel scales and `c` clock drifts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct Key(pub u64);
 
@@ -37,6 +38,10 @@ impl Key {
     /// `T(s)`: the time offset of sensor `s`'s stamps (a scalar, seconds).
     pub const fn time_offset(s: u64) -> Key {
         Key::symbol(b't', s)
+    }
+    /// `C(s)`: the drift of sensor `s`'s clock, its time offset's growth per second (a scalar).
+    pub const fn clock_drift(s: u64) -> Key {
+        Key::symbol(b'c', s)
     }
     /// `H(k)`: the AHRS heading's bias at keyframe k (a scalar, rad).
     pub const fn heading_bias(k: u64) -> Key {
@@ -95,6 +100,7 @@ mod tests {
             (Key::depth_scale(0), b'd', 0),
             (Key::heading_bias(12), b'h', 12),
             (Key::travel_direction(0), b'n', 0),
+            (Key::clock_drift(1), b'c', 1),
         ] {
             assert_eq!(key.0, crate::ffi::bridge::symbol(chr, index), "{key}");
         }

@@ -206,6 +206,15 @@ pub fn run(mut config: Config, args: Args) -> Result<()> {
             e.prior.sigma * 1e3
         );
     }
+    if let Some(e) = &r.calibration.camera_clock_drift {
+        println!(
+            "  calibration: camera clock drifts {:.1} ± {:.1} ppm, the offset above at its first frame with observations (prior {:.1} ± {:.1} ppm)",
+            e.estimate * 1e6,
+            e.sigma * 1e6,
+            e.prior.nominal * 1e6,
+            e.prior.sigma * 1e6
+        );
+    }
     let deg = |e: &vinept::mapping::CalibrationEstimate| {
         format!(
             "{:.2} ± {:.2}°",

@@ -216,6 +216,10 @@ pub struct Calibration {
     pub camera_time_offset: bool,
     pub camera_time_offset_nominal: f64,
     pub camera_time_offset_sigma: f64,
+    /// With the time offset (alone it has no effect), estimate the camera clock's drift (the
+    /// offset's growth per second); the prior's σ, ppm.
+    pub camera_clock_drift: bool,
+    pub camera_clock_drift_sigma: f64,
     /// Estimate where the camera truly sits from its nominal (`/tf_static`) mount; the prior's
     /// σ per axis, m.
     pub camera_translation: bool,
@@ -395,6 +399,7 @@ pub struct Isam2 {
     pub bias_threshold: [f64; 6],
     pub landmark_threshold: [f64; 3],
     pub time_offset_threshold: f64,
+    pub clock_drift_threshold: f64,
     pub mount_translation_threshold: f64,
     pub mount_rotation_threshold: f64,
     pub depth_scale_threshold: f64,
@@ -691,6 +696,10 @@ impl Config {
                 self.calibration.camera_time_offset_sigma,
             ),
             (
+                "calibration.camera_clock_drift_sigma",
+                self.calibration.camera_clock_drift_sigma,
+            ),
+            (
                 "calibration.camera_translation_sigma",
                 self.calibration.camera_translation_sigma,
             ),
@@ -970,6 +979,10 @@ impl Config {
             (
                 "isam2.time_offset_threshold",
                 std::slice::from_ref(&i.time_offset_threshold),
+            ),
+            (
+                "isam2.clock_drift_threshold",
+                std::slice::from_ref(&i.clock_drift_threshold),
             ),
             (
                 "isam2.mount_translation_threshold",

@@ -28,6 +28,8 @@ fn axes(
 struct Timing {
     gnss_latency_s: f64,
     camera_latency_s: f64,
+    /// Older sidecars lack it.
+    camera_clock_drift_ppm: Option<f64>,
 }
 
 /// A mount as the sidecar writes it: the position (m) and roll, pitch, yaw (rad) of base_link →
@@ -63,7 +65,7 @@ struct Truth {
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct CalibrationCheck {
     pub quantity: &'static str,
-    /// "s", "m", "rad" or "" (a ratio).
+    /// "s", "s/s", "m", "rad" or "" (a ratio).
     pub unit: &'static str,
     pub estimate: f64,
     pub sigma: f64,
@@ -125,8 +127,8 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
         Some(r) => (Some(r.roll), Some(r.pitch), Some(r.yaw)),
         None => (None, None, None),
     };
-    // The camera's latency without its clock's drift (tens of ppm: a millisecond a minute),
-    // which a constant offset does not model.
+    // The camera's latency without its clock's drift (tens of ppm: a millisecond a minute): the
+    // offset at the start, where the drift's reference is when it is estimated.
     let quantities = [
         (
             "GNSS time offset",
@@ -141,6 +143,13 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
             c.camera_time_offset,
             Some(t.timing.camera_latency_s),
             "timing.camera_latency_s",
+        ),
+        (
+            "camera clock drift",
+            "s/s",
+            c.camera_clock_drift,
+            t.timing.camera_clock_drift_ppm.map(|d| d * 1e-6),
+            "timing.camera_clock_drift_ppm",
         ),
         ("GNSS antenna x", "m", ax, antenna_axis(0), "antenna_true"),
         ("GNSS antenna y", "m", ay, antenna_axis(1), "antenna_true"),
@@ -246,6 +255,20 @@ mod tests {
         let c = &checks[1];
         assert_eq!((c.quantity, c.truth), ("camera time offset", 0.04));
         assert!((c.error + 0.015).abs() < 1e-12 && (c.error_sigmas + 1.5).abs() < 1e-9);
+        // A clock drift of 32 ± 10 ppm against the sidecar's 30 ppm: 2 ppm off, 0.2 σ; a sidecar
+        // without the drift cannot score it.
+        let drift = r#"{"mapping": {"calibration": {"camera_clock_drift": {"estimate": 3.2e-5, "sigma": 1e-5, "prior": {"nominal": 0.0, "sigma": 5e-5}}}}}"#;
+        std::fs::write(&report, drift).unwrap();
+        let without = check_calibration(&report, &truth).unwrap_err().to_string();
+        assert!(without.contains("timing.camera_clock_drift_ppm"), "{without}");
+        std::fs::write(
+            &truth,
+            r#"{"timing": {"gnss_latency_s": 0.08, "camera_latency_s": 0.04, "camera_clock_drift_ppm": 30.0}}"#,
+        )
+        .unwrap();
+        let c = &check_calibration(&report, &truth).unwrap()[0];
+        assert_eq!((c.quantity, c.unit), ("camera clock drift", "s/s"));
+        assert!((c.error - 2e-6).abs() < 1e-15 && (c.error_sigmas - 0.2).abs() < 1e-9);
         std::fs::write(
             &report,
             r#"{"mapping": {"calibration": {"gnss_time_offset": null}}}"#,

@@ -15,7 +15,7 @@ use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix6, Vector3};
 use serde::Serialize;
 
 use super::localization::{
-    Localizer, ScalarPrior, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
+    Localizer, ScalarPrior, CAMERA_CLOCK_DRIFT, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
 };
 use super::prior_map::{
     lock_on, match_track, Agreement, LockOnMove, LockOnParams, Match, MatchParams, MatchTally,
@@ -61,8 +61,11 @@ pub struct AssociationParams {
 /// The prior of each of the camera's calibrations that the graph estimates.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct CameraPriors {
-    /// How late the frames' stamps are, s.
+    /// How late the frames' stamps are, s (at the clock drift's reference when it is
+    /// estimated).
     pub time_offset: Option<ScalarPrior>,
+    /// How much later per second, s/s (with the time offset only).
+    pub clock_drift: Option<ScalarPrior>,
     /// Where the optical centre lies from the nominal one, per axis of base_link (nominal 0), m.
     pub translation: Option<ScalarPrior>,
     /// The mount's rotation from the nominal one, per axis of base_link (nominal 0), rad.
@@ -75,6 +78,7 @@ impl CameraPriors {
     fn variables(&self) -> CameraCalibration {
         CameraCalibration {
             time_offset: self.time_offset.map(|_| CAMERA_TIME_OFFSET),
+            clock_drift: self.clock_drift.map(|_| CAMERA_CLOCK_DRIFT),
             mount_translation: self.translation.map(|_| CAMERA_TRANSLATION),
             mount_rotation: self.rotation.map(|_| CAMERA_ROTATION),
             depth_scale: self.depth_scale.map(|_| DEPTH_SCALE),
@@ -105,6 +109,12 @@ impl AssociationParams {
                     nominal: c.camera_time_offset_nominal,
                     sigma: c.camera_time_offset_sigma,
                 }),
+                clock_drift: (c.camera_time_offset && c.camera_clock_drift).then_some(
+                    ScalarPrior {
+                        nominal: 0.0,
+                        sigma: c.camera_clock_drift_sigma * 1e-6,
+                    },
+                ),
                 translation: c.camera_translation.then_some(ScalarPrior {
                     nominal: 0.0,
                     sigma: c.camera_translation_sigma,
@@ -175,6 +185,8 @@ struct Record {
     camera_centre: Vector3<f64>,
     /// base_link's rotation at the stamp in the keyframe's (a rotation vector).
     stamp_rotation: Vector3<f64>,
+    /// How long after the clock drift's reference the frame was stamped, s.
+    elapsed: f64,
     confidence: f32,
     class: LandmarkClass,
 }
@@ -280,6 +292,8 @@ pub struct Associator {
     /// Whether the camera calibration's variables and priors are in the graph (from the first
     /// bearing–range factor on).
     camera_calibration_added: bool,
+    /// The camera clock drift's reference: the stamp of the first frame with observations.
+    drift_reference: Option<u64>,
 }
 
 /// Where a track (its kept observations `records`) is, through the current estimates of its
@@ -315,6 +329,7 @@ struct KeyframeGroup {
     stamp_position: Vector3<f64>,
     camera_centre: Vector3<f64>,
     stamp_rotation: Vector3<f64>,
+    elapsed: f64,
     count: f64,
 }
 
@@ -362,6 +377,7 @@ impl Associator {
             landmarks: Vec::new(),
             tally: AssociationTally::default(),
             camera_calibration_added: false,
+            drift_reference: None,
         }
     }
 
@@ -435,6 +451,8 @@ impl Associator {
             return Ok(());
         }
         self.tally.frames_with_observations += 1;
+        let reference = *self.drift_reference.get_or_insert(stamp);
+        let elapsed = (stamp as f64 - reference as f64) * 1e-9;
         let Some(at) = localizer.pose_at(stamp)? else {
             self.tally.observations_without_pose += observations.len() as u64;
             return Ok(());
@@ -466,6 +484,7 @@ impl Associator {
                 stamp_position: at.from_keyframe.translation.vector,
                 camera_centre: to_keyframe.translation.vector,
                 stamp_rotation: at.from_keyframe.rotation.scaled_axis(),
+                elapsed,
                 confidence: o.confidence,
                 class: o.class,
             };
@@ -531,6 +550,7 @@ impl Associator {
         let (graph, values) = localizer.pending();
         for (key, prior) in [
             (CAMERA_TIME_OFFSET, priors.time_offset),
+            (CAMERA_CLOCK_DRIFT, priors.clock_drift),
             (DEPTH_SCALE, priors.depth_scale),
         ] {
             let Some(prior) = prior else { continue };
@@ -850,6 +870,7 @@ impl Associator {
                 stamp_position: Vector3::zeros(),
                 camera_centre: Vector3::zeros(),
                 stamp_rotation: Vector3::zeros(),
+                elapsed: 0.0,
                 count: 0.0,
             });
             group.information += information;
@@ -858,6 +879,7 @@ impl Associator {
             group.stamp_position += r.stamp_position;
             group.camera_centre += r.camera_centre;
             group.stamp_rotation += r.stamp_rotation;
+            group.elapsed += r.elapsed;
             group.count += 1.0;
         }
         for (keyframe, group) in by_keyframe {
@@ -882,6 +904,7 @@ impl Associator {
                     stamp_position: group.stamp_position / group.count,
                     camera_centre: group.camera_centre / group.count,
                     stamp_rotation: group.stamp_rotation / group.count,
+                    elapsed: group.elapsed / group.count,
                 };
                 graph.add_camera_observation(
                     (Key::pose(keyframe), Key::velocity(keyframe)),

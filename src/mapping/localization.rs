@@ -349,6 +349,8 @@ pub struct ScalarPrior {
 pub const GNSS_TIME_OFFSET: Key = Key::time_offset(0);
 /// The variable of the camera stamps' time offset (s).
 pub const CAMERA_TIME_OFFSET: Key = Key::time_offset(1);
+/// The variable of the camera clock's drift (s/s): how much later its stamps get per second.
+pub const CAMERA_CLOCK_DRIFT: Key = Key::clock_drift(1);
 /// Where the GNSS antenna truly lies from its nominal lever arm (base_link, m).
 pub const GNSS_LEVER_ARM: Key = Key::mount_translation(1);
 /// Where the camera's optical centre truly lies from its nominal one (base_link, m).
@@ -457,6 +459,10 @@ impl LocalizationParams {
                     (
                         GNSS_TIME_OFFSET.chr(),
                         vec![config.isam2.time_offset_threshold],
+                    ),
+                    (
+                        CAMERA_CLOCK_DRIFT.chr(),
+                        vec![config.isam2.clock_drift_threshold],
                     ),
                     (
                         CAMERA_TRANSLATION.chr(),

@@ -27,7 +27,7 @@ use crate::perception::observations::Observation;
 use association::{AssociationParams, AssociationTally, Associator, CameraModel};
 use localization::{
     HeadingBias, LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts,
-    StartPose, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
+    StartPose, CAMERA_CLOCK_DRIFT, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
     GNSS_LEVER_ARM, GNSS_TIME_OFFSET, TRAVEL_DIRECTION, WHEEL_SCALE,
 };
 use prior_map::{ChangeHint, LockOnParams, MatchParams, MatchTally, PriorMap};
@@ -154,6 +154,9 @@ pub struct CalibrationReport {
     /// How late the camera's stamps were, s (`calibration.camera_time_offset`; this and the
     /// camera's other calibrations are none without a landmark factor).
     pub camera_time_offset: Option<CalibrationEstimate>,
+    /// How much later the camera's stamps got per second, s/s (`calibration.camera_clock_drift`;
+    /// the time offset is then the one at the first frame with observations).
+    pub camera_clock_drift: Option<CalibrationEstimate>,
     /// Where the camera truly sits from the nominal mount, m (`calibration.camera_translation`).
     pub camera_translation: Option<TranslationEstimate>,
     /// How the camera's mount is rotated from the nominal one, rad (`calibration.camera_rotation`).
@@ -345,6 +348,16 @@ impl CalibrationReport {
                     far: far.into(),
                 });
             }
+        }
+        if let Some(estimate) = &self.camera_clock_drift {
+            quantities.push(Quantity {
+                name: "the camera clock's drift".into(),
+                estimate,
+                unit: " ppm",
+                scale: 1e6,
+                unobserved_because: "few turns spread over the campaign",
+                far: "the camera's clock runs this far from the IMU's: sync it (e.g. RealSense global time)".into(),
+            });
         }
         if let Some(estimate) = &self.wheel_scale {
             quantities.push(Quantity {
@@ -922,6 +935,9 @@ impl Backend {
         let camera = self.associator.camera_priors();
         if let Some(prior) = camera.time_offset {
             calibration.camera_time_offset = Some(estimate(CAMERA_TIME_OFFSET, prior)?);
+        }
+        if let Some(prior) = camera.clock_drift {
+            calibration.camera_clock_drift = Some(estimate(CAMERA_CLOCK_DRIFT, prior)?);
         }
         if let Some(prior) = camera.depth_scale {
             calibration.depth_scale = Some(estimate(DEPTH_SCALE, prior)?);

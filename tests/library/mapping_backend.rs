@@ -1175,6 +1175,65 @@ fn the_camera_time_offset_follows_how_late_the_frames_are() {
 }
 
 #[test]
+fn a_drifting_camera_clock_is_estimated_with_the_offset_at_the_first_frame() {
+    // The time offset's three inter-rows, the camera's stamps 10 ms late at its first frame
+    // with observations and a clock that gains 200 ppm (a badly synchronised camera): over the
+    // traverse the lateness grows by 2e-4 × its length (162 s: 32 ms). With the drift
+    // estimated, the offset is the one at the first frame; without it, the best constant lies
+    // in between.
+    let mut spec = february();
+    spec.vineyard.row_length = 30.0;
+    let options = SyntheticOptions {
+        duration: f64::INFINITY,
+        ..SyntheticOptions::default()
+    };
+    let (late, drift) = (0.010, 2e-4);
+    let run = |estimate_drift: bool| {
+        let mut config = gnss_as_told();
+        config.calibration.camera_clock_drift = estimate_drift;
+        // Three short inter-rows and two turns tell the drift to ±50 ppm, no better than the
+        // default prior: a prior of a clock that could be far off lets the data speak.
+        config.calibration.camera_clock_drift_sigma = 1000.0;
+        let (map, truth) = run_on(&spec, &config, &options, |truth| {
+            let first = truth.observations.iter().map(|o| o.stamp).min().unwrap();
+            for o in &mut truth.observations {
+                let elapsed = (o.stamp - first) as f64 * 1e-9;
+                o.stamp += ((late + drift * elapsed) * 1e9).round() as u64;
+            }
+        });
+        (map.unwrap(), truth)
+    };
+    let (with_drift, truth) = run(true);
+    let (without, _) = run(false);
+    let c = &with_drift.report.calibration;
+    let (offset, estimated) = (
+        c.camera_time_offset.expect("estimated"),
+        c.camera_clock_drift.expect("estimated"),
+    );
+    let constant = without.report.calibration.camera_time_offset.unwrap();
+    eprintln!(
+        "camera time offset {:.1} ± {:.1} ms, drift {:.0} ± {:.0} ppm; without the drift {:.1} ± {:.1} ms",
+        offset.estimate * 1e3,
+        offset.sigma * 1e3,
+        estimated.estimate * 1e6,
+        estimated.sigma * 1e6,
+        constant.estimate * 1e3,
+        constant.sigma * 1e3
+    );
+    assert!(without.report.calibration.camera_clock_drift.is_none());
+    assert!(estimated.observed(), "{estimated:?}");
+    assert!((estimated.estimate - drift).abs() < 5e-5, "{estimated:?}");
+    assert!((offset.estimate - late).abs() < 0.005, "{offset:?}");
+    assert!(constant.estimate > late + 0.005, "{constant:?}");
+    let (e_with, e_without) = (
+        mean_landmark_error(&with_drift, &truth),
+        mean_landmark_error(&without, &truth),
+    );
+    eprintln!("mean landmark error {e_with:.4} m with the drift, {e_without:.4} m without");
+    assert!(e_with < e_without, "{e_with} vs {e_without}");
+}
+
+#[test]
 fn the_camera_mount_and_depth_scale_follow_how_the_camera_is_set_up() {
     // The three inter-rows of the camera time offset's test, cut to 20 m, the camera truly turned
     // 1° to the left and 0.5° down from what the mapper is told, and its depth 2 % long; its stamps on

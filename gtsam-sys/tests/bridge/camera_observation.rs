@@ -1,7 +1,8 @@
-//! The camera observation factor, through the calibrations it estimates (time offset, mount
-//! translation and rotation, depth scale): its Jacobians against finite differences for every
-//! combination, its error worked by hand for a late frame, a shifted mount, a turned mount and a
-//! scaled depth, and at the nominal calibration against GTSAM's own bearing–range factor.
+//! The camera observation factor, through the calibrations it estimates (time offset and clock
+//! drift, mount translation and rotation, depth scale): its Jacobians against finite differences
+//! for every combination, its error worked by hand for a late frame, a drifting clock, a shifted
+//! mount, a turned mount and a scaled depth, and at the nominal calibration against GTSAM's own
+//! bearing–range factor.
 
 use gtsam_sys::{
     BearingRangeMeasurement, CameraCalibration, CameraObservation, FactorGraph, Key, NoiseModel,
@@ -18,12 +19,15 @@ const VELOCITY: Key = Key::velocity(3);
 const LANDMARK: Key = Key::landmark(7);
 const ALL: CameraCalibration = CameraCalibration {
     time_offset: Some(Key::time_offset(1)),
+    clock_drift: Some(Key::clock_drift(1)),
     mount_translation: Some(Key::mount_translation(0)),
     mount_rotation: Some(Key::mount_rotation(0)),
     depth_scale: Some(Key::depth_scale(0)),
 };
 /// The optical centre of a camera at the front of the rover, above base_link.
 const CAMERA_CENTRE: Vector3<f64> = Vector3::new(0.45, 0.0, 0.55);
+/// The frames were stamped this long after the clock drift's reference, s.
+const ELAPSED: f64 = 150.0;
 
 /// A state of the factor's variables.
 struct State {
@@ -31,6 +35,7 @@ struct State {
     velocity: Vector3<f64>,
     landmark: Vector3<f64>,
     tau: f64,
+    drift: f64,
     translation: Vector3<f64>,
     rotation: Vector3<f64>,
     scale: f64,
@@ -45,6 +50,7 @@ impl State {
             velocity: Vector3::zeros(),
             landmark: body,
             tau: 0.0,
+            drift: 0.0,
             translation: Vector3::zeros(),
             rotation: Vector3::zeros(),
             scale: 1.0,
@@ -57,6 +63,7 @@ impl State {
         values.insert(VELOCITY, &self.velocity).unwrap();
         values.insert(LANDMARK, &self.landmark).unwrap();
         values.insert(ALL.time_offset.unwrap(), &self.tau).unwrap();
+        values.insert(ALL.clock_drift.unwrap(), &self.drift).unwrap();
         values
             .insert(ALL.mount_translation.unwrap(), &self.translation)
             .unwrap();
@@ -87,6 +94,7 @@ fn observation_factor(
         stamp_position: *stamp_position,
         camera_centre: CAMERA_CENTRE,
         stamp_rotation: *stamp_rotation,
+        elapsed: ELAPSED,
     };
     let mut graph = FactorGraph::new();
     graph
@@ -136,11 +144,12 @@ fn beside(rng: &mut StdRng) -> Vector3<f64> {
 #[test]
 fn its_jacobians_match_finite_differences_whatever_it_estimates() {
     let mut rng = StdRng::seed_from_u64(31);
-    for trial in 0..128 {
-        // Every subset of the four calibrations, eight times each.
-        let subset = trial % 16;
+    for trial in 0..160 {
+        // Every subset of the five calibrations (a drift only with the offset), eight times each.
+        let subset = trial % 20;
         let calibration = CameraCalibration {
-            time_offset: ALL.time_offset.filter(|_| subset & 1 != 0),
+            time_offset: ALL.time_offset.filter(|_| subset & 1 != 0 || subset >= 16),
+            clock_drift: ALL.clock_drift.filter(|_| subset >= 16),
             mount_rotation: ALL.mount_rotation.filter(|_| subset & 2 != 0),
             depth_scale: ALL.depth_scale.filter(|_| subset & 4 != 0),
             mount_translation: ALL.mount_translation.filter(|_| subset & 8 != 0),
@@ -156,6 +165,7 @@ fn its_jacobians_match_finite_differences_whatever_it_estimates() {
                 rng.gen_range(-0.1..0.1),
             ),
             tau: rng.gen_range(-0.05..0.1),
+            drift: rng.gen_range(-5e-5..5e-5),
             translation: Vector3::from_fn(|_, _| rng.gen_range(-0.03..0.03)),
             rotation: Vector3::from_fn(|_, _| rng.gen_range(-0.05..0.05)),
             scale: rng.gen_range(0.95..1.05),
@@ -179,6 +189,9 @@ fn its_jacobians_match_finite_differences_whatever_it_estimates() {
         let mut variables = vec![(POSE, 6), (LANDMARK, 3)];
         if let Some(tau) = calibration.time_offset {
             variables.extend([(VELOCITY, 3), (tau, 1)]);
+        }
+        if let Some(drift) = calibration.clock_drift {
+            variables.push((drift, 1));
         }
         if let Some(translation) = calibration.mount_translation {
             variables.push((translation, 3));
@@ -247,6 +260,38 @@ fn a_late_frame_is_seen_from_where_the_rover_stood_before_its_stamp() {
     state.tau = 0.0;
     let on_time = graph.linearize_factor(0, &state.values()).unwrap();
     assert!(on_time.error.norm() > 0.02, "{}", on_time.error);
+}
+
+#[test]
+fn a_drifting_clock_makes_a_frame_late_by_the_offset_plus_the_drift_since_the_reference() {
+    // A frame stamped 150 s after the reference by a clock that gains 200 ppm and was 10 ms
+    // late at the reference is late by 10 ms + 2e-4 × 150 s = 40 ms: the error it leaves is
+    // that of a 40 ms offset without drift, and a drift of 0 leaves the 10 ms offset's.
+    let mut rng = StdRng::seed_from_u64(5);
+    let pose = random_pose(&mut rng);
+    let q = beside(&mut rng);
+    let seen = q + Vector3::new(0.03, -0.02, 0.01);
+    let graph = observation_factor(
+        ALL,
+        &seen,
+        &Vector3::new(0.0, 0.0, -0.3),
+        (&Vector3::zeros(), &Vector3::zeros()),
+    );
+    let error = |tau: f64, drift: f64| {
+        let state = State {
+            landmark: (pose * nalgebra::Point3::from(q)).coords,
+            pose,
+            velocity: pose.rotation * Vector3::new(1.0, 0.0, 0.0),
+            tau,
+            drift,
+            ..State::at_rest(q)
+        };
+        graph.linearize_factor(0, &state.values()).unwrap().error
+    };
+    let drifted = error(0.010, 2e-4);
+    let (late, at_reference) = (error(0.040, 0.0), error(0.010, 0.0));
+    assert!((&drifted - &late).norm() < 1e-12, "{drifted} vs {late}");
+    assert!((&drifted - &at_reference).norm() > 1e-3, "{drifted} vs {at_reference}");
 }
 
 #[test]
@@ -360,6 +405,7 @@ fn at_the_nominal_calibration_it_is_gtsams_bearing_range_factor() {
             stamp_position: Vector3::new(0.3, 0.0, 0.0),
             camera_centre: CAMERA_CENTRE,
             stamp_rotation: Vector3::new(0.0, 0.0, 0.1),
+            elapsed: ELAPSED,
         };
         calibrated
             .add_camera_observation((POSE, VELOCITY), LANDMARK, ALL, &observation, &noise)

@@ -33,7 +33,9 @@ pub fn numerical(graph: &FactorGraph, values: &Values, key: Key, dim: usize) -> 
 
 /// Factor 0's linearisation at `values`, after asserting that its analytic Jacobian of each
 /// variable in `variables` (key, tangent dimension; in the factor's key order) is within 1e-6 of
-/// central differences. `case` names the trial in the message.
+/// central differences, relative to the larger of 1 and its largest entry (a clock drift's
+/// Jacobian is its offset's times minutes, and the differences' truncation error grows with it).
+/// `case` names the trial in the message.
 pub fn checked_jacobians(
     graph: &FactorGraph,
     values: &Values,
@@ -45,7 +47,7 @@ pub fn checked_jacobians(
         let n = numerical(graph, values, key, dim);
         let diff = (&lin.jacobians[k] - &n).abs().max();
         assert!(
-            diff < 1e-6,
+            diff < 1e-6 * n.abs().max().max(1.0),
             "{case}, Jacobian {k} differs by {diff:e}\nanalytic {}\nnumeric {n}",
             lin.jacobians[k]
         );

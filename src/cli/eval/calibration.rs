@@ -31,9 +31,11 @@ pub fn run(args: Args) -> Result<()> {
         "quantity", "estimate", "σ", "truth", "error", "error/σ"
     );
     for c in &checks {
-        // Time offsets read best in milliseconds, offsets in centimetres, rotations in degrees.
+        // Time offsets read best in milliseconds, clock drifts in ppm, offsets in centimetres,
+        // rotations in degrees.
         let (scale, unit, decimals) = match c.unit {
             "s" => (1e3, " ms", 1),
+            "s/s" => (1e6, " ppm", 1),
             "m" => (1e2, " cm", 2),
             "rad" => (1f64.to_degrees(), "°", 3),
             other => (1.0, other, 4),
