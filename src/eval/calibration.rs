@@ -260,7 +260,10 @@ mod tests {
         let drift = r#"{"mapping": {"calibration": {"camera_clock_drift": {"estimate": 3.2e-5, "sigma": 1e-5, "prior": {"nominal": 0.0, "sigma": 5e-5}}}}}"#;
         std::fs::write(&report, drift).unwrap();
         let without = check_calibration(&report, &truth).unwrap_err().to_string();
-        assert!(without.contains("timing.camera_clock_drift_ppm"), "{without}");
+        assert!(
+            without.contains("timing.camera_clock_drift_ppm"),
+            "{without}"
+        );
         std::fs::write(
             &truth,
             r#"{"timing": {"gnss_latency_s": 0.08, "camera_latency_s": 0.04, "camera_clock_drift_ppm": 30.0}}"#,

@@ -15,7 +15,8 @@ use nalgebra::{Isometry3, Matrix2, Matrix3, Matrix6, Vector3};
 use serde::Serialize;
 
 use super::localization::{
-    Localizer, ScalarPrior, CAMERA_CLOCK_DRIFT, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
+    Localizer, ScalarPrior, CAMERA_CLOCK_DRIFT, CAMERA_ROTATION, CAMERA_TIME_OFFSET,
+    CAMERA_TRANSLATION, DEPTH_SCALE,
 };
 use super::prior_map::{
     lock_on, match_track, Agreement, LockOnMove, LockOnParams, Match, MatchParams, MatchTally,

@@ -27,8 +27,8 @@ use crate::perception::observations::Observation;
 use association::{AssociationParams, AssociationTally, Associator, CameraModel};
 use localization::{
     HeadingBias, LocalizationParams, LocalizationTally, Localizer, ScalarPrior, SensorMounts,
-    StartPose, CAMERA_CLOCK_DRIFT, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION, DEPTH_SCALE,
-    GNSS_LEVER_ARM, GNSS_TIME_OFFSET, TRAVEL_DIRECTION, WHEEL_SCALE,
+    StartPose, CAMERA_CLOCK_DRIFT, CAMERA_ROTATION, CAMERA_TIME_OFFSET, CAMERA_TRANSLATION,
+    DEPTH_SCALE, GNSS_LEVER_ARM, GNSS_TIME_OFFSET, TRAVEL_DIRECTION, WHEEL_SCALE,
 };
 use prior_map::{ChangeHint, LockOnParams, MatchParams, MatchTally, PriorMap};
 

@@ -63,7 +63,9 @@ impl State {
         values.insert(VELOCITY, &self.velocity).unwrap();
         values.insert(LANDMARK, &self.landmark).unwrap();
         values.insert(ALL.time_offset.unwrap(), &self.tau).unwrap();
-        values.insert(ALL.clock_drift.unwrap(), &self.drift).unwrap();
+        values
+            .insert(ALL.clock_drift.unwrap(), &self.drift)
+            .unwrap();
         values
             .insert(ALL.mount_translation.unwrap(), &self.translation)
             .unwrap();
@@ -291,7 +293,10 @@ fn a_drifting_clock_makes_a_frame_late_by_the_offset_plus_the_drift_since_the_re
     let drifted = error(0.010, 2e-4);
     let (late, at_reference) = (error(0.040, 0.0), error(0.010, 0.0));
     assert!((&drifted - &late).norm() < 1e-12, "{drifted} vs {late}");
-    assert!((&drifted - &at_reference).norm() > 1e-3, "{drifted} vs {at_reference}");
+    assert!(
+        (&drifted - &at_reference).norm() > 1e-3,
+        "{drifted} vs {at_reference}"
+    );
 }
 
 #[test]
