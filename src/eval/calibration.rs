@@ -81,42 +81,45 @@ pub fn check_calibration(report: &Path, truth: &Path) -> Result<Vec<CalibrationC
     let c = CalibrationReport::from_run_report(&read(report)?)
         .map_err(|e| field(report, "mapping.calibration", e))?;
     let t: Truth = serde_json::from_str(&read(truth)?).map_err(|e| field(truth, "timing", e))?;
-    // The true mount's rotation from the nominal one, as the graph estimates it: the rotation
-    // vector of R_true R_nominalᵀ in base_link.
-    let mount = match (&t.camera_mount_nominal, &t.camera_mount_true) {
-        (Some(nominal), Some(truth)) => {
-            Some((truth.rotation() * nominal.rotation().inverse()).scaled_axis())
-        }
-        _ => None,
-    };
-    let axis = |i: usize| mount.map(|m| m[i]);
-    let offset = |i: usize| {
-        t.camera_mount_nominal
-            .as_ref()
-            .zip(t.camera_mount_true.as_ref())
-            .map(|(nominal, truth)| truth.translation[i] - nominal.translation[i])
-    };
-    let (x, y, z) = axes(c.camera_translation);
-    // The true antenna from the nominal one in the IMU's frame (the graph's base_link: the IMU
-    // turned by its nominal mount), Mᵀ l_true - l_nominal: an IMU turned by a degree moves a
-    // mast's antenna by a centimetre there.
+    // The graph's base_link is the IMU turned by its nominal mount: a true IMU mount M beyond
+    // it turns everything the graph estimates in base_link by Mᵀ (an IMU pitched a degree sees
+    // the camera pitched a degree the other way).
     let imu = t
         .imu_rotation_true
         .map_or(UnitQuaternion::identity(), |[r, p, y]| {
             UnitQuaternion::from_euler_angles(r, p, y)
         });
+    // The true mount's rotation from the nominal one, as the graph estimates it: the rotation
+    // vector of Mᵀ R_true R_nominalᵀ.
+    let mount = match (&t.camera_mount_nominal, &t.camera_mount_true) {
+        (Some(nominal), Some(truth)) => {
+            Some((imu.inverse() * truth.rotation() * nominal.rotation().inverse()).scaled_axis())
+        }
+        _ => None,
+    };
+    let axis = |i: usize| mount.map(|m| m[i]);
+    // The true offsets from the nominal ones, Mᵀ l_true - l_nominal: an IMU turned by a degree
+    // moves a mast's antenna by a centimetre in its frame.
+    let in_imu_frame = |nominal: [f64; 3], truth: [f64; 3]| {
+        imu.inverse() * nalgebra::Vector3::from(truth) - nalgebra::Vector3::from(nominal)
+    };
+    let camera_offset = t
+        .camera_mount_nominal
+        .as_ref()
+        .zip(t.camera_mount_true.as_ref())
+        .map(|(nominal, truth)| in_imu_frame(nominal.translation, truth.translation));
+    let offset = |i: usize| camera_offset.map(|o| o[i]);
+    let (x, y, z) = axes(c.camera_translation);
     let antenna = t
         .antenna_nominal
         .zip(t.antenna_true)
-        .map(|(nominal, truth)| {
-            imu.inverse() * nalgebra::Vector3::from(truth) - nalgebra::Vector3::from(nominal)
-        });
+        .map(|(nominal, truth)| in_imu_frame(nominal, truth));
     let antenna_axis = |i: usize| antenna.map(|a| a[i]);
     let (ax, ay, az) = axes(c.gnss_lever_arm);
     // The wheels' axis in the IMU's frame (the graph's base_link), Mᵀ x: the direction of
     // travel's angles to the left of the IMU's x and above it.
-    let travel = t.imu_rotation_true.map(|[r, p, y]| {
-        let x = UnitQuaternion::from_euler_angles(r, p, y).inverse() * nalgebra::Vector3::x();
+    let travel = t.imu_rotation_true.map(|_| {
+        let x = imu.inverse() * nalgebra::Vector3::x();
         (x.y.atan2(x.x), x.z.atan2(x.xy().norm()))
     });
     let (left, up) = match c.travel_direction {
@@ -282,7 +285,7 @@ mod tests {
     }
 
     #[test]
-    fn the_mount_rotation_is_the_true_mount_against_the_nominal_in_base_link() {
+    fn the_mount_is_the_true_mount_against_the_nominal_in_the_imus_frame() {
         let (_dir, report, truth) = files();
         // The camera looks right (yaw -0.6) and down (pitch 0.12); truly it is turned 0.01 rad
         // further right about base_link's z: yaw -0.61 with the same pitch, which is a rotation
@@ -352,6 +355,26 @@ mod tests {
         .unwrap();
         let missing = check_calibration(&report, &truth).unwrap_err().to_string();
         assert!(missing.contains("camera_mount_true"), "{missing}");
+        // A camera exactly on its nominal mount, and the IMU pitched 0.01 rad nose down: in the
+        // IMU's frame the camera is pitched 0.01 rad up, about y: Ry(-0.01), and it sits at
+        // Ry(-0.01) (0.45, 0, 0.55): x = 0.45 cos 0.01 - 0.55 sin 0.01 = 0.45 - 0.0055224,
+        // z = 0.45 sin 0.01 + 0.55 cos 0.01 = 0.55 + 0.0044724.
+        std::fs::write(
+            &truth,
+            r#"{"timing": {"gnss_latency_s": 0.08, "camera_latency_s": 0.04},
+                "imu_rotation_true": [0, 0.01, 0],
+                "camera_mount_nominal": {"translation": [0.45, 0, 0.55], "rpy": [0.0, 0.12, -0.6]},
+                "camera_mount_true": {"translation": [0.45, 0, 0.55], "rpy": [0.0, 0.12, -0.6]},
+                "depth_scale": 1.02}"#,
+        )
+        .unwrap();
+        let checks = check_calibration(&report, &truth).unwrap();
+        for (c, want) in checks
+            .iter()
+            .zip([-0.0055224, 0.0, 0.0044724, 0.0, -0.01, 0.0])
+        {
+            assert!((c.truth - want).abs() < 1e-7, "{c:?}");
+        }
     }
 
     #[test]
