@@ -58,6 +58,7 @@ pub struct Perception {
     pub depth_max: f64,
     pub min_points: usize,
     pub base_fraction: f64,
+    pub base_height: f64,
     pub surface_to_axis: bool,
     pub reference_point: ReferencePoint,
     pub execution_provider: ExecutionProvider,
@@ -611,6 +612,12 @@ impl Config {
             "perception.base_fraction",
             p.base_fraction.to_string(),
             "must be in (0, 1]",
+        )?;
+        check(
+            p.base_height > 0.0,
+            "perception.base_height",
+            p.base_height.to_string(),
+            "must be positive (inf: no limit, the paper's quarter alone)",
         )?;
         let t = &self.tracking;
         check(

@@ -4,6 +4,12 @@
 //! downward y axis, [mean x, mean y, median z]. The plain centroid is the ablation (`rd` off);
 //! both are computed for every mask, so that the back-end can choose without a second pass.
 //!
+//! Beyond the paper, the base is also no taller than `base_height`. The survey places a post at
+//! the ground, and a leaning one (an end post's anchor lean is 20–30°) is off that by h·tan(lean)
+//! at height h: a quarter of a 2 m post is 0.25 m high, 12 cm off at 25°. And where the image's
+//! top edge cuts a post, the length in view grows with range, so a quarter of it would ride
+//! higher the farther the camera is.
+//!
 //! Beyond the paper, both are moved from the surface to the axis (`surface_to_axis`): the depth
 //! pixels lie on the face of the trunk or post turned to the camera, the survey on its axis, a
 //! radius (3–6 cm) behind, and a rover that sees a row from one side would carry that bias into
@@ -23,8 +29,10 @@ pub struct ProjectionOptions {
     pub depth_range: (f64, f64),
     /// N_min: fewer valid points and the mask gives no reference point.
     pub min_points: usize,
-    /// Share of the points, lowest first, that make the base.
+    /// Share of the points, lowest first, that make the base…
     pub base_fraction: f64,
+    /// …and no higher than this (m, along the camera's y) above its lowest points.
+    pub base_height: f64,
     /// Move both points from the visible surface to the cylinder's axis.
     pub surface_to_axis: bool,
 }
@@ -33,6 +41,10 @@ pub struct ProjectionOptions {
 /// not moved (it is not a cylinder).
 const MAX_AXIS_RADIUS: f64 = 0.15;
 
+/// The base's height is measured from the point this share of the way up from the lowest, so
+/// that a stray pixel below the rest (the ground behind the mask's edge) does not set it.
+const BASE_ANCHOR_SHARE: f64 = 0.02;
+
 /// A mask fewer pixels wide does not resolve its radius (a pixel either way is a sixth of it or
 /// more), and is not moved.
 const MIN_RESOLVED_WIDTH_PX: f64 = 6.0;
@@ -40,7 +52,8 @@ const MIN_RESOLVED_WIDTH_PX: f64 = 6.0;
 /// p_i^c both ways, in the camera optical frame, m.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ReferencePoints {
-    /// [mean x, mean y, median z] of the lowest `base_fraction` of the points (the paper's).
+    /// [mean x, mean y, median z] of the lowest `base_fraction` of the points (the paper's), of
+    /// those only the ones within `base_height` of the lowest.
     pub base: Vector3<f64>,
     /// The mean of all the points.
     pub centroid: Vector3<f64>,
@@ -100,7 +113,11 @@ pub fn reference_points(
     // Largest y first: the camera's y axis points down, so these are the lowest points.
     let mut lowest: Vec<&Vector3<f64>> = points.iter().collect();
     lowest.sort_by(|a, b| b.y.total_cmp(&a.y));
-    let keep = ((n * options.base_fraction).ceil() as usize).clamp(1, points.len());
+    let anchor = lowest[((n * BASE_ANCHOR_SHARE) as usize).min(points.len() - 1)].y;
+    let within = lowest.partition_point(|p| p.y >= anchor - options.base_height);
+    let keep = ((n * options.base_fraction).ceil() as usize)
+        .min(within)
+        .clamp(1, points.len());
     let base = &lowest[..keep];
     let m = keep as f64;
     let mut z: Vec<f64> = base.iter().map(|p| p.z).collect();
@@ -161,6 +178,7 @@ mod tests {
         depth_range: (0.3, 8.0),
         min_points: 3,
         base_fraction: 0.25,
+        base_height: f64::INFINITY,
         surface_to_axis: false,
     };
 
@@ -200,6 +218,28 @@ mod tests {
             reference_points(&points[..2], &OPTIONS, 600.0),
             Err(NoReference::TooFewPoints(2))
         );
+    }
+
+    #[test]
+    fn the_base_is_no_taller_than_base_height_above_its_lowest_points() {
+        // 100 points up a post, y from 0.99 (lowest) to 0.0 in steps of 0.01 m, z = 2 + y.
+        let points: Vec<Vector3<f64>> = (0..100)
+            .map(|k| Vector3::new(0.1, 0.01 * k as f64, 2.0 + 0.01 * k as f64))
+            .collect();
+        let limited = |h: f64| {
+            let options = ProjectionOptions {
+                base_height: h,
+                ..OPTIONS
+            };
+            reference_points(&points, &options, 600.0).unwrap().base
+        };
+        // Unlimited: the quarter, y 0.75 … 0.99: ȳ = 0.87, median z 2.87 (of 25, the 13th).
+        assert!((limited(f64::INFINITY) - Vector3::new(0.1, 0.87, 2.87)).norm() < 1e-9);
+        // The anchor is the third lowest (2 % of 100 points up: index 2, y 0.97); 0.105 m above
+        // it reaches y 0.865: the 13 points y 0.87 … 0.99, ȳ = 0.93, median z 2.93.
+        assert!((limited(0.105) - Vector3::new(0.1, 0.93, 2.93)).norm() < 1e-9);
+        // Taller than the quarter, the limit changes nothing.
+        assert_eq!(limited(0.5), limited(f64::INFINITY));
     }
 
     /// The depth pixels of a vertical cylinder, axis at (`x`, `z`) in the camera frame, radius

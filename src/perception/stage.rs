@@ -528,6 +528,7 @@ impl PerceptionStage {
             depth_range: (p.depth_min, p.depth_max),
             min_points: p.min_points,
             base_fraction: p.base_fraction,
+            base_height: p.base_height,
             surface_to_axis: p.surface_to_axis,
         };
         let tally = PerceptionTally {
